@@ -1,0 +1,40 @@
+# flexjoint: the user-facing commands. Every target sets up what it needs (host/scripts/setup.sh).
+SHELL := /bin/bash
+PY := .venv/bin/python
+PYTEST_ARGS ?=
+
+.PHONY: all setup firmware cross test figures bench hil hil-all clean help
+
+all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | column -t -s $$'\t'
+
+setup:  ## Debian packages (as root) and .venv with pinned Python packages; idempotent
+	@bash host/scripts/setup.sh
+
+firmware: setup  ## build firmware/build/ (core, cffi library, sanitizer build, Linux port)
+	@$(MAKE) -s -C firmware all
+	@if [ -f firmware/port/linux/Makefile ]; then $(MAKE) -s -C firmware/port/linux all; fi
+
+cross: setup  ## build the core for Cortex-M4 (soft-float), fail on any float, print sizes
+	@$(MAKE) -s -C firmware cross
+
+test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
+	@$(MAKE) -s -C firmware sanitize
+	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
+
+figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
+	$(PY) -m host figures
+
+bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, hil.json
+	$(PY) -m host bench
+
+hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN
+	$(PY) -m host hil
+
+hil-all: firmware  ## the HIL run with all six configurations
+	$(PY) -m host hil --all
+
+clean:  ## remove build outputs and generated results
+	rm -rf firmware/build out

@@ -1,0 +1,93 @@
+"""flexjoint's command line: `python -m host --help`."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from host.errors import FlexjointError
+
+
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from host import paper
+    m = paper.run(Path(args.out), free_fall_s=args.free_fall_s)
+    print(json.dumps({c: r["rms_deg"] for c, r in m["runs"].items()}, indent=1))
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from host.study import feedforward_for, load_setup, run_configs
+    setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit)
+    factory = None
+    if args.controller == "fixed":
+        from host.fw import FixedJointController
+        factory = FixedJointController
+    runs = run_configs(setup, args.config, ff=feedforward_for(setup), controller_factory=factory, progress=print)
+    for c, r in runs.items():
+        print(c, json.dumps(r.metrics(setup.traj.p.t_return_end_s)))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from host import bench
+    bench.run_all(Path(args.out), skip=set(args.skip))
+    return 0
+
+
+def _cmd_hil(args: argparse.Namespace) -> int:
+    from host import rig
+    return rig.main_hil(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from host.simulate import CONFIGS, MAIN_CONFIGS
+    ap = argparse.ArgumentParser(prog="python -m host", description=(
+        "flexjoint: fixed-point joint-driver firmware for flexible-joint robots, the paper's study "
+        "(Ruderman, 'Compensation of Nonlinear Torsion in Flexible Joint Robots') in-process and "
+        "hardware-in-the-loop over SocketCAN."),
+        epilog="Usually run through make: `make hil` (main job), `make test`, `make figures`, `make bench`.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    f = sub.add_parser("figures", help="reproduce Figs. 2, 4-9, metrics.json and REPORT.md (in-process, float)")
+    f.add_argument("--out", default="out/paper", help="output folder (default: %(default)s)")
+    f.add_argument("--free-fall-s", type=float, default=900.0, help="simulated free-fall time, s (default: %(default)s)")
+    f.set_defaults(fn=_cmd_figures)
+
+    r = sub.add_parser("run", help="one or more closed-loop runs in-process, printing their link errors")
+    r.add_argument("config", nargs="+", choices=list(CONFIGS), help="configuration(s) of Sec. V")
+    r.add_argument("--controller", choices=("float", "fixed"), default="float",
+                   help="float reference or the C fixed-point firmware through cffi (default: %(default)s)")
+    r.add_argument("--mass-convention", choices=("equal", "half"), default=None,
+                   help="override links.mass_convention of sim_plant/params/plant.toml")
+    r.add_argument("--gain-unit", choices=("rad", "deg"), default=None,
+                   help="read Table I's gains as Nm/rad or Nm/deg (overrides host/params/control.toml)")
+    r.set_defaults(fn=_cmd_run)
+
+    b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
+    b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "hil"), help="parts to skip")
+    b.set_defaults(fn=_cmd_bench)
+
+    h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
+    h.add_argument("--all", action="store_true", help=f"all six configurations (default: {', '.join(MAIN_CONFIGS)})")
+    h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
+    h.add_argument("--out", default="out/hil", help="output folder (default: %(default)s)")
+    h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
+                   help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock")
+    h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
+    h.set_defaults(fn=_cmd_hil)
+
+    args = ap.parse_args(argv)
+    try:
+        return args.fn(args)
+    except FlexjointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,485 @@
+"""Run a command on a (virtual) CAN bus: an existing interface, one made on this kernel, or one inside
+User Mode Linux where this kernel has no CAN.
+
+    python -m host.bus [--iface vcan0] [--timeout-s 600] [--method auto|existing|kernel|uml] -- CMD ...
+    python -m host.bus --probe          # say which path would be taken, change nothing
+
+The command sees `FLEXJOINT_IFACE` (the interface name) and `FLEXJOINT_BUS` (existing, kernel or
+uml) in its environment; its exit status is the runner's exit status (124 on timeout, 130 on Ctrl-C).
+
+Why UML needs more than booting (measured on this project's machines, see ../shared/notes/vcan.md):
+the Debian UML 6.1 kernel saves and restores its processes' FPU state with a ptrace XSTATE buffer
+of the size of `struct _xstate` (832 bytes: x87, SSE, AVX). On a host with AVX-512 or AMX the host
+kernel refuses such a short buffer (EFAULT), so the first user process dies ("ptrace set fp regs
+failed, errno = 14"). We make UML's XSTATE probe fail with a seccomp filter, so that UML falls back
+to PTRACE_GETFPREGS/SETFPREGS (x87 and SSE only). That fallback does not keep the upper halves of
+the vector registers across UML's page-fault handling, so code inside UML must not use AVX: glibc's
+string functions are told so by GLIBC_TUNABLES, numpy by NPY_DISABLE_CPU_FEATURES, numba by
+NUMBA_CPU_NAME=generic, OpenBLAS by OPENBLAS_CORETYPE (see `_uml_sse_only_env`). Anything else
+that picks AVX code by CPUID at run time would compute wrong results inside UML on such hosts.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import dataclasses
+import os
+import secrets
+import shlex
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import BinaryIO, Mapping, Sequence
+
+UML_KERNEL = Path("/usr/bin/linux.uml")
+UML_MODULES = Path("/usr/lib/uml/modules")
+UML_CAN_MODULES = (
+    "net/can/can.ko",
+    "net/can/can-raw.ko",
+    "drivers/net/can/dev/can-dev.ko",
+    "drivers/net/can/vcan.ko",
+)
+INIT_SCRIPT = Path(__file__).resolve().parent / "uml" / "init.sh"
+EXIT_TIMEOUT = 124
+EXIT_INTERRUPTED = 130
+BEGIN_MARK = b"@@FLEXJOINT-BEGIN "
+END_MARK = b"@@FLEXJOINT-END "
+
+
+class BusUnavailable(RuntimeError):
+    """No CAN bus can be had on this machine; the message says what to do."""
+
+
+class UmlFailed(RuntimeError):
+    """UML did not reach or did not finish the command; the message carries the boot log's tail."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BusPlan:
+    method: str          # "existing" | "kernel" | "uml"
+    iface: str
+    detail: str
+
+
+@dataclasses.dataclass(frozen=True)
+class BusRun:
+    returncode: int
+    method: str
+    iface: str
+    boot_s: float        # UML: spawn until the command starts; 0 otherwise
+    elapsed_s: float     # whole run, boot and power-off included
+    timed_out: bool = False
+
+
+def iface_exists(iface: str) -> bool:
+    return Path("/sys/class/net", iface).exists()
+
+
+def _kernel_has_can() -> bool:
+    try:
+        import socket
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except (OSError, AttributeError):
+        return False
+    s.close()
+    return True
+
+
+def _uml_modules_dir() -> Path | None:
+    if not UML_KERNEL.exists() or not UML_MODULES.is_dir():
+        return None
+    for ver in sorted(UML_MODULES.iterdir(), reverse=True):
+        if all((ver / "kernel" / m).exists() for m in UML_CAN_MODULES):
+            return ver
+    return None
+
+
+def _try_create_kernel_iface(iface: str) -> str | None:
+    """Make `iface` on this kernel; None on success, else why not."""
+    if os.geteuid() != 0:
+        return "not root"
+    subprocess.run(["modprobe", "vcan"], capture_output=True)
+    r = subprocess.run(["ip", "link", "add", "dev", iface, "type", "vcan"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return (r.stderr or r.stdout).strip() or f"ip link add exited {r.returncode}"
+    r = subprocess.run(["ip", "link", "set", "up", iface], capture_output=True, text=True)
+    if r.returncode != 0:
+        subprocess.run(["ip", "link", "del", iface], capture_output=True)
+        return (r.stderr or r.stdout).strip()
+    return None
+
+
+def probe(iface: str = "vcan0") -> BusPlan:
+    """Which path `run_on_bus(method="auto")` takes, without changing anything."""
+    if iface_exists(iface):
+        return BusPlan("existing", iface, f"/sys/class/net/{iface} exists")
+    if _kernel_has_can() and os.geteuid() == 0:
+        return BusPlan("kernel", iface, "this kernel has AF_CAN; vcan would be created as root")
+    mods = _uml_modules_dir()
+    if mods is not None:
+        return BusPlan("uml", iface, f"{UML_KERNEL} with CAN modules in {mods}")
+    raise BusUnavailable(_what_to_do(iface))
+
+
+def _what_to_do(iface: str) -> str:
+    return (
+        f"no CAN bus: {iface} does not exist, this kernel cannot make one here, and User Mode Linux "
+        f"with CAN modules is not installed. Either run  sudo modprobe vcan && sudo ip link add dev "
+        f"{iface} type vcan && sudo ip link set up {iface}  or install Debian's UML:  "
+        f"sudo apt-get install user-mode-linux  (it ships {UML_KERNEL} and the vcan modules)."
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# running the command
+
+
+def run_on_bus(
+    argv: Sequence[str],
+    *,
+    iface: str = "vcan0",
+    method: str = "auto",
+    timeout_s: float | None = None,
+    cwd: str | os.PathLike[str] | None = None,
+    env: Mapping[str, str] | None = None,
+    out: BinaryIO | None = None,
+    mem: str = "1G",
+) -> BusRun:
+    """Run `argv` where `iface` is a CAN interface and return its exit status.
+
+    The output goes to `out` (default: this process's stdout) as it is produced. Raises
+    BusUnavailable when no bus can be had, UmlFailed when UML breaks before the command ends.
+    A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started and
+    removes the temporary files before it propagates.
+    """
+    if not argv:
+        raise ValueError("no command given")
+    cwd = os.fspath(cwd or os.getcwd())
+    env = dict(os.environ if env is None else env)
+    out = out if out is not None else sys.stdout.buffer
+    if method == "auto":
+        try:
+            method = probe(iface).method
+        except BusUnavailable:
+            raise
+    if method == "existing":
+        if not iface_exists(iface):
+            raise BusUnavailable(f"{iface} does not exist (method=existing)")
+        return _run_local(argv, iface, "existing", timeout_s, cwd, env, out)
+    if method == "kernel":
+        made = not iface_exists(iface)
+        if made:
+            why = _try_create_kernel_iface(iface)
+            if why is not None:
+                raise BusUnavailable(f"cannot create {iface} on this kernel ({why}). " + _what_to_do(iface))
+        try:
+            return _run_local(argv, iface, "kernel", timeout_s, cwd, env, out)
+        finally:
+            if made:
+                subprocess.run(["ip", "link", "del", iface], capture_output=True)
+    if method == "uml":
+        if _uml_modules_dir() is None:
+            raise BusUnavailable(_what_to_do(iface))
+        return _run_uml(argv, iface, timeout_s, cwd, env, out, mem)
+    raise ValueError(f"unknown method {method!r} (auto, existing, kernel, uml)")
+
+
+def _kill_group(proc: subprocess.Popen, grace_s: float = 2.0) -> None:
+    """Stop the process group that `proc` leads (started with start_new_session)."""
+    if proc.poll() is not None:
+        # The leader is gone; its group may not be (UML's helper processes).
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        return
+    for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(wait_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _pump(src: BinaryIO, dst: BinaryIO) -> None:
+    for chunk in iter(lambda: src.read1(65536), b""):
+        dst.write(chunk)
+        dst.flush()
+
+
+def _run_local(argv, iface, method, timeout_s, cwd, env, out) -> BusRun:
+    env = dict(env, FLEXJOINT_IFACE=iface, FLEXJOINT_BUS=method)
+    t0 = time.monotonic()
+    proc = subprocess.Popen(list(argv), cwd=cwd, env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    pump = threading.Thread(target=_pump, args=(proc.stdout, out), daemon=True)
+    pump.start()
+    timed_out = False
+    try:
+        try:
+            rc = proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            timed_out = True
+            _kill_group(proc)
+            rc = EXIT_TIMEOUT
+    finally:
+        _kill_group(proc)
+        pump.join(5.0)
+    return BusRun(rc, method, iface, 0.0, time.monotonic() - t0, timed_out)
+
+
+# -- UML --------------------------------------------------------------------------------------
+
+def _host_needs_xstate_workaround() -> bool:
+    """True where the host's XSAVE area is larger than UML's 832-byte struct _xstate."""
+    try:
+        flags = next(l for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("flags"))
+    except (OSError, StopIteration):
+        return True
+    words = set(flags.split(":", 1)[1].split())
+    return bool(words & {"avx512f", "amx_tile"})
+
+
+def _seccomp_fail_xstate_probe() -> tuple[ctypes.Array, ctypes.Structure]:
+    """A seccomp filter: ptrace(PTRACE_GETREGSET, pid, NT_X86_XSTATE, ...) fails with EIO, all else allowed.
+
+    Built before fork so the child only calls prctl (no allocation after fork)."""
+    ld, jeq, ret = 0x20, 0x15, 0x06   # BPF_LD|BPF_W|BPF_ABS, BPF_JMP|BPF_JEQ|BPF_K, BPF_RET|BPF_K
+    audit_arch_x86_64, nr_ptrace = 0xC000003E, 101
+    ptrace_getregset, nt_x86_xstate = 0x4204, 0x202
+    # seccomp_data: nr at 0, arch at 4, args[i] at 16 + 8 i (low 32 bits first, little endian)
+    prog = [
+        (ld, 0, 0, 4), (jeq, 0, 7, audit_arch_x86_64),
+        (ld, 0, 0, 0), (jeq, 0, 5, nr_ptrace),
+        (ld, 0, 0, 16), (jeq, 0, 3, ptrace_getregset),
+        (ld, 0, 0, 32), (jeq, 0, 1, nt_x86_xstate),
+        (ret, 0, 0, 0x00050000 | 5),      # SECCOMP_RET_ERRNO | EIO
+        (ret, 0, 0, 0x7FFF0000),          # SECCOMP_RET_ALLOW
+    ]
+    raw = b"".join(struct.pack("=HBBI", *ins) for ins in prog)
+    buf = ctypes.create_string_buffer(raw, len(raw))
+
+    class SockFprog(ctypes.Structure):
+        _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_void_p)]
+
+    return buf, SockFprog(len(prog), ctypes.addressof(buf))
+
+
+def _uml_sse_only_env(env: dict[str, str]) -> dict[str, str]:
+    """Keep code inside UML off AVX (see the module docstring for why)."""
+    off = ("-AVX512F,-AVX512BW,-AVX512VL,-AVX512DQ,-AVX512CD,-AVX2,-AVX,-FMA,-FMA4,-F16C,"
+           "-AVX_Fast_Unaligned_Load,-XSAVEC")
+    tun = env.get("GLIBC_TUNABLES", "")
+    hw = f"glibc.cpu.hwcaps={off}"
+    env = dict(env)
+    env["GLIBC_TUNABLES"] = f"{tun}:{hw}" if tun else hw
+    env.setdefault("NPY_DISABLE_CPU_FEATURES", "X86_V3 X86_V4 AVX512_ICL AVX512_SPR")
+    env.setdefault("NUMBA_CPU_NAME", "generic")
+    env.setdefault("OPENBLAS_CORETYPE", "Nehalem")
+    return env
+
+
+def _write_env(path: Path, env: Mapping[str, str]) -> None:
+    lines = []
+    for k, v in env.items():
+        if k.isidentifier() and "\0" not in v:
+            lines.append(f"export {k}={shlex.quote(v)}\n")
+    path.write_text("".join(lines))
+
+
+def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
+    run_dir = Path(tempfile.mkdtemp(prefix="flexjoint-uml-"))
+    token = secrets.token_hex(8)
+    umid = f"fj{token[:10]}"
+    cenv = dict(env)
+    # The caller's venv first on PATH and the repo on PYTHONPATH: `python -m ...` inside means
+    # the same interpreter and the same work tree as outside.
+    if sys.prefix != sys.base_prefix:
+        vbin = os.path.join(sys.prefix, "bin")
+        cenv["PATH"] = vbin + os.pathsep + cenv.get("PATH", "/usr/bin:/bin")
+        cenv.setdefault("VIRTUAL_ENV", sys.prefix)
+    repo = str(Path(__file__).resolve().parent.parent)
+    cenv["PYTHONPATH"] = repo + (os.pathsep + cenv["PYTHONPATH"] if cenv.get("PYTHONPATH") else "")
+    cenv.update(FLEXJOINT_IFACE=iface, FLEXJOINT_BUS="uml", FLEXJOINT_CWD=cwd)
+    # One thread per BLAS/OpenMP pool: fewer context switches in the one-CPU guest.
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        cenv.setdefault(k, "1")
+    workaround = _host_needs_xstate_workaround()
+    if workaround:
+        cenv = _uml_sse_only_env(cenv)
+    _write_env(run_dir / "env.sh", cenv)
+    (run_dir / "cmd.sh").write_text("exec " + shlex.join(argv) + "\n")
+    cmdline = [
+        str(UML_KERNEL), f"mem={mem}", "root=/dev/root", "rootfstype=hostfs", "rootflags=/", "rw",
+        "quiet", f"init={INIT_SCRIPT}", f"umid={umid}", f"uml_dir={run_dir / 'uml'}",
+        "con0=null,fd:1", "con=null", "ssl=null",
+        f"flexjoint_run={run_dir}", f"flexjoint_token={token}",
+    ]
+    seccomp = _seccomp_fail_xstate_probe() if workaround else None
+    libc = ctypes.CDLL(None, use_errno=True)
+
+    def preexec() -> None:
+        if seccomp is not None:
+            if libc.prctl(38, 1, 0, 0, 0) != 0:          # PR_SET_NO_NEW_PRIVS
+                os._exit(126)
+            if libc.prctl(22, 2, ctypes.byref(seccomp[1]), 0, 0) != 0:   # PR_SET_SECCOMP, FILTER
+                os._exit(126)
+
+    t0 = time.monotonic()
+    boot_log = bytearray()
+    state = {"boot_s": None, "end_seen": False}
+    begin = BEGIN_MARK + token.encode()
+    end = END_MARK + token.encode()
+    proc = None
+    uml_tmp = None
+    timed_out = False
+    try:
+        # UML's memory file (sparse, unlinked) goes to TMPDIR; tmpfs avoids disk writeback.
+        shm = Path("/dev/shm")
+        uml_tmp = Path(tempfile.mkdtemp(prefix="flexjoint-uml-mem-", dir=shm if shm.is_dir() else run_dir))
+        proc = subprocess.Popen(
+            cmdline, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            start_new_session=True, preexec_fn=preexec, cwd=run_dir,
+            env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "TMPDIR": str(uml_tmp)},
+        )
+
+        def reader() -> None:
+            # Console bytes: boot noise, then BEGIN line, the command's output, END line, noise.
+            in_cmd = False
+            pending = b""
+            for chunk in iter(lambda: proc.stdout.read1(65536), b""):
+                if not in_cmd and not state["end_seen"]:
+                    boot_log.extend(chunk)
+                    i = boot_log.find(begin)
+                    if i < 0:
+                        continue
+                    j = boot_log.find(b"\n", i)
+                    if j < 0:
+                        continue
+                    state["boot_s"] = time.monotonic() - t0
+                    in_cmd = True
+                    chunk = bytes(boot_log[j + 1:])
+                    del boot_log[i:]
+                if in_cmd:
+                    pending += chunk
+                    k = pending.find(end)
+                    if k >= 0:
+                        out.write(pending[:k])
+                        out.flush()
+                        in_cmd = False
+                        state["end_seen"] = True
+                        pending = b""
+                        continue
+                    # Hold back what could be the start of the END line.
+                    keep = len(end) - 1
+                    if len(pending) > keep:
+                        out.write(pending[:-keep])
+                        out.flush()
+                        pending = pending[-keep:]
+                else:
+                    boot_log.extend(chunk)
+            if pending:
+                out.write(pending)
+                out.flush()
+
+        rd = threading.Thread(target=reader, daemon=True)
+        rd.start()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            timed_out = True
+            _kill_group(proc)
+        rd.join(10.0)
+        elapsed = time.monotonic() - t0
+        if timed_out:
+            return BusRun(EXIT_TIMEOUT, "uml", iface, state["boot_s"] or 0.0, elapsed, True)
+        status_file = run_dir / "status"
+        status = status_file.read_text().strip() if status_file.exists() else ""
+        if not status.isdigit():
+            tail = bytes(boot_log[-3000:]).decode(errors="replace")
+            raise UmlFailed(f"UML ended without the command's exit status (status={status!r}, "
+                            f"UML exit {proc.returncode}); console tail:\n{tail}")
+        return BusRun(int(status), "uml", iface, state["boot_s"] or 0.0, elapsed)
+    finally:
+        if proc is not None:
+            _kill_group(proc)
+        shutil.rmtree(run_dir, ignore_errors=True)
+        if uml_tmp is not None:
+            shutil.rmtree(uml_tmp, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+
+class _Terminated(Exception):
+    pass
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m host.bus",
+        description="Run a command where a CAN interface exists: an existing one, one created on this "
+                    "kernel (root), or one inside User Mode Linux when this kernel has no CAN. "
+                    "The command gets FLEXJOINT_IFACE and FLEXJOINT_BUS in its environment; the exit "
+                    "status is the command's (124 timeout, 130 interrupted).",
+    )
+    ap.add_argument("--iface", default="vcan0", help="CAN interface name (default vcan0)")
+    ap.add_argument("--method", default="auto", choices=["auto", "existing", "kernel", "uml"],
+                    help="force a path (default: auto, in the order existing, kernel, uml)")
+    ap.add_argument("--timeout-s", type=float, default=None, help="stop the command after this many s")
+    ap.add_argument("--mem", default="1G", help="UML memory (default 1G)")
+    ap.add_argument("--probe", action="store_true", help="print the path that would be taken and exit")
+    ap.add_argument("--quiet", action="store_true", help="no summary line on stderr")
+    ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- command and its arguments")
+    ns = ap.parse_args(args)
+    cmd = ns.cmd[1:] if ns.cmd[:1] == ["--"] else ns.cmd
+    try:
+        if ns.probe:
+            plan = probe(ns.iface)
+            print(f"{plan.method}: {plan.detail}")
+            return 0
+        if not cmd:
+            ap.error("no command given (python -m host.bus -- CMD ...)")
+
+        def on_term(signum, frame):
+            raise _Terminated()
+
+        signal.signal(signal.SIGTERM, on_term)
+        signal.signal(signal.SIGHUP, on_term)
+        r = run_on_bus(cmd, iface=ns.iface, method=ns.method, timeout_s=ns.timeout_s, mem=ns.mem)
+    except BusUnavailable as e:
+        print(f"host.bus: {e}", file=sys.stderr)
+        return 2
+    except UmlFailed as e:
+        print(f"host.bus: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("host.bus: interrupted; everything started was stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except _Terminated:
+        print("host.bus: terminated; everything started was stopped", file=sys.stderr)
+        return 143
+    if not ns.quiet:
+        extra = f", boot {r.boot_s:.2f} s" if r.method == "uml" else ""
+        why = " (timed out)" if r.timed_out else ""
+        print(f"host.bus: {r.method} {r.iface}: exit {r.returncode}{why} in {r.elapsed_s:.2f} s{extra}",
+              file=sys.stderr)
+    return r.returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())

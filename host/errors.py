@@ -1,0 +1,22 @@
+"""The host side's exception hierarchy: every error the library raises is a FlexjointError."""
+from __future__ import annotations
+
+
+class FlexjointError(Exception):
+    """Base of every error raised by host/ (library code raises, only the CLI exits)."""
+
+
+class ConfigError(FlexjointError, ValueError):
+    """A parameter file or command-line value is invalid; the message names the field and range."""
+
+
+class SimulationError(FlexjointError, RuntimeError):
+    """A simulation produced a non-finite or otherwise invalid state."""
+
+
+class BusError(FlexjointError, RuntimeError):
+    """No CAN bus could be had, or a bus operation failed."""
+
+
+class RigError(FlexjointError, RuntimeError):
+    """A HIL run failed (a process died, a heartbeat was lost, a deadline was missed)."""

@@ -1,0 +1,101 @@
+"""The numerical study of Section V: six closed-loop runs and the free fall, as metrics.
+
+Shared by `make figures` (in-process, float controllers), the HIL (same schema) and the tests.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from host.feedforward import FeedForward, compute_feedforward
+from host.reference_controller import JointControlParams, load_joint_params
+from host.simulate import CONFIGS, ControllerFactory, RunResult, run_closed_loop
+from host.trajectory import Trajectory, load_trajectory_params
+from sim_plant.params import PlantParams, load_plant_params
+from sim_plant.plant import FreeFallResult, free_fall
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class StudySetup:
+    plant: PlantParams
+    joints: list[JointControlParams]
+    traj: Trajectory
+
+    @property
+    def ts_s(self) -> float:
+        return self.joints[0].ts_s
+
+
+def load_setup(mass_convention: str | None = None, gain_unit: str | None = None) -> StudySetup:
+    """The default parameter files, with the two ambiguous choices of the paper overridable."""
+    plant = load_plant_params()
+    if mass_convention is not None:
+        plant = plant.with_overrides(links={"mass_convention": mass_convention})
+    return StudySetup(plant=plant, joints=load_joint_params(gain_unit=gain_unit),
+                      traj=Trajectory(load_trajectory_params()))
+
+
+def feedforward_for(setup: StudySetup) -> FeedForward:
+    return compute_feedforward(setup.traj, setup.plant, setup.joints, setup.ts_s)
+
+
+def run_configs(setup: StudySetup, configs: list[str], ff: FeedForward | None = None,
+                controller_factory: ControllerFactory | None = None,
+                progress: Progress | None = None) -> dict[str, RunResult]:
+    ff = ff if ff is not None else feedforward_for(setup)
+    runs = {}
+    for c in configs:
+        t0 = time.perf_counter()
+        kw = {} if controller_factory is None else {"controller_factory": controller_factory}
+        runs[c] = run_closed_loop(c, ff, setup.plant, setup.joints, **kw)
+        if progress:
+            e = runs[c].metrics(setup.traj.p.t_return_end_s)
+            progress(f"  {c:<12} rms {e['rms_deg'][0]:.4f} / {e['rms_deg'][1]:.4f} deg"
+                     f"  ({time.perf_counter() - t0:.1f} s)")
+    return runs
+
+
+def run_metrics(runs: dict[str, RunResult], t_final_s: float) -> dict[str, dict[str, list[float]]]:
+    return {c: r.metrics(t_final_s) for c, r in runs.items()}
+
+
+def vs_torsion_rms_err_deg(run: RunResult) -> list[float]:
+    """Virtual sensor against the plant's true torsion (Fig. 8 b)."""
+    return np.sqrt(np.mean((run.torsion_est_deg - run.torsion_deg) ** 2, axis=0)).tolist()
+
+
+def free_fall_metrics(ff: FreeFallResult, counts_per_rev: int) -> dict:
+    t = ff.t_s
+    theta_deg = np.degrees(ff.theta_rad)
+    i5 = int(np.searchsorted(t, 5.0))
+    creep = np.abs(theta_deg[-1] - theta_deg[i5])
+    final = ff.counts[-1]
+    outside = np.any(np.abs(ff.counts - final) > 1, axis=1)
+    idx = np.nonzero(outside)[0]
+    settle = float(t[idx[-1] + 1]) if idx.size and idx[-1] + 1 < t.size else (0.0 if not idx.size else float(t[-1]))
+    return {"creep_after_5s_deg": creep.tolist(), "settle_time_s": settle,
+            "final_torsion_deg": ff.torsion_deg[-1].tolist(),
+            "final_theta_deg": theta_deg[-1].tolist(), "t_end_s": float(t[-1]),
+            "counts_per_rev": counts_per_rev}
+
+
+def run_free_fall(setup: StudySetup, t_end_s: float = 900.0) -> FreeFallResult:
+    return free_fall(setup.plant, t_end_s=t_end_s, record_dt_s=1e-3)
+
+
+def all_configs() -> list[str]:
+    return list(CONFIGS)
+
+
+def variant_label(mass_convention: str, gain_unit: str) -> str:
+    return f"mass={mass_convention}, gains in Nm/{gain_unit}"
+
+
+def replace_joints(setup: StudySetup, **kw) -> StudySetup:
+    return dataclasses.replace(setup, joints=[dataclasses.replace(j, **kw) for j in setup.joints])

@@ -1,0 +1,114 @@
+"""The C^4 link reference trajectory of Fig. 6.
+
+Section V describes it only in words: q_r(0) = [-90, 0] deg, [0, 90] deg held from t = 1.1 s to
+1.6 s, back to [-90, 0] deg at t = 3.2 s, both joints with the same shape. The figure is not
+available, so the segment timing is a parameter (host/params/control.toml, [trajectory]).
+
+Each transition uses the degree-9 polynomial s(u) whose first four derivatives vanish at u = 0
+and u = 1, so q_r is C^4 at the junctions, as eq. (7) needs q_r^(4).
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from host.errors import ConfigError
+
+CONTROL_TOML = Path(__file__).parent / "params" / "control.toml"
+
+# s(u) = 126u^5 - 420u^6 + 540u^7 - 315u^8 + 70u^9: the unique degree-9 rise from 0 to 1 with
+# zero derivatives of order 1..4 at both ends.
+_S = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_S_DERIVS = [_S.deriv(k) for k in range(5)]
+
+
+@dataclass(frozen=True)
+class TrajectoryParams:
+    start_deg: tuple[float, float] = (-90.0, 0.0)
+    via_deg: tuple[float, float] = (0.0, 90.0)
+    t_rise_start_s: float = 0.0
+    t_rise_end_s: float = 1.1
+    t_hold_end_s: float = 1.6
+    t_return_end_s: float = 3.2
+    t_end_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        times = [self.t_rise_start_s, self.t_rise_end_s, self.t_hold_end_s, self.t_return_end_s]
+        if not all(a < b for a, b in zip(times, times[1:])) or self.t_rise_start_s < 0:
+            raise ConfigError(
+                "trajectory: need 0 <= t_rise_start_s < t_rise_end_s < t_hold_end_s < t_return_end_s"
+                f" (got {times})")
+        if self.t_end_s < self.t_return_end_s:
+            raise ConfigError(f"trajectory.t_end_s: must be >= t_return_end_s = {self.t_return_end_s}"
+                              f" (got {self.t_end_s})")
+
+
+def load_trajectory_params(path: str | Path | None = None) -> TrajectoryParams:
+    with open(path or CONTROL_TOML, "rb") as fh:
+        section = tomllib.load(fh).get("trajectory", {})
+    known = {f for f in TrajectoryParams.__dataclass_fields__}
+    unknown = set(section) - known
+    if unknown:
+        raise ConfigError(f"trajectory: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
+    kw = {k: (tuple(float(x) for x in v) if isinstance(v, list) else float(v)) for k, v in section.items()}
+    return TrajectoryParams(**kw)
+
+
+class Trajectory:
+    """q_r(t) and its derivatives up to order 4, in rad, for both joints."""
+
+    def __init__(self, params: TrajectoryParams | None = None) -> None:
+        self.p = params or TrajectoryParams()
+        self._q0 = np.radians(np.asarray(self.p.start_deg, dtype=float))
+        self._q1 = np.radians(np.asarray(self.p.via_deg, dtype=float))
+
+    @property
+    def t_end_s(self) -> float:
+        return self.p.t_end_s
+
+    def derivatives(self, t_s: np.ndarray | float, order: int = 4) -> np.ndarray:
+        """Array [order+1, len(t), 2]: q_r, dq_r, ..., q_r^(order) in rad, rad/s, ..."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        out = np.zeros((order + 1, t.size, 2))
+        p = self.p
+        rise_T = p.t_rise_end_s - p.t_rise_start_s
+        ret_T = p.t_return_end_s - p.t_hold_end_s
+        span = self._q1 - self._q0
+        out[0] = self._q0
+        up = (t >= p.t_rise_start_s) & (t < p.t_rise_end_s)
+        hold = (t >= p.t_rise_end_s) & (t < p.t_hold_end_s)
+        down = (t >= p.t_hold_end_s) & (t < p.t_return_end_s)
+        out[0][hold] = self._q1
+        for mask, t0, T, sign, base in ((up, p.t_rise_start_s, rise_T, 1.0, self._q0),
+                                        (down, p.t_hold_end_s, ret_T, -1.0, self._q1)):
+            if not mask.any():
+                continue
+            u = (t[mask] - t0) / T
+            for k in range(order + 1):
+                dk = _S_DERIVS[k](u) / T**k
+                out[k][mask] = (base if k == 0 else 0.0) + sign * np.outer(dk, span)
+        return out
+
+    def sample(self, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sample times t_k = k*Ts over [0, t_end] and the derivatives at them."""
+        n = int(round(self.p.t_end_s / ts_s)) + 1
+        t = np.arange(n) * ts_s
+        return t, self.derivatives(t)
+
+
+def cartesian_xz(q_rad: np.ndarray, link_length_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """End-effector position, eqs. (28)-(29)."""
+    q1, q2 = q_rad[..., 0], q_rad[..., 1]
+    x = link_length_m * (np.cos(q1) + np.cos(q1 + q2))
+    z = link_length_m * (np.sin(q1) + np.sin(q1 + q2))
+    return x, z
+
+
+def peak_rates(traj: Trajectory, ts_s: float = 1e-3) -> dict[str, float]:
+    """Worst-case |dq|, |ddq| over the run: the ranges the wire and the fixed-point formats must hold."""
+    _, d = traj.sample(ts_s)
+    return {"vel_rad_s": float(np.abs(d[1]).max()), "acc_rad_s2": float(np.abs(d[2]).max()),
+            "pos_rad": float(np.abs(d[0]).max())}

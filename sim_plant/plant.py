@@ -1,0 +1,299 @@
+"""The flexible-joint plant, eqs. (1)-(2), with friction (3)-(4) and the torsion model (14)-(16):
+
+    H(q) ddq + C(q, dq) + G(q) = tau                                            (1)
+    J ddtheta + tau = u - f(dtheta)                                             (2)
+    tau = w alpha(D) + (1 - w) beta(x) + Dmp dD/dt,   D = (theta - q) in deg
+
+State vector y (10): [q1, q2, dq1, dq2, theta1, theta2, dtheta1, dtheta2, x1, x2]
+(rad, rad/s, rad, rad/s, deg). Input: motor torque u (2,), zero-order hold. Output: the
+encoder counts of theta (sim_plant.encoder).
+
+Integrator: classical RK4, fixed step DEFAULT_DT_S (see `INTEGRATOR_EVIDENCE` below).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from sim_plant.encoder import rad_to_count, rad_to_count_nb
+from sim_plant.friction import friction_nb
+from sim_plant.hysteresis import joint_torque_nb, joint_torque_nm, x_rate_nb
+from sim_plant.params import P_ETA, P_GAMMA, P_J, P_PSI, P_XI, PlantParams, pack
+from sim_plant.rigid_body import coriolis_nb, gravity_nb, inertia_nb
+
+RAD2DEG = 180.0 / math.pi
+N_STATE = 10
+IQ, IDQ, ITH, IDTH, IX = 0, 2, 4, 6, 8  # offsets of the per-joint pairs in y
+
+DEFAULT_DT_S = 1e-4
+SIGMOID_BAND = 6.0    # |gamma dtheta| below which the sigmoid (4) is not yet flat (tanh(3) = 0.995)
+SIGMOID_RES = 0.5     # max change of gamma dtheta per sub-step inside the band
+HYST_RES = 0.5      # max (local rate of eq. 16) x (sub-step)
+MAX_SUBSTEPS = 64
+
+
+@njit(cache=True)
+def _rhs(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dy: np.ndarray) -> None:
+    q1, q2, dq1, dq2 = y[0], y[1], y[2], y[3]
+    th1, th2, dth1, dth2 = y[4], y[5], y[6], y[7]
+    x1, x2 = y[8], y[9]
+    d1 = (th1 - q1) * RAD2DEG
+    d2 = (th2 - q2) * RAD2DEG
+    dd1 = (dth1 - dq1) * RAD2DEG
+    dd2 = (dth2 - dq2) * RAD2DEG
+    tau1 = joint_torque_nb(p, 0, d1, x1, dd1)
+    tau2 = joint_torque_nb(p, 1, d2, x2, dd2)
+    # eq. (1): ddq = H^-1 (tau - C - G), the 2x2 inverse written out
+    h11, h12, h22 = inertia_nb(p, q2)
+    c1, c2 = coriolis_nb(p, q2, dq1, dq2)
+    g1, g2 = gravity_nb(p, q1, q2)
+    r1 = tau1 - c1 - g1
+    r2 = tau2 - c2 - g2
+    inv_det = 1.0 / (h11 * h22 - h12 * h12)
+    dy[0] = dq1
+    dy[1] = dq2
+    dy[2] = (h22 * r1 - h12 * r2) * inv_det
+    dy[3] = (h11 * r2 - h12 * r1) * inv_det
+    # eq. (2)
+    dy[4] = dth1
+    dy[5] = dth2
+    dy[6] = (u1 - friction_nb(p, 0, dth1) - tau1) / p[P_J]
+    dy[7] = (u2 - friction_nb(p, 1, dth2) - tau2) / p[P_J + 1]
+    # eq. (16)
+    dy[8] = x_rate_nb(p, 0, dd1, x1)
+    dy[9] = x_rate_nb(p, 1, dd2, x2)
+
+
+@njit(cache=True)
+def _rk4_step(p: np.ndarray, y: np.ndarray, u1: float, u2: float, h: float, work: np.ndarray,
+              out: np.ndarray) -> None:
+    """out = one classical RK4 step of size h from y (y unchanged); work rows 0-4 are scratch."""
+    k1, k2, k3, k4, yt = work[0], work[1], work[2], work[3], work[4]
+    _rhs(p, y, u1, u2, k1)
+    for j in range(N_STATE):
+        yt[j] = y[j] + 0.5 * h * k1[j]
+    _rhs(p, yt, u1, u2, k2)
+    for j in range(N_STATE):
+        yt[j] = y[j] + 0.5 * h * k2[j]
+    _rhs(p, yt, u1, u2, k3)
+    for j in range(N_STATE):
+        yt[j] = y[j] + h * k3[j]
+    _rhs(p, yt, u1, u2, k4)
+    sixth = h / 6.0
+    for j in range(N_STATE):
+        out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
+
+
+@njit(cache=True)
+def _substeps_needed(p: np.ndarray, y0: np.ndarray, y1: np.ndarray, dt: float) -> int:
+    """How many sub-steps the step y0 -> y1 (size dt) needs, for two local stiff spots.
+
+    1. The sigmoid (4) switches f from -Fc to +Fc within |dtheta| < ~2/gamma (4 mrad/s): under
+       a large torque the motor crosses that band in ~1e-5 s, a quasi-discontinuity that a 1e-4 s
+       step smears (first-order error). Steps that touch the band and move dtheta by more than
+       SIGMOID_RES/gamma are refined; in the slow creep dtheta stays in the band but changes
+       slowly, so it costs nothing there.
+    2. Eq. (16) has the local rate d(dx/dt)/dx ~ eta (psi + xi) |x|^(eta-1) |dD/dt| (about
+       130 |dD/dt| per s near saturation, dD/dt in deg/s): at fast torsion changes (> ~200 deg/s
+       at dt = 1e-4) RK4 would leave its stability region; keep that rate times the step below
+       HYST_RES.
+    """
+    m = 1
+    for i in range(2):
+        v0 = y0[IDTH + i]
+        v1 = y1[IDTH + i]
+        g = p[P_GAMMA + i]
+        if v0 * v1 <= 0.0 or min(abs(v0), abs(v1)) * g < SIGMOID_BAND:
+            mi = int(math.ceil(abs(v1 - v0) * g / SIGMOID_RES))
+            if mi > m:
+                m = mi
+        eta = p[P_ETA + i]
+        gain = eta * (abs(p[P_PSI + i]) + abs(p[P_XI + i]))
+        for y in (y0, y1):
+            ax = max(abs(y[IX + i]), 1e-9)
+            rate = gain * ax ** (eta - 1.0) * abs(y[IDTH + i] - y[IDQ + i]) * RAD2DEG
+            mi = int(math.ceil(rate * dt / HYST_RES))
+            if mi > m:
+                m = mi
+    return min(m, MAX_SUBSTEPS)
+
+
+@njit(cache=True)
+def _rk4_steps(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dt: float, n_steps: int,
+               work: np.ndarray) -> None:
+    """n_steps of RK4 (refined at friction transitions) with constant u, in place on y;
+    work is (6, N_STATE) scratch."""
+    y1 = work[5]
+    for _ in range(n_steps):
+        _rk4_step(p, y, u1, u2, dt, work, y1)
+        m = _substeps_needed(p, y, y1, dt)
+        if m > 1:
+            h = dt / m
+            for _ in range(m):
+                _rk4_step(p, y, u1, u2, h, work, y1)
+                for j in range(N_STATE):
+                    y[j] = y1[j]
+        else:
+            for j in range(N_STATE):
+                y[j] = y1[j]
+
+
+@njit(cache=True)
+def _joint_torques(p: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    t1 = joint_torque_nb(p, 0, (y[4] - y[0]) * RAD2DEG, y[8], (y[6] - y[2]) * RAD2DEG)
+    t2 = joint_torque_nb(p, 1, (y[5] - y[1]) * RAD2DEG, y[9], (y[7] - y[3]) * RAD2DEG)
+    return t1, t2
+
+
+def _n_steps(duration_s: float, dt_s: float) -> int:
+    n = round(duration_s / dt_s)
+    if n < 0 or abs(n * dt_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
+        raise ValueError(f"duration_s: {duration_s!r} must be a non-negative multiple of dt_s = {dt_s!r}")
+    return int(n)
+
+
+class Plant:
+    """Two-joint flexible arm, integrated on demand with a zero-order-hold motor torque."""
+
+    __slots__ = ("params", "dt_s", "_p", "_y", "_work", "_steps", "_cpr")
+
+    def __init__(self, params: PlantParams, q0_rad, theta0_rad=None, dt_s: float | None = None) -> None:
+        """At rest at q0 (rad); theta0 defaults to q0 (zero torsion); hysteresis state x0 = 0."""
+        q0 = np.asarray(q0_rad, dtype=np.float64)
+        th0 = q0 if theta0_rad is None else np.asarray(theta0_rad, dtype=np.float64)
+        if q0.shape != (2,) or th0.shape != (2,):
+            raise ValueError(f"q0_rad, theta0_rad: expected shape (2,), got {q0.shape}, {th0.shape}")
+        if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(th0))):
+            raise ValueError("q0_rad, theta0_rad: must be finite")
+        dt = DEFAULT_DT_S if dt_s is None else float(dt_s)
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt_s: {dt_s!r} must be a positive number of seconds")
+        self.params = params
+        self.dt_s = dt
+        self._p = pack(params)
+        self._y = np.zeros(N_STATE)
+        self._y[IQ:IQ + 2] = q0
+        self._y[ITH:ITH + 2] = th0
+        self._work = np.empty((6, N_STATE))
+        self._steps = 0
+        self._cpr = params.encoder.counts_per_rev
+
+    def advance(self, tau_motor_nm, duration_s: float) -> None:
+        """Integrate duration_s (a multiple of dt_s) with the motor torque held constant."""
+        n = _n_steps(duration_s, self.dt_s)
+        _rk4_steps(self._p, self._y, float(tau_motor_nm[0]), float(tau_motor_nm[1]), self.dt_s, n, self._work)
+        self._steps += n
+
+    def encoder_counts(self) -> np.ndarray:
+        """int64 (2,): floor(theta / (2 pi) * counts_per_rev)."""
+        return rad_to_count(self._y[ITH:ITH + 2], self._cpr)
+
+    @property
+    def t_s(self) -> float:
+        # steps * dt rather than a running sum, so t_s does not drift over 10^7 steps
+        return self._steps * self.dt_s
+
+    @property
+    def q_rad(self) -> np.ndarray:
+        return self._y[IQ:IQ + 2].copy()
+
+    @property
+    def dq_rad_s(self) -> np.ndarray:
+        return self._y[IDQ:IDQ + 2].copy()
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        return self._y[ITH:ITH + 2].copy()
+
+    @property
+    def dtheta_rad_s(self) -> np.ndarray:
+        return self._y[IDTH:IDTH + 2].copy()
+
+    @property
+    def x_deg(self) -> np.ndarray:
+        return self._y[IX:IX + 2].copy()
+
+    @property
+    def torsion_deg(self) -> np.ndarray:
+        return (self._y[ITH:ITH + 2] - self._y[IQ:IQ + 2]) * RAD2DEG
+
+    @property
+    def joint_torque_nm(self) -> np.ndarray:
+        """tau of eqs. (1)-(2), including the damping term, Nm."""
+        return np.array(_joint_torques(self._p, self._y))
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the state vector y (layout in the module docstring)."""
+        return self._y.copy()
+
+    def copy(self) -> "Plant":
+        new = Plant.__new__(Plant)
+        new.params = self.params
+        new.dt_s = self.dt_s
+        new._p = self._p.copy()
+        new._y = self._y.copy()
+        new._work = np.empty_like(self._work)
+        new._steps = self._steps
+        new._cpr = self._cpr
+        return new
+
+
+# --- free fall (Fig. 5): the whole loop in numba ------------------------------------------------
+
+@dataclass(frozen=True)
+class FreeFallResult:
+    """Rows are t_s (every record_dt_s), columns the joints."""
+    t_s: np.ndarray
+    q_rad: np.ndarray
+    dq_rad_s: np.ndarray
+    theta_rad: np.ndarray
+    dtheta_rad_s: np.ndarray
+    x_deg: np.ndarray
+    torsion_deg: np.ndarray
+    joint_torque_nm: np.ndarray
+    counts: np.ndarray
+    dt_s: float
+    wall_s: float
+
+
+@njit(cache=True)
+def _free_fall_nb(p: np.ndarray, y: np.ndarray, dt: float, n_records: int, sub: int, cpr: float,
+                  rec: np.ndarray, counts: np.ndarray) -> None:
+    """rec[k] = y after k*sub steps (k = 0..n_records-1) with u = 0; counts likewise."""
+    work = np.empty((6, N_STATE))
+    for k in range(n_records):
+        if k > 0:
+            _rk4_steps(p, y, 0.0, 0.0, dt, sub, work)
+        for j in range(N_STATE):
+            rec[k, j] = y[j]
+        counts[k, 0] = rad_to_count_nb(y[4], cpr)
+        counts[k, 1] = rad_to_count_nb(y[5], cpr)
+
+
+def free_fall(params: PlantParams, t_end_s: float = 900.0, record_dt_s: float = 1e-3,
+              theta0_rad=(0.0, 0.0), dt_s: float | None = None) -> FreeFallResult:
+    """Fig. 5: u = 0 from q = theta = theta0 at rest (x = 0), recorded every record_dt_s."""
+    dt = DEFAULT_DT_S if dt_s is None else float(dt_s)
+    sub = _n_steps(record_dt_s, dt)
+    if sub == 0:
+        raise ValueError(f"record_dt_s: {record_dt_s!r} must be at least dt_s = {dt!r}")
+    n_records = _n_steps(t_end_s, record_dt_s) + 1
+    plant = Plant(params, q0_rad=theta0_rad, dt_s=dt)
+    y = plant.state
+    rec = np.empty((n_records, N_STATE))
+    counts = np.empty((n_records, 2), dtype=np.int64)
+    t0 = time.perf_counter()
+    _free_fall_nb(plant._p, y, dt, n_records, sub, float(params.encoder.counts_per_rev), rec, counts)
+    wall = time.perf_counter() - t0
+    q, th = rec[:, IQ:IQ + 2], rec[:, ITH:ITH + 2]
+    dq, dth, x = rec[:, IDQ:IDQ + 2], rec[:, IDTH:IDTH + 2], rec[:, IX:IX + 2]
+    torsion = (th - q) * RAD2DEG
+    tau = joint_torque_nm(torsion, x, (dth - dq) * RAD2DEG, params.joint)
+    return FreeFallResult(t_s=np.arange(n_records) * record_dt_s, q_rad=q.copy(), dq_rad_s=dq.copy(),
+                          theta_rad=th.copy(), dtheta_rad_s=dth.copy(), x_deg=x.copy(),
+                          torsion_deg=torsion, joint_torque_nm=tau, counts=counts, dt_s=dt, wall_s=wall)

@@ -1,0 +1,59 @@
+"""The closed loop in-process: plant + one driver step per joint per period (ARCHITECTURE.md).
+
+The fixed-point C step (through cffi) must give the same link errors as the float reference on
+the same quantized plant. Bound: both loops see the same encoder counts until a rounding
+difference in u moves one motor across a count edge; with PD feedback a torque difference du
+moves the link by about du/Kp, and du is a few LSB of the torque format (1/65536 Nm) plus the
+propagated difference of the observer and virtual sensor (VS term Kp*dDelta~ with dDelta~ ~1e-4
+deg). That gives well under 1e-3 deg; a count flip (0.022 deg of motor angle) lasts a period or
+two and is filtered by the plant's inertia. The test asserts the issue's 1e-3 deg target.
+"""
+import numpy as np
+import pytest
+
+from host.simulate import MAIN_CONFIGS, run_closed_loop
+from host.study import feedforward_for, load_setup
+
+MAX_FIXED_VS_FLOAT_DEG = 1e-3
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return load_setup()
+
+
+@pytest.fixture(scope="module")
+def ff(setup):
+    return feedforward_for(setup)
+
+
+@pytest.fixture(scope="module")
+def float_runs(setup, ff):
+    return {c: run_closed_loop(c, ff, setup.plant, setup.joints) for c in MAIN_CONFIGS}
+
+
+def test_the_closed_loop_starts_at_rest_on_the_reference(float_runs):
+    for r in float_runs.values():
+        assert np.abs(r.link_error_deg[0]).max() < 1e-9
+
+
+@pytest.mark.parametrize("config", MAIN_CONFIGS)
+def test_the_main_configurations_track_the_trajectory_to_a_fraction_of_a_degree(float_runs, config):
+    # Torsion under gravity is about 0.1-0.2 deg (Table II); a loop that tracks at all stays within a
+    # few times that, a broken one (sign error, lost FF) is off by degrees.
+    assert np.abs(float_runs[config].link_error_deg).max() < 1.0
+
+
+def test_the_virtual_sensor_follows_the_plant_torsion(float_runs):
+    r = float_runs["II.FF+PD+VS"]
+    err = r.torsion_est_deg - r.torsion_deg
+    amplitude = np.sqrt(np.mean(r.torsion_deg**2, axis=0))
+    assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.2 * amplitude)
+
+
+@pytest.mark.parametrize("config", MAIN_CONFIGS)
+def test_fixed_point_firmware_matches_the_float_reference_in_the_loop(setup, ff, float_runs, config):
+    fw = pytest.importorskip("host.fw")
+    fixed = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fw.FixedJointController)
+    diff = np.abs(fixed.link_error_deg - float_runs[config].link_error_deg)
+    assert diff.max() <= MAX_FIXED_VS_FLOAT_DEG, f"max |fixed - float| = {diff.max():.2e} deg"
