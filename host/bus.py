@@ -293,6 +293,14 @@ def _uml_sse_only_env(env: dict[str, str]) -> dict[str, str]:
     return env
 
 
+def _marker_prefix_len(buf: bytes, marker: bytes) -> int:
+    """Length of the longest suffix of buf that is a proper prefix of marker."""
+    for n in range(min(len(buf), len(marker) - 1), 0, -1):
+        if buf.endswith(marker[:n]):
+            return n
+    return 0
+
+
 def _write_env(path: Path, env: Mapping[str, str]) -> None:
     lines = []
     for k, v in env.items():
@@ -302,7 +310,10 @@ def _write_env(path: Path, env: Mapping[str, str]) -> None:
 
 
 def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
-    run_dir = Path(tempfile.mkdtemp(prefix="flexjoint-uml-"))
+    # FLEXJOINT_UML_TMP: where the run's temporary files go (tests point it at their own folder).
+    # It must be visible at the same path inside UML, which the hostfs root guarantees.
+    root = os.environ.get("FLEXJOINT_UML_TMP") or None
+    run_dir = Path(tempfile.mkdtemp(prefix="flexjoint-uml-", dir=root))
     token = secrets.token_hex(8)
     umid = f"fj{token[:10]}"
     cenv = dict(env)
@@ -350,7 +361,8 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
     try:
         # UML's memory file (sparse, unlinked) goes to TMPDIR; tmpfs avoids disk writeback.
         shm = Path("/dev/shm")
-        uml_tmp = Path(tempfile.mkdtemp(prefix="flexjoint-uml-mem-", dir=shm if shm.is_dir() else run_dir))
+        mem_root = root or (shm if shm.is_dir() else None)
+        uml_tmp = Path(tempfile.mkdtemp(prefix="flexjoint-uml-mem-", dir=mem_root))
         proc = subprocess.Popen(
             cmdline, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             start_new_session=True, preexec_fn=preexec, cwd=run_dir,
@@ -384,12 +396,13 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
                         state["end_seen"] = True
                         pending = b""
                         continue
-                    # Hold back what could be the start of the END line.
-                    keep = len(end) - 1
-                    if len(pending) > keep:
-                        out.write(pending[:-keep])
+                    # Pass everything on at once except a tail that could be the start of the
+                    # END marker split across reads.
+                    hold = _marker_prefix_len(pending, end)
+                    if len(pending) > hold:
+                        out.write(pending[:len(pending) - hold])
                         out.flush()
-                        pending = pending[-keep:]
+                        pending = pending[len(pending) - hold:]
                 else:
                     boot_log.extend(chunk)
             if pending:
@@ -423,6 +436,89 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
 
 
 # ---------------------------------------------------------------------------------------------
+# ping-pong: the bus's own round-trip rate, C to C and python-can to C
+
+REPO = Path(__file__).resolve().parent.parent
+PINGPONG_BIN = REPO / "firmware" / "build" / "linux" / "can_pingpong"
+PING_ID, PONG_ID = 0x7E0, 0x7E8      # as in firmware/port/linux/can_pingpong.c
+
+
+def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
+    """Round trips per second of python-can's socketcan Bus (send, then recv of the echo) against a
+    running `can_pingpong --mode echo`; the plant node's view of the bus."""
+    import can
+
+    payload_len = 16 if fd else 8
+    with can.Bus(interface="socketcan", channel=iface, fd=fd,
+                 can_filters=[{"can_id": PONG_ID, "can_mask": 0x7FF, "extended": False}]) as bus:
+        n = stale = 0
+        max_rtt = 0.0
+        t0 = time.perf_counter()
+        t_end = t0 + duration_s
+        seq = 0
+        while True:
+            ts = time.perf_counter()
+            if ts >= t_end:
+                break
+            seq += 1
+            data = seq.to_bytes(4, "little") + bytes(payload_len - 4)
+            bus.send(can.Message(arbitration_id=PING_ID, data=data, is_extended_id=False,
+                                 is_fd=fd, bitrate_switch=fd))
+            while True:
+                msg = bus.recv(1.0)
+                if msg is None:
+                    raise TimeoutError(f"no echo on {iface} within 1 s: is can_pingpong --mode echo running?")
+                if int.from_bytes(msg.data[:4], "little") == seq:
+                    break
+                stale += 1
+            max_rtt = max(max_rtt, time.perf_counter() - ts)
+            n += 1
+        elapsed = time.perf_counter() - t0
+    return {"round_trips": n, "elapsed_s": elapsed, "round_trips_per_s": n / elapsed,
+            "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
+
+
+def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool = True,
+                   binary: Path = PINGPONG_BIN) -> dict[str, object]:
+    """On a bus that exists now (e.g. inside `run_on_bus`): the C-to-C and python-can-to-C round-trip
+    rates, each against a fresh C echo. Returns a dict for out/bench/hil.json."""
+    iface = iface or os.environ.get("FLEXJOINT_IFACE", "vcan0")
+    if not iface_exists(iface):
+        raise BusUnavailable(f"{iface} does not exist here; run through run_on_bus / python -m host.bus")
+    if not Path(binary).exists():
+        raise FileNotFoundError(f"{binary} missing: make -C firmware/port/linux")
+    fd_arg = ["--fd"] if fd else []
+    result: dict[str, object] = {"iface": iface, "transport": os.environ.get("FLEXJOINT_BUS", "existing"),
+                                 "frame": "CAN FD 16 bytes, BRS" if fd else "classic 8 bytes"}
+
+    def with_echo(fn):
+        echo = subprocess.Popen([str(binary), "--mode", "echo", "--iface", iface, *fd_arg],
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+        try:
+            time.sleep(0.2)          # the echo binds its socket before the first ping
+            if echo.poll() is not None:
+                raise RuntimeError(f"can_pingpong echo exited with {echo.returncode}")
+            return fn()
+        finally:
+            _kill_group(echo)
+
+    def c_ping():
+        import json
+        r = subprocess.run([str(binary), "--mode", "ping", "--iface", iface, "--duration-s",
+                            str(duration_s), "--json", *fd_arg], capture_output=True, text=True,
+                           timeout=duration_s + 30)
+        if r.returncode != 0:
+            raise RuntimeError(f"can_pingpong ping failed ({r.returncode}): {r.stderr.strip()}")
+        return json.loads(r.stdout)
+
+    result["c_to_c"] = with_echo(c_ping)
+    result["python_can_to_c"] = with_echo(lambda: python_ping(iface, duration_s, fd))
+    result["c_to_c_round_trips_per_s"] = result["c_to_c"]["round_trips_per_s"]
+    result["python_can_to_c_round_trips_per_s"] = result["python_can_to_c"]["round_trips_per_s"]
+    return result
+
+
+# ---------------------------------------------------------------------------------------------
 # CLI
 
 class _Terminated(Exception):
@@ -444,6 +540,13 @@ def main(args: Sequence[str] | None = None) -> int:
     ap.add_argument("--mem", default="1G", help="UML memory (default 1G)")
     ap.add_argument("--probe", action="store_true", help="print the path that would be taken and exit")
     ap.add_argument("--quiet", action="store_true", help="no summary line on stderr")
+    ap.add_argument("--pingpong", metavar="JSON", nargs="?", const="-",
+                    help="measure C-to-C and python-can-to-C round trips on the bus (booting UML if "
+                         "needed; make -C firmware/port/linux first) and write them as JSON to the "
+                         "file (default: stdout)")
+    ap.add_argument("--pingpong-here", metavar="JSON", nargs="?", const="-", help=argparse.SUPPRESS)
+    ap.add_argument("--duration-s", type=float, default=2.0, help="ping-pong duration per pair (2 s)")
+    ap.add_argument("--classic", action="store_true", help="ping-pong with classic 8-byte frames (default FD)")
     ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- command and its arguments")
     ns = ap.parse_args(args)
     cmd = ns.cmd[1:] if ns.cmd[:1] == ["--"] else ns.cmd
@@ -452,6 +555,19 @@ def main(args: Sequence[str] | None = None) -> int:
             plan = probe(ns.iface)
             print(f"{plan.method}: {plan.detail}")
             return 0
+        if ns.pingpong_here is not None:
+            import json
+            res = pingpong_rates(ns.iface, ns.duration_s, fd=not ns.classic)
+            text = json.dumps(res, indent=2)
+            if ns.pingpong_here == "-":
+                print(text)
+            else:
+                Path(ns.pingpong_here).write_text(text + "\n")
+            return 0
+        if ns.pingpong is not None:
+            target = "-" if ns.pingpong == "-" else str(Path(ns.pingpong).resolve())
+            cmd = [sys.executable, "-m", "host.bus", "--iface", ns.iface, "--duration-s",
+                   str(ns.duration_s), *(["--classic"] if ns.classic else []), "--pingpong-here", target]
         if not cmd:
             ap.error("no command given (python -m host.bus -- CMD ...)")
 
@@ -459,6 +575,9 @@ def main(args: Sequence[str] | None = None) -> int:
             raise _Terminated()
 
         signal.signal(signal.SIGTERM, on_term)
+        # Also where the caller started us with SIGINT ignored (a background job of a script):
+        # Ctrl-C / SIGINT must still stop UML and clean up.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGHUP, on_term)
         r = run_on_bus(cmd, iface=ns.iface, method=ns.method, timeout_s=ns.timeout_s, mem=ns.mem)
     except BusUnavailable as e:

@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from host import figures, report
+from host import figures, report, rootlocus
 from host.simulate import CONFIGS
 from host.study import (StudySetup, feedforward_for, free_fall_metrics, load_setup, run_configs,
                         run_free_fall, run_metrics, variant_label, vs_torsion_rms_err_deg)
@@ -30,9 +30,15 @@ def large_motion_end_s(ff, threshold_rad_s: float = 0.1) -> list[float]:
 def study_metrics(setup: StudySetup, runs, ffall) -> dict:
     t_final = setup.traj.p.t_return_end_s
     m = {"runs": run_metrics(runs, t_final)}
+    rl = rootlocus.root_locus(setup.joints[0], setup.plant)
+    m["root_locus"] = {"kp_stable_max_nm_per_rad": rootlocus.stable_kp_limit(rl),
+                       "kp_swept_nm_per_rad": list(rl["kp_range"]),
+                       "kp_used_nm_per_rad": setup.joints[0].kp_nm_per_rad}
     if ffall is not None:
         m["free_fall"] = free_fall_metrics(ffall, setup.plant.encoder.counts_per_rev)
         m["free_fall"]["large_motion_end_s"] = large_motion_end_s(ffall)
+        th = np.degrees(ffall.theta_rad)
+        m["free_fall"]["excursion_deg"] = (th.max(axis=0) - th.min(axis=0)).tolist()
     vs = runs.get("II.FF+PD+VS")
     if vs is not None:
         m["vs_torsion_rms_err_deg"] = vs_torsion_rms_err_deg(vs)

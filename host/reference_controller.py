@@ -286,7 +286,7 @@ class JointInputs:
 class JointOutputs:
     tau_cmd_nm: float        # saturated u_k, applied with the actuation delay
     theta_rad: float         # decoded motor angle
-    omega_rad_s: float       # PLL velocity estimate
+    omega_rad_s: float       # PLL velocity for the PD, vel + 2 bw e (ARCHITECTURE.md step 2)
     tau_obs_nm: float        # observer residual r_k, eqs. (10)-(12)
     torsion_est_deg: float   # virtual-sensor torsion D~_k, eq. (13)
     saturated: bool          # u_k was clipped to +-tau_max
@@ -297,7 +297,7 @@ class JointState:
     started: bool = False
     pll_pos_rad: float = 0.0
     pll_vel_rad_s: float = 0.0
-    omega_prev_rad_s: float = 0.0    # omega_{k-1}: the friction in (10) is evaluated on it
+    omega_prev_rad_s: float = 0.0    # omega_obs_{k-1}: the friction in (10) is evaluated on it
     p_obs_nms: float = 0.0           # p~, generalized-momentum estimate, eq. (10)
     r_prev_nm: float = 0.0           # r_{k-1}
     # u_hist[i] = u_{k-1-i}; u_hist[d] is the torque applied during the last period
@@ -322,19 +322,24 @@ def step(params: JointControlParams, state: JointState, inputs: JointInputs) -> 
     # 2. PLL velocity estimator (second-order tracking loop)
     if not st.started:
         st.pll_pos_rad, st.pll_vel_rad_s = theta, 0.0
+        e = 0.0
     else:
         st.pll_pos_rad += p.ts_s * st.pll_vel_rad_s
         e = theta - st.pll_pos_rad
         st.pll_pos_rad += p.ts_s * 2.0 * p.vel_bw_rad_s * e
         st.pll_vel_rad_s += p.ts_s * p.vel_bw_rad_s ** 2 * e
-    omega = st.pll_vel_rad_s
+    # The integrator state lags by 2a/bw under an acceleration a (10 ms at 200 rad/s): smooth enough
+    # for the observer, whose own lag 1/L is as long, but too late for the Kd term. The derivative of
+    # the position estimate, vel + 2 bw e, has no steady lag under constant acceleration.
+    omega_obs = st.pll_vel_rad_s
+    omega = st.pll_vel_rad_s + 2.0 * p.vel_bw_rad_s * e
     # 3. momentum observer (10)-(12), explicit Euler on the previous residual
     if not st.started:
-        st.p_obs_nms = p.j_kgm2 * omega
+        st.p_obs_nms = p.j_kgm2 * omega_obs
     else:
         u_applied = st.u_hist_nm[p.actuation_delay_periods]
         st.p_obs_nms += p.ts_s * (u_applied - friction_nm(p, st.omega_prev_rad_s) - st.r_prev_nm)
-    r = p.l_per_s * (st.p_obs_nms - p.j_kgm2 * omega)
+    r = p.l_per_s * (st.p_obs_nms - p.j_kgm2 * omega_obs)
     # 4. virtual sensor (13)-(16)
     delta = st.hyst.step(r)
     # 5. control law
@@ -352,7 +357,7 @@ def step(params: JointControlParams, state: JointState, inputs: JointInputs) -> 
     # 6. shift the command history
     st.u_hist_nm.insert(0, u)
     st.u_hist_nm.pop()
-    st.omega_prev_rad_s, st.r_prev_nm, st.started = omega, r, True
+    st.omega_prev_rad_s, st.r_prev_nm, st.started = omega_obs, r, True
     return JointOutputs(u, theta, omega, r, delta, sat)
 
 

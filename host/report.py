@@ -57,9 +57,13 @@ def _lost_motion_check(m: Metrics) -> tuple[bool, str]:
 
 def _second_stops_first(m: Metrics) -> tuple[bool, str]:
     t = m["free_fall"].get("large_motion_end_s")
-    if t is None:
+    span = m["free_fall"].get("excursion_deg")
+    if t is None or span is None:
         return False, "not measured"
-    return t[1] < t[0], f"|dtheta| last above 0.1 rad/s at t = {t[0]:.3g} s (joint 1), {t[1]:.3g} s (joint 2)"
+    # "stops its large displacement" presumes one: both joints must have moved by degrees
+    ok = t[1] < t[0] and min(span) >= 5.0
+    return ok, (f"|dtheta| last above 0.1 rad/s at t = {t[0]:.3g} s (joint 1), {t[1]:.3g} s (joint 2); "
+                f"motor excursion {span[0]:.3g} deg, {span[1]:.3g} deg (both >= 5 deg needed)")
 
 
 def _vs_check(m: Metrics) -> tuple[bool, str]:
@@ -70,7 +74,19 @@ def _vs_check(m: Metrics) -> tuple[bool, str]:
                 f"{amp[1]:.3g} deg (under 20 % counts as 'coincide well')")
 
 
+def _root_locus_check(m: Metrics) -> tuple[bool, str]:
+    rl = m.get("root_locus")
+    if rl is None:
+        return False, "not measured"
+    lim, used = rl["kp_stable_max_nm_per_rad"], rl["kp_used_nm_per_rad"]
+    ok = lim >= 10.0 * used
+    return ok, (f"all roots but the rigid-body one at s = 0 in the left half-plane up to Kp = {lim:.3g} Nm/rad "
+                f"(swept to {rl['kp_swept_nm_per_rad'][1]:.3g}); Kp used {used:.3g} Nm/rad; 10x margin counts")
+
+
 CLAIMS: list[Claim] = [
+    Claim("IV (Fig. 2)", "The virtual-sensor feedback u = Kp Delta~ admits a relatively large Kp without instability.",
+          _root_locus_check),
     Claim("V (Fig. 5)", "In the free fall the 2nd joint stops its large displacement earlier than the 1st.",
           _second_stops_first),
     Claim("V (Fig. 5)", "Hysteresis lost motion: non-zero torsion at steady state.", _lost_motion_check),

@@ -53,3 +53,19 @@ def root_locus(joint: JointControlParams, plant: PlantParams, kp_range=(1e-2, 2e
         roots = np.array([_sorted_roots(P.polyadd(base, kp * gain)) for kp in kps])
         out[key] = {"kp": kps, "roots": roots, "max_real": roots.real.max(axis=1)}
     return out
+
+
+def stable_kp_limit(rl: dict, key: str = "derived", origin_tol: float = 1e-6) -> float:
+    """Largest Kp of the sweep up to which every root but the rigid-body one at s = 0 has Re < 0.
+
+    Without position feedback the joint keeps a pole at the origin for every Kp (the constant
+    coefficient of the characteristic polynomial is K*K - K^2 = 0), so that root is left out.
+    """
+    kps, roots = rl[key]["kp"], rl[key]["roots"]
+    last = 0.0
+    for kp, r in zip(kps, roots):
+        rest = r[np.abs(r) > origin_tol * max(1.0, np.abs(r).max())]
+        if np.any(rest.real >= 0.0):
+            break
+        last = float(kp)
+    return last

@@ -2,13 +2,37 @@
 
     H(q) ddq + C(q, dq) + G(q) = tau                                            (1)
     J ddtheta + tau = u - f(dtheta)                                             (2)
-    tau = w alpha(D) + (1 - w) beta(x) + Dmp dD/dt,   D = (theta - q) in deg
+    tau = w alpha(D) + (1 - w) beta(x) + Dmp dD/dt,   D = (theta - q) in deg    (14)-(16), Sec. V
 
 State vector y (10): [q1, q2, dq1, dq2, theta1, theta2, dtheta1, dtheta2, x1, x2]
 (rad, rad/s, rad, rad/s, deg). Input: motor torque u (2,), zero-order hold. Output: the
 encoder counts of theta (sim_plant.encoder).
 
-Integrator: classical RK4, fixed step DEFAULT_DT_S (see `INTEGRATOR_EVIDENCE` below).
+Integrator: classical RK4 with a fixed step DEFAULT_DT_S = 1e-4 s (10 steps per 1 ms control
+period, so torque changes always fall on step boundaries), plus local sub-stepping of a step
+(up to 64x) only where it is needed, see `_substeps_needed`: while a motor crosses the friction
+sigmoid's band under a large torque, and at very fast torsion rates where eq. (16) gets stiff.
+
+Why this and not an implicit scheme or the ~1e-5 s step of the notes (measured, this machine):
+- Stiffness: the sigmoid slope gamma Fc / 2 = 2500 Nm s/rad on J = 1 is a real eigenvalue of
+  -2500 1/s (h lambda = 0.25 at 1e-4 s; RK4 is stable to 2.78); the joint modes with
+  up to ~1e5 Nm/rad are ~450 rad/s (h omega = 0.045). Plain RK4 is stable up to 1e-3 s in the
+  free fall. What a 1e-4 s step does not resolve is the sigmoid crossing under large torque
+  (~1e-5 s at 400 rad/s^2): without sub-stepping the error under random +-400 Nm torques was
+  first order, 1.2e-5 rad in theta at 1e-4 s; with it 1.0e-7 rad.
+- Max difference to a 1e-6 s reference, theta [rad] / torsion [deg] / x [deg]:
+                              dt = 5e-4        2.5e-4           1e-4             1e-5
+    free fall 0.5 s           3e-8/2e-6/6e-6   1e-9/1e-7/2e-7   1.2e-9/7e-8/1.6e-7  2e-11/1e-9/3e-9
+    torque step 60/-30 Nm     4e-8/7e-6/1e-5   6e-9/3e-7/2e-6   1.9e-9/1.4e-7/8e-7  1e-11/1e-9/2e-9
+    random +-400 Nm per ms    6e-7/5e-5/2e-4   1e-7/9e-6/5e-5   1.0e-7/1.6e-6/1.4e-5 2e-10/1e-8/7e-8
+  Observed order ~2 (kinks: |dD/dt| in (16), |x|^1.5 at x = 0). One encoder count is 3.8e-4 rad.
+- 900 s free fall (Fig. 5): 1e-4 s vs 5e-5 s differ by at most 1.4e-9 rad in theta over the
+  whole run and the encoder counts are identical in all 900,001 records; 2e-4 s vs 5e-5 s:
+  <= 1.5e-9 rad at t = 1, 5, 50, 300, 900 s. Final state: theta = [-90.012, 0.0021] deg.
+- Cost: ~1.3e6 steps/s, the 900 s free fall in ~6-7 s wall (2 cores, one used), compile
+  ~3 s once (cached). Plant.advance of one 1 ms period ~7 us.
+1e-4 s keeps a 2.5x margin on the hysteresis stability limit (|dD/dt| ~ 200 deg/s before the
+sub-stepping has to step in) at a cost well inside the 30 s budget.
 """
 from __future__ import annotations
 
@@ -32,7 +56,7 @@ IQ, IDQ, ITH, IDTH, IX = 0, 2, 4, 6, 8  # offsets of the per-joint pairs in y
 DEFAULT_DT_S = 1e-4
 SIGMOID_BAND = 6.0    # |gamma dtheta| below which the sigmoid (4) is not yet flat (tanh(3) = 0.995)
 SIGMOID_RES = 0.5     # max change of gamma dtheta per sub-step inside the band
-HYST_RES = 0.5      # max (local rate of eq. 16) x (sub-step)
+HYST_RES = 0.5        # max (local rate of eq. 16) x (sub-step)
 MAX_SUBSTEPS = 64
 
 
@@ -124,9 +148,9 @@ def _substeps_needed(p: np.ndarray, y0: np.ndarray, y1: np.ndarray, dt: float) -
 
 @njit(cache=True)
 def _rk4_steps(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dt: float, n_steps: int,
-               work: np.ndarray) -> None:
-    """n_steps of RK4 (refined at friction transitions) with constant u, in place on y;
-    work is (6, N_STATE) scratch."""
+               work: np.ndarray) -> bool:
+    """n_steps of RK4 (sub-stepped where needed) with constant u, in place on y; work is
+    (6, N_STATE) scratch. Returns whether y is still finite."""
     y1 = work[5]
     for _ in range(n_steps):
         _rk4_step(p, y, u1, u2, dt, work, y1)
@@ -140,6 +164,10 @@ def _rk4_steps(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dt: float, n_
         else:
             for j in range(N_STATE):
                 y[j] = y1[j]
+    for j in range(N_STATE):
+        if not np.isfinite(y[j]):
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -159,7 +187,7 @@ def _n_steps(duration_s: float, dt_s: float) -> int:
 class Plant:
     """Two-joint flexible arm, integrated on demand with a zero-order-hold motor torque."""
 
-    __slots__ = ("params", "dt_s", "_p", "_y", "_work", "_steps", "_cpr")
+    __slots__ = ("_params", "_dt", "_p", "_y", "_work", "_steps", "_cpr")
 
     def __init__(self, params: PlantParams, q0_rad, theta0_rad=None, dt_s: float | None = None) -> None:
         """At rest at q0 (rad); theta0 defaults to q0 (zero torsion); hysteresis state x0 = 0."""
@@ -172,8 +200,8 @@ class Plant:
         dt = DEFAULT_DT_S if dt_s is None else float(dt_s)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt_s: {dt_s!r} must be a positive number of seconds")
-        self.params = params
-        self.dt_s = dt
+        self._params = params
+        self._dt = dt
         self._p = pack(params)
         self._y = np.zeros(N_STATE)
         self._y[IQ:IQ + 2] = q0
@@ -184,8 +212,13 @@ class Plant:
 
     def advance(self, tau_motor_nm, duration_s: float) -> None:
         """Integrate duration_s (a multiple of dt_s) with the motor torque held constant."""
-        n = _n_steps(duration_s, self.dt_s)
-        _rk4_steps(self._p, self._y, float(tau_motor_nm[0]), float(tau_motor_nm[1]), self.dt_s, n, self._work)
+        n = _n_steps(duration_s, self._dt)
+        u1, u2 = float(tau_motor_nm[0]), float(tau_motor_nm[1])
+        if not (math.isfinite(u1) and math.isfinite(u2)):
+            raise ValueError(f"tau_motor_nm: {tau_motor_nm!r} must be finite")
+        if not _rk4_steps(self._p, self._y, u1, u2, self._dt, n, self._work):
+            raise FloatingPointError(f"plant state became non-finite between t = {self.t_s:.6f} s and "
+                                     f"{(self._steps + n) * self._dt:.6f} s: {self._y.tolist()}")
         self._steps += n
 
     def encoder_counts(self) -> np.ndarray:
@@ -193,9 +226,18 @@ class Plant:
         return rad_to_count(self._y[ITH:ITH + 2], self._cpr)
 
     @property
+    def params(self) -> PlantParams:
+        return self._params
+
+    @property
+    def dt_s(self) -> float:
+        """Integration step, s (fixed for the plant's life: t_s is steps * dt_s)."""
+        return self._dt
+
+    @property
     def t_s(self) -> float:
         # steps * dt rather than a running sum, so t_s does not drift over 10^7 steps
-        return self._steps * self.dt_s
+        return self._steps * self._dt
 
     @property
     def q_rad(self) -> np.ndarray:
@@ -233,8 +275,8 @@ class Plant:
 
     def copy(self) -> "Plant":
         new = Plant.__new__(Plant)
-        new.params = self.params
-        new.dt_s = self.dt_s
+        new._params = self._params
+        new._dt = self._dt
         new._p = self._p.copy()
         new._y = self._y.copy()
         new._work = np.empty_like(self._work)
@@ -290,6 +332,8 @@ def free_fall(params: PlantParams, t_end_s: float = 900.0, record_dt_s: float = 
     t0 = time.perf_counter()
     _free_fall_nb(plant._p, y, dt, n_records, sub, float(params.encoder.counts_per_rev), rec, counts)
     wall = time.perf_counter() - t0
+    if not np.all(np.isfinite(rec[-1])):
+        raise FloatingPointError(f"free fall: the plant state became non-finite (dt_s = {dt})")
     q, th = rec[:, IQ:IQ + 2], rec[:, ITH:ITH + 2]
     dq, dth, x = rec[:, IDQ:IDQ + 2], rec[:, IDTH:IDTH + 2], rec[:, IX:IX + 2]
     torsion = (th - q) * RAD2DEG

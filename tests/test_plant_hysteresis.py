@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from sim_plant.hysteresis import (alpha_nm, beta_nm, joint_torque_nm, x_along_path, x_rate_deg_s, x_rate_nb,
-                                  x_sat_deg)
+from sim_plant.hysteresis import (alpha_nm, beta_nm, joint_torque_nb, joint_torque_nm, x_along_path, x_rate_deg_s,
+                                  x_rate_nb, x_sat_deg)
 from sim_plant.params import load_plant_params, pack
 
 PARAMS = load_plant_params()
@@ -146,3 +146,13 @@ def test_joint_torque_is_weighted_sum_plus_damping():
     d, x, dd = np.array([0.1, -0.05]), np.array([0.01, -0.002]), np.array([2.0, -3.0])
     expected = W * (K1 * d + K3 * d**3) + (1 - W) * (K1 * x + K3 * x**3) + J.damping_nms_per_deg * dd
     np.testing.assert_allclose(joint_torque_nm(d, x, dd, J), expected, rtol=1e-14)
+
+
+def test_numba_joint_torque_equals_numpy_joint_torque():
+    p = pack(PARAMS)
+    rng = np.random.default_rng(8)
+    d, x, dd = rng.uniform(-0.3, 0.3, (3, 200)) * np.array([[1.0], [0.04], [300.0]])
+    for i in range(2):
+        expect = joint_torque_nm(np.column_stack([d, d]), np.column_stack([x, x]), np.column_stack([dd, dd]), J)[:, i]
+        got = np.array([joint_torque_nb(p, i, a, b, c) for a, b, c in zip(d, x, dd)])
+        np.testing.assert_allclose(got, expect, rtol=1e-13, atol=1e-12)

@@ -67,12 +67,16 @@ def test_random_full_scale_torques_stay_accurate_at_the_default_step():
     assert th < 1e-6 and tors < 2e-5 and x < 1e-4
 
 
-def test_free_fall_settles_hanging_down_within_five_seconds():
-    r = free_fall(PARAMS, t_end_s=5.0, record_dt_s=1e-2)
+def test_free_fall_swings_out_within_five_seconds_and_then_creeps_hanging_down():
+    """Fig. 5's "fast time scale up to about t = 5 s": the arm swings through the hanging pose a
+    few times, then only the slow creep (~1e-3 rad/s) is left, about hanging down."""
+    r = free_fall(PARAMS, t_end_s=6.0, record_dt_s=1e-2)
     q_deg = np.degrees(r.q_rad)
-    assert q_deg[:, 0].min() < -90.0  # it falls through the hanging pose
-    assert abs(q_deg[-1, 0] + 90.0) < 3.0 and abs(q_deg[-1, 1]) < 1.0
-    assert np.abs(r.dq_rad_s[-50:]).max() < 0.05  # only the slow creep is left
+    assert q_deg[:, 0].min() < -120.0  # it falls through the hanging pose
+    late = r.t_s >= 5.0
+    assert np.abs(q_deg[late, 0] + 90.0).max() < 3.0 and np.abs(q_deg[late, 1]).max() < 1.0
+    assert np.abs(r.dq_rad_s[late]).max() < 5e-3
+    assert np.all(np.isfinite(r.theta_rad))
     assert np.all(np.isfinite(r.theta_rad))
 
 
@@ -116,6 +120,20 @@ def test_advance_rejects_a_duration_that_is_not_a_multiple_of_the_step():
         plant.advance([0.0, 0.0], 1.5e-4)
     with pytest.raises(ValueError, match="multiple of dt_s"):
         plant.advance([0.0, 0.0], -1e-3)
+
+
+def test_advance_rejects_a_non_finite_torque():
+    plant = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    with pytest.raises(ValueError, match="tau_motor_nm"):
+        plant.advance([np.nan, 0.0], TS_S)
+
+
+def test_a_diverging_integration_raises_instead_of_returning_garbage():
+    """A step far beyond stability (0.1 s against the 2500 1/s friction eigenvalue) must not
+    silently produce NaN states."""
+    plant = Plant(PARAMS, q0_rad=[0.0, 0.0], dt_s=0.1)
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        plant.advance([400.0, -400.0], 20.0)
 
 
 def test_constructor_rejects_bad_initial_state_and_step():

@@ -1,0 +1,93 @@
+/* hysteresis.c - ARCHITECTURE.md step 4: the virtual sensor of joint torsion, eqs. (13)-(16).
+ *
+ *   alpha(D) = k1 D + k3 D^3 (14),  beta(x) = k1 x + k3 x^3 (15),
+ *   dx = dD (1 - (psi sgn(dD x) + xi)|x|^eta)  (16, in the torsion domain: rate-independent),
+ *   D~_k = root of F(D) = w alpha(D) + (1-w) beta(x + g (D - D~_{k-1})) - r_k     (13, implicit)
+ * with g the factor of (16) on the old x. Eq. (13) is solved implicitly because the explicit
+ * form (beta on the old x) is unstable for w < 0.5 (ARCHITECTURE.md step 4). F is strictly
+ * increasing and the root is bracketed, so a bracketed Newton iteration converges; within a
+ * control period the torque changes little and it stops after 2-3 iterations.
+ *
+ * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
+ * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as
+ * (k3 D^2) D, not k3 (D^3): D^3 in Q28 would lose all bits for D < 1e-3 deg.
+ */
+#include "blocks.h"
+#include "q.h"
+#include "qmath.h"
+
+#define D_LIM_Q28 ((int64_t)1 << 29)       /* +-2 deg */
+#define ONE_Q30 ((int64_t)1 << 30)
+#define VS_MAX_ITER 40                     /* bisection alone halves 2^30 in 31 steps */
+
+static int64_t k3d2_q14(const jfw_config_t *cfg, int64_t d_q28)
+{
+    int64_t d2 = q_rshr64(d_q28 * d_q28, 26);            /* Q30, <= 2^32 (4 deg^2)        */
+    return q_rshr64((int64_t)cfg->k3_q12 * d2, 28);       /* k3 d^2, Nm/deg Q14: 2^29 2^32 */
+}
+
+int64_t jfw_alpha_q16(const jfw_config_t *cfg, int64_t d_q28)
+{
+    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
+    int64_t lin = q_rshr64((int64_t)cfg->k1_q16 * d_q28, 28);        /* Q44 -> Q16, < 2^60 */
+    int64_t cub = q_rshr64(k3d2_q14(cfg, d_q28) * d_q28, 26);         /* Q42 -> Q16, < 2^62 */
+    return lin + cub;
+}
+
+/* d alpha / d D = k1 + 3 k3 D^2, Nm/deg Q16 */
+static int64_t dalpha_q16(const jfw_config_t *cfg, int64_t d_q28)
+{
+    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
+    return (int64_t)cfg->k1_q16 + 12 * k3d2_q14(cfg, d_q28);          /* 3 * 4 (Q14 -> Q16) */
+}
+
+/* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times Q24 weight < 2^61 */
+static int64_t torque_q16(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28)
+{
+    return q_rshr64((int64_t)cfg->w_q24 * jfw_alpha_q16(cfg, d_q28), 24)
+         + q_rshr64((int64_t)cfg->one_minus_w_q24 * jfw_alpha_q16(cfg, x_q28), 24);
+}
+
+int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16)
+{
+    const int64_t d0 = *delta_q28, x0 = *x_q28;
+    int64_t dtau = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
+    if (dtau == 0) return *delta_q28;
+    const int dir = dtau > 0 ? 1 : -1;
+    /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
+    int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
+    int64_t coef_q16 = sgn * cfg->psi_q16 + cfg->xi_q16;                  /* |.| < 2^32 */
+    int64_t p_q30 = q_pow_abs_q30((int32_t)x0, cfg->eta_q24);             /* <= 1/(psi+xi) */
+    int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
+    /* bracket: F' >= k1 (w + (1-w) g), so |D~ - D~_{k-1}| <= |dtau| / (k1 (w + (1-w) g)) */
+    int64_t wg_q24 = cfg->w_q24 + q_rshr64((int64_t)cfg->one_minus_w_q24 * g_q30, 30);
+    int64_t den_q16 = q_rshr64((int64_t)cfg->k1_q16 * wg_q24, 24);
+    if (den_q16 < 1) den_q16 = 1;
+    dtau = q_clamp64(dtau, -((int64_t)1 << 33), (int64_t)1 << 33);
+    int64_t off = q_lsh64(dtau, 28) / den_q16;                            /* < 2^61 */
+    int64_t lo = d0, hi = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
+    int64_t d = d0;
+    for (int it = 0; it < VS_MAX_ITER; it++) {
+        int64_t xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                /* |d - d0| < 2^31 */
+        int64_t f = torque_q16(cfg, d, xx) - r_q16;
+        if (f > 0) hi = d; else if (f < 0) lo = d; else break;
+        int64_t dn;
+        int64_t fp = q_rshr64((int64_t)cfg->w_q24 * dalpha_q16(cfg, d), 24)
+                   + q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * dalpha_q16(cfg, xx), 24)
+                              * (g_q30 >> 6), 24);                        /* F', Nm/deg Q16 */
+        if (fp < 1) fp = 1;
+        if (q_abs64(f) < ((int64_t)1 << 33)) {
+            dn = d - q_lsh64(f, 28) / fp;                                /* Newton, Q28 */
+        } else {
+            dn = lo + (hi - lo) / 2;
+        }
+        if (!(dn > lo && dn < hi)) dn = lo + (hi - lo) / 2;              /* left the bracket */
+        if (dn == d) break;
+        d = dn;
+    }
+    int64_t x1 = x0 + q_rshr64(g_q30 * (d - d0), 30);
+    *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
+    *delta_q28 = (int32_t)d;
+    return *delta_q28;
+}

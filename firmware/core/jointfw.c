@@ -1,0 +1,112 @@
+/* jointfw.c - the joint step: ARCHITECTURE.md steps 1-6 in order, plus the status machine the
+ * port's watchdog and fault handling (issue 5) build on. */
+#include <stddef.h>
+
+#include "blocks.h"
+#include "q.h"
+
+static void state_zero(jfw_state_t *st)
+{
+    *st = (jfw_state_t){0};
+}
+
+void jfw_init(jfw_joint_t *j)
+{
+    if (!j) return;
+    *j = (jfw_joint_t){0};
+    j->status = JFW_STATUS_UNCONFIGURED;
+}
+
+jfw_err_t jfw_configure(jfw_joint_t *j, const jfw_params_t *p, int32_t *bad_field)
+{
+    if (bad_field) *bad_field = -1;
+    if (!j || !p) return JFW_E_INPUT_NULL;
+    jfw_config_t c;
+    jfw_err_t err = jfw_params_load(&c, p, bad_field);
+    if (err != JFW_OK) {
+        j->last_error = (int32_t)err;
+        return err;
+    }
+    j->cfg = c;
+    j->configured = 1;
+    state_zero(&j->st);
+    j->status = JFW_STATUS_READY;
+    return JFW_OK;
+}
+
+jfw_err_t jfw_reset(jfw_joint_t *j)
+{
+    if (!j) return JFW_E_INPUT_NULL;
+    if (j->status == JFW_STATUS_UNCONFIGURED) return JFW_E_NOT_CONFIGURED;
+    if (j->status == JFW_STATUS_FAULT) return JFW_E_FAULT_ACTIVE;
+    state_zero(&j->st);
+    j->status = JFW_STATUS_READY;
+    return JFW_OK;
+}
+
+void jfw_fault(jfw_joint_t *j, int32_t code)
+{
+    if (!j) return;
+    j->status = JFW_STATUS_FAULT;
+    j->last_error = code;
+}
+
+jfw_err_t jfw_clear_fault(jfw_joint_t *j)
+{
+    if (!j) return JFW_E_INPUT_NULL;
+    if (j->status != JFW_STATUS_FAULT) return JFW_OK;
+    j->status = j->configured ? JFW_STATUS_READY : JFW_STATUS_UNCONFIGURED;
+    state_zero(&j->st);
+    return JFW_OK;
+}
+
+static jfw_err_t reject(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
+{
+    j->last_error = (int32_t)err;
+    out->status = j->status;
+    return err;
+}
+
+jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
+{
+    if (!j || !in || !out) return JFW_E_INPUT_NULL;
+    *out = (jfw_outputs_t){0};                       /* torque 0 on every error path */
+    if (j->status == JFW_STATUS_UNCONFIGURED) return reject(j, out, JFW_E_NOT_CONFIGURED);
+    if (j->status == JFW_STATUS_FAULT) return reject(j, out, JFW_E_FAULT_ACTIVE);
+    if (in->mode > JFW_MODE_PD_VS) return reject(j, out, JFW_E_INPUT_MODE);
+    if (in->enc_count > j->cfg.count_max || in->enc_count < -j->cfg.count_max)
+        return reject(j, out, JFW_E_INPUT_ENC_RANGE);
+
+    const jfw_config_t *c = &j->cfg;
+    jfw_state_t *st = &j->st;
+    /* 1. angle */
+    int64_t theta_q40 = jfw_enc_theta_q40(c, in->enc_count);
+    int32_t theta_q24 = q_sat32(q_rshr64(theta_q40, 16));
+    /* 2. velocity */
+    int32_t omega_pd;
+    int32_t omega_obs = jfw_pll_update(c, st, theta_q40, &omega_pd);
+    /* 3. observer (10)-(12) */
+    int32_t r = jfw_observer_update(c, st, omega_obs);
+    /* 4. virtual sensor (13)-(16) */
+    int32_t delta = jfw_vs_update(c, &st->x_q28, &st->delta_prev_q28, r);
+    /* 5. control law and saturation */
+    uint8_t sat = 0;
+    int32_t u = jfw_control_law(c, in->mode, in->pos_ref_q24, theta_q24, in->vel_ref_q22, omega_pd,
+                                delta, in->tau_ff_q16, &sat);
+    /* 6. command history: u_hist[i] = u_{k-1-i} at the next step */
+    for (int32_t i = c->delay; i > 0; i--) st->u_hist_q16[i] = st->u_hist_q16[i - 1];
+    st->u_hist_q16[0] = u;
+    st->omega_prev_q22 = omega_obs;
+    st->r_prev_q16 = r;
+    st->started = 1;
+    j->status = JFW_STATUS_RUNNING;
+
+    out->tau_cmd_q16 = u;
+    out->theta_q24 = theta_q24;
+    out->omega_q22 = omega_pd;
+    out->tau_obs_q16 = r;
+    out->torsion_q28 = delta;
+    out->saturated = sat;
+    out->status = j->status;
+    return JFW_OK;
+}

@@ -1,0 +1,164 @@
+/* params.c - the parameter block: names, allowed ranges, and the one-time conversion to the Q
+ * formats of jfw_config_t with the derived constants. Everything here runs at load, never in
+ * the control period, so it may use the exact 128-bit q_umuldiv and long divisions. */
+#include <stddef.h>
+
+#include "jointfw.h"
+#include "q.h"
+#include "qmath.h"
+
+#define M 1000000LL                          /* micro-units per unit */
+#define TWO_PI_Q48 1768559438007110LL        /* 2 pi * 2^48 */
+#define LOG2_1E6_Q24 334396231LL             /* log2(10^6) * 2^24 */
+#define LOG2E_Q40 1586259972792LL            /* log2(e) * 2^40 */
+
+typedef struct {
+    const char *name;
+    int64_t min, max;                        /* inclusive, micro-units */
+    bool integer;
+} field_t;
+
+/* Ranges: each keeps the field inside its Q format (FIXED_POINT.md "Parameters"). */
+static const field_t FIELDS[JFW_N_PARAMS] = {
+    {"ts_s", 10, 30000, false},                         /* Q36 int32: <= 31 ms          */
+    {"counts_per_rev", 16 * M, 16777216LL * M, true},
+    {"kp_nm_per_rad", 0, 2047 * M, false},              /* Q20                          */
+    {"kd_nms_per_rad", 0, 2047 * M, false},             /* Q20                          */
+    {"l_per_s", 1, 32767 * M, false},                   /* Q16, and L Ts <= 1           */
+    {"j_kgm2", 100, 127 * M, false},                    /* Q24                          */
+    {"fc_nm", 0, 16383 * M, false},                     /* Q16, Fc + Fs < 32768         */
+    {"fs_nm", 0, 16383 * M, false},
+    {"b_nms_per_rad", 0, 32767 * M, false},
+    {"v_s_per_rad", 1000, 1000 * M, false},             /* log2 V in Q24                */
+    {"mu", -16 * M, 16 * M, false},                     /* Q24, |mu| >= 1e-3            */
+    {"gamma_s_per_rad", 0, 22000 * M, false},           /* gamma log2 e < 32768 (Q16)   */
+    {"k1_nm_per_deg", 1000, 32767 * M, false},          /* Q16                          */
+    {"k3_nm_per_deg3", 0, 131071 * M, false},           /* Q12, products < 2^63 (hysteresis.c) */
+    {"w", 1, M - 1, false},                             /* Q24, 0 < w < 1               */
+    {"psi", 0, 32767 * M, false},                       /* Q16                          */
+    {"xi", 0, 32767 * M, false},                        /* Q16, psi + xi >= 1           */
+    {"eta", 100000, 16 * M, false},                     /* Q24                          */
+    {"vel_bw_rad_s", 1, 100000 * M, false},             /* Ts 2 bw < 2, Ts bw^2 < 32768 */
+    {"tau_max_nm", 1000, 32767 * M, false},             /* Q16                          */
+    {"actuation_delay_periods", 0, JFW_MAX_DELAY * M, true},
+};
+
+#define OFF(f) offsetof(jfw_params_t, f)
+static const size_t OFFSETS[JFW_N_PARAMS] = {
+    OFF(ts_s), OFF(counts_per_rev), OFF(kp_nm_per_rad), OFF(kd_nms_per_rad), OFF(l_per_s),
+    OFF(j_kgm2), OFF(fc_nm), OFF(fs_nm), OFF(b_nms_per_rad), OFF(v_s_per_rad), OFF(mu),
+    OFF(gamma_s_per_rad), OFF(k1_nm_per_deg), OFF(k3_nm_per_deg3), OFF(w), OFF(psi), OFF(xi),
+    OFF(eta), OFF(vel_bw_rad_s), OFF(tau_max_nm), OFF(actuation_delay_periods),
+};
+
+static int64_t field_value(const jfw_params_t *p, int32_t i)
+{
+    return *(const int64_t *)(const void *)((const char *)p + OFFSETS[i]);
+}
+
+const char *jfw_param_name(int32_t index)
+{
+    return (index >= 0 && index < JFW_N_PARAMS) ? FIELDS[index].name : NULL;
+}
+
+jfw_err_t jfw_param_range(int32_t index, int64_t *min_micro, int64_t *max_micro)
+{
+    if (index < 0 || index >= JFW_N_PARAMS) return JFW_E_PARAM_INDEX;
+    if (min_micro) *min_micro = FIELDS[index].min;
+    if (max_micro) *max_micro = FIELDS[index].max;
+    return JFW_OK;
+}
+
+jfw_err_t jfw_param_set(jfw_params_t *p, int32_t index, int64_t value_micro)
+{
+    if (!p) return JFW_E_INPUT_NULL;
+    if (index < 0 || index >= JFW_N_PARAMS) return JFW_E_PARAM_INDEX;
+    *(int64_t *)(void *)((char *)p + OFFSETS[index]) = value_micro;
+    return JFW_OK;
+}
+
+jfw_err_t jfw_param_get(const jfw_params_t *p, int32_t index, int64_t *value_micro)
+{
+    if (!p || !value_micro) return JFW_E_INPUT_NULL;
+    if (index < 0 || index >= JFW_N_PARAMS) return JFW_E_PARAM_INDEX;
+    *value_micro = field_value(p, index);
+    return JFW_OK;
+}
+
+/* round(v * 2^frac / 10^6) for a value already range-checked (so it fits) */
+static int64_t from_micro(int64_t v, unsigned frac)
+{
+    bool ovf;
+    uint64_t a = (uint64_t)(v < 0 ? -v : v);
+    int64_t q = (int64_t)q_umuldiv(a, (uint64_t)1 << frac, (uint64_t)M, &ovf);
+    return v < 0 ? -q : q;
+}
+
+#define FAIL(code, idx) do { if (bad_field) *bad_field = (idx); return (code); } while (0)
+
+jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad_field)
+{
+    if (bad_field) *bad_field = -1;
+    if (!cfg || !p) return JFW_E_INPUT_NULL;
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        int64_t v = field_value(p, i);
+        if (v < FIELDS[i].min || v > FIELDS[i].max) FAIL(JFW_E_PARAM_RANGE, i);
+        if (FIELDS[i].integer && v % M != 0) FAIL(JFW_E_PARAM_NOT_INTEGER, i);
+    }
+    if (p->mu > -1000 && p->mu < 1000) FAIL(JFW_E_PARAM_RANGE, 10);   /* mu != 0 */
+
+    jfw_config_t c = {0};
+    bool ovf;
+    c.ts_q36 = (int32_t)from_micro(p->ts_s, 36);
+    c.rad_per_count_q48 = (int64_t)q_umuldiv((uint64_t)TWO_PI_Q48, (uint64_t)M,
+                                             (uint64_t)p->counts_per_rev, &ovf);
+    c.count_max = (int32_t)(q_lsh64(127, 48) / c.rad_per_count_q48);   /* theta within +-127 rad */
+
+    /* PLL gains: Ts 2 bw (Q30) and Ts bw^2 (Q16), from Ts in Q60 to keep the rounding at 1e-16 */
+    uint64_t ts_q60 = q_umuldiv((uint64_t)p->ts_s, (uint64_t)1 << 60, (uint64_t)M, &ovf);
+    uint64_t g1 = q_umuldiv(ts_q60, 2u * (uint64_t)p->vel_bw_rad_s, (uint64_t)M << 30, &ovf);
+    if (ovf || g1 >= ((uint64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    uint64_t tsbw_q60 = q_umuldiv(ts_q60, (uint64_t)p->vel_bw_rad_s, (uint64_t)M, &ovf);
+    uint64_t g2 = q_umuldiv(tsbw_q60, (uint64_t)p->vel_bw_rad_s, (uint64_t)M << 44, &ovf);
+    if (ovf || g2 >= ((uint64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    c.pll_g1_q30 = (int32_t)g1;
+    c.pll_g2_q16 = (int32_t)g2;
+    /* 2 bw in Q16: bw <= 1e5 rad/s (the field's range) keeps it below 2^31 */
+    c.pll_kp_q16 = (int32_t)from_micro(2 * p->vel_bw_rad_s, 16);
+
+    /* the Euler observer: L Ts <= 1 (pole 1 - L Ts in [0, 1): no ringing of the residual) */
+    if (q_umuldiv((uint64_t)p->l_per_s, (uint64_t)p->ts_s, 1u, &ovf) > (uint64_t)(M * M))
+        FAIL(JFW_E_PARAM_DERIVED, 4);
+
+    c.kp_q20 = (int32_t)from_micro(p->kp_nm_per_rad, 20);
+    c.kd_q20 = (int32_t)from_micro(p->kd_nms_per_rad, 20);
+    c.l_q16 = (int32_t)from_micro(p->l_per_s, 16);
+    c.j_q24 = (int32_t)from_micro(p->j_kgm2, 24);
+    c.fc_q16 = (int32_t)from_micro(p->fc_nm, 16);
+    c.fs_q16 = (int32_t)from_micro(p->fs_nm, 16);
+    c.b_q16 = (int32_t)from_micro(p->b_nms_per_rad, 16);
+    c.mu_q24 = (int32_t)from_micro(p->mu, 24);
+    int64_t log2v_q24 = (int64_t)q_log2_q24((uint64_t)p->v_s_per_rad, 0u) - LOG2_1E6_Q24;
+    int64_t lc = -q_rshr64((int64_t)c.mu_q24 * log2v_q24, 24);        /* log2 V^-mu */
+    if (lc <= -((int64_t)100 << 24) || lc >= ((int64_t)100 << 24)) FAIL(JFW_E_PARAM_DERIVED, 9);
+    c.stribeck_lc_q24 = (int32_t)lc;
+    c.gamma_log2e_q16 = (int32_t)q_umuldiv((uint64_t)p->gamma_s_per_rad, (uint64_t)LOG2E_Q40,
+                                           (uint64_t)M << 24, &ovf);
+    c.k1_q16 = (int32_t)from_micro(p->k1_nm_per_deg, 16);
+    c.k3_q12 = (int32_t)from_micro(p->k3_nm_per_deg3, 12);
+    c.w_q24 = (int32_t)from_micro(p->w, 24);
+    c.one_minus_w_q24 = (1 << 24) - c.w_q24;
+    c.psi_q16 = (int32_t)from_micro(p->psi, 16);
+    c.xi_q16 = (int32_t)from_micro(p->xi, 16);
+    c.eta_q24 = (int32_t)from_micro(p->eta, 24);
+    /* x_sat = (psi + xi)^(-1/eta) <= 1 deg needs psi + xi >= 1 */
+    if (p->psi + p->xi < M) FAIL(JFW_E_PARAM_DERIVED, 16);
+    int64_t lpx = (int64_t)q_log2_q24((uint64_t)(p->psi + p->xi), 0u) - LOG2_1E6_Q24;  /* >= 0 */
+    int64_t ex = -(q_lsh64(lpx, 24) + c.eta_q24 / 2) / c.eta_q24;      /* -log2(psi+xi)/eta, Q24 */
+    if (ex < -((int64_t)60 << 24)) FAIL(JFW_E_PARAM_DERIVED, 17);
+    c.x_sat_q28 = (int32_t)q_exp2_q24((int32_t)ex, 28u);
+    c.tau_max_q16 = (int32_t)from_micro(p->tau_max_nm, 16);
+    c.delay = (int32_t)(p->actuation_delay_periods / M);
+    *cfg = c;
+    return JFW_OK;
+}

@@ -1,0 +1,16 @@
+/* q_export.c - out-of-line copies of the q.h / qmath.h primitives for the cffi tests. */
+#include "blocks.h"
+#include "q.h"
+#include "qmath.h"
+
+int32_t jfw_q_sadd(int32_t a, int32_t b) { return q_sadd(a, b); }
+int32_t jfw_q_ssub(int32_t a, int32_t b) { return q_ssub(a, b); }
+int32_t jfw_q_smul(int32_t a, int32_t b, uint32_t s)
+{
+    return (s >= 1u && s <= 62u) ? q_smul(a, b, s) : 0;
+}
+int32_t jfw_q_sabs(int32_t a) { return q_sabs(a); }
+int32_t jfw_q_sneg(int32_t a) { return q_sneg(a); }
+int32_t jfw_q_log2_q24(uint64_t v, uint32_t frac) { return q_log2_q24(v, frac <= 62u ? frac : 62u); }
+int64_t jfw_q_exp2_q24(int32_t y_q24, uint32_t out_frac) { return q_exp2_q24(y_q24, out_frac <= 62u ? out_frac : 62u); }
+int64_t jfw_q_pow_abs_q30(int32_t x_q28, int32_t eta_q24) { return q_pow_abs_q30(x_q28, eta_q24); }

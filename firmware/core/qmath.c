@@ -1,0 +1,97 @@
+/* qmath.c - log2 / exp2 on Q30 mantissas, fitted polynomials (firmware/tools/gen_poly.py).
+ *
+ * log2: v = 2^n * m, m in [1, 2): n from the leading zero count, log2(m) = P(m - 1) with a
+ * degree-11 near-minimax polynomial on [0, 1), Horner in Q30 with rounding. Measured in the
+ * integer arithmetic used here: |error| <= 3.8e-9 before the final rounding to Q24 (LSB 6e-8).
+ * exp2: y = n + f, f in [0, 1): 2^f = E(f), degree 7, |error| <= 2.5e-9 (Q30), then shifted by n.
+ * A table would be faster on a cache-less MCU but costs ROM; 12 multiply-adds are ~60 cycles on M4.
+ */
+#include "qmath.h"
+
+#include "q.h"
+
+static const int64_t LOG2_1P_Q30[12] = {0, 1549081945, -774538056, 516302893, -386677629,
+    306159244, -243475090, 180642272, -113110326, 53027779, -15911356, 2240147};
+static const int64_t EXP2_Q30[8] = {1073741824, 744261126, 257941088, 59598353, 10322455,
+    1442015, 153539, 23248};
+
+static int64_t horner_q30(const int64_t *c, unsigned deg, int64_t t_q30)
+{
+    int64_t acc = c[deg];
+    for (unsigned i = deg; i-- > 0;) {
+        acc = q_rshr64(acc * t_q30, 30) + c[i];   /* |acc| < 2^33, t < 2^30: no overflow */
+    }
+    return acc;
+}
+
+static unsigned clz64(uint64_t v)   /* v != 0 */
+{
+#if defined(__GNUC__) || defined(__clang__)
+    return (unsigned)__builtin_clzll(v);
+#else
+    unsigned n = 0;
+    while (!(v & 0x8000000000000000u)) { v <<= 1; n++; }
+    return n;
+#endif
+}
+
+int32_t q_log2_q24(uint64_t v, unsigned frac)
+{
+    if (v == 0u) return Q_LOG2_NEG_INF;
+    unsigned n = 63u - clz64(v);
+    /* mantissa in Q30, [2^30, 2^31); dropping bits below 2^-30 costs < 1.4e-9 in log2 */
+    uint64_t m = n >= 30u ? v >> (n - 30u) : v << (30u - n);
+    int64_t lm = horner_q30(LOG2_1P_Q30, 11u, (int64_t)m - ((int64_t)1 << 30));
+    int64_t ip = (int64_t)n - (int64_t)frac;          /* in [-62, 63]: fits Q24 in int32 */
+    return q_sat32(q_lsh64(ip, 24) + q_rshr64(lm, 6));
+}
+
+int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
+{
+    int32_t n = y_q24 >> 24;                           /* floor */
+    int64_t f = (int64_t)y_q24 - q_lsh64(n, 24);       /* [0, 2^24) */
+    int64_t m = horner_q30(EXP2_Q30, 7u, q_lsh64(f, 6)); /* [2^30, 2^31] */
+    int32_t sh = n + (int32_t)out_frac - 30;
+    if (sh >= 0) {
+        if (sh > 31) return INT64_MAX;                 /* m < 2^32 so m 2^sh < 2^63 for sh <= 31 */
+        return q_lsh64(m, (unsigned)sh);
+    }
+    if (sh < -32) return 0;
+    return q_rshr64(m, (unsigned)-sh);
+}
+
+int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
+{
+    if (x_q28 == 0) return 0;
+    uint64_t ax = (uint64_t)(x_q28 < 0 ? -(int64_t)x_q28 : (int64_t)x_q28);
+    int64_t l = q_log2_q24(ax, 28u);                   /* [-28, 3] */
+    int64_t e = q_rshr64((int64_t)eta_q24 * l, 24);   /* eta log2|x|, Q24 */
+    if (e < -(int64_t)40 * (1 << 24)) return 0;        /* below 2^-40: 0 in Q30 */
+    if (e > (int64_t)31 * (1 << 24)) return INT64_MAX;
+    return q_exp2_q24((int32_t)e, 30u);
+}
+
+uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)
+{
+    *ovf = false;
+    if (c == 0u) { *ovf = true; return 0u; }
+    uint64_t al = a & 0xffffffffu, ah = a >> 32, bl = b & 0xffffffffu, bh = b >> 32;
+    uint64_t p0 = al * bl, p1 = al * bh, p2 = ah * bl, p3 = ah * bh;
+    uint64_t mid = (p0 >> 32) + (p1 & 0xffffffffu) + (p2 & 0xffffffffu);
+    uint64_t lo = (mid << 32) | (p0 & 0xffffffffu);
+    uint64_t hi = p3 + (p1 >> 32) + (p2 >> 32) + (mid >> 32);
+    uint64_t half = c / 2u;                            /* round to nearest */
+    lo += half;
+    if (lo < half) hi++;
+    if (hi >= c) { *ovf = true; return 0u; }          /* quotient >= 2^64 */
+    uint64_t q = 0u, rem = hi;
+    for (int i = 0; i < 64; i++) {                     /* restoring long division, 128 / 64 */
+        uint64_t carry = rem >> 63;
+        rem = (rem << 1) | (lo >> 63);
+        lo <<= 1;
+        q <<= 1;
+        if (carry || rem >= c) { rem -= c; q |= 1u; }
+    }
+    if (q > (uint64_t)INT64_MAX) *ovf = true;
+    return q;
+}

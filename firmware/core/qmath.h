@@ -1,0 +1,24 @@
+/* qmath.h - fixed-point log2, exp2 and |x|^eta (no libm), and the exact 64-bit a*b/c the
+ * parameter loader derives its constants with. Errors are listed in FIXED_POINT.md. */
+#ifndef JFW_QMATH_H
+#define JFW_QMATH_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#define Q_LOG2_NEG_INF ((int32_t)(-0x7fffffff - 1))   /* q_log2_q24(0) */
+
+/* log2(v * 2^-frac) as Q24 (int32); v > 0, frac <= 62. Q_LOG2_NEG_INF for v == 0. */
+int32_t q_log2_q24(uint64_t v, unsigned frac);
+
+/* 2^(y * 2^-24) as Q(out_frac), rounded; saturates at INT64_MAX, underflows to 0. out_frac <= 62. */
+int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac);
+
+/* |x|^eta for x in Q28 (deg) and eta in Q24 (eta > 0), as Q30. 0 for x == 0. */
+int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24);
+
+/* round(a * b / c) on unsigned 64-bit operands with a 128-bit intermediate; *ovf set (and the
+ * result undefined) when c == 0 or the quotient does not fit in int64. Load-time only. */
+uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf);
+
+#endif

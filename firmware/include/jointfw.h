@@ -1,0 +1,186 @@
+/* jointfw.h - the seam of the joint-driver control core (one joint per jfw_joint_t).
+ *
+ * Everything that crosses this header is an integer: the core has no float. Signals are in the
+ * Q formats named in their field names (q24 = value * 2^24, ...), see firmware/FIXED_POINT.md.
+ * Parameters cross as micro-units (value * 10^6, int64) and are converted and range-checked once,
+ * in jfw_configure(); a rejected field is reported by index (jfw_param_name() names it).
+ *
+ * Call sequence: jfw_init() -> jfw_configure() -> jfw_step() once per control period.
+ * Errors are returned as values (jfw_err_t); the library never exits, allocates or blocks.
+ *
+ * This header is also parsed by cffi (host/fw.py) after `gcc -E -P -DJFW_CDEF`: keep it to
+ * plain declarations, integer #defines and enums with explicit values.
+ */
+#ifndef JOINTFW_H
+#define JOINTFW_H
+
+#ifndef JFW_CDEF
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+#endif
+
+#define JFW_API_VERSION 1
+#define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
+#define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
+
+/* One error enum for the whole driver: 0 = OK; 1xx parameters, 2xx inputs and frames,
+ * 3xx runtime faults (310-339 are kept for the watchdog, E2E protection and limits). */
+typedef enum {
+    JFW_OK = 0,
+    JFW_E_PARAM_RANGE = 101,        /* a field is outside its allowed range            */
+    JFW_E_PARAM_NOT_INTEGER = 102,  /* an integer field (counts, periods) has a fraction */
+    JFW_E_PARAM_DERIVED = 103,      /* a derived constant (L Ts, PLL gains, x_sat...) would overflow its format */
+    JFW_E_PARAM_INDEX = 104,        /* no parameter with this index                     */
+    JFW_E_INPUT_NULL = 201,         /* a NULL pointer was passed                        */
+    JFW_E_INPUT_MODE = 202,         /* mode is not FF_ONLY, PD or PD_VS                 */
+    JFW_E_INPUT_ENC_RANGE = 203,    /* encoder count outside the +-127 rad angle format */
+    JFW_E_INPUT_RANGE = 204,        /* a setpoint outside its range or format (host side: NaN/inf) */
+    JFW_E_NOT_CONFIGURED = 301,     /* jfw_step before a successful jfw_configure       */
+    JFW_E_FAULT_ACTIVE = 302,       /* the joint is in fault: torque is off until jfw_clear_fault */
+    JFW_E_WATCHDOG_SYNC = 310,      /* reserved for the watchdog (issue 5) */
+    JFW_E_WATCHDOG_ENCODER = 311,
+    JFW_E_WATCHDOG_SETPOINT = 312,
+    JFW_E_E2E_COUNTER = 320,        /* reserved for E2E protection (issue 5) */
+    JFW_E_E2E_CRC = 321,
+    JFW_E_LIMIT_POSITION = 330,     /* reserved for limits (issue 5) */
+    JFW_E_LIMIT_VELOCITY = 331
+} jfw_err_t;
+
+typedef enum {
+    JFW_MODE_FF_ONLY = 0,   /* u = tau_ff                                       */
+    JFW_MODE_PD = 1,        /* (26): u = Kp e + Kd de + tau_ff                  */
+    JFW_MODE_PD_VS = 2      /* (27) with (17): u = Kp (e + D~) + Kd de + tau_ff */
+} jfw_mode_t;
+
+typedef enum {
+    JFW_STATUS_UNCONFIGURED = 0,
+    JFW_STATUS_READY = 1,      /* configured, estimators not started yet */
+    JFW_STATUS_RUNNING = 2,
+    JFW_STATUS_FAULT = 3       /* torque off, latched */
+} jfw_status_t;
+
+/* Parameter block as it crosses the seam: each field = value in its unit * 10^6, rounded.
+ * The order is the parameter index used by jfw_param_set()/jfw_param_name() (and on the bus). */
+#define JFW_N_PARAMS 21
+typedef struct {
+    int64_t ts_s;                    /*  0 control period, s                  */
+    int64_t counts_per_rev;          /*  1 encoder counts per rev (integer)   */
+    int64_t kp_nm_per_rad;           /*  2 Kp                                 */
+    int64_t kd_nms_per_rad;          /*  3 Kd                                 */
+    int64_t l_per_s;                 /*  4 observer gain L                    */
+    int64_t j_kgm2;                  /*  5 motor inertia J                    */
+    int64_t fc_nm;                   /*  6 Coulomb friction Fc                */
+    int64_t fs_nm;                   /*  7 Stribeck friction Fs               */
+    int64_t b_nms_per_rad;           /*  8 viscous friction B                 */
+    int64_t v_s_per_rad;             /*  9 Stribeck V                         */
+    int64_t mu;                      /* 10 Stribeck shape mu                  */
+    int64_t gamma_s_per_rad;         /* 11 sigmoid gamma                      */
+    int64_t k1_nm_per_deg;           /* 12 K1                                 */
+    int64_t k3_nm_per_deg3;          /* 13 K3                                 */
+    int64_t w;                       /* 14 elastic/plastic weight             */
+    int64_t psi;                     /* 15 hysteresis psi                     */
+    int64_t xi;                      /* 16 hysteresis xi                      */
+    int64_t eta;                     /* 17 hysteresis eta                     */
+    int64_t vel_bw_rad_s;            /* 18 PLL bandwidth                      */
+    int64_t tau_max_nm;              /* 19 torque saturation                  */
+    int64_t actuation_delay_periods; /* 20 delay d (integer)                  */
+} jfw_params_t;
+
+/* The converted parameters and the constants derived from them (formats in the names). */
+typedef struct {
+    int32_t ts_q36;              /* Ts, s                                          */
+    int64_t rad_per_count_q48;   /* 2 pi / counts_per_rev, rad                     */
+    int32_t count_max;           /* |enc_count| limit that keeps theta within +-127 rad */
+    int32_t pll_g1_q30;          /* Ts 2 bw, unitless                              */
+    int32_t pll_g2_q16;          /* Ts bw^2, 1/s                                   */
+    int32_t pll_kp_q16;          /* 2 bw, 1/s (the PD's velocity: vel + 2 bw e)    */
+    int32_t kp_q20;              /* Nm/rad                                         */
+    int32_t kd_q20;              /* Nm s/rad                                       */
+    int32_t l_q16;               /* 1/s                                            */
+    int32_t j_q24;               /* kg m^2                                         */
+    int32_t fc_q16, fs_q16;      /* Nm                                             */
+    int32_t b_q16;               /* Nm s/rad                                       */
+    int32_t mu_q24;              /* unitless                                       */
+    int32_t stribeck_lc_q24;     /* -mu log2 V: log2 of V^-mu                       */
+    int32_t gamma_log2e_q16;     /* gamma log2(e), s/rad: exp(-gamma w) = 2^(-this w) */
+    int32_t k1_q16;              /* Nm/deg                                         */
+    int32_t k3_q12;              /* Nm/deg^3                                       */
+    int32_t w_q24, one_minus_w_q24;
+    int32_t psi_q16, xi_q16;
+    int32_t eta_q24;
+    int32_t x_sat_q28;           /* (psi+xi)^(-1/eta), deg                         */
+    int32_t tau_max_q16;         /* Nm                                             */
+    int32_t delay;               /* periods                                        */
+} jfw_config_t;
+
+typedef struct {
+    int64_t pll_pos_q40;         /* PLL position, rad                              */
+    int64_t pll_vel_q40;         /* PLL velocity, rad/s                            */
+    int64_t p_obs_q40;           /* generalized momentum estimate p~, N m s (10)   */
+    int32_t omega_prev_q22;      /* omega_obs_{k-1}, rad/s                         */
+    int32_t r_prev_q16;          /* r_{k-1}, Nm                                    */
+    int32_t delta_prev_q28;      /* D~_{k-1}, deg                                  */
+    int32_t x_q28;               /* hysteresis state x, deg (16)                   */
+    int32_t u_hist_q16[JFW_MAX_DELAY + 1]; /* u_hist[i] = u_{k-1-i}, Nm            */
+    uint8_t started;
+} jfw_state_t;
+
+typedef struct {
+    int32_t enc_count;           /* c_k, counts                                    */
+    int32_t pos_ref_q24;         /* theta_r or q_r, rad                            */
+    int32_t vel_ref_q22;         /* rad/s                                          */
+    int32_t tau_ff_q16;          /* Nm                                             */
+    uint8_t mode;                /* jfw_mode_t                                     */
+} jfw_inputs_t;
+
+typedef struct {
+    int32_t tau_cmd_q16;         /* saturated u_k, Nm                              */
+    int32_t theta_q24;           /* rad                                            */
+    int32_t omega_q22;           /* rad/s                                          */
+    int32_t tau_obs_q16;         /* observer residual r_k, Nm                      */
+    int32_t torsion_q28;         /* virtual-sensor D~_k, deg                       */
+    uint8_t saturated;
+    uint8_t status;              /* jfw_status_t after the step                    */
+} jfw_outputs_t;
+
+typedef struct {
+    jfw_config_t cfg;
+    jfw_state_t st;
+    uint8_t status;              /* jfw_status_t                                   */
+    uint8_t configured;          /* cfg holds a block that passed jfw_params_load  */
+    int32_t last_error;          /* jfw_err_t of the last failed call or fault     */
+} jfw_joint_t;
+
+/* Puts the joint in UNCONFIGURED with zero state. */
+void jfw_init(jfw_joint_t *j);
+
+/* Converts and checks a raw block into cfg (nothing else touched). On error *bad_field (if not
+ * NULL) is the index of the offending field, -1 if none applies. */
+jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad_field);
+
+/* jfw_params_load into the joint and, if it succeeds, resets the state (status READY). A failed
+ * call leaves the joint's configuration and state as they were. */
+jfw_err_t jfw_configure(jfw_joint_t *j, const jfw_params_t *p, int32_t *bad_field);
+
+/* Writes one field of a raw block by index (for parameter writes over the bus); no checks of
+ * the value here, they happen in jfw_params_load. */
+jfw_err_t jfw_param_set(jfw_params_t *p, int32_t index, int64_t value_micro);
+jfw_err_t jfw_param_get(const jfw_params_t *p, int32_t index, int64_t *value_micro);
+const char *jfw_param_name(int32_t index);   /* NULL for an unknown index */
+
+/* Allowed range of a field in micro-units (inclusive); derived limits are checked on top. */
+jfw_err_t jfw_param_range(int32_t index, int64_t *min_micro, int64_t *max_micro);
+
+/* Restart the estimators and the command history (status READY); keeps the configuration. */
+jfw_err_t jfw_reset(jfw_joint_t *j);
+
+/* Latch a fault (torque off) with an error code; jfw_clear_fault() resets and re-arms. */
+void jfw_fault(jfw_joint_t *j, int32_t code);
+jfw_err_t jfw_clear_fault(jfw_joint_t *j);
+
+/* One control period (ARCHITECTURE.md "The joint step"). On an input error the state is not
+ * touched and out->tau_cmd_q16 = 0; in fault out->tau_cmd_q16 = 0 and JFW_E_FAULT_ACTIVE. */
+jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out);
+
+#endif /* JOINTFW_H */

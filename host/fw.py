@@ -1,0 +1,254 @@
+"""The fixed-point C core (firmware/) from Python, through cffi in ABI mode.
+
+    from host.fw import FixedJointController
+    ctl = FixedJointController(params)          # same interface as reference_controller.JointController
+    out = ctl.step(JointInputs(...))             # -> JointOutputs (floats, decoded from the Q formats)
+
+Library selection: the `lib_path` argument, else $FLEXJOINT_FW_LIB, else firmware/build/libjointfw.so;
+`sanitize=True` picks firmware/build/libjointfw_san.so (then python must run with ASan preloaded,
+see `make -C firmware test-sanitize`). The cdef is firmware/build/jointfw_cdef.h, which the Makefile
+preprocesses from include/jointfw.h and core/blocks.h, so it cannot drift from the headers.
+
+Floats become integers only here, and never silently: NaN, inf and values outside a Q format's
+int32 range raise (a NaN must not reach the core as some integer).
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import fields
+from pathlib import Path
+
+from cffi import FFI
+
+from host.reference_controller import JointControlParams, JointInputs, JointOutputs, Mode
+
+FW_DIR = Path(__file__).resolve().parents[1] / "firmware"
+BUILD_DIR = FW_DIR / "build"
+DEFAULT_LIB = BUILD_DIR / "libjointfw.so"
+SANITIZE_LIB = BUILD_DIR / "libjointfw_san.so"
+CDEF = BUILD_DIR / "jointfw_cdef.h"
+
+PARAM_SCALE = 1_000_000
+
+# Q formats of the signals at the seam (FIXED_POINT.md)
+Q_ANGLE, Q_VEL, Q_TORQUE, Q_TORSION = 24, 22, 16, 28
+
+# field order of jfw_params_t == JointControlParams field order (checked at load)
+PARAM_FIELDS = [f.name for f in fields(JointControlParams)]
+
+
+# --- errors: one class per range of jfw_err_t ----------------------------------------------------
+
+class FirmwareError(Exception):
+    """A jfw_err_t other than JFW_OK. `.code` is the C value."""
+
+    def __init__(self, code: int, message: str):
+        super().__init__(f"[{code}] {message}")
+        self.code = code
+
+
+class ParamError(FirmwareError):
+    """1xx: a parameter was rejected; `.field` names it (None if no single field applies)."""
+
+    def __init__(self, code: int, message: str, field: str | None = None):
+        super().__init__(code, message)
+        self.field = field
+
+
+class InputError(FirmwareError, ValueError):
+    """2xx: an input of the step (or a value that does not fit its Q format) was rejected."""
+
+
+class RuntimeFault(FirmwareError):
+    """3xx: the joint is not configured, or in fault."""
+
+
+ERROR_NAMES = {
+    0: "JFW_OK", 101: "JFW_E_PARAM_RANGE", 102: "JFW_E_PARAM_NOT_INTEGER", 103: "JFW_E_PARAM_DERIVED",
+    104: "JFW_E_PARAM_INDEX", 201: "JFW_E_INPUT_NULL", 202: "JFW_E_INPUT_MODE",
+    203: "JFW_E_INPUT_ENC_RANGE", 204: "JFW_E_INPUT_RANGE", 301: "JFW_E_NOT_CONFIGURED", 302: "JFW_E_FAULT_ACTIVE",
+    310: "JFW_E_WATCHDOG_SYNC", 311: "JFW_E_WATCHDOG_ENCODER", 312: "JFW_E_WATCHDOG_SETPOINT",
+    320: "JFW_E_E2E_COUNTER", 321: "JFW_E_E2E_CRC", 330: "JFW_E_LIMIT_POSITION",
+    331: "JFW_E_LIMIT_VELOCITY",
+}
+
+
+def error_for(code: int, detail: str = "", field: str | None = None) -> FirmwareError:
+    name = ERROR_NAMES.get(code, "unknown error")
+    msg = f"{name}{': ' + detail if detail else ''}"
+    if 100 <= code < 200:
+        return ParamError(code, msg, field)
+    if 200 <= code < 300:
+        return InputError(code, msg)
+    if 300 <= code < 400:
+        return RuntimeFault(code, msg)
+    return FirmwareError(code, msg)
+
+
+# --- float <-> fixed -------------------------------------------------------------------------------
+
+INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
+
+
+def to_fixed(value: float, frac: int, name: str, bits: int = 32) -> int:
+    """round(value * 2^frac) as a signed `bits`-bit integer; NaN, inf and overflow raise InputError."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(204, f"{name} = {v} is not a finite number")
+    q = round(v * (1 << frac)) if frac >= 0 else round(v / (1 << -frac))
+    lo, hi = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
+    if not lo <= q <= hi:
+        raise InputError(204, f"{name} = {v} outside Q{frac} int{bits} range "
+                              f"[{lo / 2**frac:g}, {hi / 2**frac:g}]")
+    return q
+
+
+def from_fixed(q: int, frac: int) -> float:
+    return q / float(1 << frac)
+
+
+def to_micro(value: float, name: str) -> int:
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParamError(101, f"{name} = {v} is not a finite number", name)
+    q = round(v * PARAM_SCALE)
+    if not -(1 << 63) <= q < (1 << 63):
+        raise ParamError(101, f"{name} = {v} does not fit int64 micro-units", name)
+    return q
+
+
+# --- the library ------------------------------------------------------------------------------------
+
+_LIBS: dict[str, tuple[FFI, object]] = {}
+
+
+def _cdef_text() -> str:
+    if not CDEF.exists():
+        raise FileNotFoundError(f"{CDEF} is missing: run `make -C firmware` first")
+    defines = re.findall(r"^#define\s+(JFW_[A-Z0-9_]+)\s+(\d+)\s*(?:/\*.*)?$",
+                         (FW_DIR / "include" / "jointfw.h").read_text(), re.M)
+    return CDEF.read_text() + "\n" + "\n".join(f"#define {k} {v}" for k, v in defines) + "\n"
+
+
+def load_library(lib_path: str | os.PathLike | None = None, sanitize: bool = False) -> tuple[FFI, object]:
+    """(ffi, lib) for the chosen build, cached per path."""
+    if lib_path is None:
+        env = os.environ.get("FLEXJOINT_FW_LIB")
+        lib_path = env if env else (SANITIZE_LIB if sanitize else DEFAULT_LIB)
+    path = str(Path(lib_path).resolve())
+    if path in _LIBS:
+        return _LIBS[path]
+    if not Path(path).exists():
+        raise FileNotFoundError(f"firmware library {path} not found: run `make -C firmware`")
+    ffi = FFI()
+    ffi.cdef(_cdef_text())
+    lib = ffi.dlopen(path)
+    n = int(lib.JFW_N_PARAMS)
+    names = [ffi.string(lib.jfw_param_name(i)).decode() for i in range(n)]
+    if names != PARAM_FIELDS:
+        raise RuntimeError(f"jfw_params_t order {names} != JointControlParams {PARAM_FIELDS}")
+    _LIBS[path] = (ffi, lib)
+    return ffi, lib
+
+
+def params_to_c(ffi: FFI, params: JointControlParams):
+    """JointControlParams -> jfw_params_t (micro-units); rejects NaN/inf naming the field."""
+    p = ffi.new("jfw_params_t *")
+    for name in PARAM_FIELDS:
+        setattr(p, name, to_micro(getattr(params, name), name))
+    return p
+
+
+def load_config(params: JointControlParams, lib_path=None, sanitize: bool = False):
+    """jfw_params_load on these parameters: the jfw_config_t the core will run with, or ParamError."""
+    ffi, lib = load_library(lib_path, sanitize)
+    cfg = ffi.new("jfw_config_t *")
+    bad = ffi.new("int32_t *")
+    err = lib.jfw_params_load(cfg, params_to_c(ffi, params), bad)
+    if err != 0:
+        raise _param_error(ffi, lib, int(err), int(bad[0]))
+    return cfg
+
+
+def _param_error(ffi, lib, code: int, idx: int) -> ParamError:
+    name = ffi.string(lib.jfw_param_name(idx)).decode() if idx >= 0 else None
+    detail = "invalid parameter block"
+    if name is not None:
+        lo, hi = ffi.new("int64_t *"), ffi.new("int64_t *")
+        lib.jfw_param_range(idx, lo, hi)
+        detail = (f"field {idx} '{name}' rejected (allowed [{lo[0] / PARAM_SCALE:g}, "
+                  f"{hi[0] / PARAM_SCALE:g}], plus the derived-constant checks)")
+    err = error_for(code, detail, name)
+    assert isinstance(err, ParamError)
+    return err
+
+
+def quantized_params(params: JointControlParams, lib_path=None, sanitize: bool = False) -> dict:
+    """The parameter values the core actually uses, as floats (for double references in tests)."""
+    c = load_config(params, lib_path, sanitize)
+    return {
+        "ts_s": c.ts_q36 / 2**36, "rad_per_count": c.rad_per_count_q48 / 2**48,
+        "pll_g1": c.pll_g1_q30 / 2**30, "pll_g2": c.pll_g2_q16 / 2**16, "pll_kp": c.pll_kp_q16 / 2**16,
+        "kp": c.kp_q20 / 2**20, "kd": c.kd_q20 / 2**20, "l": c.l_q16 / 2**16, "j": c.j_q24 / 2**24,
+        "fc": c.fc_q16 / 2**16, "fs": c.fs_q16 / 2**16, "b": c.b_q16 / 2**16, "mu": c.mu_q24 / 2**24,
+        "gamma": params.gamma_s_per_rad, "v": params.v_s_per_rad,
+        "k1": c.k1_q16 / 2**16, "k3": c.k3_q12 / 2**12, "w": c.w_q24 / 2**24,
+        "psi": c.psi_q16 / 2**16, "xi": c.xi_q16 / 2**16, "eta": c.eta_q24 / 2**24,
+        "x_sat": c.x_sat_q28 / 2**28, "tau_max": c.tau_max_q16 / 2**16, "delay": c.delay,
+        "count_max": c.count_max,
+    }
+
+
+class FixedJointController:
+    """One joint on the C core: `.step(JointInputs) -> JointOutputs`, `.reset()`, like
+    reference_controller.JointController, so the two swap in the closed loop."""
+
+    def __init__(self, params: JointControlParams, lib_path=None, sanitize: bool = False):
+        self.params = params
+        self.ffi, self.lib = load_library(lib_path, sanitize)
+        self.joint = self.ffi.new("jfw_joint_t *")
+        self._in = self.ffi.new("jfw_inputs_t *")
+        self._out = self.ffi.new("jfw_outputs_t *")
+        self.lib.jfw_init(self.joint)
+        bad = self.ffi.new("int32_t *")
+        err = self.lib.jfw_configure(self.joint, params_to_c(self.ffi, params), bad)
+        if err != 0:
+            raise _param_error(self.ffi, self.lib, int(err), int(bad[0]))
+
+    def reset(self) -> None:
+        self._check(self.lib.jfw_reset(self.joint))
+
+    def fault(self, code: int) -> None:
+        self.lib.jfw_fault(self.joint, code)
+
+    def clear_fault(self) -> None:
+        self._check(self.lib.jfw_clear_fault(self.joint))
+
+    @property
+    def status(self) -> int:
+        return int(self.joint.status)
+
+    def _check(self, err: int) -> None:
+        if err != 0:
+            raise error_for(int(err))
+
+    def step_raw(self, enc_count: int, pos_ref_q24: int, vel_ref_q22: int, tau_ff_q16: int, mode: int):
+        """One step on integer inputs; returns the jfw_outputs_t (its fields are the Q values)."""
+        i = self._in
+        i.enc_count, i.pos_ref_q24, i.vel_ref_q22, i.tau_ff_q16, i.mode = (
+            enc_count, pos_ref_q24, vel_ref_q22, tau_ff_q16, mode)
+        self._check(self.lib.jfw_step(self.joint, i, self._out))
+        return self._out
+
+    def step(self, inputs: JointInputs) -> JointOutputs:
+        c = int(inputs.enc_count)
+        if not INT32_MIN <= c <= INT32_MAX:
+            raise InputError(203, f"enc_count = {c} outside int32")
+        o = self.step_raw(c, to_fixed(inputs.pos_ref_rad, Q_ANGLE, "pos_ref_rad"),
+                          to_fixed(inputs.vel_ref_rad_s, Q_VEL, "vel_ref_rad_s"),
+                          to_fixed(inputs.tau_ff_nm, Q_TORQUE, "tau_ff_nm"), int(Mode(inputs.mode)))
+        return JointOutputs(from_fixed(o.tau_cmd_q16, Q_TORQUE), from_fixed(o.theta_q24, Q_ANGLE),
+                            from_fixed(o.omega_q22, Q_VEL), from_fixed(o.tau_obs_q16, Q_TORQUE),
+                            from_fixed(o.torsion_q28, Q_TORSION), bool(o.saturated))

@@ -1,0 +1,455 @@
+"""The CAN wire of flexjoint in Python: typed messages encoded and decoded by cantools from
+firmware/dbc/flexjoint.dbc, the one description of the wire (the C side is generated from it too).
+
+    frame = encode(Setpoint(pos_ref_rad=0.1, vel_ref_rad_s=0.0, tau_ff_nm=2.0, mode=Mode.PD,
+                            cycle_index_lo=7, e2e_counter=3), node=1)
+    node, msg = decode(frame.can_id, frame.data)
+
+Node addressing is CANopen's: CAN id = base id (the DBC's) + node id 1..127 for per-node messages;
+NMT and SYNC are broadcast. Cyclic frames carry a CRC-8 (SAE J1850) over the CAN id and the payload
+in byte 0 and a rolling counter 0..14 in byte 1 (AUTOSAR E2E profile 1 layout); `encode` computes
+the CRC, the caller chooses the counter. Values are physical (units in the field names); on the
+wire they are rounded to the signal's resolution (round half to even, as cantools does), and a value
+outside the DBC's range raises WireRangeError instead of being clipped.
+
+Also here: the worst-case frame time and bus load of the chosen frames (`frame_time_us`,
+`cycle_bus_load`), which firmware/dbc/README.md quotes.
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import math
+from pathlib import Path
+from typing import ClassVar, Union
+
+import cantools
+from cantools.database.can import Database, Message
+
+DBC_PATH = Path(__file__).resolve().parent.parent / "firmware" / "dbc" / "flexjoint.dbc"
+NODE_ID_MIN = 1
+NODE_ID_MAX = 127
+NODE_ID_MASK = 0x07F          # CAN id bits 6..0: node id
+FUNCTION_MASK = 0x780         # CAN id bits 10..7: function code (cantools decode -m 0x780)
+E2E_COUNTER_MAX = 14          # profile 1: 15 is not a valid counter value
+
+
+class WireError(ValueError):
+    """A frame or a value that the wire cannot carry."""
+
+
+class WireRangeError(WireError):
+    """A value outside its signal's range in the DBC (it would clip or wrap)."""
+
+
+class E2EError(WireError):
+    """A cyclic frame whose CRC does not match its content and CAN id."""
+
+
+class NmtCommand(enum.IntEnum):
+    START = 1
+    STOP = 2
+    ENTER_PRE_OPERATIONAL = 128
+    RESET_NODE = 129
+    RESET_FAULT = 130
+
+
+class DriverState(enum.IntEnum):
+    BOOT = 0
+    PRE_OPERATIONAL = 1
+    OPERATIONAL = 2
+    FAULT = 3
+
+
+class Mode(enum.IntEnum):
+    FF_ONLY = 0
+    PD = 1
+    PD_VS = 2
+
+
+class ParamOp(enum.IntEnum):
+    NONE = 0
+    READ = 1
+    WRITE = 2
+
+
+class ParamStatus(enum.IntEnum):
+    OK = 0
+    UNKNOWN_INDEX = 1
+    OUT_OF_RANGE = 2
+    READ_ONLY = 3
+    WRONG_STATE = 4
+
+
+# ---------------------------------------------------------------------------------------------
+# messages: one dataclass per DBC message, field names = signal names (e2e_crc8 is computed)
+
+@dataclasses.dataclass(frozen=True)
+class Nmt:
+    DBC_NAME: ClassVar[str] = "NMT"
+    PER_NODE: ClassVar[bool] = False
+    nmt_command: NmtCommand
+    nmt_node: int = 0                  # 0: every node
+
+
+@dataclasses.dataclass(frozen=True)
+class Sync:
+    DBC_NAME: ClassVar[str] = "SYNC"
+    PER_NODE: ClassVar[bool] = False
+    cycle_index: int
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Emcy:
+    DBC_NAME: ClassVar[str] = "EMCY"
+    PER_NODE: ClassVar[bool] = True
+    emcy_error_code: int
+    emcy_state: DriverState
+    emcy_detail: int = 0
+    emcy_count: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Encoder:
+    DBC_NAME: ClassVar[str] = "ENCODER"
+    PER_NODE: ClassVar[bool] = True
+    enc_count: int
+    cycle_index_lo: int
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Setpoint:
+    DBC_NAME: ClassVar[str] = "SETPOINT"
+    PER_NODE: ClassVar[bool] = True
+    pos_ref_rad: float
+    vel_ref_rad_s: float
+    tau_ff_nm: float
+    mode: Mode
+    cycle_index_lo: int
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Torque:
+    DBC_NAME: ClassVar[str] = "TORQUE"
+    PER_NODE: ClassVar[bool] = True
+    tau_cmd_nm: float
+    tau_obs_nm: float
+    torsion_est_deg: float
+    cycle_index_lo: int
+    saturated: bool = False
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Telemetry:
+    DBC_NAME: ClassVar[str] = "TELEMETRY"
+    PER_NODE: ClassVar[bool] = True
+    omega_est_rad_s: float
+    deadline_misses: int
+    step_time_max_us: int
+    e2e_error_count: int
+    rx_reject_count: int
+    cycle_index_lo: int
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamRequest:
+    DBC_NAME: ClassVar[str] = "PARAM_REQUEST"
+    PER_NODE: ClassVar[bool] = True
+    param_op: ParamOp
+    param_index: int
+    param_value_micro: int = 0       # value in its unit * 10^6 (jfw_param_set)
+    param_seq: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamResponse:
+    DBC_NAME: ClassVar[str] = "PARAM_RESPONSE"
+    PER_NODE: ClassVar[bool] = True
+    param_op: ParamOp
+    param_status: ParamStatus
+    param_index: int
+    param_value_micro: int           # value in its unit * 10^6 (jfw_param_get)
+    param_seq: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Heartbeat:
+    DBC_NAME: ClassVar[str] = "HEARTBEAT"
+    PER_NODE: ClassVar[bool] = True
+    hb_state: DriverState
+    hb_error_code: int = 0
+    hb_cycle_index: int = 0
+
+
+WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,
+                    ParamResponse, Heartbeat]
+MESSAGE_TYPES: tuple[type, ...] = (Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry,
+                                   ParamRequest, ParamResponse, Heartbeat)
+
+
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    """What goes on the bus: python-can's Message(arbitration_id=can_id, data=data, is_fd=is_fd,
+    bitrate_switch=brs) or a candump line."""
+    can_id: int
+    data: bytes
+    is_fd: bool
+    brs: bool
+
+    def candump(self, iface: str = "vcan0", timestamp_s: float = 0.0) -> str:
+        """One line of `candump -L` format (what `python -m cantools decode` reads)."""
+        if self.is_fd:
+            flags = 0x1 if self.brs else 0x0
+            body = f"{self.can_id:03X}##{flags:X}{self.data.hex().upper()}"
+        else:
+            body = f"{self.can_id:03X}#{self.data.hex().upper()}"
+        return f"({timestamp_s:.6f}) {iface} {body}"
+
+
+# ---------------------------------------------------------------------------------------------
+# the database, loaded once per process (no mutable module state: a cached pure function)
+
+@functools.cache
+def database() -> Database:
+    return cantools.database.load_file(str(DBC_PATH), strict=True)
+
+
+@functools.cache
+def _message(name: str) -> Message:
+    return database().get_message_by_name(name)
+
+
+@functools.cache
+def _type_by_base_id() -> dict[int, type]:
+    return {_message(t.DBC_NAME).frame_id: t for t in MESSAGE_TYPES}
+
+
+def base_id(msg_type: type) -> int:
+    return _message(msg_type.DBC_NAME).frame_id
+
+
+def can_id(msg_type: type, node: int | None = None) -> int:
+    """The CAN id of `msg_type` for `node` (None for the broadcast NMT and SYNC)."""
+    if msg_type.PER_NODE:
+        check_node(node)
+        return base_id(msg_type) + node
+    if node is not None:
+        raise WireError(f"{msg_type.DBC_NAME} is broadcast and takes no node id (got {node})")
+    return base_id(msg_type)
+
+
+def split_id(can_id_: int) -> tuple[type, int | None]:
+    """(message type, node id or None) of a CAN id; WireError for an id not in the DBC."""
+    types = _type_by_base_id()
+    if can_id_ in types and not types[can_id_].PER_NODE:
+        return types[can_id_], None
+    node = can_id_ & NODE_ID_MASK
+    base = can_id_ & ~NODE_ID_MASK
+    t = types.get(base)
+    if t is None or not t.PER_NODE or not NODE_ID_MIN <= node <= NODE_ID_MAX:
+        raise WireError(f"CAN id 0x{can_id_:03X} is not a flexjoint message")
+    return t, node
+
+
+def check_node(node: int | None) -> int:
+    if not isinstance(node, int) or isinstance(node, bool) or not NODE_ID_MIN <= node <= NODE_ID_MAX:
+        raise WireError(f"node id must be an int in {NODE_ID_MIN}..{NODE_ID_MAX}, got {node!r}")
+    return node
+
+
+def is_cyclic(msg_type: type) -> bool:
+    """Cyclic messages carry the E2E header (CRC-8 and counter)."""
+    return "e2e_crc8" in _message(msg_type.DBC_NAME).signal_tree
+
+
+# ---------------------------------------------------------------------------------------------
+# E2E: CRC-8 SAE J1850
+
+def crc8_j1850(data: bytes, crc: int = 0xFF) -> int:
+    """CRC-8/SAE-J1850: polynomial 0x1D, initial 0xFF, final XOR 0xFF, not reflected.
+    crc8_j1850(b"123456789") == 0x4B."""
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def e2e_crc(can_id_: int, payload: bytes) -> int:
+    """CRC of a cyclic frame: over the CAN id (data id: low byte, high byte) and payload[1:], so
+    that a frame replayed under another id or node fails as surely as a corrupted one."""
+    return crc8_j1850(bytes((can_id_ & 0xFF, (can_id_ >> 8) & 0xFF)) + payload[1:])
+
+
+# ---------------------------------------------------------------------------------------------
+# encode / decode
+
+def _signal_values(msg: WireMessage) -> dict[str, int | float]:
+    vals: dict[str, int | float] = {}
+    for f in dataclasses.fields(msg):
+        v = getattr(msg, f.name)
+        if isinstance(v, bool):
+            v = int(v)
+        elif isinstance(v, enum.IntEnum):
+            v = int(v)
+        if not isinstance(v, (int, float)) or (isinstance(v, float) and not math.isfinite(v)):
+            raise WireError(f"{msg.DBC_NAME}.{f.name}: not a finite number: {v!r}")
+        vals[f.name] = v
+    return vals
+
+
+def encode(msg: WireMessage, node: int | None = None) -> Frame:
+    """The frame for `msg` sent to or by `node`; WireRangeError for a value outside the DBC range."""
+    t = type(msg)
+    if t not in MESSAGE_TYPES:
+        raise TypeError(f"not a flexjoint message: {msg!r}")
+    cid = can_id(t, node)
+    m = _message(t.DBC_NAME)
+    vals = _signal_values(msg)
+    cyclic = "e2e_crc8" in m.signal_tree
+    if cyclic:
+        vals["e2e_crc8"] = 0
+    for s in m.signals:
+        if s.name not in vals:
+            raise WireError(f"{t.DBC_NAME}: no value for {s.name}")
+        raw = s.conversion.numeric_scaled_to_raw(vals[s.name])
+        lo_raw = -(1 << (s.length - 1)) if s.is_signed else 0
+        hi_raw = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+        lo = s.minimum if s.minimum is not None else lo_raw * s.scale + s.offset
+        hi = s.maximum if s.maximum is not None else hi_raw * s.scale + s.offset
+        # The value itself against the DBC range (the range is the contract), and the rounded raw
+        # value against the field width (so nothing can wrap).
+        if not (lo_raw <= raw <= hi_raw) or not (lo <= vals[s.name] <= hi):
+            raise WireRangeError(f"{t.DBC_NAME}.{s.name} = {vals[s.name]!r} outside [{lo}, {hi}]")
+    data = bytearray(m.encode(vals, scaling=True, padding=False, strict=False))
+    if cyclic:
+        if not 0 <= int(vals["e2e_counter"]) <= E2E_COUNTER_MAX:
+            raise WireRangeError(f"{t.DBC_NAME}.e2e_counter = {vals['e2e_counter']} outside 0..{E2E_COUNTER_MAX}")
+        data[0] = e2e_crc(cid, bytes(data))
+    brs = bool(m.is_fd)   # CANFD_BRS defaults to 1 in the DBC: every FD frame switches bit rate
+    return Frame(cid, bytes(data), bool(m.is_fd), brs)
+
+
+def decode(can_id_: int, data: bytes, *, check_e2e: bool = True) -> tuple[int | None, WireMessage]:
+    """(node id or None, message) of a received frame. WireError for an unknown id or a wrong length,
+    E2EError for a cyclic frame whose CRC does not match (unless check_e2e is False)."""
+    t, node = split_id(can_id_)
+    m = _message(t.DBC_NAME)
+    data = bytes(data)
+    if len(data) != m.length:
+        raise WireError(f"{t.DBC_NAME}: {len(data)} bytes, the DBC says {m.length}")
+    vals = m.decode(data, decode_choices=False, scaling=True)
+    if "e2e_crc8" in m.signal_tree:
+        if check_e2e and vals["e2e_crc8"] != e2e_crc(can_id_, data):
+            raise E2EError(f"{t.DBC_NAME} node {node}: CRC 0x{vals['e2e_crc8']:02X}, expected "
+                           f"0x{e2e_crc(can_id_, data):02X}")
+    kwargs = {}
+    for f in dataclasses.fields(t):
+        v = vals[f.name]
+        ann = f.type if isinstance(f.type, str) else f.type.__name__
+        if ann in ("int",):
+            v = int(v)
+        elif ann == "float":
+            v = float(v)
+        elif ann == "bool":
+            v = bool(v)
+        else:
+            enum_t = {"NmtCommand": NmtCommand, "DriverState": DriverState, "Mode": Mode,
+                      "ParamOp": ParamOp, "ParamStatus": ParamStatus}[ann]
+            try:
+                v = enum_t(int(v))
+            except ValueError as e:
+                raise WireError(f"{t.DBC_NAME}.{f.name}: {int(v)} is not a {ann}") from e
+        kwargs[f.name] = v
+    return node, t(**kwargs)
+
+
+def quantize(msg: WireMessage) -> WireMessage:
+    """`msg` as the receiver sees it: every value rounded to its wire resolution. The in-process
+    reference loop uses this to feed the controller exactly what the bus delivers."""
+    node = None if not type(msg).PER_NODE else NODE_ID_MIN
+    return decode(*_id_data(encode(msg, node)))[1]
+
+
+def _id_data(frame: Frame) -> tuple[int, bytes]:
+    return frame.can_id, frame.data
+
+
+def encode_raw(name: str, raw: dict[str, int]) -> bytes:
+    """Pack raw (unscaled) signal values of DBC message `name`; no E2E CRC is computed. For
+    byte-for-byte comparison with the generated C pack functions."""
+    return bytes(_message(name).encode(raw, scaling=False, padding=False, strict=True))
+
+
+def decode_raw(name: str, data: bytes) -> dict[str, int]:
+    return {k: int(v) for k, v in _message(name).decode(bytes(data), decode_choices=False,
+                                                          scaling=False).items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# bus load, worst-case bit stuffing (what firmware/dbc/README.md quotes)
+
+NOMINAL_BITRATE_BPS = 1_000_000
+DATA_BITRATE_BPS = 5_000_000
+
+
+def frame_bits(n_bytes: int, *, fd: bool, brs: bool = True) -> tuple[int, int]:
+    """(bits at the nominal rate, bits at the data rate) of one 11-bit-id data frame with the most
+    stuff bits possible, interframe space included.
+
+    Classic CAN: 8n + 47 fixed bits (44 + 3 interframe) plus at most floor((34 + 8n - 1)/4) stuff
+    bits in the 34 + 8n stuffed bits (Davis et al., 2007): 135 bits for 8 bytes.
+    CAN FD: arbitration SOF..BRS (17 bits, up to 4 stuff bits) and CRC delimiter, ACK, EOF and
+    interframe space (13 bits) at the nominal rate; ESI, DLC, data (5 + 8n bits, up to
+    floor((5 + 8n)/4) stuff bits), the stuff count (4), the CRC (17 bits up to 16 bytes, 21 above)
+    and its fixed stuff bits (6 or 7) at the data rate (all at the nominal rate without BRS).
+    """
+    if not fd:
+        if not 0 <= n_bytes <= 8:
+            raise ValueError("classic CAN carries 0..8 bytes")
+        bits = 8 * n_bytes + 47 + (34 + 8 * n_bytes - 1) // 4
+        return bits, 0
+    if n_bytes not in (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64):
+        raise ValueError(f"no CAN FD DLC for {n_bytes} bytes")
+    nominal = 17 + 4 + 13
+    crc, fixed = (17, 6) if n_bytes <= 16 else (21, 7)
+    data = (5 + 8 * n_bytes) + (5 + 8 * n_bytes) // 4 + 4 + crc + fixed
+    if not brs:
+        return nominal + data, 0
+    return nominal, data
+
+
+def frame_time_us(n_bytes: int, *, fd: bool, brs: bool = True,
+                  nominal_bps: int = NOMINAL_BITRATE_BPS, data_bps: int = DATA_BITRATE_BPS) -> float:
+    nom, dat = frame_bits(n_bytes, fd=fd, brs=brs)
+    return 1e6 * (nom / nominal_bps + dat / data_bps)
+
+
+def cycle_frames(n_joints: int) -> list[tuple[str, int]]:
+    """(DBC message name, count) sent in one lockstep control period with n joints."""
+    return [("SYNC", 1), ("ENCODER", n_joints), ("SETPOINT", n_joints), ("TORQUE", n_joints)]
+
+
+def cycle_bus_load(n_joints: int = 2, *, period_s: float = 1e-3, nominal_bps: int = NOMINAL_BITRATE_BPS,
+                   data_bps: int = DATA_BITRATE_BPS, heartbeat_hz: float = 10.0,
+                   telemetry_hz: float = 10.0) -> dict[str, float]:
+    """Worst-case share of the bus that n joints at 1/period_s use: the cyclic frames of
+    `cycle_frames` plus HEARTBEAT and TELEMETRY at their rates."""
+    t_us = 0.0
+    for name, count in cycle_frames(n_joints):
+        m = _message(name)
+        t_us += count * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps, data_bps=data_bps)
+    slow_us_per_s = 0.0
+    for name, hz in (("HEARTBEAT", heartbeat_hz), ("TELEMETRY", telemetry_hz)):
+        m = _message(name)
+        slow_us_per_s += n_joints * hz * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps,
+                                                       data_bps=data_bps)
+    load = (t_us / period_s + slow_us_per_s) * 1e-6
+    return {"cycle_us": t_us, "load": load, "frames_per_cycle": float(sum(c for _, c in cycle_frames(n_joints))),
+            "nominal_bps": float(nominal_bps), "data_bps": float(data_bps)}

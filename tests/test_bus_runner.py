@@ -1,0 +1,137 @@
+"""host/bus.py: a command run "on a CAN bus" gets the interface, its own exit status back, its output
+live, and leaves nothing behind (timeout, Ctrl-C). On machines without kernel CAN this boots UML."""
+from __future__ import annotations
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from host import bus
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _plan_or_skip():
+    try:
+        return bus.probe("vcan0")
+    except bus.BusUnavailable as e:
+        pytest.skip(str(e))
+
+
+@pytest.fixture
+def uml_tmp(tmp_path, monkeypatch):
+    """This test's own folder for the runner's temporary files, so that the leftover check sees
+    only what this test started (tests may run in parallel)."""
+    d = tmp_path / "runner"
+    d.mkdir()
+    monkeypatch.setenv("FLEXJOINT_UML_TMP", str(d))
+    return d
+
+
+def _leftovers(d: Path) -> list[str]:
+    found = [p.name for p in d.iterdir()]
+    r = subprocess.run(["pgrep", "-f", str(d)], capture_output=True, text=True)
+    return found + r.stdout.split()
+
+
+def test_without_any_bus_the_error_says_what_to_install(monkeypatch):
+    monkeypatch.setattr(bus, "iface_exists", lambda iface: False)
+    monkeypatch.setattr(bus, "_kernel_has_can", lambda: False)
+    monkeypatch.setattr(bus, "UML_KERNEL", Path("/nonexistent/linux.uml"))
+    with pytest.raises(bus.BusUnavailable) as e:
+        bus.probe("vcan7")
+    assert "modprobe vcan" in str(e.value) and "apt-get install user-mode-linux" in str(e.value)
+    assert bus.main(["--iface", "vcan7", "--", "true"]) == 2
+
+
+def test_the_xstate_filter_is_a_valid_seccomp_program():
+    buf, prog = bus._seccomp_fail_xstate_probe()
+    assert prog.len == len(buf.raw) // 8 == 10
+    # both ends of the program return: errno EIO for the probe, allow for the rest
+    assert buf.raw[-16:-8][4:] == (0x00050005).to_bytes(4, "little")
+    assert buf.raw[-8:][4:] == (0x7FFF0000).to_bytes(4, "little")
+
+
+def test_sse_only_env_keeps_callers_tunables_and_choices():
+    env = bus._uml_sse_only_env({"GLIBC_TUNABLES": "glibc.malloc.check=3", "NUMBA_CPU_NAME": "host"})
+    assert env["GLIBC_TUNABLES"].startswith("glibc.malloc.check=3:glibc.cpu.hwcaps=-AVX512F")
+    assert env["NUMBA_CPU_NAME"] == "host"
+
+
+@pytest.mark.hil
+def test_command_sees_the_bus_and_its_exit_status_and_output_come_back(tmp_path, uml_tmp):
+    _plan_or_skip()
+    out = io.BytesIO()
+    script = ('test -e /sys/class/net/$FLEXJOINT_IFACE || exit 99; '
+              'echo "cwd=$(pwd) var=$FJ_TEST_VAR bus=$FLEXJOINT_BUS"; '
+              'python -c "import can, socket; '
+              's = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW); print(\'af_can ok\')"; '
+              'exit 3')
+    env = dict(os.environ, FJ_TEST_VAR="hello world")
+    r = bus.run_on_bus(["sh", "-c", script], cwd=tmp_path, env=env, out=out, timeout_s=120)
+    text = out.getvalue().decode()
+    assert r.returncode == 3, text
+    assert f"cwd={tmp_path} var=hello world bus={r.method}" in text
+    assert "af_can ok" in text
+    assert "@@FLEXJOINT" not in text and "Kernel" not in text     # boot noise is not the output
+    assert _leftovers(uml_tmp) == []
+
+
+@pytest.mark.hil
+def test_inside_the_runner_the_bus_already_exists():
+    _plan_or_skip()
+    out = io.BytesIO()
+    r = bus.run_on_bus([sys.executable, "-m", "host.bus", "--probe"], cwd=REPO, out=out, timeout_s=120)
+    assert r.returncode == 0
+    assert out.getvalue().decode().startswith("existing:")
+
+
+@pytest.mark.hil
+def test_timeout_stops_the_command_and_leaves_nothing_behind(uml_tmp):
+    _plan_or_skip()
+    out = io.BytesIO()
+    t0 = time.monotonic()
+    r = bus.run_on_bus(["sh", "-c", "echo started; sleep 300"], out=out, timeout_s=8)
+    assert r.timed_out and r.returncode == bus.EXIT_TIMEOUT
+    assert time.monotonic() - t0 < 30
+    assert _leftovers(uml_tmp) == []
+
+
+@pytest.mark.hil
+def test_output_is_streamed_while_the_command_runs_and_ctrl_c_cleans_up(uml_tmp):
+    _plan_or_skip()
+    p = subprocess.Popen([sys.executable, "-m", "host.bus", "--", "sh", "-c",
+                          "echo early; sleep 60; echo late"], cwd=REPO, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.monotonic()
+        first = p.stdout.readline()        # arrives while the command still sleeps
+        assert first.strip() == "early"
+        assert time.monotonic() - t0 < 40
+        assert p.poll() is None
+        p.send_signal(signal.SIGINT)
+        assert p.wait(30) == bus.EXIT_INTERRUPTED
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert "late" not in p.stdout.read()
+    assert _leftovers(uml_tmp) == []
+
+
+@pytest.mark.hil
+def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
+    _plan_or_skip()
+    subprocess.run(["make", "-s", "-C", str(REPO / "firmware" / "port" / "linux")], check=True)
+    target = tmp_path / "pp.json"
+    assert bus.main(["--quiet", "--duration-s", "1", "--pingpong", str(target)]) == 0
+    import json
+    res = json.loads(target.read_text())
+    assert res["c_to_c"]["round_trips"] > 500 and res["c_to_c"]["stale"] == 0
+    assert res["python_can_to_c"]["round_trips"] > 200
+    assert res["c_to_c_round_trips_per_s"] > res["python_can_to_c_round_trips_per_s"] * 0.5

@@ -1,0 +1,155 @@
+"""C core fixed-point primitives (core/q.h, core/qmath.c) against exact integer / double references.
+
+Metrics, as CMSIS-DSP's tests: the max error in LSB of the output format and the SNR in dB,
+10 log10(sum ref^2 / sum (ref - out)^2). Each block has both thresholds; each threshold is derived
+in the docstring from the algorithm's error budget and sits above the measured value.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from host.fw import load_library
+
+I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
+i32 = st.integers(I32_MIN, I32_MAX)
+
+
+@pytest.fixture(scope="module")
+def lib():
+    return load_library()[1]
+
+
+def sat32(x: int) -> int:
+    return max(I32_MIN, min(I32_MAX, x))
+
+
+def rshr(x: int, s: int) -> int:
+    return (x + (1 << (s - 1))) >> s      # Python >> is floor, as the core's arithmetic shift
+
+
+def snr_db(ref, out) -> float:
+    ref, out = np.asarray(ref, float), np.asarray(out, float)
+    noise = np.sum((ref - out) ** 2)
+    assert np.all(np.isfinite(out)) and np.all(np.isfinite(ref))
+    return math.inf if noise == 0 else 10 * math.log10(np.sum(ref ** 2) / noise)
+
+
+def max_lsb(ref, out, frac: int) -> float:
+    err = np.abs(np.asarray(ref, float) - np.asarray(out, float)) * 2.0 ** frac
+    assert np.all(np.isfinite(err))
+    return float(np.max(err))
+
+
+# --- saturation corners, exact ----------------------------------------------------------------------
+
+def test_saturating_add_sub_neg_abs_corners(lib):
+    assert lib.jfw_q_sadd(I32_MAX, 1) == I32_MAX
+    assert lib.jfw_q_sadd(I32_MAX, I32_MAX) == I32_MAX
+    assert lib.jfw_q_sadd(I32_MIN, -1) == I32_MIN
+    assert lib.jfw_q_sadd(I32_MIN, I32_MIN) == I32_MIN
+    assert lib.jfw_q_sadd(I32_MAX, I32_MIN) == -1
+    assert lib.jfw_q_ssub(I32_MIN, 1) == I32_MIN
+    assert lib.jfw_q_ssub(I32_MAX, -1) == I32_MAX
+    assert lib.jfw_q_ssub(0, I32_MIN) == I32_MAX
+    assert lib.jfw_q_sneg(I32_MIN) == I32_MAX
+    assert lib.jfw_q_sabs(I32_MIN) == I32_MAX
+    assert lib.jfw_q_sabs(I32_MIN + 1) == I32_MAX
+
+
+def test_saturating_multiply_corners(lib):
+    # Q31 x Q31 -> Q31: (-1) * (-1) = +1 does not fit and saturates
+    assert lib.jfw_q_smul(I32_MIN, I32_MIN, 31) == I32_MAX
+    assert lib.jfw_q_smul(I32_MAX, I32_MAX, 31) == I32_MAX - 1
+    assert lib.jfw_q_smul(I32_MIN, I32_MAX, 31) == I32_MIN + 1
+    assert lib.jfw_q_smul(I32_MAX, I32_MAX, 1) == I32_MAX
+    assert lib.jfw_q_smul(I32_MIN, I32_MAX, 1) == I32_MIN
+
+
+@given(i32, i32)
+def test_saturating_add_sub_equal_exact_integer_result(a, b):
+    lib = load_library()[1]
+    assert lib.jfw_q_sadd(a, b) == sat32(a + b)
+    assert lib.jfw_q_ssub(a, b) == sat32(a - b)
+
+
+@given(i32, i32, st.integers(1, 62))
+def test_saturating_multiply_is_round_half_up_then_saturate(a, b, s):
+    lib = load_library()[1]
+    assert lib.jfw_q_smul(a, b, s) == sat32(rshr(a * b, s))
+
+
+# --- log2 / exp2 / |x|^eta -----------------------------------------------------------------------
+
+LOG2_MAX_LSB = 1.0      # Q24: poly 3.8e-9 + mantissa cut 1.4e-9 = 0.09 LSB, + 0.5 rounding; measured 0.53
+LOG2_MIN_SNR_DB = 150.0  # |log2| ~ 1..30 against <= 0.6 LSB (3.6e-8): >= 150 dB; measured 180
+
+
+def test_log2_dense_sweep(lib):
+    """q_log2_q24 over 20,000 log-spaced values from 2^-28 to 2^34 (frac = 28)."""
+    v = np.unique(np.round(np.logspace(0, 62, 20000, base=2.0)).astype(np.uint64))
+    out = np.array([lib.jfw_q_log2_q24(int(x), 28) for x in v]) / 2**24
+    ref = np.log2(v.astype(float)) - 28
+    lsb, snr = max_lsb(ref, out, 24), snr_db(ref, out)
+    print(f"log2: max {lsb:.3f} LSB(Q24), SNR {snr:.1f} dB")
+    assert lsb <= LOG2_MAX_LSB and snr >= LOG2_MIN_SNR_DB
+
+
+@given(st.integers(1, (1 << 64) - 1), st.integers(0, 62))
+def test_log2_property(v, frac):
+    lib = load_library()[1]
+    out = lib.jfw_q_log2_q24(v, frac) / 2**24
+    assert abs(out - (math.log2(v) - frac)) * 2**24 <= LOG2_MAX_LSB
+
+
+def test_log2_of_zero_is_the_negative_infinity_sentinel(lib):
+    assert lib.jfw_q_log2_q24(0, 0) == I32_MIN
+
+
+EXP2_MAX_LSB = 4.0      # Q30: poly 2.5e-9 = 2.7 LSB at 2^y -> 1, + 0.5 rounding; measured 1.85
+EXP2_MIN_SNR_DB = 160.0  # relative error <= 2.5e-9 -> >= 172 dB; measured 181
+
+
+def test_exp2_dense_sweep(lib):
+    """2^y for y in [-24, 1) at 40,000 Q24 points, output Q30: the error in LSB of Q30."""
+    y = np.unique(np.linspace(-24 * 2**24, 2**24 - 1, 40000).astype(np.int64))
+    out = np.array([lib.jfw_q_exp2_q24(int(q), 30) for q in y], dtype=float)
+    ref = np.exp2(y / 2**24) * 2**30
+    lsb = float(np.max(np.abs(out - ref)))
+    snr = snr_db(ref, out)
+    print(f"exp2: max {lsb:.3f} LSB(Q30), SNR {snr:.1f} dB")
+    assert lsb <= EXP2_MAX_LSB and snr >= EXP2_MIN_SNR_DB
+
+
+def test_exp2_saturates_and_underflows(lib):
+    assert lib.jfw_q_exp2_q24(40 << 24, 30) == (1 << 63) - 1
+    assert lib.jfw_q_exp2_q24(-(40 << 24), 0) == 0
+    assert lib.jfw_q_exp2_q24(I32_MIN, 30) == 0
+    assert lib.jfw_q_exp2_q24(0, 30) == 1 << 30
+
+
+# |x|^eta = 2^(eta log2|x|) with the log2 rounded to Q24: relative error <= ln2 eta 0.53 LSB(Q24)
+# + exp2's 2.5e-9 = 4.6e-8 at eta = 2, i.e. 49 LSB of Q30 at |x|^eta = 1 (the format's top).
+POW_MAX_LSB = 64.0       # Q30, over the whole sweep
+POW_MAX_REL = 6e-8       # where |x|^eta >= 1/16 (there 1 LSB of Q30 is < 1.5e-8 relative)
+POW_MIN_SNR_DB = 140.0   # measured 152-158 dB
+
+
+@pytest.mark.parametrize("eta", [0.5, 1.0, 1.5, 2.0])
+def test_pow_abs_sweep_any_eta(lib, eta):
+    """|x|^eta over x in (0, 1] deg (Q28), as the hysteresis uses it; Table II has eta = 1.5."""
+    x = np.unique(np.round(np.logspace(-20, 0, 5000, base=2.0) * 2**28).astype(np.int64))
+    eq = round(eta * 2**24)
+    out = np.array([lib.jfw_q_pow_abs_q30(int(v), eq) for v in x], dtype=float) / 2**30
+    ref = (x / 2**28) ** (eq / 2**24)
+    big = ref >= 1 / 16
+    rel = float(np.max(np.abs(out[big] - ref[big]) / ref[big]))
+    lsb = max_lsb(ref, out, 30)
+    snr = snr_db(ref, out)
+    print(f"pow eta={eta}: max rel {rel:.2e}, max {lsb:.2f} LSB(Q30), SNR {snr:.1f} dB")
+    assert lsb <= POW_MAX_LSB and rel <= POW_MAX_REL and snr >= POW_MIN_SNR_DB
+    assert lib.jfw_q_pow_abs_q30(0, eq) == 0
+    assert lib.jfw_q_pow_abs_q30(-int(x[-1]), eq) == lib.jfw_q_pow_abs_q30(int(x[-1]), eq)

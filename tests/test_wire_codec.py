@@ -1,0 +1,266 @@
+"""host/wire.py against firmware/dbc/flexjoint.dbc: byte vectors worked out by hand from the DBC's
+layout, round trips, range rejection, node addressing, E2E CRC, candump decoding, bus load."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from host import wire
+from host.wire import (DriverState, E2EError, Emcy, Encoder, Heartbeat, Mode, Nmt, NmtCommand,
+                       ParamOp, ParamRequest, ParamResponse, ParamStatus, Setpoint, Sync,
+                       Telemetry, Torque, WireError, WireRangeError, decode, encode)
+
+
+def crc(can_id: int, payload_from_byte1: bytes) -> int:
+    return wire.e2e_crc(can_id, b"\0" + payload_from_byte1)
+
+
+# --- byte vectors: expected bytes written out from the DBC layout, checked both ways -------------
+
+VECTORS = [
+    # NMT START to every node: command byte 0x01, node byte 0x00
+    (Nmt(NmtCommand.START, 0), None, 0x000, "0100"),
+    # HEARTBEAT node 2: state 3, error 7 (LE u16), cycle 99 (LE u32), one pad byte
+    (Heartbeat(DriverState.FAULT, 7, 99), 2, 0x702, "0307006300000000"),
+    # ENCODER node 1: counter 5, count -2 = FFFFFFFE (LE), k_lo 0x1234 (LE)
+    (Encoder(-2, 0x1234, 5), 1, 0x181, "05feffffff3412"),
+    # SETPOINT node 3: pos 1 rad = 2^24 (Q24), tau_ff -1 Nm = -2^16 (Q16), vel 0.5 rad/s = 2^17
+    # (Q18, int24), mode 2, k_lo 0xBEEF, counter 14
+    (Setpoint(1.0, 0.5, -1.0, Mode.PD_VS, 0xBEEF, 14), 3, 0x203,
+     "0e" "00000001" "0000ffff" "000002" "02" "efbe"),
+    # TORQUE node 1: tau 400 Nm = 400*2^16 = 0x01900000, tau_obs -0.5 Nm = -4096 (Q13, int24),
+    # torsion 0.25 deg = 2^18 (Q20, int24), k_lo 1, saturated bit 112, counter 0
+    (Torque(400.0, -0.5, 0.25, 1, True, 0), 1, 0x281,
+     "00" "00009001" "00f0ff" "000004" "0100" "01" "00"),
+    # SYNC: counter 7, k = 0x01020304 (LE), two pad bytes
+    (Sync(0x01020304, 7), None, 0x080, "07" "04030201" "0000"),
+    # PARAM_REQUEST node 2: write (2), index 13, seq 9, pad, K3 = 5e10 micro = 0x0BA43B7400 (LE i64)
+    (ParamRequest(ParamOp.WRITE, 13, 50_000_000_000, 9), 2, 0x602, "020d0900" "00743ba40b000000"),
+    # PARAM_RESPONSE node 2: op 1 | status 2 << 4 = 0x21, index 4, seq 255, value -1
+    (ParamResponse(ParamOp.READ, ParamStatus.OUT_OF_RANGE, 4, -1, 255), 2, 0x582,
+     "2104ff00" "ffffffffffffffff"),
+    # EMCY node 5: code 310 = 0x0136, state 3, detail 0x281, count 1
+    (Emcy(310, DriverState.FAULT, 0x281, 1), 5, 0x105, "3601" "03" "81020000" "01"),
+    # TELEMETRY node 1: omega -1 rad/s = -2^22 (Q22), misses 2, step 150 us, e2e 3, rejects 4, k 9
+    (Telemetry(-1.0, 2, 150, 3, 4, 9, 1), 1, 0x301,
+     "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900"),
+]
+CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry}
+
+
+@pytest.mark.parametrize("msg,node,can_id,hexdata", VECTORS, ids=[type(v[0]).__name__ for v in VECTORS])
+def test_byte_vector_encodes_and_decodes_both_ways(msg, node, can_id, hexdata):
+    body = bytes.fromhex(hexdata)
+    expected = bytes([crc(can_id, body)]) + body if type(msg) in CYCLIC else body
+    frame = encode(msg, node)
+    assert frame.can_id == can_id
+    assert frame.data.hex() == expected.hex()
+    got_node, got = decode(can_id, expected)
+    assert got_node == node
+    assert got == msg
+
+
+def test_every_dbc_message_has_a_type_and_a_byte_vector():
+    names = {m.name for m in wire.database().messages}
+    assert names == {t.DBC_NAME for t in wire.MESSAGE_TYPES}
+    assert names == {type(v[0]).DBC_NAME for v in VECTORS}
+
+
+def test_dataclass_fields_are_the_dbc_signals_minus_the_computed_crc():
+    for t in wire.MESSAGE_TYPES:
+        sigs = {s.name for s in wire.database().get_message_by_name(t.DBC_NAME).signals}
+        assert {f.name for f in dataclasses.fields(t)} == sigs - {"e2e_crc8"}, t
+
+
+# --- round trips ------------------------------------------------------------------------------
+
+def scaled(name: str, sig: str, lo=None, hi=None):
+    s = wire.database().get_message_by_name(name).get_signal_by_name(sig)
+    lo = s.minimum if lo is None else lo
+    hi = s.maximum if hi is None else hi
+    return st.integers(math.ceil(lo / s.scale), math.floor(hi / s.scale)).map(lambda r: r * s.scale)
+
+
+def ints(name: str, sig: str):
+    s = wire.database().get_message_by_name(name).get_signal_by_name(sig)
+    return st.integers(int(s.minimum), int(s.maximum))
+
+
+nodes = st.integers(wire.NODE_ID_MIN, wire.NODE_ID_MAX)
+counters = st.integers(0, wire.E2E_COUNTER_MAX)
+MSGS = st.one_of(
+    st.builds(Nmt, st.sampled_from(NmtCommand), st.integers(0, 127)),
+    st.builds(Sync, ints("SYNC", "cycle_index"), counters),
+    st.builds(Emcy, st.integers(0, 65535), st.sampled_from(DriverState), ints("EMCY", "emcy_detail"),
+              st.integers(0, 255)),
+    st.builds(Encoder, ints("ENCODER", "enc_count"), st.integers(0, 65535), counters),
+    st.builds(Setpoint, scaled("SETPOINT", "pos_ref_rad"), scaled("SETPOINT", "vel_ref_rad_s"),
+              scaled("SETPOINT", "tau_ff_nm"), st.sampled_from(Mode), st.integers(0, 65535), counters),
+    st.builds(Torque, scaled("TORQUE", "tau_cmd_nm"), scaled("TORQUE", "tau_obs_nm"),
+              scaled("TORQUE", "torsion_est_deg"), st.integers(0, 65535), st.booleans(), counters),
+    st.builds(Telemetry, scaled("TELEMETRY", "omega_est_rad_s"), *[st.integers(0, 65535)] * 5, counters),
+    st.builds(ParamRequest, st.sampled_from([ParamOp.READ, ParamOp.WRITE]), st.integers(0, 255),
+              st.integers(-2**63, 2**63 - 1), st.integers(0, 255)),
+    st.builds(ParamResponse, st.sampled_from(ParamOp), st.sampled_from(ParamStatus), st.integers(0, 255),
+              st.integers(-2**63, 2**63 - 1), st.integers(0, 255)),
+    st.builds(Heartbeat, st.sampled_from(DriverState), st.integers(0, 65535), ints("HEARTBEAT", "hb_cycle_index")),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(msg=MSGS, node=nodes)
+def test_values_on_the_resolution_grid_round_trip_exactly(msg, node):
+    n = node if type(msg).PER_NODE else None
+    frame = encode(msg, n)
+    assert len(frame.data) == wire.database().get_message_by_name(type(msg).DBC_NAME).length
+    assert decode(frame.can_id, frame.data) == (n, msg)
+
+
+@settings(max_examples=200, deadline=None)
+@given(pos=st.floats(-6.3, 6.3), vel=st.floats(-20, 20), tau=st.floats(-400, 400))
+def test_any_value_in_range_arrives_within_half_a_resolution_step(pos, vel, tau):
+    _, got = decode(*_cid_data(encode(Setpoint(pos, vel, tau, Mode.PD, 0), 1)))
+    assert abs(got.pos_ref_rad - pos) <= 2**-25 * (1 + 1e-9)
+    assert abs(got.vel_ref_rad_s - vel) <= 2**-19 * (1 + 1e-9)
+    assert abs(got.tau_ff_nm - tau) <= 2**-17 * (1 + 1e-9)
+    assert wire.quantize(Setpoint(pos, vel, tau, Mode.PD, 0)) == got
+
+
+def _cid_data(f):
+    return f.can_id, f.data
+
+
+# --- rejection --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("msg", [
+    Torque(400.0 + 2**-15, 0.0, 0.0, 0),          # one resolution step past saturation
+    Torque(0.0, 0.0, 1.01, 0),
+    Torque(0.0, -800.1, 0.0, 0),
+    Setpoint(6.31, 0.0, 0.0, Mode.PD, 0),
+    Setpoint(0.0, -20.001, 0.0, Mode.PD, 0),
+    Setpoint(0.0, 0.0, 400.01, Mode.PD, 0),
+    Setpoint(0.0, 0.0, 0.0, Mode.PD, 0, e2e_counter=15),
+    Encoder(2**31, 0),
+    Encoder(0, 65536),
+    Sync(-1),
+    Heartbeat(DriverState.BOOT, 65536),
+    ParamRequest(ParamOp.WRITE, 256, 0),
+    ParamRequest(ParamOp.WRITE, 1, 2**63),
+    Nmt(NmtCommand.START, 128),
+])
+def test_out_of_range_values_are_rejected_not_clipped(msg):
+    with pytest.raises(WireRangeError):
+        encode(msg, 1 if type(msg).PER_NODE else None)
+
+
+def test_limits_themselves_are_accepted():
+    encode(Torque(-400.0, -800.0, -1.0, 65535, True, 14), 127)
+    encode(Setpoint(-6.3, 20.0, 400.0, Mode.FF_ONLY, 65535), 1)
+
+
+def test_non_finite_values_are_rejected():
+    with pytest.raises(WireError):
+        encode(Setpoint(float("nan"), 0.0, 0.0, Mode.PD, 0), 1)
+    with pytest.raises(WireError):
+        encode(Torque(float("inf"), 0.0, 0.0, 0), 1)
+
+
+@pytest.mark.parametrize("node", [0, 128, -1, None, 1.0, True])
+def test_per_node_messages_need_a_node_id_in_1_to_127(node):
+    with pytest.raises(WireError):
+        encode(Encoder(0, 0), node)
+
+
+def test_broadcast_messages_take_no_node_id():
+    with pytest.raises(WireError):
+        encode(Sync(0), 1)
+
+
+# --- addressing -------------------------------------------------------------------------------
+
+@given(node=nodes)
+def test_can_id_is_base_plus_node_and_splits_back(node):
+    for t in wire.MESSAGE_TYPES:
+        if t.PER_NODE:
+            cid = wire.can_id(t, node)
+            assert cid == wire.base_id(t) + node
+            assert cid & wire.FUNCTION_MASK == wire.base_id(t)
+            assert wire.split_id(cid) == (t, node)
+
+
+def test_all_ids_of_all_nodes_are_distinct_standard_ids():
+    ids = [wire.can_id(t, n) for t in wire.MESSAGE_TYPES if t.PER_NODE for n in range(1, 128)]
+    ids += [wire.can_id(t) for t in wire.MESSAGE_TYPES if not t.PER_NODE]
+    assert len(ids) == len(set(ids))
+    assert max(ids) <= 0x7FF
+
+
+@pytest.mark.parametrize("cid", [0x180, 0x7E0, 0x081, 0x7FF, 0x400 + 1])
+def test_unknown_ids_and_node_zero_are_rejected_on_decode(cid):
+    with pytest.raises(WireError):
+        decode(cid, bytes(8))
+
+
+def test_wrong_length_is_rejected_on_decode():
+    f = encode(Encoder(1, 2), 1)
+    with pytest.raises(WireError):
+        decode(f.can_id, f.data[:-1])
+    with pytest.raises(WireError):
+        decode(f.can_id, f.data + b"\0")
+
+
+# --- E2E ----------------------------------------------------------------------------------------
+
+def test_crc8_j1850_check_value():
+    assert wire.crc8_j1850(b"123456789") == 0x4B     # CRC-8/SAE-J1850 catalogue check value
+
+
+@settings(max_examples=200, deadline=None)
+@given(bit=st.integers(0, 8 * 16 - 1))
+def test_any_single_bit_flip_of_a_cyclic_frame_fails_the_crc(bit):
+    f = encode(Setpoint(0.3, -1.0, 12.5, Mode.PD_VS, 77, 3), 2)
+    bad = bytearray(f.data)
+    bad[bit // 8] ^= 1 << (bit % 8)
+    with pytest.raises(E2EError):
+        decode(f.can_id, bytes(bad))
+
+
+def test_a_frame_replayed_for_another_node_fails_the_crc():
+    f = encode(Torque(1.0, 0.0, 0.0, 5), 1)
+    with pytest.raises(E2EError):
+        decode(wire.can_id(Torque, 2), f.data)
+
+
+# --- tools and bus load -------------------------------------------------------------------------
+
+def test_candump_lines_decode_with_the_cantools_cli_and_the_node_mask():
+    frames = [encode(Setpoint(0.5, 0.25, -3.0, Mode.PD, 9, 1), 2), encode(Sync(42, 2)),
+              encode(Heartbeat(DriverState.OPERATIONAL, 0, 42), 1), encode(Torque(-2.0, 1.0, 0.01, 9), 2)]
+    log = "\n".join(f.candump("vcan0", 1.0 + i * 1e-3) for i, f in enumerate(frames)) + "\n"
+    r = subprocess.run([sys.executable, "-m", "cantools", "decode", "-s", "-m", hex(wire.FUNCTION_MASK),
+                        str(wire.DBC_PATH)], input=log, capture_output=True, text=True, check=True)
+    out = r.stdout.splitlines()
+    assert "SETPOINT(" in out[0] and "pos_ref_rad: 0.5 rad" in out[0] and "mode: PD" in out[0]
+    assert "SYNC(" in out[1] and "cycle_index: 42" in out[1]
+    assert "HEARTBEAT(" in out[2] and "OPERATIONAL" in out[2]
+    assert "TORQUE(" in out[3] and "tau_cmd_nm: -2.0 Nm" in out[3]
+
+
+def test_worst_case_classic_frame_time_is_135_bits():
+    assert wire.frame_bits(8, fd=False) == (135, 0)
+
+
+def test_two_joints_at_1_khz_use_less_than_half_the_bus():
+    load = wire.cycle_bus_load(2)
+    assert load["load"] < 0.5
+    assert load["frames_per_cycle"] == 7
+
+
+def test_classic_can_would_not_carry_two_joints_at_1_khz():
+    # the reason for CAN FD: seven classic 8-byte frames per millisecond exceed half the bus
+    assert 7 * wire.frame_time_us(8, fd=False) > 500.0
