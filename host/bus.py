@@ -478,10 +478,52 @@ def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[s
             "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
 
 
+def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
+    """As python_ping, with Python's own AF_CAN raw socket (no python-can): the fast path of
+    sim_plant.node."""
+    import socket
+
+    frame = struct.Struct("=IBBBB64s" if fd else "=IBBBB8s")
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    try:
+        if fd:
+            s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FD_FRAMES, 1)
+        s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER,
+                     struct.pack("=II", PONG_ID, 0x7FF | 0x80000000 | 0x40000000))
+        s.bind((iface,))
+        s.settimeout(1.0)
+        n = stale = 0
+        max_rtt = 0.0
+        t0 = time.perf_counter()
+        t_end = t0 + duration_s
+        seq = 0
+        while True:
+            ts = time.perf_counter()
+            if ts >= t_end:
+                break
+            seq += 1
+            s.send(frame.pack(PING_ID, 16 if fd else 8, 1 if fd else 0, 0, 0, seq.to_bytes(4, "little")))
+            while True:
+                try:
+                    raw = s.recv(72)
+                except TimeoutError as e:
+                    raise TimeoutError(f"no echo on {iface} within 1 s") from e
+                if int.from_bytes(raw[8:12], "little") == seq:
+                    break
+                stale += 1
+            max_rtt = max(max_rtt, time.perf_counter() - ts)
+            n += 1
+        elapsed = time.perf_counter() - t0
+    finally:
+        s.close()
+    return {"round_trips": n, "elapsed_s": elapsed, "round_trips_per_s": n / elapsed,
+            "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
+
+
 def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool = True,
                    binary: Path = PINGPONG_BIN) -> dict[str, object]:
-    """On a bus that exists now (e.g. inside `run_on_bus`): the C-to-C and python-can-to-C round-trip
-    rates, each against a fresh C echo. Returns a dict for out/bench/hil.json."""
+    """On a bus that exists now (e.g. inside `run_on_bus`): the round-trip rates C to C, python-can
+    to C and Python raw socket to C, each against a fresh C echo. A dict for out/bench/hil.json."""
     iface = iface or os.environ.get("FLEXJOINT_IFACE", "vcan0")
     if not iface_exists(iface):
         raise BusUnavailable(f"{iface} does not exist here; run through run_on_bus / python -m host.bus")
@@ -513,8 +555,9 @@ def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool =
 
     result["c_to_c"] = with_echo(c_ping)
     result["python_can_to_c"] = with_echo(lambda: python_ping(iface, duration_s, fd))
-    result["c_to_c_round_trips_per_s"] = result["c_to_c"]["round_trips_per_s"]
-    result["python_can_to_c_round_trips_per_s"] = result["python_can_to_c"]["round_trips_per_s"]
+    result["python_raw_to_c"] = with_echo(lambda: python_raw_ping(iface, duration_s, fd))
+    for k in ("c_to_c", "python_can_to_c", "python_raw_to_c"):
+        result[f"{k}_round_trips_per_s"] = result[k]["round_trips_per_s"]
     return result
 
 

@@ -37,6 +37,13 @@ Q_ANGLE, Q_VEL, Q_TORQUE, Q_TORSION = 24, 22, 16, 28
 
 # field order of jfw_params_t == JointControlParams field order (checked at load)
 PARAM_FIELDS = [f.name for f in fields(JointControlParams)]
+# ... followed by the limits and watchdog timeouts (issue 5), which have defaults in the core
+# (jfw_param_default) and are set per controller through `limits=` (values in their units)
+LIMIT_FIELDS = ["vel_max_rad_s", "theta_min_rad", "theta_max_rad", "wd_sync_timeout_periods",
+                "wd_encoder_timeout_periods", "wd_setpoint_timeout_periods"]
+C_PARAM_FIELDS = PARAM_FIELDS + LIMIT_FIELDS
+# watchdog streams (jfw_stream_t), bit s of the arm mask
+STREAM_SYNC, STREAM_ENCODER, STREAM_SETPOINT = 0, 1, 2
 
 
 # --- errors: one class per range of jfw_err_t ----------------------------------------------------
@@ -127,8 +134,10 @@ _LIBS: dict[str, tuple[FFI, object]] = {}
 def _cdef_text() -> str:
     if not CDEF.exists():
         raise FileNotFoundError(f"{CDEF} is missing: run `make -C firmware` first")
-    defines = re.findall(r"^#define\s+(JFW_[A-Z0-9_]+)\s+(\d+)\s*(?:/\*.*)?$",
-                         (FW_DIR / "include" / "jointfw.h").read_text(), re.M)
+    defines = []
+    for h in ("jointfw.h", "jfw_e2e.h"):
+        defines += re.findall(r"^#define\s+(JFW_[A-Z0-9_]+)\s+(\d+)\s*(?:/\*.*)?$",
+                              (FW_DIR / "include" / h).read_text(), re.M)
     return CDEF.read_text() + "\n" + "\n".join(f"#define {k} {v}" for k, v in defines) + "\n"
 
 
@@ -147,26 +156,52 @@ def load_library(lib_path: str | os.PathLike | None = None, sanitize: bool = Fal
     lib = ffi.dlopen(path)
     n = int(lib.JFW_N_PARAMS)
     names = [ffi.string(lib.jfw_param_name(i)).decode() for i in range(n)]
-    if names != PARAM_FIELDS:
-        raise RuntimeError(f"jfw_params_t order {names} != JointControlParams {PARAM_FIELDS}")
+    if names != C_PARAM_FIELDS:
+        raise RuntimeError(f"jfw_params_t order {names} != JointControlParams + limits {C_PARAM_FIELDS}")
     _LIBS[path] = (ffi, lib)
     return ffi, lib
 
 
-def params_to_c(ffi: FFI, params: JointControlParams):
-    """JointControlParams -> jfw_params_t (micro-units); rejects NaN/inf naming the field."""
+def _lib_of(ffi: FFI):
+    for f, lib in _LIBS.values():
+        if f is ffi:
+            return lib
+    raise RuntimeError("params_to_c: this ffi does not belong to a library loaded by load_library")
+
+
+def limit_defaults(lib_path=None, sanitize: bool = False) -> dict[str, float]:
+    """The core's defaults of the limit and watchdog fields (jfw_param_default), in their units."""
+    ffi, lib = load_library(lib_path, sanitize)
+    v = ffi.new("int64_t *")
+    out = {}
+    for i, name in enumerate(C_PARAM_FIELDS):
+        if lib.jfw_param_default(i, v):
+            out[name] = v[0] / PARAM_SCALE
+    return out
+
+
+def params_to_c(ffi: FFI, params: JointControlParams, limits: dict[str, float] | None = None):
+    """JointControlParams (+ optional limit/watchdog overrides, units as the field names say) ->
+    jfw_params_t (micro-units), the core's defaults for the limits not given; rejects NaN/inf
+    and unknown limit names naming the field."""
     p = ffi.new("jfw_params_t *")
+    _lib_of(ffi).jfw_params_defaults(p)
     for name in PARAM_FIELDS:
         setattr(p, name, to_micro(getattr(params, name), name))
+    for name, value in (limits or {}).items():
+        if name not in LIMIT_FIELDS:
+            raise ParamError(104, f"{name}: not a limit field (one of {', '.join(LIMIT_FIELDS)})", name)
+        setattr(p, name, to_micro(value, name))
     return p
 
 
-def load_config(params: JointControlParams, lib_path=None, sanitize: bool = False):
+def load_config(params: JointControlParams, lib_path=None, sanitize: bool = False,
+                limits: dict[str, float] | None = None):
     """jfw_params_load on these parameters: the jfw_config_t the core will run with, or ParamError."""
     ffi, lib = load_library(lib_path, sanitize)
     cfg = ffi.new("jfw_config_t *")
     bad = ffi.new("int32_t *")
-    err = lib.jfw_params_load(cfg, params_to_c(ffi, params), bad)
+    err = lib.jfw_params_load(cfg, params_to_c(ffi, params, limits), bad)
     if err != 0:
         raise _param_error(ffi, lib, int(err), int(bad[0]))
     return cfg
@@ -205,7 +240,8 @@ class FixedJointController:
     """One joint on the C core: `.step(JointInputs) -> JointOutputs`, `.reset()`, like
     reference_controller.JointController, so the two swap in the closed loop."""
 
-    def __init__(self, params: JointControlParams, lib_path=None, sanitize: bool = False):
+    def __init__(self, params: JointControlParams, lib_path=None, sanitize: bool = False,
+                 limits: dict[str, float] | None = None):
         self.params = params
         self.ffi, self.lib = load_library(lib_path, sanitize)
         self.joint = self.ffi.new("jfw_joint_t *")
@@ -213,9 +249,19 @@ class FixedJointController:
         self._out = self.ffi.new("jfw_outputs_t *")
         self.lib.jfw_init(self.joint)
         bad = self.ffi.new("int32_t *")
-        err = self.lib.jfw_configure(self.joint, params_to_c(self.ffi, params), bad)
+        err = self.lib.jfw_configure(self.joint, params_to_c(self.ffi, params, limits), bad)
         if err != 0:
             raise _param_error(self.ffi, self.lib, int(err), int(bad[0]))
+
+    # watchdog (jointfw.h jfw_wd_*): the codes come back as ints, 0 = OK, 31x = the fault latched
+    def wd_arm(self, stream_mask: int = 7) -> None:
+        self._check(self.lib.jfw_wd_arm(self.joint, stream_mask))
+
+    def wd_feed(self, stream: int) -> None:
+        self._check(self.lib.jfw_wd_feed(self.joint, stream))
+
+    def wd_tick(self) -> int:
+        return int(self.lib.jfw_wd_tick(self.joint))
 
     def reset(self) -> None:
         self._check(self.lib.jfw_reset(self.joint))

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
 
+from host.errors import ConfigError
+
 _ROOT = Path(__file__).resolve().parents[1]
 PLANT_TOML = _ROOT / "sim_plant" / "params" / "plant.toml"
 CONTROL_TOML = _ROOT / "host" / "params" / "control.toml"
@@ -69,8 +71,138 @@ class JointControlParams:
 
 
 def _load_toml(path: Path) -> dict:
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: parameter file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
+# --- control.toml validation: one-line ConfigError naming the field and the allowed range -------
+# (the style of sim_plant/params.py's ParameterError). The ranges are the firmware's
+# (firmware/core/params.c, jfw_param_range + the derived checks of jfw_params_load), so that a
+# file the host accepts is a block the driver accepts, and is rejected here before any process
+# starts rather than by a driver over the bus.
+
+GAIN_UNITS = ("rad", "deg")
+FW_GAIN_MAX = 2047.0                  # Kp, Kd: Q20 int32 in the core, Nm/rad and Nm s/rad
+FW_L_MAX_PER_S = 32767.0              # L: Q16, and L Ts <= 1 (observer pole 1 - L Ts >= 0)
+FW_TS_RANGE_S = (1e-5, 0.03)          # Ts: Q36 int32
+FW_VEL_BW_MAX_RAD_S = 1e5             # PLL bandwidth, and 2 bw Ts < 2, bw^2 Ts < 32768
+FW_MAX_DELAY = 8                      # JFW_MAX_DELAY
+WIRE_TAU_MAX_NM = 400.0               # TORQUE.tau_cmd_nm / SETPOINT.tau_ff_nm range in the DBC
+CONTROL_FIELDS = {
+    "gains": ("kp_printed", "kd_printed", "gain_unit", "observer_l_per_s"),
+    "driver": ("sample_period_s", "vel_bw_rad_s", "tau_max_nm", "actuation_delay_periods"),
+    "trajectory": None,               # checked by host.trajectory.load_trajectory_params
+}
+
+
+def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> str:
+    lb = "(-inf" if lo is None else ("(" if lo_open else "[") + f"{lo:.6g}"
+    ub = "inf)" if hi is None else f"{hi:.6g}" + (")" if hi_open else "]")
+    return f"{lb}, {ub}"
+
+
+def _cfg_range(name: str, v: float, lo: float | None, hi: float | None, lo_open: bool = False,
+               hi_open: bool = False, why: str = "") -> float:
+    bad = not math.isfinite(v)
+    if lo is not None:
+        bad = bad or (v <= lo if lo_open else v < lo)
+    if hi is not None:
+        bad = bad or (v >= hi if hi_open else v > hi)
+    if bad:
+        raise ConfigError(f"{name}: {v!r} is outside the allowed range "
+                          f"{_range_text(lo, hi, lo_open, hi_open)}{f' ({why})' if why else ''}")
+    return v
+
+
+def _cfg_number(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False, why="") -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+    return _cfg_range(name, float(value), lo, hi, lo_open, hi_open, why)
+
+
+def _cfg_integer(name: str, value, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name}: expected an integer in [{lo}, {hi}], got {type(value).__name__} {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name}: {value!r} is outside the allowed range [{lo}, {hi}]")
+    return value
+
+
+def _cfg_per_joint(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False, why="",
+                   scale: float = 1.0) -> list[float]:
+    """N_JOINTS numbers; the range applies to value * scale, and is reported in the file's unit."""
+    if not isinstance(value, list) or len(value) != N_JOINTS:
+        raise ConfigError(f"{name}: expected {N_JOINTS} numbers [joint 1, joint 2], got {value!r}")
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(f"{name}[{i}]: expected a number, got {type(v).__name__} {v!r}")
+        out.append(_cfg_range(f"{name}[{i}]", float(v), None if lo is None else lo / scale,
+                              None if hi is None else hi / scale, lo_open, hi_open, why))
+    return out
+
+
+def _cfg_sections(ctrl: dict) -> tuple[dict, dict]:
+    for sec in ctrl:
+        if sec not in CONTROL_FIELDS:
+            raise ConfigError(f"{sec}: unknown section; allowed: {', '.join(CONTROL_FIELDS)}")
+    out = []
+    for sec in ("gains", "driver"):
+        if sec not in ctrl:
+            raise ConfigError(f"{sec}: missing section [{sec}]")
+        tab = ctrl[sec]
+        if not isinstance(tab, dict):
+            raise ConfigError(f"{sec}: expected a TOML table [{sec}]")
+        allowed = CONTROL_FIELDS[sec]
+        for k in tab:
+            if k not in allowed:
+                raise ConfigError(f"{sec}.{k}: unknown field; allowed: {', '.join(allowed)}")
+        for k in allowed:
+            if k not in tab and k != "gain_unit":
+                raise ConfigError(f"{sec}.{k}: missing")
+        out.append(tab)
+    return out[0], out[1]
+
+
+def validate_control(ctrl: dict, gain_unit: str | None = None) -> dict:
+    """Checks a parsed control.toml ([gains], [driver]; [trajectory] is host.trajectory's) against
+    the firmware's ranges; returns the values as floats/ints by field, ConfigError otherwise."""
+    gains, drv = _cfg_sections(ctrl)
+    unit = gain_unit if gain_unit is not None else gains.get("gain_unit", "rad")
+    if unit not in GAIN_UNITS:
+        src = "--gain-unit" if gain_unit is not None else "gains.gain_unit"
+        raise ConfigError(f"{src}: {unit!r} is not one of {', '.join(repr(u) for u in GAIN_UNITS)}")
+    scale = DEG_PER_RAD if unit == "deg" else 1.0
+    ts = _cfg_number("driver.sample_period_s", drv["sample_period_s"], *FW_TS_RANGE_S,
+                     why="s; the firmware's Q36 period")
+    gain_why = f"Nm/{unit}; the firmware's Kp, Kd <= {FW_GAIN_MAX:g} per rad"
+    kp = _cfg_per_joint("gains.kp_printed", gains["kp_printed"], 0.0, FW_GAIN_MAX, scale=scale, why=gain_why)
+    kd = _cfg_per_joint("gains.kd_printed", gains["kd_printed"], 0.0, FW_GAIN_MAX, scale=scale, why=gain_why)
+    l_hi = min(FW_L_MAX_PER_S, 1.0 / ts)
+    l_per_s = _cfg_per_joint("gains.observer_l_per_s", gains["observer_l_per_s"], 0.0, l_hi, lo_open=True,
+                             why=f"1/s; L Ts <= 1 at sample_period_s = {ts:g}")
+    bw_hi = min(FW_VEL_BW_MAX_RAD_S, 1.0 / ts, math.sqrt(32768.0 / ts))
+    bw = _cfg_per_joint("driver.vel_bw_rad_s", drv["vel_bw_rad_s"], 0.0, bw_hi, lo_open=True, hi_open=True,
+                        why=f"rad/s; the PLL gain 2 bw Ts < 2 at sample_period_s = {ts:g}")
+    tau = _cfg_per_joint("driver.tau_max_nm", drv["tau_max_nm"], 0.0, WIRE_TAU_MAX_NM, lo_open=True,
+                         why="Nm; the TORQUE frame carries +-400 Nm")
+    delay = _cfg_integer("driver.actuation_delay_periods", drv["actuation_delay_periods"], 0, FW_MAX_DELAY)
+    return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s,
+            "vel_bw_rad_s": bw, "tau_max_nm": tau, "actuation_delay_periods": delay}
+
+
+def _validate_plant(path: Path) -> None:
+    """plant.toml through sim_plant's own checks, its ParameterError as the host's ConfigError."""
+    from sim_plant.params import ParameterError, load_plant_params
+    try:
+        load_plant_params(path)
+    except ParameterError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
@@ -79,23 +211,23 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
 
     gain_unit overrides control.toml's [gains].gain_unit: "rad" takes the printed Kp, Kd as
     Nm/rad, Nm s/rad; "deg" reads them per deg, i.e. multiplies them by 180/pi.
+    Every field is checked (type, shape, range; unknown keys rejected): ConfigError with a
+    one-line message naming the field and the allowed range.
     """
-    plant = _load_toml(Path(plant_toml) if plant_toml else PLANT_TOML)
+    plant_path = Path(plant_toml) if plant_toml else PLANT_TOML
+    _validate_plant(plant_path)
+    plant = _load_toml(plant_path)
     ctrl = _load_toml(Path(control_toml) if control_toml else CONTROL_TOML)
-    gains, drv = ctrl["gains"], ctrl["driver"]
-    unit = gain_unit if gain_unit is not None else gains.get("gain_unit", "rad")
-    if unit not in ("rad", "deg"):
-        raise ValueError(f"gain_unit must be 'rad' or 'deg', got {unit!r}")
-    scale = DEG_PER_RAD if unit == "deg" else 1.0
+    c = validate_control(ctrl, gain_unit)
     mot, jnt = plant["motor"], plant["joint"]
     out = []
     for i in range(N_JOINTS):
         out.append(JointControlParams(
-            ts_s=float(drv["sample_period_s"]),
+            ts_s=c["ts_s"],
             counts_per_rev=int(plant["encoder"]["counts_per_rev"]),
-            kp_nm_per_rad=float(gains["kp_printed"][i]) * scale,
-            kd_nms_per_rad=float(gains["kd_printed"][i]) * scale,
-            l_per_s=float(gains["observer_l_per_s"][i]),
+            kp_nm_per_rad=c["kp"][i] * c["scale"],
+            kd_nms_per_rad=c["kd"][i] * c["scale"],
+            l_per_s=c["l_per_s"][i],
             j_kgm2=float(mot["inertia_kgm2"][i]),
             fc_nm=float(mot["coulomb_nm"][i]),
             fs_nm=float(mot["stribeck_nm"][i]),
@@ -109,9 +241,9 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
             psi=float(jnt["psi"][i]),
             xi=float(jnt["xi"][i]),
             eta=float(jnt["eta"][i]),
-            vel_bw_rad_s=float(drv["vel_bw_rad_s"][i]),
-            tau_max_nm=float(drv["tau_max_nm"][i]),
-            actuation_delay_periods=int(drv["actuation_delay_periods"]),
+            vel_bw_rad_s=c["vel_bw_rad_s"][i],
+            tau_max_nm=c["tau_max_nm"][i],
+            actuation_delay_periods=c["actuation_delay_periods"],
         ))
     return out
 

@@ -88,9 +88,13 @@ ControllerFactory = Callable[[JointControlParams], StepController]
 def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams,
                     joints: list[JointControlParams],
                     controller_factory: ControllerFactory = JointController,
-                    progress: Callable[[int, int], None] | None = None) -> RunResult:
-    """Run one configuration of Table I's study over the whole trajectory."""
-    sp = setpoints_for(config, ff)
+                    progress: Callable[[int, int], None] | None = None,
+                    setpoints: Setpoints | None = None) -> RunResult:
+    """Run one configuration of Table I's study over the whole trajectory.
+
+    setpoints: instead of the configuration's own (e.g. rounded to the wire's resolution, as the
+    HIL rig does to compare bit for bit)."""
+    sp = setpoints if setpoints is not None else setpoints_for(config, ff)
     ts = joints[0].ts_s
     delay = joints[0].actuation_delay_periods
     if any(j.ts_s != ts or j.actuation_delay_periods != delay for j in joints):

@@ -134,4 +134,5 @@ def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
     res = json.loads(target.read_text())
     assert res["c_to_c"]["round_trips"] > 500 and res["c_to_c"]["stale"] == 0
     assert res["python_can_to_c"]["round_trips"] > 200
+    assert res["python_raw_to_c"]["round_trips"] > 200 and res["python_raw_to_c"]["stale"] == 0
     assert res["c_to_c_round_trips_per_s"] > res["python_can_to_c_round_trips_per_s"] * 0.5

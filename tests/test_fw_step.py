@@ -117,8 +117,9 @@ def test_parameter_access_by_index():
     v = ffi.new("int64_t *")
     assert lib.jfw_param_set(p, 14, 250000) == 0 and p.w == 250000
     assert lib.jfw_param_get(p, 14, v) == 0 and v[0] == 250000
-    assert lib.jfw_param_set(p, 21, 0) == 104 and lib.jfw_param_set(p, -1, 0) == 104
-    assert lib.jfw_param_name(21) == ffi.NULL and lib.jfw_param_name(-1) == ffi.NULL
+    n = lib.JFW_N_PARAMS
+    assert lib.jfw_param_set(p, n, 0) == 104 and lib.jfw_param_set(p, -1, 0) == 104
+    assert lib.jfw_param_name(n) == ffi.NULL and lib.jfw_param_name(-1) == ffi.NULL
     assert ffi.string(lib.jfw_param_name(0)) == b"ts_s"
 
 

@@ -46,7 +46,9 @@ int main(int argc, char **argv)
     jfw_joint_t j;
     jfw_init(&j);
     int32_t bad;
-    if (jfw_configure(&j, &TABLE_II, &bad) != JFW_OK) {
+    jfw_params_t p = TABLE_II;
+    jfw_params_defaults(&p);               /* limits and watchdog fields (issue 5) */
+    if (jfw_configure(&j, &p, &bad) != JFW_OK) {
         fprintf(stderr, "configure failed at field %d\n", bad);
         return 1;
     }

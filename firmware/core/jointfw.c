@@ -1,5 +1,6 @@
-/* jointfw.c - the joint step: ARCHITECTURE.md steps 1-6 in order, plus the status machine the
- * port's watchdog and fault handling (issue 5) build on. */
+/* jointfw.c - the joint step: ARCHITECTURE.md steps 1-6 in order, the limits on the measured
+ * state (issue 5), and the status machine the watchdog (watchdog.c) and the port's fault handling
+ * build on. */
 #include <stddef.h>
 
 #include "blocks.h"
@@ -8,6 +9,13 @@
 static void state_zero(jfw_state_t *st)
 {
     *st = (jfw_state_t){0};
+}
+
+/* the watchdog's counts restart (a reset or a cleared fault is a new start for the streams) */
+static void wd_restart(jfw_joint_t *j)
+{
+    for (int32_t s = 0; s < JFW_N_STREAMS; s++) j->wd_missed_periods[s] = 0;
+    j->wd_fed_mask = 0;
 }
 
 void jfw_init(jfw_joint_t *j)
@@ -30,6 +38,9 @@ jfw_err_t jfw_configure(jfw_joint_t *j, const jfw_params_t *p, int32_t *bad_fiel
     j->cfg = c;
     j->configured = 1;
     state_zero(&j->st);
+    /* new timeouts: the port arms the streams again when it starts (jfw_wd_arm) */
+    j->wd_armed_mask = 0;
+    wd_restart(j);
     j->status = JFW_STATUS_READY;
     return JFW_OK;
 }
@@ -40,6 +51,7 @@ jfw_err_t jfw_reset(jfw_joint_t *j)
     if (j->status == JFW_STATUS_UNCONFIGURED) return JFW_E_NOT_CONFIGURED;
     if (j->status == JFW_STATUS_FAULT) return JFW_E_FAULT_ACTIVE;
     state_zero(&j->st);
+    wd_restart(j);
     j->status = JFW_STATUS_READY;
     return JFW_OK;
 }
@@ -57,12 +69,21 @@ jfw_err_t jfw_clear_fault(jfw_joint_t *j)
     if (j->status != JFW_STATUS_FAULT) return JFW_OK;
     j->status = j->configured ? JFW_STATUS_READY : JFW_STATUS_UNCONFIGURED;
     state_zero(&j->st);
+    wd_restart(j);                     /* re-armed: the armed streams are supervised again */
     return JFW_OK;
 }
 
 static jfw_err_t reject(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
 {
     j->last_error = (int32_t)err;
+    out->status = j->status;
+    return err;
+}
+
+/* A limit on the measured state was exceeded: latch the fault, torque stays 0 (out is zeroed). */
+static jfw_err_t limit_fault(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
+{
+    jfw_fault(j, (int32_t)err);
     out->status = j->status;
     return err;
 }
@@ -76,15 +97,29 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     if (in->mode > JFW_MODE_PD_VS) return reject(j, out, JFW_E_INPUT_MODE);
     if (in->enc_count > j->cfg.count_max || in->enc_count < -j->cfg.count_max)
         return reject(j, out, JFW_E_INPUT_ENC_RANGE);
-
     const jfw_config_t *c = &j->cfg;
+    /* A reference outside the limits is a bad input, not a fault of the joint: rejected with the
+     * state untouched, like a reference that does not fit its format (host side). */
+    if (in->pos_ref_q24 < c->theta_min_q24 || in->pos_ref_q24 > c->theta_max_q24 ||
+        in->vel_ref_q22 > c->omega_max_q22 || in->vel_ref_q22 < -c->omega_max_q22)
+        return reject(j, out, JFW_E_INPUT_RANGE);
+
     jfw_state_t *st = &j->st;
-    /* 1. angle */
+    /* 1. angle; the window is inclusive: theta_k == theta_max is allowed */
     int64_t theta_q40 = jfw_enc_theta_q40(c, in->enc_count);
     int32_t theta_q24 = q_sat32(q_rshr64(theta_q40, 16));
-    /* 2. velocity */
+    if (theta_q24 < c->theta_min_q24 || theta_q24 > c->theta_max_q24) {
+        out->theta_q24 = theta_q24;                     /* why, for the port's EMCY detail */
+        return limit_fault(j, out, JFW_E_LIMIT_POSITION);
+    }
+    /* 2. velocity; the limit is on omega_k, the reported (PD) velocity: |omega_k| == max allowed */
     int32_t omega_pd;
     int32_t omega_obs = jfw_pll_update(c, st, theta_q40, &omega_pd);
+    if (omega_pd > c->omega_max_q22 || omega_pd < -c->omega_max_q22) {
+        out->theta_q24 = theta_q24;
+        out->omega_q22 = omega_pd;
+        return limit_fault(j, out, JFW_E_LIMIT_VELOCITY);
+    }
     /* 3. observer (10)-(12) */
     int32_t r = jfw_observer_update(c, st, omega_obs);
     /* 4. virtual sensor (13)-(16) */

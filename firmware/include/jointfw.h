@@ -20,7 +20,7 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 1
+#define JFW_API_VERSION 2            /* 2: limits and watchdog fields appended (issue 5) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
 
@@ -38,13 +38,14 @@ typedef enum {
     JFW_E_INPUT_RANGE = 204,        /* a setpoint outside its range or format (host side: NaN/inf) */
     JFW_E_NOT_CONFIGURED = 301,     /* jfw_step before a successful jfw_configure       */
     JFW_E_FAULT_ACTIVE = 302,       /* the joint is in fault: torque is off until jfw_clear_fault */
-    JFW_E_WATCHDOG_SYNC = 310,      /* reserved for the watchdog (issue 5) */
-    JFW_E_WATCHDOG_ENCODER = 311,
-    JFW_E_WATCHDOG_SETPOINT = 312,
-    JFW_E_E2E_COUNTER = 320,        /* reserved for E2E protection (issue 5) */
-    JFW_E_E2E_CRC = 321,
-    JFW_E_LIMIT_POSITION = 330,     /* reserved for limits (issue 5) */
-    JFW_E_LIMIT_VELOCITY = 331
+    JFW_E_WATCHDOG_SYNC = 310,      /* no valid SYNC for wd_sync_timeout_periods periods       */
+    JFW_E_WATCHDOG_ENCODER = 311,   /* no valid ENCODER for wd_encoder_timeout_periods periods */
+    JFW_E_WATCHDOG_SETPOINT = 312,  /* no valid SETPOINT for wd_setpoint_timeout_periods periods */
+    JFW_E_E2E_COUNTER = 320,        /* E2E: counter jumped by more than max_delta (several frames
+                                       lost in a row), or max_errors repeated/out-of-sequence frames */
+    JFW_E_E2E_CRC = 321,            /* E2E: max_errors consecutive frames with a wrong CRC       */
+    JFW_E_LIMIT_POSITION = 330,     /* theta outside [theta_min_rad, theta_max_rad]             */
+    JFW_E_LIMIT_VELOCITY = 331      /* |omega| > vel_max_rad_s                                  */
 } jfw_err_t;
 
 typedef enum {
@@ -61,8 +62,11 @@ typedef enum {
 } jfw_status_t;
 
 /* Parameter block as it crosses the seam: each field = value in its unit * 10^6, rounded.
- * The order is the parameter index used by jfw_param_set()/jfw_param_name() (and on the bus). */
-#define JFW_N_PARAMS 21
+ * The order is the parameter index used by jfw_param_set()/jfw_param_name() (and on the bus).
+ * Fields 0-20 are the control parameters (host JointControlParams, no defaults); fields 21-26 are
+ * the limits and watchdog timeouts (issue 5) and have defaults (jfw_params_defaults()). */
+#define JFW_N_PARAMS 27
+#define JFW_N_CONTROL_PARAMS 21      /* fields without a default: host JointControlParams */
 typedef struct {
     int64_t ts_s;                    /*  0 control period, s                  */
     int64_t counts_per_rev;          /*  1 encoder counts per rev (integer)   */
@@ -85,7 +89,22 @@ typedef struct {
     int64_t vel_bw_rad_s;            /* 18 PLL bandwidth                      */
     int64_t tau_max_nm;              /* 19 torque saturation                  */
     int64_t actuation_delay_periods; /* 20 delay d (integer)                  */
+    int64_t vel_max_rad_s;           /* 21 |omega| limit, default 20 rad/s    */
+    int64_t theta_min_rad;           /* 22 motor angle window, default -6.3 rad */
+    int64_t theta_max_rad;           /* 23 default +6.3 rad                   */
+    int64_t wd_sync_timeout_periods;     /* 24 watchdog, integer, default 10 */
+    int64_t wd_encoder_timeout_periods;  /* 25 integer, default 10           */
+    int64_t wd_setpoint_timeout_periods; /* 26 integer, default 10           */
 } jfw_params_t;
+
+/* The input streams the watchdog supervises, in the order of JFW_E_WATCHDOG_* (310 + stream). */
+typedef enum {
+    JFW_STREAM_SYNC = 0,
+    JFW_STREAM_ENCODER = 1,
+    JFW_STREAM_SETPOINT = 2
+} jfw_stream_t;
+#define JFW_N_STREAMS 3
+#define JFW_STREAM_MASK_ALL 7        /* bit s = stream s */
 
 /* The converted parameters and the constants derived from them (formats in the names). */
 typedef struct {
@@ -112,6 +131,10 @@ typedef struct {
     int32_t x_sat_q28;           /* (psi+xi)^(-1/eta), deg                         */
     int32_t tau_max_q16;         /* Nm                                             */
     int32_t delay;               /* periods                                        */
+    int32_t omega_max_q22;       /* |omega| limit, rad/s                           */
+    int32_t theta_min_q24;       /* motor angle window, rad                        */
+    int32_t theta_max_q24;
+    uint16_t wd_timeout_periods[JFW_N_STREAMS]; /* per jfw_stream_t, >= 1           */
 } jfw_config_t;
 
 typedef struct {
@@ -150,6 +173,10 @@ typedef struct {
     uint8_t status;              /* jfw_status_t                                   */
     uint8_t configured;          /* cfg holds a block that passed jfw_params_load  */
     int32_t last_error;          /* jfw_err_t of the last failed call or fault     */
+    /* watchdog (jfw_wd_*): consecutive control periods without a valid frame, per stream */
+    uint16_t wd_missed_periods[JFW_N_STREAMS];
+    uint8_t wd_armed_mask;       /* streams supervised (bit s = jfw_stream_t s)    */
+    uint8_t wd_fed_mask;         /* streams fed since the last jfw_wd_tick         */
 } jfw_joint_t;
 
 /* Puts the joint in UNCONFIGURED with zero state. */
@@ -172,6 +199,13 @@ const char *jfw_param_name(int32_t index);   /* NULL for an unknown index */
 /* Allowed range of a field in micro-units (inclusive); derived limits are checked on top. */
 jfw_err_t jfw_param_range(int32_t index, int64_t *min_micro, int64_t *max_micro);
 
+/* The default of a field (micro-units): true for the fields that have one (21..26: limits and
+ * watchdog), false (and *value_micro untouched) for the control parameters and unknown indices. */
+bool jfw_param_default(int32_t index, int64_t *value_micro);
+/* Writes the default into every field that has one; the control parameters are not touched.
+ * Call it on a block before filling it, so that a block without the issue-5 fields still loads. */
+void jfw_params_defaults(jfw_params_t *p);
+
 /* Restart the estimators and the command history (status READY); keeps the configuration. */
 jfw_err_t jfw_reset(jfw_joint_t *j);
 
@@ -180,7 +214,30 @@ void jfw_fault(jfw_joint_t *j, int32_t code);
 jfw_err_t jfw_clear_fault(jfw_joint_t *j);
 
 /* One control period (ARCHITECTURE.md "The joint step"). On an input error the state is not
- * touched and out->tau_cmd_q16 = 0; in fault out->tau_cmd_q16 = 0 and JFW_E_FAULT_ACTIVE. */
+ * touched and out->tau_cmd_q16 = 0; in fault out->tau_cmd_q16 = 0 and JFW_E_FAULT_ACTIVE.
+ * Setpoints outside the limits (pos_ref outside [theta_min, theta_max], |vel_ref| > vel_max) are
+ * input errors (JFW_E_INPUT_RANGE). Limits on the measured state: theta_k outside the window
+ * -> JFW_E_LIMIT_POSITION, |omega_k| > vel_max -> JFW_E_LIMIT_VELOCITY; both latch the fault
+ * (jfw_fault), out->tau_cmd_q16 = 0, out->theta_q24 / omega_q22 carry the offending values. */
 jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out);
+
+/* --- watchdog of the input streams (issue 5) ---------------------------------------------------
+ * Counts, per armed stream, the consecutive control periods in which no valid frame was fed:
+ * the N-th such period (N = wd_*_timeout_periods) latches the fault 310 + stream; N - 1 does not.
+ * Frames fed between two ticks count for the next tick. jfw_configure and jfw_init disarm every
+ * stream; jfw_reset and jfw_clear_fault keep the armed streams and restart their counts (so a
+ * cleared fault re-arms: with the stream still silent it trips again N periods later). */
+
+/* Supervise the streams in mask (bit s = jfw_stream_t s; others are disarmed) from now, counts
+ * at 0. The port arms when it enters operational (e.g. without SYNC in paced mode).
+ * JFW_E_NOT_CONFIGURED before jfw_configure, JFW_E_INPUT_RANGE for bits beyond the streams. */
+jfw_err_t jfw_wd_arm(jfw_joint_t *j, uint32_t stream_mask);
+/* A valid frame (E2E accepted, decoded, in range) of stream s arrived. JFW_E_INPUT_RANGE for an
+ * unknown stream. Feeding a disarmed stream is allowed and has no effect. */
+jfw_err_t jfw_wd_feed(jfw_joint_t *j, uint32_t stream);
+/* Once per control period. Returns the 31x code on the one tick that latches the fault (the
+ * port sends its EMCY then), JFW_OK otherwise: also while in fault (nothing is counted there)
+ * and when unconfigured. Several streams expiring in the same tick: the lowest stream's code. */
+jfw_err_t jfw_wd_tick(jfw_joint_t *j);
 
 #endif /* JOINTFW_H */

@@ -24,28 +24,47 @@ GCFLAGS := -ffunction-sections -fdata-sections
 LDFLAGS += -Wl,--gc-sections
 
 .PHONY: all gen clean
-all: $(BIN)/can_pingpong $(BIN)/wire_vectors
+all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw
 
 gen: $(GEN)/fj_can.c
 
-$(GEN)/fj_can.c $(GEN)/fj_can.h: $(DBC)
+# Every output is written under a temporary name and renamed: two makes at once (parallel test
+# workers) then never see or link a half-written file.
+$(GEN)/fj_can.c $(GEN)/fj_can.h &: $(DBC)
 	@mkdir -p $(GEN)
-	$(PYTHON) -m cantools generate_c_source --no-floating-point-numbers --database-name fj_can -o $(GEN) $(DBC)
+	tmp=$$(mktemp -d $(GEN)/.gen.XXXXXX) && \
+	$(PYTHON) -m cantools generate_c_source --no-floating-point-numbers --database-name fj_can -o $$tmp $(DBC) && \
+	mv -f $$tmp/fj_can.h $(GEN)/fj_can.h && mv -f $$tmp/fj_can.c $(GEN)/fj_can.c && rmdir $$tmp
 
 $(GEN)/wire_vectors.c: $(DBC) gen_wire_vectors_c.py
 	@mkdir -p $(GEN)
-	$(PYTHON) gen_wire_vectors_c.py $(DBC) $@ fj_can
+	$(PYTHON) gen_wire_vectors_c.py $(DBC) $@.$$$$ fj_can && mv -f $@.$$$$ $@
 
 $(BIN)/fj_can.o: $(GEN)/fj_can.c $(GEN)/fj_can.h
 	@mkdir -p $(BIN)
-	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -c $< -o $@
+	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o
-	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) $^ $(LDFLAGS) -o $@
+$(BIN)/fj_e2e.o: fj_e2e.c fj_e2e.h
+	@mkdir -p $(BIN)
+	$(CC) $(CFLAGS) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
+
+$(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BIN)/fj_e2e.o
+	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I. $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+
+# The control core is built by firmware/Makefile (it knows its flags); rebuilt when a core file changes.
+$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(INC)/jointfw.h
+	$(MAKE) -C $(ROOT)/firmware build/libjointfw.a
+
+$(BIN)/joint_fw.o: joint_fw.c fj_e2e.h $(GEN)/fj_can.h $(INC)/jointfw.h
+	@mkdir -p $(BIN)
+	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -I. -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
+
+$(BIN)/joint_fw: $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/fj_e2e.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/fj_e2e.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(BIN)/can_pingpong: can_pingpong.c
 	@mkdir -p $(BIN)
-	$(CC) $(CFLAGS) $< $(LDFLAGS) -o $@
+	$(CC) $(CFLAGS) $< $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 clean:
 	rm -rf $(GEN) $(BIN)

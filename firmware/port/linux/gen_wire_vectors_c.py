@@ -7,6 +7,7 @@ Generated (not written by hand) so that it follows the DBC: a new signal needs n
 Protocol of the program, one request per line on stdin:
     pack MESSAGE raw1 raw2 ...     ->  "ok HEX" or "err CODE"      (raws in the DBC's signal order)
     unpack MESSAGE HEX             ->  "ok raw1 raw2 ..." or "err CODE"
+    crc CAN_ID HEX                 ->  "ok CRC" (fj_e2e_crc of the frame, decimal)
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ def main(dbc: str, out: str, prefix: str) -> None:
         "#include <stdlib.h>",
         "#include <string.h>",
         f'#include "{prefix}.h"',
+        '#include "fj_e2e.h"',
         "",
         "static int parse_hex(const char *s, uint8_t *buf, size_t cap, size_t *len)",
         "{",
@@ -97,6 +99,13 @@ def main(dbc: str, out: str, prefix: str) -> None:
         "            tok[ntok++] = t;",
         "        }",
         "        if (ntok < 2) { printf(\"err request\\n\"); continue; }",
+        "        if (strcmp(tok[0], \"crc\") == 0 && ntok == 3) {",
+        "            uint8_t buf[64];",
+        "            size_t len = 0;",
+        "            if (parse_hex(tok[2], buf, sizeof buf, &len) != 0) { printf(\"err hex\\n\"); continue; }",
+        "            printf(\"ok %u\\n\", (unsigned)fj_e2e_crc((uint32_t)strtoul(tok[1], NULL, 0), buf, len));",
+        "            continue;",
+        "        }",
         "        int pack = strcmp(tok[0], \"pack\") == 0;",
         "        if (!pack && strcmp(tok[0], \"unpack\") != 0) { printf(\"err op\\n\"); continue; }",
     ]

@@ -1,0 +1,96 @@
+/* jfw_e2e.h - end-to-end protection of the cyclic frames (issue 5 item 2), the receiver side in
+ * the style of AUTOSAR E2E profile 1, and the sender's header.
+ *
+ * The header of a cyclic frame (firmware/dbc/flexjoint.dbc): byte 0 = CRC-8/SAE-J1850 (poly 0x1D,
+ * init 0xFF, final xor 0xFF, not reflected) over the CAN id's low byte, its high byte, then data
+ * bytes 1..len-1 (byte 1's reserved high nibble included); byte 1 bits 0..3 = rolling counter
+ * 0..14 (15 is not a counter value). Bit for bit host/wire.py's e2e_crc(); the id in the CRC makes
+ * a frame replayed under another id or node fail like a corrupted one.
+ *
+ * One jfw_e2e_rx_t per received stream (SYNC, and per joint ENCODER, SETPOINT). Classification of
+ * a frame, delta = (counter - last accepted counter) mod 15:
+ *   CRC_ERROR       CRC mismatch or a frame shorter than the 2-byte header: discarded
+ *   INITIAL         first good frame after init/reset: accepted, its counter taken
+ *   OK              delta 1: accepted
+ *   OK_SOME_LOST    delta 2..max_delta: accepted, delta - 1 frames were lost (bridged)
+ *   REPEATED        delta 0: discarded (a duplicate, or a sender stuck on old data)
+ *   WRONG_SEQUENCE  delta > max_delta (several lost in a row, or a stale frame) or counter 15:
+ *                   discarded; the counter is taken as the new reference (resynchronises)
+ * Faults (returned as jfw_err_t, the caller latches them with jfw_fault):
+ *   JFW_E_E2E_COUNTER  on every WRONG_SEQUENCE, and when max_errors consecutive frames were
+ *                      discarded and the last was REPEATED
+ *   JFW_E_E2E_CRC      when max_errors consecutive frames were discarded and the last had a CRC error
+ * With the defaults (max_delta 2, max_errors 2) one lost or corrupted frame is bridged, two in a
+ * row are a fault.
+ *
+ * This header is parsed by cffi (host/fw.py) after `gcc -E -P -DJFW_CDEF`: plain declarations.
+ */
+#ifndef JFW_E2E_H
+#define JFW_E2E_H
+
+#ifndef JFW_CDEF
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+#include "jointfw.h"
+#endif
+
+#define JFW_E2E_COUNTER_MAX 14           /* counters run 0..14 (profile 1: 15 is invalid) */
+#define JFW_E2E_COUNTER_MOD 15
+#define JFW_E2E_HEADER_BYTES 2
+#define JFW_E2E_MAX_DELTA_DEFAULT 2      /* one lost frame bridged */
+#define JFW_E2E_MAX_ERRORS_DEFAULT 2     /* two discarded frames in a row are a fault */
+
+typedef enum {
+    JFW_E2E_INITIAL = 0,
+    JFW_E2E_OK = 1,
+    JFW_E2E_OK_SOME_LOST = 2,
+    JFW_E2E_REPEATED = 3,
+    JFW_E2E_WRONG_SEQUENCE = 4,
+    JFW_E2E_CRC_ERROR = 5
+} jfw_e2e_status_t;
+#define JFW_E2E_N_STATUS 6
+
+typedef struct {
+    uint8_t max_delta;            /* [1, 14]: largest accepted counter step                  */
+    uint8_t max_errors;           /* [1, 255]: consecutive discarded frames that are a fault  */
+    uint8_t last_counter;         /* counter of the last accepted (or resync) frame           */
+    uint8_t has_last;             /* 0 until the first good frame                             */
+    uint8_t consecutive_errors;   /* discarded frames since the last accepted one (saturating) */
+    uint8_t lost_last;            /* frames lost before the last accepted one (delta - 1)     */
+    uint32_t count[JFW_E2E_N_STATUS]; /* frames per jfw_e2e_status_t, saturating              */
+    uint32_t lost_total;          /* sum of the bridged losses, saturating                    */
+} jfw_e2e_rx_t;
+
+/* CRC-8/SAE-J1850 of data[0..len): jfw_crc8_j1850("123456789", 9) == 0x4B. */
+uint8_t jfw_crc8_j1850(const uint8_t *data, size_t len);
+/* The E2E CRC of a cyclic frame with this CAN id: over id & 0xFF, (id >> 8) & 0xFF, data[1..len).
+ * len < 1 covers only the id. */
+uint8_t jfw_e2e_crc(uint32_t can_id, const uint8_t *data, size_t len);
+/* 0, 1, ..., 14, 0, ...; an invalid counter (> 14) restarts at 0. */
+uint8_t jfw_e2e_next_counter(uint8_t counter);
+
+/* Sender: writes *counter into byte 1's low nibble (the high nibble is kept), then the CRC into
+ * byte 0, and advances *counter. JFW_E_INPUT_NULL, or JFW_E_INPUT_RANGE for len < 2 or
+ * *counter > 14 (nothing written). */
+jfw_err_t jfw_e2e_protect(uint32_t can_id, uint8_t *data, size_t len, uint8_t *counter);
+
+/* Receiver state with max_delta in [1, 14] and max_errors in [1, 255] (JFW_E_PARAM_RANGE
+ * otherwise, rx untouched); counts zeroed, waiting for the first frame. */
+jfw_err_t jfw_e2e_rx_init(jfw_e2e_rx_t *rx, uint32_t max_delta, uint32_t max_errors);
+/* Wait for a new first frame (after a cleared fault or a restart of the sender); keeps the
+ * configuration and the counts. */
+void jfw_e2e_rx_reset(jfw_e2e_rx_t *rx);
+
+/* Checks one received frame: CRC first (a corrupted counter means nothing), then the counter.
+ * *status gets the class; the return value is JFW_OK or the fault code (see above).
+ * JFW_E_INPUT_NULL if rx or status is NULL, or data is NULL with len > 0 (nothing counted). */
+jfw_err_t jfw_e2e_check(jfw_e2e_rx_t *rx, uint32_t can_id, const uint8_t *data, size_t len,
+                        jfw_e2e_status_t *status);
+/* The counter part alone, for a frame whose CRC was checked by the caller (crc_ok). */
+jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok,
+                           jfw_e2e_status_t *status);
+/* Whether a frame of this class is to be used (INITIAL, OK, OK_SOME_LOST). */
+bool jfw_e2e_accepted(jfw_e2e_status_t status);
+
+#endif /* JFW_E2E_H */

@@ -1,0 +1,415 @@
+"""The HIL rig, `make hil`: joint_fw processes and the Python plant on one CAN bus.
+
+One command brings the bus up (host/bus.py: an existing vcan, one created on this kernel, or User
+Mode Linux where the kernel has no CAN), re-runs itself on that bus, starts one joint_fw per joint,
+configures them over CAN (every parameter written and read back), streams the setpoints, runs the
+plant, records every frame with candump, and tears everything down (host/procs.py: no orphan, even
+on Ctrl-C or a failure). Each configuration is also run in-process with the same fixed-point core
+(through cffi) and the same wire quantization, so the HIL result can be checked bit for bit.
+
+Lockstep (default): the plant sends ENCODER(k) and the host SETPOINT(k) per joint, then SYNC(k);
+each driver runs one step and answers TORQUE(k) (ARCHITECTURE.md, timing). Paced: the drivers run
+on their own 1 kHz clocks on the latest frames and the plant on its own, as on a real rig.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from host import wire
+from host.errors import BusError, ConfigError, RigError
+from host.feedforward import FeedForward
+from host.procs import ProcessGroup
+from host.simulate import CONFIGS, MAIN_CONFIGS, RunResult, Setpoints, run_closed_loop, setpoints_for
+from host.study import StudySetup, feedforward_for, load_setup, run_metrics
+
+REPO = Path(__file__).resolve().parent.parent
+JOINT_FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
+NODES = (1, 2)
+BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
+Q24, Q18, Q16 = 1 << 24, 1 << 18, 1 << 16
+Progress = Callable[[str], None]
+
+
+# ---------------------------------------------------------------------------------------------
+# setpoints as the wire carries them
+
+def quantized_setpoints(sp: Setpoints) -> Setpoints:
+    """The setpoints rounded to the wire's resolution (the core's own Q formats, see the DBC), so
+    the in-process loop gets exactly what a driver decodes from the bus."""
+    def q(x: np.ndarray, lsb: float) -> np.ndarray:
+        return np.round(x * lsb) / lsb            # round half to even, as cantools and wire.quantize
+    return Setpoints(pos_ref_rad=q(sp.pos_ref_rad, Q24), vel_ref_rad_s=q(sp.vel_ref_rad_s, Q18),
+                     tau_ff_nm=q(sp.tau_ff_nm, Q16), mode=sp.mode)
+
+
+def raw_setpoints(sp: Setpoints) -> np.ndarray:
+    """[N, joints, 4] int64: (pos_ref Q24, vel_ref Q18, tau_ff Q16, mode) per sample and joint."""
+    n, nj = sp.pos_ref_rad.shape
+    out = np.empty((n, nj, 4), dtype=np.int64)
+    out[..., 0] = np.round(sp.pos_ref_rad * Q24)
+    out[..., 1] = np.round(sp.vel_ref_rad_s * Q18)
+    out[..., 2] = np.round(sp.tau_ff_nm * Q16)
+    out[..., 3] = int(sp.mode)
+    for name, col, lim in (("pos_ref_rad", 0, 6.3 * Q24), ("vel_ref_rad_s", 1, 20 * Q18), ("tau_ff_nm", 2, 400 * Q16)):
+        if np.abs(out[..., col]).max() > lim:
+            raise ConfigError(f"setpoints: {name} exceeds the DBC's range (+-{lim / (Q24, Q18, Q16)[col]:g})")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# one configuration over the bus
+
+@dataclass
+class HilRun:
+    result: RunResult
+    cycles_per_s: float
+    frames_sent: int
+    frames_received: int
+
+
+def _lockstep_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, iface: str,
+                  pg: ProcessGroup, progress: Progress) -> HilRun:
+    from sim_plant.node import FastPlantNode
+    from sim_plant.plant import Plant
+
+    raw = raw_setpoints(sp)
+    n, nj = sp.pos_ref_rad.shape
+    ts = setup.ts_s
+    delay = setup.joints[0].actuation_delay_periods
+    plant = Plant(setup.plant, q0_rad=ff.q_r[0])
+    pending: collections.deque[np.ndarray] = collections.deque([np.zeros(nj)] * delay)
+    rec = {k: np.empty((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
+    counts_rec = np.empty((n, nj), dtype=np.int64)
+    pnode = FastPlantNode(iface, NODES[:nj])
+    t0 = time.perf_counter()
+    try:
+        for k in range(n):
+            counts = plant.encoder_counts()
+            counts_rec[k] = counts
+            rec["q"][k], rec["theta"][k] = plant.q_rad, plant.theta_rad
+            rec["torsion"][k], rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
+            try:
+                tq = pnode.lockstep_cycle_raw(k, counts, [tuple(int(v) for v in raw[k, j]) for j in range(nj)])
+            except TimeoutError as e:
+                pg.check_alive()       # a dead driver is named with its log tail
+                raise RigError(f"{config}: {e}") from e
+            u = np.array(tq, dtype=np.float64) / Q16
+            rec["u"][k] = u
+            for j, node in enumerate(NODES[:nj]):
+                t = pnode.last_torque[node]           # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
+                rec["r"][k, j] = t[3] / (1 << 13)
+                rec["dtilde"][k, j] = t[4] / (1 << 20)
+            pending.append(u)
+            plant.advance(pending.popleft(), ts)
+            if (k + 1) % 1000 == 0 or k + 1 == n:
+                el = time.perf_counter() - t0
+                progress(f"  {config:<12} {k + 1:5d}/{n} cycles  {(k + 1) / el:6.0f} cycles/s")
+    finally:
+        pnode.close()
+    wall = time.perf_counter() - t0
+    result = RunResult(config=config, t_s=ff.t_s, q_ref_rad=ff.q_r, q_rad=rec["q"], theta_rad=rec["theta"],
+                       torsion_deg=rec["torsion"], joint_torque_nm=rec["tau_joint"], counts=counts_rec,
+                       tau_cmd_nm=rec["u"], tau_obs_nm=rec["r"], torsion_est_deg=rec["dtilde"], wall_s=wall)
+    return HilRun(result=result, cycles_per_s=n / wall, frames_sent=pnode.frames_sent,
+                  frames_received=pnode.frames_received)
+
+
+def _paced_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, iface: str,
+               pg: ProcessGroup, progress: Progress) -> HilRun:
+    """The plant on its own 1 kHz clock, the drivers on theirs: nothing waits for anything."""
+    from sim_plant.node import FastPlantNode
+    from sim_plant.plant import Plant
+
+    raw = raw_setpoints(sp)
+    n, nj = sp.pos_ref_rad.shape
+    ts = setup.ts_s
+    plant = Plant(setup.plant, q0_rad=ff.q_r[0])
+    pnode = FastPlantNode(iface, NODES[:nj])
+    tq_ids = {wire.can_id(wire.Torque, node): j for j, node in enumerate(NODES[:nj])}
+    enc_ids = [wire.can_id(wire.Encoder, node) for node in NODES[:nj]]
+    sp_ids = [wire.can_id(wire.Setpoint, node) for node in NODES[:nj]]
+    rec = {k: np.empty((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
+    counts_rec = np.empty((n, nj), dtype=np.int64)
+    u = np.zeros(nj)
+    late = 0
+    t0 = time.perf_counter()
+    try:
+        for k in range(n):
+            counts = plant.encoder_counts()
+            counts_rec[k] = counts
+            rec["q"][k], rec["theta"][k] = plant.q_rad, plant.theta_rad
+            rec["torsion"][k], rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
+            ctr = k % (wire.E2E_COUNTER_MAX + 1)
+            for j in range(nj):
+                pnode.bus.send(enc_ids[j], wire.pack_raw("ENCODER", (0, ctr, int(counts[j]), k & 0xFFFF), enc_ids[j]), True)
+                pos, vel, tff, mode = (int(v) for v in raw[k, j])
+                pnode.bus.send(sp_ids[j], wire.pack_raw("SETPOINT", (0, ctr, pos, tff, vel, mode, k & 0xFFFF), sp_ids[j]), True)
+            # take every torque that arrived; the latest one per joint holds for this period
+            while True:
+                got = pnode.bus.recv(0.0)
+                if got is None:
+                    break
+                j = tq_ids.get(got[0])
+                if j is not None:
+                    t = wire.unpack_raw("TORQUE", got[1], got[0])
+                    u[j], rec["r"][k, j], rec["dtilde"][k, j] = t[2] / Q16, t[3] / (1 << 13), t[4] / (1 << 20)
+            rec["u"][k] = u
+            plant.advance(u.copy(), ts)
+            wait = t0 + (k + 1) * ts - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            else:
+                late += 1
+            if (k + 1) % 1000 == 0:
+                pg.check_alive()
+                progress(f"  {config:<12} {k + 1:5d}/{n} periods (paced, plant late {late} times)")
+    finally:
+        pnode.close()
+    wall = time.perf_counter() - t0
+    result = RunResult(config=config, t_s=ff.t_s, q_ref_rad=ff.q_r, q_rad=rec["q"], theta_rad=rec["theta"],
+                       torsion_deg=rec["torsion"], joint_torque_nm=rec["tau_joint"], counts=counts_rec,
+                       tau_cmd_nm=rec["u"], tau_obs_nm=rec["r"], torsion_est_deg=rec["dtilde"], wall_s=wall,
+                       extra={"plant_late_periods": late})
+    return HilRun(result=result, cycles_per_s=n / wall, frames_sent=0, frames_received=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# drivers: start, configure over CAN, start/stop per configuration
+
+def _configure_over_can(setup: StudySetup, iface: str, pg: ProcessGroup, progress: Progress) -> int:
+    """Write every parameter of every driver over CAN and read it back; returns how many."""
+    from host import fw
+    from sim_plant.node import DriverLink, open_bus
+    from host.wire import DriverState, ParamOp
+
+    ffi, _ = fw.load_library()
+    written = 0
+    with open_bus(iface, NODES) as bus:
+        link = DriverLink(bus)
+        for node in NODES:
+            link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=10.0, check=pg.check_alive)
+        for node, jp in zip(NODES, setup.joints):
+            block = fw.params_to_c(ffi, jp)      # the same micro-units the in-process core gets
+            for index, name in enumerate(fw.C_PARAM_FIELDS):
+                value = int(getattr(block, name))
+                got = link.param(node, ParamOp.WRITE, index, value)
+                back = link.param(node, ParamOp.READ, index)
+                if got != value or back != value:
+                    raise RigError(f"node {node}: parameter {index} written {value}, holds {back}")
+                written += 1
+    progress(f"configured {len(NODES)} drivers over CAN: {written} parameters written and read back")
+    return written
+
+
+def _nmt(iface: str, command: "wire.NmtCommand", state: "wire.DriverState", pg: ProcessGroup) -> None:
+    from sim_plant.node import DriverLink, open_bus
+    with open_bus(iface, NODES) as bus:
+        link = DriverLink(bus)
+        link.nmt(command)
+        for node in NODES:
+            link.wait_state(node, state, timeout_s=5.0, check=pg.check_alive)
+
+
+def _log_stats(log: Path, cycles: int) -> dict:
+    """Count the frames of the candump log by message, and the drivers' last TELEMETRY."""
+    by_msg: collections.Counter[str] = collections.Counter()
+    telemetry: dict[int, dict] = {}
+    with open(log) as fh:
+        for line in fh:
+            parts = line.split()
+            if len(parts) != 3:
+                continue
+            cid_s, _, data_s = parts[2].partition("#")
+            cid = int(cid_s, 16)
+            data = bytes.fromhex(data_s[2:] if data_s.startswith("#") else data_s)
+            try:
+                msg_type, node = wire.split_id(cid)
+            except wire.WireError:
+                by_msg["unknown"] += 1
+                continue
+            by_msg[msg_type.DBC_NAME] += 1
+            if msg_type is wire.Telemetry:
+                _, msg = wire.decode(cid, data)
+                telemetry[node] = dataclasses.asdict(msg)
+    total = sum(by_msg.values())
+    return {"frames": total, "by_message": dict(by_msg), "telemetry_last": telemetry,
+            "frames_per_cycle_logged": total / cycles if cycles else 0.0}
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole run (inside the bus)
+
+def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "lockstep",
+               compare: bool = True, progress: Progress = print) -> dict:
+    from host import fw
+    from sim_plant.node import params_file_text
+    from sim_plant.plant import Plant
+
+    if not JOINT_FW.exists():
+        raise RigError(f"{JOINT_FW} is missing: run `make` first")
+    out.mkdir(parents=True, exist_ok=True)
+    setup = load_setup()
+    ff = feedforward_for(setup)
+    Plant(setup.plant, q0_rad=ff.q_r[0]).advance(np.zeros(2), setup.ts_s)  # JIT before the drivers run
+    log = out / "can.log"
+    hil: dict[str, HilRun] = {}
+    t_start = time.perf_counter()
+    with ProcessGroup() as pg:
+        logf = open(log, "wb")
+        try:
+            pg.start("candump", ["candump", "-L", iface], stdout=logf)
+            for node, jp in zip(NODES, setup.joints):
+                pf = out / f"node{node}.params"
+                pf.write_text(params_file_text(jp))
+                argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
+                if mode == "paced":
+                    argv.append("--paced")
+                pg.start(f"joint_fw node {node}", argv, log_path=out / f"joint_fw_node{node}.log")
+            n_params = _configure_over_can(setup, iface, pg, progress)
+            for config in configs:
+                sp = quantized_setpoints(setpoints_for(config, ff))
+                _nmt(iface, wire.NmtCommand.START, wire.DriverState.OPERATIONAL, pg)
+                run = (_lockstep_run if mode == "lockstep" else _paced_run)(config, setup, ff, sp, iface, pg, progress)
+                _nmt(iface, wire.NmtCommand.STOP, wire.DriverState.PRE_OPERATIONAL, pg)
+                hil[config] = run
+            time.sleep(0.2)  # the last heartbeats into the log
+        finally:
+            candump = next((c for c in pg.children if c.name == "candump"), None)
+            if candump is not None:
+                pg.stop(candump, signal.SIGINT)  # candump flushes on SIGINT
+            logf.close()
+    cycles = sum(r.result.t_s.size for r in hil.values())
+
+    inproc: dict[str, RunResult] = {}
+    identical: dict[str, dict] = {}
+    if compare:
+        for config in configs:
+            sp = quantized_setpoints(setpoints_for(config, ff))
+            inproc[config] = run_closed_loop(config, ff, setup.plant, setup.joints,
+                                             controller_factory=fw.FixedJointController, setpoints=sp)
+            a, b = hil[config].result, inproc[config]
+            identical[config] = {
+                "bit_identical": bool(np.array_equal(a.q_rad, b.q_rad) and np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm)),
+                "max_link_error_diff_deg": float(np.abs(a.link_error_deg - b.link_error_deg).max()),
+                "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max())}
+    metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if inproc:
+        plot_hil_vs_inprocess(hil, inproc, out)
+    progress(format_table(metrics))
+    return metrics
+
+
+def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
+                  mode: str, n_params: int, wall_s: float) -> dict:
+    from host.study import vs_torsion_rms_err_deg
+    runs = {c: r.result for c, r in hil.items()}
+    m: dict = {"runs": run_metrics(runs, setup.traj.p.t_return_end_s),
+               "free_fall": {"not_run": "the free fall has u = 0: no driver in the loop (see out/paper)"}}
+    if "II.FF+PD+VS" in runs:
+        m["vs_torsion_rms_err_deg"] = vs_torsion_rms_err_deg(runs["II.FF+PD+VS"])
+    stats = _log_stats(log, cycles)
+    load = wire.cycle_bus_load(len(NODES))
+    sent = sum(r.frames_sent for r in hil.values())
+    received = sum(r.frames_received for r in hil.values())
+    m.update({
+        "transport": os.environ.get("FLEXJOINT_BUS", "existing") + ":" + os.environ.get("FLEXJOINT_IFACE", "vcan0"),
+        "mode": mode,
+        "cycles_per_s": min(r.cycles_per_s for r in hil.values()),
+        "cycles_per_s_by_run": {c: r.cycles_per_s for c, r in hil.items()},
+        "frames_per_cycle": (sent + received) / cycles if mode == "lockstep" else stats["frames_per_cycle_logged"],
+        "frames_per_cycle_logged": stats["frames_per_cycle_logged"],
+        "bus_load": load["load"],
+        "bus_load_note": "worst-case bit stuffing at 1 kHz with the frames of one lockstep period, "
+                         "plus heartbeat and telemetry at 10 Hz (host/wire.py cycle_bus_load)",
+        "bitrate": BITRATE,
+        "can_log": str(log), "can_log_frames": stats["frames"], "can_log_by_message": stats["by_message"],
+        "driver_telemetry_last": stats["telemetry_last"],
+        "parameters_written_over_can": n_params,
+        "hil_vs_in_process": identical,
+        "wall_s": wall_s,
+    })
+    return m
+
+
+def format_table(m: dict) -> str:
+    lines = [f"HIL ({m['mode']}, {m['transport']}, {m['bitrate']}): "
+             f"{m['cycles_per_s']:.0f} cycles/s, {m['frames_per_cycle']:.1f} frames/cycle, bus load {100 * m['bus_load']:.1f} %",
+             f"{'configuration':<14}{'RMS j1':>9}{'RMS j2':>9}{'max j1':>9}{'max j2':>9}{'final j1':>9}{'final j2':>9}  HIL = in-process",
+             "-" * 82]
+    for c, r in m["runs"].items():
+        same = m["hil_vs_in_process"].get(c, {}).get("bit_identical")
+        lines.append(f"{c:<14}" + "".join(f"{v:9.4f}" for v in (*r["rms_deg"], *r["max_deg"], *r["final_deg"]))
+                     + f"  {'bit-identical' if same else ('differs' if same is not None else '-')}")
+    lines.append("link errors q_r - q in deg; final = mean |error| over t > 3.2 s")
+    return "\n".join(lines)
+
+
+def plot_hil_vs_inprocess(hil: dict[str, HilRun], inproc: dict[str, RunResult], out: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(hil), 2, figsize=(11, 2.8 * len(hil)), squeeze=False)
+    for i, (c, run) in enumerate(hil.items()):
+        for j in range(2):
+            ax = axes[i, j]
+            ax.plot(inproc[c].t_s, inproc[c].link_error_deg[:, j], lw=2.5, alpha=0.5, label="in-process (cffi)")
+            ax.plot(run.result.t_s, run.result.link_error_deg[:, j], lw=0.9, label="HIL over CAN")
+            ax.set_title(f"{c}, joint {j + 1}", fontsize=9)
+            ax.set_ylabel("q_r - q (deg)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        axes[i, 0].set_xlabel("t (s)")
+        axes[i, 1].set_xlabel("t (s)")
+    fig.tight_layout()
+    path = out / "hil_vs_in_process.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# entry points
+
+def main_hil(args) -> int:
+    from host import bus
+    configs = list(CONFIGS) if args.all else list(MAIN_CONFIGS)
+    out = Path(args.out)
+    if args.inside_bus:
+        run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True))
+        return 0
+    load_setup()   # bad configuration: a one-line error before any process starts
+    if not JOINT_FW.exists():
+        raise RigError(f"{JOINT_FW} is missing: run `make` first")
+    argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
+            "--mode", args.mode] + (["--all"] if args.all else [])
+    try:
+        res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO))
+    except bus.BusUnavailable as e:
+        raise BusError(str(e)) from e
+    if res.returncode != 0:
+        raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}")
+    print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
+          f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")
+    return 0
+
+
+def bench(out: Path) -> dict:
+    """out/bench/hil.json: the lockstep rate of a HIL run beside a raw C-to-C ping-pong, same bus, same run."""
+    from host import bus
+    argv = [sys.executable, "-m", "host.rig_bench", str(out / "hil.json")]
+    res = bus.run_on_bus(argv, cwd=str(REPO), timeout_s=900.0)
+    if res.returncode != 0:
+        raise RigError(f"HIL bench failed with exit status {res.returncode}")
+    return json.loads((out / "hil.json").read_text())

@@ -1,0 +1,203 @@
+"""joint_fw (firmware/port/linux) as a process on the bus: command line, parameter file, state
+machine, parameter access, lockstep with the plant node, clean exit on SIGTERM.
+
+The `test_inside_*` tests need a CAN interface; where there is none they are skipped, and
+`test_inside_tests_pass_on_the_bus` runs them through host.bus (UML on these machines)."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from host import bus, wire
+from host.wire import DriverState, NmtCommand, ParamOp
+
+REPO = Path(__file__).resolve().parent.parent
+FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
+IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+
+
+@pytest.fixture(scope="module")
+def fw():
+    subprocess.run(["make", "-s", "-C", str(REPO / "firmware" / "port" / "linux"), str(FW)], check=True)
+    return FW
+
+
+@pytest.fixture(scope="module")
+def params_text():
+    from host.reference_controller import load_joint_params
+    from sim_plant.node import params_file_text
+    return params_file_text(load_joint_params()[0])
+
+
+def test_help_names_the_required_options(fw):
+    r = subprocess.run([str(fw), "--help"], capture_output=True, text=True)
+    assert r.returncode == 0
+    for opt in ("--iface", "--node", "--params", "--paced"):
+        assert opt in r.stdout
+
+
+@pytest.mark.parametrize("args,needle", [
+    ([], "required"),
+    (["--iface", "vcan0", "--node", "0", "--params", "x"], "--node must be an integer in 1..127"),
+    (["--iface", "vcan0", "--node", "1", "--params", "/nonexistent"], "cannot open /nonexistent"),
+    (["--bogus"], "unknown or incomplete argument --bogus"),
+])
+def test_bad_command_lines_exit_2_with_one_line(fw, args, needle):
+    r = subprocess.run([str(fw), *args], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda t: t.replace("tau_max_nm 400.000000", "tau_max_nm 40000.5"), "tau_max_nm = 40000.5 outside"),
+    (lambda t: t.replace("w 0.400000", "w 0.4000001"), "w = 0.4000001: more than 6 decimals"),
+    (lambda t: t.replace("eta 1.500000\n", ""), "parameter eta missing"),
+    (lambda t: t + "psi 1\n", "psi given twice"),
+    (lambda t: t + "nonsense 1\n", "unknown parameter nonsense"),
+])
+def test_bad_parameter_files_are_rejected_before_the_bus_naming_the_field(fw, params_text, tmp_path, edit, needle):
+    pf = tmp_path / "p"
+    pf.write_text(edit(params_text))
+    r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--params", str(pf)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr
+
+
+# --- on the bus ------------------------------------------------------------------------------
+
+inside = pytest.mark.skipif(not bus.iface_exists(IFACE), reason=f"no {IFACE} here (run through host.bus)")
+
+
+@pytest.fixture
+def driver(fw, params_text, tmp_path):
+    pf = tmp_path / "node3.params"
+    pf.write_text(params_text)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "3", "--params", str(pf)],
+                         stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    from sim_plant.node import DriverLink, open_bus
+    with open_bus(IFACE, [3]) as b:
+        link = DriverLink(b)
+        link.wait_state(3, DriverState.PRE_OPERATIONAL)
+        yield p, b, link
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0      # clean exit on SIGTERM
+    assert p.returncode == 0
+
+
+@inside
+def test_inside_parameters_read_back_and_are_guarded_by_state_and_range(driver):
+    from sim_plant.node import NodeError
+    p, b, link = driver
+    assert link.param(3, ParamOp.READ, 19) == 400_000_000               # tau_max_nm
+    assert link.param(3, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+    assert link.param(3, ParamOp.READ, 19) == 300_000_000
+    with pytest.raises(NodeError, match="OUT_OF_RANGE"):
+        link.param(3, ParamOp.WRITE, 19, 10**15)
+    with pytest.raises(NodeError, match="UNKNOWN_INDEX"):
+        link.param(3, ParamOp.READ, 200)
+    link.nmt(NmtCommand.START, 3)
+    link.wait_state(3, DriverState.OPERATIONAL)
+    with pytest.raises(NodeError, match="WRONG_STATE"):
+        link.param(3, ParamOp.WRITE, 19, 100_000_000)
+    link.nmt(NmtCommand.STOP, 3)
+    link.wait_state(3, DriverState.PRE_OPERATIONAL)
+
+
+@inside
+def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver):
+    from sim_plant.node import PlantNode
+    p, b, link = driver
+    link.nmt(NmtCommand.START, 3)
+    link.wait_state(3, DriverState.OPERATIONAL)
+    plant = PlantNode(b, [3])
+    sp = wire.Setpoint(0.01, 0.0, 2.5, wire.Mode.FF_ONLY, 0)
+    for k in range(50):
+        tq = plant.lockstep_cycle(k, {3: 0}, {3: sp})[3]
+        assert tq.cycle_index_lo == k
+        assert tq.tau_cmd_nm == 2.5               # FF_ONLY: u = tau_ff, exactly (Q16 on the wire)
+        assert not tq.saturated
+
+
+@inside
+def test_inside_start_with_rejected_parameters_sends_emcy_and_stays_pre_operational(driver):
+    p, b, link = driver
+    link.param(3, ParamOp.WRITE, 4, 32767_000_000)       # l_per_s at its field limit: L Ts > 1
+    link.nmt(NmtCommand.START, 3)
+    deadline = time.monotonic() + 3
+    from sim_plant.node import recv
+    while not link.emcy and time.monotonic() < deadline:
+        got = recv(b, 0.2)
+        if got:
+            link._note(got)
+    assert link.emcy, "no EMCY after a START with parameters the core rejects"
+    node, em = link.emcy[0]
+    assert node == 3 and em.emcy_error_code in (101, 103) and em.emcy_state == DriverState.PRE_OPERATIONAL
+    assert link.state[3] == DriverState.PRE_OPERATIONAL
+
+
+@inside
+def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw, params_text, tmp_path):
+    from sim_plant.node import DriverLink, open_bus, recv, send
+    pf = tmp_path / "p"
+    pf.write_text(params_text)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "4", "--params", str(pf), "--paced"],
+                         stdin=subprocess.DEVNULL)
+    try:
+        with open_bus(IFACE, [4]) as b:
+            link = DriverLink(b)
+            link.wait_state(4, DriverState.PRE_OPERATIONAL)
+            send(b, wire.Encoder(0, 0), 4)
+            send(b, wire.Setpoint(0.0, 0.0, 1.0, wire.Mode.FF_ONLY, 0), 4)
+            link.nmt(NmtCommand.START, 4)
+            link.wait_state(4, DriverState.OPERATIONAL)
+            t0 = time.monotonic()
+            torques, telemetry = 0, []
+            while time.monotonic() - t0 < 1.0:
+                got = recv(b, 0.1)
+                if got and isinstance(got[1], wire.Torque):
+                    torques += 1
+                    assert got[1].tau_cmd_nm == 1.0
+                elif got and isinstance(got[1], wire.Telemetry):
+                    telemetry.append(got[1])
+            link.nmt(NmtCommand.STOP, 4)
+    finally:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+    # no SYNC was sent: every TORQUE came from the driver's own 1 kHz clock
+    print(f"paced: {torques} TORQUE frames in 1 s, deadline misses {telemetry[-1].deadline_misses if telemetry else None}")
+    assert 300 < torques <= 1100, torques
+    assert telemetry and all(t.deadline_misses >= 0 for t in telemetry)
+
+
+@inside
+def test_inside_two_drivers_and_the_plant_run_in_lockstep():
+    from sim_plant.node import lockstep_demo
+    res = lockstep_demo(IFACE, [1, 2], 300)
+    assert res["cycles"] == 300 and res["joint_fw_exit"] == [0, 0]
+    assert 7 <= res["frames_per_cycle"] < 8       # 7 per cycle plus heartbeats and telemetry
+
+
+@pytest.mark.hil
+def test_inside_tests_pass_on_the_bus(fw):
+    if bus.iface_exists(IFACE):
+        pytest.skip("the inside tests ran directly")
+    try:
+        bus.probe(IFACE)
+    except bus.BusUnavailable as e:
+        pytest.skip(str(e))
+    out = io.BytesIO()
+    r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "inside and not on_the_bus",
+                        str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
+    text = out.getvalue().decode(errors="replace")
+    assert r.returncode == 0, text
+    assert "5 passed" in text, text

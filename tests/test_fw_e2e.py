@@ -1,0 +1,253 @@
+"""E2E protection of the cyclic frames in the core (include/jfw_e2e.h) against host/wire.py:
+the same CRC-8/SAE-J1850 over the same bytes (CAN id low, high, data[1:]), frames encoded by
+wire.py pass the C check, a flipped bit fails it, and the profile-1 counter classification."""
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from host import wire
+from host.fw import load_library
+from host.reference_controller import Mode
+
+ffi, lib = load_library()
+
+INITIAL, OK, OK_SOME_LOST, REPEATED, WRONG_SEQUENCE, CRC_ERROR = range(6)
+E_COUNTER, E_CRC = 320, 321
+
+
+def c_crc(can_id: int, data: bytes) -> int:
+    return int(lib.jfw_e2e_crc(can_id, data, len(data)))
+
+
+def rx_new(max_delta: int = 2, max_errors: int = 2):
+    rx = ffi.new("jfw_e2e_rx_t *")
+    assert lib.jfw_e2e_rx_init(rx, max_delta, max_errors) == 0
+    return rx
+
+
+def check(rx, can_id: int, data: bytes) -> tuple[int, int]:
+    """(jfw_err_t, status) of one received frame."""
+    st = ffi.new("jfw_e2e_status_t *")
+    err = lib.jfw_e2e_check(rx, can_id, data, len(data), st)
+    return int(err), int(st[0])
+
+
+def sample_frames(counter: int = 3, node: int = 2) -> list[wire.Frame]:
+    return [
+        wire.encode(wire.Sync(cycle_index=123456, e2e_counter=counter)),
+        wire.encode(wire.Encoder(enc_count=-40000, cycle_index_lo=77, e2e_counter=counter), node),
+        wire.encode(wire.Setpoint(pos_ref_rad=-1.25, vel_ref_rad_s=2.5, tau_ff_nm=-120.0, mode=Mode.PD_VS,
+                                  cycle_index_lo=65535, e2e_counter=counter), node),
+        wire.encode(wire.Torque(tau_cmd_nm=399.0, tau_obs_nm=-12.5, torsion_est_deg=0.1, cycle_index_lo=5,
+                                saturated=True, e2e_counter=counter), node),
+    ]
+
+
+def setpoint_frame(counter: int, node: int = 1) -> wire.Frame:
+    return wire.encode(wire.Setpoint(pos_ref_rad=0.5, vel_ref_rad_s=0.0, tau_ff_nm=1.0, mode=Mode.PD,
+                                     cycle_index_lo=counter, e2e_counter=counter), node)
+
+
+# --- the CRC, bit for bit --------------------------------------------------------------------------
+
+def bitwise_crc8_j1850(data: bytes) -> int:
+    """The definition: poly 0x1D MSB first, init 0xFF, final xor 0xFF (independent of wire.py's table)."""
+    crc = 0xFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def test_crc8_table_of_the_core_is_the_definition():
+    for b in range(256):
+        for init in (b"", b"\x5a"):
+            d = init + bytes((b,))
+            assert lib.jfw_crc8_j1850(d, len(d)) == bitwise_crc8_j1850(d), d.hex()
+
+
+def test_crc8_j1850_check_value():
+    assert lib.jfw_crc8_j1850(b"123456789", 9) == 0x4B == wire.crc8_j1850(b"123456789")
+    assert lib.jfw_crc8_j1850(ffi.NULL, 0) == wire.crc8_j1850(b"") == 0x00
+
+
+def test_e2e_crc_matches_wire_py_on_random_bytes():
+    rng = random.Random(5)
+    for _ in range(2000):
+        can_id = rng.randrange(0, 0x800)
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(0, 65)))
+        assert c_crc(can_id, data) == wire.e2e_crc(can_id, data), (hex(can_id), data.hex())
+
+
+def test_the_can_id_is_covered_low_byte_first():
+    data = bytes(range(16))
+    # wire.py: crc8(id_lo, id_hi, data[1:]) -- the C must not cover byte 0 nor swap the id bytes
+    assert c_crc(0x201, data) == wire.crc8_j1850(bytes((0x01, 0x02)) + data[1:])
+    assert c_crc(0x201, data) != wire.crc8_j1850(bytes((0x02, 0x01)) + data[1:])
+    assert c_crc(0x201, data) == c_crc(0x201, b"\xAA" + data[1:])
+
+
+@pytest.mark.parametrize("idx", range(4))
+def test_frames_encoded_by_wire_py_pass_the_c_check(idx):
+    f = sample_frames()[idx]
+    rx = rx_new()
+    assert check(rx, f.can_id, f.data) == (0, INITIAL)
+    assert f.data[0] == c_crc(f.can_id, f.data)
+
+
+@pytest.mark.parametrize("idx", range(4))
+def test_every_single_flipped_bit_fails_the_c_check(idx):
+    f = sample_frames()[idx]
+    for byte in range(len(f.data)):
+        for bit in range(8):
+            d = bytearray(f.data)
+            d[byte] ^= 1 << bit
+            rx = rx_new(max_errors=255)
+            assert check(rx, f.can_id, bytes(d)) == (0, CRC_ERROR), (byte, bit)
+            with pytest.raises(wire.E2EError):
+                wire.decode(f.can_id, bytes(d))
+    # the same frame under another node's id (11-bit ids: bits 0..10)
+    for bit in range(11):
+        rx = rx_new(max_errors=255)
+        assert check(rx, f.can_id ^ (1 << bit), f.data)[1] == CRC_ERROR
+
+
+def test_c_protect_is_decoded_by_wire_py():
+    f = setpoint_frame(0)
+    d = bytearray(f.data)
+    d[0] = 0
+    d[1] &= 0xF0
+    ctr = ffi.new("uint8_t *", 14)
+    buf = ffi.new("uint8_t[]", bytes(d))
+    assert lib.jfw_e2e_protect(f.can_id, buf, len(d), ctr) == 0
+    assert ctr[0] == 0                      # 14 -> 0
+    _, msg = wire.decode(f.can_id, bytes(ffi.buffer(buf, len(d))))
+    assert msg.e2e_counter == 14 and msg.pos_ref_rad == 0.5
+    ctr[0] = 15
+    assert lib.jfw_e2e_protect(f.can_id, buf, len(d), ctr) == 204
+    ctr[0] = 0
+    assert lib.jfw_e2e_protect(f.can_id, buf, 1, ctr) == 204
+    assert lib.jfw_e2e_protect(f.can_id, ffi.NULL, 16, ctr) == 201
+
+
+# --- counter sequences ------------------------------------------------------------------------------
+
+def run_counters(counters, max_delta=2, max_errors=2):
+    rx = rx_new(max_delta, max_errors)
+    res = [check(rx, setpoint_frame(c).can_id, setpoint_frame(c).data) for c in counters]
+    return rx, res
+
+
+def test_in_sequence_stream_with_wrap_14_to_0():
+    counters = [k % 15 for k in range(40)]          # ..., 13, 14, 0, 1, ... twice
+    rx, res = run_counters(counters)
+    assert res[0] == (0, INITIAL)
+    assert all(r == (0, OK) for r in res[1:])
+    assert rx.count[OK] == 39 and rx.count[INITIAL] == 1 and rx.lost_total == 0
+
+
+def test_repeated_frame_is_discarded_and_counted():
+    rx, res = run_counters([3, 4, 4, 5])
+    assert [s for _, s in res] == [INITIAL, OK, REPEATED, OK]
+    assert all(e == 0 for e, _ in res)                # one duplicate: no fault
+    assert rx.count[REPEATED] == 1
+
+
+def test_repeated_twice_in_a_row_is_a_counter_fault():
+    _, res = run_counters([3, 4, 4, 4])
+    assert res[2] == (0, REPEATED) and res[3] == (E_COUNTER, REPEATED)
+
+
+def test_skip_one_is_bridged():
+    rx, res = run_counters([3, 5, 6])                 # 4 lost
+    assert res == [(0, INITIAL), (0, OK_SOME_LOST), (0, OK)]
+    assert rx.lost_total == 1 and rx.count[OK_SOME_LOST] == 1
+
+
+def test_skip_one_across_the_wrap():
+    _, res = run_counters([13, 0, 1])                 # 14 lost
+    assert res == [(0, INITIAL), (0, OK_SOME_LOST), (0, OK)]
+
+
+def test_skip_three_is_a_wrong_sequence_fault():
+    rx, res = run_counters([3, 7])                    # 4, 5, 6 lost
+    assert res[1] == (E_COUNTER, WRONG_SEQUENCE)
+    assert rx.count[WRONG_SEQUENCE] == 1 and rx.last_counter == 7   # resynchronised
+    assert check(rx, setpoint_frame(8).can_id, setpoint_frame(8).data) == (0, OK)
+
+
+def test_skip_two_is_already_several_lost():
+    _, res = run_counters([3, 6])                     # 4, 5 lost: two in a row
+    assert res[1] == (E_COUNTER, WRONG_SEQUENCE)
+
+
+def test_max_delta_is_configurable():
+    _, res = run_counters([3, 7], max_delta=4)        # 3 lost, bridged with max_delta 4
+    assert res[1] == (0, OK_SOME_LOST)
+    _, res = run_counters([3, 5], max_delta=1)        # no loss tolerated
+    assert res[1] == (E_COUNTER, WRONG_SEQUENCE)
+
+
+def test_stale_frame_is_a_wrong_sequence():
+    _, res = run_counters([3, 4, 5, 2])               # an old frame delivered late
+    assert res[3] == (E_COUNTER, WRONG_SEQUENCE)
+
+
+def test_counter_15_is_invalid():
+    f = setpoint_frame(3)
+    d = bytearray(f.data)
+    d[1] = (d[1] & 0xF0) | 15
+    d[0] = wire.e2e_crc(f.can_id, bytes(d))
+    rx = rx_new()
+    assert check(rx, f.can_id, f.data) == (0, INITIAL)
+    assert check(rx, f.can_id, bytes(d)) == (E_COUNTER, WRONG_SEQUENCE)
+    assert rx.last_counter == 3                       # no resync on an invalid counter
+
+
+def test_one_corrupted_frame_is_bridged_two_are_a_crc_fault():
+    rx = rx_new()
+    good = [setpoint_frame(c) for c in range(6)]
+    bad = lambda f: bytes([f.data[0] ^ 0x01]) + f.data[1:]
+    assert check(rx, good[0].can_id, good[0].data) == (0, INITIAL)
+    assert check(rx, good[1].can_id, bad(good[1])) == (0, CRC_ERROR)
+    assert check(rx, good[2].can_id, good[2].data) == (0, OK_SOME_LOST)
+    assert check(rx, good[3].can_id, bad(good[3])) == (0, CRC_ERROR)
+    assert check(rx, good[4].can_id, bad(good[4])) == (E_CRC, CRC_ERROR)
+    assert rx.count[CRC_ERROR] == 3 and rx.consecutive_errors == 2
+
+
+def test_short_frame_is_a_crc_error():
+    rx = rx_new(max_errors=255)
+    assert check(rx, 0x201, b"") == (0, CRC_ERROR)
+    assert check(rx, 0x201, b"\x00") == (0, CRC_ERROR)
+
+
+def test_reset_waits_for_a_new_first_frame_and_keeps_the_counts():
+    rx, _ = run_counters([3, 4])
+    lib.jfw_e2e_rx_reset(rx)
+    f = setpoint_frame(11)
+    assert check(rx, f.can_id, f.data) == (0, INITIAL)
+    assert rx.count[OK] == 1 and rx.count[INITIAL] == 2
+
+
+def test_configuration_range_and_null_checks():
+    rx = ffi.new("jfw_e2e_rx_t *")
+    for md, me in ((0, 2), (15, 2), (2, 0), (2, 256)):
+        assert lib.jfw_e2e_rx_init(rx, md, me) == 101
+    assert lib.jfw_e2e_rx_init(rx, 14, 255) == 0
+    st = ffi.new("jfw_e2e_status_t *")
+    assert lib.jfw_e2e_check(ffi.NULL, 0x201, b"ab", 2, st) == 201
+    assert lib.jfw_e2e_check(rx, 0x201, ffi.NULL, 2, st) == 201
+    assert lib.jfw_e2e_check(rx, 0x201, b"ab", 2, ffi.NULL) == 201
+    assert sum(rx.count) == 0
+    assert [lib.jfw_e2e_accepted(s) for s in range(6)] == [True, True, True, False, False, False]
+
+
+def test_counts_are_per_class():
+    rx, res = run_counters([0, 1, 1, 2, 4, 5, 9, 10], max_errors=255)
+    # INITIAL, OK, REPEATED, OK, OK_SOME_LOST, OK, WRONG_SEQUENCE, OK
+    assert list(rx.count) == [1, 4, 1, 1, 1, 0]
+    assert sum(rx.count) == len(res)
