@@ -37,6 +37,8 @@ REPO = Path(__file__).resolve().parent.parent
 JOINT_FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
 NODES = (1, 2)
 BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
+CANDUMP_RCVBUF_BYTES = 8 << 20
+PACED_REANCHOR_PERIODS = 10
 Q24, Q18, Q16 = 1 << 24, 1 << 18, 1 << 16
 Progress = Callable[[str], None]
 
@@ -171,9 +173,16 @@ def _paced_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, i
                 time.sleep(wait)
             else:
                 late += 1
+                if wait < -PACED_REANCHOR_PERIODS * ts:
+                    # The process was stalled (UML does that for up to 0.2 s): physics does not
+                    # catch up in a burst, which would look like a jump to the drivers; it resumes.
+                    t0 -= wait
             if (k + 1) % 1000 == 0:
                 pg.check_alive()
                 progress(f"  {config:<12} {k + 1:5d}/{n} periods (paced, plant late {late} times)")
+        # Stop the drivers while the stream still runs: a paced driver whose frames stop is right
+        # to fault (watchdog, issue 5), and that is not what ending a run means.
+        pnode.bus.send(wire.can_id(wire.Nmt), wire.pack_raw("NMT", (int(wire.NmtCommand.STOP), 0)), False)
     finally:
         pnode.close()
     wall = time.perf_counter() - t0
@@ -212,13 +221,28 @@ def _configure_over_can(setup: StudySetup, iface: str, pg: ProcessGroup, progres
     return written
 
 
-def _nmt(iface: str, command: "wire.NmtCommand", state: "wire.DriverState", pg: ProcessGroup) -> None:
+def _nmt(iface: str, command: "wire.NmtCommand", state: "wire.DriverState", pg: ProcessGroup) -> list[dict]:
+    """Send an NMT command to all drivers and wait for `state`. A driver found in FAULT instead is
+    recorded (node, error code), reset (RESET_FAULT) and brought to `state`; the faults are returned."""
     from sim_plant.node import DriverLink, open_bus
+    from host.wire import DriverState, NmtCommand
+    faults = []
     with open_bus(iface, NODES) as bus:
         link = DriverLink(bus)
         link.nmt(command)
         for node in NODES:
-            link.wait_state(node, state, timeout_s=5.0, check=pg.check_alive)
+            try:
+                link.wait_state(node, state, timeout_s=2.0, check=pg.check_alive)
+            except TimeoutError:
+                if link.state.get(node) != DriverState.FAULT:
+                    raise
+                faults.append({"node": node, "error_code": link.last_error.get(node, 0)})
+                link.nmt(NmtCommand.RESET_FAULT, node)
+                link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=5.0, check=pg.check_alive)
+                if state != DriverState.PRE_OPERATIONAL:
+                    link.nmt(command, node)
+                    link.wait_state(node, state, timeout_s=5.0, check=pg.check_alive)
+    return faults
 
 
 def _log_stats(log: Path, cycles: int) -> dict:
@@ -268,7 +292,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     with ProcessGroup() as pg:
         logf = open(log, "wb")
         try:
-            pg.start("candump", ["candump", "-L", iface], stdout=logf)
+            # -r: a 10k frames/s burst overruns the default socket buffer (measured: 4 % of the
+            # frames lost inside UML); the log must hold every frame, so it gets 8 MiB.
+            pg.start("candump", ["candump", "-L", "-r", str(CANDUMP_RCVBUF_BYTES), iface], stdout=logf)
             for node, jp in zip(NODES, setup.joints):
                 pf = out / f"node{node}.params"
                 pf.write_text(params_file_text(jp))
@@ -281,7 +307,10 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 sp = quantized_setpoints(setpoints_for(config, ff))
                 _nmt(iface, wire.NmtCommand.START, wire.DriverState.OPERATIONAL, pg)
                 run = (_lockstep_run if mode == "lockstep" else _paced_run)(config, setup, ff, sp, iface, pg, progress)
-                _nmt(iface, wire.NmtCommand.STOP, wire.DriverState.PRE_OPERATIONAL, pg)
+                faults = _nmt(iface, wire.NmtCommand.STOP, wire.DriverState.PRE_OPERATIONAL, pg)
+                run.result.extra["driver_faults"] = faults
+                if faults:
+                    progress(f"  {config}: driver fault(s) during the run: {faults}")
                 hil[config] = run
             time.sleep(0.2)  # the last heartbeats into the log
         finally:
@@ -336,6 +365,9 @@ def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, lo
         "bitrate": BITRATE,
         "can_log": str(log), "can_log_frames": stats["frames"], "can_log_by_message": stats["by_message"],
         "driver_telemetry_last": stats["telemetry_last"],
+        "deadline_misses": {str(n): t["deadline_misses"] for n, t in stats["telemetry_last"].items()},
+        "plant_late_periods": {c: r.result.extra.get("plant_late_periods", 0) for c, r in hil.items()},
+        "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
         "parameters_written_over_can": n_params,
         "hil_vs_in_process": identical,
         "wall_s": wall_s,
@@ -353,6 +385,8 @@ def format_table(m: dict) -> str:
         lines.append(f"{c:<14}" + "".join(f"{v:9.4f}" for v in (*r["rms_deg"], *r["max_deg"], *r["final_deg"]))
                      + f"  {'bit-identical' if same else ('differs' if same is not None else '-')}")
     lines.append("link errors q_r - q in deg; final = mean |error| over t > 3.2 s")
+    if m["mode"] == "paced":
+        lines.append(f"paced: driver deadline misses {m['deadline_misses']}, plant late periods {m['plant_late_periods']}")
     return "\n".join(lines)
 
 

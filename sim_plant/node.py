@@ -90,6 +90,7 @@ class DriverLink:
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self.state: dict[int, DriverState] = {}
+        self.last_error: dict[int, int] = {}
         self.emcy: list[tuple[int, Emcy]] = []
         self._seq = 0
 
@@ -97,6 +98,7 @@ class DriverLink:
         node, msg = got
         if isinstance(msg, Heartbeat):
             self.state[node] = msg.hb_state
+            self.last_error[node] = msg.hb_error_code
         elif isinstance(msg, Emcy):
             self.emcy.append((node, msg))
 
@@ -220,7 +222,7 @@ class RawCanBus:
         self.sock.settimeout(timeout_s)
         try:
             raw = self.sock.recv(72)
-        except TimeoutError:
+        except (TimeoutError, BlockingIOError):   # timeout 0 makes the socket non-blocking
             return None
         can_id, n = raw[0] | raw[1] << 8 | raw[2] << 16 | raw[3] << 24, raw[4]
         return can_id & ~_EFF_RTR_ERR & 0x1FFFFFFF, raw[8:8 + n]

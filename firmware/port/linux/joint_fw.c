@@ -680,7 +680,9 @@ static int run_paced(fw_t *fw)
         if (d < 0) {
             return d;
         }
-        if (fw->state == FW_OPERATIONAL || fw->state == FW_FAULT) {
+        /* Not before the first ENCODER and SETPOINT after START: a step on no measurement would
+         * start the PLL at angle 0 and see the first real count as a jump (a velocity-limit fault). */
+        if ((fw->state == FW_OPERATIONAL && fw->have_enc && fw->have_sp) || fw->state == FW_FAULT) {
             control_step(fw, k++);
         }
         periodic(fw);
