@@ -21,8 +21,9 @@ cross: setup  ## build the core for Cortex-M4 (soft-float), fail on any float, p
 	@$(MAKE) -s -C firmware cross
 
 test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
-	@$(MAKE) -s -C firmware sanitize
 	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
+	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
+	@$(MAKE) -s -C firmware test-sanitize
 
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
