@@ -79,10 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     h.set_defaults(fn=_cmd_hil)
 
     args = ap.parse_args(argv)
+    from host.fw import FirmwareError
+    from sim_plant.params import ParameterError
     try:
         return args.fn(args)
-    except FlexjointError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except (FlexjointError, ParameterError, FirmwareError) as e:
+        # one line: the message names the field and its range; a traceback would bury it
+        print(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

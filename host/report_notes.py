@@ -19,7 +19,18 @@ NOTES: list[str] = [
     "- **Feed-forward timing**: the drivers apply a command one period after computing it (zero-order "
     "hold, ARCHITECTURE.md), so the streamed FF torques are evaluated 1.5 periods ahead "
     "(host/feedforward.py, align_to_actuation). The paper's continuous-time simulation has no such delay.",
+    "- **Why Control I is not the most accurate here**: its transformation itself is right (in "
+    "I.full the plant torsion follows chi^-1(tau_r) to 0.005 deg RMS), but its link error is the "
+    "motor's tracking error theta_r - theta, and a PD that soft does not hold the motor on theta_r "
+    "against the friction model's mismatch at every start and stop of the motion (f(dq_r) for "
+    "f(dtheta), eq. (8)); near rest the sigmoid friction is a 2,500 Nm s/rad damper, so the error "
+    "creeps away slowly instead of being corrected. Control II's reduced FF splits the same "
+    "mismatch between link and motor by their inertias and loses less.",
     "- **The free fall** depends only on the plant (Table II) and the mass convention, not on the "
-    "controllers; its creep is the interplay of the hysteresis restoring torque and the friction "
-    "sigmoid, which has no stiction (as the paper notes).",
+    "controllers. With m1 = m2 = m the 2nd joint hardly moves at all: its motor inertia (1 kg m^2) "
+    "adds to h22 and the initial relative acceleration of the elbow is only about 0.5 rad/s^2, "
+    "which 10 Nm of Coulomb friction then holds; so there is no ~9 deg creep of joint 2 to see, and "
+    "the 'stops earlier' claim cannot be judged. The 1st joint's creep is the interplay of the "
+    "hysteresis restoring torque and the friction sigmoid, which has no stiction (as the paper "
+    "notes); it settles within one encoder count after about 320 s (680 s with m2 = m/2), not 900 s.",
 ]

@@ -44,23 +44,20 @@ $(BIN)/fj_can.o: $(GEN)/fj_can.c $(GEN)/fj_can.h
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/fj_e2e.o: fj_e2e.c fj_e2e.h
-	@mkdir -p $(BIN)
-	$(CC) $(CFLAGS) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
-
-$(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BIN)/fj_e2e.o
-	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I. $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
-
 # The control core is built by firmware/Makefile (it knows its flags); rebuilt when a core file changes.
-$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(INC)/jointfw.h
+# The E2E code (CRC-8, counters, the receiver) is the core's (jfw_e2e.h): one implementation.
+$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(wildcard $(INC)/*.h)
 	$(MAKE) -C $(ROOT)/firmware build/libjointfw.a
 
-$(BIN)/joint_fw.o: joint_fw.c fj_e2e.h $(GEN)/fj_can.h $(INC)/jointfw.h
-	@mkdir -p $(BIN)
-	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -I. -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I$(INC) $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw: $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/fj_e2e.o $(BUILD)/libjointfw.a
-	$(CC) $(CFLAGS) $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/fj_e2e.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/joint_fw.o: joint_fw.c $(GEN)/fj_can.h $(wildcard $(INC)/*.h)
+	@mkdir -p $(BIN)
+	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
+
+$(BIN)/joint_fw: $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(BIN)/can_pingpong: can_pingpong.c
 	@mkdir -p $(BIN)

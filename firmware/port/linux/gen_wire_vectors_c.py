@@ -7,7 +7,7 @@ Generated (not written by hand) so that it follows the DBC: a new signal needs n
 Protocol of the program, one request per line on stdin:
     pack MESSAGE raw1 raw2 ...     ->  "ok HEX" or "err CODE"      (raws in the DBC's signal order)
     unpack MESSAGE HEX             ->  "ok raw1 raw2 ..." or "err CODE"
-    crc CAN_ID HEX                 ->  "ok CRC" (fj_e2e_crc of the frame, decimal)
+    crc CAN_ID HEX                 ->  "ok CRC" (jfw_e2e_crc of the frame, decimal: the core's E2E code)
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def main(dbc: str, out: str, prefix: str) -> None:
         "#include <stdlib.h>",
         "#include <string.h>",
         f'#include "{prefix}.h"',
-        '#include "fj_e2e.h"',
+        '#include "jfw_e2e.h"',
         "",
         "static int parse_hex(const char *s, uint8_t *buf, size_t cap, size_t *len)",
         "{",
@@ -103,7 +103,7 @@ def main(dbc: str, out: str, prefix: str) -> None:
         "            uint8_t buf[64];",
         "            size_t len = 0;",
         "            if (parse_hex(tok[2], buf, sizeof buf, &len) != 0) { printf(\"err hex\\n\"); continue; }",
-        "            printf(\"ok %u\\n\", (unsigned)fj_e2e_crc((uint32_t)strtoul(tok[1], NULL, 0), buf, len));",
+        "            printf(\"ok %u\\n\", (unsigned)jfw_e2e_crc((uint32_t)strtoul(tok[1], NULL, 0), buf, len));",
         "            continue;",
         "        }",
         "        int pack = strcmp(tok[0], \"pack\") == 0;",

@@ -14,12 +14,31 @@
  *   any -> FAULT                     when jfw_step reports a fault: TORQUE carries 0, EMCY sent
  *   FAULT -> PRE_OPERATIONAL         on NMT RESET_FAULT (jfw_clear_fault)
  *   any -> BOOT -> PRE_OPERATIONAL   on NMT RESET_NODE (parameters reloaded from the file)
- * Parameters are written over the bus (PARAM_REQUEST) in PRE_OPERATIONAL only.
+ * Parameters are written over the bus (PARAM_REQUEST) in PRE_OPERATIONAL only, each write checked
+ * as the block it produces (jfw_params_load): a write that would overflow a format is refused.
+ *
+ * Input protection (issue 5): every cyclic stream (SYNC; ENCODER and SETPOINT of this node) goes
+ * through the core's E2E receiver (jfw_e2e_check: CRC-8 + rolling counter): a repeated, stale,
+ * out-of-sequence or corrupted frame is discarded and counted (TELEMETRY e2e_error_count), a
+ * single lost frame is bridged (the last inputs are used), more than the budget latches 320/321.
+ * A frame with a wrong DLC, an unknown id, or content outside the limits (a setpoint outside the
+ * position/velocity window or the DBC's torque range, an encoder count outside the angle format)
+ * is discarded and counted (rx_reject_count, EMCY 203/204 at the first of a run of such frames).
+ * The watchdog (jfw_wd_*) is armed on NMT START and fed with every valid ENCODER/SETPOINT: in
+ * paced mode it is ticked once per period of the own clock (from the first complete set of inputs
+ * on: before that no torque is commanded at all); in lockstep once per SYNC, where a SYNC whose
+ * cycle has no fresh ENCODER/SETPOINT is a missed period for that stream. The SYNC stream itself
+ * can only be supervised in wall time (lockstep steps only on SYNC): wd_sync_timeout_periods x Ts
+ * without a valid SYNC latches 310. Every fault: torque 0 in TORQUE from then on, EMCY with the
+ * code, heartbeat state FAULT, latched until NMT RESET_FAULT.
  *
  * Timing: lockstep (default) runs one jfw_step per SYNC, on the ENCODER and SETPOINT frames of the
  * same cycle, and answers with TORQUE: deterministic, as fast as the bus allows. --paced runs on
  * its own clock (clock_nanosleep, absolute deadlines) on the latest frames, as a drive does, and
  * counts the periods that started late.
+ *
+ * Sends never block: MSG_DONTWAIT, a frame the socket cannot take is dropped and counted (tx_dropped,
+ * printed at exit), never retried, so the control loop neither spins nor stalls on the bus.
  *
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
  * bus error, 2 on a usage or parameter-file error (one line naming the problem).
@@ -40,7 +59,7 @@
 #include <unistd.h>
 
 #include "fj_can.h"
-#include "fj_e2e.h"
+#include "jfw_e2e.h"
 #include "jointfw.h"
 
 #define NODE_MIN 1
@@ -54,9 +73,8 @@ typedef enum { FW_BOOT = 0, FW_PRE_OP = 1, FW_OPERATIONAL = 2, FW_FAULT = 3 } fw
 enum { PARAM_READ = 1, PARAM_WRITE = 2 };
 enum { PST_OK = 0, PST_UNKNOWN_INDEX = 1, PST_OUT_OF_RANGE = 2, PST_READ_ONLY = 3, PST_WRONG_STATE = 4 };
 
-/* Port error codes (EMCY/heartbeat), beside the core's jfw_err_t: 4xx = the Linux port. */
-#define FW_E_STALE_INPUT 401     /* SYNC k without ENCODER/SETPOINT of the same k: stepped on the last ones */
-#define FW_E_TX 402              /* a frame could not be sent (buffer full): dropped, not retried */
+/* The DBC's allowed range of SETPOINT.tau_ff_nm (+-400 Nm, Q16): the raw int32 reaches +-32768 Nm. */
+#define TAU_FF_MAX_Q16 (400 * 65536)
 
 static volatile sig_atomic_t g_stop = 0;
 
@@ -83,6 +101,12 @@ typedef struct {
     int32_t error_code;
     jfw_params_t params;
     jfw_joint_t joint;
+    /* E2E receivers, per jfw_stream_t (SYNC, ENCODER, SETPOINT) */
+    jfw_e2e_rx_t rx[JFW_N_STREAMS];
+    int64_t last_sync_ns;        /* lockstep: wall time of the last valid SYNC (SYNC watchdog) */
+    int64_t sync_timeout_ns;     /* wd_sync_timeout_periods x Ts                              */
+    int wd_ticking;              /* paced: the watchdog runs from the first complete inputs on */
+    int enc_rejecting, sp_rejecting;  /* inside a run of out-of-range frames (one EMCY per run) */
     /* latest cyclic inputs */
     int have_enc, have_sp;
     uint16_t enc_k, sp_k;
@@ -93,6 +117,7 @@ typedef struct {
     uint8_t emcy_count;
     /* diagnostics (TELEMETRY), saturating */
     uint16_t deadline_misses, e2e_errors, rx_rejects, step_time_max_us;
+    uint32_t tx_dropped;
     int32_t omega_q22;
     int64_t next_hb_ns, next_telem_ns;
 } fw_t;
@@ -109,6 +134,11 @@ static void sat_inc(uint16_t *c)
     if (*c < UINT16_MAX) {
         (*c)++;
     }
+}
+
+static void sat_add(uint16_t *c, uint32_t n)
+{
+    *c = (uint16_t)((uint32_t)*c + n > UINT16_MAX ? UINT16_MAX : (uint32_t)*c + n);
 }
 
 static int32_t clamp_i32(int32_t v, int32_t lo, int32_t hi)
@@ -308,9 +338,8 @@ static void send_frame(fw_t *fw, uint32_t can_id, const uint8_t *data, int len, 
     memcpy(f.data, data, (size_t)len);
     size_t sz = fd_frame ? sizeof(struct canfd_frame) : sizeof(struct can_frame);
     ssize_t w = send(fw->sock, &f, sz, MSG_DONTWAIT);
-    if (w != (ssize_t)sz) {
-        sat_inc(&fw->rx_rejects);
-        fw->error_code = FW_E_TX;
+    if (w != (ssize_t)sz && fw->tx_dropped < UINT32_MAX) {
+        fw->tx_dropped++;   /* ENOBUFS/EAGAIN: dropped, the next period sends fresh data */
     }
 }
 
@@ -327,6 +356,8 @@ static void send_heartbeat(fw_t *fw)
     fw->next_hb_ns = now_ns() + HEARTBEAT_PERIOD_NS;
 }
 
+static void send_telemetry(fw_t *fw);
+
 static void set_state(fw_t *fw, fw_state_t s)
 {
     if (fw->state != s) {
@@ -335,6 +366,7 @@ static void set_state(fw_t *fw, fw_state_t s)
         }
         fw->state = s;
         send_heartbeat(fw);
+        send_telemetry(fw);   /* the counters at every transition are in the log */
     }
 }
 
@@ -350,8 +382,12 @@ static void send_emcy(fw_t *fw, int32_t code, uint32_t detail)
     }
 }
 
+/* Latches the fault in the core too (jfw_step then returns torque 0 until jfw_clear_fault). */
 static void enter_fault(fw_t *fw, int32_t code, uint32_t detail)
 {
+    if (fw->joint.status != JFW_STATUS_FAULT) {
+        jfw_fault(&fw->joint, code);
+    }
     fw->error_code = code;
     set_state(fw, FW_FAULT);
     send_emcy(fw, code, detail);
@@ -372,10 +408,10 @@ static void send_torque(fw_t *fw, const jfw_outputs_t *out, uint32_t k)
     int n = fj_can_torque_pack(b, &m, sizeof b);
     if (n > 0) {
         uint32_t id = FJ_CAN_TORQUE_FRAME_ID + (uint32_t)fw->node;
-        b[0] = fj_e2e_crc(id, b, (size_t)n);
-        send_frame(fw, id, b, n, 1);
+        if (jfw_e2e_protect(id, b, (size_t)n, &fw->ctr_torque) == JFW_OK) {
+            send_frame(fw, id, b, n, 1);
+        }
     }
-    fw->ctr_torque = fj_e2e_next_counter(fw->ctr_torque);
 }
 
 static void send_telemetry(fw_t *fw)
@@ -393,10 +429,10 @@ static void send_telemetry(fw_t *fw)
     int n = fj_can_telemetry_pack(b, &m, sizeof b);
     if (n > 0) {
         uint32_t id = FJ_CAN_TELEMETRY_FRAME_ID + (uint32_t)fw->node;
-        b[0] = fj_e2e_crc(id, b, (size_t)n);
-        send_frame(fw, id, b, n, 1);
+        if (jfw_e2e_protect(id, b, (size_t)n, &fw->ctr_telem) == JFW_OK) {
+            send_frame(fw, id, b, n, 1);
+        }
     }
-    fw->ctr_telem = fj_e2e_next_counter(fw->ctr_telem);
     fw->step_time_max_us = 0;
     fw->next_telem_ns = now_ns() + TELEMETRY_PERIOD_NS;
 }
@@ -410,16 +446,23 @@ static void control_step(fw_t *fw, uint32_t k)
     }
     jfw_outputs_t out;
     memset(&out, 0, sizeof out);
+    fw->k_last = k;
+    if (fw->state == FW_OPERATIONAL && !(fw->have_enc && fw->have_sp)) {
+        /* no measurement or reference yet since START (both lost): a step on nothing would start
+         * the PLL at angle 0; torque 0 is sent so a lockstep plant goes on */
+        send_torque(fw, &out, k);
+        return;
+    }
     int64_t t0 = now_ns();
     jfw_err_t e = jfw_step(&fw->joint, &fw->in, &out);
     int64_t dt_us = (now_ns() - t0) / 1000;
     if (dt_us > fw->step_time_max_us) {
         fw->step_time_max_us = (uint16_t)(dt_us > UINT16_MAX ? UINT16_MAX : dt_us);
     }
-    fw->k_last = k;
     fw->omega_q22 = out.omega_q22;
     if (e != JFW_OK && fw->state != FW_FAULT) {
-        jfw_fault(&fw->joint, e);
+        /* limits (330/331) latch in the core; anything else here (an input error the receive
+         * checks did not catch) is latched too: torque off is the safe answer to the unknown */
         enter_fault(fw, e, k);
     }
     if (fw->state == FW_FAULT) {
@@ -428,20 +471,47 @@ static void control_step(fw_t *fw, uint32_t k)
     send_torque(fw, &out, k);
 }
 
+static void e2e_init_all(fw_t *fw)
+{
+    for (int s = 0; s < JFW_N_STREAMS; s++) {
+        (void)jfw_e2e_rx_init(&fw->rx[s], JFW_E2E_MAX_DELTA_DEFAULT, JFW_E2E_MAX_ERRORS_DEFAULT);
+    }
+}
+
 static void boot(fw_t *fw)
 {
     fw->state = FW_BOOT;
     send_heartbeat(fw);
     jfw_init(&fw->joint);
+    e2e_init_all(fw);
     fw->have_enc = fw->have_sp = 0;
     fw->error_code = 0;
     set_state(fw, FW_PRE_OP);
 }
 
+/* NMT START accepted: new E2E sequences, the watchdog armed, inputs forgotten. */
+static void start_operational(fw_t *fw)
+{
+    fw->error_code = 0;
+    fw->have_enc = fw->have_sp = 0;
+    fw->enc_rejecting = fw->sp_rejecting = 0;
+    fw->wd_ticking = 0;
+    for (int s = 0; s < JFW_N_STREAMS; s++) {
+        jfw_e2e_rx_reset(&fw->rx[s]);
+    }
+    /* SYNC is supervised by the port in wall time (lockstep) or not at all (paced: no SYNC);
+     * the core counts ENCODER and SETPOINT per control period. */
+    (void)jfw_wd_arm(&fw->joint, (1u << JFW_STREAM_ENCODER) | (1u << JFW_STREAM_SETPOINT));
+    /* ts_s is in micro-seconds (micro-units of s): x 1000 = ns */
+    fw->sync_timeout_ns = (int64_t)fw->joint.cfg.wd_timeout_periods[JFW_STREAM_SYNC] * fw->params.ts_s * 1000;
+    fw->last_sync_ns = now_ns();
+    set_state(fw, FW_OPERATIONAL);
+}
+
 static void handle_nmt(fw_t *fw, const uint8_t *d, int len)
 {
     struct fj_can_nmt_t m;
-    if (fj_can_nmt_unpack(&m, d, (size_t)len) < 0 || len != FJ_CAN_NMT_LENGTH) {
+    if (len != FJ_CAN_NMT_LENGTH || fj_can_nmt_unpack(&m, d, (size_t)len) < 0) {
         sat_inc(&fw->rx_rejects);
         return;
     }
@@ -458,9 +528,7 @@ static void handle_nmt(fw_t *fw, const uint8_t *d, int len)
                 send_emcy(fw, e, (uint32_t)bad);
                 send_heartbeat(fw);
             } else {
-                fw->error_code = 0;
-                fw->have_enc = fw->have_sp = 0;
-                set_state(fw, FW_OPERATIONAL);
+                start_operational(fw);
             }
         }
         break;
@@ -491,6 +559,30 @@ static void handle_nmt(fw_t *fw, const uint8_t *d, int len)
     }
 }
 
+/* A write is checked as the block it would produce: a value inside its field's range can still
+ * overflow a derived constant (L Ts, the PLL gains, x_sat...), which jfw_params_load finds. Such
+ * a write is refused (OUT_OF_RANGE, EMCY with the jfw_err_t and the field index, counted), so the
+ * block held always loads on START. If the held block is already unloadable (a parameter file
+ * with a bad derived constant), only writes whose own field is the culprit are refused, so that
+ * the host can still repair it field by field. */
+static jfw_err_t check_param_write(fw_t *fw, int32_t idx, int64_t value, int32_t *bad)
+{
+    jfw_config_t cfg;
+    jfw_params_t trial = fw->params;
+    int32_t bad_before = -1;
+    *bad = -1;
+    jfw_err_t before = jfw_params_load(&cfg, &fw->params, &bad_before);
+    if (jfw_param_set(&trial, idx, value) != JFW_OK) {
+        *bad = idx;
+        return JFW_E_PARAM_INDEX;
+    }
+    jfw_err_t after = jfw_params_load(&cfg, &trial, bad);
+    if (after != JFW_OK && (before == JFW_OK || *bad == idx)) {
+        return after;
+    }
+    return JFW_OK;
+}
+
 static void handle_param(fw_t *fw, const uint8_t *d, int len)
 {
     struct fj_can_param_request_t q;
@@ -504,19 +596,30 @@ static void handle_param(fw_t *fw, const uint8_t *d, int len)
     int32_t idx = (int32_t)q.param_index;
     if (jfw_param_get(&fw->params, idx, &v) != JFW_OK) {
         r.param_status = PST_UNKNOWN_INDEX;
+        sat_inc(&fw->rx_rejects);
     } else if (q.param_op == PARAM_WRITE) {
         int64_t lo, hi;
+        int32_t bad = -1;
+        jfw_err_t e;
         if (fw->state != FW_PRE_OP) {
             r.param_status = PST_WRONG_STATE;
+            sat_inc(&fw->rx_rejects);
         } else if (jfw_param_range(idx, &lo, &hi) != JFW_OK || q.param_value_micro < lo ||
                    q.param_value_micro > hi) {
             r.param_status = PST_OUT_OF_RANGE;
+            sat_inc(&fw->rx_rejects);
+        } else if ((e = check_param_write(fw, idx, q.param_value_micro, &bad)) != JFW_OK) {
+            r.param_status = PST_OUT_OF_RANGE;
+            sat_inc(&fw->rx_rejects);
+            /* the response has no room for the reason: the EMCY carries it (state unchanged) */
+            send_emcy(fw, e, (uint32_t)idx << 16 | (uint32_t)(uint16_t)bad);
         } else {
             (void)jfw_param_set(&fw->params, idx, q.param_value_micro);
             v = q.param_value_micro;
         }
     } else if (q.param_op != PARAM_READ) {
         r.param_status = PST_OUT_OF_RANGE;
+        sat_inc(&fw->rx_rejects);
     }
     r.param_value_micro = v;
     uint8_t b[12];
@@ -526,18 +629,73 @@ static void handle_param(fw_t *fw, const uint8_t *d, int len)
     }
 }
 
-/* 1 when a cyclic frame has the right length and CRC, else counts it and returns 0. */
-static int cyclic_ok(fw_t *fw, uint32_t id, const uint8_t *d, int len, int expect_len)
+/* The E2E receive check of one cyclic frame of `stream`: 1 when it is to be used, else 0 (the
+ * frame is discarded). A wrong DLC is a malformed frame (rx_reject_count), not an E2E event.
+ * Counted in e2e_error_count: every discarded frame (CRC, repeated, out of sequence) and every
+ * frame the counter shows lost (bridged). In PRE_OPERATIONAL nothing is supervised: the CRC
+ * alone decides. A fault code from the check latches the fault while OPERATIONAL. */
+static int rx_cyclic(fw_t *fw, jfw_stream_t stream, uint32_t id, const uint8_t *d, int len, int expect_len)
 {
     if (len != expect_len) {
         sat_inc(&fw->rx_rejects);
         return 0;
     }
-    if (d[0] != fj_e2e_crc(id, d, (size_t)len)) {
-        sat_inc(&fw->e2e_errors);
-        return 0;
+    if (fw->state != FW_OPERATIONAL && fw->state != FW_FAULT) {
+        if (d[0] != jfw_e2e_crc(id, d, (size_t)len)) {
+            sat_inc(&fw->e2e_errors);
+            return 0;
+        }
+        return 1;
     }
-    return 1;
+    jfw_e2e_status_t st = JFW_E2E_CRC_ERROR;
+    jfw_err_t e = jfw_e2e_check(&fw->rx[stream], id, d, (size_t)len, &st);
+    if (!jfw_e2e_accepted(st)) {
+        sat_inc(&fw->e2e_errors);
+    } else if (st == JFW_E2E_OK_SOME_LOST) {
+        sat_add(&fw->e2e_errors, fw->rx[stream].lost_last);
+    }
+    if (e != JFW_OK && fw->state == FW_OPERATIONAL) {
+        enter_fault(fw, e, id);
+    }
+    return jfw_e2e_accepted(st) ? 1 : 0;
+}
+
+/* Out-of-range content: discarded and counted; one EMCY at the first frame of a run of them (a
+ * bad stream must not flood the bus with EMCY); if the run lasts, the watchdog trips. */
+static void reject_content(fw_t *fw, int *rejecting, int32_t code, uint32_t id)
+{
+    sat_inc(&fw->rx_rejects);
+    if (!*rejecting && fw->state == FW_OPERATIONAL) {
+        send_emcy(fw, code, id);
+    }
+    *rejecting = 1;
+}
+
+static void on_sync(fw_t *fw, uint32_t cycle_index)
+{
+    fw->last_sync_ns = now_ns();
+    if (fw->opt->paced) {
+        return;   /* paced runs on its own clock */
+    }
+    if (fw->state == FW_OPERATIONAL) {
+        uint16_t k16 = (uint16_t)(cycle_index & 0xFFFFu);
+        int enc_fresh = fw->have_enc && fw->enc_k == k16;
+        int sp_fresh = fw->have_sp && fw->sp_k == k16;
+        if (enc_fresh) {
+            (void)jfw_wd_feed(&fw->joint, JFW_STREAM_ENCODER);
+        }
+        if (sp_fresh) {
+            (void)jfw_wd_feed(&fw->joint, JFW_STREAM_SETPOINT);
+        }
+        if (!enc_fresh || !sp_fresh) {
+            sat_inc(&fw->deadline_misses);   /* lockstep: a period bridged with the last inputs */
+        }
+        jfw_err_t e = jfw_wd_tick(&fw->joint);
+        if (e != JFW_OK) {
+            enter_fault(fw, e, cycle_index);
+        }
+    }
+    control_step(fw, cycle_index);
 }
 
 static void handle_frame(fw_t *fw, const struct canfd_frame *f)
@@ -549,46 +707,59 @@ static void handle_frame(fw_t *fw, const struct canfd_frame *f)
         handle_nmt(fw, f->data, len);
     } else if (id == FJ_CAN_SYNC_FRAME_ID) {
         struct fj_can_sync_t m;
-        if (!cyclic_ok(fw, id, f->data, len, FJ_CAN_SYNC_LENGTH) ||
+        if (!rx_cyclic(fw, JFW_STREAM_SYNC, id, f->data, len, FJ_CAN_SYNC_LENGTH) ||
             fj_can_sync_unpack(&m, f->data, (size_t)len) < 0) {
             return;
         }
-        if (fw->opt->paced) {
-            return;   /* paced runs on its own clock */
-        }
-        uint16_t k16 = (uint16_t)(m.cycle_index & 0xFFFFu);
-        if (fw->state == FW_OPERATIONAL &&
-            !(fw->have_enc && fw->have_sp && fw->enc_k == k16 && fw->sp_k == k16)) {
-            sat_inc(&fw->e2e_errors);   /* stale inputs: bridged with the last ones (issue 5 decides) */
-            fw->error_code = FW_E_STALE_INPUT;
-        }
-        control_step(fw, m.cycle_index);
+        on_sync(fw, m.cycle_index);
     } else if (id == FJ_CAN_ENCODER_FRAME_ID + n) {
         struct fj_can_encoder_t m;
-        if (!cyclic_ok(fw, id, f->data, len, FJ_CAN_ENCODER_LENGTH) ||
-            fj_can_encoder_unpack(&m, f->data, (size_t)len) < 0) {
+        if (!rx_cyclic(fw, JFW_STREAM_ENCODER, id, f->data, len, FJ_CAN_ENCODER_LENGTH) ||
+            fj_can_encoder_unpack(&m, f->data, (size_t)len) < 0 || fw->state != FW_OPERATIONAL) {
             return;
         }
+        const int32_t cmax = fw->joint.cfg.count_max;
+        if (m.enc_count > cmax || m.enc_count < -cmax) {
+            reject_content(fw, &fw->enc_rejecting, JFW_E_INPUT_ENC_RANGE, id);
+            return;
+        }
+        fw->enc_rejecting = 0;
         fw->in.enc_count = m.enc_count;
         fw->enc_k = m.cycle_index_lo;
         fw->have_enc = 1;
+        if (fw->opt->paced) {
+            (void)jfw_wd_feed(&fw->joint, JFW_STREAM_ENCODER);
+        }
     } else if (id == FJ_CAN_SETPOINT_FRAME_ID + n) {
         struct fj_can_setpoint_t m;
-        if (!cyclic_ok(fw, id, f->data, len, FJ_CAN_SETPOINT_LENGTH) ||
-            fj_can_setpoint_unpack(&m, f->data, (size_t)len) < 0) {
+        if (!rx_cyclic(fw, JFW_STREAM_SETPOINT, id, f->data, len, FJ_CAN_SETPOINT_LENGTH) ||
+            fj_can_setpoint_unpack(&m, f->data, (size_t)len) < 0 || fw->state != FW_OPERATIONAL) {
             return;
         }
+        /* The wire's scales are the core's formats; velocity Q18 -> Q22 (exact: |raw| < 2^23). */
+        const int32_t vel_q22 = m.vel_ref_rad_s * 16;
+        const jfw_config_t *c = &fw->joint.cfg;
         if (m.mode > JFW_MODE_PD_VS) {
-            sat_inc(&fw->rx_rejects);
+            reject_content(fw, &fw->sp_rejecting, JFW_E_INPUT_MODE, id);
             return;
         }
-        /* The wire's scales are the core's formats; velocity Q18 -> Q22 (exact). */
+        /* the core's own input checks (jfw_step rejects these), plus the DBC's tau_ff range */
+        if (m.pos_ref_rad < c->theta_min_q24 || m.pos_ref_rad > c->theta_max_q24 ||
+            vel_q22 > c->omega_max_q22 || vel_q22 < -c->omega_max_q22 ||
+            m.tau_ff_nm > TAU_FF_MAX_Q16 || m.tau_ff_nm < -TAU_FF_MAX_Q16) {
+            reject_content(fw, &fw->sp_rejecting, JFW_E_INPUT_RANGE, id);
+            return;
+        }
+        fw->sp_rejecting = 0;
         fw->in.pos_ref_q24 = m.pos_ref_rad;
-        fw->in.vel_ref_q22 = m.vel_ref_rad_s * 16;
+        fw->in.vel_ref_q22 = vel_q22;
         fw->in.tau_ff_q16 = m.tau_ff_nm;
         fw->in.mode = m.mode;
         fw->sp_k = m.cycle_index_lo;
         fw->have_sp = 1;
+        if (fw->opt->paced) {
+            (void)jfw_wd_feed(&fw->joint, JFW_STREAM_SETPOINT);
+        }
     } else if (id == FJ_CAN_PARAM_REQUEST_FRAME_ID + n) {
         handle_param(fw, f->data, len);
     } else {
@@ -615,7 +786,8 @@ static int drain(fw_t *fw)
             sat_inc(&fw->rx_rejects);
             continue;
         }
-        if (f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG | CAN_EFF_FLAG)) {
+        if ((f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG | CAN_EFF_FLAG)) ||
+            f.len > (r == (ssize_t)sizeof(struct can_frame) ? CAN_MAX_DLEN : CANFD_MAX_DLEN)) {
             sat_inc(&fw->rx_rejects);
             continue;
         }
@@ -629,7 +801,7 @@ static void periodic(fw_t *fw)
     if (t >= fw->next_hb_ns) {
         send_heartbeat(fw);
     }
-    if (fw->state == FW_OPERATIONAL && t >= fw->next_telem_ns) {
+    if ((fw->state == FW_OPERATIONAL || fw->state == FW_FAULT) && t >= fw->next_telem_ns) {
         send_telemetry(fw);
     }
 }
@@ -637,7 +809,12 @@ static void periodic(fw_t *fw)
 static int run_lockstep(fw_t *fw)
 {
     while (!g_stop) {
-        int64_t wait_ns = fw->next_hb_ns - now_ns();
+        int64_t t = now_ns();
+        int64_t wait_ns = fw->next_hb_ns - t;
+        if (fw->state == FW_OPERATIONAL) {
+            int64_t w = fw->last_sync_ns + fw->sync_timeout_ns - t;
+            wait_ns = w < wait_ns ? w : wait_ns;
+        }
         int timeout_ms = wait_ns <= 0 ? 0 : (int)(wait_ns / 1000000) + 1;
         struct pollfd p = {.fd = fw->sock, .events = POLLIN, .revents = 0};
         int pr = poll(&p, 1, timeout_ms);
@@ -649,6 +826,11 @@ static int run_lockstep(fw_t *fw)
             if (d < 0) {
                 return d;
             }
+        }
+        /* after the drain: a SYNC that waited in the socket through a stall of this process
+         * counts as arrived */
+        if (fw->state == FW_OPERATIONAL && now_ns() - fw->last_sync_ns >= fw->sync_timeout_ns) {
+            enter_fault(fw, JFW_E_WATCHDOG_SYNC, fw->k_last);
         }
         periodic(fw);
     }
@@ -681,8 +863,19 @@ static int run_paced(fw_t *fw)
             return d;
         }
         /* Not before the first ENCODER and SETPOINT after START: a step on no measurement would
-         * start the PLL at angle 0 and see the first real count as a jump (a velocity-limit fault). */
-        if ((fw->state == FW_OPERATIONAL && fw->have_enc && fw->have_sp) || fw->state == FW_FAULT) {
+         * start the PLL at angle 0 and see the first real count as a jump (a velocity-limit fault).
+         * The watchdog counts from then on too: before, no torque is commanded (no TORQUE frame),
+         * so a host that takes its time to start streaming is not a fault. */
+        if (fw->state == FW_OPERATIONAL && fw->have_enc && fw->have_sp) {
+            fw->wd_ticking = 1;
+        }
+        if (fw->state == FW_OPERATIONAL && fw->wd_ticking) {
+            jfw_err_t e = jfw_wd_tick(&fw->joint);   /* one tick per period of the own clock */
+            if (e != JFW_OK) {
+                enter_fault(fw, e, k);
+            }
+        }
+        if ((fw->state == FW_OPERATIONAL && fw->wd_ticking) || fw->state == FW_FAULT) {
             control_step(fw, k++);
         }
         periodic(fw);
@@ -799,7 +992,14 @@ int main(int argc, char **argv)
     boot(&fw);
     fw.next_telem_ns = now_ns() + TELEMETRY_PERIOD_NS;
     int rc = opt.paced ? run_paced(&fw) : run_lockstep(&fw);
+    if (fw.state == FW_OPERATIONAL || fw.state == FW_FAULT) {
+        send_telemetry(&fw);   /* the final counters into the log */
+    }
     close(fw.sock);
+    /* one line for the rig's log: what was discarded, and what could not be sent */
+    fprintf(stderr, "joint_fw[%d]: exit: state %d error %d e2e_errors %u rx_rejects %u tx_dropped %" PRIu32
+            " deadline_misses %u\n", fw.node, (int)fw.state, (int)fw.error_code, (unsigned)fw.e2e_errors,
+            (unsigned)fw.rx_rejects, fw.tx_dropped, (unsigned)fw.deadline_misses);
     if (rc < 0) {
         fprintf(stderr, "joint_fw: bus error: %s\n", strerror(-rc));
         return 1;
