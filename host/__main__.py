@@ -18,7 +18,8 @@ def _cmd_figures(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from host.study import feedforward_for, load_setup, run_configs
-    setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit)
+    setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit,
+                       plant_toml=args.plant_params, control_toml=args.control_params)
     factory = None
     if args.controller == "fixed":
         from host.fw import FixedJointController
@@ -38,6 +39,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_hil(args: argparse.Namespace) -> int:
     from host import rig
     return rig.main_hil(args)
+
+
+def _param_file_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plant-params", metavar="TOML", default=None,
+                   help="plant parameters (default: sim_plant/params/plant.toml, Table II)")
+    p.add_argument("--control-params", metavar="TOML", default=None,
+                   help="controller parameters (default: host/params/control.toml, Table I + driver)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,11 +70,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="override links.mass_convention of sim_plant/params/plant.toml")
     r.add_argument("--gain-unit", choices=("rad", "deg"), default=None,
                    help="read Table I's gains as Nm/rad or Nm/deg (overrides host/params/control.toml)")
+    _param_file_args(r)
     r.set_defaults(fn=_cmd_run)
 
     b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
     b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "hil"), help="parts to skip")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "hil"), help="parts to skip")
     b.set_defaults(fn=_cmd_bench)
 
     h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")

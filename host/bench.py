@@ -7,6 +7,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
+
 from host.simulate import CONFIGS
 
 
@@ -33,6 +35,32 @@ def bench_plant(out: Path) -> dict:
     return res
 
 
+def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
+    """max |link error (fixed C core) - link error (float reference)| over the trajectory, deg."""
+    from host.simulate import run_closed_loop
+    from host.study import feedforward_for
+    ff = feedforward_for(setup)
+    a = run_closed_loop(config, ff, setup.plant, setup.joints)
+    b = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fixed_factory)
+    return float(np.abs(a.link_error_deg - b.link_error_deg).max())
+
+
+def bench_fixed_vs_float(out: Path) -> dict:
+    """out/bench/fixed_vs_float.json: the closed-loop agreement of the C core with the float
+    reference (the test asserts <= 1e-3 deg; this records the number)."""
+    from host import fw
+    from host.simulate import MAIN_CONFIGS
+    from host.study import load_setup
+    res: dict = {"quantity": "max |q error fixed - q error float| over the Fig. 6 trajectory, deg",
+                 "bound_asserted_by_tests_deg": 1e-3, "runs": {}}
+    for unit in ("rad", "deg"):
+        setup = load_setup(gain_unit=unit)
+        for c in MAIN_CONFIGS:
+            res["runs"][f"{c}, gains per {unit}"] = fixed_vs_float_deg(setup, c, fw.FixedJointController)
+    (out / "fixed_vs_float.json").write_text(json.dumps(res, indent=2))
+    return res
+
+
 def bench_firmware(out: Path) -> dict:
     subprocess.run(["make", "-s", "-C", "firmware", "bench"], check=True)
     return json.loads((out / "firmware.json").read_text())
@@ -45,7 +73,8 @@ def bench_hil(out: Path) -> dict:
 
 def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    for name, fn in (("plant", bench_plant), ("firmware", bench_firmware), ("hil", bench_hil)):
+    for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
+                     ("fixed_vs_float", bench_fixed_vs_float), ("hil", bench_hil)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

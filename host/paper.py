@@ -9,6 +9,7 @@ from typing import Callable
 import numpy as np
 
 from host import figures, report, rootlocus
+from host.report_notes import notes
 from host.simulate import CONFIGS
 from host.study import (StudySetup, feedforward_for, free_fall_metrics, load_setup, run_configs,
                         run_free_fall, run_metrics, variant_label, vs_torsion_rms_err_deg)
@@ -27,9 +28,13 @@ def large_motion_end_s(ff, threshold_rad_s: float = 0.1) -> list[float]:
     return out
 
 
-def study_metrics(setup: StudySetup, runs, ffall) -> dict:
+def study_metrics(setup: StudySetup, runs, ffall, ff=None) -> dict:
     t_final = setup.traj.p.t_return_end_s
     m = {"runs": run_metrics(runs, t_final)}
+    if ff is not None and "I.full" in runs:
+        # how well Control I's transformation (5) predicts the torsion the plant really has
+        err = runs["I.full"].torsion_deg - ff.torsion_r_deg
+        m["I.full_torsion_vs_transform_rms_deg"] = np.sqrt(np.mean(err**2, axis=0)).tolist()
     rl = rootlocus.root_locus(setup.joints[0], setup.plant)
     m["root_locus"] = {"kp_stable_max_nm_per_rad": rootlocus.stable_kp_limit(rl),
                        "kp_swept_nm_per_rad": list(rl["kp_range"]),
@@ -61,11 +66,11 @@ def run(out_dir: Path, free_fall_s: float = 900.0, progress: Progress = print) -
         if mass not in free_falls:
             progress(f"[{time.perf_counter() - t_start:6.1f} s] {label}: free fall, {free_fall_s:.0f} s simulated")
             free_falls[mass] = run_free_fall(setup, t_end_s=free_fall_s)
-        m = study_metrics(setup, runs, free_falls[mass])
+        m = study_metrics(setup, runs, free_falls[mass], ff)
         m["variant"] = label
         metrics_by_variant[label] = m
         if (mass, gains) == DEFAULT_VARIANT:
-            default_runs, default_setup, default_ff = runs, setup, ff
+            default_runs, default_setup = runs, setup
 
     assert default_runs is not None and default_setup is not None
     metrics = dict(metrics_by_variant[variant_label(*DEFAULT_VARIANT)])
@@ -85,11 +90,7 @@ def run(out_dir: Path, free_fall_s: float = 900.0, progress: Progress = print) -
     figures.fig_errors(default_runs, ["II.FF", "II.FF+PD", "II.FF+PD+VS"],
                        "Fig. 9: Control II, link position error", "fig9_control2_error.png", out_dir)
     figures.fig_sensitivity({k: v["runs"] for k, v in metrics_by_variant.items()}, out_dir)
-    (out_dir / "REPORT.md").write_text(report.render(metrics, metrics_by_variant, report_notes(metrics)))
+    (out_dir / "REPORT.md").write_text(report.render(metrics, metrics_by_variant, notes(metrics, s)))
     progress(f"[{time.perf_counter() - t_start:6.1f} s] wrote {out_dir}/metrics.json, REPORT.md and figures")
     return metrics
 
-
-def report_notes(m: dict) -> list[str]:
-    from host.report_notes import NOTES
-    return NOTES

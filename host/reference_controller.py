@@ -90,7 +90,7 @@ GAIN_UNITS = ("rad", "deg")
 FW_GAIN_MAX = 2047.0                  # Kp, Kd: Q20 int32 in the core, Nm/rad and Nm s/rad
 FW_L_MAX_PER_S = 32767.0              # L: Q16, and L Ts <= 1 (observer pole 1 - L Ts >= 0)
 FW_TS_RANGE_S = (1e-5, 0.03)          # Ts: Q36 int32
-FW_VEL_BW_MAX_RAD_S = 1e5             # PLL bandwidth, and 2 bw Ts < 2, bw^2 Ts < 32768
+FW_VEL_BW_MAX_RAD_S = 16383.0         # PLL bandwidth: 2 bw in Q16 < 2^31; and 2 bw Ts < 2, bw^2 Ts < 32768
 FW_MAX_DELAY = 8                      # JFW_MAX_DELAY
 WIRE_TAU_MAX_NM = 400.0               # TORQUE.tau_cmd_nm / SETPOINT.tau_ff_nm range in the DBC
 CONTROL_FIELDS = {
@@ -203,6 +203,20 @@ def _validate_plant(path: Path) -> None:
         load_plant_params(path)
     except ParameterError as exc:
         raise ConfigError(str(exc)) from None
+
+
+# Where each field of JointControlParams comes from, for error messages that name the TOML key.
+TOML_KEY_OF_FIELD: dict[str, str] = {
+    "ts_s": "driver.sample_period_s", "counts_per_rev": "encoder.counts_per_rev",
+    "kp_nm_per_rad": "gains.kp_printed", "kd_nms_per_rad": "gains.kd_printed",
+    "l_per_s": "gains.observer_l_per_s", "j_kgm2": "motor.inertia_kgm2", "fc_nm": "motor.coulomb_nm",
+    "fs_nm": "motor.stribeck_nm", "b_nms_per_rad": "motor.viscous_nms_per_rad",
+    "v_s_per_rad": "motor.stribeck_vel_s_per_rad", "mu": "motor.stribeck_shape",
+    "gamma_s_per_rad": "motor.sigmoid_gamma_s_per_rad", "k1_nm_per_deg": "joint.k1_nm_per_deg",
+    "k3_nm_per_deg3": "joint.k3_nm_per_deg3", "w": "joint.weight", "psi": "joint.psi", "xi": "joint.xi",
+    "eta": "joint.eta", "vel_bw_rad_s": "driver.vel_bw_rad_s", "tau_max_nm": "driver.tau_max_nm",
+    "actuation_delay_periods": "driver.actuation_delay_periods",
+}
 
 
 def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | Path | None = None,

@@ -33,6 +33,12 @@ def _order(m: Metrics, better: str, worse: str, key: Callable[[Metrics, str, int
     return ok, txt
 
 
+def _best(m: Metrics, winner: str, others: tuple[str, ...]) -> tuple[bool, str]:
+    """winner has the smallest RMS error of the group, for both joints."""
+    results = [_order(m, winner, o, _rms) for o in others]
+    return all(ok for ok, _ in results), "; ".join(txt for _, txt in results)
+
+
 def _ff(m: Metrics, key: str) -> list[float]:
     return m["free_fall"][key]
 
@@ -95,13 +101,13 @@ CLAIMS: list[Claim] = [
     Claim("V.A (Fig. 7)", "FF+PD (theta_r = q_r) improves on FF alone.",
           lambda m: _order(m, "I.FF+PD", "I.FF", _rms)),
     Claim("V.A (Fig. 7)", "The full Control I has the highest accuracy of the three.",
-          lambda m: _order(m, "I.full", "I.FF+PD", _rms)),
+          lambda m: _best(m, "I.full", ("I.FF+PD", "I.FF"))),
     Claim("V.A (Fig. 7)", "At t > 3 s the full Control I is inferior to FF+PD with theta_r = q_r.",
           lambda m: _order(m, "I.FF+PD", "I.full", _final)),
     Claim("V.B (Fig. 9)", "The reduced FF of Control II alone is inferior to Control I's FF alone.",
           lambda m: _order(m, "I.FF", "II.FF", _rms)),
     Claim("V.B (Fig. 9)", "FF+PD+VS gives the best accuracy of Control II's configurations.",
-          lambda m: _order(m, "II.FF+PD+VS", "II.FF+PD", _rms)),
+          lambda m: _best(m, "II.FF+PD+VS", ("II.FF+PD", "II.FF"))),
     Claim("V.B (Fig. 9)", "FF+PD+VS is inferior to the full Control I.",
           lambda m: _order(m, "I.full", "II.FF+PD+VS", _rms)),
     Claim("V.B (Fig. 9)", "At t > 3 s Control II copes better with the lost motion than Control I.",

@@ -1,36 +1,53 @@
-"""Explanations printed under REPORT.md's claims table: why a result differs from the paper.
+"""The explanations under REPORT.md's claims: why a result differs from the paper.
 
-These are reasons, not results: every number in the report comes from metrics.json.
+Reasons, formatted from the metrics and the parameters: every number in them is measured (in
+metrics.json) or follows from a parameter file, none is typed here.
 """
-NOTES: list[str] = [
-    "- **The figures of the paper are not available** (the source has empty image slots), so only "
-    "the claims made in its text can be compared, not curves or magnitudes read off plots.",
-    "- **FF-only runs are open loop on a plant with a continuum of equilibria**: with u = tau_ff the "
-    "position is not held by anything but friction, so any torque mismatch integrates into a drift. "
-    "The mismatches here are the ones eq. (8) itself makes: f(dq_r) stands in for f(dtheta) "
-    "(the sigmoid of eq. (4) has a slope of about 2,500 Nm s/rad at rest, so the small difference "
-    "between dtheta_r and dq_r at the start and end of every motion is worth several Nm), and the "
-    "joint damping D that the plant has (Sec. V) is not in chi. Control I's FF is more sensitive to "
-    "that than Control II's because it moves the motor through the torsion as well.",
-    "- **The PD of Table I is very soft if read in Nm/rad** (Kp = 1.3 Nm/rad against ~100 Nm of "
-    "gravity torque and 10 Nm of Coulomb friction): the feedback barely changes the FF result, so "
-    "orderings between FF, FF+PD and FF+PD+VS are decided by small differences. Read in Nm/deg "
-    "(74.5 Nm/rad) the feedback matters; the sensitivity table shows both.",
-    "- **Feed-forward timing**: the drivers apply a command one period after computing it (zero-order "
-    "hold, ARCHITECTURE.md), so the streamed FF torques are evaluated 1.5 periods ahead "
-    "(host/feedforward.py, align_to_actuation). The paper's continuous-time simulation has no such delay.",
-    "- **Why Control I is not the most accurate here**: its transformation itself is right (in "
-    "I.full the plant torsion follows chi^-1(tau_r) to 0.005 deg RMS), but its link error is the "
-    "motor's tracking error theta_r - theta, and a PD that soft does not hold the motor on theta_r "
-    "against the friction model's mismatch at every start and stop of the motion (f(dq_r) for "
-    "f(dtheta), eq. (8)); near rest the sigmoid friction is a 2,500 Nm s/rad damper, so the error "
-    "creeps away slowly instead of being corrected. Control II's reduced FF splits the same "
-    "mismatch between link and motor by their inertias and loses less.",
-    "- **The free fall** depends only on the plant (Table II) and the mass convention, not on the "
-    "controllers. With m1 = m2 = m the 2nd joint hardly moves at all: its motor inertia (1 kg m^2) "
-    "adds to h22 and the initial relative acceleration of the elbow is only about 0.5 rad/s^2, "
-    "which 10 Nm of Coulomb friction then holds; so there is no ~9 deg creep of joint 2 to see, and "
-    "the 'stops earlier' claim cannot be judged. The 1st joint's creep is the interplay of the "
-    "hysteresis restoring torque and the friction sigmoid, which has no stiction (as the paper "
-    "notes); it settles within one encoder count after about 320 s (680 s with m2 = m/2), not 900 s.",
-]
+from __future__ import annotations
+
+import math
+
+DEG_PER_RAD = 180.0 / math.pi
+
+
+def notes(m: dict, setup) -> list[str]:
+    j = setup.joints[0]
+    fric_slope = 0.5 * j.gamma_s_per_rad * j.fc_nm       # d f / d omega of eqs. (3)-(4) at rest
+    kp_rad = j.kp_nm_per_rad
+    ff = m["free_fall"]
+    variants = m.get("variants", {})
+    settle = {v: vm["free_fall"]["settle_time_s"] for v, vm in variants.items() if "free_fall" in vm}
+    settle_txt = ", ".join(f"{t:.0f} s ({v.split(',')[0]})" for v, t in sorted(settle.items()))
+    tr = m.get("I.full_torsion_vs_transform_rms_deg", [float("nan")] * 2)
+    d = j.actuation_delay_periods
+    return [
+        "- **The figures of the paper are not available** (the source has empty image slots), so only "
+        "the claims made in its text can be compared, not curves or magnitudes read off plots.",
+        "- **FF-only runs are open loop on a plant with a continuum of equilibria**: with u = tau_ff "
+        "nothing but friction holds the position, so any torque mismatch integrates into a drift. The "
+        "mismatches are the ones eq. (8) itself makes: f(dq_r) stands in for f(dtheta), and the "
+        f"sigmoid of eq. (4) has a slope gamma Fc / 2 = {fric_slope:,.0f} Nm s/rad at rest, so the small "
+        "difference between dtheta_r and dq_r at every start and stop is worth several Nm; and the "
+        "joint damping D of the plant (Sec. V) is not in chi.",
+        "- **Why Control I is not the most accurate here**: its transformation is right (in I.full "
+        f"the plant torsion follows chi^-1(tau_r) to {tr[0]:.3g} / {tr[1]:.3g} deg RMS), but its link "
+        "error is the motor's tracking error theta_r - theta, and the soft PD does not hold the motor "
+        "on theta_r against that friction mismatch; near rest the sigmoid friction is a steep damper, "
+        "so the error creeps away slowly instead of being corrected. Control II's reduced FF splits "
+        "the same mismatch between link and motor by their inertias and loses less.",
+        f"- **The PD of Table I is very soft if read in Nm/rad** (Kp = {kp_rad:g} Nm/rad against "
+        f"{j.fc_nm:g} Nm of Coulomb friction): the feedback changes the FF result little, so orderings "
+        f"between FF, FF+PD and FF+PD+VS are decided by small differences. Read in Nm/deg "
+        f"({kp_rad * DEG_PER_RAD:.1f} Nm/rad, if the default reads rad) the feedback matters; the "
+        "sensitivity table shows both.",
+        f"- **Feed-forward timing**: the drivers apply a command {d} period(s) after computing it, held "
+        f"for one period (ARCHITECTURE.md), so the streamed FF torques are evaluated {d + 0.5:g} periods "
+        "ahead (host/feedforward.py, align_to_actuation). The paper's continuous-time simulation has "
+        "no such delay.",
+        "- **The free fall** depends only on the plant (Table II) and the mass convention, not on the "
+        f"controllers. The 2nd motor's whole excursion is {ff['excursion_deg'][1]:.3g} deg: its motor "
+        "inertia adds to the elbow's and the Coulomb friction holds it, so there is no large joint-2 "
+        "displacement and no creep of it to compare. The 1st joint's creep is the interplay of the "
+        "hysteresis restoring torque and the friction sigmoid, which has no stiction (as the paper "
+        f"notes); the motors stay within one encoder count of their final values after {settle_txt}.",
+    ]

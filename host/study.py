@@ -4,15 +4,16 @@ Shared by `make figures` (in-process, float controllers), the HIL (same schema) 
 """
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from host.feedforward import FeedForward, compute_feedforward
-from host.reference_controller import JointControlParams, load_joint_params
+from host.errors import ConfigError
+from host.reference_controller import TOML_KEY_OF_FIELD, JointControlParams, load_joint_params
 from host.simulate import CONFIGS, ControllerFactory, RunResult, run_closed_loop
 from host.trajectory import Trajectory, load_trajectory_params
 from sim_plant.params import PlantParams, load_plant_params
@@ -32,13 +33,35 @@ class StudySetup:
         return self.joints[0].ts_s
 
 
-def load_setup(mass_convention: str | None = None, gain_unit: str | None = None) -> StudySetup:
-    """The default parameter files, with the two ambiguous choices of the paper overridable."""
-    plant = load_plant_params()
+def load_setup(mass_convention: str | None = None, gain_unit: str | None = None,
+               plant_toml: str | Path | None = None, control_toml: str | Path | None = None) -> StudySetup:
+    """The parameter files (default: the packaged ones), with the two ambiguous choices of the
+    paper overridable. Every field is checked here, before anything starts."""
+    plant = load_plant_params(plant_toml)
     if mass_convention is not None:
         plant = plant.with_overrides(links={"mass_convention": mass_convention})
-    return StudySetup(plant=plant, joints=load_joint_params(gain_unit=gain_unit),
-                      traj=Trajectory(load_trajectory_params()))
+    joints = load_joint_params(plant_toml, control_toml, gain_unit=gain_unit)
+    check_against_firmware(joints)
+    return StudySetup(plant=plant, joints=joints, traj=Trajectory(load_trajectory_params(control_toml)))
+
+
+def check_against_firmware(joints: list[JointControlParams]) -> None:
+    """The C core's own loader on every joint's block, so that a value only the fixed-point formats
+    cannot hold fails here, in one line naming the TOML key, and not as an EMCY after the drivers
+    started. Without a built library (the float study alone) there is nothing to check against."""
+    from host import fw
+    try:
+        fw.load_library()
+    except FileNotFoundError:
+        return
+    for i, jp in enumerate(joints):
+        try:
+            fw.load_config(jp)
+        except fw.ParamError as e:
+            key = TOML_KEY_OF_FIELD.get(e.field or "", e.field)
+            detail = str(e).split(" rejected ", 1)[-1]
+            raise ConfigError(f"{key}[{i}]: {getattr(jp, e.field or '', '?')!r} is rejected by the "
+                              f"fixed-point firmware {detail}") from None
 
 
 def feedforward_for(setup: StudySetup) -> FeedForward:
@@ -96,6 +119,3 @@ def all_configs() -> list[str]:
 def variant_label(mass_convention: str, gain_unit: str) -> str:
     return f"mass={mass_convention}, gains in Nm/{gain_unit}"
 
-
-def replace_joints(setup: StudySetup, **kw) -> StudySetup:
-    return dataclasses.replace(setup, joints=[dataclasses.replace(j, **kw) for j in setup.joints])

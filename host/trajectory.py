@@ -9,6 +9,7 @@ and u = 1, so q_r is C^4 at the junctions, as eq. (7) needs q_r^(4).
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,19 +43,37 @@ class TrajectoryParams:
                 "trajectory: need 0 <= t_rise_start_s < t_rise_end_s < t_hold_end_s < t_return_end_s"
                 f" (got {times})")
         if self.t_end_s < self.t_return_end_s:
-            raise ConfigError(f"trajectory.t_end_s: must be >= t_return_end_s = {self.t_return_end_s}"
-                              f" (got {self.t_end_s})")
+            raise ConfigError(f"trajectory.t_end_s: {self.t_end_s} is outside the allowed range "
+                              f">= t_return_end_s = {self.t_return_end_s}")
+
+
+def _number(key: str, v: object) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise ConfigError(f"trajectory.{key}: expected a number, got {v!r}")
+    return float(v)
 
 
 def load_trajectory_params(path: str | Path | None = None) -> TrajectoryParams:
-    with open(path or CONTROL_TOML, "rb") as fh:
-        section = tomllib.load(fh).get("trajectory", {})
-    known = {f for f in TrajectoryParams.__dataclass_fields__}
-    unknown = set(section) - known
+    """[trajectory] of control.toml; ConfigError in one line naming the key for anything off."""
+    path = Path(path or CONTROL_TOML)
+    try:
+        with open(path, "rb") as fh:
+            section = tomllib.load(fh).get("trajectory", {})
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError(f"{path}: {e}") from None
+    fields = TrajectoryParams.__dataclass_fields__
+    unknown = set(section) - set(fields)
     if unknown:
-        raise ConfigError(f"trajectory: unknown field(s) {sorted(unknown)}; allowed: {sorted(known)}")
-    kw = {k: (tuple(float(x) for x in v) if isinstance(v, list) else float(v)) for k, v in section.items()}
-    return TrajectoryParams(**kw)
+        raise ConfigError(f"trajectory: unknown field(s) {sorted(unknown)}; allowed: {sorted(fields)}")
+    kw: dict[str, object] = {}
+    for key, v in section.items():
+        if key in ("start_deg", "via_deg"):
+            if not isinstance(v, list) or len(v) != 2:
+                raise ConfigError(f"trajectory.{key}: expected 2 numbers [joint 1, joint 2], got {v!r}")
+            kw[key] = tuple(_number(f"{key}[{i}]", x) for i, x in enumerate(v))
+        else:
+            kw[key] = _number(key, v)
+    return TrajectoryParams(**kw)  # type: ignore[arg-type]
 
 
 class Trajectory:

@@ -51,9 +51,12 @@ def test_the_virtual_sensor_follows_the_plant_torsion(float_runs):
     assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.2 * amplitude)
 
 
+@pytest.mark.parametrize("gain_unit", ["rad", "deg"])
 @pytest.mark.parametrize("config", MAIN_CONFIGS)
-def test_fixed_point_firmware_matches_the_float_reference_in_the_loop(setup, ff, float_runs, config):
-    fw = pytest.importorskip("host.fw")
-    fixed = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fw.FixedJointController)
-    diff = np.abs(fixed.link_error_deg - float_runs[config].link_error_deg)
-    assert diff.max() <= MAX_FIXED_VS_FLOAT_DEG, f"max |fixed - float| = {diff.max():.2e} deg"
+def test_fixed_point_firmware_matches_the_float_reference_in_the_loop(config, gain_unit):
+    # Both readings of Table I: with the gains per deg (57x stiffer) a rounding difference moves
+    # a motor across an encoder edge more often, and each such flip is worth Kp * 3.8e-4 rad.
+    from host import fw
+    from host.bench import fixed_vs_float_deg
+    diff = fixed_vs_float_deg(load_setup(gain_unit=gain_unit), config, fw.FixedJointController)
+    assert diff <= MAX_FIXED_VS_FLOAT_DEG, f"max |fixed - float| = {diff:.2e} deg"

@@ -268,6 +268,30 @@ def test_virtual_sensor_matches_float_inverse_hysteresis(fw, seed, amp):
     assert max(abs(v) for v in xo) <= cfg.x_sat_q28 / 2**28
 
 
+@pytest.mark.parametrize("eta,psi,xi", [
+    (0.5, 300.0, 500.0), (1.0, 300.0, 500.0), (2.0, 300.0, 500.0),   # issue 3: any eta, not only 1.5
+    (1.5, 500.0, 300.0),                                             # psi > xi: eq. (16)'s factor > 1 on unloading
+])
+def test_virtual_sensor_matches_float_for_other_hysteresis_shapes(eta, psi, xi):
+    p = replace(P, eta=eta, psi=psi, xi=xi)
+    ffi, lib = load_library()
+    cfg, qp = load_config(p), quantized_params(p)
+    tau_q = np.round(torque_history(5, 4000, 300.0) * 2**16).astype(int)
+    x, dl = ffi.new("int32_t *"), ffi.new("int32_t *")
+    vs = ref.InverseHysteresis(qp["k1"], qp["k3"], qp["w"], qp["psi"], qp["xi"], qp["eta"])
+    out, r = [], []
+    for q in tau_q:
+        out.append(lib.jfw_vs_update(cfg, x, dl, int(q)) / 2**28)
+        r.append(vs.step(q / 2**16))
+    lsb, snr = max_lsb(r, out, 28), snr_db(r, out)
+    print(f"vs eta={eta} psi={psi} xi={xi}: {lsb:.1f} LSB(Q28), {snr:.1f} dB")
+    # eta < 1: |x|^eta has an infinite slope at x = 0, so the first LSB of the Q28 state moves
+    # eq. (16)'s factor by (psi + xi) 2^(-28 eta) (5 % at eta = 0.5) and the budget above, derived
+    # for eta = 1.5, does not hold; 1e4 LSB = 3.7e-5 deg is still 1/2700 of a 0.1 deg torsion.
+    max_lsb_allowed = VS_MAX_LSB if eta >= 1.0 else 1e4
+    assert lsb <= max_lsb_allowed and snr >= VS_MIN_SNR_DB
+
+
 # --- step 5: control law + saturation -----------------------------------------------------------------
 
 LAW_MAX_LSB = 1.0        # Q16: the sum is rounded once; D~ -> rad in Q24 adds Kp 3e-8 Nm

@@ -41,10 +41,18 @@ def test_every_claim_can_fail(claim_index):
     assert not ok, report.CLAIMS[claim_index].text
 
 
+def test_best_of_three_must_beat_both_others():
+    m = metrics()
+    m["runs"]["I.full"]["rms_deg"] = [0.05, 0.05]
+    m["runs"]["I.FF"]["rms_deg"] = [0.01, 0.01]       # better than I.full: the claim fails
+    by_text = {c.text: ok for c, ok, _ in report.evaluate(m)}
+    assert not by_text["The full Control I has the highest accuracy of the three."]
+
+
 def test_orderings_follow_the_measured_numbers():
     m = metrics()
     m2 = copy.deepcopy(m)
-    m2["runs"]["I.full"]["rms_deg"] = [0.01, 0.01]
+    m2["runs"]["I.full"]["rms_deg"] = [0.01, 0.01]   # below I.FF+PD and I.FF (0.1)
     by_text = {c.text: ok for c, ok, _ in report.evaluate(m2)}
     assert by_text["The full Control I has the highest accuracy of the three."]
     assert not {c.text: ok for c, ok, _ in report.evaluate(m)}["The full Control I has the highest accuracy of the three."]

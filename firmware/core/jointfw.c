@@ -75,7 +75,9 @@ jfw_err_t jfw_clear_fault(jfw_joint_t *j)
 
 static jfw_err_t reject(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
 {
-    j->last_error = (int32_t)err;
+    /* While in fault last_error keeps the fault's cause (310, 330, ...): the emergency frame and
+     * a later diagnosis need it, and every refused step would otherwise replace it with 302. */
+    if (err != JFW_E_FAULT_ACTIVE) j->last_error = (int32_t)err;
     out->status = j->status;
     return err;
 }

@@ -161,8 +161,11 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     if (ovf || g2 >= ((uint64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
     c.pll_g1_q30 = (int32_t)g1;
     c.pll_g2_q16 = (int32_t)g2;
-    /* 2 bw in Q16: bw <= 1e5 rad/s (the field's range) keeps it below 2^31 */
-    c.pll_kp_q16 = (int32_t)from_micro(2 * p->vel_bw_rad_s, 16);
+    /* 2 bw in Q16 must stay below 2^31, i.e. bw < 16384 rad/s: the field's range alone (1e5)
+     * does not ensure it once Ts is short enough for g1, g2 to pass */
+    int64_t kp_q16 = from_micro(2 * p->vel_bw_rad_s, 16);
+    if (kp_q16 >= ((int64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    c.pll_kp_q16 = (int32_t)kp_q16;
 
     /* the Euler observer: L Ts <= 1 (pole 1 - L Ts in [0, 1): no ringing of the residual) */
     if (q_umuldiv((uint64_t)p->l_per_s, (uint64_t)p->ts_s, 1u, &ovf) > (uint64_t)(M * M))

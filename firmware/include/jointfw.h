@@ -172,7 +172,7 @@ typedef struct {
     jfw_state_t st;
     uint8_t status;              /* jfw_status_t                                   */
     uint8_t configured;          /* cfg holds a block that passed jfw_params_load  */
-    int32_t last_error;          /* jfw_err_t of the last failed call or fault     */
+    int32_t last_error;          /* jfw_err_t of the last failed call; in FAULT the fault's cause */
     /* watchdog (jfw_wd_*): consecutive control periods without a valid frame, per stream */
     uint16_t wd_missed_periods[JFW_N_STREAMS];
     uint8_t wd_armed_mask;       /* streams supervised (bit s = jfw_stream_t s)    */
