@@ -80,6 +80,8 @@ def test_reset_reproduces_the_first_run():
     ("k3_nm_per_deg3", 2e5, 101), ("eta", 0.0, 101), ("mu", 0.0, 101),
     ("counts_per_rev", 16384.5, 102), ("actuation_delay_periods", 9, 101),
     ("vel_bw_rad_s", 5000.0, 103), ("vel_bw_rad_s", 19000.0, 103), ("l_per_s", 2000.0, 103),
+    ("vel_bw_rad_s", 1e-6, 103),               # the PLL gains round to 0: no estimator
+    ("eta", 0.1, 103),                         # x_sat = 800^-10 deg underflows the Q28 state (found by fuzzing)
     ("xi", 0.2, 103),
 ])
 def test_rejected_parameter_names_its_field(field, value, code):

@@ -132,6 +132,7 @@ static int64_t from_micro(int64_t v, unsigned frac)
     return v < 0 ? -q : q;
 }
 
+#define X_SAT_MIN_Q28 256                 /* 9.5e-7 deg */
 #define FAIL(code, idx) do { if (bad_field) *bad_field = (idx); return (code); } while (0)
 
 jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad_field)
@@ -165,6 +166,8 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
      * does not ensure it once Ts is short enough for g1, g2 to pass */
     int64_t kp_q16 = from_micro(2 * p->vel_bw_rad_s, 16);
     if (kp_q16 >= ((int64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    /* a bandwidth so low that a gain rounds to 0 is no estimator: the PLL would never track */
+    if (kp_q16 == 0 || g1 == 0) FAIL(JFW_E_PARAM_DERIVED, 18);
     c.pll_kp_q16 = (int32_t)kp_q16;
 
     /* the Euler observer: L Ts <= 1 (pole 1 - L Ts in [0, 1): no ringing of the residual) */
@@ -198,6 +201,9 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     int64_t ex = -(q_lsh64(lpx, 24) + c.eta_q24 / 2) / c.eta_q24;      /* -log2(psi+xi)/eta, Q24 */
     if (ex < -((int64_t)60 << 24)) FAIL(JFW_E_PARAM_DERIVED, 17);
     c.x_sat_q28 = (int32_t)q_exp2_q24((int32_t)ex, 28u);
+    /* below 256 LSB the hysteresis state has less than 0.4 % resolution, and at 0 eq. (16) would
+     * silently turn the model purely elastic: the Q28 state cannot hold such a (psi, xi, eta) */
+    if (c.x_sat_q28 < X_SAT_MIN_Q28) FAIL(JFW_E_PARAM_DERIVED, 17);
     c.tau_max_q16 = (int32_t)from_micro(p->tau_max_nm, 16);
     c.delay = (int32_t)(p->actuation_delay_periods / M);
 

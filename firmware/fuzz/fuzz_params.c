@@ -12,12 +12,13 @@
  *   After a successful load: 64 steps on encoder counts, references and modes from the input. */
 #include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "jointfw.h"
 
-#define CHECK(c) do { if (!(c)) abort(); } while (0)
+#define CHECK(c) do { if (!(c)) { fprintf(stderr, "fuzz_params: check failed at line %d: %s\n", __LINE__, #c); abort(); } } while (0)
 
 static const jfw_params_t TABLE_II = {
     .ts_s = 1000, .counts_per_rev = 16384000000LL, .kp_nm_per_rad = 1300000,
@@ -95,6 +96,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     }
     CHECK(bad == -1);
+    /* An accepted block holds no silently wrapped constant: every gain the parameters make
+     * positive is positive in its format (a wrap to negative is what UBSan cannot see, since the
+     * narrowing casts are explicit), and the saturation and the state bound are usable. */
+    CHECK(cfg.pll_g1_q30 > 0 && cfg.pll_g2_q16 >= 0 && cfg.pll_kp_q16 > 0);
+    CHECK(cfg.ts_q36 > 0 && cfg.l_q16 >= 0 && cfg.j_q24 > 0 && cfg.k1_q16 > 0 && cfg.w_q24 > 0);
+    CHECK(cfg.kp_q20 >= 0 && cfg.kd_q20 >= 0 && cfg.fc_q16 >= 0 && cfg.fs_q16 >= 0 && cfg.b_q16 >= 0);
+    CHECK(cfg.tau_max_q16 > 0 && cfg.x_sat_q28 >= 256 && cfg.count_max > 0);
 
     jfw_joint_t j;
     jfw_init(&j);
