@@ -79,7 +79,7 @@ def test_reset_reproduces_the_first_run():
     ("w", 1.5, 101), ("w", 0.0, 101), ("j_kgm2", -1.0, 101), ("tau_max_nm", 1e6, 101),
     ("k3_nm_per_deg3", 2e5, 101), ("eta", 0.0, 101), ("mu", 0.0, 101),
     ("counts_per_rev", 16384.5, 102), ("actuation_delay_periods", 9, 101),
-    ("vel_bw_rad_s", 5000.0, 103), ("vel_bw_rad_s", 19000.0, 103), ("l_per_s", 2000.0, 103),
+    ("vel_bw_rad_s", 5000.0, 103), ("vel_bw_rad_s", 19000.0, 101), ("l_per_s", 2000.0, 103),
     ("vel_bw_rad_s", 1e-6, 103),               # the PLL gains round to 0: no estimator
     ("eta", 0.1, 103),                         # x_sat = 800^-10 deg underflows the Q28 state (found by fuzzing)
     ("xi", 0.2, 103),
@@ -89,7 +89,7 @@ def test_rejected_parameter_names_its_field(field, value, code):
     if field == "xi":
         changes["psi"] = 0.3                 # psi + xi < 1: x_sat > 1 deg, blamed on xi
     if field == "vel_bw_rad_s" and value == 19000.0:
-        changes["ts_s"] = 5e-5               # g1, g2 fit; only 2 bw in Q16 overflows (2^31)
+        changes["ts_s"] = 5e-5               # g1, g2 would fit; 2 bw in Q16 would overflow 2^31
     with pytest.raises(ParamError) as ei:
         FixedJointController(replace(P, **changes))
     expected = field

@@ -51,7 +51,7 @@ static const field_t FIELDS[JFW_N_PARAMS] = {
     {"psi",                    0,           32767 * M,       false, false, 0},  /* Q16 */
     {"xi",                     0,           32767 * M,       false, false, 0},  /* Q16, psi + xi >= 1 */
     {"eta",                    100000,      16 * M,          false, false, 0},  /* Q24 */
-    {"vel_bw_rad_s",           1,           100000 * M,      false, false, 0},  /* Ts 2 bw < 2, Ts bw^2 < 32768 */
+    {"vel_bw_rad_s",           1,           16383 * M,       false, false, 0},  /* 2 bw < 2^15 (Q16); Ts 2 bw < 2, Ts bw^2 < 32768 */
     {"tau_max_nm",             1000,        32767 * M,       false, false, 0},  /* Q16 */
     {"actuation_delay_periods", 0,          JFW_MAX_DELAY * M, true, false, 0},
     /* limits (issue 5): inside the Q22 velocity (+-512 rad/s) and the +-127 rad angle range */
@@ -162,8 +162,8 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     if (ovf || g2 >= ((uint64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
     c.pll_g1_q30 = (int32_t)g1;
     c.pll_g2_q16 = (int32_t)g2;
-    /* 2 bw in Q16 must stay below 2^31, i.e. bw < 16384 rad/s: the field's range alone (1e5)
-     * does not ensure it once Ts is short enough for g1, g2 to pass */
+    /* 2 bw in Q16 must stay below 2^31, i.e. bw < 16384 rad/s: the field's range says so; the
+     * check stays beside the conversion it protects */
     int64_t kp_q16 = from_micro(2 * p->vel_bw_rad_s, 16);
     if (kp_q16 >= ((int64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
     /* a bandwidth so low that a gain rounds to 0 is no estimator: the PLL would never track */
