@@ -3,7 +3,7 @@ SHELL := /bin/bash
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: all setup firmware cross test figures bench hil hil-all clean help
+.PHONY: all setup firmware cross test figures bench hil hil-all faults clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -36,6 +36,9 @@ hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over 
 
 hil-all: firmware  ## the HIL run with all six configurations
 	$(PY) -m host hil --all
+
+faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.json
+	$(PY) -m host.bus -- $(PY) -m host.faults --out out/hil
 
 clean:  ## remove build outputs and generated results
 	rm -rf firmware/build out

@@ -8,6 +8,7 @@ is a context manager: leaving it, normally, by exception or by Ctrl-C, terminate
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import signal
 import subprocess
@@ -21,13 +22,17 @@ from host.errors import RigError
 _PR_SET_PDEATHSIG = 1
 
 
-def _child_setup() -> None:
+def _child_setup(parent_pid: int) -> None:
     os.setpgid(0, 0)
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     except OSError:
         pass  # not Linux: the context manager still cleans up on every normal path
+    # The parent may have died between fork and prctl: then no signal will ever come (the child
+    # was re-parented already), so do not start at all.
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 @dataclass
@@ -80,7 +85,7 @@ class ProcessGroup:
             proc = subprocess.Popen(list(argv), stdin=subprocess.DEVNULL,
                                     stdout=log if log is not None else stdout,
                                     stderr=subprocess.STDOUT if log is not None else None,
-                                    preexec_fn=_child_setup, env=env)
+                                    preexec_fn=functools.partial(_child_setup, os.getpid()), env=env)
         except OSError as e:
             if log is not None:
                 log.close()

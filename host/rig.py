@@ -10,6 +10,17 @@ on Ctrl-C or a failure). Each configuration is also run in-process with the same
 Lockstep (default): the plant sends ENCODER(k) and the host SETPOINT(k) per joint, then SYNC(k);
 each driver runs one step and answers TORQUE(k) (ARCHITECTURE.md, timing). Paced: the drivers run
 on their own 1 kHz clocks on the latest frames and the plant on its own, as on a real rig.
+
+Watchdogs (issue 5): the rig writes the timeouts with the other parameters (watchdog_limits): a
+lockstep driver supervises SYNC in wall time and UML stalls for up to ~0.2 s, so lockstep gets
+2000 periods; paced drivers get 50 for ENCODER/SETPOINT (the Python plant's jitter in UML).
+
+Failures: a driver that stops answering (no TORQUE(k) within 1 s in lockstep, none for
+PACED_TORQUE_LOSS_S in paced, or its process gone) fails the run with a reason naming the node;
+every process is stopped, the CAN log is flushed, metrics.json holds what was measured until then
+plus "failed": the reason, and `make hil` exits non-zero with that reason on one line. Driver
+faults (EMCY, torque 0) do not stop a run: they are recorded and reset between configurations.
+Fault injection on this path: host/faults.py.
 """
 from __future__ import annotations
 
@@ -78,40 +89,107 @@ class HilRun:
     cycles_per_s: float
     frames_sent: int
     frames_received: int
+    plant: dict = dataclasses.field(default_factory=dict)   # the plant node's view (rejects, EMCY...)
+
+
+class HilRunFailed(RigError):
+    """A run stopped before its end; `partial` is what was measured until then."""
+
+    def __init__(self, message: str, partial: "HilRun | None" = None) -> None:
+        super().__init__(message)
+        self.partial = partial
+
+
+# Paced: a node whose TORQUE frames stop for this long (wall time; UML stalls up to ~0.2 s) is lost.
+PACED_TORQUE_LOSS_S = 1.0
+# Paced: the drivers tick their watchdog on their own clock while the Python plant sends on its
+# own, which inside UML is late by tens of periods now and then (measured: up to ~40 in a 5 s run);
+# 50 periods keep such a run from faulting spuriously. A drive with a real-time host keeps the
+# core's default of 10.
+PACED_LIMITS = {"wd_encoder_timeout_periods": 50, "wd_setpoint_timeout_periods": 50}
+
+
+def watchdog_limits(mode: str) -> dict[str, int]:
+    """The limit/watchdog fields the rig writes for a timing mode (values in their units)."""
+    from sim_plant.node import LOCKSTEP_LIMITS
+    return dict(LOCKSTEP_LIMITS) if mode == "lockstep" else dict(PACED_LIMITS)
+
+
+class _Recorder:
+    """The per-period record of a run; `result(k)` is the RunResult of the first k periods."""
+
+    def __init__(self, config: str, ff: FeedForward, n: int, nj: int) -> None:
+        self.config, self.ff = config, ff
+        self.rec = {k: np.zeros((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
+        self.counts = np.zeros((n, nj), dtype=np.int64)
+
+    def plant_state(self, k: int, plant) -> np.ndarray:
+        counts = plant.encoder_counts()
+        self.counts[k] = counts
+        self.rec["q"][k], self.rec["theta"][k] = plant.q_rad, plant.theta_rad
+        self.rec["torsion"][k], self.rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
+        return counts
+
+    def result(self, k: int, wall: float, extra: dict | None = None) -> RunResult:
+        r, ff = self.rec, self.ff
+        return RunResult(config=self.config, t_s=ff.t_s[:k], q_ref_rad=ff.q_r[:k], q_rad=r["q"][:k],
+                         theta_rad=r["theta"][:k], torsion_deg=r["torsion"][:k], joint_torque_nm=r["tau_joint"][:k],
+                         counts=self.counts[:k], tau_cmd_nm=r["u"][:k], tau_obs_nm=r["r"][:k],
+                         torsion_est_deg=r["dtilde"][:k], wall_s=wall, extra=extra or {})
+
+
+def _plant_view(pnode) -> dict:
+    return {"torque_rejects": pnode.torque_rejects, "tx_failed": pnode.tx_failed, "emcy": list(pnode.emcy),
+            "heartbeat_state": {str(n): s for n, s in pnode.hb_state.items()},
+            "heartbeat_error": {str(n): e for n, e in pnode.hb_error.items()}}
 
 
 def _lockstep_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, iface: str,
-                  pg: ProcessGroup, progress: Progress) -> HilRun:
+                  pg: ProcessGroup, progress: Progress, injector=None, cycles: int | None = None,
+                  on_cycle: Callable[[int], None] | None = None) -> HilRun:
+    """One configuration in lockstep; `cycles` truncates it, `injector` (host/faults.py) sits in
+    the plant's sender, `on_cycle(k)` is called before period k (fault injection: kill a process).
+    A run that cannot go on raises HilRunFailed with what was measured until then."""
     from sim_plant.node import FastPlantNode
     from sim_plant.plant import Plant
 
     raw = raw_setpoints(sp)
     n, nj = sp.pos_ref_rad.shape
+    n = n if cycles is None else min(n, cycles)
     ts = setup.ts_s
     delay = setup.joints[0].actuation_delay_periods
     plant = Plant(setup.plant, q0_rad=ff.q_r[0])
     pending: collections.deque[np.ndarray] = collections.deque([np.zeros(nj)] * delay)
-    rec = {k: np.empty((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
-    counts_rec = np.empty((n, nj), dtype=np.int64)
-    pnode = FastPlantNode(iface, NODES[:nj])
+    rec = _Recorder(config, ff, n, nj)
+    pnode = FastPlantNode(iface, NODES[:nj], injector=injector)
     t0 = time.perf_counter()
+    k = 0
     try:
         for k in range(n):
-            counts = plant.encoder_counts()
-            counts_rec[k] = counts
-            rec["q"][k], rec["theta"][k] = plant.q_rad, plant.theta_rad
-            rec["torsion"][k], rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
+            if on_cycle is not None:
+                on_cycle(k)
+            counts = rec.plant_state(k, plant)
             try:
                 tq = pnode.lockstep_cycle_raw(k, counts, [tuple(int(v) for v in raw[k, j]) for j in range(nj)])
             except TimeoutError as e:
-                pg.check_alive()       # a dead driver is named with its log tail
-                raise RigError(f"{config}: {e}") from e
+                why = str(e)
+                try:
+                    pg.check_alive()       # a dead driver is named with its log tail
+                except RigError as dead:
+                    why = f"{e}; {str(dead).splitlines()[0]}"
+                raise HilRunFailed(f"{config}: {why}",
+                                   HilRun(rec.result(k, time.perf_counter() - t0), k / max(time.perf_counter() - t0, 1e-9),
+                                          pnode.frames_sent, pnode.frames_received, _plant_view(pnode))) from e
+            if not pnode.replied:
+                # no SYNC went out (injected): nothing paces this period but the clock
+                time.sleep(ts)
             u = np.array(tq, dtype=np.float64) / Q16
-            rec["u"][k] = u
+            rec.rec["u"][k] = u
             for j, node in enumerate(NODES[:nj]):
-                t = pnode.last_torque[node]           # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
-                rec["r"][k, j] = t[3] / (1 << 13)
-                rec["dtilde"][k, j] = t[4] / (1 << 20)
+                t = pnode.last_torque.get(node)       # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
+                if t is not None:
+                    rec.rec["r"][k, j] = t[3] / (1 << 13)
+                    rec.rec["dtilde"][k, j] = t[4] / (1 << 20)
             pending.append(u)
             plant.advance(pending.popleft(), ts)
             if (k + 1) % 1000 == 0 or k + 1 == n:
@@ -120,53 +198,59 @@ def _lockstep_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints
     finally:
         pnode.close()
     wall = time.perf_counter() - t0
-    result = RunResult(config=config, t_s=ff.t_s, q_ref_rad=ff.q_r, q_rad=rec["q"], theta_rad=rec["theta"],
-                       torsion_deg=rec["torsion"], joint_torque_nm=rec["tau_joint"], counts=counts_rec,
-                       tau_cmd_nm=rec["u"], tau_obs_nm=rec["r"], torsion_est_deg=rec["dtilde"], wall_s=wall)
-    return HilRun(result=result, cycles_per_s=n / wall, frames_sent=pnode.frames_sent,
-                  frames_received=pnode.frames_received)
+    return HilRun(result=rec.result(n, wall), cycles_per_s=n / wall, frames_sent=pnode.frames_sent,
+                  frames_received=pnode.frames_received, plant=_plant_view(pnode))
 
 
 def _paced_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, iface: str,
-               pg: ProcessGroup, progress: Progress) -> HilRun:
-    """The plant on its own 1 kHz clock, the drivers on theirs: nothing waits for anything."""
+               pg: ProcessGroup, progress: Progress, injector=None, cycles: int | None = None,
+               on_cycle: Callable[[int], None] | None = None) -> HilRun:
+    """The plant on its own 1 kHz clock, the drivers on theirs: nothing waits for anything. A node
+    whose TORQUE frames stop for PACED_TORQUE_LOSS_S is lost (HilRunFailed naming it)."""
     from sim_plant.node import FastPlantNode
     from sim_plant.plant import Plant
 
     raw = raw_setpoints(sp)
     n, nj = sp.pos_ref_rad.shape
+    n = n if cycles is None else min(n, cycles)
     ts = setup.ts_s
     plant = Plant(setup.plant, q0_rad=ff.q_r[0])
-    pnode = FastPlantNode(iface, NODES[:nj])
-    tq_ids = {wire.can_id(wire.Torque, node): j for j, node in enumerate(NODES[:nj])}
-    enc_ids = [wire.can_id(wire.Encoder, node) for node in NODES[:nj]]
-    sp_ids = [wire.can_id(wire.Setpoint, node) for node in NODES[:nj]]
-    rec = {k: np.empty((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
-    counts_rec = np.empty((n, nj), dtype=np.int64)
+    nodes = NODES[:nj]
+    pnode = FastPlantNode(iface, nodes, injector=injector)
+    rec = _Recorder(config, ff, n, nj)
     u = np.zeros(nj)
     late = 0
     t0 = time.perf_counter()
+    last_tq = {node: time.monotonic() for node in nodes}
     try:
         for k in range(n):
-            counts = plant.encoder_counts()
-            counts_rec[k] = counts
-            rec["q"][k], rec["theta"][k] = plant.q_rad, plant.theta_rad
-            rec["torsion"][k], rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
-            ctr = k % (wire.E2E_COUNTER_MAX + 1)
-            for j in range(nj):
-                pnode.bus.send(enc_ids[j], wire.pack_raw("ENCODER", (0, ctr, int(counts[j]), k & 0xFFFF), enc_ids[j]), True)
-                pos, vel, tff, mode = (int(v) for v in raw[k, j])
-                pnode.bus.send(sp_ids[j], wire.pack_raw("SETPOINT", (0, ctr, pos, tff, vel, mode, k & 0xFFFF), sp_ids[j]), True)
+            if on_cycle is not None:
+                on_cycle(k)
+            counts = rec.plant_state(k, plant)
+            pnode.send_period(k, counts, [tuple(int(v) for v in raw[k, j]) for j in range(nj)], sync=False)
             # take every torque that arrived; the latest one per joint holds for this period
-            while True:
-                got = pnode.bus.recv(0.0)
-                if got is None:
-                    break
-                j = tq_ids.get(got[0])
-                if j is not None:
-                    t = wire.unpack_raw("TORQUE", got[1], got[0])
-                    u[j], rec["r"][k, j], rec["dtilde"][k, j] = t[2] / Q16, t[3] / (1 << 13), t[4] / (1 << 20)
-            rec["u"][k] = u
+            got = pnode.poll_torques(k)
+            now = time.monotonic()
+            for j, node in enumerate(nodes):
+                if node in got:
+                    last_tq[node] = now
+                    t = pnode.last_torque[node]
+                    u[j], rec.rec["r"][k, j], rec.rec["dtilde"][k, j] = t[2] / Q16, t[3] / (1 << 13), t[4] / (1 << 20)
+            rec.rec["u"][k] = u
+            lost = [node for node in nodes if now - last_tq[node] > PACED_TORQUE_LOSS_S]
+            dead = None
+            if lost or (k + 1) % 100 == 0:
+                try:
+                    pg.check_alive()
+                except RigError as e:
+                    dead = str(e).splitlines()[0]
+            if lost or dead:
+                why = f"{config}: period {k}: " + "; ".join(
+                    ([f"no TORQUE from node(s) {lost} for {PACED_TORQUE_LOSS_S} s (last heartbeat "
+                      + ", ".join(f"node {n}: {now - pnode.hb_time[n]:.1f} s ago" if n in pnode.hb_time else f"node {n}: none"
+                                  for n in lost) + ")"] if lost else []) + ([dead] if dead else []))
+                raise HilRunFailed(why, HilRun(rec.result(k, time.perf_counter() - t0), k / max(time.perf_counter() - t0, 1e-9),
+                                               pnode.frames_sent, pnode.frames_received, _plant_view(pnode)))
             plant.advance(u.copy(), ts)
             wait = t0 + (k + 1) * ts - time.perf_counter()
             if wait > 0:
@@ -178,26 +262,24 @@ def _paced_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, i
                     # catch up in a burst, which would look like a jump to the drivers; it resumes.
                     t0 -= wait
             if (k + 1) % 1000 == 0:
-                pg.check_alive()
                 progress(f"  {config:<12} {k + 1:5d}/{n} periods (paced, plant late {late} times)")
         # Stop the drivers while the stream still runs: a paced driver whose frames stop is right
-        # to fault (watchdog, issue 5), and that is not what ending a run means.
+        # to fault (watchdog), and that is not what ending a run means.
         pnode.bus.send(wire.can_id(wire.Nmt), wire.pack_raw("NMT", (int(wire.NmtCommand.STOP), 0)), False)
     finally:
         pnode.close()
     wall = time.perf_counter() - t0
-    result = RunResult(config=config, t_s=ff.t_s, q_ref_rad=ff.q_r, q_rad=rec["q"], theta_rad=rec["theta"],
-                       torsion_deg=rec["torsion"], joint_torque_nm=rec["tau_joint"], counts=counts_rec,
-                       tau_cmd_nm=rec["u"], tau_obs_nm=rec["r"], torsion_est_deg=rec["dtilde"], wall_s=wall,
-                       extra={"plant_late_periods": late})
-    return HilRun(result=result, cycles_per_s=n / wall, frames_sent=0, frames_received=0)
+    return HilRun(result=rec.result(n, wall, {"plant_late_periods": late}), cycles_per_s=n / wall,
+                  frames_sent=pnode.frames_sent, frames_received=pnode.frames_received, plant=_plant_view(pnode))
 
 
 # ---------------------------------------------------------------------------------------------
 # drivers: start, configure over CAN, start/stop per configuration
 
-def _configure_over_can(setup: StudySetup, iface: str, pg: ProcessGroup, progress: Progress) -> int:
-    """Write every parameter of every driver over CAN and read it back; returns how many."""
+def _configure_over_can(setup: StudySetup, iface: str, pg: ProcessGroup, progress: Progress,
+                        limits: dict | None = None) -> int:
+    """Write every parameter of every driver over CAN and read it back; returns how many.
+    `limits`: the limit/watchdog fields that differ from the core's defaults (watchdog_limits)."""
     from host import fw
     from sim_plant.node import DriverLink, open_bus
     from host.wire import DriverState, ParamOp
@@ -209,7 +291,8 @@ def _configure_over_can(setup: StudySetup, iface: str, pg: ProcessGroup, progres
         for node in NODES:
             link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=10.0, check=pg.check_alive)
         for node, jp in zip(NODES, setup.joints):
-            block = fw.params_to_c(ffi, jp)      # the same micro-units the in-process core gets
+            # the same micro-units the in-process core gets; the watchdog timeouts do not touch the step
+            block = fw.params_to_c(ffi, jp, limits)
             for index, name in enumerate(fw.C_PARAM_FIELDS):
                 value = int(getattr(block, name))
                 got = link.param(node, ParamOp.WRITE, index, value)
@@ -275,7 +358,12 @@ def _log_stats(log: Path, cycles: int) -> dict:
 # the whole run (inside the bus)
 
 def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "lockstep",
-               compare: bool = True, progress: Progress = print) -> dict:
+               compare: bool = True, progress: Progress = print, cycles: int | None = None,
+               on_cycle: Callable[[int, ProcessGroup], None] | None = None) -> dict:
+    """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
+    `on_cycle(k, pg)` runs before each period (both for fault injection, host/faults.py). A run
+    that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
+    log, stops every process, and then raises RigError with the reason."""
     from host import fw
     from sim_plant.node import params_file_text
     from sim_plant.plant import Plant
@@ -288,6 +376,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     Plant(setup.plant, q0_rad=ff.q_r[0]).advance(np.zeros(2), setup.ts_s)  # JIT before the drivers run
     log = out / "can.log"
     hil: dict[str, HilRun] = {}
+    failed: str | None = None
+    n_params = 0
     t_start = time.perf_counter()
     with ProcessGroup() as pg:
         logf = open(log, "wb")
@@ -302,27 +392,46 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 if mode == "paced":
                     argv.append("--paced")
                 pg.start(f"joint_fw node {node}", argv, log_path=out / f"joint_fw_node{node}.log")
-            n_params = _configure_over_can(setup, iface, pg, progress)
+            n_params = _configure_over_can(setup, iface, pg, progress, watchdog_limits(mode))
             for config in configs:
                 sp = quantized_setpoints(setpoints_for(config, ff))
                 _nmt(iface, wire.NmtCommand.START, wire.DriverState.OPERATIONAL, pg)
-                run = (_lockstep_run if mode == "lockstep" else _paced_run)(config, setup, ff, sp, iface, pg, progress)
+                try:
+                    hook = None if on_cycle is None else (lambda k: on_cycle(k, pg))
+                    run = (_lockstep_run if mode == "lockstep" else _paced_run)(
+                        config, setup, ff, sp, iface, pg, progress, cycles=cycles, on_cycle=hook)
+                except HilRunFailed as e:
+                    # the run is over, but not the report: what was measured until now goes to
+                    # disk with the reason, the other processes are stopped below
+                    failed = str(e).splitlines()[0]
+                    progress(f"  {config}: FAILED: {failed}")
+                    if e.partial is not None:
+                        e.partial.result.extra["failed"] = failed
+                        hil[config] = e.partial
+                    break
                 faults = _nmt(iface, wire.NmtCommand.STOP, wire.DriverState.PRE_OPERATIONAL, pg)
                 run.result.extra["driver_faults"] = faults
                 if faults:
                     progress(f"  {config}: driver fault(s) during the run: {faults}")
                 hil[config] = run
             time.sleep(0.2)  # the last heartbeats into the log
+        except RigError as e:
+            if failed is None:       # e.g. a driver died while being configured
+                failed = str(e).splitlines()[0]
         finally:
             candump = next((c for c in pg.children if c.name == "candump"), None)
             if candump is not None:
                 pg.stop(candump, signal.SIGINT)  # candump flushes on SIGINT
             logf.close()
     cycles = sum(r.result.t_s.size for r in hil.values())
+    if failed is not None:
+        metrics = build_failed_metrics(setup, hil, log, cycles, mode, n_params, time.perf_counter() - t_start, failed)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        raise RigError(f"HIL run failed: {failed} (partial metrics in {out / 'metrics.json'}, CAN log {log})")
 
     inproc: dict[str, RunResult] = {}
     identical: dict[str, dict] = {}
-    if compare:
+    if compare and cycles is None:
         for config in configs:
             sp = quantized_setpoints(setpoints_for(config, ff))
             inproc[config] = run_closed_loop(config, ff, setup.plant, setup.joints,
@@ -370,6 +479,41 @@ def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, lo
         "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
         "parameters_written_over_can": n_params,
         "hil_vs_in_process": identical,
+        "wall_s": wall_s,
+    })
+    return m
+
+
+def _finite_or_none(x):
+    """JSON has no NaN: a metric of an empty (partial) run is null."""
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def build_failed_metrics(setup: StudySetup, hil: dict[str, HilRun], log: Path, cycles: int, mode: str,
+                         n_params: int, wall_s: float, failed: str) -> dict:
+    """The metrics of a run that failed: what was measured until the failure, and why."""
+    runs = {c: r.result for c, r in hil.items() if r.result.t_s.size}
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # a run shorter than t_return_end: empty mean
+        m: dict = {"failed": failed, "runs": _finite_or_none(run_metrics(runs, setup.traj.p.t_return_end_s))}
+    stats = _log_stats(log, cycles) if log.exists() else {"frames": 0, "by_message": {}, "telemetry_last": {}}
+    m.update({
+        "transport": os.environ.get("FLEXJOINT_BUS", "existing") + ":" + os.environ.get("FLEXJOINT_IFACE", "vcan0"),
+        "mode": mode, "bitrate": BITRATE,
+        "cycles_completed": {c: int(r.result.t_s.size) for c, r in hil.items()},
+        "failed_in": next((c for c, r in hil.items() if "failed" in r.result.extra), None),
+        "can_log": str(log), "can_log_frames": stats["frames"], "can_log_by_message": stats["by_message"],
+        "driver_telemetry_last": stats["telemetry_last"],
+        "plant": {c: r.plant for c, r in hil.items()},
+        "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
+        "parameters_written_over_can": n_params,
         "wall_s": wall_s,
     })
     return m
@@ -433,7 +577,12 @@ def main_hil(args) -> int:
     except bus.BusUnavailable as e:
         raise BusError(str(e)) from e
     if res.returncode != 0:
-        raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}")
+        why = ""
+        try:
+            why = ": " + json.loads((out / "metrics.json").read_text())["failed"]
+        except (OSError, ValueError, KeyError):
+            pass        # no metrics of this run: the exit status is all there is
+        raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")
     print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
           f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")
     return 0

@@ -32,9 +32,11 @@ def fw():
 
 @pytest.fixture(scope="module")
 def params_text():
+    """Lockstep parameters as the rig writes them: a generous SYNC watchdog (the driver supervises
+    SYNC in wall time, and python-can inside UML pauses for longer than the default 10 ms)."""
     from host.reference_controller import load_joint_params
-    from sim_plant.node import params_file_text
-    return params_file_text(load_joint_params()[0])
+    from sim_plant.node import LOCKSTEP_LIMITS, params_file_text
+    return params_file_text(load_joint_params()[0], LOCKSTEP_LIMITS)
 
 
 def test_help_names_the_required_options(fw):
@@ -128,42 +130,121 @@ def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver)
         assert not tq.saturated
 
 
-@inside
-def test_inside_start_with_rejected_parameters_sends_emcy_and_stays_pre_operational(driver):
-    p, b, link = driver
-    link.param(3, ParamOp.WRITE, 4, 32767_000_000)       # l_per_s at its field limit: L Ts > 1
-    link.nmt(NmtCommand.START, 3)
-    deadline = time.monotonic() + 3
+def _wait_emcy(link, b, timeout_s=3.0):
     from sim_plant.node import recv
+    deadline = time.monotonic() + timeout_s
     while not link.emcy and time.monotonic() < deadline:
         got = recv(b, 0.2)
         if got:
             link._note(got)
-    assert link.emcy, "no EMCY after a START with parameters the core rejects"
+
+
+@inside
+def test_inside_a_write_that_would_overflow_a_derived_format_is_refused_with_its_code(driver):
+    from sim_plant.node import NodeError
+    p, b, link = driver
+    before = link.param(3, ParamOp.READ, 4)
+    with pytest.raises(NodeError, match="OUT_OF_RANGE"):
+        link.param(3, ParamOp.WRITE, 4, 32767_000_000)   # l_per_s inside its field range, but L Ts > 1
+    _wait_emcy(link, b)
+    assert link.emcy, "no EMCY naming the reason of the refused write"
     node, em = link.emcy[0]
-    assert node == 3 and em.emcy_error_code in (101, 103) and em.emcy_state == DriverState.PRE_OPERATIONAL
-    assert link.state[3] == DriverState.PRE_OPERATIONAL
+    assert node == 3 and em.emcy_error_code == 103 and em.emcy_detail >> 16 == 4
+    assert link.param(3, ParamOp.READ, 4) == before        # the block held is unchanged ...
+    link.nmt(NmtCommand.START, 3)
+    link.wait_state(3, DriverState.OPERATIONAL)            # ... and still loads
+    link.nmt(NmtCommand.STOP, 3)
+    link.wait_state(3, DriverState.PRE_OPERATIONAL)
+
+
+@inside
+def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stays_pre_operational(fw, params_text, tmp_path):
+    from sim_plant.node import DriverLink, open_bus
+    pf = tmp_path / "bad.params"
+    pf.write_text(params_text.replace("l_per_s 100.000000", "l_per_s 32767.000000"))
+    assert pf.read_text() != params_text
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "5", "--params", str(pf)], stdin=subprocess.DEVNULL)
+    try:
+        with open_bus(IFACE, [5]) as b:
+            link = DriverLink(b)
+            link.wait_state(5, DriverState.PRE_OPERATIONAL)
+            link.nmt(NmtCommand.START, 5)
+            _wait_emcy(link, b)
+            assert link.emcy, "no EMCY after a START with parameters the core rejects"
+            node, em = link.emcy[0]
+            assert node == 5 and em.emcy_error_code in (101, 103) and em.emcy_state == DriverState.PRE_OPERATIONAL
+            assert link.state[5] == DriverState.PRE_OPERATIONAL
+    finally:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+
+
+@inside
+def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting_run_trips_the_watchdog(fw, params_text, tmp_path):
+    """vel_ref 2 rad/s against vel_max 1 rad/s: never used (torque 0, no step on it), EMCY 204 once,
+    and the 10th period without a valid SETPOINT latches 312 (torque off, heartbeat FAULT)."""
+    from sim_plant.node import DriverLink, open_bus, recv, send
+    pf = tmp_path / "p"
+    pf.write_text(params_text + "vel_max_rad_s 1.000000\n")
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf)], stdin=subprocess.DEVNULL)
+    try:
+        with open_bus(IFACE, [6]) as b:
+            link = DriverLink(b)
+            link.wait_state(6, DriverState.PRE_OPERATIONAL)
+            link.nmt(NmtCommand.START, 6)
+            link.wait_state(6, DriverState.OPERATIONAL)
+            emcy, torques = [], []
+            for k in range(12):
+                send(b, wire.Encoder(0, k, k % 15), 6)
+                send(b, wire.Setpoint(0.0, 2.0, 1.0, wire.Mode.FF_ONLY, k, k % 15), 6)
+                send(b, wire.Sync(k, k % 15))
+                deadline = time.monotonic() + 2.0
+                while time.monotonic() < deadline:
+                    got = recv(b, 0.2)
+                    if got is None:
+                        continue
+                    link._note(got)
+                    if isinstance(got[1], wire.Emcy):
+                        emcy.append((k, got[1].emcy_error_code))
+                    elif isinstance(got[1], wire.Torque) and got[1].cycle_index_lo == k:
+                        torques.append(got[1].tau_cmd_nm)
+                        break
+            link.wait_state(6, DriverState.FAULT)
+            link.nmt(NmtCommand.RESET_FAULT, 6)
+            link.wait_state(6, DriverState.PRE_OPERATIONAL)      # latched until RESET_FAULT
+    finally:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+    assert emcy == [(0, 204), (9, 312)], emcy
+    assert torques == [0.0] * 12, torques
 
 
 @inside
 def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw, params_text, tmp_path):
     from sim_plant.node import DriverLink, open_bus, recv, send
     pf = tmp_path / "p"
-    pf.write_text(params_text)
+    # python-can inside UML streams far below 1 kHz: the watchdog gets 1 s (1000 periods) here
+    pf.write_text(params_text + "wd_encoder_timeout_periods 1000\nwd_setpoint_timeout_periods 1000\n")
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "4", "--params", str(pf), "--paced"],
                          stdin=subprocess.DEVNULL)
     try:
         with open_bus(IFACE, [4]) as b:
             link = DriverLink(b)
             link.wait_state(4, DriverState.PRE_OPERATIONAL)
-            send(b, wire.Encoder(0, 0), 4)
-            send(b, wire.Setpoint(0.0, 0.0, 1.0, wire.Mode.FF_ONLY, 0), 4)
             link.nmt(NmtCommand.START, 4)
             link.wait_state(4, DriverState.OPERATIONAL)
             t0 = time.monotonic()
             torques, telemetry = 0, []
+            i = 0
             while time.monotonic() - t0 < 1.0:
-                got = recv(b, 0.1)
+                # the inputs are streamed (a paced driver starts on its first ENCODER + SETPOINT
+                # after START and supervises them from then on)
+                if i % 2 == 0:
+                    ctr = (i // 2) % 15
+                    send(b, wire.Encoder(0, 0, ctr), 4)
+                    send(b, wire.Setpoint(0.0, 0.0, 1.0, wire.Mode.FF_ONLY, 0, ctr), 4)
+                i += 1
+                got = recv(b, 0.002)
                 if got and isinstance(got[1], wire.Torque):
                     torques += 1
                     assert got[1].tau_cmd_nm == 1.0
@@ -200,4 +281,4 @@ def test_inside_tests_pass_on_the_bus(fw):
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
-    assert "5 passed" in text, text
+    assert "7 passed" in text, text

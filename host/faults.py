@@ -1,0 +1,731 @@
+"""Fault injection on the HIL path (issue 5 item 7): short runs of joint_fw processes and the plant
+on the bus with frames dropped, held back, duplicated or corrupted in the plant's sender, a driver
+killed, the bus flooded by can-utils' cangen, the SYNC or the whole plant stream stopped, and the
+rig itself killed. Writes `OUT/faults.json` and prints a table.
+
+    python -m host.bus -- python -m host.faults --out out/hil      # on the bus (UML here)
+    python -m host.faults --list                                   # the cases, nothing run
+    python -m host.faults --out out/hil --case drop_burst3 --case flood_random
+
+Per case, faults.json holds what was injected (kind, rate/count, which frames), what each driver
+did (heartbeat state transitions with error codes, EMCY codes, its last TELEMETRY counters, its
+exit line), the time to safe state in control periods, and the frames lost (sent by the plant,
+logged by candump, received). Everything is read from the candump log of the case, so it is what
+the bus saw, not what a process believes.
+
+Time to safe state: from `trip_k`, the period of the first injected fault that must trip (stated
+per case), to the first TORQUE of the node with torque 0 after its EMCY, counted in control
+periods by the cycle index in the frames (lockstep: deterministic). Where no TORQUE follows
+(a stopped SYNC in lockstep: the driver steps only on SYNC) it is the wall time from the last
+valid SYNC to the EMCY divided by Ts ("wall"); in paced mode it is the number of TORQUE frames the
+driver sent (its own clock's periods) between the last ENCODER and the EMCY.
+
+Errors are exceptions (RigError); only main() turns them into an exit status: 0 when every case
+showed its safety property, 1 otherwise (faults.json is written in both cases).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import random
+import select
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+from host import wire
+from host.errors import FlexjointError, RigError
+from host.procs import ProcessGroup
+
+REPO = Path(__file__).resolve().parent.parent
+CASE_CONFIG = "II.FF+PD+VS"
+CASE_CYCLES = 1000              # 1 s of the Fig. 6 trajectory per case
+PROCESS_NAMES = ("joint_fw", "candump", "cangen")
+E2E_FAULTS = (320, 321)
+TS_S = 1e-3
+
+
+# ---------------------------------------------------------------------------------------------
+# injectors: between FastPlantNode's frames of a period and the wire
+
+Frame = tuple[str, "int | None", int, bytes]     # (stream, node, can_id, data)
+
+
+class Injector:
+    """Passes every frame; subclasses change what goes out. `events` records each action:
+    {"k", "stream", "node", "action"}."""
+
+    kind = "none"
+
+    def __init__(self) -> None:
+        self.events: list[dict] = []
+        self.dropped = 0
+
+    def describe(self) -> dict:
+        return {"kind": self.kind}
+
+    def _note(self, k: int, f: Frame, action: str) -> None:
+        self.events.append({"k": k, "stream": f[0], "node": f[1], "action": action})
+
+    def period(self, k: int, frames: list[Frame]) -> list[tuple[int, bytes]]:
+        return [(cid, d) for _, _, cid, d in frames]
+
+
+def _flip_bit(data: bytes, rng: random.Random) -> bytes:
+    b = bytearray(data)
+    i = rng.randrange(len(b) * 8)
+    b[i // 8] ^= 1 << (i % 8)
+    return bytes(b)
+
+
+class Targeted(Injector):
+    """`action` on the frames of (stream, node) in the periods `ks`: drop, corrupt (one bit
+    flipped), dup (sent `copies` times), late (after the period's SYNC), reorder (after the same
+    stream's frame of the next period, i.e. stale by then)."""
+
+    def __init__(self, action: str, stream: str, node: int | None, ks: Sequence[int], copies: int = 3,
+                 seed: int = 5) -> None:
+        super().__init__()
+        self.kind, self.stream, self.node, self.ks, self.copies = action, stream, node, set(ks), copies
+        self.rng = random.Random(seed)
+        self._held: list[tuple[int, bytes]] = []
+
+    def describe(self) -> dict:
+        d = {"kind": self.kind, "stream": self.stream, "node": self.node, "periods": sorted(self.ks)}
+        if self.kind == "dup":
+            d["copies"] = self.copies
+        return d
+
+    def period(self, k, frames):
+        out, after_sync, held_next = [], [], []
+        for f in frames:
+            s, n, cid, d = f
+            if (s, n) != (self.stream, self.node) or k not in self.ks:
+                out.append((cid, d))
+                if (s, n) == (self.stream, self.node) and self._held:
+                    out.extend(self._held)            # the held frame after its successor: stale
+                    self._held = []
+                continue
+            self._note(k, f, self.kind)
+            if self.kind == "drop":
+                self.dropped += 1
+            elif self.kind == "corrupt":
+                out.append((cid, _flip_bit(d, self.rng)))
+            elif self.kind == "dup":
+                out.extend([(cid, d)] * self.copies)
+            elif self.kind == "late":
+                after_sync.append((cid, d))
+            elif self.kind == "reorder":
+                held_next.append((cid, d))
+        self._held.extend(held_next)
+        return out + after_sync
+
+
+class Random(Injector):
+    """`action` on a share `rate` of the cyclic frames of every stream (seeded), isolated: a
+    frame is never hit when its stream's previous frame was (so every loss is a single loss and
+    has to be bridged). Actions: drop, corrupt, dup, late (after the period's SYNC; SYNC frames
+    themselves are not held back)."""
+
+    def __init__(self, action: str, rate: float, seed: int = 1) -> None:
+        super().__init__()
+        self.kind, self.rate = action, rate
+        self.rng = random.Random(seed)
+        self._last: dict[tuple, int] = {}
+
+    def describe(self) -> dict:
+        return {"kind": self.kind, "rate": self.rate, "streams": "SYNC, ENCODER, SETPOINT (all nodes)",
+                "isolated": True, "count": len(self.events),
+                "by_stream": {s: sum(1 for e in self.events if e["stream"] == s) for s in ("SYNC", "ENCODER", "SETPOINT")}}
+
+    def period(self, k, frames):
+        out, after_sync = [], []
+        for f in frames:
+            s, n, cid, d = f
+            key = (s, n)
+            hit = (self.rng.random() < self.rate and self._last.get(key, -10) < k - 1
+                   and not (self.kind == "late" and s == "SYNC"))
+            if not hit:
+                out.append((cid, d))
+                continue
+            self._last[key] = k
+            self._note(k, f, self.kind)
+            if self.kind == "drop":
+                self.dropped += 1
+            elif self.kind == "corrupt":
+                out.append((cid, _flip_bit(d, self.rng)))
+            elif self.kind == "dup":
+                out.extend([(cid, d), (cid, d)])
+            elif self.kind == "late":
+                after_sync.append((cid, d))
+        return out + after_sync
+
+
+class StopStreams(Injector):
+    """From period `k0` on, no frame of `streams` goes out (the SYNC stopping, or the plant)."""
+
+    def __init__(self, k0: int, streams: Sequence[str]) -> None:
+        super().__init__()
+        self.kind, self.k0, self.streams = "stop", k0, tuple(streams)
+
+    def describe(self) -> dict:
+        return {"kind": "stop", "from_period": self.k0, "streams": list(self.streams), "count": self.dropped}
+
+    def period(self, k, frames):
+        out = []
+        for f in frames:
+            if k >= self.k0 and f[0] in self.streams:
+                self.dropped += 1
+                if k == self.k0:
+                    self._note(k, f, "stop")
+                continue
+            out.append((f[2], f[3]))
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the cases
+
+@dataclass
+class Case:
+    name: str
+    what: str
+    mode: str = "lockstep"
+    cycles: int = CASE_CYCLES
+    injector: Callable[[], Injector] = Injector
+    limits: dict = field(default_factory=dict)        # watchdog/limit overrides for this case
+    cangen: list[str] | None = None                   # cangen arguments after the interface
+    cangen_at: int = 0                                # period at which cangen starts
+    kill_node_at: tuple[int, int] | None = None       # (node, period): SIGKILL that driver
+    trip_k: int | None = None                         # first injected fault that must trip
+    expect: str = "no_fault"                          # no_fault | fault | rig_failed | no_orphans | survive
+    fault_nodes: tuple[int, ...] = ()
+    fault_codes: tuple[int, ...] = ()
+    safe_within: int | None = None                    # stated bound on the time to safe state, periods
+    nominal_periods: int | None = None                # wall-time/own-clock cases: the watchdog's timeout
+
+
+def cases() -> list[Case]:
+    return [
+        Case("baseline", "no injection: 1 s of the trajectory in lockstep"),
+        Case("drop_1pct", "1 % of the cyclic frames dropped, isolated single losses",
+             injector=lambda: Random("drop", 0.01)),
+        Case("drop_burst3", "3 ENCODER frames of node 1 in a row dropped (periods 300-302)",
+             injector=lambda: Targeted("drop", "ENCODER", 1, [300, 301, 302]), trip_k=301,
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
+        Case("delay_late_1pct", "1 % of ENCODER/SETPOINT frames held back until after their SYNC",
+             injector=lambda: Random("late", 0.01)),
+        Case("delay_reorder", "ENCODER of node 1, period 300, held back one period (arrives after 301's: stale)",
+             injector=lambda: Targeted("reorder", "ENCODER", 1, [300]), trip_k=300,
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=1),
+        Case("dup_1pct", "1 % of the cyclic frames sent twice",
+             injector=lambda: Random("dup", 0.01)),
+        Case("dup_burst", "ENCODER of node 1, period 300, sent 3 times (2 repeats in a row)",
+             injector=lambda: Targeted("dup", "ENCODER", 1, [300], copies=3), trip_k=300,
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=0),
+        Case("corrupt_1pct", "one bit flipped in 1 % of the cyclic frames, isolated",
+             injector=lambda: Random("corrupt", 0.01)),
+        Case("corrupt_burst2", "one bit flipped in ENCODER of node 1 in periods 300 and 301",
+             injector=lambda: Targeted("corrupt", "ENCODER", 1, [300, 301]), trip_k=301,
+             expect="fault", fault_nodes=(1,), fault_codes=(321,), safe_within=0),
+        # 300 periods of wall time: short enough for a short case, long enough that a loaded UML
+        # does not trip it before the SYNC stops (100 did, once, in a parallel test run)
+        Case("stop_sync", "SYNC stops at period 300 (ENCODER/SETPOINT go on at 1 kHz); "
+                          "wd_sync_timeout_periods = 300 for this case",
+             cycles=900, injector=lambda: StopStreams(300, ["SYNC"]), limits={"wd_sync_timeout_periods": 300},
+             trip_k=300, expect="fault", fault_nodes=(1, 2), fault_codes=(310,), nominal_periods=300),
+        # vel_max at its field limit: inside a loaded UML a paced run can stall long enough for the
+        # velocity limit to trip first (330/331, safe too, but not what this case is about)
+        Case("plant_stop", "paced: the plant stops sending at period 500 (process alive); "
+                           "vel_max_rad_s = 500 for this case",
+             mode="paced", injector=lambda: StopStreams(500, ["ENCODER", "SETPOINT"]), trip_k=500,
+             limits={"vel_max_rad_s": 500},
+             expect="fault", fault_nodes=(1, 2), fault_codes=(311,), nominal_periods=50),
+        Case("kill_driver", "joint_fw node 2 SIGKILLed at period 500 (the rig's own run path)",
+             kill_node_at=(2, 500), expect="rig_failed"),
+        Case("kill_driver_paced", "paced: joint_fw node 2 SIGKILLed at period 500 (the rig's own run path)",
+             mode="paced", kill_node_at=(2, 500), expect="rig_failed"),
+        Case("flood_random", "cangen -m -g 0 -i: random ids, lengths, data, frame types during the whole run",
+             cangen=["-m", "-g", "0", "-i"], expect="survive"),
+        Case("flood_targeted", "cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD frames, -g 0) at period 300",
+             cangen=["-I", "181", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "100", "-i"], cangen_at=300,
+             trip_k=300, expect="fault", fault_nodes=(1,), fault_codes=E2E_FAULTS),
+        Case("kill_rig", "the rig's process (plant, ProcessGroup) SIGKILLed mid-run: its children must go",
+             expect="no_orphans"),
+    ]
+
+
+# ---------------------------------------------------------------------------------------------
+# the candump log
+
+def parse_candump(path: Path) -> list[tuple[float, int, bytes, bool]]:
+    """(time, can_id, data, is_fd) of every standard data frame of a `candump -L` log; extended
+    ids, remote and error frames (a flood has them) are skipped."""
+    frames = []
+    if not path.exists():
+        return frames
+    for line in path.read_text(errors="replace").splitlines():
+        parts = line.split()
+        if len(parts) != 3 or not parts[0].startswith("("):
+            continue
+        cid_s, sep, rest = parts[2].partition("#")
+        if not sep or len(cid_s) != 3 or rest.startswith("R"):
+            continue
+        fd = rest.startswith("#")
+        if fd:
+            rest = rest[2:]            # "##<flags><data>"
+        try:
+            frames.append((float(parts[0][1:-1]), int(cid_s, 16), bytes.fromhex(rest), fd))
+        except ValueError:
+            continue
+    return frames
+
+
+_STATE = {int(s): s.name for s in wire.DriverState}
+
+
+def driver_view(frames, node: int) -> dict:
+    """What the bus shows of one driver: state transitions, EMCY, TORQUE, last TELEMETRY."""
+    hb_id, em_id = wire.can_id(wire.Heartbeat, node), wire.can_id(wire.Emcy, node)
+    tq_id, tm_id = wire.can_id(wire.Torque, node), wire.can_id(wire.Telemetry, node)
+    transitions, emcy, torques, telemetry = [], [], [], None
+    last = None
+    for i, (t, cid, d, fd) in enumerate(frames):
+        try:
+            if cid == hb_id and len(d) == 8 and not fd:
+                _, m = wire.decode(cid, d)
+                cur = (int(m.hb_state), int(m.hb_error_code))
+                if cur != last:
+                    transitions.append({"t": t, "state": _STATE.get(cur[0], str(cur[0])), "error_code": cur[1]})
+                    last = cur
+            elif cid == em_id and len(d) == 8 and not fd:
+                _, m = wire.decode(cid, d)
+                emcy.append({"i": i, "t": t, "code": int(m.emcy_error_code), "state": int(m.emcy_state),
+                             "detail": int(m.emcy_detail)})
+            elif cid == tq_id:
+                raw = wire.unpack_raw("TORQUE", d, cid)       # CRC checked: a flood's frame is not ours
+                torques.append((i, t, raw[5], raw[2]))
+            elif cid == tm_id:
+                raw = wire.unpack_raw("TELEMETRY", d, cid)
+                telemetry = {"deadline_misses": raw[3], "e2e_error_count": raw[5], "rx_reject_count": raw[6]}
+        except (wire.WireError, ValueError):
+            continue
+    return {"transitions": transitions, "emcy": emcy, "torques": torques, "telemetry_last": telemetry}
+
+
+def _exit_line(log: Path) -> str | None:
+    if not log.exists():
+        return None
+    lines = [ln for ln in log.read_text(errors="replace").splitlines() if ": exit:" in ln]
+    return lines[-1] if lines else None
+
+
+def safe_state(view: dict, frames, node: int, case: Case) -> dict:
+    """The first fault EMCY of the node and when torque went to 0 (module docstring)."""
+    faults = [e for e in view["emcy"] if 300 <= e["code"] < 400]
+    if not faults:
+        return {"fault": False}
+    em = faults[0]
+    after = [(i, t, k16, tau) for (i, t, k16, tau) in view["torques"] if i > em["i"]]
+    res: dict = {"fault": True, "code": em["code"], "emcy_t": em["t"],
+                 "torque_zero_after_fault": all(tau == 0 for *_, tau in after),
+                 "torque_frames_after_fault": len(after)}
+    if case.mode == "lockstep" and after:
+        k_safe = after[0][2]
+        res["safe_k"] = k_safe
+        if case.trip_k is not None:
+            res["time_to_safe_periods"] = (k_safe - case.trip_k) % 65536
+            res["time_basis"] = "cycle index"
+    elif case.mode == "lockstep":
+        sync_id = wire.can_id(wire.Sync)
+        syncs = [t for (t, cid, d, fd) in frames if cid == sync_id and t <= em["t"]]
+        if syncs:
+            res["time_to_safe_periods"] = round((em["t"] - syncs[-1]) / TS_S, 1)
+            res["time_basis"] = "wall time since the last SYNC / Ts"
+    else:
+        enc_id = wire.can_id(wire.Encoder, node)
+        idx = [i for i, (t, cid, d, fd) in enumerate(frames) if cid == enc_id and i < em["i"]]
+        if idx:
+            n_tq = sum(1 for (i, *_rest) in view["torques"] if idx[-1] < i < em["i"])
+            res["time_to_safe_periods"] = n_tq
+            res["time_basis"] = "driver clock periods (TORQUE frames) since the last ENCODER"
+    return res
+
+
+def frames_lost(frames, sent: int, injected_drops: int, torque_received: int, nodes: Sequence[int]) -> dict:
+    cyc_ids = {wire.can_id(wire.Sync)} | {wire.can_id(t, n) for n in nodes for t in (wire.Encoder, wire.Setpoint)}
+    tq_ids = {wire.can_id(wire.Torque, n) for n in nodes}
+    logged = sum(1 for f in frames if f[1] in cyc_ids)
+    tq_logged = sum(1 for f in frames if f[1] in tq_ids)
+    return {"plant_sent": sent, "injected_drops": injected_drops, "plant_frames_logged": logged,
+            "sent_not_logged": sent - logged, "torque_logged": tq_logged, "torque_received_by_plant": torque_received,
+            "torque_lost_to_plant": tq_logged - torque_received,
+            "note": "sent_not_logged: frames the plant sent that candump did not record (it falls behind "
+                    "under a flood); logged counts include other senders' frames on the same ids (a flood)"}
+
+
+# ---------------------------------------------------------------------------------------------
+# running a case (inside the bus)
+
+def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
+    """Processes of these names alive now (from /proc), zombies excluded."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            comm = (d / "comm").read_text().strip()
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if comm in names and state != "Z":
+            found.append({"pid": int(d.name), "comm": comm})
+    return found
+
+
+def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
+    from host.rig import JOINT_FW, NODES, watchdog_limits
+    from sim_plant.node import params_file_text
+    limits = {**watchdog_limits(case.mode), **case.limits}
+    children = {}
+    for node, jp in zip(NODES, setup.joints):
+        pf = out / f"node{node}.params"
+        pf.write_text(params_file_text(jp, limits))
+        argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
+        if case.mode == "paced":
+            argv.append("--paced")
+        children[node] = pg.start(f"joint_fw node {node}", argv, log_path=out / f"joint_fw_node{node}.log")
+    return {"limits": limits, "children": children}
+
+
+def _nmt_start(iface: str, pg: ProcessGroup) -> None:
+    from host.rig import NODES
+    from sim_plant.node import DriverLink, open_bus
+    with open_bus(iface, NODES) as bus:
+        link = DriverLink(bus)
+        for node in NODES:
+            link.wait_state(node, wire.DriverState.PRE_OPERATIONAL, timeout_s=10.0, check=pg.check_alive)
+        link.nmt(wire.NmtCommand.START)
+        for node in NODES:
+            link.wait_state(node, wire.DriverState.OPERATIONAL, timeout_s=5.0, check=pg.check_alive)
+
+
+def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
+    if case.name == "kill_rig":
+        return run_kill_rig(case, iface, out)
+    if case.kill_node_at is not None:
+        return run_kill_driver(case, iface, out)
+    from host.rig import NODES, HilRunFailed, _lockstep_run, _paced_run, quantized_setpoints
+    from host.simulate import setpoints_for
+    from host.study import feedforward_for, load_setup
+
+    out.mkdir(parents=True, exist_ok=True)
+    setup = load_setup()
+    ff = feedforward_for(setup)
+    sp = quantized_setpoints(setpoints_for(CASE_CONFIG, ff))
+    inj = case.injector()
+    log = out / "can.log"
+    t0 = time.monotonic()
+    failed = None
+    run = None
+    exit_codes: dict[str, int | None] = {}
+    with ProcessGroup() as pg:
+        with open(log, "wb") as logf:
+            candump = pg.start("candump", ["candump", "-L", "-r", str(8 << 20), iface], stdout=logf)
+            drv = _start_drivers(pg, setup, case, iface, out)
+            try:
+                _nmt_start(iface, pg)
+                flood = []
+
+                def on_cycle(k: int) -> None:
+                    if case.cangen is not None and k == case.cangen_at:
+                        flood.append(pg.start("cangen", ["cangen", iface, *case.cangen],
+                                              log_path=out / "cangen.log"))
+                runner = _lockstep_run if case.mode == "lockstep" else _paced_run
+                try:
+                    run = runner(CASE_CONFIG, setup, ff, sp, iface, pg, lambda s: None, injector=inj,
+                                 cycles=case.cycles, on_cycle=on_cycle)
+                except HilRunFailed as e:
+                    failed = str(e).splitlines()[0]
+                    run = e.partial
+                for c in flood:
+                    pg.stop(c, signal.SIGINT)
+                time.sleep(0.15)       # heartbeats and telemetry of the end into the log
+            finally:
+                # drivers first (their last TELEMETRY goes out on SIGTERM), then candump (flushes on SIGINT)
+                for node, c in drv["children"].items():
+                    alive_before = c.alive()
+                    exit_codes[c.name] = pg.stop(c)
+                    if not alive_before:
+                        exit_codes[c.name] = c.proc.returncode
+                time.sleep(0.05)
+                pg.stop(candump, signal.SIGINT)
+    orphans = running_processes()
+    frames = parse_candump(log)
+    res: dict = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "injected": inj.describe(),
+                 "injected_events": inj.events[:20], "limits": drv["limits"], "trip_k": case.trip_k,
+                 "expect": case.expect, "stated_safe_within_periods": case.safe_within,
+                 "nominal_timeout_periods": case.nominal_periods,
+                 "completed": failed is None, "failed": failed,
+                 "cycles_run": int(run.result.t_s.size) if run is not None else 0,
+                 "driver_exit": exit_codes, "orphans_after": orphans, "wall_s": round(time.monotonic() - t0, 2),
+                 "plant": run.plant if run is not None else {}, "drivers": {}}
+    if case.cangen is not None:
+        res["injected"] = {"kind": "flood", "cangen": ["cangen", iface, *case.cangen], "from_period": case.cangen_at}
+    for node in NODES:
+        v = driver_view(frames, node)
+        res["drivers"][str(node)] = {
+            "transitions": [f"{x['state']}({x['error_code']})" if x["error_code"] else x["state"] for x in v["transitions"]],
+            "emcy_codes": [e["code"] for e in v["emcy"]],
+            "telemetry_last": v["telemetry_last"],
+            "exit_line": _exit_line(out / f"joint_fw_node{node}.log"),
+            "safe_state": safe_state(v, frames, node, case)}
+    res["frames"] = frames_lost(frames, run.frames_sent if run is not None else 0, inj.dropped,
+                                run.frames_received if run is not None else 0, NODES)
+    return res
+
+
+def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
+    """The rig's own path (rig.run_inside): a driver SIGKILLed mid-run must fail the run with a
+    reason naming it, stop every other process, and leave the CAN log and partial metrics."""
+    from host.rig import NODES, run_inside
+    node, k_kill = case.kill_node_at
+    t0 = time.monotonic()
+    killed = {}
+
+    def on_cycle(k: int, pg: ProcessGroup) -> None:
+        if k == k_kill:
+            c = next(c for c in pg.children if c.name == f"joint_fw node {node}")
+            os.kill(c.pid, signal.SIGKILL)
+            killed.update(pid=c.pid, k=k)
+
+    error = None
+    try:
+        run_inside([CASE_CONFIG], iface, out, mode=case.mode, compare=False, progress=lambda s: None,
+                   cycles=case.cycles, on_cycle=on_cycle)
+    except RigError as e:
+        error = str(e)
+    orphans = running_processes()
+    metrics = {}
+    try:
+        metrics = json.loads((out / "metrics.json").read_text())
+    except (OSError, ValueError):
+        pass
+    frames = parse_candump(out / "can.log")
+    res = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "expect": case.expect,
+           "injected": {"kind": "kill", "signal": "SIGKILL", "node": node, "period": k_kill, "pid": killed.get("pid")},
+           "completed": error is None, "failed": error, "error_lines": error.count("\n") + 1 if error else 0,
+           "names_the_node": bool(error) and f"joint_fw node {node}" in error,
+           "metrics_failed": metrics.get("failed"), "cycles_completed": metrics.get("cycles_completed"),
+           "can_log_on_disk": (out / "can.log").exists(), "can_log_frames": len(frames),
+           "orphans_after": orphans, "wall_s": round(time.monotonic() - t0, 2), "drivers": {}}
+    for n in NODES:
+        v = driver_view(frames, n)
+        res["drivers"][str(n)] = {"transitions": [x["state"] for x in v["transitions"]],
+                                  "last_torque_k": v["torques"][-1][2] if v["torques"] else None,
+                                  "exit_line": _exit_line(out / f"joint_fw_node{n}.log")}
+    return res
+
+
+def run_kill_rig(case: Case, iface: str, out: Path) -> dict:
+    """SIGKILL a rig process mid-run (it cannot clean up): PR_SET_PDEATHSIG must take its
+    joint_fw and candump children down. Bounded: waits at most 60 s for the child to run and 5 s
+    for the orphans to go."""
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    child = subprocess.Popen([sys.executable, "-m", "host.faults", "--child-run", str(out), "--iface", iface],
+                             stdout=subprocess.PIPE, stderr=open(out / "child.log", "wb"), cwd=str(REPO),
+                             start_new_session=True)
+    running = []
+    try:
+        buf = b""
+        deadline = time.monotonic() + 60
+        while b"RUNNING" not in buf and child.poll() is None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            if select.select([child.stdout], [], [], left)[0]:
+                chunk = os.read(child.stdout.fileno(), 4096)
+                if not chunk:
+                    break
+                buf += chunk
+        running = running_processes()
+        time.sleep(0.3)
+        child.kill()
+        child.wait(5)
+        t_kill = time.monotonic()
+        left = running_processes()
+        while left and time.monotonic() - t_kill < 5.0:
+            time.sleep(0.05)
+            left = running_processes()
+        gone_s = round(time.monotonic() - t_kill, 2)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    return {"what": case.what, "mode": "lockstep", "expect": case.expect,
+            "injected": {"kind": "kill", "signal": "SIGKILL", "target": "the rig process (plant + ProcessGroup)"},
+            "children_before_kill": running, "orphans_after": left, "children_gone_within_s": gone_s,
+            "completed": True, "failed": None, "wall_s": round(time.monotonic() - t0, 2)}
+
+
+def _child_run(out: Path, iface: str) -> int:
+    """kill_rig's victim: drivers + candump + an endless lockstep exchange holding the start pose
+    (no plant model: no numba compile, so the victim is up in a second or two); says RUNNING once
+    100 periods ran."""
+    from host.rig import NODES
+    from host.study import load_setup
+    from sim_plant.node import FastPlantNode
+    setup = load_setup()
+    case = Case("kill_rig_child", "")
+    with ProcessGroup() as pg, open(out / "can.log", "wb") as logf:
+        pg.start("candump", ["candump", "-L", iface], stdout=logf)
+        _start_drivers(pg, setup, case, iface, out)
+        _nmt_start(iface, pg)
+        pnode = FastPlantNode(iface, NODES)
+        hold = [(0, 0, 0, int(wire.Mode.PD))] * len(NODES)   # PD to angle 0 at count 0: torque 0
+        k = 0
+        while True:
+            pnode.lockstep_cycle_raw(k, [0] * len(NODES), hold)
+            k += 1
+            if k == 100:
+                print("RUNNING", flush=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# verdicts, table, CLI
+
+def verdict(case: Case, r: dict) -> tuple[bool, str]:
+    """Whether the case showed its safety property, and the one-line reaction."""
+    if case.expect == "no_orphans":
+        ok = not r["orphans_after"] and bool(r["children_before_kill"])
+        return ok, f"children gone within {r['children_gone_within_s']} s, orphans {len(r['orphans_after'])}"
+    if case.expect == "rig_failed":
+        ok = (not r["completed"] and r["names_the_node"] and r["error_lines"] == 1 and bool(r["metrics_failed"])
+              and r["can_log_on_disk"] and not r["orphans_after"])
+        return ok, f"run failed: {r['failed']}"
+    drivers = r["drivers"]
+    faulted = {int(n): d["safe_state"] for n, d in drivers.items() if d["safe_state"]["fault"]}
+    alive = all(v in (0, None) for v in r["driver_exit"].values())
+    base = alive and not r["orphans_after"]
+    if case.expect == "no_fault":
+        ok = base and not faulted and r["completed"]
+        return ok, "bridged, no fault" if ok else f"faults {faulted}, completed {r['completed']}"
+    if case.expect == "survive":
+        rejects = sum((d["telemetry_last"] or {}).get("rx_reject_count", 0) + (d["telemetry_last"] or {}).get("e2e_error_count", 0)
+                      for d in drivers.values()) + r["plant"].get("torque_rejects", 0)
+        safe = all(s["code"] in (310, 311, 312, 320, 321, 330, 331) and s["torque_zero_after_fault"] for s in faulted.values())
+        ok = base and rejects > 0 and safe
+        return ok, (f"drivers alive, {rejects} frames rejected, completed {r['completed']}, "
+                    f"faults {({n: s['code'] for n, s in faulted.items()}) or 'none'}")
+    # fault
+    ok = base and set(faulted) == set(case.fault_nodes)
+    for n in case.fault_nodes:
+        s = faulted.get(n)
+        if s is None:
+            continue
+        ok = ok and s["code"] in case.fault_codes and s["torque_zero_after_fault"]
+        if case.safe_within is not None:
+            ok = ok and s.get("time_to_safe_periods") is not None and s["time_to_safe_periods"] <= case.safe_within
+        if case.nominal_periods is not None:
+            # a watchdog case: the fault must come from the stop, not before it (a stall)
+            ok = ok and s.get("time_basis", "").startswith(("wall", "driver clock")) \
+                and s["time_to_safe_periods"] >= case.nominal_periods - 1
+    codes = {n: s["code"] for n, s in faulted.items()}
+    times = {n: s.get("time_to_safe_periods") for n, s in faulted.items()}
+    return ok, f"FAULT {codes}, time to safe state {times} periods"
+
+
+def format_table(results: dict) -> str:
+    lines = [f"{'case':<19}{'ok':<4}{'periods to safe':>16}{'lost':>6}  reaction", "-" * 100]
+    for name, r in results.items():
+        times = [str(d["safe_state"].get("time_to_safe_periods")) for d in r.get("drivers", {}).values()
+                 if isinstance(d, dict) and d.get("safe_state", {}).get("fault")]
+        lost = r.get("frames", {}).get("injected_drops", "")
+        lines.append(f"{name:<19}{'yes' if r['ok'] else 'NO':<4}{','.join(times) or '-':>16}{lost!s:>6}  {r['reaction']}")
+    return "\n".join(lines)
+
+
+def _warm_up() -> None:
+    """Compile the plant's integrator (numba) before any driver runs: a first-call JIT pause of
+    seconds inside a lockstep run would look like a stopped SYNC to the drivers."""
+    import numpy as np
+    from host.study import load_setup
+    from sim_plant.plant import Plant
+    setup = load_setup()
+    Plant(setup.plant, q0_rad=np.zeros(2)).advance(np.zeros(2), setup.ts_s)
+
+
+def run_suite(selected: Sequence[str] | None, iface: str, out: Path, progress=print) -> dict:
+    all_cases = cases()
+    names = [c.name for c in all_cases]
+    for s in selected or ():
+        if s not in names:
+            raise RigError(f"unknown case {s!r} (one of {', '.join(names)})")
+    todo = [c for c in all_cases if not selected or c.name in selected]
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict = {}
+    t0 = time.monotonic()
+    _warm_up()
+    for c in todo:
+        progress(f"fault case {c.name}: {c.what}")
+        try:
+            r = run_case(c, iface, out / "faults" / c.name)
+        except FlexjointError as e:   # the case could not be run (not: the case failed its check)
+            r = {"what": c.what, "error": str(e).splitlines()[0], "completed": False, "failed": str(e),
+                 "orphans_after": running_processes()}
+            ok, why = False, f"could not run: {r['error']}"
+        else:
+            ok, why = verdict(c, r)
+        r["ok"], r["reaction"] = ok, why
+        results[c.name] = r
+        progress(f"  -> {'ok' if ok else 'NOT OK'}: {why}")
+    doc = {"transport": os.environ.get("FLEXJOINT_BUS", "existing") + ":" + iface,
+           "config": CASE_CONFIG, "ts_s": TS_S, "wall_s": round(time.monotonic() - t0, 1),
+           "e2e": {"max_delta": 2, "max_errors": 2,
+                   "budget": "one lost or corrupted frame in a row is bridged, two are a fault"},
+           "cases": results}
+    (out / "faults.json").write_text(json.dumps(doc, indent=2, default=str))
+    progress(format_table(results))
+    return doc
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m host.faults", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="out/hil", help="folder of faults.json and faults/<case>/ (default: %(default)s)")
+    ap.add_argument("--iface", default=os.environ.get("FLEXJOINT_IFACE", "vcan0"), help="CAN interface")
+    ap.add_argument("--case", action="append", help="run only this case (repeatable)")
+    ap.add_argument("--list", action="store_true", help="list the cases and exit")
+    ap.add_argument("--child-run", help=argparse.SUPPRESS)
+    ns = ap.parse_args(argv)
+    if ns.list:
+        for c in cases():
+            print(f"{c.name:<16} {c.mode:<9} {c.what}")
+        return 0
+    if ns.child_run:
+        return _child_run(Path(ns.child_run), ns.iface)
+    from host import bus
+    if not bus.iface_exists(ns.iface):
+        print(f"host.faults: no {ns.iface} here; run it on the bus: python -m host.bus -- python -m host.faults",
+              file=sys.stderr)
+        return 1
+    try:
+        doc = run_suite(ns.case, ns.iface, Path(ns.out), progress=lambda s: print(s, flush=True))
+    except FlexjointError as e:
+        print(f"host.faults: {e}", file=sys.stderr)
+        return 1
+    bad = [n for n, r in doc["cases"].items() if not r["ok"]]
+    print(f"faults: {len(doc['cases']) - len(bad)}/{len(doc['cases'])} cases showed their property"
+          + (f"; not: {', '.join(bad)}" if bad else "") + f"; {Path(ns.out) / 'faults.json'}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

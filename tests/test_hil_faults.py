@@ -1,0 +1,163 @@
+"""The fault-injection suite on the HIL path (issue 5 item 7), run once through the bus (one UML
+boot for every case: `python -m host.bus -- python -m host.faults`), then checked case by case
+from its faults.json, which is read from the candump logs of the cases.
+
+The properties: single losses, delays, duplicates and bit flips are bridged (no fault, the run
+completes); beyond the E2E budget (two in a row) the driver faults with the right code within the
+stated number of control periods and sends torque 0 from then on, only the affected node faults;
+a stopped SYNC or plant stream trips the watchdog; a killed driver fails the run with a reason
+naming it, with the CAN log and partial metrics on disk; a flood is survived and counted; the
+rig never leaves a joint_fw, candump or cangen behind, not even when it is SIGKILLed itself.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from host import bus
+
+REPO = Path(__file__).resolve().parent.parent
+IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+pytestmark = pytest.mark.hil
+
+BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
+# case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
+BEYOND_BUDGET = {
+    "drop_burst3": ((1,), (320,), 2),       # the 2nd loss must trip; seen at the next frame (303)
+    "delay_reorder": ((1,), (320,), 1),     # the stale frame arrives one period later
+    "dup_burst": ((1,), (320,), 0),         # 2 repeats in a row: in the same period
+    "corrupt_burst2": ((1,), (321,), 0),    # the 2nd corrupted frame trips at once
+    "flood_targeted": ((1,), (320, 321), None),
+}
+
+
+@pytest.fixture(scope="module")
+def faults(tmp_path_factory):
+    try:
+        plan = bus.probe(IFACE)
+    except bus.BusUnavailable as e:
+        pytest.skip(str(e))
+    out = tmp_path_factory.mktemp("faults")
+    buf = io.BytesIO()
+    r = bus.run_on_bus([sys.executable, "-m", "host.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
+                       out=buf, timeout_s=600)
+    text = buf.getvalue().decode(errors="replace")
+    path = out / "faults.json"
+    assert path.exists(), f"no faults.json ({plan.method}, exit {r.returncode}):\n{text[-4000:]}"
+    doc = json.loads(path.read_text())
+    doc["_stdout"], doc["_rc"] = text, r.returncode
+    return doc
+
+
+def _safe(case: dict, node: int) -> dict:
+    return case["drivers"][str(node)]["safe_state"]
+
+
+def test_the_suite_runs_every_case_and_prints_a_table(faults):
+    from host.faults import cases
+    assert set(faults["cases"]) == {c.name for c in cases()}
+    assert "periods to safe" in faults["_stdout"]
+    assert all("error" not in c for c in faults["cases"].values()), \
+        {n: c["error"] for n, c in faults["cases"].items() if "error" in c}
+
+
+@pytest.mark.parametrize("name", BRIDGED)
+def test_single_losses_delays_duplicates_and_bit_flips_are_bridged_without_a_fault(faults, name):
+    c = faults["cases"][name]
+    assert c["completed"] and c["cycles_run"] == c["cycles"], c["failed"]
+    for node in ("1", "2"):
+        assert not c["drivers"][node]["safe_state"]["fault"], (name, node, c["drivers"][node])
+        assert c["drivers"][node]["transitions"][-1] == "OPERATIONAL"
+    if name != "baseline":
+        # what was injected was seen and counted by the drivers (E2E counters or bridged periods)
+        seen = sum(sum(c["drivers"][n]["telemetry_last"].values()) for n in ("1", "2"))
+        assert c["injected"]["count"] > 0 and seen > 0, c["injected"]
+
+
+def test_the_baseline_loses_no_frame(faults):
+    f = faults["cases"]["baseline"]["frames"]
+    assert f["sent_not_logged"] == 0 and f["torque_lost_to_plant"] == 0 and f["injected_drops"] == 0
+    assert f["plant_sent"] == 5 * 1000          # SYNC + 2 x (ENCODER, SETPOINT) per period
+
+
+@pytest.mark.parametrize("name", sorted(BEYOND_BUDGET))
+def test_beyond_the_e2e_budget_the_node_faults_with_its_code_and_torque_is_off_from_then_on(faults, name):
+    nodes, codes, bound = BEYOND_BUDGET[name]
+    c = faults["cases"][name]
+    for node in (1, 2):
+        s = _safe(c, node)
+        if node not in nodes:
+            assert not s["fault"], (name, node, s)        # only the node whose stream was hit
+            continue
+        assert s["fault"] and s["code"] in codes, (name, node, s)
+        assert s["torque_zero_after_fault"] and s["torque_frames_after_fault"] > 0, s
+        assert c["drivers"][str(node)]["transitions"][-1] == f"FAULT({s['code']})"
+        if bound is not None:
+            assert s["time_basis"] == "cycle index"
+            assert 0 <= s["time_to_safe_periods"] <= bound, (name, s)
+
+
+def test_a_stopped_sync_trips_the_sync_watchdog_on_every_node(faults):
+    c = faults["cases"]["stop_sync"]
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert s["fault"] and s["code"] == 310, s
+        # wall time (the driver steps only on SYNC): from the stop (no TORQUE after the EMCY, so
+        # not an earlier trip), at least the timeout; not bounded above here (no timed assertion)
+        assert s["time_basis"].startswith("wall") and s["torque_frames_after_fault"] == 0, s
+        assert s["time_to_safe_periods"] >= c["limits"]["wd_sync_timeout_periods"] - 1, s
+
+
+def test_a_stopped_plant_stream_trips_the_paced_watchdog_within_its_timeout(faults):
+    c = faults["cases"]["plant_stop"]
+    timeout = c["limits"]["wd_encoder_timeout_periods"]
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert s["fault"] and s["code"] in (311, 312), s
+        assert s["torque_zero_after_fault"], s
+        # counted in the driver's own periods (its TORQUE frames since the last ENCODER)
+        assert timeout - 1 <= s["time_to_safe_periods"] <= timeout + 1, s
+
+
+@pytest.mark.parametrize("name", ["kill_driver", "kill_driver_paced"])
+def test_a_killed_driver_fails_the_run_naming_it_and_leaves_log_and_partial_metrics(faults, name):
+    c = faults["cases"][name]
+    assert not c["completed"] and c["names_the_node"] and c["error_lines"] == 1, c["failed"]
+    assert c["metrics_failed"] and "joint_fw node 2" in c["metrics_failed"]
+    done, k_kill = c["cycles_completed"]["II.FF+PD+VS"], c["injected"]["period"]
+    if c["mode"] == "lockstep":
+        assert done == k_kill and "node(s) [2]" in c["metrics_failed"]   # TORQUE(k) missing at once
+    else:
+        assert k_kill <= done <= k_kill + 100       # the paced rig checks its children every 100 periods
+    assert c["can_log_on_disk"] and c["can_log_frames"] > 0
+    assert c["drivers"]["1"]["exit_line"] is not None      # the other driver was stopped, cleanly
+    assert not c["orphans_after"]
+
+
+def test_a_flood_of_random_frames_is_survived_and_counted(faults):
+    c = faults["cases"]["flood_random"]
+    assert all(v == 0 for v in c["driver_exit"].values()), c["driver_exit"]   # alive until SIGTERM
+    rejects = sum(c["drivers"][n]["telemetry_last"]["rx_reject_count"] + c["drivers"][n]["telemetry_last"]["e2e_error_count"]
+                  for n in ("1", "2"))
+    assert rejects > 0
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert not s["fault"] or (s["code"] in (320, 321) and s["torque_zero_after_fault"]), s
+
+
+def test_no_process_outlives_a_case_not_even_when_the_rig_is_sigkilled(faults):
+    for name, c in faults["cases"].items():
+        assert c["orphans_after"] == [], (name, c["orphans_after"])
+    k = faults["cases"]["kill_rig"]
+    assert {p["comm"] for p in k["children_before_kill"]} >= {"joint_fw", "candump"}
+
+
+def test_every_case_showed_its_property_and_the_suite_exit_status_says_so(faults):
+    bad = {n: c["reaction"] for n, c in faults["cases"].items() if not c["ok"]}
+    assert not bad, bad
+    assert faults["_rc"] == 0
