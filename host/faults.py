@@ -46,7 +46,7 @@ from host.procs import ProcessGroup
 REPO = Path(__file__).resolve().parent.parent
 CASE_CONFIG = "II.FF+PD+VS"
 CASE_CYCLES = 1000              # 1 s of the Fig. 6 trajectory per case
-PROCESS_NAMES = ("joint_fw", "candump", "cangen")
+PROCESS_NAMES = ("joint_fw", "can_log", "candump", "cangen")
 E2E_FAULTS = (320, 321)
 TS_S = 1e-3
 
@@ -421,7 +421,7 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
         return run_kill_rig(case, iface, out)
     if case.kill_node_at is not None:
         return run_kill_driver(case, iface, out)
-    from host.rig import NODES, HilRunFailed, _lockstep_run, _paced_run, quantized_setpoints
+    from host.rig import NODES, HilRunFailed, _lockstep_run, _paced_run, quantized_setpoints, start_logger, stop_logger
     from host.simulate import setpoints_for
     from host.study import feedforward_for, load_setup
 
@@ -437,7 +437,7 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
     exit_codes: dict[str, int | None] = {}
     with ProcessGroup() as pg:
         with open(log, "wb") as logf:
-            candump = pg.start("candump", ["candump", "-L", "-r", str(8 << 20), iface], stdout=logf)
+            start_logger(pg, iface, logf)
             drv = _start_drivers(pg, setup, case, iface, out)
             try:
                 _nmt_start(iface, pg)
@@ -458,14 +458,14 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                     pg.stop(c, signal.SIGINT)
                 time.sleep(0.15)       # heartbeats and telemetry of the end into the log
             finally:
-                # drivers first (their last TELEMETRY goes out on SIGTERM), then candump (flushes on SIGINT)
+                # drivers first (their last TELEMETRY goes out on SIGTERM), then the logger (flushes on SIGINT)
                 for node, c in drv["children"].items():
                     alive_before = c.alive()
                     exit_codes[c.name] = pg.stop(c)
                     if not alive_before:
                         exit_codes[c.name] = c.proc.returncode
                 time.sleep(0.05)
-                pg.stop(candump, signal.SIGINT)
+                stop_logger(pg)
     orphans = running_processes()
     frames = parse_candump(log)
     res: dict = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "injected": inj.describe(),

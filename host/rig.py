@@ -3,7 +3,7 @@
 One command brings the bus up (host/bus.py: an existing vcan, one created on this kernel, or User
 Mode Linux where the kernel has no CAN), re-runs itself on that bus, starts one joint_fw per joint,
 configures them over CAN (every parameter written and read back), streams the setpoints, runs the
-plant, records every frame with candump, and tears everything down (host/procs.py: no orphan, even
+plant, records every frame in candump's log format, and tears everything down (host/procs.py: no orphan, even
 on Ctrl-C or a failure). Each configuration is also run in-process with the same fixed-point core
 (through cffi) and the same wire quantization, so the HIL result can be checked bit for bit.
 
@@ -49,6 +49,8 @@ JOINT_FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
 NODES = (1, 2)
 BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
 CANDUMP_RCVBUF_BYTES = 8 << 20
+CAN_LOG = REPO / "firmware" / "build" / "linux" / "can_log"
+LOGGER = "can logger"
 PACED_REANCHOR_PERIODS = 10
 Q24, Q18, Q16 = 1 << 24, 1 << 18, 1 << 16
 Progress = Callable[[str], None]
@@ -328,6 +330,23 @@ def _nmt(iface: str, command: "wire.NmtCommand", state: "wire.DriverState", pg: 
     return faults
 
 
+def start_logger(pg: ProcessGroup, iface: str, logf) -> None:
+    """Record every frame of the bus in candump's -L format: the port's can_log (one recvmmsg per
+    wake-up, where candump needs two system calls per frame: ~40 % of the lockstep rate inside
+    UML) when it is built, candump otherwise. Both get an 8 MiB receive buffer: a 10k frames/s
+    burst overruns the default one (measured: 4 % of the frames lost inside UML)."""
+    if CAN_LOG.exists():
+        pg.start(LOGGER, [str(CAN_LOG), "--iface", iface, "--rcvbuf", str(CANDUMP_RCVBUF_BYTES)], stdout=logf)
+    else:
+        pg.start(LOGGER, ["candump", "-L", "-r", str(CANDUMP_RCVBUF_BYTES), iface], stdout=logf)
+
+
+def stop_logger(pg: ProcessGroup) -> int | None:
+    """Stop the logger (it flushes on SIGINT); can_log's status 2 means the kernel dropped frames."""
+    logger = next((c for c in pg.children if c.name == LOGGER), None)
+    return pg.stop(logger, signal.SIGINT) if logger is not None else None
+
+
 def _log_stats(log: Path, cycles: int) -> dict:
     """Count the frames of the candump log by message, and the drivers' last TELEMETRY."""
     by_msg: collections.Counter[str] = collections.Counter()
@@ -382,9 +401,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     with ProcessGroup() as pg:
         logf = open(log, "wb")
         try:
-            # -r: a 10k frames/s burst overruns the default socket buffer (measured: 4 % of the
-            # frames lost inside UML); the log must hold every frame, so it gets 8 MiB.
-            pg.start("candump", ["candump", "-L", "-r", str(CANDUMP_RCVBUF_BYTES), iface], stdout=logf)
+            start_logger(pg, iface, logf)
             for node, jp in zip(NODES, setup.joints):
                 pf = out / f"node{node}.params"
                 pf.write_text(params_file_text(jp))
@@ -419,9 +436,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
             if failed is None:       # e.g. a driver died while being configured
                 failed = str(e).splitlines()[0]
         finally:
-            candump = next((c for c in pg.children if c.name == "candump"), None)
-            if candump is not None:
-                pg.stop(candump, signal.SIGINT)  # candump flushes on SIGINT
+            log_status = stop_logger(pg)
             logf.close()
     cycles = sum(r.result.t_s.size for r in hil.values())
     if failed is not None:
@@ -431,7 +446,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
 
     inproc: dict[str, RunResult] = {}
     identical: dict[str, dict] = {}
-    if compare and cycles is None:
+    if compare:
         for config in configs:
             sp = quantized_setpoints(setpoints_for(config, ff))
             inproc[config] = run_closed_loop(config, ff, setup.plant, setup.joints,
@@ -442,6 +457,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 "max_link_error_diff_deg": float(np.abs(a.link_error_deg - b.link_error_deg).max()),
                 "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max())}
     metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start)
+    metrics["can_logger"] = {"program": CAN_LOG.name if CAN_LOG.exists() else "candump",
+                             "exit_status": log_status,
+                             "kernel_dropped_frames": log_status == 2 if CAN_LOG.exists() else None}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     if inproc:
         plot_hil_vs_inprocess(hil, inproc, out)

@@ -28,6 +28,8 @@ def lockstep(tmp_path_factory):
 
 def test_lockstep_hil_is_bit_identical_to_the_in_process_fixed_point_loop(lockstep):
     _, m = lockstep
+    # every configuration that ran was compared (an empty comparison must not pass)
+    assert set(m["hil_vs_in_process"]) == set(m["runs"]) == {"I.full", "II.FF+PD+VS"}
     for config, cmp in m["hil_vs_in_process"].items():
         assert cmp["bit_identical"], (config, cmp)
         assert cmp["max_link_error_diff_deg"] == 0.0

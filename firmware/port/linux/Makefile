@@ -24,7 +24,7 @@ GCFLAGS := -ffunction-sections -fdata-sections
 LDFLAGS += -Wl,--gc-sections
 
 .PHONY: all gen clean
-all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw
+all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw $(BIN)/can_log
 
 gen: $(GEN)/fj_can.c
 
@@ -65,3 +65,7 @@ $(BIN)/can_pingpong: can_pingpong.c
 
 clean:
 	rm -rf $(GEN) $(BIN)
+
+$(BIN)/can_log: can_log.c
+	@mkdir -p $(BIN)
+	$(CC) $(CFLAGS) $< -o $@.$$$$ && mv -f $@.$$$$ $@
