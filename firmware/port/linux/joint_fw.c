@@ -141,6 +141,15 @@ static void sat_add(uint16_t *c, uint32_t n)
     *c = (uint16_t)((uint32_t)*c + n > UINT16_MAX ? UINT16_MAX : (uint32_t)*c + n);
 }
 
+/* Q16 -> Q13 and Q28 -> Q20 for the TORQUE frame: round to nearest, ties up, as everywhere in the
+ * core (FIXED_POINT.md); floor((v + 2^(s-1)) / 2^s) without shifting a negative value. */
+static int32_t rshift_round(int32_t v, unsigned s)
+{
+    int64_t d = (int64_t)1 << s;
+    int64_t q = (int64_t)v + d / 2;
+    return (int32_t)(q >= 0 ? q / d : -((-q + d - 1) / d));
+}
+
 static int32_t clamp_i32(int32_t v, int32_t lo, int32_t hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
@@ -399,8 +408,8 @@ static void send_torque(fw_t *fw, const jfw_outputs_t *out, uint32_t k)
     struct fj_can_torque_t m = {
         .e2e_counter = fw->ctr_torque,
         .tau_cmd_nm = out->tau_cmd_q16,
-        .tau_obs_nm = clamp_i32(out->tau_obs_q16 / 8, -800 * 8192, 800 * 8192),
-        .torsion_est_deg = clamp_i32(out->torsion_q28 / 256, -(1 << 20), 1 << 20),
+        .tau_obs_nm = clamp_i32(rshift_round(out->tau_obs_q16, 3), -800 * 8192, 800 * 8192),
+        .torsion_est_deg = clamp_i32(rshift_round(out->torsion_q28, 8), -(1 << 20), 1 << 20),
         .cycle_index_lo = (uint16_t)(k & 0xFFFFu),
         .saturated = out->saturated ? 1u : 0u,
     };
@@ -768,9 +777,14 @@ static void handle_frame(fw_t *fw, const struct canfd_frame *f)
 }
 
 /* Reads every frame waiting (non-blocking). 0, or -errno on a socket error. */
+/* At most this many frames per call: a flood on the driver's own ids (cangen -I 302 -g 0) must
+ * not keep it in here; what is left is read on the next pass of the loop, after the control step
+ * and the heartbeat had their turn. */
+#define DRAIN_MAX_FRAMES 64
+
 static int drain(fw_t *fw)
 {
-    for (;;) {
+    for (int n = 0; n < DRAIN_MAX_FRAMES; n++) {
         struct canfd_frame f;
         ssize_t r = recv(fw->sock, &f, sizeof f, MSG_DONTWAIT);
         if (r < 0) {
@@ -793,6 +807,7 @@ static int drain(fw_t *fw)
         }
         handle_frame(fw, &f);
     }
+    return 0;
 }
 
 static void periodic(fw_t *fw)
