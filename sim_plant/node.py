@@ -196,6 +196,9 @@ CANFD_BRS = 0x01
 _EFF_RTR_ERR = 0x80000000 | 0x40000000 | 0x20000000
 
 
+RCVTIMEO_STEP_S = 0.05
+
+
 class RawCanBus:
     """A raw SocketCAN socket with CAN FD frames and kernel filters for exactly `rx_ids`."""
 
@@ -210,6 +213,8 @@ class RawCanBus:
         except OSError:
             self.sock.close()
             raise
+        self.sock.settimeout(None)          # blocking: the timeout is the kernel's (SO_RCVTIMEO)
+        self._rcvtimeo_s: float | None = None
 
     def send(self, can_id: int, data: bytes, fd: bool) -> None:
         if fd:
@@ -218,11 +223,23 @@ class RawCanBus:
             self.sock.send(_CAN.pack(can_id, len(data), 0, 0, 0, data))
 
     def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None:
-        """(can_id, data) of the next frame, None on timeout."""
-        self.sock.settimeout(timeout_s)
+        """(can_id, data) of the next frame, None on timeout (0: do not wait).
+
+        One system call per frame: a Python socket timeout is a poll() and then a recv(), and
+        inside UML, which runs every guest process on one virtual CPU, each call costs the rig's
+        rate. So the socket stays blocking with the kernel's own receive timeout, set again only
+        when the wanted timeout moves to another 50 ms step (a deadline is then up to 50 ms late)."""
         try:
-            raw = self.sock.recv(72)
-        except (TimeoutError, BlockingIOError):   # timeout 0 makes the socket non-blocking
+            if timeout_s is not None and timeout_s <= 0.0:
+                raw = self.sock.recv(72, socket.MSG_DONTWAIT)
+            else:
+                step = None if timeout_s is None else RCVTIMEO_STEP_S * math.ceil(timeout_s / RCVTIMEO_STEP_S)
+                if step != self._rcvtimeo_s:
+                    sec, usec = (0, 0) if step is None else (int(step), int(round((step % 1.0) * 1e6)))
+                    self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, usec))
+                    self._rcvtimeo_s = step
+                raw = self.sock.recv(72)
+        except (TimeoutError, BlockingIOError):   # EAGAIN: the timeout passed, or nothing queued
             return None
         can_id, n = raw[0] | raw[1] << 8 | raw[2] << 16 | raw[3] << 24, raw[4]
         return can_id & ~_EFF_RTR_ERR & 0x1FFFFFFF, raw[8:8 + n]
@@ -385,10 +402,13 @@ class FastPlantNode:
             self.poll_torques(k)
             return [self.tau_held[n] for n in self.nodes]
         tau: dict[int, int] = {}
-        deadline = time.monotonic() + timeout_s
+        # The clock is read only once a frame other than TORQUE arrived (a clock reading is a
+        # ~30 us system call inside UML): until then each wait is timeout_s; from then on one
+        # deadline bounds the cycle, so a live node's heartbeats cannot keep a dead node's wait open.
+        deadline: float | None = None
         tq_id, recv = self._tq_id, self.bus.recv
         while len(tau) < len(self.nodes):
-            got = recv(max(deadline - time.monotonic(), 0.0))
+            got = recv(timeout_s if deadline is None else max(deadline - time.monotonic(), 0.0))
             if got is None:
                 raise TimeoutError(f"cycle {k}: no TORQUE from node(s) "
                                    f"{sorted(set(self.nodes) - set(tau))} within {timeout_s} s")
@@ -396,6 +416,8 @@ class FastPlantNode:
             n = tq_id.get(cid)
             if n is None:
                 self._take(cid, data, k)            # EMCY, HEARTBEAT, TELEMETRY: booked
+                if deadline is None:
+                    deadline = time.monotonic() + timeout_s
                 continue
             self.frames_received += 1
             try:

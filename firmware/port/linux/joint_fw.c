@@ -43,7 +43,7 @@
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
  * bus error, 2 on a usage or parameter-file error (one line naming the problem).
  */
-#define _POSIX_C_SOURCE 200809L
+#define _GNU_SOURCE   /* recvmmsg */
 #include <errno.h>
 #include <inttypes.h>
 #include <linux/can.h>
@@ -104,6 +104,7 @@ typedef struct {
     /* E2E receivers, per jfw_stream_t (SYNC, ENCODER, SETPOINT) */
     jfw_e2e_rx_t rx[JFW_N_STREAMS];
     int64_t last_sync_ns;        /* lockstep: wall time of the last valid SYNC (SYNC watchdog) */
+    int64_t t_ns;                /* the loop's clock reading of this pass (see run_lockstep)   */
     int64_t sync_timeout_ns;     /* wd_sync_timeout_periods x Ts                              */
     int wd_ticking;              /* paced: the watchdog runs from the first complete inputs on */
     int enc_rejecting, sp_rejecting;  /* inside a run of out-of-range frames (one EMCY per run) */
@@ -462,11 +463,17 @@ static void control_step(fw_t *fw, uint32_t k)
         send_torque(fw, &out, k);
         return;
     }
-    int64_t t0 = now_ns();
+    /* A clock reading costs ~30 us inside UML (no vDSO there): lockstep, where nothing waits on
+     * the clock, samples the step's duration every 64th step; paced, where deadlines count,
+     * times every step. step_time_max_us is then the largest sampled duration. */
+    int timed = fw->opt->paced || (k & 63u) == 0;
+    int64_t t0 = timed ? now_ns() : 0;
     jfw_err_t e = jfw_step(&fw->joint, &fw->in, &out);
-    int64_t dt_us = (now_ns() - t0) / 1000;
-    if (dt_us > fw->step_time_max_us) {
-        fw->step_time_max_us = (uint16_t)(dt_us > UINT16_MAX ? UINT16_MAX : dt_us);
+    if (timed) {
+        int64_t dt_us = (now_ns() - t0) / 1000;
+        if (dt_us > fw->step_time_max_us) {
+            fw->step_time_max_us = (uint16_t)(dt_us > UINT16_MAX ? UINT16_MAX : dt_us);
+        }
     }
     fw->omega_q22 = out.omega_q22;
     if (e != JFW_OK && fw->state != FW_FAULT) {
@@ -682,7 +689,7 @@ static void reject_content(fw_t *fw, int *rejecting, int32_t code, uint32_t id)
 
 static void on_sync(fw_t *fw, uint32_t cycle_index)
 {
-    fw->last_sync_ns = now_ns();
+    fw->last_sync_ns = fw->t_ns;
     if (fw->opt->paced) {
         return;   /* paced runs on its own clock */
     }
@@ -781,38 +788,54 @@ static void handle_frame(fw_t *fw, const struct canfd_frame *f)
  * not keep it in here; what is left is read on the next pass of the loop, after the control step
  * and the heartbeat had their turn. */
 #define DRAIN_MAX_FRAMES 64
+#define DRAIN_BATCH 16
 
 static int drain(fw_t *fw)
 {
-    for (int n = 0; n < DRAIN_MAX_FRAMES; n++) {
-        struct canfd_frame f;
-        ssize_t r = recv(fw->sock, &f, sizeof f, MSG_DONTWAIT);
-        if (r < 0) {
-            if (errno == EAGAIN || errno == EWOULDBLOCK) {
-                return 0;
-            }
-            if (errno == EINTR) {
+    /* One recvmmsg per batch instead of one recv per frame (and none to learn that the queue is
+     * empty when a batch comes back short): inside UML every guest process shares one virtual
+     * CPU, so each system call of a driver costs the whole rig's rate. */
+    static struct canfd_frame f[DRAIN_BATCH];
+    static struct iovec iov[DRAIN_BATCH];
+    static struct mmsghdr m[DRAIN_BATCH];
+    for (int done = 0; done < DRAIN_MAX_FRAMES;) {
+        for (int i = 0; i < DRAIN_BATCH; i++) {
+            iov[i].iov_base = &f[i];
+            iov[i].iov_len = sizeof f[i];
+            memset(&m[i].msg_hdr, 0, sizeof m[i].msg_hdr);
+            m[i].msg_hdr.msg_iov = &iov[i];
+            m[i].msg_hdr.msg_iovlen = 1;
+        }
+        int n = recvmmsg(fw->sock, m, DRAIN_BATCH, MSG_DONTWAIT, NULL);
+        if (n < 0) {
+            if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) {
                 return 0;
             }
             return -errno;
         }
-        if (r != (ssize_t)sizeof(struct canfd_frame) && r != (ssize_t)sizeof(struct can_frame)) {
-            sat_inc(&fw->rx_rejects);
-            continue;
+        for (int i = 0; i < n; i++) {
+            size_t r = m[i].msg_len;
+            if (r != sizeof(struct canfd_frame) && r != sizeof(struct can_frame)) {
+                sat_inc(&fw->rx_rejects);
+                continue;
+            }
+            if ((f[i].can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG | CAN_EFF_FLAG)) ||
+                f[i].len > (r == sizeof(struct can_frame) ? CAN_MAX_DLEN : CANFD_MAX_DLEN)) {
+                sat_inc(&fw->rx_rejects);
+                continue;
+            }
+            handle_frame(fw, &f[i]);
         }
-        if ((f.can_id & (CAN_ERR_FLAG | CAN_RTR_FLAG | CAN_EFF_FLAG)) ||
-            f.len > (r == (ssize_t)sizeof(struct can_frame) ? CAN_MAX_DLEN : CANFD_MAX_DLEN)) {
-            sat_inc(&fw->rx_rejects);
-            continue;
+        done += n;
+        if (n < DRAIN_BATCH) {
+            return 0;
         }
-        handle_frame(fw, &f);
     }
     return 0;
 }
 
-static void periodic(fw_t *fw)
+static void periodic(fw_t *fw, int64_t t)
 {
-    int64_t t = now_ns();
     if (t >= fw->next_hb_ns) {
         send_heartbeat(fw);
     }
@@ -823,8 +846,13 @@ static void periodic(fw_t *fw)
 
 static int run_lockstep(fw_t *fw)
 {
+    /* One clock reading per pass, taken when poll returns and used by everything in the pass
+     * (SYNC time, SYNC watchdog, heartbeat, telemetry): inside UML each reading is a system call
+     * of ~30 us, and at ~1,000 cycles/s six of them per driver were a third of the period. The
+     * next poll's timeout is computed from it too, late by the pass's own few microseconds. */
+    int64_t t = now_ns();
+    fw->t_ns = t;
     while (!g_stop) {
-        int64_t t = now_ns();
         int64_t wait_ns = fw->next_hb_ns - t;
         if (fw->state == FW_OPERATIONAL) {
             int64_t w = fw->last_sync_ns + fw->sync_timeout_ns - t;
@@ -836,6 +864,8 @@ static int run_lockstep(fw_t *fw)
         if (pr < 0 && errno != EINTR) {
             return -errno;
         }
+        t = now_ns();
+        fw->t_ns = t;
         if (pr > 0) {
             int d = drain(fw);
             if (d < 0) {
@@ -844,10 +874,10 @@ static int run_lockstep(fw_t *fw)
         }
         /* after the drain: a SYNC that waited in the socket through a stall of this process
          * counts as arrived */
-        if (fw->state == FW_OPERATIONAL && now_ns() - fw->last_sync_ns >= fw->sync_timeout_ns) {
+        if (fw->state == FW_OPERATIONAL && t - fw->last_sync_ns >= fw->sync_timeout_ns) {
             enter_fault(fw, JFW_E_WATCHDOG_SYNC, fw->k_last);
         }
-        periodic(fw);
+        periodic(fw, t);
     }
     return 0;
 }
@@ -865,7 +895,9 @@ static int run_paced(fw_t *fw)
         if (sr == EINTR) {
             continue;
         }
-        int64_t late = now_ns() - ((int64_t)next.tv_sec * 1000000000LL + next.tv_nsec);
+        int64_t t_now = now_ns();
+        fw->t_ns = t_now;
+        int64_t late = t_now - ((int64_t)next.tv_sec * 1000000000LL + next.tv_nsec);
         if (late > fw->opt->period_ns / 2) {
             sat_inc(&fw->deadline_misses);
             if (late > 10 * fw->opt->period_ns) {
@@ -893,7 +925,7 @@ static int run_paced(fw_t *fw)
         if ((fw->state == FW_OPERATIONAL && fw->wd_ticking) || fw->state == FW_FAULT) {
             control_step(fw, k++);
         }
-        periodic(fw);
+        periodic(fw, fw->t_ns);
     }
     return 0;
 }
