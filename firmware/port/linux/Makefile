@@ -52,20 +52,22 @@ $(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(wildcard $(INC)/*.h
 $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
 	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I$(INC) $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw.o: joint_fw.c $(GEN)/fj_can.h $(wildcard $(INC)/*.h)
+$(BIN)/joint_fw.o: joint_fw.c socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h)
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw: $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BUILD)/libjointfw.a
-	$(CC) $(CFLAGS) $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/joint_fw: $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/socketcan.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/socketcan.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/can_pingpong: can_pingpong.c
-	@mkdir -p $(BIN)
-	$(CC) $(CFLAGS) $< $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/can_pingpong: can_pingpong.c socketcan.h $(BIN)/socketcan.o
+	$(CC) $(CFLAGS) can_pingpong.c $(BIN)/socketcan.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 clean:
 	rm -rf $(GEN) $(BIN)
 
-$(BIN)/can_log: can_log.c
+$(BIN)/socketcan.o: socketcan.c socketcan.h
 	@mkdir -p $(BIN)
-	$(CC) $(CFLAGS) $< -o $@.$$$$ && mv -f $@.$$$$ $@
+	$(CC) $(CFLAGS) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
+
+$(BIN)/can_log: can_log.c socketcan.h $(BIN)/socketcan.o
+	$(CC) $(CFLAGS) can_log.c $(BIN)/socketcan.o -o $@.$$$$ && mv -f $@.$$$$ $@

@@ -12,9 +12,10 @@
  * never passes silently. Exit 0 on SIGINT/SIGTERM after flushing, 1 on a setup error.
  */
 #define _GNU_SOURCE
+#include "socketcan.h"
+
 #include <errno.h>
 #include <linux/can.h>
-#include <linux/can/raw.h>
 #include <net/if.h>
 #include <signal.h>
 #include <stdint.h>
@@ -60,14 +61,13 @@ int main(int argc, char **argv)
     }
     if (iface == NULL || strlen(iface) >= IFNAMSIZ || rcvbuf <= 0) return usage(argv[0]);
 
-    int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
+    int fd = sc_open(iface, NULL, 0, 1);
     if (fd < 0) {
-        perror("can_log: socket");
+        fprintf(stderr, "can_log: cannot open %s: %s\n", iface, strerror(-fd));
         return 1;
     }
     int one = 1;
-    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &one, sizeof one) != 0 ||
-        setsockopt(fd, SOL_SOCKET, SO_TIMESTAMP, &one, sizeof one) != 0 ||
+    if (setsockopt(fd, SOL_SOCKET, SO_TIMESTAMP, &one, sizeof one) != 0 ||
         setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one) != 0) {
         perror("can_log: setsockopt");
         return 1;
@@ -75,14 +75,6 @@ int main(int argc, char **argv)
     /* FORCE needs CAP_NET_ADMIN (root, as inside UML); otherwise the capped size is still better */
     if (setsockopt(fd, SOL_SOCKET, SO_RCVBUFFORCE, &rcvbuf, sizeof rcvbuf) != 0)
         (void)setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = (int)if_nametoindex(iface);
-    if (addr.can_ifindex == 0 || bind(fd, (struct sockaddr *)&addr, sizeof addr) != 0) {
-        fprintf(stderr, "can_log: cannot bind to %s: %s\n", iface, strerror(errno));
-        return 1;
-    }
 
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
@@ -99,15 +91,7 @@ int main(int argc, char **argv)
     uint32_t dropped = 0;
 
     while (!g_stop) {
-        for (int i = 0; i < BATCH; i++) {
-            iov[i].iov_base = &frames[i];
-            iov[i].iov_len = sizeof frames[i];
-            memset(&msgs[i].msg_hdr, 0, sizeof msgs[i].msg_hdr);
-            msgs[i].msg_hdr.msg_iov = &iov[i];
-            msgs[i].msg_hdr.msg_iovlen = 1;
-            msgs[i].msg_hdr.msg_control = ctrl[i];
-            msgs[i].msg_hdr.msg_controllen = sizeof ctrl[i];
-        }
+        sc_mmsg_prepare(msgs, iov, frames, BATCH, &ctrl[0][0], sizeof ctrl[0]);
         int n = recvmmsg(fd, msgs, BATCH, MSG_WAITFORONE, NULL);
         if (n < 0) {
             if (errno == EINTR) continue;

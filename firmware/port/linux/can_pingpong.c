@@ -9,6 +9,7 @@
  * the one id they read, so the kernel drops everything else (also their own loopback echo).
  */
 #define _POSIX_C_SOURCE 200809L
+#include "socketcan.h"
 #include <errno.h>
 #include <inttypes.h>
 #include <linux/can.h>
@@ -53,40 +54,8 @@ static double now_s(void)
 /* Returns the socket or -errno. */
 static int open_can(const char *iface, canid_t rx_id, int fd_frames)
 {
-    int s = socket(PF_CAN, SOCK_RAW, CAN_RAW);
-    if (s < 0) {
-        return -errno;
-    }
-    unsigned int ifindex = if_nametoindex(iface);
-    if (ifindex == 0) {
-        int e = errno;
-        close(s);
-        return -e;
-    }
-    struct can_filter filt = {.can_id = rx_id, .can_mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG};
-    if (setsockopt(s, SOL_CAN_RAW, CAN_RAW_FILTER, &filt, sizeof filt) < 0) {
-        int e = errno;
-        close(s);
-        return -e;
-    }
-    if (fd_frames) {
-        int on = 1;
-        if (setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) {
-            int e = errno;
-            close(s);
-            return -e;
-        }
-    }
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = (int)ifindex;
-    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        int e = errno;
-        close(s);
-        return -e;
-    }
-    return s;
+    const struct can_filter filt = {.can_id = rx_id, .can_mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG};
+    return sc_open(iface, &filt, 1, fd_frames);
 }
 
 static size_t frame_size(int fd_frames)

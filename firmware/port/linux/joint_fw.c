@@ -59,6 +59,7 @@
 #include <unistd.h>
 
 #include "fj_can.h"
+#include "socketcan.h"
 #include "jfw_e2e.h"
 #include "jointfw.h"
 
@@ -298,42 +299,16 @@ static int load_params_file(const char *path, jfw_params_t *p, char *err, size_t
  * through, so a busy bus costs this process nothing. */
 static int open_bus(const char *iface, int node)
 {
-    int s = socket(PF_CAN, SOCK_RAW, CAN_RAW);
-    if (s < 0) {
-        return -errno;
-    }
     const canid_t mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG;
     const canid_t n = (canid_t)node;
-    struct can_filter filt[] = {
+    const struct can_filter filt[] = {
         {.can_id = FJ_CAN_NMT_FRAME_ID, .can_mask = mask},
         {.can_id = FJ_CAN_SYNC_FRAME_ID, .can_mask = mask},
         {.can_id = FJ_CAN_ENCODER_FRAME_ID + n, .can_mask = mask},
         {.can_id = FJ_CAN_SETPOINT_FRAME_ID + n, .can_mask = mask},
         {.can_id = FJ_CAN_PARAM_REQUEST_FRAME_ID + n, .can_mask = mask},
     };
-    int on = 1;
-    if (setsockopt(s, SOL_CAN_RAW, CAN_RAW_FILTER, filt, sizeof filt) < 0 ||
-        setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) {
-        int e = errno;
-        close(s);
-        return -e;
-    }
-    unsigned int ifindex = if_nametoindex(iface);
-    if (ifindex == 0) {
-        int e = errno;
-        close(s);
-        return -e;
-    }
-    struct sockaddr_can addr;
-    memset(&addr, 0, sizeof addr);
-    addr.can_family = AF_CAN;
-    addr.can_ifindex = (int)ifindex;
-    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        int e = errno;
-        close(s);
-        return -e;
-    }
-    return s;
+    return sc_open(iface, filt, sizeof filt / sizeof filt[0], 1);
 }
 
 /* Never blocks: a full socket buffer drops the frame and counts it (the control loop must not
@@ -799,13 +774,7 @@ static int drain(fw_t *fw)
     static struct iovec iov[DRAIN_BATCH];
     static struct mmsghdr m[DRAIN_BATCH];
     for (int done = 0; done < DRAIN_MAX_FRAMES;) {
-        for (int i = 0; i < DRAIN_BATCH; i++) {
-            iov[i].iov_base = &f[i];
-            iov[i].iov_len = sizeof f[i];
-            memset(&m[i].msg_hdr, 0, sizeof m[i].msg_hdr);
-            m[i].msg_hdr.msg_iov = &iov[i];
-            m[i].msg_hdr.msg_iovlen = 1;
-        }
+        sc_mmsg_prepare(m, iov, f, DRAIN_BATCH, NULL, 0);
         int n = recvmmsg(fw->sock, m, DRAIN_BATCH, MSG_DONTWAIT, NULL);
         if (n < 0) {
             if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR) {
