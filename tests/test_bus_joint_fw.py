@@ -180,6 +180,29 @@ def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stay
 
 
 @inside
+def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_configured_period(fw, params_text, tmp_path):
+    # the PLL and the observer integrate over ts_s: a clock of another period would rescale them
+    from sim_plant.node import DriverLink, open_bus
+    pf = tmp_path / "node.params"
+    pf.write_text(params_text)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf), "--paced",
+                          "--period-us", "2000"], stdin=subprocess.DEVNULL)
+    try:
+        with open_bus(IFACE, [6]) as b:
+            link = DriverLink(b)
+            link.wait_state(6, DriverState.PRE_OPERATIONAL)
+            link.nmt(NmtCommand.START, 6)
+            _wait_emcy(link, b)
+            assert link.emcy, "no EMCY after a paced START with a clock other than ts_s"
+            node, em = link.emcy[0]
+            assert node == 6 and em.emcy_error_code == 103 and em.emcy_detail == 0   # field 0: ts_s
+            assert link.state[6] == DriverState.PRE_OPERATIONAL
+    finally:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+
+
+@inside
 def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting_run_trips_the_watchdog(fw, params_text, tmp_path):
     """vel_ref 2 rad/s against vel_max 1 rad/s: never used (torque 0, no step on it), EMCY 204 once,
     and the 10th period without a valid SETPOINT latches 312 (torque off, heartbeat FAULT)."""
@@ -281,4 +304,4 @@ def test_inside_tests_pass_on_the_bus(fw):
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
-    assert "7 passed" in text, text
+    assert "8 passed" in text, text

@@ -514,6 +514,12 @@ static void handle_nmt(fw_t *fw, const uint8_t *d, int len)
         if (fw->state == FW_PRE_OP) {
             int32_t bad = -1;
             jfw_err_t e = jfw_configure(&fw->joint, &fw->params, &bad);
+            /* paced, the own clock is the period the PLL and the observer integrate over: a
+             * ts_s (field 0, writable over CAN) other than --period-us would rescale both silently */
+            if (e == JFW_OK && fw->opt->paced && fw->params.ts_s * 1000 != fw->opt->period_ns) {
+                e = JFW_E_PARAM_DERIVED;
+                bad = 0;
+            }
             if (e != JFW_OK) {
                 fw->error_code = e;
                 send_emcy(fw, e, (uint32_t)bad);
