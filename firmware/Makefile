@@ -97,8 +97,13 @@ test-sanitize: all
 	  ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
 	  $(PY) -m pytest -q -p no:cacheprovider tests/test_fw_*.py
 
-$(BUILD)/bench_step: bench/bench_step.c $(BUILD)/libjointfw.a
-	$(CC) $(CSTD) $(WARN) -Wno-conversion -O2 $(INC) $< $(BUILD)/libjointfw.a -lm -o $@
+# The bench driver and the fuzz harness start from the TOML files' parameters, not a typed copy.
+TOML_DEFAULTS := $(BUILD)/gen/toml_defaults.h
+$(TOML_DEFAULTS): tools/gen_params_header.py $(ROOT)/sim_plant/params/plant.toml $(ROOT)/host/params/control.toml
+	$(PY) tools/gen_params_header.py $@
+
+$(BUILD)/bench_step: bench/bench_step.c $(BUILD)/libjointfw.a $(TOML_DEFAULTS)
+	$(CC) $(CSTD) $(WARN) -Wno-conversion -O2 $(INC) -I$(BUILD)/gen $< $(BUILD)/libjointfw.a -lm -o $@
 
 bench: $(BUILD)/bench_step $(BUILD)/m4/libjointfw.a cross
 	$(PY) bench/run_bench.py --exe $(BUILD)/bench_step --m4-lib $(BUILD)/m4/libjointfw.a \
@@ -118,9 +123,9 @@ GEN        := $(BUILD)/gen
 $(GEN)/fj_can.c: dbc/flexjoint.dbc
 	$(MAKE) -C port/linux gen
 
-$(BUILD)/fuzz/fuzz_params: fuzz/fuzz_params.c $(CORE_SRCS) $(HDRS)
+$(BUILD)/fuzz/fuzz_params: fuzz/fuzz_params.c $(CORE_SRCS) $(HDRS) $(TOML_DEFAULTS)
 	@mkdir -p $(dir $@)
-	$(FUZZ_CC) $(FUZZ_FLAGS) $(WARN) fuzz/fuzz_params.c $(CORE_SRCS) -o $@
+	$(FUZZ_CC) $(FUZZ_FLAGS) $(WARN) -I$(BUILD)/gen fuzz/fuzz_params.c $(CORE_SRCS) -o $@
 
 $(BUILD)/fuzz/fuzz_e2e: fuzz/fuzz_e2e.c core/e2e.c $(HDRS) $(GEN)/fj_can.c
 	@mkdir -p $(dir $@)

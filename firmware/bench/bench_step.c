@@ -12,15 +12,8 @@
 #include <stdlib.h>
 
 #include "jointfw.h"
+#include "toml_defaults.h"   /* generated from the TOML files (firmware/tools/gen_params_header.py) */
 
-static const jfw_params_t TABLE_II = {
-    .ts_s = 1000, .counts_per_rev = 16384000000LL, .kp_nm_per_rad = 1300000,
-    .kd_nms_per_rad = 430000, .l_per_s = 100000000, .j_kgm2 = 1000000, .fc_nm = 10000000,
-    .fs_nm = 5000000, .b_nms_per_rad = 1000000, .v_s_per_rad = 2000000, .mu = -2000000,
-    .gamma_s_per_rad = 500000000, .k1_nm_per_deg = 300000000, .k3_nm_per_deg3 = 50000000000LL,
-    .w = 400000, .psi = 300000000, .xi = 500000000, .eta = 1500000, .vel_bw_rad_s = 200000000,
-    .tau_max_nm = 400000000, .actuation_delay_periods = 1000000,
-};
 
 int main(int argc, char **argv)
 {
@@ -46,7 +39,7 @@ int main(int argc, char **argv)
     jfw_joint_t j;
     jfw_init(&j);
     int32_t bad;
-    jfw_params_t p = TABLE_II;
+    jfw_params_t p = JFW_TOML_DEFAULTS;
     jfw_params_defaults(&p);               /* limits and watchdog fields (issue 5) */
     if (jfw_configure(&j, &p, &bad) != JFW_OK) {
         fprintf(stderr, "configure failed at field %d\n", bad);

@@ -17,17 +17,10 @@
 #include <string.h>
 
 #include "jointfw.h"
+#include "toml_defaults.h"   /* generated from the TOML files (firmware/tools/gen_params_header.py) */
 
 #define CHECK(c) do { if (!(c)) { fprintf(stderr, "fuzz_params: check failed at line %d: %s\n", __LINE__, #c); abort(); } } while (0)
 
-static const jfw_params_t TABLE_II = {
-    .ts_s = 1000, .counts_per_rev = 16384000000LL, .kp_nm_per_rad = 1300000,
-    .kd_nms_per_rad = 430000, .l_per_s = 100000000, .j_kgm2 = 1000000, .fc_nm = 10000000,
-    .fs_nm = 5000000, .b_nms_per_rad = 1000000, .v_s_per_rad = 2000000, .mu = -2000000,
-    .gamma_s_per_rad = 500000000, .k1_nm_per_deg = 300000000, .k3_nm_per_deg3 = 50000000000LL,
-    .w = 400000, .psi = 300000000, .xi = 500000000, .eta = 1500000, .vel_bw_rad_s = 200000000,
-    .tau_max_nm = 400000000, .actuation_delay_periods = 1000000,
-};
 
 static int64_t rd64(const uint8_t *p)
 {
@@ -63,7 +56,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         memcpy(&p, data + 1, n);
         pos += n;
     } else {
-        p = TABLE_II;
+        p = JFW_TOML_DEFAULTS;
         jfw_params_defaults(&p);
         while (pos + 10 <= size && pos < 1 + 10 * 16) {
             int32_t idx = (int8_t)data[pos];
