@@ -41,7 +41,7 @@ from host import wire
 from host.errors import BusError, ConfigError, RigError
 from host.feedforward import FeedForward
 from host.procs import ProcessGroup
-from host.simulate import CONFIGS, MAIN_CONFIGS, RunResult, Setpoints, run_closed_loop, setpoints_for
+from host.simulate import CONFIGS, MAIN_CONFIGS, Recorder, RunResult, Setpoints, run_closed_loop, setpoints_for
 from host.study import StudySetup, feedforward_for, load_setup, run_metrics
 
 REPO = Path(__file__).resolve().parent.parent
@@ -117,29 +117,6 @@ def watchdog_limits(mode: str) -> dict[str, int]:
     return dict(LOCKSTEP_LIMITS) if mode == "lockstep" else dict(PACED_LIMITS)
 
 
-class _Recorder:
-    """The per-period record of a run; `result(k)` is the RunResult of the first k periods."""
-
-    def __init__(self, config: str, ff: FeedForward, n: int, nj: int) -> None:
-        self.config, self.ff = config, ff
-        self.rec = {k: np.zeros((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
-        self.counts = np.zeros((n, nj), dtype=np.int64)
-
-    def plant_state(self, k: int, plant) -> np.ndarray:
-        counts = plant.encoder_counts()
-        self.counts[k] = counts
-        self.rec["q"][k], self.rec["theta"][k] = plant.q_rad, plant.theta_rad
-        self.rec["torsion"][k], self.rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
-        return counts
-
-    def result(self, k: int, wall: float, extra: dict | None = None) -> RunResult:
-        r, ff = self.rec, self.ff
-        return RunResult(config=self.config, t_s=ff.t_s[:k], q_ref_rad=ff.q_r[:k], q_rad=r["q"][:k],
-                         theta_rad=r["theta"][:k], torsion_deg=r["torsion"][:k], joint_torque_nm=r["tau_joint"][:k],
-                         counts=self.counts[:k], tau_cmd_nm=r["u"][:k], tau_obs_nm=r["r"][:k],
-                         torsion_est_deg=r["dtilde"][:k], wall_s=wall, extra=extra or {})
-
-
 def _plant_view(pnode) -> dict:
     return {"torque_rejects": pnode.torque_rejects, "tx_failed": pnode.tx_failed, "emcy": list(pnode.emcy),
             "heartbeat_state": {str(n): s for n, s in pnode.hb_state.items()},
@@ -162,7 +139,7 @@ def _lockstep_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints
     delay = setup.joints[0].actuation_delay_periods
     plant = Plant(setup.plant, q0_rad=ff.q_r[0])
     pending: collections.deque[np.ndarray] = collections.deque([np.zeros(nj)] * delay)
-    rec = _Recorder(config, ff, n, nj)
+    rec = Recorder(config, ff, n, nj)
     pnode = FastPlantNode(iface, NODES[:nj], injector=injector)
     t0 = time.perf_counter()
     k = 0
@@ -219,7 +196,7 @@ def _paced_run(config: str, setup: StudySetup, ff: FeedForward, sp: Setpoints, i
     plant = Plant(setup.plant, q0_rad=ff.q_r[0])
     nodes = NODES[:nj]
     pnode = FastPlantNode(iface, nodes, injector=injector)
-    rec = _Recorder(config, ff, n, nj)
+    rec = Recorder(config, ff, n, nj)
     u = np.zeros(nj)
     late = 0
     t0 = time.perf_counter()

@@ -82,6 +82,30 @@ class RunResult:
                 "final_deg": np.abs(e[late]).mean(axis=0).tolist()}
 
 
+class Recorder:
+    """The per-period record of a run, the same for the in-process loop and the HIL rig (so the
+    two are compared on equal terms); `result(k)` is the RunResult of the first k periods."""
+
+    def __init__(self, config: str, ff: FeedForward, n: int, nj: int) -> None:
+        self.config, self.ff = config, ff
+        self.rec = {k: np.zeros((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
+        self.counts = np.zeros((n, nj), dtype=np.int64)
+
+    def plant_state(self, k: int, plant) -> np.ndarray:
+        counts = plant.encoder_counts()
+        self.counts[k] = counts
+        self.rec["q"][k], self.rec["theta"][k] = plant.q_rad, plant.theta_rad
+        self.rec["torsion"][k], self.rec["tau_joint"][k] = plant.torsion_deg, plant.joint_torque_nm
+        return counts
+
+    def result(self, k: int, wall: float, extra: dict | None = None) -> RunResult:
+        r, ff = self.rec, self.ff
+        return RunResult(config=self.config, t_s=ff.t_s[:k], q_ref_rad=ff.q_r[:k], q_rad=r["q"][:k],
+                         theta_rad=r["theta"][:k], torsion_deg=r["torsion"][:k], joint_torque_nm=r["tau_joint"][:k],
+                         counts=self.counts[:k], tau_cmd_nm=r["u"][:k], tau_obs_nm=r["r"][:k],
+                         torsion_est_deg=r["dtilde"][:k], wall_s=wall, extra=extra or {})
+
+
 ControllerFactory = Callable[[JointControlParams], StepController]
 
 
@@ -104,35 +128,25 @@ def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams,
     ctrls = [controller_factory(jp) for jp in joints]
     pending: collections.deque[np.ndarray] = collections.deque([np.zeros(nj)] * delay)
 
-    rec = {k: np.empty((n, nj)) for k in ("q", "theta", "torsion", "tau_joint", "u", "r", "dtilde")}
-    counts_rec = np.empty((n, nj), dtype=np.int64)
+    rec = Recorder(config, ff, n, nj)
     t0 = time.perf_counter()
     for k in range(n):
-        counts = plant.encoder_counts()
-        counts_rec[k] = counts
-        rec["q"][k] = plant.q_rad
-        rec["theta"][k] = plant.theta_rad
-        rec["torsion"][k] = plant.torsion_deg
-        rec["tau_joint"][k] = plant.joint_torque_nm
-        u = np.empty(nj)
+        counts = rec.plant_state(k, plant)
+        u = rec.rec["u"][k]
         for j, ctrl in enumerate(ctrls):
             out = ctrl.step(JointInputs(enc_count=int(counts[j]), pos_ref_rad=float(sp.pos_ref_rad[k, j]),
                                         vel_ref_rad_s=float(sp.vel_ref_rad_s[k, j]),
                                         tau_ff_nm=float(sp.tau_ff_nm[k, j]), mode=sp.mode))
             u[j] = out.tau_cmd_nm
-            rec["r"][k, j] = out.tau_obs_nm
-            rec["dtilde"][k, j] = out.torsion_est_deg
-        rec["u"][k] = u
-        pending.append(u)
+            rec.rec["r"][k, j] = out.tau_obs_nm
+            rec.rec["dtilde"][k, j] = out.torsion_est_deg
+        pending.append(u.copy())
         plant.advance(pending.popleft(), ts)
         if progress is not None and k % 500 == 0:
             progress(k, n)
-    if not np.all(np.isfinite(rec["q"])):
+    if not np.all(np.isfinite(rec.rec["q"])):
         raise SimulationError(f"{config}: the plant state became non-finite")
-    return RunResult(config=config, t_s=ff.t_s, q_ref_rad=ff.q_r, q_rad=rec["q"], theta_rad=rec["theta"],
-                     torsion_deg=rec["torsion"], joint_torque_nm=rec["tau_joint"], counts=counts_rec,
-                     tau_cmd_nm=rec["u"], tau_obs_nm=rec["r"], torsion_est_deg=rec["dtilde"],
-                     wall_s=time.perf_counter() - t0)
+    return rec.result(n, time.perf_counter() - t0)
 
 
 def run_all(configs: Iterable[str], ff: FeedForward, plant_params: PlantParams,
