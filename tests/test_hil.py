@@ -74,7 +74,13 @@ def test_a_paced_run_completes_and_reports_its_deadline_misses(tmp_path):
     m = hil(tmp_path, "--mode", "paced")
     assert m["mode"] == "paced"
     assert set(m["deadline_misses"]) == {"1", "2"}
-    assert all(isinstance(v, int) and v >= 0 for v in m["deadline_misses"].values())
+    periods = sum(5001 for _ in m["runs"])
+    # a counter that is not counting periods (garbage, or counting frames) would exceed this
+    assert all(isinstance(v, int) and v <= periods for v in m["deadline_misses"].values())
+    # no SYNC paces a paced run: every TORQUE in the log is a step of a driver's own clock
+    by = m["can_log_by_message"]
+    assert by.get("SYNC", 0) == 0
+    assert by["TORQUE"] > 0.5 * 2 * periods
     # Not deterministic (inside UML the drivers miss deadlines and a long stall trips their
     # velocity limit, safe torque off), but never silent: a run tracks or names its fault.
     for config, r in m["runs"].items():
