@@ -443,6 +443,28 @@ PINGPONG_BIN = REPO / "firmware" / "build" / "linux" / "can_pingpong"
 PING_ID, PONG_ID = 0x7E0, 0x7E8      # as in firmware/port/linux/can_pingpong.c
 
 
+def _ping_loop(send_seq, recv_seq, duration_s: float, fd: bool) -> dict[str, float]:
+    """Round trips for duration_s: send_seq(seq) sends a ping, recv_seq() returns the sequence
+    number of the next echo (older echoes are counted as stale and skipped)."""
+    n = stale = seq = 0
+    max_rtt = 0.0
+    t0 = time.perf_counter()
+    t_end = t0 + duration_s
+    while True:
+        ts = time.perf_counter()
+        if ts >= t_end:
+            break
+        seq += 1
+        send_seq(seq)
+        while recv_seq() != seq:
+            stale += 1
+        max_rtt = max(max_rtt, time.perf_counter() - ts)
+        n += 1
+    elapsed = time.perf_counter() - t0
+    return {"round_trips": n, "elapsed_s": elapsed, "round_trips_per_s": n / elapsed,
+            "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
+
+
 def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
     """Round trips per second of python-can's socketcan Bus (send, then recv of the echo) against a
     running `can_pingpong --mode echo`; the plant node's view of the bus."""
@@ -451,31 +473,18 @@ def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[s
     payload_len = 16 if fd else 8
     with can.Bus(interface="socketcan", channel=iface, fd=fd,
                  can_filters=[{"can_id": PONG_ID, "can_mask": 0x7FF, "extended": False}]) as bus:
-        n = stale = 0
-        max_rtt = 0.0
-        t0 = time.perf_counter()
-        t_end = t0 + duration_s
-        seq = 0
-        while True:
-            ts = time.perf_counter()
-            if ts >= t_end:
-                break
-            seq += 1
+        def send_seq(seq: int) -> None:
             data = seq.to_bytes(4, "little") + bytes(payload_len - 4)
             bus.send(can.Message(arbitration_id=PING_ID, data=data, is_extended_id=False,
                                  is_fd=fd, bitrate_switch=fd))
-            while True:
-                msg = bus.recv(1.0)
-                if msg is None:
-                    raise TimeoutError(f"no echo on {iface} within 1 s: is can_pingpong --mode echo running?")
-                if int.from_bytes(msg.data[:4], "little") == seq:
-                    break
-                stale += 1
-            max_rtt = max(max_rtt, time.perf_counter() - ts)
-            n += 1
-        elapsed = time.perf_counter() - t0
-    return {"round_trips": n, "elapsed_s": elapsed, "round_trips_per_s": n / elapsed,
-            "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
+
+        def recv_seq() -> int:
+            msg = bus.recv(1.0)
+            if msg is None:
+                raise TimeoutError(f"no echo on {iface} within 1 s: is can_pingpong --mode echo running?")
+            return int.from_bytes(msg.data[:4], "little")
+
+        return _ping_loop(send_seq, recv_seq, duration_s, fd)
 
 
 def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
@@ -492,32 +501,20 @@ def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> di
                      struct.pack("=II", PONG_ID, 0x7FF | 0x80000000 | 0x40000000))
         s.bind((iface,))
         s.settimeout(1.0)
-        n = stale = 0
-        max_rtt = 0.0
-        t0 = time.perf_counter()
-        t_end = t0 + duration_s
-        seq = 0
-        while True:
-            ts = time.perf_counter()
-            if ts >= t_end:
-                break
-            seq += 1
+
+        def send_seq(seq: int) -> None:
             s.send(frame.pack(PING_ID, 16 if fd else 8, 1 if fd else 0, 0, 0, seq.to_bytes(4, "little")))
-            while True:
-                try:
-                    raw = s.recv(72)
-                except TimeoutError as e:
-                    raise TimeoutError(f"no echo on {iface} within 1 s") from e
-                if int.from_bytes(raw[8:12], "little") == seq:
-                    break
-                stale += 1
-            max_rtt = max(max_rtt, time.perf_counter() - ts)
-            n += 1
-        elapsed = time.perf_counter() - t0
+
+        def recv_seq() -> int:
+            try:
+                raw = s.recv(72)
+            except TimeoutError as e:
+                raise TimeoutError(f"no echo on {iface} within 1 s") from e
+            return int.from_bytes(raw[8:12], "little")
+
+        return _ping_loop(send_seq, recv_seq, duration_s, fd)
     finally:
         s.close()
-    return {"round_trips": n, "elapsed_s": elapsed, "round_trips_per_s": n / elapsed,
-            "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
 
 
 def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool = True,

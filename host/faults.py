@@ -76,6 +76,21 @@ class Injector:
     def period(self, k: int, frames: list[Frame]) -> list[tuple[int, bytes]]:
         return [(cid, d) for _, _, cid, d in frames]
 
+    def _act(self, cid: int, d: bytes, out: list, after_sync: list, held: list, copies: int,
+             rng: random.Random) -> None:
+        """What self.kind does to one hit frame: drop it, flip one bit, send it `copies` times,
+        send it after the period's SYNC (late), or hold it for the next period (reorder)."""
+        if self.kind == "drop":
+            self.dropped += 1
+        elif self.kind == "corrupt":
+            out.append((cid, _flip_bit(d, rng)))
+        elif self.kind == "dup":
+            out.extend([(cid, d)] * copies)
+        elif self.kind == "late":
+            after_sync.append((cid, d))
+        elif self.kind == "reorder":
+            held.append((cid, d))
+
 
 def _flip_bit(data: bytes, rng: random.Random) -> bytes:
     b = bytearray(data)
@@ -113,16 +128,7 @@ class Targeted(Injector):
                     self._held = []
                 continue
             self._note(k, f, self.kind)
-            if self.kind == "drop":
-                self.dropped += 1
-            elif self.kind == "corrupt":
-                out.append((cid, _flip_bit(d, self.rng)))
-            elif self.kind == "dup":
-                out.extend([(cid, d)] * self.copies)
-            elif self.kind == "late":
-                after_sync.append((cid, d))
-            elif self.kind == "reorder":
-                held_next.append((cid, d))
+            self._act(cid, d, out, after_sync, held_next, self.copies, self.rng)
         self._held.extend(held_next)
         return out + after_sync
 
@@ -156,14 +162,7 @@ class Random(Injector):
                 continue
             self._last[key] = k
             self._note(k, f, self.kind)
-            if self.kind == "drop":
-                self.dropped += 1
-            elif self.kind == "corrupt":
-                out.append((cid, _flip_bit(d, self.rng)))
-            elif self.kind == "dup":
-                out.extend([(cid, d), (cid, d)])
-            elif self.kind == "late":
-                after_sync.append((cid, d))
+            self._act(cid, d, out, after_sync, [], 2, self.rng)
         return out + after_sync
 
 

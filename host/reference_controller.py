@@ -22,6 +22,7 @@ from enum import IntEnum
 from pathlib import Path
 
 from host.errors import ConfigError
+from sim_plant.params import in_range
 
 _ROOT = Path(__file__).resolve().parents[1]
 PLANT_TOML = _ROOT / "sim_plant" / "params" / "plant.toml"
@@ -108,12 +109,7 @@ def _range_text(lo: float | None, hi: float | None, lo_open: bool, hi_open: bool
 
 def _cfg_range(name: str, v: float, lo: float | None, hi: float | None, lo_open: bool = False,
                hi_open: bool = False, why: str = "") -> float:
-    bad = not math.isfinite(v)
-    if lo is not None:
-        bad = bad or (v <= lo if lo_open else v < lo)
-    if hi is not None:
-        bad = bad or (v >= hi if hi_open else v > hi)
-    if bad:
+    if not in_range(v, lo, hi, lo_open, hi_open):
         raise ConfigError(f"{name}: {v!r} is outside the allowed range "
                           f"{_range_text(lo, hi, lo_open, hi_open)}{f' ({why})' if why else ''}")
     return v

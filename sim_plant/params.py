@@ -45,14 +45,18 @@ def _scalar(name: str, value: Any, lo: float | None = None, hi: float | None = N
     return v
 
 
+def in_range(v: float, lo: float | None, hi: float | None, lo_open: bool, hi_open: bool) -> bool:
+    """v finite and within the bounds (None: unbounded; open or closed at each end)."""
+    if not math.isfinite(v):
+        return False
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        return False
+    return hi is None or (v < hi if hi_open else v <= hi)
+
+
 def _check_range(name: str, v: float, lo: float | None, hi: float | None,
                  lo_open: bool, hi_open: bool) -> None:
-    bad = not math.isfinite(v)
-    if lo is not None:
-        bad = bad or (v <= lo if lo_open else v < lo)
-    if hi is not None:
-        bad = bad or (v >= hi if hi_open else v > hi)
-    if bad:
+    if not in_range(v, lo, hi, lo_open, hi_open):
         lb = "(-inf" if lo is None else ("(" if lo_open else "[") + f"{lo:g}"
         ub = "inf)" if hi is None else f"{hi:g}" + (")" if hi_open else "]")
         raise ParameterError(f"{name}: {v!r} is outside the allowed range {lb}, {ub}")
