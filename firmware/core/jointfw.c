@@ -90,21 +90,38 @@ static jfw_err_t limit_fault(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
     return err;
 }
 
+jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count)
+{
+    if (!j) return JFW_E_INPUT_NULL;
+    if (enc_count > j->cfg.count_max || enc_count < -j->cfg.count_max) return JFW_E_INPUT_ENC_RANGE;
+    return JFW_OK;
+}
+
+jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode)
+{
+    if (!j) return JFW_E_INPUT_NULL;
+    if (mode > JFW_MODE_PD_VS) return JFW_E_INPUT_MODE;
+    const jfw_config_t *c = &j->cfg;
+    /* A reference outside the limits is a bad input, not a fault of the joint: rejected with the
+     * state untouched, like a reference that does not fit its format (host side). */
+    if (pos_ref_q24 < c->theta_min_q24 || pos_ref_q24 > c->theta_max_q24 ||
+        vel_ref_q22 > c->omega_max_q22 || vel_ref_q22 < -c->omega_max_q22)
+        return JFW_E_INPUT_RANGE;
+    return JFW_OK;
+}
+
 jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
 {
     if (!j || !in || !out) return JFW_E_INPUT_NULL;
     *out = (jfw_outputs_t){0};                       /* torque 0 on every error path */
     if (j->status == JFW_STATUS_UNCONFIGURED) return reject(j, out, JFW_E_NOT_CONFIGURED);
     if (j->status == JFW_STATUS_FAULT) return reject(j, out, JFW_E_FAULT_ACTIVE);
+    /* the mode first, then the count, then the references: the order of the error codes */
     if (in->mode > JFW_MODE_PD_VS) return reject(j, out, JFW_E_INPUT_MODE);
-    if (in->enc_count > j->cfg.count_max || in->enc_count < -j->cfg.count_max)
-        return reject(j, out, JFW_E_INPUT_ENC_RANGE);
+    jfw_err_t e = jfw_check_encoder(j, in->enc_count);
+    if (e == JFW_OK) e = jfw_check_setpoint(j, in->pos_ref_q24, in->vel_ref_q22, in->mode);
+    if (e != JFW_OK) return reject(j, out, e);
     const jfw_config_t *c = &j->cfg;
-    /* A reference outside the limits is a bad input, not a fault of the joint: rejected with the
-     * state untouched, like a reference that does not fit its format (host side). */
-    if (in->pos_ref_q24 < c->theta_min_q24 || in->pos_ref_q24 > c->theta_max_q24 ||
-        in->vel_ref_q22 > c->omega_max_q22 || in->vel_ref_q22 < -c->omega_max_q22)
-        return reject(j, out, JFW_E_INPUT_RANGE);
 
     jfw_state_t *st = &j->st;
     /* 1. angle; the window is inclusive: theta_k == theta_max is allowed */

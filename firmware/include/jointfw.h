@@ -221,6 +221,13 @@ jfw_err_t jfw_clear_fault(jfw_joint_t *j);
  * (jfw_fault), out->tau_cmd_q16 = 0, out->theta_q24 / omega_q22 carry the offending values. */
 jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out);
 
+/* jfw_step's own input checks, for a port that receives the inputs in separate frames and checks
+ * each before it takes it (the joint must be configured): an encoder count beyond count_max ->
+ * JFW_E_INPUT_ENC_RANGE; a mode > PD_VS -> JFW_E_INPUT_MODE; pos_ref outside the window or
+ * |vel_ref| > vel_max -> JFW_E_INPUT_RANGE. Nothing is changed. */
+jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count);
+jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode);
+
 /* --- watchdog of the input streams (issue 5) ---------------------------------------------------
  * Counts, per armed stream, the consecutive control periods in which no valid frame was fed:
  * the N-th such period (N = wd_*_timeout_periods) latches the fault 310 + stream; N - 1 does not.

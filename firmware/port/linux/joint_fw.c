@@ -715,9 +715,9 @@ static void handle_frame(fw_t *fw, const struct canfd_frame *f)
             fj_can_encoder_unpack(&m, f->data, (size_t)len) < 0 || fw->state != FW_OPERATIONAL) {
             return;
         }
-        const int32_t cmax = fw->joint.cfg.count_max;
-        if (m.enc_count > cmax || m.enc_count < -cmax) {
-            reject_content(fw, &fw->enc_rejecting, JFW_E_INPUT_ENC_RANGE, id);
+        jfw_err_t e = jfw_check_encoder(&fw->joint, m.enc_count);
+        if (e != JFW_OK) {
+            reject_content(fw, &fw->enc_rejecting, e, id);
             return;
         }
         fw->enc_rejecting = 0;
@@ -735,16 +735,12 @@ static void handle_frame(fw_t *fw, const struct canfd_frame *f)
         }
         /* The wire's scales are the core's formats; velocity Q18 -> Q22 (exact: |raw| < 2^23). */
         const int32_t vel_q22 = m.vel_ref_rad_s * 16;
-        const jfw_config_t *c = &fw->joint.cfg;
-        if (m.mode > JFW_MODE_PD_VS) {
-            reject_content(fw, &fw->sp_rejecting, JFW_E_INPUT_MODE, id);
-            return;
-        }
-        /* the core's own input checks (jfw_step rejects these), plus the DBC's tau_ff range */
-        if (m.pos_ref_rad < c->theta_min_q24 || m.pos_ref_rad > c->theta_max_q24 ||
-            vel_q22 > c->omega_max_q22 || vel_q22 < -c->omega_max_q22 ||
-            m.tau_ff_nm > TAU_FF_MAX_Q16 || m.tau_ff_nm < -TAU_FF_MAX_Q16) {
-            reject_content(fw, &fw->sp_rejecting, JFW_E_INPUT_RANGE, id);
+        /* the core's own input checks (jfw_step would reject these), plus the DBC's tau_ff range */
+        jfw_err_t e = jfw_check_setpoint(&fw->joint, m.pos_ref_rad, vel_q22, m.mode);
+        if (e == JFW_OK && (m.tau_ff_nm > TAU_FF_MAX_Q16 || m.tau_ff_nm < -TAU_FF_MAX_Q16))
+            e = JFW_E_INPUT_RANGE;
+        if (e != JFW_OK) {
+            reject_content(fw, &fw->sp_rejecting, e, id);
             return;
         }
         fw->sp_rejecting = 0;
