@@ -38,7 +38,7 @@ hil-all: firmware  ## the HIL run with all six configurations
 	$(PY) -m host hil --all
 
 faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.json
-	$(PY) -m host.bus -- $(PY) -m host.faults --out out/hil
+	$(PY) -m host.hil.bus -- $(PY) -m host.hil.faults --out out/hil
 
 clean:  ## remove build outputs and generated results
 	rm -rf firmware/build out

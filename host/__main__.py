@@ -10,19 +10,19 @@ from host.errors import FlexjointError
 
 
 def _cmd_figures(args: argparse.Namespace) -> int:
-    from host import paper
+    from host.study import paper
     m = paper.run(Path(args.out), free_fall_s=args.free_fall_s)
     print(json.dumps({c: r["rms_deg"] for c, r in m["runs"].items()}, indent=1))
     return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from host.study import feedforward_for, load_setup, run_configs
+    from host.study.runs import feedforward_for, load_setup, run_configs
     setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit,
                        plant_toml=args.plant_params, control_toml=args.control_params)
     factory = None
     if args.controller == "fixed":
-        from host.fw import FixedJointController
+        from host.control.fw import FixedJointController
         factory = FixedJointController
     runs = run_configs(setup, args.config, ff=feedforward_for(setup), controller_factory=factory, progress=print)
     for c, r in runs.items():
@@ -37,7 +37,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_hil(args: argparse.Namespace) -> int:
-    from host import rig
+    from host.hil import rig
     return rig.main_hil(args)
 
 
@@ -49,7 +49,7 @@ def _param_file_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from host.simulate import CONFIGS, MAIN_CONFIGS
+    from host.study.loop import CONFIGS, MAIN_CONFIGS
     ap = argparse.ArgumentParser(prog="python -m host", description=(
         "flexjoint: fixed-point joint-driver firmware for flexible-joint robots, the paper's study "
         "(Ruderman, 'Compensation of Nonlinear Torsion in Flexible Joint Robots') in-process and "
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     h.set_defaults(fn=_cmd_hil)
 
     args = ap.parse_args(argv)
-    from host.fw import FirmwareError
+    from host.control.fw import FirmwareError
     from sim_plant.params import ParameterError
     try:
         return args.fn(args)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from host.simulate import CONFIGS
+from host.study.loop import CONFIGS
 
 
 def _machine() -> dict:
@@ -19,7 +19,7 @@ def _machine() -> dict:
 
 def bench_plant(out: Path) -> dict:
     from sim_plant.bench import bench_plant as plant_figures
-    from host.study import feedforward_for, load_setup, run_configs
+    from host.study.runs import feedforward_for, load_setup, run_configs
     res = dict(plant_figures())
     setup = load_setup()
     ff = feedforward_for(setup)
@@ -37,8 +37,8 @@ def bench_plant(out: Path) -> dict:
 
 def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
     """max |link error (fixed C core) - link error (float reference)| over the trajectory, deg."""
-    from host.simulate import run_closed_loop
-    from host.study import feedforward_for
+    from host.study.loop import run_closed_loop
+    from host.study.runs import feedforward_for
     ff = feedforward_for(setup)
     a = run_closed_loop(config, ff, setup.plant, setup.joints)
     b = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fixed_factory)
@@ -48,9 +48,9 @@ def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
 def bench_fixed_vs_float(out: Path) -> dict:
     """out/bench/fixed_vs_float.json: the closed-loop agreement of the C core with the float
     reference (the test asserts <= 1e-3 deg; this records the number)."""
-    from host import fw
-    from host.simulate import MAIN_CONFIGS
-    from host.study import load_setup
+    from host.control import fw
+    from host.study.loop import MAIN_CONFIGS
+    from host.study.runs import load_setup
     res: dict = {"quantity": "max |q error fixed - q error float| over the Fig. 6 trajectory, deg",
                  "bound_asserted_by_tests_deg": 1e-3, "runs": {}}
     for unit in ("rad", "deg"):
@@ -67,7 +67,7 @@ def bench_firmware(out: Path) -> dict:
 
 
 def bench_hil(out: Path) -> dict:
-    from host import rig
+    from host.hil import rig
     return rig.bench(out)
 
 

@@ -20,3 +20,12 @@ class BusError(FlexjointError, RuntimeError):
 
 class RigError(FlexjointError, RuntimeError):
     """A HIL run failed (a process died, a heartbeat was lost, a deadline was missed)."""
+
+
+class LoopAborted(FlexjointError, RuntimeError):
+    """A closed-loop run stopped before its end (a driver lost, a process gone); `partial` is the
+    run until then (host.study.loop.RunResult), filled in by the loop."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.partial = None

@@ -2,7 +2,7 @@
 machine, parameter access, lockstep with the plant node, clean exit on SIGTERM.
 
 The `test_inside_*` tests need a CAN interface; where there is none they are skipped, and
-`test_inside_tests_pass_on_the_bus` runs them through host.bus (UML on these machines)."""
+`test_inside_tests_pass_on_the_bus` runs them through host.hil.bus (UML on these machines)."""
 from __future__ import annotations
 
 import io
@@ -16,8 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from host import bus, wire
-from host.wire import DriverState, NmtCommand, ParamOp
+from host.hil import bus
+from host.canbus import wire
+from host.canbus.wire import DriverState, NmtCommand, ParamOp
 
 REPO = Path(__file__).resolve().parent.parent
 FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
@@ -34,8 +35,8 @@ def fw():
 def params_text():
     """Lockstep parameters as the rig writes them: a generous SYNC watchdog (the driver supervises
     SYNC in wall time, and python-can inside UML pauses for longer than the default 10 ms)."""
-    from host.reference_controller import load_joint_params
-    from sim_plant.node import LOCKSTEP_LIMITS, params_file_text
+    from host.control.params import load_joint_params
+    from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
     return params_file_text(load_joint_params()[0], LOCKSTEP_LIMITS)
 
 
@@ -76,7 +77,7 @@ def test_bad_parameter_files_are_rejected_before_the_bus_naming_the_field(fw, pa
 
 # --- on the bus ------------------------------------------------------------------------------
 
-inside = pytest.mark.skipif(not bus.iface_exists(IFACE), reason=f"no {IFACE} here (run through host.bus)")
+inside = pytest.mark.skipif(not bus.iface_exists(IFACE), reason=f"no {IFACE} here (run through host.hil.bus)")
 
 
 @pytest.fixture
@@ -85,7 +86,7 @@ def driver(fw, params_text, tmp_path):
     pf.write_text(params_text)
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "3", "--params", str(pf)],
                          stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    from sim_plant.node import DriverLink, open_bus
+    from host.hil.driver_link import DriverLink, open_bus
     with open_bus(IFACE, [3]) as b:
         link = DriverLink(b)
         link.wait_state(3, DriverState.PRE_OPERATIONAL)
@@ -98,7 +99,7 @@ def driver(fw, params_text, tmp_path):
 
 @inside
 def test_inside_parameters_read_back_and_are_guarded_by_state_and_range(driver):
-    from sim_plant.node import NodeError
+    from host.hil.driver_link import NodeError
     p, b, link = driver
     assert link.param(3, ParamOp.READ, 19) == 400_000_000               # tau_max_nm
     assert link.param(3, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
@@ -117,21 +118,20 @@ def test_inside_parameters_read_back_and_are_guarded_by_state_and_range(driver):
 
 @inside
 def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver):
-    from sim_plant.node import PlantNode
+    from host.hil.plant_node import PlantNode
     p, b, link = driver
     link.nmt(NmtCommand.START, 3)
     link.wait_state(3, DriverState.OPERATIONAL)
-    plant = PlantNode(b, [3])
-    sp = wire.Setpoint(0.01, 0.0, 2.5, wire.Mode.FF_ONLY, 0)
+    plant = PlantNode(b, [3])                     # the plant node on python-can's bus, as a Transport
+    sp = (round(0.01 * (1 << 24)), 0, round(2.5 * (1 << 16)), int(wire.Mode.FF_ONLY))
     for k in range(50):
-        tq = plant.lockstep_cycle(k, {3: 0}, {3: sp})[3]
-        assert tq.cycle_index_lo == k
-        assert tq.tau_cmd_nm == 2.5               # FF_ONLY: u = tau_ff, exactly (Q16 on the wire)
-        assert not tq.saturated
+        assert plant.lockstep_cycle_raw(k, [0], [sp]) == [sp[2]]   # FF_ONLY: u = tau_ff, exactly
+        tq = plant.last_torque[3]                 # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
+        assert tq[5] == k and tq[6] == 0
 
 
 def _wait_emcy(link, b, timeout_s=3.0):
-    from sim_plant.node import recv
+    from host.hil.driver_link import recv
     deadline = time.monotonic() + timeout_s
     while not link.emcy and time.monotonic() < deadline:
         got = recv(b, 0.2)
@@ -141,7 +141,7 @@ def _wait_emcy(link, b, timeout_s=3.0):
 
 @inside
 def test_inside_a_write_that_would_overflow_a_derived_format_is_refused_with_its_code(driver):
-    from sim_plant.node import NodeError
+    from host.hil.driver_link import NodeError
     p, b, link = driver
     before = link.param(3, ParamOp.READ, 4)
     with pytest.raises(NodeError, match="OUT_OF_RANGE"):
@@ -159,7 +159,7 @@ def test_inside_a_write_that_would_overflow_a_derived_format_is_refused_with_its
 
 @inside
 def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stays_pre_operational(fw, params_text, tmp_path):
-    from sim_plant.node import DriverLink, open_bus
+    from host.hil.driver_link import DriverLink, open_bus
     pf = tmp_path / "bad.params"
     pf.write_text(params_text.replace("l_per_s 100.000000", "l_per_s 32767.000000"))
     assert pf.read_text() != params_text
@@ -182,7 +182,7 @@ def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stay
 @inside
 def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_configured_period(fw, params_text, tmp_path):
     # the PLL and the observer integrate over ts_s: a clock of another period would rescale them
-    from sim_plant.node import DriverLink, open_bus
+    from host.hil.driver_link import DriverLink, open_bus
     pf = tmp_path / "node.params"
     pf.write_text(params_text)
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf), "--paced",
@@ -206,7 +206,7 @@ def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_config
 def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting_run_trips_the_watchdog(fw, params_text, tmp_path):
     """vel_ref 2 rad/s against vel_max 1 rad/s: never used (torque 0, no step on it), EMCY 204 once,
     and the 10th period without a valid SETPOINT latches 312 (torque off, heartbeat FAULT)."""
-    from sim_plant.node import DriverLink, open_bus, recv, send
+    from host.hil.driver_link import DriverLink, open_bus, recv, send
     pf = tmp_path / "p"
     pf.write_text(params_text + "vel_max_rad_s 1.000000\n")
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf)], stdin=subprocess.DEVNULL)
@@ -244,7 +244,7 @@ def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting
 
 @inside
 def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw, params_text, tmp_path):
-    from sim_plant.node import DriverLink, open_bus, recv, send
+    from host.hil.driver_link import DriverLink, open_bus, recv, send
     pf = tmp_path / "p"
     # python-can inside UML streams far below 1 kHz: the watchdog gets 1 s (1000 periods) here
     pf.write_text(params_text + "wd_encoder_timeout_periods 1000\nwd_setpoint_timeout_periods 1000\n")
@@ -285,7 +285,7 @@ def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw
 
 @inside
 def test_inside_two_drivers_and_the_plant_run_in_lockstep():
-    from sim_plant.node import lockstep_demo
+    from host.hil.demo import lockstep_demo
     res = lockstep_demo(IFACE, [1, 2], 300)
     assert res["cycles"] == 300 and res["joint_fw_exit"] == [0, 0]
     assert 7 <= res["frames_per_cycle"] < 8       # 7 per cycle plus heartbeats and telemetry

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from host import bus
+from host.hil import bus
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -87,7 +87,7 @@ def test_command_sees_the_bus_and_its_exit_status_and_output_come_back(tmp_path,
 def test_inside_the_runner_the_bus_already_exists():
     _plan_or_skip()
     out = io.BytesIO()
-    r = bus.run_on_bus([sys.executable, "-m", "host.bus", "--probe"], cwd=REPO, out=out, timeout_s=120)
+    r = bus.run_on_bus([sys.executable, "-m", "host.hil.bus", "--probe"], cwd=REPO, out=out, timeout_s=120)
     assert r.returncode == 0
     assert out.getvalue().decode().startswith("existing:")
 
@@ -106,7 +106,7 @@ def test_timeout_stops_the_command_and_leaves_nothing_behind(uml_tmp):
 @pytest.mark.hil
 def test_output_is_streamed_while_the_command_runs_and_ctrl_c_cleans_up(uml_tmp):
     _plan_or_skip()
-    p = subprocess.Popen([sys.executable, "-m", "host.bus", "--", "sh", "-c",
+    p = subprocess.Popen([sys.executable, "-m", "host.hil.bus", "--", "sh", "-c",
                           "echo early; sleep 60; echo late"], cwd=REPO, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     try:

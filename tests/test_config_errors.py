@@ -1,5 +1,5 @@
 """Bad configuration gives a one-line ConfigError naming the field and the allowed range, before
-anything runs (issue 5 item 5): host.reference_controller.load_joint_params checks every
+anything runs (issue 5 item 5): host.control.params.load_joint_params checks every
 control.toml field against the firmware's ranges; the CLI's choices are checked by argparse."""
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from host import reference_controller as ref
+from host.control.params import FW_GAIN_MAX, FW_L_MAX_PER_S, FW_MAX_DELAY, FW_TS_RANGE_S, FW_VEL_BW_MAX_RAD_S, WIRE_TAU_MAX_NM, load_joint_params
+from host.paths import CONTROL_TOML, PLANT_TOML
 from host.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
-CONTROL = ref.CONTROL_TOML.read_text()
+CONTROL = CONTROL_TOML.read_text()
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -35,15 +36,15 @@ def add_key(section: str, line: str, text: str = CONTROL) -> str:
 
 def error_of(tmp_path, text, gain_unit=None) -> str:
     with pytest.raises(ConfigError) as ei:
-        ref.load_joint_params(control_toml=write(tmp_path, text), gain_unit=gain_unit)
+        load_joint_params(control_toml=write(tmp_path, text), gain_unit=gain_unit)
     msg = str(ei.value)
     assert "\n" not in msg, msg
     return msg
 
 
 def test_the_packaged_files_load():
-    assert len(ref.load_joint_params()) == 2
-    assert ref.load_joint_params(gain_unit="deg")[0].kp_nm_per_rad == pytest.approx(1.3 * 180 / 3.141592653589793)
+    assert len(load_joint_params()) == 2
+    assert load_joint_params(gain_unit="deg")[0].kp_nm_per_rad == pytest.approx(1.3 * 180 / 3.141592653589793)
 
 
 # --- range, one per field -------------------------------------------------------------------------
@@ -80,7 +81,7 @@ def test_gain_range_is_stated_in_the_unit_of_the_file(tmp_path):
     text = set_key("gain_unit", '"deg"', set_key("kp_printed", "[40.0, 1.3]"))
     assert error_of(tmp_path, text).startswith(
         "gains.kp_printed[0]: 40.0 is outside the allowed range [0, 35.7269] (Nm/deg;")
-    ref.load_joint_params(control_toml=write(tmp_path, set_key("kp_printed", "[40.0, 1.3]")))   # rad: fine
+    load_joint_params(control_toml=write(tmp_path, set_key("kp_printed", "[40.0, 1.3]")))   # rad: fine
 
 
 # --- kinds, type and shape --------------------------------------------------------------------------
@@ -131,48 +132,48 @@ def test_missing_key_and_section(tmp_path):
 
 def test_missing_file_and_bad_toml(tmp_path):
     with pytest.raises(ConfigError, match="parameter file not found"):
-        ref.load_joint_params(control_toml=tmp_path / "nope.toml")
+        load_joint_params(control_toml=tmp_path / "nope.toml")
     msg = error_of(tmp_path, CONTROL + "\n[[[\n")
     assert "not valid TOML" in msg
 
 
 def test_bad_plant_file_is_a_config_error_too(tmp_path):
-    plant = ref.PLANT_TOML.read_text()
+    plant = PLANT_TOML.read_text()
     p = tmp_path / "plant.toml"
     p.write_text(re.sub(r"(?m)^counts_per_rev\s*=.*$", "counts_per_rev = -5", plant))
     with pytest.raises(ConfigError) as ei:
-        ref.load_joint_params(plant_toml=p)
+        load_joint_params(plant_toml=p)
     assert "encoder.counts_per_rev" in str(ei.value) and "\n" not in str(ei.value)
 
 
 # --- consistency with the firmware and the wire -------------------------------------------------
 
 def test_host_ranges_are_the_firmware_ranges():
-    fw = pytest.importorskip("host.fw")
+    fw = pytest.importorskip("host.control.fw")
     ffi, lib = fw.load_library()
     lo, hi = ffi.new("int64_t *"), ffi.new("int64_t *")
     idx = {n: i for i, n in enumerate(fw.C_PARAM_FIELDS)}
-    for name, value in (("kp_nm_per_rad", ref.FW_GAIN_MAX), ("l_per_s", ref.FW_L_MAX_PER_S),
-                        ("ts_s", ref.FW_TS_RANGE_S[1]), ("vel_bw_rad_s", ref.FW_VEL_BW_MAX_RAD_S),
-                        ("actuation_delay_periods", ref.FW_MAX_DELAY)):
+    for name, value in (("kp_nm_per_rad", FW_GAIN_MAX), ("l_per_s", FW_L_MAX_PER_S),
+                        ("ts_s", FW_TS_RANGE_S[1]), ("vel_bw_rad_s", FW_VEL_BW_MAX_RAD_S),
+                        ("actuation_delay_periods", FW_MAX_DELAY)):
         lib.jfw_param_range(idx[name], lo, hi)
         assert hi[0] == round(value * 1e6), name
     lib.jfw_param_range(idx["ts_s"], lo, hi)
-    assert lo[0] == round(ref.FW_TS_RANGE_S[0] * 1e6)
-    assert lib.JFW_MAX_DELAY == ref.FW_MAX_DELAY
-    from host import wire
+    assert lo[0] == round(FW_TS_RANGE_S[0] * 1e6)
+    assert lib.JFW_MAX_DELAY == FW_MAX_DELAY
+    from host.canbus import wire
     sig = {s.name: s for s in wire.database().get_message_by_name("TORQUE").signals}
-    assert sig["tau_cmd_nm"].maximum == ref.WIRE_TAU_MAX_NM
+    assert sig["tau_cmd_nm"].maximum == WIRE_TAU_MAX_NM
 
 
 def test_edge_values_the_host_accepts_the_firmware_accepts(tmp_path):
-    fw = pytest.importorskip("host.fw")
+    fw = pytest.importorskip("host.control.fw")
     text = CONTROL
     for k, v in (("vel_bw_rad_s", "[999.0, 0.001]"), ("observer_l_per_s", "[1000.0, 0.001]"),
                  ("tau_max_nm", "[400.0, 0.001]"), ("actuation_delay_periods", "8"),
                  ("kp_printed", "[2047.0, 0.0]"), ("kd_printed", "[0.0, 2047.0]")):
         text = set_key(k, v, text)
-    for p in ref.load_joint_params(control_toml=write(tmp_path, text)):
+    for p in load_joint_params(control_toml=write(tmp_path, text)):
         fw.FixedJointController(p)
 
 

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from host import reference_controller as ref
-from host.fw import load_config, load_library, quantized_params
+from host.control.friction import friction_nm, stribeck_exp
+from host.control.hysteresis import InverseHysteresis
+from host.control.params import JointControlParams, load_joint_params
+from host.control.fw import load_config, load_library, quantized_params
 
-P = ref.load_joint_params()[0]
+P = load_joint_params()[0]
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
 
 
@@ -38,7 +40,7 @@ def max_lsb(r, o, frac: int) -> float:
     return float(np.max(e))
 
 
-def qparams(qp) -> ref.JointControlParams:
+def qparams(qp) -> JointControlParams:
     """JointControlParams carrying the core's quantized values."""
     return replace(P, ts_s=qp["ts_s"], kp_nm_per_rad=qp["kp"], kd_nms_per_rad=qp["kd"], l_per_s=qp["l"],
                    j_kgm2=qp["j"], fc_nm=qp["fc"], fs_nm=qp["fs"], b_nms_per_rad=qp["b"], mu=qp["mu"],
@@ -141,7 +143,7 @@ def test_friction_eq3_dense_sweep(fw):
     p = replace(p, gamma_s_per_rad=cfg.gamma_log2e_q16 / 2**16 / math.log2(math.e))
     w = omega_grid()
     out = np.array([lib.jfw_friction_q16(cfg, int(q)) for q in w], dtype=float) / 2**16
-    r = np.array([ref.friction_nm(p, q / 2**22) for q in w])
+    r = np.array([friction_nm(p, q / 2**22) for q in w])
     lsb, snr = max_lsb(r, out, 16), snr_db(r, out)
     print(f"friction: {lsb:.3f} LSB(Q16), {snr:.1f} dB")
     assert lsb <= FRIC_MAX_LSB and snr >= FRIC_MIN_SNR_DB
@@ -155,7 +157,7 @@ def test_friction_property_any_omega(w_q22):
     cfg, qp = load_config(P), quantized_params(P)
     p = replace(qparams(qp), gamma_s_per_rad=cfg.gamma_log2e_q16 / 2**16 / math.log2(math.e))
     out = lib.jfw_friction_q16(cfg, w_q22) / 2**16
-    r = ref.friction_nm(p, w_q22 / 2**22)
+    r = friction_nm(p, w_q22 / 2**22)
     assert abs(out - r) * 2**16 <= FRIC_MAX_LSB
     if w_q22 != I32_MIN:                                 # f is exactly odd (eq. 3 is)
         assert lib.jfw_friction_q16(cfg, w_q22) == -lib.jfw_friction_q16(cfg, -w_q22)
@@ -168,7 +170,7 @@ def test_stribeck_exponential_any_mu(fw, mu):
     cfg = load_config(replace(P, mu=mu))
     w = omega_grid()
     out = np.array([lib.jfw_stribeck_exp_q30(cfg, int(q)) for q in w], dtype=float) / 2**30
-    r = np.array([ref.stribeck_exp(q / 2**22, P.v_s_per_rad, mu) for q in w])
+    r = np.array([stribeck_exp(q / 2**22, P.v_s_per_rad, mu) for q in w])
     lsb, snr = max_lsb(r, out, 30), snr_db(r, out)
     print(f"stribeck mu={mu}: {lsb:.1f} LSB(Q30), {snr:.1f} dB")
     # exp(-t), t = 2^lt, lt = lc + mu log2|w|: lt is off by <= (2 |mu| 0.53 + 1) LSB(Q24) (two log2,
@@ -253,7 +255,7 @@ def test_virtual_sensor_matches_float_inverse_hysteresis(fw, seed, amp):
     ffi, lib, cfg, qp = fw
     tau_q = np.round(torque_history(seed, 4000, amp) * 2**16).astype(int)
     x, dl = ffi.new("int32_t *"), ffi.new("int32_t *")
-    vs = ref.InverseHysteresis(qp["k1"], qp["k3"], qp["w"], qp["psi"], qp["xi"], qp["eta"])
+    vs = InverseHysteresis(qp["k1"], qp["k3"], qp["w"], qp["psi"], qp["xi"], qp["eta"])
     out, r, xo, xr = [], [], [], []
     for q in tau_q:
         out.append(lib.jfw_vs_update(cfg, x, dl, int(q)) / 2**28)
@@ -278,7 +280,7 @@ def test_virtual_sensor_matches_float_for_other_hysteresis_shapes(eta, psi, xi):
     cfg, qp = load_config(p), quantized_params(p)
     tau_q = np.round(torque_history(5, 4000, 300.0) * 2**16).astype(int)
     x, dl = ffi.new("int32_t *"), ffi.new("int32_t *")
-    vs = ref.InverseHysteresis(qp["k1"], qp["k3"], qp["w"], qp["psi"], qp["xi"], qp["eta"])
+    vs = InverseHysteresis(qp["k1"], qp["k3"], qp["w"], qp["psi"], qp["xi"], qp["eta"])
     out, r = [], []
     for q in tau_q:
         out.append(lib.jfw_vs_update(cfg, x, dl, int(q)) / 2**28)
@@ -303,7 +305,7 @@ LAW_MAX_LSB = 1.0        # Q16: the sum is rounded once; D~ -> rad in Q24 adds K
 @settings(max_examples=500, deadline=None)
 def test_control_law_and_saturation(pr, th, vr, om, dl, ff, mode, unit):
     ffi, lib = load_library()
-    p = ref.load_joint_params(gain_unit=unit)[0]
+    p = load_joint_params(gain_unit=unit)[0]
     cfg, qp = load_config(p), quantized_params(p)
     sat = ffi.new("uint8_t *")
     u = lib.jfw_control_law(cfg, mode, pr, th, vr, om, dl, ff, sat) / 2**16

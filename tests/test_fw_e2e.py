@@ -7,9 +7,9 @@ import random
 
 import pytest
 
-from host import wire
-from host.fw import load_library
-from host.reference_controller import Mode
+from host.canbus import wire
+from host.control.fw import load_library
+from host.canbus.dbc import Mode
 
 ffi, lib = load_library()
 

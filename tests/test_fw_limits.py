@@ -7,12 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from host import reference_controller as ref
-from host.fw import (FixedJointController, InputError, ParamError, RuntimeFault, limit_defaults,
+from host.control.params import load_joint_params
+from host.control.fw import (FixedJointController, InputError, ParamError, RuntimeFault, limit_defaults,
                      load_library)
-from host.reference_controller import JointInputs, Mode
+from host.canbus.dbc import Mode
+from host.control.jointfw import JointInputs
 
-P = ref.load_joint_params()[0]
+P = load_joint_params()[0]
 FAULT = 3
 
 
@@ -161,7 +162,7 @@ def test_bad_limits_are_rejected_naming_the_field(limits, code, field):
 
 def test_a_block_without_the_limit_fields_is_rejected_not_run_unlimited():
     ffi, lib = load_library()
-    from host.fw import PARAM_FIELDS, to_micro
+    from host.control.fw import PARAM_FIELDS, to_micro
     p = ffi.new("jfw_params_t *")               # zeroed: limits 0, as a port that forgot them
     for name in PARAM_FIELDS:
         setattr(p, name, to_micro(getattr(P, name), name))
@@ -177,8 +178,8 @@ def test_a_block_without_the_limit_fields_is_rejected_not_run_unlimited():
 
 @pytest.mark.parametrize("config", ["I.FF", "I.FF+PD", "I.full", "II.FF", "II.FF+PD", "II.FF+PD+VS"])
 def test_fig6_trajectory_never_trips_the_default_limits(config):
-    from host.simulate import run_closed_loop
-    from host.study import feedforward_for, load_setup
+    from host.study.loop import run_closed_loop
+    from host.study.runs import feedforward_for, load_setup
     setup = load_setup()
     r = run_closed_loop(config, feedforward_for(setup), setup.plant, setup.joints,
                         controller_factory=FixedJointController)      # a fault would raise

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from host.fw import load_library
+from host.control.fw import load_library
 
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
 i32 = st.integers(I32_MIN, I32_MAX)

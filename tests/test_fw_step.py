@@ -8,12 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from host import reference_controller as ref
-from host.fw import (FixedJointController, InputError, ParamError, RuntimeFault, load_library,
+from host.control.jointfw import JointController
+from host.control.params import load_joint_params
+from host.control.fw import (FixedJointController, InputError, ParamError, RuntimeFault, load_library,
                      params_to_c)
-from host.reference_controller import JointInputs, Mode
+from host.canbus.dbc import Mode
+from host.control.jointfw import JointInputs
 
-P = ref.load_joint_params()[0]
+P = load_joint_params()[0]
 
 
 def synthetic_sequence(n: int, seed: int):
@@ -47,8 +49,8 @@ STEP_MIN_SNR_DB = {"theta_rad": 150.0, "omega_rad_s": 120.0, "tau_obs_nm": 80.0,
 
 @pytest.mark.parametrize("unit,seed", [("rad", 0), ("deg", 1)])
 def test_whole_step_tracks_float_reference(unit, seed):
-    p = ref.load_joint_params(gain_unit=unit)[0]
-    fx, fl = FixedJointController(p), ref.JointController(p)
+    p = load_joint_params(gain_unit=unit)[0]
+    fx, fl = FixedJointController(p), JointController(p)
     seq = synthetic_sequence(4200, seed)
     a = [fx.step(i) for i in seq]
     b = [fl.step(i) for i in seq]

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import pytest
 
-from host import reference_controller as ref
-from host.fw import (STREAM_ENCODER, STREAM_SETPOINT, STREAM_SYNC, FixedJointController, ParamError,
+from host.control.params import load_joint_params
+from host.control.fw import (STREAM_ENCODER, STREAM_SETPOINT, STREAM_SYNC, FixedJointController, ParamError,
                      RuntimeFault, load_library)
-from host.reference_controller import JointInputs, Mode
+from host.canbus.dbc import Mode
+from host.control.jointfw import JointInputs
 
-P = ref.load_joint_params()[0]
+P = load_joint_params()[0]
 ALL = (STREAM_SYNC, STREAM_ENCODER, STREAM_SETPOINT)
 INP = JointInputs(0, 0.0, 0.0, 50.0, Mode.FF_ONLY)
 FAULT = 3

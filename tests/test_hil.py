@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host import wire
+from host.canbus import wire
 
 REPO = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.hil

@@ -1,5 +1,5 @@
 """The fault-injection suite on the HIL path (issue 5 item 7), run once through the bus (one UML
-boot for every case: `python -m host.bus -- python -m host.faults`), then checked case by case
+boot for every case: `python -m host.hil.bus -- python -m host.hil.faults`), then checked case by case
 from its faults.json, which is read from the candump logs of the cases.
 
 The properties: single losses, delays, duplicates and bit flips are bridged (no fault, the run
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from host import bus
+from host.hil import bus
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
@@ -44,7 +44,7 @@ def faults(tmp_path_factory):
         pytest.skip(str(e))
     out = tmp_path_factory.mktemp("faults")
     buf = io.BytesIO()
-    r = bus.run_on_bus([sys.executable, "-m", "host.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
+    r = bus.run_on_bus([sys.executable, "-m", "host.hil.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
                        out=buf, timeout_s=600)
     text = buf.getvalue().decode(errors="replace")
     path = out / "faults.json"
@@ -59,7 +59,7 @@ def _safe(case: dict, node: int) -> dict:
 
 
 def test_the_suite_runs_every_case_and_prints_a_table(faults):
-    from host.faults import cases
+    from host.hil.faults.suite import cases
     assert set(faults["cases"]) == {c.name for c in cases()}
     assert "periods to safe" in faults["_stdout"]
     assert all("error" not in c for c in faults["cases"].values()), \

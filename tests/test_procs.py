@@ -8,7 +8,7 @@ import time
 import pytest
 
 from host.errors import RigError
-from host.procs import ProcessGroup
+from host.hil.procs import ProcessGroup
 
 
 def _gone(pid: int) -> bool:
@@ -52,7 +52,7 @@ def test_children_die_with_the_rig_even_when_it_is_killed(tmp_path):
     pidfile = tmp_path / "pid"
     rig = textwrap.dedent(f"""
         import time
-        from host.procs import ProcessGroup
+        from host.hil.procs import ProcessGroup
         with ProcessGroup() as pg:
             c = pg.start("sleeper", ["sleep", "60"])
             open({str(pidfile)!r}, "w").write(str(c.pid))

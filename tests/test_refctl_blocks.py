@@ -1,4 +1,4 @@
-"""Float reference controller (host/reference_controller.py): blocks and step behaviour."""
+"""Float reference controller (host/control/): blocks and step behaviour."""
 from __future__ import annotations
 
 import math
@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from host.reference_controller import (
-    InverseHysteresis, JointController, JointInputs, JointState, Mode, alpha_inv_deg, alpha_nm,
-    friction_nm, load_joint_params, step,
-)
+from host.canbus.dbc import Mode
+from host.control.hysteresis import alpha_inv_deg, alpha_nm, InverseHysteresis
+from host.control.friction import friction_nm
+from host.control.jointfw import JointController, JointInputs, JointState, step
+from host.control.params import load_joint_params
 
 P = load_joint_params()[0]
 

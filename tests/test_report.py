@@ -3,7 +3,7 @@ import copy
 
 import pytest
 
-from host import report
+from host.study import report
 
 
 def metrics(**over) -> dict:

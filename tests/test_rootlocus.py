@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from host import rootlocus
-from host.reference_controller import load_joint_params
+from host.study import rootlocus
+from host.control.params import load_joint_params
 from sim_plant.params import load_plant_params
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from host.errors import ConfigError
-from host.trajectory import Trajectory, TrajectoryParams, load_trajectory_params
+from host.control.trajectory import Trajectory, TrajectoryParams, load_trajectory_params
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from host import wire
+from host.canbus import wire
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = REPO / "firmware" / "build" / "linux" / "wire_vectors"

@@ -10,8 +10,8 @@ import sys
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from host import wire
-from host.wire import (DriverState, E2EError, Emcy, Encoder, Heartbeat, Mode, Nmt, NmtCommand,
+from host.canbus import busload, canlog, wire
+from host.canbus.wire import (DriverState, E2EError, Emcy, Encoder, Heartbeat, Mode, Nmt, NmtCommand,
                        ParamOp, ParamRequest, ParamResponse, ParamStatus, Setpoint, Sync,
                        Telemetry, Torque, WireError, WireRangeError, decode, encode)
 
@@ -238,10 +238,12 @@ def test_a_frame_replayed_for_another_node_fails_the_crc():
 
 # --- tools and bus load -------------------------------------------------------------------------
 
-def test_candump_lines_decode_with_the_cantools_cli_and_the_node_mask():
+def test_candump_lines_decode_with_the_cantools_cli_and_the_node_mask(tmp_path):
     frames = [encode(Setpoint(0.5, 0.25, -3.0, Mode.PD, 9, 1), 2), encode(Sync(42, 2)),
               encode(Heartbeat(DriverState.OPERATIONAL, 0, 42), 1), encode(Torque(-2.0, 1.0, 0.01, 9), 2)]
-    log = "\n".join(f.candump("vcan0", 1.0 + i * 1e-3) for i, f in enumerate(frames)) + "\n"
+    path = tmp_path / "can.log"
+    canlog.write_log(path, [(1.0 + i * 1e-3, f.can_id, f.data, f.is_fd) for i, f in enumerate(frames)])
+    log = path.read_text()
     r = subprocess.run([sys.executable, "-m", "cantools", "decode", "-s", "-m", hex(wire.FUNCTION_MASK),
                         str(wire.DBC_PATH)], input=log, capture_output=True, text=True, check=True)
     out = r.stdout.splitlines()
@@ -252,15 +254,25 @@ def test_candump_lines_decode_with_the_cantools_cli_and_the_node_mask():
 
 
 def test_worst_case_classic_frame_time_is_135_bits():
-    assert wire.frame_bits(8, fd=False) == (135, 0)
+    assert busload.frame_bits(8, fd=False) == (135, 0)
 
 
 def test_two_joints_at_1_khz_use_less_than_half_the_bus():
-    load = wire.cycle_bus_load(2)
+    load = busload.cycle_bus_load(2)
     assert load["load"] < 0.5
     assert load["frames_per_cycle"] == 7
 
 
 def test_classic_can_would_not_carry_two_joints_at_1_khz():
     # the reason for CAN FD: seven classic 8-byte frames per millisecond exceed half the bus
-    assert 7 * wire.frame_time_us(8, fd=False) > 500.0
+    assert 7 * busload.frame_time_us(8, fd=False) > 500.0
+
+
+def test_a_candump_log_reads_back_frame_for_frame_and_skips_what_is_not_a_data_frame(tmp_path):
+    frames = [(1.5, 0x181, encode(wire.Encoder(-7, 3, 1), 1).data, True),
+              (1.501, 0x701, encode(Heartbeat(DriverState.FAULT, 321, 9), 1).data, False)]
+    path = tmp_path / "can.log"
+    canlog.write_log(path, frames)
+    with open(path, "a") as fh:
+        fh.write("(1.502000) vcan0 12345678#00\n(1.503000) vcan0 123#R\n")   # extended id, remote frame
+    assert canlog.read_log(path) == frames

@@ -1,4 +1,4 @@
-"""host.wire's fast path (pack_raw/unpack_raw, laid out from the DBC) is byte for byte cantools'
+"""host.canbus.wire's fast path (pack_raw/unpack_raw, laid out from the DBC) is byte for byte cantools'
 encoding for every message, checks the DBC ranges and the E2E CRC like the typed path."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from host import wire
+from host.canbus import wire
 
 
 def raw_values(name: str):

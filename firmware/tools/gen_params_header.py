@@ -13,8 +13,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from host.fw import to_micro  # noqa: E402
-from host.reference_controller import JointControlParams, load_joint_params  # noqa: E402
+from host.control.fw import to_micro  # noqa: E402
+from host.control.params import JointControlParams, load_joint_params  # noqa: E402
 
 
 def header_text() -> str:

@@ -6,10 +6,10 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-from host import reference_controller as ref
-from host import wire
-from host.fw import C_PARAM_FIELDS, PARAM_FIELDS, limit_defaults
-from host.reference_controller import Mode
+from host.control.params import load_joint_params
+from host.canbus import wire
+from host.control.fw import C_PARAM_FIELDS, PARAM_FIELDS, limit_defaults
+from host.canbus.dbc import Mode
 
 HERE = Path(__file__).resolve().parent
 
@@ -19,11 +19,11 @@ def micro(v: float) -> int:
 
 
 def params_seeds() -> dict[str, bytes]:
-    p = ref.load_joint_params()[0]
+    p = load_joint_params()[0]
     lim = limit_defaults()
     vals = [micro(getattr(p, n)) for n in PARAM_FIELDS] + [micro(lim[n]) for n in C_PARAM_FIELDS[len(PARAM_FIELDS):]]
     raw = b"\x00" + struct.pack(f"<{len(vals)}q", *vals)
-    deg = ref.load_joint_params(gain_unit="deg")[0]
+    deg = load_joint_params(gain_unit="deg")[0]
     vals_deg = list(vals)
     vals_deg[2], vals_deg[3] = micro(deg.kp_nm_per_rad), micro(deg.kd_nms_per_rad)
     raw_deg = b"\x00" + struct.pack(f"<{len(vals)}q", *vals_deg)

@@ -1,8 +1,8 @@
 """Run a command on a (virtual) CAN bus: an existing interface, one made on this kernel, or one inside
 User Mode Linux where this kernel has no CAN.
 
-    python -m host.bus [--iface vcan0] [--timeout-s 600] [--method auto|existing|kernel|uml] -- CMD ...
-    python -m host.bus --probe          # say which path would be taken, change nothing
+    python -m host.hil.bus [--iface vcan0] [--timeout-s 600] [--method auto|existing|kernel|uml] -- CMD ...
+    python -m host.hil.bus --probe          # say which path would be taken, change nothing
 
 The command sees `FLEXJOINT_IFACE` (the interface name) and `FLEXJOINT_BUS` (existing, kernel or
 uml) in its environment; its exit status is the runner's exit status (124 on timeout, 130 on Ctrl-C).
@@ -37,6 +37,8 @@ import time
 from pathlib import Path
 from typing import BinaryIO, Mapping, Sequence
 
+from host.paths import PINGPONG, REPO, UML_INIT
+
 UML_KERNEL = Path("/usr/bin/linux.uml")
 UML_MODULES = Path("/usr/lib/uml/modules")
 UML_CAN_MODULES = (
@@ -45,7 +47,7 @@ UML_CAN_MODULES = (
     "drivers/net/can/dev/can-dev.ko",
     "drivers/net/can/vcan.ko",
 )
-INIT_SCRIPT = Path(__file__).resolve().parent / "uml" / "init.sh"
+INIT_SCRIPT = UML_INIT
 EXIT_TIMEOUT = 124
 EXIT_INTERRUPTED = 130
 BEGIN_MARK = b"@@FLEXJOINT-BEGIN "
@@ -323,7 +325,7 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
         vbin = os.path.join(sys.prefix, "bin")
         cenv["PATH"] = vbin + os.pathsep + cenv.get("PATH", "/usr/bin:/bin")
         cenv.setdefault("VIRTUAL_ENV", sys.prefix)
-    repo = str(Path(__file__).resolve().parent.parent)
+    repo = str(REPO)
     cenv["PYTHONPATH"] = repo + (os.pathsep + cenv["PYTHONPATH"] if cenv.get("PYTHONPATH") else "")
     cenv.update(FLEXJOINT_IFACE=iface, FLEXJOINT_BUS="uml", FLEXJOINT_CWD=cwd)
     # One thread per BLAS/OpenMP pool: fewer context switches in the one-CPU guest.
@@ -438,8 +440,7 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
 # ---------------------------------------------------------------------------------------------
 # ping-pong: the bus's own round-trip rate, C to C and python-can to C
 
-REPO = Path(__file__).resolve().parent.parent
-PINGPONG_BIN = REPO / "firmware" / "build" / "linux" / "can_pingpong"
+PINGPONG_BIN = PINGPONG
 PING_ID, PONG_ID = 0x7E0, 0x7E8      # as in firmware/port/linux/can_pingpong.c
 
 
@@ -489,7 +490,7 @@ def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[s
 
 def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
     """As python_ping, with Python's own AF_CAN raw socket (no python-can): the fast path of
-    sim_plant.node."""
+    host.hil.plant_node (RawCanBus)."""
     import socket
 
     frame = struct.Struct("=IBBBB64s" if fd else "=IBBBB8s")
@@ -523,7 +524,7 @@ def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool =
     to C and Python raw socket to C, each against a fresh C echo. A dict for out/bench/hil.json."""
     iface = iface or os.environ.get("FLEXJOINT_IFACE", "vcan0")
     if not iface_exists(iface):
-        raise BusUnavailable(f"{iface} does not exist here; run through run_on_bus / python -m host.bus")
+        raise BusUnavailable(f"{iface} does not exist here; run through run_on_bus / python -m host.hil.bus")
     if not Path(binary).exists():
         raise FileNotFoundError(f"{binary} missing: make -C firmware/port/linux")
     fd_arg = ["--fd"] if fd else []
@@ -567,7 +568,7 @@ class _Terminated(Exception):
 
 def main(args: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m host.bus",
+        prog="python -m host.hil.bus",
         description="Run a command where a CAN interface exists: an existing one, one created on this "
                     "kernel (root), or one inside User Mode Linux when this kernel has no CAN. "
                     "The command gets FLEXJOINT_IFACE and FLEXJOINT_BUS in its environment; the exit "
@@ -606,10 +607,10 @@ def main(args: Sequence[str] | None = None) -> int:
             return 0
         if ns.pingpong is not None:
             target = "-" if ns.pingpong == "-" else str(Path(ns.pingpong).resolve())
-            cmd = [sys.executable, "-m", "host.bus", "--iface", ns.iface, "--duration-s",
+            cmd = [sys.executable, "-m", "host.hil.bus", "--iface", ns.iface, "--duration-s",
                    str(ns.duration_s), *(["--classic"] if ns.classic else []), "--pingpong-here", target]
         if not cmd:
-            ap.error("no command given (python -m host.bus -- CMD ...)")
+            ap.error("no command given (python -m host.hil.bus -- CMD ...)")
 
         def on_term(signum, frame):
             raise _Terminated()
@@ -621,21 +622,21 @@ def main(args: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGHUP, on_term)
         r = run_on_bus(cmd, iface=ns.iface, method=ns.method, timeout_s=ns.timeout_s, mem=ns.mem)
     except BusUnavailable as e:
-        print(f"host.bus: {e}", file=sys.stderr)
+        print(f"host.hil.bus: {e}", file=sys.stderr)
         return 2
     except UmlFailed as e:
-        print(f"host.bus: {e}", file=sys.stderr)
+        print(f"host.hil.bus: {e}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
-        print("host.bus: interrupted; everything started was stopped", file=sys.stderr)
+        print("host.hil.bus: interrupted; everything started was stopped", file=sys.stderr)
         return EXIT_INTERRUPTED
     except _Terminated:
-        print("host.bus: terminated; everything started was stopped", file=sys.stderr)
+        print("host.hil.bus: terminated; everything started was stopped", file=sys.stderr)
         return 143
     if not ns.quiet:
         extra = f", boot {r.boot_s:.2f} s" if r.method == "uml" else ""
         why = " (timed out)" if r.timed_out else ""
-        print(f"host.bus: {r.method} {r.iface}: exit {r.returncode}{why} in {r.elapsed_s:.2f} s{extra}",
+        print(f"host.hil.bus: {r.method} {r.iface}: exit {r.returncode}{why} in {r.elapsed_s:.2f} s{extra}",
               file=sys.stderr)
     return r.returncode
 

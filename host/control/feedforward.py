@@ -15,8 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.reference_controller import InverseHysteresis, JointControlParams, friction_nm
-from host.trajectory import Trajectory
+from host.control.friction import friction_nm
+from host.control.hysteresis import InverseHysteresis
+from host.control.params import JointControlParams
+from host.control.trajectory import Trajectory
 from sim_plant import rigid_body
 from sim_plant.params import PlantParams
 

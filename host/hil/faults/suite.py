@@ -3,9 +3,9 @@ on the bus with frames dropped, held back, duplicated or corrupted in the plant'
 killed, the bus flooded by can-utils' cangen, the SYNC or the whole plant stream stopped, and the
 rig itself killed. Writes `OUT/faults.json` and prints a table.
 
-    python -m host.bus -- python -m host.faults --out out/hil      # on the bus (UML here)
-    python -m host.faults --list                                   # the cases, nothing run
-    python -m host.faults --out out/hil --case drop_burst3 --case flood_random
+    python -m host.hil.bus -- python -m host.hil.faults --out out/hil      # on the bus (UML here)
+    python -m host.hil.faults --list                                   # the cases, nothing run
+    python -m host.hil.faults --out out/hil --case drop_burst3 --case flood_random
 
 Per case, faults.json holds what was injected (kind, rate/count, which frames), what each driver
 did (heartbeat state transitions with error codes, EMCY codes, its last TELEMETRY counters, its
@@ -39,153 +39,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from host import wire
-from host.errors import FlexjointError, RigError
-from host.procs import ProcessGroup
+import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
+from host.canbus import canlog, wire
+from host.canbus.transport import RawCanBus
+from host.errors import FlexjointError, RigError
+from host.hil import bus
+from host.hil.driver_link import DriverLink
+from host.hil.faults.injectors import Injector, Random, StopStreams, Targeted
+from host.hil.params_file import params_file_text, watchdog_limits
+from host.hil.plant_node import PlantNode
+from host.hil.procs import ProcessGroup
+from host.hil.rig import run_inside, start_logger, stop_logger
+from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
+from host.paths import JOINT_FW
+from host.study.loop import setpoints_for
+from host.study.runs import feedforward_for, load_setup
+from sim_plant.plant import Plant
+
 CASE_CONFIG = "II.FF+PD+VS"
 CASE_CYCLES = 1000              # 1 s of the Fig. 6 trajectory per case
 PROCESS_NAMES = ("joint_fw", "can_log", "candump", "cangen")
 E2E_FAULTS = (320, 321)
 TS_S = 1e-3
-
-
-# ---------------------------------------------------------------------------------------------
-# injectors: between FastPlantNode's frames of a period and the wire
-
-Frame = tuple[str, "int | None", int, bytes]     # (stream, node, can_id, data)
-
-
-class Injector:
-    """Passes every frame; subclasses change what goes out. `events` records each action:
-    {"k", "stream", "node", "action"}."""
-
-    kind = "none"
-
-    def __init__(self) -> None:
-        self.events: list[dict] = []
-        self.dropped = 0
-
-    def describe(self) -> dict:
-        return {"kind": self.kind}
-
-    def _note(self, k: int, f: Frame, action: str) -> None:
-        self.events.append({"k": k, "stream": f[0], "node": f[1], "action": action})
-
-    def period(self, k: int, frames: list[Frame]) -> list[tuple[int, bytes]]:
-        return [(cid, d) for _, _, cid, d in frames]
-
-    def _act(self, cid: int, d: bytes, out: list, after_sync: list, held: list, copies: int,
-             rng: random.Random) -> None:
-        """What self.kind does to one hit frame: drop it, flip one bit, send it `copies` times,
-        send it after the period's SYNC (late), or hold it for the next period (reorder)."""
-        if self.kind == "drop":
-            self.dropped += 1
-        elif self.kind == "corrupt":
-            out.append((cid, _flip_bit(d, rng)))
-        elif self.kind == "dup":
-            out.extend([(cid, d)] * copies)
-        elif self.kind == "late":
-            after_sync.append((cid, d))
-        elif self.kind == "reorder":
-            held.append((cid, d))
-
-
-def _flip_bit(data: bytes, rng: random.Random) -> bytes:
-    b = bytearray(data)
-    i = rng.randrange(len(b) * 8)
-    b[i // 8] ^= 1 << (i % 8)
-    return bytes(b)
-
-
-class Targeted(Injector):
-    """`action` on the frames of (stream, node) in the periods `ks`: drop, corrupt (one bit
-    flipped), dup (sent `copies` times), late (after the period's SYNC), reorder (after the same
-    stream's frame of the next period, i.e. stale by then)."""
-
-    def __init__(self, action: str, stream: str, node: int | None, ks: Sequence[int], copies: int = 3,
-                 seed: int = 5) -> None:
-        super().__init__()
-        self.kind, self.stream, self.node, self.ks, self.copies = action, stream, node, set(ks), copies
-        self.rng = random.Random(seed)
-        self._held: list[tuple[int, bytes]] = []
-
-    def describe(self) -> dict:
-        d = {"kind": self.kind, "stream": self.stream, "node": self.node, "periods": sorted(self.ks)}
-        if self.kind == "dup":
-            d["copies"] = self.copies
-        return d
-
-    def period(self, k, frames):
-        out, after_sync, held_next = [], [], []
-        for f in frames:
-            s, n, cid, d = f
-            if (s, n) != (self.stream, self.node) or k not in self.ks:
-                out.append((cid, d))
-                if (s, n) == (self.stream, self.node) and self._held:
-                    out.extend(self._held)            # the held frame after its successor: stale
-                    self._held = []
-                continue
-            self._note(k, f, self.kind)
-            self._act(cid, d, out, after_sync, held_next, self.copies, self.rng)
-        self._held.extend(held_next)
-        return out + after_sync
-
-
-class Random(Injector):
-    """`action` on a share `rate` of the cyclic frames of every stream (seeded), isolated: a
-    frame is never hit when its stream's previous frame was (so every loss is a single loss and
-    has to be bridged). Actions: drop, corrupt, dup, late (after the period's SYNC; SYNC frames
-    themselves are not held back)."""
-
-    def __init__(self, action: str, rate: float, seed: int = 1) -> None:
-        super().__init__()
-        self.kind, self.rate = action, rate
-        self.rng = random.Random(seed)
-        self._last: dict[tuple, int] = {}
-
-    def describe(self) -> dict:
-        return {"kind": self.kind, "rate": self.rate, "streams": "SYNC, ENCODER, SETPOINT (all nodes)",
-                "isolated": True, "count": len(self.events),
-                "by_stream": {s: sum(1 for e in self.events if e["stream"] == s) for s in ("SYNC", "ENCODER", "SETPOINT")}}
-
-    def period(self, k, frames):
-        out, after_sync = [], []
-        for f in frames:
-            s, n, cid, d = f
-            key = (s, n)
-            hit = (self.rng.random() < self.rate and self._last.get(key, -10) < k - 1
-                   and not (self.kind == "late" and s == "SYNC"))
-            if not hit:
-                out.append((cid, d))
-                continue
-            self._last[key] = k
-            self._note(k, f, self.kind)
-            self._act(cid, d, out, after_sync, [], 2, self.rng)
-        return out + after_sync
-
-
-class StopStreams(Injector):
-    """From period `k0` on, no frame of `streams` goes out (the SYNC stopping, or the plant)."""
-
-    def __init__(self, k0: int, streams: Sequence[str]) -> None:
-        super().__init__()
-        self.kind, self.k0, self.streams = "stop", k0, tuple(streams)
-
-    def describe(self) -> dict:
-        return {"kind": "stop", "from_period": self.k0, "streams": list(self.streams), "count": self.dropped}
-
-    def period(self, k, frames):
-        out = []
-        for f in frames:
-            if k >= self.k0 and f[0] in self.streams:
-                self.dropped += 1
-                if k == self.k0:
-                    self._note(k, f, "stop")
-                continue
-            out.append((f[2], f[3]))
-        return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -258,32 +134,6 @@ def cases() -> list[Case]:
         Case("kill_rig", "the rig's process (plant, ProcessGroup) SIGKILLed mid-run: its children must go",
              expect="no_orphans"),
     ]
-
-
-# ---------------------------------------------------------------------------------------------
-# the candump log
-
-def parse_candump(path: Path) -> list[tuple[float, int, bytes, bool]]:
-    """(time, can_id, data, is_fd) of every standard data frame of a `candump -L` log; extended
-    ids, remote and error frames (a flood has them) are skipped."""
-    frames = []
-    if not path.exists():
-        return frames
-    for line in path.read_text(errors="replace").splitlines():
-        parts = line.split()
-        if len(parts) != 3 or not parts[0].startswith("("):
-            continue
-        cid_s, sep, rest = parts[2].partition("#")
-        if not sep or len(cid_s) != 3 or rest.startswith("R"):
-            continue
-        fd = rest.startswith("#")
-        if fd:
-            rest = rest[2:]            # "##<flags><data>"
-        try:
-            frames.append((float(parts[0][1:-1]), int(cid_s, 16), bytes.fromhex(rest), fd))
-        except ValueError:
-            continue
-    return frames
 
 
 _STATE = {int(s): s.name for s in wire.DriverState}
@@ -389,8 +239,6 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
 
 
 def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
-    from host.rig import JOINT_FW, NODES, watchdog_limits
-    from sim_plant.node import params_file_text
     limits = {**watchdog_limits(case.mode), **case.limits}
     children = {}
     for node, jp in zip(NODES, setup.joints):
@@ -404,10 +252,8 @@ def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -
 
 
 def _nmt_start(iface: str, pg: ProcessGroup) -> None:
-    from host.rig import NODES
-    from sim_plant.node import DriverLink, open_bus
-    with open_bus(iface, NODES) as bus:
-        link = DriverLink(bus)
+    with RawCanBus(iface, DriverLink.rx_ids(NODES)) as link_bus:
+        link = DriverLink(link_bus)
         for node in NODES:
             link.wait_state(node, wire.DriverState.PRE_OPERATIONAL, timeout_s=10.0, check=pg.check_alive)
         link.nmt(wire.NmtCommand.START)
@@ -420,10 +266,6 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
         return run_kill_rig(case, iface, out)
     if case.kill_node_at is not None:
         return run_kill_driver(case, iface, out)
-    from host.rig import NODES, HilRunFailed, _lockstep_run, _paced_run, quantized_setpoints, start_logger, stop_logger
-    from host.simulate import setpoints_for
-    from host.study import feedforward_for, load_setup
-
     out.mkdir(parents=True, exist_ok=True)
     setup = load_setup()
     ff = feedforward_for(setup)
@@ -446,10 +288,11 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                     if case.cangen is not None and k == case.cangen_at:
                         flood.append(pg.start("cangen", ["cangen", iface, *case.cangen],
                                               log_path=out / "cangen.log"))
-                runner = _lockstep_run if case.mode == "lockstep" else _paced_run
+                session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive,
+                                     lambda s: None)
                 try:
-                    run = runner(CASE_CONFIG, setup, ff, sp, iface, pg, lambda s: None, injector=inj,
-                                 cycles=case.cycles, on_cycle=on_cycle)
+                    run = session.run(CASE_CONFIG, ff, sp, case.mode, injector=inj, cycles=case.cycles,
+                                      on_cycle=on_cycle)
                 except HilRunFailed as e:
                     failed = str(e).splitlines()[0]
                     run = e.partial
@@ -466,7 +309,7 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                 time.sleep(0.05)
                 stop_logger(pg)
     orphans = running_processes()
-    frames = parse_candump(log)
+    frames = canlog.read_log(log)
     res: dict = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "injected": inj.describe(),
                  "injected_events": inj.events[:20], "limits": drv["limits"], "trip_k": case.trip_k,
                  "expect": case.expect, "stated_safe_within_periods": case.safe_within,
@@ -493,7 +336,6 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
 def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
     """The rig's own path (rig.run_inside): a driver SIGKILLed mid-run must fail the run with a
     reason naming it, stop every other process, and leave the CAN log and partial metrics."""
-    from host.rig import NODES, run_inside
     node, k_kill = case.kill_node_at
     t0 = time.monotonic()
     killed = {}
@@ -516,7 +358,7 @@ def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
         metrics = json.loads((out / "metrics.json").read_text())
     except (OSError, ValueError):
         pass
-    frames = parse_candump(out / "can.log")
+    frames = canlog.read_log(out / "can.log")
     res = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "expect": case.expect,
            "injected": {"kind": "kill", "signal": "SIGKILL", "node": node, "period": k_kill, "pid": killed.get("pid")},
            "completed": error is None, "failed": error, "error_lines": error.count("\n") + 1 if error else 0,
@@ -538,7 +380,7 @@ def run_kill_rig(case: Case, iface: str, out: Path) -> dict:
     for the orphans to go."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    child = subprocess.Popen([sys.executable, "-m", "host.faults", "--child-run", str(out), "--iface", iface],
+    child = subprocess.Popen([sys.executable, "-m", "host.hil.faults", "--child-run", str(out), "--iface", iface],
                              stdout=subprocess.PIPE, stderr=open(out / "child.log", "wb"), cwd=str(REPO),
                              start_new_session=True)
     running = []
@@ -578,16 +420,13 @@ def _child_run(out: Path, iface: str) -> int:
     """kill_rig's victim: drivers + candump + an endless lockstep exchange holding the start pose
     (no plant model: no numba compile, so the victim is up in a second or two); says RUNNING once
     100 periods ran."""
-    from host.rig import NODES
-    from host.study import load_setup
-    from sim_plant.node import FastPlantNode
     setup = load_setup()
     case = Case("kill_rig_child", "")
     with ProcessGroup() as pg, open(out / "can.log", "wb") as logf:
         pg.start("candump", ["candump", "-L", iface], stdout=logf)
         _start_drivers(pg, setup, case, iface, out)
         _nmt_start(iface, pg)
-        pnode = FastPlantNode(iface, NODES)
+        pnode = PlantNode.on_iface(iface, NODES)
         hold = [(0, 0, 0, int(wire.Mode.PD))] * len(NODES)   # PD to angle 0 at count 0: torque 0
         k = 0
         while True:
@@ -654,9 +493,6 @@ def format_table(results: dict) -> str:
 def _warm_up() -> None:
     """Compile the plant's integrator (numba) before any driver runs: a first-call JIT pause of
     seconds inside a lockstep run would look like a stopped SYNC to the drivers."""
-    import numpy as np
-    from host.study import load_setup
-    from sim_plant.plant import Plant
     setup = load_setup()
     Plant(setup.plant, q0_rad=np.zeros(2)).advance(np.zeros(2), setup.ts_s)
 
@@ -696,7 +532,7 @@ def run_suite(selected: Sequence[str] | None, iface: str, out: Path, progress=pr
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m host.faults", description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog="python -m host.hil.faults", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="out/hil", help="folder of faults.json and faults/<case>/ (default: %(default)s)")
     ap.add_argument("--iface", default=os.environ.get("FLEXJOINT_IFACE", "vcan0"), help="CAN interface")
@@ -710,15 +546,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if ns.child_run:
         return _child_run(Path(ns.child_run), ns.iface)
-    from host import bus
     if not bus.iface_exists(ns.iface):
-        print(f"host.faults: no {ns.iface} here; run it on the bus: python -m host.bus -- python -m host.faults",
+        print(f"host.hil.faults: no {ns.iface} here; run it on the bus: python -m host.hil.bus -- python -m host.hil.faults",
               file=sys.stderr)
         return 1
     try:
         doc = run_suite(ns.case, ns.iface, Path(ns.out), progress=lambda s: print(s, flush=True))
     except FlexjointError as e:
-        print(f"host.faults: {e}", file=sys.stderr)
+        print(f"host.hil.faults: {e}", file=sys.stderr)
         return 1
     bad = [n for n, r in doc["cases"].items() if not r["ok"]]
     print(f"faults: {len(doc['cases']) - len(bad)}/{len(doc['cases'])} cases showed their property"

@@ -12,8 +12,8 @@ the CRC, the caller chooses the counter. Values are physical (units in the field
 wire they are rounded to the signal's resolution (round half to even, as cantools does), and a value
 outside the DBC's range raises WireRangeError instead of being clipped.
 
-Also here: the worst-case frame time and bus load of the chosen frames (`frame_time_us`,
-`cycle_bus_load`), which firmware/dbc/README.md quotes.
+The enums (NmtCommand, DriverState, Mode, ParamOp, ParamStatus) are the DBC's VAL_ tables
+(host/canbus/dbc.py); the bus-load arithmetic is host/canbus/busload.py.
 """
 from __future__ import annotations
 
@@ -21,13 +21,16 @@ import dataclasses
 import enum
 import functools
 import math
-from pathlib import Path
 from typing import ClassVar, Sequence, Union
 
-import cantools
-from cantools.database.can import Database, Message
+from cantools.database.can import Database
 
-DBC_PATH = Path(__file__).resolve().parent.parent / "firmware" / "dbc" / "flexjoint.dbc"
+from host.canbus import dbc
+from host.paths import DBC
+
+DBC_PATH = DBC
+NmtCommand, DriverState, Mode = dbc.NmtCommand, dbc.DriverState, dbc.Mode
+ParamOp, ParamStatus = dbc.ParamOp, dbc.ParamStatus
 NODE_ID_MIN = 1
 NODE_ID_MAX = 127
 NODE_ID_MASK = 0x07F          # CAN id bits 6..0: node id
@@ -45,41 +48,6 @@ class WireRangeError(WireError):
 
 class E2EError(WireError):
     """A cyclic frame whose CRC does not match its content and CAN id."""
-
-
-class NmtCommand(enum.IntEnum):
-    START = 1
-    STOP = 2
-    ENTER_PRE_OPERATIONAL = 128
-    RESET_NODE = 129
-    RESET_FAULT = 130
-
-
-class DriverState(enum.IntEnum):
-    BOOT = 0
-    PRE_OPERATIONAL = 1
-    OPERATIONAL = 2
-    FAULT = 3
-
-
-class Mode(enum.IntEnum):
-    FF_ONLY = 0
-    PD = 1
-    PD_VS = 2
-
-
-class ParamOp(enum.IntEnum):
-    NONE = 0
-    READ = 1
-    WRITE = 2
-
-
-class ParamStatus(enum.IntEnum):
-    OK = 0
-    UNKNOWN_INDEX = 1
-    OUT_OF_RANGE = 2
-    READ_ONLY = 3
-    WRONG_STATE = 4
 
 
 # ---------------------------------------------------------------------------------------------
@@ -196,33 +164,21 @@ MESSAGE_TYPES: tuple[type, ...] = (Nmt, Sync, Emcy, Encoder, Setpoint, Torque, T
 @dataclasses.dataclass(frozen=True)
 class Frame:
     """What goes on the bus: python-can's Message(arbitration_id=can_id, data=data, is_fd=is_fd,
-    bitrate_switch=brs) or a candump line."""
+    bitrate_switch=brs); host/canbus/canlog.py writes it as a candump line."""
     can_id: int
     data: bytes
     is_fd: bool
     brs: bool
 
-    def candump(self, iface: str = "vcan0", timestamp_s: float = 0.0) -> str:
-        """One line of `candump -L` format (what `python -m cantools decode` reads)."""
-        if self.is_fd:
-            flags = 0x1 if self.brs else 0x0
-            body = f"{self.can_id:03X}##{flags:X}{self.data.hex().upper()}"
-        else:
-            body = f"{self.can_id:03X}#{self.data.hex().upper()}"
-        return f"({timestamp_s:.6f}) {iface} {body}"
-
 
 # ---------------------------------------------------------------------------------------------
-# the database, loaded once per process (no mutable module state: a cached pure function)
+# the database (host/canbus/dbc.py) and the CAN ids
 
-@functools.cache
 def database() -> Database:
-    return cantools.database.load_file(str(DBC_PATH), strict=True)
+    return dbc.database()
 
 
-@functools.cache
-def _message(name: str) -> Message:
-    return database().get_message_by_name(name)
+_message = dbc.message
 
 
 @functools.cache
@@ -372,8 +328,7 @@ def decode(can_id_: int, data: bytes, *, check_e2e: bool = True) -> tuple[int | 
         elif ann == "bool":
             v = bool(v)
         else:
-            enum_t = {"NmtCommand": NmtCommand, "DriverState": DriverState, "Mode": Mode,
-                      "ParamOp": ParamOp, "ParamStatus": ParamStatus}[ann]
+            enum_t = getattr(dbc, ann)
             try:
                 v = enum_t(int(v))
             except ValueError as e:
@@ -477,66 +432,3 @@ def unpack_raw(name: str, data: bytes, can_id_: int | None = None) -> tuple[int,
             v -= 1 << width
         out.append(v)
     return tuple(out)
-
-
-# ---------------------------------------------------------------------------------------------
-# bus load, worst-case bit stuffing (what firmware/dbc/README.md quotes)
-
-NOMINAL_BITRATE_BPS = 1_000_000
-DATA_BITRATE_BPS = 5_000_000
-
-
-def frame_bits(n_bytes: int, *, fd: bool, brs: bool = True) -> tuple[int, int]:
-    """(bits at the nominal rate, bits at the data rate) of one 11-bit-id data frame with the most
-    stuff bits possible, interframe space included.
-
-    Classic CAN: 8n + 47 fixed bits (44 + 3 interframe) plus at most floor((34 + 8n - 1)/4) stuff
-    bits in the 34 + 8n stuffed bits (Davis et al., 2007): 135 bits for 8 bytes.
-    CAN FD: arbitration SOF..BRS (17 bits, up to 4 stuff bits) and CRC delimiter, ACK, EOF and
-    interframe space (13 bits) at the nominal rate; ESI, DLC, data (5 + 8n bits, up to
-    floor((5 + 8n)/4) stuff bits), the stuff count (4), the CRC (17 bits up to 16 bytes, 21 above)
-    and its fixed stuff bits (6 or 7) at the data rate (all at the nominal rate without BRS).
-    """
-    if not fd:
-        if not 0 <= n_bytes <= 8:
-            raise ValueError("classic CAN carries 0..8 bytes")
-        bits = 8 * n_bytes + 47 + (34 + 8 * n_bytes - 1) // 4
-        return bits, 0
-    if n_bytes not in (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64):
-        raise ValueError(f"no CAN FD DLC for {n_bytes} bytes")
-    nominal = 17 + 4 + 13
-    crc, fixed = (17, 6) if n_bytes <= 16 else (21, 7)
-    data = (5 + 8 * n_bytes) + (5 + 8 * n_bytes) // 4 + 4 + crc + fixed
-    if not brs:
-        return nominal + data, 0
-    return nominal, data
-
-
-def frame_time_us(n_bytes: int, *, fd: bool, brs: bool = True,
-                  nominal_bps: int = NOMINAL_BITRATE_BPS, data_bps: int = DATA_BITRATE_BPS) -> float:
-    nom, dat = frame_bits(n_bytes, fd=fd, brs=brs)
-    return 1e6 * (nom / nominal_bps + dat / data_bps)
-
-
-def cycle_frames(n_joints: int) -> list[tuple[str, int]]:
-    """(DBC message name, count) sent in one lockstep control period with n joints."""
-    return [("SYNC", 1), ("ENCODER", n_joints), ("SETPOINT", n_joints), ("TORQUE", n_joints)]
-
-
-def cycle_bus_load(n_joints: int = 2, *, period_s: float = 1e-3, nominal_bps: int = NOMINAL_BITRATE_BPS,
-                   data_bps: int = DATA_BITRATE_BPS, heartbeat_hz: float = 10.0,
-                   telemetry_hz: float = 10.0) -> dict[str, float]:
-    """Worst-case share of the bus that n joints at 1/period_s use: the cyclic frames of
-    `cycle_frames` plus HEARTBEAT and TELEMETRY at their rates."""
-    t_us = 0.0
-    for name, count in cycle_frames(n_joints):
-        m = _message(name)
-        t_us += count * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps, data_bps=data_bps)
-    slow_us_per_s = 0.0
-    for name, hz in (("HEARTBEAT", heartbeat_hz), ("TELEMETRY", telemetry_hz)):
-        m = _message(name)
-        slow_us_per_s += n_joints * hz * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps,
-                                                       data_bps=data_bps)
-    load = (t_us / period_s + slow_us_per_s) * 1e-6
-    return {"cycle_us": t_us, "load": load, "frames_per_cycle": float(sum(c for _, c in cycle_frames(n_joints))),
-            "nominal_bps": float(nominal_bps), "data_bps": float(data_bps)}

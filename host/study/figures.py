@@ -9,10 +9,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from host import rootlocus  # noqa: E402
-from host.reference_controller import JointControlParams, friction_nm  # noqa: E402
-from host.simulate import RunResult  # noqa: E402
-from host.trajectory import Trajectory, cartesian_xz  # noqa: E402
+from host.study import rootlocus  # noqa: E402
+from host.control.friction import friction_nm
+from host.control.params import JointControlParams  # noqa: E402
+from host.study.loop import RunResult  # noqa: E402
+from host.control.trajectory import Trajectory, cartesian_xz  # noqa: E402
 from sim_plant import hysteresis  # noqa: E402
 from sim_plant.params import PlantParams  # noqa: E402
 from sim_plant.plant import FreeFallResult  # noqa: E402

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.polynomial import polynomial as P
 
-from host.reference_controller import JointControlParams
+from host.control.params import JointControlParams
 from sim_plant import rigid_body
 from sim_plant.params import PlantParams
 

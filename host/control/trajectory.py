@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from host.errors import ConfigError
+from host.paths import CONTROL_TOML
 
-CONTROL_TOML = Path(__file__).parent / "params" / "control.toml"
 
 # s(u) = 126u^5 - 420u^6 + 540u^7 - 315u^8 + 70u^9: the unique degree-9 rise from 0 to 1 with
 # zero derivatives of order 1..4 at both ends.

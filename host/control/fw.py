@@ -1,7 +1,7 @@
 """The fixed-point C core (firmware/) from Python, through cffi in ABI mode.
 
-    from host.fw import FixedJointController
-    ctl = FixedJointController(params)          # same interface as reference_controller.JointController
+    from host.control.fw import FixedJointController
+    ctl = FixedJointController(params)          # same interface as host.control.jointfw.JointController
     out = ctl.step(JointInputs(...))             # -> JointOutputs (floats, decoded from the Q formats)
 
 Library selection: the `lib_path` argument, else $FLEXJOINT_FW_LIB, else firmware/build/libjointfw.so;
@@ -14,17 +14,21 @@ int32 range raise (a NaN must not reach the core as some integer).
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
-from dataclasses import fields
 from pathlib import Path
 
 from cffi import FFI
 
-from host.reference_controller import JointControlParams, JointInputs, JointOutputs, Mode
+from host.canbus.dbc import Mode
+from host.control.jointfw import JointInputs, JointOutputs
+from host.control.params import CONTROL_FIELDS_C, PARAM_TABLE, JointControlParams
+from host.control.params import LIMIT_FIELDS as _LIMIT_FIELDS
+from host.paths import FIRMWARE
 
-FW_DIR = Path(__file__).resolve().parents[1] / "firmware"
+FW_DIR = FIRMWARE
 BUILD_DIR = FW_DIR / "build"
 DEFAULT_LIB = BUILD_DIR / "libjointfw.so"
 SANITIZE_LIB = BUILD_DIR / "libjointfw_san.so"
@@ -35,13 +39,12 @@ PARAM_SCALE = 1_000_000
 # Q formats of the signals at the seam (FIXED_POINT.md)
 Q_ANGLE, Q_VEL, Q_TORQUE, Q_TORSION = 24, 22, 16, 28
 
-# field order of jfw_params_t == JointControlParams field order (checked at load)
-PARAM_FIELDS = [f.name for f in fields(JointControlParams)]
-# ... followed by the limits and watchdog timeouts (issue 5), which have defaults in the core
-# (jfw_param_default) and are set per controller through `limits=` (values in their units)
-LIMIT_FIELDS = ["vel_max_rad_s", "theta_min_rad", "theta_max_rad", "wd_sync_timeout_periods",
-                "wd_encoder_timeout_periods", "wd_setpoint_timeout_periods"]
-C_PARAM_FIELDS = PARAM_FIELDS + LIMIT_FIELDS
+# jfw_params_t's fields are the rows of jfw_params.def (host.control.params reads the same file):
+# the control parameters (JointControlParams), then the limits and watchdog timeouts, which have
+# defaults in the core and are set per controller through `limits=` (values in their units)
+PARAM_FIELDS = list(CONTROL_FIELDS_C)
+LIMIT_FIELDS = list(_LIMIT_FIELDS)
+C_PARAM_FIELDS = [p.name for p in PARAM_TABLE]
 # watchdog streams (jfw_stream_t), bit s of the arm mask
 STREAM_SYNC, STREAM_ENCODER, STREAM_SETPOINT = 0, 1, 2
 
@@ -72,18 +75,16 @@ class RuntimeFault(FirmwareError):
     """3xx: the joint is not configured, or in fault."""
 
 
-ERROR_NAMES = {
-    0: "JFW_OK", 101: "JFW_E_PARAM_RANGE", 102: "JFW_E_PARAM_NOT_INTEGER", 103: "JFW_E_PARAM_DERIVED",
-    104: "JFW_E_PARAM_INDEX", 201: "JFW_E_INPUT_NULL", 202: "JFW_E_INPUT_MODE",
-    203: "JFW_E_INPUT_ENC_RANGE", 204: "JFW_E_INPUT_RANGE", 301: "JFW_E_NOT_CONFIGURED", 302: "JFW_E_FAULT_ACTIVE",
-    310: "JFW_E_WATCHDOG_SYNC", 311: "JFW_E_WATCHDOG_ENCODER", 312: "JFW_E_WATCHDOG_SETPOINT",
-    320: "JFW_E_E2E_COUNTER", 321: "JFW_E_E2E_CRC", 330: "JFW_E_LIMIT_POSITION",
-    331: "JFW_E_LIMIT_VELOCITY",
-}
+@functools.cache
+def error_names() -> dict[int, str]:
+    """jfw_err_t's members by value, as cffi parses them from jointfw.h (no copy of the enum here)."""
+    ffi = FFI()
+    ffi.cdef(_cdef_text())
+    return dict(ffi.typeof("jfw_err_t").elements)
 
 
 def error_for(code: int, detail: str = "", field: str | None = None) -> FirmwareError:
-    name = ERROR_NAMES.get(code, "unknown error")
+    name = error_names().get(code, "unknown error")
     msg = f"{name}{': ' + detail if detail else ''}"
     if 100 <= code < 200:
         return ParamError(code, msg, field)
@@ -135,9 +136,8 @@ def _cdef_text() -> str:
     if not CDEF.exists():
         raise FileNotFoundError(f"{CDEF} is missing: run `make -C firmware` first")
     defines = []
-    for h in ("jointfw.h", "jfw_e2e.h"):
-        defines += re.findall(r"^#define\s+(JFW_[A-Z0-9_]+)\s+(\d+)\s*(?:/\*.*)?$",
-                              (FW_DIR / "include" / h).read_text(), re.M)
+    for h in sorted((FW_DIR / "include").glob("*.h")):
+        defines += re.findall(r"^#define\s+(JFW_[A-Z0-9_]+)\s+(\d+)\s*(?:/\*.*)?$", h.read_text(), re.M)
     return CDEF.read_text() + "\n" + "\n".join(f"#define {k} {v}" for k, v in defines) + "\n"
 
 
@@ -238,7 +238,7 @@ def quantized_params(params: JointControlParams, lib_path=None, sanitize: bool =
 
 class FixedJointController:
     """One joint on the C core: `.step(JointInputs) -> JointOutputs`, `.reset()`, like
-    reference_controller.JointController, so the two swap in the closed loop."""
+    host.control.jointfw.JointController, so the two swap in the closed loop."""
 
     def __init__(self, params: JointControlParams, lib_path=None, sanitize: bool = False,
                  limits: dict[str, float] | None = None):

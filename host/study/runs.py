@@ -11,11 +11,11 @@ from typing import Callable
 
 import numpy as np
 
-from host.feedforward import FeedForward, compute_feedforward
+from host.control.feedforward import FeedForward, compute_feedforward
 from host.errors import ConfigError
-from host.reference_controller import TOML_KEY_OF_FIELD, JointControlParams, load_joint_params
-from host.simulate import CONFIGS, ControllerFactory, RunResult, run_closed_loop
-from host.trajectory import Trajectory, load_trajectory_params
+from host.control.params import JointControlParams, load_joint_params, TOML_KEY_OF_FIELD
+from host.study.loop import CONFIGS, ControllerFactory, RunResult, run_closed_loop
+from host.control.trajectory import Trajectory, load_trajectory_params
 from sim_plant.params import PlantParams, load_plant_params
 from sim_plant.plant import FreeFallResult, free_fall
 
@@ -49,7 +49,7 @@ def check_against_firmware(joints: list[JointControlParams]) -> None:
     """The C core's own loader on every joint's block, so that a value only the fixed-point formats
     cannot hold fails here, in one line naming the TOML key, and not as an EMCY after the drivers
     started. Without a built library (the float study alone) there is nothing to check against."""
-    from host import fw
+    from host.control import fw
     try:
         fw.load_library()
     except FileNotFoundError:

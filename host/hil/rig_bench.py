@@ -1,6 +1,6 @@
 """Inside a bus (host/rig.py bench): the HIL lockstep rate beside raw ping-pong rates on the same bus.
 
-    python -m host.bus -- python -m host.rig_bench out/bench/hil.json
+    python -m host.hil.bus -- python -m host.hil.rig_bench out/bench/hil.json
 """
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-from host import bus, wire
-from host.rig import BITRATE, run_inside
+from host.hil import bus
+from host.canbus import busload, wire
+from host.hil.rig import BITRATE, run_inside
 
 
 def main(argv: list[str]) -> int:
@@ -25,7 +26,7 @@ def main(argv: list[str]) -> int:
         "lockstep_cycles_per_s": m["cycles_per_s"], "target_cycles_per_s": 1000.0,
         "frames_per_cycle": m["frames_per_cycle"],
         "bus_load_at_1khz_2_joints": m["bus_load"], "bus_load_target": 0.5,
-        "bus_load_detail": wire.cycle_bus_load(2),
+        "bus_load_detail": busload.cycle_bus_load(2),
         "pingpong_same_bus": rates,
     }
     out.parent.mkdir(parents=True, exist_ok=True)

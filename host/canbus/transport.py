@@ -1,0 +1,197 @@
+"""The transport under the host's CAN users, injected, in the manner of python-can's BusABC: the
+plant node, the driver link and the fault injectors talk to a `Transport`, never to a socket, so the
+same protocol code runs on SocketCAN, on any python-can interface, or on an in-memory bus with the
+drivers' own C node layer behind it (host/hil/virtual.py), where a test needs no bus at all.
+
+    RawCanBus(iface, rx_ids)      Python's own AF_CAN raw socket, the HIL's hot path
+    PythonCanTransport(bus)       any python-can BusABC (socketcan, pcan, virtual...)
+    MemoryBus().endpoint(rx_ids)  frames in memory, delivered synchronously to the attached nodes
+
+Frames are (can_id, data) with 11-bit ids; `send(..., fd)` says whether it is a CAN FD frame (with
+bit-rate switch). A send the medium refuses raises OSError (ENOBUFS on a flooded socket): the
+caller counts it as a lost frame.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import socket
+import struct
+from typing import Iterable, Protocol, runtime_checkable
+
+import can
+
+
+@runtime_checkable
+class Transport(Protocol):
+    def send(self, can_id: int, data: bytes, fd: bool) -> None: ...
+
+    def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None: ...
+
+    def close(self) -> None: ...
+
+
+_CANFD = struct.Struct("=IBBBB64s")      # struct canfd_frame
+_CAN = struct.Struct("=IBBBB8s")         # struct can_frame
+CANFD_BRS = 0x01
+_EFF_RTR_ERR = 0x80000000 | 0x40000000 | 0x20000000
+
+
+RCVTIMEO_STEP_S = 0.05
+
+
+class RawCanBus:
+    """A raw SocketCAN socket with CAN FD frames and kernel filters for exactly `rx_ids` (every frame
+    when rx_ids is None)."""
+
+    def __init__(self, iface: str, rx_ids: Iterable[int] | None) -> None:
+        self.sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        try:
+            self.sock.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FD_FRAMES, 1)
+            if rx_ids is not None:
+                filt = b"".join(struct.pack("=II", i, 0x7FF | 0x80000000 | 0x40000000) for i in rx_ids)
+                self.sock.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, filt)
+            self.sock.bind((iface,))
+        except OSError:
+            self.sock.close()
+            raise
+        self.sock.settimeout(None)          # blocking: the timeout is the kernel's (SO_RCVTIMEO)
+        self._rcvtimeo_s: float | None = None
+
+    def send(self, can_id: int, data: bytes, fd: bool) -> None:
+        if fd:
+            self.sock.send(_CANFD.pack(can_id, len(data), CANFD_BRS, 0, 0, data))
+        else:
+            self.sock.send(_CAN.pack(can_id, len(data), 0, 0, 0, data))
+
+    def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None:
+        """(can_id, data) of the next frame, None on timeout (0: do not wait).
+
+        One system call per frame: a Python socket timeout is a poll() and then a recv(), and
+        inside UML, which runs every guest process on one virtual CPU, each call costs the rig's
+        rate. So the socket stays blocking with the kernel's own receive timeout, set again only
+        when the wanted timeout moves to another 50 ms step (a deadline is then up to 50 ms late)."""
+        try:
+            if timeout_s is not None and timeout_s <= 0.0:
+                raw = self.sock.recv(72, socket.MSG_DONTWAIT)
+            else:
+                step = None if timeout_s is None else RCVTIMEO_STEP_S * math.ceil(timeout_s / RCVTIMEO_STEP_S)
+                if step != self._rcvtimeo_s:
+                    sec, usec = (0, 0) if step is None else (int(step), int(round((step % 1.0) * 1e6)))
+                    self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, usec))
+                    self._rcvtimeo_s = step
+                raw = self.sock.recv(72)
+        except (TimeoutError, BlockingIOError):   # EAGAIN: the timeout passed, or nothing queued
+            return None
+        can_id, n = raw[0] | raw[1] << 8 | raw[2] << 16 | raw[3] << 24, raw[4]
+        return can_id & ~_EFF_RTR_ERR & 0x1FFFFFFF, raw[8:8 + n]
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> "RawCanBus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class PythonCanTransport:
+    """A python-can bus as a Transport (error, remote and extended frames are not flexjoint's and
+    are skipped)."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def send(self, can_id: int, data: bytes, fd: bool) -> None:
+        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False, is_fd=fd,
+                                  bitrate_switch=fd))
+
+    def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None:
+        while True:
+            m = self.bus.recv(timeout_s)
+            if m is None:
+                return None
+            if not (m.is_error_frame or m.is_remote_frame or m.is_extended_id):
+                return m.arbitration_id, bytes(m.data)
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+    def __enter__(self) -> "PythonCanTransport":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class BusNode(Protocol):
+    """Something on a MemoryBus that answers frames at once (a virtual driver)."""
+
+    def on_frame(self, can_id: int, data: bytes, fd: bool) -> list[tuple[int, bytes, bool]]: ...
+
+    def poll(self) -> list[tuple[int, bytes, bool]]: ...
+
+
+class MemoryBus:
+    """A CAN bus in memory: every frame sent by an endpoint or an attached node reaches every other
+    endpoint whose filter passes it and every attached node, in send order, at once. A node's
+    answers go on the bus in turn (no arbitration: the order is the order of sending). `recv` with
+    an empty queue first lets the attached nodes run their timers (`poll`) once, so an endpoint
+    waiting for a heartbeat gets it without a clock: deterministic, single-threaded."""
+
+    def __init__(self) -> None:
+        self._endpoints: list[MemoryEndpoint] = []
+        self._nodes: list[BusNode] = []
+        self.frames: list[tuple[int, bytes, bool]] = []     # everything that went on the bus
+
+    def endpoint(self, rx_ids: Iterable[int] | None = None) -> "MemoryEndpoint":
+        ep = MemoryEndpoint(self, None if rx_ids is None else set(rx_ids))
+        self._endpoints.append(ep)
+        return ep
+
+    def attach(self, node: BusNode) -> None:
+        self._nodes.append(node)
+
+    def _put(self, frame: tuple[int, bytes, bool], origin: object) -> None:
+        pending = collections.deque([(frame, origin)])
+        while pending:
+            (cid, data, fd), src = pending.popleft()
+            self.frames.append((cid, data, fd))
+            for ep in self._endpoints:
+                if ep is not src and ep.open and (ep.rx_ids is None or cid in ep.rx_ids):
+                    ep.queue.append((cid, data))
+            for node in self._nodes:
+                if node is not src:
+                    pending.extend((f, node) for f in node.on_frame(cid, data, fd))
+
+    def poll_nodes(self) -> None:
+        for node in self._nodes:
+            for f in node.poll():
+                self._put(f, node)
+
+
+class MemoryEndpoint:
+    def __init__(self, bus: MemoryBus, rx_ids: set[int] | None) -> None:
+        self.bus, self.rx_ids = bus, rx_ids
+        self.queue: collections.deque[tuple[int, bytes]] = collections.deque()
+        self.open = True
+
+    def send(self, can_id: int, data: bytes, fd: bool) -> None:
+        if not self.open:
+            raise OSError("send on a closed MemoryEndpoint")
+        self.bus._put((can_id, bytes(data), fd), self)
+
+    def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None:
+        if not self.queue:
+            self.bus.poll_nodes()
+        return self.queue.popleft() if self.queue else None
+
+    def close(self) -> None:
+        self.open = False
+
+    def __enter__(self) -> "MemoryEndpoint":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,124 @@
+"""The drivers of the closed loop (host/study/loop.py) when they are on a bus: the plant node's
+exchange of one period, lockstep or paced, and the paced rig's wall clock.
+
+Lockstep: ENCODER(k), SETPOINT(k) per joint, SYNC(k), then wait for every TORQUE(k); the loop
+applies the actuation delay. Paced: the drivers run on their own clocks; the plant sends its frames,
+takes the newest TORQUE per joint (held until the next) and the loop applies it at once (delay 0):
+the delay is the drivers' and the bus's own.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+
+from host.canbus import dbc
+from host.errors import LoopAborted, RigError
+from host.hil.plant_node import PlantNode
+
+Q_TORQUE = dbc.lsb_per_unit("TORQUE", "tau_cmd_nm")
+Q_TAU_OBS = dbc.lsb_per_unit("TORQUE", "tau_obs_nm")
+Q_TORSION = dbc.lsb_per_unit("TORQUE", "torsion_est_deg")
+# Paced: a node whose TORQUE frames stop for this long (wall time; UML stalls up to ~0.2 s) is lost.
+PACED_TORQUE_LOSS_S = 1.0
+# Paced: a plant stalled for longer than this (UML does that for up to 0.2 s) resumes from now:
+# physics does not catch up in a burst, which would look like a jump to the drivers.
+PACED_REANCHOR_PERIODS = 10
+Check = Callable[[], None]          # raises RigError naming a process that died
+
+
+def _dead(check: Check | None) -> str | None:
+    """The first line of what `check` raises, None while every process lives."""
+    if check is None:
+        return None
+    try:
+        check()
+    except RigError as e:
+        return str(e).splitlines()[0]
+    return None
+
+
+class LockstepBusDrivers:
+    """Period k as one lockstep exchange on the bus; raw setpoints [N, joints, 4] int64
+    (pos_ref Q24, vel_ref Q18, tau_ff Q16, mode)."""
+
+    def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, ts_s: float, config: str,
+                 check: Check | None = None) -> None:
+        self.pnode, self.raw, self.ts_s, self.config, self.check = pnode, raw_setpoints, ts_s, config, check
+        self.nj = raw_setpoints.shape[1]
+
+    def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
+        pnode = self.pnode
+        try:
+            tq = pnode.lockstep_cycle_raw(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)])
+        except TimeoutError as e:
+            dead = _dead(self.check)         # a dead driver is named with its log tail
+            raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e
+        if not pnode.replied:
+            time.sleep(self.ts_s)            # no SYNC went out (injected): only the clock paces this period
+        u_nm[:] = np.array(tq, dtype=np.float64) / Q_TORQUE
+        for j, node in enumerate(pnode.nodes):
+            t = pnode.last_torque.get(node)  # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
+            if t is not None:
+                tau_obs_nm[j] = t[3] / Q_TAU_OBS
+                torsion_est_deg[j] = t[4] / Q_TORSION
+
+
+class PacedBusDrivers:
+    """Period k on a paced bus: send, take what arrived, hold the last torque per joint. A node
+    silent for PACED_TORQUE_LOSS_S, or a dead process, aborts the run naming it."""
+
+    def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, config: str,
+                 check: Check | None = None) -> None:
+        self.pnode, self.raw, self.config, self.check = pnode, raw_setpoints, config, check
+        self.nj = raw_setpoints.shape[1]
+        self.u = np.zeros(self.nj)
+        self.last_tq = {node: time.monotonic() for node in pnode.nodes}
+
+    def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
+        pnode = self.pnode
+        pnode.send_period(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)], sync=False)
+        got = pnode.poll_torques(k)
+        now = time.monotonic()
+        for j, node in enumerate(pnode.nodes):
+            if node in got:
+                self.last_tq[node] = now
+                t = pnode.last_torque[node]
+                self.u[j], tau_obs_nm[j], torsion_est_deg[j] = t[2] / Q_TORQUE, t[3] / Q_TAU_OBS, t[4] / Q_TORSION
+        u_nm[:] = self.u
+        lost = [node for node in pnode.nodes if now - self.last_tq[node] > PACED_TORQUE_LOSS_S]
+        dead = _dead(self.check) if lost or (k + 1) % 100 == 0 else None
+        if lost or dead:
+            parts = []
+            if lost:
+                ago = ", ".join(f"node {n}: {now - pnode.hb_time[n]:.1f} s ago" if n in pnode.hb_time
+                                else f"node {n}: none" for n in lost)
+                parts.append(f"no TORQUE from node(s) {lost} for {PACED_TORQUE_LOSS_S} s (last heartbeat {ago})")
+            if dead:
+                parts.append(dead)
+            raise LoopAborted(f"{self.config}: period {k}: " + "; ".join(parts))
+
+
+class WallClockPacer:
+    """Period k ends at t0 + (k+1) Ts of the wall clock; a period that ends late is counted, and a
+    stall longer than PACED_REANCHOR_PERIODS restarts the clock from now."""
+
+    def __init__(self, ts_s: float) -> None:
+        self.ts_s, self.late = ts_s, 0
+        self.t0 = time.perf_counter()
+
+    def start(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def wait(self, k: int) -> None:
+        wait = self.t0 + (k + 1) * self.ts_s - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        else:
+            self.late += 1
+            if wait < -PACED_REANCHOR_PERIODS * self.ts_s:
+                self.t0 -= wait
+
+    def extra(self) -> dict:
+        return {"plant_late_periods": self.late}

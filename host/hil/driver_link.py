@@ -1,0 +1,118 @@
+"""The host's handle on the drivers over a Transport: NMT, parameter access, heartbeats and EMCY.
+Errors are exceptions (NodeError, TimeoutError); nothing here exits.
+
+    with open_bus("vcan0", nodes=[1, 2]) as bus:
+        link = DriverLink(bus)
+        link.wait_state(1, DriverState.PRE_OPERATIONAL)
+        link.param(1, ParamOp.WRITE, 19, 300_000_000)
+        link.nmt(NmtCommand.START, 1); link.wait_state(1, DriverState.OPERATIONAL)
+"""
+from __future__ import annotations
+
+import os
+import time
+from typing import Iterable
+
+import can
+
+from host.canbus import wire
+from host.canbus.transport import PythonCanTransport, Transport
+from host.canbus.wire import (DriverState, Emcy, Heartbeat, NmtCommand, ParamOp, ParamRequest, ParamResponse,
+                              ParamStatus, Torque, WireError)
+
+
+class NodeError(RuntimeError):
+    """A driver answered with an error (EMCY, a rejected parameter) or broke the protocol."""
+
+
+def open_bus(iface: str | None = None, nodes: Iterable[int] | None = None) -> PythonCanTransport:
+    """python-can socketcan Bus with CAN FD on, as a Transport; with `nodes`, kernel filters pass
+    only the drivers' frames of those nodes (TORQUE, TELEMETRY, HEARTBEAT, EMCY, PARAM_RESPONSE)."""
+    iface = iface or os.environ.get("FLEXJOINT_IFACE", "vcan0")
+    filters = None
+    if nodes is not None:
+        filters = [{"can_id": cid, "can_mask": 0x7FF, "extended": False} for cid in DriverLink.rx_ids(nodes)]
+    return PythonCanTransport(can.Bus(interface="socketcan", channel=iface, fd=True, can_filters=filters))
+
+
+def send(bus: Transport, msg: wire.WireMessage, node: int | None = None) -> None:
+    f = wire.encode(msg, node)
+    bus.send(f.can_id, f.data, f.is_fd)
+
+
+def recv(bus: Transport, timeout_s: float) -> tuple[int | None, wire.WireMessage] | None:
+    """The next flexjoint frame, decoded; None on timeout. Frames that are not ours, or that do not
+    decode (a flood), are skipped: the host books what it can read, a bad frame is not an error
+    of the link."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        got = bus.recv(max(left, 0.0))
+        if got is None:
+            return None
+        try:
+            return wire.decode(*got)
+        except WireError:
+            if left <= 0:
+                return None
+
+
+class DriverLink:
+    """The host's view of the drivers: NMT, parameters, the last heartbeat of each node."""
+
+    def __init__(self, bus: Transport) -> None:
+        self.bus = bus
+        self.state: dict[int, DriverState] = {}
+        self.last_error: dict[int, int] = {}
+        self.emcy: list[tuple[int, Emcy]] = []
+        self._seq = 0
+
+    @staticmethod
+    def rx_ids(nodes: Iterable[int]) -> list[int]:
+        """What the host listens to: the drivers' HEARTBEAT, EMCY and PARAM_RESPONSE (and their
+        TORQUE and TELEMETRY, so that open_bus's filter and this one are the same)."""
+        return [wire.can_id(t, n) for n in nodes for t in (Torque, wire.Telemetry, Heartbeat, Emcy, ParamResponse)]
+
+    def _note(self, got) -> None:
+        node, msg = got
+        if isinstance(msg, Heartbeat):
+            self.state[node] = msg.hb_state
+            self.last_error[node] = msg.hb_error_code
+        elif isinstance(msg, Emcy):
+            self.emcy.append((node, msg))
+
+    def nmt(self, command: NmtCommand, node: int = 0) -> None:
+        send(self.bus, wire.Nmt(command, node))
+
+    def wait_state(self, node: int, state: DriverState, timeout_s: float = 5.0, check=None) -> None:
+        """Wait for `node`'s heartbeat to report `state`; `check()` (if given) is called meanwhile
+        and may raise, e.g. when the driver process has exited."""
+        deadline = time.monotonic() + timeout_s
+        while self.state.get(node) != state:
+            if check is not None:
+                check()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"node {node}: state {self.state.get(node)!r}, waited for {state.name} "
+                                   f"{timeout_s} s (EMCY: {self.emcy})")
+            got = recv(self.bus, min(left, 0.1))
+            if got is not None:
+                self._note(got)
+
+    def param(self, node: int, op: ParamOp, index: int, value_micro: int = 0,
+              timeout_s: float = 2.0) -> int:
+        """Read or write one parameter (micro-units); the value the driver holds afterwards."""
+        self._seq = (self._seq + 1) % 256
+        send(self.bus, ParamRequest(op, index, value_micro, self._seq), node)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            got = recv(self.bus, left) if left > 0 else None
+            if got is None:
+                raise TimeoutError(f"node {node}: no PARAM_RESPONSE to {op.name} index {index}")
+            self._note(got)
+            n, msg = got
+            if n == node and isinstance(msg, ParamResponse) and msg.param_seq == self._seq:
+                if msg.param_status != ParamStatus.OK:
+                    raise NodeError(f"node {node}: {op.name} index {index}: {msg.param_status.name}")
+                return msg.param_value_micro

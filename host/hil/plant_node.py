@@ -1,0 +1,216 @@
+"""The plant's side of the CAN bus: one control period's ENCODER, SETPOINT and SYNC frames out,
+the drivers' TORQUE (and EMCY, HEARTBEAT, TELEMETRY) in, over an injected Transport.
+
+Lockstep period k (ARCHITECTURE.md "Timing of one control period"): the plant sends ENCODER(k)
+per joint, the host SETPOINT(k) per joint, then SYNC(k); each driver runs one step and answers
+TORQUE(k). The values are the wire's raw integers, which are the core's Q formats (the DBC). The
+plant applies u_k from period k+d on (d = actuation_delay_periods), as the in-process loop does
+(host/study/loop.py runs both).
+
+Measured inside UML on this machine, two joint_fw processes and the plant in lockstep: python-can
+send/recv with cantools' encoding ~240 cycles/s, RawCanBus with wire.pack_raw ~1,600 cycles/s.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+from host.canbus import wire
+from host.canbus.transport import RawCanBus, Transport
+from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, WireError
+
+
+class PlantNode:
+    """The plant's side of the bus: one control period's frames, in the wire's raw units (= the core's Q
+    formats): counts, pos_ref Q24, vel_ref Q18, tau_ff Q16 in; tau_cmd Q16 out per node.
+
+    What comes back is checked as the drivers check what they get: a TORQUE frame with a wrong
+    length or E2E CRC is never applied as torque (counted in `torque_rejects`). EMCY and HEARTBEAT
+    frames of the nodes are recorded (`emcy`, `hb_state`, `hb_time`), not raised: a driver in
+    fault still answers every SYNC with torque 0, and the rig decides what a fault means.
+
+    `injector` (optional, host/faults.py) sees the frames of each period before they go out and
+    returns what actually goes on the wire: it may drop, hold back, duplicate or corrupt frames.
+    The plant waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
+    it never got): otherwise the last torques are held, as a drive's latched command is."""
+
+    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None) -> None:
+        self.nodes = list(nodes)
+        self._tq_id = {wire.can_id(Torque, n): n for n in self.nodes}
+        self._emcy_id = {wire.can_id(Emcy, n): n for n in self.nodes}
+        self._hb_id = {wire.can_id(Heartbeat, n): n for n in self.nodes}
+        self._tm_id = {wire.can_id(wire.Telemetry, n): n for n in self.nodes}
+        self.bus = bus
+        self._enc_id = {n: wire.can_id(Encoder, n) for n in self.nodes}
+        self._sp_id = {n: wire.can_id(Setpoint, n) for n in self.nodes}
+        self._sync_id = wire.can_id(Sync)
+        self._ctr = 0
+        self.injector = injector
+        self.frames_sent = 0          # cyclic frames put on the wire by this node
+        self.frames_received = 0      # TORQUE frames received (checked or not)
+        self.tx_failed = 0            # sends the socket refused (ENOBUFS): the frame is lost
+        self.torque_rejects = 0       # TORQUE frames not applied: wrong length or CRC
+        self.status_rejects = 0       # EMCY/HEARTBEAT/TELEMETRY frames that did not decode
+        self.last_torque: dict[int, tuple[int, ...]] = {}
+        self.tau_held: dict[int, int] = {n: 0 for n in self.nodes}
+        self.emcy: list[dict] = []    # {"k", "node", "code", "state", "detail"}
+        self.hb_state: dict[int, int] = {}
+        self.hb_error: dict[int, int] = {}
+        self.hb_time: dict[int, float] = {}
+        self.telemetry: dict[int, tuple[int, ...]] = {}
+        self.replied = True           # whether the last lockstep period waited for TORQUE
+
+    def _send(self, cid: int, data: bytes) -> bool:
+        try:
+            self.bus.send(cid, data, True)
+        except OSError:               # ENOBUFS under a flood: lost like a dropped frame
+            self.tx_failed += 1
+            return False
+        self.frames_sent += 1
+        return True
+
+    def period_frames(self, k: int, counts: Sequence[int],
+                      setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True
+                      ) -> list[tuple[str, int | None, int, bytes]]:
+        """The frames of period k in bus order: (stream, node, can_id, data); stream is
+        "ENCODER", "SETPOINT" or "SYNC" (node None)."""
+        k16, c = k & 0xFFFF, self._ctr
+        self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+        frames = []
+        for i, n in enumerate(self.nodes):
+            cid = self._enc_id[n]
+            frames.append(("ENCODER", n, cid, wire.pack_raw("ENCODER", (0, c, int(counts[i]), k16), cid)))
+        if setpoints is not None:
+            for i, n in enumerate(self.nodes):
+                pos, vel, tff, mode = setpoints[i]
+                cid = self._sp_id[n]
+                frames.append(("SETPOINT", n, cid, wire.pack_raw("SETPOINT", (0, c, pos, tff, vel, mode, k16), cid)))
+        if sync:
+            frames.append(("SYNC", None, self._sync_id, wire.pack_raw("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id)))
+        return frames
+
+    def send_period(self, k: int, counts: Sequence[int],
+                    setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True) -> bool:
+        """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact."""
+        frames = self.period_frames(k, counts, setpoints, sync)
+        sync_frame = next(((cid, d) for s, _, cid, d in frames if s == "SYNC"), None)
+        out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)
+        sync_ok = False
+        for cid, d in out:
+            if self._send(cid, d) and (cid, d) == sync_frame:
+                sync_ok = True
+        return sync_ok
+
+    def _take(self, cid: int, data: bytes, k: int) -> tuple[int, tuple[int, ...]] | None:
+        """Book one received frame; (node, TORQUE raw) for a TORQUE that passed the checks."""
+        n = self._tq_id.get(cid)
+        if n is not None:
+            self.frames_received += 1
+            try:
+                raw = wire.unpack_raw("TORQUE", data, cid)   # (crc, ctr, tau_cmd, tau_obs, torsion, k_lo, sat)
+            except WireError:                                # wrong length or CRC: never applied
+                self.torque_rejects += 1
+                return None
+            return n, raw
+        try:
+            if cid in self._emcy_id:
+                _, m = wire.decode(cid, data)
+                self.emcy.append({"k": k, "node": self._emcy_id[cid], "code": int(m.emcy_error_code),
+                                  "state": int(m.emcy_state), "detail": int(m.emcy_detail)})
+            elif cid in self._hb_id:
+                _, m = wire.decode(cid, data)
+                n = self._hb_id[cid]
+                self.hb_state[n], self.hb_error[n] = int(m.hb_state), int(m.hb_error_code)
+                self.hb_time[n] = time.monotonic()
+            elif cid in self._tm_id:
+                self.telemetry[self._tm_id[cid]] = wire.unpack_raw("TELEMETRY", data, cid)
+        except (WireError, ValueError):
+            self.status_rejects += 1     # a malformed status frame (a flood): counted, not booked
+        return None
+
+    def poll_torques(self, k: int) -> dict[int, int]:
+        """Every frame waiting, without blocking; the latest valid tau_cmd_q16 per node."""
+        got: dict[int, int] = {}
+        while True:
+            r = self.bus.recv(0.0)
+            if r is None:
+                return got
+            t = self._take(r[0], r[1], k)
+            if t is not None:
+                got[t[0]] = t[1][2]
+                self.last_torque[t[0]] = t[1]
+                self.tau_held[t[0]] = t[1][2]
+
+    def lockstep_cycle_raw(self, k: int, counts: Sequence[int],
+                           setpoints: Sequence[tuple[int, int, int, int]] | None,
+                           timeout_s: float = 1.0) -> list[int]:
+        """tau_cmd_q16 of each node (in `nodes` order) for period k. `setpoints[i]` =
+        (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode); None sends no SETPOINT. TimeoutError names
+        the nodes that did not answer SYNC(k)."""
+        k16 = k & 0xFFFF
+        if self.injector is None:
+            # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
+            c = self._ctr
+            self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+            pack, send = wire.pack_raw, self._send
+            for i, n in enumerate(self.nodes):
+                cid = self._enc_id[n]
+                send(cid, pack("ENCODER", (0, c, int(counts[i]), k16), cid))
+            if setpoints is not None:
+                for i, n in enumerate(self.nodes):
+                    pos, vel, tff, mode = setpoints[i]
+                    cid = self._sp_id[n]
+                    send(cid, pack("SETPOINT", (0, c, pos, tff, vel, mode, k16), cid))
+            self.replied = send(self._sync_id, pack("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id))
+        else:
+            self.replied = self.send_period(k, counts, setpoints)
+        if not self.replied:
+            self.poll_torques(k)
+            return [self.tau_held[n] for n in self.nodes]
+        tau: dict[int, int] = {}
+        # The clock is read only once a frame other than TORQUE arrived (a clock reading is a
+        # ~30 us system call inside UML): until then each wait is timeout_s; from then on one
+        # deadline bounds the cycle, so a live node's heartbeats cannot keep a dead node's wait open.
+        deadline: float | None = None
+        tq_id, recv = self._tq_id, self.bus.recv
+        while len(tau) < len(self.nodes):
+            got = recv(timeout_s if deadline is None else max(deadline - time.monotonic(), 0.0))
+            if got is None:
+                raise TimeoutError(f"cycle {k}: no TORQUE from node(s) "
+                                   f"{sorted(set(self.nodes) - set(tau))} within {timeout_s} s")
+            cid, data = got
+            n = tq_id.get(cid)
+            if n is None:
+                self._take(cid, data, k)            # EMCY, HEARTBEAT, TELEMETRY: booked
+                if deadline is None:
+                    deadline = time.monotonic() + timeout_s
+                continue
+            self.frames_received += 1
+            try:
+                raw = wire.unpack_raw("TORQUE", data, cid)
+            except WireError:                       # wrong length or CRC: never applied as torque
+                self.torque_rejects += 1
+                continue
+            if raw[5] == k16:
+                tau[n] = raw[2]
+                self.last_torque[n] = raw
+                self.tau_held[n] = raw[2]
+        return [tau[n] for n in self.nodes]
+
+    def send_nmt(self, command: int, node: int = 0) -> None:
+        """An NMT command on the plant's own transport (a paced run's STOP, sent while the stream
+        still runs)."""
+        self.bus.send(wire.can_id(wire.Nmt), wire.pack_raw("NMT", (int(command), node)), False)
+
+    def close(self) -> None:
+        self.bus.close()
+
+    @staticmethod
+    def rx_ids(nodes: Sequence[int]) -> list[int]:
+        """The CAN ids the plant listens to: the drivers' TORQUE, EMCY, HEARTBEAT and TELEMETRY."""
+        return [wire.can_id(t, n) for t in (Torque, Emcy, Heartbeat, wire.Telemetry) for n in nodes]
+
+    @classmethod
+    def on_iface(cls, iface: str, nodes: Sequence[int], injector=None) -> "PlantNode":
+        """The plant node on SocketCAN's raw socket, kernel-filtered to rx_ids(nodes)."""
+        return cls(RawCanBus(iface, cls.rx_ids(nodes)), nodes, injector)

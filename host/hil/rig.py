@@ -1,0 +1,287 @@
+"""The HIL rig, `make hil`: joint_fw processes and the Python plant on one CAN bus.
+
+One command brings the bus up (host/hil/bus.py: an existing vcan, one created on this kernel, or
+User Mode Linux where the kernel has no CAN), re-runs itself on that bus, starts one joint_fw per
+joint and the bus logger, and hands the protocol to host/hil/session.py (configuration over CAN,
+NMT, the closed loop with the plant node); every frame goes into candump's log format, and
+everything is torn down at the end (host/hil/procs.py: no orphan, even on Ctrl-C or a failure). Each configuration is also run in-process with the same fixed-point core
+(through cffi) and the same wire quantization, so the HIL result can be checked bit for bit.
+
+Lockstep (default): the plant sends ENCODER(k) and the host SETPOINT(k) per joint, then SYNC(k);
+each driver runs one step and answers TORQUE(k) (ARCHITECTURE.md, timing). Paced: the drivers run
+on their own 1 kHz clocks on the latest frames and the plant on its own, as on a real rig.
+
+Watchdogs (issue 5): the rig writes the timeouts with the other parameters (watchdog_limits): a
+lockstep driver supervises SYNC in wall time and UML stalls for up to ~0.2 s, so lockstep gets
+2000 periods; paced drivers get 50 for ENCODER/SETPOINT (the Python plant's jitter in UML).
+
+Failures: a driver that stops answering (no TORQUE(k) within 1 s in lockstep, none for
+PACED_TORQUE_LOSS_S in paced, or its process gone) fails the run with a reason naming the node;
+every process is stopped, the CAN log is flushed, metrics.json holds what was measured until then
+plus "failed": the reason, and `make hil` exits non-zero with that reason on one line. Driver
+faults (EMCY, torque 0) do not stop a run: they are recorded and reset between configurations.
+Fault injection on this path: host/hil/faults.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from host.canbus import busload, canlog
+from host.canbus.transport import RawCanBus
+from host.canbus.wire import DriverState, NmtCommand
+from host.control.fw import FixedJointController
+from host.errors import BusError, RigError
+from host.hil import bus
+from host.hil.params_file import params_file_text, watchdog_limits
+from host.hil.plots import plot_hil_vs_inprocess
+from host.hil.procs import ProcessGroup
+from host.hil.session import NODES, HilRun, HilRunFailed, Progress, RigSession, quantized_setpoints
+from host.paths import CAN_LOG, JOINT_FW, REPO
+from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, run_closed_loop, setpoints_for
+from host.study.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
+from sim_plant.plant import Plant
+
+BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
+CANDUMP_RCVBUF_BYTES = 8 << 20
+LOGGER = "can logger"
+
+
+# ---------------------------------------------------------------------------------------------
+# the processes of a run: the drivers and the bus logger
+
+def start_logger(pg: ProcessGroup, iface: str, logf) -> None:
+    """Record every frame of the bus in candump's -L format: the port's can_log (one recvmmsg per
+    wake-up, where candump needs two system calls per frame: ~40 % of the lockstep rate inside
+    UML) when it is built, candump otherwise. Both get an 8 MiB receive buffer: a 10k frames/s
+    burst overruns the default one (measured: 4 % of the frames lost inside UML)."""
+    if CAN_LOG.exists():
+        pg.start(LOGGER, [str(CAN_LOG), "--iface", iface, "--rcvbuf", str(CANDUMP_RCVBUF_BYTES)], stdout=logf)
+    else:
+        pg.start(LOGGER, ["candump", "-L", "-r", str(CANDUMP_RCVBUF_BYTES), iface], stdout=logf)
+
+
+def stop_logger(pg: ProcessGroup) -> int | None:
+    """Stop the logger (it flushes on SIGINT); can_log's status 2 means the kernel dropped frames."""
+    logger = next((c for c in pg.children if c.name == LOGGER), None)
+    return pg.stop(logger, signal.SIGINT) if logger is not None else None
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole run (inside the bus)
+
+def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "lockstep",
+               compare: bool = True, progress: Progress = print, cycles: int | None = None,
+               on_cycle: Callable[[int, ProcessGroup], None] | None = None) -> dict:
+    """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
+    `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
+    that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
+    log, stops every process, and then raises RigError with the reason."""
+    if not JOINT_FW.exists():
+        raise RigError(f"{JOINT_FW} is missing: run `make` first")
+    out.mkdir(parents=True, exist_ok=True)
+    setup = load_setup()
+    ff = feedforward_for(setup)
+    Plant(setup.plant, q0_rad=ff.q_r[0]).advance(np.zeros(2), setup.ts_s)  # JIT before the drivers run
+    log = out / "can.log"
+    hil: dict[str, HilRun] = {}
+    failed: str | None = None
+    n_params = 0
+    t_start = time.perf_counter()
+    with ProcessGroup() as pg:
+        logf = open(log, "wb")
+        try:
+            start_logger(pg, iface, logf)
+            for node, jp in zip(NODES, setup.joints):
+                pf = out / f"node{node}.params"
+                pf.write_text(params_file_text(jp))
+                argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
+                if mode == "paced":
+                    argv.append("--paced")
+                pg.start(f"joint_fw node {node}", argv, log_path=out / f"joint_fw_node{node}.log")
+            session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, progress)
+            n_params = session.configure(watchdog_limits(mode))
+            for config in configs:
+                sp = quantized_setpoints(setpoints_for(config, ff))
+                session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+                try:
+                    hook = None if on_cycle is None else (lambda k: on_cycle(k, pg))
+                    run = session.run(config, ff, sp, mode, cycles=cycles, on_cycle=hook)
+                except HilRunFailed as e:
+                    # the run is over, but not the report: what was measured until now goes to
+                    # disk with the reason, the other processes are stopped below
+                    failed = str(e).splitlines()[0]
+                    progress(f"  {config}: FAILED: {failed}")
+                    if e.partial is not None:
+                        e.partial.result.extra["failed"] = failed
+                        hil[config] = e.partial
+                    break
+                faults = session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL)
+                run.result.extra["driver_faults"] = faults
+                if faults:
+                    progress(f"  {config}: driver fault(s) during the run: {faults}")
+                hil[config] = run
+            time.sleep(0.2)  # the last heartbeats into the log
+        except RigError as e:
+            if failed is None:       # e.g. a driver died while being configured
+                failed = str(e).splitlines()[0]
+        finally:
+            log_status = stop_logger(pg)
+            logf.close()
+    cycles = sum(r.result.t_s.size for r in hil.values())
+    if failed is not None:
+        metrics = build_failed_metrics(setup, hil, log, cycles, mode, n_params, time.perf_counter() - t_start, failed)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        raise RigError(f"HIL run failed: {failed} (partial metrics in {out / 'metrics.json'}, CAN log {log})")
+
+    inproc: dict[str, RunResult] = {}
+    identical: dict[str, dict] = {}
+    if compare:
+        for config in configs:
+            sp = quantized_setpoints(setpoints_for(config, ff))
+            inproc[config] = run_closed_loop(config, ff, setup.plant, setup.joints,
+                                             controller_factory=FixedJointController, setpoints=sp)
+            a, b = hil[config].result, inproc[config]
+            identical[config] = {
+                "bit_identical": bool(np.array_equal(a.q_rad, b.q_rad) and np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm)),
+                "max_link_error_diff_deg": float(np.abs(a.link_error_deg - b.link_error_deg).max()),
+                "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max())}
+    metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start)
+    metrics["can_logger"] = {"program": CAN_LOG.name if CAN_LOG.exists() else "candump",
+                             "exit_status": log_status,
+                             "kernel_dropped_frames": log_status == 2 if CAN_LOG.exists() else None}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if inproc:
+        plot_hil_vs_inprocess(hil, inproc, out)
+    progress(format_table(metrics))
+    return metrics
+
+
+def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
+                  mode: str, n_params: int, wall_s: float) -> dict:
+    runs = {c: r.result for c, r in hil.items()}
+    m: dict = {"runs": run_metrics(runs, setup.traj.p.t_return_end_s),
+               "free_fall": {"not_run": "the free fall has u = 0: no driver in the loop (see out/paper)"}}
+    if "II.FF+PD+VS" in runs:
+        m["vs_torsion_rms_err_deg"] = vs_torsion_rms_err_deg(runs["II.FF+PD+VS"])
+    stats = canlog.log_stats(log, cycles)
+    load = busload.cycle_bus_load(len(NODES))
+    sent = sum(r.frames_sent for r in hil.values())
+    received = sum(r.frames_received for r in hil.values())
+    m.update({
+        "transport": os.environ.get("FLEXJOINT_BUS", "existing") + ":" + os.environ.get("FLEXJOINT_IFACE", "vcan0"),
+        "mode": mode,
+        "cycles_per_s": min(r.cycles_per_s for r in hil.values()),
+        "cycles_per_s_by_run": {c: r.cycles_per_s for c, r in hil.items()},
+        "frames_per_cycle": (sent + received) / cycles if mode == "lockstep" else stats["frames_per_cycle_logged"],
+        "frames_per_cycle_logged": stats["frames_per_cycle_logged"],
+        "bus_load": load["load"],
+        "bus_load_note": "worst-case bit stuffing at 1 kHz with the frames of one lockstep period, "
+                         "plus heartbeat and telemetry at 10 Hz (host/canbus/busload.py cycle_bus_load)",
+        "bitrate": BITRATE,
+        "can_log": str(log), "can_log_frames": stats["frames"], "can_log_by_message": stats["by_message"],
+        "driver_telemetry_last": stats["telemetry_last"],
+        "deadline_misses": {str(n): t["deadline_misses"] for n, t in stats["telemetry_last"].items()},
+        "plant_late_periods": {c: r.result.extra.get("plant_late_periods", 0) for c, r in hil.items()},
+        "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
+        "parameters_written_over_can": n_params,
+        "hil_vs_in_process": identical,
+        "wall_s": wall_s,
+    })
+    return m
+
+
+def _finite_or_none(x):
+    """JSON has no NaN: a metric of an empty (partial) run is null."""
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def build_failed_metrics(setup: StudySetup, hil: dict[str, HilRun], log: Path, cycles: int, mode: str,
+                         n_params: int, wall_s: float, failed: str) -> dict:
+    """The metrics of a run that failed: what was measured until the failure, and why."""
+    runs = {c: r.result for c, r in hil.items() if r.result.t_s.size}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # a run shorter than t_return_end: empty mean
+        m: dict = {"failed": failed, "runs": _finite_or_none(run_metrics(runs, setup.traj.p.t_return_end_s))}
+    stats = canlog.log_stats(log, cycles) if log.exists() else {"frames": 0, "by_message": {}, "telemetry_last": {}}
+    m.update({
+        "transport": os.environ.get("FLEXJOINT_BUS", "existing") + ":" + os.environ.get("FLEXJOINT_IFACE", "vcan0"),
+        "mode": mode, "bitrate": BITRATE,
+        "cycles_completed": {c: int(r.result.t_s.size) for c, r in hil.items()},
+        "failed_in": next((c for c, r in hil.items() if "failed" in r.result.extra), None),
+        "can_log": str(log), "can_log_frames": stats["frames"], "can_log_by_message": stats["by_message"],
+        "driver_telemetry_last": stats["telemetry_last"],
+        "plant": {c: r.plant for c, r in hil.items()},
+        "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
+        "parameters_written_over_can": n_params,
+        "wall_s": wall_s,
+    })
+    return m
+
+
+def format_table(m: dict) -> str:
+    lines = [f"HIL ({m['mode']}, {m['transport']}, {m['bitrate']}): "
+             f"{m['cycles_per_s']:.0f} cycles/s, {m['frames_per_cycle']:.1f} frames/cycle, bus load {100 * m['bus_load']:.1f} %",
+             f"{'configuration':<14}{'RMS j1':>9}{'RMS j2':>9}{'max j1':>9}{'max j2':>9}{'final j1':>9}{'final j2':>9}  HIL = in-process",
+             "-" * 82]
+    for c, r in m["runs"].items():
+        same = m["hil_vs_in_process"].get(c, {}).get("bit_identical")
+        lines.append(f"{c:<14}" + "".join(f"{v:9.4f}" for v in (*r["rms_deg"], *r["max_deg"], *r["final_deg"]))
+                     + f"  {'bit-identical' if same else ('differs' if same is not None else '-')}")
+    lines.append("link errors q_r - q in deg; final = mean |error| over t > 3.2 s")
+    if m["mode"] == "paced":
+        lines.append(f"paced: driver deadline misses {m['deadline_misses']}, plant late periods {m['plant_late_periods']}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# entry points
+
+def main_hil(args) -> int:
+    configs = list(CONFIGS) if args.all else list(MAIN_CONFIGS)
+    out = Path(args.out)
+    if args.inside_bus:
+        run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True))
+        return 0
+    load_setup()   # bad configuration: a one-line error before any process starts
+    if not JOINT_FW.exists():
+        raise RigError(f"{JOINT_FW} is missing: run `make` first")
+    argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
+            "--mode", args.mode] + (["--all"] if args.all else [])
+    try:
+        res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO))
+    except bus.BusUnavailable as e:
+        raise BusError(str(e)) from e
+    if res.returncode != 0:
+        why = ""
+        try:
+            why = ": " + json.loads((out / "metrics.json").read_text())["failed"]
+        except (OSError, ValueError, KeyError):
+            pass        # no metrics of this run: the exit status is all there is
+        raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")
+    print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
+          f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")
+    return 0
+
+
+def bench(out: Path) -> dict:
+    """out/bench/hil.json: the lockstep rate of a HIL run beside a raw C-to-C ping-pong, same bus, same run."""
+    argv = [sys.executable, "-m", "host.hil.rig_bench", str(out / "hil.json")]
+    res = bus.run_on_bus(argv, cwd=str(REPO), timeout_s=900.0)
+    if res.returncode != 0:
+        raise RigError(f"HIL bench failed with exit status {res.returncode}")
+    return json.loads((out / "hil.json").read_text())

@@ -1,0 +1,182 @@
+"""The HIL rig's protocol, whatever carries it: drivers configured over CAN (every parameter written
+and read back), NMT per configuration, and one configuration run through the closed loop
+(host/study/loop.py) with the plant node. The transport is injected (`open_transport(rx_ids)`), so
+the same code runs on SocketCAN against joint_fw processes (host/hil/rig.py) and on a MemoryBus
+against the drivers' own C node layer through cffi (host/hil/virtual.py, tests/test_rig_protocol.py).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from host.canbus import dbc
+from host.canbus.transport import Transport
+from host.canbus.wire import DriverState, NmtCommand, ParamOp
+from host.control import fw
+from host.control.feedforward import FeedForward
+from host.errors import ConfigError, LoopAborted, RigError
+from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer
+from host.hil.driver_link import DriverLink
+from host.hil.plant_node import PlantNode
+from host.study.loop import RunResult, Setpoints, check_common_timing, run_loop
+from host.study.runs import StudySetup
+from sim_plant.plant import Plant
+
+NODES = (1, 2)
+Progress = Callable[[str], None]
+OpenTransport = Callable[[Sequence[int] | None], Transport]
+_SP = [("pos_ref_rad", "pos_ref_rad"), ("vel_ref_rad_s", "vel_ref_rad_s"), ("tau_ff_nm", "tau_ff_nm")]
+
+
+# ---------------------------------------------------------------------------------------------
+# setpoints as the wire carries them (the SETPOINT frame's scales and ranges, from the DBC)
+
+def quantized_setpoints(sp: Setpoints) -> Setpoints:
+    """The setpoints rounded to the wire's resolution (the core's own Q formats, see the DBC), so
+    the in-process loop gets exactly what a driver decodes from the bus."""
+    def q(x: np.ndarray, sig: str) -> np.ndarray:
+        lsb = dbc.lsb_per_unit("SETPOINT", sig)
+        return np.round(x * lsb) / lsb            # round half to even, as cantools and wire.quantize
+    return Setpoints(**{f: q(getattr(sp, f), s) for f, s in _SP}, mode=sp.mode)
+
+
+def raw_setpoints(sp: Setpoints) -> np.ndarray:
+    """[N, joints, 4] int64: (pos_ref Q24, vel_ref Q18, tau_ff Q16, mode) per sample and joint.
+    ConfigError for a value outside the DBC's range."""
+    n, nj = sp.pos_ref_rad.shape
+    out = np.empty((n, nj, 4), dtype=np.int64)
+    for col, (f, sig) in enumerate(_SP):
+        out[..., col] = np.round(getattr(sp, f) * dbc.lsb_per_unit("SETPOINT", sig))
+        lo, hi = dbc.raw_range("SETPOINT", sig)
+        if out[..., col].min() < lo or out[..., col].max() > hi:
+            raise ConfigError(f"setpoints: {f} exceeds the DBC's range {dbc.physical_range('SETPOINT', sig)}")
+    out[..., 3] = int(sp.mode)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class HilRun:
+    result: RunResult
+    cycles_per_s: float
+    frames_sent: int
+    frames_received: int
+    plant: dict = dataclasses.field(default_factory=dict)   # the plant node's view (rejects, EMCY...)
+
+
+class HilRunFailed(RigError):
+    """A run stopped before its end; `partial` is what was measured until then."""
+
+    def __init__(self, message: str, partial: "HilRun | None" = None) -> None:
+        super().__init__(message)
+        self.partial = partial
+
+
+def _plant_view(pnode: PlantNode) -> dict:
+    return {"torque_rejects": pnode.torque_rejects, "status_rejects": pnode.status_rejects,
+            "tx_failed": pnode.tx_failed, "emcy": list(pnode.emcy),
+            "heartbeat_state": {str(n): s for n, s in pnode.hb_state.items()},
+            "heartbeat_error": {str(n): e for n, e in pnode.hb_error.items()}}
+
+
+def _no_check() -> None:
+    return None
+
+
+class RigSession:
+    """The drivers of `nodes` (node i drives joint i) behind `open_transport`. `check()` raises
+    RigError naming a driver process that died (nothing to check on a MemoryBus)."""
+
+    def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] = NODES,
+                 check: Callable[[], None] = _no_check, progress: Progress = print,
+                 timeouts_s: tuple[float, float] = (10.0, 2.0)) -> None:
+        self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
+        self.nodes = tuple(nodes)[:len(setup.joints)]
+        self.boot_timeout_s, self.nmt_timeout_s = timeouts_s
+
+    def _link_bus(self) -> Transport:
+        return self.open_transport(DriverLink.rx_ids(self.nodes))
+
+    def configure(self, limits: dict | None = None) -> int:
+        """Write every parameter of every driver over CAN and read it back; returns how many.
+        `limits`: the limit/watchdog fields that differ from the core's defaults."""
+        ffi, _ = fw.load_library()
+        written = 0
+        with self._link_bus() as bus:
+            link = DriverLink(bus)
+            for node in self.nodes:
+                link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=self.boot_timeout_s, check=self.check)
+            for node, jp in zip(self.nodes, self.setup.joints):
+                # the same micro-units the in-process core gets; the watchdog timeouts do not touch the step
+                block = fw.params_to_c(ffi, jp, limits)
+                for index, name in enumerate(fw.C_PARAM_FIELDS):
+                    value = int(getattr(block, name))
+                    got = link.param(node, ParamOp.WRITE, index, value)
+                    back = link.param(node, ParamOp.READ, index)
+                    if got != value or back != value:
+                        raise RigError(f"node {node}: parameter {index} written {value}, holds {back}")
+                    written += 1
+        self.progress(f"configured {len(self.nodes)} drivers over CAN: {written} parameters written and read back")
+        return written
+
+    def nmt(self, command: NmtCommand, state: DriverState) -> list[dict]:
+        """Send an NMT command to all drivers and wait for `state`. A driver found in FAULT instead
+        is recorded (node, error code), reset (RESET_FAULT) and brought to `state`; the faults are
+        returned."""
+        faults = []
+        t = self.nmt_timeout_s
+        with self._link_bus() as bus:
+            link = DriverLink(bus)
+            link.nmt(command)
+            for node in self.nodes:
+                try:
+                    link.wait_state(node, state, timeout_s=t, check=self.check)
+                except TimeoutError:
+                    if link.state.get(node) != DriverState.FAULT:
+                        raise
+                    faults.append({"node": node, "error_code": link.last_error.get(node, 0)})
+                    link.nmt(NmtCommand.RESET_FAULT, node)
+                    link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=2.5 * t, check=self.check)
+                    if state != DriverState.PRE_OPERATIONAL:
+                        link.nmt(command, node)
+                        link.wait_state(node, state, timeout_s=2.5 * t, check=self.check)
+        return faults
+
+    def run(self, config: str, ff: FeedForward, sp: Setpoints, mode: str = "lockstep", injector=None,
+            cycles: int | None = None, on_cycle: Callable[[int], None] | None = None) -> HilRun:
+        """One configuration through the closed loop with the plant node; `cycles` truncates it,
+        `injector` (host/hil/faults) sits in the plant's sender, `on_cycle(k)` runs before period k.
+        A run that cannot go on raises HilRunFailed with what was measured until then."""
+        raw = raw_setpoints(sp)
+        n = sp.pos_ref_rad.shape[0] if cycles is None else min(sp.pos_ref_rad.shape[0], cycles)
+        ts, delay = check_common_timing(self.setup.joints)
+        plant = Plant(self.setup.plant, q0_rad=ff.q_r[0])
+        pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes)), self.nodes, injector=injector)
+        if mode == "lockstep":
+            drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None
+            def report(k: int, total: int, wall: float) -> None:
+                self.progress(f"  {config:<12} {k:5d}/{total} cycles  {k / wall:6.0f} cycles/s")
+        else:
+            drivers, pacer, delay = PacedBusDrivers(pnode, raw, config, self.check), WallClockPacer(ts), 0
+            def report(k: int, total: int, wall: float) -> None:
+                self.progress(f"  {config:<12} {k:5d}/{total} periods (paced, plant late {pacer.late} times)")
+        try:
+            try:
+                result = run_loop(config, plant, drivers, n, ts, delay, ff.t_s, ff.q_r, pacer=pacer,
+                                  progress=report, progress_every=1000, on_cycle=on_cycle)
+            except LoopAborted as e:
+                part = e.partial
+                raise HilRunFailed(str(e), HilRun(part, part.t_s.size / max(part.wall_s, 1e-9), pnode.frames_sent,
+                                                  pnode.frames_received, _plant_view(pnode))) from e
+            if mode != "lockstep":
+                # Stop the drivers while the stream still runs: a paced driver whose frames stop
+                # is right to fault (watchdog), and that is not what ending a run means.
+                pnode.send_nmt(NmtCommand.STOP)
+        finally:
+            pnode.close()
+        return HilRun(result=result, cycles_per_s=n / result.wall_s, frames_sent=pnode.frames_sent,
+                      frames_received=pnode.frames_received, plant=_plant_view(pnode))

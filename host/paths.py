@@ -1,0 +1,17 @@
+"""Where the project's files are: one place, so that moving a module moves no path."""
+from __future__ import annotations
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+FIRMWARE = REPO / "firmware"
+FW_BUILD = FIRMWARE / "build"
+FW_BIN = FW_BUILD / "linux"
+JOINT_FW = FW_BIN / "joint_fw"
+CAN_LOG = FW_BIN / "can_log"
+PINGPONG = FW_BIN / "can_pingpong"
+DBC = FIRMWARE / "dbc" / "flexjoint.dbc"
+PARAMS_DEF = FIRMWARE / "include" / "jfw_params.def"
+CONTROL_TOML = REPO / "host" / "params" / "control.toml"
+PLANT_TOML = REPO / "sim_plant" / "params" / "plant.toml"
+UML_INIT = REPO / "host" / "hil" / "uml" / "init.sh"
