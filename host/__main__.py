@@ -6,23 +6,27 @@ import json
 import sys
 from pathlib import Path
 
+from host import bench
 from host.errors import FlexjointError
+from host.control.fw import FirmwareError, FixedJointController
+from host.hil import rig
+from host.study import paper
+from host.study.loop import CONFIGS, MAIN_CONFIGS
+from host.study.runs import feedforward_for, load_setup, run_configs
+from sim_plant.params import ParameterError
 
 
 def _cmd_figures(args: argparse.Namespace) -> int:
-    from host.study import paper
     m = paper.run(Path(args.out), free_fall_s=args.free_fall_s)
     print(json.dumps({c: r["rms_deg"] for c, r in m["runs"].items()}, indent=1))
     return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from host.study.runs import feedforward_for, load_setup, run_configs
     setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit,
                        plant_toml=args.plant_params, control_toml=args.control_params)
     factory = None
     if args.controller == "fixed":
-        from host.control.fw import FixedJointController
         factory = FixedJointController
     runs = run_configs(setup, args.config, ff=feedforward_for(setup), controller_factory=factory, progress=print)
     for c, r in runs.items():
@@ -31,13 +35,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from host import bench
     bench.run_all(Path(args.out), skip=set(args.skip))
     return 0
 
 
 def _cmd_hil(args: argparse.Namespace) -> int:
-    from host.hil import rig
     return rig.main_hil(args)
 
 
@@ -49,7 +51,6 @@ def _param_file_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from host.study.loop import CONFIGS, MAIN_CONFIGS
     ap = argparse.ArgumentParser(prog="python -m host", description=(
         "flexjoint: fixed-point joint-driver firmware for flexible-joint robots, the paper's study "
         "(Ruderman, 'Compensation of Nonlinear Torsion in Flexible Joint Robots') in-process and "
@@ -88,8 +89,6 @@ def main(argv: list[str] | None = None) -> int:
     h.set_defaults(fn=_cmd_hil)
 
     args = ap.parse_args(argv)
-    from host.control.fw import FirmwareError
-    from sim_plant.params import ParameterError
     try:
         return args.fn(args)
     except (FlexjointError, ParameterError, FirmwareError) as e:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import time
@@ -9,17 +10,19 @@ from pathlib import Path
 
 import numpy as np
 
-from host.study.loop import CONFIGS
+from host.control import fw
+from host.hil import rig
+from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
+from host.study.runs import feedforward_for, load_setup, run_configs
+from sim_plant.bench import bench_plant as plant_figures
 
 
 def _machine() -> dict:
     return {"machine": platform.machine(), "python": platform.python_version(),
-            "cpus": len(__import__("os").sched_getaffinity(0))}
+            "cpus": len(os.sched_getaffinity(0))}
 
 
 def bench_plant(out: Path) -> dict:
-    from sim_plant.bench import bench_plant as plant_figures
-    from host.study.runs import feedforward_for, load_setup, run_configs
     res = dict(plant_figures())
     setup = load_setup()
     ff = feedforward_for(setup)
@@ -37,8 +40,6 @@ def bench_plant(out: Path) -> dict:
 
 def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
     """max |link error (fixed C core) - link error (float reference)| over the trajectory, deg."""
-    from host.study.loop import run_closed_loop
-    from host.study.runs import feedforward_for
     ff = feedforward_for(setup)
     a = run_closed_loop(config, ff, setup.plant, setup.joints)
     b = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fixed_factory)
@@ -48,9 +49,6 @@ def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
 def bench_fixed_vs_float(out: Path) -> dict:
     """out/bench/fixed_vs_float.json: the closed-loop agreement of the C core with the float
     reference (the test asserts <= 1e-3 deg; this records the number)."""
-    from host.control import fw
-    from host.study.loop import MAIN_CONFIGS
-    from host.study.runs import load_setup
     res: dict = {"quantity": "max |q error fixed - q error float| over the Fig. 6 trajectory, deg",
                  "bound_asserted_by_tests_deg": 1e-3, "runs": {}}
     for unit in ("rad", "deg"):
@@ -67,7 +65,6 @@ def bench_firmware(out: Path) -> dict:
 
 
 def bench_hil(out: Path) -> dict:
-    from host.hil import rig
     return rig.bench(out)
 
 

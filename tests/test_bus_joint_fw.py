@@ -6,7 +6,6 @@ The `test_inside_*` tests need a CAN interface; where there is none they are ski
 from __future__ import annotations
 
 import io
-import json
 import os
 import signal
 import subprocess

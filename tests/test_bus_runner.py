@@ -1,4 +1,4 @@
-"""host/bus.py: a command run "on a CAN bus" gets the interface, its own exit status back, its output
+"""host/hil/bus.py: a command run "on a CAN bus" gets the interface, its own exit status back, its output
 live, and leaves nothing behind (timeout, Ctrl-C). On machines without kernel CAN this boots UML."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""E2E protection of the cyclic frames in the core (include/jfw_e2e.h) against host/wire.py:
+"""E2E protection of the cyclic frames in the core (include/jfw_e2e.h) against host/canbus/wire.py:
 the same CRC-8/SAE-J1850 over the same bytes (CAN id low, high, data[1:]), frames encoded by
 wire.py pass the C check, a flipped bit fails it, and the profile-1 counter classification."""
 from __future__ import annotations

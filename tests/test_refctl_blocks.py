@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, strategies as st
 
 from host.canbus.dbc import Mode
 from host.control.hysteresis import alpha_inv_deg, alpha_nm, InverseHysteresis
@@ -182,7 +182,7 @@ def test_pd_vs_adds_kp_times_predicted_torsion():
     ctl_pd, ctl_vs = JointController(P), JointController(P)
     for k in range(50):
         inp = JointInputs(k * 3, 0.5, 0.0, 50.0, Mode.PD)
-        a = ctl_pd.step(inp)
+        ctl_pd.step(inp)
         b = ctl_vs.step(JointInputs(k * 3, 0.5, 0.0, 50.0, Mode.PD_VS))
     assert b.torsion_est_deg != 0.0
     # the states diverge once the commands differ, so compare the law on b's own signals

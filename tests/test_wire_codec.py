@@ -1,4 +1,4 @@
-"""host/wire.py against firmware/dbc/flexjoint.dbc: byte vectors worked out by hand from the DBC's
+"""host/canbus/wire.py against firmware/dbc/flexjoint.dbc: byte vectors worked out by hand from the DBC's
 layout, round trips, range rejection, node addressing, E2E CRC, candump decoding, bus load."""
 from __future__ import annotations
 

@@ -23,11 +23,13 @@ from __future__ import annotations
 import argparse
 import ctypes
 import dataclasses
+import json
 import os
 import secrets
 import shlex
 import shutil
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -37,6 +39,9 @@ import time
 from pathlib import Path
 from typing import BinaryIO, Mapping, Sequence
 
+import can
+
+from host.hil.signals import signal_group
 from host.paths import PINGPONG, REPO, UML_INIT
 
 UML_KERNEL = Path("/usr/bin/linux.uml")
@@ -85,7 +90,6 @@ def iface_exists(iface: str) -> bool:
 
 def _kernel_has_can() -> bool:
     try:
-        import socket
         s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     except (OSError, AttributeError):
         return False
@@ -196,25 +200,17 @@ def _kill_group(proc: subprocess.Popen, grace_s: float = 2.0) -> None:
     """Stop the process group that `proc` leads (started with start_new_session)."""
     if proc.poll() is not None:
         # The leader is gone; its group may not be (UML's helper processes).
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        signal_group(proc.pid, signal.SIGKILL)
         return
     for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
+        if not signal_group(proc.pid, sig):
             return
         try:
             proc.wait(wait_s)
             break
         except subprocess.TimeoutExpired:
             continue
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
+    signal_group(proc.pid, signal.SIGKILL)      # what the leader left behind in its group
 
 
 def _pump(src: BinaryIO, dst: BinaryIO) -> None:
@@ -469,7 +465,6 @@ def _ping_loop(send_seq, recv_seq, duration_s: float, fd: bool) -> dict[str, flo
 def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
     """Round trips per second of python-can's socketcan Bus (send, then recv of the echo) against a
     running `can_pingpong --mode echo`; the plant node's view of the bus."""
-    import can
 
     payload_len = 16 if fd else 8
     with can.Bus(interface="socketcan", channel=iface, fd=fd,
@@ -491,7 +486,6 @@ def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[s
 def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
     """As python_ping, with Python's own AF_CAN raw socket (no python-can): the fast path of
     host.hil.plant_node (RawCanBus)."""
-    import socket
 
     frame = struct.Struct("=IBBBB64s" if fd else "=IBBBB8s")
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
@@ -543,7 +537,6 @@ def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool =
             _kill_group(echo)
 
     def c_ping():
-        import json
         r = subprocess.run([str(binary), "--mode", "ping", "--iface", iface, "--duration-s",
                             str(duration_s), "--json", *fd_arg], capture_output=True, text=True,
                            timeout=duration_s + 30)
@@ -597,7 +590,6 @@ def main(args: Sequence[str] | None = None) -> int:
             print(f"{plan.method}: {plan.detail}")
             return 0
         if ns.pingpong_here is not None:
-            import json
             res = pingpong_rates(ns.iface, ns.duration_s, fd=not ns.classic)
             text = json.dumps(res, indent=2)
             if ns.pingpong_here == "-":

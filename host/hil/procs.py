@@ -12,23 +12,23 @@ import functools
 import os
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Sequence
 
 from host.errors import RigError
+from host.hil.signals import signal_group
 
 _PR_SET_PDEATHSIG = 1
 
 
 def _child_setup(parent_pid: int) -> None:
     os.setpgid(0, 0)
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except OSError:
-        pass  # not Linux: the context manager still cleans up on every normal path
+    # PR_SET_PDEATHSIG is Linux's; elsewhere the context manager still cleans up on every normal path
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     # The parent may have died between fork and prctl: then no signal will ever come (the child
     # was re-parented already), so do not start at all.
     if os.getppid() != parent_pid:
@@ -103,17 +103,11 @@ class ProcessGroup:
 
     def stop(self, child: Child, sig: int = signal.SIGTERM) -> int | None:
         if child.alive():
-            try:
-                os.killpg(child.pid, sig)
-            except ProcessLookupError:
-                pass
+            signal_group(child.pid, sig)          # False: it exited in between, wait() reaps it
             try:
                 child.proc.wait(timeout=self.grace_s)
             except subprocess.TimeoutExpired:
-                try:
-                    os.killpg(child.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
+                signal_group(child.pid, signal.SIGKILL)
                 child.proc.wait()
         if child._log is not None:
             child._log.close()

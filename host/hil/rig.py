@@ -267,11 +267,10 @@ def main_hil(args) -> int:
     except bus.BusUnavailable as e:
         raise BusError(str(e)) from e
     if res.returncode != 0:
-        why = ""
         try:
             why = ": " + json.loads((out / "metrics.json").read_text())["failed"]
-        except (OSError, ValueError, KeyError):
-            pass        # no metrics of this run: the exit status is all there is
+        except (OSError, ValueError, KeyError) as e:
+            why = f" (no reason recorded: {e})"     # the exit status is all there is
         raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")
     print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
           f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")

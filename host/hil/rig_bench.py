@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from host.hil import bus
-from host.canbus import busload, wire
+from host.canbus import busload
 from host.hil.rig import BITRATE, run_inside
 
 

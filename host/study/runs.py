@@ -18,6 +18,7 @@ from host.study.loop import CONFIGS, ControllerFactory, RunResult, run_closed_lo
 from host.control.trajectory import Trajectory, load_trajectory_params
 from sim_plant.params import PlantParams, load_plant_params
 from sim_plant.plant import FreeFallResult, free_fall
+from host.control import fw
 
 Progress = Callable[[str], None]
 
@@ -49,7 +50,6 @@ def check_against_firmware(joints: list[JointControlParams]) -> None:
     """The C core's own loader on every joint's block, so that a value only the fixed-point formats
     cannot hold fails here, in one line naming the TOML key, and not as an EMCY after the drivers
     started. Without a built library (the float study alone) there is nothing to check against."""
-    from host.control import fw
     try:
         fw.load_library()
     except FileNotFoundError:

@@ -26,10 +26,8 @@ showed its safety property, 1 otherwise (faults.json is written in both cases).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
-import random
 import select
 import signal
 import subprocess
@@ -52,7 +50,7 @@ from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
 from host.hil.rig import run_inside, start_logger, stop_logger
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
-from host.paths import JOINT_FW
+from host.paths import JOINT_FW, REPO
 from host.study.loop import setpoints_for
 from host.study.runs import feedforward_for, load_setup
 from sim_plant.plant import Plant
@@ -353,11 +351,10 @@ def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
     except RigError as e:
         error = str(e)
     orphans = running_processes()
-    metrics = {}
     try:
         metrics = json.loads((out / "metrics.json").read_text())
-    except (OSError, ValueError):
-        pass
+    except (OSError, ValueError) as e:
+        metrics = {"unreadable": str(e)}     # the verdict then says the partial metrics are missing
     frames = canlog.read_log(out / "can.log")
     res = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "expect": case.expect,
            "injected": {"kind": "kill", "signal": "SIGKILL", "node": node, "period": k_kill, "pid": killed.get("pid")},

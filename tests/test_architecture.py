@@ -1,0 +1,141 @@
+"""The architecture as a specification: imports point one way, nothing hides from it, and every
+table has one source (the others are derived from it, and checked here against it)."""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from host.canbus import dbc, wire
+from host.control import fw
+from host.control.params import PARAM_TABLE, TOML_KEY_OF_FIELD, JointControlParams, param_table
+from host.paths import REPO
+
+PY_SOURCES = sorted(p for d in ("host", "sim_plant") for p in (REPO / d).rglob("*.py"))
+BIN = Path(sys.executable).parent
+
+
+def test_the_layer_contract_holds():
+    """tests -> host -> sim_plant, sim_plant free of CAN, C and host, and host's own layers
+    (pyproject.toml [tool.importlinter]); lint-imports fails on any import against them."""
+    r = subprocess.run([str(BIN / "lint-imports"), "--no-cache"], cwd=REPO, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert re.search(r"Contracts: \d+ kept, 0 broken", r.stdout)
+
+
+def _violations(check) -> list[str]:
+    out = []
+    for path in PY_SOURCES:
+        tree = ast.parse(path.read_text(), filename=str(path))
+        out += [f"{path.relative_to(REPO)}:{n.lineno}: {what}" for n, what in check(tree)]
+    return out
+
+
+def test_no_import_hides_inside_a_function():
+    """A function-level import is how a cycle hides from the contract: there is none."""
+    def check(tree):
+        for fn in ast.walk(tree):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for n in ast.walk(fn):
+                    if isinstance(n, (ast.Import, ast.ImportFrom)):
+                        yield n, f"import inside {fn.name}()"
+    assert _violations(check) == []
+
+
+def test_no_error_is_swallowed_with_pass():
+    def check(tree):
+        for n in ast.walk(tree):
+            if isinstance(n, ast.ExceptHandler) and all(isinstance(s, ast.Pass) for s in n.body):
+                yield n, "except ...: pass"
+    assert _violations(check) == []
+
+
+@pytest.mark.skipif(shutil.which("ruff", path=str(BIN)) is None, reason="ruff not installed")
+def test_no_undefined_name_or_unused_import():
+    """pyflakes' rules (ruff F): a name that a move left undefined fails here, not in a HIL run."""
+    r = subprocess.run([str(BIN / "ruff"), "check", "--no-cache", "--select", "F", "--output-format", "concise",
+                        "host", "sim_plant", "tests", "firmware/tools"], cwd=REPO, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:]
+
+
+# --- one source per table ----------------------------------------------------------------------
+
+def test_the_parameter_table_is_the_c_cores_field_for_field():
+    """jfw_params.def, parsed by Python, against the C core built from the same file."""
+    ffi, lib = fw.load_library()
+    assert int(lib.JFW_N_PARAMS) == len(PARAM_TABLE)
+    lo, hi, dflt = ffi.new("int64_t *"), ffi.new("int64_t *"), ffi.new("int64_t *")
+    for p in PARAM_TABLE:
+        assert ffi.string(lib.jfw_param_name(p.index)).decode() == p.name
+        assert lib.jfw_param_range(p.index, lo, hi) == 0
+        assert (lo[0], hi[0]) == (p.min_micro, p.max_micro), p.name
+        has = bool(lib.jfw_param_default(p.index, dflt))
+        assert has == (p.default_micro is not None), p.name
+        if has:
+            assert dflt[0] == p.default_micro, p.name
+    assert [name for name, _ in ffi.typeof("jfw_params_t").fields] == [p.name for p in PARAM_TABLE]
+
+
+def test_the_python_parameters_are_derived_from_the_table():
+    fields = dataclasses.fields(JointControlParams)
+    control = [p for p in PARAM_TABLE if p.default_micro is None]
+    assert [f.name for f in fields] == [p.name for p in control]
+    assert all((f.type is int) == p.integer for f, p in zip(fields, control))
+    assert set(TOML_KEY_OF_FIELD) == {p.name for p in control}
+    assert fw.C_PARAM_FIELDS == [p.name for p in PARAM_TABLE]
+
+
+def test_the_control_modes_of_the_dbc_are_the_cores():
+    ffi, _ = fw.load_library()
+    assert {v: k.removeprefix("JFW_MODE_") for v, k in ffi.typeof("jfw_mode_t").elements.items()} == \
+        {m.value: m.name for m in dbc.Mode}
+
+
+def test_error_names_come_from_jointfw_h():
+    text = (REPO / "firmware" / "include" / "jointfw.h").read_text()
+    in_header = {int(v): k for k, v in re.findall(r"^\s*(JFW_(?:OK|E_[A-Z0-9_]+))\s*=\s*(\d+)", text, re.M)}
+    assert fw.error_names() == in_header
+    assert fw.error_for(321).code == 321 and "JFW_E_E2E_CRC" in str(fw.error_for(321))
+
+
+def test_the_wire_scales_are_the_cores_q_formats():
+    """The SETPOINT and TORQUE signals carry the core's formats, named in jointfw.h's fields."""
+    ffi, _ = fw.load_library()
+    q = {name: int(m.group(1)) for t in ("jfw_inputs_t", "jfw_outputs_t")
+         for name, _ in ffi.typeof(t).fields if (m := re.search(r"_q(\d+)$", name))}
+    assert dbc.frac_bits("SETPOINT", "pos_ref_rad") == q["pos_ref_q24"] == fw.Q_ANGLE
+    assert dbc.frac_bits("SETPOINT", "tau_ff_nm") == q["tau_ff_q16"] == fw.Q_TORQUE
+    assert dbc.frac_bits("TORQUE", "tau_cmd_nm") == q["tau_cmd_q16"]
+    assert q["vel_ref_q22"] == fw.Q_VEL and q["torsion_q28"] == fw.Q_TORSION
+
+
+def test_the_python_enums_are_the_dbc_value_tables():
+    for enum_t, (msg, sig) in ((wire.NmtCommand, ("NMT", "nmt_command")), (wire.DriverState, ("HEARTBEAT", "hb_state")),
+                               (wire.Mode, ("SETPOINT", "mode")), (wire.ParamStatus, ("PARAM_RESPONSE", "param_status"))):
+        assert {m.value: m.name for m in enum_t} == {int(k): str(v) for k, v in dbc.signal(msg, sig).choices.items()}
+
+
+def test_a_table_row_that_is_not_a_constant_expression_is_refused(tmp_path):
+    bad = tmp_path / "bad.def"
+    bad.write_text('JFW_PARAM(x, "s", 1, __import__("os").getpid(), 0, JFW_NO_DEFAULT, "")\n')
+    with pytest.raises(ValueError, match="not a constant expression"):
+        param_table(bad)
+
+
+def test_every_wire_message_class_carries_exactly_its_dbc_signals():
+    """The typed messages of host/canbus/wire.py against the DBC: the same signals (the CRC is
+    computed, not a field), enums where the DBC has a value table."""
+    for t in wire.MESSAGE_TYPES:
+        m = dbc.message(t.DBC_NAME)
+        sigs = [s.name for s in m.signals if s.name != "e2e_crc8"]
+        fields = {f.name: f.type for f in dataclasses.fields(t)}
+        assert sorted(fields) == sorted(sigs), t.DBC_NAME
+        for s in m.signals:
+            if s.choices and s.name in fields:
+                assert hasattr(dbc, str(fields[s.name])), (t.DBC_NAME, s.name, fields[s.name])
