@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import ctypes
 import dataclasses
-import json
 import os
 import secrets
 import shlex
@@ -39,10 +38,9 @@ import time
 from pathlib import Path
 from typing import BinaryIO, Mapping, Sequence
 
-import can
 
 from host.hil.signals import signal_group
-from host.paths import PINGPONG, REPO, UML_INIT
+from host.paths import REPO, UML_INIT
 
 UML_KERNEL = Path("/usr/bin/linux.uml")
 UML_MODULES = Path("/usr/lib/uml/modules")
@@ -196,7 +194,7 @@ def run_on_bus(
     raise ValueError(f"unknown method {method!r} (auto, existing, kernel, uml)")
 
 
-def _kill_group(proc: subprocess.Popen, grace_s: float = 2.0) -> None:
+def kill_group(proc: subprocess.Popen, grace_s: float = 2.0) -> None:
     """Stop the process group that `proc` leads (started with start_new_session)."""
     if proc.poll() is not None:
         # The leader is gone; its group may not be (UML's helper processes).
@@ -232,10 +230,10 @@ def _run_local(argv, iface, method, timeout_s, cwd, env, out) -> BusRun:
             rc = proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
             timed_out = True
-            _kill_group(proc)
+            kill_group(proc)
             rc = EXIT_TIMEOUT
     finally:
-        _kill_group(proc)
+        kill_group(proc)
         pump.join(5.0)
     return BusRun(rc, method, iface, 0.0, time.monotonic() - t0, timed_out)
 
@@ -413,7 +411,7 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
             proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
             timed_out = True
-            _kill_group(proc)
+            kill_group(proc)
         rd.join(10.0)
         elapsed = time.monotonic() - t0
         if timed_out:
@@ -427,129 +425,10 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
         return BusRun(int(status), "uml", iface, state["boot_s"] or 0.0, elapsed)
     finally:
         if proc is not None:
-            _kill_group(proc)
+            kill_group(proc)
         shutil.rmtree(run_dir, ignore_errors=True)
         if uml_tmp is not None:
             shutil.rmtree(uml_tmp, ignore_errors=True)
-
-
-# ---------------------------------------------------------------------------------------------
-# ping-pong: the bus's own round-trip rate, C to C and python-can to C
-
-PINGPONG_BIN = PINGPONG
-PING_ID, PONG_ID = 0x7E0, 0x7E8      # as in firmware/port/linux/can_pingpong.c
-
-
-def _ping_loop(send_seq, recv_seq, duration_s: float, fd: bool) -> dict[str, float]:
-    """Round trips for duration_s: send_seq(seq) sends a ping, recv_seq() returns the sequence
-    number of the next echo (older echoes are counted as stale and skipped)."""
-    n = stale = seq = 0
-    max_rtt = 0.0
-    t0 = time.perf_counter()
-    t_end = t0 + duration_s
-    while True:
-        ts = time.perf_counter()
-        if ts >= t_end:
-            break
-        seq += 1
-        send_seq(seq)
-        while recv_seq() != seq:
-            stale += 1
-        max_rtt = max(max_rtt, time.perf_counter() - ts)
-        n += 1
-    elapsed = time.perf_counter() - t0
-    return {"round_trips": n, "elapsed_s": elapsed, "round_trips_per_s": n / elapsed,
-            "max_rtt_us": max_rtt * 1e6, "stale": stale, "fd": fd}
-
-
-def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
-    """Round trips per second of python-can's socketcan Bus (send, then recv of the echo) against a
-    running `can_pingpong --mode echo`; the plant node's view of the bus."""
-
-    payload_len = 16 if fd else 8
-    with can.Bus(interface="socketcan", channel=iface, fd=fd,
-                 can_filters=[{"can_id": PONG_ID, "can_mask": 0x7FF, "extended": False}]) as bus:
-        def send_seq(seq: int) -> None:
-            data = seq.to_bytes(4, "little") + bytes(payload_len - 4)
-            bus.send(can.Message(arbitration_id=PING_ID, data=data, is_extended_id=False,
-                                 is_fd=fd, bitrate_switch=fd))
-
-        def recv_seq() -> int:
-            msg = bus.recv(1.0)
-            if msg is None:
-                raise TimeoutError(f"no echo on {iface} within 1 s: is can_pingpong --mode echo running?")
-            return int.from_bytes(msg.data[:4], "little")
-
-        return _ping_loop(send_seq, recv_seq, duration_s, fd)
-
-
-def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
-    """As python_ping, with Python's own AF_CAN raw socket (no python-can): the fast path of
-    host.hil.plant_node (RawCanBus)."""
-
-    frame = struct.Struct("=IBBBB64s" if fd else "=IBBBB8s")
-    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-    try:
-        if fd:
-            s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FD_FRAMES, 1)
-        s.setsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER,
-                     struct.pack("=II", PONG_ID, 0x7FF | 0x80000000 | 0x40000000))
-        s.bind((iface,))
-        s.settimeout(1.0)
-
-        def send_seq(seq: int) -> None:
-            s.send(frame.pack(PING_ID, 16 if fd else 8, 1 if fd else 0, 0, 0, seq.to_bytes(4, "little")))
-
-        def recv_seq() -> int:
-            try:
-                raw = s.recv(72)
-            except TimeoutError as e:
-                raise TimeoutError(f"no echo on {iface} within 1 s") from e
-            return int.from_bytes(raw[8:12], "little")
-
-        return _ping_loop(send_seq, recv_seq, duration_s, fd)
-    finally:
-        s.close()
-
-
-def pingpong_rates(iface: str | None = None, duration_s: float = 2.0, fd: bool = True,
-                   binary: Path = PINGPONG_BIN) -> dict[str, object]:
-    """On a bus that exists now (e.g. inside `run_on_bus`): the round-trip rates C to C, python-can
-    to C and Python raw socket to C, each against a fresh C echo. A dict for out/bench/hil.json."""
-    iface = iface or os.environ.get("FLEXJOINT_IFACE", "vcan0")
-    if not iface_exists(iface):
-        raise BusUnavailable(f"{iface} does not exist here; run through run_on_bus / python -m host.hil.bus")
-    if not Path(binary).exists():
-        raise FileNotFoundError(f"{binary} missing: make -C firmware/port/linux")
-    fd_arg = ["--fd"] if fd else []
-    result: dict[str, object] = {"iface": iface, "transport": os.environ.get("FLEXJOINT_BUS", "existing"),
-                                 "frame": "CAN FD 16 bytes, BRS" if fd else "classic 8 bytes"}
-
-    def with_echo(fn):
-        echo = subprocess.Popen([str(binary), "--mode", "echo", "--iface", iface, *fd_arg],
-                                stdin=subprocess.DEVNULL, start_new_session=True)
-        try:
-            time.sleep(0.2)          # the echo binds its socket before the first ping
-            if echo.poll() is not None:
-                raise RuntimeError(f"can_pingpong echo exited with {echo.returncode}")
-            return fn()
-        finally:
-            _kill_group(echo)
-
-    def c_ping():
-        r = subprocess.run([str(binary), "--mode", "ping", "--iface", iface, "--duration-s",
-                            str(duration_s), "--json", *fd_arg], capture_output=True, text=True,
-                           timeout=duration_s + 30)
-        if r.returncode != 0:
-            raise RuntimeError(f"can_pingpong ping failed ({r.returncode}): {r.stderr.strip()}")
-        return json.loads(r.stdout)
-
-    result["c_to_c"] = with_echo(c_ping)
-    result["python_can_to_c"] = with_echo(lambda: python_ping(iface, duration_s, fd))
-    result["python_raw_to_c"] = with_echo(lambda: python_raw_ping(iface, duration_s, fd))
-    for k in ("c_to_c", "python_can_to_c", "python_raw_to_c"):
-        result[f"{k}_round_trips_per_s"] = result[k]["round_trips_per_s"]
-    return result
 
 
 # ---------------------------------------------------------------------------------------------
@@ -578,7 +457,6 @@ def main(args: Sequence[str] | None = None) -> int:
                     help="measure C-to-C and python-can-to-C round trips on the bus (booting UML if "
                          "needed; make -C firmware/port/linux first) and write them as JSON to the "
                          "file (default: stdout)")
-    ap.add_argument("--pingpong-here", metavar="JSON", nargs="?", const="-", help=argparse.SUPPRESS)
     ap.add_argument("--duration-s", type=float, default=2.0, help="ping-pong duration per pair (2 s)")
     ap.add_argument("--classic", action="store_true", help="ping-pong with classic 8-byte frames (default FD)")
     ap.add_argument("cmd", nargs=argparse.REMAINDER, help="-- command and its arguments")
@@ -589,18 +467,10 @@ def main(args: Sequence[str] | None = None) -> int:
             plan = probe(ns.iface)
             print(f"{plan.method}: {plan.detail}")
             return 0
-        if ns.pingpong_here is not None:
-            res = pingpong_rates(ns.iface, ns.duration_s, fd=not ns.classic)
-            text = json.dumps(res, indent=2)
-            if ns.pingpong_here == "-":
-                print(text)
-            else:
-                Path(ns.pingpong_here).write_text(text + "\n")
-            return 0
         if ns.pingpong is not None:
             target = "-" if ns.pingpong == "-" else str(Path(ns.pingpong).resolve())
-            cmd = [sys.executable, "-m", "host.hil.bus", "--iface", ns.iface, "--duration-s",
-                   str(ns.duration_s), *(["--classic"] if ns.classic else []), "--pingpong-here", target]
+            cmd = [sys.executable, "-m", "host.hil.ping", "--iface", ns.iface, "--duration-s",
+                   str(ns.duration_s), *(["--classic"] if ns.classic else []), "--json", target]
         if not cmd:
             ap.error("no command given (python -m host.hil.bus -- CMD ...)")
 

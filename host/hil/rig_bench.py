@@ -10,7 +10,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from host.hil import bus
+from host.hil import ping
 from host.canbus import busload
 from host.hil.rig import BITRATE, run_inside
 
@@ -18,7 +18,7 @@ from host.hil.rig import BITRATE, run_inside
 def main(argv: list[str]) -> int:
     out = Path(argv[0]) if argv else Path("out/bench/hil.json")
     iface = os.environ.get("FLEXJOINT_IFACE", "vcan0")
-    rates = bus.pingpong_rates(iface)
+    rates = ping.pingpong_rates(iface)
     with tempfile.TemporaryDirectory(prefix="flexjoint-hil-bench-") as tmp:
         m = run_inside(["II.FF+PD+VS"], iface, Path(tmp), compare=False, progress=lambda s: print(s, flush=True))
     res = {

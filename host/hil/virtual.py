@@ -1,0 +1,101 @@
+"""Joint drivers without processes or sockets: the firmware's own node layer (firmware/node, the
+code joint_fw runs) through cffi, on a MemoryBus. The rig's protocol (host/hil/session.py) then
+runs against the real C state machine, parameter server, E2E receivers and control step, and a
+test needs no CAN bus, no UML and no joint_fw process.
+
+    bus = MemoryBus()
+    for n in (1, 2):
+        bus.attach(VirtualDriver(n))          # out of the box: configured entirely over CAN
+    session = RigSession(setup, bus.endpoint, (1, 2))
+
+What the Linux port does around the node layer, this does too, in the same order: every received
+frame to jfw_node_rx, then jfw_node_process (the SYNC watchdog, HEARTBEAT, TELEMETRY), the outbox
+sent in order; on NMT RESET_NODE the stored block is booted again (as the port reloads its
+parameter file). Lockstep only: a paced driver runs on its own clock, which a MemoryBus has not.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Mapping
+
+from host.control import fw
+from host.control.params import JointControlParams
+from host.errors import ConfigError
+
+Frame = tuple[int, bytes, bool]
+
+
+def monotonic_us() -> int:
+    return time.monotonic_ns() // 1000
+
+
+class VirtualDriver:
+    """One joint driver: the node layer of node `node_id`, booted with `params` (+ `limits`, units
+    as the field names say) as its stored block, or with the core's defaults only (the control
+    parameters 0: START is refused until the host wrote them) when `params` is None."""
+
+    def __init__(self, node_id: int, params: JointControlParams | None = None,
+                 limits: Mapping[str, float] | None = None, clock_us: Callable[[], int] = monotonic_us,
+                 lib_path=None) -> None:
+        self.ffi, self.lib = fw.load_library(lib_path)
+        ffi, lib = self.ffi, self.lib
+        self.node_id, self.clock_us = node_id, clock_us
+        self.node = ffi.new("jfw_node_t *")
+        cfg = ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": 0, "period_us": 0})
+        err = lib.jfw_node_init(self.node, cfg)
+        if err != 0:
+            raise ConfigError(f"virtual driver {node_id}: jfw_node_init: {fw.error_for(int(err))}")
+        if params is not None:
+            self.stored = fw.params_to_c(ffi, params, dict(limits or {}))
+        else:
+            self.stored = ffi.new("jfw_params_t *")
+            lib.jfw_params_defaults(self.stored)
+        self._rx = ffi.new("jfw_frame_t *")
+        self.silent = False           # a test's dead driver: receives nothing, sends nothing
+        self._boot()
+
+    def _boot(self) -> None:
+        err = self.lib.jfw_node_boot(self.node, self.stored, 0, 0, self.clock_us())
+        if err != 0:
+            raise ConfigError(f"virtual driver {self.node_id}: jfw_node_boot: {fw.error_for(int(err))}")
+
+    def _outbox(self) -> list[Frame]:
+        node, ffi = self.node, self.ffi
+        out = [(int(f.can_id), bytes(ffi.buffer(f.data, f.len)), bool(f.fd)) for f in node.tx[0:node.tx_count]]
+        node.tx_count = 0
+        return [] if self.silent else out
+
+    def on_frame(self, can_id: int, data: bytes, fd: bool) -> list[Frame]:
+        if self.silent:
+            return []
+        f, now = self._rx, self.clock_us()
+        f.can_id, f.len, f.fd = can_id, len(data), 1 if fd else 0
+        self.ffi.memmove(f.data, data, len(data))
+        self.lib.jfw_node_rx(self.node, f, now)
+        if self.lib.jfw_node_reset_requested(self.node):
+            self._boot()
+        self.lib.jfw_node_process(self.node, now)
+        return self._outbox()
+
+    def poll(self) -> list[Frame]:
+        if self.silent:
+            return []
+        self.lib.jfw_node_process(self.node, self.clock_us())
+        return self._outbox()
+
+    # what the host would see on the bus, for tests
+    @property
+    def state(self) -> int:
+        return int(self.lib.jfw_node_state(self.node))
+
+    @property
+    def error_code(self) -> int:
+        return int(self.lib.jfw_node_error_code(self.node))
+
+    def param(self, index: int) -> int:
+        v = self.ffi.new("int64_t *")
+        err = self.lib.jfw_param_get(self.ffi.addressof(self.node, "params"), index, v)
+        if err != 0:
+            raise fw.error_for(int(err))
+        return int(v[0])
+

@@ -1,0 +1,121 @@
+"""The rig's protocol without a bus: host/hil/session.py against the firmware's own node layer
+(firmware/node through cffi, host/hil/virtual.py) on a MemoryBus. The same session code drives
+joint_fw processes over SocketCAN in `make hil`; here nothing but the transport differs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from host.canbus import wire
+from host.canbus.transport import MemoryBus
+from host.canbus.wire import DriverState, NmtCommand
+from host.control import fw
+from host.control.fw import FixedJointController
+from host.hil.faults.injectors import Targeted
+from host.hil.params_file import watchdog_limits
+from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
+from host.hil.virtual import VirtualDriver
+from host.study.loop import run_closed_loop, setpoints_for
+from host.study.runs import feedforward_for, load_setup
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return load_setup()
+
+
+@pytest.fixture(scope="module")
+def ff(setup):
+    return feedforward_for(setup)
+
+
+def rig(setup, **driver_kw):
+    bus = MemoryBus()
+    drivers = [VirtualDriver(n, **driver_kw) for n in NODES]
+    for d in drivers:
+        bus.attach(d)
+    return bus, drivers, RigSession(setup, bus.endpoint, NODES, progress=lambda s: None)
+
+
+def test_drivers_out_of_the_box_are_configured_entirely_over_can_and_hold_what_was_written(setup):
+    bus, drivers, session = rig(setup)
+    with pytest.raises(TimeoutError):       # the control parameters are 0: START is refused
+        session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    assert all(d.state == DriverState.PRE_OPERATIONAL and d.error_code // 100 == 1 for d in drivers)
+    limits = watchdog_limits("lockstep")
+    assert session.configure(limits) == len(NODES) * len(fw.C_PARAM_FIELDS)
+    ffi, _ = fw.load_library()
+    for d, jp in zip(drivers, setup.joints):
+        block = fw.params_to_c(ffi, jp, limits)
+        assert [d.param(i) for i in range(len(fw.C_PARAM_FIELDS))] == [int(getattr(block, n)) for n in fw.C_PARAM_FIELDS]
+    assert session.nmt(NmtCommand.START, DriverState.OPERATIONAL) == []
+    assert all(d.state == DriverState.OPERATIONAL for d in drivers)
+
+
+@pytest.mark.parametrize("config", ["I.full", "II.FF+PD+VS"])
+def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop(setup, ff, config):
+    """The whole trajectory: the session's loop with the drivers' node layer behind the wire gives
+    the plant the same torques, bit for bit, as the in-process loop with the same C core."""
+    _, drivers, session = rig(setup)
+    session.configure(watchdog_limits("lockstep"))
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    sp = quantized_setpoints(setpoints_for(config, ff))
+    run = session.run(config, ff, sp, "lockstep")
+    ref = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=FixedJointController,
+                          setpoints=sp)
+    assert run.result.t_s.size == ref.t_s.size == sp.pos_ref_rad.shape[0]
+    assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
+    assert np.array_equal(run.result.q_rad, ref.q_rad)
+    # the telemetry rides in TORQUE at the wire's resolution (Q13 Nm, Q20 deg)
+    assert np.abs(run.result.tau_obs_nm - ref.tau_obs_nm).max() <= 2.0 ** -13
+    assert np.abs(run.result.torsion_est_deg - ref.torsion_est_deg).max() <= 2.0 ** -20
+    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
+    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
+
+
+def test_a_burst_beyond_the_e2e_budget_faults_one_node_once_and_the_rig_resets_it(setup, ff):
+    """Three ENCODER frames of node 1 lost in a row: EMCY 320 from node 1 only, torque 0 from then
+    on, one latched code (HEARTBEAT and EMCY agree); the session's STOP finds and resets it."""
+    _, drivers, session = rig(setup, params=None)
+    session.configure(watchdog_limits("lockstep"))
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = Targeted("drop", "ENCODER", 1, ks=[300, 301, 302])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
+    assert [(e["node"], e["code"]) for e in run.plant["emcy"]] == [(1, 320)]
+    k_fault = run.plant["emcy"][0]["k"]
+    assert 300 <= k_fault <= 303
+    assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 0] == 0.0)
+    assert np.any(run.result.tau_cmd_nm[k_fault + 1:, 1] != 0.0)
+    assert drivers[0].state == DriverState.FAULT and drivers[0].error_code == 320
+    assert drivers[1].state == DriverState.OPERATIONAL
+    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == [{"node": 1, "error_code": 320}]
+    assert [d.state for d in drivers] == [DriverState.PRE_OPERATIONAL] * 2
+
+
+def test_a_driver_that_falls_silent_aborts_the_run_naming_it_with_what_was_measured(setup, ff):
+    _, drivers, session = rig(setup)
+    session.configure(watchdog_limits("lockstep"))
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    sp = quantized_setpoints(setpoints_for("I.full", ff))
+
+    def on_cycle(k: int) -> None:
+        if k == 120:
+            drivers[1].silent = True
+
+    with pytest.raises(HilRunFailed, match=r"cycle 120: no TORQUE from node\(s\) \[2\]") as e:
+        session.run("I.full", ff, sp, "lockstep", cycles=400, on_cycle=on_cycle)
+    assert e.value.partial.result.t_s.size == 120
+    assert e.value.partial.frames_sent >= 120 * 5
+
+
+def test_the_memory_bus_delivers_in_order_to_every_other_endpoint_through_its_filter():
+    bus = MemoryBus()
+    a, b, c = bus.endpoint(), bus.endpoint([0x181]), bus.endpoint([0x701])
+    a.send(0x181, b"\x01", True)
+    a.send(0x701, b"\x02", False)
+    assert a.recv(0) is None                        # not to the sender itself
+    assert (b.recv(0), b.recv(0)) == ((0x181, b"\x01"), None)
+    assert c.recv(0) == (0x701, b"\x02")
+    assert [f[0] for f in bus.frames] == [0x181, 0x701]
+    assert wire.can_id(wire.Encoder, 1) == 0x181
