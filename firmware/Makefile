@@ -32,7 +32,7 @@ CSTD    := -std=c11
 INC     := -Iinclude -Icore
 CFLAGS  ?= -O2
 SRCS    := $(wildcard core/*.c)
-HDRS    := $(wildcard include/*.h) $(wildcard core/*.h)
+HDRS    := $(wildcard include/*.h) $(wildcard include/*.def) $(wildcard core/*.h)
 OBJS    := $(SRCS:core/%.c=$(BUILD)/obj/%.o)
 SANOBJS := $(SRCS:core/%.c=$(BUILD)/san/%.o)
 SANFLAGS := -fsanitize=undefined,address -fno-sanitize-recover=all -fno-omit-frame-pointer -g

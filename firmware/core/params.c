@@ -20,59 +20,23 @@ typedef struct {
     int64_t def;                             /* default, micro-units */
 } field_t;
 
-/* Defaults of the limits: the SETPOINT frame's own ranges (firmware/dbc/README.md), so that every
- * setpoint the wire accepts the step accepts too. They do not trip on Fig. 6: its motor angle
- * stays within +-pi/2 + torsion (< 1.6 rad, 4x margin), its peak speed is ~2.7 rad/s (7x).
- * Watchdog: 10 periods (10 ms at 1 kHz) bridges a late or lost frame and a paced port's jitter;
- * the motor moves < 0.03 rad at the trajectory's speed in that time. */
-#define VEL_MAX_DEFAULT (20 * M)
-#define THETA_LIM_DEFAULT (6300000LL)
-#define WD_TIMEOUT_DEFAULT (10 * M)
-#define WD_TIMEOUT_MAX (10000 * M)           /* 10 s at 1 kHz; fits the uint16 counters */
-
-/* Ranges: each keeps the field inside its Q format (FIXED_POINT.md "Parameters"). */
+/* The table is include/jfw_params.def (ranges, integer flags, defaults and why each range is
+ * what it is); the offsets come from the same lines, so the index and the field cannot drift. */
 static const field_t FIELDS[JFW_N_PARAMS] = {
-    /* name                    min          max              integer  default       */
-    {"ts_s",                   10,          30000,           false, false, 0},  /* Q36 int32: <= 31 ms */
-    {"counts_per_rev",         16 * M,      16777216LL * M,  true,  false, 0},
-    {"kp_nm_per_rad",          0,           2047 * M,        false, false, 0},  /* Q20 */
-    {"kd_nms_per_rad",         0,           2047 * M,        false, false, 0},  /* Q20 */
-    {"l_per_s",                1,           32767 * M,       false, false, 0},  /* Q16, and L Ts <= 1 */
-    {"j_kgm2",                 100,         127 * M,         false, false, 0},  /* Q24 */
-    {"fc_nm",                  0,           16383 * M,       false, false, 0},  /* Q16, Fc + Fs < 32768 */
-    {"fs_nm",                  0,           16383 * M,       false, false, 0},
-    {"b_nms_per_rad",          0,           32767 * M,       false, false, 0},
-    {"v_s_per_rad",            1000,        1000 * M,        false, false, 0},  /* log2 V in Q24 */
-    {"mu",                     -16 * M,     16 * M,          false, false, 0},  /* Q24, |mu| >= 1e-3 */
-    {"gamma_s_per_rad",        0,           22000 * M,       false, false, 0},  /* gamma log2 e < 32768 (Q16) */
-    {"k1_nm_per_deg",          1000,        32767 * M,       false, false, 0},  /* Q16 */
-    {"k3_nm_per_deg3",         0,           131071 * M,      false, false, 0},  /* Q12, products < 2^63 (hysteresis.c) */
-    {"w",                      1,           M - 1,           false, false, 0},  /* Q24, 0 < w < 1 */
-    {"psi",                    0,           32767 * M,       false, false, 0},  /* Q16 */
-    {"xi",                     0,           32767 * M,       false, false, 0},  /* Q16, psi + xi >= 1 */
-    {"eta",                    100000,      16 * M,          false, false, 0},  /* Q24 */
-    {"vel_bw_rad_s",           1,           16383 * M,       false, false, 0},  /* 2 bw < 2^15 (Q16); Ts 2 bw < 2, Ts bw^2 < 32768 */
-    {"tau_max_nm",             1000,        32767 * M,       false, false, 0},  /* Q16 */
-    {"actuation_delay_periods", 0,          JFW_MAX_DELAY * M, true, false, 0},
-    /* limits (issue 5): inside the Q22 velocity (+-512 rad/s) and the +-127 rad angle range */
-    {"vel_max_rad_s",          1000,        500 * M,         false, true, VEL_MAX_DEFAULT},
-    {"theta_min_rad",          -127 * M,    127 * M,         false, true, -THETA_LIM_DEFAULT},
-    {"theta_max_rad",          -127 * M,    127 * M,         false, true, THETA_LIM_DEFAULT},  /* > theta_min */
-    /* watchdog timeouts, control periods: 0 would trip at once; the max fits the uint16 counts */
-    {"wd_sync_timeout_periods",     M,      WD_TIMEOUT_MAX,  true,  true, WD_TIMEOUT_DEFAULT},
-    {"wd_encoder_timeout_periods",  M,      WD_TIMEOUT_MAX,  true,  true, WD_TIMEOUT_DEFAULT},
-    {"wd_setpoint_timeout_periods", M,      WD_TIMEOUT_MAX,  true,  true, WD_TIMEOUT_DEFAULT},
+#define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) \
+    {#name, (min_micro), (max_micro), (integer) != 0, (default_micro) != JFW_NO_DEFAULT, \
+     (default_micro) != JFW_NO_DEFAULT ? (default_micro) : 0},
+#include "jfw_params.def"
+#undef JFW_PARAM
 };
 
-#define OFF(f) offsetof(jfw_params_t, f)
 static const size_t OFFSETS[JFW_N_PARAMS] = {
-    OFF(ts_s), OFF(counts_per_rev), OFF(kp_nm_per_rad), OFF(kd_nms_per_rad), OFF(l_per_s),
-    OFF(j_kgm2), OFF(fc_nm), OFF(fs_nm), OFF(b_nms_per_rad), OFF(v_s_per_rad), OFF(mu),
-    OFF(gamma_s_per_rad), OFF(k1_nm_per_deg), OFF(k3_nm_per_deg3), OFF(w), OFF(psi), OFF(xi),
-    OFF(eta), OFF(vel_bw_rad_s), OFF(tau_max_nm), OFF(actuation_delay_periods),
-    OFF(vel_max_rad_s), OFF(theta_min_rad), OFF(theta_max_rad), OFF(wd_sync_timeout_periods),
-    OFF(wd_encoder_timeout_periods), OFF(wd_setpoint_timeout_periods),
+#define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) \
+    offsetof(jfw_params_t, name),
+#include "jfw_params.def"
+#undef JFW_PARAM
 };
+_Static_assert(JFW_N_PARAMS == 27, "JFW_API_VERSION 2 has 27 parameters: a new field is an API change");
 _Static_assert(sizeof(jfw_params_t) == JFW_N_PARAMS * sizeof(int64_t), "one int64 per field");
 
 static int64_t field_value(const jfw_params_t *p, int32_t i)

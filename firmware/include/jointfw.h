@@ -64,37 +64,22 @@ typedef enum {
 /* Parameter block as it crosses the seam: each field = value in its unit * 10^6, rounded.
  * The order is the parameter index used by jfw_param_set()/jfw_param_name() (and on the bus).
  * Fields 0-20 are the control parameters (host JointControlParams, no defaults); fields 21-26 are
- * the limits and watchdog timeouts (issue 5) and have defaults (jfw_params_defaults()). */
-#define JFW_N_PARAMS 27
+ * the limits and watchdog timeouts (issue 5) and have defaults (jfw_params_defaults()).
+ * The table (name, unit, range, integer, default, TOML key) is include/jfw_params.def, once:
+ * the struct, the index enum and params.c's table are expanded from it. */
+#define JFW_M 1000000LL              /* micro-units per unit, for the ranges in jfw_params.def */
+#define JFW_NO_DEFAULT (-9223372036854775807LL - 1)   /* jfw_params.def: the field has no default */
 #define JFW_N_CONTROL_PARAMS 21      /* fields without a default: host JointControlParams */
+typedef enum {
+#define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) JFW_PARAM_##name,
+#include "jfw_params.def"
+#undef JFW_PARAM
+    JFW_N_PARAMS                     /* 27 */
+} jfw_param_index_t;
 typedef struct {
-    int64_t ts_s;                    /*  0 control period, s                  */
-    int64_t counts_per_rev;          /*  1 encoder counts per rev (integer)   */
-    int64_t kp_nm_per_rad;           /*  2 Kp                                 */
-    int64_t kd_nms_per_rad;          /*  3 Kd                                 */
-    int64_t l_per_s;                 /*  4 observer gain L                    */
-    int64_t j_kgm2;                  /*  5 motor inertia J                    */
-    int64_t fc_nm;                   /*  6 Coulomb friction Fc                */
-    int64_t fs_nm;                   /*  7 Stribeck friction Fs               */
-    int64_t b_nms_per_rad;           /*  8 viscous friction B                 */
-    int64_t v_s_per_rad;             /*  9 Stribeck V                         */
-    int64_t mu;                      /* 10 Stribeck shape mu                  */
-    int64_t gamma_s_per_rad;         /* 11 sigmoid gamma                      */
-    int64_t k1_nm_per_deg;           /* 12 K1                                 */
-    int64_t k3_nm_per_deg3;          /* 13 K3                                 */
-    int64_t w;                       /* 14 elastic/plastic weight             */
-    int64_t psi;                     /* 15 hysteresis psi                     */
-    int64_t xi;                      /* 16 hysteresis xi                      */
-    int64_t eta;                     /* 17 hysteresis eta                     */
-    int64_t vel_bw_rad_s;            /* 18 PLL bandwidth                      */
-    int64_t tau_max_nm;              /* 19 torque saturation                  */
-    int64_t actuation_delay_periods; /* 20 delay d (integer)                  */
-    int64_t vel_max_rad_s;           /* 21 |omega| limit, default 20 rad/s    */
-    int64_t theta_min_rad;           /* 22 motor angle window, default -6.3 rad */
-    int64_t theta_max_rad;           /* 23 default +6.3 rad                   */
-    int64_t wd_sync_timeout_periods;     /* 24 watchdog, integer, default 10 */
-    int64_t wd_encoder_timeout_periods;  /* 25 integer, default 10           */
-    int64_t wd_setpoint_timeout_periods; /* 26 integer, default 10           */
+#define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) int64_t name;
+#include "jfw_params.def"
+#undef JFW_PARAM
 } jfw_params_t;
 
 /* The input streams the watchdog supervises, in the order of JFW_E_WATCHDOG_* (310 + stream). */

@@ -46,7 +46,7 @@ $(BIN)/fj_can.o: $(GEN)/fj_can.c $(GEN)/fj_can.h
 
 # The control core is built by firmware/Makefile (it knows its flags); rebuilt when a core file changes.
 # The E2E code (CRC-8, counters, the receiver) is the core's (jfw_e2e.h): one implementation.
-$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(wildcard $(INC)/*.h)
+$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(wildcard $(INC)/*.h $(INC)/*.def)
 	$(MAKE) -C $(ROOT)/firmware build/libjointfw.a
 
 $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
