@@ -32,6 +32,7 @@ typedef enum {
     JFW_E_PARAM_NOT_INTEGER = 102,  /* an integer field (counts, periods) has a fraction */
     JFW_E_PARAM_DERIVED = 103,      /* a derived constant (L Ts, PLL gains, x_sat...) would overflow its format */
     JFW_E_PARAM_INDEX = 104,        /* no parameter with this index                     */
+    JFW_E_PARAM_FILE = 105,         /* the port could not load the parameter block (reset: the old one is kept) */
     JFW_E_INPUT_NULL = 201,         /* a NULL pointer was passed                        */
     JFW_E_INPUT_MODE = 202,         /* mode is not FF_ONLY, PD or PD_VS                 */
     JFW_E_INPUT_ENC_RANGE = 203,    /* encoder count outside the +-127 rad angle format */

@@ -13,6 +13,7 @@ GEN     := $(BUILD)/gen
 BIN     := $(BUILD)/linux
 DBC     := $(ROOT)/firmware/dbc/flexjoint.dbc
 CORE    := $(ROOT)/firmware/core
+NODE    := $(ROOT)/firmware/node
 INC     := $(ROOT)/firmware/include
 
 CC      ?= gcc
@@ -44,20 +45,26 @@ $(BIN)/fj_can.o: $(GEN)/fj_can.c $(GEN)/fj_can.h
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-# The control core is built by firmware/Makefile (it knows its flags); rebuilt when a core file changes.
-# The E2E code (CRC-8, counters, the receiver) is the core's (jfw_e2e.h): one implementation.
-$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h) $(wildcard $(INC)/*.h $(INC)/*.def)
+# The control core and the node layer (with the DBC's pack/unpack) are built by firmware/Makefile
+# (it knows their flags); rebuilt when one of their files changes. The E2E code, the state
+# machine and every frame's content are there: the port keeps no copy of them.
+$(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h $(NODE)/*.c $(NODE)/*.h) $(wildcard $(INC)/*.h $(INC)/*.def) $(DBC)
 	$(MAKE) -C $(ROOT)/firmware build/libjointfw.a
 
 $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
 	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I$(INC) $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw.o: joint_fw.c socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h)
+# joint_fw: main.c (CLI, clock, run loops), node_bus.c (socket <-> node layer), param_file.c
+JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o
+$(BIN)/main.o: main.c node_bus.h param_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(BIN)/node_bus.o: node_bus.c node_bus.h socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(BIN)/param_file.o: param_file.c param_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(JFW_OBJS): $(BIN)/%.o: %.c
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw: $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/socketcan.o $(BUILD)/libjointfw.a
-	$(CC) $(CFLAGS) $(BIN)/joint_fw.o $(BIN)/fj_can.o $(BIN)/socketcan.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/joint_fw: $(JFW_OBJS) $(BIN)/socketcan.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(JFW_OBJS) $(BIN)/socketcan.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(BIN)/can_pingpong: can_pingpong.c socketcan.h $(BIN)/socketcan.o
 	$(CC) $(CFLAGS) can_pingpong.c $(BIN)/socketcan.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@

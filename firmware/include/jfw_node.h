@@ -1,0 +1,193 @@
+/* jfw_node.h - the CAN node around one joint (issue 8): NMT state machine, parameter server,
+ * cyclic receive with E2E and content checks, watchdog, control step, and the scheduling of
+ * TORQUE, HEARTBEAT, TELEMETRY and EMCY. Portable like the core (no OS, float, malloc): a port
+ * (firmware/port/linux, or an MCU's) owns the CAN driver, the clock and the parameter storage and
+ * drives this layer with frames and the time. Frames are packed and unpacked by the code cantools
+ * generates from firmware/dbc/flexjoint.dbc (fj_can.h), never by hand.
+ *
+ * Time is passed in, never read: every call that may send or time out takes now_us, the port's
+ * monotonic clock in microseconds (any origin; differences only). Frames go out through the
+ * outbox node->tx[0 .. tx_count): after every call the port sends them in order and sets
+ * tx_count = 0. A frame that does not fit the outbox (JFW_NODE_TX_MAX) is dropped and counted
+ * in tx_dropped; the port adds there the frames its own driver could not send. No callbacks, so
+ * cffi drives it as a port does.
+ *
+ * Call sequence:
+ *   jfw_node_init(node, &cfg)                       once (state BOOT, nothing sent)
+ *   port loads the parameter block (file, flash...) into a scratch jfw_params_t, then
+ *   jfw_node_boot(node, &scratch, JFW_OK, 0, now)   BOOT -> PRE_OPERATIONAL (HEARTBEAT BOOT,
+ *                                                   HEARTBEAT + TELEMETRY PRE_OPERATIONAL)
+ *   loop:
+ *     jfw_node_rx(node, &frame, now)                every received frame
+ *     jfw_node_period(node, now, late)              paced only: once per period of the own clock,
+ *                                                   after the frames received up to then
+ *     jfw_node_process(node, now)                   timers: SYNC watchdog (lockstep), HEARTBEAT,
+ *                                                   TELEMETRY; at the latest at
+ *                                                   jfw_node_next_deadline_us(node)
+ *     if jfw_node_reset_requested(node): the port loads the block again into a scratch block
+ *       and calls jfw_node_boot(node, &scratch, err, detail, now) (err != JFW_OK: loading failed)
+ *
+ * States (HEARTBEAT hb_state, EMCY emcy_state; equal to the DBC's hb_state table):
+ *   BOOT -> PRE_OPERATIONAL     jfw_node_boot
+ *   PRE_OPERATIONAL -> OPERATIONAL   NMT START if jfw_configure accepts the block (and, paced,
+ *                               ts_s equals the port's period); else EMCY (code, bad field index)
+ *                               and HEARTBEAT with the code, state unchanged
+ *   OPERATIONAL -> PRE_OPERATIONAL   NMT STOP / ENTER_PRE_OPERATIONAL (no TORQUE from then on)
+ *   OPERATIONAL -> FAULT        a fault latched in the core (jfw_fault: status FAULT, last_error)
+ *   FAULT -> PRE_OPERATIONAL    NMT RESET_FAULT (jfw_clear_fault)
+ *   any -> reset requested      NMT RESET_NODE: nothing changes until the port calls
+ *                               jfw_node_boot: BOOT -> PRE_OPERATIONAL with the new block, or, if
+ *                               the port could not load one, with the block held before and
+ *                               EMCY JFW_E_PARAM_FILE (detail: the port's, e.g. the line number)
+ * One latch: FAULT is the core's status (jfw_joint_t.status == JFW_STATUS_FAULT) and the fault's
+ * code is the core's last_error; the node keeps only BOOT / PRE_OPERATIONAL / OPERATIONAL.
+ * HEARTBEAT's error code: the fault's code in FAULT (and in the BOOT of a reset from FAULT), the
+ * code of a refused START or of a failed reload after one, else 0. Every change of state sends
+ * HEARTBEAT and TELEMETRY at once.
+ *
+ * EMCY (emcy_error_code, emcy_detail; emcy_count counts every EMCY sent, wrapping):
+ *   1xx, bad field index       START refused by jfw_configure (or 103, field 0: paced period
+ *                              other than ts_s)
+ *   1xx, index << 16 | field   PARAM_REQUEST write refused because the block it would produce
+ *                              does not load (response OUT_OF_RANGE)
+ *   105 JFW_E_PARAM_FILE, port's detail   reset: the port could not load the block
+ *   203 / 204, CAN id          first of a run of ENCODER / SETPOINT frames with content out of
+ *                              range (OPERATIONAL; discarded, counted in rx_reject_count)
+ *   310, cycle index           SYNC watchdog: lockstep, wd_sync_timeout_periods x ts_s without a
+ *                              valid SYNC (checked in jfw_node_process)
+ *   311 / 312, cycle index     ENCODER / SETPOINT watchdog (jfw_wd_tick per SYNC or per period)
+ *   320 / 321, CAN id          E2E counter / CRC fault of a cyclic stream (jfw_e2e_check)
+ *   330 / 331, cycle index     position / velocity limit (jfw_step), and any other step error
+ * Every fault: TORQUE carries 0 from then on (still sent, so a lockstep plant goes on), latched.
+ *
+ * Receive: NMT (own node or broadcast), SYNC, and this node's ENCODER, SETPOINT, PARAM_REQUEST.
+ * A wrong DLC, an unknown id or a bad NMT/PARAM frame counts in rx_reject_count; cyclic frames go
+ * through the core's E2E receiver while OPERATIONAL or FAULT (discarded, repeated, corrupted and
+ * bridged-lost frames count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked.
+ * Lockstep: one jfw_step per SYNC on the ENCODER and SETPOINT of that cycle (a SYNC without a
+ * fresh one is a bridged period: deadline_misses), answered with TORQUE. Paced: one step per
+ * jfw_node_period on the latest inputs, from the first ENCODER + SETPOINT after START on.
+ *
+ * TELEMETRY step_time_max_us: the largest step duration measured with cfg.clock_ns (optional,
+ * NULL: 0 is reported), every step when paced and every 64th step in lockstep (a clock reading
+ * can cost more than the step, inside UML ~30 us); reset after each TELEMETRY.
+ *
+ * This header is parsed by cffi after `gcc -E -P -DJFW_CDEF`: plain declarations.
+ */
+#ifndef JFW_NODE_H
+#define JFW_NODE_H
+
+#ifndef JFW_CDEF
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+#endif
+#include "jfw_e2e.h"
+#include "jointfw.h"
+
+#define JFW_NODE_ID_MIN 1
+#define JFW_NODE_ID_MAX 127
+#define JFW_NODE_TX_MAX 8                 /* outbox: the most one call sends is 5 frames */
+#define JFW_FRAME_MAX_DATA 64
+#define JFW_NODE_HEARTBEAT_PERIOD_US 100000   /* 10 Hz */
+#define JFW_NODE_TELEMETRY_PERIOD_US 100000   /* 10 Hz */
+#define JFW_NODE_STEP_TIMING_STRIDE 64    /* lockstep: every 64th step is timed */
+
+/* == the DBC's hb_state / emcy_state table (checked against fj_can.h in node.c) */
+typedef enum {
+    JFW_NODE_BOOT = 0,
+    JFW_NODE_PRE_OPERATIONAL = 1,
+    JFW_NODE_OPERATIONAL = 2,
+    JFW_NODE_FAULT = 3
+} jfw_node_state_t;
+
+/* One CAN frame: an 11-bit id (a value above 0x7FF, e.g. an extended, remote or error frame with
+ * the port's flag bits, is rejected), len data bytes, fd = 1 for a CAN FD frame (sent with
+ * bit-rate switch). */
+typedef struct {
+    uint32_t can_id;
+    uint8_t len;
+    uint8_t fd;
+    uint8_t data[JFW_FRAME_MAX_DATA];
+} jfw_frame_t;
+
+typedef struct {
+    uint8_t node_id;         /* JFW_NODE_ID_MIN..MAX: CAN id = base + node_id */
+    uint8_t paced;           /* 0: lockstep (one step per SYNC); 1: paced (jfw_node_period) */
+    uint32_t period_us;      /* paced: the port's period; START requires ts_s == period_us */
+    int64_t (*clock_ns)(void);   /* optional (NULL): step duration for step_time_max_us */
+} jfw_node_config_t;
+
+typedef struct {
+    jfw_node_config_t cfg;
+    jfw_joint_t joint;           /* the core: FAULT and its code are latched here only */
+    jfw_params_t params;         /* the block held (written over the bus in PRE_OPERATIONAL) */
+    jfw_e2e_rx_t rx[JFW_N_STREAMS];   /* E2E receivers per jfw_stream_t */
+    uint8_t state;               /* BOOT / PRE_OPERATIONAL / OPERATIONAL (FAULT: the core's) */
+    uint8_t state_sent;          /* the state the last HEARTBEAT reported */
+    uint8_t reset_requested;     /* NMT RESET_NODE received, jfw_node_boot not yet called */
+    int32_t pre_op_error;        /* HEARTBEAT's code in PRE_OPERATIONAL: a refused START's or a
+                                    failed reload's jfw_err_t, 0 otherwise */
+    int64_t now_us;              /* the time of the current call */
+    int64_t last_sync_us;        /* lockstep: the last valid SYNC (SYNC watchdog) */
+    int64_t sync_timeout_us;     /* wd_sync_timeout_periods x ts_s */
+    int64_t next_hb_us, next_telem_us;
+    uint8_t wd_ticking;          /* paced: the watchdog runs from the first complete inputs on */
+    uint8_t enc_rejecting, sp_rejecting;   /* inside a run of out-of-range frames */
+    uint8_t have_enc, have_sp;   /* inputs received since START */
+    uint16_t enc_k, sp_k;        /* their cycle_index_lo */
+    jfw_inputs_t in;             /* the latest inputs */
+    uint32_t k_last;             /* cycle index of the last step */
+    uint32_t k_paced;            /* paced: periods stepped */
+    uint8_t ctr_torque, ctr_telem;   /* E2E counters of the sent cyclic frames */
+    uint8_t emcy_count;
+    /* diagnostics (TELEMETRY), saturating */
+    uint16_t deadline_misses, e2e_errors, rx_rejects, step_time_max_us;
+    uint32_t tx_dropped;
+    int32_t omega_q22;           /* the last step's velocity */
+    /* outbox */
+    uint8_t tx_count;
+    jfw_frame_t tx[JFW_NODE_TX_MAX];
+} jfw_node_t;
+
+/* Zeroes the node, state BOOT, the parameter block at the core's defaults (the control
+ * parameters 0: START is refused until a block is booted). JFW_E_INPUT_NULL, or
+ * JFW_E_INPUT_RANGE for a node id outside 1..127 or a paced period of 0. */
+jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
+
+/* (Re)boot: HEARTBEAT BOOT, the joint re-initialised (jfw_init), the E2E receivers reset, then
+ * PRE_OPERATIONAL. err == JFW_OK: *scratch becomes the block held. err != JFW_OK (the port could
+ * not load a block; scratch is ignored and may be NULL): the block held before is kept and, once
+ * PRE_OPERATIONAL, EMCY JFW_E_PARAM_FILE with detail is sent. Clears reset_requested.
+ * Returns JFW_E_INPUT_NULL (node NULL, or scratch NULL with err == JFW_OK: nothing done). */
+jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t err,
+                        uint32_t detail, int64_t now_us);
+
+/* One received frame (see "Receive" above). */
+void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us);
+/* A frame the port's driver received damaged (wrong size): counted in rx_reject_count. */
+void jfw_node_rx_reject(jfw_node_t *node);
+
+/* Paced: one period of the port's clock; late = the period started late (deadline_misses).
+ * Ticks the watchdog and steps once the first complete inputs after START arrived (or in FAULT:
+ * TORQUE 0), then does jfw_node_process's timers. Nothing in lockstep. */
+void jfw_node_period(jfw_node_t *node, int64_t now_us, bool late);
+
+/* Timers: the SYNC watchdog (lockstep, OPERATIONAL), HEARTBEAT every 100 ms, TELEMETRY every
+ * 100 ms in OPERATIONAL and FAULT. Call after the frames of a wake-up were received. */
+void jfw_node_process(jfw_node_t *node, int64_t now_us);
+
+/* The earliest time jfw_node_process has something to do (for the port's poll timeout). */
+int64_t jfw_node_next_deadline_us(const jfw_node_t *node);
+
+/* The state HEARTBEAT reports (FAULT whenever the core has latched a fault) and its error code. */
+jfw_node_state_t jfw_node_state(const jfw_node_t *node);
+int32_t jfw_node_error_code(const jfw_node_t *node);
+
+/* NMT RESET_NODE was received: the port loads the block and calls jfw_node_boot. */
+bool jfw_node_reset_requested(const jfw_node_t *node);
+
+/* The TELEMETRY frame now, out of schedule (the port sends it at exit: the final counters). */
+void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us);
+
+#endif /* JFW_NODE_H */

@@ -1,0 +1,358 @@
+/* node.c - the node's state, its timers, the outbox and the control step (jfw_node.h).
+ * Receive, NMT and the parameter server are node_rx.c. */
+#include "node_priv.h"
+
+/* The node's states are the DBC's hb_state and emcy_state tables, so they go on the wire as is. */
+_Static_assert(JFW_NODE_BOOT == FJ_CAN_HEARTBEAT_HB_STATE_BOOT_CHOICE, "hb_state BOOT");
+_Static_assert(JFW_NODE_PRE_OPERATIONAL == FJ_CAN_HEARTBEAT_HB_STATE_PRE_OPERATIONAL_CHOICE, "hb_state PRE_OP");
+_Static_assert(JFW_NODE_OPERATIONAL == FJ_CAN_HEARTBEAT_HB_STATE_OPERATIONAL_CHOICE, "hb_state OPERATIONAL");
+_Static_assert(JFW_NODE_FAULT == FJ_CAN_HEARTBEAT_HB_STATE_FAULT_CHOICE, "hb_state FAULT");
+_Static_assert(JFW_NODE_FAULT == FJ_CAN_EMCY_EMCY_STATE_FAULT_CHOICE, "emcy_state FAULT");
+_Static_assert(JFW_NODE_PRE_OPERATIONAL == FJ_CAN_EMCY_EMCY_STATE_PRE_OPERATIONAL_CHOICE, "emcy_state PRE_OP");
+
+/* The TORQUE frame carries the core's signals in coarser formats (DBC scales): the shift from the
+ * core's format (jointfw.h field names: torque Q16, torsion Q28) to the DBC's binary point. */
+#define CORE_Q_TORQUE 16
+#define CORE_Q_TORSION 28
+#define TAU_OBS_SHIFT (CORE_Q_TORQUE - FJ_DBC_TORQUE_TAU_OBS_NM_BP)
+#define TORSION_SHIFT (CORE_Q_TORSION - FJ_DBC_TORQUE_TORSION_EST_DEG_BP)
+_Static_assert(TAU_OBS_SHIFT > 0 && TORSION_SHIFT > 0, "TORQUE telemetry is narrower than the core");
+_Static_assert(FJ_DBC_TORQUE_TAU_CMD_NM_BP == CORE_Q_TORQUE, "tau_cmd goes on the wire in the core's Q16");
+_Static_assert(FJ_DBC_TELEMETRY_OMEGA_EST_RAD_S_BP == 22, "omega goes on the wire in the core's Q22");
+
+void node_sat_inc(uint16_t *c)
+{
+    if (*c < UINT16_MAX) {
+        (*c)++;
+    }
+}
+
+void node_sat_add(uint16_t *c, uint32_t n)
+{
+    *c = (uint16_t)((uint32_t)*c + n > UINT16_MAX ? UINT16_MAX : (uint32_t)*c + n);
+}
+
+/* round to nearest, ties up, as everywhere in the core (FIXED_POINT.md); floor((v + 2^(s-1)) /
+ * 2^s) without shifting a negative value */
+static int32_t rshift_round(int32_t v, unsigned s)
+{
+    int64_t d = (int64_t)1 << s;
+    int64_t q = (int64_t)v + d / 2;
+    return (int32_t)(q >= 0 ? q / d : -((-q + d - 1) / d));
+}
+
+static int32_t clamp_i32(int32_t v, int32_t lo, int32_t hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v);
+}
+
+void node_send(jfw_node_t *node, uint32_t base_id, const uint8_t *data, int len, bool fd)
+{
+    if (len <= 0 || len > JFW_FRAME_MAX_DATA) {
+        return;
+    }
+    if (node->tx_count >= JFW_NODE_TX_MAX) {
+        if (node->tx_dropped < UINT32_MAX) {
+            node->tx_dropped++;   /* the port did not empty the outbox: dropped, never blocks */
+        }
+        return;
+    }
+    jfw_frame_t *f = &node->tx[node->tx_count++];
+    f->can_id = base_id + node->cfg.node_id;
+    f->len = (uint8_t)len;
+    f->fd = fd ? 1u : 0u;
+    for (int i = 0; i < len; i++) {
+        f->data[i] = data[i];
+    }
+    for (int i = len; i < JFW_FRAME_MAX_DATA; i++) {
+        f->data[i] = 0;
+    }
+}
+
+jfw_node_state_t jfw_node_state(const jfw_node_t *node)
+{
+    if (node == NULL) {
+        return JFW_NODE_BOOT;
+    }
+    /* BOOT first: the BOOT heartbeat of a reset from FAULT reports BOOT (with the fault's code) */
+    if (node->state == JFW_NODE_BOOT) {
+        return JFW_NODE_BOOT;
+    }
+    if (node->joint.status == JFW_STATUS_FAULT) {
+        return JFW_NODE_FAULT;
+    }
+    return (jfw_node_state_t)node->state;
+}
+
+int32_t jfw_node_error_code(const jfw_node_t *node)
+{
+    if (node == NULL) {
+        return JFW_OK;
+    }
+    return node->joint.status == JFW_STATUS_FAULT ? node->joint.last_error : node->pre_op_error;
+}
+
+bool jfw_node_reset_requested(const jfw_node_t *node)
+{
+    return node != NULL && node->reset_requested != 0;
+}
+
+void node_send_heartbeat(jfw_node_t *node)
+{
+    jfw_node_state_t s = jfw_node_state(node);
+    struct fj_can_heartbeat_t m = {.hb_state = (uint8_t)s,
+                                   .hb_error_code = (uint16_t)jfw_node_error_code(node),
+                                   .hb_cycle_index = node->k_last};
+    uint8_t b[8];
+    int n = fj_can_heartbeat_pack(b, &m, sizeof b);
+    if (n > 0) {
+        node_send(node, FJ_CAN_HEARTBEAT_FRAME_ID, b, n, false);
+    }
+    node->state_sent = (uint8_t)s;
+    node->next_hb_us = node->now_us + JFW_NODE_HEARTBEAT_PERIOD_US;
+}
+
+void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
+{
+    if (node == NULL) {
+        return;
+    }
+    node->now_us = now_us;
+    struct fj_can_telemetry_t m = {
+        .e2e_counter = node->ctr_telem,
+        .omega_est_rad_s = node->omega_q22,
+        .deadline_misses = node->deadline_misses,
+        .step_time_max_us = node->step_time_max_us,
+        .e2e_error_count = node->e2e_errors,
+        .rx_reject_count = node->rx_rejects,
+        .cycle_index_lo = (uint16_t)(node->k_last & 0xFFFFu),
+    };
+    uint8_t b[16];
+    int n = fj_can_telemetry_pack(b, &m, sizeof b);
+    if (n > 0) {
+        uint32_t id = FJ_CAN_TELEMETRY_FRAME_ID + node->cfg.node_id;
+        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_telem) == JFW_OK) {
+            node_send(node, FJ_CAN_TELEMETRY_FRAME_ID, b, n, true);
+        }
+    }
+    node->step_time_max_us = 0;
+    node->next_telem_us = node->now_us + JFW_NODE_TELEMETRY_PERIOD_US;
+}
+
+void node_note_state(jfw_node_t *node)
+{
+    if (jfw_node_state(node) != (jfw_node_state_t)node->state_sent) {
+        node_send_heartbeat(node);
+        jfw_node_send_telemetry(node, node->now_us);   /* the counters at every transition are in the log */
+    }
+}
+
+void node_set_state(jfw_node_t *node, jfw_node_state_t s)
+{
+    node->state = (uint8_t)s;
+    node_note_state(node);
+}
+
+void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail)
+{
+    node->emcy_count++;
+    struct fj_can_emcy_t m = {.emcy_error_code = (uint16_t)code, .emcy_state = (uint8_t)jfw_node_state(node),
+                              .emcy_detail = detail, .emcy_count = node->emcy_count};
+    uint8_t b[8];
+    int n = fj_can_emcy_pack(b, &m, sizeof b);
+    if (n > 0) {
+        node_send(node, FJ_CAN_EMCY_FRAME_ID, b, n, false);
+    }
+}
+
+void node_enter_fault(jfw_node_t *node, int32_t code, uint32_t detail)
+{
+    /* the core may have latched it already (limits, watchdog): once, and its code stays */
+    if (node->joint.status != JFW_STATUS_FAULT) {
+        jfw_fault(&node->joint, code);
+    }
+    node_note_state(node);
+    node_send_emcy(node, code, detail);
+}
+
+static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
+{
+    struct fj_can_torque_t m = {
+        .e2e_counter = node->ctr_torque,
+        .tau_cmd_nm = out->tau_cmd_q16,
+        .tau_obs_nm = clamp_i32(rshift_round(out->tau_obs_q16, TAU_OBS_SHIFT),
+                                FJ_DBC_TORQUE_TAU_OBS_NM_RAW_MIN, FJ_DBC_TORQUE_TAU_OBS_NM_RAW_MAX),
+        .torsion_est_deg = clamp_i32(rshift_round(out->torsion_q28, TORSION_SHIFT),
+                                     FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MIN, FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MAX),
+        .cycle_index_lo = (uint16_t)(k & 0xFFFFu),
+        .saturated = out->saturated ? 1u : 0u,
+    };
+    uint8_t b[16];
+    int n = fj_can_torque_pack(b, &m, sizeof b);
+    if (n > 0) {
+        uint32_t id = FJ_CAN_TORQUE_FRAME_ID + node->cfg.node_id;
+        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_torque) == JFW_OK) {
+            node_send(node, FJ_CAN_TORQUE_FRAME_ID, b, n, true);
+        }
+    }
+}
+
+void node_control_step(jfw_node_t *node, uint32_t k)
+{
+    jfw_node_state_t s = jfw_node_state(node);
+    if (s != JFW_NODE_OPERATIONAL && s != JFW_NODE_FAULT) {
+        return;
+    }
+    jfw_outputs_t out = {0};
+    node->k_last = k;
+    if (s == JFW_NODE_OPERATIONAL && !(node->have_enc && node->have_sp)) {
+        /* no measurement or reference yet since START (both lost): a step on nothing would start
+         * the PLL at angle 0; torque 0 is sent so a lockstep plant goes on */
+        send_torque(node, &out, k);
+        return;
+    }
+    /* lockstep, where nothing waits on the clock, samples every 64th step; paced, where
+     * deadlines count, times every step */
+    bool timed = node->cfg.clock_ns != NULL &&
+                 (node->cfg.paced || (k % JFW_NODE_STEP_TIMING_STRIDE) == 0u);
+    int64_t t0 = timed ? node->cfg.clock_ns() : 0;
+    jfw_err_t e = jfw_step(&node->joint, &node->in, &out);
+    if (timed) {
+        int64_t dt_us = (node->cfg.clock_ns() - t0) / 1000;
+        if (dt_us > node->step_time_max_us) {
+            node->step_time_max_us = (uint16_t)(dt_us > UINT16_MAX ? UINT16_MAX : dt_us);
+        }
+    }
+    node->omega_q22 = out.omega_q22;
+    if (e != JFW_OK && s != JFW_NODE_FAULT) {
+        /* limits (330/331) latch in the core; anything else here (an input error the receive
+         * checks did not catch) is latched too: torque off is the safe answer to the unknown */
+        node_enter_fault(node, e, k);
+    }
+    if (jfw_node_state(node) == JFW_NODE_FAULT) {
+        out.tau_cmd_q16 = 0;   /* safe torque off, still sent so a lockstep plant goes on */
+    }
+    send_torque(node, &out, k);
+}
+
+static void e2e_init_all(jfw_node_t *node)
+{
+    for (int s = 0; s < JFW_N_STREAMS; s++) {
+        (void)jfw_e2e_rx_init(&node->rx[s], JFW_E2E_MAX_DELTA_DEFAULT, JFW_E2E_MAX_ERRORS_DEFAULT);
+    }
+}
+
+jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
+{
+    if (node == NULL || cfg == NULL) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (cfg->node_id < JFW_NODE_ID_MIN || cfg->node_id > JFW_NODE_ID_MAX || (cfg->paced && cfg->period_us == 0u)) {
+        return JFW_E_INPUT_RANGE;
+    }
+    *node = (jfw_node_t){0};
+    node->cfg = *cfg;
+    jfw_params_defaults(&node->params);
+    jfw_init(&node->joint);
+    e2e_init_all(node);
+    node->state = JFW_NODE_BOOT;
+    node->state_sent = JFW_NODE_BOOT;
+    return JFW_OK;
+}
+
+jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t err,
+                        uint32_t detail, int64_t now_us)
+{
+    if (node == NULL || (err == JFW_OK && scratch == NULL)) {
+        return JFW_E_INPUT_NULL;
+    }
+    node->now_us = now_us;
+    node->reset_requested = 0;
+    node->state = JFW_NODE_BOOT;
+    node_send_heartbeat(node);
+    /* committed only when the port loaded the whole block: a half-parsed one never runs */
+    if (err == JFW_OK) {
+        node->params = *scratch;
+    }
+    jfw_init(&node->joint);
+    e2e_init_all(node);
+    node->have_enc = 0;
+    node->have_sp = 0;
+    node->pre_op_error = (int32_t)err;
+    node_set_state(node, JFW_NODE_PRE_OPERATIONAL);
+    if (err != JFW_OK) {
+        node_send_emcy(node, (int32_t)err, detail);
+    }
+    return JFW_OK;
+}
+
+static void periodic(jfw_node_t *node)
+{
+    if (node->now_us >= node->next_hb_us) {
+        node_send_heartbeat(node);
+    }
+    jfw_node_state_t s = jfw_node_state(node);
+    if ((s == JFW_NODE_OPERATIONAL || s == JFW_NODE_FAULT) && node->now_us >= node->next_telem_us) {
+        jfw_node_send_telemetry(node, node->now_us);
+    }
+}
+
+void jfw_node_process(jfw_node_t *node, int64_t now_us)
+{
+    if (node == NULL) {
+        return;
+    }
+    node->now_us = now_us;
+    /* lockstep steps only on SYNC, so SYNC itself is supervised in time; called after the
+     * frames of a wake-up, a SYNC that waited in the driver's queue counts as arrived */
+    if (!node->cfg.paced && jfw_node_state(node) == JFW_NODE_OPERATIONAL &&
+        now_us - node->last_sync_us >= node->sync_timeout_us) {
+        node_enter_fault(node, JFW_E_WATCHDOG_SYNC, node->k_last);
+    }
+    periodic(node);
+}
+
+void jfw_node_period(jfw_node_t *node, int64_t now_us, bool late)
+{
+    if (node == NULL || !node->cfg.paced) {
+        return;
+    }
+    node->now_us = now_us;
+    if (late) {
+        node_sat_inc(&node->deadline_misses);
+    }
+    /* Not before the first ENCODER and SETPOINT after START: a step on no measurement would
+     * start the PLL at angle 0 and see the first real count as a jump (a velocity-limit fault).
+     * The watchdog counts from then on too: before, no torque is commanded (no TORQUE frame),
+     * so a host that takes its time to start streaming is not a fault. */
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->have_enc && node->have_sp) {
+        node->wd_ticking = 1;
+    }
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->wd_ticking) {
+        jfw_err_t e = jfw_wd_tick(&node->joint);   /* one tick per period of the own clock */
+        if (e != JFW_OK) {
+            node_enter_fault(node, e, node->k_paced);
+        }
+    }
+    jfw_node_state_t s = jfw_node_state(node);
+    if ((s == JFW_NODE_OPERATIONAL && node->wd_ticking) || s == JFW_NODE_FAULT) {
+        node_control_step(node, node->k_paced++);
+    }
+    periodic(node);
+}
+
+int64_t jfw_node_next_deadline_us(const jfw_node_t *node)
+{
+    if (node == NULL) {
+        return INT64_MAX;
+    }
+    int64_t t = node->next_hb_us;
+    jfw_node_state_t s = jfw_node_state(node);
+    if ((s == JFW_NODE_OPERATIONAL || s == JFW_NODE_FAULT) && node->next_telem_us < t) {
+        t = node->next_telem_us;
+    }
+    if (!node->cfg.paced && s == JFW_NODE_OPERATIONAL && node->last_sync_us + node->sync_timeout_us < t) {
+        t = node->last_sync_us + node->sync_timeout_us;
+    }
+    return t;
+}

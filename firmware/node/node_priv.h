@@ -1,0 +1,35 @@
+/* node_priv.h - what node.c (state, timers, transmit, step) and node_rx.c (receive, NMT,
+ * parameter server) share; not part of the public API (jfw_node.h). */
+#ifndef JFW_NODE_PRIV_H
+#define JFW_NODE_PRIV_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "fj_can.h"
+#include "fj_dbc.h"
+#include "jfw_e2e.h"
+#include "jfw_node.h"
+#include "jointfw.h"
+
+void node_sat_inc(uint16_t *c);
+void node_sat_add(uint16_t *c, uint32_t n);
+
+/* Queues one frame in the outbox (dropped and counted in tx_dropped when it is full). */
+void node_send(jfw_node_t *node, uint32_t base_id, const uint8_t *data, int len, bool fd);
+void node_send_heartbeat(jfw_node_t *node);
+void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail);
+/* Sends HEARTBEAT and TELEMETRY if the reported state changed since the last HEARTBEAT. */
+void node_note_state(jfw_node_t *node);
+void node_set_state(jfw_node_t *node, jfw_node_state_t s);
+/* Latches the fault in the core (once), reports the state, then EMCY with the code. */
+void node_enter_fault(jfw_node_t *node, int32_t code, uint32_t detail);
+/* One control period: jfw_step on the latest inputs and TORQUE (0 in FAULT). */
+void node_control_step(jfw_node_t *node, uint32_t k);
+
+/* node_rx.c */
+void node_handle_nmt(jfw_node_t *node, const uint8_t *d, uint8_t len);
+void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len);
+
+#endif /* JFW_NODE_PRIV_H */

@@ -1,0 +1,338 @@
+/* node_rx.c - receive: NMT, the parameter server, and the cyclic streams through E2E and the
+ * content checks (jfw_node.h "Receive"). */
+#include "node_priv.h"
+
+/* The wire's tables, from the DBC (fj_can.h *_CHOICE): never retyped here. */
+#define NMT_START FJ_CAN_NMT_NMT_COMMAND_START_CHOICE
+#define NMT_STOP FJ_CAN_NMT_NMT_COMMAND_STOP_CHOICE
+#define NMT_PRE_OP FJ_CAN_NMT_NMT_COMMAND_ENTER_PRE_OPERATIONAL_CHOICE
+#define NMT_RESET_NODE FJ_CAN_NMT_NMT_COMMAND_RESET_NODE_CHOICE
+#define NMT_RESET_FAULT FJ_CAN_NMT_NMT_COMMAND_RESET_FAULT_CHOICE
+#define PARAM_READ FJ_CAN_PARAM_REQUEST_PARAM_OP_READ_CHOICE
+#define PARAM_WRITE FJ_CAN_PARAM_REQUEST_PARAM_OP_WRITE_CHOICE
+#define PST_OK FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OK_CHOICE
+#define PST_UNKNOWN_INDEX FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_UNKNOWN_INDEX_CHOICE
+#define PST_OUT_OF_RANGE FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OUT_OF_RANGE_CHOICE
+#define PST_WRONG_STATE FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_WRONG_STATE_CHOICE
+_Static_assert(FJ_CAN_PARAM_RESPONSE_PARAM_OP_WRITE_CHOICE == PARAM_WRITE, "one param_op table");
+
+/* The SETPOINT's scales are the core's formats except the velocity (Q18 on the wire, Q22 in the
+ * core: exact, |raw| < 2^23). */
+#define CORE_Q_ANGLE 24
+#define CORE_Q_VEL 22
+_Static_assert(FJ_DBC_SETPOINT_POS_REF_RAD_BP == CORE_Q_ANGLE, "pos_ref is the core's Q24");
+_Static_assert(FJ_DBC_SETPOINT_TAU_FF_NM_BP == 16, "tau_ff is the core's Q16");
+_Static_assert(FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP <= CORE_Q_VEL, "vel_ref is scaled up");
+#define VEL_UP (1 << (CORE_Q_VEL - FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP))
+_Static_assert((int64_t)FJ_DBC_SETPOINT_VEL_REF_RAD_S_RAW_MAX * VEL_UP < INT32_MAX, "vel_ref fits Q22");
+
+/* NMT START accepted: new E2E sequences, the watchdog armed, inputs forgotten. */
+static void start_operational(jfw_node_t *node)
+{
+    node->pre_op_error = 0;
+    node->have_enc = 0;
+    node->have_sp = 0;
+    node->enc_rejecting = 0;
+    node->sp_rejecting = 0;
+    node->wd_ticking = 0;
+    for (int s = 0; s < JFW_N_STREAMS; s++) {
+        jfw_e2e_rx_reset(&node->rx[s]);
+    }
+    /* SYNC is supervised in time here (lockstep) or not at all (paced: no SYNC); the core counts
+     * ENCODER and SETPOINT per control period. */
+    (void)jfw_wd_arm(&node->joint, (1u << JFW_STREAM_ENCODER) | (1u << JFW_STREAM_SETPOINT));
+    /* ts_s is in micro-units of s, i.e. microseconds */
+    node->sync_timeout_us = (int64_t)node->joint.cfg.wd_timeout_periods[JFW_STREAM_SYNC] * node->params.ts_s;
+    node->last_sync_us = node->now_us;
+    node_set_state(node, JFW_NODE_OPERATIONAL);
+}
+
+void node_handle_nmt(jfw_node_t *node, const uint8_t *d, uint8_t len)
+{
+    struct fj_can_nmt_t m;
+    if (len != FJ_CAN_NMT_LENGTH || fj_can_nmt_unpack(&m, d, len) < 0) {
+        node_sat_inc(&node->rx_rejects);
+        return;
+    }
+    if (m.nmt_node != 0u && m.nmt_node != node->cfg.node_id) {
+        return;
+    }
+    jfw_node_state_t s = jfw_node_state(node);
+    switch (m.nmt_command) {
+    case NMT_START:
+        if (s == JFW_NODE_PRE_OPERATIONAL) {
+            int32_t bad = -1;
+            jfw_err_t e = jfw_configure(&node->joint, &node->params, &bad);
+            /* paced, the port's clock is the period the PLL and the observer integrate over: a
+             * ts_s (field 0, writable over CAN) other than it would rescale both silently */
+            if (e == JFW_OK && node->cfg.paced && node->params.ts_s != (int64_t)node->cfg.period_us) {
+                e = JFW_E_PARAM_DERIVED;
+                bad = 0;
+            }
+            if (e != JFW_OK) {
+                node->pre_op_error = (int32_t)e;
+                node_send_emcy(node, (int32_t)e, (uint32_t)bad);
+                node_send_heartbeat(node);
+            } else {
+                start_operational(node);
+            }
+        }
+        break;
+    case NMT_STOP:
+    case NMT_PRE_OP:
+        if (s == JFW_NODE_OPERATIONAL) {
+            node_set_state(node, JFW_NODE_PRE_OPERATIONAL);
+        }
+        break;
+    case NMT_RESET_FAULT:
+        if (s == JFW_NODE_FAULT) {
+            (void)jfw_clear_fault(&node->joint);
+            node->pre_op_error = 0;
+            node_set_state(node, JFW_NODE_PRE_OPERATIONAL);
+        }
+        break;
+    case NMT_RESET_NODE:
+        /* the node cannot read the parameter storage: the port loads a block and boots */
+        node->reset_requested = 1;
+        break;
+    default:
+        node_sat_inc(&node->rx_rejects);
+        break;
+    }
+}
+
+/* A write is checked as the block it would produce: a value inside its field's range can still
+ * overflow a derived constant (L Ts, the PLL gains, x_sat...), which jfw_params_load finds. Such
+ * a write is refused (OUT_OF_RANGE, EMCY with the jfw_err_t and the field index, counted), so the
+ * block held always loads on START. If the held block is already unloadable (a parameter file
+ * with a bad derived constant), only writes whose own field is the culprit are refused, so that
+ * the host can still repair it field by field. */
+static jfw_err_t check_param_write(const jfw_node_t *node, int32_t idx, int64_t value, int32_t *bad)
+{
+    jfw_config_t cfg;
+    jfw_params_t trial = node->params;
+    int32_t bad_before = -1;
+    *bad = -1;
+    jfw_err_t before = jfw_params_load(&cfg, &node->params, &bad_before);
+    if (jfw_param_set(&trial, idx, value) != JFW_OK) {
+        *bad = idx;
+        return JFW_E_PARAM_INDEX;
+    }
+    jfw_err_t after = jfw_params_load(&cfg, &trial, bad);
+    if (after != JFW_OK && (before == JFW_OK || *bad == idx)) {
+        return after;
+    }
+    return JFW_OK;
+}
+
+void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
+{
+    struct fj_can_param_request_t q;
+    if (len != FJ_CAN_PARAM_REQUEST_LENGTH || fj_can_param_request_unpack(&q, d, len) < 0) {
+        node_sat_inc(&node->rx_rejects);
+        return;
+    }
+    struct fj_can_param_response_t r = {.param_op = q.param_op, .param_status = PST_OK,
+                                        .param_index = q.param_index, .param_seq = q.param_seq};
+    int64_t v = 0;
+    int32_t idx = (int32_t)q.param_index;
+    if (jfw_param_get(&node->params, idx, &v) != JFW_OK) {
+        r.param_status = PST_UNKNOWN_INDEX;
+        node_sat_inc(&node->rx_rejects);
+    } else if (q.param_op == PARAM_WRITE) {
+        int64_t lo;
+        int64_t hi;
+        int32_t bad = -1;
+        jfw_err_t e;
+        if (jfw_node_state(node) != JFW_NODE_PRE_OPERATIONAL) {
+            r.param_status = PST_WRONG_STATE;
+            node_sat_inc(&node->rx_rejects);
+        } else if (jfw_param_range(idx, &lo, &hi) != JFW_OK || q.param_value_micro < lo ||
+                   q.param_value_micro > hi) {
+            r.param_status = PST_OUT_OF_RANGE;
+            node_sat_inc(&node->rx_rejects);
+        } else if ((e = check_param_write(node, idx, q.param_value_micro, &bad)) != JFW_OK) {
+            r.param_status = PST_OUT_OF_RANGE;
+            node_sat_inc(&node->rx_rejects);
+            /* the response has no room for the reason: the EMCY carries it (state unchanged) */
+            node_send_emcy(node, (int32_t)e, (uint32_t)idx << 16 | (uint32_t)(uint16_t)bad);
+        } else {
+            (void)jfw_param_set(&node->params, idx, q.param_value_micro);
+            v = q.param_value_micro;
+        }
+    } else if (q.param_op != PARAM_READ) {
+        r.param_status = PST_OUT_OF_RANGE;
+        node_sat_inc(&node->rx_rejects);
+    }
+    r.param_value_micro = v;
+    uint8_t b[12];
+    int n = fj_can_param_response_pack(b, &r, sizeof b);
+    if (n > 0) {
+        node_send(node, FJ_CAN_PARAM_RESPONSE_FRAME_ID, b, n, true);
+    }
+}
+
+/* The E2E receive check of one cyclic frame of `stream`: true when it is to be used, else the
+ * frame is discarded. A wrong DLC is a malformed frame (rx_reject_count), not an E2E event.
+ * Counted in e2e_error_count: every discarded frame (CRC, repeated, out of sequence) and every
+ * frame the counter shows lost (bridged). In PRE_OPERATIONAL nothing is supervised: the CRC
+ * alone decides. A fault code from the check latches the fault while OPERATIONAL. */
+static bool rx_cyclic(jfw_node_t *node, jfw_stream_t stream, uint32_t id, const uint8_t *d, uint8_t len,
+                      uint8_t expect_len)
+{
+    if (len != expect_len) {
+        node_sat_inc(&node->rx_rejects);
+        return false;
+    }
+    jfw_node_state_t s = jfw_node_state(node);
+    if (s != JFW_NODE_OPERATIONAL && s != JFW_NODE_FAULT) {
+        if (d[0] != jfw_e2e_crc(id, d, len)) {
+            node_sat_inc(&node->e2e_errors);
+            return false;
+        }
+        return true;
+    }
+    jfw_e2e_status_t st = JFW_E2E_CRC_ERROR;
+    jfw_err_t e = jfw_e2e_check(&node->rx[stream], id, d, len, &st);
+    if (!jfw_e2e_accepted(st)) {
+        node_sat_inc(&node->e2e_errors);
+    } else if (st == JFW_E2E_OK_SOME_LOST) {
+        node_sat_add(&node->e2e_errors, node->rx[stream].lost_last);
+    }
+    if (e != JFW_OK && s == JFW_NODE_OPERATIONAL) {
+        node_enter_fault(node, (int32_t)e, id);
+    }
+    return jfw_e2e_accepted(st);
+}
+
+/* Out-of-range content: discarded and counted; one EMCY at the first frame of a run of them (a
+ * bad stream must not flood the bus with EMCY); if the run lasts, the watchdog trips. */
+static void reject_content(jfw_node_t *node, uint8_t *rejecting, jfw_err_t code, uint32_t id)
+{
+    node_sat_inc(&node->rx_rejects);
+    if (!*rejecting && jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        node_send_emcy(node, (int32_t)code, id);
+    }
+    *rejecting = 1;
+}
+
+static void on_sync(jfw_node_t *node, uint32_t cycle_index)
+{
+    node->last_sync_us = node->now_us;
+    if (node->cfg.paced) {
+        return;   /* paced runs on the port's clock */
+    }
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        uint16_t k16 = (uint16_t)(cycle_index & 0xFFFFu);
+        bool enc_fresh = node->have_enc && node->enc_k == k16;
+        bool sp_fresh = node->have_sp && node->sp_k == k16;
+        if (enc_fresh) {
+            (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
+        }
+        if (sp_fresh) {
+            (void)jfw_wd_feed(&node->joint, JFW_STREAM_SETPOINT);
+        }
+        if (!enc_fresh || !sp_fresh) {
+            node_sat_inc(&node->deadline_misses);   /* lockstep: a period bridged with the last inputs */
+        }
+        jfw_err_t e = jfw_wd_tick(&node->joint);
+        if (e != JFW_OK) {
+            node_enter_fault(node, (int32_t)e, cycle_index);
+        }
+    }
+    node_control_step(node, cycle_index);
+}
+
+static void on_encoder(jfw_node_t *node, uint32_t id, const uint8_t *d, uint8_t len)
+{
+    struct fj_can_encoder_t m;
+    if (!rx_cyclic(node, JFW_STREAM_ENCODER, id, d, len, FJ_CAN_ENCODER_LENGTH) ||
+        fj_can_encoder_unpack(&m, d, len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+        return;
+    }
+    jfw_err_t e = jfw_check_encoder(&node->joint, m.enc_count);
+    if (e != JFW_OK) {
+        reject_content(node, &node->enc_rejecting, e, id);
+        return;
+    }
+    node->enc_rejecting = 0;
+    node->in.enc_count = m.enc_count;
+    node->enc_k = m.cycle_index_lo;
+    node->have_enc = 1;
+    if (node->cfg.paced) {
+        (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
+    }
+}
+
+static void on_setpoint(jfw_node_t *node, uint32_t id, const uint8_t *d, uint8_t len)
+{
+    struct fj_can_setpoint_t m;
+    if (!rx_cyclic(node, JFW_STREAM_SETPOINT, id, d, len, FJ_CAN_SETPOINT_LENGTH) ||
+        fj_can_setpoint_unpack(&m, d, len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+        return;
+    }
+    const int32_t vel_q22 = m.vel_ref_rad_s * VEL_UP;
+    /* the core's own input checks (jfw_step would reject these), plus the DBC's tau_ff range */
+    jfw_err_t e = jfw_check_setpoint(&node->joint, m.pos_ref_rad, vel_q22, m.mode);
+    if (e == JFW_OK && !fj_can_setpoint_tau_ff_nm_is_in_range(m.tau_ff_nm)) {
+        e = JFW_E_INPUT_RANGE;
+    }
+    if (e != JFW_OK) {
+        reject_content(node, &node->sp_rejecting, e, id);
+        return;
+    }
+    node->sp_rejecting = 0;
+    node->in.pos_ref_q24 = m.pos_ref_rad;
+    node->in.vel_ref_q22 = vel_q22;
+    node->in.tau_ff_q16 = m.tau_ff_nm;
+    node->in.mode = m.mode;
+    node->sp_k = m.cycle_index_lo;
+    node->have_sp = 1;
+    if (node->cfg.paced) {
+        (void)jfw_wd_feed(&node->joint, JFW_STREAM_SETPOINT);
+    }
+}
+
+void jfw_node_rx_reject(jfw_node_t *node)
+{
+    if (node != NULL) {
+        node_sat_inc(&node->rx_rejects);
+    }
+}
+
+#define CAN_SFF_ID_MAX 0x7FFu
+#define CAN_CLASSIC_MAX_DLEN 8u
+
+void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
+{
+    if (node == NULL || frame == NULL) {
+        return;
+    }
+    node->now_us = now_us;
+    const uint32_t id = frame->can_id;
+    const uint8_t len = frame->len;
+    if (id > CAN_SFF_ID_MAX || len > (frame->fd ? JFW_FRAME_MAX_DATA : CAN_CLASSIC_MAX_DLEN)) {
+        node_sat_inc(&node->rx_rejects);
+        return;
+    }
+    const uint8_t *d = frame->data;
+    const uint32_t n = node->cfg.node_id;
+    if (id == FJ_CAN_NMT_FRAME_ID) {
+        node_handle_nmt(node, d, len);
+    } else if (id == FJ_CAN_SYNC_FRAME_ID) {
+        struct fj_can_sync_t m;
+        if (!rx_cyclic(node, JFW_STREAM_SYNC, id, d, len, FJ_CAN_SYNC_LENGTH) ||
+            fj_can_sync_unpack(&m, d, len) < 0) {
+            return;
+        }
+        on_sync(node, m.cycle_index);
+    } else if (id == FJ_CAN_ENCODER_FRAME_ID + n) {
+        on_encoder(node, id, d, len);
+    } else if (id == FJ_CAN_SETPOINT_FRAME_ID + n) {
+        on_setpoint(node, id, d, len);
+    } else if (id == FJ_CAN_PARAM_REQUEST_FRAME_ID + n) {
+        node_handle_param(node, d, len);
+    } else {
+        node_sat_inc(&node->rx_rejects);   /* the port's filter should have kept it out */
+    }
+}

@@ -1,0 +1,295 @@
+/* joint_fw - one joint driver as a Linux process on a SocketCAN bus (issue 4).
+ *
+ *   joint_fw --iface vcan0 --node N --params FILE [--paced] [--period-us 1000] [--verbose]
+ *
+ * The node (state machine, parameter server, E2E, watchdog, control step, every frame sent) is
+ * the portable node layer (firmware/include/jfw_node.h) around the core (jointfw.h); this file
+ * is the command line, the clock and the two run loops, node_bus.c the socket, param_file.c the
+ * parameter file. On NMT RESET_NODE the file is parsed again into a scratch block, which the node
+ * takes only if the whole file parsed (else EMCY 105 and the block held is kept).
+ *
+ * Timing: lockstep (default) runs one jfw_step per SYNC, on the ENCODER and SETPOINT frames of the
+ * same cycle, and answers with TORQUE: deterministic, as fast as the bus allows. --paced runs on
+ * its own clock (clock_nanosleep, absolute deadlines) on the latest frames, as a drive does, and
+ * counts the periods that started late.
+ *
+ * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
+ * bus error, 2 on a usage or parameter-file error (one line naming the problem).
+ */
+#define _GNU_SOURCE   /* clock_nanosleep, sigaction with -std=c11 */
+#include <errno.h>
+#include <inttypes.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "jfw_node.h"
+#include "node_bus.h"
+#include "param_file.h"
+
+static volatile sig_atomic_t g_stop = 0;
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    g_stop = 1;
+}
+
+typedef struct {
+    const char *iface;
+    int node;
+    const char *params_path;
+    int paced;
+    int64_t period_ns;
+    int verbose;
+} options_t;
+
+typedef struct {
+    int sock;
+    const options_t *opt;
+    jfw_node_t node;
+    jfw_node_state_t state_seen;   /* for --verbose */
+} fw_t;
+
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + (int64_t)ts.tv_nsec;
+}
+
+static int64_t now_us(void)
+{
+    return now_ns() / 1000;
+}
+
+static void note_state(fw_t *fw)
+{
+    jfw_node_state_t s = jfw_node_state(&fw->node);
+    if (s != fw->state_seen) {
+        if (fw->opt->verbose) {
+            fprintf(stderr, "joint_fw[%d]: state %d -> %d\n", fw->opt->node, (int)fw->state_seen, (int)s);
+        }
+        fw->state_seen = s;
+    }
+}
+
+/* NMT RESET_NODE: the file again, into a scratch block; the node commits it only if it parsed. */
+static void reset_node(jfw_node_t *node, int64_t t_us, void *ctx)
+{
+    fw_t *fw = ctx;
+    jfw_params_t scratch;
+    char err[512];
+    int rc = pf_load_file(fw->opt->params_path, &scratch, err, sizeof err);
+    if (rc != 0) {
+        fprintf(stderr, "joint_fw[%d]: reset: %s (parameters kept)\n", fw->opt->node, err);
+        (void)jfw_node_boot(node, NULL, JFW_E_PARAM_FILE, rc > 0 ? (uint32_t)rc : 0u, t_us);
+    } else {
+        (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
+    }
+    note_state(fw);
+}
+
+static int drain(fw_t *fw, int64_t t_us)
+{
+    int d = nb_drain(fw->sock, &fw->node, t_us, reset_node, fw);
+    note_state(fw);
+    return d;
+}
+
+static int run_lockstep(fw_t *fw)
+{
+    /* One clock reading per pass, taken when poll returns and used by everything in the pass
+     * (SYNC time, SYNC watchdog, heartbeat, telemetry): inside UML each reading is a system call
+     * of ~30 us, and at ~1,000 cycles/s six of them per driver were a third of the period. The
+     * next poll's timeout is computed from it too, late by the pass's own few microseconds. */
+    int64_t t = now_us();
+    while (!g_stop) {
+        int64_t wait_us = jfw_node_next_deadline_us(&fw->node) - t;
+        int timeout_ms = wait_us <= 0 ? 0 : (int)(wait_us / 1000) + 1;
+        struct pollfd p = {.fd = fw->sock, .events = POLLIN, .revents = 0};
+        int pr = poll(&p, 1, timeout_ms);
+        if (pr < 0 && errno != EINTR) {
+            return -errno;
+        }
+        t = now_us();
+        if (pr > 0) {
+            int d = drain(fw, t);
+            if (d < 0) {
+                return d;
+            }
+        }
+        /* after the drain: a SYNC that waited in the socket through a stall of this process
+         * counts as arrived */
+        jfw_node_process(&fw->node, t);
+        nb_flush(fw->sock, &fw->node);
+        note_state(fw);
+    }
+    return 0;
+}
+
+static int run_paced(fw_t *fw)
+{
+    struct timespec next;
+    clock_gettime(CLOCK_MONOTONIC, &next);
+    while (!g_stop) {
+        int64_t ns = (int64_t)next.tv_nsec + fw->opt->period_ns;
+        next.tv_sec += (time_t)(ns / 1000000000LL);
+        next.tv_nsec = (long)(ns % 1000000000LL);
+        int sr = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+        if (sr == EINTR) {
+            continue;
+        }
+        int64_t t_now = now_ns();
+        int64_t late = t_now - ((int64_t)next.tv_sec * 1000000000LL + next.tv_nsec);
+        if (late > 10 * fw->opt->period_ns) {
+            /* far behind (the process was stopped): restart the clock instead of bursting */
+            clock_gettime(CLOCK_MONOTONIC, &next);
+        }
+        int d = drain(fw, t_now / 1000);
+        if (d < 0) {
+            return d;
+        }
+        jfw_node_period(&fw->node, t_now / 1000, late > fw->opt->period_ns / 2);
+        nb_flush(fw->sock, &fw->node);
+        note_state(fw);
+    }
+    return 0;
+}
+
+static void usage(FILE *out)
+{
+    fprintf(out,
+            "usage: joint_fw --iface IFACE --node N --params FILE [--paced] [--period-us US] [--verbose]\n"
+            "  One joint driver on a SocketCAN bus (frames: firmware/dbc/flexjoint.dbc).\n"
+            "  --iface IFACE    CAN interface (e.g. vcan0)\n"
+            "  --node N         node id %d..%d: CAN id = base + N\n"
+            "  --params FILE    parameter file: one 'name value' per line, names of jointfw.h's\n"
+            "                   jfw_params_t (e.g. 'kp_nm_per_rad 1.3'), at most 6 decimals, '#' comments\n"
+            "  --paced          run on the own clock (clock_nanosleep) instead of one step per SYNC\n"
+            "  --period-us US   control period in paced mode (default 1000)\n"
+            "  --verbose        state changes on stderr\n"
+            "  Exits 0 on SIGINT/SIGTERM, 1 on a bus error, 2 on a usage or parameter error.\n",
+            JFW_NODE_ID_MIN, JFW_NODE_ID_MAX);
+}
+
+static int parse_int(const char *s, long lo, long hi, long *out)
+{
+    char *end = NULL;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (errno != 0 || end == s || *end != '\0' || v < lo || v > hi) {
+        return -1;
+    }
+    *out = v;
+    return 0;
+}
+
+/* 0 ok, 1 help printed, 2 usage error printed. */
+static int parse_args(int argc, char **argv, options_t *o)
+{
+    memset(o, 0, sizeof *o);
+    o->period_ns = 1000000;
+    o->node = -1;
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+        long x;
+        if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+            usage(stdout);
+            return 1;
+        } else if (strcmp(a, "--iface") == 0 && v != NULL) {
+            o->iface = v;
+            i++;
+        } else if (strcmp(a, "--node") == 0 && v != NULL) {
+            if (parse_int(v, JFW_NODE_ID_MIN, JFW_NODE_ID_MAX, &x) != 0) {
+                fprintf(stderr, "joint_fw: --node must be an integer in %d..%d, got %s\n", JFW_NODE_ID_MIN,
+                        JFW_NODE_ID_MAX, v);
+                return 2;
+            }
+            o->node = (int)x;
+            i++;
+        } else if (strcmp(a, "--params") == 0 && v != NULL) {
+            o->params_path = v;
+            i++;
+        } else if (strcmp(a, "--period-us") == 0 && v != NULL) {
+            if (parse_int(v, 100, 1000000, &x) != 0) {
+                fprintf(stderr, "joint_fw: --period-us must be an integer in 100..1000000, got %s\n", v);
+                return 2;
+            }
+            o->period_ns = (int64_t)x * 1000;
+            i++;
+        } else if (strcmp(a, "--paced") == 0) {
+            o->paced = 1;
+        } else if (strcmp(a, "--verbose") == 0) {
+            o->verbose = 1;
+        } else {
+            fprintf(stderr, "joint_fw: unknown or incomplete argument %s (see --help)\n", a);
+            return 2;
+        }
+    }
+    if (o->iface == NULL || o->node < 0 || o->params_path == NULL) {
+        fprintf(stderr, "joint_fw: --iface, --node and --params are required (see --help)\n");
+        return 2;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    options_t opt;
+    int pa = parse_args(argc, argv, &opt);
+    if (pa != 0) {
+        return pa == 1 ? 0 : 2;
+    }
+    static fw_t fw;
+    memset(&fw, 0, sizeof fw);
+    fw.opt = &opt;
+    const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
+                                   .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns};
+    if (jfw_node_init(&fw.node, &cfg) != JFW_OK) {
+        fprintf(stderr, "joint_fw: bad node configuration\n");
+        return 2;
+    }
+    jfw_params_t scratch;
+    char err[512];
+    if (pf_load_file(opt.params_path, &scratch, err, sizeof err) != 0) {
+        fprintf(stderr, "joint_fw: %s\n", err);
+        return 2;
+    }
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;   /* no SA_RESTART: poll/clock_nanosleep return EINTR and we stop */
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+
+    fw.sock = nb_open(opt.iface, opt.node);
+    if (fw.sock < 0) {
+        fprintf(stderr, "joint_fw: cannot open %s: %s\n", opt.iface, strerror(-fw.sock));
+        return 1;
+    }
+    (void)jfw_node_boot(&fw.node, &scratch, JFW_OK, 0, now_us());
+    nb_flush(fw.sock, &fw.node);
+    note_state(&fw);
+    int rc = opt.paced ? run_paced(&fw) : run_lockstep(&fw);
+    jfw_node_state_t s = jfw_node_state(&fw.node);
+    if (s == JFW_NODE_OPERATIONAL || s == JFW_NODE_FAULT) {
+        jfw_node_send_telemetry(&fw.node, now_us());   /* the final counters into the log */
+        nb_flush(fw.sock, &fw.node);
+    }
+    close(fw.sock);
+    /* one line for the rig's log: what was discarded, and what could not be sent */
+    const jfw_node_t *n = &fw.node;
+    fprintf(stderr, "joint_fw[%d]: exit: state %d error %d e2e_errors %u rx_rejects %u tx_dropped %" PRIu32
+            " deadline_misses %u\n", opt.node, (int)s, (int)jfw_node_error_code(n), (unsigned)n->e2e_errors,
+            (unsigned)n->rx_rejects, n->tx_dropped, (unsigned)n->deadline_misses);
+    if (rc < 0) {
+        fprintf(stderr, "joint_fw: bus error: %s\n", strerror(-rc));
+        return 1;
+    }
+    return 0;
+}

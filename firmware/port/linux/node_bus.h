@@ -1,0 +1,26 @@
+/* node_bus.h - the node layer (jfw_node.h) on a SocketCAN socket: the kernel filters of one
+ * node, the outbox sent without blocking, and the receive queue drained in recvmmsg batches. */
+#ifndef FJ_NODE_BUS_H
+#define FJ_NODE_BUS_H
+
+#include <stdint.h>
+
+#include "jfw_node.h"
+
+/* A raw CAN FD socket on iface that lets only this node's frames and the broadcasts through.
+ * Returns the socket or -errno. */
+int nb_open(const char *iface, int node_id);
+
+/* Sends node->tx[0..tx_count) and empties the outbox. Never blocks: a frame the socket cannot
+ * take is dropped and counted in node->tx_dropped (the next period sends fresh data). */
+void nb_flush(int sock, jfw_node_t *node);
+
+/* The port's answer to NMT RESET_NODE: load the block and jfw_node_boot. */
+typedef void (*nb_reset_fn)(jfw_node_t *node, int64_t now_us, void *ctx);
+
+/* Hands every waiting frame (at most 64 per call) to jfw_node_rx at now_us, flushing the outbox
+ * after each; after a frame that requested a reset, on_reset runs before the next frame. 0, or
+ * -errno on a socket error. */
+int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_reset_fn on_reset, void *ctx);
+
+#endif

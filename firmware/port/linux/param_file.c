@@ -1,0 +1,187 @@
+/* param_file.c - see param_file.h. */
+#include "param_file.h"
+
+#include <errno.h>
+#include <inttypes.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* 0, -1 not a number, -2 finer than 1e-6 (not representable in micro-units) */
+static int parse_micro(const char *s, int64_t *out)
+{
+    int neg = 0;
+    if (*s == '-' || *s == '+') {
+        neg = *s == '-';
+        s++;
+    }
+    if (*s < '0' || *s > '9') {
+        return -1;
+    }
+    int64_t ip = 0;
+    while (*s >= '0' && *s <= '9') {
+        if (ip > (INT64_MAX / 1000000 - 9) / 10) {
+            return -1;
+        }
+        ip = ip * 10 + (*s - '0');
+        s++;
+    }
+    int64_t frac = 0;
+    int digits = 0;
+    if (*s == '.') {
+        s++;
+        while (*s >= '0' && *s <= '9') {
+            if (digits < 6) {
+                frac = frac * 10 + (*s - '0');
+                digits++;
+            } else if (*s != '0') {
+                return -2;
+            }
+            s++;
+        }
+    }
+    if (*s != '\0') {
+        return -1;
+    }
+    for (; digits < 6; digits++) {
+        frac *= 10;
+    }
+    int64_t v = ip * 1000000 + frac;
+    *out = neg ? -v : v;
+    return 0;
+}
+
+static int32_t param_index(const char *name)
+{
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        const char *nm = jfw_param_name(i);
+        if (nm != NULL && strcmp(nm, name) == 0) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+/* One line, already without its comment and with '=' and white space as blanks: 0 or -1 with
+ * the message in err. */
+static int parse_line(char *line, const char *src, int lineno, jfw_params_t *p, int *seen,
+                      char *err, size_t errlen)
+{
+    char name[128];
+    char value[128];
+    char extra[8];
+    int n = sscanf(line, "%127s %127s %7s", name, value, extra);
+    if (n <= 0) {
+        return 0;
+    }
+    if (n != 2) {
+        snprintf(err, errlen, "%s:%d: expected 'name value'", src, lineno);
+        return -1;
+    }
+    int32_t idx = param_index(name);
+    if (idx < 0) {
+        snprintf(err, errlen, "%s:%d: unknown parameter %s", src, lineno, name);
+        return -1;
+    }
+    int64_t v;
+    int pr = parse_micro(value, &v);
+    if (pr != 0) {
+        snprintf(err, errlen, "%s:%d: %s = %s: %s", src, lineno, name, value,
+                 pr == -2 ? "more than 6 decimals" : "not a decimal number");
+        return -1;
+    }
+    int64_t lo;
+    int64_t hi;
+    if (jfw_param_range(idx, &lo, &hi) == JFW_OK && (v < lo || v > hi)) {
+        snprintf(err, errlen, "%s:%d: %s = %s outside [%" PRId64 ".%06" PRId64 ", %" PRId64
+                 ".%06" PRId64 "] (micro-units %" PRId64 "..%" PRId64 ")", src, lineno, name, value,
+                 lo / 1000000, (lo < 0 ? -lo : lo) % 1000000, hi / 1000000, (hi < 0 ? -hi : hi) % 1000000,
+                 lo, hi);
+        return -1;
+    }
+    if (seen[idx]) {
+        snprintf(err, errlen, "%s:%d: %s given twice", src, lineno, name);
+        return -1;
+    }
+    seen[idx] = 1;
+    (void)jfw_param_set(p, idx, v);
+    return 0;
+}
+
+int pf_parse(const char *text, size_t len, const char *source, jfw_params_t *out, char *err, size_t errlen)
+{
+    const char *src = source != NULL ? source : "params";
+    int seen[JFW_N_PARAMS];
+    memset(seen, 0, sizeof seen);
+    jfw_params_t p;
+    memset(&p, 0, sizeof p);
+    jfw_params_defaults(&p);   /* limits and watchdog timeouts have defaults; the rest must be given */
+    size_t pos = 0;
+    int lineno = 0;
+    while (pos < len) {
+        lineno++;
+        size_t end = pos;
+        while (end < len && text[end] != '\n') {
+            end++;
+        }
+        if (end - pos > PF_LINE_MAX) {
+            snprintf(err, errlen, "%s:%d: line longer than %d characters", src, lineno, PF_LINE_MAX);
+            return lineno;
+        }
+        char line[PF_LINE_MAX + 1];
+        memcpy(line, text + pos, end - pos);
+        line[end - pos] = '\0';
+        pos = end + 1;
+        char *hash = strchr(line, '#');
+        if (hash != NULL) {
+            *hash = '\0';
+        }
+        for (char *c = line; *c != '\0'; c++) {
+            if (*c == '=' || *c == '\t' || *c == '\r') {
+                *c = ' ';
+            }
+        }
+        if (parse_line(line, src, lineno, &p, seen, err, errlen) != 0) {
+            return lineno;
+        }
+    }
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        int64_t dflt;
+        if (!seen[i] && !jfw_param_default(i, &dflt)) {
+            snprintf(err, errlen, "%s: parameter %s missing", src, jfw_param_name(i));
+            return -1;
+        }
+    }
+    *out = p;
+    return 0;
+}
+
+int pf_load_file(const char *path, jfw_params_t *out, char *err, size_t errlen)
+{
+    FILE *f = fopen(path, "rb");
+    if (f == NULL) {
+        snprintf(err, errlen, "cannot open %s: %s", path, strerror(errno));
+        return -1;
+    }
+    char *buf = malloc(PF_FILE_MAX + 1);
+    if (buf == NULL) {
+        fclose(f);
+        snprintf(err, errlen, "%s: out of memory", path);
+        return -1;
+    }
+    size_t n = fread(buf, 1, PF_FILE_MAX + 1, f);
+    int bad = ferror(f);
+    fclose(f);
+    int rc;
+    if (bad) {
+        snprintf(err, errlen, "cannot read %s", path);
+        rc = -1;
+    } else if (n > PF_FILE_MAX) {
+        snprintf(err, errlen, "%s: larger than %d bytes", path, PF_FILE_MAX);
+        rc = -1;
+    } else {
+        rc = pf_parse(buf, n, path, out, err, errlen);
+    }
+    free(buf);
+    return rc;
+}

@@ -1,0 +1,28 @@
+/* param_file.h - joint_fw's parameter file: one "name value" per line (an '=' between them is
+ * allowed), names as jfw_param_name() gives them, values decimal with at most 6 fractional
+ * digits ("300", "-2.0", "0.001"); '#' starts a comment. Every field without a default in the
+ * core (jfw_param_default) must be given, none twice; each value within its field's range
+ * (jfw_param_range; derived limits are jfw_params_load's, on START). Parsed without float:
+ * value * 10^6 exactly. */
+#ifndef FJ_PARAM_FILE_H
+#define FJ_PARAM_FILE_H
+
+#include <stddef.h>
+
+#include "jointfw.h"
+
+#define PF_LINE_MAX 511              /* longest line (without its newline) */
+#define PF_FILE_MAX (1024 * 1024)    /* largest file pf_load_file reads */
+
+/* Parses text[0..len) (need not be NUL-terminated; a NUL byte ends its line's content). On
+ * success writes the block (defaults where a field with a default is not given) to *out and
+ * returns 0; otherwise *out is untouched, err holds one line naming `source` (the file name in
+ * messages), the line and the problem, and the return value is the line number (>= 1) or -1 when
+ * no line applies (a missing parameter). Pure: no I/O, no allocation, no global state. */
+int pf_parse(const char *text, size_t len, const char *source, jfw_params_t *out, char *err, size_t errlen);
+
+/* Reads the file at path (at most PF_FILE_MAX bytes) and pf_parse()s it. Returns as pf_parse,
+ * and -1 with the reason in err when the file cannot be read. */
+int pf_load_file(const char *path, jfw_params_t *out, char *err, size_t errlen);
+
+#endif
