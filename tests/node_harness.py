@@ -1,0 +1,138 @@
+"""A jfw_node_t (firmware/include/jfw_node.h) driven through cffi as a port drives it: frames in,
+time passed in, the outbox read and emptied after every call. Frames are built and read with
+host.wire from the DBC (pack_raw / unpack_raw, can_id), never typed as bytes."""
+from __future__ import annotations
+
+import dataclasses
+
+from host import reference_controller as ref
+from host import wire
+from host.fw import load_library, params_to_c
+
+P = ref.load_joint_params()[0]
+NODE = 3
+TS_US = round(P.ts_s * 1e6)
+
+
+@dataclasses.dataclass(frozen=True)
+class Sent:
+    name: str                  # DBC message name
+    node: int | None
+    sig: dict                  # raw signal values by name
+    fd: bool
+
+
+def frame_data(name: str, node: int | None, **raw) -> tuple[int, bytes]:
+    """(CAN id, payload) of DBC message `name` with raw signal values (CRC computed)."""
+    msg_type = next(t for t in wire.MESSAGE_TYPES if t.DBC_NAME == name)
+    cid = wire.can_id(msg_type, node)
+    lay = wire.layout(name)
+    values = [raw.get(s, 0) for s in lay.signals]
+    return cid, wire.pack_raw(name, values, cid)
+
+
+class Node:
+    def __init__(self, node_id: int = NODE, paced: bool = False, period_us: int = TS_US):
+        self.ffi, self.lib = load_library()
+        self.id = node_id
+        self.n = self.ffi.new("jfw_node_t *")
+        cfg = self.ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": int(paced),
+                                                   "period_us": period_us})
+        assert self.lib.jfw_node_init(self.n, cfg) == 0
+        self.t = 0
+        self.counters: dict[str, int] = {}
+
+    # --- the port's side ---------------------------------------------------------------------
+    def outbox(self) -> list[Sent]:
+        out = []
+        for i in range(self.n.tx_count):
+            f = self.n.tx[i]
+            data = bytes(self.ffi.buffer(f.data, f.len))
+            msg_type, node = wire.split_id(f.can_id)
+            name = msg_type.DBC_NAME
+            vals = wire.unpack_raw(name, data, f.can_id)     # checks the E2E CRC of cyclic frames
+            out.append(Sent(name, node, dict(zip(wire.layout(name).signals, vals)), bool(f.fd)))
+        self.n.tx_count = 0
+        return out
+
+    def block(self, **limits):
+        return params_to_c(self.ffi, P, limits)
+
+    def boot(self, block=None, err: int = 0, detail: int = 0) -> list[Sent]:
+        scratch = self.ffi.NULL if block is None and err else (block if block is not None else self.block())
+        assert self.lib.jfw_node_boot(self.n, scratch, err, detail, self.t) == 0
+        return self.outbox()
+
+    def rx(self, name: str, node: int | None = None, corrupt: bool = False, length: int | None = None,
+           **raw) -> list[Sent]:
+        cid, data = frame_data(name, node, **raw)
+        if corrupt:
+            data = bytes((data[0] ^ 0x5A,)) + data[1:]
+        if length is not None:
+            data = (data + bytes(64))[:length]
+        f = self.ffi.new("jfw_frame_t *", {"can_id": cid, "len": len(data), "fd": int(len(data) > 8)})
+        self.ffi.memmove(f.data, data, len(data))
+        self.lib.jfw_node_rx(self.n, f, self.t)
+        return self.outbox()
+
+    def nmt(self, cmd: int, node: int | None = None) -> list[Sent]:
+        return self.rx("NMT", None, nmt_command=int(cmd), nmt_node=self.id if node is None else node)
+
+    def next_counter(self, stream: str) -> int:
+        c = self.counters.get(stream, 0)
+        self.counters[stream] = (c + 1) % 15
+        return c
+
+    def encoder(self, count: int, k: int, **kw) -> list[Sent]:
+        return self.rx("ENCODER", self.id, e2e_counter=self.next_counter("enc"), enc_count=count,
+                       cycle_index_lo=k & 0xFFFF, **kw)
+
+    def setpoint(self, pos_q24: int, vel_q18: int, tau_q16: int, mode: int, k: int, **kw) -> list[Sent]:
+        return self.rx("SETPOINT", self.id, e2e_counter=self.next_counter("sp"), pos_ref_rad=pos_q24,
+                       vel_ref_rad_s=vel_q18, tau_ff_nm=tau_q16, mode=mode, cycle_index_lo=k & 0xFFFF, **kw)
+
+    def sync(self, k: int) -> list[Sent]:
+        return self.rx("SYNC", None, e2e_counter=self.next_counter("sync"), cycle_index=k)
+
+    def param(self, op: int, index: int, value: int = 0, seq: int = 7, **kw) -> list[Sent]:
+        return self.rx("PARAM_REQUEST", self.id, param_op=int(op), param_index=index, param_seq=seq,
+                       param_value_micro=value, **kw)
+
+    def process(self, t: int) -> list[Sent]:
+        self.t = t
+        self.lib.jfw_node_process(self.n, t)
+        return self.outbox()
+
+    def period(self, t: int, late: bool = False) -> list[Sent]:
+        self.t = t
+        self.lib.jfw_node_period(self.n, t, late)
+        return self.outbox()
+
+    # --- what the node reports ---------------------------------------------------------------
+    @property
+    def state(self) -> int:
+        return int(self.lib.jfw_node_state(self.n))
+
+    @property
+    def error_code(self) -> int:
+        return int(self.lib.jfw_node_error_code(self.n))
+
+    def started(self, block=None) -> "Node":
+        """Booted with the project's parameters (or `block`) and NMT START accepted; outbox empty."""
+        self.boot(block)
+        sent = self.nmt(wire.NmtCommand.START)
+        assert self.state == wire.DriverState.OPERATIONAL, sent
+        return self
+
+    def cycle(self, k: int, count: int = 0, pos_q24: int = 0, vel_q18: int = 0, tau_q16: int = 0,
+              mode: int = 0) -> list[Sent]:
+        """One lockstep period: ENCODER, SETPOINT, then SYNC; everything sent."""
+        return self.encoder(count, k) + self.setpoint(pos_q24, vel_q18, tau_q16, mode, k) + self.sync(k)
+
+
+def names(sent: list[Sent]) -> list[str]:
+    return [s.name for s in sent]
+
+
+def only(sent: list[Sent], name: str) -> list[dict]:
+    return [s.sig for s in sent if s.name == name]

@@ -1,0 +1,421 @@
+"""The node layer (firmware/include/jfw_node.h) through cffi, as a port drives it: every NMT
+transition, the parameter server, every EMCY path, the scheduling against the passed-in time,
+the lockstep step against jfw_step, the one fault latch, the SYNC watchdog in time and the paced
+period. Each test names the property, then checks it."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from host import wire
+from host.wire import DriverState, NmtCommand, ParamOp, ParamStatus
+
+from tests.node_harness import NODE, P, TS_US, Node, names, only
+
+HB_US = 100_000
+START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL
+RESET_NODE, RESET_FAULT = NmtCommand.RESET_NODE, NmtCommand.RESET_FAULT
+IDX_L, IDX_TAU_MAX = 4, 19
+
+
+@pytest.fixture
+def node() -> Node:
+    return Node()
+
+
+def emcy(sent) -> list[tuple[int, int, int]]:
+    return [(e["emcy_error_code"], e["emcy_state"], e["emcy_detail"]) for e in only(sent, "EMCY")]
+
+
+def hb_states(sent) -> list[int]:
+    return [h["hb_state"] for h in only(sent, "HEARTBEAT")]
+
+
+# --- the state table is the DBC's ------------------------------------------------------------
+
+def test_the_node_states_are_the_dbc_hb_state_table(node):
+    lib = node.lib
+    assert [lib.JFW_NODE_BOOT, lib.JFW_NODE_PRE_OPERATIONAL, lib.JFW_NODE_OPERATIONAL, lib.JFW_NODE_FAULT] == \
+        [DriverState.BOOT, DriverState.PRE_OPERATIONAL, DriverState.OPERATIONAL, DriverState.FAULT]
+
+
+def test_init_rejects_a_node_id_outside_1_to_127_and_a_paced_period_of_zero():
+    n = Node()
+    for cfg in ({"node_id": 0}, {"node_id": 128}, {"node_id": 1, "paced": 1, "period_us": 0}):
+        c = n.ffi.new("jfw_node_config_t *", cfg)
+        assert n.lib.jfw_node_init(n.n, c) == 204
+
+
+# --- NMT ---------------------------------------------------------------------------------------
+
+def test_init_sends_nothing_and_boot_reports_boot_then_pre_operational_with_telemetry(node):
+    assert node.state == DriverState.BOOT and node.n.tx_count == 0
+    sent = node.boot()
+    assert names(sent) == ["HEARTBEAT", "HEARTBEAT", "TELEMETRY"]
+    assert hb_states(sent) == [DriverState.BOOT, DriverState.PRE_OPERATIONAL]
+    assert all(s.node == NODE for s in sent) and node.state == DriverState.PRE_OPERATIONAL
+
+
+def test_start_with_a_good_block_goes_operational_and_configures_the_core(node):
+    node.boot()
+    sent = node.nmt(START)
+    assert names(sent) == ["HEARTBEAT", "TELEMETRY"] and hb_states(sent) == [DriverState.OPERATIONAL]
+    assert node.n.joint.status == 1 and node.n.joint.wd_armed_mask == 0b110   # READY; ENCODER, SETPOINT
+
+
+def test_start_with_a_block_the_core_rejects_sends_emcy_with_code_and_field_and_stays(node):
+    b = node.block()
+    b.l_per_s = 32767_000_000                      # inside its range, but L Ts > 1
+    node.boot(b)
+    sent = node.nmt(START)
+    assert emcy(sent) == [(103, DriverState.PRE_OPERATIONAL, IDX_L)]
+    assert only(sent, "HEARTBEAT")[0]["hb_error_code"] == 103
+    assert node.state == DriverState.PRE_OPERATIONAL and node.error_code == 103
+
+
+def test_a_paced_start_with_a_period_other_than_ts_is_refused_naming_field_0():
+    n = Node(paced=True, period_us=2 * TS_US)
+    n.boot()
+    assert emcy(n.nmt(START)) == [(103, DriverState.PRE_OPERATIONAL, 0)]
+    assert n.state == DriverState.PRE_OPERATIONAL
+
+
+@pytest.mark.parametrize("cmd", [STOP, PRE_OP])
+def test_stop_and_enter_pre_operational_leave_operational_and_end_the_torque(node, cmd):
+    node.started()
+    assert "TORQUE" in names(node.cycle(0))
+    sent = node.nmt(cmd)
+    assert hb_states(sent) == [DriverState.PRE_OPERATIONAL]
+    assert "TORQUE" not in names(node.cycle(1))
+
+
+def test_nmt_for_another_node_is_ignored_and_broadcast_is_taken(node):
+    node.boot()
+    assert node.nmt(START, node=NODE + 1) == [] and node.state == DriverState.PRE_OPERATIONAL
+    node.nmt(START, node=0)
+    assert node.state == DriverState.OPERATIONAL
+
+
+def test_start_outside_pre_operational_and_reset_fault_outside_fault_change_nothing(node):
+    node.started()
+    assert node.nmt(START) == [] and node.nmt(RESET_FAULT) == []
+    assert node.state == DriverState.OPERATIONAL
+
+
+def test_a_malformed_nmt_frame_and_an_unknown_command_are_counted_as_rejects(node):
+    node.boot()
+    node.rx("NMT", None, length=1, nmt_command=1, nmt_node=NODE)
+    node.nmt(7)
+    assert node.n.rx_rejects == 2 and node.state == DriverState.PRE_OPERATIONAL
+
+
+def test_reset_fault_returns_to_pre_operational_clearing_the_core_latch(node):
+    node.started()
+    node.cycle(0)
+    node.encoder(0, 1, corrupt=True)
+    node.encoder(0, 1, corrupt=True)               # two CRC errors in a row: 321
+    assert node.state == DriverState.FAULT
+    sent = node.nmt(RESET_FAULT)
+    assert hb_states(sent) == [DriverState.PRE_OPERATIONAL] and only(sent, "HEARTBEAT")[0]["hb_error_code"] == 0
+    assert node.n.joint.status != 3 and node.error_code == 0
+    node.nmt(START)
+    assert node.state == DriverState.OPERATIONAL
+
+
+def test_reset_node_only_asks_the_port_and_a_good_scratch_block_is_committed(node):
+    node.boot()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    assert node.nmt(RESET_NODE) == [] and node.lib.jfw_node_reset_requested(node.n)
+    assert node.state == DriverState.PRE_OPERATIONAL
+    sent = node.boot(node.block())                 # the port parsed its file into a scratch block
+    assert hb_states(sent) == [DriverState.BOOT, DriverState.PRE_OPERATIONAL] and emcy(sent) == []
+    assert not node.lib.jfw_node_reset_requested(node.n)
+    assert node.n.params.tau_max_nm == round(P.tau_max_nm * 1e6)
+
+
+def test_reset_node_with_a_bad_file_keeps_the_block_and_sends_emcy_105(node):
+    node.boot()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    node.nmt(START)
+    node.nmt(RESET_NODE)
+    sent = node.boot(None, err=node.lib.JFW_E_PARAM_FILE, detail=12)   # e.g. line 12 did not parse
+    assert node.lib.JFW_E_PARAM_FILE == 105
+    assert emcy(sent) == [(105, DriverState.PRE_OPERATIONAL, 12)]
+    assert node.state == DriverState.PRE_OPERATIONAL and node.n.params.tau_max_nm == 300_000_000
+    assert only(sent, "HEARTBEAT")[-1]["hb_error_code"] == 105
+    node.nmt(START)                                # the kept block still runs
+    assert node.state == DriverState.OPERATIONAL and node.error_code == 0
+
+
+def test_boot_without_a_block_is_refused(node):
+    assert node.lib.jfw_node_boot(node.n, node.ffi.NULL, 0, 0, 0) == 201
+    assert node.state == DriverState.BOOT and node.n.tx_count == 0
+
+
+# --- the parameter server ----------------------------------------------------------------------
+
+def response(sent) -> dict:
+    (r,) = only(sent, "PARAM_RESPONSE")
+    return r
+
+
+def test_a_read_returns_the_value_held_with_op_index_and_sequence(node):
+    node.boot()
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, seq=42))
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamStatus.OK, ParamOp.READ, IDX_TAU_MAX, 42, round(P.tau_max_nm * 1e6))
+
+
+def test_a_write_in_pre_operational_is_held_and_echoed(node):
+    node.boot()
+    assert response(node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000))["param_value_micro"] == 300_000_000
+    assert response(node.param(ParamOp.READ, IDX_TAU_MAX))["param_value_micro"] == 300_000_000
+
+
+def test_an_unknown_index_is_answered_unknown_index_and_counted(node):
+    node.boot()
+    assert response(node.param(ParamOp.READ, 200))["param_status"] == ParamStatus.UNKNOWN_INDEX
+    assert node.n.rx_rejects == 1
+
+
+def test_a_value_outside_the_field_range_is_refused_without_emcy(node):
+    node.boot()
+    sent = node.param(ParamOp.WRITE, IDX_TAU_MAX, 10**15)
+    assert response(sent)["param_status"] == ParamStatus.OUT_OF_RANGE and emcy(sent) == []
+    assert node.n.params.tau_max_nm == round(P.tau_max_nm * 1e6)
+
+
+def test_a_write_that_breaks_a_derived_constant_is_refused_with_emcy_naming_index_and_field(node):
+    node.boot()
+    sent = node.param(ParamOp.WRITE, IDX_L, 32767_000_000)
+    assert response(sent)["param_status"] == ParamStatus.OUT_OF_RANGE
+    assert emcy(sent) == [(103, DriverState.PRE_OPERATIONAL, IDX_L << 16 | IDX_L)]
+    assert node.n.params.l_per_s == round(P.l_per_s * 1e6)
+
+
+def test_a_write_outside_pre_operational_is_wrong_state(node):
+    node.started()
+    assert response(node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000))["param_status"] == ParamStatus.WRONG_STATE
+    assert response(node.param(ParamOp.READ, IDX_TAU_MAX))["param_status"] == ParamStatus.OK   # reads are fine
+
+
+def test_a_request_of_the_wrong_length_gets_no_response_and_is_counted(node):
+    node.boot()
+    assert node.param(ParamOp.READ, IDX_TAU_MAX, length=8) == [] and node.n.rx_rejects == 1
+
+
+# --- the lockstep step ---------------------------------------------------------------------------
+
+def test_each_sync_is_answered_with_the_torque_jfw_step_computes_on_the_same_inputs(node):
+    ffi, lib = node.ffi, node.lib
+    node.started()
+    ref_joint = ffi.new("jfw_joint_t *")
+    lib.jfw_init(ref_joint)
+    assert lib.jfw_configure(ref_joint, node.block(), ffi.NULL) == 0
+    inp, out = ffi.new("jfw_inputs_t *"), ffi.new("jfw_outputs_t *")
+    for k in range(200):
+        count = round(400 * math.sin(k / 40))                      # a smooth motion: no limit trips
+        pos, vel18, tau = round(2**24 * 0.2 * math.sin(k / 30)), (k * 311) % 4000 - 2000, (k * 12345) % 900000 - 450000
+        mode = k % 3
+        sent = node.cycle(k, count, pos, vel18, tau, mode)
+        (tq,) = only(sent, "TORQUE")
+        inp.enc_count, inp.pos_ref_q24, inp.vel_ref_q22, inp.tau_ff_q16, inp.mode = count, pos, vel18 * 16, tau, mode
+        assert lib.jfw_step(ref_joint, inp, out) == 0
+        assert tq["tau_cmd_nm"] == out.tau_cmd_q16 and tq["cycle_index_lo"] == k
+        assert tq["saturated"] == out.saturated
+        assert abs(tq["tau_obs_nm"] * 8 - out.tau_obs_q16) <= 4           # Q16 -> Q13, rounded
+        assert abs(tq["torsion_est_deg"] * 256 - out.torsion_q28) <= 128  # Q28 -> Q20, rounded
+
+
+def test_a_sync_without_fresh_inputs_is_a_bridged_period_on_the_last_ones(node):
+    node.started()
+    node.cycle(0, tau_q16=5 << 16)
+    (tq,) = only(node.sync(1), "TORQUE")
+    assert tq["tau_cmd_nm"] == 5 << 16 and node.n.deadline_misses == 1
+
+
+def test_before_any_input_after_start_a_sync_gets_torque_zero_without_a_step(node):
+    node.started()
+    (tq,) = only(node.sync(0), "TORQUE")
+    assert tq["tau_cmd_nm"] == 0 and node.n.joint.status == 1     # READY: jfw_step never ran
+
+
+# --- content checks and E2E ----------------------------------------------------------------------
+
+def test_an_out_of_range_setpoint_is_discarded_with_one_emcy_per_run(node):
+    node.started(node.block(vel_max_rad_s=1.0))
+    node.cycle(0)
+    two_rad_s = 2 << 18                                             # inside the DBC, beyond vel_max
+    first = node.setpoint(0, two_rad_s, 0, 0, 1)
+    second = node.setpoint(0, two_rad_s, 0, 0, 2)
+    sp_id = wire.can_id(wire.Setpoint, NODE)
+    assert emcy(first) == [(204, DriverState.OPERATIONAL, sp_id)] and emcy(second) == []
+    assert node.n.rx_rejects == 2 and node.state == DriverState.OPERATIONAL
+    assert getattr(node.n, "in").vel_ref_q22 == 0                  # never used
+    node.setpoint(0, 0, 0, 0, 3)                                    # a good one ends the run
+    assert emcy(node.setpoint(0, two_rad_s, 0, 0, 4)) == [(204, DriverState.OPERATIONAL, sp_id)]
+
+
+def test_an_encoder_count_beyond_the_angle_format_is_emcy_203(node):
+    node.started()
+    count_max = node.n.joint.cfg.count_max
+    assert emcy(node.encoder(count_max + 1, 0)) == [(203, DriverState.OPERATIONAL, wire.can_id(wire.Encoder, NODE))]
+
+
+def test_an_e2e_fault_latches_once_in_the_core_and_the_node_reports_that_latch(node):
+    node.started()
+    node.cycle(0)
+    enc_id = wire.can_id(wire.Encoder, NODE)
+    sent = node.encoder(0, 1, corrupt=True) + node.encoder(0, 1, corrupt=True)
+    assert emcy(sent) == [(321, DriverState.FAULT, enc_id)]
+    assert hb_states(sent) == [DriverState.FAULT] and only(sent, "HEARTBEAT")[0]["hb_error_code"] == 321
+    # one latch: the core's status and last_error are what the node reports
+    assert node.n.joint.status == 3 and node.n.joint.last_error == 321
+    assert node.state == DriverState.FAULT and node.error_code == 321
+    # further bad frames and steps neither re-latch nor replace the code; torque is 0
+    more = node.encoder(0, 2, corrupt=True) + node.encoder(0, 2, corrupt=True) + node.sync(2)
+    assert emcy(more) == [] and only(more, "TORQUE")[0]["tau_cmd_nm"] == 0
+    assert node.error_code == 321 and node.n.joint.last_error == 321
+
+
+def test_in_pre_operational_only_the_crc_is_checked(node):
+    node.boot()
+    node.encoder(0, 0, corrupt=True)
+    node.encoder(0, 0, corrupt=True)
+    node.encoder(0, 0, corrupt=True)
+    assert node.n.e2e_errors == 3 and node.state == DriverState.PRE_OPERATIONAL and emcy(node.outbox()) == []
+
+
+def test_a_cyclic_frame_of_the_wrong_length_or_an_id_above_0x7ff_is_a_reject(node):
+    node.started()
+    node.rx("ENCODER", NODE, length=7, enc_count=0, cycle_index_lo=0)
+    f = node.ffi.new("jfw_frame_t *", {"can_id": 0x80000000 | wire.can_id(wire.Encoder, NODE), "len": 8})
+    node.lib.jfw_node_rx(node.n, f, 0)
+    node.lib.jfw_node_rx_reject(node.n)
+    assert node.n.rx_rejects == 3 and node.n.e2e_errors == 0
+
+
+# --- watchdogs ------------------------------------------------------------------------------------
+
+def test_the_sync_watchdog_trips_at_its_timeout_in_time_not_before(node):
+    node.t = 5_000_000
+    node.started()
+    timeout = 10 * TS_US                                            # wd_sync_timeout_periods x ts_s
+    assert node.lib.jfw_node_next_deadline_us(node.n) == node.t + timeout
+    assert emcy(node.process(5_000_000 + timeout - 1)) == []
+    sent = node.process(5_000_000 + timeout)
+    assert emcy(sent) == [(310, DriverState.FAULT, 0)] and node.n.joint.last_error == 310
+
+
+def test_a_valid_sync_restarts_the_sync_watchdog(node):
+    node.started()
+    node.t = 9_000
+    node.cycle(0)
+    assert emcy(node.process(9_000 + 10 * TS_US - 1)) == []
+    assert emcy(node.process(9_000 + 10 * TS_US)) != []
+
+
+def test_the_encoder_watchdog_counts_syncs_without_a_fresh_encoder(node):
+    node.started()
+    node.cycle(0)
+    codes = []
+    for k in range(1, 11):
+        node.setpoint(0, 0, 0, 0, k)
+        codes += [c for c, _, _ in emcy(node.sync(k))]
+    assert codes == [311] and node.state == DriverState.FAULT
+
+
+def test_a_step_limit_fault_is_latched_by_the_core_and_reported_once(node):
+    node.started()
+    node.cycle(0, count=0)
+    theta_max_counts = int(6.3 / (2 * 3.141592653589793) * P.counts_per_rev) + 2
+    sent = node.cycle(1, count=theta_max_counts)                    # a jump: velocity first
+    assert [c for c, _, _ in emcy(sent)] in ([331], [330])
+    assert only(sent, "TORQUE")[0]["tau_cmd_nm"] == 0 and node.error_code == node.n.joint.last_error
+
+
+# --- scheduling against the passed-in time -----------------------------------------------------
+
+def test_heartbeat_every_100_ms_of_the_passed_in_time_and_not_before(node):
+    node.boot()
+    assert node.process(HB_US - 1) == []
+    assert names(node.process(HB_US)) == ["HEARTBEAT"]             # no TELEMETRY in PRE_OPERATIONAL
+    assert node.process(2 * HB_US - 1) == [] and names(node.process(2 * HB_US)) == ["HEARTBEAT"]
+
+
+def test_telemetry_every_100_ms_in_operational_with_the_counters(node):
+    node.started()                                                  # at t = 0: HEARTBEAT + TELEMETRY sent
+    node.t = HB_US - TS_US                                          # SYNC keeps coming: no SYNC watchdog
+    node.cycle(0)
+    node.sync(1)                                                    # one bridged period
+    sent = node.process(HB_US)
+    assert sorted(names(sent)) == ["HEARTBEAT", "TELEMETRY"]
+    (tm,) = only(sent, "TELEMETRY")
+    assert tm["deadline_misses"] == 1 and tm["cycle_index_lo"] == 1 and tm["step_time_max_us"] == 0
+
+
+def test_every_state_change_sends_heartbeat_and_telemetry_at_once_and_restarts_their_period(node):
+    node.boot()
+    assert node.lib.jfw_node_next_deadline_us(node.n) == HB_US
+    node.t = 1234
+    sent = node.nmt(START)
+    assert names(sent) == ["HEARTBEAT", "TELEMETRY"]
+    assert (node.n.next_hb_us, node.n.next_telem_us) == (1234 + HB_US, 1234 + HB_US)
+    # the earliest deadline of OPERATIONAL in lockstep is the SYNC watchdog's
+    assert node.lib.jfw_node_next_deadline_us(node.n) == 1234 + 10 * TS_US
+
+
+def test_a_full_outbox_drops_and_counts_instead_of_overwriting(node):
+    node.boot()
+    tx_max = dict(node.ffi.typeof("jfw_node_t").fields)["tx"].type.length   # JFW_NODE_TX_MAX
+    node.n.tx_count = tx_max                                        # the port did not empty it
+    node.lib.jfw_node_process(node.n, HB_US)
+    assert node.n.tx_dropped == 1 and node.n.tx_count == tx_max
+    node.n.tx_count = 0
+
+
+# --- paced ----------------------------------------------------------------------------------------
+
+def paced() -> Node:
+    n = Node(paced=True)
+    n.boot()
+    n.nmt(START)
+    assert n.state == DriverState.OPERATIONAL
+    return n
+
+
+def test_paced_steps_once_per_period_from_the_first_complete_inputs_on():
+    n = paced()
+    assert "TORQUE" not in names(n.period(TS_US))                   # no inputs yet: no step, no torque
+    n.encoder(0, 0)
+    assert "TORQUE" not in names(n.period(2 * TS_US))
+    n.setpoint(0, 0, 3 << 16, 0, 0)
+    tq = [only(n.period(t * TS_US), "TORQUE") for t in range(3, 8)]
+    assert [t[0]["tau_cmd_nm"] for t in tq] == [3 << 16] * 5
+    assert [t[0]["cycle_index_lo"] for t in tq] == [0, 1, 2, 3, 4]
+
+
+def test_paced_ignores_sync_and_counts_late_periods():
+    n = paced()
+    assert "TORQUE" not in names(n.sync(0))
+    n.period(TS_US, late=True)
+    n.period(2 * TS_US, late=False)
+    assert n.n.deadline_misses == 1
+
+
+def test_paced_watchdog_ticks_per_period_of_the_own_clock():
+    n = paced()
+    n.encoder(0, 0)
+    n.setpoint(0, 0, 0, 0, 0)
+    codes = []
+    for t in range(1, 12):
+        n.setpoint(0, 0, 0, 0, t)                                   # the encoder stream stops
+        codes += [(t, c) for c, _, _ in emcy(n.period(t * TS_US))]
+    assert codes == [(11, 311)]                                     # fed in period 1, 10 missed: 2..11
+    assert only(n.period(12 * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0, still sent
+
+
+def test_paced_has_no_sync_watchdog():
+    n = paced()
+    assert emcy(n.process(10**9)) == [] and n.state == DriverState.OPERATIONAL
