@@ -186,12 +186,23 @@ $(BUILD)/fuzz/fuzz_e2e: fuzz/fuzz_e2e.c core/e2e.c $(HDRS) $(GEN)/fj_can.c
 	$(FUZZ_CC) $(FUZZ_FLAGS) $(WARN) -DFJ_HAVE_CAN_GEN -I$(GEN) fuzz/fuzz_e2e.c \
 	  $(BUILD)/fuzz/e2e.o $(BUILD)/fuzz/fj_can.o -o $@
 
-fuzz-build: $(BUILD)/fuzz/fuzz_params $(BUILD)/fuzz/fuzz_e2e
+# the Linux port's parameter-file parser: pure (pf_parse over a buffer), so it is fuzzed here
+$(BUILD)/fuzz/fuzz_param_file: fuzz/fuzz_param_file.c port/linux/param_file.c port/linux/param_file.h $(CORE_SRCS) $(HDRS)
+	@mkdir -p $(dir $@)
+	$(FUZZ_CC) $(FUZZ_FLAGS) $(WARN) -Iport/linux fuzz/fuzz_param_file.c port/linux/param_file.c $(CORE_SRCS) -o $@
+
+# the node layer on arbitrary frames and times (with the core and the DBC's pack/unpack)
+$(BUILD)/fuzz/fuzz_node_rx: fuzz/fuzz_node_rx.c $(CORE_SRCS) $(NODE_SRCS) $(NODE_HDRS) $(GEN)/fj_can.c $(TOML_DEFAULTS)
+	@mkdir -p $(dir $@)
+	$(FUZZ_CC) $(FUZZ_FLAGS) -Wall -Werror -c $(GEN)/fj_can.c -o $(BUILD)/fuzz/fj_can_node.o
+	$(FUZZ_CC) $(FUZZ_FLAGS) $(WARN) fuzz/fuzz_node_rx.c $(CORE_SRCS) $(NODE_SRCS) $(BUILD)/fuzz/fj_can_node.o -o $@
+
+fuzz-build: $(BUILD)/fuzz/fuzz_params $(BUILD)/fuzz/fuzz_e2e $(BUILD)/fuzz/fuzz_param_file $(BUILD)/fuzz/fuzz_node_rx
 
 # one run per harness; the first corpus directory (build/) receives the new inputs, the seeds in
 # tests/fuzz/ are only read
 fuzz: fuzz-build
-	@for h in params e2e_can; do \
+	@for h in params e2e_can param_file node_rx; do \
 	  exe=$(BUILD)/fuzz/fuzz_$${h%_can}; mkdir -p $(BUILD)/fuzz/corpus/$$h; \
 	  echo "fuzz: $$h for $(FUZZ_TIME) s"; \
 	  $$exe -max_total_time=$(FUZZ_TIME) -runs=$(FUZZ_RUNS) -timeout=10 -rss_limit_mb=2048 \

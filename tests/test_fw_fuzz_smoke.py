@@ -1,5 +1,6 @@
 """A few seconds of each libFuzzer harness (firmware/fuzz/, `make -C firmware fuzz` runs them
-longer): the parameter loader + step, and the E2E check + the DBC unpack functions, under ASan and
+longer): the parameter loader + step, the E2E check + the DBC unpack functions, the Linux port's
+parameter-file parser, and the node layer's receive path on arbitrary frames, under ASan and
 UBSan, from the committed seeds in tests/fuzz/. Skipped where clang's libFuzzer is missing."""
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 FW = ROOT / "firmware"
 SEEDS = ROOT / "tests" / "fuzz"
-HARNESSES = {"params": "fuzz_params", "e2e_can": "fuzz_e2e"}
+HARNESSES = {"params": "fuzz_params", "e2e_can": "fuzz_e2e", "param_file": "fuzz_param_file",
+             "node_rx": "fuzz_node_rx"}
 SECONDS = 4
 
 

@@ -227,7 +227,7 @@ void node_control_step(jfw_node_t *node, uint32_t k)
     if (e != JFW_OK && s != JFW_NODE_FAULT) {
         /* limits (330/331) latch in the core; anything else here (an input error the receive
          * checks did not catch) is latched too: torque off is the safe answer to the unknown */
-        node_enter_fault(node, e, k);
+        node_enter_fault(node, (int32_t)e, k);
     }
     if (jfw_node_state(node) == JFW_NODE_FAULT) {
         out.tau_cmd_q16 = 0;   /* safe torque off, still sent so a lockstep plant goes on */
@@ -331,7 +331,7 @@ void jfw_node_period(jfw_node_t *node, int64_t now_us, bool late)
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->wd_ticking) {
         jfw_err_t e = jfw_wd_tick(&node->joint);   /* one tick per period of the own clock */
         if (e != JFW_OK) {
-            node_enter_fault(node, e, node->k_paced);
+            node_enter_fault(node, (int32_t)e, node->k_paced);
         }
     }
     jfw_node_state_t s = jfw_node_state(node);

@@ -1,0 +1,128 @@
+/* fuzz_node_rx.c - libFuzzer harness of the node layer (jfw_node.h) on arbitrary frames and
+ * times: whatever arrives, the node never writes beyond its outbox, keeps one fault latch (the
+ * reported FAULT and its code are the core's status and last_error), sends torque 0 in FAULT,
+ * and every frame it sends unpacks with the DBC's code.
+ *
+ * Input: byte 0 bit 0 = paced, bit 1 = START right after boot (with the TOML parameters).
+ * Then records, op = byte & 3:
+ *   0: a frame: id (2 bytes LE, 0x000-0xFFFF: ids above 0x7FF must be rejected), len (0-255),
+ *      fd flag, then min(len, 64) data bytes; the CRC byte is recomputed when the next byte's
+ *      bit 7 is set (reaches the accepted paths despite the E2E check);
+ *   1: jfw_node_process after dt us (2 bytes LE);
+ *   2: jfw_node_period after dt us (2 bytes LE), late = bit 2 of the op byte;
+ *   3: jfw_node_boot: a reset with the TOML block (bit 2 clear) or a failed load (set). */
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fj_can.h"
+#include "jfw_e2e.h"
+#include "jfw_node.h"
+#include "toml_defaults.h"
+
+#define CHECK(c) do { if (!(c)) { fprintf(stderr, "fuzz_node_rx: check failed at line %d: %s\n", __LINE__, #c); abort(); } } while (0)
+
+static void drain_outbox(jfw_node_t *n)
+{
+    CHECK(n->tx_count <= JFW_NODE_TX_MAX);
+    jfw_node_state_t s = jfw_node_state(n);
+    /* one latch: FAULT is the core's, and so is its code */
+    CHECK((s == JFW_NODE_FAULT) == (n->state != JFW_NODE_BOOT && n->joint.status == JFW_STATUS_FAULT));
+    if (s == JFW_NODE_FAULT) {
+        CHECK(jfw_node_error_code(n) == n->joint.last_error);
+    }
+    for (uint8_t i = 0; i < n->tx_count; i++) {
+        const jfw_frame_t *f = &n->tx[i];
+        uint32_t base = f->can_id - n->cfg.node_id;
+        CHECK(f->len <= JFW_FRAME_MAX_DATA);
+        if (base == FJ_CAN_TORQUE_FRAME_ID) {
+            struct fj_can_torque_t m;
+            CHECK(fj_can_torque_unpack(&m, f->data, f->len) == 0);
+            CHECK(f->data[0] == jfw_e2e_crc(f->can_id, f->data, f->len));
+            if (s == JFW_NODE_FAULT) {
+                CHECK(m.tau_cmd_nm == 0);
+            }
+        } else if (base == FJ_CAN_HEARTBEAT_FRAME_ID) {
+            struct fj_can_heartbeat_t m;
+            CHECK(fj_can_heartbeat_unpack(&m, f->data, f->len) == 0 && m.hb_state <= JFW_NODE_FAULT);
+        } else if (base == FJ_CAN_EMCY_FRAME_ID) {
+            struct fj_can_emcy_t m;
+            CHECK(fj_can_emcy_unpack(&m, f->data, f->len) == 0 && m.emcy_error_code != 0);
+        } else if (base == FJ_CAN_TELEMETRY_FRAME_ID) {
+            struct fj_can_telemetry_t m;
+            CHECK(fj_can_telemetry_unpack(&m, f->data, f->len) == 0);
+        } else {
+            struct fj_can_param_response_t m;
+            CHECK(base == FJ_CAN_PARAM_RESPONSE_FRAME_ID && fj_can_param_response_unpack(&m, f->data, f->len) == 0);
+        }
+    }
+    n->tx_count = 0;
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    if (size < 1) {
+        return 0;
+    }
+    static jfw_node_t node;
+    const jfw_node_config_t cfg = {.node_id = 5, .paced = (uint8_t)(data[0] & 1u), .period_us = 1000, .clock_ns = NULL};
+    CHECK(jfw_node_init(&node, &cfg) == JFW_OK);
+    jfw_params_t block = JFW_TOML_DEFAULTS;
+    jfw_params_defaults(&block);
+    int64_t t = 1000000;
+    CHECK(jfw_node_boot(&node, &block, JFW_OK, 0, t) == JFW_OK);
+    drain_outbox(&node);
+    if (data[0] & 2u) {
+        jfw_frame_t start = {.can_id = FJ_CAN_NMT_FRAME_ID, .len = 2, .fd = 0,
+                             .data = {FJ_CAN_NMT_NMT_COMMAND_START_CHOICE, 5}};
+        jfw_node_rx(&node, &start, t);
+        CHECK(jfw_node_state(&node) == JFW_NODE_OPERATIONAL);
+        drain_outbox(&node);
+    }
+    size_t i = 1;
+    while (i < size) {
+        uint8_t op = data[i++];
+        if ((op & 3u) == 0u) {
+            if (i + 4 > size) {
+                break;
+            }
+            jfw_frame_t f;
+            memset(&f, 0, sizeof f);
+            f.can_id = (uint32_t)data[i] | (uint32_t)data[i + 1] << 8;
+            f.len = data[i + 2];
+            f.fd = data[i + 3] & 1u;
+            i += 4;
+            size_t n = f.len < JFW_FRAME_MAX_DATA ? f.len : JFW_FRAME_MAX_DATA;
+            n = n < size - i ? n : size - i;
+            memcpy(f.data, data + i, n);
+            i += n;
+            if (f.len >= 2 && f.len <= JFW_FRAME_MAX_DATA && (f.data[1] & 0x80u)) {
+                f.data[1] &= 0x7Fu;
+                f.data[0] = jfw_e2e_crc(f.can_id, f.data, f.len);
+            }
+            jfw_node_rx(&node, &f, t);
+        } else if ((op & 3u) == 3u) {
+            if (op & 4u) {
+                CHECK(jfw_node_boot(&node, NULL, JFW_E_PARAM_FILE, 7, t) == JFW_OK);
+            } else {
+                CHECK(jfw_node_boot(&node, &block, JFW_OK, 0, t) == JFW_OK);
+            }
+        } else {
+            if (i + 2 > size) {
+                break;
+            }
+            t += (int64_t)((uint32_t)data[i] | (uint32_t)data[i + 1] << 8);
+            i += 2;
+            if ((op & 3u) == 1u) {
+                jfw_node_process(&node, t);
+                CHECK(jfw_node_next_deadline_us(&node) > t);   /* no timer left behind */
+            } else {
+                jfw_node_period(&node, t, (op & 4u) != 0u);
+            }
+        }
+        drain_outbox(&node);
+    }
+    return 0;
+}

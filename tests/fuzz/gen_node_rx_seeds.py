@@ -1,0 +1,58 @@
+"""Writes the seed corpus of the node-layer harness (firmware/fuzz/fuzz_node_rx.c):
+tests/fuzz/node_rx/. Frames are packed from the DBC by host.wire (CRC and counters right), so the
+fuzzer starts in the accepted paths: a lockstep run, a paced run, the parameter server and the NMT
+commands. Rerun after a change of the wire:  .venv/bin/python tests/fuzz/gen_node_rx_seeds.py"""
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+try:        # the host's layout before and after its split into layers
+    from host import wire
+except ImportError:  # pragma: no cover
+    from host.canbus import wire  # type: ignore
+
+OUT = Path(__file__).resolve().parent / "node_rx"
+NODE = 5                      # the harness's node id
+
+
+def frame(name: str, node: int | None, **raw) -> bytes:
+    t = next(m for m in wire.MESSAGE_TYPES if m.DBC_NAME == name)
+    cid = wire.can_id(t, node)
+    data = wire.pack_raw(name, [raw.get(s, 0) for s in wire.layout(name).signals], cid)
+    return bytes((0, cid & 0xFF, cid >> 8, len(data), int(len(data) > 8))) + data
+
+
+def wait(op: int, dt_us: int) -> bytes:
+    return bytes((op,)) + struct.pack("<H", dt_us)
+
+
+def cyclic(k: int, ctr: int) -> bytes:
+    return (frame("ENCODER", NODE, e2e_counter=ctr, enc_count=(k * 3) % 50, cycle_index_lo=k)
+            + frame("SETPOINT", NODE, e2e_counter=ctr, pos_ref_rad=k * 1000, vel_ref_rad_s=0,
+                    tau_ff_nm=65536, mode=k % 3, cycle_index_lo=k))
+
+
+def seeds() -> dict[str, bytes]:
+    lock = bytes((2,)) + b"".join(cyclic(k, k % 15) + frame("SYNC", None, e2e_counter=k % 15, cycle_index=k)
+                                  + wait(1, 1000) for k in range(40))
+    paced = bytes((3,)) + b"".join(cyclic(k, k % 15) + wait(2, 1000) for k in range(40)) + wait(6, 3000)
+    params = bytes((0,)) + b"".join(frame("PARAM_REQUEST", NODE, param_op=op, param_index=i, param_seq=i,
+                                          param_value_micro=v)
+                                    for op, i, v in ((1, 19, 0), (2, 19, 300_000_000), (2, 4, 32767_000_000),
+                                                     (1, 200, 0), (2, 21, 1_000_000)))
+    nmt = bytes((0,)) + b"".join(frame("NMT", None, nmt_command=c, nmt_node=n)
+                                 for c, n in ((1, 5), (2, 0), (128, 5), (1, 0), (130, 5), (129, 5))) \
+        + bytes((3,)) + bytes((7,)) + wait(1, 60000) + wait(1, 60000)
+    return {"lockstep": lock, "paced": paced, "params": params, "nmt": nmt}
+
+
+def main() -> None:
+    OUT.mkdir(exist_ok=True)
+    for name, body in seeds().items():
+        (OUT / name).write_bytes(body)
+    print(f"{len(seeds())} seeds in {OUT}")
+
+
+if __name__ == "__main__":
+    main()
