@@ -1,15 +1,15 @@
 """A jfw_node_t (firmware/include/jfw_node.h) driven through cffi as a port drives it: frames in,
 time passed in, the outbox read and emptied after every call. Frames are built and read with
-host.wire from the DBC (pack_raw / unpack_raw, can_id), never typed as bytes."""
+host.canbus.wire from the DBC (pack_raw / unpack_raw, can_id), never typed as bytes."""
 from __future__ import annotations
 
 import dataclasses
 
-from host import reference_controller as ref
-from host import wire
-from host.fw import load_library, params_to_c
+from host.control.params import load_joint_params
+from host.canbus import wire
+from host.control.fw import load_library, params_to_c
 
-P = ref.load_joint_params()[0]
+P = load_joint_params()[0]
 NODE = 3
 TS_US = round(P.ts_s * 1e6)
 

@@ -1,6 +1,6 @@
 """C core blocks (firmware/core) against double references, each with two thresholds: max error
 in LSB of the block's output format and SNR in dB (CMSIS-DSP style). The double references use
-the parameter values the core actually runs with (host.fw.quantized_params), so parameter
+the parameter values the core actually runs with (host.control.fw.quantized_params), so parameter
 rounding is not counted against the arithmetic. Each threshold's derivation is next to it.
 """
 from __future__ import annotations

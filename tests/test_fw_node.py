@@ -8,8 +8,8 @@ import math
 
 import pytest
 
-from host import wire
-from host.wire import DriverState, NmtCommand, ParamOp, ParamStatus
+from host.canbus import wire
+from host.canbus.wire import DriverState, NmtCommand, ParamOp, ParamStatus
 
 from tests.node_harness import NODE, P, TS_US, Node, names, only
 

@@ -1,4 +1,4 @@
-"""The whole C step (jfw_step through host.fw.FixedJointController) against the float reference
+"""The whole C step (jfw_step through host.control.fw.FixedJointController) against the float reference
 step, and the seam's error handling: parameters, inputs, NaN, faults."""
 from __future__ import annotations
 

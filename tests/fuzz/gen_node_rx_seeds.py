@@ -1,5 +1,5 @@
 """Writes the seed corpus of the node-layer harness (firmware/fuzz/fuzz_node_rx.c):
-tests/fuzz/node_rx/. Frames are packed from the DBC by host.wire (CRC and counters right), so the
+tests/fuzz/node_rx/. Frames are packed from the DBC by host.canbus.wire (CRC and counters right), so the
 fuzzer starts in the accepted paths: a lockstep run, a paced run, the parameter server and the NMT
 commands. Rerun after a change of the wire:  .venv/bin/python tests/fuzz/gen_node_rx_seeds.py"""
 from __future__ import annotations
@@ -7,10 +7,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-try:        # the host's layout before and after its split into layers
-    from host import wire
-except ImportError:  # pragma: no cover
-    from host.canbus import wire  # type: ignore
+from host.canbus import wire
 
 OUT = Path(__file__).resolve().parent / "node_rx"
 NODE = 5                      # the harness's node id

@@ -7,12 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-try:        # the host's layout before and after its split into layers
-    from host.reference_controller import load_joint_params
-    from sim_plant.node import LOCKSTEP_LIMITS, params_file_text
-except ImportError:  # pragma: no cover
-    from host.control.params import load_joint_params          # type: ignore
-    from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text   # type: ignore
+from host.control.params import load_joint_params
+from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
 
 OUT = Path(__file__).resolve().parent / "param_file"
 
