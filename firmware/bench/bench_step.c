@@ -23,9 +23,13 @@ int main(int argc, char **argv)
     }
     int mode = atoi(argv[1]);
     long n = atol(argv[2]);
-    if (mode < 0 || mode > 2 || n <= 0) return 2;
+    if (mode < 0 || mode > 2 || n <= 0) {
+        return 2;
+    }
     jfw_inputs_t *in = calloc((size_t)n, sizeof *in);
-    if (!in) return 1;
+    if (!in) {
+        return 1;
+    }
     const double pi = 3.14159265358979323846;
     for (long k = 0; k < n; k++) {
         double t = (double)k * 1e-3;
@@ -48,7 +52,9 @@ int main(int argc, char **argv)
     jfw_outputs_t out;
     long long chk = 0;
     for (long k = 0; k < n; k++) {
-        if (jfw_step(&j, &in[k], &out) != JFW_OK) return 1;
+        if (jfw_step(&j, &in[k], &out) != JFW_OK) {
+            return 1;
+        }
         chk += out.tau_cmd_q16;
     }
     printf("steps %ld mode %d checksum %lld sizeof(jfw_joint_t) %zu\n", n, mode, chk, sizeof j);

@@ -35,7 +35,9 @@ static uint8_t crc8_update(uint8_t crc, uint8_t byte)
 uint8_t jfw_crc8_j1850(const uint8_t *data, size_t len)
 {
     uint8_t crc = 0xFFu;
-    for (size_t i = 0; data && i < len; i++) crc = crc8_update(crc, data[i]);
+    for (size_t i = 0; data && i < len; i++) {
+        crc = crc8_update(crc, data[i]);
+    }
     return (uint8_t)(crc ^ 0xFFu);
 }
 
@@ -44,7 +46,9 @@ uint8_t jfw_e2e_crc(uint32_t can_id, const uint8_t *data, size_t len)
     /* the data id of the frame first, low byte then high byte, as host/wire.py e2e_crc */
     uint8_t crc = crc8_update(0xFFu, (uint8_t)(can_id & 0xFFu));
     crc = crc8_update(crc, (uint8_t)((can_id >> 8) & 0xFFu));
-    for (size_t i = 1; data && i < len; i++) crc = crc8_update(crc, data[i]);
+    for (size_t i = 1; data && i < len; i++) {
+        crc = crc8_update(crc, data[i]);
+    }
     return (uint8_t)(crc ^ 0xFFu);
 }
 
@@ -55,8 +59,12 @@ uint8_t jfw_e2e_next_counter(uint8_t counter)
 
 jfw_err_t jfw_e2e_protect(uint32_t can_id, uint8_t *data, size_t len, uint8_t *counter)
 {
-    if (!data || !counter) return JFW_E_INPUT_NULL;
-    if (len < JFW_E2E_HEADER_BYTES || *counter > JFW_E2E_COUNTER_MAX) return JFW_E_INPUT_RANGE;
+    if (!data || !counter) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (len < JFW_E2E_HEADER_BYTES || *counter > JFW_E2E_COUNTER_MAX) {
+        return JFW_E_INPUT_RANGE;
+    }
     data[1] = (uint8_t)((data[1] & 0xF0u) | *counter);
     data[0] = jfw_e2e_crc(can_id, data, len);
     *counter = jfw_e2e_next_counter(*counter);
@@ -65,9 +73,12 @@ jfw_err_t jfw_e2e_protect(uint32_t can_id, uint8_t *data, size_t len, uint8_t *c
 
 jfw_err_t jfw_e2e_rx_init(jfw_e2e_rx_t *rx, uint32_t max_delta, uint32_t max_errors)
 {
-    if (!rx) return JFW_E_INPUT_NULL;
-    if (max_delta < 1u || max_delta > JFW_E2E_COUNTER_MAX || max_errors < 1u || max_errors > 255u)
+    if (!rx) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (max_delta < 1u || max_delta > JFW_E2E_COUNTER_MAX || max_errors < 1u || max_errors > 255u) {
         return JFW_E_PARAM_RANGE;
+    }
     *rx = (jfw_e2e_rx_t){0};
     rx->max_delta = (uint8_t)max_delta;
     rx->max_errors = (uint8_t)max_errors;
@@ -76,7 +87,9 @@ jfw_err_t jfw_e2e_rx_init(jfw_e2e_rx_t *rx, uint32_t max_delta, uint32_t max_err
 
 void jfw_e2e_rx_reset(jfw_e2e_rx_t *rx)
 {
-    if (!rx) return;
+    if (!rx) {
+        return;
+    }
     rx->has_last = 0;
     rx->consecutive_errors = 0;
     rx->lost_last = 0;
@@ -94,7 +107,9 @@ bool jfw_e2e_accepted(jfw_e2e_status_t status)
 
 jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status)
 {
-    if (!rx || !status) return JFW_E_INPUT_NULL;
+    if (!rx || !status) {
+        return JFW_E_INPUT_NULL;
+    }
     jfw_e2e_status_t s;
     uint32_t delta = 0;
     if (!crc_ok) {
@@ -106,10 +121,15 @@ jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_
     } else {
         /* both in 0..14: the sum is in 1..28, no unsigned wrap */
         delta = (counter + JFW_E2E_COUNTER_MOD - rx->last_counter) % JFW_E2E_COUNTER_MOD;
-        if (delta == 0u) s = JFW_E2E_REPEATED;
-        else if (delta == 1u) s = JFW_E2E_OK;
-        else if (delta <= rx->max_delta) s = JFW_E2E_OK_SOME_LOST;
-        else s = JFW_E2E_WRONG_SEQUENCE;
+        if (delta == 0u) {
+            s = JFW_E2E_REPEATED;
+        } else if (delta == 1u) {
+            s = JFW_E2E_OK;
+        } else if (delta <= rx->max_delta) {
+            s = JFW_E2E_OK_SOME_LOST;
+        } else {
+            s = JFW_E2E_WRONG_SEQUENCE;
+        }
     }
     *status = s;
     count_sat(&rx->count[s], 1u);
@@ -122,7 +142,9 @@ jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_
         count_sat(&rx->lost_total, rx->lost_last);
         return JFW_OK;
     }
-    if (rx->consecutive_errors < UINT8_MAX) rx->consecutive_errors++;
+    if (rx->consecutive_errors < UINT8_MAX) {
+        rx->consecutive_errors++;
+    }
     if (s == JFW_E2E_WRONG_SEQUENCE) {
         if (counter <= JFW_E2E_COUNTER_MAX) {       /* resynchronise on the new sequence */
             rx->last_counter = (uint8_t)counter;
@@ -130,15 +152,18 @@ jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_
         }
         return JFW_E_E2E_COUNTER;
     }
-    if (rx->consecutive_errors >= rx->max_errors)
+    if (rx->consecutive_errors >= rx->max_errors) {
         return s == JFW_E2E_CRC_ERROR ? JFW_E_E2E_CRC : JFW_E_E2E_COUNTER;
+    }
     return JFW_OK;
 }
 
 jfw_err_t jfw_e2e_check(jfw_e2e_rx_t *rx, uint32_t can_id, const uint8_t *data, size_t len,
                         jfw_e2e_status_t *status)
 {
-    if (!rx || !status || (!data && len > 0u)) return JFW_E_INPUT_NULL;
+    if (!rx || !status || (!data && len > 0u)) {
+        return JFW_E_INPUT_NULL;
+    }
     bool crc_ok = len >= JFW_E2E_HEADER_BYTES && data[0] == jfw_e2e_crc(can_id, data, len);
     uint32_t counter = crc_ok ? (uint32_t)(data[1] & 0x0Fu) : 0u;
     return jfw_e2e_classify(rx, counter, crc_ok, status);

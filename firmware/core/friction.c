@@ -35,14 +35,22 @@ int32_t jfw_sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
 int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
 {
     int64_t a = abs_omega(omega_q22);
-    if (a == 0) return cfg->mu_q24 < 0 ? 0 : (int32_t)ONE_Q30;   /* the limits of |w|^mu at 0 */
+    if (a == 0) {
+        return cfg->mu_q24 < 0 ? 0 : (int32_t)ONE_Q30;   /* the limits of |w|^mu at 0 */
+    }
     int64_t lw = q_log2_q24((uint64_t)a, 22u);                     /* log2 |w|, [-22, 9] */
     int64_t lt = cfg->stribeck_lc_q24 + q_rshr64((int64_t)cfg->mu_q24 * lw, 24);
-    if (lt >= Q24_INT(7)) return 0;                  /* t >= 128: exp(-t) < 2^-184 */
-    if (lt < Q24_INT(-40)) return (int32_t)ONE_Q30;  /* t < 2^-40: 1 - t rounds to 1 */
+    if (lt >= Q24_INT(7)) {
+        return 0;                  /* t >= 128: exp(-t) < 2^-184 */
+    }
+    if (lt < Q24_INT(-40)) {
+        return (int32_t)ONE_Q30;  /* t < 2^-40: 1 - t rounds to 1 */
+    }
     int64_t t_q24 = q_exp2_q24((int32_t)lt, 24u);    /* < 2^31 */
     int64_t arg = q_rshr64(t_q24 * LOG2E_Q30, 30);   /* t log2 e, Q24 */
-    if (arg >= Q24_INT(32)) return 0;
+    if (arg >= Q24_INT(32)) {
+        return 0;
+    }
     return (int32_t)q_exp2_q24((int32_t)-arg, 30u);
 }
 

@@ -52,7 +52,9 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
 {
     const int64_t d0 = *delta_q28, x0 = *x_q28;
     int64_t dtau = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
-    if (dtau == 0) return *delta_q28;
+    if (dtau == 0) {
+        return *delta_q28;
+    }
     const int dir = dtau > 0 ? 1 : -1;
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
     int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
@@ -62,7 +64,9 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
     /* bracket: F' >= k1 (w + (1-w) g), so |D~ - D~_{k-1}| <= |dtau| / (k1 (w + (1-w) g)) */
     int64_t wg_q24 = cfg->w_q24 + q_rshr64((int64_t)cfg->one_minus_w_q24 * g_q30, 30);
     int64_t den_q16 = q_rshr64((int64_t)cfg->k1_q16 * wg_q24, 24);
-    if (den_q16 < 1) den_q16 = 1;
+    if (den_q16 < 1) {
+        den_q16 = 1;
+    }
     dtau = q_clamp64(dtau, -((int64_t)1 << 33), (int64_t)1 << 33);
     int64_t off = q_lsh64(dtau, 28) / den_q16;                            /* < 2^61 */
     int64_t lo = d0, hi = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
@@ -71,19 +75,27 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
     for (int it = 0; it < VS_MAX_ITER; it++) {
         int64_t xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                /* |d - d0| < 2^31 */
         int64_t f = torque_q16(cfg, d, xx) - r_q16;
-        if (f > 0) hi = d; else if (f < 0) lo = d; else break;
+        if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
+            break;
+        }
         int64_t dn;
         int64_t fp = q_rshr64((int64_t)cfg->w_q24 * dalpha_q16(cfg, d), 24)
                    + q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * dalpha_q16(cfg, xx), 24)
                               * (g_q30 >> 6), 24);                        /* F', Nm/deg Q16 */
-        if (fp < 1) fp = 1;
+        if (fp < 1) {
+            fp = 1;
+        }
         if (q_abs64(f) < ((int64_t)1 << 33)) {
             dn = d - q_lsh64(f, 28) / fp;                                /* Newton, Q28 */
         } else {
             dn = lo + (hi - lo) / 2;
         }
-        if (!(dn > lo && dn < hi)) dn = lo + (hi - lo) / 2;              /* left the bracket */
-        if (dn == d) break;
+        if (!(dn > lo && dn < hi)) {
+            dn = lo + (hi - lo) / 2;              /* left the bracket */
+        }
+        if (dn == d) {
+            break;
+        }
         d = dn;
     }
     int64_t x1 = x0 + q_rshr64(g_q30 * (d - d0), 30);

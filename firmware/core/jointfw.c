@@ -14,21 +14,29 @@ static void state_zero(jfw_state_t *st)
 /* the watchdog's counts restart (a reset or a cleared fault is a new start for the streams) */
 static void wd_restart(jfw_joint_t *j)
 {
-    for (int32_t s = 0; s < JFW_N_STREAMS; s++) j->wd_missed_periods[s] = 0;
+    for (int32_t s = 0; s < JFW_N_STREAMS; s++) {
+        j->wd_missed_periods[s] = 0;
+    }
     j->wd_fed_mask = 0;
 }
 
 void jfw_init(jfw_joint_t *j)
 {
-    if (!j) return;
+    if (!j) {
+        return;
+    }
     *j = (jfw_joint_t){0};
     j->status = JFW_STATUS_UNCONFIGURED;
 }
 
 jfw_err_t jfw_configure(jfw_joint_t *j, const jfw_params_t *p, int32_t *bad_field)
 {
-    if (bad_field) *bad_field = -1;
-    if (!j || !p) return JFW_E_INPUT_NULL;
+    if (bad_field) {
+        *bad_field = -1;
+    }
+    if (!j || !p) {
+        return JFW_E_INPUT_NULL;
+    }
     jfw_config_t c;
     jfw_err_t err = jfw_params_load(&c, p, bad_field);
     if (err != JFW_OK) {
@@ -47,9 +55,15 @@ jfw_err_t jfw_configure(jfw_joint_t *j, const jfw_params_t *p, int32_t *bad_fiel
 
 jfw_err_t jfw_reset(jfw_joint_t *j)
 {
-    if (!j) return JFW_E_INPUT_NULL;
-    if (j->status == JFW_STATUS_UNCONFIGURED) return JFW_E_NOT_CONFIGURED;
-    if (j->status == JFW_STATUS_FAULT) return JFW_E_FAULT_ACTIVE;
+    if (!j) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (j->status == JFW_STATUS_UNCONFIGURED) {
+        return JFW_E_NOT_CONFIGURED;
+    }
+    if (j->status == JFW_STATUS_FAULT) {
+        return JFW_E_FAULT_ACTIVE;
+    }
     state_zero(&j->st);
     wd_restart(j);
     j->status = JFW_STATUS_READY;
@@ -58,15 +72,21 @@ jfw_err_t jfw_reset(jfw_joint_t *j)
 
 void jfw_fault(jfw_joint_t *j, int32_t code)
 {
-    if (!j) return;
+    if (!j) {
+        return;
+    }
     j->status = JFW_STATUS_FAULT;
     j->last_error = code;
 }
 
 jfw_err_t jfw_clear_fault(jfw_joint_t *j)
 {
-    if (!j) return JFW_E_INPUT_NULL;
-    if (j->status != JFW_STATUS_FAULT) return JFW_OK;
+    if (!j) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (j->status != JFW_STATUS_FAULT) {
+        return JFW_OK;
+    }
     j->status = j->configured ? JFW_STATUS_READY : JFW_STATUS_UNCONFIGURED;
     state_zero(&j->st);
     wd_restart(j);                     /* re-armed: the armed streams are supervised again */
@@ -77,7 +97,9 @@ static jfw_err_t reject(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
 {
     /* While in fault last_error keeps the fault's cause (310, 330, ...): the emergency frame and
      * a later diagnosis need it, and every refused step would otherwise replace it with 302. */
-    if (err != JFW_E_FAULT_ACTIVE) j->last_error = (int32_t)err;
+    if (err != JFW_E_FAULT_ACTIVE) {
+        j->last_error = (int32_t)err;
+    }
     out->status = j->status;
     return err;
 }
@@ -92,35 +114,56 @@ static jfw_err_t limit_fault(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
 
 jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count)
 {
-    if (!j) return JFW_E_INPUT_NULL;
-    if (enc_count > j->cfg.count_max || enc_count < -j->cfg.count_max) return JFW_E_INPUT_ENC_RANGE;
+    if (!j) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (enc_count > j->cfg.count_max || enc_count < -j->cfg.count_max) {
+        return JFW_E_INPUT_ENC_RANGE;
+    }
     return JFW_OK;
 }
 
 jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode)
 {
-    if (!j) return JFW_E_INPUT_NULL;
-    if (mode > JFW_MODE_PD_VS) return JFW_E_INPUT_MODE;
+    if (!j) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (mode > JFW_MODE_PD_VS) {
+        return JFW_E_INPUT_MODE;
+    }
     const jfw_config_t *c = &j->cfg;
     /* A reference outside the limits is a bad input, not a fault of the joint: rejected with the
      * state untouched, like a reference that does not fit its format (host side). */
     if (pos_ref_q24 < c->theta_min_q24 || pos_ref_q24 > c->theta_max_q24 ||
-        vel_ref_q22 > c->omega_max_q22 || vel_ref_q22 < -c->omega_max_q22)
+        vel_ref_q22 > c->omega_max_q22 || vel_ref_q22 < -c->omega_max_q22) {
         return JFW_E_INPUT_RANGE;
+        }
     return JFW_OK;
 }
 
 jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
 {
-    if (!j || !in || !out) return JFW_E_INPUT_NULL;
+    if (!j || !in || !out) {
+        return JFW_E_INPUT_NULL;
+    }
     *out = (jfw_outputs_t){0};                       /* torque 0 on every error path */
-    if (j->status == JFW_STATUS_UNCONFIGURED) return reject(j, out, JFW_E_NOT_CONFIGURED);
-    if (j->status == JFW_STATUS_FAULT) return reject(j, out, JFW_E_FAULT_ACTIVE);
+    if (j->status == JFW_STATUS_UNCONFIGURED) {
+        return reject(j, out, JFW_E_NOT_CONFIGURED);
+    }
+    if (j->status == JFW_STATUS_FAULT) {
+        return reject(j, out, JFW_E_FAULT_ACTIVE);
+    }
     /* the mode first, then the count, then the references: the order of the error codes */
-    if (in->mode > JFW_MODE_PD_VS) return reject(j, out, JFW_E_INPUT_MODE);
+    if (in->mode > JFW_MODE_PD_VS) {
+        return reject(j, out, JFW_E_INPUT_MODE);
+    }
     jfw_err_t e = jfw_check_encoder(j, in->enc_count);
-    if (e == JFW_OK) e = jfw_check_setpoint(j, in->pos_ref_q24, in->vel_ref_q22, in->mode);
-    if (e != JFW_OK) return reject(j, out, e);
+    if (e == JFW_OK) {
+        e = jfw_check_setpoint(j, in->pos_ref_q24, in->vel_ref_q22, in->mode);
+    }
+    if (e != JFW_OK) {
+        return reject(j, out, e);
+    }
     const jfw_config_t *c = &j->cfg;
 
     jfw_state_t *st = &j->st;
@@ -148,7 +191,9 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     int32_t u = jfw_control_law(c, in->mode, in->pos_ref_q24, theta_q24, in->vel_ref_q22, omega_pd,
                                 delta, in->tau_ff_q16, &sat);
     /* 6. command history: u_hist[i] = u_{k-1-i} at the next step */
-    for (int32_t i = c->delay; i > 0; i--) st->u_hist_q16[i] = st->u_hist_q16[i - 1];
+    for (int32_t i = c->delay; i > 0; i--) {
+        st->u_hist_q16[i] = st->u_hist_q16[i - 1];
+    }
     st->u_hist_q16[0] = u;
     st->omega_prev_q22 = omega_obs;
     st->r_prev_q16 = r;

@@ -51,38 +51,61 @@ const char *jfw_param_name(int32_t index)
 
 jfw_err_t jfw_param_range(int32_t index, int64_t *min_micro, int64_t *max_micro)
 {
-    if (index < 0 || index >= JFW_N_PARAMS) return JFW_E_PARAM_INDEX;
-    if (min_micro) *min_micro = FIELDS[index].min;
-    if (max_micro) *max_micro = FIELDS[index].max;
+    if (index < 0 || index >= JFW_N_PARAMS) {
+        return JFW_E_PARAM_INDEX;
+    }
+    if (min_micro) {
+        *min_micro = FIELDS[index].min;
+    }
+    if (max_micro) {
+        *max_micro = FIELDS[index].max;
+    }
     return JFW_OK;
 }
 
 bool jfw_param_default(int32_t index, int64_t *value_micro)
 {
-    if (index < 0 || index >= JFW_N_PARAMS || !FIELDS[index].has_default) return false;
-    if (value_micro) *value_micro = FIELDS[index].def;
+    if (index < 0 || index >= JFW_N_PARAMS || !FIELDS[index].has_default) {
+        return false;
+    }
+    if (value_micro) {
+        *value_micro = FIELDS[index].def;
+    }
     return true;
 }
 
 void jfw_params_defaults(jfw_params_t *p)
 {
-    if (!p) return;
-    for (int32_t i = 0; i < JFW_N_PARAMS; i++)
-        if (FIELDS[i].has_default) (void)jfw_param_set(p, i, FIELDS[i].def);
+    if (!p) {
+        return;
+    }
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        if (FIELDS[i].has_default) {
+            (void)jfw_param_set(p, i, FIELDS[i].def);
+        }
+    }
 }
 
 jfw_err_t jfw_param_set(jfw_params_t *p, int32_t index, int64_t value_micro)
 {
-    if (!p) return JFW_E_INPUT_NULL;
-    if (index < 0 || index >= JFW_N_PARAMS) return JFW_E_PARAM_INDEX;
+    if (!p) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (index < 0 || index >= JFW_N_PARAMS) {
+        return JFW_E_PARAM_INDEX;
+    }
     *(int64_t *)(void *)((char *)p + OFFSETS[index]) = value_micro;
     return JFW_OK;
 }
 
 jfw_err_t jfw_param_get(const jfw_params_t *p, int32_t index, int64_t *value_micro)
 {
-    if (!p || !value_micro) return JFW_E_INPUT_NULL;
-    if (index < 0 || index >= JFW_N_PARAMS) return JFW_E_PARAM_INDEX;
+    if (!p || !value_micro) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (index < 0 || index >= JFW_N_PARAMS) {
+        return JFW_E_PARAM_INDEX;
+    }
     *value_micro = field_value(p, index);
     return JFW_OK;
 }
@@ -97,18 +120,28 @@ static int64_t from_micro(int64_t v, unsigned frac)
 }
 
 #define X_SAT_MIN_Q28 256                 /* 9.5e-7 deg */
-#define FAIL(code, idx) do { if (bad_field) *bad_field = (idx); return (code); } while (0)
+#define FAIL(code, idx) do { if (bad_field) { *bad_field = (idx); } return (code); } while (0)
 
 jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad_field)
 {
-    if (bad_field) *bad_field = -1;
-    if (!cfg || !p) return JFW_E_INPUT_NULL;
+    if (bad_field) {
+        *bad_field = -1;
+    }
+    if (!cfg || !p) {
+        return JFW_E_INPUT_NULL;
+    }
     for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
         int64_t v = field_value(p, i);
-        if (v < FIELDS[i].min || v > FIELDS[i].max) FAIL(JFW_E_PARAM_RANGE, i);
-        if (FIELDS[i].integer && v % M != 0) FAIL(JFW_E_PARAM_NOT_INTEGER, i);
+        if (v < FIELDS[i].min || v > FIELDS[i].max) {
+            FAIL(JFW_E_PARAM_RANGE, i);
+        }
+        if (FIELDS[i].integer && v % M != 0) {
+            FAIL(JFW_E_PARAM_NOT_INTEGER, i);
+        }
     }
-    if (p->mu > -1000 && p->mu < 1000) FAIL(JFW_E_PARAM_RANGE, 10);   /* mu != 0 */
+    if (p->mu > -1000 && p->mu < 1000) {
+        FAIL(JFW_E_PARAM_RANGE, 10);   /* mu != 0 */
+    }
 
     jfw_config_t c = {0};
     bool ovf;
@@ -120,23 +153,32 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     /* PLL gains: Ts 2 bw (Q30) and Ts bw^2 (Q16), from Ts in Q60 to keep the rounding at 1e-16 */
     uint64_t ts_q60 = q_umuldiv((uint64_t)p->ts_s, (uint64_t)1 << 60, (uint64_t)M, &ovf);
     uint64_t g1 = q_umuldiv(ts_q60, 2u * (uint64_t)p->vel_bw_rad_s, (uint64_t)M << 30, &ovf);
-    if (ovf || g1 >= ((uint64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    if (ovf || g1 >= ((uint64_t)1 << 31)) {
+        FAIL(JFW_E_PARAM_DERIVED, 18);
+    }
     uint64_t tsbw_q60 = q_umuldiv(ts_q60, (uint64_t)p->vel_bw_rad_s, (uint64_t)M, &ovf);
     uint64_t g2 = q_umuldiv(tsbw_q60, (uint64_t)p->vel_bw_rad_s, (uint64_t)M << 44, &ovf);
-    if (ovf || g2 >= ((uint64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    if (ovf || g2 >= ((uint64_t)1 << 31)) {
+        FAIL(JFW_E_PARAM_DERIVED, 18);
+    }
     c.pll_g1_q30 = (int32_t)g1;
     c.pll_g2_q16 = (int32_t)g2;
     /* 2 bw in Q16 must stay below 2^31, i.e. bw < 16384 rad/s: the field's range says so; the
      * check stays beside the conversion it protects */
     int64_t kp_q16 = from_micro(2 * p->vel_bw_rad_s, 16);
-    if (kp_q16 >= ((int64_t)1 << 31)) FAIL(JFW_E_PARAM_DERIVED, 18);
+    if (kp_q16 >= ((int64_t)1 << 31)) {
+        FAIL(JFW_E_PARAM_DERIVED, 18);
+    }
     /* a bandwidth so low that a gain rounds to 0 is no estimator: the PLL would never track */
-    if (kp_q16 == 0 || g1 == 0) FAIL(JFW_E_PARAM_DERIVED, 18);
+    if (kp_q16 == 0 || g1 == 0) {
+        FAIL(JFW_E_PARAM_DERIVED, 18);
+    }
     c.pll_kp_q16 = (int32_t)kp_q16;
 
     /* the Euler observer: L Ts <= 1 (pole 1 - L Ts in [0, 1): no ringing of the residual) */
-    if (q_umuldiv((uint64_t)p->l_per_s, (uint64_t)p->ts_s, 1u, &ovf) > (uint64_t)(M * M))
+    if (q_umuldiv((uint64_t)p->l_per_s, (uint64_t)p->ts_s, 1u, &ovf) > (uint64_t)(M * M)) {
         FAIL(JFW_E_PARAM_DERIVED, 4);
+    }
 
     c.kp_q20 = (int32_t)from_micro(p->kp_nm_per_rad, 20);
     c.kd_q20 = (int32_t)from_micro(p->kd_nms_per_rad, 20);
@@ -148,7 +190,9 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     c.mu_q24 = (int32_t)from_micro(p->mu, 24);
     int64_t log2v_q24 = (int64_t)q_log2_q24((uint64_t)p->v_s_per_rad, 0u) - LOG2_1E6_Q24;
     int64_t lc = -q_rshr64((int64_t)c.mu_q24 * log2v_q24, 24);        /* log2 V^-mu */
-    if (lc <= -((int64_t)100 << 24) || lc >= ((int64_t)100 << 24)) FAIL(JFW_E_PARAM_DERIVED, 9);
+    if (lc <= -((int64_t)100 << 24) || lc >= ((int64_t)100 << 24)) {
+        FAIL(JFW_E_PARAM_DERIVED, 9);
+    }
     c.stribeck_lc_q24 = (int32_t)lc;
     c.gamma_log2e_q16 = (int32_t)q_umuldiv((uint64_t)p->gamma_s_per_rad, (uint64_t)LOG2E_Q40,
                                            (uint64_t)M << 24, &ovf);
@@ -160,20 +204,28 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     c.xi_q16 = (int32_t)from_micro(p->xi, 16);
     c.eta_q24 = (int32_t)from_micro(p->eta, 24);
     /* x_sat = (psi + xi)^(-1/eta) <= 1 deg needs psi + xi >= 1 */
-    if (p->psi + p->xi < M) FAIL(JFW_E_PARAM_DERIVED, 16);
+    if (p->psi + p->xi < M) {
+        FAIL(JFW_E_PARAM_DERIVED, 16);
+    }
     int64_t lpx = (int64_t)q_log2_q24((uint64_t)(p->psi + p->xi), 0u) - LOG2_1E6_Q24;  /* >= 0 */
     int64_t ex = -(q_lsh64(lpx, 24) + c.eta_q24 / 2) / c.eta_q24;      /* -log2(psi+xi)/eta, Q24 */
-    if (ex < -((int64_t)60 << 24)) FAIL(JFW_E_PARAM_DERIVED, 17);
+    if (ex < -((int64_t)60 << 24)) {
+        FAIL(JFW_E_PARAM_DERIVED, 17);
+    }
     c.x_sat_q28 = (int32_t)q_exp2_q24((int32_t)ex, 28u);
     /* below 256 LSB the hysteresis state has less than 0.4 % resolution, and at 0 eq. (16) would
      * silently turn the model purely elastic: the Q28 state cannot hold such a (psi, xi, eta) */
-    if (c.x_sat_q28 < X_SAT_MIN_Q28) FAIL(JFW_E_PARAM_DERIVED, 17);
+    if (c.x_sat_q28 < X_SAT_MIN_Q28) {
+        FAIL(JFW_E_PARAM_DERIVED, 17);
+    }
     c.tau_max_q16 = (int32_t)from_micro(p->tau_max_nm, 16);
     c.delay = (int32_t)(p->actuation_delay_periods / M);
 
     /* limits: an empty window would fault on every step, so theta_min < theta_max (index of the
      * max reported). Both are within +-127 rad, the angle range count_max already guarantees. */
-    if (p->theta_min_rad >= p->theta_max_rad) FAIL(JFW_E_PARAM_DERIVED, 23);
+    if (p->theta_min_rad >= p->theta_max_rad) {
+        FAIL(JFW_E_PARAM_DERIVED, 23);
+    }
     c.omega_max_q22 = (int32_t)from_micro(p->vel_max_rad_s, 22);      /* <= 500 * 2^22 < 2^31 */
     c.theta_min_q24 = (int32_t)from_micro(p->theta_min_rad, 24);      /* |.| <= 127 * 2^24    */
     c.theta_max_q24 = (int32_t)from_micro(p->theta_max_rad, 24);

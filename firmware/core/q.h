@@ -21,8 +21,12 @@ _Static_assert(((int64_t)-5 >> 1) == -3, "the core needs an arithmetic right shi
 
 static inline int32_t q_sat32(int64_t x)
 {
-    if (x > (int64_t)Q_INT32_MAX) return Q_INT32_MAX;
-    if (x < (int64_t)Q_INT32_MIN) return Q_INT32_MIN;
+    if (x > (int64_t)Q_INT32_MAX) {
+        return Q_INT32_MAX;
+    }
+    if (x < (int64_t)Q_INT32_MIN) {
+        return Q_INT32_MIN;
+    }
     return (int32_t)x;
 }
 

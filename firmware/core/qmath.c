@@ -37,7 +37,9 @@ static unsigned clz64(uint64_t v)   /* v != 0 */
 
 int32_t q_log2_q24(uint64_t v, unsigned frac)
 {
-    if (v == 0u) return Q_LOG2_NEG_INF;
+    if (v == 0u) {
+        return Q_LOG2_NEG_INF;
+    }
     unsigned n = 63u - clz64(v);
     /* mantissa in Q30, [2^30, 2^31); dropping bits below 2^-30 costs < 1.4e-9 in log2 */
     uint64_t m = n >= 30u ? v >> (n - 30u) : v << (30u - n);
@@ -53,21 +55,31 @@ int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
     int64_t m = horner_q30(EXP2_Q30, 7u, q_lsh64(f, 6)); /* [2^30, 2^31] */
     int32_t sh = n + (int32_t)out_frac - 30;
     if (sh >= 0) {
-        if (sh > 31) return INT64_MAX;                 /* m < 2^32 so m 2^sh < 2^63 for sh <= 31 */
+        if (sh > 31) {
+            return INT64_MAX;                 /* m < 2^32 so m 2^sh < 2^63 for sh <= 31 */
+        }
         return q_lsh64(m, (unsigned)sh);
     }
-    if (sh < -32) return 0;
+    if (sh < -32) {
+        return 0;
+    }
     return q_rshr64(m, (unsigned)-sh);
 }
 
 int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
 {
-    if (x_q28 == 0) return 0;
+    if (x_q28 == 0) {
+        return 0;
+    }
     uint64_t ax = (uint64_t)(x_q28 < 0 ? -(int64_t)x_q28 : (int64_t)x_q28);
     int64_t l = q_log2_q24(ax, 28u);                   /* [-28, 3] */
     int64_t e = q_rshr64((int64_t)eta_q24 * l, 24);   /* eta log2|x|, Q24 */
-    if (e < -(int64_t)40 * (1 << 24)) return 0;        /* below 2^-40: 0 in Q30 */
-    if (e > (int64_t)31 * (1 << 24)) return INT64_MAX;
+    if (e < -(int64_t)40 * (1 << 24)) {
+        return 0;        /* below 2^-40: 0 in Q30 */
+    }
+    if (e > (int64_t)31 * (1 << 24)) {
+        return INT64_MAX;
+    }
     return q_exp2_q24((int32_t)e, 30u);
 }
 
@@ -82,7 +94,9 @@ uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)
     uint64_t hi = p3 + (p1 >> 32) + (p2 >> 32) + (mid >> 32);
     uint64_t half = c / 2u;                            /* round to nearest */
     lo += half;
-    if (lo < half) hi++;
+    if (lo < half) {
+        hi++;
+    }
     if (hi >= c) { *ovf = true; return 0u; }          /* quotient >= 2^64 */
     uint64_t q = 0u, rem = hi;
     for (int i = 0; i < 64; i++) {                     /* restoring long division, 128 / 64 */
@@ -92,6 +106,8 @@ uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)
         q <<= 1;
         if (carry || rem >= c) { rem -= c; q |= 1u; }
     }
-    if (q > (uint64_t)INT64_MAX) *ovf = true;
+    if (q > (uint64_t)INT64_MAX) {
+        *ovf = true;
+    }
     return q;
 }

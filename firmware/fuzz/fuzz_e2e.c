@@ -16,14 +16,14 @@
 #include "fj_can.h"
 #endif
 
-#define CHECK(c) do { if (!(c)) abort(); } while (0)
+#define CHECK(c) do { if (!(c)) { abort(); } } while (0)
 
 #ifdef FJ_HAVE_CAN_GEN
 #define ROUNDTRIP(msg, ID)                                                          \
     case FJ_CAN_##ID##_FRAME_ID: {                                                  \
         struct fj_can_##msg##_t m1, m2;                                             \
         memset(&m1, 0, sizeof m1); memset(&m2, 0, sizeof m2);                       \
-        if (fj_can_##msg##_unpack(&m1, d, len) != 0) break;                         \
+        if (fj_can_##msg##_unpack(&m1, d, len) != 0) { break; }                   \
         uint8_t buf[64];                                                            \
         memset(buf, 0, sizeof buf);                                                 \
         int n = fj_can_##msg##_pack(buf, &m1, sizeof buf);                          \
@@ -66,11 +66,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         uint32_t id = (uint32_t)data[pos] | (uint32_t)(data[pos + 1] & 0x07u) << 8;   /* 11 bit */
         size_t len = data[pos + 2] % 65u;
         pos += 3;
-        if (len > size - pos) len = size - pos;
+        if (len > size - pos) {
+            len = size - pos;
+        }
         /* a heap copy of exactly len bytes: ASan sees any read beyond the frame */
         uint8_t *d = malloc(len ? len : 1);
         CHECK(d != NULL);
-        if (len) memcpy(d, data + pos, len);
+        if (len) {
+            memcpy(d, data + pos, len);
+        }
         pos += len;
 
         uint32_t r = (id >> 7) & 3u;                 /* a receiver per function-code group */
@@ -84,9 +88,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             CHECK(rx[r].last_counter == (d[1] & 0x0Fu) && rx[r].consecutive_errors == 0);
             CHECK(e == JFW_OK);
         }
-        if (st == JFW_E2E_CRC_ERROR) CHECK(len < 2 || d[0] != jfw_e2e_crc(id, d, len));
+        if (st == JFW_E2E_CRC_ERROR) {
+            CHECK(len < 2 || d[0] != jfw_e2e_crc(id, d, len));
+        }
         uint32_t sum = 0;
-        for (int i = 0; i < JFW_E2E_N_STATUS; i++) sum += rx[r].count[i];
+        for (int i = 0; i < JFW_E2E_N_STATUS; i++) {
+            sum += rx[r].count[i];
+        }
         CHECK(sum == seen[r]);
 
         /* the sender side: a protected frame has a good CRC whatever its content */
@@ -98,7 +106,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         }
 #ifdef FJ_HAVE_CAN_GEN
         /* unpack the original bytes under the message of this id (node bits masked) */
-        if (len) memcpy(d, data + pos - len, len);
+        if (len) {
+            memcpy(d, data + pos - len, len);
+        }
         unpack_roundtrip(id & 0x780u, d, len);
 #endif
         free(d);

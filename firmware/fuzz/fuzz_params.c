@@ -25,7 +25,9 @@
 static int64_t rd64(const uint8_t *p)
 {
     uint64_t v = 0;
-    for (int i = 7; i >= 0; i--) v = (v << 8) | p[i];
+    for (int i = 7; i >= 0; i--) {
+        v = (v << 8) | p[i];
+    }
     int64_t s;
     memcpy(&s, &v, sizeof s);
     return s;
@@ -39,7 +41,9 @@ static void api_edges(void)
         jfw_err_t e = jfw_param_range(i, &lo, &hi);
         CHECK((nm != NULL) == (e == JFW_OK));
         CHECK(e != JFW_OK || lo <= hi);
-        if (jfw_param_default(i, &v)) CHECK(e == JFW_OK && v >= lo && v <= hi);
+        if (jfw_param_default(i, &v)) {
+            CHECK(e == JFW_OK && v >= lo && v <= hi);
+        }
     }
 }
 
@@ -47,7 +51,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     static int once;
     if (!once) { api_edges(); once = 1; }
-    if (size < 1) return 0;
+    if (size < 1) {
+        return 0;
+    }
     jfw_params_t p;
     size_t pos = 1;
     if ((data[0] & 1u) == 0) {
@@ -67,12 +73,16 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             if ((op & 1u) && jfw_param_range(idx, &lo, &hi) == JFW_OK) {
                 uint64_t span = (uint64_t)hi - (uint64_t)lo + 1u;   /* hi - lo < 2^63: no wrap */
                 v = (int64_t)((uint64_t)lo + (uint64_t)v % span);
-                if (op & 2u) v = (op & 4u) ? hi : lo;                 /* the exact edges */
+                if (op & 2u) {
+                    v = (op & 4u) ? hi : lo;                 /* the exact edges */
+                }
             }
             jfw_err_t e = jfw_param_set(&p, idx, v);
             CHECK((e == JFW_OK) == (idx >= 0 && idx < JFW_N_PARAMS));
             int64_t back;
-            if (e == JFW_OK) CHECK(jfw_param_get(&p, idx, &back) == JFW_OK && back == v);
+            if (e == JFW_OK) {
+                CHECK(jfw_param_get(&p, idx, &back) == JFW_OK && back == v);
+            }
         }
     }
 
@@ -104,7 +114,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     for (int k = 0; k < 64; k++) {
         jfw_inputs_t in;
         uint8_t b[14] = {0};
-        for (size_t i = 0; i < sizeof b; i++) b[i] = pos < size ? data[pos++] : (uint8_t)(k * 37 + (int)i);
+        for (size_t i = 0; i < sizeof b; i++) {
+            b[i] = pos < size ? data[pos++] : (uint8_t)(k * 37 + (int)i);
+        }
         int32_t c;
         memcpy(&c, b, 4);
         in.enc_count = c % (j.cfg.count_max + 1);               /* mostly in range */
@@ -112,16 +124,22 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         in.vel_ref_q22 = (int32_t)((uint32_t)b[8] << 16 | (uint32_t)b[9] << 8) - (1 << 23);
         in.tau_ff_q16 = (int32_t)((uint32_t)b[10] << 16 | (uint32_t)b[11] << 8) - (1 << 23);
         in.mode = (uint8_t)(b[12] % 4u);                        /* 3 is invalid */
-        if (b[13] & 1u) in.pos_ref_q24 /= 64;                   /* within the window often */
+        if (b[13] & 1u) {
+            in.pos_ref_q24 /= 64;                   /* within the window often */
+        }
         jfw_outputs_t out;
         jfw_err_t s = jfw_step(&j, &in, &out);
         CHECK(out.tau_cmd_q16 <= j.cfg.tau_max_q16 && out.tau_cmd_q16 >= -j.cfg.tau_max_q16);
-        if (s != JFW_OK) CHECK(out.tau_cmd_q16 == 0);
+        if (s != JFW_OK) {
+            CHECK(out.tau_cmd_q16 == 0);
+        }
         if (j.status == JFW_STATUS_FAULT) {
             CHECK(s == JFW_E_FAULT_ACTIVE || s == JFW_E_LIMIT_POSITION || s == JFW_E_LIMIT_VELOCITY);
             CHECK(jfw_clear_fault(&j) == JFW_OK);
         }
-        if (b[13] & 2u) (void)jfw_wd_feed(&j, b[13] % 4u);
+        if (b[13] & 2u) {
+            (void)jfw_wd_feed(&j, b[13] % 4u);
+        }
         (void)jfw_wd_tick(&j);
     }
     return 0;

@@ -59,7 +59,9 @@ int main(int argc, char **argv)
             return usage(argv[0]);
         }
     }
-    if (iface == NULL || strlen(iface) >= IFNAMSIZ || rcvbuf <= 0) return usage(argv[0]);
+    if (iface == NULL || strlen(iface) >= IFNAMSIZ || rcvbuf <= 0) {
+        return usage(argv[0]);
+    }
 
     int fd = sc_open(iface, NULL, 0, 1);
     if (fd < 0) {
@@ -73,8 +75,9 @@ int main(int argc, char **argv)
         return 1;
     }
     /* FORCE needs CAP_NET_ADMIN (root, as inside UML); otherwise the capped size is still better */
-    if (setsockopt(fd, SOL_SOCKET, SO_RCVBUFFORCE, &rcvbuf, sizeof rcvbuf) != 0)
+    if (setsockopt(fd, SOL_SOCKET, SO_RCVBUFFORCE, &rcvbuf, sizeof rcvbuf) != 0) {
         (void)setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
+    }
 
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
@@ -94,7 +97,9 @@ int main(int argc, char **argv)
         sc_mmsg_prepare(msgs, iov, frames, BATCH, &ctrl[0][0], sizeof ctrl[0]);
         int n = recvmmsg(fd, msgs, BATCH, MSG_WAITFORONE, NULL);
         if (n < 0) {
-            if (errno == EINTR) continue;
+            if (errno == EINTR) {
+                continue;
+            }
             perror("can_log: recvmmsg");
             break;
         }
@@ -102,10 +107,11 @@ int main(int argc, char **argv)
             struct timeval tv = {0, 0};
             for (struct cmsghdr *c = CMSG_FIRSTHDR(&msgs[i].msg_hdr); c != NULL;
                  c = CMSG_NXTHDR(&msgs[i].msg_hdr, c)) {
-                if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_TIMESTAMP)
+                if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_TIMESTAMP) {
                     memcpy(&tv, CMSG_DATA(c), sizeof tv);
-                else if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL)
+                } else if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL) {
                     memcpy(&dropped, CMSG_DATA(c), sizeof dropped);
+                }
             }
             const struct canfd_frame *f = &frames[i];
             int fd_frame = msgs[i].msg_len == CANFD_MTU;
@@ -114,9 +120,12 @@ int main(int argc, char **argv)
                                (long)tv.tv_usec, iface, eff ? 8 : 3,
                                (unsigned)(f->can_id & (eff ? CAN_EFF_MASK : CAN_SFF_MASK)),
                                fd_frame ? "#" : "");
-            if (fd_frame) pos += snprintf(line + pos, sizeof line - (size_t)pos, "%X", f->flags & 0xFu);
-            for (unsigned b = 0; b < f->len && b < CANFD_MAX_DLEN; b++)
+            if (fd_frame) {
+                pos += snprintf(line + pos, sizeof line - (size_t)pos, "%X", f->flags & 0xFu);
+            }
+            for (unsigned b = 0; b < f->len && b < CANFD_MAX_DLEN; b++) {
                 pos += snprintf(line + pos, sizeof line - (size_t)pos, "%02X", f->data[b]);
+            }
             line[pos++] = '\n';
             fwrite(line, 1, (size_t)pos, stdout);
             logged++;

@@ -18,19 +18,28 @@ static int fail(int s)
 int sc_open(const char *iface, const struct can_filter *filters, size_t n_filters, int fd_frames)
 {
     int s = socket(PF_CAN, SOCK_RAW, CAN_RAW);
-    if (s < 0) return -errno;
+    if (s < 0) {
+        return -errno;
+    }
     int on = 1;
     if (n_filters > 0 &&
-        setsockopt(s, SOL_CAN_RAW, CAN_RAW_FILTER, filters, (socklen_t)(n_filters * sizeof *filters)) < 0)
+        setsockopt(s, SOL_CAN_RAW, CAN_RAW_FILTER, filters, (socklen_t)(n_filters * sizeof *filters)) < 0) {
         return fail(s);
-    if (fd_frames && setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) return fail(s);
+        }
+    if (fd_frames && setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) {
+        return fail(s);
+    }
     unsigned int ifindex = if_nametoindex(iface);
-    if (ifindex == 0) return fail(s);
+    if (ifindex == 0) {
+        return fail(s);
+    }
     struct sockaddr_can addr;
     memset(&addr, 0, sizeof addr);
     addr.can_family = AF_CAN;
     addr.can_ifindex = (int)ifindex;
-    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) return fail(s);
+    if (bind(s, (struct sockaddr *)&addr, sizeof addr) < 0) {
+        return fail(s);
+    }
     return s;
 }
 
