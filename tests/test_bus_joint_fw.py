@@ -180,6 +180,44 @@ def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stay
 
 
 @inside
+def test_inside_reset_node_reloads_the_file_and_a_bad_file_keeps_the_block_with_emcy_105(fw, params_text, tmp_path):
+    """RESET_NODE parses the file into a scratch block: a good file replaces the block written over
+    the bus; a file broken since boot is refused as a whole (EMCY 105, detail = its line) and the
+    driver stays PRE_OPERATIONAL with the block it had, which still starts."""
+    from sim_plant.node import DriverLink, open_bus
+    pf = tmp_path / "node7.params"
+    pf.write_text(params_text)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "7", "--params", str(pf)], stdin=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        with open_bus(IFACE, [7]) as b:
+            link = DriverLink(b)
+            link.wait_state(7, DriverState.PRE_OPERATIONAL)
+            assert link.param(7, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+            link.nmt(NmtCommand.RESET_NODE, 7)
+            link.wait_state(7, DriverState.BOOT)
+            link.wait_state(7, DriverState.PRE_OPERATIONAL)
+            assert link.param(7, ParamOp.READ, 19) == 400_000_000          # the file's value again
+            assert link.param(7, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+            lines = params_text.splitlines()
+            bad_line = next(i for i, ln in enumerate(lines, 1) if ln.startswith("tau_max_nm "))
+            pf.write_text(params_text.replace("tau_max_nm 400.000000", "tau_max_nm 40000.5"))
+            link.nmt(NmtCommand.RESET_NODE, 7)
+            _wait_emcy(link, b)
+            assert link.emcy, "no EMCY after a reset with a bad parameter file"
+            node, em = link.emcy[0]
+            assert (node, em.emcy_error_code, em.emcy_detail) == (7, 105, bad_line)
+            assert em.emcy_state == DriverState.PRE_OPERATIONAL
+            assert link.param(7, ParamOp.READ, 19) == 300_000_000          # the block held, not half a file
+            link.nmt(NmtCommand.START, 7)
+            link.wait_state(7, DriverState.OPERATIONAL)
+    finally:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+    assert "reset: " in p.stderr.read()
+
+
+@inside
 def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_configured_period(fw, params_text, tmp_path):
     # the PLL and the observer integrate over ts_s: a clock of another period would rescale them
     from sim_plant.node import DriverLink, open_bus
@@ -304,4 +342,4 @@ def test_inside_tests_pass_on_the_bus(fw):
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
-    assert "8 passed" in text, text
+    assert "9 passed" in text, text
