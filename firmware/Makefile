@@ -1,25 +1,34 @@
-# firmware/Makefile - the portable control core (core/, include/).
+# firmware/Makefile - the portable control core (core/), the portable node layer (node/) and
+# their headers (include/).
 #
 #   make                 build/libjointfw.so (cffi), build/libjointfw.a, build/libjointfw_san.so
-#                        (-fsanitize=undefined,address) and build/jointfw_cdef.h (the cffi cdef)
-#   make cross           the core for Cortex-M4 (soft-float ABI): fails if a floating-point symbol
-#                        or instruction is in it, prints code and data size
-#   make test            the cffi unit tests (tests/test_fw_*.py, tests/test_refctl_*.py)
+#                        (-fsanitize=undefined,address): each the core + the node layer + the DBC's
+#                        generated pack/unpack (build/gen/fj_can.c); build/jointfw_cdef.h (the cffi
+#                        cdef: jointfw.h, jfw_e2e.h, jfw_node.h, blocks.h); build/gen/fj_dbc.h
+#                        (the DBC's raw ranges and binary points, tools/gen_dbc_header.py)
+#   make cross           core and node for Cortex-M4 (soft-float ABI): fails if a floating-point
+#                        symbol or instruction is in either, prints code and data size of each
+#   make check-style     braces around every statement body (MISRA C:2012 15.6): clang-tidy +
+#                        tools/check_macro_braces.py over core/ node/ port/ fuzz/ bench/
+#   make test            check-style and the cffi unit tests (tests/test_fw_*.py, tests/test_refctl_*.py)
 #   make test-sanitize   the same cffi tests against libjointfw_san.so. ASan must be the first DSO
 #                        of the process, so python runs with LD_PRELOAD=libasan.so (+ libubsan) and
 #                        detect_leaks=0 (CPython's own allocations are not leaks of the core);
 #                        halt_on_error makes any UBSan report fail the run.
 #   make bench           callgrind instruction counts per step and mode + M4 size -> out/bench/firmware.json
 #   make fuzz            libFuzzer (clang, -fsanitize=fuzzer,address,undefined) on the parameter
-#                        loader (fuzz/fuzz_params.c) and on the E2E check + the DBC unpack functions
-#                        generated into build/gen/ (fuzz/fuzz_e2e.c), FUZZ_TIME seconds each
+#                        loader (fuzz/fuzz_params.c), the E2E check + the DBC unpack functions
+#                        generated into build/gen/ (fuzz/fuzz_e2e.c), the Linux port's parameter-file
+#                        parser (fuzz/fuzz_param_file.c) and the node layer on arbitrary frames
+#                        (fuzz/fuzz_node_rx.c), FUZZ_TIME seconds each
 #                        (default 20); seeds from tests/fuzz/<harness>/, new inputs kept in
 #                        build/fuzz/corpus/; fails on any crash, leak or sanitizer report
 #                        (the reproducer is written to build/fuzz/<harness>-crash-*)
 #   make clean
 #
-# The core is C11 with no OS header, no float, no libm and no malloc; it includes only
-# <stdint.h>, <stdbool.h>, <stddef.h> (checked by `make check-includes`, part of `all`).
+# The core and the node layer are C11 with no OS header, no float, no libm and no malloc; they
+# include only <stdint.h>, <stdbool.h>, <stddef.h> and the project's headers (the node also the
+# generated fj_can.h / fj_dbc.h), checked by `make check-includes`, part of `all`.
 
 ROOT    := $(abspath ..)
 BUILD   := build

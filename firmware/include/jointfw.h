@@ -9,7 +9,8 @@
  * Errors are returned as values (jfw_err_t); the library never exits, allocates or blocks.
  *
  * This header is also parsed by cffi (host/fw.py) after `gcc -E -P -DJFW_CDEF`: keep it to
- * plain declarations, integer #defines and enums with explicit values.
+ * plain declarations, integer #defines and enums with explicit values (jfw_param_index_t, expanded
+ * from jfw_params.def, counts from 0 in table order).
  */
 #ifndef JOINTFW_H
 #define JOINTFW_H
