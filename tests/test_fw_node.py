@@ -326,6 +326,32 @@ def test_the_encoder_watchdog_counts_syncs_without_a_fresh_encoder(node):
     assert codes == [311] and node.state == DriverState.FAULT
 
 
+def test_the_setpoint_watchdog_counts_syncs_without_a_fresh_setpoint(node):
+    node.started()
+    node.cycle(0)
+    codes = []
+    for k in range(1, 11):
+        node.encoder(0, k)
+        codes += [(k, c) for c, _, _ in emcy(node.sync(k))]
+    assert codes == [(10, 312)] and node.error_code == 312
+
+
+def test_a_counter_jump_beyond_max_delta_is_an_e2e_counter_fault_at_once(node):
+    node.started()
+    node.cycle(0)
+    node.counters["enc"] += 4                                       # three frames lost in a row
+    sent = node.encoder(0, 1)
+    assert emcy(sent) == [(320, DriverState.FAULT, wire.can_id(wire.Encoder, NODE))]
+    assert node.n.joint.last_error == 320 and node.error_code == 320
+
+
+def test_a_single_lost_frame_is_bridged_and_counted(node):
+    node.started()
+    node.cycle(0)
+    node.counters["enc"] += 1
+    assert emcy(node.cycle(1)) == [] and node.n.e2e_errors == 1 and node.state == DriverState.OPERATIONAL
+
+
 def test_a_step_limit_fault_is_latched_by_the_core_and_reported_once(node):
     node.started()
     node.cycle(0, count=0)
@@ -364,6 +390,28 @@ def test_every_state_change_sends_heartbeat_and_telemetry_at_once_and_restarts_t
     assert (node.n.next_hb_us, node.n.next_telem_us) == (1234 + HB_US, 1234 + HB_US)
     # the earliest deadline of OPERATIONAL in lockstep is the SYNC watchdog's
     assert node.lib.jfw_node_next_deadline_us(node.n) == 1234 + 10 * TS_US
+
+
+def test_step_time_comes_from_the_clock_hook_every_64th_lockstep_step():
+    n = Node()
+    ticks = {"ns": 0, "calls": 0}
+
+    @n.ffi.callback("int64_t(void)")
+    def clock_ns():
+        ticks["calls"] += 1
+        ticks["ns"] += 7_500                                        # each reading 7.5 us later
+        return ticks["ns"]
+
+    n.n.cfg.clock_ns = clock_ns
+    n.started()
+    for k in range(130):
+        n.cycle(k)
+    assert ticks["calls"] == 2 * 3                                  # steps 0, 64 and 128, two readings each
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    (tm,) = only(n.outbox(), "TELEMETRY")
+    assert tm["step_time_max_us"] == 7                              # (7.5 us in ns) // 1000
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    assert only(n.outbox(), "TELEMETRY")[0]["step_time_max_us"] == 0   # the maximum since the last TELEMETRY
 
 
 def test_a_full_outbox_drops_and_counts_instead_of_overwriting(node):

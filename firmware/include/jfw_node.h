@@ -158,7 +158,8 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
 /* (Re)boot: HEARTBEAT BOOT, the joint re-initialised (jfw_init), the E2E receivers reset, then
  * PRE_OPERATIONAL. err == JFW_OK: *scratch becomes the block held. err != JFW_OK (the port could
  * not load a block; scratch is ignored and may be NULL): the block held before is kept and, once
- * PRE_OPERATIONAL, EMCY JFW_E_PARAM_FILE with detail is sent. Clears reset_requested.
+ * PRE_OPERATIONAL, EMCY with code err and detail is sent, and HEARTBEAT reports err until the next
+ * START (the Linux port passes JFW_E_PARAM_FILE and the file's line). Clears reset_requested.
  * Returns JFW_E_INPUT_NULL (node NULL, or scratch NULL with err == JFW_OK: nothing done). */
 jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t err,
                         uint32_t detail, int64_t now_us);
