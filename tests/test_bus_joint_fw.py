@@ -18,6 +18,11 @@ import pytest
 from host.hil import bus
 from host.canbus import wire
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
+from host.control.params import load_joint_params
+from host.hil.demo import lockstep_demo
+from host.hil.driver_link import DriverLink, NodeError, open_bus, recv, send
+from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
+from host.hil.plant_node import PlantNode
 
 REPO = Path(__file__).resolve().parent.parent
 FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
@@ -34,8 +39,6 @@ def fw():
 def params_text():
     """Lockstep parameters as the rig writes them: a generous SYNC watchdog (the driver supervises
     SYNC in wall time, and python-can inside UML pauses for longer than the default 10 ms)."""
-    from host.control.params import load_joint_params
-    from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
     return params_file_text(load_joint_params()[0], LOCKSTEP_LIMITS)
 
 
@@ -85,7 +88,6 @@ def driver(fw, params_text, tmp_path):
     pf.write_text(params_text)
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "3", "--params", str(pf)],
                          stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    from host.hil.driver_link import DriverLink, open_bus
     with open_bus(IFACE, [3]) as b:
         link = DriverLink(b)
         link.wait_state(3, DriverState.PRE_OPERATIONAL)
@@ -98,7 +100,6 @@ def driver(fw, params_text, tmp_path):
 
 @inside
 def test_inside_parameters_read_back_and_are_guarded_by_state_and_range(driver):
-    from host.hil.driver_link import NodeError
     p, b, link = driver
     assert link.param(3, ParamOp.READ, 19) == 400_000_000               # tau_max_nm
     assert link.param(3, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
@@ -117,7 +118,6 @@ def test_inside_parameters_read_back_and_are_guarded_by_state_and_range(driver):
 
 @inside
 def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver):
-    from host.hil.plant_node import PlantNode
     p, b, link = driver
     link.nmt(NmtCommand.START, 3)
     link.wait_state(3, DriverState.OPERATIONAL)
@@ -130,7 +130,6 @@ def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver)
 
 
 def _wait_emcy(link, b, timeout_s=3.0):
-    from host.hil.driver_link import recv
     deadline = time.monotonic() + timeout_s
     while not link.emcy and time.monotonic() < deadline:
         got = recv(b, 0.2)
@@ -140,7 +139,6 @@ def _wait_emcy(link, b, timeout_s=3.0):
 
 @inside
 def test_inside_a_write_that_would_overflow_a_derived_format_is_refused_with_its_code(driver):
-    from host.hil.driver_link import NodeError
     p, b, link = driver
     before = link.param(3, ParamOp.READ, 4)
     with pytest.raises(NodeError, match="OUT_OF_RANGE"):
@@ -158,7 +156,6 @@ def test_inside_a_write_that_would_overflow_a_derived_format_is_refused_with_its
 
 @inside
 def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stays_pre_operational(fw, params_text, tmp_path):
-    from host.hil.driver_link import DriverLink, open_bus
     pf = tmp_path / "bad.params"
     pf.write_text(params_text.replace("l_per_s 100.000000", "l_per_s 32767.000000"))
     assert pf.read_text() != params_text
@@ -179,9 +176,45 @@ def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stay
 
 
 @inside
+def test_inside_reset_node_reloads_the_file_and_a_bad_file_keeps_the_block_with_emcy_105(fw, params_text, tmp_path):
+    """RESET_NODE parses the file into a scratch block: a good file replaces the block written over
+    the bus; a file broken since boot is refused as a whole (EMCY 105, detail = its line) and the
+    driver stays PRE_OPERATIONAL with the block it had, which still starts."""
+    pf = tmp_path / "node7.params"
+    pf.write_text(params_text)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "7", "--params", str(pf)], stdin=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        with open_bus(IFACE, [7]) as b:
+            link = DriverLink(b)
+            link.wait_state(7, DriverState.PRE_OPERATIONAL)
+            assert link.param(7, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+            link.nmt(NmtCommand.RESET_NODE, 7)
+            link.wait_state(7, DriverState.BOOT)
+            link.wait_state(7, DriverState.PRE_OPERATIONAL)
+            assert link.param(7, ParamOp.READ, 19) == 400_000_000          # the file's value again
+            assert link.param(7, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+            lines = params_text.splitlines()
+            bad_line = next(i for i, ln in enumerate(lines, 1) if ln.startswith("tau_max_nm "))
+            pf.write_text(params_text.replace("tau_max_nm 400.000000", "tau_max_nm 40000.5"))
+            link.nmt(NmtCommand.RESET_NODE, 7)
+            _wait_emcy(link, b)
+            assert link.emcy, "no EMCY after a reset with a bad parameter file"
+            node, em = link.emcy[0]
+            assert (node, em.emcy_error_code, em.emcy_detail) == (7, 105, bad_line)
+            assert em.emcy_state == DriverState.PRE_OPERATIONAL
+            assert link.param(7, ParamOp.READ, 19) == 300_000_000          # the block held, not half a file
+            link.nmt(NmtCommand.START, 7)
+            link.wait_state(7, DriverState.OPERATIONAL)
+    finally:
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+    assert "reset: " in p.stderr.read()
+
+
+@inside
 def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_configured_period(fw, params_text, tmp_path):
     # the PLL and the observer integrate over ts_s: a clock of another period would rescale them
-    from host.hil.driver_link import DriverLink, open_bus
     pf = tmp_path / "node.params"
     pf.write_text(params_text)
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf), "--paced",
@@ -205,7 +238,6 @@ def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_config
 def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting_run_trips_the_watchdog(fw, params_text, tmp_path):
     """vel_ref 2 rad/s against vel_max 1 rad/s: never used (torque 0, no step on it), EMCY 204 once,
     and the 10th period without a valid SETPOINT latches 312 (torque off, heartbeat FAULT)."""
-    from host.hil.driver_link import DriverLink, open_bus, recv, send
     pf = tmp_path / "p"
     pf.write_text(params_text + "vel_max_rad_s 1.000000\n")
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf)], stdin=subprocess.DEVNULL)
@@ -243,7 +275,6 @@ def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting
 
 @inside
 def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw, params_text, tmp_path):
-    from host.hil.driver_link import DriverLink, open_bus, recv, send
     pf = tmp_path / "p"
     # python-can inside UML streams far below 1 kHz: the watchdog gets 1 s (1000 periods) here
     pf.write_text(params_text + "wd_encoder_timeout_periods 1000\nwd_setpoint_timeout_periods 1000\n")
@@ -284,7 +315,6 @@ def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw
 
 @inside
 def test_inside_two_drivers_and_the_plant_run_in_lockstep():
-    from host.hil.demo import lockstep_demo
     res = lockstep_demo(IFACE, [1, 2], 300)
     assert res["cycles"] == 300 and res["joint_fw_exit"] == [0, 0]
     assert 7 <= res["frames_per_cycle"] < 8       # 7 per cycle plus heartbeats and telemetry
@@ -303,4 +333,4 @@ def test_inside_tests_pass_on_the_bus(fw):
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
-    assert "8 passed" in text, text
+    assert "9 passed" in text, text

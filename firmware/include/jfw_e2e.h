@@ -4,7 +4,7 @@
  * The header of a cyclic frame (firmware/dbc/flexjoint.dbc): byte 0 = CRC-8/SAE-J1850 (poly 0x1D,
  * init 0xFF, final xor 0xFF, not reflected) over the CAN id's low byte, its high byte, then data
  * bytes 1..len-1 (byte 1's reserved high nibble included); byte 1 bits 0..3 = rolling counter
- * 0..14 (15 is not a counter value). Bit for bit host/wire.py's e2e_crc(); the id in the CRC makes
+ * 0..14 (15 is not a counter value). Bit for bit host/canbus/wire.py's e2e_crc(); the id in the CRC makes
  * a frame replayed under another id or node fail like a corrupted one.
  *
  * One jfw_e2e_rx_t per received stream (SYNC, and per joint ENCODER, SETPOINT). Classification of
@@ -23,7 +23,7 @@
  * With the defaults (max_delta 2, max_errors 2) one lost or corrupted frame is bridged, two in a
  * row are a fault.
  *
- * This header is parsed by cffi (host/fw.py) after `gcc -E -P -DJFW_CDEF`: plain declarations.
+ * This header is parsed by cffi (host/control/fw.py) after `gcc -E -P -DJFW_CDEF`: plain declarations.
  */
 #ifndef JFW_E2E_H
 #define JFW_E2E_H

@@ -8,8 +8,9 @@
  * Call sequence: jfw_init() -> jfw_configure() -> jfw_step() once per control period.
  * Errors are returned as values (jfw_err_t); the library never exits, allocates or blocks.
  *
- * This header is also parsed by cffi (host/fw.py) after `gcc -E -P -DJFW_CDEF`: keep it to
- * plain declarations, integer #defines and enums with explicit values.
+ * This header is also parsed by cffi (host/control/fw.py) after `gcc -E -P -DJFW_CDEF`: keep it to
+ * plain declarations, integer #defines and enums with explicit values (jfw_param_index_t, expanded
+ * from jfw_params.def, counts from 0 in table order).
  */
 #ifndef JOINTFW_H
 #define JOINTFW_H

@@ -29,7 +29,7 @@ class PlantNode:
     frames of the nodes are recorded (`emcy`, `hb_state`, `hb_time`), not raised: a driver in
     fault still answers every SYNC with torque 0, and the rig decides what a fault means.
 
-    `injector` (optional, host/faults.py) sees the frames of each period before they go out and
+    `injector` (optional, host/hil/faults) sees the frames of each period before they go out and
     returns what actually goes on the wire: it may drop, hold back, duplicate or corrupt frames.
     The plant waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
     it never got): otherwise the last torques are held, as a drive's latched command is."""

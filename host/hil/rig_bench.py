@@ -1,4 +1,4 @@
-"""Inside a bus (host/rig.py bench): the HIL lockstep rate beside raw ping-pong rates on the same bus.
+"""Inside a bus (host/hil/rig.py bench): the HIL lockstep rate beside raw ping-pong rates on the same bus.
 
     python -m host.hil.bus -- python -m host.hil.rig_bench out/bench/hil.json
 """

@@ -1,5 +1,5 @@
 #!/bin/sh
-# PID 1 of a User Mode Linux instance started by host/bus.py (see there for the why).
+# PID 1 of a User Mode Linux instance started by host/hil/bus.py (see there for the why).
 # The root file system is the host's own (hostfs), so the run directory that bus.py prepared is
 # visible here. The kernel passes unknown key=value boot parameters to init as environment, which
 # is how `flexjoint_run=<dir>` arrives.
@@ -42,7 +42,7 @@ mount -t tmpfs tmpfs /run || fail_setup "mount /run" 13
 # No output post-processing on the console: the caller gets the command's bytes as they are.
 stty -F /dev/console -opost 2>/dev/null || true
 
-# First, so that even insmod runs with the caller's GLIBC_TUNABLES (see host/bus.py on AVX in UML).
+# First, so that even insmod runs with the caller's GLIBC_TUNABLES (see host/hil/bus.py on AVX in UML).
 . "$run/env.sh" || fail_setup "source env.sh" 21
 
 # Order matters: can-raw and can-dev need can; vcan needs can-dev.
