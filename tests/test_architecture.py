@@ -17,7 +17,8 @@ from host.control import fw
 from host.control.params import PARAM_TABLE, TOML_KEY_OF_FIELD, JointControlParams, param_table
 from host.paths import REPO
 
-PY_SOURCES = sorted(p for d in ("host", "sim_plant") for p in (REPO / d).rglob("*.py"))
+PY_SOURCES = sorted(p for d in ("host", "sim_plant", "tests", "firmware/tools", "firmware/bench")
+                    for p in (REPO / d).rglob("*.py"))
 BIN = Path(sys.executable).parent
 
 
@@ -32,14 +33,15 @@ def test_the_layer_contract_holds():
 def _violations(check) -> list[str]:
     out = []
     for path in PY_SOURCES:
-        tree = ast.parse(path.read_text(), filename=str(path))
-        out += [f"{path.relative_to(REPO)}:{n.lineno}: {what}" for n, what in check(tree)]
+        src = path.read_text()
+        tree = ast.parse(src, filename=str(path))
+        out += [f"{path.relative_to(REPO)}:{n.lineno}: {what}" for n, what in check(tree, src.splitlines())]
     return out
 
 
 def test_no_import_hides_inside_a_function():
     """A function-level import is how a cycle hides from the contract: there is none."""
-    def check(tree):
+    def check(tree, lines):
         for fn in ast.walk(tree):
             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 for n in ast.walk(fn):
@@ -49,10 +51,21 @@ def test_no_import_hides_inside_a_function():
 
 
 def test_no_error_is_swallowed_with_pass():
-    def check(tree):
+    """`except: pass` never; a handler that only moves on (`continue`, `...`, `return None`) says
+    why in a comment on its line."""
+    def moves_on(s: ast.stmt) -> bool:
+        return (isinstance(s, ast.Continue) or (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))
+                or (isinstance(s, ast.Return) and (s.value is None or getattr(s.value, "value", 0) is None)))
+
+    def check(tree, lines):
         for n in ast.walk(tree):
-            if isinstance(n, ast.ExceptHandler) and all(isinstance(s, ast.Pass) for s in n.body):
+            if not isinstance(n, ast.ExceptHandler):
+                continue
+            if any(isinstance(s, ast.Pass) for s in n.body):
                 yield n, "except ...: pass"
+            elif (len(n.body) == 1 and moves_on(n.body[0])
+                  and "#" not in lines[n.lineno - 1] + lines[n.body[0].lineno - 1]):
+                yield n, "a handler that moves on without saying why"
     assert _violations(check) == []
 
 
@@ -105,7 +118,9 @@ def test_error_names_come_from_jointfw_h():
 
 
 def test_the_wire_scales_are_the_cores_q_formats():
-    """The SETPOINT and TORQUE signals carry the core's formats, named in jointfw.h's fields."""
+    """The SETPOINT and TORQUE signals carry the core's formats, named in jointfw.h's fields, but
+    for vel_ref: Q18 on the wire, Q22 in the core (the node scales it by the difference, taken from
+    the DBC's binary point in build/gen/fj_dbc.h and static-asserted there)."""
     ffi, _ = fw.load_library()
     q = {name: int(m.group(1)) for t in ("jfw_inputs_t", "jfw_outputs_t")
          for name, _ in ffi.typeof(t).fields if (m := re.search(r"_q(\d+)$", name))}
@@ -113,6 +128,7 @@ def test_the_wire_scales_are_the_cores_q_formats():
     assert dbc.frac_bits("SETPOINT", "tau_ff_nm") == q["tau_ff_q16"] == fw.Q_TORQUE
     assert dbc.frac_bits("TORQUE", "tau_cmd_nm") == q["tau_cmd_q16"]
     assert q["vel_ref_q22"] == fw.Q_VEL and q["torsion_q28"] == fw.Q_TORSION
+    assert dbc.frac_bits("SETPOINT", "vel_ref_rad_s") == 18 == q["vel_ref_q22"] - 4
 
 
 def test_the_python_enums_are_the_dbc_value_tables():

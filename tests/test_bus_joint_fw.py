@@ -194,8 +194,12 @@ def test_inside_reset_node_reloads_the_file_and_a_bad_file_keeps_the_block_with_
             link.wait_state(7, DriverState.PRE_OPERATIONAL)
             assert link.param(7, ParamOp.READ, 19) == 400_000_000          # the file's value again
             assert link.param(7, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+            # Kp's line comes before the bad one: a port that committed the lines it parsed before
+            # the error would take the file's 1.3 Nm/rad over the 2.0 written here
+            assert link.param(7, ParamOp.WRITE, 2, 2_000_000) == 2_000_000
             lines = params_text.splitlines()
             bad_line = next(i for i, ln in enumerate(lines, 1) if ln.startswith("tau_max_nm "))
+            assert bad_line > next(i for i, ln in enumerate(lines, 1) if ln.startswith("kp_nm_per_rad "))
             pf.write_text(params_text.replace("tau_max_nm 400.000000", "tau_max_nm 40000.5"))
             link.nmt(NmtCommand.RESET_NODE, 7)
             _wait_emcy(link, b)
@@ -204,6 +208,7 @@ def test_inside_reset_node_reloads_the_file_and_a_bad_file_keeps_the_block_with_
             assert (node, em.emcy_error_code, em.emcy_detail) == (7, 105, bad_line)
             assert em.emcy_state == DriverState.PRE_OPERATIONAL
             assert link.param(7, ParamOp.READ, 19) == 300_000_000          # the block held, not half a file
+            assert link.param(7, ParamOp.READ, 2) == 2_000_000
             link.nmt(NmtCommand.START, 7)
             link.wait_state(7, DriverState.OPERATIONAL)
     finally:
@@ -310,7 +315,8 @@ def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw
     # no SYNC was sent: every TORQUE came from the driver's own 1 kHz clock
     print(f"paced: {torques} TORQUE frames in 1 s, deadline misses {telemetry[-1].deadline_misses if telemetry else None}")
     assert 300 < torques <= 1100, torques
-    assert telemetry and all(t.deadline_misses >= 0 for t in telemetry)
+    # a miss is a period that started late: never more than the ~1,000 periods of the second run
+    assert telemetry and telemetry[-1].deadline_misses <= 1100, telemetry[-1]
 
 
 @inside
@@ -333,4 +339,5 @@ def test_inside_tests_pass_on_the_bus(fw):
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
-    assert "9 passed" in text, text
+    n_inside = sum(1 for name in globals() if name.startswith("test_inside_") and name != "test_inside_tests_pass_on_the_bus")
+    assert f"{n_inside} passed" in text, text         # every inside test ran: none skipped on the bus

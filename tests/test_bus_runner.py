@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from host.hil import bus
+import json
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -130,7 +131,6 @@ def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
     subprocess.run(["make", "-s", "-C", str(REPO / "firmware" / "port" / "linux")], check=True)
     target = tmp_path / "pp.json"
     assert bus.main(["--quiet", "--duration-s", "1", "--pingpong", str(target)]) == 0
-    import json
     res = json.loads(target.read_text())
     assert res["c_to_c"]["round_trips"] > 500 and res["c_to_c"]["stale"] == 0
     assert res["python_can_to_c"]["round_trips"] > 200

@@ -13,6 +13,8 @@ import pytest
 
 from host.study.loop import MAIN_CONFIGS, run_closed_loop
 from host.study.runs import feedforward_for, load_setup
+from host.control import fw
+from host.bench import fixed_vs_float_deg
 
 MAX_FIXED_VS_FLOAT_DEG = 1e-3
 
@@ -56,7 +58,5 @@ def test_the_virtual_sensor_follows_the_plant_torsion(float_runs):
 def test_fixed_point_firmware_matches_the_float_reference_in_the_loop(config, gain_unit):
     # Both readings of Table I: with the gains per deg (57x stiffer) a rounding difference moves
     # a motor across an encoder edge more often, and each such flip is worth Kp * 3.8e-4 rad.
-    from host.control import fw
-    from host.bench import fixed_vs_float_deg
     diff = fixed_vs_float_deg(load_setup(gain_unit=gain_unit), config, fw.FixedJointController)
     assert diff <= MAX_FIXED_VS_FLOAT_DEG, f"max |fixed - float| = {diff:.2e} deg"

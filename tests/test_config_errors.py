@@ -13,6 +13,7 @@ import pytest
 from host.control.params import FW_GAIN_MAX, FW_L_MAX_PER_S, FW_MAX_DELAY, FW_TS_RANGE_S, FW_VEL_BW_MAX_RAD_S, WIRE_TAU_MAX_NM, load_joint_params
 from host.paths import CONTROL_TOML, PLANT_TOML
 from host.errors import ConfigError
+from host.canbus import wire
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROL = CONTROL_TOML.read_text()
@@ -161,7 +162,6 @@ def test_host_ranges_are_the_firmware_ranges():
     lib.jfw_param_range(idx["ts_s"], lo, hi)
     assert lo[0] == round(FW_TS_RANGE_S[0] * 1e6)
     assert lib.JFW_MAX_DELAY == FW_MAX_DELAY
-    from host.canbus import wire
     sig = {s.name: s for s in wire.database().get_message_by_name("TORQUE").signals}
     assert sig["tau_cmd_nm"].maximum == WIRE_TAU_MAX_NM
 

@@ -12,6 +12,9 @@ from host.control.fw import (FixedJointController, InputError, ParamError, Runti
                      load_library)
 from host.canbus.dbc import Mode
 from host.control.jointfw import JointInputs
+from host.control.fw import PARAM_FIELDS, to_micro
+from host.study.loop import run_closed_loop
+from host.study.runs import feedforward_for, load_setup
 
 P = load_joint_params()[0]
 FAULT = 3
@@ -162,7 +165,6 @@ def test_bad_limits_are_rejected_naming_the_field(limits, code, field):
 
 def test_a_block_without_the_limit_fields_is_rejected_not_run_unlimited():
     ffi, lib = load_library()
-    from host.control.fw import PARAM_FIELDS, to_micro
     p = ffi.new("jfw_params_t *")               # zeroed: limits 0, as a port that forgot them
     for name in PARAM_FIELDS:
         setattr(p, name, to_micro(getattr(P, name), name))
@@ -178,8 +180,6 @@ def test_a_block_without_the_limit_fields_is_rejected_not_run_unlimited():
 
 @pytest.mark.parametrize("config", ["I.FF", "I.FF+PD", "I.full", "II.FF", "II.FF+PD", "II.FF+PD+VS"])
 def test_fig6_trajectory_never_trips_the_default_limits(config):
-    from host.study.loop import run_closed_loop
-    from host.study.runs import feedforward_for, load_setup
     setup = load_setup()
     r = run_closed_loop(config, feedforward_for(setup), setup.plant, setup.joints,
                         controller_factory=FixedJointController)      # a fault would raise

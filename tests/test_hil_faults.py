@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from host.hil import bus
+from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
@@ -59,7 +60,6 @@ def _safe(case: dict, node: int) -> dict:
 
 
 def test_the_suite_runs_every_case_and_prints_a_table(faults):
-    from host.hil.faults.suite import cases
     assert set(faults["cases"]) == {c.name for c in cases()}
     assert "periods to safe" in faults["_stdout"]
     assert all("error" not in c for c in faults["cases"].values()), \

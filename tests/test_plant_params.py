@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from sim_plant.params import (DEFAULT_PARAMS_PATH, P_ETA, P_FC, P_J, P_K1, P_L, P_LC, P_M1, P_M2, PACKED_SIZE,
-                              ParameterError, PlantParams, load_plant_params, pack)
+                              EncoderParams, JointParams, LinkParams, MotorParams, ParameterError, PlantParams,
+                              load_plant_params, pack)
 
 TOML = DEFAULT_PARAMS_PATH.read_text()
 
@@ -120,7 +121,6 @@ def test_packed_array_layout():
 def test_as_dict_round_trips_through_the_constructor():
     p = load_plant_params()
     d = p.as_dict()
-    from sim_plant.params import EncoderParams, JointParams, LinkParams, MotorParams
     rebuilt = PlantParams(links=LinkParams(**d["links"]), motor=MotorParams(**d["motor"]),
                           joint=JointParams(**d["joint"]), encoder=EncoderParams(**d["encoder"]))
     assert rebuilt == p

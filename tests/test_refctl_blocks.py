@@ -12,6 +12,8 @@ from host.control.hysteresis import alpha_inv_deg, alpha_nm, InverseHysteresis
 from host.control.friction import friction_nm
 from host.control.jointfw import JointController, JointInputs, JointState, step
 from host.control.params import load_joint_params
+from dataclasses import replace
+from scipy.signal import lsim
 
 P = load_joint_params()[0]
 
@@ -118,8 +120,6 @@ def test_observer_residual_is_first_order_lag_of_joint_torque():
     phase error at these frequencies, L Ts / 2 of a sample, ~0.015 Nm): about 3 Nm here, against
     the 20 Nm excitation. A wrong sign, gain or lag in (10)-(12) breaks it by tens of Nm.
     """
-    from dataclasses import replace
-    from scipy.signal import lsim
     p = replace(P, counts_per_rev=1 << 24, actuation_delay_periods=1)
     ts, n, sub = p.ts_s, 3000, 20
     t = np.arange(n) * ts

@@ -3,10 +3,11 @@
 joint_fw processes over SocketCAN in `make hil`; here nothing but the transport differs."""
 from __future__ import annotations
 
+import collections
+
 import numpy as np
 import pytest
 
-from host.canbus import wire
 from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control import fw
@@ -76,7 +77,7 @@ def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop
 def test_a_burst_beyond_the_e2e_budget_faults_one_node_once_and_the_rig_resets_it(setup, ff):
     """Three ENCODER frames of node 1 lost in a row: EMCY 320 from node 1 only, torque 0 from then
     on, one latched code (HEARTBEAT and EMCY agree); the session's STOP finds and resets it."""
-    _, drivers, session = rig(setup, params=None)
+    _, drivers, session = rig(setup)
     session.configure(watchdog_limits("lockstep"))
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
@@ -110,7 +111,7 @@ def test_a_driver_that_falls_silent_aborts_the_run_naming_it_with_what_was_measu
 
 
 def test_the_memory_bus_delivers_in_order_to_every_other_endpoint_through_its_filter():
-    bus = MemoryBus()
+    bus = MemoryBus(record=True)
     a, b, c = bus.endpoint(), bus.endpoint([0x181]), bus.endpoint([0x701])
     a.send(0x181, b"\x01", True)
     a.send(0x701, b"\x02", False)
@@ -118,4 +119,8 @@ def test_the_memory_bus_delivers_in_order_to_every_other_endpoint_through_its_fi
     assert (b.recv(0), b.recv(0)) == ((0x181, b"\x01"), None)
     assert c.recv(0) == (0x701, b"\x02")
     assert [f[0] for f in bus.frames] == [0x181, 0x701]
-    assert wire.can_id(wire.Encoder, 1) == 0x181
+    c.close()
+    a.send(0x701, b"\x03", False)                  # a closed endpoint gets nothing more
+    assert c.queue == collections.deque() and b.recv(0) is None
+    with pytest.raises(OSError):
+        c.send(0x181, b"\x04", True)

@@ -2,6 +2,7 @@
 layout, round trips, range rejection, node addressing, E2E CRC, candump decoding, bus load."""
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import subprocess
@@ -273,6 +274,9 @@ def test_a_candump_log_reads_back_frame_for_frame_and_skips_what_is_not_a_data_f
               (1.501, 0x701, encode(Heartbeat(DriverState.FAULT, 321, 9), 1).data, False)]
     path = tmp_path / "can.log"
     canlog.write_log(path, frames)
-    with open(path, "a") as fh:
-        fh.write("(1.502000) vcan0 12345678#00\n(1.503000) vcan0 123#R\n")   # extended id, remote frame
-    assert canlog.read_log(path) == frames
+    with open(path, "a") as fh:     # extended id, remote frame, a damaged line, then a good frame
+        fh.write("(1.502000) vcan0 12345678#00\n(1.503000) vcan0 123#R\n(1.5 vcan0 18\n"
+                 "(1.504000) vcan0 080##1" + encode(Sync(9, 0)).data.hex().upper() + "\n")
+    skipped = collections.Counter()
+    assert canlog.read_log(path, skipped) == frames + [(1.504, 0x080, encode(Sync(9, 0)).data, True)]
+    assert skipped == {"extended_id_frames": 1, "remote_frames": 1, "unparsed_lines": 1}

@@ -17,6 +17,7 @@ import collections
 import math
 import socket
 import struct
+import time
 from typing import Iterable, Protocol, runtime_checkable
 
 import can
@@ -135,15 +136,17 @@ class BusNode(Protocol):
 
 class MemoryBus:
     """A CAN bus in memory: every frame sent by an endpoint or an attached node reaches every other
-    endpoint whose filter passes it and every attached node, in send order, at once. A node's
-    answers go on the bus in turn (no arbitration: the order is the order of sending). `recv` with
+    open endpoint whose filter passes it and every attached node, in send order, at once. A node's
+    answers go on the bus in turn (no arbitration: the order is the order of sending). `recv` on
     an empty queue first lets the attached nodes run their timers (`poll`) once, so an endpoint
-    waiting for a heartbeat gets it without a clock: deterministic, single-threaded."""
+    waiting for a heartbeat gets it without threads; single-threaded and deterministic but for
+    the nodes' own clocks. `record=True` keeps every frame in `frames` (for tests)."""
 
-    def __init__(self) -> None:
+    def __init__(self, record: bool = False) -> None:
         self._endpoints: list[MemoryEndpoint] = []
         self._nodes: list[BusNode] = []
-        self.frames: list[tuple[int, bytes, bool]] = []     # everything that went on the bus
+        self.record = record
+        self.frames: list[tuple[int, bytes, bool]] = []
 
     def endpoint(self, rx_ids: Iterable[int] | None = None) -> "MemoryEndpoint":
         ep = MemoryEndpoint(self, None if rx_ids is None else set(rx_ids))
@@ -153,13 +156,17 @@ class MemoryBus:
     def attach(self, node: BusNode) -> None:
         self._nodes.append(node)
 
+    def _detach(self, ep: "MemoryEndpoint") -> None:
+        self._endpoints.remove(ep)
+
     def _put(self, frame: tuple[int, bytes, bool], origin: object) -> None:
         pending = collections.deque([(frame, origin)])
         while pending:
             (cid, data, fd), src = pending.popleft()
-            self.frames.append((cid, data, fd))
+            if self.record:
+                self.frames.append((cid, data, fd))
             for ep in self._endpoints:
-                if ep is not src and ep.open and (ep.rx_ids is None or cid in ep.rx_ids):
+                if ep is not src and (ep.rx_ids is None or cid in ep.rx_ids):
                     ep.queue.append((cid, data))
             for node in self._nodes:
                 if node is not src:
@@ -172,6 +179,12 @@ class MemoryBus:
 
 
 class MemoryEndpoint:
+    """One user's view of a MemoryBus, a Transport."""
+
+    # an empty recv with a timeout waits this long (then the caller's loop asks again): a node's
+    # timer is what it waits for, and spinning would only burn the CPU the nodes need
+    IDLE_WAIT_S = 0.001
+
     def __init__(self, bus: MemoryBus, rx_ids: set[int] | None) -> None:
         self.bus, self.rx_ids = bus, rx_ids
         self.queue: collections.deque[tuple[int, bytes]] = collections.deque()
@@ -185,10 +198,15 @@ class MemoryEndpoint:
     def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None:
         if not self.queue:
             self.bus.poll_nodes()
+        if not self.queue and (timeout_s is None or timeout_s > 0):
+            time.sleep(self.IDLE_WAIT_S if timeout_s is None else min(timeout_s, self.IDLE_WAIT_S))
+            self.bus.poll_nodes()
         return self.queue.popleft() if self.queue else None
 
     def close(self) -> None:
-        self.open = False
+        if self.open:
+            self.open = False
+            self.bus._detach(self)
 
     def __enter__(self) -> "MemoryEndpoint":
         return self

@@ -21,7 +21,7 @@ import dataclasses
 import enum
 import functools
 import math
-from typing import ClassVar, Sequence, Union
+from typing import ClassVar, Iterable, Sequence, Union
 
 from cantools.database.can import Database
 
@@ -198,6 +198,12 @@ def can_id(msg_type: type, node: int | None = None) -> int:
     if node is not None:
         raise WireError(f"{msg_type.DBC_NAME} is broadcast and takes no node id (got {node})")
     return base_id(msg_type)
+
+
+def can_ids(msg_types: Iterable[type], nodes: Iterable[int]) -> list[int]:
+    """The CAN ids of these per-node messages of these nodes (a receive filter's list)."""
+    nodes = list(nodes)
+    return [can_id(t, n) for t in msg_types for n in nodes]
 
 
 def split_id(can_id_: int) -> tuple[type, int | None]:

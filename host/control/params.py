@@ -163,7 +163,7 @@ def _load_toml(path: Path) -> dict:
 CONTROL_FIELDS = {
     "gains": ("kp_printed", "kd_printed", "gain_unit", "observer_l_per_s"),
     "driver": ("sample_period_s", "vel_bw_rad_s", "tau_max_nm", "actuation_delay_periods"),
-    "trajectory": None,               # checked by host.trajectory.load_trajectory_params
+    "trajectory": None,               # checked by host.control.trajectory.load_trajectory_params
 }
 
 

@@ -207,7 +207,7 @@ def kill_group(proc: subprocess.Popen, grace_s: float = 2.0) -> None:
             proc.wait(wait_s)
             break
         except subprocess.TimeoutExpired:
-            continue
+            continue           # still alive after the grace: the next, harder signal
     signal_group(proc.pid, signal.SIGKILL)      # what the leader left behind in its group
 
 

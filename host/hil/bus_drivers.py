@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from host.canbus import dbc
-from host.errors import LoopAborted, RigError
+from host.errors import ConfigError, LoopAborted, RigError
 from host.hil.plant_node import PlantNode
 
 Q_TORQUE = dbc.lsb_per_unit("TORQUE", "tau_cmd_nm")
@@ -26,6 +26,13 @@ PACED_TORQUE_LOSS_S = 1.0
 # physics does not catch up in a burst, which would look like a jump to the drivers.
 PACED_REANCHOR_PERIODS = 10
 Check = Callable[[], None]          # raises RigError naming a process that died
+
+
+def _joints(pnode: PlantNode, raw_setpoints: np.ndarray) -> int:
+    """One node per joint of the setpoints: node i drives joint i."""
+    if raw_setpoints.shape[1] != len(pnode.nodes):
+        raise ConfigError(f"{len(pnode.nodes)} nodes for setpoints of {raw_setpoints.shape[1]} joints")
+    return len(pnode.nodes)
 
 
 def _dead(check: Check | None) -> str | None:
@@ -46,7 +53,7 @@ class LockstepBusDrivers:
     def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, ts_s: float, config: str,
                  check: Check | None = None) -> None:
         self.pnode, self.raw, self.ts_s, self.config, self.check = pnode, raw_setpoints, ts_s, config, check
-        self.nj = raw_setpoints.shape[1]
+        self.nj = _joints(pnode, raw_setpoints)
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
         pnode = self.pnode
@@ -57,7 +64,8 @@ class LockstepBusDrivers:
             raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e
         if not pnode.replied:
             time.sleep(self.ts_s)            # no SYNC went out (injected): only the clock paces this period
-        u_nm[:] = np.array(tq, dtype=np.float64) / Q_TORQUE
+        # rows of the plant's joints without a driver (a demo with one node) stay 0
+        u_nm[:self.nj] = np.array(tq, dtype=np.float64) / Q_TORQUE
         for j, node in enumerate(pnode.nodes):
             t = pnode.last_torque.get(node)  # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
             if t is not None:
@@ -70,23 +78,23 @@ class PacedBusDrivers:
     silent for PACED_TORQUE_LOSS_S, or a dead process, aborts the run naming it."""
 
     def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, config: str,
-                 check: Check | None = None) -> None:
-        self.pnode, self.raw, self.config, self.check = pnode, raw_setpoints, config, check
-        self.nj = raw_setpoints.shape[1]
+                 check: Check | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.pnode, self.raw, self.config, self.check, self.clock = pnode, raw_setpoints, config, check, clock
+        self.nj = _joints(pnode, raw_setpoints)
         self.u = np.zeros(self.nj)
-        self.last_tq = {node: time.monotonic() for node in pnode.nodes}
+        self.last_tq = {node: clock() for node in pnode.nodes}
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
         pnode = self.pnode
         pnode.send_period(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)], sync=False)
         got = pnode.poll_torques(k)
-        now = time.monotonic()
+        now = self.clock()
         for j, node in enumerate(pnode.nodes):
             if node in got:
                 self.last_tq[node] = now
                 t = pnode.last_torque[node]
                 self.u[j], tau_obs_nm[j], torsion_est_deg[j] = t[2] / Q_TORQUE, t[3] / Q_TAU_OBS, t[4] / Q_TORSION
-        u_nm[:] = self.u
+        u_nm[:self.nj] = self.u
         lost = [node for node in pnode.nodes if now - self.last_tq[node] > PACED_TORQUE_LOSS_S]
         dead = _dead(self.check) if lost or (k + 1) % 100 == 0 else None
         if lost or dead:
@@ -102,23 +110,27 @@ class PacedBusDrivers:
 
 class WallClockPacer:
     """Period k ends at t0 + (k+1) Ts of the wall clock; a period that ends late is counted, and a
-    stall longer than PACED_REANCHOR_PERIODS restarts the clock from now."""
+    stall longer than PACED_REANCHOR_PERIODS restarts the clock from now (`reanchored` counts it).
+    The clock and the sleep are injected for tests."""
 
-    def __init__(self, ts_s: float) -> None:
-        self.ts_s, self.late = ts_s, 0
-        self.t0 = time.perf_counter()
+    def __init__(self, ts_s: float, clock: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.ts_s, self.clock, self.sleep = ts_s, clock, sleep
+        self.late = self.reanchored = 0
+        self.t0 = clock()
 
     def start(self) -> None:
-        self.t0 = time.perf_counter()
+        self.t0 = self.clock()
 
     def wait(self, k: int) -> None:
-        wait = self.t0 + (k + 1) * self.ts_s - time.perf_counter()
+        wait = self.t0 + (k + 1) * self.ts_s - self.clock()
         if wait > 0:
-            time.sleep(wait)
+            self.sleep(wait)
         else:
             self.late += 1
             if wait < -PACED_REANCHOR_PERIODS * self.ts_s:
                 self.t0 -= wait
+                self.reanchored += 1
 
     def extra(self) -> dict:
-        return {"plant_late_periods": self.late}
+        return {"plant_late_periods": self.late, "plant_reanchored": self.reanchored}

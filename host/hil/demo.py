@@ -24,9 +24,10 @@ from host.control.params import SPEC, load_joint_params
 from host.errors import FlexjointError
 from host.hil.bus_drivers import LockstepBusDrivers
 from host.hil.driver_link import DriverLink, NodeError
-from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
+from host.hil.params_file import LOCKSTEP_LIMITS
 from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
+from host.hil.rig import start_drivers
 from host.paths import JOINT_FW
 from host.study.loop import run_loop
 from sim_plant.params import load_plant_params
@@ -35,11 +36,10 @@ from sim_plant.plant import Plant
 TAU_MAX_INDEX = SPEC["tau_max_nm"].index
 
 
-def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, fw: Path = JOINT_FW,
-                  progress=None) -> dict:
+def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, progress=None) -> dict:
     """joint_fw per node + the real plant in lockstep holding the start pose with PD."""
-    if not fw.exists():
-        raise FileNotFoundError(f"{fw} missing: make -C firmware/port/linux")
+    if not JOINT_FW.exists():
+        raise FileNotFoundError(f"{JOINT_FW} missing: make -C firmware/port/linux")
     jparams = load_joint_params()
     ts, delay = jparams[0].ts_s, jparams[0].actuation_delay_periods
     q0 = np.radians([-90.0, 0.0])
@@ -48,10 +48,7 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, fw: Path = JOIN
     # loop would look like a dead bus.
     Plant(load_plant_params(), q0_rad=q0).advance(np.zeros(2), ts)
     with tempfile.TemporaryDirectory(prefix="flexjoint-node-") as tmp, ProcessGroup() as pg:
-        for i, n in enumerate(nodes):
-            pf = Path(tmp) / f"node{n}.params"
-            pf.write_text(params_file_text(jparams[i], LOCKSTEP_LIMITS))
-            pg.start(f"joint_fw node {n}", [str(fw), "--iface", iface, "--node", str(n), "--params", str(pf)])
+        start_drivers(pg, iface, Path(tmp), jparams[:len(nodes)], "lockstep", LOCKSTEP_LIMITS, nodes)
         with RawCanBus(iface, DriverLink.rx_ids(nodes)) as bus:
             link = DriverLink(bus)
             for n in nodes:
@@ -76,11 +73,12 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, fw: Path = JOIN
             pnode.send_nmt(NmtCommand.STOP)
         finally:
             pnode.close()
-        rcs = pg.stop_all()
+        stopped = pg.stop_all()
+        rcs = [stopped[f"joint_fw node {n}"] for n in nodes]
     frames = pnode.frames_sent + pnode.frames_received
     return {"cycles": cycles, "elapsed_s": res.wall_s, "cycles_per_s": cycles / res.wall_s,
             "frames_per_cycle": frames / cycles, "nodes": list(nodes),
-            "joint_fw_exit": list(rcs.values()), "final_counts": [int(x) for x in plant.encoder_counts()],
+            "joint_fw_exit": rcs, "final_counts": [int(x) for x in plant.encoder_counts()],
             "transport": os.environ.get("FLEXJOINT_BUS", "existing")}
 
 

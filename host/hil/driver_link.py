@@ -71,7 +71,7 @@ class DriverLink:
     def rx_ids(nodes: Iterable[int]) -> list[int]:
         """What the host listens to: the drivers' HEARTBEAT, EMCY and PARAM_RESPONSE (and their
         TORQUE and TELEMETRY, so that open_bus's filter and this one are the same)."""
-        return [wire.can_id(t, n) for n in nodes for t in (Torque, wire.Telemetry, Heartbeat, Emcy, ParamResponse)]
+        return wire.can_ids((Torque, wire.Telemetry, Heartbeat, Emcy, ParamResponse), nodes)
 
     def _note(self, got) -> None:
         node, msg = got

@@ -208,7 +208,7 @@ class PlantNode:
     @staticmethod
     def rx_ids(nodes: Sequence[int]) -> list[int]:
         """The CAN ids the plant listens to: the drivers' TORQUE, EMCY, HEARTBEAT and TELEMETRY."""
-        return [wire.can_id(t, n) for t in (Torque, Emcy, Heartbeat, wire.Telemetry) for n in nodes]
+        return wire.can_ids((Torque, Emcy, Heartbeat, wire.Telemetry), nodes)
 
     @classmethod
     def on_iface(cls, iface: str, nodes: Sequence[int], injector=None) -> "PlantNode":

@@ -4,8 +4,9 @@ One command brings the bus up (host/hil/bus.py: an existing vcan, one created on
 User Mode Linux where the kernel has no CAN), re-runs itself on that bus, starts one joint_fw per
 joint and the bus logger, and hands the protocol to host/hil/session.py (configuration over CAN,
 NMT, the closed loop with the plant node); every frame goes into candump's log format, and
-everything is torn down at the end (host/hil/procs.py: no orphan, even on Ctrl-C or a failure). Each configuration is also run in-process with the same fixed-point core
-(through cffi) and the same wire quantization, so the HIL result can be checked bit for bit.
+everything is torn down at the end (host/hil/procs.py: no orphan, even on Ctrl-C or a failure).
+Each configuration is also run in-process with the same fixed-point core (through cffi) and the
+same wire quantization, so the HIL result can be checked bit for bit.
 
 Lockstep (default): the plant sends ENCODER(k) and the host SETPOINT(k) per joint, then SYNC(k);
 each driver runs one step and answers TORQUE(k) (ARCHITECTURE.md, timing). Paced: the drivers run
@@ -31,7 +32,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -39,11 +40,12 @@ from host.canbus import busload, canlog
 from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
+from host.control.params import JointControlParams
 from host.errors import BusError, RigError
 from host.hil import bus
 from host.hil.params_file import params_file_text, watchdog_limits
 from host.hil.plots import plot_hil_vs_inprocess
-from host.hil.procs import ProcessGroup
+from host.hil.procs import Child, ProcessGroup
 from host.hil.session import NODES, HilRun, HilRunFailed, Progress, RigSession, quantized_setpoints
 from host.paths import CAN_LOG, JOINT_FW, REPO
 from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, run_closed_loop, setpoints_for
@@ -57,6 +59,22 @@ LOGGER = "can logger"
 
 # ---------------------------------------------------------------------------------------------
 # the processes of a run: the drivers and the bus logger
+
+def start_drivers(pg: ProcessGroup, iface: str, folder: Path, joints: Sequence[JointControlParams],
+                  mode: str = "lockstep", limits: Mapping[str, float] | None = None,
+                  nodes: Sequence[int] = NODES) -> dict[int, Child]:
+    """One joint_fw per joint (node i drives joint i): its parameter file folder/node<N>.params
+    (with `limits`, units as the field names say), its output in folder/joint_fw_node<N>.log."""
+    children = {}
+    for node, jp in zip(nodes, joints):
+        pf = folder / f"node{node}.params"
+        pf.write_text(params_file_text(jp, limits))
+        argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
+        if mode == "paced":
+            argv.append("--paced")
+        children[node] = pg.start(f"joint_fw node {node}", argv, log_path=folder / f"joint_fw_node{node}.log")
+    return children
+
 
 def start_logger(pg: ProcessGroup, iface: str, logf) -> None:
     """Record every frame of the bus in candump's -L format: the port's can_log (one recvmmsg per
@@ -100,13 +118,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         logf = open(log, "wb")
         try:
             start_logger(pg, iface, logf)
-            for node, jp in zip(NODES, setup.joints):
-                pf = out / f"node{node}.params"
-                pf.write_text(params_file_text(jp))
-                argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
-                if mode == "paced":
-                    argv.append("--paced")
-                pg.start(f"joint_fw node {node}", argv, log_path=out / f"joint_fw_node{node}.log")
+            start_drivers(pg, iface, out, setup.joints, mode)
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, progress)
             n_params = session.configure(watchdog_limits(mode))
             for config in configs:

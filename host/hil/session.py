@@ -17,7 +17,7 @@ from host.canbus.transport import Transport
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
 from host.control import fw
 from host.control.feedforward import FeedForward
-from host.errors import ConfigError, LoopAborted, RigError
+from host.errors import ConfigError, LoopAborted, RigError, SimulationError
 from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer
 from host.hil.driver_link import DriverLink
 from host.hil.plant_node import PlantNode
@@ -28,7 +28,7 @@ from sim_plant.plant import Plant
 NODES = (1, 2)
 Progress = Callable[[str], None]
 OpenTransport = Callable[[Sequence[int] | None], Transport]
-_SP = [("pos_ref_rad", "pos_ref_rad"), ("vel_ref_rad_s", "vel_ref_rad_s"), ("tau_ff_nm", "tau_ff_nm")]
+_SP = ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm")     # Setpoints' fields = SETPOINT's signals
 
 
 # ---------------------------------------------------------------------------------------------
@@ -40,7 +40,7 @@ def quantized_setpoints(sp: Setpoints) -> Setpoints:
     def q(x: np.ndarray, sig: str) -> np.ndarray:
         lsb = dbc.lsb_per_unit("SETPOINT", sig)
         return np.round(x * lsb) / lsb            # round half to even, as cantools and wire.quantize
-    return Setpoints(**{f: q(getattr(sp, f), s) for f, s in _SP}, mode=sp.mode)
+    return Setpoints(**{f: q(getattr(sp, f), f) for f in _SP}, mode=sp.mode)
 
 
 def raw_setpoints(sp: Setpoints) -> np.ndarray:
@@ -48,11 +48,11 @@ def raw_setpoints(sp: Setpoints) -> np.ndarray:
     ConfigError for a value outside the DBC's range."""
     n, nj = sp.pos_ref_rad.shape
     out = np.empty((n, nj, 4), dtype=np.int64)
-    for col, (f, sig) in enumerate(_SP):
-        out[..., col] = np.round(getattr(sp, f) * dbc.lsb_per_unit("SETPOINT", sig))
-        lo, hi = dbc.raw_range("SETPOINT", sig)
+    for col, f in enumerate(_SP):
+        out[..., col] = np.round(getattr(sp, f) * dbc.lsb_per_unit("SETPOINT", f))
+        lo, hi = dbc.raw_range("SETPOINT", f)
         if out[..., col].min() < lo or out[..., col].max() > hi:
-            raise ConfigError(f"setpoints: {f} exceeds the DBC's range {dbc.physical_range('SETPOINT', sig)}")
+            raise ConfigError(f"setpoints: {f} exceeds the DBC's range {dbc.physical_range('SETPOINT', f)}")
     out[..., 3] = int(sp.mode)
     return out
 
@@ -101,6 +101,15 @@ class RigSession:
     def _link_bus(self) -> Transport:
         return self.open_transport(DriverLink.rx_ids(self.nodes))
 
+    def wait_booted(self, link: DriverLink | None = None) -> None:
+        """Wait until every driver reports PRE_OPERATIONAL (booted, parameters writable)."""
+        if link is None:
+            with self._link_bus() as bus:
+                self.wait_booted(DriverLink(bus))
+            return
+        for node in self.nodes:
+            link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=self.boot_timeout_s, check=self.check)
+
     def configure(self, limits: dict | None = None) -> int:
         """Write every parameter of every driver over CAN and read it back; returns how many.
         `limits`: the limit/watchdog fields that differ from the core's defaults."""
@@ -108,8 +117,7 @@ class RigSession:
         written = 0
         with self._link_bus() as bus:
             link = DriverLink(bus)
-            for node in self.nodes:
-                link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=self.boot_timeout_s, check=self.check)
+            self.wait_booted(link)
             for node, jp in zip(self.nodes, self.setup.joints):
                 # the same micro-units the in-process core gets; the watchdog timeouts do not touch the step
                 block = fw.params_to_c(ffi, jp, limits)
@@ -172,6 +180,8 @@ class RigSession:
                 part = e.partial
                 raise HilRunFailed(str(e), HilRun(part, part.t_s.size / max(part.wall_s, 1e-9), pnode.frames_sent,
                                                   pnode.frames_received, _plant_view(pnode))) from e
+            except SimulationError as e:       # the plant diverged: a failed run, not a crash of the rig
+                raise HilRunFailed(f"{config}: {e}") from e
             if mode != "lockstep":
                 # Stop the drivers while the stream still runs: a paced driver whose frames stop
                 # is right to fault (watchdog), and that is not what ending a run means.

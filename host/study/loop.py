@@ -15,7 +15,7 @@ from __future__ import annotations
 import collections
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -203,7 +203,6 @@ def check_common_timing(joints: Sequence[JointControlParams]) -> tuple[float, in
 def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams,
                     joints: list[JointControlParams],
                     controller_factory: ControllerFactory = JointController,
-                    progress: Callable[[int, int], None] | None = None,
                     setpoints: Setpoints | None = None) -> RunResult:
     """Run one configuration of Table I's study in-process over the whole trajectory.
 
@@ -213,11 +212,5 @@ def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams,
     ts, delay = check_common_timing(joints)
     n = sp.pos_ref_rad.shape[0]
     drivers = InProcessDrivers([controller_factory(jp) for jp in joints], sp)
-    report = None if progress is None else (lambda k, total, _wall: progress(k, total))
-    return run_loop(config, Plant(plant_params, q0_rad=ff.q_r[0]), drivers, n, ts, delay, ff.t_s, ff.q_r,
-                    progress=report)
+    return run_loop(config, Plant(plant_params, q0_rad=ff.q_r[0]), drivers, n, ts, delay, ff.t_s, ff.q_r)
 
-
-def run_all(configs: Iterable[str], ff: FeedForward, plant_params: PlantParams,
-            joints: list[JointControlParams], **kw) -> dict[str, RunResult]:
-    return {c: run_closed_loop(c, ff, plant_params, joints, **kw) for c in configs}

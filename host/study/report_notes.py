@@ -42,7 +42,7 @@ def notes(m: dict, setup) -> list[str]:
         "sensitivity table shows both.",
         f"- **Feed-forward timing**: the drivers apply a command {d} period(s) after computing it, held "
         f"for one period (ARCHITECTURE.md), so the streamed FF torques are evaluated {d + 0.5:g} periods "
-        "ahead (host/feedforward.py, align_to_actuation). The paper's continuous-time simulation has "
+        "ahead (host/control/feedforward.py, align_to_actuation). The paper's continuous-time simulation has "
         "no such delay.",
         "- **The free fall** depends only on the plant (Table II) and the mass convention, not on the "
         f"controllers. The 2nd motor's whole excursion is {ff['excursion_deg'][1]:.3g} deg: its motor "

@@ -52,7 +52,7 @@ def check_against_firmware(joints: list[JointControlParams]) -> None:
     started. Without a built library (the float study alone) there is nothing to check against."""
     try:
         fw.load_library()
-    except FileNotFoundError:
+    except FileNotFoundError:      # no built library: the float study alone, nothing to check
         return
     for i, jp in enumerate(joints):
         try:

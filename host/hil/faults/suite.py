@@ -43,14 +43,13 @@ from host.canbus import canlog, wire
 from host.canbus.transport import RawCanBus
 from host.errors import FlexjointError, RigError
 from host.hil import bus
-from host.hil.driver_link import DriverLink
 from host.hil.faults.injectors import Injector, Random, StopStreams, Targeted
-from host.hil.params_file import params_file_text, watchdog_limits
+from host.hil.params_file import watchdog_limits
 from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
-from host.hil.rig import run_inside, start_logger, stop_logger
+from host.hil.rig import run_inside, start_drivers, start_logger, stop_logger
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
-from host.paths import JOINT_FW, REPO
+from host.paths import REPO
 from host.study.loop import setpoints_for
 from host.study.runs import feedforward_for, load_setup
 from sim_plant.plant import Plant
@@ -142,6 +141,7 @@ def driver_view(frames, node: int) -> dict:
     hb_id, em_id = wire.can_id(wire.Heartbeat, node), wire.can_id(wire.Emcy, node)
     tq_id, tm_id = wire.can_id(wire.Torque, node), wire.can_id(wire.Telemetry, node)
     transitions, emcy, torques, telemetry = [], [], [], None
+    rejected = 0
     last = None
     for i, (t, cid, d, fd) in enumerate(frames):
         try:
@@ -162,8 +162,9 @@ def driver_view(frames, node: int) -> dict:
                 raw = wire.unpack_raw("TELEMETRY", d, cid)
                 telemetry = {"deadline_misses": raw[3], "e2e_error_count": raw[5], "rx_reject_count": raw[6]}
         except (wire.WireError, ValueError):
-            continue
-    return {"transitions": transitions, "emcy": emcy, "torques": torques, "telemetry_last": telemetry}
+            rejected += 1      # a driver's id with a wrong length or CRC: a flood's frame, not the driver's
+    return {"transitions": transitions, "emcy": emcy, "torques": torques, "telemetry_last": telemetry,
+            "frames_not_decodable": rejected}
 
 
 def _exit_line(log: Path) -> str | None:
@@ -230,7 +231,7 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
             comm = (d / "comm").read_text().strip()
             state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
         except OSError:
-            continue
+            continue           # the process exited between the listing and the read: not running
         if comm in names and state != "Z":
             found.append({"pid": int(d.name), "comm": comm})
     return found
@@ -238,25 +239,16 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
 
 def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
     limits = {**watchdog_limits(case.mode), **case.limits}
-    children = {}
-    for node, jp in zip(NODES, setup.joints):
-        pf = out / f"node{node}.params"
-        pf.write_text(params_file_text(jp, limits))
-        argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
-        if case.mode == "paced":
-            argv.append("--paced")
-        children[node] = pg.start(f"joint_fw node {node}", argv, log_path=out / f"joint_fw_node{node}.log")
-    return {"limits": limits, "children": children}
+    return {"limits": limits, "children": start_drivers(pg, iface, out, setup.joints, case.mode, limits)}
 
 
-def _nmt_start(iface: str, pg: ProcessGroup) -> None:
-    with RawCanBus(iface, DriverLink.rx_ids(NODES)) as link_bus:
-        link = DriverLink(link_bus)
-        for node in NODES:
-            link.wait_state(node, wire.DriverState.PRE_OPERATIONAL, timeout_s=10.0, check=pg.check_alive)
-        link.nmt(wire.NmtCommand.START)
-        for node in NODES:
-            link.wait_state(node, wire.DriverState.OPERATIONAL, timeout_s=5.0, check=pg.check_alive)
+def _session(setup, iface: str, pg: ProcessGroup) -> RigSession:
+    """The drivers booted and started (their parameters are the files', no writes over CAN)."""
+    session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, lambda s: None,
+                         timeouts_s=(10.0, 5.0))
+    session.wait_booted()
+    session.nmt(wire.NmtCommand.START, wire.DriverState.OPERATIONAL)
+    return session
 
 
 def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
@@ -279,15 +271,13 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
             start_logger(pg, iface, logf)
             drv = _start_drivers(pg, setup, case, iface, out)
             try:
-                _nmt_start(iface, pg)
+                session = _session(setup, iface, pg)
                 flood = []
 
                 def on_cycle(k: int) -> None:
                     if case.cangen is not None and k == case.cangen_at:
                         flood.append(pg.start("cangen", ["cangen", iface, *case.cangen],
                                               log_path=out / "cangen.log"))
-                session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive,
-                                     lambda s: None)
                 try:
                     run = session.run(CASE_CONFIG, ff, sp, case.mode, injector=inj, cycles=case.cycles,
                                       on_cycle=on_cycle)
@@ -422,7 +412,7 @@ def _child_run(out: Path, iface: str) -> int:
     with ProcessGroup() as pg, open(out / "can.log", "wb") as logf:
         pg.start("candump", ["candump", "-L", iface], stdout=logf)
         _start_drivers(pg, setup, case, iface, out)
-        _nmt_start(iface, pg)
+        _session(setup, iface, pg)
         pnode = PlantNode.on_iface(iface, NODES)
         hold = [(0, 0, 0, int(wire.Mode.PD))] * len(NODES)   # PD to angle 0 at count 0: torque 0
         k = 0
