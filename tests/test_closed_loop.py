@@ -12,21 +12,11 @@ import numpy as np
 import pytest
 
 from host.study.loop import MAIN_CONFIGS, run_closed_loop
-from host.study.runs import feedforward_for, load_setup
+from host.study.runs import load_setup
 from host.control import fw
 from host.bench import fixed_vs_float_deg
 
 MAX_FIXED_VS_FLOAT_DEG = 1e-3
-
-
-@pytest.fixture(scope="module")
-def setup():
-    return load_setup()
-
-
-@pytest.fixture(scope="module")
-def ff(setup):
-    return feedforward_for(setup)
 
 
 @pytest.fixture(scope="module")

@@ -17,17 +17,6 @@ from host.hil.params_file import watchdog_limits
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.study.loop import run_closed_loop, setpoints_for
-from host.study.runs import feedforward_for, load_setup
-
-
-@pytest.fixture(scope="module")
-def setup():
-    return load_setup()
-
-
-@pytest.fixture(scope="module")
-def ff(setup):
-    return feedforward_for(setup)
 
 
 def rig(setup, **driver_kw):

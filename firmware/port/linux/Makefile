@@ -56,18 +56,18 @@ $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
 
 # joint_fw: main.c (CLI, clock, run loops), node_bus.c (socket <-> node layer), param_file.c
 JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o
-$(BIN)/main.o: main.c node_bus.h param_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(BIN)/main.o: main.c node_bus.h param_file.h stop.h $(wildcard $(INC)/*.h $(INC)/*.def)
 $(BIN)/node_bus.o: node_bus.c node_bus.h socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h $(INC)/*.def)
 $(BIN)/param_file.o: param_file.c param_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
 $(JFW_OBJS): $(BIN)/%.o: %.c
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw: $(JFW_OBJS) $(BIN)/socketcan.o $(BUILD)/libjointfw.a
-	$(CC) $(CFLAGS) $(JFW_OBJS) $(BIN)/socketcan.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/joint_fw: $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/can_pingpong: can_pingpong.c socketcan.h $(BIN)/socketcan.o
-	$(CC) $(CFLAGS) can_pingpong.c $(BIN)/socketcan.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/can_pingpong: can_pingpong.c socketcan.h stop.h $(BIN)/socketcan.o $(BIN)/stop.o
+	$(CC) $(CFLAGS) can_pingpong.c $(BIN)/socketcan.o $(BIN)/stop.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 clean:
 	rm -rf $(GEN) $(BIN)
@@ -76,5 +76,9 @@ $(BIN)/socketcan.o: socketcan.c socketcan.h
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/can_log: can_log.c socketcan.h $(BIN)/socketcan.o
-	$(CC) $(CFLAGS) can_log.c $(BIN)/socketcan.o -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/can_log: can_log.c socketcan.h stop.h $(BIN)/socketcan.o $(BIN)/stop.o
+	$(CC) $(CFLAGS) can_log.c $(BIN)/socketcan.o $(BIN)/stop.o -o $@.$$$$ && mv -f $@.$$$$ $@
+
+$(BIN)/stop.o: stop.c stop.h
+	@mkdir -p $(BIN)
+	$(CC) $(CFLAGS) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@

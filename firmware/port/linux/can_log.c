@@ -13,6 +13,7 @@
  */
 #define _GNU_SOURCE
 #include "socketcan.h"
+#include "stop.h"
 
 #include <errno.h>
 #include <linux/can.h>
@@ -28,13 +29,6 @@
 
 #define BATCH 64
 
-static volatile sig_atomic_t g_stop;
-
-static void on_signal(int sig)
-{
-    (void)sig;
-    g_stop = 1;
-}
 
 static int usage(const char *argv0)
 {
@@ -79,11 +73,10 @@ int main(int argc, char **argv)
         (void)setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
     }
 
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;     /* no SA_RESTART: a signal ends the blocking recvmmsg */
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
+    if (stop_on_signals() != 0) {
+        perror("can_log: sigaction");
+        return 1;
+    }
 
     static struct canfd_frame frames[BATCH];
     static struct iovec iov[BATCH];
@@ -93,7 +86,7 @@ int main(int argc, char **argv)
     unsigned long long logged = 0;
     uint32_t dropped = 0;
 
-    while (!g_stop) {
+    while (!stop_requested) {
         sc_mmsg_prepare(msgs, iov, frames, BATCH, &ctrl[0][0], sizeof ctrl[0]);
         int n = recvmmsg(fd, msgs, BATCH, MSG_WAITFORONE, NULL);
         if (n < 0) {

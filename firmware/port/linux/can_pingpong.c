@@ -10,6 +10,7 @@
  */
 #define _POSIX_C_SOURCE 200809L
 #include "socketcan.h"
+#include "stop.h"
 #include <errno.h>
 #include <inttypes.h>
 #include <linux/can.h>
@@ -28,13 +29,6 @@
 #define PING_ID 0x7E0u
 #define PONG_ID 0x7E8u
 
-static volatile sig_atomic_t g_stop = 0;
-
-static void on_signal(int sig)
-{
-    (void)sig;
-    g_stop = 1;
-}
 
 typedef struct {
     const char *iface;
@@ -67,7 +61,7 @@ static size_t frame_size(int fd_frames)
 static int run_echo(int s, int fd_frames)
 {
     struct canfd_frame f;
-    while (!g_stop) {
+    while (!stop_requested) {
         ssize_t n = read(s, &f, sizeof f);
         if (n < 0) {
             if (errno == EINTR) {
@@ -106,7 +100,7 @@ static int run_ping(int s, const options_t *o, ping_result_t *r)
     double t0 = now_s();
     double t_end = t0 + o->duration_s;
     uint32_t seq = 0;
-    while (!g_stop) {
+    while (!stop_requested) {
         double t_send = now_s();
         if (t_send >= t_end) {
             break;
@@ -126,10 +120,10 @@ static int run_ping(int s, const options_t *o, ping_result_t *r)
             struct pollfd p = {.fd = s, .events = POLLIN, .revents = 0};
             int pr = poll(&p, 1, 1000);
             if (pr < 0) {
-                if (errno == EINTR && !g_stop) {
+                if (errno == EINTR && !stop_requested) {
                     continue;
                 }
-                return g_stop ? 1 : -errno;
+                return stop_requested ? 1 : -errno;
             }
             if (pr == 0) {
                 return -ETIMEDOUT;   /* no echo within 1 s: is the echo running? */
@@ -227,11 +221,10 @@ int main(int argc, char **argv)
     if (pa != 0) {
         return pa == 1 ? 0 : 2;
     }
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;   /* no SA_RESTART: a blocking read returns EINTR and we stop */
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
+    if (stop_on_signals() != 0) {
+        perror("can_pingpong: sigaction");
+        return 1;
+    }
 
     int s = open_can(o.iface, o.echo ? PING_ID : PONG_ID, o.fd_frames);
     if (s < 0) {

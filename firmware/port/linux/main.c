@@ -30,14 +30,8 @@
 #include "jfw_node.h"
 #include "node_bus.h"
 #include "param_file.h"
+#include "stop.h"
 
-static volatile sig_atomic_t g_stop = 0;
-
-static void on_signal(int sig)
-{
-    (void)sig;
-    g_stop = 1;
-}
 
 typedef struct {
     const char *iface;
@@ -108,7 +102,7 @@ static int run_lockstep(fw_t *fw)
      * of ~30 us, and at ~1,000 cycles/s six of them per driver were a third of the period. The
      * next poll's timeout is computed from it too, late by the pass's own few microseconds. */
     int64_t t = now_us();
-    while (!g_stop) {
+    while (!stop_requested) {
         int64_t wait_us = jfw_node_next_deadline_us(&fw->node) - t;
         int timeout_ms = wait_us <= 0 ? 0 : (int)(wait_us / 1000) + 1;
         struct pollfd p = {.fd = fw->sock, .events = POLLIN, .revents = 0};
@@ -136,7 +130,7 @@ static int run_paced(fw_t *fw)
 {
     struct timespec next;
     clock_gettime(CLOCK_MONOTONIC, &next);
-    while (!g_stop) {
+    while (!stop_requested) {
         int64_t ns = (int64_t)next.tv_nsec + fw->opt->period_ns;
         next.tv_sec += (time_t)(ns / 1000000000LL);
         next.tv_nsec = (long)(ns % 1000000000LL);
@@ -261,11 +255,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "joint_fw: %s\n", err);
         return 2;
     }
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;   /* no SA_RESTART: poll/clock_nanosleep return EINTR and we stop */
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
+    if (stop_on_signals() != 0) {
+        perror("joint_fw: sigaction");
+        return 1;
+    }
 
     fw.sock = nb_open(opt.iface, opt.node);
     if (fw.sock < 0) {
