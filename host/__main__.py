@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from host import bench
-from host.errors import FlexjointError
+from host.errors import FlexjointError, RealtimeBudgetExceeded
 from host.control.fw import FirmwareError, FixedJointController
 from host.hil import rig
 from host.study import paper
@@ -84,13 +84,18 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
     h.add_argument("--out", default="out/hil", help="output folder (default: %(default)s)")
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
-                   help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock")
+                   help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
+                        "(exit status 3 when the run was late beyond its real-time budget: not a result)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     h.set_defaults(fn=_cmd_hil)
 
     args = ap.parse_args(argv)
     try:
         return args.fn(args)
+    except RealtimeBudgetExceeded as e:
+        # the run completed and wrote its results, but a late paced run is not a result
+        print(f"error: {e}", file=sys.stderr)
+        return 3
     except (FlexjointError, ParameterError, FirmwareError) as e:
         # one line: the message names the field and its range; a traceback would bury it
         print(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)

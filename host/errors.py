@@ -22,6 +22,10 @@ class RigError(FlexjointError, RuntimeError):
     """A HIL run failed (a process died, a heartbeat was lost, a deadline was missed)."""
 
 
+class RealtimeBudgetExceeded(RigError):
+    """A paced run was late beyond its budget: it completed, but it is not a result."""
+
+
 class LoopAborted(FlexjointError, RuntimeError):
     """A closed-loop run stopped before its end (a driver lost, a process gone); `partial` is the
     run until then (host.study.loop.RunResult), filled in by the loop."""

@@ -145,4 +145,5 @@ def test_the_paced_clock_sleeps_to_each_deadline_counts_late_periods_and_restart
     clock.t += 0.0002
     p.wait(3)                                        # from the stall on, periods are 1 ms again
     assert clock.slept[-1] == pytest.approx(0.0008)
-    assert p.extra() == {"plant_late_periods": 2, "plant_reanchored": 1}
+    assert p.extra() == {"plant_late_periods": 2, "plant_reanchored": 1,
+                         "plant_late_max_s": pytest.approx((PACED_REANCHOR_PERIODS + 5) * 1e-3 - 0.0005)}

@@ -70,8 +70,10 @@ def test_the_candump_log_decodes_with_cantools_and_the_dbc(lockstep):
     assert "Unknown frame id" not in decoded
 
 
-def test_a_paced_run_completes_and_reports_its_deadline_misses(tmp_path):
-    m = hil(tmp_path, "--mode", "paced")
+def test_a_paced_run_completes_and_gives_a_real_time_verdict_that_its_exit_status_follows(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "host", "hil", "--out", str(tmp_path), "--mode", "paced"], cwd=REPO,
+                       capture_output=True, text=True, timeout=900)
+    m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["mode"] == "paced"
     assert set(m["deadline_misses"]) == {"1", "2"}
     periods = sum(5001 for _ in m["runs"])
@@ -81,13 +83,20 @@ def test_a_paced_run_completes_and_reports_its_deadline_misses(tmp_path):
     by = m["can_log_by_message"]
     assert by.get("SYNC", 0) == 0
     assert by["TORQUE"] > 0.5 * 2 * periods
-    # Not deterministic (inside UML the drivers miss deadlines, the plant's own periods run late,
-    # and a long stall trips a velocity limit, safe torque off), but never silent: a run tracks,
-    # or names its fault, or reports that its plant was late in more than a tenth of its periods
-    # (measured here with the code before the restructure too: 1,962 and 3,387 of 5,001 late,
-    # 3.6 deg worst error).
-    for config, r in m["runs"].items():
-        late = m["plant_late_periods"][config]
-        assert max(r["max_deg"]) < 5.0 or m["driver_faults"][config] or late > 0.1 * 5001, (config, r, late)
+    # the verdict follows from the counts against the stated budget, and the exit status from it
+    rt, budget = m["realtime"], m["realtime"]["budget"]
+    late = rt["plant"]["late_periods"] > budget["late_periods_fraction"] * periods or \
+        rt["plant"]["late_max_periods"] > budget["late_max_periods"] or \
+        any(d["deadline_misses"] > budget["late_periods_fraction"] * periods
+            or d["late_max_periods"] > budget["late_max_periods"] for d in rt["drivers"].values())
+    assert rt["within_budget"] == (not late), rt
+    assert rt["line"] in r.stdout
+    if late:
+        assert r.returncode == 3 and "OVER ITS REAL-TIME BUDGET" in r.stderr, (r.returncode, r.stderr[-2000:])
+    else:
+        # in real time, a paced run tracks (or names the fault that stopped it)
+        assert r.returncode == 0, r.stderr[-3000:]
+        for config, run in m["runs"].items():
+            assert max(run["max_deg"]) < 5.0 or m["driver_faults"][config], (config, run)
     for faults in m["driver_faults"].values():
         assert all(f["error_code"] in (310, 311, 312, 320, 321, 330, 331) for f in faults), faults

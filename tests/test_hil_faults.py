@@ -4,10 +4,13 @@ from its faults.json, which is read from the candump logs of the cases.
 
 The properties: single losses, delays, duplicates and bit flips are bridged (no fault, the run
 completes); beyond the E2E budget (two in a row) the driver faults with the right code within the
-stated number of control periods and sends torque 0 from then on, only the affected node faults;
-a stopped SYNC or plant stream trips the watchdog; a killed driver fails the run with a reason
-naming it, with the CAN log and partial metrics on disk; a flood is survived and counted; the
-rig never leaves a joint_fw, candump or cangen behind, not even when it is SIGKILLed itself.
+stated number of control periods and sends torque 0 from then on, only the affected node faults,
+under either E2E policy for a genuine loss; under the availability policy (the default) junk beside
+a valid stream (repeats, a flood of random frames at full rate, a flood of the SYNC id) is discarded
+and counted and no joint stops, under safety-first it trips the fault it is documented to; a
+stopped SYNC or plant stream trips the watchdog; a killed driver fails the run with a reason
+naming it, with the CAN log and partial metrics on disk; the rig never leaves a joint_fw, candump
+or cangen behind, not even when it is SIGKILLed itself.
 """
 from __future__ import annotations
 
@@ -30,11 +33,17 @@ BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
 BEYOND_BUDGET = {
     "drop_burst3": ((1,), (320,), 2),       # the 2nd loss must trip; seen at the next frame (303)
+    "drop_burst2_safety": ((1,), (320,), 2),
+    "drop_burst2_avail": ((1,), (320,), 2),  # the loss confirmed by the frame after the first one seen
     "delay_reorder": ((1,), (320,), 1),     # the stale frame arrives one period later
     "dup_burst": ((1,), (320,), 0),         # 2 repeats in a row: in the same period
     "corrupt_burst2": ((1,), (321,), 0),    # the 2nd corrupted frame trips at once
+    "corrupt_burst2_avail": ((1,), (320,), 2),   # corrupted = lost: the loss trips
     "flood_targeted": ((1,), (320, 321), None),
+    "flood_sync_safety": ((1, 2), (320, 321), None),
 }
+# availability: junk beside the valid stream, discarded and counted, no joint stops
+DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood_targeted_avail")
 
 
 @pytest.fixture(scope="module")
@@ -139,8 +148,21 @@ def test_a_killed_driver_fails_the_run_naming_it_and_leaves_log_and_partial_metr
     assert not c["orphans_after"]
 
 
-def test_a_flood_of_random_frames_is_survived_and_counted(faults):
-    c = faults["cases"]["flood_random"]
+@pytest.mark.parametrize("name", DISCARDED)
+def test_under_availability_junk_beside_a_valid_stream_is_discarded_and_counted_and_no_joint_stops(faults, name):
+    c = faults["cases"][name]
+    assert c["completed"] and c["cycles_run"] == c["cycles"], c["failed"]
+    assert c["limits"]["e2e_policy"] == 1
+    discarded = 0
+    for node in ("1", "2"):
+        assert not c["drivers"][node]["safe_state"]["fault"], (name, node, c["drivers"][node])
+        tm = c["drivers"][node]["telemetry_last"]
+        discarded += tm["rx_reject_count"] + tm["e2e_error_count"]
+    assert discarded > 0
+
+
+def test_a_flood_of_random_frames_under_safety_first_is_survived_and_counted(faults):
+    c = faults["cases"]["flood_random_safety"]
     assert all(v == 0 for v in c["driver_exit"].values()), c["driver_exit"]   # alive until SIGTERM
     rejects = sum(c["drivers"][n]["telemetry_last"]["rx_reject_count"] + c["drivers"][n]["telemetry_last"]["e2e_error_count"]
                   for n in ("1", "2"))

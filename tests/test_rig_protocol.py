@@ -12,8 +12,9 @@ from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control import fw
 from host.control.fw import FixedJointController
+from host.control.params import block_crc32
+from host.errors import RigError
 from host.hil.faults.injectors import Targeted
-from host.hil.params_file import watchdog_limits
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.study.loop import run_closed_loop, setpoints_for
@@ -29,15 +30,20 @@ def rig(setup, **driver_kw):
 
 def test_drivers_out_of_the_box_are_configured_entirely_over_can_and_hold_what_was_written(setup):
     bus, drivers, session = rig(setup)
-    with pytest.raises(TimeoutError):       # the control parameters are 0: START is refused
+    # the factory block (control parameters 0) is not the block the rig means: it refuses to start it
+    with pytest.raises(RigError, match="node 1: holds a parameter block with CRC-32 0x[0-9A-F]{8}, not the one meant"):
         session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
-    assert all(d.state == DriverState.PRE_OPERATIONAL and d.error_code // 100 == 1 for d in drivers)
-    limits = watchdog_limits("lockstep")
-    assert session.configure(limits) == len(NODES) * len(fw.C_PARAM_FIELDS)
+    assert all(d.state == DriverState.PRE_OPERATIONAL for d in drivers)
+    ffi, lib = fw.load_library()
+    factory = ffi.new("jfw_params_t *")
+    lib.jfw_params_defaults(factory)
+    assert drivers[0].heartbeat_crc == block_crc32(fw.block_values(factory))
+    assert session.configure() == len(NODES) * len(fw.C_PARAM_FIELDS)
     ffi, _ = fw.load_library()
     for d, jp in zip(drivers, setup.joints):
-        block = fw.params_to_c(ffi, jp, limits)
+        block = fw.params_to_c(ffi, jp)
         assert [d.param(i) for i in range(len(fw.C_PARAM_FIELDS))] == [int(getattr(block, n)) for n in fw.C_PARAM_FIELDS]
+    assert [d.heartbeat_crc for d in drivers] == [session.block_crc[n] for n in NODES]
     assert session.nmt(NmtCommand.START, DriverState.OPERATIONAL) == []
     assert all(d.state == DriverState.OPERATIONAL for d in drivers)
 
@@ -47,7 +53,7 @@ def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop
     """The whole trajectory: the session's loop with the drivers' node layer behind the wire gives
     the plant the same torques, bit for bit, as the in-process loop with the same C core."""
     _, drivers, session = rig(setup)
-    session.configure(watchdog_limits("lockstep"))
+    session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for(config, ff))
     run = session.run(config, ff, sp, "lockstep")
@@ -67,7 +73,7 @@ def test_a_burst_beyond_the_e2e_budget_faults_one_node_once_and_the_rig_resets_i
     """Three ENCODER frames of node 1 lost in a row: EMCY 320 from node 1 only, torque 0 from then
     on, one latched code (HEARTBEAT and EMCY agree); the session's STOP finds and resets it."""
     _, drivers, session = rig(setup)
-    session.configure(watchdog_limits("lockstep"))
+    session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
     inj = Targeted("drop", "ENCODER", 1, ks=[300, 301, 302])
@@ -85,7 +91,7 @@ def test_a_burst_beyond_the_e2e_budget_faults_one_node_once_and_the_rig_resets_i
 
 def test_a_driver_that_falls_silent_aborts_the_run_naming_it_with_what_was_measured(setup, ff):
     _, drivers, session = rig(setup)
-    session.configure(watchdog_limits("lockstep"))
+    session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for("I.full", ff))
 

@@ -26,8 +26,9 @@ def crc(can_id: int, payload_from_byte1: bytes) -> int:
 VECTORS = [
     # NMT START to every node: command byte 0x01, node byte 0x00
     (Nmt(NmtCommand.START, 0), None, 0x000, "0100"),
-    # HEARTBEAT node 2: state 3, error 7 (LE u16), cycle 99 (LE u32), one pad byte
-    (Heartbeat(DriverState.FAULT, 7, 99), 2, 0x702, "0307006300000000"),
+    # HEARTBEAT node 2 (FD, E2E header): counter 4, state 3, error 7 (LE u16), cycle 99 (LE u32),
+    # block CRC 0xDEADBEEF (LE u32), 3 pad bytes
+    (Heartbeat(DriverState.FAULT, 7, 99, 0xDEADBEEF, 4), 2, 0x702, "04" "03" "0700" "63000000" "efbeadde" "000000"),
     # ENCODER node 1: counter 5, count -2 = FFFFFFFE (LE), k_lo 0x1234 (LE)
     (Encoder(-2, 0x1234, 5), 1, 0x181, "05feffffff3412"),
     # SETPOINT node 3: pos 1 rad = 2^24 (Q24), tau_ff -1 Nm = -2^16 (Q16), vel 0.5 rad/s = 2^17
@@ -45,13 +46,14 @@ VECTORS = [
     # PARAM_RESPONSE node 2: op 1 | status 2 << 4 = 0x21, index 4, seq 255, value -1
     (ParamResponse(ParamOp.READ, ParamStatus.OUT_OF_RANGE, 4, -1, 255), 2, 0x582,
      "2104ff00" "ffffffffffffffff"),
-    # EMCY node 5: code 310 = 0x0136, state 3, detail 0x281, count 1
-    (Emcy(310, DriverState.FAULT, 0x281, 1), 5, 0x105, "3601" "03" "81020000" "01"),
-    # TELEMETRY node 1: omega -1 rad/s = -2^22 (Q22), misses 2, step 150 us, e2e 3, rejects 4, k 9
-    (Telemetry(-1.0, 2, 150, 3, 4, 9, 1), 1, 0x301,
-     "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900"),
+    # EMCY node 5 (FD, E2E header): counter 2, code 310 = 0x0136, state 3, detail 0x281, count 1, 2 pad
+    (Emcy(310, DriverState.FAULT, 0x281, 1, 2), 5, 0x105, "02" "3601" "03" "81020000" "01" "0000"),
+    # TELEMETRY node 1: omega -1 rad/s = -2^22 (Q22), misses 2, step 150 us, e2e 3, rejects 4, k 9,
+    # late 1200 us (20 bytes)
+    (Telemetry(-1.0, 2, 150, 3, 4, 9, 1200, 1), 1, 0x301,
+     "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "0000"),
 ]
-CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry}
+CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry, Heartbeat, Emcy}      # the E2E-protected
 
 
 @pytest.mark.parametrize("msg,node,can_id,hexdata", VECTORS, ids=[type(v[0]).__name__ for v in VECTORS])
@@ -98,18 +100,19 @@ MSGS = st.one_of(
     st.builds(Nmt, st.sampled_from(NmtCommand), st.integers(0, 127)),
     st.builds(Sync, ints("SYNC", "cycle_index"), counters),
     st.builds(Emcy, st.integers(0, 65535), st.sampled_from(DriverState), ints("EMCY", "emcy_detail"),
-              st.integers(0, 255)),
+              st.integers(0, 255), counters),
     st.builds(Encoder, ints("ENCODER", "enc_count"), st.integers(0, 65535), counters),
     st.builds(Setpoint, scaled("SETPOINT", "pos_ref_rad"), scaled("SETPOINT", "vel_ref_rad_s"),
               scaled("SETPOINT", "tau_ff_nm"), st.sampled_from(Mode), st.integers(0, 65535), counters),
     st.builds(Torque, scaled("TORQUE", "tau_cmd_nm"), scaled("TORQUE", "tau_obs_nm"),
               scaled("TORQUE", "torsion_est_deg"), st.integers(0, 65535), st.booleans(), counters),
-    st.builds(Telemetry, scaled("TELEMETRY", "omega_est_rad_s"), *[st.integers(0, 65535)] * 5, counters),
-    st.builds(ParamRequest, st.sampled_from([ParamOp.READ, ParamOp.WRITE]), st.integers(0, 255),
+    st.builds(Telemetry, scaled("TELEMETRY", "omega_est_rad_s"), *[st.integers(0, 65535)] * 6, counters),
+    st.builds(ParamRequest, st.sampled_from([op for op in ParamOp if op != ParamOp.NONE]), st.integers(0, 255),
               st.integers(-2**63, 2**63 - 1), st.integers(0, 255)),
     st.builds(ParamResponse, st.sampled_from(ParamOp), st.sampled_from(ParamStatus), st.integers(0, 255),
               st.integers(-2**63, 2**63 - 1), st.integers(0, 255)),
-    st.builds(Heartbeat, st.sampled_from(DriverState), st.integers(0, 65535), ints("HEARTBEAT", "hb_cycle_index")),
+    st.builds(Heartbeat, st.sampled_from(DriverState), st.integers(0, 65535), ints("HEARTBEAT", "hb_cycle_index"),
+              ints("HEARTBEAT", "hb_param_crc32"), counters),
 )
 
 

@@ -77,6 +77,7 @@ class Emcy:
     emcy_state: DriverState
     emcy_detail: int = 0
     emcy_count: int = 0
+    e2e_counter: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,6 +123,7 @@ class Telemetry:
     e2e_error_count: int
     rx_reject_count: int
     cycle_index_lo: int
+    late_max_us: int = 0
     e2e_counter: int = 0
 
 
@@ -153,6 +155,8 @@ class Heartbeat:
     hb_state: DriverState
     hb_error_code: int = 0
     hb_cycle_index: int = 0
+    hb_param_crc32: int = 0          # CRC-32 of the held parameter block (host.control.params.block_crc32)
+    e2e_counter: int = 0
 
 
 WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,

@@ -195,6 +195,11 @@ def params_to_c(ffi: FFI, params: JointControlParams, limits: dict[str, float] |
     return p
 
 
+def block_values(block) -> list[int]:
+    """The micro-unit values of a jfw_params_t in index order."""
+    return [int(getattr(block, name)) for name in C_PARAM_FIELDS]
+
+
 def load_config(params: JointControlParams, lib_path=None, sanitize: bool = False,
                 limits: dict[str, float] | None = None):
     """jfw_params_load on these parameters: the jfw_config_t the core will run with, or ParamError."""

@@ -13,8 +13,10 @@ import functools
 import math
 import re
 import tomllib
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 from host.canbus import dbc
 from host.errors import ConfigError
@@ -134,6 +136,13 @@ JointControlParams = dataclasses.make_dataclass(
                             "__doc__": "Everything one joint's driver step needs, field for field the "
                                        "control rows of jfw_params.def (units in the names; the "
                                        "transmission per deg, the rest SI)."})
+
+
+def block_crc32(values_micro: Sequence[int]) -> int:
+    """CRC-32 (IEEE, zlib's) of a parameter block: its int64 micro-unit values in index order, 8
+    little-endian bytes each. What a driver reports of its held block in HEARTBEAT hb_param_crc32
+    (the DBC says how), so a host can tell that a driver holds exactly what it wrote."""
+    return zlib.crc32(b"".join(int(v).to_bytes(8, "little", signed=True) for v in values_micro))
 
 
 # --- control.toml validation: one-line ConfigError naming the field and the allowed range -------

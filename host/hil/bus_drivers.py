@@ -117,6 +117,7 @@ class WallClockPacer:
                  sleep: Callable[[float], None] = time.sleep) -> None:
         self.ts_s, self.clock, self.sleep = ts_s, clock, sleep
         self.late = self.reanchored = 0
+        self.late_max_s = 0.0
         self.t0 = clock()
 
     def start(self) -> None:
@@ -128,9 +129,11 @@ class WallClockPacer:
             self.sleep(wait)
         else:
             self.late += 1
+            self.late_max_s = max(self.late_max_s, -wait)
             if wait < -PACED_REANCHOR_PERIODS * self.ts_s:
                 self.t0 -= wait
                 self.reanchored += 1
 
     def extra(self) -> dict:
-        return {"plant_late_periods": self.late, "plant_reanchored": self.reanchored}
+        return {"plant_late_periods": self.late, "plant_reanchored": self.reanchored,
+                "plant_late_max_s": self.late_max_s}

@@ -24,7 +24,6 @@ from host.control.params import SPEC, load_joint_params
 from host.errors import FlexjointError
 from host.hil.bus_drivers import LockstepBusDrivers
 from host.hil.driver_link import DriverLink, NodeError
-from host.hil.params_file import LOCKSTEP_LIMITS
 from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
 from host.hil.rig import start_drivers
@@ -48,7 +47,7 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, progress=None) 
     # loop would look like a dead bus.
     Plant(load_plant_params(), q0_rad=q0).advance(np.zeros(2), ts)
     with tempfile.TemporaryDirectory(prefix="flexjoint-node-") as tmp, ProcessGroup() as pg:
-        start_drivers(pg, iface, Path(tmp), jparams[:len(nodes)], "lockstep", LOCKSTEP_LIMITS, nodes)
+        start_drivers(pg, iface, Path(tmp), jparams[:len(nodes)], "lockstep", nodes=nodes)
         with RawCanBus(iface, DriverLink.rx_ids(nodes)) as bus:
             link = DriverLink(bus)
             for n in nodes:

@@ -64,6 +64,7 @@ class DriverLink:
         self.bus = bus
         self.state: dict[int, DriverState] = {}
         self.last_error: dict[int, int] = {}
+        self.block_crc: dict[int, int] = {}     # hb_param_crc32 of the last HEARTBEAT
         self.emcy: list[tuple[int, Emcy]] = []
         self._seq = 0
 
@@ -78,6 +79,7 @@ class DriverLink:
         if isinstance(msg, Heartbeat):
             self.state[node] = msg.hb_state
             self.last_error[node] = msg.hb_error_code
+            self.block_crc[node] = msg.hb_param_crc32
         elif isinstance(msg, Emcy):
             self.emcy.append((node, msg))
 
@@ -95,6 +97,23 @@ class DriverLink:
             if left <= 0:
                 raise TimeoutError(f"node {node}: state {self.state.get(node)!r}, waited for {state.name} "
                                    f"{timeout_s} s (EMCY: {self.emcy})")
+            got = recv(self.bus, min(left, 0.1))
+            if got is not None:
+                self._note(got)
+
+    def wait_block(self, node: int, crc32: int, timeout_s: float = 1.0, check=None) -> None:
+        """Wait for a HEARTBEAT of `node` reporting the held parameter block with this CRC-32
+        (host.control.params.block_crc32 of the values the host means). A driver sends HEARTBEAT
+        at once when its block changes, and every 100 ms. NodeError if it holds another block."""
+        deadline = time.monotonic() + timeout_s
+        while self.block_crc.get(node) != crc32:
+            if check is not None:
+                check()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                got = self.block_crc.get(node)
+                raise NodeError(f"node {node}: holds a parameter block with CRC-32 "
+                                f"{'none seen' if got is None else f'0x{got:08X}'}, not the one meant (0x{crc32:08X})")
             got = recv(self.bus, min(left, 0.1))
             if got is not None:
                 self._note(got)

@@ -1,4 +1,10 @@
-"""joint_fw's parameter files, and the limit/watchdog fields a rig writes per timing mode."""
+"""joint_fw's parameter files: every parameter of a joint as 'name value' lines, micro-unit exact.
+
+The watchdog timeouts keep the core's defaults in both timing modes (firmware/include/jfw_params.def,
+firmware/dbc/README.md "Protocol"): 1000 periods for the SYNC a lockstep driver supervises in wall
+time (UML stalls for up to ~0.2 s, the Python plant pauses for its GC), 50 periods for ENCODER and
+SETPOINT (a paced driver counts them on its own clock against a Python plant that is late by tens
+of periods now and then). A rig that wants other values passes them as `limits`."""
 from __future__ import annotations
 
 import dataclasses
@@ -6,13 +12,6 @@ from typing import Mapping
 
 from host.control.fw import to_micro
 from host.control.params import LIMIT_FIELDS, JointControlParams
-
-# Lockstep: the driver supervises SYNC in wall time (it steps only on SYNC). UML stalls the whole
-# machine for up to ~0.2 s now and then, and the Python plant pauses too (GC, a slow cycle), so a
-# lockstep run gets 2 s (2000 periods) before a missing SYNC is a fault; ENCODER and SETPOINT are
-# counted per SYNC (deterministic), they keep the core's default.
-LOCKSTEP_LIMITS = {"wd_sync_timeout_periods": 2000}
-
 
 def params_file_text(p, limits: Mapping[str, float] | None = None) -> str:
     """joint_fw's --params file for one joint (a JointControlParams):
@@ -32,14 +31,3 @@ def params_file_text(p, limits: Mapping[str, float] | None = None) -> str:
         lines.append(line(name, round(value * 1_000_000)))
     return "\n".join(lines) + "\n"
 
-
-# Paced: the drivers tick their watchdog on their own clock while the Python plant sends on its
-# own, which inside UML is late by tens of periods now and then (measured: up to ~40 in a 5 s run);
-# 50 periods keep such a run from faulting spuriously. A drive with a real-time host keeps the
-# core's default of 10.
-PACED_LIMITS = {"wd_encoder_timeout_periods": 50, "wd_setpoint_timeout_periods": 50}
-
-
-def watchdog_limits(mode: str) -> dict[str, int]:
-    """The limit/watchdog fields a rig writes for a timing mode (values in their units)."""
-    return dict(LOCKSTEP_LIMITS) if mode == "lockstep" else dict(PACED_LIMITS)

@@ -12,9 +12,8 @@ Lockstep (default): the plant sends ENCODER(k) and the host SETPOINT(k) per join
 each driver runs one step and answers TORQUE(k) (ARCHITECTURE.md, timing). Paced: the drivers run
 on their own 1 kHz clocks on the latest frames and the plant on its own, as on a real rig.
 
-Watchdogs (issue 5): the rig writes the timeouts with the other parameters (watchdog_limits): a
-lockstep driver supervises SYNC in wall time and UML stalls for up to ~0.2 s, so lockstep gets
-2000 periods; paced drivers get 50 for ENCODER/SETPOINT (the Python plant's jitter in UML).
+Watchdogs: the core's defaults serve both modes (host/hil/params_file.py says why); before every
+START the rig sees in each driver's HEARTBEAT the CRC-32 of the block it wrote.
 
 Failures: a driver that stops answering (no TORQUE(k) within 1 s in lockstep, none for
 PACED_TORQUE_LOSS_S in paced, or its process gone) fails the run with a reason naming the node;
@@ -41,9 +40,9 @@ from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
 from host.control.params import JointControlParams
-from host.errors import BusError, RigError
+from host.errors import BusError, RealtimeBudgetExceeded, RigError
 from host.hil import bus
-from host.hil.params_file import params_file_text, watchdog_limits
+from host.hil.params_file import params_file_text
 from host.hil.plots import plot_hil_vs_inprocess
 from host.hil.procs import Child, ProcessGroup
 from host.hil.session import NODES, HilRun, HilRunFailed, Progress, RigSession, quantized_setpoints
@@ -120,7 +119,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
             start_logger(pg, iface, logf)
             start_drivers(pg, iface, out, setup.joints, mode)
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, progress)
-            n_params = session.configure(watchdog_limits(mode))
+            n_params = session.configure()
             for config in configs:
                 sp = quantized_setpoints(setpoints_for(config, ff))
                 session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
@@ -203,6 +202,7 @@ def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, lo
         "driver_telemetry_last": stats["telemetry_last"],
         "deadline_misses": {str(n): t["deadline_misses"] for n, t in stats["telemetry_last"].items()},
         "plant_late_periods": {c: r.result.extra.get("plant_late_periods", 0) for c, r in hil.items()},
+        "realtime": realtime_verdict(hil, stats, setup.ts_s) if mode == "paced" else None,
         "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
         "parameters_written_over_can": n_params,
         "hil_vs_in_process": identical,
@@ -257,7 +257,39 @@ def format_table(m: dict) -> str:
     lines.append("link errors q_r - q in deg; final = mean |error| over t > 3.2 s")
     if m["mode"] == "paced":
         lines.append(f"paced: driver deadline misses {m['deadline_misses']}, plant late periods {m['plant_late_periods']}")
+        lines.append(m["realtime"]["line"])
     return "\n".join(lines)
+
+
+# A paced run is a result only if it ran in real time, as a drive does: at most 1 % of the periods
+# late (plant and each driver) and none by more than one period. Beyond that the physics is not the
+# one the controllers were designed for (measured: a loaded machine turned 0.005 deg into 0.086
+# deg, exit 0, before this verdict), so the run says so and `make hil` exits non-zero.
+REALTIME_BUDGET = {"late_periods_fraction": 0.01, "late_max_periods": 1.0}
+
+
+def realtime_verdict(hil: dict[str, HilRun], stats: dict, ts_s: float) -> dict:
+    periods = sum(r.result.t_s.size for r in hil.values())
+    frac, late_max = REALTIME_BUDGET["late_periods_fraction"], REALTIME_BUDGET["late_max_periods"]
+    plant_late = sum(r.result.extra.get("plant_late_periods", 0) for r in hil.values())
+    plant_worst = max((r.result.extra.get("plant_late_max_s", 0.0) for r in hil.values()), default=0.0) / ts_s
+    drivers = {str(n): {"deadline_misses": int(t["deadline_misses"]),
+                        "late_max_periods": stats["late_max_us"].get(n, 0) * 1e-6 / ts_s}
+               for n, t in stats["telemetry_last"].items()}
+    over = []
+    if plant_late > frac * periods or plant_worst > late_max:
+        over.append(f"plant late in {plant_late}/{periods} periods, worst {plant_worst:.1f} periods")
+    for n, d in drivers.items():
+        if d["deadline_misses"] > frac * periods or d["late_max_periods"] > late_max:
+            over.append(f"driver {n} late in {d['deadline_misses']}/{periods} periods, worst "
+                        f"{d['late_max_periods']:.1f} periods")
+    if not drivers:
+        over.append("no TELEMETRY from the drivers: their timing is unknown")
+    line = ("paced: within the real-time budget (<= 1 % of the periods late, none by more than a period)"
+            if not over else "PACED RUN OVER ITS REAL-TIME BUDGET (not a result, its physics is not real time): "
+            + "; ".join(over))
+    return {"budget": REALTIME_BUDGET, "periods": periods, "plant": {"late_periods": plant_late,
+            "late_max_periods": plant_worst}, "drivers": drivers, "within_budget": not over, "line": line}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,6 +318,10 @@ def main_hil(args) -> int:
         raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")
     print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
           f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")
+    if args.mode == "paced":
+        rt = json.loads((out / "metrics.json").read_text())["realtime"]
+        if not rt["within_budget"]:
+            raise RealtimeBudgetExceeded(rt["line"])
     return 0
 
 

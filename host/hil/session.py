@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -17,9 +17,10 @@ from host.canbus.transport import Transport
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
 from host.control import fw
 from host.control.feedforward import FeedForward
+from host.control.params import block_crc32
 from host.errors import ConfigError, LoopAborted, RigError, SimulationError
 from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer
-from host.hil.driver_link import DriverLink
+from host.hil.driver_link import DriverLink, NodeError
 from host.hil.plant_node import PlantNode
 from host.study.loop import RunResult, Setpoints, check_common_timing, run_loop
 from host.study.runs import StudySetup
@@ -89,14 +90,24 @@ def _no_check() -> None:
 
 class RigSession:
     """The drivers of `nodes` (node i drives joint i) behind `open_transport`. `check()` raises
-    RigError naming a driver process that died (nothing to check on a MemoryBus)."""
+    RigError naming a driver process that died (nothing to check on a MemoryBus). `limits`: the
+    limit/watchdog/policy fields that differ from the core's defaults (units as the names say).
+
+    The block each driver must hold is known here (the joint's parameters and `limits`, in the
+    micro-units the in-process core gets); its CRC-32 is what the driver's HEARTBEAT must report
+    before every START, so a driver that lost what was written (a reset, a second host) is found
+    before it runs, not after."""
 
     def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] = NODES,
                  check: Callable[[], None] = _no_check, progress: Progress = print,
-                 timeouts_s: tuple[float, float] = (10.0, 2.0)) -> None:
+                 timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None) -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
         self.nodes = tuple(nodes)[:len(setup.joints)]
         self.boot_timeout_s, self.nmt_timeout_s = timeouts_s
+        ffi, _ = fw.load_library()
+        self.blocks = {node: fw.block_values(fw.params_to_c(ffi, jp, dict(limits or {})))
+                       for node, jp in zip(self.nodes, setup.joints)}
+        self.block_crc = {node: block_crc32(v) for node, v in self.blocks.items()}
 
     def _link_bus(self) -> Transport:
         return self.open_transport(DriverLink.rx_ids(self.nodes))
@@ -110,24 +121,22 @@ class RigSession:
         for node in self.nodes:
             link.wait_state(node, DriverState.PRE_OPERATIONAL, timeout_s=self.boot_timeout_s, check=self.check)
 
-    def configure(self, limits: dict | None = None) -> int:
-        """Write every parameter of every driver over CAN and read it back; returns how many.
-        `limits`: the limit/watchdog fields that differ from the core's defaults."""
-        ffi, _ = fw.load_library()
+    def configure(self) -> int:
+        """Write every parameter of every driver over CAN, read it back, and see the block's CRC-32
+        in the driver's HEARTBEAT; returns how many were written."""
         written = 0
         with self._link_bus() as bus:
             link = DriverLink(bus)
             self.wait_booted(link)
-            for node, jp in zip(self.nodes, self.setup.joints):
+            for node, values in self.blocks.items():
                 # the same micro-units the in-process core gets; the watchdog timeouts do not touch the step
-                block = fw.params_to_c(ffi, jp, limits)
-                for index, name in enumerate(fw.C_PARAM_FIELDS):
-                    value = int(getattr(block, name))
+                for index, value in enumerate(values):
                     got = link.param(node, ParamOp.WRITE, index, value)
                     back = link.param(node, ParamOp.READ, index)
                     if got != value or back != value:
                         raise RigError(f"node {node}: parameter {index} written {value}, holds {back}")
                     written += 1
+                self._check_block(link, node)
         self.progress(f"configured {len(self.nodes)} drivers over CAN: {written} parameters written and read back")
         return written
 
@@ -139,6 +148,9 @@ class RigSession:
         t = self.nmt_timeout_s
         with self._link_bus() as bus:
             link = DriverLink(bus)
+            if command == NmtCommand.START:
+                for node in self.nodes:
+                    self._check_block(link, node)
             link.nmt(command)
             for node in self.nodes:
                 try:
@@ -153,6 +165,12 @@ class RigSession:
                         link.nmt(command, node)
                         link.wait_state(node, state, timeout_s=2.5 * t, check=self.check)
         return faults
+
+    def _check_block(self, link: DriverLink, node: int) -> None:
+        try:
+            link.wait_block(node, self.block_crc[node], timeout_s=max(self.nmt_timeout_s, 0.5), check=self.check)
+        except NodeError as e:
+            raise RigError(f"{e}: the rig will not start a driver on parameters it did not write") from e
 
     def run(self, config: str, ff: FeedForward, sp: Setpoints, mode: str = "lockstep", injector=None,
             cycles: int | None = None, on_cycle: Callable[[int], None] | None = None) -> HilRun:

@@ -92,6 +92,11 @@ class VirtualDriver:
     def error_code(self) -> int:
         return int(self.lib.jfw_node_error_code(self.node))
 
+    @property
+    def heartbeat_crc(self) -> int:
+        """hb_param_crc32 as the node reports it: the CRC-32 of its held block (the core's)."""
+        return int(self.lib.jfw_params_crc32(self.ffi.addressof(self.node, "params")))
+
     def param(self, index: int) -> int:
         v = self.ffi.new("int64_t *")
         err = self.lib.jfw_param_get(self.ffi.addressof(self.node, "params"), index, v)

@@ -44,7 +44,6 @@ from host.canbus.transport import RawCanBus
 from host.errors import FlexjointError, RigError
 from host.hil import bus
 from host.hil.faults.injectors import Injector, Random, StopStreams, Targeted
-from host.hil.params_file import watchdog_limits
 from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
 from host.hil.rig import run_inside, start_drivers, start_logger, stop_logger
@@ -58,6 +57,11 @@ CASE_CONFIG = "II.FF+PD+VS"
 CASE_CYCLES = 1000              # 1 s of the Fig. 6 trajectory per case
 PROCESS_NAMES = ("joint_fw", "can_log", "candump", "cangen")
 E2E_FAULTS = (320, 321)
+# the e2e_policy parameter (firmware/dbc/README.md "Protocol"): 0 safety-first, 1 availability
+SAFETY_FIRST = {"e2e_policy": 0}
+AVAILABILITY = {"e2e_policy": 1}
+FLOOD_RANDOM = ["-I", "r", "-L", "r", "-D", "r", "-m", "-g", "0", "-i"]
+FLOOD_SYNC = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-i"]
 TS_S = 1e-3
 
 
@@ -76,7 +80,7 @@ class Case:
     cangen_at: int = 0                                # period at which cangen starts
     kill_node_at: tuple[int, int] | None = None       # (node, period): SIGKILL that driver
     trip_k: int | None = None                         # first injected fault that must trip
-    expect: str = "no_fault"                          # no_fault | fault | rig_failed | no_orphans | survive
+    expect: str = "no_fault"                          # no_fault | no_fault_rejects | fault | rig_failed | no_orphans | survive
     fault_nodes: tuple[int, ...] = ()
     fault_codes: tuple[int, ...] = ()
     safe_within: int | None = None                    # stated bound on the time to safe state, periods
@@ -91,21 +95,37 @@ def cases() -> list[Case]:
         Case("drop_burst3", "3 ENCODER frames of node 1 in a row dropped (periods 300-302)",
              injector=lambda: Targeted("drop", "ENCODER", 1, [300, 301, 302]), trip_k=301,
              expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
+        # a genuine two-frame loss faults within 2 periods under either policy (the safety figure)
+        Case("drop_burst2_safety", "safety-first: 2 ENCODER frames of node 1 in a row dropped (300-301)",
+             injector=lambda: Targeted("drop", "ENCODER", 1, [300, 301]), trip_k=301, limits=SAFETY_FIRST,
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
+        Case("drop_burst2_avail", "availability: 2 ENCODER frames of node 1 in a row dropped (300-301)",
+             injector=lambda: Targeted("drop", "ENCODER", 1, [300, 301]), trip_k=301, limits=AVAILABILITY,
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
         Case("delay_late_1pct", "1 % of ENCODER/SETPOINT frames held back until after their SYNC",
              injector=lambda: Random("late", 0.01)),
-        Case("delay_reorder", "ENCODER of node 1, period 300, held back one period (arrives after 301's: stale)",
-             injector=lambda: Targeted("reorder", "ENCODER", 1, [300]), trip_k=300,
+        Case("delay_reorder", "safety-first: ENCODER of node 1, period 300, held back one period (arrives after "
+                              "301's: stale)",
+             injector=lambda: Targeted("reorder", "ENCODER", 1, [300]), trip_k=300, limits=SAFETY_FIRST,
              expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=1),
         Case("dup_1pct", "1 % of the cyclic frames sent twice",
              injector=lambda: Random("dup", 0.01)),
-        Case("dup_burst", "ENCODER of node 1, period 300, sent 3 times (2 repeats in a row)",
-             injector=lambda: Targeted("dup", "ENCODER", 1, [300], copies=3), trip_k=300,
+        Case("dup_burst", "safety-first: ENCODER of node 1, period 300, sent 3 times (2 repeats in a row)",
+             injector=lambda: Targeted("dup", "ENCODER", 1, [300], copies=3), trip_k=300, limits=SAFETY_FIRST,
              expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=0),
+        Case("dup_burst_avail", "availability: ENCODER of node 1, period 300, sent 3 times: the repeats are "
+                                "discarded, the stream goes on",
+             injector=lambda: Targeted("dup", "ENCODER", 1, [300], copies=3), limits=AVAILABILITY,
+             expect="no_fault_rejects"),
         Case("corrupt_1pct", "one bit flipped in 1 % of the cyclic frames, isolated",
              injector=lambda: Random("corrupt", 0.01)),
-        Case("corrupt_burst2", "one bit flipped in ENCODER of node 1 in periods 300 and 301",
-             injector=lambda: Targeted("corrupt", "ENCODER", 1, [300, 301]), trip_k=301,
+        Case("corrupt_burst2", "safety-first: one bit flipped in ENCODER of node 1 in periods 300 and 301",
+             injector=lambda: Targeted("corrupt", "ENCODER", 1, [300, 301]), trip_k=301, limits=SAFETY_FIRST,
              expect="fault", fault_nodes=(1,), fault_codes=(321,), safe_within=0),
+        # the corrupted frames are frames of the stream lost: the loss faults when the stream confirms it
+        Case("corrupt_burst2_avail", "availability: one bit flipped in ENCODER of node 1 in periods 300 and 301",
+             injector=lambda: Targeted("corrupt", "ENCODER", 1, [300, 301]), trip_k=301, limits=AVAILABILITY,
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
         # 300 periods of wall time: short enough for a short case, long enough that a loaded UML
         # does not trip it before the SYNC stops (100 did, once, in a parallel test run)
         Case("stop_sync", "SYNC stops at period 300 (ENCODER/SETPOINT go on at 1 kHz); "
@@ -123,11 +143,27 @@ def cases() -> list[Case]:
              kill_node_at=(2, 500), expect="rig_failed"),
         Case("kill_driver_paced", "paced: joint_fw node 2 SIGKILLed at period 500 (the rig's own run path)",
              mode="paced", kill_node_at=(2, 500), expect="rig_failed"),
-        Case("flood_random", "cangen -m -g 0 -i: random ids, lengths, data, frame types during the whole run",
-             cangen=["-m", "-g", "0", "-i"], expect="survive"),
-        Case("flood_targeted", "cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD frames, -g 0) at period 300",
+        # the independent client's flood: random ids, lengths, data and frame types at full rate
+        Case("flood_random_safety", "safety-first: cangen -I r -L r -D r -m -g 0 -i during the whole run",
+             cangen=FLOOD_RANDOM, limits=SAFETY_FIRST, expect="survive"),
+        Case("flood_random_avail", "availability: cangen -I r -L r -D r -m -g 0 -i during the whole run",
+             cangen=FLOOD_RANDOM, limits=AVAILABILITY, expect="no_fault_rejects"),
+        # the broadcast SYNC id alone, random 8-byte FD payloads at full rate beside the genuine SYNC
+        Case("flood_sync_safety", "safety-first: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 0) "
+                                  "from period 300 on",
+             cangen=FLOOD_SYNC, cangen_at=300, trip_k=300, limits=SAFETY_FIRST,
+             expect="fault", fault_nodes=(1, 2), fault_codes=E2E_FAULTS),
+        Case("flood_sync_avail", "availability: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 0) "
+                                 "from period 300 on",
+             cangen=FLOOD_SYNC, cangen_at=300, limits=AVAILABILITY, expect="no_fault_rejects"),
+        Case("flood_targeted", "safety-first: cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD frames, "
+                               "-g 0) at period 300",
              cangen=["-I", "181", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "100", "-i"], cangen_at=300,
-             trip_k=300, expect="fault", fault_nodes=(1,), fault_codes=E2E_FAULTS),
+             trip_k=300, limits=SAFETY_FIRST, expect="fault", fault_nodes=(1,), fault_codes=E2E_FAULTS),
+        Case("flood_targeted_avail", "availability: cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD "
+                                     "frames, -g 0) at period 300",
+             cangen=["-I", "181", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "100", "-i"], cangen_at=300,
+             limits=AVAILABILITY, expect="no_fault_rejects"),
         Case("kill_rig", "the rig's process (plant, ProcessGroup) SIGKILLed mid-run: its children must go",
              expect="no_orphans"),
     ]
@@ -145,13 +181,15 @@ def driver_view(frames, node: int) -> dict:
     last = None
     for i, (t, cid, d, fd) in enumerate(frames):
         try:
-            if cid == hb_id and len(d) == 8 and not fd:
+            # HEARTBEAT and EMCY carry the E2E header: decode checks the CRC, a flood's frame on
+            # the driver's id is not the driver's
+            if cid == hb_id:
                 _, m = wire.decode(cid, d)
                 cur = (int(m.hb_state), int(m.hb_error_code))
                 if cur != last:
                     transitions.append({"t": t, "state": _STATE.get(cur[0], str(cur[0])), "error_code": cur[1]})
                     last = cur
-            elif cid == em_id and len(d) == 8 and not fd:
+            elif cid == em_id:
                 _, m = wire.decode(cid, d)
                 emcy.append({"i": i, "t": t, "code": int(m.emcy_error_code), "state": int(m.emcy_state),
                              "detail": int(m.emcy_detail)})
@@ -160,7 +198,8 @@ def driver_view(frames, node: int) -> dict:
                 torques.append((i, t, raw[5], raw[2]))
             elif cid == tm_id:
                 raw = wire.unpack_raw("TELEMETRY", d, cid)
-                telemetry = {"deadline_misses": raw[3], "e2e_error_count": raw[5], "rx_reject_count": raw[6]}
+                telemetry = {"deadline_misses": raw[3], "e2e_error_count": raw[5], "rx_reject_count": raw[6],
+                             "late_max_us": raw[8]}
         except (wire.WireError, ValueError):
             rejected += 1      # a driver's id with a wrong length or CRC: a flood's frame, not the driver's
     return {"transitions": transitions, "emcy": emcy, "torques": torques, "telemetry_last": telemetry,
@@ -238,14 +277,14 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
 
 
 def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
-    limits = {**watchdog_limits(case.mode), **case.limits}
+    limits = dict(case.limits)
     return {"limits": limits, "children": start_drivers(pg, iface, out, setup.joints, case.mode, limits)}
 
 
-def _session(setup, iface: str, pg: ProcessGroup) -> RigSession:
+def _session(setup, case: Case, iface: str, pg: ProcessGroup) -> RigSession:
     """The drivers booted and started (their parameters are the files', no writes over CAN)."""
     session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, lambda s: None,
-                         timeouts_s=(10.0, 5.0))
+                         timeouts_s=(10.0, 5.0), limits=case.limits)
     session.wait_booted()
     session.nmt(wire.NmtCommand.START, wire.DriverState.OPERATIONAL)
     return session
@@ -271,7 +310,7 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
             start_logger(pg, iface, logf)
             drv = _start_drivers(pg, setup, case, iface, out)
             try:
-                session = _session(setup, iface, pg)
+                session = _session(setup, case, iface, pg)
                 flood = []
 
                 def on_cycle(k: int) -> None:
@@ -412,7 +451,7 @@ def _child_run(out: Path, iface: str) -> int:
     with ProcessGroup() as pg, open(out / "can.log", "wb") as logf:
         pg.start("candump", ["candump", "-L", iface], stdout=logf)
         _start_drivers(pg, setup, case, iface, out)
-        _session(setup, iface, pg)
+        _session(setup, case, iface, pg)
         pnode = PlantNode.on_iface(iface, NODES)
         hold = [(0, 0, 0, int(wire.Mode.PD))] * len(NODES)   # PD to angle 0 at count 0: torque 0
         k = 0
@@ -442,6 +481,14 @@ def verdict(case: Case, r: dict) -> tuple[bool, str]:
     if case.expect == "no_fault":
         ok = base and not faulted and r["completed"]
         return ok, "bridged, no fault" if ok else f"faults {faulted}, completed {r['completed']}"
+    if case.expect == "no_fault_rejects":
+        # availability: what was not the stream was discarded and counted, and no joint stopped
+        rejects = sum((d["telemetry_last"] or {}).get("rx_reject_count", 0) + (d["telemetry_last"] or {}).get("e2e_error_count", 0)
+                      for d in drivers.values())
+        ok = base and not faulted and r["completed"] and rejects > 0
+        return ok, (f"no fault, {rejects} frames discarded by the drivers, completed {r['completed']}"
+                    if ok else f"faults {({n: s['code'] for n, s in faulted.items()})}, rejects {rejects}, "
+                               f"completed {r['completed']}")
     if case.expect == "survive":
         rejects = sum((d["telemetry_last"] or {}).get("rx_reject_count", 0) + (d["telemetry_last"] or {}).get("e2e_error_count", 0)
                       for d in drivers.values()) + r["plant"].get("torque_rejects", 0)

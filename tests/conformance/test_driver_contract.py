@@ -1,0 +1,412 @@
+"""An independent client of joint_fw: the driver's contract on the bus, checked from the DBC and
+the documents alone (firmware/dbc/flexjoint.dbc, firmware/dbc/README.md "Protocol",
+firmware/include/jfw_params.def, firmware/include/jointfw.h). It imports python-can, cantools and
+the standard library, nothing of the project's Python, so what it finds is what a third party
+implementing a host would find.
+
+It needs a CAN interface (FLEXJOINT_IFACE, default vcan0) and a built joint_fw; without them
+every test skips. `tests/test_conformance_on_bus.py` runs it inside a bus where the kernel has no
+CAN:   python -m pytest --noconftest tests/conformance
+"""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import time
+import zlib
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+DBC = cantools.database.load_file(str(REPO / "firmware" / "dbc" / "flexjoint.dbc"), strict=True)
+JOINT_FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
+IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+MSG = {m.name: m for m in DBC.messages}
+CHOICE = {(m.name, s.name): {str(v): int(k) for k, v in (s.choices or {}).items()} for m in DBC.messages for s in m.signals}
+STATE = CHOICE[("HEARTBEAT", "hb_state")]
+NMT = CHOICE[("NMT", "nmt_command")]
+OP = CHOICE[("PARAM_RESPONSE", "param_op")]
+STATUS = CHOICE[("PARAM_RESPONSE", "param_status")]
+ERR = {name: int(v) for name, v in re.findall(r"^\s*(JFW_(?:OK|E_[A-Z0-9_]+))\s*=\s*(\d+)",
+                                               (REPO / "firmware" / "include" / "jointfw.h").read_text(), re.M)}
+
+
+# --- the parameter table (jfw_params.def: one JFW_PARAM row per index) ---------------------------
+
+def _micro(expr: str) -> int | None:
+    expr = re.sub(r"(\d+)LL\b", r"\1", expr.strip())
+    if expr == "JFW_NO_DEFAULT":
+        return None
+    max_delay = int(re.search(r"#define\s+JFW_MAX_DELAY\s+(\d+)", (REPO / "firmware" / "include" / "jointfw.h").read_text()).group(1))
+    if not re.fullmatch(r"[\d\s+*()\-A-Z_]+", expr):
+        raise ValueError(expr)
+    return int(eval(expr, {"__builtins__": {}}, {"JFW_M": 1_000_000, "JFW_MAX_DELAY": max_delay}))
+
+
+ROWS = []
+for m in re.finditer(r"^\s*JFW_PARAM\((\w+),\s*\"([^\"]*)\",\s*([^,]+),\s*([^,]+),\s*([01]),\s*([^,]+),\s*\"([^\"]*)\"\)",
+                     re.sub(r"/\*.*?\*/", "", (REPO / "firmware" / "include" / "jfw_params.def").read_text(), flags=re.S), re.M):
+    ROWS.append({"name": m.group(1), "unit": m.group(2), "min": _micro(m.group(3)), "max": _micro(m.group(4)),
+                 "default": _micro(m.group(6))})
+INDEX = {r["name"]: i for i, r in enumerate(ROWS)}
+
+# This client's own joint (a 1 kHz drive, Table II's values): what it writes over CAN.
+MY_JOINT = {"ts_s": 0.001, "counts_per_rev": 16384, "kp_nm_per_rad": 1.3, "kd_nms_per_rad": 0.43, "l_per_s": 100,
+            "j_kgm2": 1.0, "fc_nm": 10, "fs_nm": 5, "b_nms_per_rad": 1, "v_s_per_rad": 2, "mu": -2,
+            "gamma_s_per_rad": 500, "k1_nm_per_deg": 300, "k3_nm_per_deg3": 50000, "w": 0.4, "psi": 300,
+            "xi": 500, "eta": 1.5, "vel_bw_rad_s": 200, "tau_max_nm": 400, "actuation_delay_periods": 1}
+
+
+def my_block(**override) -> list[int]:
+    values = {**MY_JOINT, **override}
+    return [round(values[r["name"]] * 1_000_000) if r["name"] in values else r["default"] for r in ROWS]
+
+
+def block_crc(values: list[int]) -> int:
+    """hb_param_crc32 as the DBC's comment defines it."""
+    return zlib.crc32(b"".join(v.to_bytes(8, "little", signed=True) for v in values))
+
+
+# --- the wire: CRC-8/SAE-J1850 and packing from the DBC -----------------------------------------
+
+def crc8(data: bytes) -> int:
+    crc = 0xFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ 0xFF
+
+
+def e2e_crc(can_id: int, data: bytes) -> int:
+    return crc8(bytes((can_id & 0xFF, (can_id >> 8) & 0xFF)) + bytes(data[1:]))
+
+
+def is_fd(name: str) -> bool:
+    return MSG[name].is_fd
+
+
+def pack(name: str, can_id: int, **signals) -> bytes:
+    m = MSG[name]
+    values = {s.name: 0 for s in m.signals}
+    values.update(signals)
+    data = bytearray(m.encode(values, scaling=False, strict=False))
+    if "e2e_crc8" in values:
+        data[0] = e2e_crc(can_id, data)
+    return bytes(data)
+
+
+def unpack(name: str, data: bytes) -> dict:
+    return MSG[name].decode(data, decode_choices=False, scaling=False)
+
+
+BASE = {name: MSG[name].frame_id for name in MSG}
+NAME_OF_BASE = {v: k for k, v in BASE.items()}
+
+
+def split(can_id: int) -> tuple[str | None, int]:
+    if can_id in (BASE["NMT"], BASE["SYNC"]):
+        return NAME_OF_BASE[can_id], 0
+    return NAME_OF_BASE.get(can_id & 0x780), can_id & 0x7F
+
+
+class Client:
+    """The host: sends with its own E2E counters, books everything the node sends (checking its
+    E2E header and counter continuity), waits for what it asks."""
+
+    def __init__(self, bus: can.BusABC, node: int) -> None:
+        self.bus, self.node = bus, node
+        self.ctr: dict[str, int] = {}
+        self.seq = 0
+        self.state: int | None = None
+        self.error = 0
+        self.hb_crc: int | None = None
+        self.emcy: list[dict] = []
+        self.torques: list[dict] = []
+        self.telemetry: dict | None = None
+        self.bad_e2e: list[str] = []
+        self.rx_ctr: dict[str, int] = {}
+
+    def send(self, name: str, fd: bool | None = None, length: int | None = None, corrupt: bool = False,
+             reserved: int = 0, **signals) -> None:
+        cid = BASE[name] + (0 if name in ("NMT", "SYNC") else self.node)
+        if "e2e_counter" in {s.name for s in MSG[name].signals} and "e2e_counter" not in signals:
+            c = self.ctr.get(name, 0)
+            self.ctr[name] = (c + 1) % 15
+            signals["e2e_counter"] = c
+        data = bytearray(pack(name, cid, **signals))
+        if reserved:
+            data[1] |= reserved << 4
+            data[0] = e2e_crc(cid, data)
+        if corrupt:
+            data[0] ^= 0x5A
+        if length is not None:
+            data = (data + bytes(64))[:length]
+        fd = is_fd(name) if fd is None else fd
+        self.bus.send(can.Message(arbitration_id=cid, data=bytes(data), is_extended_id=False, is_fd=fd,
+                                  bitrate_switch=fd))
+
+    def _book(self, m: can.Message) -> tuple[str | None, dict | None]:
+        name, node = split(m.arbitration_id)
+        if name is None or node != self.node or len(m.data) != MSG[name].length:
+            return None, None
+        data = bytes(m.data)
+        sig = unpack(name, data)
+        if "e2e_crc8" in sig:
+            if data[0] != e2e_crc(m.arbitration_id, data) or (data[1] >> 4):
+                self.bad_e2e.append(name)
+                return None, None
+            last = self.rx_ctr.get(name)
+            if last is not None and sig["e2e_counter"] != (last + 1) % 15:
+                self.bad_e2e.append(f"{name} counter {last} -> {sig['e2e_counter']}")
+            self.rx_ctr[name] = sig["e2e_counter"]
+        if name == "HEARTBEAT":
+            self.state, self.error, self.hb_crc = sig["hb_state"], sig["hb_error_code"], sig["hb_param_crc32"]
+        elif name == "EMCY":
+            self.emcy.append(sig)
+        elif name == "TORQUE":
+            self.torques.append(sig)
+        elif name == "TELEMETRY":
+            self.telemetry = sig
+        return name, sig
+
+    def pump(self, timeout_s: float = 0.05, until=None) -> tuple[str | None, dict | None]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            m = self.bus.recv(max(0.0, deadline - time.monotonic()))
+            if m is None:
+                return None, None
+            got = self._book(m)
+            if until is None or (got[0] is not None and until(*got)):
+                return got
+            if time.monotonic() > deadline:
+                return None, None
+
+    def wait(self, what, timeout_s: float = 5.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not what():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"node {self.node}: timed out; state {self.state}, error {self.error}, "
+                                     f"EMCY {self.emcy[-3:]}")
+            self.pump(0.05)
+
+    def wait_state(self, state: str, timeout_s: float = 5.0) -> None:
+        self.wait(lambda: self.state == STATE[state], timeout_s)
+
+    def nmt(self, command: str) -> None:
+        self.send("NMT", nmt_command=NMT[command], nmt_node=self.node)
+
+    def param(self, op: str, index: int = 0, value: int = 0, **send_kw) -> dict:
+        self.seq = (self.seq + 1) % 256
+        seq = self.seq
+        self.send("PARAM_REQUEST", param_op=OP[op] if op in OP else int(op), param_index=index,
+                  param_value_micro=value, param_seq=seq, **send_kw)
+        name, sig = self.pump(3.0, until=lambda n, s: n == "PARAM_RESPONSE")
+        assert name == "PARAM_RESPONSE", f"no PARAM_RESPONSE to {op} {index}"
+        return sig
+
+    def write_block(self, values: list[int]) -> None:
+        for i, v in enumerate(values):
+            r = self.param("WRITE", i, v)
+            assert (r["param_status"], r["param_value_micro"]) == (STATUS["OK"], v), (ROWS[i]["name"], r)
+
+    def read_block(self) -> list[int]:
+        out = []
+        for i in range(len(ROWS)):
+            r = self.param("READ", i)
+            assert r["param_status"] == STATUS["OK"], r
+            out.append(r["param_value_micro"])
+        return out
+
+    def cycle(self, k: int, enc: int = 0, pos: int = 0, vel: int = 0, tau: int = 0, mode: int = 0,
+              skip: tuple[str, ...] = ()) -> dict | None:
+        """One lockstep period; the TORQUE of cycle k (None if none came within 1 s)."""
+        if "ENCODER" not in skip:
+            self.send("ENCODER", enc_count=enc, cycle_index_lo=k & 0xFFFF)
+        else:
+            self.ctr["ENCODER"] = (self.ctr.get("ENCODER", 0) + 1) % 15      # lost, not withheld
+        self.send("SETPOINT", pos_ref_rad=pos, vel_ref_rad_s=vel, tau_ff_nm=tau, mode=mode, cycle_index_lo=k & 0xFFFF)
+        self.send("SYNC", cycle_index=k)
+        name, sig = self.pump(1.0, until=lambda n, s: n == "TORQUE" and s["cycle_index_lo"] == (k & 0xFFFF))
+        return sig
+
+
+@pytest.fixture
+def driver(tmp_path):
+    """joint_fw node 9 out of the box (no parameter file) on IFACE, and a client bus."""
+    if not JOINT_FW.exists():
+        pytest.skip(f"{JOINT_FW} not built")
+    try:
+        bus = can.Bus(interface="socketcan", channel=IFACE, fd=True)
+    except (OSError, can.CanError) as e:
+        pytest.skip(f"no {IFACE}: {e}")
+    procs = []
+
+    def start(node: int = 9, params: Path | None = None, *extra: str) -> Client:
+        argv = [str(JOINT_FW), "--iface", IFACE, "--node", str(node), *(["--params", str(params)] if params else []), *extra]
+        procs.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        c = Client(bus, node)
+        c.wait_state("PRE_OPERATIONAL")
+        return c
+
+    yield start
+    for p in procs:
+        p.terminate()
+        assert p.wait(5) == 0, p.stderr.read()
+    bus.shutdown()
+
+
+def started(c: Client, **override) -> Client:
+    c.write_block(my_block(**override))
+    c.nmt("START")
+    c.wait_state("OPERATIONAL")
+    return c
+
+
+# --- the contract ---------------------------------------------------------------------------------
+
+def test_a_driver_out_of_the_box_holds_the_factory_block_and_refuses_to_start(driver):
+    c = driver()
+    values = c.read_block()
+    assert values == [r["default"] if r["default"] is not None else 0 for r in ROWS]
+    assert c.hb_crc == block_crc(values)
+    c.nmt("START")
+    c.wait(lambda: c.emcy)
+    assert 100 <= c.emcy[-1]["emcy_error_code"] < 200 and c.emcy[-1]["emcy_state"] == STATE["PRE_OPERATIONAL"]
+    c.pump(0.3)
+    assert c.state == STATE["PRE_OPERATIONAL"]
+
+
+def test_configured_over_can_it_shows_the_block_and_answers_every_sync_with_its_torque(driver):
+    c = driver()
+    block = my_block()
+    c.write_block(block)
+    c.wait(lambda: c.hb_crc == block_crc(block), 1.0)      # a changed block is reported at once
+    c.nmt("START")
+    c.wait_state("OPERATIONAL")
+    for k in range(3000):
+        tau = (k % 200 - 100) << 16
+        t = c.cycle(k, tau=tau)
+        assert t is not None, f"no TORQUE for cycle {k}"
+        assert t["tau_cmd_nm"] == tau and t["saturated"] == 0       # FF_ONLY: u = tau_ff exactly
+    assert not c.bad_e2e and not c.emcy
+
+
+def test_the_sync_watchdog_starts_at_start_and_trips_at_its_default_in_wall_time(driver):
+    c = started(driver())
+    timeout_s = ROWS[INDEX["wd_sync_timeout_periods"]]["default"] / 1e6 * MY_JOINT["ts_s"]
+    t0 = time.monotonic()
+    c.wait(lambda: c.emcy, timeout_s + 2.0)
+    assert c.emcy[-1]["emcy_error_code"] == ERR["JFW_E_WATCHDOG_SYNC"]
+    assert time.monotonic() - t0 >= timeout_s * 0.9
+    c.wait_state("FAULT")
+    assert c.error == ERR["JFW_E_WATCHDOG_SYNC"]
+    c.nmt("RESET_FAULT")
+    c.wait_state("PRE_OPERATIONAL")
+
+
+def test_a_driver_in_pre_operational_does_not_answer_sync(driver):
+    c = driver()
+    c.write_block(my_block())
+    assert c.cycle(0) is None
+
+
+def test_bad_frames_are_discarded_and_counted_and_bad_content_names_its_code(driver):
+    c = started(driver())
+    assert c.cycle(0) is not None
+    c.send("SYNC", length=6, cycle_index=1)                    # wrong length
+    c.send("SYNC", fd=False, cycle_index=1)                    # classic, the DBC says FD
+    c.send("SYNC", reserved=0x5, cycle_index=1)                # reserved bits of byte 1
+    c.pump(0.2)
+    assert c.cycle(1) is not None
+    c.send("ENCODER", enc_count=0, cycle_index_lo=2)
+    c.send("SETPOINT", pos_ref_rad=0, vel_ref_rad_s=0, tau_ff_nm=0, mode=0, cycle_index_lo=2)
+    c.send("SYNC", cycle_index=7)                               # a jump of the cycle index
+    c.pump(0.3)
+    assert ERR["JFW_E_INPUT_SEQUENCE"] in [e["emcy_error_code"] for e in c.emcy]
+    assert c.cycle(3, vel=30 << 18) is not None                 # vel_ref beyond vel_max (20 rad/s)
+    c.pump(0.3)
+    codes = [e["emcy_error_code"] for e in c.emcy]
+    assert ERR["JFW_E_INPUT_RANGE"] in codes
+    c.wait(lambda: c.telemetry is not None and c.telemetry["rx_reject_count"] >= 4, 1.0)
+    assert c.state == STATE["OPERATIONAL"]
+
+
+def test_parameter_requests_get_an_answer_for_every_mistake(driver):
+    c = driver()
+    assert c.param("READ", 250)["param_status"] == STATUS["UNKNOWN_INDEX"]
+    row = ROWS[INDEX["tau_max_nm"]]
+    assert c.param("WRITE", INDEX["tau_max_nm"], row["max"] + 1)["param_status"] == STATUS["OUT_OF_RANGE"]
+    r = c.param("READ", 3, length=6)
+    assert r["param_status"] == STATUS["BAD_REQUEST"]
+    r = c.param(7, 3)                                            # no such op
+    assert r["param_status"] == STATUS["BAD_REQUEST"] and r["param_op"] == 0
+    started(c)
+    assert c.param("WRITE", INDEX["tau_max_nm"], 300_000_000)["param_status"] == STATUS["WRONG_STATE"]
+
+
+def test_written_values_are_volatile_until_stored_and_restore_defaults_is_the_factory_block(driver, tmp_path):
+    pf = tmp_path / "my_joint.params"
+    pf.write_text("".join(f"{name} {value}\n" for name, value in MY_JOINT.items()))
+    c = driver(9, pf)
+    kp = INDEX["kp_nm_per_rad"]
+    assert c.param("READ", kp)["param_value_micro"] == 1_300_000
+    c.param("WRITE", kp, 2_000_000)
+    c.nmt("RESET_NODE")
+    c.wait_state("BOOT")
+    c.wait_state("PRE_OPERATIONAL")
+    assert c.param("READ", kp)["param_value_micro"] == 1_300_000       # not stored: lost
+    c.param("WRITE", kp, 2_000_000)
+    assert c.param("STORE")["param_status"] == STATUS["OK"]
+    c.nmt("RESET_NODE")
+    c.wait_state("BOOT")
+    c.wait_state("PRE_OPERATIONAL")
+    assert c.param("READ", kp)["param_value_micro"] == 2_000_000       # stored: kept
+    assert c.hb_crc == block_crc(my_block(kp_nm_per_rad=2.0))
+    assert c.param("RESTORE_DEFAULTS")["param_status"] == STATUS["OK"]
+    factory = [r["default"] if r["default"] is not None else 0 for r in ROWS]
+    c.wait(lambda: c.hb_crc == block_crc(factory), 1.0)
+    c.nmt("START")
+    c.wait(lambda: c.emcy)
+    assert c.state == STATE["PRE_OPERATIONAL"]
+
+
+@pytest.mark.parametrize("policy,faults", [(0, True), (1, False)])
+def test_invalid_sync_frames_beside_a_valid_stream_fault_only_under_safety_first(driver, policy, faults):
+    c = started(driver(), e2e_policy=policy)
+    for k in range(200):
+        assert c.cycle(k) is not None
+        if 50 <= k < 150:
+            c.send("SYNC", corrupt=True, cycle_index=k)          # junk beside every genuine SYNC
+            c.ctr["SYNC"] = (c.ctr["SYNC"] - 1) % 15             # the junk is no frame of the stream
+    c.pump(0.2)
+    codes = [e["emcy_error_code"] for e in c.emcy]
+    if faults:
+        assert ERR["JFW_E_E2E_CRC"] in codes, codes
+    else:
+        assert codes == [] and c.state == STATE["OPERATIONAL"]
+        c.wait(lambda: c.telemetry is not None and c.telemetry["e2e_error_count"] >= 100, 1.0)
+
+
+@pytest.mark.parametrize("policy", [0, 1])
+def test_a_genuine_two_frame_loss_faults_within_two_periods_under_either_policy(driver, policy):
+    c = started(driver(), e2e_policy=policy)
+    for k in range(100):
+        t = c.cycle(k, skip=("ENCODER",) if k in (50, 51) else ())
+        if c.emcy:
+            break
+    assert c.emcy and c.emcy[0]["emcy_error_code"] == ERR["JFW_E_E2E_COUNTER"], c.emcy
+    assert k - 51 <= 2, k
+    assert t is not None and t["tau_cmd_nm"] == 0
+
+
+def test_heartbeat_and_emcy_carry_a_valid_e2e_header_with_consecutive_counters(driver):
+    c = driver()
+    c.nmt("START")                       # refused: an EMCY
+    c.pump(0.5)
+    assert c.emcy and "HEARTBEAT" in c.rx_ctr and "EMCY" in c.rx_ctr
+    assert not c.bad_e2e
