@@ -85,6 +85,19 @@ jfw_err_t jfw_e2e_rx_init(jfw_e2e_rx_t *rx, uint32_t max_delta, uint32_t max_err
     return JFW_OK;
 }
 
+jfw_err_t jfw_e2e_rx_set_policy(jfw_e2e_rx_t *rx, uint32_t policy)
+{
+    if (!rx) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (policy >= JFW_E2E_N_POLICIES) {
+        return JFW_E_PARAM_RANGE;
+    }
+    rx->policy = (uint8_t)policy;
+    rx->has_candidate = 0;
+    return JFW_OK;
+}
+
 void jfw_e2e_rx_reset(jfw_e2e_rx_t *rx)
 {
     if (!rx) {
@@ -93,6 +106,7 @@ void jfw_e2e_rx_reset(jfw_e2e_rx_t *rx)
     rx->has_last = 0;
     rx->consecutive_errors = 0;
     rx->lost_last = 0;
+    rx->has_candidate = 0;
 }
 
 static void count_sat(uint32_t *c, uint32_t n)
@@ -105,10 +119,78 @@ bool jfw_e2e_accepted(jfw_e2e_status_t status)
     return status == JFW_E2E_INITIAL || status == JFW_E2E_OK || status == JFW_E2E_OK_SOME_LOST;
 }
 
+static uint32_t counter_delta(uint32_t counter, uint32_t from)
+{
+    /* both in 0..14: the sum is in 1..28, no unsigned wrap */
+    return (counter + JFW_E2E_COUNTER_MOD - from) % JFW_E2E_COUNTER_MOD;
+}
+
+static void note_discarded(jfw_e2e_rx_t *rx)
+{
+    if (rx->consecutive_errors < UINT8_MAX) {
+        rx->consecutive_errors++;
+    }
+}
+
+/* AVAILABILITY (jfw_e2e.h "Policies"): only a CRC-valid frame is evidence, and a jump beyond
+ * max_delta faults only when the next CRC-valid frame continues from it instead of the reference. */
+static jfw_err_t classify_availability(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status)
+{
+    jfw_e2e_status_t s;
+    uint32_t delta = 0;
+    bool confirmed = false;
+    if (!crc_ok) {
+        s = JFW_E2E_CRC_ERROR;
+    } else if (counter > JFW_E2E_COUNTER_MAX) {
+        s = JFW_E2E_WRONG_SEQUENCE;                 /* no valid counter: neither reference nor candidate */
+    } else if (!rx->has_last) {
+        s = JFW_E2E_INITIAL;
+    } else {
+        delta = counter_delta(counter, rx->last_counter);
+        if (delta == 0u) {
+            s = JFW_E2E_REPEATED;
+        } else if (delta == 1u) {
+            s = JFW_E2E_OK;
+        } else if (delta <= rx->max_delta) {
+            s = JFW_E2E_OK_SOME_LOST;
+        } else {
+            s = JFW_E2E_WRONG_SEQUENCE;
+            uint32_t dc = rx->has_candidate ? counter_delta(counter, rx->candidate_counter) : 0u;
+            confirmed = rx->has_candidate && dc >= 1u && dc <= rx->max_delta;
+        }
+    }
+    *status = s;
+    count_sat(&rx->count[s], 1u);
+    if (jfw_e2e_accepted(s)) {
+        rx->last_counter = (uint8_t)counter;
+        rx->has_last = 1;
+        rx->consecutive_errors = 0;
+        rx->has_candidate = 0;                      /* the reference continues: the candidate was junk */
+        rx->lost_last = (uint8_t)(delta > 1u ? delta - 1u : 0u);
+        count_sat(&rx->lost_total, rx->lost_last);
+        return JFW_OK;
+    }
+    note_discarded(rx);
+    if (s == JFW_E2E_WRONG_SEQUENCE && counter <= JFW_E2E_COUNTER_MAX) {
+        if (confirmed) {
+            /* two CRC-valid frames agree on a new sequence: the frames between were lost */
+            rx->last_counter = (uint8_t)counter;
+            rx->has_candidate = 0;
+            return JFW_E_E2E_COUNTER;
+        }
+        rx->candidate_counter = (uint8_t)counter;
+        rx->has_candidate = 1;
+    }
+    return JFW_OK;
+}
+
 jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status)
 {
     if (!rx || !status) {
         return JFW_E_INPUT_NULL;
+    }
+    if (rx->policy == JFW_E2E_POLICY_AVAILABILITY) {
+        return classify_availability(rx, counter, crc_ok, status);
     }
     jfw_e2e_status_t s;
     uint32_t delta = 0;

@@ -16,7 +16,7 @@ typedef struct {
     const char *name;
     int64_t min, max;                        /* inclusive, micro-units */
     bool integer;
-    bool has_default;                        /* the issue-5 fields (21..26) */
+    bool has_default;                        /* the issue-5/9 fields (21..27) */
     int64_t def;                             /* default, micro-units */
 } field_t;
 
@@ -36,7 +36,7 @@ static const size_t OFFSETS[JFW_N_PARAMS] = {
 #include "jfw_params.def"
 #undef JFW_PARAM
 };
-_Static_assert(JFW_N_PARAMS == 27, "JFW_API_VERSION 2 has 27 parameters: a new field is an API change");
+_Static_assert(JFW_N_PARAMS == 28, "JFW_API_VERSION 3 has 28 parameters: a new field is an API change");
 _Static_assert(sizeof(jfw_params_t) == JFW_N_PARAMS * sizeof(int64_t), "one int64 per field");
 
 static int64_t field_value(const jfw_params_t *p, int32_t i)
@@ -108,6 +108,26 @@ jfw_err_t jfw_param_get(const jfw_params_t *p, int32_t index, int64_t *value_mic
     }
     *value_micro = field_value(p, index);
     return JFW_OK;
+}
+
+uint32_t jfw_params_crc32(const jfw_params_t *p)
+{
+    if (!p) {
+        return 0u;
+    }
+    /* bit by bit, no table: it runs at 10 Hz (HEARTBEAT) and on a parameter change, 224 bytes,
+     * never in the control period; 1 kB of table would cost more flash than it saves */
+    uint32_t crc = 0xFFFFFFFFu;
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        uint64_t v = (uint64_t)field_value(p, i);   /* two's complement, byte by byte LE */
+        for (int b = 0; b < 8; b++) {
+            crc ^= (uint32_t)((v >> (8 * b)) & 0xFFu);
+            for (int k = 0; k < 8; k++) {
+                crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+            }
+        }
+    }
+    return crc ^ 0xFFFFFFFFu;
 }
 
 /* round(v * 2^frac / 10^6) for a value already range-checked (so it fits) */

@@ -60,6 +60,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     CHECK(jfw_e2e_rx_init(&rx[1], md, 1) == JFW_OK);
     CHECK(jfw_e2e_rx_init(&rx[2], 14, 255) == JFW_OK);
     CHECK(jfw_e2e_rx_init(&rx[3], 1, 3) == JFW_OK);
+    /* two receivers under each policy (issue 9) */
+    CHECK(jfw_e2e_rx_set_policy(&rx[2], JFW_E2E_POLICY_AVAILABILITY) == JFW_OK);
+    CHECK(jfw_e2e_rx_set_policy(&rx[3], JFW_E2E_POLICY_AVAILABILITY) == JFW_OK);
+    CHECK(jfw_e2e_rx_set_policy(&rx[0], JFW_E2E_N_POLICIES) == JFW_E_PARAM_RANGE);
     uint8_t tx_counter = 0;
     size_t pos = size > 0 ? 1 : 0;
     while (pos + 3 <= size) {
@@ -83,6 +87,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         seen[r]++;
         CHECK((int)st >= 0 && st < JFW_E2E_N_STATUS);
         CHECK(e == JFW_OK || e == JFW_E_E2E_COUNTER || e == JFW_E_E2E_CRC);
+        if (rx[r].policy == JFW_E2E_POLICY_AVAILABILITY) {
+            /* only a confirmed CRC-valid jump faults; the frame is never accepted then */
+            CHECK(e == JFW_OK || (e == JFW_E_E2E_COUNTER && st == JFW_E2E_WRONG_SEQUENCE));
+            CHECK(st != JFW_E2E_CRC_ERROR || e == JFW_OK);
+        }
         if (jfw_e2e_accepted(st)) {
             CHECK(len >= 2 && d[0] == jfw_e2e_crc(id, d, len) && (d[1] & 0x0Fu) <= 14u);
             CHECK(rx[r].last_counter == (d[1] & 0x0Fu) && rx[r].consecutive_errors == 0);

@@ -23,6 +23,22 @@
  * With the defaults (max_delta 2, max_errors 2) one lost or corrupted frame is bridged, two in a
  * row are a fault.
  *
+ * Policies (issue 9; jfw_e2e_rx_set_policy, parameter e2e_policy): the above is SAFETY_FIRST (0),
+ * the receiver's initial policy. AVAILABILITY (1) judges the stream only on evidence from frames
+ * that pass the CRC:
+ *   CRC_ERROR, REPEATED, counter 15   discarded and counted, never a fault, never the reference;
+ *   WRONG_SEQUENCE (delta > max_delta from the reference)
+ *                   discarded, never the reference; the frame's counter becomes the pending
+ *                   candidate. The next CRC-valid frame decides: one that continues the reference
+ *                   (delta 1..max_delta) is accepted and drops the candidate (a flood's lucky
+ *                   CRC-valid junk frame neither resynchronises nor faults the stream); one that
+ *                   continues the candidate (delta 1..max_delta from it) confirms a loss beyond the
+ *                   budget: WRONG_SEQUENCE and JFW_E_E2E_COUNTER, the candidate's sequence taken as
+ *                   the reference (a genuine two-frame loss faults at the second frame after it);
+ *                   anything else replaces the candidate.
+ *   Absence of valid frames is the watchdog's to catch (jfw_wd_*, the node's SYNC timeout).
+ * consecutive_errors counts under both policies; only SAFETY_FIRST faults on it.
+ *
  * This header is parsed by cffi (host/control/fw.py) after `gcc -E -P -DJFW_CDEF`: plain declarations.
  */
 #ifndef JFW_E2E_H
@@ -51,6 +67,12 @@ typedef enum {
 } jfw_e2e_status_t;
 #define JFW_E2E_N_STATUS 6
 
+typedef enum {
+    JFW_E2E_POLICY_SAFETY_FIRST = 0,  /* every discarded frame counts toward max_errors */
+    JFW_E2E_POLICY_AVAILABILITY = 1   /* only CRC-valid evidence or absence faults */
+} jfw_e2e_policy_t;
+#define JFW_E2E_N_POLICIES 2
+
 typedef struct {
     uint8_t max_delta;            /* [1, 14]: largest accepted counter step                  */
     uint8_t max_errors;           /* [1, 255]: consecutive discarded frames that are a fault  */
@@ -60,6 +82,9 @@ typedef struct {
     uint8_t lost_last;            /* frames lost before the last accepted one (delta - 1)     */
     uint32_t count[JFW_E2E_N_STATUS]; /* frames per jfw_e2e_status_t, saturating              */
     uint32_t lost_total;          /* sum of the bridged losses, saturating                    */
+    uint8_t policy;               /* jfw_e2e_policy_t                                         */
+    uint8_t has_candidate;        /* AVAILABILITY: a CRC-valid out-of-sequence frame pending  */
+    uint8_t candidate_counter;    /* its counter                                              */
 } jfw_e2e_rx_t;
 
 /* CRC-8/SAE-J1850 of data[0..len): jfw_crc8_j1850("123456789", 9) == 0x4B. */
@@ -76,10 +101,13 @@ uint8_t jfw_e2e_next_counter(uint8_t counter);
 jfw_err_t jfw_e2e_protect(uint32_t can_id, uint8_t *data, size_t len, uint8_t *counter);
 
 /* Receiver state with max_delta in [1, 14] and max_errors in [1, 255] (JFW_E_PARAM_RANGE
- * otherwise, rx untouched); counts zeroed, waiting for the first frame. */
+ * otherwise, rx untouched); counts zeroed, waiting for the first frame, policy SAFETY_FIRST. */
 jfw_err_t jfw_e2e_rx_init(jfw_e2e_rx_t *rx, uint32_t max_delta, uint32_t max_errors);
+/* The policy (jfw_e2e_policy_t): JFW_E_PARAM_RANGE for an unknown one (rx untouched),
+ * JFW_E_INPUT_NULL. Drops a pending candidate; keeps the sequence and the counts. */
+jfw_err_t jfw_e2e_rx_set_policy(jfw_e2e_rx_t *rx, uint32_t policy);
 /* Wait for a new first frame (after a cleared fault or a restart of the sender); keeps the
- * configuration and the counts. */
+ * configuration (max_delta, max_errors, policy) and the counts; drops a pending candidate. */
 void jfw_e2e_rx_reset(jfw_e2e_rx_t *rx);
 
 /* Checks one received frame: CRC first (a corrupted counter means nothing), then the counter.

@@ -21,7 +21,8 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 2            /* 2: limits and watchdog fields appended (issue 5) */
+#define JFW_API_VERSION 3            /* 2: limits and watchdog fields appended (issue 5);
+                                        3: e2e_policy appended, watchdog defaults (issue 9) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
 
@@ -34,10 +35,13 @@ typedef enum {
     JFW_E_PARAM_DERIVED = 103,      /* a derived constant (L Ts, PLL gains, x_sat...) would overflow its format */
     JFW_E_PARAM_INDEX = 104,        /* no parameter with this index                     */
     JFW_E_PARAM_FILE = 105,         /* the port could not load the parameter block (reset: the old one is kept) */
+    JFW_E_PARAM_STORE = 106,        /* the port could not store the held block (PARAM STORE): no storage,
+                                       an I/O error, or a block that would not load back */
     JFW_E_INPUT_NULL = 201,         /* a NULL pointer was passed                        */
     JFW_E_INPUT_MODE = 202,         /* mode is not FF_ONLY, PD or PD_VS                 */
     JFW_E_INPUT_ENC_RANGE = 203,    /* encoder count outside the +-127 rad angle format */
     JFW_E_INPUT_RANGE = 204,        /* a setpoint outside its range or format (host side: NaN/inf) */
+    JFW_E_INPUT_SEQUENCE = 205,     /* lockstep: a SYNC whose cycle_index does not follow the last one */
     JFW_E_NOT_CONFIGURED = 301,     /* jfw_step before a successful jfw_configure       */
     JFW_E_FAULT_ACTIVE = 302,       /* the joint is in fault: torque is off until jfw_clear_fault */
     JFW_E_WATCHDOG_SYNC = 310,      /* no valid SYNC for wd_sync_timeout_periods periods       */
@@ -66,7 +70,8 @@ typedef enum {
 /* Parameter block as it crosses the seam: each field = value in its unit * 10^6, rounded.
  * The order is the parameter index used by jfw_param_set()/jfw_param_name() (and on the bus).
  * Fields 0-20 are the control parameters (host JointControlParams, no defaults); fields 21-26 are
- * the limits and watchdog timeouts (issue 5) and have defaults (jfw_params_defaults()).
+ * the limits and watchdog timeouts (issue 5), 27 the E2E policy (issue 9); 21-27 have defaults
+ * (jfw_params_defaults()).
  * The table (name, unit, range, integer, default, TOML key) is include/jfw_params.def, once:
  * the struct, the index enum and params.c's table are expanded from it. */
 #define JFW_M 1000000LL              /* micro-units per unit, for the ranges in jfw_params.def */
@@ -76,7 +81,7 @@ typedef enum {
 #define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) JFW_PARAM_##name,
 #include "jfw_params.def"
 #undef JFW_PARAM
-    JFW_N_PARAMS                     /* 27 */
+    JFW_N_PARAMS                     /* 28 */
 } jfw_param_index_t;
 typedef struct {
 #define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) int64_t name;
@@ -186,12 +191,17 @@ const char *jfw_param_name(int32_t index);   /* NULL for an unknown index */
 /* Allowed range of a field in micro-units (inclusive); derived limits are checked on top. */
 jfw_err_t jfw_param_range(int32_t index, int64_t *min_micro, int64_t *max_micro);
 
-/* The default of a field (micro-units): true for the fields that have one (21..26: limits and
- * watchdog), false (and *value_micro untouched) for the control parameters and unknown indices. */
+/* The default of a field (micro-units): true for the fields that have one (21..27: limits,
+ * watchdog, E2E policy), false (and *value_micro untouched) for the control parameters and unknown indices. */
 bool jfw_param_default(int32_t index, int64_t *value_micro);
 /* Writes the default into every field that has one; the control parameters are not touched.
  * Call it on a block before filling it, so that a block without the issue-5 fields still loads. */
 void jfw_params_defaults(jfw_params_t *p);
+
+/* CRC-32/IEEE 802.3 (zlib's crc32: reflected poly 0xEDB88320, init and final xor 0xFFFFFFFF) of
+ * the block: the int64 micro-unit values of indices 0..JFW_N_PARAMS-1, each as 8 little-endian
+ * bytes (HEARTBEAT hb_param_crc32). 0 for NULL. */
+uint32_t jfw_params_crc32(const jfw_params_t *p);
 
 /* Restart the estimators and the command history (status READY); keeps the configuration. */
 jfw_err_t jfw_reset(jfw_joint_t *j);
