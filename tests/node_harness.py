@@ -22,6 +22,11 @@ class Sent:
     fd: bool
 
 
+def is_fd(name: str) -> bool:
+    """The DBC's frame type of message `name` (VFrameFormat): CAN FD or classic."""
+    return bool(wire.database().get_message_by_name(name).is_fd)
+
+
 def frame_data(name: str, node: int | None, **raw) -> tuple[int, bytes]:
     """(CAN id, payload) of DBC message `name` with raw signal values (CRC computed)."""
     msg_type = next(t for t in wire.MESSAGE_TYPES if t.DBC_NAME == name)
@@ -29,6 +34,17 @@ def frame_data(name: str, node: int | None, **raw) -> tuple[int, bytes]:
     lay = wire.layout(name)
     values = [raw.get(s, 0) for s in lay.signals]
     return cid, wire.pack_raw(name, values, cid)
+
+
+def with_raw(name: str, data: bytes, signal: str, value: int) -> bytes:
+    """`data` with the bits of `signal` (the DBC's layout of `name`) set to `value`, unchecked
+    against the DBC range: a value no well-behaved sender packs (e.g. an unknown param_op)."""
+    lay = wire.layout(name)
+    i = lay.signals.index(signal)
+    start, width = lay.starts[i], lay.widths[i]
+    word = int.from_bytes(data, "little")
+    word = (word & ~(((1 << width) - 1) << start)) | ((value & ((1 << width) - 1)) << start)
+    return word.to_bytes(len(data), "little")
 
 
 class Node:
@@ -64,13 +80,25 @@ class Node:
         return self.outbox()
 
     def rx(self, name: str, node: int | None = None, corrupt: bool = False, length: int | None = None,
-           **raw) -> list[Sent]:
+           fd: bool | None = None, reserved: int = 0, unchecked: dict | None = None, **raw) -> list[Sent]:
+        """One frame of DBC message `name` into jfw_node_rx: the DBC's frame type unless `fd` says
+        otherwise; `corrupt` breaks the CRC, `length` cuts or pads, `reserved` sets the high nibble
+        of byte 1 (the CRC recomputed over it, so only the reserved-bit check can reject it),
+        `unchecked` sets signals outside their DBC range (with_raw)."""
         cid, data = frame_data(name, node, **raw)
+        for sig, v in (unchecked or {}).items():
+            data = with_raw(name, data, sig, v)
+        if reserved:
+            d = bytearray(data)
+            d[1] |= (reserved & 0xF) << 4
+            d[0] = wire.e2e_crc(cid, bytes(d))
+            data = bytes(d)
         if corrupt:
             data = bytes((data[0] ^ 0x5A,)) + data[1:]
         if length is not None:
             data = (data + bytes(64))[:length]
-        f = self.ffi.new("jfw_frame_t *", {"can_id": cid, "len": len(data), "fd": int(len(data) > 8)})
+        fd = is_fd(name) if fd is None else fd
+        f = self.ffi.new("jfw_frame_t *", {"can_id": cid, "len": len(data), "fd": int(fd)})
         self.ffi.memmove(f.data, data, len(data))
         self.lib.jfw_node_rx(self.n, f, self.t)
         return self.outbox()
@@ -103,10 +131,18 @@ class Node:
         self.lib.jfw_node_process(self.n, t)
         return self.outbox()
 
-    def period(self, t: int, late: bool = False) -> list[Sent]:
+    def period(self, t: int, late_us: int = 0) -> list[Sent]:
         self.t = t
-        self.lib.jfw_node_period(self.n, t, late)
+        self.lib.jfw_node_period(self.n, t, late_us)
         return self.outbox()
+
+    def store_done(self, err: int = 0, detail: int = 0) -> list[Sent]:
+        """The port's answer to a PARAM STORE (jfw_node_store_done)."""
+        assert self.lib.jfw_node_store_done(self.n, err, detail, self.t) == 0
+        return self.outbox()
+
+    def params_crc(self) -> int:
+        return int(self.lib.jfw_params_crc32(self.ffi.addressof(self.n, "params")))
 
     # --- what the node reports ---------------------------------------------------------------
     @property

@@ -16,7 +16,9 @@ from tests.node_harness import NODE, P, TS_US, Node, names, only
 HB_US = 100_000
 START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL
 RESET_NODE, RESET_FAULT = NmtCommand.RESET_NODE, NmtCommand.RESET_FAULT
-IDX_L, IDX_TAU_MAX = 4, 19
+IDX_L, IDX_TAU_MAX, IDX_POLICY = 4, 19, 27
+SAFETY_FIRST, AVAILABILITY = 0, 1
+WD_SYNC, WD_INPUT = 1000, 50                  # the default watchdog timeouts, periods (issue 9)
 
 
 @pytest.fixture
@@ -111,7 +113,7 @@ def test_a_malformed_nmt_frame_and_an_unknown_command_are_counted_as_rejects(nod
 
 
 def test_reset_fault_returns_to_pre_operational_clearing_the_core_latch(node):
-    node.started()
+    node.started(node.block(e2e_policy=SAFETY_FIRST))
     node.cycle(0)
     node.encoder(0, 1, corrupt=True)
     node.encoder(0, 1, corrupt=True)               # two CRC errors in a row: 321
@@ -200,9 +202,26 @@ def test_a_write_outside_pre_operational_is_wrong_state(node):
     assert response(node.param(ParamOp.READ, IDX_TAU_MAX))["param_status"] == ParamStatus.OK   # reads are fine
 
 
-def test_a_request_of_the_wrong_length_gets_no_response_and_is_counted(node):
+def test_a_request_of_the_wrong_length_is_answered_bad_request_echoing_what_it_has(node):
     node.boot()
-    assert node.param(ParamOp.READ, IDX_TAU_MAX, length=8) == [] and node.n.rx_rejects == 1
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, seq=9, length=8))
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamStatus.BAD_REQUEST, ParamOp.READ, IDX_TAU_MAX, 9, 0)
+    r = response(node.param(ParamOp.WRITE, IDX_TAU_MAX, 5, seq=9, length=2))    # no seq byte
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"]) == \
+        (ParamStatus.BAD_REQUEST, ParamOp.WRITE, IDX_TAU_MAX, 0)
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, length=0))
+    assert (r["param_status"], r["param_op"], r["param_index"]) == (ParamStatus.BAD_REQUEST, 0, 0)
+    assert node.n.rx_rejects == 3 and node.n.params.tau_max_nm == round(P.tau_max_nm * 1e6)
+
+
+@pytest.mark.parametrize("op", [0, 5, 15])
+def test_a_request_with_an_unknown_op_is_bad_request_with_op_0(node, op):
+    node.boot()
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, 7, seq=33, unchecked={"param_op": op}))
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamStatus.BAD_REQUEST, 0, IDX_TAU_MAX, 33, 0)
+    assert node.n.rx_rejects == 1
 
 
 # --- the lockstep step ---------------------------------------------------------------------------
@@ -264,7 +283,7 @@ def test_an_encoder_count_beyond_the_angle_format_is_emcy_203(node):
 
 
 def test_an_e2e_fault_latches_once_in_the_core_and_the_node_reports_that_latch(node):
-    node.started()
+    node.started(node.block(e2e_policy=SAFETY_FIRST))
     node.cycle(0)
     enc_id = wire.can_id(wire.Encoder, NODE)
     sent = node.encoder(0, 1, corrupt=True) + node.encoder(0, 1, corrupt=True)
@@ -301,8 +320,8 @@ def test_a_cyclic_frame_of_the_wrong_length_or_an_id_above_0x7ff_is_a_reject(nod
 def test_the_sync_watchdog_trips_at_its_timeout_in_time_not_before(node):
     node.t = 5_000_000
     node.started()
-    timeout = 10 * TS_US                                            # wd_sync_timeout_periods x ts_s
-    assert node.lib.jfw_node_next_deadline_us(node.n) == node.t + timeout
+    timeout = WD_SYNC * TS_US                                       # wd_sync_timeout_periods x ts_s
+    assert node.lib.jfw_node_next_deadline_us(node.n) == node.t + min(HB_US, timeout)
     assert emcy(node.process(5_000_000 + timeout - 1)) == []
     sent = node.process(5_000_000 + timeout)
     assert emcy(sent) == [(310, DriverState.FAULT, 0)] and node.n.joint.last_error == 310
@@ -312,15 +331,15 @@ def test_a_valid_sync_restarts_the_sync_watchdog(node):
     node.started()
     node.t = 9_000
     node.cycle(0)
-    assert emcy(node.process(9_000 + 10 * TS_US - 1)) == []
-    assert emcy(node.process(9_000 + 10 * TS_US)) != []
+    assert emcy(node.process(9_000 + WD_SYNC * TS_US - 1)) == []
+    assert emcy(node.process(9_000 + WD_SYNC * TS_US)) != []
 
 
 def test_the_encoder_watchdog_counts_syncs_without_a_fresh_encoder(node):
     node.started()
     node.cycle(0)
     codes = []
-    for k in range(1, 11):
+    for k in range(1, WD_INPUT + 1):
         node.setpoint(0, 0, 0, 0, k)
         codes += [c for c, _, _ in emcy(node.sync(k))]
     assert codes == [311] and node.state == DriverState.FAULT
@@ -330,14 +349,14 @@ def test_the_setpoint_watchdog_counts_syncs_without_a_fresh_setpoint(node):
     node.started()
     node.cycle(0)
     codes = []
-    for k in range(1, 11):
+    for k in range(1, WD_INPUT + 1):
         node.encoder(0, k)
         codes += [(k, c) for c, _, _ in emcy(node.sync(k))]
-    assert codes == [(10, 312)] and node.error_code == 312
+    assert codes == [(WD_INPUT, 312)] and node.error_code == 312
 
 
-def test_a_counter_jump_beyond_max_delta_is_an_e2e_counter_fault_at_once(node):
-    node.started()
+def test_a_counter_jump_beyond_max_delta_is_an_e2e_counter_fault_at_once_under_safety_first(node):
+    node.started(node.block(e2e_policy=SAFETY_FIRST))
     node.cycle(0)
     node.counters["enc"] += 4                                       # three frames lost in a row
     sent = node.encoder(0, 1)
@@ -382,7 +401,7 @@ def test_telemetry_every_100_ms_in_operational_with_the_counters(node):
 
 
 def test_every_state_change_sends_heartbeat_and_telemetry_at_once_and_restarts_their_period(node):
-    node.boot()
+    node.boot(node.block(wd_sync_timeout_periods=10))
     assert node.lib.jfw_node_next_deadline_us(node.n) == HB_US
     node.t = 1234
     sent = node.nmt(START)
@@ -447,8 +466,9 @@ def test_paced_steps_once_per_period_from_the_first_complete_inputs_on():
 def test_paced_ignores_sync_and_counts_late_periods():
     n = paced()
     assert "TORQUE" not in names(n.sync(0))
-    n.period(TS_US, late=True)
-    n.period(2 * TS_US, late=False)
+    n.period(TS_US, late_us=TS_US // 2 + 1)
+    n.period(2 * TS_US, late_us=TS_US // 2)                        # half a period: jitter, not a miss
+    n.period(3 * TS_US)
     assert n.n.deadline_misses == 1
 
 
@@ -457,11 +477,11 @@ def test_paced_watchdog_ticks_per_period_of_the_own_clock():
     n.encoder(0, 0)
     n.setpoint(0, 0, 0, 0, 0)
     codes = []
-    for t in range(1, 12):
+    for t in range(1, WD_INPUT + 2):
         n.setpoint(0, 0, 0, 0, t)                                   # the encoder stream stops
         codes += [(t, c) for c, _, _ in emcy(n.period(t * TS_US))]
-    assert codes == [(11, 311)]                                     # fed in period 1, 10 missed: 2..11
-    assert only(n.period(12 * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0, still sent
+    assert codes == [(WD_INPUT + 1, 311)]                           # fed in period 1, 50 missed: 2..51
+    assert only(n.period((WD_INPUT + 2) * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0
 
 
 def test_paced_has_no_sync_watchdog():

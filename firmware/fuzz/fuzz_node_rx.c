@@ -7,9 +7,11 @@
  * Then records, op = byte & 3:
  *   0: a frame: id (2 bytes LE, 0x000-0xFFFF: ids above 0x7FF must be rejected), len (0-255),
  *      fd flag, then min(len, 64) data bytes; the CRC byte is recomputed when the next byte's
- *      bit 7 is set (reaches the accepted paths despite the E2E check);
+ *      bit 7 is set (bits 4..7 are then cleared: the reserved nibble; reaches the accepted paths
+ *      despite the E2E check); a STORE the frame asked for is answered at once, OK when
+ *      bit 1 of the fd byte is clear, STORAGE_ERROR when set;
  *   1: jfw_node_process after dt us (2 bytes LE);
- *   2: jfw_node_period after dt us (2 bytes LE), late = bit 2 of the op byte;
+ *   2: jfw_node_period after dt us (2 bytes LE), late_us = (op >> 2) * 100;
  *   3: jfw_node_boot: a reset with the TOML block (bit 2 clear) or a failed load (set). */
 #include <stddef.h>
 #include <stdint.h>
@@ -47,9 +49,11 @@ static void drain_outbox(jfw_node_t *n)
         } else if (base == FJ_CAN_HEARTBEAT_FRAME_ID) {
             struct fj_can_heartbeat_t m;
             CHECK(fj_can_heartbeat_unpack(&m, f->data, f->len) == 0 && m.hb_state <= JFW_NODE_FAULT);
+            CHECK(f->fd && f->data[0] == jfw_e2e_crc(f->can_id, f->data, f->len));
         } else if (base == FJ_CAN_EMCY_FRAME_ID) {
             struct fj_can_emcy_t m;
             CHECK(fj_can_emcy_unpack(&m, f->data, f->len) == 0 && m.emcy_error_code != 0);
+            CHECK(f->fd && f->data[0] == jfw_e2e_crc(f->can_id, f->data, f->len));
         } else if (base == FJ_CAN_TELEMETRY_FRAME_ID) {
             struct fj_can_telemetry_t m;
             CHECK(fj_can_telemetry_unpack(&m, f->data, f->len) == 0);
@@ -98,11 +102,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             n = n < size - i ? n : size - i;
             memcpy(f.data, data + i, n);
             i += n;
+            const uint8_t store_fails = data[i - 1 - n] & 2u;
             if (f.len >= 2 && f.len <= JFW_FRAME_MAX_DATA && (f.data[1] & 0x80u)) {
-                f.data[1] &= 0x7Fu;
+                f.data[1] &= 0x0Fu;
                 f.data[0] = jfw_e2e_crc(f.can_id, f.data, f.len);
             }
             jfw_node_rx(&node, &f, t);
+            if (jfw_node_store_requested(&node)) {
+                CHECK(jfw_node_state(&node) == JFW_NODE_PRE_OPERATIONAL);
+                drain_outbox(&node);
+                CHECK(jfw_node_store_done(&node, store_fails ? JFW_E_PARAM_STORE : JFW_OK, 1, t) == JFW_OK);
+                CHECK(!jfw_node_store_requested(&node));
+            } else {
+                CHECK(jfw_node_store_done(&node, JFW_OK, 0, t) == JFW_E_INPUT_RANGE);
+            }
         } else if ((op & 3u) == 3u) {
             if (op & 4u) {
                 CHECK(jfw_node_boot(&node, NULL, JFW_E_PARAM_FILE, 7, t) == JFW_OK);
@@ -119,7 +132,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                 jfw_node_process(&node, t);
                 CHECK(jfw_node_next_deadline_us(&node) > t);   /* no timer left behind */
             } else {
-                jfw_node_period(&node, t, (op & 4u) != 0u);
+                jfw_node_period(&node, t, (int64_t)(op >> 2) * 100);
             }
         }
         drain_outbox(&node);

@@ -126,6 +126,8 @@ typedef struct {
     uint8_t state;               /* BOOT / PRE_OPERATIONAL / OPERATIONAL (FAULT: the core's) */
     uint8_t state_sent;          /* the state the last HEARTBEAT reported */
     uint8_t reset_requested;     /* NMT RESET_NODE received, jfw_node_boot not yet called */
+    uint8_t store_requested;     /* PARAM STORE received, jfw_node_store_done not yet called */
+    uint8_t store_index, store_seq;   /* the STORE request's, echoed in its response */
     int32_t pre_op_error;        /* HEARTBEAT's code in PRE_OPERATIONAL: a refused START's or a
                                     failed reload's jfw_err_t, 0 otherwise */
     int64_t now_us;              /* the time of the current call */
@@ -140,9 +142,15 @@ typedef struct {
     uint32_t k_last;             /* cycle index of the last step */
     uint32_t k_paced;            /* paced: periods stepped */
     uint8_t ctr_torque, ctr_telem;   /* E2E counters of the sent cyclic frames */
+    uint8_t ctr_hb, ctr_emcy;    /* E2E counters of HEARTBEAT and EMCY (issue 9) */
+    uint32_t hb_crc_sent;        /* hb_param_crc32 of the last HEARTBEAT */
+    uint8_t have_sync;           /* lockstep: a SYNC accepted since START */
+    uint8_t sync_rejecting;      /* inside a run of out-of-sequence SYNCs (EMCY 205 once) */
+    uint32_t sync_k;             /* cycle_index of the last accepted SYNC */
     uint8_t emcy_count;
     /* diagnostics (TELEMETRY), saturating */
     uint16_t deadline_misses, e2e_errors, rx_rejects, step_time_max_us;
+    uint16_t late_max_us;        /* paced: the latest period start since the last TELEMETRY */
     uint32_t tx_dropped;
     int32_t omega_q22;           /* the last step's velocity */
     /* outbox */
@@ -169,10 +177,15 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us);
 /* A frame the port's driver received damaged (wrong size): counted in rx_reject_count. */
 void jfw_node_rx_reject(jfw_node_t *node);
 
-/* Paced: one period of the port's clock; late = the period started late (deadline_misses).
- * Ticks the watchdog and steps once the first complete inputs after START arrived (or in FAULT:
- * TORQUE 0), then does jfw_node_process's timers. Nothing in lockstep. */
-void jfw_node_period(jfw_node_t *node, int64_t now_us, bool late);
+/* Paced: one period of the port's clock, started late_us after its deadline (<= 0: on time).
+ * late_us goes into TELEMETRY late_max_us (the worst since the last TELEMETRY, saturating);
+ * late_us > period_us / 2 counts in deadline_misses. A late period still runs exactly one step
+ * on the newest inputs: the port must not catch up on missed deadlines with a burst of calls
+ * (the Linux port skips them, and re-anchors its clock beyond 10 periods). Lateness alone is no
+ * fault: stale inputs are the watchdog's, a runaway the limits'. Ticks the watchdog and steps
+ * once the first complete inputs after START arrived (or in FAULT: TORQUE 0), then does
+ * jfw_node_process's timers. Nothing in lockstep. */
+void jfw_node_period(jfw_node_t *node, int64_t now_us, int64_t late_us);
 
 /* Timers: the SYNC watchdog (lockstep, OPERATIONAL), HEARTBEAT every 100 ms, TELEMETRY every
  * 100 ms in OPERATIONAL and FAULT. Call after the frames of a wake-up were received. */
@@ -187,6 +200,15 @@ int32_t jfw_node_error_code(const jfw_node_t *node);
 
 /* NMT RESET_NODE was received: the port loads the block and calls jfw_node_boot. */
 bool jfw_node_reset_requested(const jfw_node_t *node);
+
+/* PARAM STORE was accepted (PRE_OPERATIONAL): the port writes node->params into its storage
+ * (the block RESET_NODE boots) and calls jfw_node_store_done. */
+bool jfw_node_store_requested(const jfw_node_t *node);
+/* The port's answer to a STORE: PARAM_RESPONSE op STORE with the request's index and seq, value
+ * the CRC-32 of the held block, status OK (err == JFW_OK) or STORAGE_ERROR, then EMCY with err
+ * (JFW_E_PARAM_STORE) and the port's detail. JFW_E_INPUT_RANGE (nothing sent) if no STORE is
+ * pending, JFW_E_INPUT_NULL. */
+jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, int64_t now_us);
 
 /* The TELEMETRY frame now, out of schedule (the port sends it at exit: the final counters). */
 void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us);

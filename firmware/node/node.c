@@ -97,19 +97,59 @@ bool jfw_node_reset_requested(const jfw_node_t *node)
     return node != NULL && node->reset_requested != 0;
 }
 
+bool jfw_node_store_requested(const jfw_node_t *node)
+{
+    return node != NULL && node->store_requested != 0;
+}
+
+jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, int64_t now_us)
+{
+    if (node == NULL) {
+        return JFW_E_INPUT_NULL;
+    }
+    if (!node->store_requested) {
+        return JFW_E_INPUT_RANGE;   /* nothing asked for: nothing to answer */
+    }
+    node->now_us = now_us;
+    node->store_requested = 0;
+    node_param_response(node, FJ_CAN_PARAM_REQUEST_PARAM_OP_STORE_CHOICE,
+                        err == JFW_OK ? FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OK_CHOICE
+                                      : FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_STORAGE_ERROR_CHOICE,
+                        node->store_index, node->store_seq, (int64_t)jfw_params_crc32(&node->params));
+    if (err != JFW_OK) {
+        node_send_emcy(node, (int32_t)err, detail);
+    }
+    return JFW_OK;
+}
+
 void node_send_heartbeat(jfw_node_t *node)
 {
     jfw_node_state_t s = jfw_node_state(node);
-    struct fj_can_heartbeat_t m = {.hb_state = (uint8_t)s,
+    uint32_t crc = jfw_params_crc32(&node->params);
+    struct fj_can_heartbeat_t m = {.e2e_counter = node->ctr_hb,
+                                   .hb_state = (uint8_t)s,
                                    .hb_error_code = (uint16_t)jfw_node_error_code(node),
-                                   .hb_cycle_index = node->k_last};
-    uint8_t b[8];
+                                   .hb_cycle_index = node->k_last,
+                                   .hb_param_crc32 = crc};
+    uint8_t b[FJ_CAN_HEARTBEAT_LENGTH];
     int n = fj_can_heartbeat_pack(b, &m, sizeof b);
     if (n > 0) {
-        node_send(node, FJ_CAN_HEARTBEAT_FRAME_ID, b, n, false);
+        uint32_t id = FJ_CAN_HEARTBEAT_FRAME_ID + node->cfg.node_id;
+        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_hb) == JFW_OK) {
+            node_send(node, FJ_CAN_HEARTBEAT_FRAME_ID, b, n, true);
+        }
     }
     node->state_sent = (uint8_t)s;
+    node->hb_crc_sent = crc;
     node->next_hb_us = node->now_us + JFW_NODE_HEARTBEAT_PERIOD_US;
+}
+
+void node_note_params(jfw_node_t *node)
+{
+    /* a host sees the new held block at once, not 100 ms later */
+    if (jfw_params_crc32(&node->params) != node->hb_crc_sent) {
+        node_send_heartbeat(node);
+    }
 }
 
 void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
@@ -126,8 +166,9 @@ void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
         .e2e_error_count = node->e2e_errors,
         .rx_reject_count = node->rx_rejects,
         .cycle_index_lo = (uint16_t)(node->k_last & 0xFFFFu),
+        .late_max_us = node->late_max_us,
     };
-    uint8_t b[16];
+    uint8_t b[FJ_CAN_TELEMETRY_LENGTH];
     int n = fj_can_telemetry_pack(b, &m, sizeof b);
     if (n > 0) {
         uint32_t id = FJ_CAN_TELEMETRY_FRAME_ID + node->cfg.node_id;
@@ -136,6 +177,7 @@ void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
         }
     }
     node->step_time_max_us = 0;
+    node->late_max_us = 0;
     node->next_telem_us = node->now_us + JFW_NODE_TELEMETRY_PERIOD_US;
 }
 
@@ -156,12 +198,16 @@ void node_set_state(jfw_node_t *node, jfw_node_state_t s)
 void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail)
 {
     node->emcy_count++;
-    struct fj_can_emcy_t m = {.emcy_error_code = (uint16_t)code, .emcy_state = (uint8_t)jfw_node_state(node),
-                              .emcy_detail = detail, .emcy_count = node->emcy_count};
-    uint8_t b[8];
+    struct fj_can_emcy_t m = {.e2e_counter = node->ctr_emcy, .emcy_error_code = (uint16_t)code,
+                              .emcy_state = (uint8_t)jfw_node_state(node), .emcy_detail = detail,
+                              .emcy_count = node->emcy_count};
+    uint8_t b[FJ_CAN_EMCY_LENGTH];
     int n = fj_can_emcy_pack(b, &m, sizeof b);
     if (n > 0) {
-        node_send(node, FJ_CAN_EMCY_FRAME_ID, b, n, false);
+        uint32_t id = FJ_CAN_EMCY_FRAME_ID + node->cfg.node_id;
+        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_emcy) == JFW_OK) {
+            node_send(node, FJ_CAN_EMCY_FRAME_ID, b, n, true);
+        }
     }
 }
 
@@ -187,7 +233,7 @@ static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
         .cycle_index_lo = (uint16_t)(k & 0xFFFFu),
         .saturated = out->saturated ? 1u : 0u,
     };
-    uint8_t b[16];
+    uint8_t b[FJ_CAN_TORQUE_LENGTH];
     int n = fj_can_torque_pack(b, &m, sizeof b);
     if (n > 0) {
         uint32_t id = FJ_CAN_TORQUE_FRAME_ID + node->cfg.node_id;
@@ -268,6 +314,7 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
     }
     node->now_us = now_us;
     node->reset_requested = 0;
+    node->store_requested = 0;   /* a reboot answers no pending STORE: the host times out and asks again */
     node->state = JFW_NODE_BOOT;
     node_send_heartbeat(node);
     /* committed only when the port loaded the whole block: a half-parsed one never runs */
@@ -312,13 +359,19 @@ void jfw_node_process(jfw_node_t *node, int64_t now_us)
     periodic(node);
 }
 
-void jfw_node_period(jfw_node_t *node, int64_t now_us, bool late)
+void jfw_node_period(jfw_node_t *node, int64_t now_us, int64_t late_us)
 {
     if (node == NULL || !node->cfg.paced) {
         return;
     }
     node->now_us = now_us;
-    if (late) {
+    /* A late period still runs exactly one step on the newest inputs (the port does not burst
+     * through the deadlines it missed). Lateness alone is no fault: what it breaks, stale inputs
+     * or a runaway, the watchdog and the limits catch. */
+    if (late_us > (int64_t)node->late_max_us) {
+        node->late_max_us = (uint16_t)(late_us > UINT16_MAX ? UINT16_MAX : late_us);
+    }
+    if (late_us > (int64_t)(node->cfg.period_us / 2u)) {
         node_sat_inc(&node->deadline_misses);
     }
     /* Not before the first ENCODER and SETPOINT after START: a step on no measurement would

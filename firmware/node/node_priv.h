@@ -19,6 +19,11 @@ void node_sat_add(uint16_t *c, uint32_t n);
 /* Queues one frame in the outbox (dropped and counted in tx_dropped when it is full). */
 void node_send(jfw_node_t *node, uint32_t base_id, const uint8_t *data, int len, bool fd);
 void node_send_heartbeat(jfw_node_t *node);
+/* HEARTBEAT now if the held block's CRC-32 differs from the one the last HEARTBEAT reported. */
+void node_note_params(jfw_node_t *node);
+/* Sends one PARAM_RESPONSE. */
+void node_param_response(jfw_node_t *node, uint32_t op, uint32_t status, uint32_t index, uint32_t seq,
+                         int64_t value);
 void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail);
 /* Sends HEARTBEAT and TELEMETRY if the reported state changed since the last HEARTBEAT. */
 void node_note_state(jfw_node_t *node);

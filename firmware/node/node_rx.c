@@ -10,11 +10,17 @@
 #define NMT_RESET_FAULT FJ_CAN_NMT_NMT_COMMAND_RESET_FAULT_CHOICE
 #define PARAM_READ FJ_CAN_PARAM_REQUEST_PARAM_OP_READ_CHOICE
 #define PARAM_WRITE FJ_CAN_PARAM_REQUEST_PARAM_OP_WRITE_CHOICE
+#define PARAM_STORE FJ_CAN_PARAM_REQUEST_PARAM_OP_STORE_CHOICE
+#define PARAM_RESTORE FJ_CAN_PARAM_REQUEST_PARAM_OP_RESTORE_DEFAULTS_CHOICE
+#define PARAM_OP_NONE FJ_CAN_PARAM_RESPONSE_PARAM_OP_NONE_CHOICE
+#define PST_BAD_REQUEST FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_BAD_REQUEST_CHOICE
 #define PST_OK FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OK_CHOICE
 #define PST_UNKNOWN_INDEX FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_UNKNOWN_INDEX_CHOICE
 #define PST_OUT_OF_RANGE FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OUT_OF_RANGE_CHOICE
 #define PST_WRONG_STATE FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_WRONG_STATE_CHOICE
 _Static_assert(FJ_CAN_PARAM_RESPONSE_PARAM_OP_WRITE_CHOICE == PARAM_WRITE, "one param_op table");
+_Static_assert(FJ_CAN_PARAM_RESPONSE_PARAM_OP_RESTORE_DEFAULTS_CHOICE == PARAM_RESTORE, "one param_op table");
+_Static_assert(JFW_E2E_POLICY_AVAILABILITY == 1 && JFW_E2E_N_POLICIES == 2, "e2e_policy's range is 0..1");
 
 /* The SETPOINT's scales are the core's formats except the velocity (Q18 on the wire, Q22 in the
  * core: exact, |raw| < 2^23). */
@@ -35,8 +41,13 @@ static void start_operational(jfw_node_t *node)
     node->enc_rejecting = 0;
     node->sp_rejecting = 0;
     node->wd_ticking = 0;
+    node->have_sync = 0;
+    node->sync_rejecting = 0;
+    /* e2e_policy passed jfw_configure (integer 0..1): the receivers judge the streams with it */
+    const uint32_t policy = (uint32_t)(node->params.e2e_policy / JFW_PARAM_SCALE);
     for (int s = 0; s < JFW_N_STREAMS; s++) {
         jfw_e2e_rx_reset(&node->rx[s]);
+        (void)jfw_e2e_rx_set_policy(&node->rx[s], policy);
     }
     /* SYNC is supervised in time here (lockstep) or not at all (paced: no SYNC); the core counts
      * ENCODER and SETPOINT per control period. */
@@ -125,34 +136,91 @@ static jfw_err_t check_param_write(const jfw_node_t *node, int32_t idx, int64_t 
     return JFW_OK;
 }
 
+void node_param_response(jfw_node_t *node, uint32_t op, uint32_t status, uint32_t index, uint32_t seq,
+                         int64_t value)
+{
+    struct fj_can_param_response_t r = {.param_op = (uint8_t)op, .param_status = (uint8_t)status,
+                                        .param_index = (uint8_t)index, .param_seq = (uint8_t)seq,
+                                        .param_value_micro = value};
+    uint8_t b[FJ_CAN_PARAM_RESPONSE_LENGTH];
+    int n = fj_can_param_response_pack(b, &r, sizeof b);
+    if (n > 0) {
+        node_send(node, FJ_CAN_PARAM_RESPONSE_FRAME_ID, b, n, true);
+    }
+}
+
+static bool param_op_known(uint32_t op)
+{
+    return op == PARAM_READ || op == PARAM_WRITE || op == PARAM_STORE || op == PARAM_RESTORE;
+}
+
+/* The factory block: the core's defaults where a field has one, the control parameters 0 (START
+ * is refused until they are written). */
+static void restore_defaults(jfw_params_t *p)
+{
+    *p = (jfw_params_t){0};
+    jfw_params_defaults(p);
+}
+
 void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
 {
-    struct fj_can_param_request_t q;
-    if (len != FJ_CAN_PARAM_REQUEST_LENGTH || fj_can_param_request_unpack(&q, d, len) < 0) {
+    /* A request of the wrong length or with an unknown op is answered BAD_REQUEST instead of
+     * silence, so a client learns what is wrong: unpacked from the bytes it has (the rest read
+     * as 0), op echoed if known else 0, index and seq as far as the bytes have them, value 0. */
+    uint8_t buf[FJ_CAN_PARAM_REQUEST_LENGTH] = {0};
+    for (uint8_t i = 0; i < len && i < FJ_CAN_PARAM_REQUEST_LENGTH; i++) {
+        buf[i] = d[i];
+    }
+    struct fj_can_param_request_t q = {0};
+    bool unpacked = fj_can_param_request_unpack(&q, buf, sizeof buf) >= 0;
+    if (len != FJ_CAN_PARAM_REQUEST_LENGTH || !unpacked || !param_op_known(q.param_op)) {
         node_sat_inc(&node->rx_rejects);
+        node_param_response(node, param_op_known(q.param_op) ? q.param_op : PARAM_OP_NONE, PST_BAD_REQUEST,
+                            q.param_index, q.param_seq, 0);
         return;
     }
-    struct fj_can_param_response_t r = {.param_op = q.param_op, .param_status = PST_OK,
-                                        .param_index = q.param_index, .param_seq = q.param_seq};
+    uint32_t status = PST_OK;
     int64_t v = 0;
     int32_t idx = (int32_t)q.param_index;
+    const bool pre_op = jfw_node_state(node) == JFW_NODE_PRE_OPERATIONAL;
+    if (q.param_op == PARAM_STORE || q.param_op == PARAM_RESTORE) {
+        /* index and value ignored; the held block changes only in PRE_OPERATIONAL */
+        if (!pre_op) {
+            node_sat_inc(&node->rx_rejects);
+            node_param_response(node, q.param_op, PST_WRONG_STATE, q.param_index, q.param_seq, 0);
+            return;
+        }
+        if (q.param_op == PARAM_STORE) {
+            /* the node cannot write storage: the port stores node->params and answers through
+             * jfw_node_store_done */
+            node->store_requested = 1;
+            node->store_index = q.param_index;
+            node->store_seq = q.param_seq;
+            return;
+        }
+        restore_defaults(&node->params);
+        node_param_response(node, q.param_op, PST_OK, q.param_index, q.param_seq,
+                            (int64_t)jfw_params_crc32(&node->params));
+        node_note_params(node);
+        return;
+    }
     if (jfw_param_get(&node->params, idx, &v) != JFW_OK) {
-        r.param_status = PST_UNKNOWN_INDEX;
+        status = PST_UNKNOWN_INDEX;
         node_sat_inc(&node->rx_rejects);
     } else if (q.param_op == PARAM_WRITE) {
         int64_t lo;
         int64_t hi;
         int32_t bad = -1;
         jfw_err_t e;
-        if (jfw_node_state(node) != JFW_NODE_PRE_OPERATIONAL) {
-            r.param_status = PST_WRONG_STATE;
+        if (!pre_op) {
+            status = PST_WRONG_STATE;
             node_sat_inc(&node->rx_rejects);
         } else if (jfw_param_range(idx, &lo, &hi) != JFW_OK || q.param_value_micro < lo ||
                    q.param_value_micro > hi) {
-            r.param_status = PST_OUT_OF_RANGE;
+            status = PST_OUT_OF_RANGE;
             node_sat_inc(&node->rx_rejects);
         } else if ((e = check_param_write(node, idx, q.param_value_micro, &bad)) != JFW_OK) {
-            r.param_status = PST_OUT_OF_RANGE;
+            status = PST_OUT_OF_RANGE;
             node_sat_inc(&node->rx_rejects);
             /* the response has no room for the reason: the EMCY carries it (state unchanged) */
             node_send_emcy(node, (int32_t)e, (uint32_t)idx << 16 | (uint32_t)(uint16_t)bad);
@@ -160,16 +228,9 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
             (void)jfw_param_set(&node->params, idx, q.param_value_micro);
             v = q.param_value_micro;
         }
-    } else if (q.param_op != PARAM_READ) {
-        r.param_status = PST_OUT_OF_RANGE;
-        node_sat_inc(&node->rx_rejects);
     }
-    r.param_value_micro = v;
-    uint8_t b[12];
-    int n = fj_can_param_response_pack(b, &r, sizeof b);
-    if (n > 0) {
-        node_send(node, FJ_CAN_PARAM_RESPONSE_FRAME_ID, b, n, true);
-    }
+    node_param_response(node, q.param_op, status, q.param_index, q.param_seq, v);
+    node_note_params(node);
 }
 
 /* The E2E receive check of one cyclic frame of `stream`: true when it is to be used, else the
@@ -177,10 +238,14 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
  * Counted in e2e_error_count: every discarded frame (CRC, repeated, out of sequence) and every
  * frame the counter shows lost (bridged). In PRE_OPERATIONAL nothing is supervised: the CRC
  * alone decides. A fault code from the check latches the fault while OPERATIONAL. */
-static bool rx_cyclic(jfw_node_t *node, jfw_stream_t stream, uint32_t id, const uint8_t *d, uint8_t len,
-                      uint8_t expect_len)
+static bool rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f, uint8_t expect_len)
 {
-    if (len != expect_len) {
+    const uint32_t id = f->can_id;
+    const uint8_t *d = f->data;
+    const uint8_t len = f->len;
+    /* malformed before E2E (rx_reject_count, never toward max_errors): the wrong length, a
+     * classic frame where the DBC says CAN FD, or the reserved high nibble of byte 1 set */
+    if (len != expect_len || !f->fd || (d[1] & 0xF0u) != 0u) {
         node_sat_inc(&node->rx_rejects);
         return false;
     }
@@ -218,10 +283,28 @@ static void reject_content(jfw_node_t *node, uint8_t *rejecting, jfw_err_t code,
 
 static void on_sync(jfw_node_t *node, uint32_t cycle_index)
 {
-    node->last_sync_us = node->now_us;
     if (node->cfg.paced) {
+        node->last_sync_us = node->now_us;
         return;   /* paced runs on the port's clock */
     }
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        /* Lockstep: after the first SYNC after START, cycle_index must be the last accepted + 1
+         * (+ the SYNCs the E2E counter shows lost and bridged). Any other is not stepped on and
+         * does not feed the SYNC watchdog; EMCY 205 at the first of a run. */
+        uint32_t expect = node->sync_k + 1u + node->rx[JFW_STREAM_SYNC].lost_last;
+        if (node->have_sync && cycle_index != expect) {
+            node_sat_inc(&node->rx_rejects);
+            if (!node->sync_rejecting) {
+                node_send_emcy(node, JFW_E_INPUT_SEQUENCE, cycle_index);
+            }
+            node->sync_rejecting = 1;
+            return;
+        }
+        node->have_sync = 1;
+        node->sync_rejecting = 0;
+        node->sync_k = cycle_index;
+    }
+    node->last_sync_us = node->now_us;
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
         uint16_t k16 = (uint16_t)(cycle_index & 0xFFFFu);
         bool enc_fresh = node->have_enc && node->enc_k == k16;
@@ -243,11 +326,12 @@ static void on_sync(jfw_node_t *node, uint32_t cycle_index)
     node_control_step(node, cycle_index);
 }
 
-static void on_encoder(jfw_node_t *node, uint32_t id, const uint8_t *d, uint8_t len)
+static void on_encoder(jfw_node_t *node, const jfw_frame_t *f)
 {
     struct fj_can_encoder_t m;
-    if (!rx_cyclic(node, JFW_STREAM_ENCODER, id, d, len, FJ_CAN_ENCODER_LENGTH) ||
-        fj_can_encoder_unpack(&m, d, len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+    const uint32_t id = f->can_id;
+    if (!rx_cyclic(node, JFW_STREAM_ENCODER, f, FJ_CAN_ENCODER_LENGTH) ||
+        fj_can_encoder_unpack(&m, f->data, f->len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
         return;
     }
     jfw_err_t e = jfw_check_encoder(&node->joint, m.enc_count);
@@ -264,11 +348,12 @@ static void on_encoder(jfw_node_t *node, uint32_t id, const uint8_t *d, uint8_t 
     }
 }
 
-static void on_setpoint(jfw_node_t *node, uint32_t id, const uint8_t *d, uint8_t len)
+static void on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
 {
     struct fj_can_setpoint_t m;
-    if (!rx_cyclic(node, JFW_STREAM_SETPOINT, id, d, len, FJ_CAN_SETPOINT_LENGTH) ||
-        fj_can_setpoint_unpack(&m, d, len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+    const uint32_t id = f->can_id;
+    if (!rx_cyclic(node, JFW_STREAM_SETPOINT, f, FJ_CAN_SETPOINT_LENGTH) ||
+        fj_can_setpoint_unpack(&m, f->data, f->len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
         return;
     }
     const int32_t vel_q22 = m.vel_ref_rad_s * VEL_UP;
@@ -317,20 +402,29 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
     }
     const uint8_t *d = frame->data;
     const uint32_t n = node->cfg.node_id;
+    /* the frame type is the DBC's: NMT classic CAN, everything else this node receives CAN FD;
+     * a frame of the other type is rejected (rx_reject_count) */
     if (id == FJ_CAN_NMT_FRAME_ID) {
+        if (frame->fd) {
+            node_sat_inc(&node->rx_rejects);
+            return;
+        }
         node_handle_nmt(node, d, len);
     } else if (id == FJ_CAN_SYNC_FRAME_ID) {
         struct fj_can_sync_t m;
-        if (!rx_cyclic(node, JFW_STREAM_SYNC, id, d, len, FJ_CAN_SYNC_LENGTH) ||
-            fj_can_sync_unpack(&m, d, len) < 0) {
+        if (!rx_cyclic(node, JFW_STREAM_SYNC, frame, FJ_CAN_SYNC_LENGTH) || fj_can_sync_unpack(&m, d, len) < 0) {
             return;
         }
         on_sync(node, m.cycle_index);
     } else if (id == FJ_CAN_ENCODER_FRAME_ID + n) {
-        on_encoder(node, id, d, len);
+        on_encoder(node, frame);
     } else if (id == FJ_CAN_SETPOINT_FRAME_ID + n) {
-        on_setpoint(node, id, d, len);
+        on_setpoint(node, frame);
     } else if (id == FJ_CAN_PARAM_REQUEST_FRAME_ID + n) {
+        if (!frame->fd) {
+            node_sat_inc(&node->rx_rejects);
+            return;
+        }
         node_handle_param(node, d, len);
     } else {
         node_sat_inc(&node->rx_rejects);   /* the port's filter should have kept it out */

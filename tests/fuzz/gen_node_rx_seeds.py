@@ -13,11 +13,16 @@ OUT = Path(__file__).resolve().parent / "node_rx"
 NODE = 5                      # the harness's node id
 
 
-def frame(name: str, node: int | None, **raw) -> bytes:
+def frame(name: str, node: int | None, length: int | None = None, fd_flags: int = 0, **raw) -> bytes:
+    """A frame record: the DBC's frame type (CAN FD or classic), `length` cuts or pads the data;
+    fd_flags bit 1 makes a STORE the frame asks for fail (the harness's STORAGE_ERROR)."""
     t = next(m for m in wire.MESSAGE_TYPES if m.DBC_NAME == name)
     cid = wire.can_id(t, node)
     data = wire.pack_raw(name, [raw.get(s, 0) for s in wire.layout(name).signals], cid)
-    return bytes((0, cid & 0xFF, cid >> 8, len(data), int(len(data) > 8))) + data
+    if length is not None:
+        data = (data + bytes(64))[:length]
+    fd = int(wire.database().get_message_by_name(name).is_fd)
+    return bytes((0, cid & 0xFF, cid >> 8, len(data), fd | fd_flags)) + data
 
 
 def wait(op: int, dt_us: int) -> bytes:
@@ -41,7 +46,24 @@ def seeds() -> dict[str, bytes]:
     nmt = bytes((0,)) + b"".join(frame("NMT", None, nmt_command=c, nmt_node=n)
                                  for c, n in ((1, 5), (2, 0), (128, 5), (1, 0), (130, 5), (129, 5))) \
         + bytes((3,)) + bytes((7,)) + wait(1, 60000) + wait(1, 60000)
-    return {"lockstep": lock, "paced": paced, "params": params, "nmt": nmt}
+    # issue 9: STORE (answered OK, then STORAGE_ERROR), RESTORE_DEFAULTS, a short and an unknown-op
+    # request (BAD_REQUEST), then a write of e2e_policy and START
+    lifecycle = bytes((0,)) + b"".join((
+        frame("PARAM_REQUEST", NODE, param_op=3, param_seq=1),
+        frame("PARAM_REQUEST", NODE, fd_flags=2, param_op=3, param_seq=2),
+        frame("PARAM_REQUEST", NODE, param_op=4, param_seq=3),
+        frame("PARAM_REQUEST", NODE, length=5, param_op=1, param_index=19, param_seq=4),
+        frame("PARAM_REQUEST", NODE, param_op=9, param_index=19, param_seq=5),
+        frame("PARAM_REQUEST", NODE, param_op=2, param_index=27, param_seq=6, param_value_micro=0),
+        frame("NMT", None, nmt_command=1, nmt_node=5)))
+    # lockstep with the SYNC out of sequence and a flood of CRC-invalid SYNCs beside the stream
+    bad_sync = bytearray(frame("SYNC", None, e2e_counter=3, cycle_index=99))
+    bad_sync[6] ^= 0x55
+    seq = bytes((2,)) + b"".join(cyclic(k, k % 15) + frame("SYNC", None, e2e_counter=k % 15,
+                                                           cycle_index=k if k != 7 else 70)
+                                 + bytes(bad_sync) + wait(1, 1000) for k in range(20))
+    return {"lockstep": lock, "paced": paced, "params": params, "nmt": nmt, "lifecycle": lifecycle,
+            "sync_sequence": seq}
 
 
 def main() -> None:

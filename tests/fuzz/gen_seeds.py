@@ -30,10 +30,19 @@ def params_seeds() -> dict[str, bytes]:
     rec = lambda idx, op, v: struct.pack("<bBq", idx, op, v)
     # structured: Table II, then writes (op 0 = as is, odd = folded into the range, 3/7 = min/max)
     writes = (b"\x01" + rec(14, 0, 250000) + rec(2, 1, 123456789) + rec(20, 7, 0) + rec(17, 3, 0)
-              + rec(21, 1, 5_000_000) + rec(24, 0, 1_000_000) + bytes(range(64)))
+              + rec(21, 1, 5_000_000) + rec(24, 0, 1_000_000) + rec(27, 0, 0) + bytes(range(64)))
     edges = b"\x01" + b"".join(rec(i, 7 if i % 2 else 3, 0) for i in range(16))
-    bad = b"\x01" + rec(22, 0, 2_000_000) + rec(23, 0, 1_000_000) + rec(-5, 0, 1) + rec(27, 0, 1)
+    bad = b"\x01" + rec(22, 0, 2_000_000) + rec(23, 0, 1_000_000) + rec(-5, 0, 1) + rec(28, 0, 1) + rec(27, 0, 2_000_000)
     return {"table2_raw": raw, "table2_deg_raw": raw_deg, "writes": writes, "edges": edges, "bad": bad}
+
+
+def raw_frame(name: str, node: int | None, **raw) -> wire.Frame:
+    """A frame packed from the DBC with raw values (CRC computed): for the messages whose typed
+    dataclass in host/ does not carry every DBC signal yet (HEARTBEAT, EMCY of issue 9)."""
+    t = next(m for m in wire.MESSAGE_TYPES if m.DBC_NAME == name)
+    cid = wire.can_id(t, node)
+    data = wire.pack_raw(name, [raw.get(s, 0) for s in wire.layout(name).signals], cid)
+    return wire.Frame(cid, data, True, True)
 
 
 def frame_record(f: wire.Frame) -> bytes:
@@ -55,8 +64,9 @@ def e2e_seeds() -> dict[str, bytes]:
     other = [wire.encode(wire.Torque(tau_cmd_nm=1.0, tau_obs_nm=2.0, torsion_est_deg=0.01, cycle_index_lo=3,
                                      e2e_counter=4), 2),
              wire.encode(wire.Nmt(nmt_command=wire.NmtCommand.START)),
-             wire.encode(wire.Heartbeat(hb_state=wire.DriverState.OPERATIONAL, hb_cycle_index=9), 2),
-             wire.encode(wire.Emcy(emcy_error_code=311, emcy_state=wire.DriverState.FAULT), 2),
+             raw_frame("HEARTBEAT", 2, e2e_counter=3, hb_state=int(wire.DriverState.OPERATIONAL),
+                       hb_cycle_index=9, hb_param_crc32=0xDEADBEEF),
+             raw_frame("EMCY", 2, e2e_counter=1, emcy_error_code=311, emcy_state=int(wire.DriverState.FAULT)),
              wire.encode(wire.ParamRequest(param_op=wire.ParamOp.WRITE, param_index=21, param_seq=1,
                                            param_value_micro=20_000_000), 2),
              wire.encode(wire.ParamResponse(param_op=wire.ParamOp.READ, param_status=wire.ParamStatus.OK,

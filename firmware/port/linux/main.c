@@ -1,12 +1,14 @@
 /* joint_fw - one joint driver as a Linux process on a SocketCAN bus (issue 4).
  *
- *   joint_fw --iface vcan0 --node N --params FILE [--paced] [--period-us 1000] [--verbose]
+ *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--verbose]
  *
  * The node (state machine, parameter server, E2E, watchdog, control step, every frame sent) is
  * the portable node layer (firmware/include/jfw_node.h) around the core (jointfw.h); this file
  * is the command line, the clock and the two run loops, node_bus.c the socket, param_file.c the
- * parameter file. On NMT RESET_NODE the file is parsed again into a scratch block, which the node
- * takes only if the whole file parsed (else EMCY 105 and the block held is kept).
+ * parameter file. The file is the driver's parameter storage (CANopen style): booted at start and
+ * on NMT RESET_NODE (parsed into a scratch block, taken only if the whole file parsed, else EMCY
+ * 105 and the block held is kept), written atomically on PARAM STORE. Without --params the driver
+ * boots the factory block (configured entirely over CAN) and STORE answers STORAGE_ERROR.
  *
  * Timing: lockstep (default) runs one jfw_step per SYNC, on the ENCODER and SETPOINT frames of the
  * same cycle, and answers with TORQUE: deterministic, as fast as the bus allows. --paced runs on
@@ -72,25 +74,54 @@ static void note_state(fw_t *fw)
     }
 }
 
-/* NMT RESET_NODE: the file again, into a scratch block; the node commits it only if it parsed. */
-static void reset_node(jfw_node_t *node, int64_t t_us, void *ctx)
+/* The factory block: the core's defaults, the control parameters 0 (START refused until written). */
+static void factory_block(jfw_params_t *p)
+{
+    memset(p, 0, sizeof *p);
+    jfw_params_defaults(p);
+}
+
+/* PARAM STORE: the held block into the file; NMT RESET_NODE: the file again, into a scratch
+ * block the node commits only if it parsed (without --params: the factory block). */
+static void on_request(jfw_node_t *node, int64_t t_us, void *ctx)
 {
     fw_t *fw = ctx;
-    jfw_params_t scratch;
     char err[512];
-    int rc = pf_load_file(fw->opt->params_path, &scratch, err, sizeof err);
-    if (rc != 0) {
-        fprintf(stderr, "joint_fw[%d]: reset: %s (parameters kept)\n", fw->opt->node, err);
-        (void)jfw_node_boot(node, NULL, JFW_E_PARAM_FILE, rc > 0 ? (uint32_t)rc : 0u, t_us);
-    } else {
-        (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
+    if (jfw_node_store_requested(node)) {
+        if (fw->opt->params_path == NULL) {
+            fprintf(stderr, "joint_fw[%d]: store: no --params file to store into\n", fw->opt->node);
+            (void)jfw_node_store_done(node, JFW_E_PARAM_STORE, 0u, t_us);
+        } else {
+            int rc = pf_store_file(fw->opt->params_path, &node->params, err, sizeof err);
+            if (rc != 0) {
+                fprintf(stderr, "joint_fw[%d]: store: %s\n", fw->opt->node, err);
+            }
+            /* detail: errno of the failed call, or 0x10000 + the field that would not load back */
+            uint32_t detail = rc > 0 ? (uint32_t)rc : (rc < 0 ? 0x10000u + (uint32_t)(-rc - 1) : 0u);
+            (void)jfw_node_store_done(node, rc == 0 ? JFW_OK : JFW_E_PARAM_STORE, detail, t_us);
+        }
+    }
+    if (jfw_node_reset_requested(node)) {
+        jfw_params_t scratch;
+        if (fw->opt->params_path == NULL) {
+            factory_block(&scratch);
+            (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
+        } else {
+            int rc = pf_load_file(fw->opt->params_path, &scratch, err, sizeof err);
+            if (rc != 0) {
+                fprintf(stderr, "joint_fw[%d]: reset: %s (parameters kept)\n", fw->opt->node, err);
+                (void)jfw_node_boot(node, NULL, JFW_E_PARAM_FILE, rc > 0 ? (uint32_t)rc : 0u, t_us);
+            } else {
+                (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
+            }
+        }
     }
     note_state(fw);
 }
 
 static int drain(fw_t *fw, int64_t t_us)
 {
-    int d = nb_drain(fw->sock, &fw->node, t_us, reset_node, fw);
+    int d = nb_drain(fw->sock, &fw->node, t_us, on_request, fw);
     note_state(fw);
     return d;
 }
@@ -143,32 +174,64 @@ static int run_paced(fw_t *fw)
         if (late > 10 * fw->opt->period_ns) {
             /* far behind (the process was stopped): restart the clock instead of bursting */
             clock_gettime(CLOCK_MONOTONIC, &next);
+        } else if (late >= fw->opt->period_ns) {
+            /* the deadlines passed meanwhile are skipped, not caught up with a burst of steps:
+             * this period runs one step on the newest inputs, the next deadline stays on the grid */
+            int64_t skip = (late / fw->opt->period_ns) * fw->opt->period_ns;
+            int64_t sn = (int64_t)next.tv_nsec + skip;
+            next.tv_sec += (time_t)(sn / 1000000000LL);
+            next.tv_nsec = (long)(sn % 1000000000LL);
         }
         int d = drain(fw, t_now / 1000);
         if (d < 0) {
             return d;
         }
-        jfw_node_period(&fw->node, t_now / 1000, late > fw->opt->period_ns / 2);
+        jfw_node_period(&fw->node, t_now / 1000, late / 1000);
         nb_flush(fw->sock, &fw->node);
         note_state(fw);
     }
     return 0;
 }
 
+/* the units for --help, from the one table (the core keeps no unit strings: flash) */
+static const char *const PARAM_UNITS[JFW_N_PARAMS] = {
+#define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) unit,
+#include "jfw_params.def"
+#undef JFW_PARAM
+};
+
 static void usage(FILE *out)
 {
     fprintf(out,
-            "usage: joint_fw --iface IFACE --node N --params FILE [--paced] [--period-us US] [--verbose]\n"
-            "  One joint driver on a SocketCAN bus (frames: firmware/dbc/flexjoint.dbc).\n"
+            "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--verbose]\n"
+            "  One joint driver on a SocketCAN bus (frames and protocol: firmware/dbc/flexjoint.dbc,\n"
+            "  firmware/dbc/README.md).\n"
             "  --iface IFACE    CAN interface (e.g. vcan0)\n"
             "  --node N         node id %d..%d: CAN id = base + N\n"
-            "  --params FILE    parameter file: one 'name value' per line, names of jointfw.h's\n"
-            "                   jfw_params_t (e.g. 'kp_nm_per_rad 1.3'), at most 6 decimals, '#' comments\n"
+            "  --params FILE    the driver's parameter storage: booted at start and on NMT RESET_NODE,\n"
+            "                   written (atomically, every field) on PARAM STORE. Without it the driver\n"
+            "                   boots out of the box: the factory block (defaults, control parameters 0),\n"
+            "                   configured entirely over CAN; STORE then answers STORAGE_ERROR.\n"
             "  --paced          run on the own clock (clock_nanosleep) instead of one step per SYNC\n"
-            "  --period-us US   control period in paced mode (default 1000)\n"
+            "  --period-us US   control period in paced mode (default 1000; must equal ts_s)\n"
             "  --verbose        state changes on stderr\n"
-            "  Exits 0 on SIGINT/SIGTERM, 1 on a bus error, 2 on a usage or parameter error.\n",
+            "  Parameter file: one 'name value' per line ('=' allowed between), '#' comments, decimal\n"
+            "  values with at most 6 decimals, each name at most once, each value within its range.\n"
+            "  Index, name, unit, and whether the file must give it (else: the default):\n",
             JFW_NODE_ID_MIN, JFW_NODE_ID_MAX);
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        int64_t d = 0;
+        bool has = jfw_param_default(i, &d);
+        uint64_t a = d < 0 ? (uint64_t)0 - (uint64_t)d : (uint64_t)d;
+        if (has) {
+            fprintf(out, "    %2d %-28s [%s] optional, default %s%" PRIu64 ".%06" PRIu64 "\n", (int)i,
+                    jfw_param_name(i), PARAM_UNITS[i], d < 0 ? "-" : "", a / 1000000u, a % 1000000u);
+        } else {
+            fprintf(out, "    %2d %-28s [%s] required\n", (int)i, jfw_param_name(i), PARAM_UNITS[i]);
+        }
+    }
+    fprintf(out, "  Exits 0 on SIGINT/SIGTERM, 1 on a bus error, 2 on a usage or parameter-file error\n"
+                 "  (a missing or bad --params file at start: one line naming the problem).\n");
 }
 
 static int parse_int(const char *s, long lo, long hi, long *out)
@@ -226,8 +289,8 @@ static int parse_args(int argc, char **argv, options_t *o)
             return 2;
         }
     }
-    if (o->iface == NULL || o->node < 0 || o->params_path == NULL) {
-        fprintf(stderr, "joint_fw: --iface, --node and --params are required (see --help)\n");
+    if (o->iface == NULL || o->node < 0) {
+        fprintf(stderr, "joint_fw: --iface and --node are required (see --help)\n");
         return 2;
     }
     return 0;
@@ -251,7 +314,9 @@ int main(int argc, char **argv)
     }
     jfw_params_t scratch;
     char err[512];
-    if (pf_load_file(opt.params_path, &scratch, err, sizeof err) != 0) {
+    if (opt.params_path == NULL) {
+        factory_block(&scratch);   /* out of the box: configured over CAN */
+    } else if (pf_load_file(opt.params_path, &scratch, err, sizeof err) != 0) {
         fprintf(stderr, "joint_fw: %s\n", err);
         return 2;
     }

@@ -50,7 +50,7 @@ void nb_flush(int sock, jfw_node_t *node)
 #define NB_DRAIN_MAX_FRAMES 64
 #define NB_DRAIN_BATCH 16
 
-int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_reset_fn on_reset, void *ctx)
+int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_request_fn on_request, void *ctx)
 {
     /* One recvmmsg per batch instead of one recv per frame (and none to learn that the queue is
      * empty when a batch comes back short): inside UML every guest process shares one virtual
@@ -81,8 +81,8 @@ int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_reset_fn on_reset, v
             memcpy(fr.data, f[i].data, f[i].len <= CANFD_MAX_DLEN ? f[i].len : CANFD_MAX_DLEN);
             jfw_node_rx(node, &fr, now_us);
             nb_flush(sock, node);
-            if (jfw_node_reset_requested(node)) {
-                on_reset(node, now_us, ctx);   /* the frames behind it reach the rebooted node */
+            if (jfw_node_store_requested(node) || jfw_node_reset_requested(node)) {
+                on_request(node, now_us, ctx);   /* the frames behind it reach the stored/rebooted node */
                 nb_flush(sock, node);
             }
         }

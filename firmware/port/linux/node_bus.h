@@ -15,12 +15,13 @@ int nb_open(const char *iface, int node_id);
  * take is dropped and counted in node->tx_dropped (the next period sends fresh data). */
 void nb_flush(int sock, jfw_node_t *node);
 
-/* The port's answer to NMT RESET_NODE: load the block and jfw_node_boot. */
-typedef void (*nb_reset_fn)(jfw_node_t *node, int64_t now_us, void *ctx);
+/* The port's answer to a request the node cannot serve itself: PARAM STORE (store node->params,
+ * jfw_node_store_done) and NMT RESET_NODE (load the block, jfw_node_boot). */
+typedef void (*nb_request_fn)(jfw_node_t *node, int64_t now_us, void *ctx);
 
 /* Hands every waiting frame (at most 64 per call) to jfw_node_rx at now_us, flushing the outbox
- * after each; after a frame that requested a reset, on_reset runs before the next frame. 0, or
- * -errno on a socket error. */
-int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_reset_fn on_reset, void *ctx);
+ * after each; after a frame that requested a store or a reset, on_request runs before the next
+ * frame. 0, or -errno on a socket error. */
+int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_request_fn on_request, void *ctx);
 
 #endif

@@ -1,4 +1,5 @@
 /* param_file.c - see param_file.h. */
+#define _GNU_SOURCE   /* mkstemp, fsync with -std=c11 */
 #include "param_file.h"
 
 #include <errno.h>
@@ -6,6 +7,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 /* 0, -1 not a number, -2 finer than 1e-6 (not representable in micro-units) */
 static int parse_micro(const char *s, int64_t *out)
@@ -184,4 +186,83 @@ int pf_load_file(const char *path, jfw_params_t *out, char *err, size_t errlen)
     }
     free(buf);
     return rc;
+}
+
+int pf_format(const jfw_params_t *p, char *buf, size_t len)
+{
+    size_t pos = 0;
+    int n = snprintf(buf, len, "# joint_fw parameter block (PARAM STORE), CRC-32 0x%08" PRIX32 "\n",
+                     jfw_params_crc32(p));
+    if (n < 0 || (size_t)n >= len) {
+        return -1;
+    }
+    pos = (size_t)n;
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        int64_t v = 0;
+        (void)jfw_param_get(p, i, &v);
+        /* |v| as unsigned: exact for every int64, INT64_MIN included */
+        uint64_t a = v < 0 ? (uint64_t)0 - (uint64_t)v : (uint64_t)v;
+        n = snprintf(buf + pos, len - pos, "%s %s%" PRIu64 ".%06" PRIu64 "\n", jfw_param_name(i),
+                     v < 0 ? "-" : "", a / 1000000u, a % 1000000u);
+        if (n < 0 || (size_t)n >= len - pos) {
+            return -1;
+        }
+        pos += (size_t)n;
+    }
+    return (int)pos;
+}
+
+int pf_store_file(const char *path, const jfw_params_t *p, char *err, size_t errlen)
+{
+    static char text[PF_FORMAT_MAX];
+    int n = pf_format(p, text, sizeof text);
+    if (n < 0) {
+        snprintf(err, errlen, "%s: block does not format", path);
+        return EOVERFLOW;
+    }
+    /* what is stored must boot: parse it back and compare before anything is written */
+    jfw_params_t back;
+    char perr[256];
+    int line = pf_parse(text, (size_t)n, path, &back, perr, sizeof perr);
+    if (line != 0 || memcmp(&back, p, sizeof back) != 0) {
+        int32_t field = line >= 2 ? line - 2 : 0;   /* line 1 is the comment */
+        snprintf(err, errlen, "not stored: %s", line != 0 ? perr : "the block does not read back");
+        return -(1 + field);
+    }
+    char tmp[4096];
+    if (snprintf(tmp, sizeof tmp, "%s.tmp.XXXXXX", path) >= (int)sizeof tmp) {
+        snprintf(err, errlen, "%s: path too long", path);
+        return ENAMETOOLONG;
+    }
+    int fd = mkstemp(tmp);
+    if (fd < 0) {
+        int e = errno;
+        snprintf(err, errlen, "cannot create %s: %s", tmp, strerror(e));
+        return e;
+    }
+    size_t done = 0;
+    int e = 0;
+    while (done < (size_t)n && e == 0) {
+        ssize_t w = write(fd, text + done, (size_t)n - done);
+        if (w < 0 && errno != EINTR) {
+            e = errno;
+        } else if (w > 0) {
+            done += (size_t)w;
+        }
+    }
+    if (e == 0 && fsync(fd) != 0) {
+        e = errno;
+    }
+    if (close(fd) != 0 && e == 0) {
+        e = errno;
+    }
+    if (e == 0 && rename(tmp, path) != 0) {
+        e = errno;
+    }
+    if (e != 0) {
+        (void)unlink(tmp);
+        snprintf(err, errlen, "cannot store %s: %s", path, strerror(e));
+        return e;
+    }
+    return 0;
 }

@@ -25,4 +25,18 @@ int pf_parse(const char *text, size_t len, const char *source, jfw_params_t *out
  * and -1 with the reason in err when the file cannot be read. */
 int pf_load_file(const char *path, jfw_params_t *out, char *err, size_t errlen);
 
+/* The block in the parser's own format: a comment line, then every field as "name value" in
+ * index order, the exact micro-units ("-6.300000"), so that pf_parse gives it back bit for bit.
+ * Returns the length written (NUL-terminated), or -1 if buf is too small (PF_FORMAT_MAX fits). */
+#define PF_FORMAT_MAX (JFW_N_PARAMS * 80 + 128)
+int pf_format(const jfw_params_t *p, char *buf, size_t len);
+
+/* Writes pf_format(p) to path atomically: a temporary file in the same directory, fsync, rename
+ * over path (a crash leaves the old file or the new one, never half of one). The text is parsed
+ * back first: a block that would not load (a field outside its range, e.g. the factory block's
+ * control parameters 0) is not written. Returns 0; on failure err holds one line and the return
+ * value is errno of the failed call (> 0), or -(1 + field index) for a block that would not load
+ * back. */
+int pf_store_file(const char *path, const jfw_params_t *p, char *err, size_t errlen);
+
 #endif
