@@ -251,3 +251,177 @@ def test_counts_are_per_class():
     # INITIAL, OK, REPEATED, OK, OK_SOME_LOST, OK, WRONG_SEQUENCE, OK
     assert list(rx.count) == [1, 4, 1, 1, 1, 0]
     assert sum(rx.count) == len(res)
+
+
+# --- policies (issue 9) -------------------------------------------------------------------------
+SAFETY_FIRST, AVAILABILITY = 0, 1
+
+
+def rx_policy(policy: int, max_delta: int = 2, max_errors: int = 2):
+    rx = rx_new(max_delta, max_errors)
+    assert lib.jfw_e2e_rx_set_policy(rx, policy) == 0
+    return rx
+
+
+def feed(rx, items) -> list[tuple[int, int]]:
+    """items: a counter (a good frame) or ("crc", counter) (its CRC broken)."""
+    out = []
+    for it in items:
+        if isinstance(it, tuple):
+            f = setpoint_frame(it[1])
+            out.append(check(rx, f.can_id, bytes((f.data[0] ^ 0x01,)) + f.data[1:]))
+        else:
+            f = setpoint_frame(it)
+            out.append(check(rx, f.can_id, f.data))
+    return out
+
+
+def test_policy_enum_init_and_range():
+    assert (lib.JFW_E2E_POLICY_SAFETY_FIRST, lib.JFW_E2E_POLICY_AVAILABILITY, lib.JFW_E2E_N_POLICIES) == (0, 1, 2)
+    rx = rx_new()
+    assert rx.policy == SAFETY_FIRST                  # init: today's behaviour
+    assert lib.jfw_e2e_rx_set_policy(rx, 2) == 101 and rx.policy == SAFETY_FIRST
+    assert lib.jfw_e2e_rx_set_policy(ffi.NULL, 1) == 201
+    assert lib.jfw_e2e_rx_set_policy(rx, AVAILABILITY) == 0 and rx.policy == AVAILABILITY
+
+
+def test_the_e2e_policy_parameter_is_row_27_integer_0_or_1_default_1():
+    lo, hi, v = ffi.new("int64_t *"), ffi.new("int64_t *"), ffi.new("int64_t *")
+    assert ffi.string(lib.jfw_param_name(27)) == b"e2e_policy" and lib.JFW_N_PARAMS == 28
+    assert lib.jfw_param_range(27, lo, hi) == 0 and (lo[0], hi[0]) == (0, 1_000_000)
+    assert lib.jfw_param_default(27, v) and v[0] == 1_000_000
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_both_policies_accept_a_clean_stream_and_bridge_one_loss(policy):
+    rx = rx_policy(policy)
+    assert feed(rx, [3, 4, 6, 7]) == [(0, INITIAL), (0, OK), (0, OK_SOME_LOST), (0, OK)]
+    assert rx.lost_total == 1 and rx.lost_last == 0
+
+
+def test_availability_crc_errors_never_fault_and_never_become_the_reference():
+    rx = rx_policy(AVAILABILITY)
+    res = feed(rx, [3] + [("crc", 9)] * 50 + [4])
+    assert res[0] == (0, INITIAL) and all(r == (0, CRC_ERROR) for r in res[1:-1])
+    assert res[-1] == (0, OK) and rx.last_counter == 4    # the reference was kept through the flood
+    assert rx.count[CRC_ERROR] == 50 and rx.consecutive_errors == 0
+
+
+def test_safety_first_faults_on_the_second_crc_error_in_a_row_as_before():
+    rx = rx_policy(SAFETY_FIRST)
+    assert feed(rx, [3, ("crc", 4), ("crc", 4)]) == [(0, INITIAL), (0, CRC_ERROR), (E_CRC, CRC_ERROR)]
+
+
+def test_availability_repeated_frames_never_fault():
+    rx = rx_policy(AVAILABILITY)
+    res = feed(rx, [3, 4, 4, 4, 4, 5])
+    assert [s for _, s in res] == [INITIAL, OK, REPEATED, REPEATED, REPEATED, OK]
+    assert all(e == 0 for e, _ in res) and rx.last_counter == 5
+
+
+def test_availability_counter_15_is_discarded_without_fault_or_candidate():
+    f = setpoint_frame(3)
+    d = bytearray(f.data)
+    d[1] = (d[1] & 0xF0) | 15
+    d[0] = wire.e2e_crc(f.can_id, bytes(d))
+    rx = rx_policy(AVAILABILITY)
+    assert check(rx, f.can_id, f.data) == (0, INITIAL)
+    assert check(rx, f.can_id, bytes(d)) == (0, WRONG_SEQUENCE)
+    assert rx.has_candidate == 0 and rx.last_counter == 3
+
+
+def test_availability_a_jump_is_a_candidate_dropped_when_the_reference_continues():
+    rx = rx_policy(AVAILABILITY)
+    assert feed(rx, [3, 10]) == [(0, INITIAL), (0, WRONG_SEQUENCE)]      # lucky CRC-valid junk
+    assert (rx.has_candidate, rx.candidate_counter, rx.last_counter) == (1, 10, 3)   # no resync
+    assert feed(rx, [4]) == [(0, OK)]                 # the valid stream continues: junk dropped
+    assert rx.has_candidate == 0 and rx.last_counter == 4
+    assert feed(rx, [11]) == [(0, WRONG_SEQUENCE)]    # continues the old junk, not the reference: new candidate
+    assert rx.has_candidate == 1 and rx.candidate_counter == 11
+
+
+def test_availability_a_jump_the_next_crc_valid_frame_confirms_is_a_counter_fault():
+    rx = rx_policy(AVAILABILITY)
+    # 4, 5 lost: 6 is a jump (candidate), 7 continues from it: a genuine two-frame loss
+    assert feed(rx, [3, 6, 7]) == [(0, INITIAL), (0, WRONG_SEQUENCE), (E_COUNTER, WRONG_SEQUENCE)]
+    assert rx.last_counter == 7 and rx.has_candidate == 0     # the new sequence is the reference
+    assert feed(rx, [8]) == [(0, OK)]
+
+
+def test_availability_crc_errors_between_the_jump_and_its_confirmation_change_nothing():
+    rx = rx_policy(AVAILABILITY)
+    assert feed(rx, [3, 6, ("crc", 7), ("crc", 7), 8])[-1] == (E_COUNTER, WRONG_SEQUENCE)   # 8 - 6 = 2 <= max_delta
+
+
+def test_availability_a_second_unrelated_jump_replaces_the_candidate():
+    rx = rx_policy(AVAILABILITY)
+    assert feed(rx, [3, 9, 13]) == [(0, INITIAL), (0, WRONG_SEQUENCE), (0, WRONG_SEQUENCE)]
+    assert rx.candidate_counter == 13
+    assert feed(rx, [14]) == [(E_COUNTER, WRONG_SEQUENCE)]
+
+
+def test_availability_a_repeat_of_the_candidate_does_not_confirm_it():
+    rx = rx_policy(AVAILABILITY)
+    assert feed(rx, [3, 9, 9]) == [(0, INITIAL), (0, WRONG_SEQUENCE), (0, WRONG_SEQUENCE)]
+    assert feed(rx, [4]) == [(0, OK)]
+
+
+def test_availability_a_stale_frame_is_discarded_without_fault_or_resync():
+    rx = rx_policy(AVAILABILITY)
+    assert feed(rx, [3, 4, 5, 2, 6]) == [(0, INITIAL), (0, OK), (0, OK), (0, WRONG_SEQUENCE), (0, OK)]
+
+
+def test_safety_first_still_faults_a_jump_at_once_and_resynchronises():
+    rx = rx_policy(SAFETY_FIRST)
+    assert feed(rx, [3, 10]) == [(0, INITIAL), (E_COUNTER, WRONG_SEQUENCE)]
+    assert rx.last_counter == 10 and rx.has_candidate == 0
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_flood_between_the_frames_of_a_valid_stream_faults_only_safety_first(policy):
+    """Four random frames between every two valid ones (a babbling sender on the stream's id;
+    random bytes pass the CRC-8 one time in 256, about 47 times here): AVAILABILITY never faults,
+    SAFETY_FIRST does (two discarded frames in a row)."""
+    rng = random.Random(9)
+    rx = rx_policy(policy)
+    errs = []
+    lucky = 0
+    for k in range(3000):
+        f = setpoint_frame(k % 15)
+        errs.append(check(rx, f.can_id, f.data)[0])
+        for _ in range(4):
+            junk = bytes(rng.randrange(256) for _ in range(16))
+            lucky += junk[0] == wire.e2e_crc(f.can_id, junk)
+            errs.append(check(rx, f.can_id, junk)[0])
+    if policy == AVAILABILITY:
+        assert set(errs) == {0} and lucky > 20
+        assert rx.count[OK] + rx.count[OK_SOME_LOST] >= 2990
+    else:
+        assert set(errs) - {0}
+
+
+def test_reset_and_set_policy_drop_the_candidate_and_keep_the_policy():
+    rx = rx_policy(AVAILABILITY)
+    feed(rx, [3, 9])
+    lib.jfw_e2e_rx_reset(rx)
+    assert rx.has_candidate == 0 and rx.policy == AVAILABILITY
+    feed(rx, [3, 9])
+    assert lib.jfw_e2e_rx_set_policy(rx, AVAILABILITY) == 0 and rx.has_candidate == 0 and rx.last_counter == 3
+
+
+# --- CRC-32 of the parameter block (HEARTBEAT hb_param_crc32) ----------------------------------
+
+def test_params_crc32_is_zlibs_crc32_over_the_int64_micro_values_little_endian():
+    import struct
+    import zlib
+    rng = random.Random(1)
+    p = ffi.new("jfw_params_t *")
+    for _ in range(200):
+        vals = [rng.randrange(-2**63, 2**63) for _ in range(lib.JFW_N_PARAMS)]
+        for i, v in enumerate(vals):
+            assert lib.jfw_param_set(p, i, v) == 0
+        assert lib.jfw_params_crc32(p) == zlib.crc32(struct.pack(f"<{len(vals)}q", *vals))
+    lib.jfw_params_defaults(p)
+    vals = [getattr(p, ffi.string(lib.jfw_param_name(i)).decode()) for i in range(lib.JFW_N_PARAMS)]
+    assert lib.jfw_params_crc32(p) == zlib.crc32(struct.pack("<28q", *vals))
+    assert lib.jfw_params_crc32(ffi.NULL) == 0
