@@ -487,3 +487,265 @@ def test_paced_watchdog_ticks_per_period_of_the_own_clock():
 def test_paced_has_no_sync_watchdog():
     n = paced()
     assert emcy(n.process(10**9)) == [] and n.state == DriverState.OPERATIONAL
+
+
+# --- issue 9: HEARTBEAT and EMCY protected, the held block visible -------------------------------
+
+def block_crc(values: dict) -> int:
+    import struct
+    import zlib
+    return zlib.crc32(struct.pack("<28q", *values))
+
+
+def held_values(node) -> list[int]:
+    return [getattr(node.n.params, node.ffi.string(node.lib.jfw_param_name(i)).decode()) for i in range(28)]
+
+
+def frames_of(node_sent, name):
+    return [s for s in node_sent if s.name == name]
+
+
+def test_heartbeat_and_emcy_are_can_fd_with_the_e2e_header_and_their_own_rolling_counters(node):
+    sent = node.boot()                              # HEARTBEAT BOOT, HEARTBEAT PRE_OPERATIONAL
+    hbs = frames_of(sent, "HEARTBEAT")
+    assert all(h.fd for h in hbs) and [h.sig["e2e_counter"] for h in hbs] == [0, 1]
+    b = node.block()
+    b.l_per_s = 32767_000_000
+    node.boot(b)                                    # counters go on: 2, 3
+    e1 = frames_of(node.nmt(START), "EMCY")         # START refused: EMCY
+    e2 = frames_of(node.param(ParamOp.WRITE, IDX_L, 32767_000_000), "EMCY")
+    assert all(e.fd for e in e1 + e2) and [e.sig["e2e_counter"] for e in e1 + e2] == [0, 1]
+    # outbox() decodes with unpack_raw(..., can_id): a wrong CRC would have raised
+    for _ in range(20):
+        node.process(node.t + HB_US)
+        node.t += HB_US
+    assert node.n.ctr_hb == (2 + 2 + 1 + 20) % 15  # boot 2, boot 2, refused START 1, 20 periodic
+
+
+def test_every_heartbeat_carries_the_crc32_of_the_held_block(node):
+    sent = node.boot()
+    (boot_hb, pre_hb) = only(sent, "HEARTBEAT")
+    assert pre_hb["hb_param_crc32"] == block_crc(held_values(node)) == node.params_crc()
+    factory = node.ffi.new("jfw_params_t *")
+    node.lib.jfw_params_defaults(factory)
+    assert boot_hb["hb_param_crc32"] == node.lib.jfw_params_crc32(factory)   # the block before the boot
+    assert only(node.process(HB_US), "HEARTBEAT")[0]["hb_param_crc32"] == node.params_crc()
+
+
+def test_a_write_that_changes_the_block_sends_a_heartbeat_at_once_with_the_new_crc(node):
+    node.boot()
+    node.t = 500
+    sent = node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    assert names(sent) == ["PARAM_RESPONSE", "HEARTBEAT"]
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == block_crc(held_values(node))
+    assert node.n.next_hb_us == 500 + HB_US
+    assert names(node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)) == ["PARAM_RESPONSE"]   # no change
+    assert names(node.param(ParamOp.READ, IDX_TAU_MAX)) == ["PARAM_RESPONSE"]
+    assert names(node.param(ParamOp.WRITE, IDX_TAU_MAX, 10**15)) == ["PARAM_RESPONSE"]        # refused
+
+
+# --- issue 9: the parameter lifecycle ------------------------------------------------------------
+
+def test_store_in_pre_operational_asks_the_port_and_its_answer_is_the_response(node):
+    node.boot()
+    assert node.param(ParamOp.STORE, 0, seq=77) == []           # nothing until the port stored
+    assert node.lib.jfw_node_store_requested(node.n)
+    r = response(node.store_done())
+    assert (r["param_op"], r["param_status"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamOp.STORE, ParamStatus.OK, 77, node.params_crc())
+    assert not node.lib.jfw_node_store_requested(node.n)
+    assert node.lib.jfw_node_store_done(node.n, 0, 0, 0) == 204  # nothing pending: nothing sent
+    assert node.n.tx_count == 0
+
+
+def test_a_store_the_port_could_not_do_is_storage_error_with_emcy_106(node):
+    node.boot()
+    node.param(ParamOp.STORE, 0, seq=5)
+    assert node.lib.JFW_E_PARAM_STORE == 106
+    sent = node.store_done(err=106, detail=28)                  # e.g. ENOSPC
+    assert response(sent)["param_status"] == ParamStatus.STORAGE_ERROR and response(sent)["param_seq"] == 5
+    assert emcy(sent) == [(106, DriverState.PRE_OPERATIONAL, 28)]
+    assert node.state == DriverState.PRE_OPERATIONAL
+
+
+@pytest.mark.parametrize("op", [ParamOp.STORE, ParamOp.RESTORE_DEFAULTS])
+def test_store_and_restore_defaults_outside_pre_operational_are_wrong_state(node, op):
+    node.started()
+    r = response(node.param(op, 0, seq=3))
+    assert (r["param_op"], r["param_status"], r["param_seq"]) == (op, ParamStatus.WRONG_STATE, 3)
+    assert not node.lib.jfw_node_store_requested(node.n) and node.n.rx_rejects == 1
+    assert node.n.params.kp_nm_per_rad == round(P.kp_nm_per_rad * 1e6)
+
+
+def test_restore_defaults_makes_the_held_block_the_factory_block_and_start_is_refused(node):
+    node.boot()
+    sent = node.param(ParamOp.RESTORE_DEFAULTS, 0, seq=4)
+    factory = node.ffi.new("jfw_params_t *")
+    node.lib.jfw_params_defaults(factory)
+    assert bytes(node.ffi.buffer(node.ffi.addressof(node.n, "params"))) == bytes(node.ffi.buffer(factory))
+    r = response(sent)
+    assert (r["param_op"], r["param_status"], r["param_value_micro"]) == \
+        (ParamOp.RESTORE_DEFAULTS, ParamStatus.OK, node.lib.jfw_params_crc32(factory))
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == node.lib.jfw_params_crc32(factory)
+    assert node.n.params.wd_sync_timeout_periods == WD_SYNC * 1_000_000 and node.n.params.e2e_policy == 1_000_000
+    assert emcy(node.nmt(START))[0][0] == 101                   # control parameters 0
+    assert node.state == DriverState.PRE_OPERATIONAL
+
+
+def test_a_block_written_entirely_over_can_starts_out_of_the_box():
+    n = Node()
+    factory = n.ffi.new("jfw_params_t *")
+    n.lib.jfw_params_defaults(factory)
+    n.boot(factory)                                             # what joint_fw boots without --params
+    good = n.block()
+    for i in range(21):                                         # the control parameters, in order
+        v = getattr(good, n.ffi.string(n.lib.jfw_param_name(i)).decode())
+        assert response(n.param(ParamOp.WRITE, i, v))["param_status"] == ParamStatus.OK, i
+    n.nmt(START)
+    assert n.state == DriverState.OPERATIONAL
+
+
+def test_a_reboot_answers_no_pending_store(node):
+    node.boot()
+    node.param(ParamOp.STORE, 0)
+    node.nmt(RESET_NODE)
+    node.boot()
+    assert not node.lib.jfw_node_store_requested(node.n)
+
+
+# --- issue 9: frame checks -------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["SYNC", "ENCODER", "SETPOINT"])
+def test_a_cyclic_frame_as_classic_can_is_rejected(node, name):
+    node.started()
+    node.rx(name, None if name == "SYNC" else NODE, fd=False, e2e_counter=0)
+    assert node.n.rx_rejects == 1 and node.n.e2e_errors == 0 and node.n.rx[0].count[0] == 0
+
+
+def test_a_param_request_as_classic_can_and_an_nmt_as_can_fd_are_rejected(node):
+    node.boot()
+    assert node.param(ParamOp.READ, IDX_TAU_MAX, fd=False) == []
+    assert node.rx("NMT", None, fd=True, nmt_command=1, nmt_node=NODE) == []
+    assert node.n.rx_rejects == 2 and node.state == DriverState.PRE_OPERATIONAL
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_the_reserved_nibble_of_byte_1_must_be_0_rejected_not_an_e2e_error(node, policy):
+    node.started(node.block(e2e_policy=policy))
+    node.cycle(0)
+    for _ in range(5):
+        node.rx("ENCODER", NODE, reserved=0x8, e2e_counter=1, enc_count=0, cycle_index_lo=1)
+    assert node.n.rx_rejects == 5 and node.n.e2e_errors == 0 and node.state == DriverState.OPERATIONAL
+    assert emcy(node.cycle(1)) == []                            # the stream goes on: counter 1 next
+
+
+def test_a_sync_out_of_sequence_is_not_stepped_on_with_one_emcy_205_per_run(node):
+    node.started()
+    node.cycle(0)
+    node.cycle(1)
+    node.encoder(0, 5)
+    node.setpoint(0, 0, 0, 0, 5)
+    first = node.sync(5)                                        # 2 expected
+    assert emcy(first) == [(205, DriverState.OPERATIONAL, 5)] and "TORQUE" not in names(first)
+    second = node.sync(6)
+    assert emcy(second) == [] and "TORQUE" not in names(second)
+    assert node.n.rx_rejects == 2 and node.n.k_last == 1
+    assert node.lib.JFW_E_INPUT_SEQUENCE == 205
+    assert only(node.cycle(2), "TORQUE")[0]["cycle_index_lo"] == 2   # the sequence goes on
+    node.encoder(0, 9)
+    node.setpoint(0, 0, 0, 0, 9)
+    assert emcy(node.sync(9)) == [(205, DriverState.OPERATIONAL, 9)]  # a new run: a new EMCY
+
+
+def test_a_sync_the_e2e_counter_shows_lost_is_expected_the_next_follows_it(node):
+    node.started()
+    node.cycle(0)
+    node.counters["sync"] += 1                                  # SYNC 1 lost on the bus
+    node.encoder(0, 2)
+    node.setpoint(0, 0, 0, 0, 2)
+    sent = node.sync(2)
+    assert emcy(sent) == [] and only(sent, "TORQUE")[0]["cycle_index_lo"] == 2
+
+
+def test_the_first_sync_after_start_may_have_any_index_and_restart_forgets_the_old(node):
+    node.started()
+    assert "TORQUE" in names(node.cycle(1000))
+    node.nmt(STOP)
+    node.nmt(START)
+    assert "TORQUE" in names(node.cycle(5)) and node.n.rx_rejects == 0
+
+
+def test_a_stale_encoder_is_a_bridged_period_counted_in_deadline_misses(node):
+    node.started()
+    node.cycle(0, count=10)
+    node.encoder(99, 0)                                         # cycle_index_lo of the last period
+    node.setpoint(0, 0, 0, 0, 1)
+    node.sync(1)
+    assert node.n.deadline_misses == 1 and node.state == DriverState.OPERATIONAL
+
+
+# --- issue 9: the flood policy on the node ------------------------------------------------------
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_flood_of_crc_invalid_syncs_beside_a_valid_stream_faults_only_safety_first(node, policy):
+    node.started(node.block(e2e_policy=policy))
+    assert all(rx.policy == policy for rx in node.n.rx)          # set at START from the block
+    codes = []
+    for k in range(200):
+        sent = node.cycle(k)
+        for _ in range(3):                                      # cangen-style junk on SYNC's id
+            sent += node.rx("SYNC", None, corrupt=True, e2e_counter=(k * 7) % 15, cycle_index=k * 13)
+        codes += [c for c, _, _ in emcy(sent)]
+    if policy == SAFETY_FIRST:
+        assert codes == [321] and node.state == DriverState.FAULT
+    else:
+        assert codes == [] and node.state == DriverState.OPERATIONAL
+        assert node.n.e2e_errors == 600 and node.n.k_last == 199
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_genuine_two_frame_loss_faults_320_under_both_within_two_periods(node, policy):
+    node.started(node.block(e2e_policy=policy))
+    for k in range(5):
+        node.cycle(k)
+    codes = []
+    for k in (5, 6):                                            # the ENCODERs of 5 and 6 lost on the bus
+        node.next_counter("enc")
+        codes += emcy(node.setpoint(0, 0, 0, 0, k) + node.sync(k))
+    assert codes == []                                          # two bridged periods, no fault yet
+    faulted_at = None
+    for k in range(7, 10):
+        sent = node.cycle(k)
+        if emcy(sent) and faulted_at is None:
+            faulted_at = k
+            assert emcy(sent)[0][0] == 320
+    # SAFETY_FIRST at the first ENCODER after the loss, AVAILABILITY at the second (the confirmation)
+    assert faulted_at == (7 if policy == SAFETY_FIRST else 8)
+    assert node.error_code == 320
+
+
+# --- issue 9: paced lateness ------------------------------------------------------------------
+
+def test_paced_lateness_goes_into_late_max_us_since_the_last_telemetry():
+    n = paced()
+    n.encoder(0, 0)
+    n.setpoint(0, 0, 0, 0, 0)
+    n.period(TS_US, late_us=120)
+    n.period(2 * TS_US, late_us=3_500)                          # 3.5 periods late: one step, no burst
+    sent = n.period(3 * TS_US, late_us=-4)
+    assert len(only(sent, "TORQUE")) == 1
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    (tm,) = only(n.outbox(), "TELEMETRY")
+    assert tm["late_max_us"] == 3_500 and tm["deadline_misses"] == 1 and n.state == DriverState.OPERATIONAL
+    n.period(4 * TS_US, late_us=10**9)                          # saturates, no fault on lateness alone
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    assert only(n.outbox(), "TELEMETRY")[0]["late_max_us"] == 65535 and n.state == DriverState.OPERATIONAL
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    assert only(n.outbox(), "TELEMETRY")[0]["late_max_us"] == 0
+
+
+def test_lockstep_reports_late_max_us_0(node):
+    node.started()
+    node.cycle(0)
+    node.lib.jfw_node_send_telemetry(node.n, node.t)
+    assert only(node.outbox(), "TELEMETRY")[0]["late_max_us"] == 0
