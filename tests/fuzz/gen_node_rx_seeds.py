@@ -8,17 +8,21 @@ import struct
 from pathlib import Path
 
 from host.canbus import wire
+from tests.node_harness import with_raw
 
 OUT = Path(__file__).resolve().parent / "node_rx"
 NODE = 5                      # the harness's node id
 
 
-def frame(name: str, node: int | None, length: int | None = None, fd_flags: int = 0, **raw) -> bytes:
+def frame(name: str, node: int | None, length: int | None = None, fd_flags: int = 0,
+          unchecked: dict | None = None, **raw) -> bytes:
     """A frame record: the DBC's frame type (CAN FD or classic), `length` cuts or pads the data;
     fd_flags bit 1 makes a STORE the frame asks for fail (the harness's STORAGE_ERROR)."""
     t = next(m for m in wire.MESSAGE_TYPES if m.DBC_NAME == name)
     cid = wire.can_id(t, node)
     data = wire.pack_raw(name, [raw.get(s, 0) for s in wire.layout(name).signals], cid)
+    for sig, v in (unchecked or {}).items():        # a value outside the DBC range (unknown op)
+        data = with_raw(name, data, sig, v)
     if length is not None:
         data = (data + bytes(64))[:length]
     fd = int(wire.database().get_message_by_name(name).is_fd)
@@ -53,7 +57,7 @@ def seeds() -> dict[str, bytes]:
         frame("PARAM_REQUEST", NODE, fd_flags=2, param_op=3, param_seq=2),
         frame("PARAM_REQUEST", NODE, param_op=4, param_seq=3),
         frame("PARAM_REQUEST", NODE, length=5, param_op=1, param_index=19, param_seq=4),
-        frame("PARAM_REQUEST", NODE, param_op=9, param_index=19, param_seq=5),
+        frame("PARAM_REQUEST", NODE, param_op=1, param_index=19, param_seq=5, unchecked={"param_op": 9}),
         frame("PARAM_REQUEST", NODE, param_op=2, param_index=27, param_seq=6, param_value_micro=0),
         frame("NMT", None, nmt_command=1, nmt_node=5)))
     # lockstep with the SYNC out of sequence and a flood of CRC-invalid SYNCs beside the stream

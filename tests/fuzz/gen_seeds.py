@@ -71,9 +71,8 @@ def e2e_seeds() -> dict[str, bytes]:
                                            param_value_micro=20_000_000), 2),
              wire.encode(wire.ParamResponse(param_op=wire.ParamOp.READ, param_status=wire.ParamStatus.OK,
                                             param_index=3, param_seq=2, param_value_micro=-5), 2),
-             wire.encode(wire.Telemetry(omega_est_rad_s=1.0, deadline_misses=0, step_time_max_us=12,
-                                        e2e_error_count=0, rx_reject_count=1, cycle_index_lo=7,
-                                        e2e_counter=0), 2)]
+             raw_frame("TELEMETRY", 2, omega_est_rad_s=1 << 22, step_time_max_us=12, rx_reject_count=1,
+                       cycle_index_lo=7, late_max_us=250)]
     mixed = b"\x00" + b"".join(frame_record(f) for f in other)
     short = b"\x05" + bytes((0x01, 0x02, 1, 0xAA, 0x81, 0x01, 0)) + bytes((0x80, 0, 8)) + bytes(8)
     return {"lockstep": lockstep, "lossy": lossy, "corrupt": bytes(corrupt), "other_messages": mixed,
