@@ -49,8 +49,22 @@ def test_help_names_the_required_options(fw):
         assert opt in r.stdout
 
 
+def test_help_says_what_a_parameter_file_must_contain_and_that_it_is_optional(fw):
+    from host.control.fw import C_PARAM_FIELDS, load_library
+    ffi, lib = load_library()
+    out = subprocess.run([str(fw), "--help"], capture_output=True, text=True).stdout
+    lines = {ln.split()[1]: ln for ln in out.splitlines() if ln.strip()[:2].strip().isdigit()}
+    assert list(lines) == C_PARAM_FIELDS                       # every parameter, in index order
+    v = ffi.new("int64_t *")
+    for i, name in enumerate(C_PARAM_FIELDS):
+        assert ("required" in lines[name]) == (not lib.jfw_param_default(i, v)), lines[name]
+    assert "[Nm/rad]" in lines["kp_nm_per_rad"] and "[periods]" in lines["wd_sync_timeout_periods"]
+    assert "out of the box" in out and "[--params FILE]" in out
+
+
 @pytest.mark.parametrize("args,needle", [
     ([], "required"),
+    (["--iface", "vcan0"], "--iface and --node are required"),
     (["--iface", "vcan0", "--node", "0", "--params", "x"], "--node must be an integer in 1..127"),
     (["--iface", "vcan0", "--node", "1", "--params", "/nonexistent"], "cannot open /nonexistent"),
     (["--bogus"], "unknown or incomplete argument --bogus"),
@@ -244,7 +258,7 @@ def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting
     """vel_ref 2 rad/s against vel_max 1 rad/s: never used (torque 0, no step on it), EMCY 204 once,
     and the 10th period without a valid SETPOINT latches 312 (torque off, heartbeat FAULT)."""
     pf = tmp_path / "p"
-    pf.write_text(params_text + "vel_max_rad_s 1.000000\n")
+    pf.write_text(params_text + "vel_max_rad_s 1.000000\nwd_setpoint_timeout_periods 10\n")
     p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf)], stdin=subprocess.DEVNULL)
     try:
         with open_bus(IFACE, [6]) as b:
@@ -317,6 +331,158 @@ def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw
     assert 300 < torques <= 1100, torques
     # a miss is a period that started late: never more than the ~1,000 periods of the second run
     assert telemetry and telemetry[-1].deadline_misses <= 1100, telemetry[-1]
+
+
+def _raw_frames(b, name: str, node: int, timeout_s: float = 1.0) -> list[tuple[int, ...]]:
+    """The raw signal values (wire.unpack_raw, CRC checked) of `name` frames from `node` within
+    timeout_s: for the signals host/'s typed messages do not carry yet (hb_param_crc32)."""
+    t = next(m for m in wire.MESSAGE_TYPES if m.DBC_NAME == name)
+    cid = wire.can_id(t, node)
+    out, deadline = [], time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = b.recv(0.05)
+        if got is not None and got[0] == cid:
+            out.append(wire.unpack_raw(name, got[1], cid))
+    return out
+
+
+def _block_crc(values: list[int]) -> int:
+    import struct
+    import zlib
+    return zlib.crc32(struct.pack(f"<{len(values)}q", *values))
+
+
+def _read_block(link, node: int) -> list[int]:
+    from host.control.fw import C_PARAM_FIELDS
+    return [link.param(node, ParamOp.READ, i) for i in range(len(C_PARAM_FIELDS))]
+
+
+def _spawn(fw, node: int, pf=None, *extra):
+    args = [str(fw), "--iface", IFACE, "--node", str(node)] + (["--params", str(pf)] if pf else []) + list(extra)
+    return subprocess.Popen(args, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _stop(p):
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(5) == 0
+
+
+@inside
+def test_inside_store_then_reset_node_boots_the_stored_values_and_the_file_loads_back(fw, params_text, tmp_path):
+    pf = tmp_path / "node8.params"
+    pf.write_text(params_text)
+    p = _spawn(fw, 8, pf)
+    try:
+        with open_bus(IFACE, [8]) as b:
+            link = DriverLink(b)
+            link.wait_state(8, DriverState.PRE_OPERATIONAL)
+            assert link.param(8, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
+            assert link.param(8, ParamOp.WRITE, 27, 0) == 0                 # e2e_policy SAFETY_FIRST
+            held = _read_block(link, 8)
+            assert link.param(8, ParamOp.STORE, 0) == _block_crc(held)     # value: the block's CRC-32
+            text = pf.read_text()
+            assert "tau_max_nm 300.000000" in text and "e2e_policy 0.000000" in text
+            assert not list(tmp_path.glob("*.tmp.*"))                        # renamed, nothing left over
+            link.nmt(NmtCommand.RESET_NODE, 8)
+            link.wait_state(8, DriverState.BOOT)
+            link.wait_state(8, DriverState.PRE_OPERATIONAL)
+            assert _read_block(link, 8) == held                              # the stored block, bit for bit
+            (hb, *_) = _raw_frames(b, "HEARTBEAT", 8, 0.5)
+            assert hb[wire.layout("HEARTBEAT").signals.index("hb_param_crc32")] == _block_crc(held)
+            link.nmt(NmtCommand.START, 8)
+            link.wait_state(8, DriverState.OPERATIONAL)
+            with pytest.raises(NodeError, match="WRONG_STATE"):
+                link.param(8, ParamOp.STORE, 0)
+    finally:
+        _stop(p)
+    # the stored file is a parameter file like any: a new driver starts from it
+    q = _spawn(fw, 8, pf)
+    try:
+        with open_bus(IFACE, [8]) as b:
+            link = DriverLink(b)
+            link.wait_state(8, DriverState.PRE_OPERATIONAL)
+            assert _read_block(link, 8) == held
+    finally:
+        _stop(q)
+
+
+@inside
+def test_inside_restore_defaults_is_the_factory_block_volatile_until_store(fw, params_text, tmp_path):
+    from host.control.fw import limit_defaults
+    pf = tmp_path / "node9.params"
+    pf.write_text(params_text)
+    p = _spawn(fw, 9, pf)
+    try:
+        with open_bus(IFACE, [9]) as b:
+            link = DriverLink(b)
+            link.wait_state(9, DriverState.PRE_OPERATIONAL)
+            file_block = _read_block(link, 9)
+            link.param(9, ParamOp.RESTORE_DEFAULTS, 0)
+            factory = _read_block(link, 9)
+            assert factory[:21] == [0] * 21                                   # control parameters 0
+            assert factory[24] == round(limit_defaults()["wd_sync_timeout_periods"] * 1e6) == 1000 * 10**6
+            link.nmt(NmtCommand.START, 9)
+            _wait_emcy(link, b)
+            assert link.emcy and link.emcy[0][1].emcy_error_code == 101     # START refused until written
+            assert link.state[9] == DriverState.PRE_OPERATIONAL
+            with pytest.raises(NodeError, match="STORAGE_ERROR"):            # the factory block would not boot
+                link.param(9, ParamOp.STORE, 0)
+            assert pf.read_text() == params_text                             # the file is untouched
+            link.nmt(NmtCommand.RESET_NODE, 9)                               # volatile: the file again
+            link.wait_state(9, DriverState.BOOT)
+            link.wait_state(9, DriverState.PRE_OPERATIONAL)
+            assert _read_block(link, 9) == file_block
+    finally:
+        _stop(p)
+
+
+@inside
+def test_inside_without_params_the_driver_boots_the_factory_block_and_is_configured_over_can(fw, params_text, tmp_path):
+    from host.control.fw import C_PARAM_FIELDS
+    from host.hil.params_file import LOCKSTEP_LIMITS
+    import re
+    want = {m.group(1): m.group(2) for m in re.finditer(r"^(\w+) (-?\d+\.\d{6})$", params_text, re.M)}
+    micro = {k: int(v.replace(".", "")) for k, v in want.items()}
+    p = _spawn(fw, 10)
+    try:
+        with open_bus(IFACE, [10]) as b:
+            link = DriverLink(b)
+            link.wait_state(10, DriverState.PRE_OPERATIONAL)
+            assert _read_block(link, 10)[:21] == [0] * 21
+            for i, name in enumerate(C_PARAM_FIELDS):
+                if name in micro:
+                    assert link.param(10, ParamOp.WRITE, i, micro[name]) == micro[name]
+            assert link.param(10, ParamOp.READ, 24) == LOCKSTEP_LIMITS["wd_sync_timeout_periods"] * 10**6
+            with pytest.raises(NodeError, match="STORAGE_ERROR"):            # no --params: no storage
+                link.param(10, ParamOp.STORE, 0)
+            _wait_emcy(link, b)
+            assert [(n, e.emcy_error_code) for n, e in link.emcy] == [(10, 106)]
+            link.nmt(NmtCommand.START, 10)
+            link.wait_state(10, DriverState.OPERATIONAL)
+            plant = PlantNode(b, [10])
+            sp = (0, 0, round(1.5 * (1 << 16)), int(wire.Mode.FF_ONLY))
+            for k in range(20):
+                assert plant.lockstep_cycle_raw(k, [0], [sp]) == [sp[2]]
+    finally:
+        _stop(p)
+
+
+@inside
+def test_inside_a_param_request_of_the_wrong_length_is_answered_bad_request(driver):
+    p, b, link = driver
+    cid = wire.can_id(wire.ParamRequest, 3)
+    lay = wire.layout("PARAM_REQUEST")
+    vals = {"param_op": int(ParamOp.READ), "param_index": 19, "param_seq": 99}
+    data = wire.pack_raw("PARAM_REQUEST", [vals.get(s, 0) for s in lay.signals])
+    b.send(cid, data[:8], True)                                         # 8 of 12 bytes
+    deadline, resp = time.monotonic() + 3.0, None
+    while resp is None and time.monotonic() < deadline:
+        got = recv(b, 0.2)
+        if got and isinstance(got[1], wire.ParamResponse):
+            resp = got[1]
+    assert resp is not None, "no PARAM_RESPONSE to a short request"
+    assert (resp.param_status, resp.param_op, resp.param_index, resp.param_seq, resp.param_value_micro) == \
+        (wire.ParamStatus.BAD_REQUEST, ParamOp.READ, 19, 99, 0)
 
 
 @inside
