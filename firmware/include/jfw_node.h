@@ -19,13 +19,21 @@
  *                                                   HEARTBEAT + TELEMETRY PRE_OPERATIONAL)
  *   loop:
  *     jfw_node_rx(node, &frame, now)                every received frame
- *     jfw_node_period(node, now, late)              paced only: once per period of the own clock,
+ *     jfw_node_period(node, now, late_us)           paced only: once per period of the own clock,
  *                                                   after the frames received up to then
  *     jfw_node_process(node, now)                   timers: SYNC watchdog (lockstep), HEARTBEAT,
  *                                                   TELEMETRY; at the latest at
  *                                                   jfw_node_next_deadline_us(node)
+ *     if jfw_node_store_requested(node): the port stores node->params (its storage: file,
+ *       flash...) and calls jfw_node_store_done(node, err, detail, now)
  *     if jfw_node_reset_requested(node): the port loads the block again into a scratch block
  *       and calls jfw_node_boot(node, &scratch, err, detail, now) (err != JFW_OK: loading failed)
+ *
+ * Parameter lifecycle (CANopen style, issue 9): node->params is the held block, volatile, written
+ * over CAN in PRE_OPERATIONAL; PARAM STORE asks the port to store it; RESET_NODE boots the stored
+ * block; RESTORE_DEFAULTS makes the held block the factory block (the core's defaults, control
+ * parameters 0: START refused until written). HEARTBEAT hb_param_crc32 is jfw_params_crc32 of
+ * the held block, and a HEARTBEAT goes out at once when the held block changes.
  *
  * States (HEARTBEAT hb_state, EMCY emcy_state; equal to the DBC's hb_state table):
  *   BOOT -> PRE_OPERATIONAL     jfw_node_boot
@@ -51,6 +59,8 @@
  *   1xx, index << 16 | field   PARAM_REQUEST write refused because the block it would produce
  *                              does not load (response OUT_OF_RANGE)
  *   105 JFW_E_PARAM_FILE, port's detail   reset: the port could not load the block
+ *   106 JFW_E_PARAM_STORE, port's detail  STORE: the port could not store the block
+ *   205, cycle_index           lockstep: first of a run of SYNCs out of sequence (not stepped on)
  *   203 / 204, CAN id          first of a run of ENCODER / SETPOINT frames with content out of
  *                              range (OPERATIONAL; discarded, counted in rx_reject_count)
  *   310, cycle index           SYNC watchdog: lockstep, wd_sync_timeout_periods x ts_s without a
@@ -61,9 +71,16 @@
  * Every fault: TORQUE carries 0 from then on (still sent, so a lockstep plant goes on), latched.
  *
  * Receive: NMT (own node or broadcast), SYNC, and this node's ENCODER, SETPOINT, PARAM_REQUEST.
- * A wrong DLC, an unknown id or a bad NMT/PARAM frame counts in rx_reject_count; cyclic frames go
- * through the core's E2E receiver while OPERATIONAL or FAULT (discarded, repeated, corrupted and
- * bridged-lost frames count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked.
+ * Counted in rx_reject_count: a wrong DLC, an unknown id, the wrong frame type (NMT classic, the
+ * others CAN FD), a cyclic frame with the reserved high nibble of byte 1 set, a bad NMT command,
+ * a PARAM_REQUEST of the wrong length or with an unknown op (answered BAD_REQUEST), a lockstep
+ * SYNC whose cycle_index is not the last accepted + 1 (+ the SYNCs its E2E counter shows lost).
+ * Cyclic frames go through the core's E2E receiver while OPERATIONAL or FAULT, with the policy
+ * e2e_policy of the block (set at START; discarded, repeated, corrupted and bridged-lost frames
+ * count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked. A stale ENCODER or
+ * SETPOINT (cycle_index_lo not the SYNC's) is not a reject: its period is bridged (deadline_misses).
+ * HEARTBEAT and EMCY are CAN FD with the E2E header and their own counters, like TORQUE and
+ * TELEMETRY.
  * Lockstep: one jfw_step per SYNC on the ENCODER and SETPOINT of that cycle (a SYNC without a
  * fresh one is a bridged period: deadline_misses), answered with TORQUE. Paced: one step per
  * jfw_node_period on the latest inputs, from the first ENCODER + SETPOINT after START on.
