@@ -749,3 +749,22 @@ def test_lockstep_reports_late_max_us_0(node):
     node.cycle(0)
     node.lib.jfw_node_send_telemetry(node.n, node.t)
     assert only(node.outbox(), "TELEMETRY")[0]["late_max_us"] == 0
+
+
+def test_the_receivers_take_the_policy_written_before_start_and_keep_safety_first_before(node):
+    node.boot()
+    assert all(rx.policy == SAFETY_FIRST for rx in node.n.rx)      # nothing supervised before START
+    assert response(node.param(ParamOp.WRITE, IDX_POLICY, 0))["param_status"] == ParamStatus.OK
+    assert response(node.param(ParamOp.WRITE, IDX_POLICY, 2_000_000))["param_status"] == ParamStatus.OUT_OF_RANGE
+    assert response(node.param(ParamOp.WRITE, IDX_POLICY, 500_000))["param_status"] == ParamStatus.OUT_OF_RANGE
+    node.nmt(START)
+    assert all(rx.policy == SAFETY_FIRST for rx in node.n.rx)
+    node.nmt(STOP)
+    node.param(ParamOp.WRITE, IDX_POLICY, 1_000_000)
+    node.nmt(START)
+    assert all(rx.policy == AVAILABILITY for rx in node.n.rx)
+
+
+def test_store_done_with_a_null_node_is_refused(node):
+    assert node.lib.jfw_node_store_done(node.ffi.NULL, 0, 0, 0) == 201
+    assert not node.lib.jfw_node_store_requested(node.ffi.NULL)
