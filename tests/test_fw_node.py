@@ -16,7 +16,9 @@ from tests.node_harness import NODE, P, TS_US, Node, names, only
 HB_US = 100_000
 START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL
 RESET_NODE, RESET_FAULT = NmtCommand.RESET_NODE, NmtCommand.RESET_FAULT
-IDX_L, IDX_TAU_MAX = 4, 19
+IDX_L, IDX_TAU_MAX, IDX_POLICY = 4, 19, 27
+SAFETY_FIRST, AVAILABILITY = 0, 1
+WD_SYNC, WD_INPUT = 1000, 50                  # the default watchdog timeouts, periods (issue 9)
 
 
 @pytest.fixture
@@ -111,7 +113,7 @@ def test_a_malformed_nmt_frame_and_an_unknown_command_are_counted_as_rejects(nod
 
 
 def test_reset_fault_returns_to_pre_operational_clearing_the_core_latch(node):
-    node.started()
+    node.started(node.block(e2e_policy=SAFETY_FIRST))
     node.cycle(0)
     node.encoder(0, 1, corrupt=True)
     node.encoder(0, 1, corrupt=True)               # two CRC errors in a row: 321
@@ -200,9 +202,26 @@ def test_a_write_outside_pre_operational_is_wrong_state(node):
     assert response(node.param(ParamOp.READ, IDX_TAU_MAX))["param_status"] == ParamStatus.OK   # reads are fine
 
 
-def test_a_request_of_the_wrong_length_gets_no_response_and_is_counted(node):
+def test_a_request_of_the_wrong_length_is_answered_bad_request_echoing_what_it_has(node):
     node.boot()
-    assert node.param(ParamOp.READ, IDX_TAU_MAX, length=8) == [] and node.n.rx_rejects == 1
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, seq=9, length=8))
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamStatus.BAD_REQUEST, ParamOp.READ, IDX_TAU_MAX, 9, 0)
+    r = response(node.param(ParamOp.WRITE, IDX_TAU_MAX, 5, seq=9, length=2))    # no seq byte
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"]) == \
+        (ParamStatus.BAD_REQUEST, ParamOp.WRITE, IDX_TAU_MAX, 0)
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, length=0))
+    assert (r["param_status"], r["param_op"], r["param_index"]) == (ParamStatus.BAD_REQUEST, 0, 0)
+    assert node.n.rx_rejects == 3 and node.n.params.tau_max_nm == round(P.tau_max_nm * 1e6)
+
+
+@pytest.mark.parametrize("op", [0, 5, 15])
+def test_a_request_with_an_unknown_op_is_bad_request_with_op_0(node, op):
+    node.boot()
+    r = response(node.param(ParamOp.READ, IDX_TAU_MAX, 7, seq=33, unchecked={"param_op": op}))
+    assert (r["param_status"], r["param_op"], r["param_index"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamStatus.BAD_REQUEST, 0, IDX_TAU_MAX, 33, 0)
+    assert node.n.rx_rejects == 1
 
 
 # --- the lockstep step ---------------------------------------------------------------------------
@@ -264,7 +283,7 @@ def test_an_encoder_count_beyond_the_angle_format_is_emcy_203(node):
 
 
 def test_an_e2e_fault_latches_once_in_the_core_and_the_node_reports_that_latch(node):
-    node.started()
+    node.started(node.block(e2e_policy=SAFETY_FIRST))
     node.cycle(0)
     enc_id = wire.can_id(wire.Encoder, NODE)
     sent = node.encoder(0, 1, corrupt=True) + node.encoder(0, 1, corrupt=True)
@@ -301,8 +320,8 @@ def test_a_cyclic_frame_of_the_wrong_length_or_an_id_above_0x7ff_is_a_reject(nod
 def test_the_sync_watchdog_trips_at_its_timeout_in_time_not_before(node):
     node.t = 5_000_000
     node.started()
-    timeout = 10 * TS_US                                            # wd_sync_timeout_periods x ts_s
-    assert node.lib.jfw_node_next_deadline_us(node.n) == node.t + timeout
+    timeout = WD_SYNC * TS_US                                       # wd_sync_timeout_periods x ts_s
+    assert node.lib.jfw_node_next_deadline_us(node.n) == node.t + min(HB_US, timeout)
     assert emcy(node.process(5_000_000 + timeout - 1)) == []
     sent = node.process(5_000_000 + timeout)
     assert emcy(sent) == [(310, DriverState.FAULT, 0)] and node.n.joint.last_error == 310
@@ -312,15 +331,15 @@ def test_a_valid_sync_restarts_the_sync_watchdog(node):
     node.started()
     node.t = 9_000
     node.cycle(0)
-    assert emcy(node.process(9_000 + 10 * TS_US - 1)) == []
-    assert emcy(node.process(9_000 + 10 * TS_US)) != []
+    assert emcy(node.process(9_000 + WD_SYNC * TS_US - 1)) == []
+    assert emcy(node.process(9_000 + WD_SYNC * TS_US)) != []
 
 
 def test_the_encoder_watchdog_counts_syncs_without_a_fresh_encoder(node):
     node.started()
     node.cycle(0)
     codes = []
-    for k in range(1, 11):
+    for k in range(1, WD_INPUT + 1):
         node.setpoint(0, 0, 0, 0, k)
         codes += [c for c, _, _ in emcy(node.sync(k))]
     assert codes == [311] and node.state == DriverState.FAULT
@@ -330,14 +349,14 @@ def test_the_setpoint_watchdog_counts_syncs_without_a_fresh_setpoint(node):
     node.started()
     node.cycle(0)
     codes = []
-    for k in range(1, 11):
+    for k in range(1, WD_INPUT + 1):
         node.encoder(0, k)
         codes += [(k, c) for c, _, _ in emcy(node.sync(k))]
-    assert codes == [(10, 312)] and node.error_code == 312
+    assert codes == [(WD_INPUT, 312)] and node.error_code == 312
 
 
-def test_a_counter_jump_beyond_max_delta_is_an_e2e_counter_fault_at_once(node):
-    node.started()
+def test_a_counter_jump_beyond_max_delta_is_an_e2e_counter_fault_at_once_under_safety_first(node):
+    node.started(node.block(e2e_policy=SAFETY_FIRST))
     node.cycle(0)
     node.counters["enc"] += 4                                       # three frames lost in a row
     sent = node.encoder(0, 1)
@@ -382,7 +401,7 @@ def test_telemetry_every_100_ms_in_operational_with_the_counters(node):
 
 
 def test_every_state_change_sends_heartbeat_and_telemetry_at_once_and_restarts_their_period(node):
-    node.boot()
+    node.boot(node.block(wd_sync_timeout_periods=10))
     assert node.lib.jfw_node_next_deadline_us(node.n) == HB_US
     node.t = 1234
     sent = node.nmt(START)
@@ -447,8 +466,9 @@ def test_paced_steps_once_per_period_from_the_first_complete_inputs_on():
 def test_paced_ignores_sync_and_counts_late_periods():
     n = paced()
     assert "TORQUE" not in names(n.sync(0))
-    n.period(TS_US, late=True)
-    n.period(2 * TS_US, late=False)
+    n.period(TS_US, late_us=TS_US // 2 + 1)
+    n.period(2 * TS_US, late_us=TS_US // 2)                        # half a period: jitter, not a miss
+    n.period(3 * TS_US)
     assert n.n.deadline_misses == 1
 
 
@@ -457,13 +477,294 @@ def test_paced_watchdog_ticks_per_period_of_the_own_clock():
     n.encoder(0, 0)
     n.setpoint(0, 0, 0, 0, 0)
     codes = []
-    for t in range(1, 12):
+    for t in range(1, WD_INPUT + 2):
         n.setpoint(0, 0, 0, 0, t)                                   # the encoder stream stops
         codes += [(t, c) for c, _, _ in emcy(n.period(t * TS_US))]
-    assert codes == [(11, 311)]                                     # fed in period 1, 10 missed: 2..11
-    assert only(n.period(12 * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0, still sent
+    assert codes == [(WD_INPUT + 1, 311)]                           # fed in period 1, 50 missed: 2..51
+    assert only(n.period((WD_INPUT + 2) * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0
 
 
 def test_paced_has_no_sync_watchdog():
     n = paced()
     assert emcy(n.process(10**9)) == [] and n.state == DriverState.OPERATIONAL
+
+
+# --- issue 9: HEARTBEAT and EMCY protected, the held block visible -------------------------------
+
+def block_crc(values: dict) -> int:
+    import struct
+    import zlib
+    return zlib.crc32(struct.pack("<28q", *values))
+
+
+def held_values(node) -> list[int]:
+    return [getattr(node.n.params, node.ffi.string(node.lib.jfw_param_name(i)).decode()) for i in range(28)]
+
+
+def frames_of(node_sent, name):
+    return [s for s in node_sent if s.name == name]
+
+
+def test_heartbeat_and_emcy_are_can_fd_with_the_e2e_header_and_their_own_rolling_counters(node):
+    sent = node.boot()                              # HEARTBEAT BOOT, HEARTBEAT PRE_OPERATIONAL
+    hbs = frames_of(sent, "HEARTBEAT")
+    assert all(h.fd for h in hbs) and [h.sig["e2e_counter"] for h in hbs] == [0, 1]
+    b = node.block()
+    b.l_per_s = 32767_000_000
+    node.boot(b)                                    # counters go on: 2, 3
+    e1 = frames_of(node.nmt(START), "EMCY")         # START refused: EMCY
+    e2 = frames_of(node.param(ParamOp.WRITE, IDX_L, 32767_000_000), "EMCY")
+    assert all(e.fd for e in e1 + e2) and [e.sig["e2e_counter"] for e in e1 + e2] == [0, 1]
+    # outbox() decodes with unpack_raw(..., can_id): a wrong CRC would have raised
+    for _ in range(20):
+        node.process(node.t + HB_US)
+        node.t += HB_US
+    assert node.n.ctr_hb == (2 + 2 + 1 + 20) % 15  # boot 2, boot 2, refused START 1, 20 periodic
+
+
+def test_every_heartbeat_carries_the_crc32_of_the_held_block(node):
+    sent = node.boot()
+    (boot_hb, pre_hb) = only(sent, "HEARTBEAT")
+    assert pre_hb["hb_param_crc32"] == block_crc(held_values(node)) == node.params_crc()
+    factory = node.ffi.new("jfw_params_t *")
+    node.lib.jfw_params_defaults(factory)
+    assert boot_hb["hb_param_crc32"] == node.lib.jfw_params_crc32(factory)   # the block before the boot
+    assert only(node.process(HB_US), "HEARTBEAT")[0]["hb_param_crc32"] == node.params_crc()
+
+
+def test_a_write_that_changes_the_block_sends_a_heartbeat_at_once_with_the_new_crc(node):
+    node.boot()
+    node.t = 500
+    sent = node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    assert names(sent) == ["PARAM_RESPONSE", "HEARTBEAT"]
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == block_crc(held_values(node))
+    assert node.n.next_hb_us == 500 + HB_US
+    assert names(node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)) == ["PARAM_RESPONSE"]   # no change
+    assert names(node.param(ParamOp.READ, IDX_TAU_MAX)) == ["PARAM_RESPONSE"]
+    assert names(node.param(ParamOp.WRITE, IDX_TAU_MAX, 10**15)) == ["PARAM_RESPONSE"]        # refused
+
+
+# --- issue 9: the parameter lifecycle ------------------------------------------------------------
+
+def test_store_in_pre_operational_asks_the_port_and_its_answer_is_the_response(node):
+    node.boot()
+    assert node.param(ParamOp.STORE, 0, seq=77) == []           # nothing until the port stored
+    assert node.lib.jfw_node_store_requested(node.n)
+    r = response(node.store_done())
+    assert (r["param_op"], r["param_status"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamOp.STORE, ParamStatus.OK, 77, node.params_crc())
+    assert not node.lib.jfw_node_store_requested(node.n)
+    assert node.lib.jfw_node_store_done(node.n, 0, 0, 0) == 204  # nothing pending: nothing sent
+    assert node.n.tx_count == 0
+
+
+def test_a_store_the_port_could_not_do_is_storage_error_with_emcy_106(node):
+    node.boot()
+    node.param(ParamOp.STORE, 0, seq=5)
+    assert node.lib.JFW_E_PARAM_STORE == 106
+    sent = node.store_done(err=106, detail=28)                  # e.g. ENOSPC
+    assert response(sent)["param_status"] == ParamStatus.STORAGE_ERROR and response(sent)["param_seq"] == 5
+    assert emcy(sent) == [(106, DriverState.PRE_OPERATIONAL, 28)]
+    assert node.state == DriverState.PRE_OPERATIONAL
+
+
+@pytest.mark.parametrize("op", [ParamOp.STORE, ParamOp.RESTORE_DEFAULTS])
+def test_store_and_restore_defaults_outside_pre_operational_are_wrong_state(node, op):
+    node.started()
+    r = response(node.param(op, 0, seq=3))
+    assert (r["param_op"], r["param_status"], r["param_seq"]) == (op, ParamStatus.WRONG_STATE, 3)
+    assert not node.lib.jfw_node_store_requested(node.n) and node.n.rx_rejects == 1
+    assert node.n.params.kp_nm_per_rad == round(P.kp_nm_per_rad * 1e6)
+
+
+def test_restore_defaults_makes_the_held_block_the_factory_block_and_start_is_refused(node):
+    node.boot()
+    sent = node.param(ParamOp.RESTORE_DEFAULTS, 0, seq=4)
+    factory = node.ffi.new("jfw_params_t *")
+    node.lib.jfw_params_defaults(factory)
+    assert bytes(node.ffi.buffer(node.ffi.addressof(node.n, "params"))) == bytes(node.ffi.buffer(factory))
+    r = response(sent)
+    assert (r["param_op"], r["param_status"], r["param_value_micro"]) == \
+        (ParamOp.RESTORE_DEFAULTS, ParamStatus.OK, node.lib.jfw_params_crc32(factory))
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == node.lib.jfw_params_crc32(factory)
+    assert node.n.params.wd_sync_timeout_periods == WD_SYNC * 1_000_000 and node.n.params.e2e_policy == 1_000_000
+    assert emcy(node.nmt(START))[0][0] == 101                   # control parameters 0
+    assert node.state == DriverState.PRE_OPERATIONAL
+
+
+def test_a_block_written_entirely_over_can_starts_out_of_the_box():
+    n = Node()
+    factory = n.ffi.new("jfw_params_t *")
+    n.lib.jfw_params_defaults(factory)
+    n.boot(factory)                                             # what joint_fw boots without --params
+    good = n.block()
+    for i in range(21):                                         # the control parameters, in order
+        v = getattr(good, n.ffi.string(n.lib.jfw_param_name(i)).decode())
+        assert response(n.param(ParamOp.WRITE, i, v))["param_status"] == ParamStatus.OK, i
+    n.nmt(START)
+    assert n.state == DriverState.OPERATIONAL
+
+
+def test_a_reboot_answers_no_pending_store(node):
+    node.boot()
+    node.param(ParamOp.STORE, 0)
+    node.nmt(RESET_NODE)
+    node.boot()
+    assert not node.lib.jfw_node_store_requested(node.n)
+
+
+# --- issue 9: frame checks -------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["SYNC", "ENCODER", "SETPOINT"])
+def test_a_cyclic_frame_as_classic_can_is_rejected(node, name):
+    node.started()
+    node.rx(name, None if name == "SYNC" else NODE, fd=False, e2e_counter=0)
+    assert node.n.rx_rejects == 1 and node.n.e2e_errors == 0 and node.n.rx[0].count[0] == 0
+
+
+def test_a_param_request_as_classic_can_and_an_nmt_as_can_fd_are_rejected(node):
+    node.boot()
+    assert node.param(ParamOp.READ, IDX_TAU_MAX, fd=False) == []
+    assert node.rx("NMT", None, fd=True, nmt_command=1, nmt_node=NODE) == []
+    assert node.n.rx_rejects == 2 and node.state == DriverState.PRE_OPERATIONAL
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_the_reserved_nibble_of_byte_1_must_be_0_rejected_not_an_e2e_error(node, policy):
+    node.started(node.block(e2e_policy=policy))
+    node.cycle(0)
+    for _ in range(5):
+        node.rx("ENCODER", NODE, reserved=0x8, e2e_counter=1, enc_count=0, cycle_index_lo=1)
+    assert node.n.rx_rejects == 5 and node.n.e2e_errors == 0 and node.state == DriverState.OPERATIONAL
+    assert emcy(node.cycle(1)) == []                            # the stream goes on: counter 1 next
+
+
+def test_a_sync_out_of_sequence_is_not_stepped_on_with_one_emcy_205_per_run(node):
+    node.started()
+    node.cycle(0)
+    node.cycle(1)
+    node.encoder(0, 5)
+    node.setpoint(0, 0, 0, 0, 5)
+    first = node.sync(5)                                        # 2 expected
+    assert emcy(first) == [(205, DriverState.OPERATIONAL, 5)] and "TORQUE" not in names(first)
+    second = node.sync(6)
+    assert emcy(second) == [] and "TORQUE" not in names(second)
+    assert node.n.rx_rejects == 2 and node.n.k_last == 1
+    assert node.lib.JFW_E_INPUT_SEQUENCE == 205
+    assert only(node.cycle(2), "TORQUE")[0]["cycle_index_lo"] == 2   # the sequence goes on
+    node.encoder(0, 9)
+    node.setpoint(0, 0, 0, 0, 9)
+    assert emcy(node.sync(9)) == [(205, DriverState.OPERATIONAL, 9)]  # a new run: a new EMCY
+
+
+def test_a_sync_the_e2e_counter_shows_lost_is_expected_the_next_follows_it(node):
+    node.started()
+    node.cycle(0)
+    node.counters["sync"] += 1                                  # SYNC 1 lost on the bus
+    node.encoder(0, 2)
+    node.setpoint(0, 0, 0, 0, 2)
+    sent = node.sync(2)
+    assert emcy(sent) == [] and only(sent, "TORQUE")[0]["cycle_index_lo"] == 2
+
+
+def test_the_first_sync_after_start_may_have_any_index_and_restart_forgets_the_old(node):
+    node.started()
+    assert "TORQUE" in names(node.cycle(1000))
+    node.nmt(STOP)
+    node.nmt(START)
+    assert "TORQUE" in names(node.cycle(5)) and node.n.rx_rejects == 0
+
+
+def test_a_stale_encoder_is_a_bridged_period_counted_in_deadline_misses(node):
+    node.started()
+    node.cycle(0, count=10)
+    node.encoder(99, 0)                                         # cycle_index_lo of the last period
+    node.setpoint(0, 0, 0, 0, 1)
+    node.sync(1)
+    assert node.n.deadline_misses == 1 and node.state == DriverState.OPERATIONAL
+
+
+# --- issue 9: the flood policy on the node ------------------------------------------------------
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_flood_of_crc_invalid_syncs_beside_a_valid_stream_faults_only_safety_first(node, policy):
+    node.started(node.block(e2e_policy=policy))
+    assert all(rx.policy == policy for rx in node.n.rx)          # set at START from the block
+    codes = []
+    for k in range(200):
+        sent = node.cycle(k)
+        for _ in range(3):                                      # cangen-style junk on SYNC's id
+            sent += node.rx("SYNC", None, corrupt=True, e2e_counter=(k * 7) % 15, cycle_index=k * 13)
+        codes += [c for c, _, _ in emcy(sent)]
+    if policy == SAFETY_FIRST:
+        assert codes == [321] and node.state == DriverState.FAULT
+    else:
+        assert codes == [] and node.state == DriverState.OPERATIONAL
+        assert node.n.e2e_errors == 600 and node.n.k_last == 199
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_genuine_two_frame_loss_faults_320_under_both_within_two_periods(node, policy):
+    node.started(node.block(e2e_policy=policy))
+    for k in range(5):
+        node.cycle(k)
+    codes = []
+    for k in (5, 6):                                            # the ENCODERs of 5 and 6 lost on the bus
+        node.next_counter("enc")
+        codes += emcy(node.setpoint(0, 0, 0, 0, k) + node.sync(k))
+    assert codes == []                                          # two bridged periods, no fault yet
+    faulted_at = None
+    for k in range(7, 10):
+        sent = node.cycle(k)
+        if emcy(sent) and faulted_at is None:
+            faulted_at = k
+            assert emcy(sent)[0][0] == 320
+    # SAFETY_FIRST at the first ENCODER after the loss, AVAILABILITY at the second (the confirmation)
+    assert faulted_at == (7 if policy == SAFETY_FIRST else 8)
+    assert node.error_code == 320
+
+
+# --- issue 9: paced lateness ------------------------------------------------------------------
+
+def test_paced_lateness_goes_into_late_max_us_since_the_last_telemetry():
+    n = paced()
+    n.encoder(0, 0)
+    n.setpoint(0, 0, 0, 0, 0)
+    n.period(TS_US, late_us=120)
+    n.period(2 * TS_US, late_us=3_500)                          # 3.5 periods late: one step, no burst
+    sent = n.period(3 * TS_US, late_us=-4)
+    assert len(only(sent, "TORQUE")) == 1
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    (tm,) = only(n.outbox(), "TELEMETRY")
+    assert tm["late_max_us"] == 3_500 and tm["deadline_misses"] == 1 and n.state == DriverState.OPERATIONAL
+    n.period(4 * TS_US, late_us=10**9)                          # saturates, no fault on lateness alone
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    assert only(n.outbox(), "TELEMETRY")[0]["late_max_us"] == 65535 and n.state == DriverState.OPERATIONAL
+    n.lib.jfw_node_send_telemetry(n.n, n.t)
+    assert only(n.outbox(), "TELEMETRY")[0]["late_max_us"] == 0
+
+
+def test_lockstep_reports_late_max_us_0(node):
+    node.started()
+    node.cycle(0)
+    node.lib.jfw_node_send_telemetry(node.n, node.t)
+    assert only(node.outbox(), "TELEMETRY")[0]["late_max_us"] == 0
+
+
+def test_the_receivers_take_the_policy_written_before_start_and_keep_safety_first_before(node):
+    node.boot()
+    assert all(rx.policy == SAFETY_FIRST for rx in node.n.rx)      # nothing supervised before START
+    assert response(node.param(ParamOp.WRITE, IDX_POLICY, 0))["param_status"] == ParamStatus.OK
+    assert response(node.param(ParamOp.WRITE, IDX_POLICY, 2_000_000))["param_status"] == ParamStatus.OUT_OF_RANGE
+    assert response(node.param(ParamOp.WRITE, IDX_POLICY, 500_000))["param_status"] == ParamStatus.OUT_OF_RANGE
+    node.nmt(START)
+    assert all(rx.policy == SAFETY_FIRST for rx in node.n.rx)
+    node.nmt(STOP)
+    node.param(ParamOp.WRITE, IDX_POLICY, 1_000_000)
+    node.nmt(START)
+    assert all(rx.policy == AVAILABILITY for rx in node.n.rx)
+
+
+def test_store_done_with_a_null_node_is_refused(node):
+    assert node.lib.jfw_node_store_done(node.ffi.NULL, 0, 0, 0) == 201
+    assert not node.lib.jfw_node_store_requested(node.ffi.NULL)

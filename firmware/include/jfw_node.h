@@ -19,13 +19,21 @@
  *                                                   HEARTBEAT + TELEMETRY PRE_OPERATIONAL)
  *   loop:
  *     jfw_node_rx(node, &frame, now)                every received frame
- *     jfw_node_period(node, now, late)              paced only: once per period of the own clock,
+ *     jfw_node_period(node, now, late_us)           paced only: once per period of the own clock,
  *                                                   after the frames received up to then
  *     jfw_node_process(node, now)                   timers: SYNC watchdog (lockstep), HEARTBEAT,
  *                                                   TELEMETRY; at the latest at
  *                                                   jfw_node_next_deadline_us(node)
+ *     if jfw_node_store_requested(node): the port stores node->params (its storage: file,
+ *       flash...) and calls jfw_node_store_done(node, err, detail, now)
  *     if jfw_node_reset_requested(node): the port loads the block again into a scratch block
  *       and calls jfw_node_boot(node, &scratch, err, detail, now) (err != JFW_OK: loading failed)
+ *
+ * Parameter lifecycle (CANopen style, issue 9): node->params is the held block, volatile, written
+ * over CAN in PRE_OPERATIONAL; PARAM STORE asks the port to store it; RESET_NODE boots the stored
+ * block; RESTORE_DEFAULTS makes the held block the factory block (the core's defaults, control
+ * parameters 0: START refused until written). HEARTBEAT hb_param_crc32 is jfw_params_crc32 of
+ * the held block, and a HEARTBEAT goes out at once when the held block changes.
  *
  * States (HEARTBEAT hb_state, EMCY emcy_state; equal to the DBC's hb_state table):
  *   BOOT -> PRE_OPERATIONAL     jfw_node_boot
@@ -51,6 +59,8 @@
  *   1xx, index << 16 | field   PARAM_REQUEST write refused because the block it would produce
  *                              does not load (response OUT_OF_RANGE)
  *   105 JFW_E_PARAM_FILE, port's detail   reset: the port could not load the block
+ *   106 JFW_E_PARAM_STORE, port's detail  STORE: the port could not store the block
+ *   205, cycle_index           lockstep: first of a run of SYNCs out of sequence (not stepped on)
  *   203 / 204, CAN id          first of a run of ENCODER / SETPOINT frames with content out of
  *                              range (OPERATIONAL; discarded, counted in rx_reject_count)
  *   310, cycle index           SYNC watchdog: lockstep, wd_sync_timeout_periods x ts_s without a
@@ -61,9 +71,16 @@
  * Every fault: TORQUE carries 0 from then on (still sent, so a lockstep plant goes on), latched.
  *
  * Receive: NMT (own node or broadcast), SYNC, and this node's ENCODER, SETPOINT, PARAM_REQUEST.
- * A wrong DLC, an unknown id or a bad NMT/PARAM frame counts in rx_reject_count; cyclic frames go
- * through the core's E2E receiver while OPERATIONAL or FAULT (discarded, repeated, corrupted and
- * bridged-lost frames count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked.
+ * Counted in rx_reject_count: a wrong DLC, an unknown id, the wrong frame type (NMT classic, the
+ * others CAN FD), a cyclic frame with the reserved high nibble of byte 1 set, a bad NMT command,
+ * a PARAM_REQUEST of the wrong length or with an unknown op (answered BAD_REQUEST), a lockstep
+ * SYNC whose cycle_index is not the last accepted + 1 (+ the SYNCs its E2E counter shows lost).
+ * Cyclic frames go through the core's E2E receiver while OPERATIONAL or FAULT, with the policy
+ * e2e_policy of the block (set at START; discarded, repeated, corrupted and bridged-lost frames
+ * count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked. A stale ENCODER or
+ * SETPOINT (cycle_index_lo not the SYNC's) is not a reject: its period is bridged (deadline_misses).
+ * HEARTBEAT and EMCY are CAN FD with the E2E header and their own counters, like TORQUE and
+ * TELEMETRY.
  * Lockstep: one jfw_step per SYNC on the ENCODER and SETPOINT of that cycle (a SYNC without a
  * fresh one is a bridged period: deadline_misses), answered with TORQUE. Paced: one step per
  * jfw_node_period on the latest inputs, from the first ENCODER + SETPOINT after START on.
@@ -126,6 +143,8 @@ typedef struct {
     uint8_t state;               /* BOOT / PRE_OPERATIONAL / OPERATIONAL (FAULT: the core's) */
     uint8_t state_sent;          /* the state the last HEARTBEAT reported */
     uint8_t reset_requested;     /* NMT RESET_NODE received, jfw_node_boot not yet called */
+    uint8_t store_requested;     /* PARAM STORE received, jfw_node_store_done not yet called */
+    uint8_t store_index, store_seq;   /* the STORE request's, echoed in its response */
     int32_t pre_op_error;        /* HEARTBEAT's code in PRE_OPERATIONAL: a refused START's or a
                                     failed reload's jfw_err_t, 0 otherwise */
     int64_t now_us;              /* the time of the current call */
@@ -140,9 +159,15 @@ typedef struct {
     uint32_t k_last;             /* cycle index of the last step */
     uint32_t k_paced;            /* paced: periods stepped */
     uint8_t ctr_torque, ctr_telem;   /* E2E counters of the sent cyclic frames */
+    uint8_t ctr_hb, ctr_emcy;    /* E2E counters of HEARTBEAT and EMCY (issue 9) */
+    uint32_t hb_crc_sent;        /* hb_param_crc32 of the last HEARTBEAT */
+    uint8_t have_sync;           /* lockstep: a SYNC accepted since START */
+    uint8_t sync_rejecting;      /* inside a run of out-of-sequence SYNCs (EMCY 205 once) */
+    uint32_t sync_k;             /* cycle_index of the last accepted SYNC */
     uint8_t emcy_count;
     /* diagnostics (TELEMETRY), saturating */
     uint16_t deadline_misses, e2e_errors, rx_rejects, step_time_max_us;
+    uint16_t late_max_us;        /* paced: the latest period start since the last TELEMETRY */
     uint32_t tx_dropped;
     int32_t omega_q22;           /* the last step's velocity */
     /* outbox */
@@ -169,10 +194,15 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us);
 /* A frame the port's driver received damaged (wrong size): counted in rx_reject_count. */
 void jfw_node_rx_reject(jfw_node_t *node);
 
-/* Paced: one period of the port's clock; late = the period started late (deadline_misses).
- * Ticks the watchdog and steps once the first complete inputs after START arrived (or in FAULT:
- * TORQUE 0), then does jfw_node_process's timers. Nothing in lockstep. */
-void jfw_node_period(jfw_node_t *node, int64_t now_us, bool late);
+/* Paced: one period of the port's clock, started late_us after its deadline (<= 0: on time).
+ * late_us goes into TELEMETRY late_max_us (the worst since the last TELEMETRY, saturating);
+ * late_us > period_us / 2 counts in deadline_misses. A late period still runs exactly one step
+ * on the newest inputs: the port must not catch up on missed deadlines with a burst of calls
+ * (the Linux port skips them, and re-anchors its clock beyond 10 periods). Lateness alone is no
+ * fault: stale inputs are the watchdog's, a runaway the limits'. Ticks the watchdog and steps
+ * once the first complete inputs after START arrived (or in FAULT: TORQUE 0), then does
+ * jfw_node_process's timers. Nothing in lockstep. */
+void jfw_node_period(jfw_node_t *node, int64_t now_us, int64_t late_us);
 
 /* Timers: the SYNC watchdog (lockstep, OPERATIONAL), HEARTBEAT every 100 ms, TELEMETRY every
  * 100 ms in OPERATIONAL and FAULT. Call after the frames of a wake-up were received. */
@@ -187,6 +217,15 @@ int32_t jfw_node_error_code(const jfw_node_t *node);
 
 /* NMT RESET_NODE was received: the port loads the block and calls jfw_node_boot. */
 bool jfw_node_reset_requested(const jfw_node_t *node);
+
+/* PARAM STORE was accepted (PRE_OPERATIONAL): the port writes node->params into its storage
+ * (the block RESET_NODE boots) and calls jfw_node_store_done. */
+bool jfw_node_store_requested(const jfw_node_t *node);
+/* The port's answer to a STORE: PARAM_RESPONSE op STORE with the request's index and seq, value
+ * the CRC-32 of the held block, status OK (err == JFW_OK) or STORAGE_ERROR, then EMCY with err
+ * (JFW_E_PARAM_STORE) and the port's detail. JFW_E_INPUT_RANGE (nothing sent) if no STORE is
+ * pending, JFW_E_INPUT_NULL. */
+jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, int64_t now_us);
 
 /* The TELEMETRY frame now, out of schedule (the port sends it at exit: the final counters). */
 void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us);
