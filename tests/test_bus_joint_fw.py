@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,11 +19,13 @@ import pytest
 from host.hil import bus
 from host.canbus import wire
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
-from host.control.params import load_joint_params
+from host.control.fw import C_PARAM_FIELDS, limit_defaults, load_library
+from host.control.params import SPEC, load_joint_params
 from host.hil.demo import lockstep_demo
 from host.hil.driver_link import DriverLink, NodeError, open_bus, recv, send
-from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
+from host.hil.params_file import params_file_text
 from host.hil.plant_node import PlantNode
+from host.control.params import block_crc32
 
 REPO = Path(__file__).resolve().parent.parent
 FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
@@ -37,9 +40,9 @@ def fw():
 
 @pytest.fixture(scope="module")
 def params_text():
-    """Lockstep parameters as the rig writes them: a generous SYNC watchdog (the driver supervises
-    SYNC in wall time, and python-can inside UML pauses for longer than the default 10 ms)."""
-    return params_file_text(load_joint_params()[0], LOCKSTEP_LIMITS)
+    """The parameter file the rig writes: the joint's parameters, the limits and watchdog timeouts
+    at the core's defaults (1000 periods for the SYNC a lockstep driver supervises in wall time)."""
+    return params_file_text(load_joint_params()[0])
 
 
 def test_help_names_the_required_options(fw):
@@ -50,7 +53,6 @@ def test_help_names_the_required_options(fw):
 
 
 def test_help_says_what_a_parameter_file_must_contain_and_that_it_is_optional(fw):
-    from host.control.fw import C_PARAM_FIELDS, load_library
     ffi, lib = load_library()
     out = subprocess.run([str(fw), "--help"], capture_output=True, text=True).stdout
     lines = {ln.split()[1]: ln for ln in out.splitlines() if ln.strip()[:2].strip().isdigit()}
@@ -346,14 +348,7 @@ def _raw_frames(b, name: str, node: int, timeout_s: float = 1.0) -> list[tuple[i
     return out
 
 
-def _block_crc(values: list[int]) -> int:
-    import struct
-    import zlib
-    return zlib.crc32(struct.pack(f"<{len(values)}q", *values))
-
-
 def _read_block(link, node: int) -> list[int]:
-    from host.control.fw import C_PARAM_FIELDS
     return [link.param(node, ParamOp.READ, i) for i in range(len(C_PARAM_FIELDS))]
 
 
@@ -379,7 +374,7 @@ def test_inside_store_then_reset_node_boots_the_stored_values_and_the_file_loads
             assert link.param(8, ParamOp.WRITE, 19, 300_000_000) == 300_000_000
             assert link.param(8, ParamOp.WRITE, 27, 0) == 0                 # e2e_policy SAFETY_FIRST
             held = _read_block(link, 8)
-            assert link.param(8, ParamOp.STORE, 0) == _block_crc(held)     # value: the block's CRC-32
+            assert link.param(8, ParamOp.STORE, 0) == block_crc32(held)     # value: the block's CRC-32
             text = pf.read_text()
             assert "tau_max_nm 300.000000" in text and "e2e_policy 0.000000" in text
             assert not list(tmp_path.glob("*.tmp.*"))                        # renamed, nothing left over
@@ -388,7 +383,7 @@ def test_inside_store_then_reset_node_boots_the_stored_values_and_the_file_loads
             link.wait_state(8, DriverState.PRE_OPERATIONAL)
             assert _read_block(link, 8) == held                              # the stored block, bit for bit
             (hb, *_) = _raw_frames(b, "HEARTBEAT", 8, 0.5)
-            assert hb[wire.layout("HEARTBEAT").signals.index("hb_param_crc32")] == _block_crc(held)
+            assert hb[wire.layout("HEARTBEAT").signals.index("hb_param_crc32")] == block_crc32(held)
             link.nmt(NmtCommand.START, 8)
             link.wait_state(8, DriverState.OPERATIONAL)
             with pytest.raises(NodeError, match="WRONG_STATE"):
@@ -408,7 +403,6 @@ def test_inside_store_then_reset_node_boots_the_stored_values_and_the_file_loads
 
 @inside
 def test_inside_restore_defaults_is_the_factory_block_volatile_until_store(fw, params_text, tmp_path):
-    from host.control.fw import limit_defaults
     pf = tmp_path / "node9.params"
     pf.write_text(params_text)
     p = _spawn(fw, 9, pf)
@@ -438,9 +432,6 @@ def test_inside_restore_defaults_is_the_factory_block_volatile_until_store(fw, p
 
 @inside
 def test_inside_without_params_the_driver_boots_the_factory_block_and_is_configured_over_can(fw, params_text, tmp_path):
-    from host.control.fw import C_PARAM_FIELDS
-    from host.hil.params_file import LOCKSTEP_LIMITS
-    import re
     want = {m.group(1): m.group(2) for m in re.finditer(r"^(\w+) (-?\d+\.\d{6})$", params_text, re.M)}
     micro = {k: int(v.replace(".", "")) for k, v in want.items()}
     p = _spawn(fw, 10)
@@ -452,7 +443,7 @@ def test_inside_without_params_the_driver_boots_the_factory_block_and_is_configu
             for i, name in enumerate(C_PARAM_FIELDS):
                 if name in micro:
                     assert link.param(10, ParamOp.WRITE, i, micro[name]) == micro[name]
-            assert link.param(10, ParamOp.READ, 24) == LOCKSTEP_LIMITS["wd_sync_timeout_periods"] * 10**6
+            assert link.param(10, ParamOp.READ, 24) == SPEC["wd_sync_timeout_periods"].default_micro
             with pytest.raises(NodeError, match="STORAGE_ERROR"):            # no --params: no storage
                 link.param(10, ParamOp.STORE, 0)
             _wait_emcy(link, b)

@@ -10,6 +10,9 @@ import pytest
 from host.canbus import wire
 from host.control.fw import load_library
 from host.canbus.dbc import Mode
+import struct
+import zlib
+from host.control.params import block_crc32
 
 ffi, lib = load_library()
 
@@ -412,8 +415,6 @@ def test_reset_and_set_policy_drop_the_candidate_and_keep_the_policy():
 # --- CRC-32 of the parameter block (HEARTBEAT hb_param_crc32) ----------------------------------
 
 def test_params_crc32_is_zlibs_crc32_over_the_int64_micro_values_little_endian():
-    import struct
-    import zlib
     rng = random.Random(1)
     p = ffi.new("jfw_params_t *")
     for _ in range(200):
@@ -423,5 +424,5 @@ def test_params_crc32_is_zlibs_crc32_over_the_int64_micro_values_little_endian()
         assert lib.jfw_params_crc32(p) == zlib.crc32(struct.pack(f"<{len(vals)}q", *vals))
     lib.jfw_params_defaults(p)
     vals = [getattr(p, ffi.string(lib.jfw_param_name(i)).decode()) for i in range(lib.JFW_N_PARAMS)]
-    assert lib.jfw_params_crc32(p) == zlib.crc32(struct.pack("<28q", *vals))
+    assert lib.jfw_params_crc32(p) == zlib.crc32(struct.pack("<28q", *vals)) == block_crc32(vals)
     assert lib.jfw_params_crc32(ffi.NULL) == 0

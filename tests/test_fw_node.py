@@ -12,6 +12,7 @@ from host.canbus import wire
 from host.canbus.wire import DriverState, NmtCommand, ParamOp, ParamStatus
 
 from tests.node_harness import NODE, P, TS_US, Node, names, only
+from host.control.params import block_crc32
 
 HB_US = 100_000
 START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL
@@ -491,12 +492,6 @@ def test_paced_has_no_sync_watchdog():
 
 # --- issue 9: HEARTBEAT and EMCY protected, the held block visible -------------------------------
 
-def block_crc(values: dict) -> int:
-    import struct
-    import zlib
-    return zlib.crc32(struct.pack("<28q", *values))
-
-
 def held_values(node) -> list[int]:
     return [getattr(node.n.params, node.ffi.string(node.lib.jfw_param_name(i)).decode()) for i in range(28)]
 
@@ -525,7 +520,7 @@ def test_heartbeat_and_emcy_are_can_fd_with_the_e2e_header_and_their_own_rolling
 def test_every_heartbeat_carries_the_crc32_of_the_held_block(node):
     sent = node.boot()
     (boot_hb, pre_hb) = only(sent, "HEARTBEAT")
-    assert pre_hb["hb_param_crc32"] == block_crc(held_values(node)) == node.params_crc()
+    assert pre_hb["hb_param_crc32"] == block_crc32(held_values(node)) == node.params_crc()
     factory = node.ffi.new("jfw_params_t *")
     node.lib.jfw_params_defaults(factory)
     assert boot_hb["hb_param_crc32"] == node.lib.jfw_params_crc32(factory)   # the block before the boot
@@ -537,7 +532,7 @@ def test_a_write_that_changes_the_block_sends_a_heartbeat_at_once_with_the_new_c
     node.t = 500
     sent = node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
     assert names(sent) == ["PARAM_RESPONSE", "HEARTBEAT"]
-    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == block_crc(held_values(node))
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == block_crc32(held_values(node))
     assert node.n.next_hb_us == 500 + HB_US
     assert names(node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)) == ["PARAM_RESPONSE"]   # no change
     assert names(node.param(ParamOp.READ, IDX_TAU_MAX)) == ["PARAM_RESPONSE"]

@@ -32,7 +32,7 @@ pytestmark = pytest.mark.hil
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
 BEYOND_BUDGET = {
-    "drop_burst3": ((1,), (320,), 2),       # the 2nd loss must trip; seen at the next frame (303)
+    "drop_burst3": ((1,), (320,), 3),       # availability: 303 is the candidate, 304 confirms the loss
     "drop_burst2_safety": ((1,), (320,), 2),
     "drop_burst2_avail": ((1,), (320,), 2),  # the loss confirmed by the frame after the first one seen
     "delay_reorder": ((1,), (320,), 1),     # the stale frame arrives one period later

@@ -14,6 +14,8 @@ from host.control import fw
 from host.control.fw import FixedJointController
 from host.control.params import block_crc32
 from host.errors import RigError
+from host.canbus.wire import ParamOp
+from host.hil.driver_link import DriverLink
 from host.hil.faults.injectors import Targeted
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver
@@ -69,19 +71,24 @@ def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop
     assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
 
 
-def test_a_burst_beyond_the_e2e_budget_faults_one_node_once_and_the_rig_resets_it(setup, ff):
+@pytest.mark.parametrize("policy,k_fault", [(0, 303), (1, 304)], ids=["safety-first", "availability"])
+def test_a_burst_beyond_the_e2e_budget_faults_one_node_once_and_the_rig_resets_it(setup, ff, policy, k_fault):
     """Three ENCODER frames of node 1 lost in a row: EMCY 320 from node 1 only, torque 0 from then
-    on, one latched code (HEARTBEAT and EMCY agree); the session's STOP finds and resets it."""
-    _, drivers, session = rig(setup)
+    on, one latched code (HEARTBEAT and EMCY agree); the session's STOP finds and resets it. Under
+    safety-first the first frame after the loss trips (303); under availability the frame after it
+    confirms the loss (304): a flood's junk frame with a lucky CRC must not trip a joint."""
+    bus = MemoryBus()
+    drivers = [VirtualDriver(n) for n in NODES]
+    for d in drivers:
+        bus.attach(d)
+    session = RigSession(setup, bus.endpoint, NODES, progress=lambda s: None, limits={"e2e_policy": policy})
     session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
     inj = Targeted("drop", "ENCODER", 1, ks=[300, 301, 302])
     run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
-    assert [(e["node"], e["code"]) for e in run.plant["emcy"]] == [(1, 320)]
-    k_fault = run.plant["emcy"][0]["k"]
-    assert 300 <= k_fault <= 303
-    assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 0] == 0.0)
+    assert [(e["node"], e["code"], e["k"]) for e in run.plant["emcy"]] == [(1, 320, k_fault)]
+    assert np.all(run.result.tau_cmd_nm[k_fault:, 0] == 0.0)
     assert np.any(run.result.tau_cmd_nm[k_fault + 1:, 1] != 0.0)
     assert drivers[0].state == DriverState.FAULT and drivers[0].error_code == 320
     assert drivers[1].state == DriverState.OPERATIONAL
@@ -119,3 +126,18 @@ def test_the_memory_bus_delivers_in_order_to_every_other_endpoint_through_its_fi
     assert c.queue == collections.deque() and b.recv(0) is None
     with pytest.raises(OSError):
         c.send(0x181, b"\x04", True)
+
+
+def test_a_stored_block_survives_reset_node_and_an_unstored_write_does_not(setup):
+    bus, drivers, session = rig(setup)
+    session.configure()
+    link_bus = bus.endpoint(DriverLink.rx_ids([1]))
+    link = DriverLink(link_bus)
+    kp = fw.C_PARAM_FIELDS.index("kp_nm_per_rad")
+    assert link.param(1, ParamOp.STORE, 0) == session.block_crc[1]      # the value: the block's CRC-32
+    link.param(1, ParamOp.WRITE, kp, 2_000_000)
+    link.wait_block(1, block_crc32([2_000_000 if i == kp else v for i, v in enumerate(session.blocks[1])]))
+    link.nmt(NmtCommand.RESET_NODE, 1)
+    link.wait_state(1, DriverState.PRE_OPERATIONAL)
+    link.wait_block(1, session.block_crc[1])                            # the stored block, not the write
+    assert link.param(1, ParamOp.READ, kp) == session.blocks[1][kp]

@@ -10,8 +10,8 @@ test needs no CAN bus, no UML and no joint_fw process.
 
 What the Linux port does around the node layer, this does too, in the same order: every received
 frame to jfw_node_rx, then jfw_node_process (the SYNC watchdog, HEARTBEAT, TELEMETRY), the outbox
-sent in order; on NMT RESET_NODE the stored block is booted again (as the port reloads its
-parameter file). Lockstep only: a paced driver runs on its own clock, which a MemoryBus has not.
+sent in order; PARAM STORE copies the held block into the stored one and on NMT RESET_NODE the
+stored block is booted again (as the port writes and reloads its parameter file). Lockstep only: a paced driver runs on its own clock, which a MemoryBus has not.
 """
 from __future__ import annotations
 
@@ -72,6 +72,10 @@ class VirtualDriver:
         f.can_id, f.len, f.fd = can_id, len(data), 1 if fd else 0
         self.ffi.memmove(f.data, data, len(data))
         self.lib.jfw_node_rx(self.node, f, now)
+        if self.lib.jfw_node_store_requested(self.node):
+            # the storage of a driver in memory is its stored block, as a file is joint_fw's
+            self.ffi.memmove(self.stored, self.ffi.addressof(self.node, "params"), self.ffi.sizeof("jfw_params_t"))
+            self.lib.jfw_node_store_done(self.node, 0, 0, now)
         if self.lib.jfw_node_reset_requested(self.node):
             self._boot()
         self.lib.jfw_node_process(self.node, now)

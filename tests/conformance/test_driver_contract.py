@@ -132,11 +132,14 @@ class Client:
         self.rx_ctr: dict[str, int] = {}
 
     def send(self, name: str, fd: bool | None = None, length: int | None = None, corrupt: bool = False,
-             reserved: int = 0, **signals) -> None:
+             reserved: int = 0, junk: bool = False, **signals) -> None:
+        """One frame of `name`; a `junk` frame is not a frame of the stream: it takes the stream's
+        next counter value without moving it on (as a masquerading sender's copy would)."""
         cid = BASE[name] + (0 if name in ("NMT", "SYNC") else self.node)
         if "e2e_counter" in {s.name for s in MSG[name].signals} and "e2e_counter" not in signals:
             c = self.ctr.get(name, 0)
-            self.ctr[name] = (c + 1) % 15
+            if not junk:
+                self.ctr[name] = (c + 1) % 15
             signals["e2e_counter"] = c
         data = bytearray(pack(name, cid, **signals))
         if reserved:
@@ -318,21 +321,20 @@ def test_a_driver_in_pre_operational_does_not_answer_sync(driver):
 def test_bad_frames_are_discarded_and_counted_and_bad_content_names_its_code(driver):
     c = started(driver())
     assert c.cycle(0) is not None
-    c.send("SYNC", length=6, cycle_index=1)                    # wrong length
-    c.send("SYNC", fd=False, cycle_index=1)                    # classic, the DBC says FD
-    c.send("SYNC", reserved=0x5, cycle_index=1)                # reserved bits of byte 1
+    c.send("SYNC", junk=True, length=6, cycle_index=1)         # wrong length
+    c.send("SYNC", junk=True, fd=False, cycle_index=1)         # classic, the DBC says FD
+    c.send("SYNC", junk=True, reserved=0x5, cycle_index=1)     # reserved bits of byte 1
     c.pump(0.2)
-    assert c.cycle(1) is not None
+    assert c.cycle(1) is not None and not c.emcy               # discarded: the stream goes on
     c.send("ENCODER", enc_count=0, cycle_index_lo=2)
     c.send("SETPOINT", pos_ref_rad=0, vel_ref_rad_s=0, tau_ff_nm=0, mode=0, cycle_index_lo=2)
-    c.send("SYNC", cycle_index=7)                               # a jump of the cycle index
+    c.send("SYNC", cycle_index=7)                               # a jump of the cycle index: not stepped on
     c.pump(0.3)
-    assert ERR["JFW_E_INPUT_SEQUENCE"] in [e["emcy_error_code"] for e in c.emcy]
-    assert c.cycle(3, vel=30 << 18) is not None                 # vel_ref beyond vel_max (20 rad/s)
+    assert [e["emcy_error_code"] for e in c.emcy] == [ERR["JFW_E_INPUT_SEQUENCE"]]
+    assert c.cycle(2, vel=30 << 18) is not None                 # vel_ref beyond vel_max (20 rad/s): bridged
     c.pump(0.3)
-    codes = [e["emcy_error_code"] for e in c.emcy]
-    assert ERR["JFW_E_INPUT_RANGE"] in codes
-    c.wait(lambda: c.telemetry is not None and c.telemetry["rx_reject_count"] >= 4, 1.0)
+    assert [e["emcy_error_code"] for e in c.emcy][-1] == ERR["JFW_E_INPUT_RANGE"]
+    c.wait(lambda: c.telemetry is not None and c.telemetry["rx_reject_count"] >= 5, 1.0)
     assert c.state == STATE["OPERATIONAL"]
 
 
@@ -380,16 +382,16 @@ def test_invalid_sync_frames_beside_a_valid_stream_fault_only_under_safety_first
     c = started(driver(), e2e_policy=policy)
     for k in range(200):
         assert c.cycle(k) is not None
-        if 50 <= k < 150:
-            c.send("SYNC", corrupt=True, cycle_index=k)          # junk beside every genuine SYNC
-            c.ctr["SYNC"] = (c.ctr["SYNC"] - 1) % 15             # the junk is no frame of the stream
+        if 50 <= k < 150:                                        # two junk SYNCs beside every genuine one
+            c.send("SYNC", junk=True, corrupt=True, cycle_index=k + 1)
+            c.send("SYNC", junk=True, corrupt=True, cycle_index=k + 1)
     c.pump(0.2)
     codes = [e["emcy_error_code"] for e in c.emcy]
     if faults:
         assert ERR["JFW_E_E2E_CRC"] in codes, codes
     else:
         assert codes == [] and c.state == STATE["OPERATIONAL"]
-        c.wait(lambda: c.telemetry is not None and c.telemetry["e2e_error_count"] >= 100, 1.0)
+        c.wait(lambda: c.telemetry is not None and c.telemetry["e2e_error_count"] >= 200, 1.0)
 
 
 @pytest.mark.parametrize("policy", [0, 1])

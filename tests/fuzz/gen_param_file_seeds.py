@@ -8,13 +8,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from host.control.params import load_joint_params
-from host.hil.params_file import LOCKSTEP_LIMITS, params_file_text
+from host.hil.params_file import params_file_text
 
 OUT = Path(__file__).resolve().parent / "param_file"
 
 
 def seeds() -> dict[str, str]:
-    text = params_file_text(load_joint_params()[0], LOCKSTEP_LIMITS)
+    text = params_file_text(load_joint_params()[0])
     deg = params_file_text(load_joint_params(gain_unit="deg")[0])
     return {
         "valid_lockstep": text,

@@ -92,9 +92,11 @@ def cases() -> list[Case]:
         Case("baseline", "no injection: 1 s of the trajectory in lockstep"),
         Case("drop_1pct", "1 % of the cyclic frames dropped, isolated single losses",
              injector=lambda: Random("drop", 0.01)),
+        # the default policy (availability): the first frame after the gap (303) is the loss's
+        # candidate, the next one (304) confirms it; under safety-first 303 trips
         Case("drop_burst3", "3 ENCODER frames of node 1 in a row dropped (periods 300-302)",
              injector=lambda: Targeted("drop", "ENCODER", 1, [300, 301, 302]), trip_k=301,
-             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
+             expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=3),
         # a genuine two-frame loss faults within 2 periods under either policy (the safety figure)
         Case("drop_burst2_safety", "safety-first: 2 ENCODER frames of node 1 in a row dropped (300-301)",
              injector=lambda: Targeted("drop", "ENCODER", 1, [300, 301]), trip_k=301, limits=SAFETY_FIRST,
