@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from host.hil import bus
+from host.control.params import SPEC
 from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
@@ -124,7 +125,7 @@ def test_a_stopped_sync_trips_the_sync_watchdog_on_every_node(faults):
 
 def test_a_stopped_plant_stream_trips_the_paced_watchdog_within_its_timeout(faults):
     c = faults["cases"]["plant_stop"]
-    timeout = c["limits"]["wd_encoder_timeout_periods"]
+    timeout = c["limits"].get("wd_encoder_timeout_periods", SPEC["wd_encoder_timeout_periods"].default_micro // 10**6)
     for node in (1, 2):
         s = _safe(c, node)
         assert s["fault"] and s["code"] in (311, 312), s
@@ -170,6 +171,18 @@ def test_a_flood_of_random_frames_under_safety_first_is_survived_and_counted(fau
     for node in (1, 2):
         s = _safe(c, node)
         assert not s["fault"] or (s["code"] in (320, 321) and s["torque_zero_after_fault"]), s
+
+
+@pytest.mark.parametrize("name,codes", [("flood_sync_full_avail", (310, 311, 312)),
+                                        ("flood_sync_full_safety", (310, 311, 312, 320, 321))])
+def test_a_full_rate_flood_of_the_sync_id_ends_in_a_safe_state_and_under_availability_only_by_absence(faults, name, codes):
+    """No policy keeps a starved stream alive; under availability the junk itself faults nothing:
+    only the genuine stream's absence (the watchdog) stops a joint, with torque 0."""
+    c = faults["cases"][name]
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert not s["fault"] or (s["code"] in codes and s["torque_zero_after_fault"]), (name, node, s)
+    assert all(v == 0 for v in c["driver_exit"].values()), c["driver_exit"]
 
 
 def test_no_process_outlives_a_case_not_even_when_the_rig_is_sigkilled(faults):

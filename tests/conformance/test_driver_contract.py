@@ -409,6 +409,9 @@ def test_a_genuine_two_frame_loss_faults_within_two_periods_under_either_policy(
 def test_heartbeat_and_emcy_carry_a_valid_e2e_header_with_consecutive_counters(driver):
     c = driver()
     c.nmt("START")                       # refused: an EMCY
-    c.pump(0.5)
-    assert c.emcy and "HEARTBEAT" in c.rx_ctr and "EMCY" in c.rx_ctr
+    c.wait(lambda: c.emcy)
+    c.nmt("START")                       # and another, to see the counter move on
+    c.wait(lambda: len(c.emcy) == 2)
+    c.wait(lambda: c.rx_ctr.get("HEARTBEAT") is not None, 1.0)
+    assert c.emcy[1]["e2e_counter"] == (c.emcy[0]["e2e_counter"] + 1) % 15
     assert not c.bad_e2e

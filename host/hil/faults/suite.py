@@ -61,7 +61,12 @@ E2E_FAULTS = (320, 321)
 SAFETY_FIRST = {"e2e_policy": 0}
 AVAILABILITY = {"e2e_policy": 1}
 FLOOD_RANDOM = ["-I", "r", "-L", "r", "-D", "r", "-m", "-g", "0", "-i"]
-FLOOD_SYNC = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-i"]
+# at the genuine SYNC's own rate (one junk frame per ms beside it): what the bus still carries
+FLOOD_SYNC = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "1", "-i"]
+# at full rate: on vcan inside UML the drivers then drain junk faster than anything else and the
+# genuine stream starves, as it would on a real bus where 0x080 wins every arbitration
+FLOOD_SYNC_FULL = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-i"]
+ABSENCE_FAULTS = (310, 311, 312)
 TS_S = 1e-3
 
 
@@ -150,14 +155,24 @@ def cases() -> list[Case]:
              cangen=FLOOD_RANDOM, limits=SAFETY_FIRST, expect="survive"),
         Case("flood_random_avail", "availability: cangen -I r -L r -D r -m -g 0 -i during the whole run",
              cangen=FLOOD_RANDOM, limits=AVAILABILITY, expect="no_fault_rejects"),
-        # the broadcast SYNC id alone, random 8-byte FD payloads at full rate beside the genuine SYNC
-        Case("flood_sync_safety", "safety-first: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 0) "
+        # the broadcast SYNC id alone, random 8-byte FD payloads beside the genuine SYNC
+        Case("flood_sync_safety", "safety-first: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 1) "
                                   "from period 300 on",
              cangen=FLOOD_SYNC, cangen_at=300, trip_k=300, limits=SAFETY_FIRST,
              expect="fault", fault_nodes=(1, 2), fault_codes=E2E_FAULTS),
-        Case("flood_sync_avail", "availability: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 0) "
+        Case("flood_sync_avail", "availability: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 1) "
                                  "from period 300 on",
              cangen=FLOOD_SYNC, cangen_at=300, limits=AVAILABILITY, expect="no_fault_rejects"),
+        # full rate: no policy keeps a starved stream alive; under availability the junk itself
+        # never faults a joint, the absence of the genuine stream does (watchdog), torque 0
+        Case("flood_sync_full_avail", "availability: cangen on the SYNC id 0x080 at full rate (-g 0) from "
+                                      "period 300 on",
+             cangen=FLOOD_SYNC_FULL, cangen_at=300, limits=AVAILABILITY, expect="survive",
+             fault_codes=ABSENCE_FAULTS),
+        Case("flood_sync_full_safety", "safety-first: cangen on the SYNC id 0x080 at full rate (-g 0) from "
+                                       "period 300 on",
+             cangen=FLOOD_SYNC_FULL, cangen_at=300, limits=SAFETY_FIRST, expect="survive",
+             fault_codes=E2E_FAULTS + ABSENCE_FAULTS),
         Case("flood_targeted", "safety-first: cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD frames, "
                                "-g 0) at period 300",
              cangen=["-I", "181", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "100", "-i"], cangen_at=300,
@@ -494,7 +509,8 @@ def verdict(case: Case, r: dict) -> tuple[bool, str]:
     if case.expect == "survive":
         rejects = sum((d["telemetry_last"] or {}).get("rx_reject_count", 0) + (d["telemetry_last"] or {}).get("e2e_error_count", 0)
                       for d in drivers.values()) + r["plant"].get("torque_rejects", 0)
-        safe = all(s["code"] in (310, 311, 312, 320, 321, 330, 331) and s["torque_zero_after_fault"] for s in faulted.values())
+        allowed = case.fault_codes or (310, 311, 312, 320, 321, 330, 331)
+        safe = all(s["code"] in allowed and s["torque_zero_after_fault"] for s in faulted.values())
         ok = base and rejects > 0 and safe
         return ok, (f"drivers alive, {rejects} frames rejected, completed {r['completed']}, "
                     f"faults {({n: s['code'] for n, s in faulted.items()}) or 'none'}")
