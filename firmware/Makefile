@@ -158,6 +158,8 @@ cross: $(BUILD)/m4/libjointfw.a $(BUILD)/m4/libjfwnode.a
 CLANG_TIDY  ?= clang-tidy
 STYLE_SRCS  := $(wildcard core/*.c node/*.c port/linux/*.c fuzz/*.c bench/*.c)
 STYLE_HDRS  := $(wildcard core/*.h node/*.h port/linux/*.h include/*.h)
+# (defined before check-style: make expands a rule's prerequisites when it reads the rule)
+TOML_DEFAULTS := $(BUILD)/gen/toml_defaults.h
 check-style: $(GEN)/fj_can.h $(GEN)/fj_dbc.h $(TOML_DEFAULTS)
 	$(CLANG_TIDY) --quiet --checks='-*,readability-braces-around-statements' --warnings-as-errors='*' \
 	  --header-filter='^(core|node|include|port|fuzz|bench)/' $(STYLE_SRCS) \
@@ -176,7 +178,6 @@ test-sanitize: all
 	  $(PY) -m pytest -q -p no:cacheprovider tests/test_fw_*.py
 
 # The bench driver and the fuzz harness start from the TOML files' parameters, not a typed copy.
-TOML_DEFAULTS := $(BUILD)/gen/toml_defaults.h
 $(TOML_DEFAULTS): tools/gen_params_header.py $(ROOT)/sim_plant/params/plant.toml $(ROOT)/host/params/control.toml
 	$(PY) tools/gen_params_header.py $@
 

@@ -15,7 +15,7 @@ from host.control.fw import FixedJointController
 from host.control.params import block_crc32
 from host.errors import RigError
 from host.canbus.wire import ParamOp
-from host.hil.driver_link import DriverLink
+from host.hil.driver_link import DriverLink, NodeError
 from host.hil.faults.injectors import Targeted
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver
@@ -141,3 +141,13 @@ def test_a_stored_block_survives_reset_node_and_an_unstored_write_does_not(setup
     link.wait_state(1, DriverState.PRE_OPERATIONAL)
     link.wait_block(1, session.block_crc[1])                            # the stored block, not the write
     assert link.param(1, ParamOp.READ, kp) == session.blocks[1][kp]
+
+
+def test_a_store_of_a_block_that_does_not_load_is_refused_and_the_stored_block_kept(setup):
+    bus, drivers, session = rig(setup)            # out of the box: the factory block, unloadable
+    link = DriverLink(bus.endpoint(DriverLink.rx_ids([2])))
+    link.wait_state(2, DriverState.PRE_OPERATIONAL)
+    with pytest.raises(NodeError, match="STORAGE_ERROR"):
+        link.param(2, ParamOp.STORE, 0)
+    em = link.emcy[0][1] if link.emcy else link.wait_emcy(2)
+    assert em.emcy_error_code == 106 and em.emcy_detail >> 16 == 1     # 0x10000 + the field that does not load

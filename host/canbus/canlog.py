@@ -69,7 +69,6 @@ def log_stats(log: Path, cycles: int) -> dict:
     by_msg: collections.Counter[str] = collections.Counter()
     skipped: collections.Counter[str] = collections.Counter()
     telemetry: dict[int, dict] = {}
-    late_max_us: dict[int, int] = {}
     for _, cid, data, _ in read_log(log, skipped):
         try:
             msg_type, node = wire.split_id(cid)
@@ -84,8 +83,6 @@ def log_stats(log: Path, cycles: int) -> dict:
                 by_msg["TELEMETRY_invalid"] += 1
                 continue
             telemetry[node] = dataclasses.asdict(msg)
-            late_max_us[node] = max(late_max_us.get(node, 0), msg.late_max_us)
     total = sum(by_msg.values())
     return {"frames": total, "by_message": dict(by_msg), "not_data_frames": dict(skipped),
-            "telemetry_last": telemetry, "late_max_us": late_max_us,
-            "frames_per_cycle_logged": total / cycles if cycles else 0.0}
+            "telemetry_last": telemetry, "frames_per_cycle_logged": total / cycles if cycles else 0.0}

@@ -101,6 +101,19 @@ class DriverLink:
             if got is not None:
                 self._note(got)
 
+    def wait_emcy(self, node: int, timeout_s: float = 1.0) -> Emcy:
+        """The next EMCY of `node` not seen yet (TimeoutError if none comes)."""
+        seen = sum(1 for n, _ in self.emcy if n == node)
+        deadline = time.monotonic() + timeout_s
+        while sum(1 for n, _ in self.emcy if n == node) == seen:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"node {node}: no EMCY within {timeout_s} s")
+            got = recv(self.bus, min(left, 0.1))
+            if got is not None:
+                self._note(got)
+        return [e for n, e in self.emcy if n == node][seen]
+
     def wait_block(self, node: int, crc32: int, timeout_s: float = 1.0, check=None) -> None:
         """Wait for a HEARTBEAT of `node` reporting the held parameter block with this CRC-32
         (host.control.params.block_crc32 of the values the host means). A driver sends HEARTBEAT

@@ -19,6 +19,9 @@ from host.canbus import wire
 from host.canbus.transport import RawCanBus, Transport
 from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, WireError
 
+TM_DEADLINE_MISSES = wire.layout("TELEMETRY").signals.index("deadline_misses")
+TM_LATE_MAX = wire.layout("TELEMETRY").signals.index("late_max_us")
+
 
 class PlantNode:
     """The plant's side of the bus: one control period's frames, in the wire's raw units (= the core's Q
@@ -58,6 +61,7 @@ class PlantNode:
         self.hb_error: dict[int, int] = {}
         self.hb_time: dict[int, float] = {}
         self.telemetry: dict[int, tuple[int, ...]] = {}
+        self.late_max_us: dict[int, int] = {}  # the worst TELEMETRY late_max_us of this run, per node
         self.replied = True           # whether the last lockstep period waited for TORQUE
 
     def _send(self, cid: int, data: bytes) -> bool:
@@ -123,7 +127,9 @@ class PlantNode:
                 self.hb_state[n], self.hb_error[n] = int(m.hb_state), int(m.hb_error_code)
                 self.hb_time[n] = time.monotonic()
             elif cid in self._tm_id:
-                self.telemetry[self._tm_id[cid]] = wire.unpack_raw("TELEMETRY", data, cid)
+                n = self._tm_id[cid]
+                self.telemetry[n] = raw = wire.unpack_raw("TELEMETRY", data, cid)
+                self.late_max_us[n] = max(self.late_max_us.get(n, 0), raw[TM_LATE_MAX])
         except (WireError, ValueError):
             self.status_rejects += 1     # a malformed status frame (a flood): counted, not booked
         return None

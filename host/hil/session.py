@@ -21,7 +21,7 @@ from host.control.params import block_crc32
 from host.errors import ConfigError, LoopAborted, RigError, SimulationError
 from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer
 from host.hil.driver_link import DriverLink, NodeError
-from host.hil.plant_node import PlantNode
+from host.hil.plant_node import TM_DEADLINE_MISSES, PlantNode
 from host.study.loop import RunResult, Setpoints, check_common_timing, run_loop
 from host.study.runs import StudySetup
 from sim_plant.plant import Plant
@@ -80,6 +80,9 @@ class HilRunFailed(RigError):
 def _plant_view(pnode: PlantNode) -> dict:
     return {"torque_rejects": pnode.torque_rejects, "status_rejects": pnode.status_rejects,
             "tx_failed": pnode.tx_failed, "emcy": list(pnode.emcy),
+            # the drivers' own timing during this run (TELEMETRY counts from NMT START)
+            "driver_deadline_misses": {str(n): t[TM_DEADLINE_MISSES] for n, t in pnode.telemetry.items()},
+            "driver_late_max_us": {str(n): v for n, v in pnode.late_max_us.items()},
             "heartbeat_state": {str(n): s for n, s in pnode.hb_state.items()},
             "heartbeat_error": {str(n): e for n, e in pnode.hb_error.items()}}
 

@@ -59,6 +59,17 @@ class VirtualDriver:
         if err != 0:
             raise ConfigError(f"virtual driver {self.node_id}: jfw_node_boot: {fw.error_for(int(err))}")
 
+    def _store(self, now: int) -> None:
+        """The storage of a driver in memory is its stored block, as a file is joint_fw's; like the
+        Linux port it stores only a block that loads back (not the factory block: EMCY 106)."""
+        held = self.ffi.addressof(self.node, "params")
+        cfg, bad = self.ffi.new("jfw_config_t *"), self.ffi.new("int32_t *")
+        if self.lib.jfw_params_load(cfg, held, bad) != 0:
+            self.lib.jfw_node_store_done(self.node, self.lib.JFW_E_PARAM_STORE, 0x10000 + bad[0], now)
+            return
+        self.ffi.memmove(self.stored, held, self.ffi.sizeof("jfw_params_t"))
+        self.lib.jfw_node_store_done(self.node, 0, 0, now)
+
     def _outbox(self) -> list[Frame]:
         node, ffi = self.node, self.ffi
         out = [(int(f.can_id), bytes(ffi.buffer(f.data, f.len)), bool(f.fd)) for f in node.tx[0:node.tx_count]]
@@ -73,9 +84,7 @@ class VirtualDriver:
         self.ffi.memmove(f.data, data, len(data))
         self.lib.jfw_node_rx(self.node, f, now)
         if self.lib.jfw_node_store_requested(self.node):
-            # the storage of a driver in memory is its stored block, as a file is joint_fw's
-            self.ffi.memmove(self.stored, self.ffi.addressof(self.node, "params"), self.ffi.sizeof("jfw_params_t"))
-            self.lib.jfw_node_store_done(self.node, 0, 0, now)
+            self._store(now)
         if self.lib.jfw_node_reset_requested(self.node):
             self._boot()
         self.lib.jfw_node_process(self.node, now)

@@ -415,3 +415,19 @@ def test_heartbeat_and_emcy_carry_a_valid_e2e_header_with_consecutive_counters(d
     c.wait(lambda: c.rx_ctr.get("HEARTBEAT") is not None, 1.0)
     assert c.emcy[1]["e2e_counter"] == (c.emcy[0]["e2e_counter"] + 1) % 15
     assert not c.bad_e2e
+
+
+def test_a_junk_frame_that_passes_the_crc_beside_a_valid_stream_is_not_data_and_does_not_derail_it(driver):
+    """Under availability (the default): a SYNC with a valid CRC and the stream's next counter but
+    a wrong cycle_index, and an ENCODER with a valid CRC, an in-range count and another cycle's
+    index, are discarded; the genuine frames of the same cycles are taken, every cycle is stepped."""
+    c = started(driver())
+    for k in range(20):
+        assert c.cycle(k, enc=100) is not None
+    c.send("SYNC", junk=True, cycle_index=0x12345678)             # the counter the genuine one will carry
+    c.send("ENCODER", junk=True, enc_count=3000, cycle_index_lo=0xBEEF)
+    for k in range(20, 60):
+        t = c.cycle(k, enc=100)
+        assert t is not None, f"cycle {k}: no TORQUE: the stream derailed"
+    codes = [e["emcy_error_code"] for e in c.emcy]
+    assert all(code < 300 for code in codes) and c.state == STATE["OPERATIONAL"], codes

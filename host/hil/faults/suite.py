@@ -61,8 +61,10 @@ E2E_FAULTS = (320, 321)
 SAFETY_FIRST = {"e2e_policy": 0}
 AVAILABILITY = {"e2e_policy": 1}
 FLOOD_RANDOM = ["-I", "r", "-L", "r", "-D", "r", "-m", "-g", "0", "-i"]
-# at the genuine SYNC's own rate (one junk frame per ms beside it): what the bus still carries
-FLOOD_SYNC = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "1", "-i"]
+# a burst of 500 junk frames at full rate: what the bus still carries beside the genuine SYNC
+# (a babbler at the stream's own rate interleaves with it and rarely sends two in a row, so
+# safety-first would trip only by chance: not a case with one outcome)
+FLOOD_SYNC = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "500", "-i"]
 # at full rate: on vcan inside UML the drivers then drain junk faster than anything else and the
 # genuine stream starves, as it would on a real bus where 0x080 wins every arbitration
 FLOOD_SYNC_FULL = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-i"]
@@ -156,12 +158,12 @@ def cases() -> list[Case]:
         Case("flood_random_avail", "availability: cangen -I r -L r -D r -m -g 0 -i during the whole run",
              cangen=FLOOD_RANDOM, limits=AVAILABILITY, expect="no_fault_rejects"),
         # the broadcast SYNC id alone, random 8-byte FD payloads beside the genuine SYNC
-        Case("flood_sync_safety", "safety-first: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 1) "
-                                  "from period 300 on",
+        Case("flood_sync_safety", "safety-first: cangen on the SYNC id 0x080 (500 random 8-byte FD frames, "
+                                  "-g 0) at period 300",
              cangen=FLOOD_SYNC, cangen_at=300, trip_k=300, limits=SAFETY_FIRST,
              expect="fault", fault_nodes=(1, 2), fault_codes=E2E_FAULTS),
-        Case("flood_sync_avail", "availability: cangen on the SYNC id 0x080 (random 8-byte FD frames, -g 1) "
-                                 "from period 300 on",
+        Case("flood_sync_avail", "availability: cangen on the SYNC id 0x080 (500 random 8-byte FD frames, "
+                                 "-g 0) at period 300",
              cangen=FLOOD_SYNC, cangen_at=300, limits=AVAILABILITY, expect="no_fault_rejects"),
         # full rate: no policy keeps a starved stream alive; under availability the junk itself
         # never faults a joint, the absence of the genuine stream does (watchdog), torque 0
