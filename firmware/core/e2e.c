@@ -125,63 +125,138 @@ static uint32_t counter_delta(uint32_t counter, uint32_t from)
     return (counter + JFW_E2E_COUNTER_MOD - from) % JFW_E2E_COUNTER_MOD;
 }
 
-static void note_discarded(jfw_e2e_rx_t *rx)
+/* The verdict on one frame, computed without touching the receiver (judge) and applied by
+ * apply_verdict (commit): the node checks the frame's content in between (jfw_e2e.h). */
+typedef struct {
+    jfw_e2e_status_t status;
+    jfw_err_t err;
+    uint32_t delta;          /* from the reference, 0 if none */
+    bool confirmed;          /* AVAILABILITY: the frame continues the pending candidate */
+} verdict_t;
+
+/* Whether a candidate is pending and `counter` continues it (delta 1..max_delta from it). */
+static bool continues_candidate(const jfw_e2e_rx_t *rx, uint32_t counter)
 {
-    if (rx->consecutive_errors < UINT8_MAX) {
-        rx->consecutive_errors++;
+    if (!rx->has_candidate) {
+        return false;
     }
+    uint32_t dc = counter_delta(counter, rx->candidate_counter);
+    return dc >= 1u && dc <= rx->max_delta;
 }
 
 /* AVAILABILITY (jfw_e2e.h "Policies"): only a CRC-valid frame is evidence, and a jump beyond
- * max_delta faults only when the next CRC-valid frame continues from it instead of the reference. */
-static jfw_err_t classify_availability(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status)
+ * max_delta faults only when a later CRC-valid frame continues from it instead of the reference. */
+static verdict_t judge_availability(const jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok)
 {
-    jfw_e2e_status_t s;
-    uint32_t delta = 0;
-    bool confirmed = false;
+    verdict_t v = {JFW_E2E_CRC_ERROR, JFW_OK, 0u, false};
     if (!crc_ok) {
-        s = JFW_E2E_CRC_ERROR;
-    } else if (counter > JFW_E2E_COUNTER_MAX) {
-        s = JFW_E2E_WRONG_SEQUENCE;                 /* no valid counter: neither reference nor candidate */
-    } else if (!rx->has_last) {
-        s = JFW_E2E_INITIAL;
-    } else {
-        delta = counter_delta(counter, rx->last_counter);
-        if (delta == 0u) {
-            s = JFW_E2E_REPEATED;
-        } else if (delta == 1u) {
-            s = JFW_E2E_OK;
-        } else if (delta <= rx->max_delta) {
-            s = JFW_E2E_OK_SOME_LOST;
+        return v;
+    }
+    if (counter > JFW_E2E_COUNTER_MAX) {
+        v.status = JFW_E2E_WRONG_SEQUENCE;          /* no valid counter: neither reference nor candidate */
+        return v;
+    }
+    if (!rx->has_last) {
+        v.status = JFW_E2E_INITIAL;
+        return v;
+    }
+    v.delta = counter_delta(counter, rx->last_counter);
+    if (v.delta >= 1u && v.delta <= rx->max_delta) {
+        /* continues the reference: accepted even if it continues the candidate too, so that a
+         * junk candidate cannot fault a genuine stream */
+        v.status = v.delta == 1u ? JFW_E2E_OK : JFW_E2E_OK_SOME_LOST;
+        return v;
+    }
+    v.status = v.delta == 0u ? JFW_E2E_REPEATED : JFW_E2E_WRONG_SEQUENCE;
+    /* a frame that continues the candidate confirms the loss, also when it repeats the
+     * reference: a loss of 13 (mod 15) puts the sender's next-but-one frame at delta 0 */
+    v.confirmed = continues_candidate(rx, counter);
+    if (v.confirmed) {
+        v.status = JFW_E2E_WRONG_SEQUENCE;
+        v.err = JFW_E_E2E_COUNTER;
+    }
+    return v;
+}
+
+static verdict_t judge_safety_first(const jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok)
+{
+    verdict_t v = {JFW_E2E_CRC_ERROR, JFW_OK, 0u, false};
+    if (crc_ok && counter > JFW_E2E_COUNTER_MAX) {
+        v.status = JFW_E2E_WRONG_SEQUENCE;          /* no valid counter: no resync on it */
+    } else if (crc_ok && !rx->has_last) {
+        v.status = JFW_E2E_INITIAL;
+    } else if (crc_ok) {
+        v.delta = counter_delta(counter, rx->last_counter);
+        if (v.delta == 0u) {
+            v.status = JFW_E2E_REPEATED;
+        } else if (v.delta == 1u) {
+            v.status = JFW_E2E_OK;
+        } else if (v.delta <= rx->max_delta) {
+            v.status = JFW_E2E_OK_SOME_LOST;
         } else {
-            s = JFW_E2E_WRONG_SEQUENCE;
-            uint32_t dc = rx->has_candidate ? counter_delta(counter, rx->candidate_counter) : 0u;
-            confirmed = rx->has_candidate && dc >= 1u && dc <= rx->max_delta;
+            v.status = JFW_E2E_WRONG_SEQUENCE;
         }
     }
-    *status = s;
-    count_sat(&rx->count[s], 1u);
-    if (jfw_e2e_accepted(s)) {
+    if (jfw_e2e_accepted(v.status)) {
+        return v;
+    }
+    if (v.status == JFW_E2E_WRONG_SEQUENCE) {
+        v.err = JFW_E_E2E_COUNTER;
+    } else if ((uint32_t)rx->consecutive_errors + 1u >= rx->max_errors) {
+        v.err = v.status == JFW_E2E_CRC_ERROR ? JFW_E_E2E_CRC : JFW_E_E2E_COUNTER;
+    }
+    return v;
+}
+
+static verdict_t judge(const jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok)
+{
+    return rx->policy == JFW_E2E_POLICY_AVAILABILITY ? judge_availability(rx, counter, crc_ok)
+                                                     : judge_safety_first(rx, counter, crc_ok);
+}
+
+static void apply_verdict(jfw_e2e_rx_t *rx, uint32_t counter, const verdict_t *v)
+{
+    const bool avail = rx->policy == JFW_E2E_POLICY_AVAILABILITY;
+    count_sat(&rx->count[v->status], 1u);
+    if (jfw_e2e_accepted(v->status)) {
         rx->last_counter = (uint8_t)counter;
         rx->has_last = 1;
         rx->consecutive_errors = 0;
         rx->has_candidate = 0;                      /* the reference continues: the candidate was junk */
-        rx->lost_last = (uint8_t)(delta > 1u ? delta - 1u : 0u);
+        rx->lost_last = (uint8_t)(v->delta > 1u ? v->delta - 1u : 0u);
         count_sat(&rx->lost_total, rx->lost_last);
-        return JFW_OK;
+        return;
     }
-    note_discarded(rx);
-    if (s == JFW_E2E_WRONG_SEQUENCE && counter <= JFW_E2E_COUNTER_MAX) {
-        if (confirmed) {
-            /* two CRC-valid frames agree on a new sequence: the frames between were lost */
-            rx->last_counter = (uint8_t)counter;
-            rx->has_candidate = 0;
-            return JFW_E_E2E_COUNTER;
-        }
-        rx->candidate_counter = (uint8_t)counter;
-        rx->has_candidate = 1;
+    if (rx->consecutive_errors < UINT8_MAX) {
+        rx->consecutive_errors++;
     }
-    return JFW_OK;
+    if (v->status != JFW_E2E_WRONG_SEQUENCE || counter > JFW_E2E_COUNTER_MAX) {
+        return;
+    }
+    if (!avail || v->confirmed) {
+        /* SAFETY_FIRST resynchronises on every jump; AVAILABILITY when two CRC-valid frames agree
+         * on a new sequence (the frames between were lost) */
+        rx->last_counter = (uint8_t)counter;
+        rx->has_last = 1;
+        rx->has_candidate = 0;
+        return;
+    }
+    rx->candidate_counter = (uint8_t)counter;
+    rx->has_candidate = 1;
+}
+
+jfw_err_t jfw_e2e_judge(const jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status,
+                        uint32_t *lost)
+{
+    if (!rx || !status) {
+        return JFW_E_INPUT_NULL;
+    }
+    verdict_t v = judge(rx, counter, crc_ok);
+    *status = v.status;
+    if (lost) {
+        *lost = v.status == JFW_E2E_OK_SOME_LOST ? v.delta - 1u : 0u;
+    }
+    return v.err;
 }
 
 jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status)
@@ -189,55 +264,24 @@ jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_
     if (!rx || !status) {
         return JFW_E_INPUT_NULL;
     }
-    if (rx->policy == JFW_E2E_POLICY_AVAILABILITY) {
-        return classify_availability(rx, counter, crc_ok, status);
-    }
-    jfw_e2e_status_t s;
-    uint32_t delta = 0;
-    if (!crc_ok) {
-        s = JFW_E2E_CRC_ERROR;
-    } else if (counter > JFW_E2E_COUNTER_MAX) {
-        s = JFW_E2E_WRONG_SEQUENCE;                 /* no valid counter: no resync on it */
-    } else if (!rx->has_last) {
-        s = JFW_E2E_INITIAL;
-    } else {
-        /* both in 0..14: the sum is in 1..28, no unsigned wrap */
-        delta = (counter + JFW_E2E_COUNTER_MOD - rx->last_counter) % JFW_E2E_COUNTER_MOD;
-        if (delta == 0u) {
-            s = JFW_E2E_REPEATED;
-        } else if (delta == 1u) {
-            s = JFW_E2E_OK;
-        } else if (delta <= rx->max_delta) {
-            s = JFW_E2E_OK_SOME_LOST;
-        } else {
-            s = JFW_E2E_WRONG_SEQUENCE;
-        }
-    }
-    *status = s;
-    count_sat(&rx->count[s], 1u);
+    verdict_t v = judge(rx, counter, crc_ok);
+    apply_verdict(rx, counter, &v);
+    *status = v.status;
+    return v.err;
+}
 
-    if (jfw_e2e_accepted(s)) {
-        rx->last_counter = (uint8_t)counter;
-        rx->has_last = 1;
-        rx->consecutive_errors = 0;
-        rx->lost_last = (uint8_t)(delta > 1u ? delta - 1u : 0u);
-        count_sat(&rx->lost_total, rx->lost_last);
-        return JFW_OK;
+jfw_err_t jfw_e2e_commit(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status)
+{
+    return jfw_e2e_classify(rx, counter, crc_ok, status);
+}
+
+uint32_t jfw_e2e_frame_counter(uint32_t can_id, const uint8_t *data, size_t len, bool *crc_ok)
+{
+    bool ok = data != NULL && len >= JFW_E2E_HEADER_BYTES && data[0] == jfw_e2e_crc(can_id, data, len);
+    if (crc_ok) {
+        *crc_ok = ok;
     }
-    if (rx->consecutive_errors < UINT8_MAX) {
-        rx->consecutive_errors++;
-    }
-    if (s == JFW_E2E_WRONG_SEQUENCE) {
-        if (counter <= JFW_E2E_COUNTER_MAX) {       /* resynchronise on the new sequence */
-            rx->last_counter = (uint8_t)counter;
-            rx->has_last = 1;
-        }
-        return JFW_E_E2E_COUNTER;
-    }
-    if (rx->consecutive_errors >= rx->max_errors) {
-        return s == JFW_E2E_CRC_ERROR ? JFW_E_E2E_CRC : JFW_E_E2E_COUNTER;
-    }
-    return JFW_OK;
+    return ok ? (uint32_t)(data[1] & 0x0Fu) : 0u;
 }
 
 jfw_err_t jfw_e2e_check(jfw_e2e_rx_t *rx, uint32_t can_id, const uint8_t *data, size_t len,
@@ -246,7 +290,7 @@ jfw_err_t jfw_e2e_check(jfw_e2e_rx_t *rx, uint32_t can_id, const uint8_t *data, 
     if (!rx || !status || (!data && len > 0u)) {
         return JFW_E_INPUT_NULL;
     }
-    bool crc_ok = len >= JFW_E2E_HEADER_BYTES && data[0] == jfw_e2e_crc(can_id, data, len);
-    uint32_t counter = crc_ok ? (uint32_t)(data[1] & 0x0Fu) : 0u;
+    bool crc_ok = false;
+    uint32_t counter = jfw_e2e_frame_counter(can_id, data, len, &crc_ok);
     return jfw_e2e_classify(rx, counter, crc_ok, status);
 }

@@ -36,6 +36,22 @@
  *                   budget: WRONG_SEQUENCE and JFW_E_E2E_COUNTER, the candidate's sequence taken as
  *                   the reference (a genuine two-frame loss faults at the second frame after it);
  *                   anything else replaces the candidate.
+ *   While a candidate is pending, every CRC-valid frame that does not continue the reference is
+ *   first tested against the candidate, the REPEATED one too: a loss of 13 (mod 15) puts the
+ *   sender's next frame at delta 14 (the candidate) and the one after at delta 0 from the
+ *   reference; that one confirms the loss (WRONG_SEQUENCE, JFW_E_E2E_COUNTER). A frame that
+ *   continues both the reference and the candidate is the reference's continuation.
+ *   Blind spot of both policies: a loss of 15 m - 1 frames (14, 29, 44...) makes the next frame
+ *   delta 0 (REPEATED, discarded) and the one after delta 1 (OK); no counter check can see it,
+ *   only the watchdog (one period without a fresh frame: lockstep trips at
+ *   wd_*_timeout_periods, not before) and the content (the cycle index) can.
+ *
+ * Judge and commit (issue 9 review): jfw_e2e_judge gives the verdict on a frame without
+ * touching the receiver; jfw_e2e_commit (= jfw_e2e_classify) applies it. The node judges, checks
+ * the content of a frame the E2E would accept (SYNC's cycle_index, an ENCODER's range and
+ * cycle_index_lo...), and under AVAILABILITY commits only a frame whose content passes: a lucky
+ * CRC-valid junk frame with an in-window counter (odds 1/256 x max_delta/15 per junk frame)
+ * then cannot move the reference and derail the genuine stream.
  *   Absence of valid frames is the watchdog's to catch (jfw_wd_*, the node's SYNC timeout).
  * consecutive_errors counts under both policies; only SAFETY_FIRST faults on it.
  *
@@ -115,9 +131,22 @@ void jfw_e2e_rx_reset(jfw_e2e_rx_t *rx);
  * JFW_E_INPUT_NULL if rx or status is NULL, or data is NULL with len > 0 (nothing counted). */
 jfw_err_t jfw_e2e_check(jfw_e2e_rx_t *rx, uint32_t can_id, const uint8_t *data, size_t len,
                         jfw_e2e_status_t *status);
-/* The counter part alone, for a frame whose CRC was checked by the caller (crc_ok). */
+/* The counter part alone, for a frame whose CRC was checked by the caller (crc_ok): judge and
+ * commit in one. */
 jfw_err_t jfw_e2e_classify(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok,
                            jfw_e2e_status_t *status);
+/* The verdict jfw_e2e_classify would give, without side effects: *status the class, the return
+ * value JFW_OK or the fault code, *lost (may be NULL) the frames an OK_SOME_LOST shows lost
+ * (0 otherwise). JFW_E_INPUT_NULL if rx or status is NULL. */
+jfw_err_t jfw_e2e_judge(const jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status,
+                        uint32_t *lost);
+/* Applies the verdict on this frame to rx (counts, reference, candidate, consecutive_errors) and
+ * returns it as jfw_e2e_judge did: call it with the same frame and no other call on rx between
+ * (it is jfw_e2e_classify; the name says where it sits after jfw_e2e_judge). */
+jfw_err_t jfw_e2e_commit(jfw_e2e_rx_t *rx, uint32_t counter, bool crc_ok, jfw_e2e_status_t *status);
+/* The counter of a received frame (byte 1's low nibble) and whether its CRC holds (*crc_ok, may
+ * be NULL): 0 and false for a frame shorter than the header or data NULL. */
+uint32_t jfw_e2e_frame_counter(uint32_t can_id, const uint8_t *data, size_t len, bool *crc_ok);
 /* Whether a frame of this class is to be used (INITIAL, OK, OK_SOME_LOST). */
 bool jfw_e2e_accepted(jfw_e2e_status_t status);
 
