@@ -267,14 +267,14 @@ def test_an_out_of_range_setpoint_is_discarded_with_one_emcy_per_run(node):
     node.started(node.block(vel_max_rad_s=1.0))
     node.cycle(0)
     two_rad_s = 2 << 18                                             # inside the DBC, beyond vel_max
-    first = node.setpoint(0, two_rad_s, 0, 0, 1)
-    second = node.setpoint(0, two_rad_s, 0, 0, 2)
+    first = node.setpoint(0, two_rad_s, 0, 0, 1)                   # all for cycle 1, the next
+    second = node.setpoint(0, two_rad_s, 0, 0, 1)
     sp_id = wire.can_id(wire.Setpoint, NODE)
     assert emcy(first) == [(204, DriverState.OPERATIONAL, sp_id)] and emcy(second) == []
     assert node.n.rx_rejects == 2 and node.state == DriverState.OPERATIONAL
     assert getattr(node.n, "in").vel_ref_q22 == 0                  # never used
-    node.setpoint(0, 0, 0, 0, 3)                                    # a good one ends the run
-    assert emcy(node.setpoint(0, two_rad_s, 0, 0, 4)) == [(204, DriverState.OPERATIONAL, sp_id)]
+    node.setpoint(0, 0, 0, 0, 1)                                    # a good one ends the run
+    assert emcy(node.setpoint(0, two_rad_s, 0, 0, 1)) == [(204, DriverState.OPERATIONAL, sp_id)]
 
 
 def test_an_encoder_count_beyond_the_angle_format_is_emcy_203(node):
@@ -634,22 +634,97 @@ def test_the_reserved_nibble_of_byte_1_must_be_0_rejected_not_an_e2e_error(node,
     assert emcy(node.cycle(1)) == []                            # the stream goes on: counter 1 next
 
 
+def junk(node, name: str, stream: str, **raw) -> list:
+    """A CRC-valid frame of DBC message `name` that is no sender's: its E2E counter the one the
+    genuine stream sends next (the lucky case a babbler hits, odds ~ 1/256 x 2/15 per junk
+    frame), the genuine sender's counter not advanced."""
+    c = node.counters.get(stream, 0)
+    return node.rx(name, None if name == "SYNC" else node.id, e2e_counter=c, **raw)
+
+
 def test_a_sync_out_of_sequence_is_not_stepped_on_with_one_emcy_205_per_run(node):
-    node.started()
+    node.started()                                              # AVAILABILITY (the default)
     node.cycle(0)
     node.cycle(1)
-    node.encoder(0, 5)
-    node.setpoint(0, 0, 0, 0, 5)
-    first = node.sync(5)                                        # 2 expected
+    node.encoder(0, 2)
+    node.setpoint(0, 0, 0, 0, 2)
+    first = junk(node, "SYNC", "sync", cycle_index=5)           # 2 expected
     assert emcy(first) == [(205, DriverState.OPERATIONAL, 5)] and "TORQUE" not in names(first)
-    second = node.sync(6)
+    second = junk(node, "SYNC", "sync", cycle_index=6)
     assert emcy(second) == [] and "TORQUE" not in names(second)
     assert node.n.rx_rejects == 2 and node.n.k_last == 1
     assert node.lib.JFW_E_INPUT_SEQUENCE == 205
-    assert only(node.cycle(2), "TORQUE")[0]["cycle_index_lo"] == 2   # the sequence goes on
-    node.encoder(0, 9)
-    node.setpoint(0, 0, 0, 0, 9)
-    assert emcy(node.sync(9)) == [(205, DriverState.OPERATIONAL, 9)]  # a new run: a new EMCY
+    assert only(node.sync(2), "TORQUE")[0]["cycle_index_lo"] == 2   # the sequence goes on
+    assert only(node.cycle(3), "TORQUE")[0]["cycle_index_lo"] == 3
+    assert emcy(junk(node, "SYNC", "sync", cycle_index=9)) == [(205, DriverState.OPERATIONAL, 9)]  # a new run
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_crc_valid_in_window_junk_sync_with_a_wrong_cycle_index(node, policy):
+    """AVAILABILITY: never committed to the E2E receiver, the stream runs on (the reviewer's
+    derailment: the junk as reference, the next genuine SYNC 'repeated', every later one out of
+    sequence, 310 a second later). SAFETY_FIRST: counted as a corrupted frame, so one is bridged
+    and max_errors (2) of them in a row are fault 321."""
+    node.started(node.block(e2e_policy=policy))
+    for k in range(3):
+        node.cycle(k)
+    sent = junk(node, "SYNC", "sync", cycle_index=1234)
+    assert emcy(sent) == [(205, DriverState.OPERATIONAL, 1234)]
+    for k in range(3, 40):
+        sent = node.cycle(k)
+        assert emcy(sent) == [] and only(sent, "TORQUE")[0]["cycle_index_lo"] == k
+    assert node.state == DriverState.OPERATIONAL and node.n.deadline_misses == 0
+    sync_rx = node.n.rx[0]
+    junk(node, "SYNC", "sync", cycle_index=77)
+    sent = junk(node, "SYNC", "sync", cycle_index=78)
+    if policy == SAFETY_FIRST:
+        assert [c for c, _, _ in emcy(sent)] == [321] and node.state == DriverState.FAULT
+    else:
+        assert emcy(sent) == [] and node.state == DriverState.OPERATIONAL
+        assert sync_rx.count[0] == 1 and sync_rx.count[4] == 0 and sync_rx.count[3] == 0  # no repeat, no jump
+        assert only(node.cycle(40), "TORQUE")[0]["cycle_index_lo"] == 40
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_crc_valid_in_window_junk_encoder_with_a_wrong_cycle_index_is_never_stepped_on(node, policy):
+    """In-range count, E2E counter in the window, cycle_index_lo not this SYNC's: lockstep takes
+    only the inputs of the SYNC's own cycle from the staging slot, so the junk is never the step's
+    input (the period is bridged on the last fresh count). AVAILABILITY rejects it at once as
+    outside the next cycle (rx_reject_count, receiver untouched)."""
+    node.started(node.block(e2e_policy=policy))
+    for k in range(5):
+        node.cycle(k, count=100)
+    assert getattr(node.n, "in").enc_count == 100
+    rejects = node.n.rx_rejects
+    junk(node, "ENCODER", "enc", enc_count=5000, cycle_index_lo=999)
+    node.setpoint(0, 0, 0, 0, 5)
+    sent = node.sync(5)
+    assert getattr(node.n, "in").enc_count == 100                   # bridged, not the junk
+    assert node.n.deadline_misses == 1 and "TORQUE" in names(sent)
+    if policy == AVAILABILITY:
+        assert node.n.rx_rejects == rejects + 1 and node.n.rx[1].count[1] == 4   # not committed
+    sent = node.cycle(6, count=101)
+    # SAFETY_FIRST committed the junk's counter: the genuine frame after it is 'repeated' (one
+    # period bridged, one discarded frame: below max_errors)
+    assert emcy(sent) == [] and getattr(node.n, "in").enc_count == (101 if policy == AVAILABILITY else 100)
+    node.cycle(7, count=102)
+    assert getattr(node.n, "in").enc_count == 102 and node.state == DriverState.OPERATIONAL
+
+
+def test_the_residual_risk_junk_with_the_next_counter_and_the_next_cycle_index_is_taken(node):
+    """What lockstep cannot tell apart (documented in jfw_node.h "Receive"): a CRC-valid junk
+    ENCODER with the genuine's next E2E counter, the next cycle's cycle_index_lo and an in-range
+    count, arriving before the genuine frame, is the cycle's input, and the genuine frame is
+    'repeated'. Odds per random junk frame ~ 1/256 (CRC) x 2/15 (counter window) x 2/65536
+    (cycle window), times the share of in-range counts."""
+    node.started()
+    for k in range(3):
+        node.cycle(k, count=100)
+    junk(node, "ENCODER", "enc", enc_count=90, cycle_index_lo=3)
+    node.cycle(3, count=103)
+    assert getattr(node.n, "in").enc_count == 90 and node.n.rx[1].count[3] == 1
+    node.cycle(4, count=104)
+    assert getattr(node.n, "in").enc_count == 104                   # one period, then the stream
 
 
 def test_a_sync_the_e2e_counter_shows_lost_is_expected_the_next_follows_it(node):

@@ -153,9 +153,13 @@ typedef struct {
     int64_t next_hb_us, next_telem_us;
     uint8_t wd_ticking;          /* paced: the watchdog runs from the first complete inputs on */
     uint8_t enc_rejecting, sp_rejecting;   /* inside a run of out-of-range frames */
-    uint8_t have_enc, have_sp;   /* inputs received since START */
+    uint8_t have_enc, have_sp;   /* inputs received (staged in in_rx) since START */
     uint16_t enc_k, sp_k;        /* their cycle_index_lo */
-    jfw_inputs_t in;             /* the latest inputs */
+    jfw_inputs_t in_rx;          /* staging: the latest valid ENCODER / SETPOINT content */
+    uint8_t in_enc, in_sp;       /* `in` holds an ENCODER / SETPOINT (lockstep: one fresh at a SYNC) */
+    jfw_inputs_t in;             /* the step's inputs: lockstep, taken from in_rx at SYNC(k) only if
+                                    its cycle_index_lo is k's, else the last fresh ones (bridged);
+                                    paced, the newest valid frame's */
     uint32_t k_last;             /* cycle index of the last step */
     uint32_t k_paced;            /* paced: periods stepped */
     uint8_t ctr_torque, ctr_telem;   /* E2E counters of the sent cyclic frames */

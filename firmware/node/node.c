@@ -251,7 +251,7 @@ void node_control_step(jfw_node_t *node, uint32_t k)
     }
     jfw_outputs_t out = {0};
     node->k_last = k;
-    if (s == JFW_NODE_OPERATIONAL && !(node->have_enc && node->have_sp)) {
+    if (s == JFW_NODE_OPERATIONAL && !(node->in_enc && node->in_sp)) {
         /* no measurement or reference yet since START (both lost): a step on nothing would start
          * the PLL at angle 0; torque 0 is sent so a lockstep plant goes on */
         send_torque(node, &out, k);
@@ -325,6 +325,8 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
     e2e_init_all(node);
     node->have_enc = 0;
     node->have_sp = 0;
+    node->in_enc = 0;
+    node->in_sp = 0;
     node->pre_op_error = (int32_t)err;
     node_set_state(node, JFW_NODE_PRE_OPERATIONAL);
     if (err != JFW_OK) {

@@ -38,6 +38,8 @@ static void start_operational(jfw_node_t *node)
     node->pre_op_error = 0;
     node->have_enc = 0;
     node->have_sp = 0;
+    node->in_enc = 0;
+    node->in_sp = 0;
     node->enc_rejecting = 0;
     node->sp_rejecting = 0;
     node->wd_ticking = 0;
@@ -233,12 +235,29 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
     node_note_params(node);
 }
 
-/* The E2E receive check of one cyclic frame of `stream`: true when it is to be used, else the
- * frame is discarded. A wrong DLC is a malformed frame (rx_reject_count), not an E2E event.
- * Counted in e2e_error_count: every discarded frame (CRC, repeated, out of sequence) and every
- * frame the counter shows lost (bridged). In PRE_OPERATIONAL nothing is supervised: the CRC
- * alone decides. A fault code from the check latches the fault while OPERATIONAL. */
-static bool rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f, uint8_t expect_len)
+/* What the receive check of a cyclic frame says (rx_cyclic). */
+typedef enum {
+    RX_DROP = 0,      /* discarded: malformed, or its E2E verdict (committed) discards it */
+    RX_USE = 1,       /* to be used: PRE_OPERATIONAL (CRC only) or FAULT (committed) */
+    RX_PENDING = 2    /* OPERATIONAL, the E2E would accept it: the caller checks the content and
+                         calls rx_settle once, which commits the verdict or not */
+} rx_verdict_t;
+
+static void count_accepted(jfw_node_t *node, jfw_stream_t stream, jfw_e2e_status_t st)
+{
+    if (st == JFW_E2E_OK_SOME_LOST) {
+        node_sat_add(&node->e2e_errors, node->rx[stream].lost_last);
+    }
+}
+
+/* The E2E receive check of one cyclic frame of `stream`. A wrong DLC is a malformed frame
+ * (rx_reject_count), not an E2E event. Counted in e2e_error_count: every discarded frame (CRC,
+ * repeated, out of sequence) and every frame the counter shows lost (bridged). In
+ * PRE_OPERATIONAL nothing is supervised: the CRC alone decides. A fault code from the check
+ * latches the fault while OPERATIONAL. While OPERATIONAL a frame the E2E would accept is only
+ * judged here (RX_PENDING): its verdict moves the receiver only once its content passed too
+ * (rx_settle), so a lucky CRC-valid junk frame cannot become the stream's reference. */
+static rx_verdict_t rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f, uint8_t expect_len)
 {
     const uint32_t id = f->can_id;
     const uint8_t *d = f->data;
@@ -247,27 +266,83 @@ static bool rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *
      * classic frame where the DBC says CAN FD, or the reserved high nibble of byte 1 set */
     if (len != expect_len || !f->fd || (d[1] & 0xF0u) != 0u) {
         node_sat_inc(&node->rx_rejects);
-        return false;
+        return RX_DROP;
     }
     jfw_node_state_t s = jfw_node_state(node);
+    bool crc_ok = false;
+    const uint32_t counter = jfw_e2e_frame_counter(id, d, len, &crc_ok);
     if (s != JFW_NODE_OPERATIONAL && s != JFW_NODE_FAULT) {
-        if (d[0] != jfw_e2e_crc(id, d, len)) {
+        if (!crc_ok) {
             node_sat_inc(&node->e2e_errors);
-            return false;
+            return RX_DROP;
         }
-        return true;
+        return RX_USE;
     }
     jfw_e2e_status_t st = JFW_E2E_CRC_ERROR;
-    jfw_err_t e = jfw_e2e_check(&node->rx[stream], id, d, len, &st);
+    if (s == JFW_NODE_OPERATIONAL && jfw_e2e_judge(&node->rx[stream], counter, crc_ok, &st, NULL) == JFW_OK &&
+        jfw_e2e_accepted(st)) {
+        return RX_PENDING;
+    }
+    jfw_err_t e = jfw_e2e_commit(&node->rx[stream], counter, crc_ok, &st);
     if (!jfw_e2e_accepted(st)) {
         node_sat_inc(&node->e2e_errors);
-    } else if (st == JFW_E2E_OK_SOME_LOST) {
-        node_sat_add(&node->e2e_errors, node->rx[stream].lost_last);
+    } else {
+        count_accepted(node, stream, st);
     }
     if (e != JFW_OK && s == JFW_NODE_OPERATIONAL) {
         node_enter_fault(node, (int32_t)e, id);
     }
-    return jfw_e2e_accepted(st);
+    return jfw_e2e_accepted(st) ? RX_USE : RX_DROP;
+}
+
+/* The content check's answer to an RX_PENDING frame. content_ok: its verdict is committed (the
+ * stream's reference moves on). Else, AVAILABILITY: the receiver stays as it was (the frame
+ * counts only where the caller counts it, rx_reject_count and its EMCY); SAFETY_FIRST: the frame
+ * counts as a corrupted one (its integrity failed where the CRC could not see it), toward
+ * max_errors (fault 321 at the max_errors-th discarded frame in a row), in e2e_error_count. */
+static bool rx_settle(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f, bool content_ok)
+{
+    bool crc_ok = false;
+    const uint32_t counter = jfw_e2e_frame_counter(f->can_id, f->data, f->len, &crc_ok);
+    jfw_e2e_status_t st = JFW_E2E_CRC_ERROR;
+    jfw_e2e_rx_t *rx = &node->rx[stream];
+    if (content_ok) {
+        (void)jfw_e2e_commit(rx, counter, crc_ok, &st);   /* accepted (judged so): no fault code */
+        count_accepted(node, stream, st);
+        return true;
+    }
+    if (rx->policy != JFW_E2E_POLICY_AVAILABILITY) {
+        jfw_err_t e = jfw_e2e_commit(rx, 0u, false, &st);
+        node_sat_inc(&node->e2e_errors);
+        if (e != JFW_OK) {
+            node_enter_fault(node, (int32_t)e, f->can_id);
+        }
+    }
+    return false;
+}
+
+/* The frames an OK_SOME_LOST verdict on this RX_PENDING frame shows lost (0 otherwise). */
+static uint32_t rx_pending_lost(const jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f)
+{
+    bool crc_ok = false;
+    const uint32_t counter = jfw_e2e_frame_counter(f->can_id, f->data, f->len, &crc_ok);
+    jfw_e2e_status_t st = JFW_E2E_CRC_ERROR;
+    uint32_t lost = 0;
+    (void)jfw_e2e_judge(&node->rx[stream], counter, crc_ok, &st, &lost);
+    return lost;
+}
+
+/* Lockstep, AVAILABILITY, after a SYNC: whether an ENCODER / SETPOINT's cycle_index_lo is one
+ * the next SYNC may carry, the last SYNC's k + 1 (+ the SYNCs the SYNC stream may still show lost
+ * and bridge: up to its max_delta - 1). Any other is a content reject (not committed to the
+ * E2E): a stale frame or junk. Before the first SYNC after START any index is taken. */
+static bool cycle_window_ok(const jfw_node_t *node, uint16_t k_lo)
+{
+    if (node->cfg.paced || !node->have_sync || node->rx[JFW_STREAM_SYNC].policy != JFW_E2E_POLICY_AVAILABILITY) {
+        return true;
+    }
+    uint16_t ahead = (uint16_t)(k_lo - (uint16_t)((node->sync_k + 1u) & 0xFFFFu));
+    return ahead < node->rx[JFW_STREAM_SYNC].max_delta;
 }
 
 /* Out-of-range content: discarded and counted; one EMCY at the first frame of a run of them (a
@@ -281,38 +356,54 @@ static void reject_content(jfw_node_t *node, uint8_t *rejecting, jfw_err_t code,
     *rejecting = 1;
 }
 
-static void on_sync(jfw_node_t *node, uint32_t cycle_index)
+/* A SYNC whose E2E verdict is pending (rx == RX_PENDING) or taken (RX_USE). */
+static void on_sync(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uint32_t cycle_index)
 {
     if (node->cfg.paced) {
+        if (rx == RX_PENDING) {
+            (void)rx_settle(node, JFW_STREAM_SYNC, f, true);
+        }
         node->last_sync_us = node->now_us;
         return;   /* paced runs on the port's clock */
     }
-    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
-        /* Lockstep: after the first SYNC after START, cycle_index must be the last accepted + 1
-         * (+ the SYNCs the E2E counter shows lost and bridged). Any other is not stepped on and
-         * does not feed the SYNC watchdog; EMCY 205 at the first of a run. */
-        uint32_t expect = node->sync_k + 1u + node->rx[JFW_STREAM_SYNC].lost_last;
+    if (rx == RX_PENDING) {
+        /* Lockstep, OPERATIONAL: after the first SYNC after START, cycle_index must be the last
+         * accepted + 1 (+ the SYNCs the E2E counter shows lost and bridged). Any other is not
+         * stepped on, does not feed the SYNC watchdog and is not committed to the E2E receiver
+         * (rx_settle); EMCY 205 at the first of a run. */
+        uint32_t expect = node->sync_k + 1u + rx_pending_lost(node, JFW_STREAM_SYNC, f);
         if (node->have_sync && cycle_index != expect) {
             node_sat_inc(&node->rx_rejects);
             if (!node->sync_rejecting) {
                 node_send_emcy(node, JFW_E_INPUT_SEQUENCE, cycle_index);
             }
             node->sync_rejecting = 1;
+            (void)rx_settle(node, JFW_STREAM_SYNC, f, false);
             return;
         }
+        (void)rx_settle(node, JFW_STREAM_SYNC, f, true);
         node->have_sync = 1;
         node->sync_rejecting = 0;
         node->sync_k = cycle_index;
     }
     node->last_sync_us = node->now_us;
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        /* the staged inputs of this cycle become the step's; a missing or stale one is bridged
+         * on the last inputs that were fresh at a SYNC */
         uint16_t k16 = (uint16_t)(cycle_index & 0xFFFFu);
         bool enc_fresh = node->have_enc && node->enc_k == k16;
         bool sp_fresh = node->have_sp && node->sp_k == k16;
         if (enc_fresh) {
+            node->in.enc_count = node->in_rx.enc_count;
+            node->in_enc = 1;
             (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
         }
         if (sp_fresh) {
+            node->in.pos_ref_q24 = node->in_rx.pos_ref_q24;
+            node->in.vel_ref_q22 = node->in_rx.vel_ref_q22;
+            node->in.tau_ff_q16 = node->in_rx.tau_ff_q16;
+            node->in.mode = node->in_rx.mode;
+            node->in_sp = 1;
             (void)jfw_wd_feed(&node->joint, JFW_STREAM_SETPOINT);
         }
         if (!enc_fresh || !sp_fresh) {
@@ -326,12 +417,37 @@ static void on_sync(jfw_node_t *node, uint32_t cycle_index)
     node_control_step(node, cycle_index);
 }
 
+/* An ENCODER / SETPOINT's sequence content (cycle_index_lo) settles a pending E2E verdict: true
+ * when the frame is to be used. Out of the window: a content reject, counted. */
+static bool settle_cyclic_input(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f, rx_verdict_t rx,
+                                uint16_t k_lo)
+{
+    if (rx != RX_PENDING) {
+        return rx == RX_USE;
+    }
+    bool ok = cycle_window_ok(node, k_lo);
+    if (!ok) {
+        node_sat_inc(&node->rx_rejects);
+    }
+    return rx_settle(node, stream, f, ok);
+}
+
 static void on_encoder(jfw_node_t *node, const jfw_frame_t *f)
 {
     struct fj_can_encoder_t m;
     const uint32_t id = f->can_id;
-    if (!rx_cyclic(node, JFW_STREAM_ENCODER, f, FJ_CAN_ENCODER_LENGTH) ||
-        fj_can_encoder_unpack(&m, f->data, f->len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_ENCODER, f, FJ_CAN_ENCODER_LENGTH);
+    if (rx == RX_DROP) {
+        return;
+    }
+    if (fj_can_encoder_unpack(&m, f->data, f->len) < 0) {
+        if (rx == RX_PENDING) {
+            (void)rx_settle(node, JFW_STREAM_ENCODER, f, false);   /* unreadable content */
+        }
+        return;
+    }
+    if (!settle_cyclic_input(node, JFW_STREAM_ENCODER, f, rx, m.cycle_index_lo) ||
+        jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
         return;
     }
     jfw_err_t e = jfw_check_encoder(&node->joint, m.enc_count);
@@ -340,10 +456,13 @@ static void on_encoder(jfw_node_t *node, const jfw_frame_t *f)
         return;
     }
     node->enc_rejecting = 0;
-    node->in.enc_count = m.enc_count;
+    node->in_rx.enc_count = m.enc_count;
     node->enc_k = m.cycle_index_lo;
     node->have_enc = 1;
     if (node->cfg.paced) {
+        /* paced has no SYNC to tell a fresh input from junk: the newest valid frame is the input */
+        node->in.enc_count = m.enc_count;
+        node->in_enc = 1;
         (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
     }
 }
@@ -352,8 +471,18 @@ static void on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
 {
     struct fj_can_setpoint_t m;
     const uint32_t id = f->can_id;
-    if (!rx_cyclic(node, JFW_STREAM_SETPOINT, f, FJ_CAN_SETPOINT_LENGTH) ||
-        fj_can_setpoint_unpack(&m, f->data, f->len) < 0 || jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SETPOINT, f, FJ_CAN_SETPOINT_LENGTH);
+    if (rx == RX_DROP) {
+        return;
+    }
+    if (fj_can_setpoint_unpack(&m, f->data, f->len) < 0) {
+        if (rx == RX_PENDING) {
+            (void)rx_settle(node, JFW_STREAM_SETPOINT, f, false);   /* unreadable content */
+        }
+        return;
+    }
+    if (!settle_cyclic_input(node, JFW_STREAM_SETPOINT, f, rx, m.cycle_index_lo) ||
+        jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
         return;
     }
     const int32_t vel_q22 = m.vel_ref_rad_s * VEL_UP;
@@ -367,13 +496,18 @@ static void on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
         return;
     }
     node->sp_rejecting = 0;
-    node->in.pos_ref_q24 = m.pos_ref_rad;
-    node->in.vel_ref_q22 = vel_q22;
-    node->in.tau_ff_q16 = m.tau_ff_nm;
-    node->in.mode = m.mode;
+    node->in_rx.pos_ref_q24 = m.pos_ref_rad;
+    node->in_rx.vel_ref_q22 = vel_q22;
+    node->in_rx.tau_ff_q16 = m.tau_ff_nm;
+    node->in_rx.mode = m.mode;
     node->sp_k = m.cycle_index_lo;
     node->have_sp = 1;
     if (node->cfg.paced) {
+        node->in.pos_ref_q24 = m.pos_ref_rad;
+        node->in.vel_ref_q22 = vel_q22;
+        node->in.tau_ff_q16 = m.tau_ff_nm;
+        node->in.mode = m.mode;
+        node->in_sp = 1;
         (void)jfw_wd_feed(&node->joint, JFW_STREAM_SETPOINT);
     }
 }
@@ -412,10 +546,17 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
         node_handle_nmt(node, d, len);
     } else if (id == FJ_CAN_SYNC_FRAME_ID) {
         struct fj_can_sync_t m;
-        if (!rx_cyclic(node, JFW_STREAM_SYNC, frame, FJ_CAN_SYNC_LENGTH) || fj_can_sync_unpack(&m, d, len) < 0) {
+        rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SYNC, frame, FJ_CAN_SYNC_LENGTH);
+        if (rx == RX_DROP) {
             return;
         }
-        on_sync(node, m.cycle_index);
+        if (fj_can_sync_unpack(&m, d, len) < 0) {
+            if (rx == RX_PENDING) {
+                (void)rx_settle(node, JFW_STREAM_SYNC, frame, false);   /* unreadable content */
+            }
+            return;
+        }
+        on_sync(node, frame, rx, m.cycle_index);
     } else if (id == FJ_CAN_ENCODER_FRAME_ID + n) {
         on_encoder(node, frame);
     } else if (id == FJ_CAN_SETPOINT_FRAME_ID + n) {
