@@ -426,3 +426,95 @@ def test_params_crc32_is_zlibs_crc32_over_the_int64_micro_values_little_endian()
     vals = [getattr(p, ffi.string(lib.jfw_param_name(i)).decode()) for i in range(lib.JFW_N_PARAMS)]
     assert lib.jfw_params_crc32(p) == zlib.crc32(struct.pack("<28q", *vals)) == block_crc32(vals)
     assert lib.jfw_params_crc32(ffi.NULL) == 0
+
+
+# --- issue 9 review: judge and commit, the candidate before REPEATED, the loss sweep -----------
+
+def judge(rx, counter: int, crc_ok: bool = True) -> tuple[int, int, int]:
+    """(jfw_err_t, status, lost) of jfw_e2e_judge: the verdict without side effects."""
+    st = ffi.new("jfw_e2e_status_t *")
+    lost = ffi.new("uint32_t *")
+    err = lib.jfw_e2e_judge(rx, counter, crc_ok, st, lost)
+    return int(err), int(st[0]), int(lost[0])
+
+
+def snapshot(rx) -> bytes:
+    return bytes(ffi.buffer(rx, ffi.sizeof("jfw_e2e_rx_t")))
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_judge_has_no_side_effects_and_commit_applies_what_it_judged(policy):
+    rng = random.Random(policy)
+    rx_a, rx_b = rx_policy(policy), rx_policy(policy)
+    for _ in range(3000):
+        counter, crc_ok = rng.choice([rng.randrange(16), rng.randrange(15)]), rng.random() > 0.2
+        before = snapshot(rx_a)
+        verdict = judge(rx_a, counter, crc_ok)
+        assert snapshot(rx_a) == before                        # judging changed nothing
+        st = ffi.new("jfw_e2e_status_t *")
+        err = int(lib.jfw_e2e_commit(rx_a, counter, crc_ok, st))
+        assert (err, int(st[0])) == verdict[:2]
+        st_b = ffi.new("jfw_e2e_status_t *")
+        assert int(lib.jfw_e2e_classify(rx_b, counter, crc_ok, st_b)) == err   # classify = judge + commit
+        assert snapshot(rx_a) == snapshot(rx_b)
+        if verdict[1] == OK_SOME_LOST:
+            assert verdict[2] == rx_a.lost_last
+
+
+def test_judge_null_checks():
+    st = ffi.new("jfw_e2e_status_t *")
+    assert lib.jfw_e2e_judge(ffi.NULL, 0, True, st, ffi.NULL) == 201
+    assert lib.jfw_e2e_judge(rx_new(), 0, True, ffi.NULL, ffi.NULL) == 201
+    assert lib.jfw_e2e_judge(rx_new(), 0, True, st, ffi.NULL) == 0 and st[0] == INITIAL
+
+
+def test_availability_a_loss_of_13_is_confirmed_at_the_frame_that_repeats_the_reference():
+    """Counters 0..4, then 13 lost (5..14, 0, 1, 2): the next genuine counter is 3 (delta 14 from
+    the reference 4: the candidate), the one after 4 (delta 0: REPEATED from the reference, but
+    delta 1 from the candidate): that frame confirms the loss."""
+    rx = rx_policy(AVAILABILITY)
+    feed(rx, [0, 1, 2, 3, 4])
+    assert feed(rx, [3]) == [(0, WRONG_SEQUENCE)] and (rx.has_candidate, rx.candidate_counter) == (1, 3)
+    assert feed(rx, [4]) == [(E_COUNTER, WRONG_SEQUENCE)]
+    assert rx.last_counter == 4 and rx.has_candidate == 0                  # the new sequence taken
+    assert feed(rx, [5]) == [(0, OK)]
+
+
+def test_availability_a_frame_that_continues_reference_and_candidate_continues_the_reference():
+    """Junk with counter 3 (delta 14 from the reference 4) is a candidate; the genuine 5 is delta 1
+    from the reference and delta 2 from the candidate: the reference's continuation, no fault."""
+    rx = rx_policy(AVAILABILITY)
+    feed(rx, [0, 1, 2, 3, 4])
+    assert feed(rx, [3, 5, 6]) == [(0, WRONG_SEQUENCE), (0, OK), (0, OK)] and rx.has_candidate == 0
+
+
+def test_availability_the_genuine_13_loss_is_still_confirmed_after_a_junk_candidate():
+    """A junk candidate (counter 9) pending when the genuine 13-frame loss happens: the first
+    genuine frame after the loss (3) replaces it, the next (4, delta 0 from the reference)
+    confirms."""
+    rx = rx_policy(AVAILABILITY)
+    feed(rx, [0, 1, 2, 3, 4])
+    assert feed(rx, [9, 3, 4]) == [(0, WRONG_SEQUENCE), (0, WRONG_SEQUENCE), (E_COUNTER, WRONG_SEQUENCE)]
+
+
+def faults_after_loss(policy: int, loss: int, max_delta: int = 2) -> bool:
+    """A clean stream 0..9, `loss` frames lost, then 30 more: whether the receiver faults."""
+    rx = rx_policy(policy, max_delta=max_delta)
+    seq = list(range(10)) + list(range(10 + loss, 40 + loss))
+    return any(e != 0 for e, _ in feed(rx, [c % 15 for c in seq]))
+
+
+# A loss of L frames puts the next counter at delta (L + 1) mod 15 from the reference. A 15-value
+# counter cannot see L = 15 m - 1 (delta 0: REPEATED, discarded, then delta 1: OK), L = 15 m (delta 1)
+# or L = 15 m + 1 (delta 2 <= max_delta: bridged as 1 lost); L = 1 is the designed bridge.
+BLIND = {L for L in range(1, 50) if L % 15 in (14, 0, 1)}
+
+
+def test_the_blind_spot_of_the_counter_is_15m_minus_1_15m_and_15m_plus_1():
+    assert sorted(BLIND) == [1, 14, 15, 16, 29, 30, 31, 44, 45, 46]
+
+
+@pytest.mark.parametrize("loss", range(1, 50))
+def test_loss_sweep_availability_faults_wherever_safety_first_faults(loss):
+    sf, av = faults_after_loss(SAFETY_FIRST, loss), faults_after_loss(AVAILABILITY, loss)
+    assert sf == av == (loss not in BLIND)
