@@ -175,7 +175,7 @@ def test_a_block_without_the_limit_fields_is_rejected_not_run_unlimited():
     assert lib.jfw_configure(j, p, bad) == 0
     v = ffi.new("int64_t *")
     assert not lib.jfw_param_default(0, v) and not lib.jfw_param_default(lib.JFW_N_PARAMS, v)
-    assert lib.jfw_param_default(26, v) and v[0] == 50_000_000
+    assert lib.jfw_param_default(26, v) and v[0] == 10_000_000          # lockstep; paced: jfw_node.h
     assert lib.jfw_param_default(24, v) and v[0] == 1000_000_000
     assert lib.jfw_param_default(27, v) and v[0] == 1_000_000          # e2e_policy AVAILABILITY
 

@@ -19,7 +19,8 @@ START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OP
 RESET_NODE, RESET_FAULT = NmtCommand.RESET_NODE, NmtCommand.RESET_FAULT
 IDX_L, IDX_TAU_MAX, IDX_POLICY = 4, 19, 27
 SAFETY_FIRST, AVAILABILITY = 0, 1
-WD_SYNC, WD_INPUT = 1000, 50                  # the default watchdog timeouts, periods (issue 9)
+WD_SYNC, WD_INPUT = 1000, 10                  # the default watchdog timeouts, periods (lockstep)
+WD_PACED = 50                                  # a paced node's ENCODER/SETPOINT (JFW_NODE_PACED_WD_PERIODS)
 
 
 @pytest.fixture
@@ -445,9 +446,14 @@ def test_a_full_outbox_drops_and_counts_instead_of_overwriting(node):
 
 # --- paced ----------------------------------------------------------------------------------------
 
+def paced_block(n: Node):
+    """The project's block as a paced host must give it: the paced watchdog defaults."""
+    return n.block(wd_encoder_timeout_periods=WD_PACED, wd_setpoint_timeout_periods=WD_PACED)
+
+
 def paced() -> Node:
     n = Node(paced=True)
-    n.boot()
+    n.boot(paced_block(n))
     n.nmt(START)
     assert n.state == DriverState.OPERATIONAL
     return n
@@ -478,11 +484,11 @@ def test_paced_watchdog_ticks_per_period_of_the_own_clock():
     n.encoder(0, 0)
     n.setpoint(0, 0, 0, 0, 0)
     codes = []
-    for t in range(1, WD_INPUT + 2):
+    for t in range(1, WD_PACED + 2):
         n.setpoint(0, 0, 0, 0, t)                                   # the encoder stream stops
         codes += [(t, c) for c, _, _ in emcy(n.period(t * TS_US))]
-    assert codes == [(WD_INPUT + 1, 311)]                           # fed in period 1, 50 missed: 2..51
-    assert only(n.period((WD_INPUT + 2) * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0
+    assert codes == [(WD_PACED + 1, 311)]                           # fed in period 1, 50 missed: 2..51
+    assert only(n.period((WD_PACED + 2) * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0
 
 
 def test_paced_has_no_sync_watchdog():

@@ -31,10 +31,11 @@ def period(fx, fed=ALL) -> int:
     return fx.wd_tick()
 
 
-def test_defaults_are_1000_periods_for_sync_and_50_for_the_input_streams():
-    # issue 9: SYNC in wall time survives a 0.2 s host stall; ENCODER/SETPOINT a host late by tens
+def test_defaults_are_1000_periods_for_sync_and_10_for_the_input_streams():
+    # issue 9: SYNC in wall time survives a 0.2 s host stall; ENCODER/SETPOINT are the lockstep
+    # defaults (counted per SYNC; a paced node's factory block raises them: test_fw_node)
     fx = FixedJointController(P)
-    assert list(fx.joint.cfg.wd_timeout_periods) == [1000, 50, 50]
+    assert list(fx.joint.cfg.wd_timeout_periods) == [1000, 10, 10]
     assert fx.joint.wd_armed_mask == 0          # configure disarms; the port arms on start
 
 

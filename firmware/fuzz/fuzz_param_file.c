@@ -39,7 +39,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     memset(&canary, 0xA5, sizeof canary);
     out = canary;
     memset(err, 0, sizeof err);
-    int rc = pf_parse((const char *)data, size, "fuzz", &out, err, sizeof err);
+    int rc = pf_parse((const char *)data, size, "fuzz", NULL, &out, err, sizeof err);
     if (rc != 0) {
         CHECK(memcmp(&out, &canary, sizeof out) == 0);          /* nothing half-written */
         const char *z = memchr(err, '\0', sizeof err);
@@ -59,7 +59,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     static char text[JFW_N_PARAMS * 80];
     size_t n = write_file(&out, text, sizeof text);
     jfw_params_t again;
-    CHECK(pf_parse(text, n, "again", &again, err, sizeof err) == 0);
+    CHECK(pf_parse(text, n, "again", NULL, &again, err, sizeof err) == 0);
     CHECK(memcmp(&again, &out, sizeof out) == 0);
     return 0;
 }

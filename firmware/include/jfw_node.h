@@ -31,8 +31,8 @@
  *
  * Parameter lifecycle (CANopen style, issue 9): node->params is the held block, volatile, written
  * over CAN in PRE_OPERATIONAL; PARAM STORE asks the port to store it; RESET_NODE boots the stored
- * block; RESTORE_DEFAULTS makes the held block the factory block (the core's defaults, control
- * parameters 0: START refused until written). HEARTBEAT hb_param_crc32 is jfw_params_crc32 of
+ * block; RESTORE_DEFAULTS makes the held block the factory block (jfw_node_params_defaults: the
+ * core's defaults, per mode, control parameters 0: START refused until written). HEARTBEAT hb_param_crc32 is jfw_params_crc32 of
  * the held block, and a HEARTBEAT goes out at once when the held block changes.
  *
  * States (HEARTBEAT hb_state, EMCY emcy_state; equal to the DBC's hb_state table):
@@ -85,6 +85,11 @@
  * fresh one is a bridged period: deadline_misses), answered with TORQUE. Paced: one step per
  * jfw_node_period on the latest inputs, from the first ENCODER + SETPOINT after START on.
  *
+ * TELEMETRY deadline_misses and late_max_us count the run: both are reset at NMT START (a
+ * PRE_OPERATIONAL's parameter writes or a STORE's fsync are no control period). deadline_misses
+ * (saturating) counts from START: lockstep, SYNCs stepped without a fresh ENCODER and SETPOINT
+ * of their cycle (bridged on the last fresh inputs); paced, periods started more than half a
+ * period late. late_max_us: paced, the latest period start since the last TELEMETRY or START.
  * TELEMETRY step_time_max_us: the largest step duration measured with cfg.clock_ns (optional,
  * NULL: 0 is reported), every step when paced and every 64th step in lockstep (a clock reading
  * can cost more than the step, inside UML ~30 us); reset after each TELEMETRY.
@@ -109,6 +114,11 @@
 #define JFW_NODE_HEARTBEAT_PERIOD_US 100000   /* 10 Hz */
 #define JFW_NODE_TELEMETRY_PERIOD_US 100000   /* 10 Hz */
 #define JFW_NODE_STEP_TIMING_STRIDE 64    /* lockstep: every 64th step is timed */
+/* The ENCODER / SETPOINT watchdog of a paced node's factory block (jfw_node_params_defaults),
+ * in periods: paced counts them on the driver's own clock, and a Python host inside UML is late
+ * by tens of periods now and then (issue 9); lockstep keeps the table's 10 (jfw_params.def), as
+ * there the watchdog is the only check of a loss the E2E counter cannot see. */
+#define JFW_NODE_PACED_WD_PERIODS 50
 
 /* == the DBC's hb_state / emcy_state table (checked against fj_can.h in node.c) */
 typedef enum {
@@ -165,13 +175,20 @@ typedef struct {
     uint8_t ctr_torque, ctr_telem;   /* E2E counters of the sent cyclic frames */
     uint8_t ctr_hb, ctr_emcy;    /* E2E counters of HEARTBEAT and EMCY (issue 9) */
     uint32_t hb_crc_sent;        /* hb_param_crc32 of the last HEARTBEAT */
+    uint32_t params_crc;         /* jfw_params_crc32(&params), cached: recomputed when the block
+                                    changes (init, boot, write, RESTORE_DEFAULTS) only. A port
+                                    that writes params itself must boot it (jfw_node_boot). */
     uint8_t have_sync;           /* lockstep: a SYNC accepted since START */
     uint8_t sync_rejecting;      /* inside a run of out-of-sequence SYNCs (EMCY 205 once) */
     uint32_t sync_k;             /* cycle_index of the last accepted SYNC */
     uint8_t emcy_count;
     /* diagnostics (TELEMETRY), saturating */
-    uint16_t deadline_misses, e2e_errors, rx_rejects, step_time_max_us;
-    uint16_t late_max_us;        /* paced: the latest period start since the last TELEMETRY */
+    uint16_t deadline_misses;    /* since NMT START: lockstep, SYNCs stepped without a fresh ENCODER
+                                    and SETPOINT (bridged); paced, periods started more than half a
+                                    period late */
+    uint16_t e2e_errors, rx_rejects, step_time_max_us;
+    uint16_t late_max_us;        /* paced: the latest period start since the last TELEMETRY or NMT
+                                    START, whichever was later */
     uint32_t tx_dropped;
     int32_t omega_q22;           /* the last step's velocity */
     /* outbox */
@@ -179,8 +196,16 @@ typedef struct {
     jfw_frame_t tx[JFW_NODE_TX_MAX];
 } jfw_node_t;
 
-/* Zeroes the node, state BOOT, the parameter block at the core's defaults (the control
- * parameters 0: START is refused until a block is booted). JFW_E_INPUT_NULL, or
+/* The factory block of a node with this configuration: every field 0, then the table's defaults
+ * (jfw_params_defaults: the control parameters stay 0, so START is refused until they are
+ * written), then, paced (cfg->paced), wd_encoder/setpoint_timeout_periods raised to
+ * JFW_NODE_PACED_WD_PERIODS. The one source of defaults: jfw_node_init, PARAM RESTORE_DEFAULTS
+ * and the port's boot without a parameter file and its parameter-file parser (fields the file
+ * omits) all use it. Nothing done if cfg or p is NULL. */
+void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p);
+
+/* Zeroes the node, state BOOT, the parameter block the factory block of cfg
+ * (jfw_node_params_defaults; START is refused until a block is booted). JFW_E_INPUT_NULL, or
  * JFW_E_INPUT_RANGE for a node id outside 1..127 or a paced period of 0. */
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
 
@@ -223,7 +248,9 @@ int32_t jfw_node_error_code(const jfw_node_t *node);
 bool jfw_node_reset_requested(const jfw_node_t *node);
 
 /* PARAM STORE was accepted (PRE_OPERATIONAL): the port writes node->params into its storage
- * (the block RESET_NODE boots) and calls jfw_node_store_done. */
+ * (the block RESET_NODE boots) and calls jfw_node_store_done. One STORE at a time: a STORE
+ * received while one is pending is answered BAD_REQUEST at once (rx_reject_count), the pending
+ * one keeps its index and seq. */
 bool jfw_node_store_requested(const jfw_node_t *node);
 /* The port's answer to a STORE: PARAM_RESPONSE op STORE with the request's index and seq, value
  * the CRC-32 of the held block, status OK (err == JFW_OK) or STORAGE_ERROR, then EMCY with err

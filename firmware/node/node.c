@@ -115,7 +115,7 @@ jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, 
     node_param_response(node, FJ_CAN_PARAM_REQUEST_PARAM_OP_STORE_CHOICE,
                         err == JFW_OK ? FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OK_CHOICE
                                       : FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_STORAGE_ERROR_CHOICE,
-                        node->store_index, node->store_seq, (int64_t)jfw_params_crc32(&node->params));
+                        node->store_index, node->store_seq, (int64_t)node->params_crc);
     if (err != JFW_OK) {
         node_send_emcy(node, (int32_t)err, detail);
     }
@@ -125,7 +125,7 @@ jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, 
 void node_send_heartbeat(jfw_node_t *node)
 {
     jfw_node_state_t s = jfw_node_state(node);
-    uint32_t crc = jfw_params_crc32(&node->params);
+    uint32_t crc = node->params_crc;
     struct fj_can_heartbeat_t m = {.e2e_counter = node->ctr_hb,
                                    .hb_state = (uint8_t)s,
                                    .hb_error_code = (uint16_t)jfw_node_error_code(node),
@@ -144,10 +144,17 @@ void node_send_heartbeat(jfw_node_t *node)
     node->next_hb_us = node->now_us + JFW_NODE_HEARTBEAT_PERIOD_US;
 }
 
+void node_params_changed(jfw_node_t *node)
+{
+    /* the CRC-32 of ~220 bytes once per change of the block, not in every HEARTBEAT (after a
+     * control step) or PARAM answer */
+    node->params_crc = jfw_params_crc32(&node->params);
+}
+
 void node_note_params(jfw_node_t *node)
 {
     /* a host sees the new held block at once, not 100 ms later */
-    if (jfw_params_crc32(&node->params) != node->hb_crc_sent) {
+    if (node->params_crc != node->hb_crc_sent) {
         node_send_heartbeat(node);
     }
 }
@@ -288,6 +295,19 @@ static void e2e_init_all(jfw_node_t *node)
     }
 }
 
+void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p)
+{
+    if (cfg == NULL || p == NULL) {
+        return;
+    }
+    *p = (jfw_params_t){0};
+    jfw_params_defaults(p);
+    if (cfg->paced) {
+        p->wd_encoder_timeout_periods = (int64_t)JFW_NODE_PACED_WD_PERIODS * JFW_PARAM_SCALE;
+        p->wd_setpoint_timeout_periods = (int64_t)JFW_NODE_PACED_WD_PERIODS * JFW_PARAM_SCALE;
+    }
+}
+
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
 {
     if (node == NULL || cfg == NULL) {
@@ -298,7 +318,8 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
     }
     *node = (jfw_node_t){0};
     node->cfg = *cfg;
-    jfw_params_defaults(&node->params);
+    jfw_node_params_defaults(cfg, &node->params);
+    node_params_changed(node);
     jfw_init(&node->joint);
     e2e_init_all(node);
     node->state = JFW_NODE_BOOT;
@@ -320,6 +341,7 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
     /* committed only when the port loaded the whole block: a half-parsed one never runs */
     if (err == JFW_OK) {
         node->params = *scratch;
+        node_params_changed(node);
     }
     jfw_init(&node->joint);
     e2e_init_all(node);

@@ -19,6 +19,9 @@ void node_sat_add(uint16_t *c, uint32_t n);
 /* Queues one frame in the outbox (dropped and counted in tx_dropped when it is full). */
 void node_send(jfw_node_t *node, uint32_t base_id, const uint8_t *data, int len, bool fd);
 void node_send_heartbeat(jfw_node_t *node);
+/* The held block changed: its cached CRC-32 (params_crc) recomputed. Every change of
+ * node->params calls it. */
+void node_params_changed(jfw_node_t *node);
 /* HEARTBEAT now if the held block's CRC-32 differs from the one the last HEARTBEAT reported. */
 void node_note_params(jfw_node_t *node);
 /* Sends one PARAM_RESPONSE. */

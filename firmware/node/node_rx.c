@@ -45,6 +45,11 @@ static void start_operational(jfw_node_t *node)
     node->wd_ticking = 0;
     node->have_sync = 0;
     node->sync_rejecting = 0;
+    /* the real-time verdict is the run's: PRE_OPERATIONAL's parameter writes and a STORE's fsync
+     * delay the loop but are no control period (the START TELEMETRY already carries the zeros) */
+    node->deadline_misses = 0;
+    node->late_max_us = 0;
+    node->step_time_max_us = 0;
     /* e2e_policy passed jfw_configure (integer 0..1): the receivers judge the streams with it */
     const uint32_t policy = (uint32_t)(node->params.e2e_policy / JFW_PARAM_SCALE);
     for (int s = 0; s < JFW_N_STREAMS; s++) {
@@ -156,14 +161,6 @@ static bool param_op_known(uint32_t op)
     return op == PARAM_READ || op == PARAM_WRITE || op == PARAM_STORE || op == PARAM_RESTORE;
 }
 
-/* The factory block: the core's defaults where a field has one, the control parameters 0 (START
- * is refused until they are written). */
-static void restore_defaults(jfw_params_t *p)
-{
-    *p = (jfw_params_t){0};
-    jfw_params_defaults(p);
-}
-
 void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
 {
     /* A request of the wrong length or with an unknown op is answered BAD_REQUEST instead of
@@ -193,6 +190,15 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
             return;
         }
         if (q.param_op == PARAM_STORE) {
+            /* A second STORE while one is pending is answered BAD_REQUEST at once (counted); the
+             * first stays pending and gets the port's answer: one STORE in flight, so each
+             * response's index and seq are the request's it answers, and the port never stores
+             * twice for one answer. */
+            if (node->store_requested) {
+                node_sat_inc(&node->rx_rejects);
+                node_param_response(node, q.param_op, PST_BAD_REQUEST, q.param_index, q.param_seq, 0);
+                return;
+            }
             /* the node cannot write storage: the port stores node->params and answers through
              * jfw_node_store_done */
             node->store_requested = 1;
@@ -200,9 +206,9 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
             node->store_seq = q.param_seq;
             return;
         }
-        restore_defaults(&node->params);
-        node_param_response(node, q.param_op, PST_OK, q.param_index, q.param_seq,
-                            (int64_t)jfw_params_crc32(&node->params));
+        jfw_node_params_defaults(&node->cfg, &node->params);   /* the factory block of this mode */
+        node_params_changed(node);
+        node_param_response(node, q.param_op, PST_OK, q.param_index, q.param_seq, (int64_t)node->params_crc);
         node_note_params(node);
         return;
     }
@@ -229,6 +235,7 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
         } else {
             (void)jfw_param_set(&node->params, idx, q.param_value_micro);
             v = q.param_value_micro;
+            node_params_changed(node);
         }
     }
     node_param_response(node, q.param_op, status, q.param_index, q.param_seq, v);

@@ -74,12 +74,6 @@ static void note_state(fw_t *fw)
     }
 }
 
-/* The factory block: the core's defaults, the control parameters 0 (START refused until written). */
-static void factory_block(jfw_params_t *p)
-{
-    memset(p, 0, sizeof *p);
-    jfw_params_defaults(p);
-}
 
 /* PARAM STORE: the held block into the file; NMT RESET_NODE: the file again, into a scratch
  * block the node commits only if it parsed (without --params: the factory block). */
@@ -104,10 +98,12 @@ static void on_request(jfw_node_t *node, int64_t t_us, void *ctx)
     if (jfw_node_reset_requested(node)) {
         jfw_params_t scratch;
         if (fw->opt->params_path == NULL) {
-            factory_block(&scratch);
+            jfw_node_params_defaults(&node->cfg, &scratch);   /* the factory block of this mode */
             (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
         } else {
-            int rc = pf_load_file(fw->opt->params_path, &scratch, err, sizeof err);
+            jfw_params_t defaults;
+            jfw_node_params_defaults(&node->cfg, &defaults);
+            int rc = pf_load_file(fw->opt->params_path, &defaults, &scratch, err, sizeof err);
             if (rc != 0) {
                 fprintf(stderr, "joint_fw[%d]: reset: %s (parameters kept)\n", fw->opt->node, err);
                 (void)jfw_node_boot(node, NULL, JFW_E_PARAM_FILE, rc > 0 ? (uint32_t)rc : 0u, t_us);
@@ -313,10 +309,12 @@ int main(int argc, char **argv)
         return 2;
     }
     jfw_params_t scratch;
+    jfw_params_t defaults;
     char err[512];
+    jfw_node_params_defaults(&cfg, &defaults);   /* the factory block of this mode (paced: wd 50) */
     if (opt.params_path == NULL) {
-        factory_block(&scratch);   /* out of the box: configured over CAN */
-    } else if (pf_load_file(opt.params_path, &scratch, err, sizeof err) != 0) {
+        scratch = defaults;   /* out of the box: configured over CAN */
+    } else if (pf_load_file(opt.params_path, &defaults, &scratch, err, sizeof err) != 0) {
         fprintf(stderr, "joint_fw: %s\n", err);
         return 2;
     }

@@ -3,10 +3,14 @@
 #include "param_file.h"
 
 #include <errno.h>
+#include <fcntl.h>
 #include <inttypes.h>
+#include <limits.h>
+#include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 /* 0, -1 not a number, -2 finer than 1e-6 (not representable in micro-units) */
@@ -110,14 +114,20 @@ static int parse_line(char *line, const char *src, int lineno, jfw_params_t *p, 
     return 0;
 }
 
-int pf_parse(const char *text, size_t len, const char *source, jfw_params_t *out, char *err, size_t errlen)
+int pf_parse(const char *text, size_t len, const char *source, const jfw_params_t *defaults, jfw_params_t *out,
+             char *err, size_t errlen)
 {
     const char *src = source != NULL ? source : "params";
     int seen[JFW_N_PARAMS];
     memset(seen, 0, sizeof seen);
     jfw_params_t p;
-    memset(&p, 0, sizeof p);
-    jfw_params_defaults(&p);   /* limits and watchdog timeouts have defaults; the rest must be given */
+    /* limits and watchdog timeouts have defaults (the caller's, per mode); the rest must be given */
+    if (defaults != NULL) {
+        p = *defaults;
+    } else {
+        memset(&p, 0, sizeof p);
+        jfw_params_defaults(&p);
+    }
     size_t pos = 0;
     int lineno = 0;
     while (pos < len) {
@@ -158,7 +168,7 @@ int pf_parse(const char *text, size_t len, const char *source, jfw_params_t *out
     return 0;
 }
 
-int pf_load_file(const char *path, jfw_params_t *out, char *err, size_t errlen)
+int pf_load_file(const char *path, const jfw_params_t *defaults, jfw_params_t *out, char *err, size_t errlen)
 {
     FILE *f = fopen(path, "rb");
     if (f == NULL) {
@@ -182,7 +192,7 @@ int pf_load_file(const char *path, jfw_params_t *out, char *err, size_t errlen)
         snprintf(err, errlen, "%s: larger than %d bytes", path, PF_FILE_MAX);
         rc = -1;
     } else {
-        rc = pf_parse(buf, n, path, out, err, errlen);
+        rc = pf_parse(buf, n, path, defaults, out, err, errlen);
     }
     free(buf);
     return rc;
@@ -212,6 +222,47 @@ int pf_format(const jfw_params_t *p, char *buf, size_t len)
     return (int)pos;
 }
 
+/* The first field where a and b differ, -1 if none. */
+static int32_t first_diff(const jfw_params_t *a, const jfw_params_t *b)
+{
+    for (int32_t i = 0; i < JFW_N_PARAMS; i++) {
+        int64_t va = 0;
+        int64_t vb = 0;
+        (void)jfw_param_get(a, i, &va);
+        (void)jfw_param_get(b, i, &vb);
+        if (va != vb) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+/* fsync of the directory holding path: the rename itself is durable only then. */
+static int fsync_dir_of(const char *path)
+{
+    char dir[PATH_MAX];
+    const char *slash = strrchr(path, '/');
+    if (slash == NULL) {
+        snprintf(dir, sizeof dir, ".");
+    } else if (slash == path) {
+        snprintf(dir, sizeof dir, "/");
+    } else {
+        size_t n = (size_t)(slash - path);
+        if (n >= sizeof dir) {
+            return ENAMETOOLONG;
+        }
+        memcpy(dir, path, n);
+        dir[n] = '\0';
+    }
+    int dfd = open(dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (dfd < 0) {
+        return errno;
+    }
+    int e = fsync(dfd) != 0 ? errno : 0;
+    (void)close(dfd);
+    return e;
+}
+
 int pf_store_file(const char *path, const jfw_params_t *p, char *err, size_t errlen)
 {
     static char text[PF_FORMAT_MAX];
@@ -223,14 +274,35 @@ int pf_store_file(const char *path, const jfw_params_t *p, char *err, size_t err
     /* what is stored must boot: parse it back and compare before anything is written */
     jfw_params_t back;
     char perr[256];
-    int line = pf_parse(text, (size_t)n, path, &back, perr, sizeof perr);
-    if (line != 0 || memcmp(&back, p, sizeof back) != 0) {
-        int32_t field = line >= 2 ? line - 2 : 0;   /* line 1 is the comment */
-        snprintf(err, errlen, "not stored: %s", line != 0 ? perr : "the block does not read back");
+    int line = pf_parse(text, (size_t)n, path, NULL, &back, perr, sizeof perr);
+    int32_t diff = line == 0 ? first_diff(&back, p) : -1;
+    if (line != 0 || diff >= 0) {
+        /* the field: pf_format writes field i on line i + 2 (line 1 is the comment) */
+        int32_t field = line != 0 ? (line >= 2 ? line - 2 : 0) : diff;
+        if (line != 0) {
+            snprintf(err, errlen, "not stored: %s", perr);
+        } else {
+            snprintf(err, errlen, "not stored: %s does not read back", jfw_param_name(field));
+        }
         return -(1 + field);
     }
-    char tmp[4096];
-    if (snprintf(tmp, sizeof tmp, "%s.tmp.XXXXXX", path) >= (int)sizeof tmp) {
+    /* A symlink is followed to its target, which is replaced (the link stays a link); a dangling
+     * one is refused: there is no target to keep the mode of or to write beside. */
+    char target[PATH_MAX];
+    struct stat lst;
+    const char *dst = path;
+    if (lstat(path, &lst) == 0 && S_ISLNK(lst.st_mode)) {
+        if (realpath(path, target) == NULL) {
+            int e = errno;
+            snprintf(err, errlen, "cannot store %s: symlink target: %s", path, strerror(e));
+            return e;
+        }
+        dst = target;
+    }
+    struct stat st;
+    const bool exists = stat(dst, &st) == 0;
+    char tmp[PATH_MAX + 16];
+    if (snprintf(tmp, sizeof tmp, "%s.tmp.XXXXXX", dst) >= (int)sizeof tmp) {
         snprintf(err, errlen, "%s: path too long", path);
         return ENAMETOOLONG;
     }
@@ -240,12 +312,18 @@ int pf_store_file(const char *path, const jfw_params_t *p, char *err, size_t err
         snprintf(err, errlen, "cannot create %s: %s", tmp, strerror(e));
         return e;
     }
-    size_t done = 0;
     int e = 0;
+    /* the file keeps its mode (mkstemp creates 0600; a new file stays 0600) */
+    if (exists && fchmod(fd, st.st_mode & 07777) != 0) {
+        e = errno;
+    }
+    size_t done = 0;
     while (done < (size_t)n && e == 0) {
         ssize_t w = write(fd, text + done, (size_t)n - done);
         if (w < 0 && errno != EINTR) {
             e = errno;
+        } else if (w == 0) {
+            e = EIO;   /* no progress and no error: give up instead of spinning */
         } else if (w > 0) {
             done += (size_t)w;
         }
@@ -256,12 +334,18 @@ int pf_store_file(const char *path, const jfw_params_t *p, char *err, size_t err
     if (close(fd) != 0 && e == 0) {
         e = errno;
     }
-    if (e == 0 && rename(tmp, path) != 0) {
+    if (e == 0 && rename(tmp, dst) != 0) {
         e = errno;
     }
     if (e != 0) {
         (void)unlink(tmp);
         snprintf(err, errlen, "cannot store %s: %s", path, strerror(e));
+        return e;
+    }
+    e = fsync_dir_of(dst);
+    if (e != 0) {
+        /* the new file is in place; only its durability across a power loss is unknown */
+        snprintf(err, errlen, "stored %s, but the directory sync failed: %s", path, strerror(e));
         return e;
     }
     return 0;
