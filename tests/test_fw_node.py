@@ -844,3 +844,104 @@ def test_the_receivers_take_the_policy_written_before_start_and_keep_safety_firs
 def test_store_done_with_a_null_node_is_refused(node):
     assert node.lib.jfw_node_store_done(node.ffi.NULL, 0, 0, 0) == 201
     assert not node.lib.jfw_node_store_requested(node.ffi.NULL)
+
+
+# --- issue 9 review: per-mode watchdog defaults --------------------------------------------------
+
+def wd_inputs(n: Node) -> tuple[int, int]:
+    p = n.n.params
+    return p.wd_encoder_timeout_periods // 10**6, p.wd_setpoint_timeout_periods // 10**6
+
+
+def factory_of(n: Node):
+    f = n.ffi.new("jfw_params_t *")
+    n.lib.jfw_node_params_defaults(n.ffi.addressof(n.n, "cfg"), f)
+    return f
+
+
+def test_the_factory_block_is_per_mode_lockstep_10_paced_50():
+    lock, pace = Node(), Node(paced=True)
+    assert (WD_INPUT, WD_PACED) == (10, lock.lib.JFW_NODE_PACED_WD_PERIODS)
+    assert wd_inputs(lock) == (10, 10) and wd_inputs(pace) == (50, 50)          # jfw_node_init
+    for n in (lock, pace):
+        assert n.n.params.wd_sync_timeout_periods == WD_SYNC * 10**6
+        assert bytes(n.ffi.buffer(factory_of(n))) == bytes(n.ffi.buffer(n.ffi.addressof(n.n, "params")))
+        assert n.n.params.kp_nm_per_rad == 0                                  # control parameters 0
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_restore_defaults_is_the_factory_block_of_the_mode(paced):
+    n = Node(paced=paced)
+    n.boot(paced_block(n) if paced else None)
+    sent = n.param(ParamOp.RESTORE_DEFAULTS, 0, seq=4)
+    assert wd_inputs(n) == ((50, 50) if paced else (10, 10))
+    assert response(sent)["param_value_micro"] == n.lib.jfw_params_crc32(factory_of(n)) == n.params_crc()
+
+
+def test_params_defaults_with_null_does_nothing():
+    n = Node()
+    n.lib.jfw_node_params_defaults(n.ffi.NULL, n.ffi.addressof(n.n, "params"))
+    n.lib.jfw_node_params_defaults(n.ffi.addressof(n.n, "cfg"), n.ffi.NULL)
+    assert wd_inputs(n) == (10, 10)
+
+
+def test_lockstep_an_e2e_invisible_loss_of_14_encoders_trips_the_watchdog_with_the_default_10():
+    """14 ENCODERs lost (counter delta 0 then 1: REPEATED, then OK) is no E2E fault under either
+    policy; with the lockstep default the 10th SYNC without a fresh ENCODER is 311."""
+    n = Node().started()
+    n.cycle(0)
+    codes = []
+    for k in range(1, 15):                                          # the ENCODERs of 1..14 lost
+        n.counters["enc"] = (n.counters["enc"] + 1) % 15
+        n.setpoint(0, 0, 0, 0, k)
+        codes += [(k, c) for c, _, _ in emcy(n.sync(k))]
+    assert codes[0] == (WD_INPUT, 311) and n.n.rx[1].count[4] == 0         # no E2E fault before
+
+
+# --- issue 9 review: the real-time verdict counts the run ----------------------------------------
+
+def test_deadline_misses_and_late_max_are_reset_at_start_lockstep(node):
+    node.started()
+    node.cycle(0)
+    node.setpoint(0, 0, 0, 0, 1)
+    node.sync(1)                                                    # no ENCODER: bridged
+    assert node.n.deadline_misses == 1
+    node.nmt(STOP)
+    sent = node.nmt(START)
+    assert node.n.deadline_misses == 0 and only(sent, "TELEMETRY")[0]["deadline_misses"] == 0
+
+
+def test_deadline_misses_and_late_max_are_reset_at_start_paced():
+    n = Node(paced=True)
+    n.boot(paced_block(n))
+    n.n.deadline_misses, n.n.late_max_us = 7, 900                   # what PRE_OPERATIONAL left
+    sent = n.nmt(START)
+    tm = only(sent, "TELEMETRY")[0]
+    assert (tm["deadline_misses"], tm["late_max_us"]) == (0, 0)
+    n.encoder(0, 0)
+    n.setpoint(0, 0, 0, 0, 0)
+    n.period(TS_US, late_us=TS_US)                                  # a full period late: a miss
+    assert (n.n.deadline_misses, n.n.late_max_us) == (1, TS_US)
+
+
+# --- issue 9 review: one STORE in flight, the cached CRC ----------------------------------------
+
+def test_a_second_store_while_one_is_pending_is_bad_request_and_the_first_keeps_its_seq(node):
+    node.boot()
+    assert node.param(ParamOp.STORE, 0, seq=10) == []
+    r = response(node.param(ParamOp.STORE, 0, seq=11))
+    assert (r["param_op"], r["param_status"], r["param_seq"]) == (ParamOp.STORE, ParamStatus.BAD_REQUEST, 11)
+    assert node.n.rx_rejects == 1 and node.lib.jfw_node_store_requested(node.n)
+    r = response(node.store_done())
+    assert (r["param_status"], r["param_seq"]) == (ParamStatus.OK, 10)
+
+
+def test_the_cached_block_crc_follows_every_change(node):
+    node.boot()
+    assert node.n.params_crc == node.params_crc()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 123 * 10**6)
+    assert node.n.params_crc == node.params_crc()
+    node.param(ParamOp.RESTORE_DEFAULTS, 0)
+    assert node.n.params_crc == node.params_crc()
+    sent = node.process(HB_US)
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == node.params_crc()
