@@ -459,6 +459,26 @@ def test_inside_without_params_the_driver_boots_the_factory_block_and_is_configu
 
 
 @inside
+def test_inside_a_file_without_the_watchdog_fields_holds_the_factory_values_of_the_mode(fw, params_text, tmp_path):
+    """The parser starts from jfw_node_params_defaults: ENCODER/SETPOINT watchdog 10 periods
+    lockstep, JFW_NODE_PACED_WD_PERIODS (50) paced; RESTORE_DEFAULTS gives the same."""
+    pf = tmp_path / "p"
+    pf.write_text(params_text)
+    assert "wd_encoder" not in params_text
+    for node, extra, want in ((11, (), 10), (12, ("--paced",), 50)):
+        p = _spawn(fw, node, pf, *extra)
+        try:
+            with open_bus(IFACE, [node]) as b:
+                link = DriverLink(b)
+                link.wait_state(node, DriverState.PRE_OPERATIONAL)
+                assert [link.param(node, ParamOp.READ, i) for i in (25, 26)] == [want * 10**6] * 2
+                link.param(node, ParamOp.RESTORE_DEFAULTS, 0)
+                assert [link.param(node, ParamOp.READ, i) for i in (25, 26)] == [want * 10**6] * 2
+        finally:
+            _stop(p)
+
+
+@inside
 def test_inside_a_param_request_of_the_wrong_length_is_answered_bad_request(driver):
     p, b, link = driver
     cid = wire.can_id(wire.ParamRequest, 3)

@@ -77,13 +77,27 @@
  * SYNC whose cycle_index is not the last accepted + 1 (+ the SYNCs its E2E counter shows lost).
  * Cyclic frames go through the core's E2E receiver while OPERATIONAL or FAULT, with the policy
  * e2e_policy of the block (set at START; discarded, repeated, corrupted and bridged-lost frames
- * count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked. A stale ENCODER or
- * SETPOINT (cycle_index_lo not the SYNC's) is not a reject: its period is bridged (deadline_misses).
+ * count in e2e_error_count), in PRE_OPERATIONAL only their CRC is checked.
+ * Content before commit (jfw_e2e.h "Judge and commit"): while OPERATIONAL a frame the E2E would
+ * accept is checked on content first: SYNC its cycle_index sequence (lockstep), ENCODER/SETPOINT
+ * under AVAILABILITY in lockstep after the first SYNC their cycle_index_lo, which must be the
+ * last SYNC's k + 1 (or up to k + max_delta of the SYNC stream: SYNCs it may still show lost).
+ * A frame that passes is committed to the E2E receiver; one that fails is counted in
+ * rx_reject_count (EMCY 205 for SYNC) and, under AVAILABILITY, leaves the receiver as it was;
+ * under SAFETY_FIRST it counts as a corrupted frame (e2e_error_count, toward max_errors: 321).
+ * The value range checks (203/204) come after the commit, as they did.
  * HEARTBEAT and EMCY are CAN FD with the E2E header and their own counters, like TORQUE and
  * TELEMETRY.
- * Lockstep: one jfw_step per SYNC on the ENCODER and SETPOINT of that cycle (a SYNC without a
- * fresh one is a bridged period: deadline_misses), answered with TORQUE. Paced: one step per
- * jfw_node_period on the latest inputs, from the first ENCODER + SETPOINT after START on.
+ * Lockstep: received ENCODER/SETPOINT content is staged (in_rx); SYNC(k) takes it into the step's
+ * inputs (in) only if its cycle_index_lo is k & 0xFFFF, else the period is bridged on the last
+ * inputs that were fresh at a SYNC (deadline_misses); one jfw_step per SYNC, answered with
+ * TORQUE. Residual risk: a CRC-valid junk frame with the genuine next counter, the next cycle's
+ * index and in-range content, arriving before the genuine one, is the cycle's input (odds per
+ * random junk frame ~ 1/256 x 2/15 x 2/65536). Paced: one step per jfw_node_period on the latest
+ * inputs, from the first ENCODER + SETPOINT after START on; no SYNC, so no cycle window: any
+ * CRC-valid junk frame with an in-window counter (~ 1/256 x 2/15 = 1/1920 per junk frame) and
+ * in-range content is taken as the newest input (one period; the E2E counter and the limits are
+ * the only checks).
  *
  * TELEMETRY deadline_misses and late_max_us count the run: both are reset at NMT START (a
  * PRE_OPERATIONAL's parameter writes or a STORE's fsync are no control period). deadline_misses
