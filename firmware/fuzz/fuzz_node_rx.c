@@ -35,6 +35,9 @@ static void drain_outbox(jfw_node_t *n)
     if (s == JFW_NODE_FAULT) {
         CHECK(jfw_node_error_code(n) == n->joint.last_error);
     }
+    CHECK(n->params_crc == jfw_params_crc32(&n->params));   /* the cached CRC follows every change */
+    /* lockstep steps only on inputs taken at a SYNC: never on a staged frame not yet fresh */
+    CHECK(n->cfg.paced || !n->in_enc || n->have_enc);
     for (uint8_t i = 0; i < n->tx_count; i++) {
         const jfw_frame_t *f = &n->tx[i];
         uint32_t base = f->can_id - n->cfg.node_id;
