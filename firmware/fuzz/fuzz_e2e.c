@@ -8,6 +8,7 @@
  * fails or yields a message that packs and unpacks to itself. */
 #include <stddef.h>
 #include <stdint.h>
+#include <stdbool.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -82,8 +83,18 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         pos += len;
 
         uint32_t r = (id >> 7) & 3u;                 /* a receiver per function-code group */
+        /* the judge's verdict is the check's, and judging touches nothing */
+        bool crc_ok = false;
+        uint32_t counter = jfw_e2e_frame_counter(id, d, len, &crc_ok);
+        jfw_e2e_rx_t before;
+        memcpy(&before, &rx[r], sizeof before);   /* bytes, padding included, for the memcmp */
+        jfw_e2e_status_t jst;
+        uint32_t lost = 0;
+        jfw_err_t je = jfw_e2e_judge(&rx[r], counter, crc_ok, &jst, &lost);
+        CHECK(memcmp(&before, &rx[r], sizeof before) == 0);
         jfw_e2e_status_t st;
         jfw_err_t e = jfw_e2e_check(&rx[r], id, d, len, &st);
+        CHECK(e == je && st == jst && (st != JFW_E2E_OK_SOME_LOST || lost == rx[r].lost_last));
         seen[r]++;
         CHECK((int)st >= 0 && st < JFW_E2E_N_STATUS);
         CHECK(e == JFW_OK || e == JFW_E_E2E_COUNTER || e == JFW_E_E2E_CRC);
