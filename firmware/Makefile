@@ -155,6 +155,8 @@ cross: $(BUILD)/m4/libjointfw.a $(BUILD)/m4/libjfwnode.a
 # --- style: MISRA C:2012 rule 15.6 (braces around every if/for/while/else body) ---------------
 # clang-tidy checks the code; it does not look into macro bodies, which tools/check_macro_braces.py
 # does. tests/test_fw_style.py runs this target (make test).
+# defined before its first use as a prerequisite (make expands those when it reads the rule)
+TOML_DEFAULTS := $(BUILD)/gen/toml_defaults.h
 CLANG_TIDY  ?= clang-tidy
 STYLE_SRCS  := $(wildcard core/*.c node/*.c port/linux/*.c fuzz/*.c bench/*.c)
 STYLE_HDRS  := $(wildcard core/*.h node/*.h port/linux/*.h include/*.h)
@@ -175,8 +177,8 @@ test-sanitize: all
 	  ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
 	  $(PY) -m pytest -q -p no:cacheprovider tests/test_fw_*.py
 
-# The bench driver and the fuzz harness start from the TOML files' parameters, not a typed copy.
-TOML_DEFAULTS := $(BUILD)/gen/toml_defaults.h
+# The bench driver and the fuzz harness start from the TOML files' parameters, not a typed copy
+# (TOML_DEFAULTS is defined above check-style, which names it as a prerequisite).
 $(TOML_DEFAULTS): tools/gen_params_header.py $(ROOT)/sim_plant/params/plant.toml $(ROOT)/host/params/control.toml
 	$(PY) tools/gen_params_header.py $@
 

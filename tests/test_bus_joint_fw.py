@@ -402,6 +402,32 @@ def test_inside_store_then_reset_node_boots_the_stored_values_and_the_file_loads
 
 
 @inside
+def test_inside_store_through_a_symlink_replaces_the_target_keeps_its_mode_and_the_link(fw, params_text, tmp_path):
+    """pf_store_file: a symlinked --params is followed (the target replaced, the link kept), the
+    file keeps its mode, nothing is left over in the target's directory."""
+    real_dir = tmp_path / "store"
+    real_dir.mkdir()
+    target = real_dir / "node9.params"
+    target.write_text(params_text)
+    target.chmod(0o640)
+    link_path = tmp_path / "node9.link"
+    link_path.symlink_to(target)
+    p = _spawn(fw, 9, link_path)
+    try:
+        with open_bus(IFACE, [9]) as b:
+            link = DriverLink(b)
+            link.wait_state(9, DriverState.PRE_OPERATIONAL)
+            assert link.param(9, ParamOp.WRITE, 19, 301_000_000) == 301_000_000
+            link.param(9, ParamOp.STORE, 0)
+    finally:
+        _stop(p)
+    assert link_path.is_symlink() and link_path.resolve() == target.resolve()
+    assert "tau_max_nm 301.000000" in target.read_text()
+    assert (target.stat().st_mode & 0o777) == 0o640
+    assert not list(real_dir.glob("*.tmp.*")) and not list(tmp_path.glob("*.tmp.*"))
+
+
+@inside
 def test_inside_restore_defaults_is_the_factory_block_volatile_until_store(fw, params_text, tmp_path):
     pf = tmp_path / "node9.params"
     pf.write_text(params_text)
