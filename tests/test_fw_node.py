@@ -19,7 +19,8 @@ START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OP
 RESET_NODE, RESET_FAULT = NmtCommand.RESET_NODE, NmtCommand.RESET_FAULT
 IDX_L, IDX_TAU_MAX, IDX_POLICY = 4, 19, 27
 SAFETY_FIRST, AVAILABILITY = 0, 1
-WD_SYNC, WD_INPUT = 1000, 50                  # the default watchdog timeouts, periods (issue 9)
+WD_SYNC, WD_INPUT = 1000, 10                  # the default watchdog timeouts, periods (lockstep)
+WD_PACED = 50                                  # a paced node's ENCODER/SETPOINT (JFW_NODE_PACED_WD_PERIODS)
 
 
 @pytest.fixture
@@ -267,14 +268,14 @@ def test_an_out_of_range_setpoint_is_discarded_with_one_emcy_per_run(node):
     node.started(node.block(vel_max_rad_s=1.0))
     node.cycle(0)
     two_rad_s = 2 << 18                                             # inside the DBC, beyond vel_max
-    first = node.setpoint(0, two_rad_s, 0, 0, 1)
-    second = node.setpoint(0, two_rad_s, 0, 0, 2)
+    first = node.setpoint(0, two_rad_s, 0, 0, 1)                   # all for cycle 1, the next
+    second = node.setpoint(0, two_rad_s, 0, 0, 1)
     sp_id = wire.can_id(wire.Setpoint, NODE)
     assert emcy(first) == [(204, DriverState.OPERATIONAL, sp_id)] and emcy(second) == []
     assert node.n.rx_rejects == 2 and node.state == DriverState.OPERATIONAL
     assert getattr(node.n, "in").vel_ref_q22 == 0                  # never used
-    node.setpoint(0, 0, 0, 0, 3)                                    # a good one ends the run
-    assert emcy(node.setpoint(0, two_rad_s, 0, 0, 4)) == [(204, DriverState.OPERATIONAL, sp_id)]
+    node.setpoint(0, 0, 0, 0, 1)                                    # a good one ends the run
+    assert emcy(node.setpoint(0, two_rad_s, 0, 0, 1)) == [(204, DriverState.OPERATIONAL, sp_id)]
 
 
 def test_an_encoder_count_beyond_the_angle_format_is_emcy_203(node):
@@ -445,9 +446,14 @@ def test_a_full_outbox_drops_and_counts_instead_of_overwriting(node):
 
 # --- paced ----------------------------------------------------------------------------------------
 
+def paced_block(n: Node):
+    """The project's block as a paced host must give it: the paced watchdog defaults."""
+    return n.block(wd_encoder_timeout_periods=WD_PACED, wd_setpoint_timeout_periods=WD_PACED)
+
+
 def paced() -> Node:
     n = Node(paced=True)
-    n.boot()
+    n.boot(paced_block(n))
     n.nmt(START)
     assert n.state == DriverState.OPERATIONAL
     return n
@@ -478,11 +484,11 @@ def test_paced_watchdog_ticks_per_period_of_the_own_clock():
     n.encoder(0, 0)
     n.setpoint(0, 0, 0, 0, 0)
     codes = []
-    for t in range(1, WD_INPUT + 2):
+    for t in range(1, WD_PACED + 2):
         n.setpoint(0, 0, 0, 0, t)                                   # the encoder stream stops
         codes += [(t, c) for c, _, _ in emcy(n.period(t * TS_US))]
-    assert codes == [(WD_INPUT + 1, 311)]                           # fed in period 1, 50 missed: 2..51
-    assert only(n.period((WD_INPUT + 2) * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0
+    assert codes == [(WD_PACED + 1, 311)]                           # fed in period 1, 50 missed: 2..51
+    assert only(n.period((WD_PACED + 2) * TS_US), "TORQUE")[0]["tau_cmd_nm"] == 0   # FAULT: torque 0
 
 
 def test_paced_has_no_sync_watchdog():
@@ -634,22 +640,97 @@ def test_the_reserved_nibble_of_byte_1_must_be_0_rejected_not_an_e2e_error(node,
     assert emcy(node.cycle(1)) == []                            # the stream goes on: counter 1 next
 
 
+def junk(node, name: str, stream: str, **raw) -> list:
+    """A CRC-valid frame of DBC message `name` that is no sender's: its E2E counter the one the
+    genuine stream sends next (the lucky case a babbler hits, odds ~ 1/256 x 2/15 per junk
+    frame), the genuine sender's counter not advanced."""
+    c = node.counters.get(stream, 0)
+    return node.rx(name, None if name == "SYNC" else node.id, e2e_counter=c, **raw)
+
+
 def test_a_sync_out_of_sequence_is_not_stepped_on_with_one_emcy_205_per_run(node):
-    node.started()
+    node.started()                                              # AVAILABILITY (the default)
     node.cycle(0)
     node.cycle(1)
-    node.encoder(0, 5)
-    node.setpoint(0, 0, 0, 0, 5)
-    first = node.sync(5)                                        # 2 expected
+    node.encoder(0, 2)
+    node.setpoint(0, 0, 0, 0, 2)
+    first = junk(node, "SYNC", "sync", cycle_index=5)           # 2 expected
     assert emcy(first) == [(205, DriverState.OPERATIONAL, 5)] and "TORQUE" not in names(first)
-    second = node.sync(6)
+    second = junk(node, "SYNC", "sync", cycle_index=6)
     assert emcy(second) == [] and "TORQUE" not in names(second)
     assert node.n.rx_rejects == 2 and node.n.k_last == 1
     assert node.lib.JFW_E_INPUT_SEQUENCE == 205
-    assert only(node.cycle(2), "TORQUE")[0]["cycle_index_lo"] == 2   # the sequence goes on
-    node.encoder(0, 9)
-    node.setpoint(0, 0, 0, 0, 9)
-    assert emcy(node.sync(9)) == [(205, DriverState.OPERATIONAL, 9)]  # a new run: a new EMCY
+    assert only(node.sync(2), "TORQUE")[0]["cycle_index_lo"] == 2   # the sequence goes on
+    assert only(node.cycle(3), "TORQUE")[0]["cycle_index_lo"] == 3
+    assert emcy(junk(node, "SYNC", "sync", cycle_index=9)) == [(205, DriverState.OPERATIONAL, 9)]  # a new run
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_crc_valid_in_window_junk_sync_with_a_wrong_cycle_index(node, policy):
+    """AVAILABILITY: never committed to the E2E receiver, the stream runs on (the reviewer's
+    derailment: the junk as reference, the next genuine SYNC 'repeated', every later one out of
+    sequence, 310 a second later). SAFETY_FIRST: counted as a corrupted frame, so one is bridged
+    and max_errors (2) of them in a row are fault 321."""
+    node.started(node.block(e2e_policy=policy))
+    for k in range(3):
+        node.cycle(k)
+    sent = junk(node, "SYNC", "sync", cycle_index=1234)
+    assert emcy(sent) == [(205, DriverState.OPERATIONAL, 1234)]
+    for k in range(3, 40):
+        sent = node.cycle(k)
+        assert emcy(sent) == [] and only(sent, "TORQUE")[0]["cycle_index_lo"] == k
+    assert node.state == DriverState.OPERATIONAL and node.n.deadline_misses == 0
+    sync_rx = node.n.rx[0]
+    junk(node, "SYNC", "sync", cycle_index=77)
+    sent = junk(node, "SYNC", "sync", cycle_index=78)
+    if policy == SAFETY_FIRST:
+        assert [c for c, _, _ in emcy(sent)] == [321] and node.state == DriverState.FAULT
+    else:
+        assert emcy(sent) == [] and node.state == DriverState.OPERATIONAL
+        assert sync_rx.count[0] == 1 and sync_rx.count[4] == 0 and sync_rx.count[3] == 0  # no repeat, no jump
+        assert only(node.cycle(40), "TORQUE")[0]["cycle_index_lo"] == 40
+
+
+@pytest.mark.parametrize("policy", [SAFETY_FIRST, AVAILABILITY])
+def test_a_crc_valid_in_window_junk_encoder_with_a_wrong_cycle_index_is_never_stepped_on(node, policy):
+    """In-range count, E2E counter in the window, cycle_index_lo not this SYNC's: lockstep takes
+    only the inputs of the SYNC's own cycle from the staging slot, so the junk is never the step's
+    input (the period is bridged on the last fresh count). AVAILABILITY rejects it at once as
+    outside the next cycle (rx_reject_count, receiver untouched)."""
+    node.started(node.block(e2e_policy=policy))
+    for k in range(5):
+        node.cycle(k, count=100)
+    assert getattr(node.n, "in").enc_count == 100
+    rejects = node.n.rx_rejects
+    junk(node, "ENCODER", "enc", enc_count=5000, cycle_index_lo=999)
+    node.setpoint(0, 0, 0, 0, 5)
+    sent = node.sync(5)
+    assert getattr(node.n, "in").enc_count == 100                   # bridged, not the junk
+    assert node.n.deadline_misses == 1 and "TORQUE" in names(sent)
+    if policy == AVAILABILITY:
+        assert node.n.rx_rejects == rejects + 1 and node.n.rx[1].count[1] == 4   # not committed
+    sent = node.cycle(6, count=101)
+    # SAFETY_FIRST committed the junk's counter: the genuine frame after it is 'repeated' (one
+    # period bridged, one discarded frame: below max_errors)
+    assert emcy(sent) == [] and getattr(node.n, "in").enc_count == (101 if policy == AVAILABILITY else 100)
+    node.cycle(7, count=102)
+    assert getattr(node.n, "in").enc_count == 102 and node.state == DriverState.OPERATIONAL
+
+
+def test_the_residual_risk_junk_with_the_next_counter_and_the_next_cycle_index_is_taken(node):
+    """What lockstep cannot tell apart (documented in jfw_node.h "Receive"): a CRC-valid junk
+    ENCODER with the genuine's next E2E counter, the next cycle's cycle_index_lo and an in-range
+    count, arriving before the genuine frame, is the cycle's input, and the genuine frame is
+    'repeated'. Odds per random junk frame ~ 1/256 (CRC) x 2/15 (counter window) x 2/65536
+    (cycle window), times the share of in-range counts."""
+    node.started()
+    for k in range(3):
+        node.cycle(k, count=100)
+    junk(node, "ENCODER", "enc", enc_count=90, cycle_index_lo=3)
+    node.cycle(3, count=103)
+    assert getattr(node.n, "in").enc_count == 90 and node.n.rx[1].count[3] == 1
+    node.cycle(4, count=104)
+    assert getattr(node.n, "in").enc_count == 104                   # one period, then the stream
 
 
 def test_a_sync_the_e2e_counter_shows_lost_is_expected_the_next_follows_it(node):
@@ -763,3 +844,104 @@ def test_the_receivers_take_the_policy_written_before_start_and_keep_safety_firs
 def test_store_done_with_a_null_node_is_refused(node):
     assert node.lib.jfw_node_store_done(node.ffi.NULL, 0, 0, 0) == 201
     assert not node.lib.jfw_node_store_requested(node.ffi.NULL)
+
+
+# --- issue 9 review: per-mode watchdog defaults --------------------------------------------------
+
+def wd_inputs(n: Node) -> tuple[int, int]:
+    p = n.n.params
+    return p.wd_encoder_timeout_periods // 10**6, p.wd_setpoint_timeout_periods // 10**6
+
+
+def factory_of(n: Node):
+    f = n.ffi.new("jfw_params_t *")
+    n.lib.jfw_node_params_defaults(n.ffi.addressof(n.n, "cfg"), f)
+    return f
+
+
+def test_the_factory_block_is_per_mode_lockstep_10_paced_50():
+    lock, pace = Node(), Node(paced=True)
+    assert (WD_INPUT, WD_PACED) == (10, lock.lib.JFW_NODE_PACED_WD_PERIODS)
+    assert wd_inputs(lock) == (10, 10) and wd_inputs(pace) == (50, 50)          # jfw_node_init
+    for n in (lock, pace):
+        assert n.n.params.wd_sync_timeout_periods == WD_SYNC * 10**6
+        assert bytes(n.ffi.buffer(factory_of(n))) == bytes(n.ffi.buffer(n.ffi.addressof(n.n, "params")))
+        assert n.n.params.kp_nm_per_rad == 0                                  # control parameters 0
+
+
+@pytest.mark.parametrize("paced", [False, True])
+def test_restore_defaults_is_the_factory_block_of_the_mode(paced):
+    n = Node(paced=paced)
+    n.boot(paced_block(n) if paced else None)
+    sent = n.param(ParamOp.RESTORE_DEFAULTS, 0, seq=4)
+    assert wd_inputs(n) == ((50, 50) if paced else (10, 10))
+    assert response(sent)["param_value_micro"] == n.lib.jfw_params_crc32(factory_of(n)) == n.params_crc()
+
+
+def test_params_defaults_with_null_does_nothing():
+    n = Node()
+    n.lib.jfw_node_params_defaults(n.ffi.NULL, n.ffi.addressof(n.n, "params"))
+    n.lib.jfw_node_params_defaults(n.ffi.addressof(n.n, "cfg"), n.ffi.NULL)
+    assert wd_inputs(n) == (10, 10)
+
+
+def test_lockstep_an_e2e_invisible_loss_of_14_encoders_trips_the_watchdog_with_the_default_10():
+    """14 ENCODERs lost (counter delta 0 then 1: REPEATED, then OK) is no E2E fault under either
+    policy; with the lockstep default the 10th SYNC without a fresh ENCODER is 311."""
+    n = Node().started()
+    n.cycle(0)
+    codes = []
+    for k in range(1, 15):                                          # the ENCODERs of 1..14 lost
+        n.counters["enc"] = (n.counters["enc"] + 1) % 15
+        n.setpoint(0, 0, 0, 0, k)
+        codes += [(k, c) for c, _, _ in emcy(n.sync(k))]
+    assert codes[0] == (WD_INPUT, 311) and n.n.rx[1].count[4] == 0         # no E2E fault before
+
+
+# --- issue 9 review: the real-time verdict counts the run ----------------------------------------
+
+def test_deadline_misses_and_late_max_are_reset_at_start_lockstep(node):
+    node.started()
+    node.cycle(0)
+    node.setpoint(0, 0, 0, 0, 1)
+    node.sync(1)                                                    # no ENCODER: bridged
+    assert node.n.deadline_misses == 1
+    node.nmt(STOP)
+    sent = node.nmt(START)
+    assert node.n.deadline_misses == 0 and only(sent, "TELEMETRY")[0]["deadline_misses"] == 0
+
+
+def test_deadline_misses_and_late_max_are_reset_at_start_paced():
+    n = Node(paced=True)
+    n.boot(paced_block(n))
+    n.n.deadline_misses, n.n.late_max_us = 7, 900                   # what PRE_OPERATIONAL left
+    sent = n.nmt(START)
+    tm = only(sent, "TELEMETRY")[0]
+    assert (tm["deadline_misses"], tm["late_max_us"]) == (0, 0)
+    n.encoder(0, 0)
+    n.setpoint(0, 0, 0, 0, 0)
+    n.period(TS_US, late_us=TS_US)                                  # a full period late: a miss
+    assert (n.n.deadline_misses, n.n.late_max_us) == (1, TS_US)
+
+
+# --- issue 9 review: one STORE in flight, the cached CRC ----------------------------------------
+
+def test_a_second_store_while_one_is_pending_is_bad_request_and_the_first_keeps_its_seq(node):
+    node.boot()
+    assert node.param(ParamOp.STORE, 0, seq=10) == []
+    r = response(node.param(ParamOp.STORE, 0, seq=11))
+    assert (r["param_op"], r["param_status"], r["param_seq"]) == (ParamOp.STORE, ParamStatus.BAD_REQUEST, 11)
+    assert node.n.rx_rejects == 1 and node.lib.jfw_node_store_requested(node.n)
+    r = response(node.store_done())
+    assert (r["param_status"], r["param_seq"]) == (ParamStatus.OK, 10)
+
+
+def test_the_cached_block_crc_follows_every_change(node):
+    node.boot()
+    assert node.n.params_crc == node.params_crc()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 123 * 10**6)
+    assert node.n.params_crc == node.params_crc()
+    node.param(ParamOp.RESTORE_DEFAULTS, 0)
+    assert node.n.params_crc == node.params_crc()
+    sent = node.process(HB_US)
+    assert only(sent, "HEARTBEAT")[0]["hb_param_crc32"] == node.params_crc()
