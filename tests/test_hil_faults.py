@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from host.hil import bus
-from host.control.params import SPEC
+from host.control import fw
 from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
@@ -125,7 +125,8 @@ def test_a_stopped_sync_trips_the_sync_watchdog_on_every_node(faults):
 
 def test_a_stopped_plant_stream_trips_the_paced_watchdog_within_its_timeout(faults):
     c = faults["cases"]["plant_stop"]
-    timeout = c["limits"].get("wd_encoder_timeout_periods", SPEC["wd_encoder_timeout_periods"].default_micro // 10**6)
+    # a paced node's own default (its factory block), unless the case set one
+    timeout = c["limits"].get("wd_encoder_timeout_periods", int(fw.load_library()[1].JFW_NODE_PACED_WD_PERIODS))
     for node in (1, 2):
         s = _safe(c, node)
         assert s["fault"] and s["code"] in (311, 312), s

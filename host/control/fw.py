@@ -180,12 +180,21 @@ def limit_defaults(lib_path=None, sanitize: bool = False) -> dict[str, float]:
     return out
 
 
-def params_to_c(ffi: FFI, params: JointControlParams, limits: dict[str, float] | None = None):
+def params_to_c(ffi: FFI, params: JointControlParams, limits: dict[str, float] | None = None,
+                node_mode: str | None = None):
     """JointControlParams (+ optional limit/watchdog overrides, units as the field names say) ->
     jfw_params_t (micro-units), the core's defaults for the limits not given; rejects NaN/inf
-    and unknown limit names naming the field."""
+    and unknown limit names naming the field. `node_mode` ("lockstep" or "paced"): the defaults a
+    driver node of that mode starts from instead (jfw_node_params_defaults: a paced node's
+    watchdog is longer), i.e. the block such a driver holds after loading these values."""
     p = ffi.new("jfw_params_t *")
-    _lib_of(ffi).jfw_params_defaults(p)
+    lib = _lib_of(ffi)
+    if node_mode is None:
+        lib.jfw_params_defaults(p)
+    else:
+        cfg = ffi.new("jfw_node_config_t *", {"node_id": 1, "paced": 1 if node_mode == "paced" else 0,
+                                              "period_us": max(1, round(params.ts_s * 1e6))})
+        lib.jfw_node_params_defaults(cfg, p)
     for name in PARAM_FIELDS:
         setattr(p, name, to_micro(getattr(params, name), name))
     for name, value in (limits or {}).items():

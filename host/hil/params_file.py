@@ -1,10 +1,11 @@
 """joint_fw's parameter files: every parameter of a joint as 'name value' lines, micro-unit exact.
 
-The watchdog timeouts keep the core's defaults in both timing modes (firmware/include/jfw_params.def,
-firmware/dbc/README.md "Protocol"): 1000 periods for the SYNC a lockstep driver supervises in wall
-time (UML stalls for up to ~0.2 s, the Python plant pauses for its GC), 50 periods for ENCODER and
-SETPOINT (a paced driver counts them on its own clock against a Python plant that is late by tens
-of periods now and then). A rig that wants other values passes them as `limits`."""
+The watchdog timeouts are left to the drivers' own defaults for their timing mode (the node's factory
+block, firmware/dbc/README.md "Protocol"): 1000 periods for the SYNC a lockstep driver supervises in
+wall time (UML stalls for up to ~0.2 s, the Python plant pauses for its GC), 10 for ENCODER and
+SETPOINT counted per SYNC in lockstep, and a longer one in paced mode, where the driver counts them
+on its own clock against a plant that is late by tens of periods now and then. A rig that wants
+other values passes them as `limits`."""
 from __future__ import annotations
 
 import dataclasses

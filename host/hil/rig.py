@@ -118,7 +118,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         try:
             start_logger(pg, iface, logf)
             start_drivers(pg, iface, out, setup.joints, mode)
-            session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, progress)
+            session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, progress, mode=mode)
             n_params = session.configure()
             for config in configs:
                 sp = quantized_setpoints(setpoints_for(config, ff))

@@ -103,12 +103,14 @@ class RigSession:
 
     def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] = NODES,
                  check: Callable[[], None] = _no_check, progress: Progress = print,
-                 timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None) -> None:
+                 timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None,
+                 mode: str = "lockstep") -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
         self.nodes = tuple(nodes)[:len(setup.joints)]
         self.boot_timeout_s, self.nmt_timeout_s = timeouts_s
         ffi, _ = fw.load_library()
-        self.blocks = {node: fw.block_values(fw.params_to_c(ffi, jp, dict(limits or {})))
+        # the drivers' own defaults for their timing mode under what is given (a paced node's watchdog)
+        self.blocks = {node: fw.block_values(fw.params_to_c(ffi, jp, dict(limits or {}), node_mode=mode))
                        for node, jp in zip(self.nodes, setup.joints)}
         self.block_crc = {node: block_crc32(v) for node, v in self.blocks.items()}
 

@@ -303,7 +303,7 @@ def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -
 def _session(setup, case: Case, iface: str, pg: ProcessGroup) -> RigSession:
     """The drivers booted and started (their parameters are the files', no writes over CAN)."""
     session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, lambda s: None,
-                         timeouts_s=(10.0, 5.0), limits=case.limits)
+                         timeouts_s=(10.0, 5.0), limits=case.limits, mode=case.mode)
     session.wait_booted()
     session.nmt(wire.NmtCommand.START, wire.DriverState.OPERATIONAL)
     return session
