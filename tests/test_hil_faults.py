@@ -112,6 +112,13 @@ def test_beyond_the_e2e_budget_the_node_faults_with_its_code_and_torque_is_off_f
             assert 0 <= s["time_to_safe_periods"] <= bound, (name, s)
 
 
+def test_a_stopped_sync_under_availability_stops_every_node_sooner_by_the_input_streams(faults):
+    c = faults["cases"]["stop_sync_avail"]
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert s["fault"] and s["code"] in (310, 320) and s["torque_zero_after_fault"], s
+
+
 def test_a_stopped_sync_trips_the_sync_watchdog_on_every_node(faults):
     c = faults["cases"]["stop_sync"]
     for node in (1, 2):
@@ -174,11 +181,12 @@ def test_a_flood_of_random_frames_under_safety_first_is_survived_and_counted(fau
         assert not s["fault"] or (s["code"] in (320, 321) and s["torque_zero_after_fault"]), s
 
 
-@pytest.mark.parametrize("name,codes", [("flood_sync_full_avail", (310, 311, 312)),
+@pytest.mark.parametrize("name,codes", [("flood_sync_full_avail", (310, 311, 312, 320)),
                                         ("flood_sync_full_safety", (310, 311, 312, 320, 321))])
-def test_a_full_rate_flood_of_the_sync_id_ends_in_a_safe_state_and_under_availability_only_by_absence(faults, name, codes):
-    """No policy keeps a starved stream alive; under availability the junk itself faults nothing:
-    only the genuine stream's absence (the watchdog) stops a joint, with torque 0."""
+def test_a_full_rate_flood_of_the_sync_id_ends_in_a_safe_state_and_under_availability_never_by_a_crc(faults, name, codes):
+    """No policy keeps a starved stream alive; under availability the junk itself faults nothing
+    (never 321): the genuine streams' loss (SYNCs the plant could not send) or absence stops a
+    joint, with torque 0."""
     c = faults["cases"][name]
     for node in (1, 2):
         s = _safe(c, node)

@@ -331,7 +331,9 @@ def test_bad_frames_are_discarded_and_counted_and_bad_content_names_its_code(dri
     c.send("SYNC", cycle_index=7)                               # a jump of the cycle index: not stepped on
     c.pump(0.3)
     assert [e["emcy_error_code"] for e in c.emcy] == [ERR["JFW_E_INPUT_SEQUENCE"]]
-    assert c.cycle(2, vel=30 << 18) is not None                 # vel_ref beyond vel_max (20 rad/s): bridged
+    # the rejected SYNC took its counter value: to the driver it is a lost frame of the sequence,
+    # so the next SYNC in sequence is cycle 3 (the last accepted + 1 + the SYNCs the counter shows lost)
+    assert c.cycle(3, vel=30 << 18) is not None                 # vel_ref beyond vel_max (20 rad/s): bridged
     c.pump(0.3)
     assert [e["emcy_error_code"] for e in c.emcy][-1] == ERR["JFW_E_INPUT_RANGE"]
     c.wait(lambda: c.telemetry is not None and c.telemetry["rx_reject_count"] >= 5, 1.0)

@@ -137,10 +137,16 @@ def cases() -> list[Case]:
              expect="fault", fault_nodes=(1,), fault_codes=(320,), safe_within=2),
         # 300 periods of wall time: short enough for a short case, long enough that a loaded UML
         # does not trip it before the SYNC stops (100 did, once, in a parallel test run)
-        Case("stop_sync", "SYNC stops at period 300 (ENCODER/SETPOINT go on at 1 kHz); "
+        Case("stop_sync", "safety-first: SYNC stops at period 300 (ENCODER/SETPOINT go on at 1 kHz); "
                           "wd_sync_timeout_periods = 300 for this case",
-             cycles=900, injector=lambda: StopStreams(300, ["SYNC"]), limits={"wd_sync_timeout_periods": 300},
+             cycles=900, injector=lambda: StopStreams(300, ["SYNC"]), limits={"wd_sync_timeout_periods": 300, **SAFETY_FIRST},
              trip_k=300, expect="fault", fault_nodes=(1, 2), fault_codes=(310,), nominal_periods=300),
+        # availability: inputs running ahead of a stopped SYNC leave the cycle window; they are not
+        # committed, so the input streams show a loss the next frames confirm: 320 within a few
+        # periods, before the SYNC watchdog (safe, sooner; the code names the input stream)
+        Case("stop_sync_avail", "availability: SYNC stops at period 300 (ENCODER/SETPOINT go on at 1 kHz)",
+             cycles=900, injector=lambda: StopStreams(300, ["SYNC"]), limits={"wd_sync_timeout_periods": 300, **AVAILABILITY},
+             trip_k=300, expect="fault", fault_nodes=(1, 2), fault_codes=(310, 320)),
         # vel_max at its field limit: inside a loaded UML a paced run can stall long enough for the
         # velocity limit to trip first (330/331, safe too, but not what this case is about)
         Case("plant_stop", "paced: the plant stops sending at period 500 (process alive); "
@@ -170,7 +176,7 @@ def cases() -> list[Case]:
         Case("flood_sync_full_avail", "availability: cangen on the SYNC id 0x080 at full rate (-g 0) from "
                                       "period 300 on",
              cangen=FLOOD_SYNC_FULL, cangen_at=300, limits=AVAILABILITY, expect="survive",
-             fault_codes=ABSENCE_FAULTS),
+             fault_codes=ABSENCE_FAULTS + (320,)),
         Case("flood_sync_full_safety", "safety-first: cangen on the SYNC id 0x080 at full rate (-g 0) from "
                                        "period 300 on",
              cangen=FLOOD_SYNC_FULL, cangen_at=300, limits=SAFETY_FIRST, expect="survive",
