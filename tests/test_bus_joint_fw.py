@@ -145,21 +145,13 @@ def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver)
         assert tq[5] == k and tq[6] == 0
 
 
-def _wait_emcy(link, b, timeout_s=3.0):
-    deadline = time.monotonic() + timeout_s
-    while not link.emcy and time.monotonic() < deadline:
-        got = recv(b, 0.2)
-        if got:
-            link._note(got)
-
-
 @inside
 def test_inside_a_write_that_would_overflow_a_derived_format_is_refused_with_its_code(driver):
     p, b, link = driver
     before = link.param(3, ParamOp.READ, 4)
     with pytest.raises(NodeError, match="OUT_OF_RANGE"):
         link.param(3, ParamOp.WRITE, 4, 32767_000_000)   # l_per_s inside its field range, but L Ts > 1
-    _wait_emcy(link, b)
+    link.wait_emcy(3)
     assert link.emcy, "no EMCY naming the reason of the refused write"
     node, em = link.emcy[0]
     assert node == 3 and em.emcy_error_code == 103 and em.emcy_detail >> 16 == 4
@@ -181,7 +173,7 @@ def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stay
             link = DriverLink(b)
             link.wait_state(5, DriverState.PRE_OPERATIONAL)
             link.nmt(NmtCommand.START, 5)
-            _wait_emcy(link, b)
+            link.wait_emcy(5)
             assert link.emcy, "no EMCY after a START with parameters the core rejects"
             node, em = link.emcy[0]
             assert node == 5 and em.emcy_error_code in (101, 103) and em.emcy_state == DriverState.PRE_OPERATIONAL
@@ -218,7 +210,7 @@ def test_inside_reset_node_reloads_the_file_and_a_bad_file_keeps_the_block_with_
             assert bad_line > next(i for i, ln in enumerate(lines, 1) if ln.startswith("kp_nm_per_rad "))
             pf.write_text(params_text.replace("tau_max_nm 400.000000", "tau_max_nm 40000.5"))
             link.nmt(NmtCommand.RESET_NODE, 7)
-            _wait_emcy(link, b)
+            link.wait_emcy(7)
             assert link.emcy, "no EMCY after a reset with a bad parameter file"
             node, em = link.emcy[0]
             assert (node, em.emcy_error_code, em.emcy_detail) == (7, 105, bad_line)
@@ -245,7 +237,7 @@ def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_config
             link = DriverLink(b)
             link.wait_state(6, DriverState.PRE_OPERATIONAL)
             link.nmt(NmtCommand.START, 6)
-            _wait_emcy(link, b)
+            link.wait_emcy(6)
             assert link.emcy, "no EMCY after a paced START with a clock other than ts_s"
             node, em = link.emcy[0]
             assert node == 6 and em.emcy_error_code == 103 and em.emcy_detail == 0   # field 0: ts_s
@@ -442,7 +434,7 @@ def test_inside_restore_defaults_is_the_factory_block_volatile_until_store(fw, p
             assert factory[:21] == [0] * 21                                   # control parameters 0
             assert factory[24] == round(limit_defaults()["wd_sync_timeout_periods"] * 1e6) == 1000 * 10**6
             link.nmt(NmtCommand.START, 9)
-            _wait_emcy(link, b)
+            link.wait_emcy(9)
             assert link.emcy and link.emcy[0][1].emcy_error_code == 101     # START refused until written
             assert link.state[9] == DriverState.PRE_OPERATIONAL
             with pytest.raises(NodeError, match="STORAGE_ERROR"):            # the factory block would not boot
@@ -472,7 +464,7 @@ def test_inside_without_params_the_driver_boots_the_factory_block_and_is_configu
             assert link.param(10, ParamOp.READ, 24) == SPEC["wd_sync_timeout_periods"].default_micro
             with pytest.raises(NodeError, match="STORAGE_ERROR"):            # no --params: no storage
                 link.param(10, ParamOp.STORE, 0)
-            _wait_emcy(link, b)
+            link.wait_emcy(10)
             assert [(n, e.emcy_error_code) for n, e in link.emcy] == [(10, 106)]
             link.nmt(NmtCommand.START, 10)
             link.wait_state(10, DriverState.OPERATIONAL)

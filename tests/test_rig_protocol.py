@@ -149,5 +149,5 @@ def test_a_store_of_a_block_that_does_not_load_is_refused_and_the_stored_block_k
     link.wait_state(2, DriverState.PRE_OPERATIONAL)
     with pytest.raises(NodeError, match="STORAGE_ERROR"):
         link.param(2, ParamOp.STORE, 0)
-    em = link.emcy[0][1] if link.emcy else link.wait_emcy(2)
+    em = link.wait_emcy(2)
     assert em.emcy_error_code == 106 and em.emcy_detail >> 16 == 1     # 0x10000 + the field that does not load

@@ -101,18 +101,18 @@ class DriverLink:
             if got is not None:
                 self._note(got)
 
-    def wait_emcy(self, node: int, timeout_s: float = 1.0) -> Emcy:
-        """The next EMCY of `node` not seen yet (TimeoutError if none comes)."""
-        seen = sum(1 for n, _ in self.emcy if n == node)
+    def wait_emcy(self, node: int, timeout_s: float = 3.0) -> Emcy:
+        """The last EMCY booked from `node`, waiting for one if none is yet (TimeoutError if none
+        comes). An EMCY that arrived while waiting for another answer is already booked."""
         deadline = time.monotonic() + timeout_s
-        while sum(1 for n, _ in self.emcy if n == node) == seen:
+        while not any(n == node for n, _ in self.emcy):
             left = deadline - time.monotonic()
             if left <= 0:
                 raise TimeoutError(f"node {node}: no EMCY within {timeout_s} s")
             got = recv(self.bus, min(left, 0.1))
             if got is not None:
                 self._note(got)
-        return [e for n, e in self.emcy if n == node][seen]
+        return [e for n, e in self.emcy if n == node][-1]
 
     def wait_block(self, node: int, crc32: int, timeout_s: float = 1.0, check=None) -> None:
         """Wait for a HEARTBEAT of `node` reporting the held parameter block with this CRC-32

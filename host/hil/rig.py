@@ -200,7 +200,7 @@ def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, lo
         "bitrate": BITRATE,
         "can_log": str(log), "can_log_frames": stats["frames"], "can_log_by_message": stats["by_message"],
         "driver_telemetry_last": stats["telemetry_last"],
-        "deadline_misses": {str(n): t["deadline_misses"] for n, t in stats["telemetry_last"].items()},
+        "deadline_misses": driver_deadline_misses(hil),
         "plant_late_periods": {c: r.result.extra.get("plant_late_periods", 0) for c, r in hil.items()},
         "realtime": realtime_verdict(hil, setup.ts_s) if mode == "paced" else None,
         "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
@@ -268,6 +268,16 @@ def format_table(m: dict) -> str:
 REALTIME_BUDGET = {"late_periods_fraction": 0.01, "late_max_periods": 1.0}
 
 
+def driver_deadline_misses(hil: dict[str, HilRun]) -> dict[str, int]:
+    """Per driver, the deadline misses of every run summed: each run's TELEMETRY counts from its
+    NMT START, so the last frame of the log alone would be the last run's."""
+    out: dict[str, int] = {}
+    for r in hil.values():
+        for n, misses in r.plant.get("driver_deadline_misses", {}).items():
+            out[n] = out.get(n, 0) + int(misses)
+    return out
+
+
 def realtime_verdict(hil: dict[str, HilRun], ts_s: float) -> dict:
     """Each run against REALTIME_BUDGET: the plant's own late periods, and each driver's as its
     TELEMETRY of that run reports them (counted from NMT START: the configuration before does not
@@ -276,12 +286,9 @@ def realtime_verdict(hil: dict[str, HilRun], ts_s: float) -> dict:
     frac, late_max = REALTIME_BUDGET["late_periods_fraction"], REALTIME_BUDGET["late_max_periods"]
     plant_late = sum(r.result.extra.get("plant_late_periods", 0) for r in hil.values())
     plant_worst = max((r.result.extra.get("plant_late_max_s", 0.0) for r in hil.values()), default=0.0) / ts_s
-    drivers: dict[str, dict] = {}
-    for r in hil.values():
-        for n, misses in r.plant.get("driver_deadline_misses", {}).items():
-            d = drivers.setdefault(n, {"deadline_misses": 0, "late_max_periods": 0.0})
-            d["deadline_misses"] += int(misses)
-            d["late_max_periods"] = max(d["late_max_periods"], r.plant["driver_late_max_us"].get(n, 0) * 1e-6 / ts_s)
+    drivers = {n: {"deadline_misses": misses,
+                   "late_max_periods": max(r.plant.get("driver_late_max_us", {}).get(n, 0) for r in hil.values()) * 1e-6 / ts_s}
+               for n, misses in driver_deadline_misses(hil).items()}
     over = []
     if plant_late > frac * periods or plant_worst > late_max:
         over.append(f"plant late in {plant_late}/{periods} periods, worst {plant_worst:.1f} periods")
