@@ -105,7 +105,7 @@ def test_beyond_the_e2e_budget_the_node_faults_with_its_code_and_torque_is_off_f
             assert not s["fault"], (name, node, s)        # only the node whose stream was hit
             continue
         assert s["fault"] and s["code"] in codes, (name, node, s)
-        assert s["torque_zero_after_fault"] and s["torque_frames_after_fault"] > 0, s
+        assert s["torque_zero_after_fault"] and s["torque_frames_after_fault"] > 0, (s, c["failed"])
         assert c["drivers"][str(node)]["transitions"][-1] == f"FAULT({s['code']})"
         if bound is not None:
             assert s["time_basis"] == "cycle index"

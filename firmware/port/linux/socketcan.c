@@ -25,7 +25,15 @@ int sc_open(const char *iface, const struct can_filter *filters, size_t n_filter
     if (n_filters > 0 &&
         setsockopt(s, SOL_CAN_RAW, CAN_RAW_FILTER, filters, (socklen_t)(n_filters * sizeof *filters)) < 0) {
         return fail(s);
-        }
+    }
+    /* A burst on a subscribed id (a flood on the SYNC id, a scheduler stall under load) must not
+     * overflow the default ~200-frame queue and drop the genuine frame behind it: a lockstep
+     * period whose SYNC is lost has no TORQUE and the rig's wait ends the run. Best effort:
+     * FORCE needs CAP_NET_ADMIN, the plain request is capped by net.core.rmem_max. */
+    int rcvbuf = SC_RCVBUF_BYTES;
+    if (setsockopt(s, SOL_SOCKET, SO_RCVBUFFORCE, &rcvbuf, sizeof rcvbuf) != 0) {
+        (void)setsockopt(s, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
+    }
     if (fd_frames && setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) {
         return fail(s);
     }

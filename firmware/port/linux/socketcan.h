@@ -8,6 +8,9 @@
 #include <sys/socket.h>
 
 struct mmsghdr;   /* a GNU extension: only the programs that batch define _GNU_SOURCE */
+
+/* receive queue of every socket sc_open opens, bytes (about 1,000 CAN FD frames in the kernel) */
+#define SC_RCVBUF_BYTES (1 << 20)
 struct iovec;
 
 /* A raw CAN socket bound to iface: kernel filters (none = every frame), CAN FD frames if
