@@ -2,8 +2,9 @@
 SHELL := /bin/bash
 PY := .venv/bin/python
 PYTEST_ARGS ?=
+HIL_ARGS ?=
 
-.PHONY: all setup firmware cross test figures bench hil hil-all faults clean help
+.PHONY: all setup firmware cross test figures bench hil hil-all faults identify clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -31,14 +32,17 @@ figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json,
 bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, hil.json
 	$(PY) -m host bench
 
-hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN
-	$(PY) -m host hil
+hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN (HIL_ARGS="--plant-params F --control-params F")
+	$(PY) -m host hil $(HIL_ARGS)
 
 hil-all: firmware  ## the HIL run with all six configurations
 	$(PY) -m host hil --all
 
 faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.json
 	$(PY) -m host.hil.bus -- $(PY) -m host.hil.faults --out out/hil
+
+identify: firmware  ## identification over the HIL (Table II) + 3 hidden sets: out/identify/REPORT.md
+	$(PY) -m host identify --hidden 3
 
 clean:  ## remove build outputs and generated results
 	rm -rf firmware/build out

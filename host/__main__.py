@@ -10,6 +10,7 @@ from host import bench
 from host.errors import FlexjointError, RealtimeBudgetExceeded
 from host.control.fw import FirmwareError, FixedJointController
 from host.hil import rig
+from host.ident import cli as identify_cli
 from host.study import paper
 from host.study.loop import CONFIGS, MAIN_CONFIGS
 from host.study.runs import feedforward_for, load_setup, run_configs
@@ -87,7 +88,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
+    _param_file_args(h)
     h.set_defaults(fn=_cmd_hil)
+
+    identify_cli.add_parser(sub)
 
     args = ap.parse_args(argv)
     try:

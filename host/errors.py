@@ -33,3 +33,8 @@ class LoopAborted(FlexjointError, RuntimeError):
     def __init__(self, message: str) -> None:
         super().__init__(message)
         self.partial = None
+
+
+class IdentificationError(FlexjointError, ValueError):
+    """An identification cannot go on: a log or experiment description that does not hold what it
+    must (a missing frame, a gap in the samples, a segment without motion), or a fit that failed."""

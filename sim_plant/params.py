@@ -292,7 +292,10 @@ _PER_JOINT_ORDER = (
 )
 (P_J, P_FC, P_FS, P_B, P_V, P_MU, P_GAMMA,
  P_DMP, P_K1, P_K3, P_W, P_PSI, P_XI, P_ETA) = range(6, 6 + 2 * len(_PER_JOINT_ORDER), 2)
-PACKED_SIZE = 6 + 2 * len(_PER_JOINT_ORDER)
+# the test fixture the arm is mounted in (Plant(fixture=...)): the last entry, set by the Plant
+P_FIXTURE = 6 + 2 * len(_PER_JOINT_ORDER)
+PACKED_SIZE = P_FIXTURE + 1
+FIXTURES = {"arm": 0.0, "clamped": 1.0, "decoupled": 2.0}
 
 
 def pack(params: PlantParams) -> np.ndarray:
@@ -301,6 +304,6 @@ def pack(params: PlantParams) -> np.ndarray:
     lk = params.links
     head = [m1, m2, lk.length_m, lk.com_m, lk.inertia_kgm2, lk.gravity_m_s2]
     per_joint = [getattr(getattr(params, sec), name) for sec, name in _PER_JOINT_ORDER]
-    out = np.concatenate([np.array(head, dtype=np.float64), *per_joint])
+    out = np.concatenate([np.array(head, dtype=np.float64), *per_joint, [FIXTURES["arm"]]])
     assert out.shape == (PACKED_SIZE,)
     return out

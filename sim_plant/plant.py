@@ -46,7 +46,7 @@ from numba import njit
 from sim_plant.encoder import rad_to_count, rad_to_count_nb
 from sim_plant.friction import friction_nb
 from sim_plant.hysteresis import joint_torque_nb, joint_torque_nm, x_rate_nb
-from sim_plant.params import P_ETA, P_GAMMA, P_J, P_PSI, P_XI, PlantParams, pack
+from sim_plant.params import FIXTURES, P_ETA, P_FIXTURE, P_GAMMA, P_J, P_PSI, P_XI, PlantParams, pack
 from sim_plant.rigid_body import coriolis_nb, gravity_nb, inertia_nb
 
 RAD2DEG = 180.0 / math.pi
@@ -69,27 +69,45 @@ def _rhs(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dy: np.ndarray) -> 
     d2 = (th2 - q2) * RAD2DEG
     dd1 = (dth1 - dq1) * RAD2DEG
     dd2 = (dth2 - dq2) * RAD2DEG
-    tau1 = joint_torque_nb(p, 0, d1, x1, dd1)
-    tau2 = joint_torque_nb(p, 1, d2, x2, dd2)
-    # eq. (1): ddq = H^-1 (tau - C - G), the 2x2 inverse written out
-    h11, h12, h22 = inertia_nb(p, q2)
-    c1, c2 = coriolis_nb(p, q2, dq1, dq2)
-    g1, g2 = gravity_nb(p, q1, q2)
-    r1 = tau1 - c1 - g1
-    r2 = tau2 - c2 - g2
-    inv_det = 1.0 / (h11 * h22 - h12 * h12)
-    dy[0] = dq1
-    dy[1] = dq2
-    dy[2] = (h22 * r1 - h12 * r2) * inv_det
-    dy[3] = (h11 * r2 - h12 * r1) * inv_det
+    fixture = p[P_FIXTURE]
+    if fixture == 2.0:
+        # decoupled (the link taken off, as for a friction test of the drive): no joint torque on
+        # the motor, and no torsion for eq. (16) to follow
+        tau1 = 0.0
+        tau2 = 0.0
+    else:
+        tau1 = joint_torque_nb(p, 0, d1, x1, dd1)
+        tau2 = joint_torque_nb(p, 1, d2, x2, dd2)
+    if fixture == 0.0:
+        # eq. (1): ddq = H^-1 (tau - C - G), the 2x2 inverse written out
+        h11, h12, h22 = inertia_nb(p, q2)
+        c1, c2 = coriolis_nb(p, q2, dq1, dq2)
+        g1, g2 = gravity_nb(p, q1, q2)
+        r1 = tau1 - c1 - g1
+        r2 = tau2 - c2 - g2
+        inv_det = 1.0 / (h11 * h22 - h12 * h12)
+        dy[0] = dq1
+        dy[1] = dq2
+        dy[2] = (h22 * r1 - h12 * r2) * inv_det
+        dy[3] = (h11 * r2 - h12 * r1) * inv_det
+    else:
+        # clamped or decoupled: the links stand still where they were mounted
+        dy[0] = 0.0
+        dy[1] = 0.0
+        dy[2] = 0.0
+        dy[3] = 0.0
     # eq. (2)
     dy[4] = dth1
     dy[5] = dth2
     dy[6] = (u1 - friction_nb(p, 0, dth1) - tau1) / p[P_J]
     dy[7] = (u2 - friction_nb(p, 1, dth2) - tau2) / p[P_J + 1]
     # eq. (16)
-    dy[8] = x_rate_nb(p, 0, dd1, x1)
-    dy[9] = x_rate_nb(p, 1, dd2, x2)
+    if fixture == 2.0:
+        dy[8] = 0.0
+        dy[9] = 0.0
+    else:
+        dy[8] = x_rate_nb(p, 0, dd1, x1)
+        dy[9] = x_rate_nb(p, 1, dd2, x2)
 
 
 @njit(cache=True)
@@ -189,8 +207,14 @@ class Plant:
 
     __slots__ = ("_params", "_dt", "_p", "_y", "_work", "_steps", "_cpr")
 
-    def __init__(self, params: PlantParams, q0_rad, theta0_rad=None, dt_s: float | None = None) -> None:
-        """At rest at q0 (rad); theta0 defaults to q0 (zero torsion); hysteresis state x0 = 0."""
+    def __init__(self, params: PlantParams, q0_rad, theta0_rad=None, dt_s: float | None = None,
+                 fixture: str = "arm") -> None:
+        """At rest at q0 (rad); theta0 defaults to q0 (zero torsion); hysteresis state x0 = 0.
+
+        fixture: what the arm is mounted in, the test benches of identification (host/ident):
+          "arm"        the two-link arm under gravity, eq. (1) (default);
+          "clamped"    both links clamped at q0 (the joint torque acts on a fixed output);
+          "decoupled"  the links taken off: the motors turn with friction and inertia alone."""
         q0 = np.asarray(q0_rad, dtype=np.float64)
         th0 = q0 if theta0_rad is None else np.asarray(theta0_rad, dtype=np.float64)
         if q0.shape != (2,) or th0.shape != (2,):
@@ -202,7 +226,10 @@ class Plant:
             raise ValueError(f"dt_s: {dt_s!r} must be a positive number of seconds")
         self._params = params
         self._dt = dt
+        if fixture not in FIXTURES:
+            raise ValueError(f"fixture: {fixture!r} is not one of {', '.join(FIXTURES)}")
         self._p = pack(params)
+        self._p[P_FIXTURE] = FIXTURES[fixture]
         self._y = np.zeros(N_STATE)
         self._y[IQ:IQ + 2] = q0
         self._y[ITH:ITH + 2] = th0
@@ -341,3 +368,35 @@ def free_fall(params: PlantParams, t_end_s: float = 900.0, record_dt_s: float = 
     return FreeFallResult(t_s=np.arange(n_records) * record_dt_s, q_rad=q.copy(), dq_rad_s=dq.copy(),
                           theta_rad=th.copy(), dtheta_rad_s=dth.copy(), x_deg=x.copy(),
                           torsion_deg=torsion, joint_torque_nm=tau, counts=counts, dt_s=dt, wall_s=wall)
+
+
+# --- open loop under a given torque sequence (identification's model) ------------------------
+
+@njit(cache=True)
+def _open_loop_nb(p: np.ndarray, y: np.ndarray, u: np.ndarray, dt: float, sub: int,
+                  theta: np.ndarray) -> bool:
+    """theta[k] = the motor angles at t_k; u[k] is applied on [t_k, t_k+1] (zero-order hold)."""
+    work = np.empty((6, N_STATE))
+    for k in range(u.shape[0]):
+        theta[k, 0] = y[4]
+        theta[k, 1] = y[5]
+        if not _rk4_steps(p, y, u[k, 0], u[k, 1], dt, sub, work):
+            return False
+    return True
+
+
+def open_loop_theta(params: PlantParams, u_nm: np.ndarray, period_s: float, fixture: str = "arm",
+                    q0_rad=(0.0, 0.0), dt_s: float | None = None) -> np.ndarray:
+    """The motor angles theta [n, 2] (rad) at the start of each period under the applied motor
+    torques u_nm [n, 2] (held per period), from rest at q0 with zero torsion: the same integrator
+    as Plant, the whole sequence in one compiled call (an identification fit runs it hundreds of
+    times)."""
+    plant = Plant(params, q0_rad=q0_rad, dt_s=dt_s, fixture=fixture)
+    u = np.ascontiguousarray(u_nm, dtype=np.float64)
+    if u.ndim != 2 or u.shape[1] != 2:
+        raise ValueError(f"u_nm: expected shape (n, 2), got {u.shape}")
+    sub = _n_steps(period_s, plant.dt_s)
+    theta = np.empty_like(u)
+    if not _open_loop_nb(plant._p, plant.state, u, plant.dt_s, sub, theta):
+        raise FloatingPointError("open loop: the plant state became non-finite")
+    return theta

@@ -97,7 +97,8 @@ def stop_logger(pg: ProcessGroup) -> int | None:
 
 def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "lockstep",
                compare: bool = True, progress: Progress = print, cycles: int | None = None,
-               on_cycle: Callable[[int, ProcessGroup], None] | None = None) -> dict:
+               on_cycle: Callable[[int, ProcessGroup], None] | None = None,
+               plant_toml: str | Path | None = None, control_toml: str | Path | None = None) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
@@ -105,7 +106,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     out.mkdir(parents=True, exist_ok=True)
-    setup = load_setup()
+    setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
     ff = feedforward_for(setup)
     Plant(setup.plant, q0_rad=ff.q_r[0]).advance(np.zeros(2), setup.ts_s)  # JIT before the drivers run
     log = out / "can.log"
@@ -312,13 +313,18 @@ def main_hil(args) -> int:
     configs = list(CONFIGS) if args.all else list(MAIN_CONFIGS)
     out = Path(args.out)
     if args.inside_bus:
-        run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True))
+        run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
+                   plant_toml=args.plant_params, control_toml=args.control_params)
         return 0
-    load_setup()   # bad configuration: a one-line error before any process starts
+    # bad configuration: a one-line error before any process starts
+    load_setup(plant_toml=args.plant_params, control_toml=args.control_params)
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
             "--mode", args.mode] + (["--all"] if args.all else [])
+    for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):
+        if v:
+            argv += [flag, str(Path(v).resolve())]
     try:
         res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO))
     except bus.BusUnavailable as e:

@@ -178,14 +178,17 @@ class RigSession:
             raise RigError(f"{e}: the rig will not start a driver on parameters it did not write") from e
 
     def run(self, config: str, ff: FeedForward, sp: Setpoints, mode: str = "lockstep", injector=None,
-            cycles: int | None = None, on_cycle: Callable[[int], None] | None = None) -> HilRun:
+            cycles: int | None = None, on_cycle: Callable[[int], None] | None = None,
+            plant: Plant | None = None) -> HilRun:
         """One configuration through the closed loop with the plant node; `cycles` truncates it,
         `injector` (host/hil/faults) sits in the plant's sender, `on_cycle(k)` runs before period k.
+        `plant`: instead of the setup's arm at rest at q_r(0) (an identification's test bench);
+        `ff` then gives only the time base and the reference recorded (t_s, q_r).
         A run that cannot go on raises HilRunFailed with what was measured until then."""
         raw = raw_setpoints(sp)
         n = sp.pos_ref_rad.shape[0] if cycles is None else min(sp.pos_ref_rad.shape[0], cycles)
         ts, delay = check_common_timing(self.setup.joints)
-        plant = Plant(self.setup.plant, q0_rad=ff.q_r[0])
+        plant = plant if plant is not None else Plant(self.setup.plant, q0_rad=ff.q_r[0])
         pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes)), self.nodes, injector=injector)
         if mode == "lockstep":
             drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None

@@ -1,0 +1,268 @@
+"""From a log and its description to parameter files; the hidden-set draws and the closed-loop
+check of what was identified.
+
+Which estimate goes into the files: friction and J from the "decoupled" segment; the torsion
+parameters from the clamped segment with the finest encoder (the calibration encoder when the
+log has one). A parameter counts as identified by a sensor set when its 95 % interval from the
+fit's Jacobian is within +-IDENTIFIABLE_REL of the estimate: wider means the data did not fix it
+(host/ident/fit.py says why the interval is a lower bound)."""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import multiprocessing
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import cantools
+import numpy as np
+
+from host.control.fw import FixedJointController
+from host.control.params import load_joint_params
+from host.errors import IdentificationError
+from host.ident import fit
+from host.ident.description import Description
+from host.ident.logdata import JointSamples, read_frames, segment_samples
+from host.study.loop import MAIN_CONFIGS
+from host.study.runs import StudySetup, feedforward_for, load_setup, run_configs
+from sim_plant.params import PlantParams, load_plant_params
+
+IDENTIFIABLE_REL = 0.05
+# What each experiment identifies, by design, at the stated noise (experiments.py): the claim
+# the validation checks within 5 %. The fit's own intervals and correlations are reported beside
+# it as the evidence: on the 14-bit clamped link K1, K3, w and the hysteresis shape correlate at
+# |r| > 0.99 (the loop spans half a count), and nothing of the torsion is claimed from it; with the
+# 24-bit calibration encoder K1, K3, w, D and the loop's size x_sat = (psi + xi)^(-1/eta) are
+# fixed, while psi, xi and eta separately are not (|r| > 0.99 between them, errors of tens of per
+# cent at an x_sat within 1 %: REPORT.md).
+IDENTIFIED_BY = {
+    "decoupled": fit.FRICTION,
+    "clamped@14bit": (),
+    "clamped@24bit": ("k1_nm_per_deg", "k3_nm_per_deg3", "weight", "damping_nms_per_deg", "x_sat_deg (derived)"),
+}
+
+
+def identified_by(kind: str, counts_per_rev: int) -> tuple[str, ...]:
+    if kind == "decoupled":
+        return IDENTIFIED_BY["decoupled"]
+    return IDENTIFIED_BY["clamped@24bit" if counts_per_rev >= (1 << 24) else "clamped@14bit"]
+Progress = Callable[[str], None]
+# hidden parameter sets: relative ranges around Table II (x (1 + U(-r, r))) or absolute ranges
+HIDDEN_REL = {"inertia_kgm2": 0.3, "coulomb_nm": 0.3, "stribeck_nm": 0.3, "stribeck_vel_s_per_rad": 0.3,
+              "viscous_nms_per_rad": 0.3, "k1_nm_per_deg": 0.3, "k3_nm_per_deg3": 0.3,
+              "damping_nms_per_deg": 0.3}
+HIDDEN_ABS = {"stribeck_shape": (-2.6, -1.4), "weight": (0.3, 0.5), "psi": (200.0, 400.0), "xi": (400.0, 650.0),
+              "eta": (1.3, 1.7)}
+
+
+@dataclass
+class JointFits:
+    joint: int
+    friction: fit.FitResult
+    torsion: dict[str, fit.FitResult]      # clamped segment name -> fit
+    counts_per_rev: dict[str, int]         # segment name -> encoder
+    wall_s: float
+
+    @property
+    def torsion_source(self) -> str:
+        return max(self.torsion, key=lambda s: self.counts_per_rev[s])
+
+
+def _fit_joint(base: PlantParams, joint: int, ts_s: float, friction_seg: tuple[str, int, JointSamples],
+               clamped: list[tuple[str, int, JointSamples]]) -> JointFits:
+    t0 = time.perf_counter()
+    name, cpr, s = friction_seg
+    fr = fit.fit_friction(base, joint, s.counts, s.u_applied_nm, ts_s, cpr)
+    tor = {}
+    finest = max(c for _, c, _ in clamped)
+    for cname, ccpr, cs in clamped:
+        # a coarser encoder's fit only shows what it cannot resolve: a few iterations do that
+        tor[cname] = fit.fit_torsion(base, joint, fr.value, cs.counts, cs.u_applied_nm, ts_s, ccpr,
+                                     max_nfev=80 if ccpr == finest else 20)
+    cprs = {name: cpr, **{c: p for c, p, _ in clamped}}
+    return JointFits(joint=joint, friction=fr, torsion=tor, counts_per_rev=cprs, wall_s=time.perf_counter() - t0)
+
+
+@dataclass
+class Identification:
+    desc: Description
+    fits: dict[int, JointFits]
+    samples: dict[str, dict[int, JointSamples]]
+    wall_s: float
+
+
+def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: Progress = print) -> Identification:
+    """Every joint's two stages on the log's segments (joints in parallel processes)."""
+    t0 = time.perf_counter()
+    frames = read_frames(desc)
+    db = cantools.database.load_file(str(desc.dbc))
+    samples = {seg.name: segment_samples(desc, seg, frames, db) for seg in desc.experiments}
+    ts = desc.sample_period_s
+    jobs = {}
+    for j in range(len(desc.joints)):
+        dec = [s for s in desc.experiments if s.kind == "decoupled" and j in s.joints]
+        cla = [s for s in desc.experiments if s.kind == "clamped" and j in s.joints]
+        if not dec or not cla:
+            raise IdentificationError(f"joint {j}: the description needs a 'decoupled' and a 'clamped' "
+                                      f"experiment of this joint (has {[s.name for s in desc.experiments]})")
+        jobs[j] = ((dec[0].name, dec[0].counts_per_rev, samples[dec[0].name][j]),
+                   [(c.name, c.counts_per_rev, samples[c.name][j]) for c in cla])
+    fits: dict[int, JointFits] = {}
+    if workers > 1 and len(jobs) > 1:
+        ctx = multiprocessing.get_context("fork")
+        with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as ex:
+            futs = {ex.submit(_fit_joint, prior, j, ts, *a): j for j, a in jobs.items()}
+            for f in cf.as_completed(futs):
+                fits[futs[f]] = f.result()
+                progress(f"  fitted joint {futs[f]} in {fits[futs[f]].wall_s:.1f} s")
+    else:
+        for j, a in jobs.items():
+            fits[j] = _fit_joint(prior, j, ts, *a)
+            progress(f"  fitted joint {j} in {fits[j].wall_s:.1f} s")
+    return Identification(desc=desc, fits=dict(sorted(fits.items())), samples=samples,
+                          wall_s=time.perf_counter() - t0)
+
+
+def identified_plant(prior: PlantParams, ident: Identification) -> PlantParams:
+    """The prior with every fitted field of every joint replaced (friction from the decoupled
+    segment, torsion from the finest clamped one); the encoder is the drive's (the decoupled
+    segment's), the one the driver runs with."""
+    p = prior
+    for j, jf in ident.fits.items():
+        p = fit.with_joint_values(p, j, {**jf.friction.value, **jf.torsion[jf.torsion_source].value})
+    cpr = next(s.counts_per_rev for s in ident.desc.experiments if s.kind == "decoupled")
+    return p.with_overrides(encoder={"counts_per_rev": cpr})
+
+
+# --- parameter files -------------------------------------------------------------------------
+
+_UNITS = {"inertia_kgm2": "J, kg m^2", "coulomb_nm": "Fc, Nm", "stribeck_nm": "Fs, Nm",
+          "viscous_nms_per_rad": "B, Nm s/rad", "stribeck_vel_s_per_rad": "V, s/rad (as printed, eq. 3)",
+          "stribeck_shape": "mu, unitless", "sigmoid_gamma_s_per_rad": "gamma, s/rad (not identified: the prior's)",
+          "damping_nms_per_deg": "D, Nm s/deg", "k1_nm_per_deg": "K1, Nm/deg", "k3_nm_per_deg3": "K3, Nm/deg^3",
+          "weight": "w, unitless", "psi": "psi, unitless", "xi": "xi, unitless", "eta": "eta, unitless"}
+
+
+def plant_toml_text(p: PlantParams, header: str) -> str:
+    """A plant TOML in sim_plant/params/plant.toml's format (every key with its unit)."""
+    lk = p.links
+    lines = [f"# {ln}" for ln in header.splitlines()] + [
+        "", "[links]                        # not identified: the prior's",
+        f"mass_kg = {lk.mass_kg!r}", f"length_m = {lk.length_m!r}", f"com_ratio = {lk.com_ratio!r}",
+        f"inertia_kgm2 = {lk.inertia_kgm2!r}", f"gravity_m_s2 = {lk.gravity_m_s2!r}",
+        f'mass_convention = "{lk.mass_convention}"', "", "[motor]"]
+    for sec in ("motor", "joint"):
+        if sec == "joint":
+            lines += ["", "[joint]"]
+        obj = getattr(p, sec)
+        for f in dataclasses.fields(obj):
+            vals = ", ".join(repr(float(v)) for v in getattr(obj, f.name))
+            lines.append(f"{f.name} = [{vals}]    # {_UNITS[f.name]}")
+    lines += ["", "[encoder]", f"counts_per_rev = {p.encoder.counts_per_rev}    # counts per motor revolution"]
+    return "\n".join(lines) + "\n"
+
+
+# --- hidden sets and the comparison ----------------------------------------------------------
+
+def hidden_plant(table2: PlantParams, seed: int) -> PlantParams:
+    """A seeded draw inside the stated ranges (HIDDEN_REL around Table II, HIDDEN_ABS), each joint
+    on its own."""
+    rng = np.random.default_rng(seed)
+    motor, joint = {}, {}
+    for name in fit.FRICTION + fit.TORSION:
+        sec = fit.SECTION[name]
+        base = np.array(getattr(getattr(table2, sec), name), dtype=np.float64)
+        if name in HIDDEN_REL:
+            v = base * (1.0 + rng.uniform(-HIDDEN_REL[name], HIDDEN_REL[name], base.shape))
+        else:
+            lo, hi = HIDDEN_ABS[name]
+            v = rng.uniform(lo, hi, base.shape)
+        (motor if sec == "motor" else joint)[name] = v.tolist()
+    return table2.with_overrides(motor=motor, joint=joint)
+
+
+def x_sat_of(values: dict[str, float]) -> float:
+    return (values["psi"] + values["xi"]) ** (-1.0 / values["eta"])
+
+
+def comparison(true: PlantParams, ident: Identification) -> dict:
+    """Per joint and parameter: true, identified, relative error, 95 % interval, identified-by-
+    the-data flag, for the friction fit and every clamped fit; plus the derived x_sat."""
+    out: dict = {}
+    for j, jf in ident.fits.items():
+        rows: dict = {}
+        kinds = {s.name: s.kind for s in ident.desc.experiments}
+        friction_seg = next(s.name for s in ident.desc.experiments if s.kind == "decoupled" and j in s.joints)
+        for stage, seg, res in ([("friction", friction_seg, jf.friction)]
+                                + [(f"torsion:{s}", s, r) for s, r in jf.torsion.items()]):
+            claim = identified_by(kinds[seg], jf.counts_per_rev[seg])
+            for name in res.names:
+                tv = float(getattr(getattr(true, fit.SECTION[name]), name)[j])
+                v = res.value[name]
+                rows.setdefault(stage, {})[name] = {
+                    "true": tv, "identified": v, "rel_error": (v - tv) / tv, "ci95": list(res.ci95[name]),
+                    "ci95_rel_halfwidth": res.rel_halfwidth[name],
+                    "identifiable": name in claim,
+                    "true_inside_ci95": res.ci95[name][0] <= tv <= res.ci95[name][1]}
+            if stage.startswith("torsion"):
+                tx = float(true.joint.x_sat_deg[j])
+                name = "x_sat_deg (derived)"
+                rows[stage][name] = {"true": tx, "identified": x_sat_of(res.value),
+                                     "rel_error": (x_sat_of(res.value) - tx) / tx, "identifiable": name in claim}
+            rows[stage + " correlated"] = [list(c) for c in res.strongly_correlated()]
+            rows[stage + " rms_residual"] = {"value": res.rms_residual, "unit": res.residual_unit,
+                                             "n": res.n_samples, "nfev": res.nfev}
+        out[str(j)] = rows
+    return out
+
+
+def closed_loop(true: PlantParams, ident_plant: PlantParams, control_toml: Path | None, plant_toml_dir: Path,
+                configs=MAIN_CONFIGS) -> dict:
+    """RMS link error of each configuration with the fixed-point core, on the true plant, with
+    the controller's model (feed-forward, inverse hysteresis, observer) from the identified
+    parameters vs from the true ones."""
+    plant_toml_dir.mkdir(parents=True, exist_ok=True)
+    res: dict = {}
+    rms: dict[str, dict] = {}
+    for label, model in (("true", true), ("identified", ident_plant)):
+        path = plant_toml_dir / f"model_{label}.toml"
+        path.write_text(plant_toml_text(model, f"the controller's model for the closed-loop check ({label})"))
+        setup = load_setup(plant_toml=path, control_toml=control_toml)
+        # the model is the controller's; the simulated arm is always the true plant
+        ff = feedforward_for(setup)
+        runs = run_configs(StudySetup(plant=true, joints=setup.joints, traj=setup.traj), list(configs), ff=ff,
+                           controller_factory=FixedJointController)
+        t_final = setup.traj.p.t_return_end_s
+        rms[label] = {c: r.metrics(t_final)["rms_deg"] for c, r in runs.items()}
+    for c in configs:
+        res[c] = {"rms_true_model_deg": rms["true"][c], "rms_identified_model_deg": rms["identified"][c],
+                  "ratio": [a / b for a, b in zip(rms["identified"][c], rms["true"][c])]}
+    return res
+
+
+def joint_params_loadable(plant_toml: Path, control_toml: Path | None) -> None:
+    """The written files load as they are (the loader checks every field, the firmware's loader too)."""
+    load_plant_params(plant_toml)
+    load_joint_params(plant_toml, control_toml)
+    load_setup(plant_toml=plant_toml, control_toml=control_toml)
+
+
+def worst_ratio(cl: dict) -> float:
+    return max(max(v["ratio"]) for v in cl.values())
+
+
+def identifiable_errors(cmp: dict, stages=("friction", "torsion")) -> list[tuple[str, str, float]]:
+    """(joint, parameter, |relative error|) of every parameter the data identified."""
+    out = []
+    for j, rows in cmp.items():
+        for stage, params in rows.items():
+            if not isinstance(params, dict) or " " in stage:
+                continue
+            if not any(stage.startswith(s) for s in stages):
+                continue
+            for name, r in params.items():
+                if r.get("identifiable"):
+                    out.append((j, f"{stage}.{name}", abs(r["rel_error"])))
+    return out
