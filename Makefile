@@ -41,8 +41,8 @@ hil-all: firmware  ## the HIL run with all six configurations
 faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.json
 	$(PY) -m host.hil.bus -- $(PY) -m host.hil.faults --out out/hil
 
-identify: firmware  ## identification over the HIL (Table II) + 3 hidden sets: out/identify/REPORT.md
-	$(PY) -m host identify --hidden 3
+identify: firmware  ## identification over the HIL (Table II), 3 hidden sets, encoder study: out/identify/REPORT.md
+	$(PY) -m host identify --hidden 3 --resolution-study
 
 clean:  ## remove build outputs and generated results
 	rm -rf firmware/build out

@@ -4,16 +4,18 @@
   decoupled drive runs up to the speed where friction balances the torque);
 - a log segment is read with only the DBC and the description, and a sample lost from it stops
   the fit with the sample named;
-- a hidden parameter set (seeded, inside the stated ranges, not Table II) run through the rig's
-  experiments on a MemoryBus (the drivers' own C node layer, configured over CAN, every frame
-  logged) and fitted by the CLI from a copy of the log, the DBC and the description alone, in a
-  folder that is not the project's: the files it writes load as they are; every parameter the
+- a hidden parameter set (seeded, inside the stated ranges, not Table II) run through the
+  experiments on the HIL (joint_fw drivers configured over CAN, the plant simulator in its test
+  fixtures, every frame in the candump log; inside User Mode Linux where the kernel has no CAN) and
+  fitted by the CLI from a copy of the log, the DBC and the description alone, in a folder that is
+  not the project's: the files it writes load as they are; every parameter the
   experiments identify by design is within 5 % of its true value; the closed-loop RMS link error
   of I.full and II.FF+PD+VS with the identified model is within 10 % of the error with the true
   one; and what the 14-bit encoder cannot identify is reported as such by the fit itself.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
@@ -25,18 +27,19 @@ import numpy as np
 import pytest
 
 from host.errors import IdentificationError
-from host.ident import pipeline, runner
+from host.hil import bus
+from host.ident import pipeline
 from host.ident.description import load_description
-from host.ident.experiments import default_plan
 from host.ident.logdata import read_frames, segment_samples
 from host.paths import DBC
 from host.study.runs import load_setup
 from sim_plant.friction import motor_friction_nm
 from sim_plant.params import load_plant_params
-from sim_plant.plant import Plant
+from sim_plant.plant import Plant, open_loop_theta
 
 REPO = Path(__file__).resolve().parent.parent
 HIDDEN_SEED = 20261215
+IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 
 
 def test_a_clamped_link_stays_where_it_was_clamped_while_the_motor_twists_the_joint():
@@ -57,6 +60,18 @@ def test_a_decoupled_drive_runs_up_to_the_speed_where_friction_balances_the_torq
     assert np.array_equal(p.q_rad, [0.0, 0.0])
 
 
+def test_the_fits_open_loop_model_integrates_exactly_as_the_plant_does():
+    params = load_plant_params()
+    u = np.random.default_rng(4).uniform(-200.0, 200.0, (300, 2))
+    for fixture in ("clamped", "decoupled", "arm"):
+        p = Plant(params, q0_rad=[0.0, 0.0], fixture=fixture)
+        theta = []
+        for k in range(u.shape[0]):
+            theta.append(p.theta_rad)
+            p.advance(u[k], 1e-3)
+        assert np.array_equal(open_loop_theta(params, u, 1e-3, fixture), np.array(theta)), fixture
+
+
 def test_an_unknown_fixture_is_refused():
     with pytest.raises(ValueError, match="fixture"):
         Plant(load_plant_params(), q0_rad=[0.0, 0.0], fixture="vise")
@@ -64,21 +79,31 @@ def test_an_unknown_fixture_is_refused():
 
 @pytest.fixture(scope="module")
 def user_run(tmp_path_factory):
-    """A hidden set through the experiments on a MemoryBus, then the CLI on a stripped copy."""
+    """A hidden set through the experiments on the HIL (joint_fw drivers on the CAN bus, the
+    bus logger), then the CLI on a stripped copy of what they wrote."""
+    try:
+        plan = bus.probe(IFACE)
+    except bus.BusUnavailable as e:
+        pytest.skip(str(e))
     root = tmp_path_factory.mktemp("ident")
     true = pipeline.hidden_plant(load_plant_params(), HIDDEN_SEED)
-    prior = load_setup()
-    desc_path = runner.run_in_memory(default_plan(prior.ts_s, 16384), true, prior, root / "rig", seed=3,
-                                     progress=lambda s: None)
+    (root / "hidden.toml").write_text(pipeline.plant_toml_text(true, "the hidden set"))
+    buf = io.BytesIO()
+    r = bus.run_on_bus([sys.executable, "-m", "host", "identify", "--inside-bus", "--iface", IFACE,
+                        "--out", str(root / "rig"), "--true-plant", str(root / "hidden.toml"), "--seed", "3"],
+                       iface=IFACE, cwd=REPO, out=buf, timeout_s=600)
+    desc_path = root / "rig" / "experiments.toml"
+    assert r.returncode == 0 and desc_path.exists(), \
+        f"experiments failed ({plan.method}, exit {r.returncode}):\n{buf.getvalue().decode(errors='replace')[-3000:]}"
     # the user's folder: their log, their copy of the DBC, their description, nothing of the project
     user = root / "user"
     user.mkdir()
     shutil.copyfile(root / "rig" / "can.log", user / "my_robot.log")
     shutil.copyfile(DBC, user / "bus.dbc")
-    text = (desc_path.read_text().replace('log = "can.log"', 'log = "my_robot.log"'))
+    text = desc_path.read_text().replace('log = "can.log"', 'log = "my_robot.log"')
     text = "\n".join('dbc = "bus.dbc"' if ln.startswith("dbc = ") else ln for ln in text.splitlines()) + "\n"
     (user / "experiments.toml").write_text(text)
-    (user / "truth.toml").write_text(pipeline.plant_toml_text(true, "the hidden set"))
+    shutil.copyfile(root / "hidden.toml", user / "truth.toml")
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     r = subprocess.run([sys.executable, "-m", "host", "identify", "--log", "my_robot.log",
                         "--description", "experiments.toml", "--true-plant", "truth.toml", "--out", "out"],

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from host.errors import BusError, RigError
 from host.hil import bus
-from host.ident import pipeline, report, runner
+from host.ident import fit, pipeline, report, runner
 from host.ident.description import load_description
 from host.ident.experiments import TORQUE_NOISE_NM, default_plan
 from host.paths import CONTROL_TOML, REPO
@@ -18,6 +18,7 @@ from host.study.runs import load_setup
 from sim_plant.params import PlantParams, load_plant_params
 
 CRITERIA = {"rel_error": 0.05, "closed_loop_ratio": 1.10}
+RESOLUTION_BITS = (14, 16, 18, 20, 22, 24)
 
 
 def add_parser(sub) -> None:
@@ -51,6 +52,10 @@ def add_parser(sub) -> None:
                         "instead of the CAN bus")
     p.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
     p.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--resolution-study", nargs="*", type=int, default=None, metavar="BITS",
+                   help="also run the clamped-link experiment with a motor encoder of each resolution "
+                        f"(bits; none given: {' '.join(map(str, RESOLUTION_BITS))}) on the main set's "
+                        "plant and show which one identifies the torsion")
     p.add_argument("--workers", type=int, default=2, help="processes for the per-joint fits (default: 2)")
     p.set_defaults(fn=main)
 
@@ -136,6 +141,17 @@ def main(args: argparse.Namespace) -> int:
             label = f"HIL over {res.method} ({res.iface})"
         metrics["sets"]["table2"] = _fit_set("table2", desc, prior, true, control, out, args.workers, label,
                                              time.perf_counter() - t0)
+    if args.resolution_study is not None and args.log is None:
+        bits = tuple(args.resolution_study) or RESOLUTION_BITS
+        _say(f"[resolution] the clamped-link experiment with {', '.join(f'{b}-bit' for b in bits)} encoders")
+        t0 = time.perf_counter()
+        friction = {int(j): {n: v for n, v in vals.items() if n in fit.FRICTION}
+                    for j, vals in metrics["sets"]["table2"]["identified"].items()}
+        metrics["resolution_study"] = {
+            "noise_nm": args.noise_nm, "plant": "table2",
+            "results": pipeline.resolution_study(true, prior_setup, prior, friction, bits, out / "resolution",
+                                                 args.noise_nm, args.seed, args.workers, progress=_say),
+            "wall_s": time.perf_counter() - t0}
     for i in range(args.hidden):
         name = f"hidden{i + 1}"
         hp = pipeline.hidden_plant(load_plant_params(), args.seed * 1000 + i)

@@ -146,7 +146,7 @@ def _least_squares(names: tuple[str, ...], start: dict[str, float], residual, jo
                      n_samples=m, nfev=int(sol.nfev), residuals=sol.fun.copy())
 
 
-def _central_diff(x: np.ndarray, half: int, ts_s: float) -> np.ndarray:
+def central_diff(x: np.ndarray, half: int, ts_s: float) -> np.ndarray:
     d = np.full_like(x, np.nan)
     d[half:-half] = (x[2 * half:] - x[:-2 * half]) / (2 * half * ts_s)
     return d
@@ -156,8 +156,8 @@ def friction_start(theta_rad: np.ndarray, u_nm: np.ndarray, ts_s: float, gamma: 
     """Equation error of eq. (2) with tau = 0: u = J a + sig(v) (Fc + Fs exp(-(|v|/V)^mu)) + B v on
     smoothed velocity and acceleration (50 ms central differences); linear in (J, Fc, Fs, B) for a
     given (V, mu), which a grid covers."""
-    v = _central_diff(theta_rad, 25, ts_s)
-    a = _central_diff(v, 25, ts_s)
+    v = central_diff(theta_rad, 25, ts_s)
+    a = central_diff(v, 25, ts_s)
     # the torque averaged over the same window as the acceleration estimate
     kern = np.ones(101) / 101
     ua = np.convolve(u_nm, kern, mode="same")
@@ -204,8 +204,8 @@ def torsion_start(base: PlantParams, joint: int, friction: dict[str, float], cou
     the torsion D = theta in deg, regressed on D, D^3, sign(dD) (the saturated loop's offset) and
     dD/dt; w starts at 1/2 and the loop's offset gives x_sat, hence psi + xi at eta = 1.5."""
     theta = counts_to_rad(counts, counts_per_rev)
-    v = _central_diff(theta, 10, ts_s)
-    a = _central_diff(v, 10, ts_s)
+    v = central_diff(theta, 10, ts_s)
+    a = central_diff(v, 10, ts_s)
     ok = np.isfinite(a)
     m = {k: np.array([x]) for k, x in friction.items()}
     f = friction_torque_nm(v[ok], m["coulomb_nm"], m["stribeck_nm"], m["viscous_nms_per_rad"],

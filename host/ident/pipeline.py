@@ -23,8 +23,10 @@ from host.control.fw import FixedJointController
 from host.control.params import load_joint_params
 from host.errors import IdentificationError
 from host.ident import fit
-from host.ident.description import Description
+from host.ident.description import Description, load_description
+from host.ident.experiments import default_plan
 from host.ident.logdata import JointSamples, read_frames, segment_samples
+from host.ident.runner import run_in_memory
 from host.study.loop import MAIN_CONFIGS
 from host.study.runs import StudySetup, feedforward_for, load_setup, run_configs
 from sim_plant.params import PlantParams, load_plant_params
@@ -266,3 +268,44 @@ def identifiable_errors(cmp: dict, stages=("friction", "torsion")) -> list[tuple
                 if r.get("identifiable"):
                     out.append((j, f"{stage}.{name}", abs(r["rel_error"])))
     return out
+
+
+# --- which encoder resolution identifies the torsion -------------------------------------------
+
+def _fit_torsion_job(base: PlantParams, joint: int, friction: dict[str, float], samples: JointSamples,
+                     ts_s: float, cpr: int) -> fit.FitResult:
+    return fit.fit_torsion(base, joint, friction, samples.counts, samples.u_applied_nm, ts_s, cpr)
+
+
+def resolution_study(true: PlantParams, prior_setup: StudySetup, prior: PlantParams, friction: dict[int, dict],
+                     bits: tuple[int, ...], out: Path, noise_nm: float, seed: int, workers: int = 2,
+                     progress: Progress = print) -> dict:
+    """The clamped-link experiment with a motor encoder of each resolution in `bits` (on a
+    MemoryBus), fitted with the friction identified before: per resolution and joint the
+    relative error and 95 % half-width of every torsion parameter and of x_sat."""
+    res: dict = {}
+    tors = next(e for e in default_plan(prior_setup.ts_s, 16384) if e.name == "torsion")
+    ctx = multiprocessing.get_context("fork")
+    for b in bits:
+        cpr = 1 << b
+        ex = dataclasses.replace(tors, name=f"torsion_{b}bit", counts_per_rev=cpr)
+        t0 = time.perf_counter()
+        desc = load_description(run_in_memory([ex], true, prior_setup, out / f"{b}bit", seed=seed,
+                                              noise_nm=noise_nm, progress=lambda s: None))
+        smp = segment_samples(desc, desc.experiments[0], read_frames(desc))
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futs = {j: pool.submit(_fit_torsion_job, prior, j, friction[j], smp[j], desc.sample_period_s, cpr)
+                    for j in smp}
+            fits = {j: f.result() for j, f in futs.items()}
+        row: dict = {}
+        for j, r in fits.items():
+            tv = {n: float(getattr(true.joint, n)[j]) for n in fit.TORSION}
+            row[str(j)] = {n: {"rel_error": (r.value[n] - tv[n]) / tv[n], "ci95_rel_halfwidth": r.rel_halfwidth[n]}
+                           for n in fit.TORSION}
+            tx = float(true.joint.x_sat_deg[j])
+            row[str(j)]["x_sat_deg (derived)"] = {"rel_error": (x_sat_of(r.value) - tx) / tx}
+        res[str(b)] = row
+        worst = max(abs(row[j]["x_sat_deg (derived)"]["rel_error"]) for j in row)
+        progress(f"  {b:2d}-bit encoder: torsion fitted in {time.perf_counter() - t0:5.1f} s, "
+                 f"worst x_sat error {100 * worst:.2f} %")
+    return res

@@ -12,20 +12,21 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend is chosen first)
 import numpy as np  # noqa: E402
 
 from host.ident import fit  # noqa: E402
-from host.ident.experiments import FRICTION_LEVELS_NM, LEVEL_HOLD_S  # noqa: E402
 from host.ident.pipeline import Identification, identifiable_errors, worst_ratio  # noqa: E402
 from sim_plant.friction import friction_torque_nm  # noqa: E402
 from sim_plant.params import PlantParams  # noqa: E402
 
 
-def _steady_points(counts: np.ndarray, cpr: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """The speed over the last 0.4 s of each level of the friction staircase and its torque."""
-    n = round(LEVEL_HOLD_S / ts)
-    w = round(0.4 / ts)
+def _measured_friction(counts: np.ndarray, u_nm: np.ndarray, cpr: int, ts: float, j_kgm2: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Friction as the log shows it, eq. (2) with tau = 0: u - J dw/dt against w, both from 50 ms
+    central differences of the counts (J: the fit's), every 20th sample."""
     th = fit.counts_to_rad(counts, cpr)
-    levels = [s * lv for lv in FRICTION_LEVELS_NM for s in (1.0, -1.0)]
-    v = [(th[(i + 1) * n] - th[(i + 1) * n - w]) / (w * ts) for i in range(len(levels)) if (i + 1) * n < th.size]
-    return np.array(v), np.array(levels[:len(v)])
+    v = fit.central_diff(th, 25, ts)
+    a = fit.central_diff(v, 25, ts)
+    ua = np.convolve(u_nm, np.ones(101) / 101, mode="same")
+    ok = np.isfinite(a)
+    return v[ok][::20], (ua - j_kgm2 * a)[ok][::20]
 
 
 def _curve(values: dict[str, float], gamma: float, v: np.ndarray) -> np.ndarray:
@@ -41,14 +42,15 @@ def plots(ident: Identification, prior: PlantParams, true: PlantParams | None, o
     dec = next(s for s in ident.desc.experiments if s.kind == "decoupled")
     for ax, j in zip(axes[0], joints):
         s = ident.samples[dec.name][j]
-        v, u = _steady_points(s.counts, dec.counts_per_rev, ts)
+        v, u = _measured_friction(s.counts, s.u_applied_nm, dec.counts_per_rev, ts,
+                                  ident.fits[j].friction.value["inertia_kgm2"])
         vv = np.linspace(-40, 40, 801)
         gamma = float(prior.motor.sigmoid_gamma_s_per_rad[j])
         ax.plot(vv, _curve(ident.fits[j].friction.value, gamma, vv), label="fitted eq. (3)")
         if true is not None:
             tv = {n: float(getattr(true.motor, n)[j]) for n in fit.FRICTION}
             ax.plot(vv, _curve(tv, gamma, vv), "--", label="true")
-        ax.plot(v, u, "o", ms=4, label="measured: torque level vs speed at its end")
+        ax.plot(v, u, ".", ms=2, alpha=0.5, label="measured: u - J dw/dt (counts, 50 ms differences)")
         ax.set(xlabel="motor speed, rad/s", ylabel="friction torque, Nm", title=f"joint {j}: friction (decoupled)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -68,8 +70,8 @@ def plots(ident: Identification, prior: PlantParams, true: PlantParams | None, o
             base = fit.with_joint_values(prior, j, ident.fits[j].friction.value)
             d_fit = np.degrees(fit.simulate_joint(base, j, res.value, smp.u_applied_nm, ts, "clamped"))
             m = round(6.0 / ts)      # the sine part: the loops
-            ax.plot(d_meas[:m], smp.u_applied_nm[:m], lw=0.6, label="measured (encoder counts)")
-            ax.plot(d_fit[:m], smp.u_applied_nm[:m], lw=0.8, label="fitted model")
+            ax.plot(d_meas[:m], smp.u_applied_nm[:m], lw=1.6, alpha=0.6, label="measured (encoder counts)")
+            ax.plot(d_fit[:m], smp.u_applied_nm[:m], "k--", lw=0.6, label="fitted model")
             ax.set(xlabel="torsion = motor angle (link clamped), deg", ylabel="applied torque, Nm",
                    title=f"joint {j}: {seg.name}, {seg.counts_per_rev} counts/rev")
             ax.grid(alpha=0.3)
@@ -119,6 +121,34 @@ def _correlations(cmp: dict) -> list[str]:
                 pairs = ", ".join(f"{a}/{b} {r:+.4f}" for a, b, r in corr)
                 lines.append(f"- joint {j}, {stage[:-11]}: {pairs}")
     return lines
+
+
+RES_PARAMS = ("k1_nm_per_deg", "weight", "damping_nms_per_deg", "x_sat_deg (derived)", "eta", "psi")
+
+
+def _resolution(study: dict, out: Path) -> list[str]:
+    res = study["results"]
+    bits = sorted(res, key=int)
+    worst = {n: [max(abs(res[b][j][n]["rel_error"]) for j in res[b]) for b in bits] for n in RES_PARAMS}
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for n in RES_PARAMS:
+        ax.semilogy([int(b) for b in bits], [max(w, 1e-5) for w in worst[n]], "o-", label=n)
+    ax.axhline(0.05, color="k", ls=":", lw=0.8, label="5 %")
+    ax.set(xlabel="motor encoder resolution, bit per revolution", ylabel="worst |relative error| (2 joints)",
+           title=f"clamped-link torsion fit vs encoder ({study['noise_nm']} Nm torque noise)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "resolution.png", dpi=110)
+    plt.close(fig)
+    L = ["## Which encoder resolution identifies the torsion", "",
+         f"The clamped-link experiment on the {study['plant']} plant with a motor encoder of each resolution "
+         f"(MemoryBus, {study['noise_nm']} Nm torque noise, the friction identified before), fitted alone "
+         f"({study['wall_s']:.0f} s). Worst |relative error| over both joints (`resolution.png`):", "",
+         "| bits | " + " | ".join(RES_PARAMS) + " |", "|---|" + "---|" * len(RES_PARAMS)]
+    for i, b in enumerate(bits):
+        L.append(f"| {b} | " + " | ".join(f"{100 * worst[n][i]:.2f} %" for n in RES_PARAMS) + " |")
+    return L + [""]
 
 
 def _spread(metrics: dict) -> dict[tuple[str, str], float]:
@@ -171,6 +201,8 @@ def write_report(metrics: dict, out: Path) -> None:
           "(1 - w) beta(x_sat), hence K1, K3, w and x_sat = (psi + xi)^(-1/eta); psi, xi and eta separately "
           "remain along one valley of the cost (|r| > 0.99 between them). Only the parameters marked "
           "'identified by design' are claimed.", ""]
+    if "resolution_study" in metrics:
+        L += _resolution(metrics["resolution_study"], out)
     for name, s in metrics["sets"].items():
         L += [f"## {name}", "", "Plots: " + ", ".join(f"`{p}`" for p in s["plots"]), ""]
         if "comparison" in s:
