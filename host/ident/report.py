@@ -34,6 +34,13 @@ def _curve(values: dict[str, float], gamma: float, v: np.ndarray) -> np.ndarray:
                               values["stribeck_vel_s_per_rad"], values["stribeck_shape"], gamma)
 
 
+def _save(fig, out: Path, name: str) -> str:
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
 def plots(ident: Identification, prior: PlantParams, true: PlantParams | None, out: Path, tag: str) -> list[str]:
     ts = ident.desc.sample_period_s
     names = []
@@ -54,10 +61,7 @@ def plots(ident: Identification, prior: PlantParams, true: PlantParams | None, o
         ax.set(xlabel="motor speed, rad/s", ylabel="friction torque, Nm", title=f"joint {j}: friction (decoupled)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / f"{tag}friction.png", dpi=110)
-    plt.close(fig)
-    names.append(f"{tag}friction.png")
+    names.append(_save(fig, out, f"{tag}friction.png"))
 
     clamped = [s for s in ident.desc.experiments if s.kind == "clamped"]
     fig, axes = plt.subplots(len(clamped), len(joints), figsize=(6 * len(joints), 4.2 * len(clamped)), squeeze=False)
@@ -69,17 +73,13 @@ def plots(ident: Identification, prior: PlantParams, true: PlantParams | None, o
             res = ident.fits[j].torsion[seg.name]
             base = fit.with_joint_values(prior, j, ident.fits[j].friction.value)
             d_fit = np.degrees(fit.simulate_joint(base, j, res.value, smp.u_applied_nm, ts, "clamped"))
-            m = round(6.0 / ts)      # the sine part: the loops
-            ax.plot(d_meas[:m], smp.u_applied_nm[:m], lw=1.6, alpha=0.6, label="measured (encoder counts)")
-            ax.plot(d_fit[:m], smp.u_applied_nm[:m], "k--", lw=0.6, label="fitted model")
+            ax.plot(d_meas, smp.u_applied_nm, lw=1.6, alpha=0.6, label="measured (encoder counts)")
+            ax.plot(d_fit, smp.u_applied_nm, "k--", lw=0.6, label="fitted model")
             ax.set(xlabel="torsion = motor angle (link clamped), deg", ylabel="applied torque, Nm",
                    title=f"joint {j}: {seg.name}, {seg.counts_per_rev} counts/rev")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / f"{tag}hysteresis.png", dpi=110)
-    plt.close(fig)
-    names.append(f"{tag}hysteresis.png")
+    names.append(_save(fig, out, f"{tag}hysteresis.png"))
 
     stages = [("friction", lambda jf: jf.friction)] + [(s.name, (lambda jf, n=s.name: jf.torsion[n])) for s in clamped]
     fig, axes = plt.subplots(len(stages), 1, figsize=(10, 2.6 * len(stages)), squeeze=False)
@@ -91,10 +91,7 @@ def plots(ident: Identification, prior: PlantParams, true: PlantParams | None, o
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("residual index (samples)")
-    fig.tight_layout()
-    fig.savefig(out / f"{tag}residuals.png", dpi=110)
-    plt.close(fig)
-    names.append(f"{tag}residuals.png")
+    names.append(_save(fig, out, f"{tag}residuals.png"))
     return names
 
 
@@ -138,9 +135,7 @@ def _resolution(study: dict, out: Path) -> list[str]:
            title=f"clamped-link torsion fit vs encoder ({study['noise_nm']} Nm torque noise)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "resolution.png", dpi=110)
-    plt.close(fig)
+    _save(fig, out, "resolution.png")
     L = ["## Which encoder resolution identifies the torsion", "",
          f"The clamped-link experiment on the {study['plant']} plant with a motor encoder of each resolution "
          f"(MemoryBus, {study['noise_nm']} Nm torque noise, the friction identified before), fitted alone "
