@@ -69,6 +69,12 @@ FLOOD_SYNC = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "500", "
 # genuine stream starves, as it would on a real bus where 0x080 wins every arbitration
 FLOOD_SYNC_FULL = ["-I", "080", "-L", "8", "-f", "-D", "r", "-g", "0", "-i"]
 ABSENCE_FAULTS = (310, 311, 312)
+# The junk-beside-a-valid-stream cases run with the SYNC watchdog at its 10 s maximum: cangen at full
+# rate loads the UML guest, and a stall of the plant's SYNC beyond the default 1 s (measured: a 310
+# in loaded `make test` runs, never in the module alone) is not what they test; the watchdog has its
+# own cases (sync_stop_*), and the full-rate SYNC floods keep the default (their absence fault is
+# part of what they show)
+JUNK_WD = {"wd_sync_timeout_periods": 10000}
 TS_S = 1e-3
 
 
@@ -160,17 +166,17 @@ def cases() -> list[Case]:
              mode="paced", kill_node_at=(2, 500), expect="rig_failed"),
         # the independent client's flood: random ids, lengths, data and frame types at full rate
         Case("flood_random_safety", "safety-first: cangen -I r -L r -D r -m -g 0 -i during the whole run",
-             cangen=FLOOD_RANDOM, limits=SAFETY_FIRST, expect="survive"),
+             cangen=FLOOD_RANDOM, limits={**SAFETY_FIRST, **JUNK_WD}, expect="survive"),
         Case("flood_random_avail", "availability: cangen -I r -L r -D r -m -g 0 -i during the whole run",
-             cangen=FLOOD_RANDOM, limits=AVAILABILITY, expect="no_fault_rejects"),
+             cangen=FLOOD_RANDOM, limits={**AVAILABILITY, **JUNK_WD}, expect="no_fault_rejects"),
         # the broadcast SYNC id alone, random 8-byte FD payloads beside the genuine SYNC
         Case("flood_sync_safety", "safety-first: cangen on the SYNC id 0x080 (500 random 8-byte FD frames, "
                                   "-g 0) at period 300",
-             cangen=FLOOD_SYNC, cangen_at=300, trip_k=300, limits=SAFETY_FIRST,
+             cangen=FLOOD_SYNC, cangen_at=300, trip_k=300, limits={**SAFETY_FIRST, **JUNK_WD},
              expect="fault", fault_nodes=(1, 2), fault_codes=E2E_FAULTS),
         Case("flood_sync_avail", "availability: cangen on the SYNC id 0x080 (500 random 8-byte FD frames, "
                                  "-g 0) at period 300",
-             cangen=FLOOD_SYNC, cangen_at=300, limits=AVAILABILITY, expect="no_fault_rejects"),
+             cangen=FLOOD_SYNC, cangen_at=300, limits={**AVAILABILITY, **JUNK_WD}, expect="no_fault_rejects"),
         # full rate: no policy keeps a starved stream alive; under availability the junk itself
         # never faults a joint, the absence of the genuine stream does (watchdog), torque 0
         Case("flood_sync_full_avail", "availability: cangen on the SYNC id 0x080 at full rate (-g 0) from "
@@ -184,11 +190,11 @@ def cases() -> list[Case]:
         Case("flood_targeted", "safety-first: cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD frames, "
                                "-g 0) at period 300",
              cangen=["-I", "181", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "100", "-i"], cangen_at=300,
-             trip_k=300, limits=SAFETY_FIRST, expect="fault", fault_nodes=(1,), fault_codes=E2E_FAULTS),
+             trip_k=300, limits={**SAFETY_FIRST, **JUNK_WD}, expect="fault", fault_nodes=(1,), fault_codes=E2E_FAULTS),
         Case("flood_targeted_avail", "availability: cangen on node 1's ENCODER id 0x181 (100 random 8-byte FD "
                                      "frames, -g 0) at period 300",
              cangen=["-I", "181", "-L", "8", "-f", "-D", "r", "-g", "0", "-n", "100", "-i"], cangen_at=300,
-             limits=AVAILABILITY, expect="no_fault_rejects"),
+             limits={**AVAILABILITY, **JUNK_WD}, expect="no_fault_rejects"),
         Case("kill_rig", "the rig's process (plant, ProcessGroup) SIGKILLed mid-run: its children must go",
              expect="no_orphans"),
     ]
