@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from host.canbus.dbc import Mode
-from host.control.hysteresis import alpha_inv_deg, alpha_nm, InverseHysteresis
+from host.control.hysteresis import alpha_inv_deg, alpha_nm, inverse_series, InverseHysteresis
 from host.control.friction import friction_nm
 from host.control.jointfw import JointController, JointInputs, JointState, step
 from host.control.params import load_joint_params
@@ -224,3 +224,15 @@ def test_gain_unit_deg_scales_printed_gains():
     assert deg.kd_nms_per_rad == pytest.approx(rad.kd_nms_per_rad * 180 / math.pi)
     with pytest.raises(ValueError):
         load_joint_params(gain_unit="grad")
+
+
+def test_the_compiled_inverse_hysteresis_series_is_the_reference_bit_for_bit(setup, ff):
+    """inverse_series (the feed-forward's fast path) against InverseHysteresis.step and
+    slope_deg_per_nm, sample by sample along Control I's joint torque reference."""
+    for j, jp in enumerate(setup.joints):
+        tau = np.ascontiguousarray(ff.tau_r_nm[:, j])
+        tors, slope = np.empty_like(tau), np.empty_like(tau)
+        inverse_series(jp.k1_nm_per_deg, jp.k3_nm_per_deg3, jp.w, jp.psi, jp.xi, jp.eta, tau, tors, slope)
+        ref = InverseHysteresis.from_params(jp)
+        want = [(ref.step(float(t)), ref.slope_deg_per_nm()) for t in tau]
+        assert np.array_equal(tors, [w[0] for w in want]) and np.array_equal(slope, [w[1] for w in want])

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.control.friction import friction_nm
-from host.control.hysteresis import InverseHysteresis
+from host.control.hysteresis import inverse_series
 from host.control.params import JointControlParams
 from host.control.trajectory import Trajectory
 from sim_plant import rigid_body
@@ -83,10 +83,12 @@ def compute_feedforward(traj: Trajectory, plant: PlantParams, joints: list[Joint
     torsion_deg = np.empty_like(tau_r)
     slope_rad_per_nm = np.empty_like(tau_r)
     for j, jp in enumerate(joints):
-        inv = InverseHysteresis.from_params(jp)
-        for k in range(n_fine):
-            torsion_deg[k, j] = inv.step(float(tau_r[k, j]))
-            slope_rad_per_nm[k, j] = inv.slope_deg_per_nm() * DEG
+        # InverseHysteresis.step / slope_deg_per_nm along tau_r, compiled (the same bits)
+        col = np.ascontiguousarray(tau_r[:, j])
+        tors, slope = np.empty(n_fine), np.empty(n_fine)
+        inverse_series(jp.k1_nm_per_deg, jp.k3_nm_per_deg3, jp.w, jp.psi, jp.xi, jp.eta, col, tors, slope)
+        torsion_deg[:, j] = tors
+        slope_rad_per_nm[:, j] = slope * DEG
 
     # eq. (5); eq. (6) and its first-order analogue, with the paper's rate-independence assumption
     # d/dt (d chi^-1 / d tau) = 0 (the slope is taken as constant between samples).

@@ -5,12 +5,22 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+from numba import njit
+from numba.extending import register_jitable
+
 from host.control.params import JointControlParams
 
+# The step's arithmetic is written once, as plain functions (register_jitable: interpreted when
+# Python calls them, compiled into `inverse_series`, the feed-forward's fast path). Powers are
+# float powers (** 3.0): in Python float ** 3 is pow(d, 3.0) too, while numba would expand an
+# integer power into multiplications (other bits); so both paths give the same bits.
 
+
+@register_jitable
 def alpha_nm(delta_deg: float, k1: float, k3: float) -> float:
     """Eq. (14) static stiffening spring; eq. (15) is the same cubic of x."""
-    return k1 * delta_deg + k3 * delta_deg ** 3
+    return k1 * delta_deg + k3 * delta_deg ** 3.0
 
 
 def alpha_inv_deg(y_nm: float, k1: float, k3: float) -> float:
@@ -70,9 +80,7 @@ class InverseHysteresis:
 
         >= 0 while |x| <= x_sat; the max() only guards against rounding at the bound.
         """
-        x = self.x_deg
-        s = 1.0 if direction * x > 0.0 else (-1.0 if direction * x < 0.0 else 0.0)
-        return max(0.0, 1.0 - (self.psi * s + self.xi) * abs(x) ** self.eta)
+        return branch_factor(self.psi, self.xi, self.eta, self.x_deg, direction)
 
     def step(self, tau_nm: float) -> float:
         """One sample of eq. (13), solved implicitly; returns D~_k in deg.
@@ -87,37 +95,10 @@ class InverseHysteresis:
         sign of F(D~_{k-1}) and the root lies in [D~_{k-1}, D~_{k-1} + |dtau| / (k1 (w + (1-w) g))]:
         a bracketed Newton iteration finds it. Then x_k = x_{k-1} + g dD, clamped to +-x_sat.
         """
-        k1, k3, w = self.k1_nm_per_deg, self.k3_nm_per_deg3, self.w
-        x0, d0 = self.x_deg, self.delta_deg
-        dtau = tau_nm - (w * alpha_nm(d0, k1, k3) + (1.0 - w) * alpha_nm(x0, k1, k3))
-        if dtau == 0.0:
-            return d0
-        direction = 1.0 if dtau > 0.0 else -1.0
-        g = self.branch_factor(direction)
-        a = x0 - g * d0
-        lo, hi = d0, d0 + dtau / (k1 * (w + (1.0 - w) * g))
-        if lo > hi:
-            lo, hi = hi, lo
-        d = d0
-        for _ in range(60):
-            xx = a + g * d
-            f = w * alpha_nm(d, k1, k3) + (1.0 - w) * alpha_nm(xx, k1, k3) - tau_nm
-            fp = w * (k1 + 3.0 * k3 * d * d) + (1.0 - w) * (k1 + 3.0 * k3 * xx * xx) * g
-            if f > 0.0:
-                hi = d
-            elif f < 0.0:
-                lo = d
-            else:
-                break
-            dn = d - f / fp
-            if not (lo < dn < hi):           # Newton left the bracket: bisect
-                dn = 0.5 * (lo + hi)
-            if dn == d:
-                break
-            d = dn
-        xs = self.x_sat_deg
-        self.x_deg = min(max(x0 + g * (d - d0), -xs), xs)
-        if d != d0:
+        d, x, direction = inverse_step(self.k1_nm_per_deg, self.k3_nm_per_deg3, self.w, self.psi, self.xi,
+                                       self.eta, self.x_deg, self.delta_deg, tau_nm)
+        self.x_deg = x
+        if direction != 0.0:
             self.direction = direction
         self.delta_deg = d
         return d
@@ -130,8 +111,73 @@ class InverseHysteresis:
         default the direction of the last change.
         """
         d = self.direction if direction is None else (1.0 if direction >= 0.0 else -1.0)
-        x, dl, k1, k3 = self.x_deg, self.delta_deg, self.k1_nm_per_deg, self.k3_nm_per_deg3
-        s = 1.0 if d * x > 0.0 else (-1.0 if d * x < 0.0 else 0.0)
-        dx_dd = 1.0 - (self.psi * s + self.xi) * abs(x) ** self.eta
-        dtau_dd = self.w * (k1 + 3.0 * k3 * dl * dl) + (1.0 - self.w) * (k1 + 3.0 * k3 * x * x) * dx_dd
-        return 1.0 / dtau_dd
+        return inverse_slope(self.k1_nm_per_deg, self.k3_nm_per_deg3, self.w, self.psi, self.xi, self.eta,
+                             self.x_deg, self.delta_deg, d)
+
+
+@register_jitable
+def branch_factor(psi: float, xi: float, eta: float, x: float, direction: float) -> float:
+    """dx/dD = 1 - (psi sgn(dD x) + xi)|x|^eta of eq. (16) at x, for a direction; >= 0 while
+    |x| <= x_sat (the max() only guards against rounding at the bound)."""
+    s = 1.0 if direction * x > 0.0 else (-1.0 if direction * x < 0.0 else 0.0)
+    return max(0.0, 1.0 - (psi * s + xi) * abs(x) ** eta)
+
+
+@register_jitable
+def inverse_step(k1: float, k3: float, w: float, psi: float, xi: float, eta: float, x0: float, d0: float,
+                 tau_nm: float) -> tuple[float, float, float]:
+    """InverseHysteresis.step on explicit state: (D~_k, x_k, the direction of the change, or 0.0
+    when D~ did not change)."""
+    dtau = tau_nm - (w * alpha_nm(d0, k1, k3) + (1.0 - w) * alpha_nm(x0, k1, k3))
+    if dtau == 0.0:
+        return d0, x0, 0.0
+    direction = 1.0 if dtau > 0.0 else -1.0
+    g = branch_factor(psi, xi, eta, x0, direction)
+    a = x0 - g * d0
+    lo, hi = d0, d0 + dtau / (k1 * (w + (1.0 - w) * g))
+    if lo > hi:
+        lo, hi = hi, lo
+    d = d0
+    for _ in range(60):
+        xx = a + g * d
+        f = w * alpha_nm(d, k1, k3) + (1.0 - w) * alpha_nm(xx, k1, k3) - tau_nm
+        fp = w * (k1 + 3.0 * k3 * d * d) + (1.0 - w) * (k1 + 3.0 * k3 * xx * xx) * g
+        if f > 0.0:
+            hi = d
+        elif f < 0.0:
+            lo = d
+        else:
+            break
+        dn = d - f / fp
+        if not (lo < dn < hi):           # Newton left the bracket: bisect
+            dn = 0.5 * (lo + hi)
+        if dn == d:
+            break
+        d = dn
+    xs = (psi + xi) ** (-1.0 / eta)
+    x = min(max(x0 + g * (d - d0), -xs), xs)
+    return d, x, (direction if d != d0 else 0.0)
+
+
+@register_jitable
+def inverse_slope(k1: float, k3: float, w: float, psi: float, xi: float, eta: float, x: float, dl: float,
+                  d: float) -> float:
+    """InverseHysteresis.slope_deg_per_nm on explicit state, d = +-1 the branch."""
+    s = 1.0 if d * x > 0.0 else (-1.0 if d * x < 0.0 else 0.0)
+    dx_dd = 1.0 - (psi * s + xi) * abs(x) ** eta
+    dtau_dd = w * (k1 + 3.0 * k3 * dl * dl) + (1.0 - w) * (k1 + 3.0 * k3 * x * x) * dx_dd
+    return 1.0 / dtau_dd
+
+
+@njit(cache=True)
+def inverse_series(k1: float, k3: float, w: float, psi: float, xi: float, eta: float, tau_nm: np.ndarray,
+                   torsion_deg: np.ndarray, slope_deg_per_nm: np.ndarray) -> None:
+    """InverseHysteresis.from_params(...).step(tau) and .slope_deg_per_nm() along tau_nm from the
+    reset state, compiled: the same functions, the same bits, ~100x faster than the loop."""
+    x, dl, direction = 0.0, 0.0, 1.0
+    for k in range(tau_nm.shape[0]):
+        dl, x, dirn = inverse_step(k1, k3, w, psi, xi, eta, x, dl, tau_nm[k])
+        if dirn != 0.0:
+            direction = dirn
+        torsion_deg[k] = dl
+        slope_deg_per_nm[k] = inverse_slope(k1, k3, w, psi, xi, eta, x, dl, direction)
