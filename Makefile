@@ -3,7 +3,7 @@ SHELL := /bin/bash
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: all setup firmware cross test figures bench hil hil-all faults clean help
+.PHONY: all setup firmware cross test figures bench hil hil-all faults sweep clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -28,8 +28,11 @@ test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
 
-bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, hil.json
+bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, sweep.json, hil.json
 	$(PY) -m host bench
+
+sweep: firmware  ## robustness sweep on dask (default study: model errors, all six configurations): out/sweep/REPORT.md
+	$(PY) -m host sweep host/sweep/studies/default.toml --out out/sweep $(SWEEP_ARGS)
 
 hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN
 	$(PY) -m host hil

@@ -13,6 +13,7 @@ from host.hil import rig
 from host.study import paper
 from host.study.loop import CONFIGS, MAIN_CONFIGS
 from host.study.runs import feedforward_for, load_setup, run_configs
+from host.sweep import cli as sweep_cli
 from sim_plant.params import ParameterError
 
 
@@ -55,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
         "flexjoint: fixed-point joint-driver firmware for flexible-joint robots, the paper's study "
         "(Ruderman, 'Compensation of Nonlinear Torsion in Flexible Joint Robots') in-process and "
         "hardware-in-the-loop over SocketCAN."),
-        epilog="Usually run through make: `make hil` (main job), `make test`, `make figures`, `make bench`.")
+        epilog="Usually run through make: `make hil` (main job), `make test`, `make figures`, `make bench`, "
+               "`make sweep`.")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     f = sub.add_parser("figures", help="reproduce Figs. 2, 4-9, metrics.json and REPORT.md (in-process, float)")
@@ -76,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
 
     b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
     b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "hil"), help="parts to skip")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "sweep", "hil"), help="parts to skip")
     b.set_defaults(fn=_cmd_bench)
 
     h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
@@ -88,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     h.set_defaults(fn=_cmd_hil)
+
+    sweep_cli.add_parser(sub)
 
     args = ap.parse_args(argv)
     try:

@@ -14,6 +14,7 @@ from host.control import fw
 from host.hil import rig
 from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.study.runs import feedforward_for, load_setup, run_configs
+from host.sweep import bench as sweep_bench
 from sim_plant.bench import bench_plant as plant_figures
 
 
@@ -68,10 +69,14 @@ def bench_hil(out: Path) -> dict:
     return rig.bench(out)
 
 
+def bench_sweep(out: Path) -> dict:
+    return sweep_bench.run(out)
+
+
 def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
-                     ("fixed_vs_float", bench_fixed_vs_float), ("hil", bench_hil)):
+                     ("fixed_vs_float", bench_fixed_vs_float), ("sweep", bench_sweep), ("hil", bench_hil)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

@@ -47,28 +47,30 @@ def _geometry(params: PlantParams) -> tuple[float, float, float, float, float, f
 
 
 def inertia_matrix(params: PlantParams, q_rad: np.ndarray) -> np.ndarray:
-    """H(q), 2x2, kg m^2 (symmetric positive definite)."""
+    """H(q), 2x2, kg m^2 (symmetric positive definite); q of shape (..., 2) gives (..., 2, 2)."""
     m1, m2, l, lc, inertia, _ = _geometry(params)
-    c2 = np.cos(q_rad[1])
+    c2 = np.cos(np.asarray(q_rad)[..., 1])
     h11 = m1 * lc**2 + m2 * (l**2 + lc**2 + 2.0 * l * lc * c2) + 2.0 * inertia
     h12 = m2 * (lc**2 + l * lc * c2) + inertia
-    h22 = m2 * lc**2 + inertia
-    return np.array([[h11, h12], [h12, h22]])
+    h22 = np.full_like(c2, m2 * lc**2 + inertia)
+    return np.stack([np.stack([h11, h12], axis=-1), np.stack([h12, h22], axis=-1)], axis=-2)
 
 
 def coriolis_vector(params: PlantParams, q_rad: np.ndarray, dq_rad_s: np.ndarray) -> np.ndarray:
-    """C(q, dq), the Coriolis/centrifugal torque vector of eq. (1), Nm."""
+    """C(q, dq), the Coriolis/centrifugal torque vector of eq. (1), Nm; rows (..., 2) as q."""
     _, m2, l, lc, _, _ = _geometry(params)
-    h = -m2 * l * lc * np.sin(q_rad[1])
-    dq1, dq2 = dq_rad_s[0], dq_rad_s[1]
-    return np.array([h * (2.0 * dq1 * dq2 + dq2**2), -h * dq1**2])
+    h = -m2 * l * lc * np.sin(np.asarray(q_rad)[..., 1])
+    dq = np.asarray(dq_rad_s)
+    dq1, dq2 = dq[..., 0], dq[..., 1]
+    return np.stack([h * (2.0 * dq1 * dq2 + dq2**2), -h * dq1**2], axis=-1)
 
 
 def gravity_vector(params: PlantParams, q_rad: np.ndarray) -> np.ndarray:
-    """G(q) = dP/dq, Nm."""
+    """G(q) = dP/dq, Nm; rows (..., 2) as q."""
     m1, m2, l, lc, _, g = _geometry(params)
-    c12 = np.cos(q_rad[0] + q_rad[1])
-    return np.array([(m1 * lc + m2 * l) * g * np.cos(q_rad[0]) + m2 * lc * g * c12, m2 * lc * g * c12])
+    q = np.asarray(q_rad)
+    c12 = np.cos(q[..., 0] + q[..., 1])
+    return np.stack([(m1 * lc + m2 * l) * g * np.cos(q[..., 0]) + m2 * lc * g * c12, m2 * lc * g * c12], axis=-1)
 
 
 def potential_energy_j(params: PlantParams, q_rad: np.ndarray) -> float:

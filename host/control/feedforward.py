@@ -44,13 +44,8 @@ class FeedForward:
 def rigid_body_torques(plant: PlantParams, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray]:
     """(H(q) ddq + C(q, dq) + G(q), H(q) ddq) for every row; eq. (1) with tau on the right."""
-    tau = np.empty_like(q)
-    h_ddq = np.empty_like(q)
-    for k in range(q.shape[0]):
-        H = rigid_body.inertia_matrix(plant, q[k])
-        h_ddq[k] = H @ ddq[k]
-        tau[k] = h_ddq[k] + rigid_body.coriolis_vector(plant, q[k], dq[k]) + rigid_body.gravity_vector(plant, q[k])
-    return tau, h_ddq
+    h_ddq = np.matmul(rigid_body.inertia_matrix(plant, q), ddq[..., None])[..., 0]
+    return h_ddq + rigid_body.coriolis_vector(plant, q, dq) + rigid_body.gravity_vector(plant, q), h_ddq
 
 
 def compute_feedforward(traj: Trajectory, plant: PlantParams, joints: list[JointControlParams],

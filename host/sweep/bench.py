@@ -1,0 +1,74 @@
+"""`make bench`'s sweep part (out/bench/sweep.json): closed-loop runs/s of the compiled loop against
+the Python loop on one core, their bit-identity on the runs measured, and sweep throughput on dask
+with 1 and 2 workers in the same call (each cluster warmed up first: compile time excluded)."""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from host.control.fw import FixedJointController
+from host.study.batch import run_batch
+from host.study.loop import CONFIGS, run_closed_loop
+from host.study.runs import feedforward_for, load_setup
+from host.sweep.runner import dask_client, run_sweep, warm_up
+from host.sweep.spec import parse_spec
+
+BENCH_SPEC = """
+[study]
+name = "bench"
+seed = 1
+configs = "all"
+gain_units = ["deg"]
+
+[[block]]
+name = "mc10"
+kind = "monte_carlo"
+draws = {draws}
+factors = {{ friction_error_rel = {{ uniform = [-0.1, 0.1] }}, hysteresis_error_rel = {{ uniform = [-0.1, 0.1] }}, inertia_error_rel = {{ uniform = [-0.1, 0.1] }} }}
+"""
+
+
+def bench_loops(n_compiled: int = 60, n_python: int = 6) -> dict:
+    setup = load_setup()
+    ff = feedforward_for(setup)
+    configs = list(CONFIGS)
+    run_batch(configs[0], ff, setup.plant, setup.joints)          # compile
+    t0 = time.perf_counter()
+    for i in range(n_compiled):
+        run_batch(configs[i % len(configs)], ff, setup.plant, setup.joints)
+    compiled = n_compiled / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    py_runs = [run_closed_loop(configs[i % len(configs)], ff, setup.plant, setup.joints,
+                               controller_factory=FixedJointController) for i in range(n_python)]
+    python = n_python / (time.perf_counter() - t0)
+    identical = all(np.array_equal(getattr(py, a), getattr(run_batch(py.config, ff, setup.plant, setup.joints), a))
+                    for py in py_runs for a in ("q_rad", "theta_rad", "counts", "tau_cmd_nm", "tau_obs_nm",
+                                                "torsion_est_deg"))
+    return {"compiled_loop_runs_per_s": round(compiled, 1), "python_loop_runs_per_s": round(python, 2),
+            "speedup": round(compiled / python, 1), "bit_identical_on_runs_measured": bool(identical),
+            "runs": {"compiled": n_compiled, "python": n_python}, "target_runs_per_s": 30}
+
+
+def bench_sweep(out: Path, draws: int = 24) -> dict:
+    spec = parse_spec(BENCH_SPEC.format(draws=draws))
+    res: dict = {"runs": draws * len(CONFIGS), "what": "a Monte-Carlo sweep of +-10 % model error, all six "
+                                                      "configurations, gains per deg; feed-forward per point"}
+    for workers in (1, 2):
+        with dask_client(workers=workers) as client:
+            client.run(warm_up)
+            s = run_sweep(spec, out / f"sweep_bench_{workers}", client=client, fresh=True, progress=lambda m: None)
+        res[f"workers_{workers}"] = {"wall_s": round(s.wall_s, 2), "runs_per_s": round(s.runs_per_s, 2)}
+    res["ratio_2_over_1"] = round(res["workers_2"]["runs_per_s"] / res["workers_1"]["runs_per_s"], 2)
+    res["target_ratio"] = 1.8
+    res["cpus"] = len(os.sched_getaffinity(0))
+    return res
+
+
+def run(out: Path) -> dict:
+    res = {"loops": bench_loops(), "sweep": bench_sweep(out)}
+    (out / "sweep.json").write_text(json.dumps(res, indent=2))
+    return res
