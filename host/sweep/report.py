@@ -220,7 +220,7 @@ def _verdict(rows: list[dict], unit: str, nominal: dict) -> list[str]:
          "|---|---|---|---|---|"]
     for c, (bad, n, med, growth, nom) in d.items():
         L.append(f"| {c} | {bad}/{n} ({100 * bad / n:.0f} %) | {_fmt(med)} | {_fmt(growth)} | {_fmt(nom)} |")
-    (ba, na, ma, ga, _), (bb, nb, mb, gb, _) = d[a], d[b]
+    (ba, na, ma, ga, _), (bb, _, mb, gb, _) = d[a], d[b]
     if ba == bb:
         first = f"{a} and {b} break down equally often ({ba} of {na} runs)"
     else:
