@@ -69,6 +69,9 @@ def bench_sweep(out: Path, draws: int = 24) -> dict:
 
 
 def run(out: Path) -> dict:
+    load = os.getloadavg()[0]
     res = {"loops": bench_loops(), "sweep": bench_sweep(out)}
+    # the machine may be shared: the load says how much of it these figures had
+    res["load_avg_1min_before_after"] = [round(load, 2), round(os.getloadavg()[0], 2)]
     (out / "sweep.json").write_text(json.dumps(res, indent=2))
     return res

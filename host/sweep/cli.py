@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -24,9 +25,12 @@ def run(args: argparse.Namespace) -> int:
     timing = None
     if not args.report_only:
         t0 = time.perf_counter()
+        load_before = os.getloadavg()[0]
         s = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, fresh=args.fresh)
         timing = {"wall_s": s.wall_s, "total_s": time.perf_counter() - t0, "workers": s.workers,
-                  "runs_now": s.runs_now, "runs_total": s.runs_total, "runs_per_s": s.runs_per_s}
+                  "runs_now": s.runs_now, "runs_total": s.runs_total, "runs_per_s": s.runs_per_s,
+                  "cpus": len(os.sched_getaffinity(0)),
+                  "load_avg_1min_before_after": [round(load_before, 2), round(os.getloadavg()[0], 2)]}
         (out / "timing.json").write_text(json.dumps(timing, indent=1))
         print(f"sweep: {s.runs_now} runs in {s.wall_s:.1f} s on {s.workers} workers ({s.runs_per_s:.1f} runs/s); "
               f"{s.runs_total} in the study")

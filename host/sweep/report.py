@@ -221,8 +221,9 @@ def _verdict(rows: list[dict], unit: str, nominal: dict) -> list[str]:
     for c, (bad, n, med, growth, nom) in d.items():
         L.append(f"| {c} | {bad}/{n} ({100 * bad / n:.0f} %) | {_fmt(med)} | {_fmt(growth)} | {_fmt(nom)} |")
     (ba, na, ma, ga, _), (bb, _, mb, gb, _) = d[a], d[b]
-    if ba == bb:
-        first = f"{a} and {b} break down equally often ({ba} of {na} runs)"
+    if abs(ba - bb) <= max(1, round(0.02 * na)):      # a run or two of a hundred and more: no difference
+        first = (f"{a} and {b} break down about equally often ({ba} and {bb} of {na} runs)" if ba != bb
+                 else f"{a} and {b} break down equally often ({ba} of {na} runs)")
     else:
         more, less = (a, b) if ba < bb else (b, a)
         first = (f"{more} breaks down less often ({min(ba, bb)} of {na} runs against {max(ba, bb)} for {less})")
@@ -255,7 +256,10 @@ def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path
           + ", ".join(f"{k} {v}" for k, v in sorted(status_count.items())) + "."]
     if timing:
         L += ["", f"Wall time {timing['wall_s']:.1f} s on {timing['workers']} dask workers "
-              f"({timing['runs_per_s']:.1f} runs/s); this call ran {timing['runs_now']} of them."]
+              f"({timing['runs_per_s']:.1f} runs/s); this call ran {timing['runs_now']} of them"
+              + (f"; 1-minute load average {timing['load_avg_1min_before_after'][0]:g} before, "
+                 f"{timing['load_avg_1min_before_after'][1]:g} after, on {timing['cpus']} CPUs"
+                 if "load_avg_1min_before_after" in timing else "") + "."]
     L += ["", "Model = Table II x (1 + e): friction (Fc, Fs, B, V, mu, gamma), hysteresis (K1, K3, w, psi, xi, "
           "eta), inertia (motor J, link I), in the drivers and the feed-forward; damping: the plant's D off "
           "Table II (no controller models it). A run is *broken down* when its worst joint's link RMS "
@@ -279,6 +283,21 @@ def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path
             if r:
                 L.append(f"| {c} | {_fmt(r['rms_deg_j1'])} | {_fmt(r['rms_deg_j2'])} | {_fmt(r['final_deg_j1'])} "
                          f"| {_fmt(r['final_deg_j2'])} | {r['status']} |")
+        L.append("")
+    L += ["## How the runs ended", "", "Runs per status over the whole study (fault codes: jointfw.h's jfw_err_t):", ""]
+    for u in units:
+        L += [f"Gains per {u}:", "", "| configuration | " + " | ".join(("ok",) + BAD) + " | faults seen |",
+              "|---|" + "---|" * (len(BAD) + 2)]
+        for c in CONFIGS:
+            rs = [r for r in rows if r["gain_unit"] == u and r["config"] == c]
+            if not rs:
+                continue
+            codes = defaultdict(int)
+            for r in rs:
+                if r["status"] == "fault":
+                    codes[r["message"].split(":")[0] or str(r["stop"])] += 1
+            L.append(f"| {c} | " + " | ".join(str(sum(r["status"] == st for r in rs)) for st in ("ok",) + BAD)
+                     + " | " + (", ".join(f"{k} x{v}" for k, v in sorted(codes.items())) or "-") + " |")
         L.append("")
     L += ["## One group at a time", "",
           "![RMS link error against the model error](rms_vs_model_error.png)", "",

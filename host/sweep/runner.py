@@ -10,6 +10,7 @@ whatever the number of workers.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import sys
 import time
@@ -28,6 +29,7 @@ from host.sweep.spec import SweepSpec
 from host.sweep.store import ResultStore
 
 FLUSH_EVERY_S = 5.0
+HAS_BOKEH = importlib.util.find_spec("bokeh") is not None
 Progress = Callable[[str], None]
 
 
@@ -59,9 +61,13 @@ def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[Clie
 
 
 def _dashboard(client: Client) -> str:
+    """The dashboard's address where this machine can serve it (distributed's dashboard needs
+    bokeh, which the project does not install: the progress line serves instead)."""
+    if not HAS_BOKEH:
+        return ""
     try:
         return client.dashboard_link or ""
-    except (KeyError, AttributeError):      # no dashboard (bokeh not installed): the progress line serves
+    except (KeyError, AttributeError):      # a scheduler without a dashboard: the progress line serves
         return ""
 
 
