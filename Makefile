@@ -21,7 +21,7 @@ cross: setup  ## build the core for Cortex-M4 (soft-float), fail on any float, p
 	@$(MAKE) -s -C firmware cross
 
 test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
-	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
 	@$(MAKE) -s -C firmware test-sanitize
 

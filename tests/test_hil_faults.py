@@ -28,7 +28,9 @@ from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
-pytestmark = pytest.mark.hil
+# the timing-sensitive floods inside UML: not beside the suite's other multi-process test (the
+# dask sweep of tests/test_sweep.py), which would take the CPU they are timed against
+pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("cpu_heavy")]
 
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)

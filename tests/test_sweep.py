@@ -129,6 +129,7 @@ def test_the_nominal_point_is_the_papers_run(setup, ff):
         assert rows[c]["status"] == "ok"
 
 
+@pytest.mark.xdist_group("cpu_heavy")      # its worker processes: not beside the HIL fault suite
 def test_the_same_sweep_on_one_and_two_workers_gives_the_same_rows_and_resumes(tmp_path):
     spec = parse_spec(SMALL)
     s1 = run_sweep(spec, tmp_path / "w1", workers=1, progress=lambda s: None)
