@@ -2,6 +2,7 @@
 seed alone, each model error lands where the docs say, and a sweep on dask gives the same rows
 whatever the number of workers, resumes where it stopped, and reports from its results."""
 import dataclasses
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -49,8 +50,11 @@ factors = { friction_error_rel = { uniform = [-0.2, 0.2] }, inertia_error_rel = 
 
 
 def _comparable(rows):
-    """Rows by run id without the wall times (the only field that may differ between runs)."""
-    return {r["run_id"]: {k: v for k, v in r.items() if k != "wall_s"} for r in rows}
+    """Rows by run id without the wall times (the only field that may differ between runs); NaN
+    (a metric of a run that stopped early) as a string, so that equal rows compare equal."""
+    def same(v):
+        return "nan" if isinstance(v, float) and math.isnan(v) else v
+    return {r["run_id"]: {k: same(v) for k, v in r.items() if k != "wall_s"} for r in rows}
 
 
 @pytest.mark.parametrize("old, new, field", [

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -17,7 +18,14 @@ from host.sweep.store import ResultStore
 DEFAULT_SPEC = REPO / "host" / "sweep" / "studies" / "default.toml"
 
 
+def _interrupted(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def run(args: argparse.Namespace) -> int:
+    # SIGTERM (a batch system's stop) as Ctrl-C: the rows of every completed task are flushed to
+    # disk on the way out, and the same command resumes from them
+    signal.signal(signal.SIGTERM, _interrupted)
     if args.workers < 1:
         raise ConfigError(f"--workers: {args.workers} must be at least 1")
     spec = load_spec(args.spec)
