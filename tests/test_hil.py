@@ -10,7 +10,8 @@ import pytest
 from host.canbus import wire
 
 REPO = Path(__file__).resolve().parent.parent
-pytestmark = pytest.mark.hil
+# one UML boot at a time, and not beside the dask sweep test (see tests/test_hil_faults.py)
+pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("cpu_heavy")]
 
 
 def hil(out: Path, *extra: str) -> dict:

@@ -28,8 +28,9 @@ from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
-# the timing-sensitive floods inside UML: not beside the suite's other multi-process test (the
-# dask sweep of tests/test_sweep.py), which would take the CPU they are timed against
+# the timing-sensitive floods inside UML: not beside the other UML run (tests/test_hil.py) nor the
+# dask sweep of tests/test_sweep.py, which take the CPU they are timed against (a flood's SYNC gap
+# beyond the 1 s watchdog, 310, was seen in make test under load, never in this module alone)
 pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("cpu_heavy")]
 
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
