@@ -4,7 +4,7 @@ PY := .venv/bin/python
 PYTEST_ARGS ?=
 HIL_ARGS ?=
 
-.PHONY: all setup firmware cross test figures bench hil hil-all faults identify clean help
+.PHONY: all setup firmware cross test figures bench hil hil-all faults identify sweep clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -22,15 +22,18 @@ cross: setup  ## build the core for Cortex-M4 (soft-float), fail on any float, p
 	@$(MAKE) -s -C firmware cross
 
 test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
-	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
 	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
 	@$(MAKE) -s -C firmware test-sanitize
 
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
 
-bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, hil.json
+bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, sweep.json, hil.json
 	$(PY) -m host bench
+
+sweep: firmware  ## robustness sweep on dask (default study: model errors, all six configurations): out/sweep/REPORT.md
+	$(PY) -m host sweep host/sweep/studies/default.toml --out out/sweep $(SWEEP_ARGS)
 
 hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN (HIL_ARGS="--plant-params F --control-params F")
 	$(PY) -m host hil $(HIL_ARGS)
