@@ -69,45 +69,46 @@ def _rhs(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dy: np.ndarray) -> 
     d2 = (th2 - q2) * RAD2DEG
     dd1 = (dth1 - dq1) * RAD2DEG
     dd2 = (dth2 - dq2) * RAD2DEG
-    fixture = p[P_FIXTURE]
-    if fixture == 2.0:
-        # decoupled (the link taken off, as for a friction test of the drive): no joint torque on
-        # the motor, and no torsion for eq. (16) to follow
-        tau1 = 0.0
-        tau2 = 0.0
-    else:
-        tau1 = joint_torque_nb(p, 0, d1, x1, dd1)
-        tau2 = joint_torque_nb(p, 1, d2, x2, dd2)
-    if fixture == 0.0:
-        # eq. (1): ddq = H^-1 (tau - C - G), the 2x2 inverse written out
-        h11, h12, h22 = inertia_nb(p, q2)
-        c1, c2 = coriolis_nb(p, q2, dq1, dq2)
-        g1, g2 = gravity_nb(p, q1, q2)
-        r1 = tau1 - c1 - g1
-        r2 = tau2 - c2 - g2
-        inv_det = 1.0 / (h11 * h22 - h12 * h12)
-        dy[0] = dq1
-        dy[1] = dq2
-        dy[2] = (h22 * r1 - h12 * r2) * inv_det
-        dy[3] = (h11 * r2 - h12 * r1) * inv_det
-    else:
-        # clamped or decoupled: the links stand still where they were mounted
-        dy[0] = 0.0
-        dy[1] = 0.0
-        dy[2] = 0.0
-        dy[3] = 0.0
+    tau1 = joint_torque_nb(p, 0, d1, x1, dd1)
+    tau2 = joint_torque_nb(p, 1, d2, x2, dd2)
+    # eq. (1): ddq = H^-1 (tau - C - G), the 2x2 inverse written out
+    h11, h12, h22 = inertia_nb(p, q2)
+    c1, c2 = coriolis_nb(p, q2, dq1, dq2)
+    g1, g2 = gravity_nb(p, q1, q2)
+    r1 = tau1 - c1 - g1
+    r2 = tau2 - c2 - g2
+    inv_det = 1.0 / (h11 * h22 - h12 * h12)
+    dy[0] = dq1
+    dy[1] = dq2
+    dy[2] = (h22 * r1 - h12 * r2) * inv_det
+    dy[3] = (h11 * r2 - h12 * r1) * inv_det
     # eq. (2)
     dy[4] = dth1
     dy[5] = dth2
     dy[6] = (u1 - friction_nb(p, 0, dth1) - tau1) / p[P_J]
     dy[7] = (u2 - friction_nb(p, 1, dth2) - tau2) / p[P_J + 1]
     # eq. (16)
-    if fixture == 2.0:
-        dy[8] = 0.0
-        dy[9] = 0.0
-    else:
-        dy[8] = x_rate_nb(p, 0, dd1, x1)
-        dy[9] = x_rate_nb(p, 1, dd2, x2)
+    dy[8] = x_rate_nb(p, 0, dd1, x1)
+    dy[9] = x_rate_nb(p, 1, dd2, x2)
+
+
+@njit(cache=True)
+def _rhs_fixture(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dy: np.ndarray) -> None:
+    """The test benches of identification (Plant(fixture=...)): the links stand still where they
+    were mounted; "clamped" (P_FIXTURE 1) keeps eqs. (2), (14)-(16) on a fixed output, "decoupled"
+    (2, the link taken off) leaves the motors with inertia and friction alone (no joint torque, no
+    torsion for eq. 16 to follow). Apart from _rhs so that the arm's kernel stays as it was (a
+    branch inside it cost ~20 % of the free fall's speed, measured)."""
+    decoupled = p[P_FIXTURE] == 2.0
+    for i in range(2):
+        d = (y[ITH + i] - y[IQ + i]) * RAD2DEG
+        dd = (y[IDTH + i] - y[IDQ + i]) * RAD2DEG
+        tau = 0.0 if decoupled else joint_torque_nb(p, i, d, y[IX + i], dd)
+        dy[IQ + i] = 0.0
+        dy[IDQ + i] = 0.0
+        dy[ITH + i] = y[IDTH + i]
+        dy[IDTH + i] = ((u1 if i == 0 else u2) - friction_nb(p, i, y[IDTH + i]) - tau) / p[P_J + i]
+        dy[IX + i] = 0.0 if decoupled else x_rate_nb(p, i, dd, y[IX + i])
 
 
 @njit(cache=True)
@@ -115,16 +116,28 @@ def _rk4_step(p: np.ndarray, y: np.ndarray, u1: float, u2: float, h: float, work
               out: np.ndarray) -> None:
     """out = one classical RK4 step of size h from y (y unchanged); work rows 0-4 are scratch."""
     k1, k2, k3, k4, yt = work[0], work[1], work[2], work[3], work[4]
-    _rhs(p, y, u1, u2, k1)
-    for j in range(N_STATE):
-        yt[j] = y[j] + 0.5 * h * k1[j]
-    _rhs(p, yt, u1, u2, k2)
-    for j in range(N_STATE):
-        yt[j] = y[j] + 0.5 * h * k2[j]
-    _rhs(p, yt, u1, u2, k3)
-    for j in range(N_STATE):
-        yt[j] = y[j] + h * k3[j]
-    _rhs(p, yt, u1, u2, k4)
+    if p[P_FIXTURE] != 0.0:
+        _rhs_fixture(p, y, u1, u2, k1)
+        for j in range(N_STATE):
+            yt[j] = y[j] + 0.5 * h * k1[j]
+        _rhs_fixture(p, yt, u1, u2, k2)
+        for j in range(N_STATE):
+            yt[j] = y[j] + 0.5 * h * k2[j]
+        _rhs_fixture(p, yt, u1, u2, k3)
+        for j in range(N_STATE):
+            yt[j] = y[j] + h * k3[j]
+        _rhs_fixture(p, yt, u1, u2, k4)
+    else:
+        _rhs(p, y, u1, u2, k1)
+        for j in range(N_STATE):
+            yt[j] = y[j] + 0.5 * h * k1[j]
+        _rhs(p, yt, u1, u2, k2)
+        for j in range(N_STATE):
+            yt[j] = y[j] + 0.5 * h * k2[j]
+        _rhs(p, yt, u1, u2, k3)
+        for j in range(N_STATE):
+            yt[j] = y[j] + h * k3[j]
+        _rhs(p, yt, u1, u2, k4)
     sixth = h / 6.0
     for j in range(N_STATE):
         out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
