@@ -33,3 +33,8 @@ class LoopAborted(FlexjointError, RuntimeError):
     def __init__(self, message: str) -> None:
         super().__init__(message)
         self.partial = None
+
+
+class PilError(FlexjointError, RuntimeError):
+    """A processor-in-the-loop run could not be made (no emulator, no image, the image failed,
+    its answer has the wrong shape). A difference of outputs is a result, not this error."""

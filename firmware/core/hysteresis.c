@@ -18,7 +18,6 @@
 
 #define D_LIM_Q28 ((int64_t)1 << 29)       /* +-2 deg */
 #define ONE_Q30 ((int64_t)1 << 30)
-#define VS_MAX_ITER 40                     /* bisection alone halves 2^30 in 31 steps */
 
 static int64_t k3d2_q14(const jfw_config_t *cfg, int64_t d_q28)
 {
@@ -50,6 +49,15 @@ static int64_t torque_q16(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28)
 
 int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16)
 {
+    return jfw_vs_update_iter(cfg, x_q28, delta_q28, r_q16, NULL);
+}
+
+int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
+                           uint8_t *iterations)
+{
+    if (iterations) {
+        *iterations = 0;
+    }
     const int64_t d0 = *delta_q28, x0 = *x_q28;
     int64_t dtau = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
     if (dtau == 0) {
@@ -72,7 +80,10 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
     int64_t lo = d0, hi = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
     if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
     int64_t d = d0;
-    for (int it = 0; it < VS_MAX_ITER; it++) {
+    for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
+        if (iterations) {
+            *iterations = (uint8_t)(it + 1);
+        }
         int64_t xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                /* |d - d0| < 2^31 */
         int64_t f = torque_q16(cfg, d, xx) - r_q16;
         if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {

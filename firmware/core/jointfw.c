@@ -185,7 +185,8 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     /* 3. observer (10)-(12) */
     int32_t r = jfw_observer_update(c, st, omega_obs);
     /* 4. virtual sensor (13)-(16) */
-    int32_t delta = jfw_vs_update(c, &st->x_q28, &st->delta_prev_q28, r);
+    uint8_t vs_iter = 0;
+    int32_t delta = jfw_vs_update_iter(c, &st->x_q28, &st->delta_prev_q28, r, &vs_iter);
     /* 5. control law and saturation */
     uint8_t sat = 0;
     int32_t u = jfw_control_law(c, in->mode, in->pos_ref_q24, theta_q24, in->vel_ref_q22, omega_pd,
@@ -207,5 +208,6 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     out->torsion_q28 = delta;
     out->saturated = sat;
     out->status = j->status;
+    out->vs_iterations = vs_iter;
     return JFW_OK;
 }

@@ -21,10 +21,13 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 3            /* 2: limits and watchdog fields appended (issue 5);
-                                        3: e2e_policy appended, watchdog defaults (issue 9) */
+#define JFW_API_VERSION 4            /* 2: limits and watchdog fields appended (issue 5);
+                                        3: e2e_policy appended, watchdog defaults (issue 9);
+                                        4: jfw_outputs_t.vs_iterations appended (issue 12) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
+#define JFW_VS_MAX_ITER 40           /* the virtual sensor's cap on Newton/bisection iterations per
+                                        step (bisection alone halves 2^30 in 31 steps) */
 
 /* One error enum for the whole driver: 0 = OK; 1xx parameters, 2xx inputs and frames,
  * 3xx runtime faults (310-339 are kept for the watchdog, E2E protection and limits). */
@@ -157,6 +160,9 @@ typedef struct {
     int32_t torsion_q28;         /* virtual-sensor D~_k, deg                       */
     uint8_t saturated;
     uint8_t status;              /* jfw_status_t after the step                    */
+    uint8_t vs_iterations;       /* iterations of the virtual sensor's bracketed Newton solve
+                                    of eq. (13) in this step (0: dtau = 0), <= JFW_VS_MAX_ITER;
+                                    the step's worst-case cost follows it (issue 12)  */
 } jfw_outputs_t;
 
 typedef struct {

@@ -1,0 +1,82 @@
+"""Bit for bit: the image's outputs against the x86 build's, and the first difference if any."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockResult, StepResult
+
+
+@dataclass(frozen=True)
+class Difference:
+    """Where the two builds first differ: the step (or call), the joint (-1 for a block), the
+    field (or output word) and both values."""
+    case: str
+    step: int
+    joint: int
+    field: str
+    pil: int
+    x86: int
+
+    def __str__(self) -> str:
+        where = f"step {self.step}" + (f", joint {self.joint + 1}" if self.joint >= 0 else "")
+        return f"{self.case}: first difference at {where}, {self.field}: Cortex-M4 {self.pil}, x86 {self.x86}"
+
+
+@dataclass(frozen=True)
+class CaseCheck:
+    name: str
+    kind: str                    # "step" or "block"
+    records: int                 # steps (x joints) or calls
+    identical: int               # of them, the bit-identical ones
+    first: Difference | None
+
+    @property
+    def ok(self) -> bool:
+        return self.first is None and self.identical == self.records
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "records": self.records, "identical": self.identical,
+                "first_difference": str(self.first) if self.first else None}
+
+
+def check_step(res: StepResult) -> CaseCheck:
+    c = res.case
+    assert c.expected is not None
+    n, nj, nf = c.expected.shape
+    name = c.name
+    bad_cfg = [j for j, e in enumerate(res.config_err) if e != 0]
+    if bad_cfg:
+        j = bad_cfg[0]
+        return CaseCheck(name, "step", n * nj, 0, Difference(name, -1, j, "jfw_configure", res.config_err[j], 0))
+    diff = res.outputs != c.expected
+    per_record = diff.any(axis=2)
+    first = None
+    if per_record.any():
+        k, j = (int(v) for v in np.argwhere(per_record)[0])
+        f = int(np.argmax(diff[k, j]))
+        first = Difference(name, k, j, STEP_OUT_FIELDS[f], int(res.outputs[k, j, f]), int(c.expected[k, j, f]))
+    return CaseCheck(name, "step", n * nj, int((~per_record).sum()), first)
+
+
+def check_block(res: BlockResult) -> CaseCheck:
+    c = res.case
+    assert c.expected is not None and c.expected_cfg is not None
+    n = len(c.expected)
+    if res.load_err != 0:
+        return CaseCheck(c.name, "block", n, 0, Difference(c.name, -1, -1, "jfw_params_load", res.load_err, 0))
+    if len(res.cfg_words) != len(c.expected_cfg) or np.any(res.cfg_words != c.expected_cfg):
+        w = int(np.argmax(res.cfg_words != c.expected_cfg)) if len(res.cfg_words) == len(c.expected_cfg) else -1
+        return CaseCheck(c.name, "block", n, 0, Difference(
+            c.name, -1, -1, f"jfw_config_t word {w}", int(res.cfg_words[w]) if w >= 0 else len(res.cfg_words),
+            int(c.expected_cfg[w]) if w >= 0 else len(c.expected_cfg)))
+    diff = res.outputs != c.expected
+    per_call = diff.any(axis=1)
+    first = None
+    if per_call.any():
+        k = int(np.argmax(per_call))
+        f = int(np.argmax(diff[k]))
+        first = Difference(c.name, k, -1, f"{c.block} output word {f} of {BLOCKS[c.block][2]} (args {c.args[k].tolist()})",
+                           int(res.outputs[k, f]), int(c.expected[k, f]))
+    return CaseCheck(c.name, "block", n, int((~per_call).sum()), first)

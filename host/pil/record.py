@@ -1,0 +1,257 @@
+"""The x86 side of PIL: the vectors and what the x86 build answers to them.
+
+Step vectors are recorded from the in-process fixed-point closed loop (host.study.loop with the C
+core through cffi): every joint's integer inputs and outputs at every period, so the image replays
+exactly what the x86 core saw. Block vectors are the cffi block tests' kinds of sweep (the same
+grids, seeds and corners as tests/test_fw_blocks.py and tests/test_fw_qmath.py), evaluated by the
+cffi library (libjointfw.so) the tests use."""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable
+
+import numpy as np
+
+from host.control import fw
+from host.control.params import JointControlParams
+from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepCase
+from host.study.loop import run_closed_loop
+from host.study.runs import StudySetup, feedforward_for
+
+
+class RecordingController(fw.FixedJointController):
+    """The C core through cffi, keeping every step's integer inputs and outputs."""
+
+    def __init__(self, params: JointControlParams) -> None:
+        super().__init__(params)
+        self.inputs: list[tuple[int, int, int, int, int]] = []
+        self.outputs: list[tuple[int, ...]] = []
+
+    def step_raw(self, enc_count, pos_ref_q24, vel_ref_q22, tau_ff_q16, mode):
+        self.inputs.append((enc_count, pos_ref_q24, vel_ref_q22, tau_ff_q16, mode))
+        try:
+            o = super().step_raw(enc_count, pos_ref_q24, vel_ref_q22, tau_ff_q16, mode)
+            err = 0
+        except fw.FirmwareError as e:
+            o, err = self._out, e.code
+            self.outputs.append((err,) + tuple(int(getattr(o, f)) for f in STEP_OUT_FIELDS[1:]))
+            raise
+        self.outputs.append((err,) + tuple(int(getattr(o, f)) for f in STEP_OUT_FIELDS[1:]))
+        return o
+
+
+def param_words(params: JointControlParams) -> list[int]:
+    ffi, _ = fw.load_library()
+    return fw.block_values(fw.params_to_c(ffi, params))
+
+
+def record_steps(setup: StudySetup, config: str, name: str, n_steps: int | None = None,
+                 reps: int = 1) -> StepCase:
+    """The closed loop of `config` with the C core, recorded (the first n_steps periods, or all)."""
+    ctrls: list[RecordingController] = []
+
+    def factory(p: JointControlParams) -> RecordingController:
+        c = RecordingController(p)
+        ctrls.append(c)
+        return c
+
+    run_closed_loop(config, feedforward_for(setup), setup.plant, setup.joints, controller_factory=factory)
+    n = len(ctrls[0].inputs) if n_steps is None else n_steps
+    inputs = np.stack([np.asarray(c.inputs[:n], dtype=np.int64) for c in ctrls], axis=1)
+    expected = np.stack([np.asarray(c.outputs[:n], dtype=np.int64) for c in ctrls], axis=1)
+    return StepCase(name=name, params=[param_words(j) for j in setup.joints], inputs=inputs,
+                    period_us=round(setup.ts_s * 1e6), reps=reps, expected=expected)
+
+
+# --- the blocks, as the image calls them (pil_main.c call_block) ------------------------------------
+
+def _u32(v: int) -> int:
+    return int(v) & 0xFFFFFFFF
+
+
+def _split64(v: int) -> tuple[int, int]:
+    v = int(v) & 0xFFFFFFFFFFFFFFFF
+    return v & 0xFFFFFFFF, v >> 32
+
+
+def _s32(w: int) -> int:
+    w = int(w) & 0xFFFFFFFF
+    return w - (1 << 32) if w >> 31 else w
+
+
+def _join64(lo: int, hi: int) -> int:
+    v = (int(hi) << 32) | int(lo)
+    return v - (1 << 64) if v >> 63 else v
+
+
+BlockFn = Callable[[object, object, object, dict, list[int]], tuple[int, ...]]
+
+
+def _pll(ffi, lib, cfg, s, w):
+    pd = ffi.new("int32_t *")
+    om = lib.jfw_pll_update(cfg, s["st"], lib.jfw_enc_theta_q40(cfg, _s32(w[0])), pd)
+    s["st"].started = 1
+    return _u32(om), _u32(pd[0])
+
+
+def _observer(ffi, lib, cfg, s, w):
+    st = s["st"]
+    st.u_hist_q16[cfg.delay] = _s32(w[1])
+    r = lib.jfw_observer_update(cfg, st, _s32(w[0]))
+    st.started, st.omega_prev_q22, st.r_prev_q16 = 1, _s32(w[0]), r
+    return (_u32(r),)
+
+
+def _vs(ffi, lib, cfg, s, w):
+    it = ffi.new("uint8_t *")
+    d = lib.jfw_vs_update_iter(cfg, s["x"], s["delta"], _s32(w[0]), it)
+    return _u32(d), _u32(s["x"][0]), _u32(s["delta"][0]), int(it[0])
+
+
+def _law(ffi, lib, cfg, s, w):
+    sat = ffi.new("uint8_t *")
+    u = lib.jfw_control_law(cfg, int(w[0]) & 0xFF, *(_s32(v) for v in w[1:7]), sat)
+    return _u32(u), int(sat[0])
+
+
+BLOCK_FNS: dict[str, BlockFn] = {
+    "enc_theta_q40": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_enc_theta_q40(cfg, _s32(w[0]))),
+    "pll": _pll,
+    "sigmoid_q30": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_sigmoid_q30(cfg, _s32(w[0]))),),
+    "stribeck_exp_q30": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_stribeck_exp_q30(cfg, _s32(w[0]))),),
+    "friction_q16": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_friction_q16(cfg, _s32(w[0]))),),
+    "observer": _observer,
+    "alpha_q16": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_alpha_q16(cfg, _join64(w[0], w[1]))),
+    "vs": _vs,
+    "control_law": _law,
+    "q_log2_q24": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_log2_q24((int(w[1]) << 32) | int(w[0]), int(w[2]))),),
+    "q_exp2_q24": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_exp2_q24(_s32(w[0]), int(w[1]))),
+    "q_pow_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow_abs_q30(_s32(w[0]), _s32(w[1]))),
+    "q_sadd": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_sadd(_s32(w[0]), _s32(w[1]))),),
+    "q_ssub": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_ssub(_s32(w[0]), _s32(w[1]))),),
+    "q_smul": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_smul(_s32(w[0]), _s32(w[1]), int(w[2]))),),
+    "q_sabs": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_sabs(_s32(w[0]))),),
+    "q_sneg": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_sneg(_s32(w[0]))),),
+}
+
+
+def block_case(name: str, block: str, params: JointControlParams, args) -> BlockCase:
+    """The case with the x86 library's answers (outputs and the loaded jfw_config_t as words)."""
+    ffi, lib = fw.load_library()
+    a = np.asarray(args, dtype=np.int64)
+    a = (a.reshape(len(a), -1) & 0xFFFFFFFF).astype(np.uint32)
+    n_out = BLOCKS[block][2]
+    cfg = ffi.new("jfw_config_t *")
+    bad = ffi.new("int32_t *")
+    words = param_words(params)
+    blk = ffi.new("jfw_params_t *")
+    for i, v in enumerate(words):
+        lib.jfw_param_set(blk, i, v)
+    lib.jfw_params_load(cfg, blk, bad)
+    state = {"st": ffi.new("jfw_state_t *"), "x": ffi.new("int32_t *"), "delta": ffi.new("int32_t *")}
+    fn = BLOCK_FNS[block]
+    out = np.array([fn(ffi, lib, cfg, state, [int(v) for v in row]) for row in a], dtype=np.uint64)
+    cfg_words = np.frombuffer(ffi.buffer(cfg), dtype="<u4").copy()
+    return BlockCase(name=name, block=block, params=words, args=a, expected=out.reshape(len(a), n_out).astype(np.uint32),
+                     expected_cfg=cfg_words)
+
+
+def _i64_words(v: np.ndarray) -> np.ndarray:
+    u = np.asarray(v, dtype=np.int64).astype(np.uint64)
+    return np.stack([(u & 0xFFFFFFFF).astype(np.int64), (u >> np.uint64(32)).astype(np.int64)], axis=1)
+
+
+def omega_grid() -> np.ndarray:
+    near = np.linspace(-0.03, 0.03, 6001)
+    far = np.linspace(-20, 20, 8001)
+    return np.unique(np.round(np.concatenate([near, far, [0.0]]) * 2**22).astype(np.int64))
+
+
+def torque_history(seed: int, n: int, amp: float) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 1e-3
+    tau = np.zeros(n)
+    for f in (0.3, 0.7, 1.9, 4.1):
+        tau += rng.normal() * np.sin(2 * np.pi * f * t + rng.uniform(0, 6.3))
+    return amp * tau / np.max(np.abs(tau))
+
+
+def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float = 1.0) -> list[BlockCase]:
+    """Every block on the cffi tests' sweeps; `scale` < 1 thins each sweep (the short case of
+    make test), keeping its ends."""
+    def thin(a: np.ndarray) -> np.ndarray:
+        if scale >= 1.0 or len(a) < 8:
+            return a
+        idx = np.unique(np.linspace(0, len(a) - 1, max(8, int(len(a) * scale))).astype(int))
+        return a[idx]
+
+    def seq(n: int) -> int:           # stateful blocks: a shorter prefix, never a thinned sequence
+        return max(50, int(n * min(scale, 1.0)))
+
+    cfg = fw.load_config(p)
+    i32 = (-(1 << 31), (1 << 31) - 1)
+    rng = np.random.default_rng(12)
+    counts = np.unique(np.concatenate([np.arange(-20000, 20001),
+                                       np.linspace(-cfg.count_max, cfg.count_max, 20001).astype(np.int64)]))
+    t = np.arange(4000) * 1e-3
+    theta = np.sin(2 * np.pi * 0.5 * t) + 0.3 * np.sin(2 * np.pi * 3.0 * t)
+    pll_counts = np.floor(theta / (2 * np.pi) * p.counts_per_rev).astype(np.int64)[:seq(4000)]
+    t3 = np.arange(3000) * 1e-3
+    om = np.round((2.0 * np.sin(2 * np.pi * 0.7 * t3) + 0.5 * np.sin(2 * np.pi * 5 * t3)) * 2**22).astype(np.int64)
+    u_app = np.round((40 * np.sin(2 * np.pi * 0.3 * t3) + np.random.default_rng(3).normal(0, 5, 3000)) * 2**16)
+    obs = np.stack([om, u_app.astype(np.int64)], axis=1)[:seq(3000)]
+    alpha_d = np.unique(np.round(np.linspace(-0.3, 0.3, 20001) * 2**28).astype(np.int64))
+    alpha_d = np.concatenate([alpha_d, [-(1 << 30), 1 << 30]])     # beyond the +-2 deg clamp
+    w = omega_grid()
+    law = np.stack([rng.integers(0, 3, 3000), rng.integers(-(1 << 28), 1 << 28, 3000),
+                    rng.integers(-(1 << 28), 1 << 28, 3000), rng.integers(-(1 << 26), 1 << 26, 3000),
+                    rng.integers(-(1 << 26), 1 << 26, 3000), rng.integers(-(1 << 27), 1 << 27, 3000),
+                    rng.integers(-(1 << 25), 1 << 25, 3000)], axis=1)
+    corners = np.array([[m, 0, 0, 0, 0, 0, v] for m in (0, 1, 2) for v in i32]
+                       + [[2, i32[1], i32[0], i32[1], i32[0], i32[1], i32[1]],
+                          [2, i32[0], i32[1], i32[0], i32[1], i32[0], i32[0]]], dtype=np.int64)
+    law = np.concatenate([law, corners])
+    logv = np.unique(np.round(np.logspace(0, 62, 20000, base=2.0)).astype(np.uint64))
+    logv = np.concatenate([np.zeros(1, np.uint64), logv, rng.integers(1, 1 << 62, 500, dtype=np.uint64) * np.uint64(3)])
+    log_args = np.stack([(logv & np.uint64(0xFFFFFFFF)).astype(np.int64),
+                         (logv >> np.uint64(32)).astype(np.int64),
+                         np.where(np.arange(len(logv)) % 2 == 0, 28, rng.integers(0, 63, len(logv)))], axis=1)
+    y = np.unique(np.linspace(-24 * 2**24, 2**24 - 1, 40000).astype(np.int64))
+    y = np.concatenate([y, [40 << 24, -(40 << 24), i32[0], 0]])
+    exp_args = np.stack([y, np.where(np.arange(len(y)) % 3 == 0, 0, 30)], axis=1)
+    px = np.unique(np.round(np.logspace(-20, 0, 5000, base=2.0) * 2**28).astype(np.int64))
+    pow_args = np.concatenate([np.stack([s * px, np.full(len(px), round(eta * 2**24))], axis=1)
+                               for eta in (0.5, 1.0, 1.5, 2.0) for s in (1, -1)])
+    edge = np.array([i32[0], i32[0] + 1, -1, 0, 1, i32[1] - 1, i32[1]], dtype=np.int64)
+    pairs = np.concatenate([np.stack(np.meshgrid(edge, edge), axis=-1).reshape(-1, 2),
+                            rng.integers(*i32, (2000, 2), endpoint=True)])
+    smul = np.concatenate([np.stack([pairs[:, 0], pairs[:, 1], np.full(len(pairs), s)], axis=1)
+                           for s in (1, 16, 31, 62)])
+    cases = [
+        block_case("enc_theta_q40 (count sweep)", "enc_theta_q40", p, thin(counts)),
+        block_case("pll (sine sequence)", "pll", p, pll_counts),
+        block_case("sigmoid_q30 (omega grid)", "sigmoid_q30", p, thin(w)),
+        block_case("friction_q16 (omega grid)", "friction_q16", p, thin(w)),
+        block_case("observer (Euler sequence)", "observer", p, obs),
+        block_case("alpha_q16 (torsion sweep)", "alpha_q16", p, thin(_i64_words(alpha_d))),
+        block_case("control_law (random + corners, gains per rad)", "control_law", p, thin(law)),
+        block_case("control_law (random + corners, gains per deg)", "control_law", p_deg, thin(law)),
+        block_case("q_log2_q24 (log sweep)", "q_log2_q24", p, thin(log_args)),
+        block_case("q_exp2_q24 (sweep)", "q_exp2_q24", p, thin(exp_args)),
+        block_case("q_pow_abs_q30 (eta 0.5..2)", "q_pow_abs_q30", p, thin(pow_args)),
+        block_case("q_sadd (corners + random)", "q_sadd", p, thin(pairs)),
+        block_case("q_ssub (corners + random)", "q_ssub", p, thin(pairs)),
+        block_case("q_smul (corners + random)", "q_smul", p, thin(smul)),
+        block_case("q_sabs", "q_sabs", p, thin(pairs[:, :1])),
+        block_case("q_sneg", "q_sneg", p, thin(pairs[:, :1])),
+    ]
+    for mu in (-2.0, -1.0, 0.5, 2.0):
+        cases.append(block_case(f"stribeck_exp_q30 (mu {mu})", "stribeck_exp_q30", replace(p, mu=mu), thin(w)))
+    for seed, amp in ((0, 300.0), (1, 50.0), (2, 5.0), (3, 400.0)):
+        tau = np.round(torque_history(seed, 4000, amp) * 2**16).astype(np.int64)[:seq(4000)]
+        cases.append(block_case(f"vs (seed {seed}, {amp:g} Nm)", "vs", p, tau[:, None]))
+    for eta, psi, xi in ((0.5, 300.0, 500.0), (1.0, 300.0, 500.0), (2.0, 300.0, 500.0), (1.5, 500.0, 300.0)):
+        tau = np.round(torque_history(5, 4000, 300.0) * 2**16).astype(np.int64)[:seq(4000)]
+        cases.append(block_case(f"vs (eta {eta}, psi {psi:g}, xi {xi:g})", "vs",
+                                replace(p, eta=eta, psi=psi, xi=xi), tau[:, None]))
+    return cases
