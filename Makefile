@@ -3,7 +3,7 @@ SHELL := /bin/bash
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: all setup firmware cross test figures bench hil hil-all faults clean help
+.PHONY: all setup firmware cross pil pil-image test figures bench hil hil-all faults clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -20,7 +20,13 @@ firmware: setup  ## build firmware/build/ (core, cffi library, sanitizer build, 
 cross: setup  ## build the core for Cortex-M4 (soft-float), fail on any float, print sizes
 	@$(MAKE) -s -C firmware cross
 
-test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
+pil-image: setup
+	@$(MAKE) -s -C firmware/port/cortex-m4 all
+
+pil: firmware pil-image  ## processor-in-the-loop: the core on an emulated Cortex-M4 (QEMU mps2-an386), bit for bit against x86, its cost: out/bench/pil.json
+	$(PY) -m host pil
+
+test: firmware pil-image  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
 	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
 	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
 	@$(MAKE) -s -C firmware test-sanitize
@@ -28,7 +34,7 @@ test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
 
-bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, hil.json
+bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, hil.json
 	$(PY) -m host bench
 
 hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN

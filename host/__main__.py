@@ -10,6 +10,7 @@ from host import bench
 from host.errors import FlexjointError, RealtimeBudgetExceeded
 from host.control.fw import FirmwareError, FixedJointController
 from host.hil import rig
+from host.pil import run as pil_run
 from host.study import paper
 from host.study.loop import CONFIGS, MAIN_CONFIGS
 from host.study.runs import feedforward_for, load_setup, run_configs
@@ -37,6 +38,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     bench.run_all(Path(args.out), skip=set(args.skip))
     return 0
+
+
+def _cmd_pil(args: argparse.Namespace) -> int:
+    plan = pil_run.PilPlan.short() if args.short else pil_run.PilPlan(reps=args.reps)
+    return pil_run.main(Path(args.out), plan)
 
 
 def _cmd_hil(args: argparse.Namespace) -> int:
@@ -76,8 +82,15 @@ def main(argv: list[str] | None = None) -> int:
 
     b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
     b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "hil"), help="parts to skip")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "hil"), help="parts to skip")
     b.set_defaults(fn=_cmd_bench)
+
+    pl = sub.add_parser("pil", help="processor-in-the-loop: the core on QEMU's Cortex-M4 (mps2-an386) against x86, "
+                                    "bit for bit, and its cost per step (out/bench/pil.json)")
+    pl.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
+    pl.add_argument("--reps", type=int, default=8, help="runs of each step per measurement (default: %(default)s)")
+    pl.add_argument("--short", action="store_true", help="the short case of make test (400 periods, thinned sweeps)")
+    pl.set_defaults(fn=_cmd_pil)
 
     h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
     h.add_argument("--all", action="store_true", help=f"all six configurations (default: {', '.join(MAIN_CONFIGS)})")

@@ -12,6 +12,7 @@ import numpy as np
 
 from host.control import fw
 from host.hil import rig
+from host.pil import run as pil_run
 from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.study.runs import feedforward_for, load_setup, run_configs
 from sim_plant.bench import bench_plant as plant_figures
@@ -64,6 +65,16 @@ def bench_firmware(out: Path) -> dict:
     return json.loads((out / "firmware.json").read_text())
 
 
+def bench_pil(out: Path) -> dict:
+    """out/bench/pil.json: the core on the emulated Cortex-M4, bit for bit, and its cost (make pil)."""
+    rep, d = pil_run.write(out)
+    for line in pil_run.summary_lines(rep, d):
+        print(line)
+    bi = d["bit_identity"]
+    return {"steps_identical_pct": bi["steps_identical_pct"], "block_calls_identical_pct": bi["block_calls_identical_pct"],
+            "vs_newton": d["vs_newton"], "written": str(out / "pil.json")}
+
+
 def bench_hil(out: Path) -> dict:
     return rig.bench(out)
 
@@ -71,7 +82,7 @@ def bench_hil(out: Path) -> dict:
 def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
-                     ("fixed_vs_float", bench_fixed_vs_float), ("hil", bench_hil)):
+                     ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("hil", bench_hil)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

@@ -16,10 +16,12 @@ from host.errors import PilError
 from host.pil.vectors import STEP_OUT_FIELDS, TICKS_INVALID, CalibResult, StepResult
 
 # The virtual sensor's Newton/bisection iterations per step (jfw_outputs_t.vs_iterations): the
-# core caps them at JFW_VS_MAX_ITER = 40; on Fig. 6 (both main configurations, both gain readings)
-# the worst step takes 14, so 16 is the bound a regression of the solver's convergence must not
-# pass, and the one the worst case below is stated for (the cap gives the guaranteed bound).
-VS_ITERATION_BOUND = 16
+# core caps them at JFW_VS_MAX_ITER = 40 (the guaranteed bound, its cost is reported too). The
+# bound below is empirical: on Fig. 6 (all six configurations, both gain readings) and the random
+# parameter family the worst step takes 15 (in the first 20 periods, while the observer's torque
+# rises from 0 and x crosses 0, where |x|^eta's slope is steep); 20 is the bound a regression of the
+# solver's convergence must not pass (tests/test_pil.py), and the one the measured worst case holds for.
+VS_ITERATION_BOUND = 20
 VS_ITERATION_CAP = 40
 
 F_CLK_HZ = 170e6                 # an STM32G4's Cortex-M4 at its top clock

@@ -8,8 +8,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from host.errors import PilError
 from host.pil import cost, target
 from host.pil.check import CaseCheck, check_block, check_step
@@ -190,19 +188,22 @@ def summary_lines(rep: PilReport, d: dict) -> list[str]:
     return lines
 
 
-def main(out: Path, plan: PilPlan = PilPlan()) -> int:
-    """Runs the plan, writes out/pil.json, prints the figures; 1 if any output differs or the
-    iteration bound is exceeded."""
+def write(out: Path, plan: PilPlan = PilPlan()) -> tuple[PilReport, dict]:
+    """Runs the plan and writes out/pil.json: the report and what was written."""
     rep = run(plan)
     d = rep.as_dict(plan)
     d["image"] = image_size()
     out.mkdir(parents=True, exist_ok=True)
     (out / "pil.json").write_text(json.dumps(d, indent=2) + "\n")
+    return rep, d
+
+
+def main(out: Path, plan: PilPlan = PilPlan()) -> int:
+    """`make pil`: writes out/pil.json, prints the figures; 1 if any output differs or the
+    iteration bound is exceeded."""
+    rep, d = write(out, plan)
     for line in summary_lines(rep, d):
         print(line)
     print(f"pil: wrote {out / 'pil.json'} ({rep.wall_s:.0f} s)")
     return 0 if rep.identical and d["vs_newton"]["within_bound"] else 1
 
-
-def vs_iterations_of(results: list[StepResult]) -> np.ndarray:
-    return np.concatenate([r.outputs[:, :, -1].ravel() for r in results])

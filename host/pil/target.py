@@ -56,6 +56,19 @@ def find_emulator(image: Path = PIL_ELF) -> Emulator:
     return Emulator(path, image)
 
 
+def run_host(vectors: bytes, exe: Path = PIL_HOST) -> bytes:
+    """The build machine's copy of the PIL application on `vectors`: its answer."""
+    if not exe.exists():
+        raise PilError(f"{exe} is missing: run `make pil`")
+    with tempfile.TemporaryDirectory(prefix="pil-host-") as td:
+        vin, vout = Path(td) / "in.bin", Path(td) / "out.bin"
+        vin.write_bytes(vectors)
+        r = subprocess.run([str(exe), str(vin), str(vout)], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise PilError(f"{exe.name} failed (exit {r.returncode}): {(r.stdout + r.stderr).strip()[-500:]}")
+        return vout.read_bytes()
+
+
 def host_instructions(vectors: bytes, function: str = "jfw_step", exe: Path = PIL_HOST) -> int:
     """x86-64 instructions executed inside `function` while the build machine's copy of the PIL
     application runs `vectors` (valgrind --tool=callgrind --toggle-collect)."""

@@ -1,0 +1,99 @@
+"""Processor-in-the-loop (issue 12): the core built for Cortex-M4 (firmware/port/cortex-m4) and run
+in QEMU's mps2-an386 computes what the x86 build computes, bit for bit, on vectors recorded from
+the in-process fixed-point loop and on the cffi block tests' sweeps; its cost is measured with the
+emulator's instruction count, and the virtual sensor's iterations stay within their bound.
+
+This is the short case (two configurations, the first 400 periods, thinned sweeps); `make pil`
+runs the whole trajectory of every configuration and writes out/bench/pil.json."""
+from __future__ import annotations
+
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+from host.pil import cost, target
+from host.pil.check import check_step
+from host.pil.record import record_steps
+from host.pil.run import PilPlan, build_cases, run
+from host.paths import FIRMWARE
+from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepResult, decode, encode
+from host.study.loop import CONFIGS
+from host.study.runs import load_setup
+
+
+def test_the_emulator_is_installed():
+    """No silent pass: without qemu-system-arm the PIL cannot run, and `make setup` installs it."""
+    assert shutil.which(target.QEMU) is not None, f"{target.QEMU} is missing: run `make setup`"
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return run(PilPlan.short())
+
+
+def test_every_output_of_every_step_and_block_call_is_bit_identical_to_x86(short_run):
+    bad = short_run.first_differences()
+    assert short_run.identical, "\n".join(bad)
+    kinds = {c.kind for c in short_run.checks}
+    assert kinds == {"step", "block"}
+    assert all(c.records > 0 and c.identical == c.records for c in short_run.checks)
+
+
+def test_both_main_configurations_are_replayed_on_the_target(short_run):
+    names = {c.name for c in short_run.checks if c.kind == "step"}
+    assert names == {"I.full, gains per rad", "II.FF+PD+VS, gains per rad"}
+
+
+def test_the_stamp_counts_instructions_forty_per_systick_tick(short_run):
+    """-icount shift=0: 1 ns of virtual time per instruction; SysTick at 25 MHz: 40 ns per tick.
+    A loop of known length (two instructions per iteration) reads exactly that."""
+    assert short_run.calib.instructions_per_tick == pytest.approx(40.0, abs=1e-9)
+    assert 0 < short_run.calib.overhead_instructions < 1000
+
+
+def test_every_step_has_a_cost_and_none_overran_its_period(short_run):
+    for c in short_run.costs:
+        assert np.all(c.instructions > 0)
+        assert c.worst * cost.cycles(1.0) < 1e-3 * cost.F_CLK_HZ     # far inside a 1 ms period
+
+
+def test_the_x86_build_of_the_pil_application_answers_as_the_cffi_library():
+    """The host copy of pil_main.c (the one callgrind counts) computes the recorded outputs."""
+    case = record_steps(load_setup(), "II.FF+PD+VS", "x86 copy", n_steps=200)
+    res = decode([case], target.run_host(encode([case])))[0]
+    assert isinstance(res, StepResult) and check_step(res).ok
+
+
+def test_a_difference_is_reported_at_its_first_step_with_the_field_and_both_values():
+    case = record_steps(load_setup(), "I.full", "tampered", n_steps=50)
+    res = StepResult(case, [0, 0], case.expected.copy(), np.zeros(case.expected.shape[:2], np.uint32))
+    f = STEP_OUT_FIELDS.index("torsion_q28")
+    res.outputs[30, 1, f] += 1
+    res.outputs[40, 0, 1] += 1
+    first = check_step(res).first
+    assert first is not None and (first.step, first.joint, first.field) == (30, 1, "torsion_q28")
+    assert first.pil == first.x86 + 1
+    assert "step 30, joint 2, torsion_q28" in str(first)
+
+
+@pytest.mark.parametrize("gain_unit", ["rad", "deg"])
+def test_no_step_of_any_configuration_exceeds_the_virtual_sensor_iteration_bound(gain_unit):
+    """Every period of Fig. 6, every configuration (the x86 core's count, which the PIL shows equal
+    on the target): at most VS_ITERATION_BOUND iterations, and so within the core's cap."""
+    setup = load_setup(gain_unit=gain_unit)
+    for config in CONFIGS:
+        case = record_steps(setup, config, config)
+        it = case.expected[:, :, STEP_OUT_FIELDS.index("vs_iterations")]
+        assert it.max() <= cost.VS_ITERATION_BOUND <= cost.VS_ITERATION_CAP, (config, int(it.max()))
+        assert it.max() > 0                                          # the solver did run
+
+
+def test_the_vectors_cover_every_block_of_the_core():
+    """Every function of core/blocks.h (jfw_vs_update and its _iter form are one block) has a
+    block in the image's table and a case among the vectors."""
+    text = (FIRMWARE / "core" / "blocks.h").read_text()
+    declared = {re.sub(r"_update(_iter)?$", "", n) for n in re.findall(r"^\w[\w ]*\bjfw_(\w+)\(", text, re.M)}
+    cases = build_cases(PilPlan(runs=(), block_scale=0.001, x86=False))
+    assert declared == set(BLOCKS) == {c.block for c in cases if isinstance(c, BlockCase)}
