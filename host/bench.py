@@ -13,6 +13,7 @@ import numpy as np
 from host.control import fw
 from host.hil import rig
 from host.pil import run as pil_run
+from host.study import fixed_vs_float
 from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.study.runs import feedforward_for, load_setup, run_configs
 from sim_plant.bench import bench_plant as plant_figures
@@ -47,6 +48,9 @@ def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
     return float(np.abs(a.link_error_deg - b.link_error_deg).max())
 
 
+RANDOM_SETS = 16
+
+
 def bench_fixed_vs_float(out: Path) -> dict:
     """out/bench/fixed_vs_float.json: the closed-loop agreement of the C core with the float
     reference (the test asserts <= 1e-3 deg; this records the number)."""
@@ -56,6 +60,11 @@ def bench_fixed_vs_float(out: Path) -> dict:
         setup = load_setup(gain_unit=unit)
         for c in MAIN_CONFIGS:
             res["runs"][f"{c}, gains per {unit}"] = fixed_vs_float_deg(setup, c, fw.FixedJointController)
+    res["random_parameter_sets"] = {
+        "what": f"{RANDOM_SETS} seeded random robots and controllers (host/study/fixed_vs_float.py: plant model "
+                "and gains drawn within a factor 2 of Table I/II, the loader's ranges), both gain readings, "
+                "both main configurations",
+        **fixed_vs_float.summary(fixed_vs_float.family(range(RANDOM_SETS), MAIN_CONFIGS))}
     (out / "fixed_vs_float.json").write_text(json.dumps(res, indent=2))
     return res
 

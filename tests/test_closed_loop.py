@@ -15,6 +15,7 @@ from host.study.loop import MAIN_CONFIGS, run_closed_loop
 from host.study.runs import load_setup
 from host.control import fw
 from host.bench import fixed_vs_float_deg
+from host.study import fixed_vs_float
 
 MAX_FIXED_VS_FLOAT_DEG = 1e-3
 
@@ -50,3 +51,29 @@ def test_fixed_point_firmware_matches_the_float_reference_in_the_loop(config, ga
     # a motor across an encoder edge more often, and each such flip is worth Kp * 3.8e-4 rad.
     diff = fixed_vs_float_deg(load_setup(gain_unit=gain_unit), config, fw.FixedJointController)
     assert diff <= MAX_FIXED_VS_FLOAT_DEG, f"max |fixed - float| = {diff:.2e} deg"
+
+
+# --- beyond Table II: seeded random robots and controllers (issue 12) ----------------------------
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fixed_point_matches_float_on_random_parameter_sets_within_the_criterion(seed):
+    """Each set (plant model and controller drawn within a factor 2 of Table I/II, both gain
+    readings, both main configurations): the C core's arithmetic on the float run's own inputs
+    stays within 4 torque LSB and 2e-5 deg of torsion at every step, and the closed loop within
+    1e-3 deg until the first encoder count differs (host/study/fixed_vs_float.py states why the
+    divergence after it is not an arithmetic error)."""
+    cs = fixed_vs_float.family([seed], MAIN_CONFIGS)
+    assert len(cs) == 4
+    assert [v for c in cs for v in c.violations()] == []
+    for c in cs:
+        if c.first_count_flip is None:           # no flip: the whole run is held to the bound
+            assert c.closed_loop_max_deg == c.closed_loop_before_flip_deg <= MAX_FIXED_VS_FLOAT_DEG
+
+
+def test_a_random_set_is_a_different_robot_the_c_loader_accepts():
+    a, b = fixed_vs_float.random_setup(0, "rad"), fixed_vs_float.random_setup(1, "rad")
+    assert a.joints != b.joints and a.joints == fixed_vs_float.random_setup(0, "rad").joints   # seeded
+    for s in (a, b):
+        for j, jp in enumerate(s.joints):
+            fw.load_config(jp)                   # raises if the loader refuses it
+            assert s.plant.motor.inertia_kgm2[j] == jp.j_kgm2 and s.plant.joint.k1_nm_per_deg[j] == jp.k1_nm_per_deg
