@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockResult, StepResult
+from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockResult, Frame, NodeResult, StepResult
 
 
 @dataclass(frozen=True)
@@ -20,15 +20,16 @@ class Difference:
     x86: int
 
     def __str__(self) -> str:
-        where = f"step {self.step}" + (f", joint {self.joint + 1}" if self.joint >= 0 else "")
+        where = f"{'event' if 'node' in self.case else 'step'} {self.step}" + (
+            f", joint {self.joint + 1}" if self.joint >= 0 else "")
         return f"{self.case}: first difference at {where}, {self.field}: Cortex-M4 {self.pil}, x86 {self.x86}"
 
 
 @dataclass(frozen=True)
 class CaseCheck:
     name: str
-    kind: str                    # "step" or "block"
-    records: int                 # steps (x joints) or calls
+    kind: str                    # "step", "block" or "node"
+    records: int                 # steps (x joints), calls or node events
     identical: int               # of them, the bit-identical ones
     first: Difference | None
 
@@ -80,3 +81,31 @@ def check_block(res: BlockResult) -> CaseCheck:
         first = Difference(c.name, k, -1, f"{c.block} output word {f} of {BLOCKS[c.block][2]} (args {c.args[k].tolist()})",
                            int(res.outputs[k, f]), int(c.expected[k, f]))
     return CaseCheck(c.name, "block", n, int((~per_call).sum()), first)
+
+
+def _frame_diff(pil: Frame, x86: Frame) -> tuple[str, int, int]:
+    for i, (name, a, b) in enumerate((("can_id", pil[0], x86[0]), ("len", len(pil[1]), len(x86[1])),
+                                      ("fd", int(pil[2]), int(x86[2])))):
+        if a != b:
+            return name, a, b
+    k = next(i for i, (a, b) in enumerate(zip(pil[1], x86[1])) if a != b)
+    return f"data[{k}]", pil[1][k], x86[1][k]
+
+
+def check_node(res: NodeResult) -> CaseCheck:
+    c = res.case
+    n = len(c.events)
+    if res.init_err != 0:
+        return CaseCheck(c.name, "node", n, 0, Difference(c.name, -1, -1, "jfw_node_init", res.init_err, 0))
+    same = [box == e.expected for box, e in zip(res.outboxes, c.events)]
+    first = None
+    if not all(same):
+        k = same.index(False)
+        box, exp = res.outboxes[k], c.events[k].expected
+        if len(box) != len(exp):
+            first = Difference(c.name, k, -1, "frames in the outbox", len(box), len(exp))
+        else:
+            i = next(i for i, (a, b) in enumerate(zip(box, exp)) if a != b)
+            name, a, b = _frame_diff(box[i], exp[i])
+            first = Difference(c.name, k, -1, f"outbox frame {i} (id 0x{exp[i][0]:03X}) {name}", a, b)
+    return CaseCheck(c.name, "node", n, sum(same), first)

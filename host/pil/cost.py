@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.errors import PilError
-from host.pil.vectors import STEP_OUT_FIELDS, TICKS_INVALID, CalibResult, StepResult
+from host.canbus import dbc
+from host.pil.vectors import EV_RX, STEP_OUT_FIELDS, TICKS_INVALID, CalibResult, NodeResult, StepResult
 
 # The virtual sensor's Newton/bisection iterations per step (jfw_outputs_t.vs_iterations): the
 # core caps them at JFW_VS_MAX_ITER = 40 (the guaranteed bound, its cost is reported too). The
@@ -105,3 +106,31 @@ def max_rate_hz(instructions_per_joint_step: float, joints: int) -> float:
 
 def rates(instructions_per_joint_step: float) -> dict[str, float]:
     return {f"{n}_joints_hz": round(max_rate_hz(instructions_per_joint_step, n)) for n in (1, 2, 6)}
+
+
+@dataclass(frozen=True)
+class NodeCost:
+    """The node layer of one driver per control period (all its calls from one SYNC to the next:
+    ENCODER, SETPOINT, the SYNC that steps and sends TORQUE, the timers), instructions."""
+    case: str
+    per_period: np.ndarray
+
+    def as_dict(self) -> dict:
+        return {"periods": len(self.per_period), "mean": round(float(self.per_period.mean()), 1),
+                "worst": round(float(self.per_period.max()), 1),
+                "resolution_instructions": "40 (one stamp tick: each call is measured once, its state moves on)"}
+
+
+def node_cost(res: NodeResult, calib: CalibResult) -> NodeCost:
+    if np.any(res.ticks == TICKS_INVALID):
+        raise PilError(f"{res.case.name}: a measured node call saw the period interrupt")
+    sync_id = dbc.message("SYNC").frame_id
+    ins = res.ticks.astype(float) * calib.instructions_per_tick
+    periods, acc, seen = [], 0.0, False
+    for e, v in zip(res.case.events, ins):
+        acc += v
+        if e.kind == EV_RX and e.frame is not None and e.frame[0] == sync_id:
+            if seen:
+                periods.append(acc)
+            acc, seen = 0.0, True
+    return NodeCost(res.case.name, np.asarray(periods if periods else [0.0]))

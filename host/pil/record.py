@@ -2,7 +2,9 @@
 
 Step vectors are recorded from the in-process fixed-point closed loop (host.study.loop with the C
 core through cffi): every joint's integer inputs and outputs at every period, so the image replays
-exactly what the x86 core saw. Block vectors are the cffi block tests' kinds of sweep (the same
+exactly what the x86 core saw. Node vectors are a lockstep session of the rig over a memory bus
+with the drivers' node layer through cffi (host/hil/virtual.py): every frame and time each node
+was given and its outbox after it. Block vectors are the cffi block tests' kinds of sweep (the same
 grids, seeds and corners as tests/test_fw_blocks.py and tests/test_fw_qmath.py), evaluated by the
 cffi library (libjointfw.so) the tests use."""
 from __future__ import annotations
@@ -12,10 +14,17 @@ from typing import Callable
 
 import numpy as np
 
+from host.canbus import dbc
+from host.canbus.transport import MemoryBus
+from host.canbus.wire import DriverState, NmtCommand
 from host.control import fw
 from host.control.params import JointControlParams
-from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepCase
-from host.study.loop import run_closed_loop
+from host.errors import PilError
+from host.hil.session import NODES, RigSession, quantized_setpoints
+from host.hil.virtual import VirtualDriver, monotonic_us
+from host.pil.vectors import (BLOCKS, EV_BOOT, EV_PROCESS, EV_RX, STEP_OUT_FIELDS, BlockCase, Frame, NodeCase,
+                              NodeEvent, StepCase)
+from host.study.loop import run_closed_loop, setpoints_for
 from host.study.runs import StudySetup, feedforward_for
 
 
@@ -255,3 +264,69 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
         cases.append(block_case(f"vs (eta {eta}, psi {psi:g}, xi {xi:g})", "vs",
                                 replace(p, eta=eta, psi=psi, xi=xi), tau[:, None]))
     return cases
+
+
+# --- the node layer: one driver's events in a session over a memory bus ------------------------------
+
+class RecordingDriver(VirtualDriver):
+    """host.hil.virtual's driver (the node layer through cffi), keeping every call it makes into
+    the node layer with its time, its frame and the outbox after it: the events of a PIL NODE case.
+    Its clock: while OPERATIONAL the lockstep's own, one control period per SYNC received and 1 us
+    per other call, so the run's timers (HEARTBEAT, TELEMETRY, the SYNC watchdog) go as on a bus at
+    1 kHz whatever the build machine's load (a wall clock trips the SYNC watchdog when the machine
+    is slow); before and after, the wall clock's progress (the host's configuration waits for
+    HEARTBEATs in wall time)."""
+
+    def __init__(self, node_id: int, params: JointControlParams | None = None, period_us: int = 1000) -> None:
+        self.events: list[NodeEvent] = []
+        self._now, self._period_us, self._wall = 1_000_000, period_us, monotonic_us()
+        self._sync_id = dbc.message("SYNC").frame_id
+        super().__init__(node_id, params, clock_us=self._clock)
+
+    def _clock(self) -> int:
+        wall = monotonic_us()
+        operational = hasattr(self, "node") and self.state == DriverState.OPERATIONAL
+        self._now += 1 if operational else max(1, wall - self._wall)
+        self._wall = wall
+        return self._now
+
+    def _boot(self) -> None:
+        super()._boot()
+        self.events.append(NodeEvent(EV_BOOT, self._now, block=fw.block_values(self.stored)))
+
+    def _store(self, now: int) -> None:
+        raise PilError("a recorded session asked for PARAM STORE: the PIL image has no storage")
+
+    def on_frame(self, can_id: int, data: bytes, fd: bool) -> list[Frame]:
+        if self.lib.jfw_node_reset_requested(self.node):
+            raise PilError("a recorded session reset the node: the PIL image has no parameter file")
+        if can_id == self._sync_id:
+            self._now += self._period_us - 1
+        out = super().on_frame(can_id, data, fd)
+        self.events.append(NodeEvent(EV_RX, self._now, frame=(can_id, bytes(data), bool(fd)), expected=list(out)))
+        return out
+
+    def poll(self) -> list[Frame]:
+        out = super().poll()
+        self.events.append(NodeEvent(EV_PROCESS, self._now, expected=list(out)))
+        return out
+
+
+def record_nodes(setup: StudySetup, config: str, cycles: int | None = None) -> list[NodeCase]:
+    """A lockstep session over a memory bus (host/hil/session.py, as tests/test_rig_protocol.py
+    runs it): boot, configuration over CAN, START, `cycles` periods of `config` (all: None), STOP;
+    one NODE case per driver."""
+    ff = feedforward_for(setup)
+    bus = MemoryBus()
+    drivers = [RecordingDriver(n, period_us=round(setup.ts_s * 1e6)) for n in NODES[:len(setup.joints)]]
+    for d in drivers:
+        bus.attach(d)
+    session = RigSession(setup, bus.endpoint, NODES, progress=lambda s: None)
+    session.configure()
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    session.run(config, ff, quantized_setpoints(setpoints_for(config, ff)), "lockstep", cycles=cycles)
+    faulted = [d.node_id for d in drivers if d.state == DriverState.FAULT or d.node.joint.last_error != 0]
+    if faulted:
+        raise PilError(f"the recorded {config} session faulted node(s) {faulted}: not a run to replay")
+    session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL)
+    return [NodeCase(f"node {d.node_id}, {config} session", d.node_id, d.events) for d in drivers]

@@ -10,9 +10,10 @@ from pathlib import Path
 
 from host.errors import PilError
 from host.pil import cost, target
-from host.pil.check import CaseCheck, check_block, check_step
-from host.pil.record import block_cases, record_steps
-from host.pil.vectors import BlockResult, CalibCase, CalibResult, Case, StepCase, StepResult, decode, encode
+from host.pil.check import CaseCheck, check_block, check_node, check_step
+from host.pil.record import block_cases, record_nodes, record_steps
+from host.pil.vectors import (BlockResult, CalibCase, CalibResult, Case, NodeResult, StepCase, StepResult, decode,
+                              encode)
 from host.study.loop import CONFIGS
 from host.study.runs import load_setup
 
@@ -20,6 +21,7 @@ from host.study.runs import load_setup
 # II.FF+PD+VS: PD_VS) with Table I's gains per rad, and the two main ones with them per deg
 FULL_RUNS: tuple[tuple[str, str], ...] = tuple((c, "rad") for c in CONFIGS) + (("I.full", "deg"), ("II.FF+PD+VS", "deg"))
 SHORT_RUNS: tuple[tuple[str, str], ...] = (("I.full", "rad"), ("II.FF+PD+VS", "rad"))
+NODE_CONFIGS = ("I.full", "II.FF+PD+VS")      # lockstep sessions replayed through the node layer
 
 
 @dataclass(frozen=True)
@@ -29,11 +31,15 @@ class PilPlan:
     reps: int = 8                     # runs of each step per measurement (resolution 40 / reps)
     block_scale: float = 1.0          # < 1: thinned block sweeps
     x86: bool = True                  # callgrind counts of the same vectors on x86-64
+    node_configs: tuple[str, ...] = NODE_CONFIGS
+    node_cycles: int | None = None    # periods of each node session (None: the whole trajectory)
 
     @staticmethod
     def short() -> "PilPlan":
-        """The case of `make test`: the two main configurations' first 400 periods, thinned sweeps."""
-        return PilPlan(runs=SHORT_RUNS, n_steps=400, reps=2, block_scale=0.03, x86=False)
+        """The case of `make test`: the two main configurations' first 400 periods, thinned sweeps,
+        one 300-period session through the node layer."""
+        return PilPlan(runs=SHORT_RUNS, n_steps=400, reps=2, block_scale=0.03, x86=False,
+                       node_configs=("II.FF+PD+VS",), node_cycles=300)
 
 
 @dataclass
@@ -41,6 +47,7 @@ class PilReport:
     checks: list[CaseCheck]
     calib: CalibResult
     costs: list[cost.StepCost]
+    node_costs: list[cost.NodeCost] = field(default_factory=list)
     x86: dict = field(default_factory=dict)
     wall_s: float = 0.0
 
@@ -71,6 +78,8 @@ class PilReport:
         rates = {mode: {"from_worst_measured": cost.rates(v["worst"]),
                         "from_bound_at_iteration_cap": cost.rates(v["bound_at_iteration_cap"])}
                  for mode, v in per_mode.items()}
+        node = {c.case: c.as_dict() for c in self.node_costs}
+        node_worst = max((c.per_period.max() for c in self.node_costs), default=0.0)
         return {
             "command": "make pil" if plan.n_steps is None else "make test (short PIL case)",
             "target": f"QEMU {target.MACHINE} (Cortex-M4), -icount {target.ICOUNT}, image "
@@ -78,6 +87,7 @@ class PilReport:
             "bit_identity": {
                 "steps_identical_pct": round(self.share_identical("step"), 4),
                 "block_calls_identical_pct": round(self.share_identical("block"), 4),
+                "node_events_identical_pct": round(self.share_identical("node"), 4),
                 "all_identical": self.identical,
                 "first_differences": self.first_differences(),
                 "cases": [c.as_dict() for c in self.checks],
@@ -101,7 +111,13 @@ class PilReport:
             "max_control_rate": {"f_clk_hz": cost.F_CLK_HZ, "cpu_budget": cost.CPU_BUDGET,
                                  "what": "the joint steps only (jfw_step per joint per period), at the "
                                          "estimated cycles; the node layer's frame handling is not in it",
-                                 "per_mode": rates},
+                                 "per_mode": rates,
+                                 "with_the_node_layer": {
+                                     "what": "one driver's node layer per period, its worst period (frames in, "
+                                             "E2E, the step, TORQUE out, timers) in the recorded sessions",
+                                     "worst_instructions_per_joint_period": round(float(node_worst), 1),
+                                     **(cost.rates(float(node_worst)) if node_worst > 0 else {})}},
+            "node_layer_instructions_per_period": node,
             "vs_newton": {"iterations_max": self.vs_iterations_max, "bound": cost.VS_ITERATION_BOUND,
                           "cap": cost.VS_ITERATION_CAP,
                           "within_bound": self.vs_iterations_max <= cost.VS_ITERATION_BOUND},
@@ -115,6 +131,8 @@ def build_cases(plan: PilPlan) -> list[Case]:
     for config, unit in plan.runs:
         cases.append(record_steps(setups[unit], config, f"{config}, gains per {unit}", plan.n_steps, plan.reps))
     cases += block_cases(setups["rad"].joints[0], setups["deg"].joints[0], plan.block_scale)
+    for config in plan.node_configs:
+        cases += record_nodes(setups["rad"], config, plan.node_cycles)
     return cases
 
 
@@ -149,13 +167,17 @@ def run(plan: PilPlan, emulator: target.Emulator | None = None) -> PilReport:
     calib = next(r for r in results if isinstance(r, CalibResult))
     checks: list[CaseCheck] = []
     costs: list[cost.StepCost] = []
+    node_costs: list[cost.NodeCost] = []
     for r in results:
         if isinstance(r, StepResult):
             checks.append(check_step(r))
             costs.append(cost.step_cost(r, calib))
         elif isinstance(r, BlockResult):
             checks.append(check_block(r))
-    rep = PilReport(checks, calib, costs)
+        elif isinstance(r, NodeResult):
+            checks.append(check_node(r))
+            node_costs.append(cost.node_cost(r, calib))
+    rep = PilReport(checks, calib, costs, node_costs)
     if plan.x86:
         rep.x86 = x86_costs([c for c in cases if isinstance(c, StepCase)], costs)
     rep.wall_s = time.perf_counter() - t0
@@ -171,8 +193,9 @@ def image_size() -> dict:
 
 
 def summary_lines(rep: PilReport, d: dict) -> list[str]:
-    lines = [f"pil: {d['bit_identity']['steps_identical_pct']:.2f} % of steps and "
-             f"{d['bit_identity']['block_calls_identical_pct']:.2f} % of block calls bit-identical to x86"]
+    bi = d["bit_identity"]
+    lines = [f"pil: {bi['steps_identical_pct']:.2f} % of steps, {bi['block_calls_identical_pct']:.2f} % of block "
+             f"calls and {bi['node_events_identical_pct']:.2f} % of node-layer events bit-identical to x86"]
     lines += [f"pil: {s}" for s in rep.first_differences()]
     for mode, v in d["cortex_m4_instructions_per_joint_step"]["per_mode"].items():
         lines.append(f"pil: Cortex-M4 {mode:8s} mean {v['mean']:7.1f}  worst {v['worst']:7.1f} instructions/step "
@@ -183,6 +206,12 @@ def summary_lines(rep: PilReport, d: dict) -> list[str]:
         r = v["from_worst_measured"]
         lines.append(f"pil: {mode:8s} max rate at 170 MHz, 50 % CPU, CPI 1.5 (worst step): "
                      f"1 joint {r['1_joints_hz']} Hz, 2 joints {r['2_joints_hz']} Hz, 6 joints {r['6_joints_hz']} Hz")
+    for name, v in d["node_layer_instructions_per_period"].items():
+        lines.append(f"pil: node layer {name}: mean {v['mean']:.0f}, worst {v['worst']:.0f} instructions/period")
+    wn = d["max_control_rate"]["with_the_node_layer"]
+    if "1_joints_hz" in wn:
+        lines.append(f"pil: with the node layer (worst period {wn['worst_instructions_per_joint_period']:.0f}): "
+                     f"1 joint {wn['1_joints_hz']} Hz, 2 joints {wn['2_joints_hz']} Hz, 6 joints {wn['6_joints_hz']} Hz")
     nv = d["vs_newton"]
     lines.append(f"pil: virtual sensor iterations max {nv['iterations_max']} (bound {nv['bound']}, cap {nv['cap']})")
     return lines

@@ -1,9 +1,10 @@
 """The vector stream of the PIL image (firmware/port/cortex-m4/pil_main.c documents it): cases
 written as little-endian 32-bit words, the image's answers read back, nothing interpreted here.
 
-Three kinds of case: CALIB (what one stamp tick is, in instructions, and what the measurement
-itself costs), STEP (jfw_step per control period for n joints over a recorded input sequence)
-and BLOCK (one block of core/blocks.h on a list of argument tuples)."""
+Four kinds of case: CALIB (what one stamp tick is, in instructions, and what the measurement
+itself costs), STEP (jfw_step per control period for n joints over a recorded input sequence),
+BLOCK (one block of core/blocks.h on a list of argument tuples) and NODE (the node layer of one
+driver on the frames and times it received in a recorded session, its outbox after each)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -11,7 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 MAGIC = 0x314C4950
-KIND_STEP, KIND_BLOCK, KIND_CALIB = 1, 2, 3
+KIND_STEP, KIND_BLOCK, KIND_CALIB, KIND_NODE = 1, 2, 3, 4
+EV_BOOT, EV_RX, EV_PROCESS = 0, 1, 2         # pil_main.c PIL_EV_*
+FRAME_DATA = 64                              # JFW_FRAME_MAX_DATA
+FRAME_WORDS = 3 + FRAME_DATA // 4
 CALIB_REPS = 1024                 # pil_main.c PIL_CALIB_REPS
 TICKS_INVALID = 0xFFFFFFFF
 STEP_IN_FIELDS = ("enc_count", "pos_ref_q24", "vel_ref_q22", "tau_ff_q16", "mode")
@@ -63,6 +67,33 @@ class BlockCase:
     expected_cfg: np.ndarray | None = None  # the x86 jfw_config_t as words
 
 
+Frame = tuple[int, bytes, bool]          # can_id, data, fd (as host.hil.virtual)
+
+
+@dataclass
+class NodeEvent:
+    kind: int                      # EV_BOOT / EV_RX / EV_PROCESS
+    now_us: int
+    frame: Frame | None = None     # EV_RX: the frame received
+    block: list[int] | None = None  # EV_BOOT: the block booted (micro-units)
+    expected: list[Frame] = field(default_factory=list)    # the x86 node's outbox after it
+
+
+@dataclass
+class NodeCase:
+    name: str
+    node_id: int
+    events: list[NodeEvent]
+
+
+@dataclass
+class NodeResult:
+    case: NodeCase
+    init_err: int
+    outboxes: list[list[Frame]]
+    ticks: np.ndarray              # per event
+
+
 @dataclass
 class CalibResult:
     n_loops: int
@@ -96,7 +127,12 @@ class BlockResult:
     outputs: np.ndarray          # [n, n_out] uint32
 
 
-Case = CalibCase | StepCase | BlockCase
+Case = CalibCase | StepCase | BlockCase | NodeCase
+
+
+def _frame_words(f: Frame) -> bytes:
+    can_id, data, fd = f
+    return _w(can_id, len(data), 1 if fd else 0) + bytes(data).ljust(FRAME_DATA, b"\0")
 
 
 def _w(*v: int) -> bytes:
@@ -112,6 +148,16 @@ def encode(cases: list[Case]) -> bytes:
     for c in cases:
         if isinstance(c, CalibCase):
             out.append(_w(KIND_CALIB, c.n_loops))
+        elif isinstance(c, NodeCase):
+            out.append(_w(KIND_NODE, c.node_id, len(c.events)))
+            for e in c.events:
+                out.append(_w(e.kind) + np.asarray([e.now_us], dtype="<i8").tobytes())
+                if e.kind == EV_BOOT:
+                    assert e.block is not None
+                    out.append(_params(e.block))
+                elif e.kind == EV_RX:
+                    assert e.frame is not None
+                    out.append(_frame_words(e.frame))
         elif isinstance(c, StepCase):
             n, nj, _ = c.inputs.shape
             out.append(_w(KIND_STEP, nj, n, c.reps, c.period_us))
@@ -146,11 +192,27 @@ class _Reader:
             raise VectorFormatError(f"{what}: header {got}, expected {want}")
 
 
-def decode(cases: list[Case], data: bytes) -> list[CalibResult | StepResult | BlockResult]:
+Result = CalibResult | StepResult | BlockResult | NodeResult
+
+
+def decode(cases: list[Case], data: bytes) -> list[Result]:
     r = _Reader(data)
-    res: list[CalibResult | StepResult | BlockResult] = []
+    res: list[Result] = []
     for c in cases:
-        if isinstance(c, CalibCase):
+        if isinstance(c, NodeCase):
+            r.expect(c.name, [KIND_NODE, c.node_id, len(c.events)])
+            init_err = int(r.take(1)[0])
+            boxes, ticks = [], []
+            for _ in c.events:
+                n_tx, t = (int(v) for v in r.take(2))
+                ticks.append(t)
+                box = []
+                for _ in range(n_tx):
+                    w = r.take(FRAME_WORDS)
+                    box.append((int(w[0]), w[3:].tobytes()[:int(w[1])], bool(w[2])))
+                boxes.append(box)
+            res.append(NodeResult(c, init_err, boxes, np.asarray(ticks, dtype=np.uint32)))
+        elif isinstance(c, CalibCase):
             r.expect("calib", [KIND_CALIB, c.n_loops])
             loop, empty = (int(v) for v in r.take(2))
             res.append(CalibResult(c.n_loops, loop, empty))

@@ -48,9 +48,9 @@ $(OUT)/pil.elf: $(PORT_SRCS) $(CORE_SRCS) $(NODE_SRCS) $(HDRS) mps2_an386.ld $(G
 	mv -f $@.tmp $@
 	@arm-none-eabi-size $@
 
-$(OUT)/pil_host: board_host.c pil_main.c $(CORE_SRCS) $(HDRS)
+$(OUT)/pil_host: board_host.c pil_main.c $(CORE_SRCS) $(NODE_SRCS) $(HDRS) $(GEN)/fj_can.c $(GEN)/fj_can.h
 	@mkdir -p $(OUT)
-	$(CC_HOST) -std=c11 $(WARN) -O2 -g -DPIL_HOST_MAIN $(INC) board_host.c pil_main.c $(CORE_SRCS) -o $@.tmp
+	$(CC_HOST) -std=c11 $(WARN) -O2 -g -DPIL_HOST_MAIN $(INC) board_host.c pil_main.c $(CORE_SRCS) $(NODE_SRCS) -x c $(GEN)/fj_can.c -o $@.tmp
 	mv -f $@.tmp $@
 
 clean:

@@ -17,6 +17,17 @@
  *                                             out: kind, id, n_calls, n_in, n_out, load error,
  *                                                  sizeof(jfw_config_t) / 4, the jfw_config_t,
  *                                                  n_calls x the block's output words
+ *     PIL_NODE   node_id, n_events, then per event: type, now_us (int64), and for PIL_EV_RX the
+ *                frame (can_id, len, fd, 16 data words)
+ *                                             out: kind, node_id, n_events, jfw_node_init's
+ *                                                  error, then per event: the outbox's frame
+ *                                                  count, the ticks of the call, the frames
+ *                The node layer as a port drives it (port/linux/main.c's order): PIL_EV_BOOT boots
+ *                the block that follows its time (JFW_N_PARAMS int64) with jfw_node_boot;
+ *                PIL_EV_RX is jfw_node_rx then jfw_node_process, PIL_EV_PROCESS jfw_node_process
+ *                alone; the outbox after each event is its answer (after a boot it stays for the
+ *                next event, as the Linux port sends it with its next wake-up). A STORE or RESET_NODE request
+ *                is answered by no storage (the recorded sessions have none).
  * One control period per step: the step waits for the period timer (SysTick), then runs each
  * joint's jfw_step `reps` times from the same state (the state is restored before each) between
  * two stamps, so the stamp's resolution (40 instructions on the emulated board) is divided by
@@ -27,12 +38,18 @@
 
 #include "blocks.h"
 #include "board.h"
+#include "jfw_node.h"
 #include "jointfw.h"
 
 #define PIL_MAGIC 0x314C4950u                 /* "PIL1" */
 #define PIL_CALIB 3u
 #define PIL_STEP 1u
 #define PIL_BLOCK 2u
+#define PIL_NODE 4u
+#define PIL_EV_BOOT 0u
+#define PIL_EV_RX 1u
+#define PIL_EV_PROCESS 2u
+#define PIL_FRAME_WORDS (3u + JFW_FRAME_MAX_DATA / 4u)
 #define PIL_CALIB_REPS 1024u
 #define PIL_MAX_JOINTS 8u
 #define PIL_TICKS_INVALID 0xFFFFFFFFu
@@ -355,6 +372,99 @@ static int run_block(void)
     return PIL_OK;
 }
 
+/* --- the node layer, one recorded event per period ---------------------------------------------- */
+
+/* the outbox after an event; after a boot it is left for the next event (the port sends it
+ * with the first frames of its next wake-up, as host/hil/virtual.py does) */
+static int write_outbox(jfw_node_t *node, uint32_t ticks, int keep)
+{
+    uint32_t h[2] = {keep ? 0u : node->tx_count, ticks};
+    if (keep) {
+        return write_words(h, 2);
+    }
+    if (write_words(h, 2) != 0) {
+        return -1;
+    }
+    for (uint32_t i = 0; i < node->tx_count; i++) {
+        const jfw_frame_t *f = &node->tx[i];
+        uint32_t w[PIL_FRAME_WORDS] = {f->can_id, f->len, f->fd};
+        memcpy(&w[3], f->data, JFW_FRAME_MAX_DATA);
+        if (write_words(w, PIL_FRAME_WORDS) != 0) {
+            return -1;
+        }
+    }
+    node->tx_count = 0;
+    return 0;
+}
+
+static int run_node(void)
+{
+    uint32_t h[2];
+    if (read_words(h, 2) != 0) {
+        return PIL_E_FORMAT;
+    }
+    static jfw_node_t node;
+    jfw_node_config_t cfg = {(uint8_t)h[0], 0u, 0u, NULL};
+    uint32_t n = h[1];
+    uint32_t o[4] = {PIL_NODE, h[0], n, (uint32_t)jfw_node_init(&node, &cfg)};
+    if (write_words(o, 4) != 0) {
+        return PIL_E_IO;
+    }
+    if (board_period_start(1000u) != 0) {
+        return PIL_E_TIMER;
+    }
+    for (uint32_t k = 0; k < n; k++) {
+        uint32_t e[3];
+        if (read_words(e, 3) != 0) {
+            return PIL_E_FORMAT;
+        }
+        int64_t now = get64(&e[1]);
+        static jfw_params_t block;
+        static jfw_frame_t f;
+        if (e[0] == PIL_EV_BOOT) {
+            memset(&block, 0, sizeof block);
+            if (read_params(&block) != 0) {
+                return PIL_E_FORMAT;
+            }
+        } else if (e[0] == PIL_EV_RX) {
+            uint32_t w[PIL_FRAME_WORDS];
+            if (read_words(w, PIL_FRAME_WORDS) != 0 || w[1] > JFW_FRAME_MAX_DATA) {
+                return PIL_E_FORMAT;
+            }
+            f.can_id = w[0];
+            f.len = (uint8_t)w[1];
+            f.fd = (uint8_t)w[2];
+            memcpy(f.data, &w[3], JFW_FRAME_MAX_DATA);
+        } else if (e[0] != PIL_EV_PROCESS) {
+            return PIL_E_FORMAT;
+        }
+        board_wait_period();
+        uint32_t p0 = board_periods();
+        uint32_t t0 = board_stamp();
+        if (e[0] == PIL_EV_BOOT) {
+            (void)jfw_node_boot(&node, &block, JFW_OK, 0u, now);
+        } else {
+            if (e[0] == PIL_EV_RX) {
+                jfw_node_rx(&node, &f, now);
+            }
+            if (jfw_node_store_requested(&node)) {
+                (void)jfw_node_store_done(&node, JFW_E_PARAM_STORE, 0u, now);
+            }
+            if (jfw_node_reset_requested(&node)) {
+                (void)jfw_node_boot(&node, NULL, JFW_E_PARAM_FILE, 0u, now);
+            }
+            jfw_node_process(&node, now);
+        }
+        uint32_t t1 = board_stamp();
+        uint32_t m = board_stamp_modulus();
+        uint32_t ticks = board_periods() == p0 ? (t1 + m - t0) % m : PIL_TICKS_INVALID;
+        if (write_outbox(&node, ticks, e[0] == PIL_EV_BOOT) != 0) {
+            return PIL_E_IO;
+        }
+    }
+    return PIL_OK;
+}
+
 int pil_run(void);
 int pil_run(void)
 {
@@ -377,6 +487,8 @@ int pil_run(void)
             rc = run_block();
         } else if (kind == PIL_CALIB) {
             rc = run_calib();
+        } else if (kind == PIL_NODE) {
+            rc = run_node();
         } else {
             rc = PIL_E_FORMAT;
         }
