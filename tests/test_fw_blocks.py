@@ -16,6 +16,7 @@ from host.control.friction import friction_nm, stribeck_exp
 from host.control.hysteresis import InverseHysteresis
 from host.control.params import JointControlParams, load_joint_params
 from host.control.fw import load_config, load_library, quantized_params
+from host.pil.sweeps import omega_grid, torque_history
 
 P = load_joint_params()[0]
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
@@ -117,12 +118,6 @@ SIG_MAX_LSB = 14.0
 SIG_MIN_SNR_DB = 150.0
 FRIC_MAX_LSB = 1.5       # Q16 output: one final rounding + ~0.3 LSB from sig, exp and B w
 FRIC_MIN_SNR_DB = 110.0  # friction ~10 Nm, error <= 1.5 LSB (2.3e-5 Nm): >= 112 dB
-
-
-def omega_grid():
-    near = np.linspace(-0.03, 0.03, 6001)          # the sigmoid's width is ~2/gamma = 4e-3 rad/s
-    far = np.linspace(-20, 20, 8001)
-    return np.unique(np.round(np.concatenate([near, far, [0.0]]) * 2**22).astype(np.int64))
 
 
 def test_sigmoid_eq4_dense_sweep(fw):
@@ -239,15 +234,6 @@ def test_alpha_eq14_dense_sweep(fw):
 # |x|^eta at 5e-8 relative. Budget: <= 4 torque LSB -> 140 LSB(Q28) = 5e-7 deg.
 VS_MAX_LSB = 140.0
 VS_MIN_SNR_DB = 100.0    # torsion ~0.1 deg against <= 5e-7 deg: >= 106 dB
-
-
-def torque_history(seed: int, n: int, amp: float) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) * 1e-3
-    tau = np.zeros(n)
-    for f in (0.3, 0.7, 1.9, 4.1):
-        tau += rng.normal() * np.sin(2 * np.pi * f * t + rng.uniform(0, 6.3))
-    return amp * tau / np.max(np.abs(tau))
 
 
 @pytest.mark.parametrize("seed,amp", [(0, 300.0), (1, 50.0), (2, 5.0), (3, 400.0)])

@@ -33,17 +33,27 @@ def short_run():
     return run(PilPlan.short())
 
 
-def test_every_output_of_every_step_and_block_call_is_bit_identical_to_x86(short_run):
+def test_every_output_of_every_step_block_call_and_node_event_is_bit_identical_to_x86(short_run):
     bad = short_run.first_differences()
     assert short_run.identical, "\n".join(bad)
     kinds = {c.kind for c in short_run.checks}
-    assert kinds == {"step", "block"}
+    assert kinds == {"step", "block", "node"}
     assert all(c.records > 0 and c.identical == c.records for c in short_run.checks)
 
 
 def test_both_main_configurations_are_replayed_on_the_target(short_run):
     names = {c.name for c in short_run.checks if c.kind == "step"}
     assert names == {"I.full, gains per rad", "II.FF+PD+VS, gains per rad"}
+
+
+def test_the_node_layer_steps_and_answers_every_period_of_the_session(short_run):
+    """The recorded session is a real run: each driver sent a TORQUE per SYNC, and the image's
+    node layer cost per period includes a step (more than the step's own minimum)."""
+    nodes = [c for c in short_run.checks if c.kind == "node"]
+    assert len(nodes) == 2 and all(c.ok for c in nodes)
+    step_min = min(float(c.instructions.min()) for c in short_run.costs)
+    for nc in short_run.node_costs:
+        assert len(nc.per_period) >= 299 and float(np.median(nc.per_period)) > step_min
 
 
 def test_the_stamp_counts_instructions_forty_per_systick_tick(short_run):

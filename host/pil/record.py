@@ -22,6 +22,7 @@ from host.control.params import JointControlParams
 from host.errors import PilError
 from host.hil.session import NODES, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver, monotonic_us
+from host.pil.sweeps import omega_grid, torque_history
 from host.pil.vectors import (BLOCKS, EV_BOOT, EV_PROCESS, EV_RX, STEP_OUT_FIELDS, BlockCase, Frame, NodeCase,
                               NodeEvent, StepCase)
 from host.study.loop import run_closed_loop, setpoints_for
@@ -168,21 +169,6 @@ def block_case(name: str, block: str, params: JointControlParams, args) -> Block
 def _i64_words(v: np.ndarray) -> np.ndarray:
     u = np.asarray(v, dtype=np.int64).astype(np.uint64)
     return np.stack([(u & 0xFFFFFFFF).astype(np.int64), (u >> np.uint64(32)).astype(np.int64)], axis=1)
-
-
-def omega_grid() -> np.ndarray:
-    near = np.linspace(-0.03, 0.03, 6001)
-    far = np.linspace(-20, 20, 8001)
-    return np.unique(np.round(np.concatenate([near, far, [0.0]]) * 2**22).astype(np.int64))
-
-
-def torque_history(seed: int, n: int, amp: float) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    t = np.arange(n) * 1e-3
-    tau = np.zeros(n)
-    for f in (0.3, 0.7, 1.9, 4.1):
-        tau += rng.normal() * np.sin(2 * np.pi * f * t + rng.uniform(0, 6.3))
-    return amp * tau / np.max(np.abs(tau))
 
 
 def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float = 1.0) -> list[BlockCase]:
