@@ -47,7 +47,15 @@ BEYOND_BUDGET = {
 DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood_targeted_avail")
 
 
-@pytest.fixture(scope="module")
+# The suite judges wall-clock timing inside UML (a SYNC watchdog of 1 s, floods at full rate): it
+# shares its xdist worker with the other CPU-heavy, wall-clock-free tests of the "wallclock" group
+# (the PIL, the random parameter sets), which then run before or after it, never beside it
+# (make test: --dist loadgroup). Session scope: the worker may interleave the group's modules, and
+# a module fixture would then run the 2-minute suite again.
+pytestmark = pytest.mark.xdist_group("wallclock")
+
+
+@pytest.fixture(scope="session")
 def faults(tmp_path_factory):
     try:
         plan = bus.probe(IFACE)

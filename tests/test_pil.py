@@ -22,6 +22,9 @@ from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepResult, dec
 from host.study.loop import CONFIGS
 from host.study.runs import load_setup
 
+# CPU-heavy (QEMU, recorded runs): on the HIL fault suite's worker, not beside it (test_hil_faults.py)
+pytestmark = pytest.mark.xdist_group("wallclock")
+
 
 def test_the_emulator_is_installed():
     """No silent pass: without qemu-system-arm the PIL cannot run, and `make setup` installs it."""
