@@ -81,6 +81,7 @@ def bench_pil(out: Path) -> dict:
         print(line)
     bi = d["bit_identity"]
     return {"steps_identical_pct": bi["steps_identical_pct"], "block_calls_identical_pct": bi["block_calls_identical_pct"],
+            "node_events_identical_pct": bi["node_events_identical_pct"],
             "vs_newton": d["vs_newton"], "written": str(out / "pil.json")}
 
 

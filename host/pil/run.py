@@ -98,6 +98,9 @@ class PilReport:
                             "resolution_instructions": self.calib.instructions_per_tick / plan.reps},
             "cortex_m4_instructions_per_joint_step": {
                 "what_it_is": cost.INSTRUCTIONS_ARE,
+                "per_mode_is": "over the mode's cases: mean = the largest case mean, worst = the largest single "
+                               "step, bound_at_iteration_cap = the worst step with its solver at 40 iterations "
+                               "(fit: instructions per iteration)",
                 "per_mode": {k: {kk: vv for kk, vv in v.items() if kk != "cases"} | {"cases": v["cases"]}
                              for k, v in per_mode.items()},
                 "per_case": {c.case: c.as_dict() for c in self.costs},
