@@ -158,12 +158,12 @@ cross: $(BUILD)/m4/libjointfw.a $(BUILD)/m4/libjfwnode.a
 # defined before its first use as a prerequisite (make expands those when it reads the rule)
 TOML_DEFAULTS := $(BUILD)/gen/toml_defaults.h
 CLANG_TIDY  ?= clang-tidy
-STYLE_SRCS  := $(wildcard core/*.c node/*.c port/linux/*.c fuzz/*.c bench/*.c)
-STYLE_HDRS  := $(wildcard core/*.h node/*.h port/linux/*.h include/*.h)
+STYLE_SRCS  := $(wildcard core/*.c node/*.c port/linux/*.c port/cortex-m4/*.c fuzz/*.c bench/*.c)
+STYLE_HDRS  := $(wildcard core/*.h node/*.h port/linux/*.h port/cortex-m4/*.h include/*.h)
 check-style: $(GEN)/fj_can.h $(GEN)/fj_dbc.h $(TOML_DEFAULTS)
 	$(CLANG_TIDY) --quiet --checks='-*,readability-braces-around-statements' --warnings-as-errors='*' \
 	  --header-filter='^(core|node|include|port|fuzz|bench)/' $(STYLE_SRCS) \
-	  -- -std=c11 -D_GNU_SOURCE -DFJ_HAVE_CAN_GEN -Iinclude -Icore -I$(GEN) -Iport/linux
+	  -- -std=c11 -D_GNU_SOURCE -DFJ_HAVE_CAN_GEN -Iinclude -Icore -I$(GEN) -Iport/linux -Iport/cortex-m4
 	$(PY) tools/check_macro_braces.py $(STYLE_SRCS) $(STYLE_HDRS)
 	@echo "check-style: braces around every statement body (MISRA C:2012 15.6)"
 
