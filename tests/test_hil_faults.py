@@ -28,7 +28,6 @@ from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
-pytestmark = pytest.mark.hil
 
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
@@ -52,7 +51,7 @@ DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood
 # (the PIL, the random parameter sets), which then run before or after it, never beside it
 # (make test: --dist loadgroup). Session scope: the worker may interleave the group's modules, and
 # a module fixture would then run the 2-minute suite again.
-pytestmark = pytest.mark.xdist_group("wallclock")
+pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("wallclock")]
 
 
 @pytest.fixture(scope="session")

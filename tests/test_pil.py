@@ -19,6 +19,7 @@ from host.pil.record import record_steps
 from host.pil.run import PilPlan, build_cases, run
 from host.paths import FIRMWARE
 from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepResult, decode, encode
+from host.study import fixed_vs_float
 from host.study.loop import CONFIGS
 from host.study.runs import load_setup
 
@@ -101,6 +102,15 @@ def test_no_step_of_any_configuration_exceeds_the_virtual_sensor_iteration_bound
         it = case.expected[:, :, STEP_OUT_FIELDS.index("vs_iterations")]
         assert it.max() <= cost.VS_ITERATION_BOUND <= cost.VS_ITERATION_CAP, (config, int(it.max()))
         assert it.max() > 0                                          # the solver did run
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_no_step_on_a_random_parameter_set_exceeds_the_iteration_bound(seed):
+    for unit in ("rad", "deg"):
+        setup = fixed_vs_float.random_setup(seed, unit)
+        for config in ("I.full", "II.FF+PD+VS"):
+            it = record_steps(setup, config, config).expected[:, :, STEP_OUT_FIELDS.index("vs_iterations")]
+            assert 0 < it.max() <= cost.VS_ITERATION_BOUND, (unit, config, int(it.max()))
 
 
 def test_the_vectors_cover_every_block_of_the_core():

@@ -6,7 +6,8 @@
  * with g the factor of (16) on the old x. Eq. (13) is solved implicitly because the explicit
  * form (beta on the old x) is unstable for w < 0.5 (ARCHITECTURE.md step 4). F is strictly
  * increasing and the root is bracketed, so a bracketed Newton iteration converges; within a
- * control period the torque changes little and it stops after 2-3 iterations.
+ * control period the torque changes little and it stops after 2-3 iterations, at one LSB of the
+ * Q16 torque (at most 5 on Fig. 6, 7 on the random parameter sets: tests/test_pil.py).
  *
  * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
  * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as
@@ -18,6 +19,7 @@
 
 #define D_LIM_Q28 ((int64_t)1 << 29)       /* +-2 deg */
 #define ONE_Q30 ((int64_t)1 << 30)
+#define VS_F_TOL_Q16 1                     /* stop at |F| <= 1 LSB of the Q16 torque */
 
 static int64_t k3d2_q14(const jfw_config_t *cfg, int64_t d_q28)
 {
@@ -60,8 +62,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     }
     const int64_t d0 = *delta_q28, x0 = *x_q28;
     int64_t dtau = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
-    if (dtau == 0) {
-        return *delta_q28;
+    if (q_abs64(dtau) <= VS_F_TOL_Q16) {
+        return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
     const int dir = dtau > 0 ? 1 : -1;
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
@@ -77,16 +79,29 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     }
     dtau = q_clamp64(dtau, -((int64_t)1 << 33), (int64_t)1 << 33);
     int64_t off = q_lsh64(dtau, 28) / den_q16;                            /* < 2^61 */
-    int64_t lo = d0, hi = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet: F is close to linear, so the
+     * first Newton step lands on it (or, rounded, just beyond); the step may go there once (issue
+     * 12: rejecting it as outside the open bracket left bisection alone, 15 iterations) */
+    const int64_t edge = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    bool edge_open = true;
+    int64_t lo = d0, hi = edge;
     if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
     int64_t d = d0;
     for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
         if (iterations) {
             *iterations = (uint8_t)(it + 1);
         }
+        if (d == edge) {
+            edge_open = false;
+        }
         int64_t xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                /* |d - d0| < 2^31 */
         int64_t f = torque_q16(cfg, d, xx) - r_q16;
         if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
+            break;
+        }
+        /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root, F's
+         * own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
+        if (q_abs64(f) <= VS_F_TOL_Q16) {
             break;
         }
         int64_t dn;
@@ -101,7 +116,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         } else {
             dn = lo + (hi - lo) / 2;
         }
-        if (!(dn > lo && dn < hi)) {
+        if (edge_open && ((dir > 0 && dn >= edge) || (dir < 0 && dn <= edge))) {
+            dn = edge;                            /* onto the far end, evaluated next */
+        } else if (!(dn > lo && dn < hi)) {
             dn = lo + (hi - lo) / 2;              /* left the bracket */
         }
         if (dn == d) {

@@ -17,12 +17,13 @@ from host.canbus import dbc
 from host.pil.vectors import EV_RX, STEP_OUT_FIELDS, TICKS_INVALID, CalibResult, NodeResult, StepResult
 
 # The virtual sensor's Newton/bisection iterations per step (jfw_outputs_t.vs_iterations): the
-# core caps them at JFW_VS_MAX_ITER = 40 (the guaranteed bound, its cost is reported too). The
-# bound below is empirical: on Fig. 6 (all six configurations, both gain readings) and the random
-# parameter family the worst step takes 15 (in the first 20 periods, while the observer's torque
-# rises from 0 and x crosses 0, where |x|^eta's slope is steep); 20 is the bound a regression of the
-# solver's convergence must not pass (tests/test_pil.py), and the one the measured worst case holds for.
-VS_ITERATION_BOUND = 20
+# core caps them at JFW_VS_MAX_ITER = 40 (the guaranteed bound; its cost is reported too). The
+# bound below is empirical: on Fig. 6 (all six configurations, both gain readings) the worst step
+# takes 5, on the random parameter sets of host/study/fixed_vs_float.py 7 (the solve stops at one
+# torque LSB and may step onto its bracket's far end, issue 12; before, a step took up to 15, the
+# rejected far end leaving bisection alone); 10 is the bound a regression of the solver's
+# convergence must not pass (tests/test_pil.py), and the one the measured worst case holds for.
+VS_ITERATION_BOUND = 10
 VS_ITERATION_CAP = 40
 
 F_CLK_HZ = 170e6                 # an STM32G4's Cortex-M4 at its top clock
