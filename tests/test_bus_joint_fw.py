@@ -27,22 +27,18 @@ from host.hil.params_file import params_file_text
 from host.hil.plant_node import PlantNode
 from host.control.params import block_crc32
 
-# a CAN bus in UML with wall-clock timing: one such module at a time, on one xdist worker with the
-# other wall-clock and CPU-heavy tests (test_hil_faults.py says why)
-pytestmark = pytest.mark.xdist_group("wallclock")
-
 REPO = Path(__file__).resolve().parent.parent
 FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def fw():
     subprocess.run(["make", "-s", "-C", str(REPO / "firmware" / "port" / "linux"), str(FW)], check=True)
     return FW
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def params_text():
     """The parameter file the rig writes: the joint's parameters, the limits and watchdog timeouts
     at the core's defaults (1000 periods for the SYNC a lockstep driver supervises in wall time)."""

@@ -15,10 +15,6 @@ import pytest
 from host.hil import bus
 import json
 
-# a CAN bus in UML with wall-clock timing: one such module at a time, on one xdist worker with the
-# other wall-clock and CPU-heavy tests (test_hil_faults.py says why)
-pytestmark = pytest.mark.xdist_group("wallclock")
-
 REPO = Path(__file__).resolve().parent.parent
 
 

@@ -55,7 +55,6 @@ def test_fixed_point_firmware_matches_the_float_reference_in_the_loop(config, ga
 
 # --- beyond Table II: seeded random robots and controllers (issue 12) ----------------------------
 
-@pytest.mark.xdist_group("wallclock")       # CPU-heavy: not beside the HIL fault suite
 @pytest.mark.parametrize("seed", range(6))
 def test_fixed_point_matches_float_on_random_parameter_sets_within_the_criterion(seed):
     """Each set (plant model and controller drawn within a factor 2 of Table I/II, both gain

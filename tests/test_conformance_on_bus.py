@@ -13,10 +13,6 @@ import pytest
 
 from host.hil import bus
 
-# a CAN bus in UML with wall-clock timing: one such module at a time, on one xdist worker with the
-# other wall-clock and CPU-heavy tests (test_hil_faults.py says why)
-pytestmark = pytest.mark.xdist_group("wallclock")
-
 REPO = Path(__file__).resolve().parent.parent
 CONFORMANCE = REPO / "tests" / "conformance"
 

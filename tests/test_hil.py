@@ -10,9 +10,7 @@ import pytest
 from host.canbus import wire
 
 REPO = Path(__file__).resolve().parent.parent
-# a CAN bus in UML with wall-clock timing: one such module at a time, on one xdist worker with the
-# other wall-clock and CPU-heavy tests (test_hil_faults.py says why)
-pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("wallclock")]
+pytestmark = pytest.mark.hil
 
 
 def hil(out: Path, *extra: str) -> dict:
@@ -22,7 +20,7 @@ def hil(out: Path, *extra: str) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def lockstep(tmp_path_factory):
     out = tmp_path_factory.mktemp("hil")
     return out, hil(out)

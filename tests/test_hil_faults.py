@@ -28,6 +28,7 @@ from host.hil.faults.suite import cases
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+pytestmark = pytest.mark.hil
 
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
@@ -46,15 +47,7 @@ BEYOND_BUDGET = {
 DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood_targeted_avail")
 
 
-# The suite judges wall-clock timing inside UML (a SYNC watchdog of 1 s, floods at full rate): it
-# shares its xdist worker with the other CPU-heavy, wall-clock-free tests of the "wallclock" group
-# (the PIL, the random parameter sets), which then run before or after it, never beside it
-# (make test: --dist loadgroup). Session scope: the worker may interleave the group's modules, and
-# a module fixture would then run the 2-minute suite again.
-pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("wallclock")]
-
-
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def faults(tmp_path_factory):
     try:
         plan = bus.probe(IFACE)

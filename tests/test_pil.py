@@ -23,9 +23,6 @@ from host.study import fixed_vs_float
 from host.study.loop import CONFIGS
 from host.study.runs import load_setup
 
-# CPU-heavy (QEMU, recorded runs): on the HIL fault suite's worker, not beside it (test_hil_faults.py)
-pytestmark = pytest.mark.xdist_group("wallclock")
-
 
 def test_the_emulator_is_installed():
     """No silent pass: without qemu-system-arm the PIL cannot run, and `make setup` installs it."""
