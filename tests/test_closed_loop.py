@@ -16,6 +16,7 @@ from host.study.runs import load_setup
 from host.control import fw
 from host.bench import fixed_vs_float_deg
 from host.study import fixed_vs_float
+from tests.exclusive import wallclock_exclusive
 
 MAX_FIXED_VS_FLOAT_DEG = 1e-3
 
@@ -62,7 +63,8 @@ def test_fixed_point_matches_float_on_random_parameter_sets_within_the_criterion
     stays within 4 torque LSB and 2e-5 deg of torsion at every step, and the closed loop within
     1e-3 deg until the first encoder count differs (host/study/fixed_vs_float.py states why the
     divergence after it is not an arithmetic error)."""
-    cs = fixed_vs_float.family([seed], MAIN_CONFIGS)
+    with wallclock_exclusive():       # CPU-heavy: not beside the HIL fault suite (tests/exclusive.py)
+        cs = fixed_vs_float.family([seed], MAIN_CONFIGS)
     assert len(cs) == 4
     assert [v for c in cs for v in c.violations()] == []
     for c in cs:

@@ -25,6 +25,7 @@ import pytest
 from host.hil import bus
 from host.control import fw
 from host.hil.faults.suite import cases
+from tests.exclusive import wallclock_exclusive
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
@@ -55,8 +56,9 @@ def faults(tmp_path_factory):
         pytest.skip(str(e))
     out = tmp_path_factory.mktemp("faults")
     buf = io.BytesIO()
-    r = bus.run_on_bus([sys.executable, "-m", "host.hil.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
-                       out=buf, timeout_s=600)
+    with wallclock_exclusive():       # no CPU-heavy test beside the suite's timing (tests/exclusive.py)
+        r = bus.run_on_bus([sys.executable, "-m", "host.hil.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
+                           out=buf, timeout_s=600)
     text = buf.getvalue().decode(errors="replace")
     path = out / "faults.json"
     assert path.exists(), f"no faults.json ({plan.method}, exit {r.returncode}):\n{text[-4000:]}"

@@ -22,6 +22,13 @@ from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepResult, dec
 from host.study import fixed_vs_float
 from host.study.loop import CONFIGS
 from host.study.runs import load_setup
+from tests.exclusive import wallclock_exclusive
+
+
+@pytest.fixture(autouse=True)
+def _not_beside_the_hil_fault_suite():
+    with wallclock_exclusive():       # CPU-heavy: not beside the fault suite's timing (tests/exclusive.py)
+        yield
 
 
 def test_the_emulator_is_installed():
@@ -31,7 +38,8 @@ def test_the_emulator_is_installed():
 
 @pytest.fixture(scope="module")
 def short_run():
-    return run(PilPlan.short())
+    with wallclock_exclusive():
+        return run(PilPlan.short())
 
 
 def test_every_output_of_every_step_block_call_and_node_event_is_bit_identical_to_x86(short_run):
