@@ -4,7 +4,7 @@ PY := .venv/bin/python
 PYTEST_ARGS ?=
 HIL_ARGS ?=
 
-.PHONY: all setup firmware cross test figures bench hil hil-all faults identify sweep clean help
+.PHONY: all setup firmware cross pil pil-image test figures bench hil hil-all faults identify sweep clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -21,15 +21,21 @@ firmware: setup  ## build firmware/build/ (core, cffi library, sanitizer build, 
 cross: setup  ## build the core for Cortex-M4 (soft-float), fail on any float, print sizes
 	@$(MAKE) -s -C firmware cross
 
-test: firmware  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
-	$(PY) -m pytest -q -n 2 --dist loadgroup $(PYTEST_ARGS)
+pil-image: setup
+	@$(MAKE) -s -C firmware/port/cortex-m4 all
+
+pil: firmware pil-image  ## processor-in-the-loop: the core on an emulated Cortex-M4 (QEMU mps2-an386), bit for bit against x86, its cost: out/bench/pil.json
+	$(PY) -m host pil
+
+test: firmware pil-image  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
+	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
 	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
 	@$(MAKE) -s -C firmware test-sanitize
 
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
 
-bench: firmware  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, sweep.json, hil.json
+bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, sweep.json, hil.json
 	$(PY) -m host bench
 
 sweep: firmware  ## robustness sweep on dask (default study: model errors, all six configurations): out/sweep/REPORT.md

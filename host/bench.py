@@ -12,6 +12,8 @@ import numpy as np
 
 from host.control import fw
 from host.hil import rig
+from host.pil import run as pil_run
+from host.study import fixed_vs_float
 from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.study.runs import feedforward_for, load_setup, run_configs
 from host.sweep import bench as sweep_bench
@@ -47,6 +49,9 @@ def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
     return float(np.abs(a.link_error_deg - b.link_error_deg).max())
 
 
+RANDOM_SETS = 16
+
+
 def bench_fixed_vs_float(out: Path) -> dict:
     """out/bench/fixed_vs_float.json: the closed-loop agreement of the C core with the float
     reference (the test asserts <= 1e-3 deg; this records the number)."""
@@ -56,6 +61,11 @@ def bench_fixed_vs_float(out: Path) -> dict:
         setup = load_setup(gain_unit=unit)
         for c in MAIN_CONFIGS:
             res["runs"][f"{c}, gains per {unit}"] = fixed_vs_float_deg(setup, c, fw.FixedJointController)
+    res["random_parameter_sets"] = {
+        "what": f"{RANDOM_SETS} seeded random robots and controllers (host/study/fixed_vs_float.py: plant model "
+                "and gains drawn within a factor 2 of Table I/II, the loader's ranges), both gain readings, "
+                "both main configurations",
+        **fixed_vs_float.summary(fixed_vs_float.family(range(RANDOM_SETS), MAIN_CONFIGS))}
     (out / "fixed_vs_float.json").write_text(json.dumps(res, indent=2))
     return res
 
@@ -63,6 +73,17 @@ def bench_fixed_vs_float(out: Path) -> dict:
 def bench_firmware(out: Path) -> dict:
     subprocess.run(["make", "-s", "-C", "firmware", "bench"], check=True)
     return json.loads((out / "firmware.json").read_text())
+
+
+def bench_pil(out: Path) -> dict:
+    """out/bench/pil.json: the core on the emulated Cortex-M4, bit for bit, and its cost (make pil)."""
+    rep, d = pil_run.write(out)
+    for line in pil_run.summary_lines(rep, d):
+        print(line)
+    bi = d["bit_identity"]
+    return {"steps_identical_pct": bi["steps_identical_pct"], "block_calls_identical_pct": bi["block_calls_identical_pct"],
+            "node_events_identical_pct": bi["node_events_identical_pct"],
+            "vs_newton": d["vs_newton"], "written": str(out / "pil.json")}
 
 
 def bench_hil(out: Path) -> dict:
@@ -76,7 +97,7 @@ def bench_sweep(out: Path) -> dict:
 def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
-                     ("fixed_vs_float", bench_fixed_vs_float), ("sweep", bench_sweep), ("hil", bench_hil)):
+                     ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("sweep", bench_sweep), ("hil", bench_hil)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

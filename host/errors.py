@@ -38,3 +38,8 @@ class LoopAborted(FlexjointError, RuntimeError):
 class IdentificationError(FlexjointError, ValueError):
     """An identification cannot go on: a log or experiment description that does not hold what it
     must (a missing frame, a gap in the samples, a segment without motion), or a fit that failed."""
+
+
+class PilError(FlexjointError, RuntimeError):
+    """A processor-in-the-loop run could not be made (no emulator, no image, the image failed,
+    its answer has the wrong shape). A difference of outputs is a result, not this error."""

@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 
 from host.canbus import wire
+from tests.exclusive import cpu_heavy
 
 REPO = Path(__file__).resolve().parent.parent
-# one UML boot at a time, and not beside the dask sweep test (see tests/test_hil_faults.py)
-pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("cpu_heavy")]
+pytestmark = pytest.mark.hil
 
 
 def hil(out: Path, *extra: str) -> dict:
-    r = subprocess.run([sys.executable, "-m", "host", "hil", "--out", str(out), *extra], cwd=REPO,
-                       capture_output=True, text=True, timeout=900)
+    with cpu_heavy():       # a UML run: not beside the fault suite's timing (tests/exclusive.py)
+        r = subprocess.run([sys.executable, "-m", "host", "hil", "--out", str(out), *extra], cwd=REPO,
+                           capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return json.loads((out / "metrics.json").read_text())
 
@@ -72,8 +73,9 @@ def test_the_candump_log_decodes_with_cantools_and_the_dbc(lockstep):
 
 
 def test_a_paced_run_completes_and_gives_a_real_time_verdict_that_its_exit_status_follows(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "host", "hil", "--out", str(tmp_path), "--mode", "paced"], cwd=REPO,
-                       capture_output=True, text=True, timeout=900)
+    with cpu_heavy():
+        r = subprocess.run([sys.executable, "-m", "host", "hil", "--out", str(tmp_path), "--mode", "paced"],
+                           cwd=REPO, capture_output=True, text=True, timeout=900)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["mode"] == "paced"
     assert set(m["deadline_misses"]) == {"1", "2"}

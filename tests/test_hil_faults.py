@@ -25,13 +25,14 @@ import pytest
 from host.hil import bus
 from host.control import fw
 from host.hil.faults.suite import cases
+from tests.exclusive import wallclock_exclusive
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 # the timing-sensitive floods inside UML: not beside the other UML run (tests/test_hil.py) nor the
 # dask sweep of tests/test_sweep.py, which take the CPU they are timed against (a flood's SYNC gap
 # beyond the 1 s watchdog, 310, was seen in make test under load, never in this module alone)
-pytestmark = [pytest.mark.hil, pytest.mark.xdist_group("cpu_heavy")]
+pytestmark = pytest.mark.hil
 
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
@@ -58,8 +59,9 @@ def faults(tmp_path_factory):
         pytest.skip(str(e))
     out = tmp_path_factory.mktemp("faults")
     buf = io.BytesIO()
-    r = bus.run_on_bus([sys.executable, "-m", "host.hil.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
-                       out=buf, timeout_s=600)
+    with wallclock_exclusive():       # no CPU-heavy test beside the suite's timing (tests/exclusive.py)
+        r = bus.run_on_bus([sys.executable, "-m", "host.hil.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
+                           out=buf, timeout_s=600)
     text = buf.getvalue().decode(errors="replace")
     path = out / "faults.json"
     assert path.exists(), f"no faults.json ({plan.method}, exit {r.returncode}):\n{text[-4000:]}"

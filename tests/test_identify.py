@@ -33,6 +33,7 @@ from host.ident.description import load_description
 from host.ident.logdata import read_frames, segment_samples
 from host.paths import DBC
 from host.study.runs import load_setup
+from tests.exclusive import cpu_heavy
 from sim_plant.friction import motor_friction_nm
 from sim_plant.params import load_plant_params
 from sim_plant.plant import Plant, open_loop_theta
@@ -77,10 +78,6 @@ def test_an_unknown_fixture_is_refused():
         Plant(load_plant_params(), q0_rad=[0.0, 0.0], fixture="vise")
 
 
-# a UML boot and two fitting processes: not beside the HIL fault suite's wall-clock judgements
-HEAVY = pytest.mark.xdist_group("cpu_heavy")
-
-
 @pytest.fixture(scope="module")
 def user_run(tmp_path_factory):
     """A hidden set through the experiments on the HIL (joint_fw drivers on the CAN bus, the
@@ -90,6 +87,11 @@ def user_run(tmp_path_factory):
     except bus.BusUnavailable as e:
         pytest.skip(str(e))
     root = tmp_path_factory.mktemp("ident")
+    with cpu_heavy():       # a UML run and two fitting processes: not beside the fault suite
+        return _user_run(root, plan)
+
+
+def _user_run(root: Path, plan) -> dict:
     true = pipeline.hidden_plant(load_plant_params(), HIDDEN_SEED)
     (root / "hidden.toml").write_text(pipeline.plant_toml_text(true, "the hidden set"))
     buf = io.BytesIO()
@@ -117,13 +119,11 @@ def user_run(tmp_path_factory):
             "metrics": json.loads((user / "out" / "metrics.json").read_text())}
 
 
-@HEAVY
 def test_the_description_points_only_at_the_users_files(user_run):
     d = load_description(user_run["user"] / "experiments.toml")
     assert d.log.parent == user_run["user"].resolve() and d.dbc.name == "bus.dbc"
 
 
-@HEAVY
 def test_the_identified_files_load_as_they_are(user_run):
     s = user_run["metrics"]["sets"]["log"]
     setup = load_setup(plant_toml=s["plant_toml"], control_toml=s["control_toml"])
@@ -133,7 +133,6 @@ def test_the_identified_files_load_as_they_are(user_run):
         assert (user_run["user"] / "out" / png).stat().st_size > 10_000
 
 
-@HEAVY
 def test_every_parameter_identified_by_design_is_within_5_percent_of_the_hidden_truth(user_run):
     cmp = user_run["metrics"]["sets"]["log"]["comparison"]
     errs = pipeline.identifiable_errors(cmp)
@@ -144,14 +143,12 @@ def test_every_parameter_identified_by_design_is_within_5_percent_of_the_hidden_
     assert not bad, bad
 
 
-@HEAVY
 def test_the_closed_loop_with_the_identified_model_is_within_10_percent_of_the_true_model(user_run):
     cl = user_run["metrics"]["sets"]["log"]["closed_loop"]
     assert set(cl) == {"I.full", "II.FF+PD+VS"}
     assert pipeline.worst_ratio(cl) <= 1.10, cl
 
 
-@HEAVY
 def test_the_fit_itself_shows_that_14_bit_cannot_resolve_the_hysteresis(user_run):
     cmp = user_run["metrics"]["sets"]["log"]["comparison"]
     for j in ("0", "1"):
@@ -165,7 +162,6 @@ def test_the_fit_itself_shows_that_14_bit_cannot_resolve_the_hysteresis(user_run
         assert abs(fine["x_sat_deg (derived)"]["rel_error"]) < 0.05
 
 
-@HEAVY
 def test_a_sample_lost_from_the_log_stops_the_fit_with_the_sample_named(user_run):
     desc = load_description(user_run["desc"])
     frames = read_frames(desc)
@@ -178,7 +174,6 @@ def test_a_sample_lost_from_the_log_stops_the_fit_with_the_sample_named(user_run
     assert segment_samples(desc, desc.experiment("friction"), frames)[0].counts.size > 20000
 
 
-@HEAVY
 def test_a_description_without_a_clamped_experiment_is_refused(user_run, tmp_path):
     text = user_run["desc"].read_text()
     head, *exps = text.split("[[experiment]]")

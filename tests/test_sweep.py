@@ -13,6 +13,7 @@ import pytest
 from host.errors import ConfigError
 from host.study.batch import run_batch
 from host.study.runs import load_setup
+from tests.exclusive import cpu_heavy
 from host.sweep.design import PARAMETERS, expand
 from host.sweep.freefall import FreeFallTask, run_free_fall_task
 from host.sweep.model import Task, models_for, run_task, tasks_for
@@ -133,11 +134,11 @@ def test_the_nominal_point_is_the_papers_run(setup, ff):
         assert rows[c]["status"] == "ok"
 
 
-@pytest.mark.xdist_group("cpu_heavy")      # its worker processes: not beside the HIL fault suite
 def test_the_same_sweep_on_one_and_two_workers_gives_the_same_rows_and_resumes(tmp_path):
     spec = parse_spec(SMALL)
-    s1 = run_sweep(spec, tmp_path / "w1", workers=1, progress=lambda s: None)
-    s2 = run_sweep(spec, tmp_path / "w2", workers=2, progress=lambda s: None)
+    with cpu_heavy():       # its worker processes: not beside the HIL fault suite (tests/exclusive.py)
+        s1 = run_sweep(spec, tmp_path / "w1", workers=1, progress=lambda s: None)
+        s2 = run_sweep(spec, tmp_path / "w2", workers=2, progress=lambda s: None)
     assert (s1.workers, s2.workers) == (1, 2)
     rows1 = ResultStore(tmp_path / "w1" / "results").rows()
     rows2 = ResultStore(tmp_path / "w2" / "results").rows()
