@@ -116,6 +116,8 @@ def _rk4_step(p: np.ndarray, y: np.ndarray, u1: float, u2: float, h: float, work
               out: np.ndarray) -> None:
     """out = one classical RK4 step of size h from y (y unchanged); work rows 0-4 are scratch."""
     k1, k2, k3, k4, yt = work[0], work[1], work[2], work[3], work[4]
+    # the four stages written out per mounting: one inlined dispatcher per stage cost the arm 7 %
+    # of its free-fall speed (A/B, min of 12 runs), these two copies nothing
     if p[P_FIXTURE] != 0.0:
         _rhs_fixture(p, y, u1, u2, k1)
         for j in range(N_STATE):
