@@ -245,7 +245,7 @@ void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len)
 /* What the receive check of a cyclic frame says (rx_cyclic). */
 typedef enum {
     RX_DROP = 0,      /* discarded: malformed, or its E2E verdict (committed) discards it */
-    RX_USE = 1,       /* to be used: PRE_OPERATIONAL (CRC only) or FAULT (committed) */
+    RX_USE = 1,       /* to be used: PRE_OPERATIONAL or FAULT (CRC only), or committed */
     RX_PENDING = 2    /* OPERATIONAL, the E2E would accept it: the caller checks the content and
                          calls rx_settle once, which commits the verdict or not */
 } rx_verdict_t;
@@ -260,7 +260,7 @@ static void count_accepted(jfw_node_t *node, jfw_stream_t stream, jfw_e2e_status
 /* The E2E receive check of one cyclic frame of `stream`. A wrong DLC is a malformed frame
  * (rx_reject_count), not an E2E event. Counted in e2e_error_count: every discarded frame (CRC,
  * repeated, out of sequence) and every frame the counter shows lost (bridged). In
- * PRE_OPERATIONAL nothing is supervised: the CRC alone decides. A fault code from the check
+ * PRE_OPERATIONAL and FAULT nothing is supervised: the CRC alone decides. A fault code from the check
  * latches the fault while OPERATIONAL. While OPERATIONAL a frame the E2E would accept is only
  * judged here (RX_PENDING): its verdict moves the receiver only once its content passed too
  * (rx_settle), so a lucky CRC-valid junk frame cannot become the stream's reference. */
@@ -278,7 +278,12 @@ static rx_verdict_t rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_f
     jfw_node_state_t s = jfw_node_state(node);
     bool crc_ok = false;
     const uint32_t counter = jfw_e2e_frame_counter(id, d, len, &crc_ok);
-    if (s != JFW_NODE_OPERATIONAL && s != JFW_NODE_FAULT) {
+    if (s != JFW_NODE_OPERATIONAL) {
+        /* PRE_OPERATIONAL and FAULT: the CRC alone decides, the receiver is not moved. In FAULT
+         * the node only answers SYNC with torque 0, and START resets the receivers anyway;
+         * committing there let a lucky CRC-valid junk frame (1 in 4,096 random frames on the
+         * SYNC id) become the reference, and the genuine SYNCs after it were dropped as out of
+         * sequence: the faulted node went silent instead of sending its torque 0 (seen in CI). */
         if (!crc_ok) {
             node_sat_inc(&node->e2e_errors);
             return RX_DROP;
@@ -286,8 +291,7 @@ static rx_verdict_t rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_f
         return RX_USE;
     }
     jfw_e2e_status_t st = JFW_E2E_CRC_ERROR;
-    if (s == JFW_NODE_OPERATIONAL && jfw_e2e_judge(&node->rx[stream], counter, crc_ok, &st, NULL) == JFW_OK &&
-        jfw_e2e_accepted(st)) {
+    if (jfw_e2e_judge(&node->rx[stream], counter, crc_ok, &st, NULL) == JFW_OK && jfw_e2e_accepted(st)) {
         return RX_PENDING;
     }
     jfw_err_t e = jfw_e2e_commit(&node->rx[stream], counter, crc_ok, &st);
@@ -296,7 +300,7 @@ static rx_verdict_t rx_cyclic(jfw_node_t *node, jfw_stream_t stream, const jfw_f
     } else {
         count_accepted(node, stream, st);
     }
-    if (e != JFW_OK && s == JFW_NODE_OPERATIONAL) {
+    if (e != JFW_OK) {
         node_enter_fault(node, (int32_t)e, id);
     }
     return jfw_e2e_accepted(st) ? RX_USE : RX_DROP;
