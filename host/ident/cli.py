@@ -99,8 +99,8 @@ def _fit_set(name: str, desc_path: Path, prior: PlantParams, true: PlantParams |
 
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    prior_setup = load_setup(control_toml=args.control_params)
-    prior = load_plant_params(args.prior_plant)
+    prior_setup = load_setup(plant_toml=args.prior_plant, control_toml=args.control_params)
+    prior = prior_setup.plant
     control = Path(args.control_params) if args.control_params else None
     true = load_plant_params(args.true_plant) if args.true_plant else None
     plan = default_plan(prior_setup.ts_s, prior.encoder.counts_per_rev)

@@ -141,14 +141,12 @@ def run_plan(plan: Sequence[Experiment], true_plant: PlantParams, prior: StudySe
     ts = prior.ts_s
     nj = len(prior.joints)
     segments = []
-    sessions: dict[int, RigSession] = {}
+    session: RigSession | None = None
     for i, ex in enumerate(plan):
-        if ex.counts_per_rev not in sessions:
+        if session is None or session.setup.joints[0].counts_per_rev != ex.counts_per_rev:
             joints = [dataclasses.replace(jp, counts_per_rev=ex.counts_per_rev) for jp in prior.joints]
-            s = make_session(dataclasses.replace(prior, joints=joints))
-            s.configure()
-            sessions = {ex.counts_per_rev: s}
-        session = sessions[ex.counts_per_rev]
+            session = make_session(dataclasses.replace(prior, joints=joints))
+            session.configure()
         pp = true_plant.with_overrides(encoder={"counts_per_rev": ex.counts_per_rev})
         plant = NoisyTorquePlant(Plant(pp, q0_rad=np.zeros(2), fixture=ex.fixture), noise_nm, seed + i)
         n = ex.tau_nm.size
@@ -170,5 +168,5 @@ def run_plan(plan: Sequence[Experiment], true_plant: PlantParams, prior: StudySe
                                           counts_per_rev=ex.counts_per_rev, joints=tuple(range(nj))))
     return Description(log=log, dbc=DBC, sample_period_s=ts,
                        actuation_delay_periods=prior.joints[0].actuation_delay_periods,
-                       joints=joint_signals(sessions[plan[-1].counts_per_rev].nodes), experiments=tuple(segments),
+                       joints=joint_signals(session.nodes), experiments=tuple(segments),
                        torque_noise_nm=noise_nm)

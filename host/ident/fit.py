@@ -152,15 +152,21 @@ def central_diff(x: np.ndarray, half: int, ts_s: float) -> np.ndarray:
     return d
 
 
-def friction_start(theta_rad: np.ndarray, u_nm: np.ndarray, ts_s: float, gamma: float) -> dict[str, float]:
-    """Equation error of eq. (2) with tau = 0: u = J a + sig(v) (Fc + Fs exp(-(|v|/V)^mu)) + B v on
-    smoothed velocity and acceleration (50 ms central differences); linear in (J, Fc, Fs, B) for a
-    given (V, mu), which a grid covers."""
+def speed_accel_torque(theta_rad: np.ndarray, u_nm: np.ndarray, ts_s: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speed and acceleration from 50 ms central differences of the angle, and the torque averaged
+    over the same window as the acceleration (NaN where a window runs off the record)."""
     v = central_diff(theta_rad, 25, ts_s)
     a = central_diff(v, 25, ts_s)
-    # the torque averaged over the same window as the acceleration estimate
-    kern = np.ones(101) / 101
-    ua = np.convolve(u_nm, kern, mode="same")
+    ua = np.convolve(u_nm, np.ones(101) / 101, mode="same")
+    return v, a, ua
+
+
+def friction_start(theta_rad: np.ndarray, u_nm: np.ndarray, ts_s: float, gamma: float) -> dict[str, float]:
+    """Equation error of eq. (2) with tau = 0: u = J a + sig(v) (Fc + Fs exp(-(|v|/V)^mu)) + B v on
+    speed_accel_torque's estimates; linear in (J, Fc, Fs, B) for a given (V, mu), which a grid
+    covers."""
+    v, a, ua = speed_accel_torque(theta_rad, u_nm, ts_s)
     ok = np.isfinite(v) & np.isfinite(a) & (np.abs(v) > MIN_SPEED_RAD_S)
     v, a, ua = v[ok], a[ok], ua[ok]
     sig = np.tanh(0.5 * gamma * v)

@@ -7,6 +7,7 @@ a segment with a missing sample stops with the sample named, because a fit over 
 shifted torque would be wrong without saying so."""
 from __future__ import annotations
 
+import bisect
 import collections
 from dataclasses import dataclass
 
@@ -37,8 +38,9 @@ def _unwrap16(idx: list[int]) -> np.ndarray:
 
 
 def read_frames(desc: Description) -> list[canlog.LoggedFrame]:
+    """The log's frames in time order (what segment_samples slices)."""
     try:
-        return canlog.read_log(desc.log)
+        return sorted(canlog.read_log(desc.log), key=lambda f: f[0])
     except OSError as e:
         raise IdentificationError(f"{desc.log}: cannot read the log ({e})") from None
 
@@ -47,6 +49,9 @@ def segment_samples(desc: Description, seg: ExperimentSegment, frames: list[canl
                     db: cantools.database.can.Database | None = None) -> dict[int, JointSamples]:
     db = db if db is not None else cantools.database.load_file(str(desc.dbc))
     d = desc.actuation_delay_periods
+    # the log is in time order: the segment is one slice of it, read once for every joint
+    times = [f[0] for f in frames]
+    inside = frames[bisect.bisect_left(times, seg.t_start_s):bisect.bisect_right(times, seg.t_end_s)]
     out: dict[int, JointSamples] = {}
     for j in seg.joints:
         sig = desc.joints[j]
@@ -54,9 +59,7 @@ def segment_samples(desc: Description, seg: ExperimentSegment, frames: list[canl
         enc: dict[int, int] = {}
         tq: dict[int, float] = {}
         enc_idx, tq_idx = [], []
-        for t, cid, data, _fd in frames:
-            if not (seg.t_start_s <= t <= seg.t_end_s):
-                continue
+        for _t, cid, data, _fd in inside:
             if cid == sig.encoder_frame_id:
                 m = enc_msg.decode(data, decode_choices=False)
                 enc_idx.append(int(m[sig.index_signal]))

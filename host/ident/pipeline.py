@@ -20,7 +20,6 @@ import cantools
 import numpy as np
 
 from host.control.fw import FixedJointController
-from host.control.params import load_joint_params
 from host.errors import IdentificationError
 from host.ident import fit
 from host.ident.description import Description, load_description
@@ -29,7 +28,7 @@ from host.ident.logdata import JointSamples, read_frames, segment_samples
 from host.ident.runner import run_in_memory
 from host.study.loop import MAIN_CONFIGS
 from host.study.runs import StudySetup, feedforward_for, load_setup, run_configs
-from sim_plant.params import PlantParams, load_plant_params
+from sim_plant.params import PlantParams
 
 IDENTIFIABLE_REL = 0.05
 # What each experiment identifies, by design, at the stated noise (experiments.py): the claim
@@ -245,9 +244,8 @@ def closed_loop(true: PlantParams, ident_plant: PlantParams, control_toml: Path 
 
 
 def joint_params_loadable(plant_toml: Path, control_toml: Path | None) -> None:
-    """The written files load as they are (the loader checks every field, the firmware's loader too)."""
-    load_plant_params(plant_toml)
-    load_joint_params(plant_toml, control_toml)
+    """The written files load as they are: load_setup runs the plant's and the drivers' loaders
+    (every field checked) and the firmware's own."""
     load_setup(plant_toml=plant_toml, control_toml=control_toml)
 
 

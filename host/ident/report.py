@@ -19,12 +19,9 @@ from sim_plant.params import PlantParams  # noqa: E402
 
 def _measured_friction(counts: np.ndarray, u_nm: np.ndarray, cpr: int, ts: float, j_kgm2: float
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Friction as the log shows it, eq. (2) with tau = 0: u - J dw/dt against w, both from 50 ms
-    central differences of the counts (J: the fit's), every 20th sample."""
-    th = fit.counts_to_rad(counts, cpr)
-    v = fit.central_diff(th, 25, ts)
-    a = fit.central_diff(v, 25, ts)
-    ua = np.convolve(u_nm, np.ones(101) / 101, mode="same")
+    """Friction as the log shows it, eq. (2) with tau = 0: u - J dw/dt against w, from the same
+    estimates as the fit's start (fit.speed_accel_torque; J: the fit's), every 20th sample."""
+    v, a, ua = fit.speed_accel_torque(fit.counts_to_rad(counts, cpr), u_nm, ts)
     ok = np.isfinite(a)
     return v[ok][::20], (ua - j_kgm2 * a)[ok][::20]
 
