@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Iterable
+from typing import Callable, Iterable
 
 import can
 
@@ -86,50 +86,44 @@ class DriverLink:
     def nmt(self, command: NmtCommand, node: int = 0) -> None:
         send(self.bus, wire.Nmt(command, node))
 
-    def wait_state(self, node: int, state: DriverState, timeout_s: float = 5.0, check=None) -> None:
-        """Wait for `node`'s heartbeat to report `state`; `check()` (if given) is called meanwhile
-        and may raise, e.g. when the driver process has exited."""
+    def _wait(self, done: Callable[[], bool], timeout_s: float, check, timed_out: Callable[[], Exception]) -> None:
+        """Book what arrives until done(); `check()` (if given) is called meanwhile and may raise;
+        past timeout_s, raise timed_out()."""
         deadline = time.monotonic() + timeout_s
-        while self.state.get(node) != state:
+        while not done():
             if check is not None:
                 check()
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TimeoutError(f"node {node}: state {self.state.get(node)!r}, waited for {state.name} "
-                                   f"{timeout_s} s (EMCY: {self.emcy})")
+                raise timed_out()
             got = recv(self.bus, min(left, 0.1))
             if got is not None:
                 self._note(got)
 
+    def wait_state(self, node: int, state: DriverState, timeout_s: float = 5.0, check=None) -> None:
+        """Wait for `node`'s heartbeat to report `state`; `check()` (if given) is called meanwhile
+        and may raise, e.g. when the driver process has exited."""
+        self._wait(lambda: self.state.get(node) == state, timeout_s, check,
+                   lambda: TimeoutError(f"node {node}: state {self.state.get(node)!r}, waited for {state.name} "
+                                        f"{timeout_s} s (EMCY: {self.emcy})"))
+
     def wait_emcy(self, node: int, timeout_s: float = 3.0) -> Emcy:
         """The last EMCY booked from `node`, waiting for one if none is yet (TimeoutError if none
         comes). An EMCY that arrived while waiting for another answer is already booked."""
-        deadline = time.monotonic() + timeout_s
-        while not any(n == node for n, _ in self.emcy):
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"node {node}: no EMCY within {timeout_s} s")
-            got = recv(self.bus, min(left, 0.1))
-            if got is not None:
-                self._note(got)
+        self._wait(lambda: any(n == node for n, _ in self.emcy), timeout_s, None,
+                   lambda: TimeoutError(f"node {node}: no EMCY within {timeout_s} s"))
         return [e for n, e in self.emcy if n == node][-1]
 
     def wait_block(self, node: int, crc32: int, timeout_s: float = 1.0, check=None) -> None:
         """Wait for a HEARTBEAT of `node` reporting the held parameter block with this CRC-32
         (host.control.params.block_crc32 of the values the host means). A driver sends HEARTBEAT
         at once when its block changes, and every 100 ms. NodeError if it holds another block."""
-        deadline = time.monotonic() + timeout_s
-        while self.block_crc.get(node) != crc32:
-            if check is not None:
-                check()
-            left = deadline - time.monotonic()
-            if left <= 0:
-                got = self.block_crc.get(node)
-                raise NodeError(f"node {node}: holds a parameter block with CRC-32 "
-                                f"{'none seen' if got is None else f'0x{got:08X}'}, not the one meant (0x{crc32:08X})")
-            got = recv(self.bus, min(left, 0.1))
-            if got is not None:
-                self._note(got)
+        def wrong_block() -> NodeError:
+            got = self.block_crc.get(node)
+            return NodeError(f"node {node}: holds a parameter block with CRC-32 "
+                             f"{'none seen' if got is None else f'0x{got:08X}'}, not the one meant (0x{crc32:08X})")
+
+        self._wait(lambda: self.block_crc.get(node) == crc32, timeout_s, check, wrong_block)
 
     def param(self, node: int, op: ParamOp, index: int, value_micro: int = 0,
               timeout_s: float = 2.0) -> int:
