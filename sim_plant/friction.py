@@ -48,7 +48,13 @@ def motor_friction_nm(params: PlantParams, dtheta_rad_s: np.ndarray) -> np.ndarr
 @njit(cache=True)
 def friction_nb(p: np.ndarray, i: int, v: float) -> float:
     """Eq. (3) for motor i on the packed parameter array."""
+    return friction_core_nb(v, p[P_FC + i], p[P_FS + i], p[P_B + i], p[P_V + i], p[P_MU + i], p[P_GAMMA + i])
+
+
+@njit(cache=True)
+def friction_core_nb(v: float, fc: float, fs: float, b: float, vs: float, mu: float, gamma: float) -> float:
+    """Eq. (3) on explicit parameters: the one formula of the 2-link and the n-joint kernels."""
     if v == 0.0:
         return 0.0  # sig(0) = 0; also avoids 0^mu for mu < 0
-    a = (abs(v) / p[P_V + i]) ** p[P_MU + i]
-    return np.tanh(0.5 * p[P_GAMMA + i] * v) * (p[P_FC + i] + p[P_FS + i] * np.exp(-a)) + p[P_B + i] * v
+    a = (abs(v) / vs) ** mu
+    return np.tanh(0.5 * gamma * v) * (fc + fs * np.exp(-a)) + b * v

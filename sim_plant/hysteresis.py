@@ -105,18 +105,29 @@ def _x_along_path_nb(path: np.ndarray, x0: float, psi: float, xi: float, eta: fl
 @njit(cache=True)
 def x_rate_nb(p: np.ndarray, i: int, dtorsion_deg_s: float, x_deg: float) -> float:
     """Eq. (16) for joint i, deg/s."""
+    return x_rate_core_nb(dtorsion_deg_s, x_deg, p[P_PSI + i], p[P_XI + i], p[P_ETA + i])
+
+
+@njit(cache=True)
+def x_rate_core_nb(dtorsion_deg_s: float, x_deg: float, psi: float, xi: float, eta: float) -> float:
+    """Eq. (16) on explicit parameters (the 2-link and the n-joint kernels), deg/s."""
     ax = abs(x_deg)
-    eta = p[P_ETA + i]
     # sqrt is several times cheaper than pow and Table II has eta = 1.5
     ax_eta = ax * np.sqrt(ax) if eta == 1.5 else ax ** eta
     sx = 1.0 if x_deg > 0.0 else (-1.0 if x_deg < 0.0 else 0.0)
-    return dtorsion_deg_s - (p[P_PSI + i] * abs(dtorsion_deg_s) * sx + p[P_XI + i] * dtorsion_deg_s) * ax_eta
+    return dtorsion_deg_s - (psi * abs(dtorsion_deg_s) * sx + xi * dtorsion_deg_s) * ax_eta
 
 
 @njit(cache=True)
 def joint_torque_nb(p: np.ndarray, i: int, torsion_deg: float, x_deg: float, dtorsion_deg_s: float) -> float:
     """tau = w alpha(D) + (1 - w) beta(x) + Dmp dD/dt for joint i, Nm."""
-    k1, k3, w = p[P_K1 + i], p[P_K3 + i], p[P_W + i]
+    return joint_torque_core_nb(torsion_deg, x_deg, dtorsion_deg_s, p[P_K1 + i], p[P_K3 + i], p[P_W + i],
+                                p[P_DMP + i])
+
+
+@njit(cache=True)
+def joint_torque_core_nb(torsion_deg: float, x_deg: float, dtorsion_deg_s: float, k1: float, k3: float,
+                         w: float, dmp: float) -> float:
+    """Eqs. (14)-(15) plus the damping of Sec. V on explicit parameters, Nm."""
     d, x = torsion_deg, x_deg
-    return (w * (k1 * d + k3 * d * d * d) + (1.0 - w) * (k1 * x + k3 * x * x * x)
-            + p[P_DMP + i] * dtorsion_deg_s)
+    return w * (k1 * d + k3 * d * d * d) + (1.0 - w) * (k1 * x + k3 * x * x * x) + dmp * dtorsion_deg_s

@@ -20,7 +20,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
@@ -63,13 +63,17 @@ def _check_range(name: str, v: float, lo: float | None, hi: float | None,
 
 
 def _per_joint(name: str, value: Any, lo: float | None = None, hi: float | None = None,
-               lo_open: bool = True, hi_open: bool = True) -> np.ndarray:
+               lo_open: bool = True, hi_open: bool = True, n: int | None = N_JOINTS) -> np.ndarray:
+    """One number per joint: exactly n of them, or (n None: the n-joint arms of sim_plant.narm,
+    whose loader checks the count against the URDF) any nonzero count."""
+    want = "[joint 1, joint 2]" if n == N_JOINTS else "one per joint"
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ParameterError(f"{name}: expected {N_JOINTS} numbers [joint 1, joint 2], got {value!r}") from None
-    if arr.shape != (N_JOINTS,) or (isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value)):
-        raise ParameterError(f"{name}: expected {N_JOINTS} numbers [joint 1, joint 2], got {value!r}")
+        raise ParameterError(f"{name}: expected {n or 'some'} numbers {want}, got {value!r}") from None
+    shape_ok = arr.shape == (n,) if n is not None else (arr.ndim == 1 and arr.size > 0)
+    if not shape_ok or (isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value)):
+        raise ParameterError(f"{name}: expected {n or 'some'} numbers {want}, got {value!r}")
     for i, v in enumerate(arr):
         _check_range(f"{name}[{i}]", float(v), lo, hi, lo_open, hi_open)
     arr.setflags(write=False)
@@ -87,6 +91,14 @@ class _Section:
                    for f in dataclasses.fields(self))
 
     __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
+
+    # how many numbers a per-joint field holds: the paper's arm 2; None for ArmMotorParams and
+    # ArmJointParams, the n-joint arms of sim_plant.narm (whose loader matches n to the URDF)
+    _n_joints: ClassVar[int | None] = N_JOINTS
+
+    def _per_joint(self, name: str, value: Any, lo: float | None = None, hi: float | None = None,
+                   lo_open: bool = True, hi_open: bool = True) -> np.ndarray:
+        return _per_joint(name, value, lo, hi, lo_open, hi_open, n=self._n_joints)
 
 
 def _set(obj: object, name: str, value: Any) -> None:
@@ -139,19 +151,19 @@ class MotorParams(_Section):
     sigmoid_gamma_s_per_rad: np.ndarray
 
     def __post_init__(self) -> None:
-        _set(self, "inertia_kgm2", _per_joint("motor.inertia_kgm2", self.inertia_kgm2, 0.0))
-        _set(self, "coulomb_nm", _per_joint("motor.coulomb_nm", self.coulomb_nm, 0.0, lo_open=False))
-        _set(self, "stribeck_nm", _per_joint("motor.stribeck_nm", self.stribeck_nm, 0.0, lo_open=False))
+        _set(self, "inertia_kgm2", self._per_joint("motor.inertia_kgm2", self.inertia_kgm2, 0.0))
+        _set(self, "coulomb_nm", self._per_joint("motor.coulomb_nm", self.coulomb_nm, 0.0, lo_open=False))
+        _set(self, "stribeck_nm", self._per_joint("motor.stribeck_nm", self.stribeck_nm, 0.0, lo_open=False))
         _set(self, "viscous_nms_per_rad",
-             _per_joint("motor.viscous_nms_per_rad", self.viscous_nms_per_rad, 0.0, lo_open=False))
+             self._per_joint("motor.viscous_nms_per_rad", self.viscous_nms_per_rad, 0.0, lo_open=False))
         _set(self, "stribeck_vel_s_per_rad",
-             _per_joint("motor.stribeck_vel_s_per_rad", self.stribeck_vel_s_per_rad, 0.0))
-        mu = _per_joint("motor.stribeck_shape", self.stribeck_shape)
+             self._per_joint("motor.stribeck_vel_s_per_rad", self.stribeck_vel_s_per_rad, 0.0))
+        mu = self._per_joint("motor.stribeck_shape", self.stribeck_shape)
         if np.any(mu == 0.0):
             raise ParameterError(f"motor.stribeck_shape: {mu.tolist()} must be nonzero (eq. 3: mu != 0)")
         _set(self, "stribeck_shape", mu)
         _set(self, "sigmoid_gamma_s_per_rad",
-             _per_joint("motor.sigmoid_gamma_s_per_rad", self.sigmoid_gamma_s_per_rad, 0.0))
+             self._per_joint("motor.sigmoid_gamma_s_per_rad", self.sigmoid_gamma_s_per_rad, 0.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,25 +179,35 @@ class JointParams(_Section):
 
     def __post_init__(self) -> None:
         _set(self, "damping_nms_per_deg",
-             _per_joint("joint.damping_nms_per_deg", self.damping_nms_per_deg, 0.0, lo_open=False))
-        _set(self, "k1_nm_per_deg", _per_joint("joint.k1_nm_per_deg", self.k1_nm_per_deg, 0.0))
-        _set(self, "k3_nm_per_deg3", _per_joint("joint.k3_nm_per_deg3", self.k3_nm_per_deg3, 0.0, lo_open=False))
+             self._per_joint("joint.damping_nms_per_deg", self.damping_nms_per_deg, 0.0, lo_open=False))
+        _set(self, "k1_nm_per_deg", self._per_joint("joint.k1_nm_per_deg", self.k1_nm_per_deg, 0.0))
+        _set(self, "k3_nm_per_deg3", self._per_joint("joint.k3_nm_per_deg3", self.k3_nm_per_deg3, 0.0, lo_open=False))
         # w = 1 (purely elastic) is allowed for the energy tests; the paper requires 0 < w < 1
         # only for the inverse model (13), which divides by w.
-        _set(self, "weight", _per_joint("joint.weight", self.weight, 0.0, 1.0, True, False))
-        psi = _per_joint("joint.psi", self.psi, 0.0, lo_open=False)
-        xi = _per_joint("joint.xi", self.xi)
+        _set(self, "weight", self._per_joint("joint.weight", self.weight, 0.0, 1.0, True, False))
+        psi = self._per_joint("joint.psi", self.psi, 0.0, lo_open=False)
+        xi = self._per_joint("joint.xi", self.xi)
         _set(self, "psi", psi)
         _set(self, "xi", xi)
         # psi + xi > 0 bounds the loading branch at x_sat = (psi + xi)^(-1/eta)
         if np.any(psi + xi <= 0.0):
             raise ParameterError(f"joint.psi + joint.xi: {(psi + xi).tolist()} must be > 0 (bounded hysteresis state)")
-        _set(self, "eta", _per_joint("joint.eta", self.eta, 0.0))
+        _set(self, "eta", self._per_joint("joint.eta", self.eta, 0.0))
 
     @property
     def x_sat_deg(self) -> np.ndarray:
         """Bound of the hysteresis state on a monotone branch, (psi + xi)^(-1/eta), deg."""
         return (self.psi + self.xi) ** (-1.0 / self.eta)
+
+
+class ArmMotorParams(MotorParams):
+    """MotorParams of an n-joint arm (sim_plant.narm): the same fields, checks and units, n numbers each."""
+    _n_joints = None
+
+
+class ArmJointParams(JointParams):
+    """JointParams of an n-joint arm (sim_plant.narm): the same fields, checks and units, n numbers each."""
+    _n_joints = None
 
 
 @dataclass(frozen=True, eq=False)

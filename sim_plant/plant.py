@@ -161,22 +161,32 @@ def _substeps_needed(p: np.ndarray, y0: np.ndarray, y1: np.ndarray, dt: float) -
     """
     m = 1
     for i in range(2):
-        v0 = y0[IDTH + i]
-        v1 = y1[IDTH + i]
-        g = p[P_GAMMA + i]
-        if v0 * v1 <= 0.0 or min(abs(v0), abs(v1)) * g < SIGMOID_BAND:
-            mi = int(math.ceil(abs(v1 - v0) * g / SIGMOID_RES))
-            if mi > m:
-                m = mi
-        eta = p[P_ETA + i]
-        gain = eta * (abs(p[P_PSI + i]) + abs(p[P_XI + i]))
-        for y in (y0, y1):
-            ax = max(abs(y[IX + i]), 1e-9)
-            rate = gain * ax ** (eta - 1.0) * abs(y[IDTH + i] - y[IDQ + i]) * RAD2DEG
-            mi = int(math.ceil(rate * dt / HYST_RES))
-            if mi > m:
-                m = mi
+        mi = joint_substeps_nb(y0[IDTH + i], y1[IDTH + i], y0[IX + i], y1[IX + i],
+                               y0[IDTH + i] - y0[IDQ + i], y1[IDTH + i] - y1[IDQ + i],
+                               p[P_GAMMA + i], p[P_PSI + i], p[P_XI + i], p[P_ETA + i], dt)
+        if mi > m:
+            m = mi
     return min(m, MAX_SUBSTEPS)
+
+
+@njit(cache=True)
+def joint_substeps_nb(v0: float, v1: float, x0: float, x1: float, w0: float, w1: float, gamma: float,
+                      psi: float, xi: float, eta: float, dt: float) -> int:
+    """_substeps_needed's criterion for one joint (also the n-joint plant's, sim_plant.narm): motor
+    speeds v, hysteresis states x (deg) and torsion rates w = dtheta - dq (rad/s) at both ends."""
+    m = 1
+    if v0 * v1 <= 0.0 or min(abs(v0), abs(v1)) * gamma < SIGMOID_BAND:
+        mi = int(math.ceil(abs(v1 - v0) * gamma / SIGMOID_RES))
+        if mi > m:
+            m = mi
+    gain = eta * (abs(psi) + abs(xi))
+    for ax0, w in ((abs(x0), w0), (abs(x1), w1)):
+        ax = max(ax0, 1e-9)
+        rate = gain * ax ** (eta - 1.0) * abs(w) * RAD2DEG
+        mi = int(math.ceil(rate * dt / HYST_RES))
+        if mi > m:
+            m = mi
+    return m
 
 
 @njit(cache=True)
