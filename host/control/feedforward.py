@@ -11,7 +11,9 @@ setpoints), in float, with the same model the plant uses: a perfect-model study,
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -48,9 +50,21 @@ def rigid_body_torques(plant: PlantParams, q: np.ndarray, dq: np.ndarray, ddq: n
     return h_ddq + rigid_body.coriolis_vector(plant, q, dq) + rigid_body.gravity_vector(plant, q), h_ddq
 
 
+# (q, dq, ddq) -> (H ddq + C + G, H ddq), rows of joint vectors: eq. (1)'s inverse dynamics
+InverseDynamics = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
 def compute_feedforward(traj: Trajectory, plant: PlantParams, joints: list[JointControlParams],
                         ts_s: float, oversample: int = 10, align_to_actuation: bool = True) -> FeedForward:
-    """Evaluate everything on a grid `oversample` times finer than Ts and return it at t_k = k Ts.
+    """The paper's arm: `feedforward_from` with the written-out terms of sim_plant.rigid_body."""
+    return feedforward_from(traj, functools.partial(rigid_body_torques, plant), joints, ts_s, oversample,
+                            align_to_actuation)
+
+
+def feedforward_from(traj: Trajectory, inverse_dynamics: InverseDynamics, joints: list[JointControlParams],
+                     ts_s: float, oversample: int = 10, align_to_actuation: bool = True) -> FeedForward:
+    """Evaluate everything on a grid `oversample` times finer than Ts and return it at t_k = k Ts,
+    for any arm whose eq. (1) `inverse_dynamics` gives (the n-joint arms: host.control.arm_ff).
 
     align_to_actuation: the torque computed at t_k is held on [t_(k+d), t_(k+d+1)] (d = actuation
     delay, ARCHITECTURE.md), so the feed-forward torques streamed for sample k are evaluated at the
@@ -71,7 +85,7 @@ def compute_feedforward(traj: Trajectory, plant: PlantParams, joints: list[Joint
     t_fine = np.arange(n_fine) * h
     d = traj.derivatives(t_fine, order=2)
     q, dq, ddq = d[0], d[1], d[2]
-    tau_r, h_ddq = rigid_body_torques(plant, q, dq, ddq)
+    tau_r, h_ddq = inverse_dynamics(q, dq, ddq)
     dtau_r = np.gradient(tau_r, h, axis=0, edge_order=2)
     ddtau_r = np.gradient(dtau_r, h, axis=0, edge_order=2)
 

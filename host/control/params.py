@@ -16,7 +16,7 @@ import tomllib
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 from host.canbus import dbc
 from host.errors import ConfigError
@@ -205,10 +205,11 @@ def _cfg_integer(name: str, value, lo: int, hi: int) -> int:
 
 
 def _cfg_per_joint(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False, why="",
-                   scale: float = 1.0) -> list[float]:
-    """N_JOINTS numbers; the range applies to value * scale, and is reported in the file's unit."""
-    if not isinstance(value, list) or len(value) != N_JOINTS:
-        raise ConfigError(f"{name}: expected {N_JOINTS} numbers [joint 1, joint 2], got {value!r}")
+                   scale: float = 1.0, n: int = N_JOINTS) -> list[float]:
+    """n numbers; the range applies to value * scale, and is reported in the file's unit."""
+    if not isinstance(value, list) or len(value) != n:
+        what = "[joint 1, joint 2]" if n == N_JOINTS else "one per joint"
+        raise ConfigError(f"{name}: expected {n} numbers {what}, got {value!r}")
     out = []
     for i, v in enumerate(value):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -240,9 +241,10 @@ def _cfg_sections(ctrl: dict) -> tuple[dict, dict]:
     return out[0], out[1]
 
 
-def validate_control(ctrl: dict, gain_unit: str | None = None) -> dict:
+def validate_control(ctrl: dict, gain_unit: str | None = None, n_joints: int = N_JOINTS) -> dict:
     """Checks a parsed control.toml ([gains], [driver]; [trajectory] is host.control.trajectory's) against
-    the firmware's ranges; returns the values as floats/ints by field, ConfigError otherwise."""
+    the firmware's ranges, n_joints numbers per per-joint field; returns the values as floats/ints by
+    field, ConfigError otherwise."""
     gains, drv = _cfg_sections(ctrl)
     unit = gain_unit if gain_unit is not None else gains.get("gain_unit", "rad")
     if unit not in GAIN_UNITS:
@@ -252,16 +254,16 @@ def validate_control(ctrl: dict, gain_unit: str | None = None) -> dict:
     ts = _cfg_number("driver.sample_period_s", drv["sample_period_s"], *FW_TS_RANGE_S,
                      why="s; the firmware's Q36 period")
     gain_why = f"Nm/{unit}; the firmware's Kp, Kd <= {FW_GAIN_MAX:g} per rad"
-    kp = _cfg_per_joint("gains.kp_printed", gains["kp_printed"], 0.0, FW_GAIN_MAX, scale=scale, why=gain_why)
-    kd = _cfg_per_joint("gains.kd_printed", gains["kd_printed"], 0.0, FW_GAIN_MAX, scale=scale, why=gain_why)
+    kp = _cfg_per_joint("gains.kp_printed", gains["kp_printed"], 0.0, FW_GAIN_MAX, scale=scale, why=gain_why, n=n_joints)
+    kd = _cfg_per_joint("gains.kd_printed", gains["kd_printed"], 0.0, FW_GAIN_MAX, scale=scale, why=gain_why, n=n_joints)
     l_hi = min(FW_L_MAX_PER_S, 1.0 / ts)
     l_per_s = _cfg_per_joint("gains.observer_l_per_s", gains["observer_l_per_s"], 0.0, l_hi, lo_open=True,
-                             why=f"1/s; L Ts <= 1 at sample_period_s = {ts:g}")
+                             why=f"1/s; L Ts <= 1 at sample_period_s = {ts:g}", n=n_joints)
     bw_hi = min(FW_VEL_BW_MAX_RAD_S, 1.0 / ts, math.sqrt(32768.0 / ts))
     bw = _cfg_per_joint("driver.vel_bw_rad_s", drv["vel_bw_rad_s"], 0.0, bw_hi, lo_open=True, hi_open=True,
-                        why=f"rad/s; the PLL gain 2 bw Ts < 2 at sample_period_s = {ts:g}")
+                        why=f"rad/s; the PLL gain 2 bw Ts < 2 at sample_period_s = {ts:g}", n=n_joints)
     tau = _cfg_per_joint("driver.tau_max_nm", drv["tau_max_nm"], 0.0, WIRE_TAU_MAX_NM, lo_open=True,
-                         why="Nm; the TORQUE frame carries +-400 Nm")
+                         why="Nm; the TORQUE frame carries +-400 Nm", n=n_joints)
     delay = _cfg_integer("driver.actuation_delay_periods", drv["actuation_delay_periods"], 0, FW_MAX_DELAY)
     return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s,
             "vel_bw_rad_s": bw, "tau_max_nm": tau, "actuation_delay_periods": delay}
@@ -303,12 +305,17 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
     plant = _load_toml(plant_path)
     ctrl = _load_toml(Path(control_toml) if control_toml else CONTROL_TOML)
     c = validate_control(ctrl, gain_unit)
-    mot, jnt = plant["motor"], plant["joint"]
+    return joint_params_from(c, int(plant["encoder"]["counts_per_rev"]), plant["motor"], plant["joint"])
+
+
+def joint_params_from(c: dict, counts_per_rev: int, mot: Mapping, jnt: Mapping) -> list[JointControlParams]:
+    """One JointControlParams per joint from validate_control's values and the plant's [motor] and
+    [joint] fields (plant.toml's names, a sequence per field, as many as c's per-joint lists)."""
     out = []
-    for i in range(N_JOINTS):
+    for i in range(len(c["kp"])):
         out.append(JointControlParams(
             ts_s=c["ts_s"],
-            counts_per_rev=int(plant["encoder"]["counts_per_rev"]),
+            counts_per_rev=counts_per_rev,
             kp_nm_per_rad=c["kp"][i] * c["scale"],
             kd_nms_per_rad=c["kd"][i] * c["scale"],
             l_per_s=c["l_per_s"][i],

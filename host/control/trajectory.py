@@ -28,8 +28,8 @@ _S_DERIVS = [_S.deriv(k) for k in range(5)]
 
 @dataclass(frozen=True)
 class TrajectoryParams:
-    start_deg: tuple[float, float] = (-90.0, 0.0)
-    via_deg: tuple[float, float] = (0.0, 90.0)
+    start_deg: tuple[float, ...] = (-90.0, 0.0)
+    via_deg: tuple[float, ...] = (0.0, 90.0)
     t_rise_start_s: float = 0.0
     t_rise_end_s: float = 1.1
     t_hold_end_s: float = 1.6
@@ -42,6 +42,9 @@ class TrajectoryParams:
             raise ConfigError(
                 "trajectory: need 0 <= t_rise_start_s < t_rise_end_s < t_hold_end_s < t_return_end_s"
                 f" (got {times})")
+        if len(self.start_deg) != len(self.via_deg) or not self.start_deg:
+            raise ConfigError(f"trajectory: start_deg and via_deg need one number per joint each "
+                              f"(got {len(self.start_deg)} and {len(self.via_deg)})")
         if self.t_end_s < self.t_return_end_s:
             raise ConfigError(f"trajectory.t_end_s: {self.t_end_s} is outside the allowed range "
                               f">= t_return_end_s = {self.t_return_end_s}")
@@ -53,8 +56,9 @@ def _number(key: str, v: object) -> float:
     return float(v)
 
 
-def load_trajectory_params(path: str | Path | None = None) -> TrajectoryParams:
-    """[trajectory] of control.toml; ConfigError in one line naming the key for anything off."""
+def load_trajectory_params(path: str | Path | None = None, n_joints: int = 2) -> TrajectoryParams:
+    """[trajectory] of control.toml (n_joints numbers in start_deg, via_deg: the Fig. 6 shape per
+    joint); ConfigError in one line naming the key for anything off."""
     path = Path(path or CONTROL_TOML)
     try:
         with open(path, "rb") as fh:
@@ -68,16 +72,19 @@ def load_trajectory_params(path: str | Path | None = None) -> TrajectoryParams:
     kw: dict[str, object] = {}
     for key, v in section.items():
         if key in ("start_deg", "via_deg"):
-            if not isinstance(v, list) or len(v) != 2:
-                raise ConfigError(f"trajectory.{key}: expected 2 numbers [joint 1, joint 2], got {v!r}")
+            if not isinstance(v, list) or len(v) != n_joints:
+                what = "[joint 1, joint 2]" if n_joints == 2 else "one per joint"
+                raise ConfigError(f"trajectory.{key}: expected {n_joints} numbers {what}, got {v!r}")
             kw[key] = tuple(_number(f"{key}[{i}]", x) for i, x in enumerate(v))
         else:
             kw[key] = _number(key, v)
+    if n_joints != 2 and not {"start_deg", "via_deg"} <= set(kw):
+        raise ConfigError("trajectory: start_deg and via_deg are required for a robot other than the paper's arm")
     return TrajectoryParams(**kw)  # type: ignore[arg-type]
 
 
 class Trajectory:
-    """q_r(t) and its derivatives up to order 4, in rad, for both joints."""
+    """q_r(t) and its derivatives up to order 4, in rad, for every joint (as many as start_deg)."""
 
     def __init__(self, params: TrajectoryParams | None = None) -> None:
         self.p = params or TrajectoryParams()
@@ -89,9 +96,9 @@ class Trajectory:
         return self.p.t_end_s
 
     def derivatives(self, t_s: np.ndarray | float, order: int = 4) -> np.ndarray:
-        """Array [order+1, len(t), 2]: q_r, dq_r, ..., q_r^(order) in rad, rad/s, ..."""
+        """Array [order+1, len(t), joints]: q_r, dq_r, ..., q_r^(order) in rad, rad/s, ..."""
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
-        out = np.zeros((order + 1, t.size, 2))
+        out = np.zeros((order + 1, t.size, self._q0.size))
         p = self.p
         rise_T = p.t_rise_end_s - p.t_rise_start_s
         ret_T = p.t_return_end_s - p.t_hold_end_s

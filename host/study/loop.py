@@ -110,6 +110,26 @@ class Recorder:
                          torsion_est_deg=r["dtilde"][:k], wall_s=wall, extra=extra or {})
 
 
+class PlantLike(Protocol):
+    """What the loop reads of a plant and does with it (sim_plant.plant.Plant, ArmPlant)."""
+
+    @property
+    def q_rad(self) -> np.ndarray: ...
+
+    @property
+    def theta_rad(self) -> np.ndarray: ...
+
+    @property
+    def torsion_deg(self) -> np.ndarray: ...
+
+    @property
+    def joint_torque_nm(self) -> np.ndarray: ...
+
+    def encoder_counts(self) -> np.ndarray: ...
+
+    def advance(self, tau_motor_nm, duration_s: float) -> None: ...
+
+
 class Drivers(Protocol):
     """The drivers of every joint for one control period: encoder counts in; the commands u_k, and
     the observer's torque and the virtual sensor's torsion as telemetry, written into the rows
@@ -133,7 +153,7 @@ class Pacer(Protocol):
 Progress = Callable[[int, int, float], None]     # (periods done, periods, wall s)
 
 
-def run_loop(config: str, plant: Plant, drivers: Drivers, n: int, ts_s: float, delay_periods: int,
+def run_loop(config: str, plant: PlantLike, drivers: Drivers, n: int, ts_s: float, delay_periods: int,
              t_s: np.ndarray, q_ref_rad: np.ndarray, *, pacer: Pacer | None = None,
              progress: Progress | None = None, progress_every: int = 500,
              on_cycle: Callable[[int], None] | None = None) -> RunResult:
@@ -200,17 +220,25 @@ def check_common_timing(joints: Sequence[JointControlParams]) -> tuple[float, in
     return ts, delay
 
 
-def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams,
+def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams | None,
                     joints: list[JointControlParams],
                     controller_factory: ControllerFactory = JointController,
-                    setpoints: Setpoints | None = None) -> RunResult:
+                    setpoints: Setpoints | None = None, plant: PlantLike | None = None) -> RunResult:
     """Run one configuration of Table I's study in-process over the whole trajectory.
 
     setpoints: instead of the configuration's own (e.g. rounded to the wire's resolution, as the
-    HIL rig does to compare bit for bit)."""
+    HIL rig does to compare bit for bit).
+    plant: instead of the paper's arm Plant(plant_params) at q_r(0), any plant of the same
+    interface with one joint per driver block (an n-joint arm: sim_plant.narm.plant.ArmPlant)."""
     sp = setpoints if setpoints is not None else setpoints_for(config, ff)
     ts, delay = check_common_timing(joints)
     n = sp.pos_ref_rad.shape[0]
+    if plant is None:
+        if plant_params is None:
+            raise ConfigError("run_closed_loop: give plant_params (the paper's arm) or a plant")
+        plant = Plant(plant_params, q0_rad=ff.q_r[0])
+    if len(plant.q_rad) != len(joints):
+        raise ConfigError(f"run_closed_loop: {len(joints)} driver blocks for a plant of {len(plant.q_rad)} joints")
     drivers = InProcessDrivers([controller_factory(jp) for jp in joints], sp)
-    return run_loop(config, Plant(plant_params, q0_rad=ff.q_r[0]), drivers, n, ts, delay, ff.t_s, ff.q_r)
+    return run_loop(config, plant, drivers, n, ts, delay, ff.t_s, ff.q_r)
 
