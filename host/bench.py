@@ -17,7 +17,10 @@ from host.study import fixed_vs_float
 from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.study.runs import feedforward_for, load_setup, run_configs
 from host.sweep import bench as sweep_bench
+from host.study.arm import load_arm_setup, arm_feedforward, run_arm_configs
+from sim_plant.bench import bench_arm_plant, compare_paper_free_fall
 from sim_plant.bench import bench_plant as plant_figures
+from sim_plant.narm.plant import ArmPlant
 
 
 def _machine() -> dict:
@@ -36,8 +39,57 @@ def bench_plant(out: Path) -> dict:
         run_configs(setup, [c], ff=ff)
         res["closed_loop_wall_s"][c] = round(time.perf_counter() - t0, 3)
     res["closed_loop_controller"] = "float reference (Python) per step, plant in numba"
+    res["arm"] = bench_arms()
     res.update(_machine())
     (out / "plant.json").write_text(json.dumps(res, indent=2))
+    return res
+
+
+def _replay_rtf(plant: ArmPlant, u_applied_nm: np.ndarray, ts_s: float) -> float:
+    """Real-time factor of the plant alone along a run: its applied torques replayed, one
+    advance per period as run_loop calls it."""
+    t0 = time.perf_counter()
+    for u in u_applied_nm:
+        plant.advance(u, ts_s)
+    return u_applied_nm.shape[0] * ts_s / (time.perf_counter() - t0)
+
+
+def bench_arms() -> dict:
+    """The n-joint plant (issue 13): its real-time factor for the paper's arm from its URDF and for
+    UR5 (free fall; and the plant alone along UR5's II.FF+PD+VS closed loop, replayed), the paper's
+    arm from its URDF against the 2-link plant over the whole free fall and the six configurations'
+    5 s closed loop with the C core, and UR5's six configurations (C core per joint)."""
+    res: dict = {"load_avg_1_5_15": list(os.getloadavg()),
+                 "free_fall": {"paper2link": bench_arm_plant("paper2link", [0.0, 0.0], 60.0),
+                               "ur5": bench_arm_plant("ur5", [0.0] * 6, 20.0)}}
+    res["paper2link_vs_2link_free_fall"] = compare_paper_free_fall(900.0)
+    setup, arm = load_setup(), load_arm_setup("paper2link")
+    ff, ffa = feedforward_for(setup), arm_feedforward(arm)
+    cmp = {}
+    for c in CONFIGS:
+        a = run_closed_loop(c, ff, setup.plant, setup.joints, fw.FixedJointController)
+        b = run_closed_loop(c, ffa, None, arm.joints, fw.FixedJointController, plant=ArmPlant(arm.robot, ffa.q_r[0]))
+        cmp[c] = {"max_abs_diff_q_rad": float(np.abs(a.q_rad - b.q_rad).max()),
+                  "max_abs_diff_theta_rad": float(np.abs(a.theta_rad - b.theta_rad).max()),
+                  "counts_identical": bool(np.array_equal(a.counts, b.counts)),
+                  "tau_cmd_identical": bool(np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm))}
+    res["paper2link_vs_2link_closed_loop_5s_fixed_core"] = cmp
+    ur5 = load_arm_setup("ur5")
+    t0 = time.perf_counter()
+    ff5 = arm_feedforward(ur5)
+    res["ur5_feedforward_wall_s"] = round(time.perf_counter() - t0, 3)
+    runs = run_arm_configs(ur5, list(CONFIGS), "fixed", ff5)
+    res["ur5_six_configs_fixed_core"] = {
+        c: {"rms_deg": r.metrics(ur5.traj.p.t_return_end_s)["rms_deg"],
+            "max_deg": r.metrics(ur5.traj.p.t_return_end_s)["max_deg"], "loop_wall_s": round(r.wall_s, 3)}
+        for c, r in runs.items()}
+    r = runs["II.FF+PD+VS"]
+    delay = ur5.joints[0].actuation_delay_periods
+    applied = np.vstack([np.zeros((delay, ur5.robot.n_joints)), r.tau_cmd_nm[:len(r.tau_cmd_nm) - delay]])
+    res["ur5_plant_alone_along_II.FF+PD+VS"] = {
+        "realtime_factor_best_of_3": max(_replay_rtf(ArmPlant(ur5.robot, ff5.q_r[0]), applied, ur5.ts_s)
+                                         for _ in range(3)),
+        "what": "the applied torques of the run replayed into a fresh ArmPlant, one advance per 1 ms period"}
     return res
 
 
