@@ -42,12 +42,12 @@ def workspace(n: int) -> tuple:
             np.zeros((2, n)))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
     """R[i] = rot[i] @ (rotation by q[i] about axis[i]) (Rodrigues)."""
     rot, axis = tr[1], tr[3]
@@ -65,7 +65,7 @@ def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
             R[i, r, 2] = b0 * j02 + b1 * j12 + b2 * j22
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: bool, mf: np.ndarray,
             tau: np.ndarray) -> None:
     """tau = H ddq + C dq (+ G if gravity), R from placements_nb; mf (n, 12) is scratch:
@@ -153,7 +153,7 @@ def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: 
             mf[lam, 5] += F2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def crba_nb(tr: tuple, R: np.ndarray, cm: np.ndarray, cc: np.ndarray, H: np.ndarray) -> None:
     """H(q) (full, symmetric), R from placements_nb; cm (n,), cc (n, 12) scratch: the composite
     bodies' masses, centres of mass (3) and inertias about them (9), each in its joint's frame."""
@@ -221,34 +221,36 @@ def crba_nb(tr: tuple, R: np.ndarray, cm: np.ndarray, cc: np.ndarray, H: np.ndar
             cc[lam, 0], cc[lam, 1], cc[lam, 2] = z0, z1, z2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def cholesky_solve_nb(H: np.ndarray, b: np.ndarray) -> None:
-    """b = H^-1 b for symmetric positive definite H; H is overwritten by its Cholesky factor."""
+    """b = H^-1 b for symmetric positive definite H; H's lower triangle is overwritten by its
+    Cholesky factor L (with 1/L_jj on the diagonal)."""
     n = b.shape[0]
+    # the diagonal holds 1/L_jj: one division per column instead of one per entry
     for j in range(n):
         s = H[j, j]
         for k in range(j):
             s -= H[j, k] * H[j, k]
-        d = math.sqrt(s)
-        H[j, j] = d
+        inv_d = 1.0 / math.sqrt(s)
+        H[j, j] = inv_d
         for i in range(j + 1, n):
             s = H[i, j]
             for k in range(j):
                 s -= H[i, k] * H[j, k]
-            H[i, j] = s / d
+            H[i, j] = s * inv_d
     for i in range(n):
         s = b[i]
         for k in range(i):
             s -= H[i, k] * b[k]
-        b[i] = s / H[i, i]
+        b[i] = s * H[i, i]
     for i in range(n - 1, -1, -1):
         s = b[i]
         for k in range(i + 1, n):
             s -= H[k, i] * b[k]
-        b[i] = s / H[i, i]
+        b[i] = s * H[i, i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def forward_dynamics_nb(tr: tuple, ws: tuple, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
                         ddq: np.ndarray) -> None:
     """ddq = H(q)^-1 (tau - C(q, dq) dq - G(q)), eq. (1) solved for the link accelerations."""

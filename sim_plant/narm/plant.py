@@ -39,7 +39,7 @@ def joint_matrix(robot: Robot) -> np.ndarray:
     return np.ascontiguousarray(np.stack([getattr(getattr(robot, sec), f) for sec, f in _ROWS]))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _joint_torques_nb(pj: np.ndarray, y: np.ndarray, n: int, tau: np.ndarray) -> None:
     for i in range(n):
         d = (y[2 * n + i] - y[i]) * RAD2DEG
@@ -47,7 +47,7 @@ def _joint_torques_nb(pj: np.ndarray, y: np.ndarray, n: int, tau: np.ndarray) ->
         tau[i] = joint_torque_core_nb(d, y[4 * n + i], dd, pj[R_K1, i], pj[R_K3, i], pj[R_W, i], pj[R_DMP, i])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _rhs(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, tau: np.ndarray,
          dy: np.ndarray) -> None:
     n = u.shape[0]
@@ -66,7 +66,7 @@ def _rhs(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, tau
         dy[4 * n + i] = x_rate_core_nb(dd, y[4 * n + i], pj[R_PSI, i], pj[R_XI, i], pj[R_ETA, i])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _rk4_step(tr, ws, pj, y, u, h, work, out) -> None:
     """out = one RK4 step of size h from y; work rows 0-4 scratch, row 6 the joint torques."""
     k1, k2, k3, k4, yt, tau = work[0], work[1], work[2], work[3], work[4], work[6]
@@ -86,7 +86,7 @@ def _rk4_step(tr, ws, pj, y, u, h, work, out) -> None:
         out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _substeps_needed(pj: np.ndarray, y0: np.ndarray, y1: np.ndarray, n: int, dt: float) -> int:
     m = 1
     for i in range(n):
@@ -98,7 +98,7 @@ def _substeps_needed(pj: np.ndarray, y0: np.ndarray, y1: np.ndarray, n: int, dt:
     return min(m, MAX_SUBSTEPS)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_steps_nb(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, dt: float, n_steps: int,
                  work: np.ndarray) -> bool:
     """n_steps RK4 steps (sub-stepped where sim_plant.plant would) with constant u, in place on y;
