@@ -7,15 +7,17 @@ import sys
 from pathlib import Path
 
 from host import bench
-from host.errors import FlexjointError, RealtimeBudgetExceeded
+from host.errors import ConfigError, FlexjointError, RealtimeBudgetExceeded
 from host.control.fw import FirmwareError, FixedJointController
 from host.hil import rig
 from host.ident import cli as identify_cli
 from host.pil import run as pil_run
 from host.study import paper
+from host.study.arm import load_arm_setup, run_arm_configs
 from host.study.loop import CONFIGS, MAIN_CONFIGS
 from host.study.runs import feedforward_for, load_setup, run_configs
 from host.sweep import cli as sweep_cli
+from sim_plant.narm.robot import shipped_robots
 from sim_plant.params import ParameterError
 
 
@@ -25,7 +27,23 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run_robot(args: argparse.Namespace) -> int:
+    """--robot: the n-joint plant from the robot's URDF (sim_plant.narm), its control file."""
+    if args.plant_params or args.mass_convention:
+        raise ConfigError("--robot: the robot's drive is in its robot.toml; --plant-params and "
+                          "--mass-convention are the paper arm's 2-link plant")
+    setup = load_arm_setup(args.robot, control_toml=args.control_params, gain_unit=args.gain_unit)
+    print(f"{setup.robot.name}: {setup.robot.n_joints} joints from {setup.robot.urdf_path.name} "
+          f"({', '.join(setup.robot.joint_names)})")
+    runs = run_arm_configs(setup, args.config, args.controller, progress=print)
+    for c, r in runs.items():
+        print(c, json.dumps(r.metrics(setup.traj.p.t_return_end_s)))
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.robot is not None:
+        return _cmd_run_robot(args)
     setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit,
                        plant_toml=args.plant_params, control_toml=args.control_params)
     factory = None
@@ -80,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="override links.mass_convention of sim_plant/params/plant.toml")
     r.add_argument("--gain-unit", choices=("rad", "deg"), default=None,
                    help="read Table I's gains as Nm/rad or Nm/deg (overrides host/params/control.toml)")
+    r.add_argument("--robot", metavar="NAME", default=None,
+                   help=f"an n-joint arm from its URDF (sim_plant/robots/NAME: {', '.join(shipped_robots())}) "
+                        "or a robot.toml path, with its control file (host/params/robots/NAME.toml; "
+                        "paper2link: host/params/control.toml); default: the paper's 2-link plant")
     _param_file_args(r)
     r.set_defaults(fn=_cmd_run)
 

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from host.__main__ import main
 from host.control import fw
 from host.control.arm_ff import load_arm_joint_params
 from host.errors import ConfigError
@@ -106,3 +107,14 @@ def test_ur5_closed_loop_tracks_the_trajectory_on_every_joint(ur5_setup, ur5_ff,
     # a loop that tracks stays within a few degrees; a lost feed-forward drops the shoulder by tens
     assert np.abs(run.link_error_deg).max() < 3.0
     assert np.all(np.isfinite(run.q_rad))
+
+
+def test_the_cli_runs_a_robot_by_name_and_names_the_shipped_ones_for_an_unknown_one(capsys):
+    assert main(["run", "--robot", "no_such_robot", "I.full"]) == 2
+    err = capsys.readouterr().err
+    assert "paper2link" in err and "ur5" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_cli_refuses_the_2_link_plant_file_with_a_robot(capsys):
+    assert main(["run", "--robot", "ur5", "--plant-params", "x.toml", "I.full"]) == 2
+    assert "--plant-params" in capsys.readouterr().err
