@@ -45,13 +45,14 @@ def bench_plant(out: Path) -> dict:
     return res
 
 
-def _replay_rtf(plant: ArmPlant, u_applied_nm: np.ndarray, ts_s: float) -> float:
-    """Real-time factor of the plant alone along a run: its applied torques replayed, one
-    advance per period as run_loop calls it."""
-    t0 = time.perf_counter()
+def _replay_rtf(plant: ArmPlant, u_applied_nm: np.ndarray, ts_s: float) -> tuple[float, float]:
+    """Real-time factors (wall, the thread's CPU time) of the plant alone along a run: its applied
+    torques replayed, one advance per period as run_loop calls it."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     for u in u_applied_nm:
         plant.advance(u, ts_s)
-    return u_applied_nm.shape[0] * ts_s / (time.perf_counter() - t0)
+    sim_s = u_applied_nm.shape[0] * ts_s
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.thread_time() - c0)
 
 
 def bench_arms() -> dict:
@@ -86,9 +87,9 @@ def bench_arms() -> dict:
     r = runs["II.FF+PD+VS"]
     delay = ur5.joints[0].actuation_delay_periods
     applied = np.vstack([np.zeros((delay, ur5.robot.n_joints)), r.tau_cmd_nm[:len(r.tau_cmd_nm) - delay]])
+    rtf = [_replay_rtf(ArmPlant(ur5.robot, ff5.q_r[0]), applied, ur5.ts_s) for _ in range(3)]
     res["ur5_plant_alone_along_II.FF+PD+VS"] = {
-        "realtime_factor_best_of_3": max(_replay_rtf(ArmPlant(ur5.robot, ff5.q_r[0]), applied, ur5.ts_s)
-                                         for _ in range(3)),
+        "realtime_factor_best_of_3": max(w for w, _ in rtf), "realtime_factor_cpu_best_of_3": max(c for _, c in rtf),
         "what": "the applied torques of the run replayed into a fresh ArmPlant, one advance per 1 ms period"}
     return res
 

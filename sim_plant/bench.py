@@ -67,7 +67,9 @@ def bench_arm_plant(robot_name: str, q0_rad, t_end_s: float, n_advance_calls: in
     t0 = time.perf_counter()
     arm_free_fall(robot, q0_rad, 0.01)
     warmup_s = time.perf_counter() - t0
+    cpu0 = time.thread_time()
     r = arm_free_fall(robot, q0_rad, t_end_s)
+    cpu_s = time.thread_time() - cpu0
     plant = ArmPlant(robot, q0_rad)
     u = np.zeros(robot.n_joints)
     plant.advance(u, 1e-3)
@@ -77,7 +79,10 @@ def bench_arm_plant(robot_name: str, q0_rad, t_end_s: float, n_advance_calls: in
     advance_s = (time.perf_counter() - t0) / n_advance_calls
     return {"robot": robot_name, "joints": robot.n_joints, "urdf": robot.urdf_path.name,
             "free_fall_q0_rad": [float(v) for v in q0_rad], "free_fall_sim_s": t_end_s,
-            "free_fall_wall_s": r.wall_s, "realtime_factor": t_end_s / r.wall_s, "dt_s": r.dt_s,
+            "free_fall_wall_s": r.wall_s, "realtime_factor": t_end_s / r.wall_s,
+            # the thread's own CPU time: the factor on one core, without the time the shared
+            # machine's other processes take from it
+            "free_fall_cpu_s": cpu_s, "realtime_factor_cpu": t_end_s / cpu_s, "dt_s": r.dt_s,
             "advance_1ms_wall_us": advance_s * 1e6, "warmup_incl_compile_or_cache_load_s": warmup_s}
 
 

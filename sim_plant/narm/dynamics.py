@@ -29,10 +29,18 @@ from sim_plant.narm.robot import KinematicTree
 
 
 def tree_arrays(tree: KinematicTree) -> tuple:
-    """The constants as the kernels take them: (parent, rot, trans, axis, mass, com, inertia, g)."""
+    """The constants as the kernels take them: (parent, rot, trans, axis, mass, com, inertia, g,
+    rot K, rot K^2) with K = [axis]x, so that rot R_axis(q) = rot + sin q rot K + (1 - cos q) rot K^2
+    (Rodrigues) costs 18 multiplications per joint."""
+    k = np.zeros((tree.n_joints, 3, 3))
+    a = tree.axis
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
+    rot_k = tree.rot @ k
     return (np.ascontiguousarray(tree.parent), np.ascontiguousarray(tree.rot), np.ascontiguousarray(tree.trans),
             np.ascontiguousarray(tree.axis), np.ascontiguousarray(tree.mass_kg), np.ascontiguousarray(tree.com_m),
-            np.ascontiguousarray(tree.inertia_kgm2), np.ascontiguousarray(tree.gravity_m_s2))
+            np.ascontiguousarray(tree.inertia_kgm2), np.ascontiguousarray(tree.gravity_m_s2),
+            np.ascontiguousarray(rot_k), np.ascontiguousarray(rot_k @ k))
 
 
 def workspace(n: int) -> tuple:
@@ -49,20 +57,13 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
-    """R[i] = rot[i] @ (rotation by q[i] about axis[i]) (Rodrigues)."""
-    rot, axis = tr[1], tr[3]
+    """R[i] = rot[i] @ (rotation by q[i] about axis[i]) (Rodrigues, on tree_arrays' rot K, rot K^2)."""
+    rot, rk, rk2 = tr[1], tr[8], tr[9]
     for i in range(q.shape[0]):
-        a0, a1, a2 = axis[i, 0], axis[i, 1], axis[i, 2]
-        s, c = math.sin(q[i]), math.cos(q[i])
-        t = 1.0 - c
-        j00, j01, j02 = t * a0 * a0 + c, t * a0 * a1 - s * a2, t * a0 * a2 + s * a1
-        j10, j11, j12 = t * a0 * a1 + s * a2, t * a1 * a1 + c, t * a1 * a2 - s * a0
-        j20, j21, j22 = t * a0 * a2 - s * a1, t * a1 * a2 + s * a0, t * a2 * a2 + c
+        s, t = math.sin(q[i]), 1.0 - math.cos(q[i])
         for r in range(3):
-            b0, b1, b2 = rot[i, r, 0], rot[i, r, 1], rot[i, r, 2]
-            R[i, r, 0] = b0 * j00 + b1 * j10 + b2 * j20
-            R[i, r, 1] = b0 * j01 + b1 * j11 + b2 * j21
-            R[i, r, 2] = b0 * j02 + b1 * j12 + b2 * j22
+            for c in range(3):
+                R[i, r, c] = rot[i, r, c] + s * rk[i, r, c] + t * rk2[i, r, c]
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -158,8 +158,10 @@ class ArmPlant:
         steps = _n_steps(duration_s, self._dt)
         u = self._u
         u[:] = tau_motor_nm
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"tau_motor_nm: {tau_motor_nm!r} must be finite")
+        # a Python loop: for 6 numbers cheaper than numpy's isfinite (the loop calls this 1,000 times a second)
+        for v in u.tolist():
+            if not math.isfinite(v):
+                raise ValueError(f"tau_motor_nm: {tau_motor_nm!r} must be finite")
         if not rk4_steps_nb(self._tr, self._ws, self._pj, self._y, u, self._dt, steps, self._work):
             raise FloatingPointError(f"plant state became non-finite between t = {self.t_s:.6f} s and "
                                      f"{(self._steps + steps) * self._dt:.6f} s: {self._y.tolist()}")
