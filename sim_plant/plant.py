@@ -227,7 +227,66 @@ def _n_steps(duration_s: float, dt_s: float) -> int:
     return int(n)
 
 
-class Plant:
+class PlantReadings:
+    """What a plant shows of its state y = [q, dq, theta, dtheta, x], blocks of one entry per
+    joint (this 2-link Plant, n = 2, and sim_plant.narm's ArmPlant), and its clock; the subclass
+    holds _y, _dt, _steps (integration steps so far) and _cpr (encoder counts per revolution)."""
+
+    __slots__ = ()
+    _y: np.ndarray
+    _dt: float
+    _steps: int
+    _cpr: int
+
+    def _block(self, k: int) -> np.ndarray:
+        n = self._y.shape[0] // 5
+        return self._y[k * n:(k + 1) * n]
+
+    def encoder_counts(self) -> np.ndarray:
+        """int64 (n,): floor(theta / (2 pi) * counts_per_rev)."""
+        return rad_to_count(self._block(2), self._cpr)
+
+    @property
+    def dt_s(self) -> float:
+        """Integration step, s (fixed for the plant's life: t_s is steps * dt_s)."""
+        return self._dt
+
+    @property
+    def t_s(self) -> float:
+        # steps * dt rather than a running sum, so t_s does not drift over 10^7 steps
+        return self._steps * self._dt
+
+    @property
+    def q_rad(self) -> np.ndarray:
+        return self._block(0).copy()
+
+    @property
+    def dq_rad_s(self) -> np.ndarray:
+        return self._block(1).copy()
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        return self._block(2).copy()
+
+    @property
+    def dtheta_rad_s(self) -> np.ndarray:
+        return self._block(3).copy()
+
+    @property
+    def x_deg(self) -> np.ndarray:
+        return self._block(4).copy()
+
+    @property
+    def torsion_deg(self) -> np.ndarray:
+        return (self._block(2) - self._block(0)) * RAD2DEG
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the state vector y (layout in the module docstring)."""
+        return self._y.copy()
+
+
+class Plant(PlantReadings):
     """Two-joint flexible arm, integrated on demand with a zero-order-hold motor torque."""
 
     __slots__ = ("_params", "_dt", "_p", "_y", "_work", "_steps", "_cpr")
@@ -273,57 +332,14 @@ class Plant:
                                      f"{(self._steps + n) * self._dt:.6f} s: {self._y.tolist()}")
         self._steps += n
 
-    def encoder_counts(self) -> np.ndarray:
-        """int64 (2,): floor(theta / (2 pi) * counts_per_rev)."""
-        return rad_to_count(self._y[ITH:ITH + 2], self._cpr)
-
     @property
     def params(self) -> PlantParams:
         return self._params
 
     @property
-    def dt_s(self) -> float:
-        """Integration step, s (fixed for the plant's life: t_s is steps * dt_s)."""
-        return self._dt
-
-    @property
-    def t_s(self) -> float:
-        # steps * dt rather than a running sum, so t_s does not drift over 10^7 steps
-        return self._steps * self._dt
-
-    @property
-    def q_rad(self) -> np.ndarray:
-        return self._y[IQ:IQ + 2].copy()
-
-    @property
-    def dq_rad_s(self) -> np.ndarray:
-        return self._y[IDQ:IDQ + 2].copy()
-
-    @property
-    def theta_rad(self) -> np.ndarray:
-        return self._y[ITH:ITH + 2].copy()
-
-    @property
-    def dtheta_rad_s(self) -> np.ndarray:
-        return self._y[IDTH:IDTH + 2].copy()
-
-    @property
-    def x_deg(self) -> np.ndarray:
-        return self._y[IX:IX + 2].copy()
-
-    @property
-    def torsion_deg(self) -> np.ndarray:
-        return (self._y[ITH:ITH + 2] - self._y[IQ:IQ + 2]) * RAD2DEG
-
-    @property
     def joint_torque_nm(self) -> np.ndarray:
         """tau of eqs. (1)-(2), including the damping term, Nm."""
         return np.array(_joint_torques(self._p, self._y))
-
-    @property
-    def state(self) -> np.ndarray:
-        """Copy of the state vector y (layout in the module docstring)."""
-        return self._y.copy()
 
     def copy(self) -> "Plant":
         new = Plant.__new__(Plant)

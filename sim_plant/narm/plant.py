@@ -19,12 +19,13 @@ import time
 import numpy as np
 from numba import njit
 
-from sim_plant.encoder import rad_to_count, rad_to_count_nb
+from sim_plant.encoder import rad_to_count_nb
 from sim_plant.friction import friction_core_nb
 from sim_plant.hysteresis import joint_torque_core_nb, x_rate_core_nb
 from sim_plant.narm.dynamics import forward_dynamics_nb, tree_arrays, workspace
 from sim_plant.narm.robot import Robot
-from sim_plant.plant import DEFAULT_DT_S, MAX_SUBSTEPS, RAD2DEG, FreeFallResult, _n_steps, joint_substeps_nb
+from sim_plant.plant import (DEFAULT_DT_S, MAX_SUBSTEPS, RAD2DEG, FreeFallResult, PlantReadings, _n_steps,
+                             joint_substeps_nb)
 
 # rows of the per-joint parameter matrix the kernel reads (one column per joint)
 _ROWS = (("motor", "inertia_kgm2"), ("motor", "coulomb_nm"), ("motor", "stribeck_nm"),
@@ -124,7 +125,7 @@ def rk4_steps_nb(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndar
     return True
 
 
-class ArmPlant:
+class ArmPlant(PlantReadings):
     """An n-joint flexible arm, integrated on demand with a zero-order-hold motor torque."""
 
     __slots__ = ("_robot", "_dt", "_tr", "_ws", "_pj", "_y", "_work", "_steps", "_cpr", "_n", "_u")
@@ -167,45 +168,9 @@ class ArmPlant:
                                      f"{(self._steps + steps) * self._dt:.6f} s: {self._y.tolist()}")
         self._steps += steps
 
-    def encoder_counts(self) -> np.ndarray:
-        """int64 (n,): floor(theta / (2 pi) * counts_per_rev)."""
-        return rad_to_count(self.theta_rad, self._cpr)
-
     @property
     def robot(self) -> Robot:
         return self._robot
-
-    @property
-    def dt_s(self) -> float:
-        return self._dt
-
-    @property
-    def t_s(self) -> float:
-        return self._steps * self._dt
-
-    @property
-    def q_rad(self) -> np.ndarray:
-        return self._y[:self._n].copy()
-
-    @property
-    def dq_rad_s(self) -> np.ndarray:
-        return self._y[self._n:2 * self._n].copy()
-
-    @property
-    def theta_rad(self) -> np.ndarray:
-        return self._y[2 * self._n:3 * self._n].copy()
-
-    @property
-    def dtheta_rad_s(self) -> np.ndarray:
-        return self._y[3 * self._n:4 * self._n].copy()
-
-    @property
-    def x_deg(self) -> np.ndarray:
-        return self._y[4 * self._n:].copy()
-
-    @property
-    def torsion_deg(self) -> np.ndarray:
-        return (self.theta_rad - self.q_rad) * RAD2DEG
 
     @property
     def joint_torque_nm(self) -> np.ndarray:
@@ -213,10 +178,6 @@ class ArmPlant:
         tau = np.empty(self._n)
         _joint_torques_nb(self._pj, self._y, self._n, tau)
         return tau
-
-    @property
-    def state(self) -> np.ndarray:
-        return self._y.copy()
 
     def copy(self) -> "ArmPlant":
         new = ArmPlant.__new__(ArmPlant)
