@@ -67,7 +67,10 @@ def _rhs(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, tau
         dy[4 * n + i] = x_rate_core_nb(dd, y[4 * n + i], pj[R_PSI, i], pj[R_XI, i], pj[R_ETA, i])
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+# _rk4_step is not inlined (numba's IR inlining copies the rigid-body terms into every call
+# site: with it inlined at its 2 call sites, 8 copies took minutes to compile); its 4 stages are
+# (4 copies, ~40 s cold, cached after): a loop of stages around one call was ~10 % slower.
+@njit(cache=True, error_model="numpy")
 def _rk4_step(tr, ws, pj, y, u, h, work, out) -> None:
     """out = one RK4 step of size h from y; work rows 0-4 scratch, row 6 the joint torques."""
     k1, k2, k3, k4, yt, tau = work[0], work[1], work[2], work[3], work[4], work[6]
