@@ -9,9 +9,9 @@ compiled (numba), on the constants of `KinematicTree` extracted once from Pinocc
 - `forward_dynamics_nb`: ddq = H^-1 (tau - C dq - G), Cholesky of H in place.
 Tests check all three against pinocchio.rnea / crba / aba to 1e-9 on random states.
 
-Why our own and not Pinocchio in the loop: the plant calls these 4 times per RK4 step, 40,000
-times per simulated second; a call into Pinocchio from a compiled kernel is not possible and from
-Python costs ~1 us of interpreter per call, more than the whole 6-joint evaluation here.
+Why our own and not Pinocchio in the loop: the plant evaluates these 4 times per RK4 step,
+40,000 times per simulated second, inside the compiled RK4; Pinocchio's Python bindings cannot be
+called from numba, so using them would return to the interpreter at every stage.
 
 Conventions: spatial vectors as Featherstone's (angular part first), each split into two
 3-vectors; joint i's frame is child = R_i x + p_i in its parent's frame, R_i = R_placement

@@ -6,7 +6,8 @@ The integrator is sim_plant.plant's: classical RK4 at DEFAULT_DT_S with the same
 criterion (`joint_substeps_nb`), the same friction and torsion formulas (`friction_core_nb`,
 `joint_torque_core_nb`, `x_rate_core_nb`), so the same accuracy; what differs for the paper's arm
 is only the rigid-body arithmetic (a generic RNEA/CRBA instead of the written-out 2x2 terms),
-which tests/test_narm_plant.py shows moves the free fall and the closed loop by < 1e-9 rad.
+which moves the free fall and the closed loop by < 1e-9 rad (tests/test_narm_plant.py,
+tests/test_arm_ff.py; make bench over the whole runs: ~1e-14 rad, the same encoder counts).
 
 `ArmPlant` has `sim_plant.plant.Plant`'s interface (advance, encoder_counts, q_rad, theta_rad,
 torsion_deg, joint_torque_nm, copy, t_s, dt_s), so host/study/loop.py's run_loop steps it.
