@@ -23,6 +23,10 @@ int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22);
 int32_t jfw_friction_q16(const jfw_config_t *cfg, int32_t omega_q22);
 /* step 3, eqs. (10)-(12): updates st->p_obs_q40; returns r_k, Nm Q16 */
 int32_t jfw_observer_update(const jfw_config_t *cfg, jfw_state_t *st, int32_t omega_q22);
+/* step 3b (mode PD_VS_DOB, issue 11): the disturbance observer on the tracking error, (10)-(12)
+ * with v = u - tau_ff and w - w_r; updates st->dob_p_q40, st->dob_active; returns d^_k, Nm Q16,
+ * within +-tau_max */
+int32_t jfw_dob_update(const jfw_config_t *cfg, jfw_state_t *st, int32_t omega_q22, int32_t vel_ref_q22);
 /* eq. (14): alpha(d) = k1 d + k3 d^3, d deg Q28 with |d| <= 2 deg; Nm Q16 */
 int64_t jfw_alpha_q16(const jfw_config_t *cfg, int64_t d_q28);
 /* step 4, eqs. (13)-(16): updates *x_q28, *delta_q28; returns D~_k, deg Q28 */
@@ -30,7 +34,8 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
 /* the same, and *iterations (if not NULL) = the iterations of the solve (0 .. JFW_VS_MAX_ITER) */
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
                            uint8_t *iterations);
-/* step 5, (17)/(26)/(27) + saturation: u, Nm Q16 */
+/* step 5, (17)/(26)/(27) + saturation: u, Nm Q16 (PD_VS_DOB: as PD_VS, the step passes
+ * tau_ff + d^ as tau_ff) */
 int32_t jfw_control_law(const jfw_config_t *cfg, uint8_t mode, int32_t pos_ref_q24,
                         int32_t theta_q24, int32_t vel_ref_q22, int32_t omega_q22,
                         int32_t torsion_q28, int32_t tau_ff_q16, uint8_t *saturated);

@@ -128,7 +128,7 @@ jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t 
     if (!j) {
         return JFW_E_INPUT_NULL;
     }
-    if (mode > JFW_MODE_PD_VS) {
+    if (mode > JFW_MODE_PD_VS_DOB) {
         return JFW_E_INPUT_MODE;
     }
     const jfw_config_t *c = &j->cfg;
@@ -154,7 +154,7 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
         return reject(j, out, JFW_E_FAULT_ACTIVE);
     }
     /* the mode first, then the count, then the references: the order of the error codes */
-    if (in->mode > JFW_MODE_PD_VS) {
+    if (in->mode > JFW_MODE_PD_VS_DOB) {
         return reject(j, out, JFW_E_INPUT_MODE);
     }
     jfw_err_t e = jfw_check_encoder(j, in->enc_count);
@@ -187,15 +187,28 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     /* 4. virtual sensor (13)-(16) */
     uint8_t vs_iter = 0;
     int32_t delta = jfw_vs_update_iter(c, &st->x_q28, &st->delta_prev_q28, r, &vs_iter);
+    /* 3b. the disturbance observer of PD_VS_DOB; off in the other modes (it restarts at d^ = 0
+     * when the mode comes back) */
+    int32_t tff = in->tau_ff_q16;
+    int32_t dob = 0;
+    if (in->mode == JFW_MODE_PD_VS_DOB) {
+        dob = jfw_dob_update(c, st, omega_obs, in->vel_ref_q22);
+        tff = q_sadd(tff, dob);
+    } else {
+        st->dob_active = 0;
+    }
     /* 5. control law and saturation */
     uint8_t sat = 0;
     int32_t u = jfw_control_law(c, in->mode, in->pos_ref_q24, theta_q24, in->vel_ref_q22, omega_pd,
-                                delta, in->tau_ff_q16, &sat);
-    /* 6. command history: u_hist[i] = u_{k-1-i} at the next step */
+                                delta, tff, &sat);
+    /* 6. command history: u_hist[i] = u_{k-1-i} at the next step, and the host's tau_ff beside it */
     for (int32_t i = c->delay; i > 0; i--) {
         st->u_hist_q16[i] = st->u_hist_q16[i - 1];
+        st->tff_hist_q16[i] = st->tff_hist_q16[i - 1];
     }
     st->u_hist_q16[0] = u;
+    st->tff_hist_q16[0] = in->tau_ff_q16;
+    st->dob_prev_q16 = dob;
     st->omega_prev_q22 = omega_obs;
     st->r_prev_q16 = r;
     st->started = 1;

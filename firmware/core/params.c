@@ -36,7 +36,7 @@ static const size_t OFFSETS[JFW_N_PARAMS] = {
 #include "jfw_params.def"
 #undef JFW_PARAM
 };
-_Static_assert(JFW_N_PARAMS == 28, "JFW_API_VERSION 3 has 28 parameters: a new field is an API change");
+_Static_assert(JFW_N_PARAMS == 30, "JFW_API_VERSION 5 has 30 parameters: a new field is an API change");
 _Static_assert(sizeof(jfw_params_t) == JFW_N_PARAMS * sizeof(int64_t), "one int64 per field");
 
 static int64_t field_value(const jfw_params_t *p, int32_t i)
@@ -199,6 +199,22 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     if (q_umuldiv((uint64_t)p->l_per_s, (uint64_t)p->ts_s, 1u, &ovf) > (uint64_t)(M * M)) {
         FAIL(JFW_E_PARAM_DERIVED, 4);
     }
+
+    /* the disturbance observer is the same Euler scheme: L_d Ts <= 1 */
+    if (q_umuldiv((uint64_t)p->dob_l_per_s, (uint64_t)p->ts_s, 1u, &ovf) > (uint64_t)(M * M)) {
+        FAIL(JFW_E_PARAM_DERIVED, JFW_PARAM_dob_l_per_s);
+    }
+    c.dob_l_q16 = (int32_t)from_micro(p->dob_l_per_s, 16);
+    /* PD_VS_DOB's gains, in micro-units first so that the sum is checked against the Q20 range */
+    uint64_t jw = q_umuldiv((uint64_t)p->j_kgm2, (uint64_t)p->dob_bw_rad_s, (uint64_t)M, &ovf);
+    uint64_t jww = q_umuldiv(jw, (uint64_t)p->dob_bw_rad_s, (uint64_t)M, &ovf);
+    int64_t gain_max = FIELDS[JFW_PARAM_kp_nm_per_rad].max;
+    if (jww > (uint64_t)gain_max || (int64_t)jww + p->kp_nm_per_rad > gain_max ||
+        2 * jw > (uint64_t)gain_max || (int64_t)(2 * jw) + p->kd_nms_per_rad > gain_max) {
+        FAIL(JFW_E_PARAM_DERIVED, JFW_PARAM_dob_bw_rad_s);
+    }
+    c.kp_dob_q20 = (int32_t)from_micro(p->kp_nm_per_rad + (int64_t)jww, 20);
+    c.kd_dob_q20 = (int32_t)from_micro(p->kd_nms_per_rad + (int64_t)(2 * jw), 20);
 
     c.kp_q20 = (int32_t)from_micro(p->kp_nm_per_rad, 20);
     c.kd_q20 = (int32_t)from_micro(p->kd_nms_per_rad, 20);

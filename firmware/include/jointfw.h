@@ -21,9 +21,10 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 4            /* 2: limits and watchdog fields appended (issue 5);
+#define JFW_API_VERSION 5            /* 2: limits and watchdog fields appended (issue 5);
                                         3: e2e_policy appended, watchdog defaults (issue 9);
-                                        4: jfw_outputs_t.vs_iterations appended (issue 12) */
+                                        4: jfw_outputs_t.vs_iterations appended (issue 12);
+                                        5: mode PD_VS_DOB, parameters dob_l_per_s, dob_bw_rad_s (issue 11) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
 #define JFW_VS_MAX_ITER 40           /* the virtual sensor's cap on Newton/bisection iterations per
@@ -41,7 +42,7 @@ typedef enum {
     JFW_E_PARAM_STORE = 106,        /* the port could not store the held block (PARAM STORE): no storage,
                                        an I/O error, or a block that would not load back */
     JFW_E_INPUT_NULL = 201,         /* a NULL pointer was passed                        */
-    JFW_E_INPUT_MODE = 202,         /* mode is not FF_ONLY, PD or PD_VS                 */
+    JFW_E_INPUT_MODE = 202,         /* mode is not FF_ONLY, PD, PD_VS or PD_VS_DOB      */
     JFW_E_INPUT_ENC_RANGE = 203,    /* encoder count outside the +-127 rad angle format */
     JFW_E_INPUT_RANGE = 204,        /* a setpoint outside its range or format (host side: NaN/inf) */
     JFW_E_INPUT_SEQUENCE = 205,     /* lockstep: a SYNC whose cycle_index does not follow the last one */
@@ -60,7 +61,8 @@ typedef enum {
 typedef enum {
     JFW_MODE_FF_ONLY = 0,   /* u = tau_ff                                       */
     JFW_MODE_PD = 1,        /* (26): u = Kp e + Kd de + tau_ff                  */
-    JFW_MODE_PD_VS = 2      /* (27) with (17): u = Kp (e + D~) + Kd de + tau_ff */
+    JFW_MODE_PD_VS = 2,     /* (27) with (17): u = Kp (e + D~) + Kd de + tau_ff */
+    JFW_MODE_PD_VS_DOB = 3  /* issue 11: PD_VS with Kp + J w_c^2, Kd + 2 J w_c, + d^ (dob.c) */
 } jfw_mode_t;
 
 typedef enum {
@@ -72,19 +74,20 @@ typedef enum {
 
 /* Parameter block as it crosses the seam: each field = value in its unit * 10^6, rounded.
  * The order is the parameter index used by jfw_param_set()/jfw_param_name() (and on the bus).
- * Fields 0-20 are the control parameters (host JointControlParams, no defaults); fields 21-26 are
- * the limits and watchdog timeouts (issue 5), 27 the E2E policy (issue 9); 21-27 have defaults
- * (jfw_params_defaults()).
+ * Fields 0-20 and 28-29 are the control parameters (host JointControlParams, no defaults); fields
+ * 21-26 are the limits and watchdog timeouts (issue 5), 27 the E2E policy (issue 9); 21-27 have
+ * defaults (jfw_params_defaults()); 28-29 (dob_l_per_s, dob_bw_rad_s, issue 11)
+ * are appended to keep the indices.
  * The table (name, unit, range, integer, default, TOML key) is include/jfw_params.def, once:
  * the struct, the index enum and params.c's table are expanded from it. */
 #define JFW_M 1000000LL              /* micro-units per unit, for the ranges in jfw_params.def */
 #define JFW_NO_DEFAULT (-9223372036854775807LL - 1)   /* jfw_params.def: the field has no default */
-#define JFW_N_CONTROL_PARAMS 21      /* fields without a default: host JointControlParams */
+#define JFW_N_CONTROL_PARAMS 23      /* fields without a default: host JointControlParams */
 typedef enum {
 #define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) JFW_PARAM_##name,
 #include "jfw_params.def"
 #undef JFW_PARAM
-    JFW_N_PARAMS                     /* 28 */
+    JFW_N_PARAMS                     /* 30 */
 } jfw_param_index_t;
 typedef struct {
 #define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) int64_t name;
@@ -130,6 +133,9 @@ typedef struct {
     int32_t theta_min_q24;       /* motor angle window, rad                        */
     int32_t theta_max_q24;
     uint16_t wd_timeout_periods[JFW_N_STREAMS]; /* per jfw_stream_t, >= 1           */
+    int32_t dob_l_q16;           /* L_d of the disturbance observer, 1/s           */
+    int32_t kp_dob_q20;          /* PD_VS_DOB's Kp + J w_c^2, Nm/rad               */
+    int32_t kd_dob_q20;          /* PD_VS_DOB's Kd + 2 J w_c, Nm s/rad             */
 } jfw_config_t;
 
 typedef struct {
@@ -141,6 +147,10 @@ typedef struct {
     int32_t delta_prev_q28;      /* D~_{k-1}, deg                                  */
     int32_t x_q28;               /* hysteresis state x, deg (16)                   */
     int32_t u_hist_q16[JFW_MAX_DELAY + 1]; /* u_hist[i] = u_{k-1-i}, Nm            */
+    int32_t tff_hist_q16[JFW_MAX_DELAY + 1]; /* the host's tau_ff beside u_hist, Nm  */
+    int64_t dob_p_q40;           /* disturbance observer: momentum of the tracking error, N m s */
+    int32_t dob_prev_q16;        /* d^_{k-1}, Nm                                   */
+    uint8_t dob_active;          /* the observer ran in the last step (PD_VS_DOB)  */
     uint8_t started;
 } jfw_state_t;
 
@@ -226,7 +236,7 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out);
 
 /* jfw_step's own input checks, for a port that receives the inputs in separate frames and checks
  * each before it takes it (the joint must be configured): an encoder count beyond count_max ->
- * JFW_E_INPUT_ENC_RANGE; a mode > PD_VS -> JFW_E_INPUT_MODE; pos_ref outside the window or
+ * JFW_E_INPUT_ENC_RANGE; a mode > PD_VS_DOB -> JFW_E_INPUT_MODE; pos_ref outside the window or
  * |vel_ref| > vel_max -> JFW_E_INPUT_RANGE. Nothing is changed. */
 jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count);
 jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode);

@@ -153,6 +153,7 @@ def block_crc32(values_micro: Sequence[int]) -> int:
 GAIN_UNITS = ("rad", "deg")
 FW_GAIN_MAX = SPEC["kp_nm_per_rad"].max               # Kp, Kd: Q20 int32 in the core, per rad
 FW_L_MAX_PER_S = SPEC["l_per_s"].max                  # L: Q16, and L Ts <= 1 (observer pole >= 0)
+FW_DOB_L_MAX_PER_S = SPEC["dob_l_per_s"].max          # L_d of mode PD_VS_DOB: the same format and bound
 FW_TS_RANGE_S = (SPEC["ts_s"].min, SPEC["ts_s"].max)  # Ts: Q36 int32
 FW_VEL_BW_MAX_RAD_S = SPEC["vel_bw_rad_s"].max        # 2 bw in Q16; and 2 bw Ts < 2, bw^2 Ts < 32768
 FW_MAX_DELAY = int(SPEC["actuation_delay_periods"].max)
@@ -170,7 +171,8 @@ def _load_toml(path: Path) -> dict:
 
 
 CONTROL_FIELDS = {
-    "gains": ("kp_printed", "kd_printed", "gain_unit", "observer_l_per_s"),
+    "gains": ("kp_printed", "kd_printed", "gain_unit", "observer_l_per_s", "dob_l_per_s",
+              "dob_bw_rad_s"),
     "driver": ("sample_period_s", "vel_bw_rad_s", "tau_max_nm", "actuation_delay_periods"),
     "trajectory": None,               # checked by host.control.trajectory.load_trajectory_params
 }
@@ -257,13 +259,17 @@ def validate_control(ctrl: dict, gain_unit: str | None = None) -> dict:
     l_hi = min(FW_L_MAX_PER_S, 1.0 / ts)
     l_per_s = _cfg_per_joint("gains.observer_l_per_s", gains["observer_l_per_s"], 0.0, l_hi, lo_open=True,
                              why=f"1/s; L Ts <= 1 at sample_period_s = {ts:g}")
+    dob_bw = _cfg_per_joint("gains.dob_bw_rad_s", gains["dob_bw_rad_s"], 0.0, FW_GAIN_MAX,
+                            why="rad/s; and Kp + J w_c^2, Kd + 2 J w_c <= 2047 per rad (the firmware's check)")
+    dob_l = _cfg_per_joint("gains.dob_l_per_s", gains["dob_l_per_s"], 0.0, min(FW_DOB_L_MAX_PER_S, 1.0 / ts),
+                           why=f"1/s; L_d Ts <= 1 at sample_period_s = {ts:g}")
     bw_hi = min(FW_VEL_BW_MAX_RAD_S, 1.0 / ts, math.sqrt(32768.0 / ts))
     bw = _cfg_per_joint("driver.vel_bw_rad_s", drv["vel_bw_rad_s"], 0.0, bw_hi, lo_open=True, hi_open=True,
                         why=f"rad/s; the PLL gain 2 bw Ts < 2 at sample_period_s = {ts:g}")
     tau = _cfg_per_joint("driver.tau_max_nm", drv["tau_max_nm"], 0.0, WIRE_TAU_MAX_NM, lo_open=True,
                          why="Nm; the TORQUE frame carries +-400 Nm")
     delay = _cfg_integer("driver.actuation_delay_periods", drv["actuation_delay_periods"], 0, FW_MAX_DELAY)
-    return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s,
+    return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s, "dob_l_per_s": dob_l, "dob_bw_rad_s": dob_bw,
             "vel_bw_rad_s": bw, "tau_max_nm": tau, "actuation_delay_periods": delay}
 
 
@@ -285,7 +291,8 @@ TOML_KEY_OF_FIELD: dict[str, str] = {
     "gamma_s_per_rad": "motor.sigmoid_gamma_s_per_rad", "k1_nm_per_deg": "joint.k1_nm_per_deg",
     "k3_nm_per_deg3": "joint.k3_nm_per_deg3", "w": "joint.weight", "psi": "joint.psi", "xi": "joint.xi",
     "eta": "joint.eta", "vel_bw_rad_s": "driver.vel_bw_rad_s", "tau_max_nm": "driver.tau_max_nm",
-    "actuation_delay_periods": "driver.actuation_delay_periods",
+    "actuation_delay_periods": "driver.actuation_delay_periods", "dob_l_per_s": "gains.dob_l_per_s",
+    "dob_bw_rad_s": "gains.dob_bw_rad_s",
 }
 
 
@@ -328,5 +335,7 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
             vel_bw_rad_s=c["vel_bw_rad_s"][i],
             tau_max_nm=c["tau_max_nm"][i],
             actuation_delay_periods=c["actuation_delay_periods"],
+            dob_l_per_s=c["dob_l_per_s"][i],
+            dob_bw_rad_s=c["dob_bw_rad_s"][i],
         ))
     return out

@@ -35,6 +35,7 @@ CONFIGS: dict[str, tuple[str, Mode, str]] = {
     "II.FF": ("q_r", Mode.FF_ONLY, "u_tilde_r"),      # eq. (27) feed-forward alone
     "II.FF+PD": ("q_r", Mode.PD, "u_tilde_r"),        # rigid-manipulator control
     "II.FF+PD+VS": ("q_r", Mode.PD_VS, "u_tilde_r"),  # eq. (27), the virtual sensor on
+    "III.DOB": ("q_r", Mode.PD_VS_DOB, "u_tilde_r"),  # (27) + the motor-side disturbance observer (issue 11)
 }
 MAIN_CONFIGS = ("I.full", "II.FF+PD+VS")
 
