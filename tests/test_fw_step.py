@@ -151,7 +151,7 @@ def test_bad_mode_and_encoder_range_leave_the_state_untouched():
     fx.step(JointInputs(10, 0.1, 0.0, 1.0, Mode.PD_VS))
     snap = bytes(fx.ffi.buffer(fx.joint))
     with pytest.raises(InputError) as ei:
-        fx.step_raw(10, 0, 0, 0, 3)
+        fx.step_raw(10, 0, 0, 0, 4)          # 3 is PD_VS_DOB (issue 11), the last mode
     assert ei.value.code == 202
     with pytest.raises(InputError) as ei:
         fx.step_raw(fx.joint.cfg.count_max + 1, 0, 0, 0, 1)

@@ -246,7 +246,8 @@ def quantized_params(params: JointControlParams, lib_path=None, sanitize: bool =
         "k1": c.k1_q16 / 2**16, "k3": c.k3_q12 / 2**12, "w": c.w_q24 / 2**24,
         "psi": c.psi_q16 / 2**16, "xi": c.xi_q16 / 2**16, "eta": c.eta_q24 / 2**24,
         "x_sat": c.x_sat_q28 / 2**28, "tau_max": c.tau_max_q16 / 2**16, "delay": c.delay,
-        "count_max": c.count_max,
+        "count_max": c.count_max, "dob_l": c.dob_l_q16 / 2**16, "kp_dob": c.kp_dob_q20 / 2**20,
+        "kd_dob": c.kd_dob_q20 / 2**20,
     }
 
 
