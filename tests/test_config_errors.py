@@ -171,10 +171,22 @@ def test_edge_values_the_host_accepts_the_firmware_accepts(tmp_path):
     text = CONTROL
     for k, v in (("vel_bw_rad_s", "[999.0, 0.001]"), ("observer_l_per_s", "[1000.0, 0.001]"),
                  ("tau_max_nm", "[400.0, 0.001]"), ("actuation_delay_periods", "8"),
-                 ("kp_printed", "[2047.0, 0.0]"), ("kd_printed", "[0.0, 2047.0]")):
+                 ("kp_printed", "[2047.0, 0.0]"), ("kd_printed", "[0.0, 2047.0]"),
+                 ("dob_l_per_s", "[1000.0, 0.0]"), ("dob_bw_rad_s", "[0.0, 0.0]")):
         text = set_key(k, v, text)
     for p in load_joint_params(control_toml=write(tmp_path, text)):
         fw.FixedJointController(p)
+
+
+def test_the_third_modes_stiffness_is_checked_against_the_gains_it_adds_to(tmp_path):
+    """w_c adds J w_c^2 to Kp (J = 1 kg m^2 in Table II): with Kp at 2047 Nm/rad nothing is left
+    (the firmware would refuse the block with 103), with Kp = 1.3 up to sqrt(2045.7) = 45.2 rad/s."""
+    assert error_of(tmp_path, set_key("dob_bw_rad_s", "[20.0, 46.0]", CONTROL)) == (
+        "gains.dob_bw_rad_s[1]: 46.0 is outside the allowed range [0, 45.2294] (rad/s; Kp + J w_c^2 and "
+        "Kd + 2 J w_c <= 2047 per rad with J = 1)")
+    text = set_key("kp_printed", "[2047.0, 1.3]", CONTROL)
+    assert error_of(tmp_path, text).startswith("gains.dob_bw_rad_s[0]: 20.0 is outside the allowed range [0, 0]")
+    load_joint_params(control_toml=write(tmp_path, set_key("dob_bw_rad_s", "[45.2, 45.2]", CONTROL)))
 
 
 # --- command line ------------------------------------------------------------------------------------

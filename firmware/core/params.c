@@ -115,7 +115,7 @@ uint32_t jfw_params_crc32(const jfw_params_t *p)
     if (!p) {
         return 0u;
     }
-    /* bit by bit, no table: it runs at 10 Hz (HEARTBEAT) and on a parameter change, 224 bytes,
+    /* bit by bit, no table: it runs at 10 Hz (HEARTBEAT) and on a parameter change, 240 bytes,
      * never in the control period; 1 kB of table would cost more flash than it saves */
     uint32_t crc = 0xFFFFFFFFu;
     for (int32_t i = 0; i < JFW_N_PARAMS; i++) {

@@ -338,4 +338,16 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
             dob_l_per_s=c["dob_l_per_s"][i],
             dob_bw_rad_s=c["dob_bw_rad_s"][i],
         ))
+        _check_dob_gains(out[-1], i)
     return out
+
+
+def _check_dob_gains(jp: JointControlParams, i: int) -> None:
+    """PD_VS_DOB's gains Kp + J w_c^2, Kd + 2 J w_c within the firmware's Q20 range (its derived
+    check, params.c): w_c meets J, which plant.toml gives, so it is checked on the joint."""
+    w = jp.dob_bw_rad_s
+    hi = math.sqrt(max(0.0, FW_GAIN_MAX - jp.kp_nm_per_rad) / jp.j_kgm2)
+    hi = min(hi, max(0.0, FW_GAIN_MAX - jp.kd_nms_per_rad) / (2.0 * jp.j_kgm2))
+    if w > hi:
+        raise ConfigError(f"gains.dob_bw_rad_s[{i}]: {w!r} is outside the allowed range [0, {hi:.6g}] "
+                          f"(rad/s; Kp + J w_c^2 and Kd + 2 J w_c <= {FW_GAIN_MAX:g} per rad with J = {jp.j_kgm2:g})")

@@ -38,6 +38,8 @@ CONFIGS: dict[str, tuple[str, Mode, str]] = {
     "III.DOB": ("q_r", Mode.PD_VS_DOB, "u_tilde_r"),  # (27) + the motor-side disturbance observer (issue 11)
 }
 MAIN_CONFIGS = ("I.full", "II.FF+PD+VS")
+THIRD_CONFIG = "III.DOB"                               # not in the paper: issue 11's answer to both breaking down
+PAPER_CONFIGS = tuple(c for c in CONFIGS if c != THIRD_CONFIG)
 
 
 @dataclass(frozen=True)

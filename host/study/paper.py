@@ -10,7 +10,7 @@ import numpy as np
 
 from host.study import figures, report, rootlocus
 from host.study.report_notes import notes
-from host.study.loop import CONFIGS
+from host.study.loop import PAPER_CONFIGS
 from host.study.runs import (StudySetup, feedforward_for, free_fall_metrics, load_setup, run_configs,
                         run_free_fall, run_metrics, variant_label, vs_torsion_rms_err_deg)
 
@@ -62,7 +62,7 @@ def run(out_dir: Path, free_fall_s: float = 900.0, progress: Progress = print) -
         progress(f"[{time.perf_counter() - t_start:6.1f} s] {label}: feed-forward and 6 closed-loop runs")
         setup = load_setup(mass_convention=mass, gain_unit=gains)
         ff = feedforward_for(setup)
-        runs = run_configs(setup, list(CONFIGS), ff=ff, progress=progress)
+        runs = run_configs(setup, list(PAPER_CONFIGS), ff=ff, progress=progress)
         if mass not in free_falls:
             progress(f"[{time.perf_counter() - t_start:6.1f} s] {label}: free fall, {free_fall_s:.0f} s simulated")
             free_falls[mass] = run_free_fall(setup, t_end_s=free_fall_s)

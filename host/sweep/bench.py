@@ -55,8 +55,9 @@ def bench_loops(n_compiled: int = 60, n_python: int = 6) -> dict:
 
 def bench_sweep(out: Path, draws: int = 24) -> dict:
     spec = parse_spec(BENCH_SPEC.format(draws=draws))
-    res: dict = {"runs": draws * len(CONFIGS), "what": "a Monte-Carlo sweep of +-10 % model error, all six "
-                                                      "configurations, gains per deg; feed-forward per point"}
+    res: dict = {"runs": draws * len(CONFIGS), "what": "a Monte-Carlo sweep of +-10 % model error, every "
+                                                      "configuration (the six of Sec. V and III.DOB), gains per deg; "
+                                                      "feed-forward per point"}
     for workers in (1, 2):
         with dask_client(workers=workers) as client:
             client.run(warm_up)

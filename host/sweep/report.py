@@ -1,6 +1,7 @@
 """out/sweep/REPORT.md and its plots, from the results on disk alone (no number typed by hand).
 
-What a user reads: the nominal accuracy of the six configurations; the RMS and final link error
+What a user reads: the nominal accuracy of the configurations (the six of Sec. V and the third,
+III.DOB, with its goal checked per group: third_goal); the RMS and final link error
 against the model error of each parameter group (one group at a time); where each configuration
 breaks down (beyond the spec's RMS threshold, saturated, a driver fault, unstable); the breakdown
 rate with every parameter off at once; a ranking of the parameters by how much their error hurts
@@ -20,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from host.study.loop import CONFIGS, MAIN_CONFIGS  # noqa: E402
+from host.study.loop import CONFIGS, MAIN_CONFIGS, PAPER_CONFIGS, THIRD_CONFIG  # noqa: E402
 from host.sweep.design import PARAMETERS  # noqa: E402
 from host.sweep.freefall import PAPER_CREEP_DEG, PAPER_SETTLE_S  # noqa: E402
 from host.sweep.spec import GROUPS, SweepSpec  # noqa: E402
@@ -28,6 +29,10 @@ from host.sweep.spec import GROUPS, SweepSpec  # noqa: E402
 OPERATING = {"payload": "payload_kg", "encoder": "encoder_bits", "delay": "actuation_delay_periods",
              "observer": "observer_l_per_s", "sample_rate": "sample_period_s"}
 BAD = ("breakdown", "saturated", "fault", "unstable", "rejected")
+# issue 11 item 5: the third configuration's goal, checked on the results
+GOAL_LEVEL = 0.2              # model error in every group up to +-20 %
+GOAL_GROWTH = 2.0             # worst-joint RMS within 2x of its own nominal
+GOAL_NOMINAL = 1.1            # nominal RMS within 10 % of the best of the paper's six
 
 
 def _fmt(x: float, digits: int = 3) -> str:
@@ -95,8 +100,9 @@ def plot_group_curves(rows: list[dict], units: list[str], metric: str, threshold
                     continue
                 x = [p[0] for p in pts]
                 y = [min(p[1], 1e3) for p in pts]
-                ax.semilogy(x, y, marker="o", ms=3, lw=2.2 if c in MAIN_CONFIGS else 1.0, label=c,
-                            ls="-" if c in MAIN_CONFIGS else "--")
+                bold = c in MAIN_CONFIGS or c == THIRD_CONFIG
+                ax.semilogy(x, y, marker="o", ms=3, lw=2.2 if bold else 1.0, label=c, ls="-" if bold else "--",
+                            **({"color": "k"} if c == THIRD_CONFIG else {}))
             if threshold is not None:
                 ax.axhline(threshold, color="k", lw=0.8, ls=":")
             ax.set_title(f"{g}, gains per {unit}", fontsize=9)
@@ -235,6 +241,53 @@ def _verdict(rows: list[dict], unit: str, nominal: dict) -> list[str]:
     return L
 
 
+def third_goal(rows: list[dict], unit: str, nominal: dict) -> dict | None:
+    """The goal of the third configuration for one reading of the gains, from the rows: per group
+    (one at a time, |e| <= GOAL_LEVEL) and for the Monte-Carlo block at GOAL_LEVEL, the worst RMS
+    over its nominal RMS (inf for a run that did not end 'ok' or 'breakdown'); and its nominal RMS
+    over the best nominal of the paper's six. None when the study did not run it."""
+    if (unit, THIRD_CONFIG) not in nominal:
+        return None
+    nom = nominal[(unit, THIRD_CONFIG)]["rms_deg"]
+    paper = {c: nominal[(unit, c)]["rms_deg"] for c in PAPER_CONFIGS if (unit, c) in nominal}
+    g_of = _group_of_block(rows)
+    sets = {g: [r for r in rows if g_of.get(r["block"]) == g and abs(_signed_level(r, g)) <= GOAL_LEVEL + 1e-9]
+            for g in GROUPS if g in g_of.values()}
+    mc = [b for b in {r["block"] for r in rows if r["block"].startswith("mc")} if abs(_level(rows, b) - GOAL_LEVEL) < 1e-9]
+    if mc:
+        sets[f"all at once (Monte Carlo +-{100 * GOAL_LEVEL:.0f} %)"] = [r for r in rows if r["block"] in mc]
+    groups = {}
+    for g, rs in sets.items():
+        rs = [r for r in rs if r["gain_unit"] == unit and r["config"] == THIRD_CONFIG]
+        if rs:
+            worst = max(_value(r, "rms_deg") for r in rs)
+            groups[g] = {"runs": len(rs), "worst_rms_deg": worst, "ratio": worst / nom,
+                         "holds": worst / nom <= GOAL_GROWTH}
+    best = min(paper, key=paper.get) if paper else None
+    nom_ratio = nom / paper[best] if best else math.nan
+    return {"nominal_rms_deg": nom, "best_of_six": best, "best_of_six_rms_deg": paper.get(best, math.nan),
+            "nominal_ratio": nom_ratio, "nominal_holds": nom_ratio <= GOAL_NOMINAL, "groups": groups,
+            "holds": nom_ratio <= GOAL_NOMINAL and bool(groups) and all(v["holds"] for v in groups.values())}
+
+
+def _third_section(goals: dict[str, dict]) -> list[str]:
+    if not goals:
+        return []
+    L = [f"## The third configuration ({THIRD_CONFIG})", "",
+         f"Issue 11's goal: link RMS within {GOAL_GROWTH:g}x of its own nominal under +-{100 * GOAL_LEVEL:.0f} % "
+         f"error in every parameter group, nominal RMS within {100 * (GOAL_NOMINAL - 1):.0f} % of the best of the "
+         "paper's six. Control II with a motor-side disturbance observer on the tracking error and the stiffness "
+         "w_c it needs (ARCHITECTURE.md, firmware/FIXED_POINT.md).", ""]
+    for u, g in goals.items():
+        cells = [f"{name}: {'holds' if v['holds'] else 'does not hold'} (x{_fmt(v['ratio'])}, worst "
+                 f"{_fmt(v['worst_rms_deg'])} deg of {v['runs']} runs)" for name, v in g["groups"].items()]
+        L += [f"- **Gains per {u}: the goal {'holds' if g['holds'] else 'does not hold'}.** Nominal "
+              f"{_fmt(g['nominal_rms_deg'])} deg, x{_fmt(g['nominal_ratio'])} of the best of the six "
+              f"({g['best_of_six']}, {_fmt(g['best_of_six_rms_deg'])} deg): "
+              f"{'holds' if g['nominal_holds'] else 'does not hold'}. " + "; ".join(cells) + "."]
+    return L + [""]
+
+
 def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path, timing: dict | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     units = [u for u in spec.gain_units if any(r["gain_unit"] == u for r in rows)]
@@ -267,6 +320,8 @@ def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path
           "periods have a torque at tau_max, *fault* when a driver latched a fault (e.g. 331, velocity "
           "beyond the limit), *unstable* when the plant state became non-finite.", ""]
     L += ["## The answer", ""] + sum((_verdict(rows, u, nominal) for u in units), [])
+    goals = {u: g for u in units if (g := third_goal(rows, u, nominal)) is not None}
+    L += _third_section(goals)
     tops = []
     for u in units:
         for c in MAIN_CONFIGS:
@@ -360,6 +415,6 @@ def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path
     path = out / "REPORT.md"
     path.write_text("\n".join(L) + "\n")
     (out / "summary.json").write_text(json.dumps({"runs": len(rows), "status": dict(status_count),
-                                                  "timing": timing or {}}, indent=1))
+                                                  "third_configuration": goals, "timing": timing or {}}, indent=1))
     return path
 

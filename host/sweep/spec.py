@@ -7,7 +7,7 @@ Layout (units in the names; host/sweep/studies/default.toml is the worked exampl
     [study]
     name = "model-error"                 # the output folder out/sweep/<name>/
     seed = 20261215                      # every random draw follows from it
-    configs = ["I.full", "II.FF+PD+VS"]  # or "all": the six of Sec. V
+    configs = ["I.full", "II.FF+PD+VS"]  # or "all": the six of Sec. V and III.DOB (issue 11)
     gain_units = ["rad", "deg"]          # how Table I's gains are read: every point runs under each
     mass_convention = "equal"            # the plant's, and the controllers' model of it
 
