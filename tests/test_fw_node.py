@@ -499,7 +499,7 @@ def test_paced_has_no_sync_watchdog():
 # --- issue 9: HEARTBEAT and EMCY protected, the held block visible -------------------------------
 
 def held_values(node) -> list[int]:
-    return [getattr(node.n.params, node.ffi.string(node.lib.jfw_param_name(i)).decode()) for i in range(28)]
+    return [getattr(node.n.params, node.ffi.string(node.lib.jfw_param_name(i)).decode()) for i in range(node.lib.JFW_N_PARAMS)]
 
 
 def frames_of(node_sent, name):

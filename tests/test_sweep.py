@@ -17,7 +17,7 @@ from tests.exclusive import cpu_heavy
 from host.sweep.design import PARAMETERS, expand
 from host.sweep.freefall import FreeFallTask, run_free_fall_task
 from host.sweep.model import Task, models_for, run_task, tasks_for
-from host.sweep.report import write_report
+from host.sweep.report import _nominal, third_goal, write_report
 from host.sweep.runner import dask_client, run_sweep
 from host.sweep.spec import GROUPS, load_spec, parse_spec
 from host.sweep.store import ResultStore
@@ -187,3 +187,49 @@ def test_the_sweep_command_has_help_and_refuses_a_bad_spec_in_one_line(tmp_path)
     r = subprocess.run([sys.executable, "-m", "host", "sweep", str(bad), "--out", str(tmp_path / "o")], cwd=REPO,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.strip().startswith("error: block[2].draws"), r.stderr
+
+
+# --- the third configuration's goal (issue 11 item 5), judged from the rows ------------------------
+
+def _goal_row(block: str, group: str | None, e: float, config: str, rms: float, status: str = "ok") -> dict:
+    row = {"block": block, "gain_unit": "deg", "config": config, "status": status, "rms_deg": rms,
+           "level": abs(e)}
+    row.update({f"err_{p}": 0.0 for p in PARAMETERS})
+    if group:
+        row.update({f"err_{p}": e for p in GROUPS[group]})
+    return row
+
+
+def _goal_rows(third_worst_friction: float, third_nominal: float = 0.04, status: str = "ok") -> list[dict]:
+    rows = [_goal_row("nominal", None, 0.0, c, r) for c, r in (("I.full", 0.054), ("II.FF+PD+VS", 0.057),
+                                                                 ("III.DOB", third_nominal))]
+    for g in ("friction", "inertia"):
+        for e in (-0.3, -0.2, 0.2, 0.3):
+            rows += [_goal_row(g, g, e, "I.full", 1.3, "breakdown"), _goal_row(g, g, e, "II.FF+PD+VS", 1.3, "breakdown")]
+            rms = third_worst_friction if (g == "friction" and e == 0.2) else 0.05
+            rms = 5.0 if abs(e) > 0.2 else rms              # beyond +-20 %: not part of the goal
+            rows.append(_goal_row(g, g, e, "III.DOB", rms, status if e == 0.2 else "ok"))
+    return rows
+
+
+def test_the_goal_holds_per_group_with_its_ratio_and_ignores_errors_beyond_20_percent():
+    rows = _goal_rows(0.079)
+    g = third_goal(rows, "deg", _nominal(rows))
+    assert g["holds"] and g["nominal_holds"] and g["best_of_six"] == "I.full"
+    assert g["groups"]["friction"]["ratio"] == pytest.approx(0.079 / 0.04) and g["groups"]["friction"]["runs"] == 2
+    assert g["groups"]["inertia"]["ratio"] == pytest.approx(0.05 / 0.04)
+
+
+def test_the_goal_fails_on_one_group_beyond_2x_a_fault_or_a_nominal_beyond_10_percent_of_the_best():
+    rows = _goal_rows(0.081)
+    g = third_goal(rows, "deg", _nominal(rows))
+    assert not g["holds"] and not g["groups"]["friction"]["holds"] and g["groups"]["inertia"]["holds"]
+    rows = _goal_rows(0.05, status="fault")                 # a run that did not end counts as infinite
+    assert not third_goal(rows, "deg", _nominal(rows))["groups"]["friction"]["holds"]
+    rows = _goal_rows(0.06, third_nominal=0.0595)            # 0.0595 / 0.054 = 1.10 > 1.1
+    g = third_goal(rows, "deg", _nominal(rows))
+    assert not g["nominal_holds"] and not g["holds"] and g["groups"]["friction"]["holds"]
+
+
+def test_the_default_study_runs_the_third_configuration():
+    assert "III.DOB" in load_spec(DEFAULT).configs
