@@ -38,13 +38,13 @@ figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json,
 bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, sweep.json, hil.json
 	$(PY) -m host bench
 
-sweep: firmware  ## robustness sweep on dask (default study: model errors, all six configurations): out/sweep/REPORT.md
+sweep: firmware  ## robustness sweep on dask (default study: model errors, the six configurations and III.DOB): out/sweep/REPORT.md
 	$(PY) -m host sweep host/sweep/studies/default.toml --out out/sweep $(SWEEP_ARGS)
 
 hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN (HIL_ARGS="--plant-params F --control-params F")
 	$(PY) -m host hil $(HIL_ARGS)
 
-hil-all: firmware  ## the HIL run with all six configurations
+hil-all: firmware  ## the HIL run with every configuration (the six of Sec. V and III.DOB)
 	$(PY) -m host hil --all
 
 faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.json

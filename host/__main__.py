@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     pl.set_defaults(fn=_cmd_pil)
 
     h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
-    h.add_argument("--all", action="store_true", help=f"all six configurations (default: {', '.join(MAIN_CONFIGS)})")
+    h.add_argument("--all", action="store_true", help=f"every configuration: the six of Sec. V and III.DOB (default: {', '.join(MAIN_CONFIGS)})")
     h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
     h.add_argument("--out", default="out/hil", help="output folder (default: %(default)s)")
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",

@@ -180,14 +180,21 @@ OBS_MAX_LSB = 1.5        # Q16 r: output rounding 0.5 + L * (Q24 rounding of p~ 
 OBS_MIN_SNR_DB = 110.0   # r ~ 10-100 Nm vs <= 1.5 LSB
 
 
-def test_observer_matches_double_euler_with_the_core_friction(fw):
-    ffi, lib, cfg, qp = fw
-    st_ = ffi.new("jfw_state_t *")
-    rng = np.random.default_rng(3)
-    n = 3000
+def observer_inputs(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t s, omega Q22, applied torque Q16): a motion of 2 rad/s at 0.7 Hz with a 5 Hz ripple, a
+    40 Nm torque at 0.3 Hz with 5 Nm of noise; what an observer block is driven with."""
+    rng = np.random.default_rng(seed)
     t = np.arange(n) * 1e-3
     omega = np.round((2.0 * np.sin(2 * np.pi * 0.7 * t) + 0.5 * np.sin(2 * np.pi * 5 * t)) * 2**22).astype(int)
     u_app = np.round((40 * np.sin(2 * np.pi * 0.3 * t) + rng.normal(0, 5, n)) * 2**16).astype(int)
+    return t, omega, u_app
+
+
+def test_observer_matches_double_euler_with_the_core_friction(fw):
+    ffi, lib, cfg, qp = fw
+    st_ = ffi.new("jfw_state_t *")
+    n = 3000
+    t, omega, u_app = observer_inputs(n, 3)
     d = cfg.delay
     p_ref = r_prev = 0.0
     out, rr = [], []

@@ -28,7 +28,7 @@ from host.study.batch import run_batch
 from host.study.runs import feedforward_for, load_setup
 from host.sweep.spec import GROUPS
 from tests.exclusive import cpu_heavy
-from tests.test_fw_blocks import max_lsb, snr_db
+from tests.test_fw_blocks import max_lsb, observer_inputs, snr_db
 
 P = load_joint_params()[0]
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
@@ -51,12 +51,9 @@ DOB_MIN_SNR_DB = 100.0   # d^ ~ 1-30 Nm against <= 0.9 LSB (1.4e-5 Nm): >= 117 d
 def test_disturbance_observer_matches_double_euler(core):
     ffi, lib, cfg, qp = core
     s = ffi.new("jfw_state_t *")
-    rng = np.random.default_rng(11)
     n = 3000
-    t = np.arange(n) * 1e-3
-    omega = np.round((2.0 * np.sin(2 * np.pi * 0.7 * t) + 0.05 * rng.normal(size=n)) * 2**22).astype(int)
-    vel_ref = np.round(2.0 * np.sin(2 * np.pi * 0.7 * t - 0.05) * 2**22).astype(int)
-    u_app = np.round((40 * np.sin(2 * np.pi * 0.3 * t) + rng.normal(0, 5, n)) * 2**16).astype(int)
+    t, omega, u_app = observer_inputs(n, 11)
+    vel_ref = np.round(2.0 * np.sin(2 * np.pi * 0.7 * t - 0.05) * 2**22).astype(int)    # the ripple is the error
     tff_app = np.round((35 * np.sin(2 * np.pi * 0.3 * t) + 3 * np.sign(np.sin(2 * np.pi * 0.7 * t))) * 2**16).astype(int)
     d = cfg.delay
     p_ref, prev = 0.0, 0.0

@@ -50,7 +50,7 @@ def test_drivers_out_of_the_box_are_configured_entirely_over_can_and_hold_what_w
     assert all(d.state == DriverState.OPERATIONAL for d in drivers)
 
 
-@pytest.mark.parametrize("config", ["I.full", "II.FF+PD+VS"])
+@pytest.mark.parametrize("config", ["I.full", "II.FF+PD+VS", "III.DOB"])   # III.DOB: mode 3 over the wire (issue 11)
 def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop(setup, ff, config):
     """The whole trajectory: the session's loop with the drivers' node layer behind the wire gives
     the plant the same torques, bit for bit, as the in-process loop with the same C core."""

@@ -58,7 +58,8 @@ INDEX = {r["name"]: i for i, r in enumerate(ROWS)}
 MY_JOINT = {"ts_s": 0.001, "counts_per_rev": 16384, "kp_nm_per_rad": 1.3, "kd_nms_per_rad": 0.43, "l_per_s": 100,
             "j_kgm2": 1.0, "fc_nm": 10, "fs_nm": 5, "b_nms_per_rad": 1, "v_s_per_rad": 2, "mu": -2,
             "gamma_s_per_rad": 500, "k1_nm_per_deg": 300, "k3_nm_per_deg3": 50000, "w": 0.4, "psi": 300,
-            "xi": 500, "eta": 1.5, "vel_bw_rad_s": 200, "tau_max_nm": 400, "actuation_delay_periods": 1}
+            "xi": 500, "eta": 1.5, "vel_bw_rad_s": 200, "tau_max_nm": 400, "actuation_delay_periods": 1,
+            "dob_l_per_s": 100, "dob_bw_rad_s": 20}
 
 
 def my_block(**override) -> list[int]:
