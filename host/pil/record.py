@@ -112,6 +112,14 @@ def _observer(ffi, lib, cfg, s, w):
     return (_u32(r),)
 
 
+def _dob(ffi, lib, cfg, s, w):
+    st = s["st"]
+    st.u_hist_q16[cfg.delay], st.tff_hist_q16[cfg.delay] = _s32(w[2]), _s32(w[3])
+    d = lib.jfw_dob_update(cfg, st, _s32(w[0]), _s32(w[1]))
+    st.dob_prev_q16 = d
+    return (_u32(d),)
+
+
 def _vs(ffi, lib, cfg, s, w):
     it = ffi.new("uint8_t *")
     d = lib.jfw_vs_update_iter(cfg, s["x"], s["delta"], _s32(w[0]), it)
@@ -131,6 +139,7 @@ BLOCK_FNS: dict[str, BlockFn] = {
     "stribeck_exp_q30": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_stribeck_exp_q30(cfg, _s32(w[0]))),),
     "friction_q16": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_friction_q16(cfg, _s32(w[0]))),),
     "observer": _observer,
+    "dob": _dob,
     "alpha_q16": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_alpha_q16(cfg, _join64(w[0], w[1]))),
     "vs": _vs,
     "control_law": _law,
@@ -195,14 +204,19 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
     om = np.round((2.0 * np.sin(2 * np.pi * 0.7 * t3) + 0.5 * np.sin(2 * np.pi * 5 * t3)) * 2**22).astype(np.int64)
     u_app = np.round((40 * np.sin(2 * np.pi * 0.3 * t3) + np.random.default_rng(3).normal(0, 5, 3000)) * 2**16)
     obs = np.stack([om, u_app.astype(np.int64)], axis=1)[:seq(3000)]
+    # the disturbance observer (PD_VS_DOB): the same motion against a reference 50 ms ahead, the
+    # feed-forward 5 Nm short of the torque, and the torques at the int32 corners at the end
+    vr = np.round(2.0 * np.sin(2 * np.pi * 0.7 * (t3 + 0.05)) * 2**22).astype(np.int64)
+    dob = np.stack([om, vr, u_app.astype(np.int64), u_app.astype(np.int64) - (5 << 16)], axis=1)[:seq(3000)]
+    dob = np.concatenate([dob, [[i32[1], i32[0], i32[1], i32[0]]] * 3 + [[i32[0], i32[1], i32[0], i32[1]]] * 3])
     alpha_d = np.unique(np.round(np.linspace(-0.3, 0.3, 20001) * 2**28).astype(np.int64))
     alpha_d = np.concatenate([alpha_d, [-(1 << 30), 1 << 30]])     # beyond the +-2 deg clamp
     w = omega_grid()
-    law = np.stack([rng.integers(0, 3, 3000), rng.integers(-(1 << 28), 1 << 28, 3000),
+    law = np.stack([rng.integers(0, 4, 3000), rng.integers(-(1 << 28), 1 << 28, 3000),
                     rng.integers(-(1 << 28), 1 << 28, 3000), rng.integers(-(1 << 26), 1 << 26, 3000),
                     rng.integers(-(1 << 26), 1 << 26, 3000), rng.integers(-(1 << 27), 1 << 27, 3000),
                     rng.integers(-(1 << 25), 1 << 25, 3000)], axis=1)
-    corners = np.array([[m, 0, 0, 0, 0, 0, v] for m in (0, 1, 2) for v in i32]
+    corners = np.array([[m, 0, 0, 0, 0, 0, v] for m in (0, 1, 2, 3) for v in i32]
                        + [[2, i32[1], i32[0], i32[1], i32[0], i32[1], i32[1]],
                           [2, i32[0], i32[1], i32[0], i32[1], i32[0], i32[0]]], dtype=np.int64)
     law = np.concatenate([law, corners])
@@ -228,6 +242,7 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
         block_case("sigmoid_q30 (omega grid)", "sigmoid_q30", p, thin(w)),
         block_case("friction_q16 (omega grid)", "friction_q16", p, thin(w)),
         block_case("observer (Euler sequence)", "observer", p, obs),
+        block_case("dob (Euler sequence + corners)", "dob", p, dob),
         block_case("alpha_q16 (torsion sweep)", "alpha_q16", p, thin(_i64_words(alpha_d))),
         block_case("control_law (random + corners, gains per rad)", "control_law", p, thin(law)),
         block_case("control_law (random + corners, gains per deg)", "control_law", p_deg, thin(law)),

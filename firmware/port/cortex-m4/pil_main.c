@@ -235,6 +235,7 @@ static const block_shape_t BLOCK_SHAPES[] = {
     {3, 1},   /* 15 q_smul: a, b, s */
     {1, 1},   /* 16 q_sabs */
     {1, 1},   /* 17 q_sneg */
+    {4, 1},   /* 18 dob (state): omega, vel_ref, u_applied, tau_ff_applied -> d^ (issue 11) */
 };
 #define N_BLOCKS (sizeof BLOCK_SHAPES / sizeof BLOCK_SHAPES[0])
 
@@ -328,6 +329,14 @@ static void call_block(uint32_t id, const jfw_config_t *c, block_state_t *s, con
     case 17u:
         o[0] = (uint32_t)jfw_q_sneg(a);
         break;
+    case 18u: {
+        s->st.u_hist_q16[c->delay] = (int32_t)w[2];
+        s->st.tff_hist_q16[c->delay] = (int32_t)w[3];
+        int32_t d = jfw_dob_update(c, &s->st, a, (int32_t)w[1]);
+        s->st.dob_prev_q16 = d;
+        o[0] = (uint32_t)d;
+        break;
+    }
     default:
         break;
     }
