@@ -1,6 +1,6 @@
 /* bench_step.c - runs N control steps of one joint in one mode, for callgrind.
  *
- *   bench_step MODE N      MODE 0 = FF_ONLY, 1 = PD, 2 = PD_VS
+ *   bench_step MODE N      MODE 0 = FF_ONLY, 1 = PD, 2 = PD_VS, 3 = PD_VS_DOB (issue 11)
  *
  * Parameters are Table II / Table I (plant.toml, control.toml defaults) in micro-units. The
  * encoder follows a 0.5 Hz, 1 rad sine plus a 2 Hz ripple so the PLL, the friction (velocity
@@ -23,7 +23,7 @@ int main(int argc, char **argv)
     }
     int mode = atoi(argv[1]);
     long n = atol(argv[2]);
-    if (mode < 0 || mode > 2 || n <= 0) {
+    if (mode < 0 || mode > 3 || n <= 0) {
         return 2;
     }
     jfw_inputs_t *in = calloc((size_t)n, sizeof *in);

@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-MODES = {0: "FF_ONLY", 1: "PD", 2: "PD_VS"}
+MODES = {0: "FF_ONLY", 1: "PD", 2: "PD_VS", 3: "PD_VS_DOB"}   # 3: the third configuration (issue 11)
 TARGET_VS = 2000
 
 
