@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     f.set_defaults(fn=_cmd_figures)
 
     r = sub.add_parser("run", help="one or more closed-loop runs in-process, printing their link errors")
-    r.add_argument("config", nargs="+", choices=list(CONFIGS), help="configuration(s) of Sec. V")
+    r.add_argument("config", nargs="+", choices=list(CONFIGS), help="configuration(s): the six of Sec. V, III.DOB (issue 11)")
     r.add_argument("--controller", choices=("float", "fixed"), default="float",
                    help="float reference or the C fixed-point firmware through cffi (default: %(default)s)")
     r.add_argument("--mass-convention", choices=("equal", "half"), default=None,

@@ -222,6 +222,17 @@ def test_fixed_point_matches_float_in_the_closed_loop_until_the_first_count_diff
     assert c.closed_loop_max_deg < 0.05
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fixed_matches_float_before_the_first_count_flip_on_random_parameter_sets(seed):
+    """Beyond Table II (host/study/fixed_vs_float.py's seeded robots and controllers, both gain
+    readings): the same closed-loop criterion for the third mode."""
+    with cpu_heavy():
+        cs = [fixed_vs_float.compare(fixed_vs_float.random_setup(seed, u), "III.DOB", seed, u) for u in ("rad", "deg")]
+    for c in cs:
+        print(c)
+        assert c.closed_loop_before_flip_deg <= fixed_vs_float.CLOSED_LOOP_BEFORE_FLIP_MAX_DEG
+
+
 # --- what the configuration is for ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("gain_unit", ["rad", "deg"])

@@ -376,7 +376,7 @@ def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path
               "Monte-Carlo draws (a positive SRC: the larger that parameter's error, the larger the RMS). "
               "Largest |SRC| first:", ""]
         for u in units:
-            for c in MAIN_CONFIGS:
+            for c in (*MAIN_CONFIGS, THIRD_CONFIG):
                 ranked, r2, n = sensitivity(rows, u, c)
                 if ranked:
                     L.append(f"- gains per {u}, **{c}** (n = {n}, R^2 = {_fmt(r2, 2)}): "
