@@ -185,9 +185,10 @@ $(TOML_DEFAULTS): tools/gen_params_header.py $(ROOT)/sim_plant/params/plant.toml
 $(BUILD)/bench_step: bench/bench_step.c $(BUILD)/libjointfw.a $(TOML_DEFAULTS)
 	$(CC) $(CSTD) $(WARN) -Wno-conversion -O2 $(INC) -I$(BUILD)/gen $< $(BUILD)/libjointfw.a -lm -o $@
 
+BENCH_OUT ?= $(ROOT)/out/bench/firmware.json
 bench: $(BUILD)/bench_step $(BUILD)/m4/libjointfw.a cross
 	$(PY) bench/run_bench.py --exe $(BUILD)/bench_step --m4-lib $(BUILD)/m4/libjointfw.a \
-	  --out $(ROOT)/out/bench/firmware.json
+	  --out $(BENCH_OUT)
 
 # --- fuzzing (clang's libFuzzer) -----------------------------------------------------------------
 FUZZ_CC    ?= clang

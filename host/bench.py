@@ -71,7 +71,8 @@ def bench_fixed_vs_float(out: Path) -> dict:
 
 
 def bench_firmware(out: Path) -> dict:
-    subprocess.run(["make", "-s", "-C", "firmware", "bench"], check=True)
+    subprocess.run(["make", "-s", "-C", "firmware", "bench",
+                    f"BENCH_OUT={(out / 'firmware.json').resolve()}"], check=True)
     return json.loads((out / "firmware.json").read_text())
 
 
