@@ -61,7 +61,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         *iterations = 0;
     }
     const int64_t d0 = *delta_q28, x0 = *x_q28;
-    int64_t dtau = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
+    const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
+    int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
@@ -87,6 +88,10 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t lo = d0, hi = edge;
     if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
     int64_t d = d0;
+    /* the first iteration is at D~_{k-1}, where x = x_{k-1} and F = -dtau is known already: its
+     * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end */
+    int64_t f = -dtau0;
+    int64_t xx = x0;
     for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
         if (iterations) {
             *iterations = (uint8_t)(it + 1);
@@ -94,15 +99,17 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         if (d == edge) {
             edge_open = false;
         }
-        int64_t xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                /* |d - d0| < 2^31 */
-        int64_t f = torque_q16(cfg, d, xx) - r_q16;
-        if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
-            break;
-        }
-        /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root, F's
-         * own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
-        if (q_abs64(f) <= VS_F_TOL_Q16) {
-            break;
+        if (it > 0) {
+            xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                    /* |d - d0| < 2^31 */
+            f = torque_q16(cfg, d, xx) - r_q16;
+            if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
+                break;
+            }
+            /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root,
+             * F's own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
+            if (q_abs64(f) <= VS_F_TOL_Q16) {
+                break;
+            }
         }
         int64_t dn;
         int64_t fp = q_rshr64((int64_t)cfg->w_q24 * dalpha_q16(cfg, d), 24)
