@@ -10,18 +10,21 @@
 
 #include "q.h"
 
-static const int64_t LOG2_1P_Q30[12] = {0, 1549081945, -774538056, 516302893, -386677629,
+static const int32_t LOG2_1P_Q30[12] = {0, 1549081945, -774538056, 516302893, -386677629,
     306159244, -243475090, 180642272, -113110326, 53027779, -15911356, 2240147};
-static const int64_t EXP2_Q30[8] = {1073741824, 744261126, 257941088, 59598353, 10322455,
+static const int32_t EXP2_Q30[8] = {1073741824, 744261126, 257941088, 59598353, 10322455,
     1442015, 153539, 23248};
 
-static int64_t horner_q30(const int64_t *c, unsigned deg, int64_t t_q30)
+static int64_t horner_q30(const int32_t *c, unsigned deg, int32_t t_q30)
 {
-    int64_t acc = c[deg];
-    for (unsigned i = deg; i-- > 0;) {
-        acc = q_rshr64(acc * t_q30, 30) + c[i];   /* |acc| < 2^33, t < 2^30: no overflow */
+    /* 0 <= t < 2^30 and every partial sum that is multiplied again is below 0.73 * 2^31
+     * (gen_poly.py checks it): the products are 32x32->64 (one SMULL on Cortex-M4) and the
+     * sums stay int32; only the last one (2^f reaches 2^31) is int64 */
+    int32_t acc = c[deg];
+    for (unsigned i = deg - 1u; i > 0u; i--) {
+        acc = (int32_t)(q_rshr64((int64_t)acc * t_q30, 30) + c[i]);
     }
-    return acc;
+    return q_rshr64((int64_t)acc * t_q30, 30) + c[0];
 }
 
 static unsigned clz64(uint64_t v)   /* v != 0 */
@@ -43,7 +46,7 @@ int32_t q_log2_q24(uint64_t v, unsigned frac)
     unsigned n = 63u - clz64(v);
     /* mantissa in Q30, [2^30, 2^31); dropping bits below 2^-30 costs < 1.4e-9 in log2 */
     uint64_t m = n >= 30u ? v >> (n - 30u) : v << (30u - n);
-    int64_t lm = horner_q30(LOG2_1P_Q30, 11u, (int64_t)m - ((int64_t)1 << 30));
+    int64_t lm = horner_q30(LOG2_1P_Q30, 11u, (int32_t)((int64_t)m - ((int64_t)1 << 30)));
     int64_t ip = (int64_t)n - (int64_t)frac;          /* in [-62, 63]: fits Q24 in int32 */
     return q_sat32(q_lsh64(ip, 24) + q_rshr64(lm, 6));
 }
@@ -52,7 +55,7 @@ int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
 {
     int32_t n = y_q24 >> 24;                           /* floor */
     int64_t f = (int64_t)y_q24 - q_lsh64(n, 24);       /* [0, 2^24) */
-    int64_t m = horner_q30(EXP2_Q30, 7u, q_lsh64(f, 6)); /* [2^30, 2^31] */
+    int64_t m = horner_q30(EXP2_Q30, 7u, (int32_t)q_lsh64(f, 6)); /* [2^30, 2^31] */
     int32_t sh = n + (int32_t)out_frac - 30;
     if (sh >= 0) {
         if (sh > 31) {
