@@ -25,13 +25,25 @@ def horner(coef, t_q30):
     return acc
 
 
+def partial_sums_max(coef, t_q30):
+    """max |partial sum| that Horner multiplies by t again: qmath.c keeps these in int32."""
+    acc, worst = coef[-1], 0
+    for c in reversed(coef[1:-1]):
+        worst = max(worst, abs(acc))
+        acc = ((acc * t_q30 + (1 << (Q - 1))) >> Q) + c
+    return max(worst, abs(acc))
+
+
 def check(name, f, a, b, deg):
     coef = fit(f, a, b, deg)
     ts = np.linspace(a, b, 200001, endpoint=False)
     tq = [int(round(t * (1 << Q))) for t in ts]
     err = max(abs(horner(coef, t) / (1 << Q) - f(t / (1 << Q))) for t in tq)
-    print(f"/* {name}: degree {deg} on [{a}, {b}), max |error| {err:.3g} (Q30 LSB {2**-Q:.3g}) */")
-    print(f"static const int64_t {name}[{deg + 1}] = {{" + ", ".join(f"{c}" for c in coef) + "};")
+    part = max(partial_sums_max(coef, t) for t in tq)
+    assert part < 2**31 and max(abs(c) for c in coef) < 2**31, "qmath.c's int32 Horner needs them below 2^31"
+    print(f"/* {name}: degree {deg} on [{a}, {b}), max |error| {err:.3g} (Q30 LSB {2**-Q:.3g}), "
+          f"max |partial sum| {part / 2**31:.3f} * 2^31 */")
+    print(f"static const int32_t {name}[{deg + 1}] = {{" + ", ".join(f"{c}" for c in coef) + "};")
     return coef, err
 
 
