@@ -19,6 +19,7 @@
 
 #define D_LIM_Q28 ((int64_t)1 << 29)       /* +-2 deg */
 #define ONE_Q30 ((int64_t)1 << 30)
+#define CHEB_N_MAX_Q28 ((int64_t)1 << 24)   /* 0.06 deg: above it, plain Newton (and no overflow) */
 #define VS_F_TOL_Q16 1                     /* stop at |F| <= 1 LSB of the Q16 torque */
 
 static int64_t k3d2_q14(const jfw_config_t *cfg, int64_t d_q28)
@@ -40,6 +41,13 @@ static int64_t dalpha_q16(const jfw_config_t *cfg, int64_t d_q28)
 {
     d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
     return (int64_t)cfg->k1_q16 + 12 * k3d2_q14(cfg, d_q28);          /* 3 * 4 (Q14 -> Q16) */
+}
+
+/* d^2 alpha / d D^2 = 6 k3 D, Nm/deg^2 Q16: 6 k3 < 2^32 (Q12), |D| <= 2^29, product < 2^61.6 */
+static int64_t ddalpha_q16(const jfw_config_t *cfg, int64_t d_q28)
+{
+    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
+    return q_rshr64(6 * (int64_t)cfg->k3_q12 * d_q28, 24);
 }
 
 /* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times Q24 weight < 2^61 */
@@ -119,7 +127,21 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             fp = 1;
         }
         if (q_abs64(f) < ((int64_t)1 << 33)) {
-            dn = d - q_lsh64(f, 28) / fp;                                /* Newton, Q28 */
+            int64_t n = q_lsh64(f, 28) / fp;                             /* Newton step, Q28 */
+            dn = d - n;
+            if (q_abs64(n) < CHEB_N_MAX_Q28) {
+                /* Chebyshev's third-order step D - n - F'' n^2 / (2 F'), n = F / F' (issue 12
+                 * item 4): the cubic's curvature left ~2 Newton steps per solve on Fig. 6, this
+                 * removes most of the second. F'' = w 6 k3 D + (1-w) g^2 6 k3 X (< 2^39 Q16,
+                 * bounds at ddalpha_q16; g^2 applied as two Q24 factors < 2^25, each product
+                 * < 2^63); n^2 < 2^20 Q28, times F'' < 2^59 Nm Q44, / F' Q16 -> Q28. */
+                int64_t g_q24 = g_q30 >> 6;
+                int64_t fpp = q_rshr64((int64_t)cfg->w_q24 * ddalpha_q16(cfg, d), 24)
+                            + q_rshr64(q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * ddalpha_q16(cfg, xx),
+                                                         24) * g_q24, 24) * g_q24, 24);
+                int64_t n2 = q_rshr64(n * n, 28);
+                dn -= q_rshr64(n2 * fpp, 1) / fp;
+            }
         } else {
             dn = lo + (hi - lo) / 2;
         }
