@@ -22,39 +22,72 @@
 #define CHEB_N_MAX_Q28 ((int64_t)1 << 24)   /* 0.06 deg: above it, plain Newton (and no overflow) */
 #define VS_F_TOL_Q16 1                     /* stop at |F| <= 1 LSB of the Q16 torque */
 
-static int64_t k3d2_q14(const jfw_config_t *cfg, int64_t d_q28)
+/* D clamped to +-2 deg, where every bound below holds; int32 so that the products with it are
+ * 32x32->64 (one SMULL on Cortex-M4 instead of a 64x64 sequence) */
+static int32_t d_lim(int64_t d_q28)
 {
-    int64_t d2 = q_rshr64(d_q28 * d_q28, 26);            /* Q30, <= 2^32 (4 deg^2)        */
+    return (int32_t)q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
+}
+
+static int64_t k3d2_q14(const jfw_config_t *cfg, int32_t d_q28)
+{
+    int64_t d2 = q_rshr64((int64_t)d_q28 * d_q28, 26);   /* Q30, <= 2^32 (4 deg^2)        */
     return q_rshr64((int64_t)cfg->k3_q12 * d2, 28);       /* k3 d^2, Nm/deg Q14: 2^29 2^32 */
+}
+
+/* eq. (14) at a clamped D whose k3 D^2 is known */
+static int64_t alpha_k_q16(const jfw_config_t *cfg, int32_t d_q28, int64_t k3d2)
+{
+    int64_t lin = q_rshr64((int64_t)cfg->k1_q16 * d_q28, 28);        /* Q44 -> Q16, < 2^60 */
+    int64_t cub = q_rshr64(k3d2 * d_q28, 26);                          /* Q42 -> Q16, < 2^62 */
+    return lin + cub;
 }
 
 int64_t jfw_alpha_q16(const jfw_config_t *cfg, int64_t d_q28)
 {
-    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
-    int64_t lin = q_rshr64((int64_t)cfg->k1_q16 * d_q28, 28);        /* Q44 -> Q16, < 2^60 */
-    int64_t cub = q_rshr64(k3d2_q14(cfg, d_q28) * d_q28, 26);         /* Q42 -> Q16, < 2^62 */
-    return lin + cub;
+    int32_t d = d_lim(d_q28);
+    return alpha_k_q16(cfg, d, k3d2_q14(cfg, d));
 }
 
-/* d alpha / d D = k1 + 3 k3 D^2, Nm/deg Q16 */
-static int64_t dalpha_q16(const jfw_config_t *cfg, int64_t d_q28)
-{
-    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
-    return (int64_t)cfg->k1_q16 + 12 * k3d2_q14(cfg, d_q28);          /* 3 * 4 (Q14 -> Q16) */
-}
+/* a point (D, X) of the solve, clamped, with k3 D^2 and k3 X^2: F, F' and F'' there share them */
+typedef struct {
+    int32_t d, x;
+    int64_t k3d2, k3x2;
+} vs_point_t;
 
-/* d^2 alpha / d D^2 = 6 k3 D, Nm/deg^2 Q16: 6 k3 < 2^32 (Q12), |D| <= 2^29, product < 2^61.6 */
-static int64_t ddalpha_q16(const jfw_config_t *cfg, int64_t d_q28)
+static vs_point_t vs_point(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28)
 {
-    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
-    return q_rshr64(6 * (int64_t)cfg->k3_q12 * d_q28, 24);
+    vs_point_t pt;
+    pt.d = d_lim(d_q28);
+    pt.x = d_lim(x_q28);
+    pt.k3d2 = k3d2_q14(cfg, pt.d);
+    pt.k3x2 = k3d2_q14(cfg, pt.x);
+    return pt;
 }
 
 /* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times Q24 weight < 2^61 */
-static int64_t torque_q16(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28)
+static int64_t torque_q16(const jfw_config_t *cfg, const vs_point_t *pt)
 {
-    return q_rshr64((int64_t)cfg->w_q24 * jfw_alpha_q16(cfg, d_q28), 24)
-         + q_rshr64((int64_t)cfg->one_minus_w_q24 * jfw_alpha_q16(cfg, x_q28), 24);
+    return q_rshr64((int64_t)cfg->w_q24 * alpha_k_q16(cfg, pt->d, pt->k3d2), 24)
+         + q_rshr64((int64_t)cfg->one_minus_w_q24 * alpha_k_q16(cfg, pt->x, pt->k3x2), 24);
+}
+
+/* F' = w alpha'(D) + (1-w) alpha'(X) g, alpha' = k1 + 3 k3 D^2 (Q14 -> Q16: 3 * 4), Nm/deg Q16 */
+static int64_t slope_q16(const jfw_config_t *cfg, const vs_point_t *pt, int64_t g_q24)
+{
+    int64_t da = (int64_t)cfg->k1_q16 + 12 * pt->k3d2, dx = (int64_t)cfg->k1_q16 + 12 * pt->k3x2;
+    return q_rshr64((int64_t)cfg->w_q24 * da, 24)
+         + q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * dx, 24) * g_q24, 24);
+}
+
+/* F'' = w 6 k3 D + (1-w) g^2 6 k3 X, Nm/deg^2 Q16: 6 k3 < 2^32 (Q12), |D| <= 2^29, so 6 k3 D
+ * < 2^61.6 (Q40) and < 2^37.6 in Q16; g^2 applied as two Q24 factors < 2^25, each product < 2^63 */
+static int64_t curvature_q16(const jfw_config_t *cfg, const vs_point_t *pt, int64_t g_q24)
+{
+    int64_t k6 = 6 * (int64_t)cfg->k3_q12;
+    int64_t ad = q_rshr64(k6 * pt->d, 24), ax = q_rshr64(k6 * pt->x, 24);
+    return q_rshr64((int64_t)cfg->w_q24 * ad, 24)
+         + q_rshr64(q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * ax, 24) * g_q24, 24) * g_q24, 24);
 }
 
 int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16)
@@ -69,7 +102,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         *iterations = 0;
     }
     const int64_t d0 = *delta_q28, x0 = *x_q28;
-    const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
+    vs_point_t pt = vs_point(cfg, d0, x0);
+    const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, &pt);
     int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
@@ -80,6 +114,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t coef_q16 = sgn * cfg->psi_q16 + cfg->xi_q16;                  /* |.| < 2^32 */
     int64_t p_q30 = q_pow_abs_q30((int32_t)x0, cfg->eta_q24);             /* <= 1/(psi+xi) */
     int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
+    const int64_t g_q24 = g_q30 >> 6;
     /* bracket: F' >= k1 (w + (1-w) g), so |D~ - D~_{k-1}| <= |dtau| / (k1 (w + (1-w) g)) */
     int64_t wg_q24 = cfg->w_q24 + q_rshr64((int64_t)cfg->one_minus_w_q24 * g_q30, 30);
     int64_t den_q16 = q_rshr64((int64_t)cfg->k1_q16 * wg_q24, 24);
@@ -97,9 +132,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
     int64_t d = d0;
     /* the first iteration is at D~_{k-1}, where x = x_{k-1} and F = -dtau is known already: its
-     * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end */
+     * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
+     * and F'' there reuse the check's point */
     int64_t f = -dtau0;
-    int64_t xx = x0;
     for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
         if (iterations) {
             *iterations = (uint8_t)(it + 1);
@@ -108,8 +143,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             edge_open = false;
         }
         if (it > 0) {
-            xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                    /* |d - d0| < 2^31 */
-            f = torque_q16(cfg, d, xx) - r_q16;
+            pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * (d - d0), 30));   /* |d - d0| < 2^31 */
+            f = torque_q16(cfg, &pt) - r_q16;
             if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
                 break;
             }
@@ -120,9 +155,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             }
         }
         int64_t dn;
-        int64_t fp = q_rshr64((int64_t)cfg->w_q24 * dalpha_q16(cfg, d), 24)
-                   + q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * dalpha_q16(cfg, xx), 24)
-                              * (g_q30 >> 6), 24);                        /* F', Nm/deg Q16 */
+        int64_t fp = slope_q16(cfg, &pt, g_q24);                          /* F', Nm/deg Q16 */
         if (fp < 1) {
             fp = 1;
         }
@@ -132,15 +165,10 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             if (q_abs64(n) < CHEB_N_MAX_Q28) {
                 /* Chebyshev's third-order step D - n - F'' n^2 / (2 F'), n = F / F' (issue 12
                  * item 4): the cubic's curvature left ~2 Newton steps per solve on Fig. 6, this
-                 * removes most of the second. F'' = w 6 k3 D + (1-w) g^2 6 k3 X (< 2^39 Q16,
-                 * bounds at ddalpha_q16; g^2 applied as two Q24 factors < 2^25, each product
-                 * < 2^63); n^2 < 2^20 Q28, times F'' < 2^59 Nm Q44, / F' Q16 -> Q28. */
-                int64_t g_q24 = g_q30 >> 6;
-                int64_t fpp = q_rshr64((int64_t)cfg->w_q24 * ddalpha_q16(cfg, d), 24)
-                            + q_rshr64(q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * ddalpha_q16(cfg, xx),
-                                                         24) * g_q24, 24) * g_q24, 24);
+                 * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
+                 * Nm Q44, / F' Q16 -> Q28 */
                 int64_t n2 = q_rshr64(n * n, 28);
-                dn -= q_rshr64(n2 * fpp, 1) / fp;
+                dn -= q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1) / fp;
             }
         } else {
             dn = lo + (hi - lo) / 2;
