@@ -7,6 +7,9 @@ in the docstring from the algorithm's error budget and sits above the measured v
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +19,17 @@ from host.control.fw import load_library
 
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
 i32 = st.integers(I32_MIN, I32_MAX)
+
+
+FW = Path(__file__).resolve().parents[1] / "firmware"
+
+
+def test_qmath_tables_are_the_generators_output():
+    """core/qmath_tables.h has one source, firmware/tools/gen_poly.py: the committed header is
+    exactly what it prints now (it also asserts that the int32 Horner's partial sums fit)."""
+    r = subprocess.run([sys.executable, str(FW / "tools" / "gen_poly.py")], capture_output=True, text=True,
+                       timeout=120, check=True)
+    assert r.stdout == (FW / "core" / "qmath_tables.h").read_text()
 
 
 @pytest.fixture(scope="module")

@@ -6,20 +6,28 @@
  * exp2: y = n + f, f in [0, 1): 2^f = E(f), degree 7, |error| <= 2.5e-9 (Q30), then shifted by n.
  * A table would be faster on a cache-less MCU but costs ROM; 12 multiply-adds are ~60 cycles on M4.
  */
+/* qmath.c - log2 / exp2 on Q30 mantissas: 64-entry tables and short polynomials, generated with
+ * their error check by firmware/tools/gen_poly.py (core/qmath_tables.h).
+ *
+ * log2: v = 2^n * m, m in [1, 2): n from the leading zero count; m = c_j (1 + u) with c_j the
+ * centre of m's 1/64 interval, u = m / c_j - 1 (one multiplication by the table's 1/c_j) within
+ * +-1/128, log2(m) = -log2(1/c_j) + log2(1 + u), log2(1+u) of degree 4. |error| <= 1.6e-9 before
+ * the final rounding to Q24 (LSB 6e-8).
+ * exp2: y = n + f, f = j/64 + r, 2^f = 2^(j/64) 2^r with 2^r of degree 3 on [0, 1/64), |error|
+ * <= 1.9e-9 (Q30), then shifted by n. Before issue 12 item 4 these were degree-11 and degree-7
+ * polynomials on [0, 1) (12 and 8 multiply-adds, 3.8e-9 and 2.5e-9): the tables (768 bytes of
+ * ROM) take 5 and 4 multiplies, and are more accurate.
+ */
 #include "qmath.h"
 
 #include "q.h"
-
-static const int32_t LOG2_1P_Q30[12] = {0, 1549081945, -774538056, 516302893, -386677629,
-    306159244, -243475090, 180642272, -113110326, 53027779, -15911356, 2240147};
-static const int32_t EXP2_Q30[8] = {1073741824, 744261126, 257941088, 59598353, 10322455,
-    1442015, 153539, 23248};
+#include "qmath_tables.h"
 
 static int64_t horner_q30(const int32_t *c, unsigned deg, int32_t t_q30)
 {
-    /* 0 <= t < 2^30 and every partial sum that is multiplied again is below 0.73 * 2^31
+    /* |t| < 2^30 and every partial sum that is multiplied again is below 0.73 * 2^31
      * (gen_poly.py checks it): the products are 32x32->64 (one SMULL on Cortex-M4) and the
-     * sums stay int32; only the last one (2^f reaches 2^31) is int64 */
+     * sums stay int32; the last one is int64 */
     int32_t acc = c[deg];
     for (unsigned i = deg - 1u; i > 0u; i--) {
         acc = (int32_t)(q_rshr64((int64_t)acc * t_q30, 30) + c[i]);
@@ -46,7 +54,10 @@ int32_t q_log2_q24(uint64_t v, unsigned frac)
     unsigned n = 63u - clz64(v);
     /* mantissa in Q30, [2^30, 2^31); dropping bits below 2^-30 costs < 1.4e-9 in log2 */
     uint64_t m = n >= 30u ? v >> (n - 30u) : v << (30u - n);
-    int64_t lm = horner_q30(LOG2_1P_Q30, 11u, (int32_t)((int64_t)m - ((int64_t)1 << 30)));
+    unsigned j = (unsigned)(m >> (30u - QM_TBITS)) & ((1u << QM_TBITS) - 1u);
+    /* m / c_j - 1: m < 2^31 and 1/c_j < 2^30 in Q30, so the product is < 2^61; |u| < 2^23 */
+    int32_t u = (int32_t)(q_rshr64((int64_t)m * LOG2_INV_Q30[j], 30) - ((int64_t)1 << 30));
+    int64_t lm = (int64_t)LOG2_C_Q30[j] + horner_q30(LOG2_1P_Q30, QM_LOG2_DEG, u);
     int64_t ip = (int64_t)n - (int64_t)frac;          /* in [-62, 63]: fits Q24 in int32 */
     return q_sat32(q_lsh64(ip, 24) + q_rshr64(lm, 6));
 }
@@ -55,7 +66,11 @@ int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
 {
     int32_t n = y_q24 >> 24;                           /* floor */
     int64_t f = (int64_t)y_q24 - q_lsh64(n, 24);       /* [0, 2^24) */
-    int64_t m = horner_q30(EXP2_Q30, 7u, (int32_t)q_lsh64(f, 6)); /* [2^30, 2^31] */
+    int32_t f30 = (int32_t)q_lsh64(f, 6);                /* [0, 2^30) */
+    unsigned j = (unsigned)f30 >> (30u - QM_TBITS);
+    int32_t r = f30 & (((int32_t)1 << (30u - QM_TBITS)) - 1);   /* [0, 2^24): r < 1/64 */
+    /* 2^(j/64) < 2^31 times 2^r < 1.011 * 2^30: < 2^62; m in [2^30, 2^31] */
+    int64_t m = q_rshr64((int64_t)EXP2_T_Q30[j] * horner_q30(EXP2_P_Q30, QM_EXP2_DEG, r), 30);
     int32_t sh = n + (int32_t)out_frac - 30;
     if (sh >= 0) {
         if (sh > 31) {

@@ -1,54 +1,147 @@
-"""Fit the fixed-point polynomials of core/qmath.c and check them in exact integer arithmetic.
+"""Generate the tables and polynomials of core/qmath.c (core/qmath_tables.h) and check them in the
+same integer arithmetic.
 
-    python firmware/tools/gen_poly.py        prints the C coefficient tables and their errors
+    python firmware/tools/gen_poly.py                 prints core/qmath_tables.h
+    python firmware/tools/gen_poly.py --out FILE      writes it
+    python firmware/tools/gen_poly.py --check         prints the errors of the whole log2 / exp2
 
-Chebyshev least squares on dense nodes (near-minimax), converted to the monomial basis on the
-reduced interval, coefficients rounded to Q30; the error reported is that of the integer Horner
-evaluation exactly as qmath.c does it (arithmetic shift, round half up), so rounding is included.
+log2 (issue 12 item 4): m in [1, 2) is m = c_j (1 + u), j = the top 6 bits of m - 1; INV[j] =
+round(2^30 / c_j) at the centre c_j of the interval, so u = m INV[j] 2^-30 - 1 is within +-1/128
+and log2 m = LOG2C[j] + log2(1 + u), LOG2C[j] = -log2(INV[j] 2^-30) of the rounded INV[j] (so
+the table's rounding of 1/c_j is no error, only LOG2C's rounding to Q30); log2(1+u) is a
+degree-4 polynomial. exp2: f in [0, 1) is f = j/64 + r, 2^f = EXP2T[j] 2^r with r < 1/64 and 2^r a
+degree-3 polynomial. Each replaces a degree-11 / degree-7 polynomial on [0, 1).
+
+Polynomials: Chebyshev least squares on dense nodes (near-minimax), converted to the monomial
+basis, coefficients rounded to Q30; Horner in Q30 with round half up, partial sums in int32 (the
+check asserts that they fit).
 """
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
 import numpy as np
 
 Q = 30
+TBITS = 6                        # 64 entries per table
+LOG2_DEG = 4
+EXP2_DEG = 3
 
 
-def fit(f, a, b, deg):
+def fit(f, a: float, b: float, deg: int) -> list[int]:
     x = np.cos(np.pi * (np.arange(4000) + 0.5) / 4000) * (b - a) / 2 + (a + b) / 2
     c = np.polynomial.chebyshev.Chebyshev.fit(x, f(x), deg, domain=[a, b])
     mono = c.convert(kind=np.polynomial.Polynomial, domain=[a, b], window=[a, b]).coef
     return [int(round(v * (1 << Q))) for v in mono]
 
 
-def horner(coef, t_q30):
-    acc = coef[-1]
-    for c in reversed(coef[:-1]):
-        acc = ((acc * t_q30 + (1 << (Q - 1))) >> Q) + c
-    return acc
+def rshr(x: int, s: int) -> int:
+    return (x + (1 << (s - 1))) >> s
 
 
-def partial_sums_max(coef, t_q30):
-    """max |partial sum| that Horner multiplies by t again: qmath.c keeps these in int32."""
-    acc, worst = coef[-1], 0
+def horner(coef: list[int], t_q30: int) -> tuple[int, int]:
+    """The value, and the largest |partial sum| that is multiplied again (int32 in qmath.c)."""
+    acc, worst = coef[-1], abs(coef[-1])
     for c in reversed(coef[1:-1]):
+        acc = rshr(acc * t_q30, Q) + c
         worst = max(worst, abs(acc))
-        acc = ((acc * t_q30 + (1 << (Q - 1))) >> Q) + c
-    return max(worst, abs(acc))
+    return rshr(acc * t_q30, Q) + coef[0], worst
 
 
-def check(name, f, a, b, deg):
-    coef = fit(f, a, b, deg)
-    ts = np.linspace(a, b, 200001, endpoint=False)
-    tq = [int(round(t * (1 << Q))) for t in ts]
-    err = max(abs(horner(coef, t) / (1 << Q) - f(t / (1 << Q))) for t in tq)
-    part = max(partial_sums_max(coef, t) for t in tq)
-    assert part < 2**31 and max(abs(c) for c in coef) < 2**31, "qmath.c's int32 Horner needs them below 2^31"
-    print(f"/* {name}: degree {deg} on [{a}, {b}), max |error| {err:.3g} (Q30 LSB {2**-Q:.3g}), "
-          f"max |partial sum| {part / 2**31:.3f} * 2^31 */")
-    print(f"static const int32_t {name}[{deg + 1}] = {{" + ", ".join(f"{c}" for c in coef) + "};")
-    return coef, err
+def tables() -> dict[str, list[int]]:
+    n = 1 << TBITS
+    inv = [int(round((1 << Q) / (1.0 + (j + 0.5) / n))) for j in range(n)]
+    log2c = [int(round(-math.log2(v / (1 << Q)) * (1 << Q))) for v in inv]
+    # u's range over all j: m in [1 + j/n, 1 + (j+1)/n) times INV[j] (the rounding of u included)
+    ulo = min((1.0 + j / n) * inv[j] / (1 << Q) - 1.0 for j in range(n)) - 2.0 ** -Q
+    uhi = max((1.0 + (j + 1) / n) * inv[j] / (1 << Q) - 1.0 for j in range(n)) + 2.0 ** -Q
+    lp = fit(lambda t: np.log2(1.0 + t), ulo, uhi, LOG2_DEG)
+    e2 = [int(round(2.0 ** (j / n) * (1 << Q))) for j in range(n)]
+    ep = fit(np.exp2, 0.0, 1.0 / n, EXP2_DEG)
+    return {"LOG2_INV_Q30": inv, "LOG2_C_Q30": log2c, "LOG2_1P_Q30": lp, "EXP2_T_Q30": e2, "EXP2_P_Q30": ep}
+
+
+def log2_q30(tb: dict[str, list[int]], m_q30: int) -> tuple[int, int]:
+    """log2(m 2^-30) in Q30 for m in [2^30, 2^31), as qmath.c computes it; and its partial-sum max."""
+    j = (m_q30 - (1 << Q)) >> (Q - TBITS)
+    u = rshr(m_q30 * tb["LOG2_INV_Q30"][j], Q) - (1 << Q)
+    p, worst = horner(tb["LOG2_1P_Q30"], u)
+    return tb["LOG2_C_Q30"][j] + p, worst
+
+
+def exp2_q30(tb: dict[str, list[int]], f_q30: int) -> tuple[int, int]:
+    """2^(f 2^-30) in Q30 for f in [0, 2^30), as qmath.c computes it; and its partial-sum max."""
+    j = f_q30 >> (Q - TBITS)
+    r = f_q30 & ((1 << (Q - TBITS)) - 1)
+    p, worst = horner(tb["EXP2_P_Q30"], r)
+    return rshr(tb["EXP2_T_Q30"][j] * p, Q), max(worst, abs(p))
+
+
+def check(tb: dict[str, list[int]]) -> dict[str, float]:
+    rng = np.random.default_rng(12)
+    ms = np.concatenate([np.linspace(1 << Q, (1 << (Q + 1)) - 1, 200001).astype(np.int64),
+                         rng.integers(1 << Q, 1 << (Q + 1), 100000)])
+    le, lw = 0.0, 0
+    for m in ms:
+        v, w = log2_q30(tb, int(m))
+        le = max(le, abs(v / (1 << Q) - math.log2(int(m) / (1 << Q))))
+        lw = max(lw, w)
+    fs = np.concatenate([np.linspace(0, (1 << Q) - 1, 200001).astype(np.int64), rng.integers(0, 1 << Q, 100000)])
+    ee, ew = 0.0, 0
+    for f in fs:
+        v, w = exp2_q30(tb, int(f))
+        ee = max(ee, abs(v / (1 << Q) - 2.0 ** (int(f) / (1 << Q))))
+        ew = max(ew, w)
+    assert max(lw, ew) < 2**31, "qmath.c's int32 Horner needs the partial sums below 2^31"
+    assert all(0 < abs(v) < 2**31 for name in tb for v in tb[name] if v), "the tables are int32"
+    return {"log2_max_abs_error": le, "exp2_max_abs_error": ee,
+            "partial_sum_max_over_2^31": max(lw, ew) / 2**31}
+
+
+def header(tb: dict[str, list[int]]) -> str:
+    def arr(name: str, vals: list[int]) -> str:
+        rows = [", ".join(str(v) for v in vals[i:i + 6]) for i in range(0, len(vals), 6)]
+        return f"static const int32_t {name}[{len(vals)}] = {{\n    " + ",\n    ".join(rows) + "};\n"
+    out = ["/* qmath_tables.h - generated by firmware/tools/gen_poly.py; do not edit (regenerate:",
+           " * python firmware/tools/gen_poly.py --out firmware/core/qmath_tables.h; tests/test_fw_qmath.py",
+           " * checks that this file is the generator's output). All values Q30. */",
+           "#ifndef JFW_QMATH_TABLES_H", "#define JFW_QMATH_TABLES_H", "", "#include <stdint.h>", "",
+           f"#define QM_TBITS {TBITS}u", f"#define QM_LOG2_DEG {LOG2_DEG}u", f"#define QM_EXP2_DEG {EXP2_DEG}u", ""]
+    out.append("/* round(2^30 / c_j), c_j = 1 + (j + 1/2) / 64 */")
+    out.append(arr("LOG2_INV_Q30", tb["LOG2_INV_Q30"]))
+    out.append("/* -log2(LOG2_INV_Q30[j] 2^-30) */")
+    out.append(arr("LOG2_C_Q30", tb["LOG2_C_Q30"]))
+    out.append("/* log2(1 + u), |u| <= 1/128 + 2^-30, monomial coefficients c0..c4 */")
+    out.append(arr("LOG2_1P_Q30", tb["LOG2_1P_Q30"]))
+    out.append("/* 2^(j / 64) */")
+    out.append(arr("EXP2_T_Q30", tb["EXP2_T_Q30"]))
+    out.append("/* 2^r, 0 <= r < 1/64, monomial coefficients c0..c3 */")
+    out.append(arr("EXP2_P_Q30", tb["EXP2_P_Q30"]))
+    out.append("#endif")
+    return "\n".join(out) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, help="write the header here instead of printing it")
+    ap.add_argument("--check", action="store_true", help="print the errors of log2 / exp2 in the integer arithmetic")
+    a = ap.parse_args()
+    tb = tables()
+    errors = check(tb)                 # asserts the int32 bounds the C code relies on
+    if a.check:
+        for k, v in errors.items():
+            print(f"{k}: {v:.3g}")
+        return 0
+    text = header(tb)
+    if a.out:
+        a.out.write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 if __name__ == "__main__":
-    for d in (10, 11, 12, 13):
-        check(f"LOG2_1P_Q30_deg{d}", lambda t: np.log2(1.0 + t), 0.0, 1.0, d)
-    for d in (6, 7, 8):
-        check(f"EXP2_Q30_deg{d}", lambda t: np.exp2(t), 0.0, 1.0, d)
+    sys.exit(main())
