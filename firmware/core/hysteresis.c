@@ -168,7 +168,10 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                  * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
                  * Nm Q44, / F' Q16 -> Q28 */
                 int64_t n2 = q_rshr64(n * n, 28);
-                dn -= q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1) / fp;
+                int64_t c = q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
+                if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
+                    dn -= c / fp;
+                }
             }
         } else {
             dn = lo + (hi - lo) / 2;
