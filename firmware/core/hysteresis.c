@@ -35,12 +35,12 @@ static int64_t k3d2_q14(const jfw_config_t *cfg, int32_t d_q28)
     return q_rshr64((int64_t)cfg->k3_q12 * d2, 28);       /* k3 d^2, Nm/deg Q14: 2^29 2^32 */
 }
 
-/* eq. (14) at a clamped D whose k3 D^2 is known */
+/* eq. (14) at a clamped D whose k3 D^2 is known; k1 D (Q44 < 2^60, to Q42) and k3 D^2 D (Q42
+ * < 2^62) are summed before the one rounding to Q16 (issue 12 item 4: two roundings were up to
+ * one LSB, and the solver's |F| <= 1 LSB stop saw it) */
 static int64_t alpha_k_q16(const jfw_config_t *cfg, int32_t d_q28, int64_t k3d2)
 {
-    int64_t lin = q_rshr64((int64_t)cfg->k1_q16 * d_q28, 28);        /* Q44 -> Q16, < 2^60 */
-    int64_t cub = q_rshr64(k3d2 * d_q28, 26);                          /* Q42 -> Q16, < 2^62 */
-    return lin + cub;
+    return q_rshr64(q_rshr64((int64_t)cfg->k1_q16 * d_q28, 2) + k3d2 * d_q28, 26);
 }
 
 int64_t jfw_alpha_q16(const jfw_config_t *cfg, int64_t d_q28)
@@ -65,11 +65,12 @@ static vs_point_t vs_point(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28
     return pt;
 }
 
-/* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times Q24 weight < 2^61 */
+/* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times its Q24 weight < 2^61, the
+ * two (weights summing to 1) < 2^61 too: one rounding of the sum instead of one per term */
 static int64_t torque_q16(const jfw_config_t *cfg, const vs_point_t *pt)
 {
-    return q_rshr64((int64_t)cfg->w_q24 * alpha_k_q16(cfg, pt->d, pt->k3d2), 24)
-         + q_rshr64((int64_t)cfg->one_minus_w_q24 * alpha_k_q16(cfg, pt->x, pt->k3x2), 24);
+    return q_rshr64((int64_t)cfg->w_q24 * alpha_k_q16(cfg, pt->d, pt->k3d2)
+                    + (int64_t)cfg->one_minus_w_q24 * alpha_k_q16(cfg, pt->x, pt->k3x2), 24);
 }
 
 /* F' = w alpha'(D) + (1-w) alpha'(X) g, alpha' = k1 + 3 k3 D^2 (Q14 -> Q16: 3 * 4), Nm/deg Q16 */
