@@ -1,15 +1,19 @@
 /* bench_step.c - runs N control steps of one joint in one mode, for callgrind.
  *
- *   bench_step MODE N      MODE 0 = FF_ONLY, 1 = PD, 2 = PD_VS
+ *   bench_step MODE N [dump]   MODE 0 = FF_ONLY, 1 = PD, 2 = PD_VS
  *
  * Parameters are Table II / Table I (plant.toml, control.toml defaults) in micro-units. The
  * encoder follows a 0.5 Hz, 1 rad sine plus a 2 Hz ripple so the PLL, the friction (velocity
  * through zero) and the hysteresis (reversals) take their usual paths; the inputs are computed
  * before the timed loop, and run_bench.py counts only inside jfw_step (--toggle-collect).
+ * With "dump", callgrind writes its counts after every step (a client request, a no-op outside
+ * valgrind): run_bench.py reads each step's cost from them, for the worst step.
  */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+
+#include <valgrind/callgrind.h>
 
 #include "jointfw.h"
 #include "toml_defaults.h"   /* generated from the TOML files (firmware/tools/gen_params_header.py) */
@@ -17,12 +21,13 @@
 
 int main(int argc, char **argv)
 {
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s MODE N\n", argv[0]);
+    if (argc != 3 && argc != 4) {
+        fprintf(stderr, "usage: %s MODE N [dump]\n", argv[0]);
         return 2;
     }
     int mode = atoi(argv[1]);
     long n = atol(argv[2]);
+    int dump = argc == 4;
     if (mode < 0 || mode > 2 || n <= 0) {
         return 2;
     }
@@ -56,6 +61,9 @@ int main(int argc, char **argv)
             return 1;
         }
         chk += out.tau_cmd_q16;
+        if (dump) {
+            CALLGRIND_DUMP_STATS;
+        }
     }
     printf("steps %ld mode %d checksum %lld sizeof(jfw_joint_t) %zu\n", n, mode, chk, sizeof j);
     free(in);
