@@ -46,11 +46,9 @@ static unsigned clz64(uint64_t v)   /* v != 0 */
 #endif
 }
 
-int32_t q_log2_q24(uint64_t v, unsigned frac)
+/* log2(v 2^-frac) in Q30 for v != 0: q_log2_q24 rounds it to Q24; |x|^eta uses it whole */
+static int64_t log2_q30(uint64_t v, unsigned frac)
 {
-    if (v == 0u) {
-        return Q_LOG2_NEG_INF;
-    }
     unsigned n = 63u - clz64(v);
     /* mantissa in Q30, [2^30, 2^31); dropping bits below 2^-30 costs < 1.4e-9 in log2 */
     uint64_t m = n >= 30u ? v >> (n - 30u) : v << (30u - n);
@@ -58,15 +56,23 @@ int32_t q_log2_q24(uint64_t v, unsigned frac)
     /* m / c_j - 1: m < 2^31 and 1/c_j < 2^30 in Q30, so the product is < 2^61; |u| < 2^23 */
     int32_t u = (int32_t)(q_rshr64((int64_t)m * LOG2_INV_Q30[j], 30) - ((int64_t)1 << 30));
     int64_t lm = (int64_t)LOG2_C_Q30[j] + horner_q30(LOG2_1P_Q30, QM_LOG2_DEG, u);
-    int64_t ip = (int64_t)n - (int64_t)frac;          /* in [-62, 63]: fits Q24 in int32 */
-    return q_sat32(q_lsh64(ip, 24) + q_rshr64(lm, 6));
+    int64_t ip = (int64_t)n - (int64_t)frac;          /* in [-62, 63] */
+    return q_lsh64(ip, 30) + lm;
 }
 
-int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
+int32_t q_log2_q24(uint64_t v, unsigned frac)
 {
-    int32_t n = y_q24 >> 24;                           /* floor */
-    int64_t f = (int64_t)y_q24 - q_lsh64(n, 24);       /* [0, 2^24) */
-    int32_t f30 = (int32_t)q_lsh64(f, 6);                /* [0, 2^30) */
+    if (v == 0u) {
+        return Q_LOG2_NEG_INF;
+    }
+    return q_sat32(q_rshr64(log2_q30(v, frac), 6));   /* ip 2^30 is a multiple of 2^6: exact */
+}
+
+/* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta on its Q30 exponent */
+static int64_t exp2_q30(int64_t y_q30, unsigned out_frac)
+{
+    int32_t n = (int32_t)(y_q30 >> 30);                /* floor */
+    int32_t f30 = (int32_t)(y_q30 - q_lsh64(n, 30));   /* [0, 2^30) */
     unsigned j = (unsigned)f30 >> (30u - QM_TBITS);
     int32_t r = f30 & (((int32_t)1 << (30u - QM_TBITS)) - 1);   /* [0, 2^24): r < 1/64 */
     /* 2^(j/64) < 2^31 times 2^r < 1.011 * 2^30: < 2^62; m in [2^30, 2^31] */
@@ -84,21 +90,28 @@ int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
     return q_rshr64(m, (unsigned)-sh);
 }
 
+int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
+{
+    return exp2_q30(q_lsh64(y_q24, 6), out_frac);
+}
+
 int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
 {
     if (x_q28 == 0) {
         return 0;
     }
     uint64_t ax = (uint64_t)(x_q28 < 0 ? -(int64_t)x_q28 : (int64_t)x_q28);
-    int64_t l = q_log2_q24(ax, 28u);                   /* [-28, 3] */
-    int64_t e = q_rshr64((int64_t)eta_q24 * l, 24);   /* eta log2|x|, Q24 */
-    if (e < -(int64_t)40 * (1 << 24)) {
+    /* eta log2|x| from the Q30 logarithm (issue 12 item 4: rounding log2 to Q24 first was most of
+     * the error, 0.5 LSB(Q24) times eta): |log2|x|| <= 28 and eta <= 16, so < 2^62.8 in Q54 */
+    int64_t l = log2_q30(ax, 28u);                     /* [-28, 3] */
+    int64_t e = q_rshr64((int64_t)eta_q24 * l, 24);    /* Q30 */
+    if (e < -(int64_t)40 * ((int64_t)1 << 30)) {
         return 0;        /* below 2^-40: 0 in Q30 */
     }
-    if (e > (int64_t)31 * (1 << 24)) {
+    if (e > (int64_t)31 * ((int64_t)1 << 30)) {
         return INT64_MAX;
     }
-    return q_exp2_q24((int32_t)e, 30u);
+    return exp2_q30(e, 30u);
 }
 
 uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)
