@@ -38,7 +38,7 @@ int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
     if (a == 0) {
         return cfg->mu_q24 < 0 ? 0 : (int32_t)ONE_Q30;   /* the limits of |w|^mu at 0 */
     }
-    int64_t lw = q_log2_q24((uint64_t)a, 22u);                     /* log2 |w|, [-22, 9] */
+    int64_t lw = q_log2_u32_q24((uint32_t)a, 22u);                 /* log2 |w|, [-22, 9] */
     int64_t lt = cfg->stribeck_lc_q24 + q_rshr64((int64_t)cfg->mu_q24 * lw, 24);
     if (lt >= Q24_INT(7)) {
         return 0;                  /* t >= 128: exp(-t) < 2^-184 */

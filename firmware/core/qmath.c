@@ -1,11 +1,3 @@
-/* qmath.c - log2 / exp2 on Q30 mantissas, fitted polynomials (firmware/tools/gen_poly.py).
- *
- * log2: v = 2^n * m, m in [1, 2): n from the leading zero count, log2(m) = P(m - 1) with a
- * degree-11 near-minimax polynomial on [0, 1), Horner in Q30 with rounding. Measured in the
- * integer arithmetic used here: |error| <= 3.8e-9 before the final rounding to Q24 (LSB 6e-8).
- * exp2: y = n + f, f in [0, 1): 2^f = E(f), degree 7, |error| <= 2.5e-9 (Q30), then shifted by n.
- * A table would be faster on a cache-less MCU but costs ROM; 12 multiply-adds are ~60 cycles on M4.
- */
 /* qmath.c - log2 / exp2 on Q30 mantissas: 64-entry tables and short polynomials, generated with
  * their error check by firmware/tools/gen_poly.py (core/qmath_tables.h).
  *
@@ -16,7 +8,8 @@
  * exp2: y = n + f, f = j/64 + r, 2^f = 2^(j/64) 2^r with 2^r of degree 3 on [0, 1/64), |error|
  * <= 1.9e-9 (Q30), then shifted by n. Before issue 12 item 4 these were degree-11 and degree-7
  * polynomials on [0, 1) (12 and 8 multiply-adds, 3.8e-9 and 2.5e-9): the tables (768 bytes of
- * ROM) take 5 and 4 multiplies, and are more accurate.
+ * ROM) take 5 and 4 multiplies, and are more accurate. |x|^eta = 2^(eta log2|x|) keeps the
+ * logarithm in Q30 (not rounded to Q24 first).
  */
 #include "qmath.h"
 
@@ -46,12 +39,20 @@ static unsigned clz64(uint64_t v)   /* v != 0 */
 #endif
 }
 
-/* log2(v 2^-frac) in Q30 for v != 0: q_log2_q24 rounds it to Q24; |x|^eta uses it whole */
-static int64_t log2_q30(uint64_t v, unsigned frac)
+static unsigned clz32(uint32_t v)   /* v != 0 */
 {
-    unsigned n = 63u - clz64(v);
-    /* mantissa in Q30, [2^30, 2^31); dropping bits below 2^-30 costs < 1.4e-9 in log2 */
-    uint64_t m = n >= 30u ? v >> (n - 30u) : v << (30u - n);
+#if defined(__GNUC__) || defined(__clang__)
+    return (unsigned)__builtin_clz(v);
+#else
+    unsigned n = 0;
+    while (!(v & 0x80000000u)) { v <<= 1; n++; }
+    return n;
+#endif
+}
+
+/* log2(2^n m 2^-frac) in Q30 for the mantissa m in [2^30, 2^31) (Q30) */
+static int64_t log2_mant_q30(unsigned n, uint32_t m, unsigned frac)
+{
     unsigned j = (unsigned)(m >> (30u - QM_TBITS)) & ((1u << QM_TBITS) - 1u);
     /* m / c_j - 1: m < 2^31 and 1/c_j < 2^30 in Q30, so the product is < 2^61; |u| < 2^23 */
     int32_t u = (int32_t)(q_rshr64((int64_t)m * LOG2_INV_Q30[j], 30) - ((int64_t)1 << 30));
@@ -60,12 +61,36 @@ static int64_t log2_q30(uint64_t v, unsigned frac)
     return q_lsh64(ip, 30) + lm;
 }
 
+/* log2(v 2^-frac) in Q30 for v != 0: q_log2_q24 rounds it to Q24; |x|^eta uses it whole. The
+ * mantissa keeps 30 bits below the leading one: the bits dropped cost < 1.4e-9 in log2 */
+static int64_t log2_q30(uint64_t v, unsigned frac)
+{
+    unsigned n = 63u - clz64(v);
+    return log2_mant_q30(n, (uint32_t)(n >= 30u ? v >> (n - 30u) : v << (30u - n)), frac);
+}
+
+/* the same for a 32-bit v (the callers in the control period: |omega|, |x|): 32-bit shifts and
+ * leading-zero count, which Cortex-M4 has as single instructions, not their 64-bit sequences */
+static int64_t log2_u32_q30(uint32_t v, unsigned frac)
+{
+    unsigned n = 31u - clz32(v);
+    return log2_mant_q30(n, n >= 30u ? v >> (n - 30u) : v << (30u - n), frac);
+}
+
 int32_t q_log2_q24(uint64_t v, unsigned frac)
 {
     if (v == 0u) {
         return Q_LOG2_NEG_INF;
     }
     return q_sat32(q_rshr64(log2_q30(v, frac), 6));   /* ip 2^30 is a multiple of 2^6: exact */
+}
+
+int32_t q_log2_u32_q24(uint32_t v, unsigned frac)
+{
+    if (v == 0u) {
+        return Q_LOG2_NEG_INF;
+    }
+    return q_sat32(q_rshr64(log2_u32_q30(v, frac), 6));
 }
 
 /* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta on its Q30 exponent */
@@ -103,7 +128,7 @@ int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
     uint64_t ax = (uint64_t)(x_q28 < 0 ? -(int64_t)x_q28 : (int64_t)x_q28);
     /* eta log2|x| from the Q30 logarithm (issue 12 item 4: rounding log2 to Q24 first was most of
      * the error, 0.5 LSB(Q24) times eta): |log2|x|| <= 28 and eta <= 16, so < 2^62.8 in Q54 */
-    int64_t l = log2_q30(ax, 28u);                     /* [-28, 3] */
+    int64_t l = log2_u32_q30((uint32_t)ax, 28u);       /* [-28, 3]; |x_q28| <= 2^31 */
     int64_t e = q_rshr64((int64_t)eta_q24 * l, 24);    /* Q30 */
     if (e < -(int64_t)40 * ((int64_t)1 << 30)) {
         return 0;        /* below 2^-40: 0 in Q30 */

@@ -10,6 +10,8 @@
 
 /* log2(v * 2^-frac) as Q24 (int32); v > 0, frac <= 62. Q_LOG2_NEG_INF for v == 0. */
 int32_t q_log2_q24(uint64_t v, unsigned frac);
+/* the same for a 32-bit v (bit for bit q_log2_q24 of it, with 32-bit arithmetic) */
+int32_t q_log2_u32_q24(uint32_t v, unsigned frac);
 
 /* 2^(y * 2^-24) as Q(out_frac), rounded; saturates at INT64_MAX, underflows to 0. out_frac <= 62. */
 int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac);
