@@ -7,7 +7,9 @@
  * form (beta on the old x) is unstable for w < 0.5 (ARCHITECTURE.md step 4). F is strictly
  * increasing and the root is bracketed, so a bracketed Newton iteration converges; within a
  * control period the torque changes little and it stops after 2-3 iterations, at one LSB of the
- * Q16 torque (at most 5 on Fig. 6, 7 on the random parameter sets: tests/test_pil.py).
+ * Q16 torque (at most 3 on Fig. 6, 4 on the random parameter sets: tests/test_pil.py). Issue 12
+ * item 4 made it cheaper: no second evaluation at D~_{k-1}, Chebyshev's third-order step, k3 D^2
+ * shared by F, F' and F'', one rounding per torque (FIXED_POINT.md "Nonlinear functions").
  *
  * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
  * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as

@@ -19,10 +19,11 @@ from host.pil.vectors import EV_RX, STEP_OUT_FIELDS, TICKS_INVALID, CalibResult,
 # The virtual sensor's Newton/bisection iterations per step (jfw_outputs_t.vs_iterations): the
 # core caps them at JFW_VS_MAX_ITER = 40 (the guaranteed bound; its cost is reported too). The
 # bound below is empirical: on Fig. 6 (all six configurations, both gain readings) the worst step
-# takes 5, on the random parameter sets of host/study/fixed_vs_float.py 7 (the solve stops at one
-# torque LSB and may step onto its bracket's far end, issue 12; before, a step took up to 15, the
-# rejected far end leaving bisection alone); 10 is the bound a regression of the solver's
-# convergence must not pass (tests/test_pil.py), and the one the measured worst case holds for.
+# takes 3, on the random parameter sets 0-7 of host/study/fixed_vs_float.py 4 (Chebyshev steps
+# and a once-rounded torque, issue 12 item 4; before them 5 and 7; before the solve stopped at one
+# torque LSB and could step onto its bracket's far end, 15, the rejected far end leaving bisection
+# alone); 10 is the bound a regression of the solver's convergence must not pass
+# (tests/test_pil.py), and the one the measured worst case holds for.
 VS_ITERATION_BOUND = 10
 VS_ITERATION_CAP = 40
 
