@@ -57,10 +57,10 @@ typedef struct {
     int64_t k3d2, k3x2;
 } vs_point_t;
 
-static vs_point_t vs_point(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28)
+static vs_point_t vs_point(const jfw_config_t *cfg, int32_t d_q28, int64_t x_q28)
 {
     vs_point_t pt;
-    pt.d = d_lim(d_q28);
+    pt.d = d_q28 < -(int32_t)D_LIM_Q28 ? -(int32_t)D_LIM_Q28 : (d_q28 > (int32_t)D_LIM_Q28 ? (int32_t)D_LIM_Q28 : d_q28);
     pt.x = d_lim(x_q28);
     pt.k3d2 = k3d2_q14(cfg, pt.d);
     pt.k3x2 = k3d2_q14(cfg, pt.x);
@@ -104,7 +104,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     if (iterations) {
         *iterations = 0;
     }
-    const int64_t d0 = *delta_q28, x0 = *x_q28;
+    /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
+     * compares and the products with them are 32-bit on Cortex-M4 */
+    const int32_t d0 = *delta_q28, x0 = *x_q28;
     vs_point_t pt = vs_point(cfg, d0, x0);
     const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, &pt);
     int64_t dtau = dtau0;
@@ -129,11 +131,11 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet: F is close to linear, so the
      * first Newton step lands on it (or, rounded, just beyond); the step may go there once (issue
      * 12: rejecting it as outside the open bracket left bisection alone, 15 iterations) */
-    const int64_t edge = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    const int32_t edge = (int32_t)q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
     bool edge_open = true;
-    int64_t lo = d0, hi = edge;
-    if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
-    int64_t d = d0;
+    int32_t lo = d0, hi = edge;
+    if (lo > hi) { int32_t t = lo; lo = hi; hi = t; }
+    int32_t d = d0;
     /* the first iteration is at D~_{k-1}, where x = x_{k-1} and F = -dtau is known already: its
      * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
      * and F'' there reuse the check's point */
@@ -146,7 +148,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             edge_open = false;
         }
         if (it > 0) {
-            pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * (d - d0), 30));   /* |d - d0| < 2^31 */
+            pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
             f = torque_q16(cfg, &pt) - r_q16;
             if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
                 break;
@@ -177,20 +179,20 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                 }
             }
         } else {
-            dn = lo + (hi - lo) / 2;
+            dn = lo + ((int64_t)hi - lo) / 2;
         }
         if (edge_open && ((dir > 0 && dn >= edge) || (dir < 0 && dn <= edge))) {
             dn = edge;                            /* onto the far end, evaluated next */
         } else if (!(dn > lo && dn < hi)) {
-            dn = lo + (hi - lo) / 2;              /* left the bracket */
+            dn = lo + ((int64_t)hi - lo) / 2;     /* left the bracket */
         }
         if (dn == d) {
             break;
         }
-        d = dn;
+        d = (int32_t)dn;                          /* in [lo, hi]: int32 */
     }
-    int64_t x1 = x0 + q_rshr64(g_q30 * (d - d0), 30);
+    int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
-    *delta_q28 = (int32_t)d;
+    *delta_q28 = d;
     return *delta_q28;
 }
