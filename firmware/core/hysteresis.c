@@ -7,7 +7,9 @@
  * form (beta on the old x) is unstable for w < 0.5 (ARCHITECTURE.md step 4). F is strictly
  * increasing and the root is bracketed, so a bracketed Newton iteration converges; within a
  * control period the torque changes little and it stops after 2-3 iterations, at one LSB of the
- * Q16 torque (at most 5 on Fig. 6, 7 on the random parameter sets: tests/test_pil.py).
+ * Q16 torque (at most 3 on Fig. 6, 4 on the random parameter sets: tests/test_pil.py). Issue 12
+ * item 4 made it cheaper: no second evaluation at D~_{k-1}, Chebyshev's third-order step, k3 D^2
+ * shared by F, F' and F'', one rounding per torque (FIXED_POINT.md "Nonlinear functions").
  *
  * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
  * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as
@@ -19,34 +21,76 @@
 
 #define D_LIM_Q28 ((int64_t)1 << 29)       /* +-2 deg */
 #define ONE_Q30 ((int64_t)1 << 30)
+#define CHEB_N_MAX_Q28 ((int64_t)1 << 24)   /* 0.06 deg: above it, plain Newton (and no overflow) */
 #define VS_F_TOL_Q16 1                     /* stop at |F| <= 1 LSB of the Q16 torque */
 
-static int64_t k3d2_q14(const jfw_config_t *cfg, int64_t d_q28)
+/* D clamped to +-2 deg, where every bound below holds; int32 so that the products with it are
+ * 32x32->64 (one SMULL on Cortex-M4 instead of a 64x64 sequence) */
+static int32_t d_lim(int64_t d_q28)
 {
-    int64_t d2 = q_rshr64(d_q28 * d_q28, 26);            /* Q30, <= 2^32 (4 deg^2)        */
+    return (int32_t)q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
+}
+
+static int64_t k3d2_q14(const jfw_config_t *cfg, int32_t d_q28)
+{
+    int64_t d2 = q_rshr64((int64_t)d_q28 * d_q28, 26);   /* Q30, <= 2^32 (4 deg^2)        */
     return q_rshr64((int64_t)cfg->k3_q12 * d2, 28);       /* k3 d^2, Nm/deg Q14: 2^29 2^32 */
+}
+
+/* eq. (14) at a clamped D whose k3 D^2 is known; k1 D (Q44 < 2^60, to Q42) and k3 D^2 D (Q42
+ * < 2^62) are summed before the one rounding to Q16 (issue 12 item 4: two roundings were up to
+ * one LSB, and the solver's |F| <= 1 LSB stop saw it) */
+static int64_t alpha_k_q16(const jfw_config_t *cfg, int32_t d_q28, int64_t k3d2)
+{
+    return q_rshr64(q_rshr64((int64_t)cfg->k1_q16 * d_q28, 2) + k3d2 * d_q28, 26);
 }
 
 int64_t jfw_alpha_q16(const jfw_config_t *cfg, int64_t d_q28)
 {
-    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
-    int64_t lin = q_rshr64((int64_t)cfg->k1_q16 * d_q28, 28);        /* Q44 -> Q16, < 2^60 */
-    int64_t cub = q_rshr64(k3d2_q14(cfg, d_q28) * d_q28, 26);         /* Q42 -> Q16, < 2^62 */
-    return lin + cub;
+    int32_t d = d_lim(d_q28);
+    return alpha_k_q16(cfg, d, k3d2_q14(cfg, d));
 }
 
-/* d alpha / d D = k1 + 3 k3 D^2, Nm/deg Q16 */
-static int64_t dalpha_q16(const jfw_config_t *cfg, int64_t d_q28)
+/* a point (D, X) of the solve, clamped, with k3 D^2 and k3 X^2: F, F' and F'' there share them */
+typedef struct {
+    int32_t d, x;
+    int64_t k3d2, k3x2;
+} vs_point_t;
+
+static vs_point_t vs_point(const jfw_config_t *cfg, int32_t d_q28, int64_t x_q28)
 {
-    d_q28 = q_clamp64(d_q28, -D_LIM_Q28, D_LIM_Q28);
-    return (int64_t)cfg->k1_q16 + 12 * k3d2_q14(cfg, d_q28);          /* 3 * 4 (Q14 -> Q16) */
+    vs_point_t pt;
+    pt.d = d_q28 < -(int32_t)D_LIM_Q28 ? -(int32_t)D_LIM_Q28 : (d_q28 > (int32_t)D_LIM_Q28 ? (int32_t)D_LIM_Q28 : d_q28);
+    pt.x = d_lim(x_q28);
+    pt.k3d2 = k3d2_q14(cfg, pt.d);
+    pt.k3x2 = k3d2_q14(cfg, pt.x);
+    return pt;
 }
 
-/* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times Q24 weight < 2^61 */
-static int64_t torque_q16(const jfw_config_t *cfg, int64_t d_q28, int64_t x_q28)
+/* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times its Q24 weight < 2^61, the
+ * two (weights summing to 1) < 2^61 too: one rounding of the sum instead of one per term */
+static int64_t torque_q16(const jfw_config_t *cfg, const vs_point_t *pt)
 {
-    return q_rshr64((int64_t)cfg->w_q24 * jfw_alpha_q16(cfg, d_q28), 24)
-         + q_rshr64((int64_t)cfg->one_minus_w_q24 * jfw_alpha_q16(cfg, x_q28), 24);
+    return q_rshr64((int64_t)cfg->w_q24 * alpha_k_q16(cfg, pt->d, pt->k3d2)
+                    + (int64_t)cfg->one_minus_w_q24 * alpha_k_q16(cfg, pt->x, pt->k3x2), 24);
+}
+
+/* F' = w alpha'(D) + (1-w) alpha'(X) g, alpha' = k1 + 3 k3 D^2 (Q14 -> Q16: 3 * 4), Nm/deg Q16 */
+static int64_t slope_q16(const jfw_config_t *cfg, const vs_point_t *pt, int64_t g_q24)
+{
+    int64_t da = (int64_t)cfg->k1_q16 + 12 * pt->k3d2, dx = (int64_t)cfg->k1_q16 + 12 * pt->k3x2;
+    return q_rshr64((int64_t)cfg->w_q24 * da, 24)
+         + q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * dx, 24) * g_q24, 24);
+}
+
+/* F'' = w 6 k3 D + (1-w) g^2 6 k3 X, Nm/deg^2 Q16: 6 k3 < 2^32 (Q12), |D| <= 2^29, so 6 k3 D
+ * < 2^61.6 (Q40) and < 2^37.6 in Q16; g^2 applied as two Q24 factors < 2^25, each product < 2^63 */
+static int64_t curvature_q16(const jfw_config_t *cfg, const vs_point_t *pt, int64_t g_q24)
+{
+    int64_t k6 = 6 * (int64_t)cfg->k3_q12;
+    int64_t ad = q_rshr64(k6 * pt->d, 24), ax = q_rshr64(k6 * pt->x, 24);
+    return q_rshr64((int64_t)cfg->w_q24 * ad, 24)
+         + q_rshr64(q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * ax, 24) * g_q24, 24) * g_q24, 24);
 }
 
 int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16)
@@ -60,8 +104,12 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     if (iterations) {
         *iterations = 0;
     }
-    const int64_t d0 = *delta_q28, x0 = *x_q28;
-    int64_t dtau = (int64_t)r_q16 - torque_q16(cfg, d0, x0);
+    /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
+     * compares and the products with them are 32-bit on Cortex-M4 */
+    const int32_t d0 = *delta_q28, x0 = *x_q28;
+    vs_point_t pt = vs_point(cfg, d0, x0);
+    const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, &pt);
+    int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
@@ -71,6 +119,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t coef_q16 = sgn * cfg->psi_q16 + cfg->xi_q16;                  /* |.| < 2^32 */
     int64_t p_q30 = q_pow_abs_q30((int32_t)x0, cfg->eta_q24);             /* <= 1/(psi+xi) */
     int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
+    const int64_t g_q24 = g_q30 >> 6;
     /* bracket: F' >= k1 (w + (1-w) g), so |D~ - D~_{k-1}| <= |dtau| / (k1 (w + (1-w) g)) */
     int64_t wg_q24 = cfg->w_q24 + q_rshr64((int64_t)cfg->one_minus_w_q24 * g_q30, 30);
     int64_t den_q16 = q_rshr64((int64_t)cfg->k1_q16 * wg_q24, 24);
@@ -82,11 +131,15 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet: F is close to linear, so the
      * first Newton step lands on it (or, rounded, just beyond); the step may go there once (issue
      * 12: rejecting it as outside the open bracket left bisection alone, 15 iterations) */
-    const int64_t edge = q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    const int32_t edge = (int32_t)q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
     bool edge_open = true;
-    int64_t lo = d0, hi = edge;
-    if (lo > hi) { int64_t t = lo; lo = hi; hi = t; }
-    int64_t d = d0;
+    int32_t lo = d0, hi = edge;
+    if (lo > hi) { int32_t t = lo; lo = hi; hi = t; }
+    int32_t d = d0;
+    /* the first iteration is at D~_{k-1}, where x = x_{k-1} and F = -dtau is known already: its
+     * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
+     * and F'' there reuse the check's point */
+    int64_t f = -dtau0;
     for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
         if (iterations) {
             *iterations = (uint8_t)(it + 1);
@@ -94,40 +147,52 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         if (d == edge) {
             edge_open = false;
         }
-        int64_t xx = x0 + q_rshr64(g_q30 * (d - d0), 30);                /* |d - d0| < 2^31 */
-        int64_t f = torque_q16(cfg, d, xx) - r_q16;
-        if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
-            break;
-        }
-        /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root, F's
-         * own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
-        if (q_abs64(f) <= VS_F_TOL_Q16) {
-            break;
+        if (it > 0) {
+            pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
+            f = torque_q16(cfg, &pt) - r_q16;
+            if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
+                break;
+            }
+            /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root,
+             * F's own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
+            if (q_abs64(f) <= VS_F_TOL_Q16) {
+                break;
+            }
         }
         int64_t dn;
-        int64_t fp = q_rshr64((int64_t)cfg->w_q24 * dalpha_q16(cfg, d), 24)
-                   + q_rshr64(q_rshr64((int64_t)cfg->one_minus_w_q24 * dalpha_q16(cfg, xx), 24)
-                              * (g_q30 >> 6), 24);                        /* F', Nm/deg Q16 */
+        int64_t fp = slope_q16(cfg, &pt, g_q24);                          /* F', Nm/deg Q16 */
         if (fp < 1) {
             fp = 1;
         }
         if (q_abs64(f) < ((int64_t)1 << 33)) {
-            dn = d - q_lsh64(f, 28) / fp;                                /* Newton, Q28 */
+            int64_t n = q_lsh64(f, 28) / fp;                             /* Newton step, Q28 */
+            dn = d - n;
+            if (q_abs64(n) < CHEB_N_MAX_Q28) {
+                /* Chebyshev's third-order step D - n - F'' n^2 / (2 F'), n = F / F' (issue 12
+                 * item 4): the cubic's curvature left ~2 Newton steps per solve on Fig. 6, this
+                 * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
+                 * Nm Q44, / F' Q16 -> Q28 */
+                int64_t n2 = q_rshr64(n * n, 28);
+                int64_t c = q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
+                if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
+                    dn -= c / fp;
+                }
+            }
         } else {
-            dn = lo + (hi - lo) / 2;
+            dn = lo + ((int64_t)hi - lo) / 2;
         }
         if (edge_open && ((dir > 0 && dn >= edge) || (dir < 0 && dn <= edge))) {
             dn = edge;                            /* onto the far end, evaluated next */
         } else if (!(dn > lo && dn < hi)) {
-            dn = lo + (hi - lo) / 2;              /* left the bracket */
+            dn = lo + ((int64_t)hi - lo) / 2;     /* left the bracket */
         }
         if (dn == d) {
             break;
         }
-        d = dn;
+        d = (int32_t)dn;                          /* in [lo, hi]: int32 */
     }
-    int64_t x1 = x0 + q_rshr64(g_q30 * (d - d0), 30);
+    int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
-    *delta_q28 = (int32_t)d;
+    *delta_q28 = d;
     return *delta_q28;
 }
