@@ -52,8 +52,22 @@ VECTORS = [
     # late 1200 us (20 bytes)
     (Telemetry(-1.0, 2, 150, 3, 4, 9, 1200, 1), 1, 0x301,
      "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "0000"),
+    # layout 2 (the "node" is the group). SYNC_ENC group 1 (id 0x401, 24 bytes): counter 3,
+    # enc_valid 0b0011 (slots 1, 2), k = 0x01020304 (LE, bits 24..55), slot 1 count -2, slot 2
+    # count 5 (LE i32 from bit 56), slots 3 and 4 zero, 1 pad byte
+    (wire.sync_enc(0x01020304, {1: -2, 2: 5}, 3), 1, 0x401,
+     "03" "03" "04030201" "feffffff" "05000000" "00000000" "00000000" "00"),
+    # SETPOINTS group 2 (id 0x382, 48 bytes): counter 14; byte 2 = sp_valid 0b0010 | low nibble of
+    # k_lo 0xABC << 4 = 0xC2, byte 3 = 0xAB; slot 1 (bits 32..119) empty; slot 2 from bit 120:
+    # pos 1 rad = 2^24 (i28: bytes 15..17 zero, low nibble of byte 18 = 1), tau_ff -1 Nm = -2^16
+    # (i26 from bit 148: byte 18 high nibble 0, byte 19 0x00, byte 20 0xF0, byte 21 low 6 bits
+    # 0x3F), vel 0.5 rad/s = 2^17 (i24 from bit 174: byte 23 = 0x80), mode 2 at bit 198 (byte 24
+    # = 0x80); slots 3 and 4 zero
+    (wire.setpoints(0xABC, {2: (1.0, 0.5, -1.0, Mode.PD_VS)}, 14), 2, 0x382,
+     "0e" "c2ab" + "00" * 11 + "000000" "01" "00" "f0" "3f" "00" "80" "80" + "00" * 23),
 ]
-CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry, Heartbeat, Emcy}      # the E2E-protected
+CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry, Heartbeat, Emcy,
+          wire.SyncEnc, wire.Setpoints}      # the E2E-protected
 
 
 @pytest.mark.parametrize("msg,node,can_id,hexdata", VECTORS, ids=[type(v[0]).__name__ for v in VECTORS])
@@ -197,14 +211,15 @@ def test_can_id_is_base_plus_node_and_splits_back(node):
             assert wire.split_id(cid) == (t, node)
 
 
-def test_all_ids_of_all_nodes_are_distinct_standard_ids():
+def test_all_ids_of_all_nodes_and_groups_are_distinct_standard_ids():
     ids = [wire.can_id(t, n) for t in wire.MESSAGE_TYPES if t.PER_NODE for n in range(1, 128)]
-    ids += [wire.can_id(t) for t in wire.MESSAGE_TYPES if not t.PER_NODE]
+    ids += [wire.can_id(t, g) for t in wire.GROUP_TYPES for g in range(wire.GROUP_MIN, wire.GROUP_MAX + 1)]
+    ids += [wire.can_id(t) for t in wire.MESSAGE_TYPES if not t.PER_NODE and t not in wire.GROUP_TYPES]
     assert len(ids) == len(set(ids))
     assert max(ids) <= 0x7FF
 
 
-@pytest.mark.parametrize("cid", [0x180, 0x7E0, 0x081, 0x7FF, 0x400 + 1])
+@pytest.mark.parametrize("cid", [0x180, 0x7E0, 0x081, 0x3A1, 0x421, 0x7FF, 0x400])
 def test_unknown_ids_and_node_zero_are_rejected_on_decode(cid):
     with pytest.raises(WireError):
         decode(cid, bytes(8))
@@ -216,6 +231,90 @@ def test_wrong_length_is_rejected_on_decode():
         decode(f.can_id, f.data[:-1])
     with pytest.raises(WireError):
         decode(f.can_id, f.data + b"\0")
+
+
+# --- layout 2: group messages, a slot per driver ------------------------------------------------
+
+def test_every_node_has_one_group_and_slot_and_no_two_nodes_share_one():
+    seen = {wire.group_slot(n): n for n in range(wire.NODE_ID_MIN, wire.NODE_ID_MAX + 1)}
+    assert len(seen) == wire.NODE_ID_MAX
+    assert all(1 <= slot <= wire.group_size() for _, slot in seen)
+    assert max(g for g, _ in seen) == wire.GROUP_MAX
+    assert wire.group_slot(1) == (1, 1) and wire.group_slot(wire.group_size() + 1) == (2, 1)
+
+
+def test_group_size_is_the_dbc_slots_of_both_group_messages():
+    assert wire.group_size() == 4
+    n_sp = {s.name.rsplit("_", 1)[1] for s in wire.database().get_message_by_name("SETPOINTS").signals
+            if s.name.startswith(("pos_ref_rad_", "tau_ff_nm_", "vel_ref_rad_s_", "mode_"))}
+    assert n_sp == {str(i) for i in range(1, wire.group_size() + 1)}
+
+
+slot_refs = st.tuples(scaled("SETPOINTS", "pos_ref_rad_1"), scaled("SETPOINTS", "vel_ref_rad_s_1"),
+                      scaled("SETPOINTS", "tau_ff_nm_1"), st.sampled_from(Mode))
+
+
+@settings(max_examples=200, deadline=None)
+@given(node=nodes, k=st.integers(0, 2**32 - 1), count=ints("ENCODER", "enc_count"), refs=slot_refs,
+       others=st.sets(st.integers(1, 4)), ctr=counters)
+def test_each_driver_reads_exactly_its_slot_of_its_groups_frames(node, k, count, refs, others, ctr):
+    g, slot = wire.group_slot(node)
+    others = others - {slot}
+    se = wire.sync_enc(k, {slot: count, **{o: o * 1000 for o in others}}, ctr)
+    sp = wire.setpoints(k & 0xFFF, {slot: refs, **{o: (0.0, 0.0, float(o), Mode.PD) for o in others}}, ctr)
+    fe, fs = encode(se, g), encode(sp, g)
+    assert (fe.can_id, fs.can_id) == (wire.can_id(wire.SyncEnc, g), wire.can_id(wire.Setpoints, g))
+    (ge, got_e), (gs, got_s) = decode(fe.can_id, fe.data), decode(fs.can_id, fs.data)
+    assert ge == gs == g
+    assert wire.enc_slot(got_e, slot) == count and got_e.cycle_index == k
+    assert wire.sp_slot(got_s, slot) == refs
+    for s in set(range(1, 5)) - others - {slot}:      # a slot not sent reads as missing
+        assert wire.enc_slot(got_e, s) is None and wire.sp_slot(got_s, s) is None
+
+
+def test_a_slot_mode_outside_the_setpoint_mode_table_is_a_wire_error():
+    bad = wire.setpoints(0, {1: (0.0, 0.0, 0.0, max(Mode) + 1)})
+    _, got = decode(*_cid_data(encode(bad, 1)))
+    with pytest.raises(WireError):
+        wire.sp_slot(got, 1)
+
+
+def test_slot_signals_keep_the_setpoint_scales_and_ranges():
+    # narrowed to the width the allowed range needs, the raw values the core takes unchanged
+    for base, sig in (("pos_ref_rad", "pos_ref_rad"), ("tau_ff_nm", "tau_ff_nm"), ("vel_ref_rad_s", "vel_ref_rad_s")):
+        a = wire.database().get_message_by_name("SETPOINT").get_signal_by_name(sig)
+        for i in range(1, wire.group_size() + 1):
+            b = wire.database().get_message_by_name("SETPOINTS").get_signal_by_name(f"{base}_{i}")
+            assert (b.scale, b.minimum, b.maximum, b.is_signed) == (a.scale, a.minimum, a.maximum, a.is_signed)
+            assert (1 << (b.length - 1)) - 1 >= math.floor(a.maximum / a.scale) > (1 << (b.length - 2))
+
+
+@pytest.mark.parametrize("msg", [
+    wire.sync_enc(2**32, {1: 0}),
+    wire.sync_enc(0, {1: 2**31}),
+    wire.setpoints(4096, {1: (0.0, 0.0, 0.0, Mode.PD)}),
+    wire.setpoints(0, {3: (6.31, 0.0, 0.0, Mode.PD)}),
+    wire.setpoints(0, {4: (0.0, 0.0, -400.01, Mode.PD)}),
+])
+def test_group_values_out_of_range_are_rejected_not_clipped(msg):
+    with pytest.raises(WireRangeError):
+        encode(msg, 1)
+
+
+@pytest.mark.parametrize("group", [0, wire.GROUP_MAX + 1, None, True])
+def test_group_messages_need_a_group_in_range(group):
+    with pytest.raises(WireError):
+        encode(wire.sync_enc(0, {}), group)
+
+
+@settings(max_examples=100, deadline=None)
+@given(bit=st.integers(0, 8 * 48 - 1))
+def test_any_single_bit_flip_of_a_setpoints_frame_fails_the_crc(bit):
+    f = encode(wire.setpoints(77, {1: (0.3, -1.0, 12.5, Mode.PD_VS), 4: (-0.3, 1.0, 2.5, Mode.PD)}, 3), 5)
+    bad = bytearray(f.data)
+    bad[bit // 8] ^= 1 << (bit % 8)
+    with pytest.raises(E2EError):
+        decode(f.can_id, bytes(bad))
 
 
 # --- E2E ----------------------------------------------------------------------------------------
@@ -265,6 +364,33 @@ def test_two_joints_at_1_khz_use_less_than_half_the_bus():
     load = busload.cycle_bus_load(2)
     assert load["load"] < 0.5
     assert load["frames_per_cycle"] == 7
+
+
+def test_layout_2_sends_one_sync_enc_and_one_setpoints_per_group_and_a_torque_per_joint():
+    for n in range(1, 9):
+        groups = -(-n // wire.group_size())
+        assert busload.cycle_frames(n, "grouped") == [("SYNC_ENC", groups), ("SETPOINTS", groups), ("TORQUE", n)]
+        assert busload.cycle_bus_load(n, layout="grouped")["frames_per_cycle"] == 2 * groups + n
+
+
+def test_layout_2_carries_four_joints_under_60_percent_and_layout_1_two():
+    t = busload.load_table()
+    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 4}
+    loads = [r["grouped"]["load"] for r in t["rows"]]
+    assert loads[3] < 0.6 < loads[4]
+    assert all(r["grouped"]["load"] <= r["per_joint"]["load"] for r in t["rows"][1:])
+
+
+def test_no_grouping_of_these_slots_carries_six_joints_under_60_percent():
+    # the bound: N TORQUE frames plus each sender's slots in its fewest microseconds; the
+    # grouped layout reaches it where a group is full (4 joints)
+    assert busload.sized_grouping_load(6) > 0.6
+    assert busload.sized_grouping_load(2) > 0.25
+    for n in range(1, 9):
+        assert busload.sized_grouping_load(n) <= busload.cycle_bus_load(n, layout="grouped", heartbeat_hz=0,
+                                                                        telemetry_hz=0)["load"] + 1e-12
+    assert busload.sized_grouping_load(4) == pytest.approx(
+        busload.cycle_bus_load(4, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"])
 
 
 def test_classic_can_would_not_carry_two_joints_at_1_khz():

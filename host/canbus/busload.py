@@ -1,7 +1,22 @@
 """Worst-case frame times and bus load of the flexjoint wire (what firmware/dbc/README.md quotes),
-from the frame lengths and formats of the DBC."""
+from the frame lengths and formats of the DBC, for both cyclic layouts:
+
+- "per_joint" (layout 1, what the drivers speak): SYNC + ENCODER, SETPOINT and TORQUE per joint;
+- "grouped" (layout 2, issue 13): per group of wire.group_size() joints one SYNC_ENC (the plant's
+  SYNC with the group's encoder counts) and one SETPOINTS (the host's references of the group),
+  and one TORQUE per joint (a driver's frame cannot be shared).
+
+    python -m host.canbus.busload --help
+"""
 from __future__ import annotations
 
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from host.canbus import wire
 from host.canbus.dbc import message as _message
 
 NOMINAL_BITRATE_BPS = 1_000_000
@@ -40,18 +55,30 @@ def frame_time_us(n_bytes: int, *, fd: bool, brs: bool = True,
     return 1e6 * (nom / nominal_bps + dat / data_bps)
 
 
-def cycle_frames(n_joints: int) -> list[tuple[str, int]]:
+LAYOUTS = ("per_joint", "grouped")
+LOAD_LIMIT = 0.6          # issue 13: what one bus may carry, worst case
+
+
+def cycle_frames(n_joints: int, layout: str = "per_joint") -> list[tuple[str, int]]:
     """(DBC message name, count) sent in one lockstep control period with n joints."""
-    return [("SYNC", 1), ("ENCODER", n_joints), ("SETPOINT", n_joints), ("TORQUE", n_joints)]
+    if n_joints < 1:
+        raise ValueError("at least one joint")
+    if layout == "per_joint":
+        return [("SYNC", 1), ("ENCODER", n_joints), ("SETPOINT", n_joints), ("TORQUE", n_joints)]
+    if layout == "grouped":
+        groups = math.ceil(n_joints / wire.group_size())
+        return [("SYNC_ENC", groups), ("SETPOINTS", groups), ("TORQUE", n_joints)]
+    raise ValueError(f"layout {layout!r}: one of {LAYOUTS}")
 
 
-def cycle_bus_load(n_joints: int = 2, *, period_s: float = 1e-3, nominal_bps: int = NOMINAL_BITRATE_BPS,
-                   data_bps: int = DATA_BITRATE_BPS, heartbeat_hz: float = 10.0,
-                   telemetry_hz: float = 10.0) -> dict[str, float]:
+def cycle_bus_load(n_joints: int = 2, *, layout: str = "per_joint", period_s: float = 1e-3,
+                   nominal_bps: int = NOMINAL_BITRATE_BPS, data_bps: int = DATA_BITRATE_BPS,
+                   heartbeat_hz: float = 10.0, telemetry_hz: float = 10.0) -> dict[str, float]:
     """Worst-case share of the bus that n joints at 1/period_s use: the cyclic frames of
     `cycle_frames` plus HEARTBEAT and TELEMETRY at their rates."""
     t_us = 0.0
-    for name, count in cycle_frames(n_joints):
+    frames = cycle_frames(n_joints, layout)
+    for name, count in frames:
         m = _message(name)
         t_us += count * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps, data_bps=data_bps)
     slow_us_per_s = 0.0
@@ -60,5 +87,94 @@ def cycle_bus_load(n_joints: int = 2, *, period_s: float = 1e-3, nominal_bps: in
         slow_us_per_s += n_joints * hz * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps,
                                                        data_bps=data_bps)
     load = (t_us / period_s + slow_us_per_s) * 1e-6
-    return {"cycle_us": t_us, "load": load, "frames_per_cycle": float(sum(c for _, c in cycle_frames(n_joints))),
+    return {"cycle_us": t_us, "load": load, "frames_per_cycle": float(sum(c for _, c in frames)),
             "nominal_bps": float(nominal_bps), "data_bps": float(data_bps)}
+
+
+_FD_DLC = (12, 16, 20, 24, 32, 48, 64)
+
+
+def _fd_length(n_bytes: int) -> int:
+    """The shortest CAN FD data length that holds n_bytes."""
+    return n_bytes if n_bytes <= 8 else next(d for d in _FD_DLC if d >= n_bytes)
+
+
+def _slot_bits(name: str) -> tuple[int, int]:
+    """(header bits before slot 1, bits of one slot) of a group message, from the DBC layout."""
+    sigs = _message(name).signals
+    slot1 = [s for s in sigs if s.name.endswith("_1")]
+    slot2 = [s for s in sigs if s.name.endswith("_2")]
+    first = min(s.start for s in slot1)
+    return first, min(s.start for s in slot2) - first
+
+
+def _sender_us(name: str, n_joints: int) -> float:
+    """The fewest microseconds one sender needs for n joints' slots of group message `name` if
+    its frames were sized to the robot (any split into frames of at most 64 bytes)."""
+    head, slot = _slot_bits(name)
+    best = math.inf
+    for frames in range(1, n_joints + 1):
+        per = [n_joints // frames + (i < n_joints % frames) for i in range(frames)]
+        sizes = [math.ceil((head + slot * j) / 8) for j in per]
+        if max(sizes) <= 64:
+            best = min(best, sum(frame_time_us(_fd_length(b), fd=True) for b in sizes))
+    return best
+
+
+def sized_grouping_load(n_joints: int, period_s: float = 1e-3) -> float:
+    """The worst-case load (cyclic frames only) of layout 2's slots with every group frame sized to
+    the robot: what no grouping of these signals beats, since the N TORQUE frames are fixed and
+    the plant's and the host's slots each take their fewest microseconds."""
+    t_us = _sender_us("SYNC_ENC", n_joints) + _sender_us("SETPOINTS", n_joints)
+    t_us += n_joints * frame_time_us(_message("TORQUE").length, fd=True)
+    return t_us * 1e-6 / period_s
+
+
+def load_table(joints: range = range(1, 9), limit: float = LOAD_LIMIT) -> dict:
+    """Frames per period and worst-case load at 1 kHz per joint count for both layouts, the
+    largest count under `limit` for each, and the bound of a robot-sized grouping."""
+    rows = []
+    for n in joints:
+        row: dict = {"joints": n}
+        for lay in LAYOUTS:
+            d = cycle_bus_load(n, layout=lay)
+            row[lay] = {"frames_per_period": int(d["frames_per_cycle"]), "load": round(d["load"], 4),
+                        "cycle_us": round(d["cycle_us"], 1)}
+        row["sized_grouping_cyclic_load"] = round(sized_grouping_load(n), 4)
+        rows.append(row)
+    largest = {lay: max((r["joints"] for r in rows if r[lay]["load"] < limit), default=0) for lay in LAYOUTS}
+    return {"period_s": 1e-3, "nominal_bps": NOMINAL_BITRATE_BPS, "data_bps": DATA_BITRATE_BPS,
+            "group_size": wire.group_size(), "limit": limit, "rows": rows,
+            "largest_joint_count_under_limit": largest,
+            "note": "worst-case bit stuffing; HEARTBEAT and TELEMETRY at 10 Hz per joint included in "
+                    "'load', not in 'sized_grouping_cyclic_load' (firmware/dbc/README.md \"Layout 2\")"}
+
+
+def markdown(table: dict) -> str:
+    """The README's table of `load_table`."""
+    lines = ["| joints | layout 1: frames / period | load | layout 2: frames / period | load |",
+             "| --- | --- | --- | --- | --- |"]
+    for r in table["rows"]:
+        a, b = r["per_joint"], r["grouped"]
+        lines.append(f"| {r['joints']} | {a['frames_per_period']} | {100 * a['load']:.1f} % | "
+                     f"{b['frames_per_period']} | {100 * b['load']:.1f} % |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="Worst-case CAN bus load of both cyclic layouts for "
+                                 "1..N joints at 1 kHz (CAN FD 1/5 Mbit/s), from the DBC.")
+    ap.add_argument("--joints", type=int, default=8, help="largest joint count (default 8)")
+    ap.add_argument("--json", type=Path, help="write the table here (make bench: out/bench/canlayout.json)")
+    ap.add_argument("--markdown", action="store_true", help="print the README table")
+    a = ap.parse_args(argv)
+    table = load_table(range(1, a.joints + 1))
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(table, indent=2))
+    print(markdown(table) if a.markdown else json.dumps(table, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

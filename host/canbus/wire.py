@@ -36,6 +36,7 @@ NODE_ID_MAX = 127
 NODE_ID_MASK = 0x07F          # CAN id bits 6..0: node id
 FUNCTION_MASK = 0x780         # CAN id bits 10..7: function code (cantools decode -m 0x780)
 E2E_COUNTER_MAX = 14          # profile 1: 15 is not a valid counter value
+GROUP_MIN = 1                 # group messages (SYNC_ENC, SETPOINTS): CAN id = the DBC's + group - 1
 
 
 class WireError(ValueError):
@@ -159,10 +160,53 @@ class Heartbeat:
     e2e_counter: int = 0
 
 
+# Layout 2 (issue 13, firmware/dbc/README.md "Layout 2"): group messages, one frame per group of
+# GROUP_SIZE joints, each driver reading its slot. Defined and tested; the drivers do not speak
+# them yet. The slot fields are flat (the DBC's signals); enc_slot/sp_slot read one slot.
+
+@dataclasses.dataclass(frozen=True)
+class SyncEnc:
+    DBC_NAME: ClassVar[str] = "SYNC_ENC"
+    PER_NODE: ClassVar[bool] = False
+    cycle_index: int
+    enc_valid: int = 0                 # bit s-1: slot s carries a count
+    enc_count_1: int = 0
+    enc_count_2: int = 0
+    enc_count_3: int = 0
+    enc_count_4: int = 0
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Setpoints:
+    DBC_NAME: ClassVar[str] = "SETPOINTS"
+    PER_NODE: ClassVar[bool] = False
+    cycle_index_lo: int
+    sp_valid: int = 0                  # bit s-1: slot s carries setpoints
+    pos_ref_rad_1: float = 0.0
+    tau_ff_nm_1: float = 0.0
+    vel_ref_rad_s_1: float = 0.0
+    mode_1: int = 0
+    pos_ref_rad_2: float = 0.0
+    tau_ff_nm_2: float = 0.0
+    vel_ref_rad_s_2: float = 0.0
+    mode_2: int = 0
+    pos_ref_rad_3: float = 0.0
+    tau_ff_nm_3: float = 0.0
+    vel_ref_rad_s_3: float = 0.0
+    mode_3: int = 0
+    pos_ref_rad_4: float = 0.0
+    tau_ff_nm_4: float = 0.0
+    vel_ref_rad_s_4: float = 0.0
+    mode_4: int = 0
+    e2e_counter: int = 0
+
+
 WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,
-                    ParamResponse, Heartbeat]
+                    ParamResponse, Heartbeat, SyncEnc, Setpoints]
 MESSAGE_TYPES: tuple[type, ...] = (Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry,
-                                   ParamRequest, ParamResponse, Heartbeat)
+                                   ParamRequest, ParamResponse, Heartbeat, SyncEnc, Setpoints)
+GROUP_TYPES: frozenset[type] = frozenset((SyncEnc, Setpoints))   # addressed by group, not node
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,7 +239,10 @@ def base_id(msg_type: type) -> int:
 
 
 def can_id(msg_type: type, node: int | None = None) -> int:
-    """The CAN id of `msg_type` for `node` (None for the broadcast NMT and SYNC)."""
+    """The CAN id of `msg_type` for `node` (None for the broadcast NMT and SYNC; for the group
+    messages of GROUP_TYPES, `node` is the group 1..GROUP_MAX: the DBC's id is group 1's)."""
+    if msg_type in GROUP_TYPES:
+        return base_id(msg_type) + check_group(node) - GROUP_MIN
     if msg_type.PER_NODE:
         check_node(node)
         return base_id(msg_type) + node
@@ -211,7 +258,12 @@ def can_ids(msg_types: Iterable[type], nodes: Iterable[int]) -> list[int]:
 
 
 def split_id(can_id_: int) -> tuple[type, int | None]:
-    """(message type, node id or None) of a CAN id; WireError for an id not in the DBC."""
+    """(message type, node id or None) of a CAN id; WireError for an id not in the DBC. For a
+    group message the second value is its group."""
+    for t in GROUP_TYPES:
+        g = can_id_ - base_id(t) + GROUP_MIN
+        if GROUP_MIN <= g <= GROUP_MAX:
+            return t, g
     types = _type_by_base_id()
     if can_id_ in types and not types[can_id_].PER_NODE:
         return types[can_id_], None
@@ -227,6 +279,71 @@ def check_node(node: int | None) -> int:
     if not isinstance(node, int) or isinstance(node, bool) or not NODE_ID_MIN <= node <= NODE_ID_MAX:
         raise WireError(f"node id must be an int in {NODE_ID_MIN}..{NODE_ID_MAX}, got {node!r}")
     return node
+
+
+def check_group(group: int | None) -> int:
+    if not isinstance(group, int) or isinstance(group, bool) or not GROUP_MIN <= group <= GROUP_MAX:
+        raise WireError(f"group must be an int in {GROUP_MIN}..{GROUP_MAX}, got {group!r}")
+    return group
+
+
+@functools.cache
+def group_size() -> int:
+    """Joints per group message: the DBC's slots (enc_count_1.. of SYNC_ENC; SETPOINTS has as many)."""
+    def slots(name: str, prefix: str) -> int:
+        return sum(1 for s in _message(name).signals if s.name.startswith(prefix))
+    n = slots("SYNC_ENC", "enc_count_")
+    if n != slots("SETPOINTS", "pos_ref_rad_"):
+        raise WireError("SYNC_ENC and SETPOINTS disagree on the slots per group")
+    return n
+
+
+def group_slot(node: int) -> tuple[int, int]:
+    """(group, slot 1..group_size()) of a node: the frame it reads and its slice in it."""
+    check_node(node)
+    return (node - NODE_ID_MIN) // group_size() + GROUP_MIN, (node - NODE_ID_MIN) % group_size() + 1
+
+
+GROUP_MAX = group_slot(NODE_ID_MAX)[0]    # the group of the last node id
+
+
+def sync_enc(cycle_index: int, counts: dict[int, int], e2e_counter: int = 0) -> SyncEnc:
+    """A SYNC_ENC with `counts` {slot: encoder count}; the other slots are marked missing."""
+    valid = sum(1 << (s - 1) for s in counts)
+    return SyncEnc(cycle_index, valid, e2e_counter=e2e_counter,
+                   **{f"enc_count_{s}": int(c) for s, c in counts.items()})
+
+
+def setpoints(cycle_index_lo: int, refs: dict[int, tuple[float, float, float, int]],
+              e2e_counter: int = 0) -> Setpoints:
+    """A SETPOINTS with `refs` {slot: (pos_ref_rad, vel_ref_rad_s, tau_ff_nm, mode)}; the other
+    slots are marked missing."""
+    kw: dict[str, float | int] = {}
+    for s, (pos, vel, tau, mode) in refs.items():
+        kw.update({f"pos_ref_rad_{s}": pos, f"vel_ref_rad_s_{s}": vel, f"tau_ff_nm_{s}": tau,
+                   f"mode_{s}": int(mode)})
+    return Setpoints(cycle_index_lo, sum(1 << (s - 1) for s in refs), e2e_counter=e2e_counter, **kw)
+
+
+def enc_slot(msg: SyncEnc, slot: int) -> int | None:
+    """The count in `slot`, None when its valid bit is clear (that node's ENCODER stream missing)."""
+    if not msg.enc_valid >> (slot - 1) & 1:
+        return None
+    return getattr(msg, f"enc_count_{slot}")
+
+
+def sp_slot(msg: Setpoints, slot: int) -> tuple[float, float, float, Mode] | None:
+    """(pos_ref_rad, vel_ref_rad_s, tau_ff_nm, mode) of `slot`, None when its valid bit is clear.
+    WireError for a mode outside SETPOINT.mode's table (the one table of modes)."""
+    if not msg.sp_valid >> (slot - 1) & 1:
+        return None
+    mode = getattr(msg, f"mode_{slot}")
+    try:
+        m = Mode(mode)
+    except ValueError as e:
+        raise WireError(f"SETPOINTS slot {slot}: mode {mode} is not a Mode") from e
+    return (getattr(msg, f"pos_ref_rad_{slot}"), getattr(msg, f"vel_ref_rad_s_{slot}"),
+            getattr(msg, f"tau_ff_nm_{slot}"), m)
 
 
 def is_cyclic(msg_type: type) -> bool:
@@ -350,7 +467,7 @@ def decode(can_id_: int, data: bytes, *, check_e2e: bool = True) -> tuple[int | 
 def quantize(msg: WireMessage) -> WireMessage:
     """`msg` as the receiver sees it: every value rounded to its wire resolution. The in-process
     reference loop uses this to feed the controller exactly what the bus delivers."""
-    node = None if not type(msg).PER_NODE else NODE_ID_MIN
+    node = GROUP_MIN if type(msg) in GROUP_TYPES else (NODE_ID_MIN if type(msg).PER_NODE else None)
     return decode(*_id_data(encode(msg, node)))[1]
 
 
