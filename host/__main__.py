@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
 
     b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
     b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "hil"), help="parts to skip")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "canlayout", "hil"), help="parts to skip")
     b.set_defaults(fn=_cmd_bench)
 
     pl = sub.add_parser("pil", help="processor-in-the-loop: the core on QEMU's Cortex-M4 (mps2-an386) against x86, "

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from host.canbus import busload
 from host.control import fw
 from host.hil import rig
 from host.pil import run as pil_run
@@ -86,6 +87,15 @@ def bench_pil(out: Path) -> dict:
             "vs_newton": d["vs_newton"], "written": str(out / "pil.json")}
 
 
+def bench_canlayout(out: Path) -> dict:
+    """out/bench/canlayout.json: frames per period and worst-case load of both cyclic layouts for
+    1..8 joints at 1 kHz, from the DBC (no measurement: the arithmetic of host/canbus/busload.py)."""
+    res = busload.load_table()
+    (out / "canlayout.json").write_text(json.dumps(res, indent=2))
+    return {"largest_joint_count_under_60pct": res["largest_joint_count_under_limit"],
+            "written": str(out / "canlayout.json")}
+
+
 def bench_hil(out: Path) -> dict:
     return rig.bench(out)
 
@@ -97,7 +107,8 @@ def bench_sweep(out: Path) -> dict:
 def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
-                     ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("sweep", bench_sweep), ("hil", bench_hil)):
+                     ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("sweep", bench_sweep),
+                     ("canlayout", bench_canlayout), ("hil", bench_hil)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)
