@@ -45,11 +45,11 @@ from host.hil import bus
 from host.hil.params_file import params_file_text
 from host.hil.plots import plot_hil_vs_inprocess
 from host.hil.procs import Child, ProcessGroup
-from host.hil.session import NODES, HilRun, HilRunFailed, Progress, RigSession, quantized_setpoints
+from host.hil.session import (NODES, HilRun, HilRunFailed, PlantFactory, Progress, RigSession, default_plant_factory,
+                              in_process_reference, nodes_for, quantized_setpoints)
 from host.paths import CAN_LOG, JOINT_FW, REPO
-from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, run_closed_loop, setpoints_for
+from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, setpoints_for
 from host.study.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
-from sim_plant.plant import Plant
 
 BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
 CANDUMP_RCVBUF_BYTES = 8 << 20
@@ -98,17 +98,25 @@ def stop_logger(pg: ProcessGroup) -> int | None:
 def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "lockstep",
                compare: bool = True, progress: Progress = print, cycles: int | None = None,
                on_cycle: Callable[[int, ProcessGroup], None] | None = None,
-               plant_toml: str | Path | None = None, control_toml: str | Path | None = None) -> dict:
+               plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
+               setup: StudySetup | None = None, plant_factory: PlantFactory | None = None) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
-    log, stops every process, and then raises RigError with the reason."""
+    log, stops every process, and then raises RigError with the reason.
+
+    N joints (N = len(setup.joints)): one joint_fw per joint, nodes 1..N. `setup` and
+    `plant_factory` (q0 -> a plant with session.HilPlant's interface) replace the TOML files'
+    2-link arm; the in-process reference runs on a plant of the same factory."""
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     out.mkdir(parents=True, exist_ok=True)
-    setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
+    if setup is None:
+        setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
+    make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
+    nodes = nodes_for(len(setup.joints))
     ff = feedforward_for(setup)
-    Plant(setup.plant, q0_rad=ff.q_r[0]).advance(np.zeros(2), setup.ts_s)  # JIT before the drivers run
+    make_plant(ff.q_r[0]).advance(np.zeros(len(nodes)), setup.ts_s)  # JIT before the drivers run
     log = out / "can.log"
     hil: dict[str, HilRun] = {}
     failed: str | None = None
@@ -118,8 +126,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         logf = open(log, "wb")
         try:
             start_logger(pg, iface, logf)
-            start_drivers(pg, iface, out, setup.joints, mode)
-            session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, progress, mode=mode)
+            start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes)
+            session = RigSession(setup, lambda ids: RawCanBus(iface, ids), nodes, pg.check_alive, progress, mode=mode,
+                                 plant_factory=make_plant)
             n_params = session.configure()
             for config in configs:
                 sp = quantized_setpoints(setpoints_for(config, ff))
@@ -159,8 +168,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     if compare:
         for config in configs:
             sp = quantized_setpoints(setpoints_for(config, ff))
-            inproc[config] = run_closed_loop(config, ff, setup.plant, setup.joints,
-                                             controller_factory=FixedJointController, setpoints=sp)
+            inproc[config] = in_process_reference(config, ff, setup, sp, FixedJointController, make_plant)
             a, b = hil[config].result, inproc[config]
             identical[config] = {
                 "bit_identical": bool(np.array_equal(a.q_rad, b.q_rad) and np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm)),
@@ -185,7 +193,7 @@ def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, lo
     if "II.FF+PD+VS" in runs:
         m["vs_torsion_rms_err_deg"] = vs_torsion_rms_err_deg(runs["II.FF+PD+VS"])
     stats = canlog.log_stats(log, cycles)
-    load = busload.cycle_bus_load(len(NODES))
+    load = busload.cycle_bus_load(len(setup.joints))
     sent = sum(r.frames_sent for r in hil.values())
     received = sum(r.frames_received for r in hil.values())
     m.update({
@@ -247,10 +255,12 @@ def build_failed_metrics(setup: StudySetup, hil: dict[str, HilRun], log: Path, c
 
 
 def format_table(m: dict) -> str:
+    nj = max((len(r["rms_deg"]) for r in m["runs"].values()), default=0)
+    cols = "".join(f"{f'{what} j{j + 1}':>9}" for what in ("RMS", "max", "final") for j in range(nj))
     lines = [f"HIL ({m['mode']}, {m['transport']}, {m['bitrate']}): "
              f"{m['cycles_per_s']:.0f} cycles/s, {m['frames_per_cycle']:.1f} frames/cycle, bus load {100 * m['bus_load']:.1f} %",
-             f"{'configuration':<14}{'RMS j1':>9}{'RMS j2':>9}{'max j1':>9}{'max j2':>9}{'final j1':>9}{'final j2':>9}  HIL = in-process",
-             "-" * 82]
+             f"{'configuration':<14}{cols}  HIL = in-process",
+             "-" * (14 + len(cols) + 18)]
     for c, r in m["runs"].items():
         same = m["hil_vs_in_process"].get(c, {}).get("bit_identical")
         lines.append(f"{c:<14}" + "".join(f"{v:9.4f}" for v in (*r["rms_deg"], *r["max_deg"], *r["final_deg"]))

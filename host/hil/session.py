@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping, Protocol, Sequence
 
 import numpy as np
 
-from host.canbus import dbc
+from host.canbus import dbc, wire
 from host.canbus.transport import Transport
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
 from host.control import fw
@@ -22,11 +22,36 @@ from host.errors import ConfigError, LoopAborted, RigError, SimulationError
 from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer
 from host.hil.driver_link import DriverLink, NodeError
 from host.hil.plant_node import TM_DEADLINE_MISSES, PlantNode
-from host.study.loop import RunResult, Setpoints, check_common_timing, run_loop
+from host.study.loop import InProcessDrivers, RunResult, Setpoints, check_common_timing, run_loop
 from host.study.runs import StudySetup
 from sim_plant.plant import Plant
 
-NODES = (1, 2)
+
+class HilPlant(Protocol):
+    """What the HIL (the loop, the plant node's counts and torques) needs of a plant with N joints,
+    N = len(q_rad): what sim_plant's 2-link Plant offers, so an n-joint plant with the same
+    methods drops in (`plant_factory`). Arrays have one entry per joint, in node order."""
+    q_rad: np.ndarray
+    theta_rad: np.ndarray
+    torsion_deg: np.ndarray
+    joint_torque_nm: np.ndarray
+
+    def encoder_counts(self) -> np.ndarray: ...           # int, the count c_k each driver sees
+
+    def advance(self, u_nm: np.ndarray, dt_s: float) -> None: ...   # integrate one period
+
+
+PlantFactory = Callable[[np.ndarray], HilPlant]           # q0_rad -> the plant at rest there
+
+
+def nodes_for(n_joints: int) -> tuple[int, ...]:
+    """The node ids of n joints: node i drives joint i, from 1."""
+    if not 1 <= n_joints <= wire.NODE_ID_MAX:
+        raise ConfigError(f"{n_joints} joints: one bus has node ids 1..{wire.NODE_ID_MAX}")
+    return tuple(range(1, n_joints + 1))
+
+
+NODES = nodes_for(2)      # the paper's arm
 Progress = Callable[[str], None]
 OpenTransport = Callable[[Sequence[int] | None], Transport]
 _SP = ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm")     # Setpoints' fields = SETPOINT's signals
@@ -91,6 +116,21 @@ def _no_check() -> None:
     return None
 
 
+def default_plant_factory(setup: StudySetup) -> PlantFactory:
+    """The setup's arm (sim_plant's Plant) at rest at q0."""
+    return lambda q0: Plant(setup.plant, q0_rad=q0)
+
+
+def in_process_reference(config: str, ff: FeedForward, setup: StudySetup, sp: Setpoints,
+                         controller_factory: Callable, plant_factory: PlantFactory | None = None) -> RunResult:
+    """The same configuration in this process (one controller per joint, the same plant): what a
+    lockstep HIL run must equal bit for bit."""
+    ts, delay = check_common_timing(setup.joints)
+    make = plant_factory if plant_factory is not None else default_plant_factory(setup)
+    drivers = InProcessDrivers([controller_factory(jp) for jp in setup.joints], sp)
+    return run_loop(config, make(ff.q_r[0]), drivers, sp.pos_ref_rad.shape[0], ts, delay, ff.t_s, ff.q_r)
+
+
 class RigSession:
     """The drivers of `nodes` (node i drives joint i) behind `open_transport`. `check()` raises
     RigError naming a driver process that died (nothing to check on a MemoryBus). `limits`: the
@@ -101,12 +141,15 @@ class RigSession:
     before every START, so a driver that lost what was written (a reset, a second host) is found
     before it runs, not after."""
 
-    def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] = NODES,
+    def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] | None = None,
                  check: Callable[[], None] = _no_check, progress: Progress = print,
                  timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None,
-                 mode: str = "lockstep") -> None:
+                 mode: str = "lockstep", plant_factory: PlantFactory | None = None) -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
-        self.nodes = tuple(nodes)[:len(setup.joints)]
+        self.nodes = tuple(nodes_for(len(setup.joints)) if nodes is None else nodes)[:len(setup.joints)]
+        if len(self.nodes) != len(setup.joints):
+            raise ConfigError(f"{len(setup.joints)} joints, {len(self.nodes)} nodes")
+        self.make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
         self.boot_timeout_s, self.nmt_timeout_s = timeouts_s
         ffi, _ = fw.load_library()
         # the drivers' own defaults for their timing mode under what is given (a paced node's watchdog)
@@ -188,7 +231,7 @@ class RigSession:
         raw = raw_setpoints(sp)
         n = sp.pos_ref_rad.shape[0] if cycles is None else min(sp.pos_ref_rad.shape[0], cycles)
         ts, delay = check_common_timing(self.setup.joints)
-        plant = plant if plant is not None else Plant(self.setup.plant, q0_rad=ff.q_r[0])
+        plant = plant if plant is not None else self.make_plant(ff.q_r[0])
         pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes)), self.nodes, injector=injector)
         if mode == "lockstep":
             drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None

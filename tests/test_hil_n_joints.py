@@ -1,0 +1,96 @@
+"""The HIL is generic in the joint count: N drivers (nodes 1..N), the plant node serving N joints,
+any plant with the 2-link Plant's interface (host.hil.session.HilPlant). Here N = 4: two copies of
+the paper's arm side by side as one 4-joint plant, each driver the firmware's own node layer on a
+MemoryBus (host/hil/virtual.py); the lockstep run must equal the in-process loop on the same plant
+bit for bit, as `make hil` does for the arm itself."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from host.canbus.transport import MemoryBus
+from host.canbus.wire import DriverState, NmtCommand
+from host.control.fw import FixedJointController
+from host.control.feedforward import FeedForward
+from host.errors import ConfigError
+from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
+from host.hil.virtual import VirtualDriver
+from host.study.loop import Setpoints, setpoints_for
+from host.study.runs import StudySetup
+from sim_plant.plant import Plant
+
+
+class ArmsSideBySide:
+    """k independent 2-link arms as one plant of 2k joints (joint 2i, 2i+1 = arm i): a plant with N
+    joints that is not the paper's arm, built from nothing but real plants."""
+
+    def __init__(self, setup: StudySetup, q0_rad: np.ndarray) -> None:
+        q0 = np.asarray(q0_rad).reshape(-1, 2)
+        self.arms = [Plant(setup.plant, q0_rad=q) for q in q0]
+
+    def _cat(self, name: str) -> np.ndarray:
+        return np.concatenate([getattr(a, name) for a in self.arms])
+
+    def advance(self, u_nm, dt_s: float) -> None:
+        for a, u in zip(self.arms, np.asarray(u_nm).reshape(-1, 2)):
+            a.advance(u, dt_s)
+
+    def encoder_counts(self) -> np.ndarray:
+        return np.concatenate([a.encoder_counts() for a in self.arms])
+
+    q_rad = property(lambda self: self._cat("q_rad"))
+    theta_rad = property(lambda self: self._cat("theta_rad"))
+    torsion_deg = property(lambda self: self._cat("torsion_deg"))
+    joint_torque_nm = property(lambda self: self._cat("joint_torque_nm"))
+
+
+def tiled(x, k: int):
+    return np.tile(x, (1, k)) if isinstance(x, np.ndarray) and x.ndim == 2 else x
+
+
+def widen(setup: StudySetup, ff: FeedForward, sp: Setpoints, k: int):
+    """The setup, feed-forward and setpoints of k arms tracking the same trajectory."""
+    wide = StudySetup(plant=setup.plant, joints=list(setup.joints) * k, traj=setup.traj)
+    wff = FeedForward(**{f.name: tiled(getattr(ff, f.name), k) for f in dataclasses.fields(ff)})
+    wsp = Setpoints(**{f.name: tiled(getattr(sp, f.name), k) for f in dataclasses.fields(sp)})
+    return wide, wff, wsp
+
+
+def test_node_ids_of_n_joints_are_1_to_n_and_a_bus_has_127():
+    assert nodes_for(1) == (1,) and nodes_for(6) == (1, 2, 3, 4, 5, 6)
+    with pytest.raises(ConfigError):
+        nodes_for(128)
+    with pytest.raises(ConfigError):
+        nodes_for(0)
+
+
+@pytest.mark.parametrize("config", ["II.FF+PD+VS"])
+def test_four_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff, config):
+    k, cycles = 2, 1500
+    sp = quantized_setpoints(setpoints_for(config, ff))
+    sp = Setpoints(**{f.name: (getattr(sp, f.name)[:cycles] if f.name != "mode" else sp.mode)
+                      for f in dataclasses.fields(sp)})
+    wide, wff, wsp = widen(setup, ff, sp, k)
+    bus = MemoryBus()
+    drivers = [VirtualDriver(n) for n in nodes_for(len(wide.joints))]
+    for d in drivers:
+        bus.attach(d)
+    def make(q0):
+        return ArmsSideBySide(wide, q0)
+    session = RigSession(wide, bus.endpoint, progress=lambda s: None, plant_factory=make)
+    assert session.nodes == (1, 2, 3, 4)
+    session.configure()
+    make(wff.q_r[0]).advance(np.zeros(4), wide.ts_s)     # the JIT before START (the SYNC watchdog is 1 s of wall time)
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    run = session.run(config, wff, wsp, "lockstep")
+    ref = in_process_reference(config, wff, wide, wsp, FixedJointController, make)
+    assert run.result.tau_cmd_nm.shape == (cycles, 4)
+    assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
+    assert np.array_equal(run.result.q_rad, ref.q_rad)
+    # both arms track the same references from the same rest: the two halves agree too, and move
+    assert np.array_equal(run.result.q_rad[:, :2], run.result.q_rad[:, 2:])
+    assert np.ptp(run.result.q_rad, axis=0).min() > 1e-3
+    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
+    assert all(d.state == DriverState.OPERATIONAL for d in drivers)
