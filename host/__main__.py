@@ -102,6 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
                    help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
+    h.add_argument("--layout", choices=("per_joint", "grouped"), default="per_joint",
+                   help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
+                        "(layout 2: SYNC_ENC and SETPOINTS per group of 4 joints, lockstep only; "
+                        "firmware/dbc/README.md); default: %(default)s")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     _param_file_args(h)
     h.set_defaults(fn=_cmd_hil)

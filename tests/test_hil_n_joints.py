@@ -66,31 +66,39 @@ def test_node_ids_of_n_joints_are_1_to_n_and_a_bus_has_127():
         nodes_for(0)
 
 
-@pytest.mark.parametrize("config", ["II.FF+PD+VS"])
-def test_four_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff, config):
-    k, cycles = 2, 1500
+@pytest.mark.parametrize("k,grouped", [(2, False), (1, True), (2, True), (3, True)],
+                         ids=["4 joints layout 1", "2 joints layout 2", "4 joints layout 2 (one group)",
+                              "6 joints layout 2 (two groups)"])
+def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff, k, grouped):
+    config, cycles = "II.FF+PD+VS", 1500
     sp = quantized_setpoints(setpoints_for(config, ff))
     sp = Setpoints(**{f.name: (getattr(sp, f.name)[:cycles] if f.name != "mode" else sp.mode)
                       for f in dataclasses.fields(sp)})
     wide, wff, wsp = widen(setup, ff, sp, k)
     bus = MemoryBus()
-    drivers = [VirtualDriver(n) for n in nodes_for(len(wide.joints))]
+    drivers = [VirtualDriver(n, grouped=grouped) for n in nodes_for(len(wide.joints))]
     for d in drivers:
         bus.attach(d)
     def make(q0):
         return ArmsSideBySide(wide, q0)
-    session = RigSession(wide, bus.endpoint, progress=lambda s: None, plant_factory=make)
-    assert session.nodes == (1, 2, 3, 4)
+    session = RigSession(wide, bus.endpoint, progress=lambda s: None, plant_factory=make, grouped=grouped)
+    assert session.nodes == tuple(range(1, 2 * k + 1))
     session.configure()
-    make(wff.q_r[0]).advance(np.zeros(4), wide.ts_s)     # the JIT before START (the SYNC watchdog is 1 s of wall time)
+    make(wff.q_r[0]).advance(np.zeros(2 * k), wide.ts_s)     # the JIT before START (the SYNC watchdog is 1 s of wall time)
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     run = session.run(config, wff, wsp, "lockstep")
     ref = in_process_reference(config, wff, wide, wsp, FixedJointController, make)
-    assert run.result.tau_cmd_nm.shape == (cycles, 4)
+    assert run.result.tau_cmd_nm.shape == (cycles, 2 * k)
     assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
     assert np.array_equal(run.result.q_rad, ref.q_rad)
-    # both arms track the same references from the same rest: the two halves agree too, and move
-    assert np.array_equal(run.result.q_rad[:, :2], run.result.q_rad[:, 2:])
+    # every arm tracks the same references from the same rest: all agree, and move
+    for a in range(1, k):
+        assert np.array_equal(run.result.q_rad[:, :2], run.result.q_rad[:, 2 * a:2 * a + 2])
     assert np.ptp(run.result.q_rad, axis=0).min() > 1e-3
     assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
     assert all(d.state == DriverState.OPERATIONAL for d in drivers)
+    # what went on the wire: per period one SETPOINTS and one SYNC_ENC per group (layout 2) or
+    # SYNC + ENCODER and SETPOINT per joint (layout 1), and a TORQUE per joint
+    groups = -(-2 * k // 4)
+    assert run.frames_sent == cycles * (2 * groups if grouped else 1 + 4 * k)
+    assert run.frames_received == cycles * 2 * k

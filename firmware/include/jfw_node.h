@@ -157,6 +157,9 @@ typedef struct {
     uint8_t paced;           /* 0: lockstep (one step per SYNC); 1: paced (jfw_node_period) */
     uint32_t period_us;      /* paced: the port's period; START requires ts_s == period_us */
     int64_t (*clock_ns)(void);   /* optional (NULL): step duration for step_time_max_us */
+    uint8_t grouped;         /* 0: layout 1 (SYNC, ENCODER, SETPOINT per node); 1: layout 2 (the
+                                group frames SYNC_ENC and SETPOINTS of the node's group, its slot:
+                                firmware/dbc/README.md "Layout 2"); lockstep only */
 } jfw_node_config_t;
 
 typedef struct {
@@ -220,8 +223,15 @@ void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p);
 
 /* Zeroes the node, state BOOT, the parameter block the factory block of cfg
  * (jfw_node_params_defaults; START is refused until a block is booted). JFW_E_INPUT_NULL, or
- * JFW_E_INPUT_RANGE for a node id outside 1..127 or a paced period of 0. */
+ * JFW_E_INPUT_RANGE for a node id outside 1..127, a paced period of 0, or grouped other than
+ * 0/1 or with paced (layout 2 is lockstep: its SYNC_ENC is the step's trigger). */
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
+
+/* The CAN ids a node of this configuration receives (NMT, its layout's cyclic frames, its
+ * PARAM_REQUEST): the port's receive filter. Writes at most max ids; returns how many there are,
+ * 0 for a NULL or invalid configuration. */
+#define JFW_NODE_RX_IDS_MAX 5
+int jfw_node_rx_ids(const jfw_node_config_t *cfg, uint32_t *ids, int max);
 
 /* (Re)boot: HEARTBEAT BOOT, the joint re-initialised (jfw_init), the E2E receivers reset, then
  * PRE_OPERATIONAL. err == JFW_OK: *scratch becomes the block held. err != JFW_OK (the port could

@@ -313,7 +313,8 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
     if (node == NULL || cfg == NULL) {
         return JFW_E_INPUT_NULL;
     }
-    if (cfg->node_id < JFW_NODE_ID_MIN || cfg->node_id > JFW_NODE_ID_MAX || (cfg->paced && cfg->period_us == 0u)) {
+    if (cfg->node_id < JFW_NODE_ID_MIN || cfg->node_id > JFW_NODE_ID_MAX || (cfg->paced && cfg->period_us == 0u) ||
+        cfg->grouped > 1u || (cfg->grouped && cfg->paced)) {
         return JFW_E_INPUT_RANGE;
     }
     *node = (jfw_node_t){0};

@@ -32,6 +32,57 @@ _Static_assert(FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP <= CORE_Q_VEL, "vel_ref is scale
 #define VEL_UP (1 << (CORE_Q_VEL - FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP))
 _Static_assert((int64_t)FJ_DBC_SETPOINT_VEL_REF_RAD_S_RAW_MAX * VEL_UP < INT32_MAX, "vel_ref fits Q22");
 
+/* Layout 2 (firmware/dbc/README.md "Layout 2"): a node reads slot (id - 1) % SLOTS + 1 of its
+ * group's SYNC_ENC and SETPOINTS; the slot tables below are written for the DBC's 4 slots, and the
+ * slots carry SETPOINT's scales (so VEL_UP and the core's checks apply unchanged). */
+#define GROUP_SLOTS FJ_DBC_SYNC_ENC_SLOTS
+_Static_assert(FJ_DBC_SETPOINTS_SLOTS == GROUP_SLOTS && GROUP_SLOTS == 4, "the slot tables of on_sync_enc/on_setpoints");
+_Static_assert(FJ_DBC_SETPOINTS_POS_REF_RAD_1_BP == FJ_DBC_SETPOINT_POS_REF_RAD_BP &&
+               FJ_DBC_SETPOINTS_TAU_FF_NM_1_BP == FJ_DBC_SETPOINT_TAU_FF_NM_BP &&
+               FJ_DBC_SETPOINTS_VEL_REF_RAD_S_1_BP == FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP, "SETPOINT's scales");
+#define SETPOINTS_K_MASK 0xFFFu   /* SETPOINTS.cycle_index_lo is k mod 2^12 */
+#define K16_MASK 0xFFFFu          /* ENCODER, SETPOINT: k mod 2^16 */
+
+static uint32_t group_index(const jfw_node_config_t *cfg)
+{
+    return ((uint32_t)cfg->node_id - JFW_NODE_ID_MIN) / GROUP_SLOTS;
+}
+
+static uint32_t slot_index(const jfw_node_config_t *cfg)
+{
+    return ((uint32_t)cfg->node_id - JFW_NODE_ID_MIN) % GROUP_SLOTS;
+}
+
+/* The mask of the staged inputs' cycle index: SETPOINTS carries 12 bits, the rest 16. */
+static uint32_t sp_k_mask(const jfw_node_t *node)
+{
+    return node->cfg.grouped ? SETPOINTS_K_MASK : K16_MASK;
+}
+
+int jfw_node_rx_ids(const jfw_node_config_t *cfg, uint32_t *ids, int max)
+{
+    if (cfg == NULL || cfg->node_id < JFW_NODE_ID_MIN || cfg->node_id > JFW_NODE_ID_MAX) {
+        return 0;
+    }
+    const uint32_t n = cfg->node_id;
+    uint32_t all[JFW_NODE_RX_IDS_MAX];
+    int count = 0;
+    all[count++] = FJ_CAN_NMT_FRAME_ID;
+    if (cfg->grouped) {
+        all[count++] = FJ_CAN_SYNC_ENC_FRAME_ID + group_index(cfg);
+        all[count++] = FJ_CAN_SETPOINTS_FRAME_ID + group_index(cfg);
+    } else {
+        all[count++] = FJ_CAN_SYNC_FRAME_ID;
+        all[count++] = FJ_CAN_ENCODER_FRAME_ID + n;
+        all[count++] = FJ_CAN_SETPOINT_FRAME_ID + n;
+    }
+    all[count++] = FJ_CAN_PARAM_REQUEST_FRAME_ID + n;
+    for (int i = 0; i < count && i < max && ids != NULL; i++) {
+        ids[i] = all[i];
+    }
+    return count;
+}
+
 /* NMT START accepted: new E2E sequences, the watchdog armed, inputs forgotten. */
 static void start_operational(jfw_node_t *node)
 {
@@ -347,12 +398,12 @@ static uint32_t rx_pending_lost(const jfw_node_t *node, jfw_stream_t stream, con
  * the next SYNC may carry, the last SYNC's k + 1 (+ the SYNCs the SYNC stream may still show lost
  * and bridge: up to its max_delta - 1). Any other is a content reject (not committed to the
  * E2E): a stale frame or junk. Before the first SYNC after START any index is taken. */
-static bool cycle_window_ok(const jfw_node_t *node, uint16_t k_lo)
+static bool cycle_window_ok(const jfw_node_t *node, uint16_t k_lo, uint32_t mask)
 {
     if (node->cfg.paced || !node->have_sync || node->rx[JFW_STREAM_SYNC].policy != JFW_E2E_POLICY_AVAILABILITY) {
         return true;
     }
-    uint16_t ahead = (uint16_t)(k_lo - (uint16_t)((node->sync_k + 1u) & 0xFFFFu));
+    uint32_t ahead = ((uint32_t)k_lo - (node->sync_k + 1u)) & mask;
     return ahead < node->rx[JFW_STREAM_SYNC].max_delta;
 }
 
@@ -367,15 +418,16 @@ static void reject_content(jfw_node_t *node, uint8_t *rejecting, jfw_err_t code,
     *rejecting = 1;
 }
 
-/* A SYNC whose E2E verdict is pending (rx == RX_PENDING) or taken (RX_USE). */
-static void on_sync(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uint32_t cycle_index)
+/* A SYNC (or SYNC_ENC) whose E2E verdict is pending (rx == RX_PENDING) or taken (RX_USE): the
+ * sequence check; true when the step of cycle_index is to run. */
+static bool sync_settle(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uint32_t cycle_index)
 {
     if (node->cfg.paced) {
         if (rx == RX_PENDING) {
             (void)rx_settle(node, JFW_STREAM_SYNC, f, true);
         }
         node->last_sync_us = node->now_us;
-        return;   /* paced runs on the port's clock */
+        return false;   /* paced runs on the port's clock */
     }
     if (rx == RX_PENDING) {
         /* Lockstep, OPERATIONAL: after the first SYNC after START, cycle_index must be the last
@@ -390,7 +442,7 @@ static void on_sync(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uin
             }
             node->sync_rejecting = 1;
             (void)rx_settle(node, JFW_STREAM_SYNC, f, false);
-            return;
+            return false;
         }
         (void)rx_settle(node, JFW_STREAM_SYNC, f, true);
         node->have_sync = 1;
@@ -398,12 +450,17 @@ static void on_sync(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uin
         node->sync_k = cycle_index;
     }
     node->last_sync_us = node->now_us;
+    return true;
+}
+
+/* The step of an accepted SYNC / SYNC_ENC of cycle_index. */
+static void sync_step(jfw_node_t *node, uint32_t cycle_index)
+{
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
         /* the staged inputs of this cycle become the step's; a missing or stale one is bridged
          * on the last inputs that were fresh at a SYNC */
-        uint16_t k16 = (uint16_t)(cycle_index & 0xFFFFu);
-        bool enc_fresh = node->have_enc && node->enc_k == k16;
-        bool sp_fresh = node->have_sp && node->sp_k == k16;
+        bool enc_fresh = node->have_enc && node->enc_k == (uint16_t)(cycle_index & K16_MASK);
+        bool sp_fresh = node->have_sp && node->sp_k == (uint16_t)(cycle_index & sp_k_mask(node));
         if (enc_fresh) {
             node->in.enc_count = node->in_rx.enc_count;
             node->in_enc = 1;
@@ -428,19 +485,79 @@ static void on_sync(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uin
     node_control_step(node, cycle_index);
 }
 
+static void on_sync(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uint32_t cycle_index)
+{
+    if (sync_settle(node, f, rx, cycle_index)) {
+        sync_step(node, cycle_index);
+    }
+}
+
 /* An ENCODER / SETPOINT's sequence content (cycle_index_lo) settles a pending E2E verdict: true
  * when the frame is to be used. Out of the window: a content reject, counted. */
 static bool settle_cyclic_input(jfw_node_t *node, jfw_stream_t stream, const jfw_frame_t *f, rx_verdict_t rx,
-                                uint16_t k_lo)
+                                uint16_t k_lo, uint32_t mask)
 {
     if (rx != RX_PENDING) {
         return rx == RX_USE;
     }
-    bool ok = cycle_window_ok(node, k_lo);
+    bool ok = cycle_window_ok(node, k_lo, mask);
     if (!ok) {
         node_sat_inc(&node->rx_rejects);
     }
     return rx_settle(node, stream, f, ok);
+}
+
+/* An encoder count that passed the frame's checks, of cycle k_lo (k mod 2^16): content-checked
+ * and staged (paced: the step's input at once). */
+static void stage_encoder(jfw_node_t *node, int32_t count, uint16_t k_lo, uint32_t id)
+{
+    jfw_err_t e = jfw_check_encoder(&node->joint, count);
+    if (e != JFW_OK) {
+        reject_content(node, &node->enc_rejecting, e, id);
+        return;
+    }
+    node->enc_rejecting = 0;
+    node->in_rx.enc_count = count;
+    node->enc_k = k_lo;
+    node->have_enc = 1;
+    if (node->cfg.paced) {
+        /* paced has no SYNC to tell a fresh input from junk: the newest valid frame is the input */
+        node->in.enc_count = count;
+        node->in_enc = 1;
+        (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
+    }
+}
+
+/* Setpoints that passed the frame's checks (raw wire values: SETPOINT's scales), of cycle k_lo:
+ * content-checked and staged (paced: the step's input at once). */
+static void stage_setpoint(jfw_node_t *node, int32_t pos_q24, int32_t vel_wire, int32_t tau_q16, uint8_t mode,
+                           uint16_t k_lo, uint32_t id)
+{
+    const int32_t vel_q22 = vel_wire * VEL_UP;
+    /* the core's own input checks (jfw_step would reject these), plus the DBC's tau_ff range */
+    jfw_err_t e = jfw_check_setpoint(&node->joint, pos_q24, vel_q22, mode);
+    if (e == JFW_OK && !fj_can_setpoint_tau_ff_nm_is_in_range(tau_q16)) {
+        e = JFW_E_INPUT_RANGE;
+    }
+    if (e != JFW_OK) {
+        reject_content(node, &node->sp_rejecting, e, id);
+        return;
+    }
+    node->sp_rejecting = 0;
+    node->in_rx.pos_ref_q24 = pos_q24;
+    node->in_rx.vel_ref_q22 = vel_q22;
+    node->in_rx.tau_ff_q16 = tau_q16;
+    node->in_rx.mode = mode;
+    node->sp_k = k_lo;
+    node->have_sp = 1;
+    if (node->cfg.paced) {
+        node->in.pos_ref_q24 = pos_q24;
+        node->in.vel_ref_q22 = vel_q22;
+        node->in.tau_ff_q16 = tau_q16;
+        node->in.mode = mode;
+        node->in_sp = 1;
+        (void)jfw_wd_feed(&node->joint, JFW_STREAM_SETPOINT);
+    }
 }
 
 static void on_encoder(jfw_node_t *node, const jfw_frame_t *f)
@@ -457,25 +574,11 @@ static void on_encoder(jfw_node_t *node, const jfw_frame_t *f)
         }
         return;
     }
-    if (!settle_cyclic_input(node, JFW_STREAM_ENCODER, f, rx, m.cycle_index_lo) ||
+    if (!settle_cyclic_input(node, JFW_STREAM_ENCODER, f, rx, m.cycle_index_lo, K16_MASK) ||
         jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
         return;
     }
-    jfw_err_t e = jfw_check_encoder(&node->joint, m.enc_count);
-    if (e != JFW_OK) {
-        reject_content(node, &node->enc_rejecting, e, id);
-        return;
-    }
-    node->enc_rejecting = 0;
-    node->in_rx.enc_count = m.enc_count;
-    node->enc_k = m.cycle_index_lo;
-    node->have_enc = 1;
-    if (node->cfg.paced) {
-        /* paced has no SYNC to tell a fresh input from junk: the newest valid frame is the input */
-        node->in.enc_count = m.enc_count;
-        node->in_enc = 1;
-        (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
-    }
+    stage_encoder(node, m.enc_count, m.cycle_index_lo, id);
 }
 
 static void on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
@@ -492,35 +595,69 @@ static void on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
         }
         return;
     }
-    if (!settle_cyclic_input(node, JFW_STREAM_SETPOINT, f, rx, m.cycle_index_lo) ||
+    if (!settle_cyclic_input(node, JFW_STREAM_SETPOINT, f, rx, m.cycle_index_lo, K16_MASK) ||
         jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
         return;
     }
-    const int32_t vel_q22 = m.vel_ref_rad_s * VEL_UP;
-    /* the core's own input checks (jfw_step would reject these), plus the DBC's tau_ff range */
-    jfw_err_t e = jfw_check_setpoint(&node->joint, m.pos_ref_rad, vel_q22, m.mode);
-    if (e == JFW_OK && !fj_can_setpoint_tau_ff_nm_is_in_range(m.tau_ff_nm)) {
-        e = JFW_E_INPUT_RANGE;
-    }
-    if (e != JFW_OK) {
-        reject_content(node, &node->sp_rejecting, e, id);
+    stage_setpoint(node, m.pos_ref_rad, m.vel_ref_rad_s, m.tau_ff_nm, m.mode, m.cycle_index_lo, id);
+}
+
+/* Layout 2: the SYNC of the node's group with the group's encoder counts. The sequence check is
+ * SYNC's; the node's slot, if its enc_valid bit is set, is staged as an ENCODER of this cycle
+ * before the step (a clear bit: the ENCODER stream missing, the watchdog counts). */
+static void on_sync_enc(jfw_node_t *node, const jfw_frame_t *f)
+{
+    struct fj_can_sync_enc_t m;
+    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SYNC, f, FJ_CAN_SYNC_ENC_LENGTH);
+    if (rx == RX_DROP) {
         return;
     }
-    node->sp_rejecting = 0;
-    node->in_rx.pos_ref_q24 = m.pos_ref_rad;
-    node->in_rx.vel_ref_q22 = vel_q22;
-    node->in_rx.tau_ff_q16 = m.tau_ff_nm;
-    node->in_rx.mode = m.mode;
-    node->sp_k = m.cycle_index_lo;
-    node->have_sp = 1;
-    if (node->cfg.paced) {
-        node->in.pos_ref_q24 = m.pos_ref_rad;
-        node->in.vel_ref_q22 = vel_q22;
-        node->in.tau_ff_q16 = m.tau_ff_nm;
-        node->in.mode = m.mode;
-        node->in_sp = 1;
-        (void)jfw_wd_feed(&node->joint, JFW_STREAM_SETPOINT);
+    if (fj_can_sync_enc_unpack(&m, f->data, f->len) < 0) {
+        if (rx == RX_PENDING) {
+            (void)rx_settle(node, JFW_STREAM_SYNC, f, false);   /* unreadable content */
+        }
+        return;
     }
+    if (!sync_settle(node, f, rx, m.cycle_index)) {
+        return;
+    }
+    const uint32_t slot = slot_index(&node->cfg);
+    const int32_t count[GROUP_SLOTS] = {m.enc_count_1, m.enc_count_2, m.enc_count_3, m.enc_count_4};
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && (((uint32_t)m.enc_valid >> slot) & 1u) != 0u) {
+        stage_encoder(node, count[slot], (uint16_t)(m.cycle_index & K16_MASK), f->can_id);
+    }
+    sync_step(node, m.cycle_index);
+}
+
+/* Layout 2: the setpoints of the node's group; its slot, if its sp_valid bit is set, is staged as
+ * a SETPOINT (a clear bit: the SETPOINT stream missing for this cycle). The frame's E2E verdict
+ * and sequence window are the SETPOINT stream's, as one SETPOINT frame's. */
+static void on_setpoints(jfw_node_t *node, const jfw_frame_t *f)
+{
+    struct fj_can_setpoints_t m;
+    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SETPOINT, f, FJ_CAN_SETPOINTS_LENGTH);
+    if (rx == RX_DROP) {
+        return;
+    }
+    if (fj_can_setpoints_unpack(&m, f->data, f->len) < 0) {
+        if (rx == RX_PENDING) {
+            (void)rx_settle(node, JFW_STREAM_SETPOINT, f, false);   /* unreadable content */
+        }
+        return;
+    }
+    if (!settle_cyclic_input(node, JFW_STREAM_SETPOINT, f, rx, m.cycle_index_lo, SETPOINTS_K_MASK) ||
+        jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
+        return;
+    }
+    const uint32_t slot = slot_index(&node->cfg);
+    if ((((uint32_t)m.sp_valid >> slot) & 1u) == 0u) {
+        return;
+    }
+    const int32_t pos[GROUP_SLOTS] = {m.pos_ref_rad_1, m.pos_ref_rad_2, m.pos_ref_rad_3, m.pos_ref_rad_4};
+    const int32_t vel[GROUP_SLOTS] = {m.vel_ref_rad_s_1, m.vel_ref_rad_s_2, m.vel_ref_rad_s_3, m.vel_ref_rad_s_4};
+    const int32_t tau[GROUP_SLOTS] = {m.tau_ff_nm_1, m.tau_ff_nm_2, m.tau_ff_nm_3, m.tau_ff_nm_4};
+    const uint8_t mode[GROUP_SLOTS] = {m.mode_1, m.mode_2, m.mode_3, m.mode_4};
+    stage_setpoint(node, pos[slot], vel[slot], tau[slot], mode[slot], m.cycle_index_lo, f->can_id);
 }
 
 void jfw_node_rx_reject(jfw_node_t *node)
@@ -555,6 +692,13 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
             return;
         }
         node_handle_nmt(node, d, len);
+    } else if (node->cfg.grouped && id == FJ_CAN_SYNC_ENC_FRAME_ID + group_index(&node->cfg)) {
+        on_sync_enc(node, frame);
+    } else if (node->cfg.grouped && id == FJ_CAN_SETPOINTS_FRAME_ID + group_index(&node->cfg)) {
+        on_setpoints(node, frame);
+    } else if (node->cfg.grouped && (id == FJ_CAN_SYNC_FRAME_ID || id == FJ_CAN_ENCODER_FRAME_ID + n ||
+                                     id == FJ_CAN_SETPOINT_FRAME_ID + n)) {
+        node_sat_inc(&node->rx_rejects);   /* layout 1's streams: not this node's layout */
     } else if (id == FJ_CAN_SYNC_FRAME_ID) {
         struct fj_can_sync_t m;
         rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SYNC, frame, FJ_CAN_SYNC_LENGTH);

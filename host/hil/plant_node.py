@@ -37,8 +37,10 @@ class PlantNode:
     The plant waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
     it never got): otherwise the last torques are held, as a drive's latched command is."""
 
-    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None) -> None:
+    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False) -> None:
         self.nodes = list(nodes)
+        self.grouped = grouped        # layout 2: SETPOINTS and SYNC_ENC per group (firmware/dbc/README.md)
+        self._groups = _GroupFrames(self.nodes) if grouped else None
         self._tq_id = {wire.can_id(Torque, n): n for n in self.nodes}
         self._emcy_id = {wire.can_id(Emcy, n): n for n in self.nodes}
         self._hb_id = {wire.can_id(Heartbeat, n): n for n in self.nodes}
@@ -77,9 +79,12 @@ class PlantNode:
                       setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True
                       ) -> list[tuple[str, int | None, int, bytes]]:
         """The frames of period k in bus order: (stream, node, can_id, data); stream is
-        "ENCODER", "SETPOINT" or "SYNC" (node None)."""
+        "ENCODER", "SETPOINT" or "SYNC" (node None); grouped, "SETPOINTS" and "SYNC_ENC" (node: the
+        group)."""
         k16, c = k & 0xFFFF, self._ctr
         self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+        if self._groups is not None:
+            return self._groups.frames(k, c, counts, setpoints, sync)
         frames = []
         for i, n in enumerate(self.nodes):
             cid = self._enc_id[n]
@@ -97,13 +102,13 @@ class PlantNode:
                     setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True) -> bool:
         """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact."""
         frames = self.period_frames(k, counts, setpoints, sync)
-        sync_frame = next(((cid, d) for s, _, cid, d in frames if s == "SYNC"), None)
+        syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "SYNC_ENC")}
         out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)
-        sync_ok = False
+        sent = set()
         for cid, d in out:
-            if self._send(cid, d) and (cid, d) == sync_frame:
-                sync_ok = True
-        return sync_ok
+            if self._send(cid, d) and (cid, d) in syncs:
+                sent.add((cid, d))
+        return bool(syncs) and sent == syncs    # every driver got its step's trigger
 
     def _take(self, cid: int, data: bytes, k: int) -> tuple[int, tuple[int, ...]] | None:
         """Book one received frame; (node, TORQUE raw) for a TORQUE that passed the checks."""
@@ -154,7 +159,7 @@ class PlantNode:
         (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode); None sends no SETPOINT. TimeoutError names
         the nodes that did not answer SYNC(k)."""
         k16 = k & 0xFFFF
-        if self.injector is None:
+        if self.injector is None and self._groups is None:
             # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
             c = self._ctr
             self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
@@ -217,6 +222,51 @@ class PlantNode:
         return wire.can_ids((Torque, Emcy, Heartbeat, wire.Telemetry), nodes)
 
     @classmethod
-    def on_iface(cls, iface: str, nodes: Sequence[int], injector=None) -> "PlantNode":
+    def on_iface(cls, iface: str, nodes: Sequence[int], injector=None, grouped: bool = False) -> "PlantNode":
         """The plant node on SocketCAN's raw socket, kernel-filtered to rx_ids(nodes)."""
-        return cls(RawCanBus(iface, cls.rx_ids(nodes)), nodes, injector)
+        return cls(RawCanBus(iface, cls.rx_ids(nodes)), nodes, injector, grouped)
+
+
+class _GroupFrames:
+    """Layout 2's frames of one period: per group one SETPOINTS (the host's) and one SYNC_ENC (the
+    plant's), each node's values in its slot with its valid bit; every SETPOINTS before the first
+    SYNC_ENC, so each driver has its references staged when its step's trigger comes. The raw
+    signal positions are looked up once from the DBC (wire.layout)."""
+
+    def __init__(self, nodes: Sequence[int]) -> None:
+        sp, se = wire.layout("SETPOINTS").signals, wire.layout("SYNC_ENC").signals
+        self.n_sp, self.n_se = len(sp), len(se)
+        self.i_sp = (sp.index("e2e_counter"), sp.index("sp_valid"), sp.index("cycle_index_lo"))
+        self.i_se = (se.index("e2e_counter"), se.index("enc_valid"), se.index("cycle_index"))
+        self.members: dict[int, list[tuple[int, int, tuple[int, ...], int]]] = {}
+        for i, n in enumerate(nodes):
+            g, slot = wire.group_slot(n)
+            sp_idx = tuple(sp.index(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
+            self.members.setdefault(g, []).append((i, 1 << (slot - 1), sp_idx, se.index(f"enc_count_{slot}")))
+        self.ids = {g: (wire.can_id(wire.Setpoints, g), wire.can_id(wire.SyncEnc, g)) for g in self.members}
+        self.k_mask = (1 << wire.layout("SETPOINTS").widths[self.i_sp[2]]) - 1
+
+    def frames(self, k: int, c: int, counts: Sequence[int],
+               setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool
+               ) -> list[tuple[str, int | None, int, bytes]]:
+        out, syncs = [], []
+        for g, members in self.members.items():
+            sp_id, se_id = self.ids[g]
+            if setpoints is not None:
+                raw = [0] * self.n_sp
+                valid = 0
+                for i, bit, idx, _ in members:
+                    for j, v in zip(idx, setpoints[i]):
+                        raw[j] = int(v)
+                    valid |= bit
+                raw[self.i_sp[0]], raw[self.i_sp[1]], raw[self.i_sp[2]] = c, valid, k & self.k_mask
+                out.append(("SETPOINTS", g, sp_id, wire.pack_raw("SETPOINTS", raw, sp_id)))
+            if sync:
+                raw = [0] * self.n_se
+                valid = 0
+                for i, bit, _, j in members:
+                    raw[j] = int(counts[i])
+                    valid |= bit
+                raw[self.i_se[0]], raw[self.i_se[1]], raw[self.i_se[2]] = c, valid, k & 0xFFFFFFFF
+                syncs.append(("SYNC_ENC", g, se_id, wire.pack_raw("SYNC_ENC", raw, se_id)))
+        return out + syncs

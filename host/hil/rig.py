@@ -40,8 +40,8 @@ from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
 from host.control.params import JointControlParams
-from host.errors import BusError, RealtimeBudgetExceeded, RigError
-from host.hil import bus
+from host.errors import BusError, ConfigError, RealtimeBudgetExceeded, RigError
+from host.hil import bus, ping
 from host.hil.params_file import params_file_text
 from host.hil.plots import plot_hil_vs_inprocess
 from host.hil.procs import Child, ProcessGroup
@@ -61,9 +61,10 @@ LOGGER = "can logger"
 
 def start_drivers(pg: ProcessGroup, iface: str, folder: Path, joints: Sequence[JointControlParams],
                   mode: str = "lockstep", limits: Mapping[str, float] | None = None,
-                  nodes: Sequence[int] = NODES) -> dict[int, Child]:
+                  nodes: Sequence[int] = NODES, grouped: bool = False) -> dict[int, Child]:
     """One joint_fw per joint (node i drives joint i): its parameter file folder/node<N>.params
-    (with `limits`, units as the field names say), its output in folder/joint_fw_node<N>.log."""
+    (with `limits`, units as the field names say), its output in folder/joint_fw_node<N>.log;
+    `grouped`: layout 2 of the cyclic wire."""
     children = {}
     for node, jp in zip(nodes, joints):
         pf = folder / f"node{node}.params"
@@ -71,6 +72,8 @@ def start_drivers(pg: ProcessGroup, iface: str, folder: Path, joints: Sequence[J
         argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
         if mode == "paced":
             argv.append("--paced")
+        if grouped:
+            argv.append("--grouped")
         children[node] = pg.start(f"joint_fw node {node}", argv, log_path=folder / f"joint_fw_node{node}.log")
     return children
 
@@ -99,7 +102,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                compare: bool = True, progress: Progress = print, cycles: int | None = None,
                on_cycle: Callable[[int, ProcessGroup], None] | None = None,
                plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
-               setup: StudySetup | None = None, plant_factory: PlantFactory | None = None) -> dict:
+               setup: StudySetup | None = None, plant_factory: PlantFactory | None = None,
+               grouped: bool = False, pingpong: bool = False) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
@@ -107,7 +111,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
 
     N joints (N = len(setup.joints)): one joint_fw per joint, nodes 1..N. `setup` and
     `plant_factory` (q0 -> a plant with session.HilPlant's interface) replace the TOML files'
-    2-link arm; the in-process reference runs on a plant of the same factory."""
+    2-link arm; the in-process reference runs on a plant of the same factory. `grouped`: layout 2
+    of the cyclic wire (lockstep). `pingpong`: after the runs, the C-to-C round trips on the same
+    bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     out.mkdir(parents=True, exist_ok=True)
@@ -126,9 +132,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         logf = open(log, "wb")
         try:
             start_logger(pg, iface, logf)
-            start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes)
+            start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes, grouped=grouped)
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), nodes, pg.check_alive, progress, mode=mode,
-                                 plant_factory=make_plant)
+                                 plant_factory=make_plant, grouped=grouped)
             n_params = session.configure()
             for config in configs:
                 sp = quantized_setpoints(setpoints_for(config, ff))
@@ -174,7 +180,13 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 "bit_identical": bool(np.array_equal(a.q_rad, b.q_rad) and np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm)),
                 "max_link_error_diff_deg": float(np.abs(a.link_error_deg - b.link_error_deg).max()),
                 "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max())}
-    metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start)
+    metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start,
+                            "grouped" if grouped else "per_joint")
+    if pingpong:
+        # the bus's own C-to-C rate, same bus and same machine load as the runs just done
+        rates = ping.pingpong_rates(iface)
+        metrics["pingpong_same_bus"] = rates
+        metrics["hil_vs_pingpong_ratio"] = metrics["cycles_per_s"] / rates["c_to_c_round_trips_per_s"]
     metrics["can_logger"] = {"program": CAN_LOG.name if CAN_LOG.exists() else "candump",
                              "exit_status": log_status,
                              "kernel_dropped_frames": log_status == 2 if CAN_LOG.exists() else None}
@@ -186,19 +198,21 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
 
 
 def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
-                  mode: str, n_params: int, wall_s: float) -> dict:
+                  mode: str, n_params: int, wall_s: float, layout: str = "per_joint") -> dict:
     runs = {c: r.result for c, r in hil.items()}
     m: dict = {"runs": run_metrics(runs, setup.traj.p.t_return_end_s),
                "free_fall": {"not_run": "the free fall has u = 0: no driver in the loop (see out/paper)"}}
     if "II.FF+PD+VS" in runs:
         m["vs_torsion_rms_err_deg"] = vs_torsion_rms_err_deg(runs["II.FF+PD+VS"])
     stats = canlog.log_stats(log, cycles)
-    load = busload.cycle_bus_load(len(setup.joints))
+    load = busload.cycle_bus_load(len(setup.joints), layout=layout)
     sent = sum(r.frames_sent for r in hil.values())
     received = sum(r.frames_received for r in hil.values())
     m.update({
         "transport": os.environ.get("FLEXJOINT_BUS", "existing") + ":" + os.environ.get("FLEXJOINT_IFACE", "vcan0"),
         "mode": mode,
+        "layout": layout,
+        "joints": len(setup.joints),
         "cycles_per_s": min(r.cycles_per_s for r in hil.values()),
         "cycles_per_s_by_run": {c: r.cycles_per_s for c, r in hil.items()},
         "frames_per_cycle": (sent + received) / cycles if mode == "lockstep" else stats["frames_per_cycle_logged"],
@@ -257,8 +271,11 @@ def build_failed_metrics(setup: StudySetup, hil: dict[str, HilRun], log: Path, c
 def format_table(m: dict) -> str:
     nj = max((len(r["rms_deg"]) for r in m["runs"].values()), default=0)
     cols = "".join(f"{f'{what} j{j + 1}':>9}" for what in ("RMS", "max", "final") for j in range(nj))
-    lines = [f"HIL ({m['mode']}, {m['transport']}, {m['bitrate']}): "
-             f"{m['cycles_per_s']:.0f} cycles/s, {m['frames_per_cycle']:.1f} frames/cycle, bus load {100 * m['bus_load']:.1f} %",
+    ratio = m.get("hil_vs_pingpong_ratio")
+    lines = [f"HIL ({m['mode']}, layout {m.get('layout', 'per_joint')}, {m['transport']}, {m['bitrate']}): "
+             f"{m['cycles_per_s']:.0f} cycles/s, {m['frames_per_cycle']:.1f} frames/cycle, bus load {100 * m['bus_load']:.1f} %"
+             + (f"; C-to-C ping-pong on the same bus {m['pingpong_same_bus']['c_to_c_round_trips_per_s']:.0f}/s, "
+                f"ratio {ratio:.3f}" if ratio is not None else ""),
              f"{'configuration':<14}{cols}  HIL = in-process",
              "-" * (14 + len(cols) + 18)]
     for c, r in m["runs"].items():
@@ -324,14 +341,17 @@ def main_hil(args) -> int:
     out = Path(args.out)
     if args.inside_bus:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
-                   plant_toml=args.plant_params, control_toml=args.control_params)
+                   plant_toml=args.plant_params, control_toml=args.control_params,
+                   grouped=args.layout == "grouped", pingpong=True)
         return 0
     # bad configuration: a one-line error before any process starts
     load_setup(plant_toml=args.plant_params, control_toml=args.control_params)
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
+    if args.layout == "grouped" and args.mode != "lockstep":
+        raise ConfigError("--layout grouped is lockstep only (its SYNC_ENC paces the drivers' steps)")
     argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
-            "--mode", args.mode] + (["--all"] if args.all else [])
+            "--mode", args.mode, "--layout", args.layout] + (["--all"] if args.all else [])
     for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):
         if v:
             argv += [flag, str(Path(v).resolve())]

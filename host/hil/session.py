@@ -139,13 +139,17 @@ class RigSession:
     The block each driver must hold is known here (the joint's parameters and `limits`, in the
     micro-units the in-process core gets); its CRC-32 is what the driver's HEARTBEAT must report
     before every START, so a driver that lost what was written (a reset, a second host) is found
-    before it runs, not after."""
+    before it runs, not after. `grouped`: the cyclic frames in layout 2 (the drivers must be
+    started so too)."""
 
     def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] | None = None,
                  check: Callable[[], None] = _no_check, progress: Progress = print,
                  timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None,
-                 mode: str = "lockstep", plant_factory: PlantFactory | None = None) -> None:
+                 mode: str = "lockstep", plant_factory: PlantFactory | None = None, grouped: bool = False) -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
+        if grouped and mode != "lockstep":
+            raise ConfigError("layout 2 (grouped) is lockstep only: its SYNC_ENC is the step's trigger")
+        self.grouped = grouped
         self.nodes = tuple(nodes_for(len(setup.joints)) if nodes is None else nodes)[:len(setup.joints)]
         if len(self.nodes) != len(setup.joints):
             raise ConfigError(f"{len(setup.joints)} joints, {len(self.nodes)} nodes")
@@ -232,7 +236,8 @@ class RigSession:
         n = sp.pos_ref_rad.shape[0] if cycles is None else min(sp.pos_ref_rad.shape[0], cycles)
         ts, delay = check_common_timing(self.setup.joints)
         plant = plant if plant is not None else self.make_plant(ff.q_r[0])
-        pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes)), self.nodes, injector=injector)
+        pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes)), self.nodes, injector=injector,
+                          grouped=self.grouped)
         if mode == "lockstep":
             drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None
             def report(k: int, total: int, wall: float) -> None:

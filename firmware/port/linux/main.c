@@ -1,6 +1,6 @@
 /* joint_fw - one joint driver as a Linux process on a SocketCAN bus (issue 4).
  *
- *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--verbose]
+ *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--grouped] [--verbose]
  *
  * The node (state machine, parameter server, E2E, watchdog, control step, every frame sent) is
  * the portable node layer (firmware/include/jfw_node.h) around the core (jointfw.h); this file
@@ -41,6 +41,7 @@ typedef struct {
     const char *params_path;
     int paced;
     int64_t period_ns;
+    int grouped;
     int verbose;
 } options_t;
 
@@ -199,7 +200,7 @@ static const char *const PARAM_UNITS[JFW_N_PARAMS] = {
 static void usage(FILE *out)
 {
     fprintf(out,
-            "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--verbose]\n"
+            "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--grouped] [--verbose]\n"
             "  One joint driver on a SocketCAN bus (frames and protocol: firmware/dbc/flexjoint.dbc,\n"
             "  firmware/dbc/README.md).\n"
             "  --iface IFACE    CAN interface (e.g. vcan0)\n"
@@ -210,6 +211,8 @@ static void usage(FILE *out)
             "                   configured entirely over CAN; STORE then answers STORAGE_ERROR.\n"
             "  --paced          run on the own clock (clock_nanosleep) instead of one step per SYNC\n"
             "  --period-us US   control period in paced mode (default 1000; must equal ts_s)\n"
+            "  --grouped        layout 2 of the cyclic wire (lockstep only): the SYNC_ENC and SETPOINTS\n"
+            "                   frames of the node's group of 4, its slot (firmware/dbc/README.md)\n"
             "  --verbose        state changes on stderr\n"
             "  Parameter file: one 'name value' per line ('=' allowed between), '#' comments, decimal\n"
             "  values with at most 6 decimals, each name at most once, each value within its range.\n"
@@ -278,6 +281,8 @@ static int parse_args(int argc, char **argv, options_t *o)
             i++;
         } else if (strcmp(a, "--paced") == 0) {
             o->paced = 1;
+        } else if (strcmp(a, "--grouped") == 0) {
+            o->grouped = 1;
         } else if (strcmp(a, "--verbose") == 0) {
             o->verbose = 1;
         } else {
@@ -287,6 +292,10 @@ static int parse_args(int argc, char **argv, options_t *o)
     }
     if (o->iface == NULL || o->node < 0) {
         fprintf(stderr, "joint_fw: --iface and --node are required (see --help)\n");
+        return 2;
+    }
+    if (o->grouped && o->paced) {
+        fprintf(stderr, "joint_fw: --grouped is lockstep only (its SYNC_ENC paces the step), not with --paced\n");
         return 2;
     }
     return 0;
@@ -303,7 +312,8 @@ int main(int argc, char **argv)
     memset(&fw, 0, sizeof fw);
     fw.opt = &opt;
     const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
-                                   .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns};
+                                   .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns,
+                                   .grouped = opt.grouped ? 1u : 0u};
     if (jfw_node_init(&fw.node, &cfg) != JFW_OK) {
         fprintf(stderr, "joint_fw: bad node configuration\n");
         return 2;
@@ -323,7 +333,7 @@ int main(int argc, char **argv)
         return 1;
     }
 
-    fw.sock = nb_open(opt.iface, opt.node);
+    fw.sock = nb_open(opt.iface, &cfg);
     if (fw.sock < 0) {
         fprintf(stderr, "joint_fw: cannot open %s: %s\n", opt.iface, strerror(-fw.sock));
         return 1;

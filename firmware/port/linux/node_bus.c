@@ -8,21 +8,22 @@
 #include <string.h>
 #include <sys/socket.h>
 
-#include "fj_can.h"
 #include "socketcan.h"
 
-int nb_open(const char *iface, int node_id)
+int nb_open(const char *iface, const jfw_node_config_t *cfg)
 {
     const canid_t mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG;
-    const canid_t n = (canid_t)node_id;
-    const struct can_filter filt[] = {
-        {.can_id = FJ_CAN_NMT_FRAME_ID, .can_mask = mask},
-        {.can_id = FJ_CAN_SYNC_FRAME_ID, .can_mask = mask},
-        {.can_id = FJ_CAN_ENCODER_FRAME_ID + n, .can_mask = mask},
-        {.can_id = FJ_CAN_SETPOINT_FRAME_ID + n, .can_mask = mask},
-        {.can_id = FJ_CAN_PARAM_REQUEST_FRAME_ID + n, .can_mask = mask},
-    };
-    return sc_open(iface, filt, sizeof filt / sizeof filt[0], 1);
+    uint32_t ids[JFW_NODE_RX_IDS_MAX];
+    int n = jfw_node_rx_ids(cfg, ids, JFW_NODE_RX_IDS_MAX);
+    if (n <= 0 || n > JFW_NODE_RX_IDS_MAX) {
+        return -EINVAL;
+    }
+    /* the node's own list (its layout's cyclic frames): the filter cannot disagree with jfw_node_rx */
+    struct can_filter filt[JFW_NODE_RX_IDS_MAX];
+    for (int i = 0; i < n; i++) {
+        filt[i] = (struct can_filter){.can_id = (canid_t)ids[i], .can_mask = mask};
+    }
+    return sc_open(iface, filt, (size_t)n, 1);
 }
 
 void nb_flush(int sock, jfw_node_t *node)

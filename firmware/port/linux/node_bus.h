@@ -7,9 +7,9 @@
 
 #include "jfw_node.h"
 
-/* A raw CAN FD socket on iface that lets only this node's frames and the broadcasts through.
- * Returns the socket or -errno. */
-int nb_open(const char *iface, int node_id);
+/* A raw CAN FD socket on iface that lets only this node's frames and the broadcasts through
+ * (jfw_node_rx_ids of cfg). Returns the socket or -errno. */
+int nb_open(const char *iface, const jfw_node_config_t *cfg);
 
 /* Sends node->tx[0..tx_count) and empties the outbox. Never blocks: a frame the socket cannot
  * take is dropped and counted in node->tx_dropped (the next period sends fresh data). */
