@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host.canbus import wire
+from host.canbus import busload, wire
 from tests.exclusive import cpu_heavy
 
 REPO = Path(__file__).resolve().parent.parent
@@ -103,3 +103,24 @@ def test_a_paced_run_completes_and_gives_a_real_time_verdict_that_its_exit_statu
             assert max(run["max_deg"]) < 5.0 or m["driver_faults"][config], (config, run)
     for faults in m["driver_faults"].values():
         assert all(f["error_code"] in (310, 311, 312, 320, 321, 330, 331) for f in faults), faults
+
+
+@pytest.fixture(scope="module")
+def grouped(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hil-grouped")
+    return out, hil(out, "--layout", "grouped")
+
+
+def test_layout_2_lockstep_hil_is_bit_identical_with_4_frames_a_period_all_in_the_log(grouped):
+    """joint_fw --grouped and the plant node's group frames (firmware/dbc/README.md "Layout 2"):
+    the same trajectories bit for bit, one SETPOINTS and one SYNC_ENC a period for both joints."""
+    out, m = grouped
+    assert set(m["hil_vs_in_process"]) == {"I.full", "II.FF+PD+VS"}
+    assert all(c["bit_identical"] for c in m["hil_vs_in_process"].values()), m["hil_vs_in_process"]
+    assert m["layout"] == "grouped" and m["frames_per_cycle"] == pytest.approx(4.0, abs=0.01)
+    assert m["bus_load"] == pytest.approx(busload.cycle_bus_load(2, layout="grouped")["load"], abs=1e-9)
+    cycles = 2 * 5001
+    by = m["can_log_by_message"]
+    assert by["SYNC_ENC"] == by["SETPOINTS"] == cycles and by["TORQUE"] == 2 * cycles
+    assert not {"SYNC", "ENCODER", "SETPOINT", "unknown"} & set(by)
+    assert m["hil_vs_pingpong_ratio"] > 0 and m["pingpong_same_bus"]["c_to_c_round_trips_per_s"] > 0
