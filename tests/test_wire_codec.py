@@ -393,6 +393,13 @@ def test_no_grouping_of_these_slots_carries_six_joints_under_60_percent():
         busload.cycle_bus_load(4, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"])
 
 
+def test_six_joints_under_60_percent_need_both_a_short_torque_and_a_faster_data_phase():
+    assert busload.sized_grouping_load(6, torque_bytes=8) > 0.6
+    assert busload.sized_grouping_load(6, data_bps=8_000_000) > 0.6
+    assert busload.sized_grouping_load(6, torque_bytes=8, data_bps=8_000_000) < 0.6
+    assert busload.sized_grouping_load(2, torque_bytes=8, data_bps=8_000_000) < 0.25
+
+
 def test_classic_can_would_not_carry_two_joints_at_1_khz():
     # the reason for CAN FD: seven classic 8-byte frames per millisecond exceed half the bus
     assert 7 * busload.frame_time_us(8, fd=False) > 500.0

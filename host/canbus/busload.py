@@ -1,7 +1,7 @@
 """Worst-case frame times and bus load of the flexjoint wire (what firmware/dbc/README.md quotes),
 from the frame lengths and formats of the DBC, for both cyclic layouts:
 
-- "per_joint" (layout 1, what the drivers speak): SYNC + ENCODER, SETPOINT and TORQUE per joint;
+- "per_joint" (layout 1, the default): SYNC + ENCODER, SETPOINT and TORQUE per joint;
 - "grouped" (layout 2, issue 13): per group of wire.group_size() joints one SYNC_ENC (the plant's
   SYNC with the group's encoder counts) and one SETPOINTS (the host's references of the group),
   and one TORQUE per joint (a driver's frame cannot be shared).
@@ -108,7 +108,7 @@ def _slot_bits(name: str) -> tuple[int, int]:
     return first, min(s.start for s in slot2) - first
 
 
-def _sender_us(name: str, n_joints: int) -> float:
+def _sender_us(name: str, n_joints: int, data_bps: int = DATA_BITRATE_BPS) -> float:
     """The fewest microseconds one sender needs for n joints' slots of group message `name` if
     its frames were sized to the robot (any split into frames of at most 64 bytes)."""
     head, slot = _slot_bits(name)
@@ -117,16 +117,20 @@ def _sender_us(name: str, n_joints: int) -> float:
         per = [n_joints // frames + (i < n_joints % frames) for i in range(frames)]
         sizes = [math.ceil((head + slot * j) / 8) for j in per]
         if max(sizes) <= 64:
-            best = min(best, sum(frame_time_us(_fd_length(b), fd=True) for b in sizes))
+            best = min(best, sum(frame_time_us(_fd_length(b), fd=True, data_bps=data_bps) for b in sizes))
     return best
 
 
-def sized_grouping_load(n_joints: int, period_s: float = 1e-3) -> float:
+def sized_grouping_load(n_joints: int, period_s: float = 1e-3, *, torque_bytes: int | None = None,
+                        data_bps: int = DATA_BITRATE_BPS) -> float:
     """The worst-case load (cyclic frames only) of layout 2's slots with every group frame sized to
     the robot: what no grouping of these signals beats, since the N TORQUE frames are fixed and
-    the plant's and the host's slots each take their fewest microseconds."""
-    t_us = _sender_us("SYNC_ENC", n_joints) + _sender_us("SETPOINTS", n_joints)
-    t_us += n_joints * frame_time_us(_message("TORQUE").length, fd=True)
+    the plant's and the host's slots each take their fewest microseconds. `torque_bytes` and
+    `data_bps`: what a shorter TORQUE (the step telemetry elsewhere) or a faster data phase
+    would give (firmware/dbc/README.md "Layout 2")."""
+    t_us = _sender_us("SYNC_ENC", n_joints, data_bps) + _sender_us("SETPOINTS", n_joints, data_bps)
+    tq = _message("TORQUE").length if torque_bytes is None else torque_bytes
+    t_us += n_joints * frame_time_us(tq, fd=True, data_bps=data_bps)
     return t_us * 1e-6 / period_s
 
 

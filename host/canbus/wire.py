@@ -161,8 +161,8 @@ class Heartbeat:
 
 
 # Layout 2 (issue 13, firmware/dbc/README.md "Layout 2"): group messages, one frame per group of
-# GROUP_SIZE joints, each driver reading its slot. Defined and tested; the drivers do not speak
-# them yet. The slot fields are flat (the DBC's signals); enc_slot/sp_slot read one slot.
+# group_size() joints, each driver reading its slot (joint_fw --grouped; layout 1 is the default).
+# The slot fields are flat (the DBC's signals); enc_slot/sp_slot read one slot.
 
 @dataclasses.dataclass(frozen=True)
 class SyncEnc:

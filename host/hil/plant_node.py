@@ -3,8 +3,9 @@ the drivers' TORQUE (and EMCY, HEARTBEAT, TELEMETRY) in, over an injected Transp
 
 Lockstep period k (ARCHITECTURE.md "Timing of one control period"): the plant sends ENCODER(k)
 per joint, the host SETPOINT(k) per joint, then SYNC(k); each driver runs one step and answers
-TORQUE(k). The values are the wire's raw integers, which are the core's Q formats (the DBC). The
-plant applies u_k from period k+d on (d = actuation_delay_periods), as the in-process loop does
+TORQUE(k); grouped (layout 2, firmware/dbc/README.md), the host's SETPOINTS(k) and the plant's
+SYNC_ENC(k) per group of 4 joints, each driver reading its slot. The values are the wire's raw
+integers, which are the core's Q formats (the DBC). The plant applies u_k from period k+d on (d = actuation_delay_periods), as the in-process loop does
 (host/study/loop.py runs both).
 
 Measured inside UML on this machine, two joint_fw processes and the plant in lockstep: python-can

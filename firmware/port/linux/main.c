@@ -13,7 +13,8 @@
  * Timing: lockstep (default) runs one jfw_step per SYNC, on the ENCODER and SETPOINT frames of the
  * same cycle, and answers with TORQUE: deterministic, as fast as the bus allows. --paced runs on
  * its own clock (clock_nanosleep, absolute deadlines) on the latest frames, as a drive does, and
- * counts the periods that started late.
+ * counts the periods that started late. --grouped (layout 2, lockstep): one step per SYNC_ENC of
+ * the node's group, on its slots of that frame and of the group's SETPOINTS.
  *
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
  * bus error, 2 on a usage or parameter-file error (one line naming the problem).
