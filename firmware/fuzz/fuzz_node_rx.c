@@ -74,7 +74,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     }
     static jfw_node_t node;
-    const jfw_node_config_t cfg = {.node_id = 5, .paced = (uint8_t)(data[0] & 1u), .period_us = 1000, .clock_ns = NULL};
+    /* bit 0 paced, bit 2 (lockstep only) layout 2: both layouts' receive paths get the frames */
+    const uint8_t paced = (uint8_t)(data[0] & 1u);
+    const jfw_node_config_t cfg = {.node_id = 5, .paced = paced, .period_us = 1000, .clock_ns = NULL,
+                                   .grouped = (uint8_t)(!paced && (data[0] & 4u) != 0u)};
     CHECK(jfw_node_init(&node, &cfg) == JFW_OK);
     jfw_params_t block = JFW_TOML_DEFAULTS;
     jfw_params_defaults(&block);

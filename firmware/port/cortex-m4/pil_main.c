@@ -404,7 +404,8 @@ static int run_node(void)
         return PIL_E_FORMAT;
     }
     static jfw_node_t node;
-    jfw_node_config_t cfg = {(uint8_t)h[0], 0u, 0u, NULL};
+    jfw_node_config_t cfg = {.node_id = (uint8_t)h[0], .paced = 0u, .period_us = 0u, .clock_ns = NULL,
+                             .grouped = 0u};
     uint32_t n = h[1];
     uint32_t o[4] = {PIL_NODE, h[0], n, (uint32_t)jfw_node_init(&node, &cfg)};
     if (write_words(o, 4) != 0) {
