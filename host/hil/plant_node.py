@@ -174,6 +174,13 @@ class PlantNode:
                     cid = self._sp_id[n]
                     send(cid, pack("SETPOINT", (0, c, pos, tff, vel, mode, k16), cid))
             self.replied = send(self._sync_id, pack("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id))
+        elif self.injector is None:
+            # layout 2's hot path: the group frames, the SYNC_ENCs last; waited on if every one went out
+            replied = True
+            for stream, _, cid, data in self.period_frames(k, counts, setpoints):
+                ok = self._send(cid, data)
+                replied = replied and (ok or stream != "SYNC_ENC")
+            self.replied = replied
         else:
             self.replied = self.send_period(k, counts, setpoints)
         if not self.replied:
