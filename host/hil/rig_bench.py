@@ -47,7 +47,12 @@ def main(argv: list[str]) -> int:
             # each ratio against the C-to-C rate measured right after its run, same bus, same load
             "hil_vs_pingpong_ratio": [r["hil_vs_pingpong_ratio"] for r in rs],
             "median_ratio": statistics.median(r["hil_vs_pingpong_ratio"] for r in rs),
-            "median_cycles_per_s": statistics.median(r["lockstep_cycles_per_s"] for r in rs)}
+            "median_cycles_per_s": statistics.median(r["lockstep_cycles_per_s"] for r in rs),
+            # under another job's load both rates drop by up to 10x from one minute to the next;
+            # the best of each is the closest to the machine's own
+            "best_cycles_per_s": max(r["lockstep_cycles_per_s"] for r in rs),
+            "best_ratio": max(r["lockstep_cycles_per_s"] for r in rs) / max(
+                max(r["c_to_c_round_trips_per_s"] for r in rr) for rr in runs.values())}
     first = runs["per_joint"][0]
     res = {
         "transport": first["transport"], "mode": "lockstep", "bitrate": BITRATE,
