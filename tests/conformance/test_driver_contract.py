@@ -30,6 +30,7 @@ CHOICE = {(m.name, s.name): {str(v): int(k) for k, v in (s.choices or {}).items(
 STATE = CHOICE[("HEARTBEAT", "hb_state")]
 NMT = CHOICE[("NMT", "nmt_command")]
 OP = CHOICE[("PARAM_RESPONSE", "param_op")]
+MODE = CHOICE[("SETPOINT", "mode")]
 STATUS = CHOICE[("PARAM_RESPONSE", "param_status")]
 ERR = {name: int(v) for name, v in re.findall(r"^\s*(JFW_(?:OK|E_[A-Z0-9_]+))\s*=\s*(\d+)",
                                                (REPO / "firmware" / "include" / "jointfw.h").read_text(), re.M)}
@@ -106,6 +107,14 @@ def unpack(name: str, data: bytes) -> dict:
 
 BASE = {name: MSG[name].frame_id for name in MSG}
 NAME_OF_BASE = {v: k for k, v in BASE.items()}
+# layout 2 (firmware/dbc/README.md "Layout 2"): group messages at the DBC's id + group - 1, node N
+# in group (N - 1) / SLOTS + 1 at slot (N - 1) % SLOTS + 1, SLOTS = SYNC_ENC's enc_count_s signals
+GROUPED = ("SYNC_ENC", "SETPOINTS")
+SLOTS = sum(1 for s in MSG["SYNC_ENC"].signals if s.name.startswith("enc_count_"))
+
+
+def group_slot(node: int) -> tuple[int, int]:
+    return (node - 1) // SLOTS + 1, (node - 1) % SLOTS + 1
 
 
 def split(can_id: int) -> tuple[str | None, int]:
@@ -135,7 +144,8 @@ class Client:
              reserved: int = 0, junk: bool = False, **signals) -> None:
         """One frame of `name`; a `junk` frame is not a frame of the stream: it takes the stream's
         next counter value without moving it on (as a masquerading sender's copy would)."""
-        cid = BASE[name] + (0 if name in ("NMT", "SYNC") else self.node)
+        cid = BASE[name] + (0 if name in ("NMT", "SYNC") else
+                            group_slot(self.node)[0] - 1 if name in GROUPED else self.node)
         if "e2e_counter" in {s.name for s in MSG[name].signals} and "e2e_counter" not in signals:
             c = self.ctr.get(name, 0)
             if not junk:
@@ -433,3 +443,25 @@ def test_a_junk_frame_that_passes_the_crc_beside_a_valid_stream_is_not_data_and_
         assert t is not None, f"cycle {k}: no TORQUE: the stream derailed"
     codes = [e["emcy_error_code"] for e in c.emcy]
     assert all(code < 300 for code in codes) and c.state == STATE["OPERATIONAL"], codes
+
+
+def test_a_grouped_driver_steps_on_its_groups_sync_enc_with_its_slots_and_ignores_layout_1(driver):
+    """joint_fw --grouped (layout 2): node 6 is slot 2 of group 2; the other slots carry other
+    values, which it must not take; layout 1's SYNC is not its step's trigger."""
+    c = started(driver(6, None, "--grouped"))
+    _, slot = group_slot(6)
+    others = [s for s in range(1, SLOTS + 1) if s != slot]
+    for k in range(2000):
+        tau = (k % 200 - 100) << 16
+        sp = {f"tau_ff_nm_{s}": -tau for s in others}
+        sp.update({f"tau_ff_nm_{slot}": tau, f"mode_{slot}": MODE["FF_ONLY"]})
+        c.send("SETPOINTS", sp_valid=(1 << SLOTS) - 1, cycle_index_lo=k & 0xFFF, **sp)
+        c.send("SYNC_ENC", enc_valid=(1 << SLOTS) - 1, cycle_index=k,
+               **{f"enc_count_{s}": 100 * s for s in range(1, SLOTS + 1)})
+        name, t = c.pump(1.0, until=lambda n, s: n == "TORQUE" and s["cycle_index_lo"] == (k & 0xFFFF))
+        assert t is not None, f"no TORQUE for cycle {k}"
+        assert t["tau_cmd_nm"] == tau
+    n_torques = len(c.torques)
+    c.send("SYNC", cycle_index=2000)
+    c.pump(0.3)
+    assert len(c.torques) == n_torques and not c.bad_e2e and not c.emcy
