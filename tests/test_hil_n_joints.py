@@ -2,10 +2,12 @@
 any plant with the 2-link Plant's interface (host.hil.session.HilPlant). Here N = 4: two copies of
 the paper's arm side by side as one 4-joint plant, each driver the firmware's own node layer on a
 MemoryBus (host/hil/virtual.py); the lockstep run must equal the in-process loop on the same plant
-bit for bit, as `make hil` does for the arm itself."""
+bit for bit, as `make hil` does for the arm itself. And layout 2's faults on a MemoryBus: a lost
+SETPOINTS frame is every joint of its group's loss, a stopped SYNC_ENC every joint's SYNC."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
 from host.control.feedforward import FeedForward
 from host.errors import ConfigError
+from host.hil.faults.injectors import StopStreams, Targeted
 from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.study.loop import Setpoints, setpoints_for
@@ -102,3 +105,56 @@ def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff,
     groups = -(-2 * k // 4)
     assert run.frames_sent == cycles * (2 * groups if grouped else 1 + 4 * k)
     assert run.frames_received == cycles * 2 * k
+
+
+def grouped_rig(setup, **session_kw):
+    bus = MemoryBus()
+    drivers = [VirtualDriver(n, grouped=True) for n in nodes_for(len(setup.joints))]
+    for d in drivers:
+        bus.attach(d)
+    session = RigSession(setup, bus.endpoint, progress=lambda s: None, grouped=True, **session_kw)
+    session.configure()
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    return drivers, session
+
+
+def test_layout_2_a_single_lost_setpoints_frame_is_bridged_for_every_joint_of_its_group(setup, ff):
+    drivers, session = grouped_rig(setup)
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = Targeted("drop", "SETPOINTS", 1, ks=[300])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
+    assert run.plant["emcy"] == [] and inj.dropped == 1
+    assert all(d.state == DriverState.OPERATIONAL for d in drivers)
+    # the frame carried both joints' references: both drivers bridged that period
+    assert [d.node.deadline_misses for d in drivers] == [1, 1]
+
+
+def test_layout_2_a_burst_of_lost_setpoints_beyond_the_e2e_budget_faults_the_whole_group(setup, ff):
+    """Availability (the default): three SETPOINTS of group 1 lost in a row, the frame after them
+    confirms the loss (320 at k = 304) in every driver of the group at once, as three lost
+    SETPOINT frames of one node fault that node in layout 1: one frame, one stream per slot."""
+    drivers, session = grouped_rig(setup)
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = Targeted("drop", "SETPOINTS", 1, ks=[300, 301, 302])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
+    assert sorted((e["node"], e["code"], e["k"]) for e in run.plant["emcy"]) == [(1, 320, 304), (2, 320, 304)]
+    assert np.all(run.result.tau_cmd_nm[304:] == 0.0)
+    assert [d.error_code for d in drivers] == [320, 320]
+    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == [
+        {"node": 1, "error_code": 320}, {"node": 2, "error_code": 320}]
+
+
+def test_layout_2_a_stopped_sync_enc_stream_stops_the_group_by_its_watchdog(setup, ff):
+    """No SYNC_ENC from period 200 on: every driver of the group trips 310 (SYNC absent) at its
+    timeout in wall time (50 periods here), as a stopped SYNC does in layout 1."""
+    drivers, session = grouped_rig(setup, limits={"wd_sync_timeout_periods": 50})
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = StopStreams(200, ["SYNC_ENC"])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=201)
+    assert run.result.t_s.size == 201 and inj.dropped == 1
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and any(d.state != DriverState.FAULT for d in drivers):
+        for d in drivers:
+            d.poll()
+        time.sleep(0.01)
+    assert [d.error_code for d in drivers] == [310, 310]
