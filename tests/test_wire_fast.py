@@ -48,7 +48,7 @@ def test_raw_ranges_are_the_dbc_ranges_in_raw_units():
 @pytest.mark.parametrize("name,raw", [
     ("TORQUE", (0, 0, 400 * 65536 + 1, 0, 0, 0, 0)),
     ("SETPOINT", (0, 15, 0, 0, 0, 1, 0)),
-    ("SETPOINT", (0, 0, 0, 0, 0, 3, 0)),
+    ("SETPOINT", (0, 0, 0, 0, 0, max(wire.Mode) + 1, 0)),   # the first mode the DBC has not
     ("ENCODER", (0, 0, 2**31, 0)),
 ])
 def test_pack_raw_rejects_values_outside_the_dbc_range(name, raw):
