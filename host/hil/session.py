@@ -161,6 +161,14 @@ class RigSession:
                        for node, jp in zip(self.nodes, setup.joints)}
         self.block_crc = {node: block_crc32(v) for node, v in self.blocks.items()}
 
+    def _warm_plant(self) -> None:
+        """One period of a throwaway plant before the drivers start: a cold numba cache compiles
+        the plant's kernels here (seconds), not after START, where the drivers' SYNC watchdog (310,
+        wall time) would count the compile as a lost bus."""
+        ts, _ = check_common_timing(self.setup.joints)
+        zeros = np.zeros(len(self.nodes))
+        self.make_plant(zeros).advance(zeros, ts)
+
     def _link_bus(self) -> Transport:
         return self.open_transport(DriverLink.rx_ids(self.nodes))
 
@@ -203,6 +211,7 @@ class RigSession:
             if command == NmtCommand.START:
                 for node in self.nodes:
                     self._check_block(link, node)
+                self._warm_plant()
             link.nmt(command)
             for node in self.nodes:
                 try:
