@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     f.set_defaults(fn=_cmd_figures)
 
     r = sub.add_parser("run", help="one or more closed-loop runs in-process, printing their link errors")
-    r.add_argument("config", nargs="+", choices=list(CONFIGS), help="configuration(s) of Sec. V")
+    r.add_argument("config", nargs="+", choices=list(CONFIGS), help="configuration(s): the six of Sec. V, III.DOB (issue 11)")
     r.add_argument("--controller", choices=("float", "fixed"), default="float",
                    help="float reference or the C fixed-point firmware through cffi (default: %(default)s)")
     r.add_argument("--mass-convention", choices=("equal", "half"), default=None,
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
 
     b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
     b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "hil"), help="parts to skip")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "canlayout", "hil"), help="parts to skip")
     b.set_defaults(fn=_cmd_bench)
 
     pl = sub.add_parser("pil", help="processor-in-the-loop: the core on QEMU's Cortex-M4 (mps2-an386) against x86, "
@@ -118,12 +118,16 @@ def main(argv: list[str] | None = None) -> int:
     pl.set_defaults(fn=_cmd_pil)
 
     h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
-    h.add_argument("--all", action="store_true", help=f"all six configurations (default: {', '.join(MAIN_CONFIGS)})")
+    h.add_argument("--all", action="store_true", help=f"every configuration: the six of Sec. V and III.DOB (default: {', '.join(MAIN_CONFIGS)})")
     h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
     h.add_argument("--out", default="out/hil", help="output folder (default: %(default)s)")
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
                    help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
+    h.add_argument("--layout", choices=("per_joint", "grouped"), default="per_joint",
+                   help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
+                        "(layout 2: SYNC_ENC and SETPOINTS per group of 4 joints, lockstep only; "
+                        "firmware/dbc/README.md); default: %(default)s")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     _param_file_args(h)
     h.set_defaults(fn=_cmd_hil)

@@ -153,6 +153,7 @@ def block_crc32(values_micro: Sequence[int]) -> int:
 GAIN_UNITS = ("rad", "deg")
 FW_GAIN_MAX = SPEC["kp_nm_per_rad"].max               # Kp, Kd: Q20 int32 in the core, per rad
 FW_L_MAX_PER_S = SPEC["l_per_s"].max                  # L: Q16, and L Ts <= 1 (observer pole >= 0)
+FW_DOB_L_MAX_PER_S = SPEC["dob_l_per_s"].max          # L_d of mode PD_VS_DOB: the same format and bound
 FW_TS_RANGE_S = (SPEC["ts_s"].min, SPEC["ts_s"].max)  # Ts: Q36 int32
 FW_VEL_BW_MAX_RAD_S = SPEC["vel_bw_rad_s"].max        # 2 bw in Q16; and 2 bw Ts < 2, bw^2 Ts < 32768
 FW_MAX_DELAY = int(SPEC["actuation_delay_periods"].max)
@@ -170,7 +171,8 @@ def _load_toml(path: Path) -> dict:
 
 
 CONTROL_FIELDS = {
-    "gains": ("kp_printed", "kd_printed", "gain_unit", "observer_l_per_s"),
+    "gains": ("kp_printed", "kd_printed", "gain_unit", "observer_l_per_s", "dob_l_per_s",
+              "dob_bw_rad_s"),
     "driver": ("sample_period_s", "vel_bw_rad_s", "tau_max_nm", "actuation_delay_periods"),
     "trajectory": None,               # checked by host.control.trajectory.load_trajectory_params
 }
@@ -259,13 +261,18 @@ def validate_control(ctrl: dict, gain_unit: str | None = None, n_joints: int = N
     l_hi = min(FW_L_MAX_PER_S, 1.0 / ts)
     l_per_s = _cfg_per_joint("gains.observer_l_per_s", gains["observer_l_per_s"], 0.0, l_hi, lo_open=True,
                              why=f"1/s; L Ts <= 1 at sample_period_s = {ts:g}", n=n_joints)
+    dob_bw = _cfg_per_joint("gains.dob_bw_rad_s", gains["dob_bw_rad_s"], 0.0, FW_GAIN_MAX,
+                            why="rad/s; and Kp + J w_c^2, Kd + 2 J w_c <= 2047 per rad (the firmware's check)",
+                            n=n_joints)
+    dob_l = _cfg_per_joint("gains.dob_l_per_s", gains["dob_l_per_s"], 0.0, min(FW_DOB_L_MAX_PER_S, 1.0 / ts),
+                           why=f"1/s; L_d Ts <= 1 at sample_period_s = {ts:g}", n=n_joints)
     bw_hi = min(FW_VEL_BW_MAX_RAD_S, 1.0 / ts, math.sqrt(32768.0 / ts))
     bw = _cfg_per_joint("driver.vel_bw_rad_s", drv["vel_bw_rad_s"], 0.0, bw_hi, lo_open=True, hi_open=True,
                         why=f"rad/s; the PLL gain 2 bw Ts < 2 at sample_period_s = {ts:g}", n=n_joints)
     tau = _cfg_per_joint("driver.tau_max_nm", drv["tau_max_nm"], 0.0, WIRE_TAU_MAX_NM, lo_open=True,
                          why="Nm; the TORQUE frame carries +-400 Nm", n=n_joints)
     delay = _cfg_integer("driver.actuation_delay_periods", drv["actuation_delay_periods"], 0, FW_MAX_DELAY)
-    return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s,
+    return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s, "dob_l_per_s": dob_l, "dob_bw_rad_s": dob_bw,
             "vel_bw_rad_s": bw, "tau_max_nm": tau, "actuation_delay_periods": delay}
 
 
@@ -287,7 +294,8 @@ TOML_KEY_OF_FIELD: dict[str, str] = {
     "gamma_s_per_rad": "motor.sigmoid_gamma_s_per_rad", "k1_nm_per_deg": "joint.k1_nm_per_deg",
     "k3_nm_per_deg3": "joint.k3_nm_per_deg3", "w": "joint.weight", "psi": "joint.psi", "xi": "joint.xi",
     "eta": "joint.eta", "vel_bw_rad_s": "driver.vel_bw_rad_s", "tau_max_nm": "driver.tau_max_nm",
-    "actuation_delay_periods": "driver.actuation_delay_periods",
+    "actuation_delay_periods": "driver.actuation_delay_periods", "dob_l_per_s": "gains.dob_l_per_s",
+    "dob_bw_rad_s": "gains.dob_bw_rad_s",
 }
 
 
@@ -335,5 +343,19 @@ def joint_params_from(c: dict, counts_per_rev: int, mot: Mapping, jnt: Mapping) 
             vel_bw_rad_s=c["vel_bw_rad_s"][i],
             tau_max_nm=c["tau_max_nm"][i],
             actuation_delay_periods=c["actuation_delay_periods"],
+            dob_l_per_s=c["dob_l_per_s"][i],
+            dob_bw_rad_s=c["dob_bw_rad_s"][i],
         ))
+        _check_dob_gains(out[-1], i)
     return out
+
+
+def _check_dob_gains(jp: JointControlParams, i: int) -> None:
+    """PD_VS_DOB's gains Kp + J w_c^2, Kd + 2 J w_c within the firmware's Q20 range (its derived
+    check, params.c): w_c meets J, which plant.toml gives, so it is checked on the joint."""
+    w = jp.dob_bw_rad_s
+    hi = math.sqrt(max(0.0, FW_GAIN_MAX - jp.kp_nm_per_rad) / jp.j_kgm2)
+    hi = min(hi, max(0.0, FW_GAIN_MAX - jp.kd_nms_per_rad) / (2.0 * jp.j_kgm2))
+    if w > hi:
+        raise ConfigError(f"gains.dob_bw_rad_s[{i}]: {w!r} is outside the allowed range [0, {hi:.6g}] "
+                          f"(rad/s; Kp + J w_c^2 and Kd + 2 J w_c <= {FW_GAIN_MAX:g} per rad with J = {jp.j_kgm2:g})")

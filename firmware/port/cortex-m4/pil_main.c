@@ -235,6 +235,7 @@ static const block_shape_t BLOCK_SHAPES[] = {
     {3, 1},   /* 15 q_smul: a, b, s */
     {1, 1},   /* 16 q_sabs */
     {1, 1},   /* 17 q_sneg */
+    {4, 1},   /* 18 dob (state): omega, vel_ref, u_applied, tau_ff_applied -> d^ (issue 11) */
 };
 #define N_BLOCKS (sizeof BLOCK_SHAPES / sizeof BLOCK_SHAPES[0])
 
@@ -328,6 +329,14 @@ static void call_block(uint32_t id, const jfw_config_t *c, block_state_t *s, con
     case 17u:
         o[0] = (uint32_t)jfw_q_sneg(a);
         break;
+    case 18u: {
+        s->st.u_hist_q16[c->delay] = (int32_t)w[2];
+        s->st.tff_hist_q16[c->delay] = (int32_t)w[3];
+        int32_t d = jfw_dob_update(c, &s->st, a, (int32_t)w[1]);
+        s->st.dob_prev_q16 = d;
+        o[0] = (uint32_t)d;
+        break;
+    }
     default:
         break;
     }
@@ -404,7 +413,8 @@ static int run_node(void)
         return PIL_E_FORMAT;
     }
     static jfw_node_t node;
-    jfw_node_config_t cfg = {(uint8_t)h[0], 0u, 0u, NULL};
+    jfw_node_config_t cfg = {.node_id = (uint8_t)h[0], .paced = 0u, .period_us = 0u, .clock_ns = NULL,
+                             .grouped = 0u};
     uint32_t n = h[1];
     uint32_t o[4] = {PIL_NODE, h[0], n, (uint32_t)jfw_node_init(&node, &cfg)};
     if (write_words(o, 4) != 0) {

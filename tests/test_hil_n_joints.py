@@ -1,0 +1,160 @@
+"""The HIL is generic in the joint count: N drivers (nodes 1..N), the plant node serving N joints,
+any plant with the 2-link Plant's interface (host.hil.session.HilPlant). Here N = 4: two copies of
+the paper's arm side by side as one 4-joint plant, each driver the firmware's own node layer on a
+MemoryBus (host/hil/virtual.py); the lockstep run must equal the in-process loop on the same plant
+bit for bit, as `make hil` does for the arm itself. And layout 2's faults on a MemoryBus: a lost
+SETPOINTS frame is every joint of its group's loss, a stopped SYNC_ENC every joint's SYNC."""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from host.canbus.transport import MemoryBus
+from host.canbus.wire import DriverState, NmtCommand
+from host.control.fw import FixedJointController
+from host.control.feedforward import FeedForward
+from host.errors import ConfigError
+from host.hil.faults.injectors import StopStreams, Targeted
+from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
+from host.hil.virtual import VirtualDriver
+from host.study.loop import Setpoints, setpoints_for
+from host.study.runs import StudySetup
+from sim_plant.plant import Plant
+
+
+class ArmsSideBySide:
+    """k independent 2-link arms as one plant of 2k joints (joint 2i, 2i+1 = arm i): a plant with N
+    joints that is not the paper's arm, built from nothing but real plants."""
+
+    def __init__(self, setup: StudySetup, q0_rad: np.ndarray) -> None:
+        q0 = np.asarray(q0_rad).reshape(-1, 2)
+        self.arms = [Plant(setup.plant, q0_rad=q) for q in q0]
+
+    def _cat(self, name: str) -> np.ndarray:
+        return np.concatenate([getattr(a, name) for a in self.arms])
+
+    def advance(self, u_nm, dt_s: float) -> None:
+        for a, u in zip(self.arms, np.asarray(u_nm).reshape(-1, 2)):
+            a.advance(u, dt_s)
+
+    def encoder_counts(self) -> np.ndarray:
+        return np.concatenate([a.encoder_counts() for a in self.arms])
+
+    q_rad = property(lambda self: self._cat("q_rad"))
+    theta_rad = property(lambda self: self._cat("theta_rad"))
+    torsion_deg = property(lambda self: self._cat("torsion_deg"))
+    joint_torque_nm = property(lambda self: self._cat("joint_torque_nm"))
+
+
+def tiled(x, k: int):
+    return np.tile(x, (1, k)) if isinstance(x, np.ndarray) and x.ndim == 2 else x
+
+
+def widen(setup: StudySetup, ff: FeedForward, sp: Setpoints, k: int):
+    """The setup, feed-forward and setpoints of k arms tracking the same trajectory."""
+    wide = StudySetup(plant=setup.plant, joints=list(setup.joints) * k, traj=setup.traj)
+    wff = FeedForward(**{f.name: tiled(getattr(ff, f.name), k) for f in dataclasses.fields(ff)})
+    wsp = Setpoints(**{f.name: tiled(getattr(sp, f.name), k) for f in dataclasses.fields(sp)})
+    return wide, wff, wsp
+
+
+def test_node_ids_of_n_joints_are_1_to_n_and_a_bus_has_127():
+    assert nodes_for(1) == (1,) and nodes_for(6) == (1, 2, 3, 4, 5, 6)
+    with pytest.raises(ConfigError):
+        nodes_for(128)
+    with pytest.raises(ConfigError):
+        nodes_for(0)
+
+
+@pytest.mark.parametrize("k,grouped", [(2, False), (1, True), (2, True), (3, True)],
+                         ids=["4 joints layout 1", "2 joints layout 2", "4 joints layout 2 (one group)",
+                              "6 joints layout 2 (two groups)"])
+def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff, k, grouped):
+    config, cycles = "II.FF+PD+VS", 1500
+    sp = quantized_setpoints(setpoints_for(config, ff))
+    sp = Setpoints(**{f.name: (getattr(sp, f.name)[:cycles] if f.name != "mode" else sp.mode)
+                      for f in dataclasses.fields(sp)})
+    wide, wff, wsp = widen(setup, ff, sp, k)
+    bus = MemoryBus()
+    drivers = [VirtualDriver(n, grouped=grouped) for n in nodes_for(len(wide.joints))]
+    for d in drivers:
+        bus.attach(d)
+    def make(q0):
+        return ArmsSideBySide(wide, q0)
+    session = RigSession(wide, bus.endpoint, progress=lambda s: None, plant_factory=make, grouped=grouped)
+    assert session.nodes == tuple(range(1, 2 * k + 1))
+    session.configure()
+    make(wff.q_r[0]).advance(np.zeros(2 * k), wide.ts_s)     # the JIT before START (the SYNC watchdog is 1 s of wall time)
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    run = session.run(config, wff, wsp, "lockstep")
+    ref = in_process_reference(config, wff, wide, wsp, FixedJointController, make)
+    assert run.result.tau_cmd_nm.shape == (cycles, 2 * k)
+    assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
+    assert np.array_equal(run.result.q_rad, ref.q_rad)
+    # every arm tracks the same references from the same rest: all agree, and move
+    for a in range(1, k):
+        assert np.array_equal(run.result.q_rad[:, :2], run.result.q_rad[:, 2 * a:2 * a + 2])
+    assert np.ptp(run.result.q_rad, axis=0).min() > 1e-3
+    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
+    assert all(d.state == DriverState.OPERATIONAL for d in drivers)
+    # what went on the wire: per period one SETPOINTS and one SYNC_ENC per group (layout 2) or
+    # SYNC + ENCODER and SETPOINT per joint (layout 1), and a TORQUE per joint
+    groups = -(-2 * k // 4)
+    assert run.frames_sent == cycles * (2 * groups if grouped else 1 + 4 * k)
+    assert run.frames_received == cycles * 2 * k
+
+
+def grouped_rig(setup, **session_kw):
+    bus = MemoryBus()
+    drivers = [VirtualDriver(n, grouped=True) for n in nodes_for(len(setup.joints))]
+    for d in drivers:
+        bus.attach(d)
+    session = RigSession(setup, bus.endpoint, progress=lambda s: None, grouped=True, **session_kw)
+    session.configure()
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    return drivers, session
+
+
+def test_layout_2_a_single_lost_setpoints_frame_is_bridged_for_every_joint_of_its_group(setup, ff):
+    drivers, session = grouped_rig(setup)
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = Targeted("drop", "SETPOINTS", 1, ks=[300])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
+    assert run.plant["emcy"] == [] and inj.dropped == 1
+    assert all(d.state == DriverState.OPERATIONAL for d in drivers)
+    # the frame carried both joints' references: both drivers bridged that period
+    assert [d.node.deadline_misses for d in drivers] == [1, 1]
+
+
+def test_layout_2_a_burst_of_lost_setpoints_beyond_the_e2e_budget_faults_the_whole_group(setup, ff):
+    """Availability (the default): three SETPOINTS of group 1 lost in a row, the frame after them
+    confirms the loss (320 at k = 304) in every driver of the group at once, as three lost
+    SETPOINT frames of one node fault that node in layout 1: one frame, one stream per slot."""
+    drivers, session = grouped_rig(setup)
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = Targeted("drop", "SETPOINTS", 1, ks=[300, 301, 302])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
+    assert sorted((e["node"], e["code"], e["k"]) for e in run.plant["emcy"]) == [(1, 320, 304), (2, 320, 304)]
+    assert np.all(run.result.tau_cmd_nm[304:] == 0.0)
+    assert [d.error_code for d in drivers] == [320, 320]
+    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == [
+        {"node": 1, "error_code": 320}, {"node": 2, "error_code": 320}]
+
+
+def test_layout_2_a_stopped_sync_enc_stream_stops_the_group_by_its_watchdog(setup, ff):
+    """No SYNC_ENC from period 200 on: every driver of the group trips 310 (SYNC absent) at its
+    timeout in wall time (50 periods here), as a stopped SYNC does in layout 1."""
+    drivers, session = grouped_rig(setup, limits={"wd_sync_timeout_periods": 50})
+    sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
+    inj = StopStreams(200, ["SYNC_ENC"])
+    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=201)
+    assert run.result.t_s.size == 201 and inj.dropped == 1
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and any(d.state != DriverState.FAULT for d in drivers):
+        for d in drivers:
+            d.poll()
+        time.sleep(0.01)
+    assert [d.error_code for d in drivers] == [310, 310]
