@@ -3,6 +3,7 @@ SHELL := /bin/bash
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 HIL_ARGS ?=
+ROBOT ?=
 
 .PHONY: all setup firmware cross pil pil-image test figures bench hil hil-all faults identify sweep clean help
 
@@ -41,8 +42,8 @@ bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, f
 sweep: firmware  ## robustness sweep on dask (default study: model errors, the six configurations and III.DOB): out/sweep/REPORT.md
 	$(PY) -m host sweep host/sweep/studies/default.toml --out out/sweep $(SWEEP_ARGS)
 
-hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN (HIL_ARGS="--plant-params F --control-params F")
-	$(PY) -m host hil $(HIL_ARGS)
+hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN; ROBOT=ur5 (or paper2link): a URDF arm, one joint_fw per joint; HIL_ARGS="--plant-params F --control-params F"
+	$(PY) -m host hil $(if $(ROBOT),--robot $(ROBOT)) $(HIL_ARGS)
 
 hil-all: firmware  ## the HIL run with every configuration (the six of Sec. V and III.DOB)
 	$(PY) -m host hil --all

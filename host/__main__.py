@@ -120,7 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
     h.add_argument("--all", action="store_true", help=f"every configuration: the six of Sec. V and III.DOB (default: {', '.join(MAIN_CONFIGS)})")
     h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
-    h.add_argument("--out", default="out/hil", help="output folder (default: %(default)s)")
+    h.add_argument("--out", default=None, help="output folder (default: out/hil, out/hil/NAME with --robot)")
+    h.add_argument("--robot", metavar="NAME", default=None,
+                   help=f"the HIL of an n-joint arm from its URDF (sim_plant/robots/NAME: {', '.join(shipped_robots())}) "
+                        "or a robot.toml path: one joint_fw per joint, its control file (host/params/robots/NAME.toml); "
+                        "default: the paper's 2-link arm (sim_plant/params/plant.toml)")
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
                    help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")

@@ -13,9 +13,10 @@ from host.study.loop import RunResult  # noqa: E402
 
 
 def plot_hil_vs_inprocess(hil: dict[str, HilRun], inproc: dict[str, RunResult], out: Path) -> Path:
-    fig, axes = plt.subplots(len(hil), 2, figsize=(11, 2.8 * len(hil)), squeeze=False)
+    nj = max(r.result.link_error_deg.shape[1] for r in hil.values())
+    fig, axes = plt.subplots(len(hil), nj, figsize=(max(11.0, 3.7 * nj), 2.8 * len(hil)), squeeze=False)
     for i, (c, run) in enumerate(hil.items()):
-        for j in range(2):
+        for j in range(nj):
             ax = axes[i, j]
             ax.plot(inproc[c].t_s, inproc[c].link_error_deg[:, j], lw=2.5, alpha=0.5, label="in-process (cffi)")
             ax.plot(run.result.t_s, run.result.link_error_deg[:, j], lw=0.9, label="HIL over CAN")
@@ -23,8 +24,8 @@ def plot_hil_vs_inprocess(hil: dict[str, HilRun], inproc: dict[str, RunResult], 
             ax.set_ylabel("q_r - q (deg)")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
-        axes[i, 0].set_xlabel("t (s)")
-        axes[i, 1].set_xlabel("t (s)")
+        for j in range(nj):
+            axes[i, j].set_xlabel("t (s)")
     fig.tight_layout()
     path = out / "hil_vs_in_process.png"
     fig.savefig(path, dpi=100)

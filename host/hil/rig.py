@@ -38,6 +38,7 @@ import numpy as np
 from host.canbus import busload, canlog
 from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand
+from host.control.feedforward import FeedForward
 from host.control.fw import FixedJointController
 from host.control.params import JointControlParams
 from host.errors import BusError, ConfigError, RealtimeBudgetExceeded, RigError
@@ -49,7 +50,9 @@ from host.hil.session import (NODES, HilRun, HilRunFailed, PlantFactory, Progres
                               in_process_reference, nodes_for, quantized_setpoints)
 from host.paths import CAN_LOG, JOINT_FW, REPO
 from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, setpoints_for
+from host.study.arm import ArmSetup, arm_feedforward, load_arm_setup
 from host.study.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
+from sim_plant.narm.plant import ArmPlant
 
 BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
 CANDUMP_RCVBUF_BYTES = 8 << 20
@@ -103,7 +106,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                on_cycle: Callable[[int, ProcessGroup], None] | None = None,
                plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
                setup: StudySetup | None = None, plant_factory: PlantFactory | None = None,
-               grouped: bool = False, pingpong: bool = False) -> dict:
+               grouped: bool = False, pingpong: bool = False, robot: str | Path | None = None) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
@@ -111,17 +114,22 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
 
     N joints (N = len(setup.joints)): one joint_fw per joint, nodes 1..N. `setup` and
     `plant_factory` (q0 -> a plant with session.HilPlant's interface) replace the TOML files'
-    2-link arm; the in-process reference runs on a plant of the same factory. `grouped`: layout 2
+    2-link arm; the in-process reference runs on a plant of the same factory. `robot`: a shipped
+    robot (sim_plant/robots/NAME) or a robot.toml, with its control file (`control_toml`, default
+    the robot's own): the URDF arm's plant, drivers, trajectory and feed-forward. `grouped`: layout 2
     of the cyclic wire (lockstep). `pingpong`: after the runs, the C-to-C round trips on the same
     bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     out.mkdir(parents=True, exist_ok=True)
-    if setup is None:
-        setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
-    make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
+    if robot is not None:
+        setup, ff, make_plant = robot_rig(robot, control_toml)
+    else:
+        if setup is None:
+            setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
+        make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
+        ff = feedforward_for(setup)
     nodes = nodes_for(len(setup.joints))
-    ff = feedforward_for(setup)
     make_plant(ff.q_r[0]).advance(np.zeros(len(nodes)), setup.ts_s)  # JIT before the drivers run
     log = out / "can.log"
     hil: dict[str, HilRun] = {}
@@ -182,6 +190,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max())}
     metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start,
                             "grouped" if grouped else "per_joint")
+    metrics["robot"] = setup.robot.name if isinstance(setup, ArmSetup) else "paper (sim_plant/params/plant.toml)"
     if pingpong:
         # the bus's own C-to-C rate, same bus and same machine load as the runs just done
         rates = ping.pingpong_rates(iface)
@@ -195,6 +204,13 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         plot_hil_vs_inprocess(hil, inproc, out)
     progress(format_table(metrics))
     return metrics
+
+
+def robot_rig(robot: str | Path, control_toml: str | Path | None = None) -> tuple[ArmSetup, FeedForward, PlantFactory]:
+    """A URDF arm's HIL (issue 13): its drivers' parameters and trajectory, the feed-forward
+    through Pinocchio, and its plant (sim_plant.narm), which the in-process reference shares."""
+    arm = load_arm_setup(robot, control_toml)
+    return arm, arm_feedforward(arm), lambda q0: ArmPlant(arm.robot, q0_rad=q0)
 
 
 def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
@@ -336,16 +352,26 @@ def realtime_verdict(hil: dict[str, HilRun], ts_s: float) -> dict:
 # ---------------------------------------------------------------------------------------------
 # entry points
 
+def _robot_dir_name(robot: str) -> str:
+    p = Path(robot)
+    return p.parent.name if p.suffix == ".toml" else p.name
+
+
 def main_hil(args) -> int:
     configs = list(CONFIGS) if args.all else list(MAIN_CONFIGS)
-    out = Path(args.out)
+    out = Path(args.out if args.out is not None else ("out/hil" if args.robot is None else f"out/hil/{_robot_dir_name(args.robot)}"))
+    if args.robot is not None and args.plant_params:
+        raise ConfigError("--robot brings its own plant (robot.toml): --plant-params is for the paper's arm")
     if args.inside_bus:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
                    plant_toml=args.plant_params, control_toml=args.control_params,
-                   grouped=args.layout == "grouped", pingpong=True)
+                   grouped=args.layout == "grouped", pingpong=True, robot=args.robot)
         return 0
     # bad configuration: a one-line error before any process starts
-    load_setup(plant_toml=args.plant_params, control_toml=args.control_params)
+    if args.robot is not None:
+        load_arm_setup(args.robot, args.control_params)
+    else:
+        load_setup(plant_toml=args.plant_params, control_toml=args.control_params)
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     if args.layout == "grouped" and args.mode != "lockstep":
@@ -355,6 +381,8 @@ def main_hil(args) -> int:
     for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):
         if v:
             argv += [flag, str(Path(v).resolve())]
+    if args.robot is not None:   # a shipped robot's name as it is, a robot.toml by its absolute path
+        argv += ["--robot", str(Path(args.robot).resolve()) if Path(args.robot).suffix == ".toml" else args.robot]
     try:
         res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO))
     except bus.BusUnavailable as e:
