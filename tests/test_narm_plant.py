@@ -78,3 +78,13 @@ def test_the_arm_plant_rejects_a_start_of_the_wrong_size_and_a_non_finite_torque
         ArmPlant(ur5, np.zeros(2))
     with pytest.raises(ValueError, match="finite"):
         ArmPlant(ur5, np.zeros(6)).advance([np.nan] * 6, 1e-3)
+
+
+def test_a_diverging_arm_is_reported_not_returned(ur5):
+    """The kernels run with fast-math flags (sim_plant.narm.dynamics.FASTMATH) but without
+    nnan/ninf, so a state that overflows is still seen: an absurd but finite torque ends in
+    FloatingPointError, never in a plant that reads as if nothing happened."""
+    plant = ArmPlant(ur5, np.zeros(6))
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        for _ in range(50):
+            plant.advance([1e300] * 6, 1e-3)

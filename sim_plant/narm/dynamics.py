@@ -27,6 +27,13 @@ from numba import njit
 
 from sim_plant.narm.robot import KinematicTree
 
+# LLVM's fast-math flags without nnan/ninf: contraction (FMA), reassociation and reciprocals make
+# the n-joint kernels ~9 % faster (UR5: 20.6x -> 22.4x real time, make bench); a non-finite state
+# must still be seen (rk4_steps_nb's isfinite), which nnan/ninf would let LLVM fold away. The
+# results move by rounding only (the paper's arm still matches the 2-link plant to ~1e-14 rad,
+# tests/test_narm_plant.py); the 2-link plant keeps strict IEEE order (its bit-for-bit checks).
+FASTMATH = {"contract", "reassoc", "arcp", "nsz", "afn"}
+
 
 def tree_arrays(tree: KinematicTree) -> tuple:
     """The constants as the kernels take them: (parent, rot, trans, axis, mass, com, inertia, g,
@@ -50,12 +57,12 @@ def workspace(n: int) -> tuple:
             np.zeros((2, n)))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
     """R[i] = rot[i] @ (rotation by q[i] about axis[i]) (Rodrigues, on tree_arrays' rot K, rot K^2)."""
     rot, rk, rk2 = tr[1], tr[8], tr[9]
@@ -66,7 +73,7 @@ def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
                 R[i, r, c] = rot[i, r, c] + s * rk[i, r, c] + t * rk2[i, r, c]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: bool, mf: np.ndarray,
             tau: np.ndarray) -> None:
     """tau = H ddq + C dq (+ G if gravity), R from placements_nb; mf (n, 12) is scratch:
@@ -154,7 +161,7 @@ def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: 
             mf[lam, 5] += F2
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def crba_nb(tr: tuple, R: np.ndarray, cm: np.ndarray, cc: np.ndarray, H: np.ndarray) -> None:
     """H(q) (full, symmetric), R from placements_nb; cm (n,), cc (n, 12) scratch: the composite
     bodies' masses, centres of mass (3) and inertias about them (9), each in its joint's frame."""
@@ -222,7 +229,7 @@ def crba_nb(tr: tuple, R: np.ndarray, cm: np.ndarray, cc: np.ndarray, H: np.ndar
             cc[lam, 0], cc[lam, 1], cc[lam, 2] = z0, z1, z2
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def cholesky_solve_nb(H: np.ndarray, b: np.ndarray) -> None:
     """b = H^-1 b for symmetric positive definite H; H's lower triangle is overwritten by its
     Cholesky factor L (with 1/L_jj on the diagonal)."""
@@ -251,7 +258,7 @@ def cholesky_solve_nb(H: np.ndarray, b: np.ndarray) -> None:
         b[i] = s * H[i, i]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def forward_dynamics_nb(tr: tuple, ws: tuple, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
                         ddq: np.ndarray) -> None:
     """ddq = H(q)^-1 (tau - C(q, dq) dq - G(q)), eq. (1) solved for the link accelerations."""

@@ -23,7 +23,7 @@ from numba import njit
 from sim_plant.encoder import rad_to_count_nb
 from sim_plant.friction import friction_core_nb
 from sim_plant.hysteresis import joint_torque_core_nb, x_rate_core_nb
-from sim_plant.narm.dynamics import forward_dynamics_nb, tree_arrays, workspace
+from sim_plant.narm.dynamics import FASTMATH, forward_dynamics_nb, tree_arrays, workspace
 from sim_plant.narm.robot import Robot
 from sim_plant.plant import (DEFAULT_DT_S, MAX_SUBSTEPS, RAD2DEG, FreeFallResult, PlantReadings, _n_steps,
                              joint_substeps_nb)
@@ -41,7 +41,7 @@ def joint_matrix(robot: Robot) -> np.ndarray:
     return np.ascontiguousarray(np.stack([getattr(getattr(robot, sec), f) for sec, f in _ROWS]))
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _joint_torques_nb(pj: np.ndarray, y: np.ndarray, n: int, tau: np.ndarray) -> None:
     for i in range(n):
         d = (y[2 * n + i] - y[i]) * RAD2DEG
@@ -49,7 +49,7 @@ def _joint_torques_nb(pj: np.ndarray, y: np.ndarray, n: int, tau: np.ndarray) ->
         tau[i] = joint_torque_core_nb(d, y[4 * n + i], dd, pj[R_K1, i], pj[R_K3, i], pj[R_W, i], pj[R_DMP, i])
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _rhs(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, tau: np.ndarray,
          dy: np.ndarray) -> None:
     n = u.shape[0]
@@ -71,7 +71,7 @@ def _rhs(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, tau
 # _rk4_step is not inlined (numba's IR inlining copies the rigid-body terms into every call
 # site: with it inlined at its 2 call sites, 8 copies took minutes to compile); its 4 stages are
 # (4 copies, ~40 s cold, cached after): a loop of stages around one call was ~10 % slower.
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _rk4_step(tr, ws, pj, y, u, h, work, out) -> None:
     """out = one RK4 step of size h from y; work rows 0-4 scratch, row 6 the joint torques."""
     k1, k2, k3, k4, yt, tau = work[0], work[1], work[2], work[3], work[4], work[6]
@@ -91,7 +91,7 @@ def _rk4_step(tr, ws, pj, y, u, h, work, out) -> None:
         out[j] = y[j] + sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _substeps_needed(pj: np.ndarray, y0: np.ndarray, y1: np.ndarray, n: int, dt: float) -> int:
     m = 1
     for i in range(n):
@@ -103,7 +103,7 @@ def _substeps_needed(pj: np.ndarray, y0: np.ndarray, y1: np.ndarray, n: int, dt:
     return min(m, MAX_SUBSTEPS)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def rk4_steps_nb(tr: tuple, ws: tuple, pj: np.ndarray, y: np.ndarray, u: np.ndarray, dt: float, n_steps: int,
                  work: np.ndarray) -> bool:
     """n_steps RK4 steps (sub-stepped where sim_plant.plant would) with constant u, in place on y;
