@@ -135,4 +135,7 @@ def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
     assert res["c_to_c"]["round_trips"] > 500 and res["c_to_c"]["stale"] == 0
     assert res["python_can_to_c"]["round_trips"] > 200
     assert res["python_raw_to_c"]["round_trips"] > 200 and res["python_raw_to_c"]["stale"] == 0
-    assert res["c_to_c_round_trips_per_s"] > res["python_can_to_c_round_trips_per_s"] * 0.5
+    # each rate is what was counted over the time measured (which is faster is the benchmark's
+    # question, `make bench`: a shared machine reorders them, a test must not time them)
+    for k in ("c_to_c", "python_can_to_c", "python_raw_to_c"):
+        assert res[f"{k}_round_trips_per_s"] == pytest.approx(res[k]["round_trips"] / res[k]["elapsed_s"])
