@@ -95,11 +95,11 @@ static int64_t curvature_q16(const jfw_config_t *cfg, const vs_point_t *pt, int6
 
 int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16)
 {
-    return jfw_vs_update_iter(cfg, x_q28, delta_q28, r_q16, NULL);
+    return jfw_vs_update_iter(cfg, x_q28, delta_q28, r_q16, NULL, NULL);
 }
 
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
-                           uint8_t *iterations)
+                           uint8_t *iterations, int64_t *tau_q16)
 {
     if (iterations) {
         *iterations = 0;
@@ -107,13 +107,25 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
      * compares and the products with them are 32-bit on Cortex-M4 */
     const int32_t d0 = *delta_q28, x0 = *x_q28;
-    vs_point_t pt = vs_point(cfg, d0, x0);
-    const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, &pt);
+    vs_point_t pt;
+    /* the torque at the state: the step keeps it from the last solve's last evaluation (issue 12
+     * item 4: the entry check of every step was a torque evaluation, ~80 Cortex-M4 instructions) */
+    int64_t tau;
+    if (tau_q16) {
+        tau = *tau_q16;
+    } else {
+        pt = vs_point(cfg, d0, x0);
+        tau = torque_q16(cfg, &pt);
+    }
+    const int64_t dtau0 = (int64_t)r_q16 - tau;
     int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
     const int dir = dtau > 0 ? 1 : -1;
+    if (tau_q16) {
+        pt = vs_point(cfg, d0, x0);        /* F' and F'' of the first iteration */
+    }
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
     int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
     int64_t coef_q16 = sgn * cfg->psi_q16 + cfg->xi_q16;                  /* |.| < 2^32 */
@@ -140,6 +152,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
      * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
      * and F'' there reuse the check's point */
     int64_t f = -dtau0;
+    int32_t d_tau = d0;                    /* the D that tau was evaluated at */
     for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
         if (iterations) {
             *iterations = (uint8_t)(it + 1);
@@ -149,7 +162,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         }
         if (it > 0) {
             pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
-            f = torque_q16(cfg, &pt) - r_q16;
+            tau = torque_q16(cfg, &pt);
+            d_tau = d;
+            f = tau - r_q16;
             if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
                 break;
             }
@@ -194,5 +209,13 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
     *delta_q28 = d;
+    if (tau_q16) {
+        /* the last evaluation was at (d, x1) unless the loop ran out or x1 was clamped */
+        if (d_tau != d || *x_q28 != x1) {
+            pt = vs_point(cfg, d, *x_q28);
+            tau = torque_q16(cfg, &pt);
+        }
+        *tau_q16 = tau;
+    }
     return *delta_q28;
 }

@@ -186,7 +186,8 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     int32_t r = jfw_observer_update(c, st, omega_obs);
     /* 4. virtual sensor (13)-(16) */
     uint8_t vs_iter = 0;
-    int32_t delta = jfw_vs_update_iter(c, &st->x_q28, &st->delta_prev_q28, r, &vs_iter);
+    int32_t delta = jfw_vs_update_iter(c, &st->x_q28, &st->delta_prev_q28, r, &vs_iter,
+                                       &st->vs_tau_q16);
     /* 3b. the disturbance observer of PD_VS_DOB; off in the other modes (it restarts at d^ = 0
      * when the mode comes back) */
     int32_t tff = in->tau_ff_q16;
@@ -201,13 +202,17 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     uint8_t sat = 0;
     int32_t u = jfw_control_law(c, in->mode, in->pos_ref_q24, theta_q24, in->vel_ref_q22, omega_pd,
                                 delta, tff, &sat);
-    /* 6. command history: u_hist[i] = u_{k-1-i} at the next step, and the host's tau_ff beside it */
-    for (int32_t i = c->delay; i > 0; i--) {
-        st->u_hist_q16[i] = st->u_hist_q16[i - 1];
-        st->tff_hist_q16[i] = st->tff_hist_q16[i - 1];
+    /* 6. command history: u_hist[i] = u_{k-1-i} at the next step, and the host's tau_ff beside it.
+     * A rotation through both arrays, not the shifted copy: gcc made that two memmove calls, ~60
+     * Cortex-M4 instructions per step for the one word of the default delay (issue 12 item 4) */
+    int32_t u_in = u, tff_in = in->tau_ff_q16;
+    for (int32_t i = 0; i <= c->delay; i++) {
+        int32_t u_out = st->u_hist_q16[i], tff_out = st->tff_hist_q16[i];
+        st->u_hist_q16[i] = u_in;
+        st->tff_hist_q16[i] = tff_in;
+        u_in = u_out;
+        tff_in = tff_out;
     }
-    st->u_hist_q16[0] = u;
-    st->tff_hist_q16[0] = in->tau_ff_q16;
     st->dob_prev_q16 = dob;
     st->omega_prev_q22 = omega_obs;
     st->r_prev_q16 = r;

@@ -146,6 +146,8 @@ typedef struct {
     int32_t r_prev_q16;          /* r_{k-1}, Nm                                    */
     int32_t delta_prev_q28;      /* D~_{k-1}, deg                                  */
     int32_t x_q28;               /* hysteresis state x, deg (16)                   */
+    int64_t vs_tau_q16;          /* w alpha(D~_{k-1}) + (1-w) beta(x), Nm: the virtual sensor's
+                                    entry check without a torque evaluation (0 at the zero state) */
     int32_t u_hist_q16[JFW_MAX_DELAY + 1]; /* u_hist[i] = u_{k-1-i}, Nm            */
     int32_t tff_hist_q16[JFW_MAX_DELAY + 1]; /* the host's tau_ff beside u_hist, Nm  */
     int64_t dob_p_q40;           /* disturbance observer: momentum of the tracking error, N m s */

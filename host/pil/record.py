@@ -122,7 +122,7 @@ def _dob(ffi, lib, cfg, s, w):
 
 def _vs(ffi, lib, cfg, s, w):
     it = ffi.new("uint8_t *")
-    d = lib.jfw_vs_update_iter(cfg, s["x"], s["delta"], _s32(w[0]), it)
+    d = lib.jfw_vs_update_iter(cfg, s["x"], s["delta"], _s32(w[0]), it, ffi.NULL)
     return _u32(d), _u32(s["x"][0]), _u32(s["delta"][0]), int(it[0])
 
 

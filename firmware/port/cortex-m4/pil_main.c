@@ -292,7 +292,7 @@ static void call_block(uint32_t id, const jfw_config_t *c, block_state_t *s, con
         break;
     case 8u: {
         uint8_t it;
-        o[0] = (uint32_t)jfw_vs_update_iter(c, &s->x, &s->delta, a, &it);
+        o[0] = (uint32_t)jfw_vs_update_iter(c, &s->x, &s->delta, a, &it, NULL);
         o[1] = (uint32_t)s->x;
         o[2] = (uint32_t)s->delta;
         o[3] = it;
