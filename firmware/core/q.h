@@ -15,19 +15,23 @@
 
 _Static_assert((-1 >> 1) == -1, "the core needs an arithmetic right shift of signed values");
 _Static_assert(((int64_t)-5 >> 1) == -3, "the core needs an arithmetic right shift of int64");
+_Static_assert((int32_t)(int64_t)0x1ffffffffLL == -1, "the core needs the modulo conversion to int32");
 
 #define Q_INT32_MAX ((int32_t)0x7fffffff)
 #define Q_INT32_MIN ((int32_t)(-0x7fffffff - 1))
 
+/* in range iff the low word, sign-extended, is x: one compare of the high word with the low
+ * word's sign on Cortex-M4 instead of two 64-bit compares (issue 12 item 4: q_sat32 is in every
+ * narrowing). (int32_t)x out of range is implementation-defined; the core requires the modulo
+ * conversion gcc, clang and arm-none-eabi-gcc implement (asserted above), and its value is then
+ * only compared. An unsigned form, x + 2^31 < 2^32, was 23 instructions per step dearer. */
 static inline int32_t q_sat32(int64_t x)
 {
-    if (x > (int64_t)Q_INT32_MAX) {
-        return Q_INT32_MAX;
+    int32_t lo = (int32_t)x;
+    if ((int64_t)lo == x) {
+        return lo;
     }
-    if (x < (int64_t)Q_INT32_MIN) {
-        return Q_INT32_MIN;
-    }
-    return (int32_t)x;
+    return x < 0 ? Q_INT32_MIN : Q_INT32_MAX;
 }
 
 /* x * 2^-s rounded to nearest (ties up); s in 1..62 and |x| < 2^63 - 2^(s-1). */
