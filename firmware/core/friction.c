@@ -23,9 +23,7 @@ int32_t jfw_sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
     /* gamma log2e |w|: Q16 * Q22 = Q38 -> Q24 */
     int64_t z = q_rshr64((int64_t)cfg->gamma_log2e_q16 * a, 14);
     int64_t s;
-    if (z == 0) {
-        s = 0;                                       /* E = 1: (1 - E)/(1 + E) = 0, no division */
-    } else if (z >= Q24_INT(32)) {
+    if (z >= Q24_INT(32)) {
         s = ONE_Q30;                                 /* E < 2^-32: below half an LSB of Q30 */
     } else {
         int64_t e = q_exp2_q24((int32_t)-z, 30u);    /* (0, 2^30] */
