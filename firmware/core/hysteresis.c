@@ -190,7 +190,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                 int64_t n2 = q_rshr64(n * n, 28);
                 int64_t c = q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
                 if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
-                    dn -= c / fp;
+                    /* both in int32: the same truncated quotient from the 32-bit divider */
+                    dn -= (c == (int32_t)c && fp == (int32_t)fp) ? (int32_t)c / (int32_t)fp : c / fp;
                 }
             }
         } else {
