@@ -132,18 +132,16 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t p_q30 = q_pow_abs_q30((int32_t)x0, cfg->eta_q24);             /* <= 1/(psi+xi) */
     int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
     const int64_t g_q24 = g_q30 >> 6;
-    /* bracket: F' >= k1 (w + (1-w) g), so |D~ - D~_{k-1}| <= |dtau| / (k1 (w + (1-w) g)) */
-    int64_t wg_q24 = cfg->w_q24 + q_rshr64((int64_t)cfg->one_minus_w_q24 * g_q30, 30);
-    int64_t den_q16 = q_rshr64((int64_t)cfg->k1_q16 * wg_q24, 24);
-    if (den_q16 < 1) {
-        den_q16 = 1;
-    }
-    dtau = q_clamp64(dtau, -((int64_t)1 << 33), (int64_t)1 << 33);
-    int64_t off = q_lsh64(dtau, 28) / den_q16;                            /* < 2^61 */
-    /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet: F is close to linear, so the
-     * first Newton step lands on it (or, rounded, just beyond); the step may go there once (issue
-     * 12: rejecting it as outside the open bracket left bisection alone, 15 iterations) */
-    const int32_t edge = (int32_t)q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    /* bracket: F' >= k1 (w + (1-w) g) >= k1 w, so |D~ - D~_{k-1}| <= |dtau| / (k1 w): the
+     * reciprocal from the load (issue 12 item 4, second round: the division by k1 (w + (1-w) g)
+     * was one of the solve's two or three 64-bit divisions). The wider end only moves where a step
+     * beyond the bracket is clipped to; |dtau| >= 4 k1 w reaches the +-2 deg limit from anywhere */
+    int64_t adtau = q_abs64(dtau);
+    int64_t off = adtau < cfg->k1w_x4_q16 ? ((adtau * cfg->inv_k1w_q44) >> 32) + 1   /* < 2^63 */
+                                          : 2 * D_LIM_Q28;
+    /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet; a step beyond it goes onto
+     * it once (issue 12: rejecting it as outside the open bracket left bisection alone) */
+    const int32_t edge = (int32_t)q_clamp64(dir > 0 ? d0 + off : d0 - off, -D_LIM_Q28, D_LIM_Q28);
     bool edge_open = true;
     int32_t lo = d0, hi = edge;
     if (lo > hi) { int32_t t = lo; lo = hi; hi = t; }

@@ -254,6 +254,15 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     if (c.x_sat_q28 < X_SAT_MIN_Q28) {
         FAIL(JFW_E_PARAM_DERIVED, 17);
     }
+    /* the virtual sensor's bracket |D~ - D~_{k-1}| <= |dtau| / (k1 w) (F' >= k1 (w + (1-w) g) and
+     * g >= 0) as a multiplication: k1 w rounded down (and at least 1 LSB) and its reciprocal
+     * rounded up, so that the bracket only widens; |dtau| < 4 k1 w keeps |dtau| inv < 2^63 */
+    int64_t k1w_q16 = ((int64_t)c.k1_q16 * c.w_q24) >> 24;
+    if (k1w_q16 < 1) {
+        k1w_q16 = 1;
+    }
+    c.inv_k1w_q44 = (((int64_t)1 << 60) + k1w_q16 - 1) / k1w_q16;
+    c.k1w_x4_q16 = 4 * k1w_q16;
     c.tau_max_q16 = (int32_t)from_micro(p->tau_max_nm, 16);
     c.delay = (int32_t)(p->actuation_delay_periods / M);
 

@@ -127,6 +127,10 @@ typedef struct {
     int32_t psi_q16, xi_q16;
     int32_t eta_q24;
     int32_t x_sat_q28;           /* (psi+xi)^(-1/eta), deg                         */
+    int64_t inv_k1w_q44;         /* ceil(2^60 / (k1 w in Q16)): 1/(k1 w), deg/Nm, the
+                                    virtual sensor's bracket without a division    */
+    int64_t k1w_x4_q16;          /* 4 k1 w, Nm: a torque step beyond it puts the bracket's
+                                    far end at the +-2 deg limit                   */
     int32_t tau_max_q16;         /* Nm                                             */
     int32_t delay;               /* periods                                        */
     int32_t omega_max_q22;       /* |omega| limit, rad/s                           */
