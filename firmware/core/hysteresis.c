@@ -9,7 +9,9 @@
  * control period the torque changes little and it stops after 2-3 iterations, at one LSB of the
  * Q16 torque (at most 3 on Fig. 6, 4 on the random parameter sets: tests/test_pil.py). Issue 12
  * item 4 made it cheaper: no second evaluation at D~_{k-1}, Chebyshev's third-order step, k3 D^2
- * shared by F, F' and F'', one rounding per torque (FIXED_POINT.md "Nonlinear functions").
+ * shared by F, F' and F'', one rounding per torque; its second round: no torque evaluation for the
+ * entry check (the step keeps it), the bracket from a reciprocal of k1 w (FIXED_POINT.md
+ * "Nonlinear functions", "Divisions").
  *
  * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
  * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as
