@@ -56,6 +56,9 @@ int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
 
 int32_t jfw_friction_q16(const jfw_config_t *cfg, int32_t omega_q22)
 {
+    if (omega_q22 == 0) {
+        return 0;          /* sig(0) = 0 and B 0 = 0: a joint at rest skips the exponentials */
+    }
     int64_t sig = jfw_sigmoid_q30(cfg, omega_q22);
     int64_t es = jfw_stribeck_exp_q30(cfg, omega_q22);
     int64_t c = (int64_t)cfg->fc_q16 + q_rshr64((int64_t)cfg->fs_q16 * es, 30);   /* < 2^32 */

@@ -9,7 +9,9 @@
  * control period the torque changes little and it stops after 2-3 iterations, at one LSB of the
  * Q16 torque (at most 3 on Fig. 6, 4 on the random parameter sets: tests/test_pil.py). Issue 12
  * item 4 made it cheaper: no second evaluation at D~_{k-1}, Chebyshev's third-order step, k3 D^2
- * shared by F, F' and F'', one rounding per torque (FIXED_POINT.md "Nonlinear functions").
+ * shared by F, F' and F'', one rounding per torque; its second round: no torque evaluation for the
+ * entry check (the step keeps it), the bracket from a reciprocal of k1 w (FIXED_POINT.md
+ * "Nonlinear functions", "Divisions").
  *
  * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
  * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as
@@ -95,11 +97,11 @@ static int64_t curvature_q16(const jfw_config_t *cfg, const vs_point_t *pt, int6
 
 int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16)
 {
-    return jfw_vs_update_iter(cfg, x_q28, delta_q28, r_q16, NULL);
+    return jfw_vs_update_iter(cfg, x_q28, delta_q28, r_q16, NULL, NULL);
 }
 
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
-                           uint8_t *iterations)
+                           uint8_t *iterations, int64_t *tau_q16)
 {
     if (iterations) {
         *iterations = 0;
@@ -107,31 +109,41 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
      * compares and the products with them are 32-bit on Cortex-M4 */
     const int32_t d0 = *delta_q28, x0 = *x_q28;
-    vs_point_t pt = vs_point(cfg, d0, x0);
-    const int64_t dtau0 = (int64_t)r_q16 - torque_q16(cfg, &pt);
+    vs_point_t pt;
+    /* the torque at the state: the step keeps it from the last solve's last evaluation (issue 12
+     * item 4: the entry check of every step was a torque evaluation, ~80 Cortex-M4 instructions) */
+    int64_t tau;
+    if (tau_q16) {
+        tau = *tau_q16;
+    } else {
+        pt = vs_point(cfg, d0, x0);
+        tau = torque_q16(cfg, &pt);
+    }
+    const int64_t dtau0 = (int64_t)r_q16 - tau;
     int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
     const int dir = dtau > 0 ? 1 : -1;
+    if (tau_q16) {
+        pt = vs_point(cfg, d0, x0);        /* F' and F'' of the first iteration */
+    }
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
     int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
     int64_t coef_q16 = sgn * cfg->psi_q16 + cfg->xi_q16;                  /* |.| < 2^32 */
     int64_t p_q30 = q_pow_abs_q30((int32_t)x0, cfg->eta_q24);             /* <= 1/(psi+xi) */
     int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
     const int64_t g_q24 = g_q30 >> 6;
-    /* bracket: F' >= k1 (w + (1-w) g), so |D~ - D~_{k-1}| <= |dtau| / (k1 (w + (1-w) g)) */
-    int64_t wg_q24 = cfg->w_q24 + q_rshr64((int64_t)cfg->one_minus_w_q24 * g_q30, 30);
-    int64_t den_q16 = q_rshr64((int64_t)cfg->k1_q16 * wg_q24, 24);
-    if (den_q16 < 1) {
-        den_q16 = 1;
-    }
-    dtau = q_clamp64(dtau, -((int64_t)1 << 33), (int64_t)1 << 33);
-    int64_t off = q_lsh64(dtau, 28) / den_q16;                            /* < 2^61 */
-    /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet: F is close to linear, so the
-     * first Newton step lands on it (or, rounded, just beyond); the step may go there once (issue
-     * 12: rejecting it as outside the open bracket left bisection alone, 15 iterations) */
-    const int32_t edge = (int32_t)q_clamp64(d0 + off, -D_LIM_Q28, D_LIM_Q28);
+    /* bracket: F' >= k1 (w + (1-w) g) >= k1 w, so |D~ - D~_{k-1}| <= |dtau| / (k1 w): the
+     * reciprocal from the load (issue 12 item 4, second round: the division by k1 (w + (1-w) g)
+     * was one of the solve's two or three 64-bit divisions). The wider end only moves where a step
+     * beyond the bracket is clipped to; |dtau| >= 4 k1 w reaches the +-2 deg limit from anywhere */
+    int64_t adtau = q_abs64(dtau);
+    int64_t off = adtau < cfg->k1w_x4_q16 ? ((adtau * cfg->inv_k1w_q44) >> 32) + 1   /* < 2^63 */
+                                          : 2 * D_LIM_Q28;
+    /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet; a step beyond it goes onto
+     * it once (issue 12: rejecting it as outside the open bracket left bisection alone) */
+    const int32_t edge = (int32_t)q_clamp64(dir > 0 ? d0 + off : d0 - off, -D_LIM_Q28, D_LIM_Q28);
     bool edge_open = true;
     int32_t lo = d0, hi = edge;
     if (lo > hi) { int32_t t = lo; lo = hi; hi = t; }
@@ -140,6 +152,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
      * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
      * and F'' there reuse the check's point */
     int64_t f = -dtau0;
+    int32_t d_tau = d0;                    /* the D that tau was evaluated at */
     for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
         if (iterations) {
             *iterations = (uint8_t)(it + 1);
@@ -149,7 +162,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         }
         if (it > 0) {
             pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
-            f = torque_q16(cfg, &pt) - r_q16;
+            tau = torque_q16(cfg, &pt);
+            d_tau = d;
+            f = tau - r_q16;
             if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
                 break;
             }
@@ -175,7 +190,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                 int64_t n2 = q_rshr64(n * n, 28);
                 int64_t c = q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
                 if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
-                    dn -= c / fp;
+                    /* both in int32: the same truncated quotient from the 32-bit divider */
+                    dn -= (c == (int32_t)c && fp == (int32_t)fp) ? (int32_t)c / (int32_t)fp : c / fp;
                 }
             }
         } else {
@@ -194,5 +210,13 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
     *delta_q28 = d;
+    if (tau_q16) {
+        /* the last evaluation was at (d, x1) unless the loop ran out or x1 was clamped */
+        if (d_tau != d || *x_q28 != x1) {
+            pt = vs_point(cfg, d, *x_q28);
+            tau = torque_q16(cfg, &pt);
+        }
+        *tau_q16 = tau;
+    }
     return *delta_q28;
 }

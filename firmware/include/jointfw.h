@@ -127,6 +127,10 @@ typedef struct {
     int32_t psi_q16, xi_q16;
     int32_t eta_q24;
     int32_t x_sat_q28;           /* (psi+xi)^(-1/eta), deg                         */
+    int64_t inv_k1w_q44;         /* ceil(2^60 / (k1 w in Q16)): 1/(k1 w), deg/Nm, the
+                                    virtual sensor's bracket without a division    */
+    int64_t k1w_x4_q16;          /* 4 k1 w, Nm: a torque step beyond it puts the bracket's
+                                    far end at the +-2 deg limit                   */
     int32_t tau_max_q16;         /* Nm                                             */
     int32_t delay;               /* periods                                        */
     int32_t omega_max_q22;       /* |omega| limit, rad/s                           */
@@ -146,6 +150,8 @@ typedef struct {
     int32_t r_prev_q16;          /* r_{k-1}, Nm                                    */
     int32_t delta_prev_q28;      /* D~_{k-1}, deg                                  */
     int32_t x_q28;               /* hysteresis state x, deg (16)                   */
+    int64_t vs_tau_q16;          /* w alpha(D~_{k-1}) + (1-w) beta(x), Nm: the virtual sensor's
+                                    entry check without a torque evaluation (0 at the zero state) */
     int32_t u_hist_q16[JFW_MAX_DELAY + 1]; /* u_hist[i] = u_{k-1-i}, Nm            */
     int32_t tff_hist_q16[JFW_MAX_DELAY + 1]; /* the host's tau_ff beside u_hist, Nm  */
     int64_t dob_p_q40;           /* disturbance observer: momentum of the tracking error, N m s */
