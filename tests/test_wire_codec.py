@@ -52,22 +52,26 @@ VECTORS = [
     # late 1200 us (20 bytes)
     (Telemetry(-1.0, 2, 150, 3, 4, 9, 1200, 1), 1, 0x301,
      "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "0000"),
-    # layout 2 (the "node" is the group). SYNC_ENC group 1 (id 0x401, 24 bytes): counter 3,
-    # enc_valid 0b0011 (slots 1, 2), k = 0x01020304 (LE, bits 24..55), slot 1 count -2, slot 2
-    # count 5 (LE i32 from bit 56), slots 3 and 4 zero, 1 pad byte
-    (wire.sync_enc(0x01020304, {1: -2, 2: 5}, 3), 1, 0x401,
-     "03" "03" "04030201" "feffffff" "05000000" "00000000" "00000000" "00"),
-    # SETPOINTS group 2 (id 0x382, 48 bytes): counter 14; byte 2 = sp_valid 0b0010 | low nibble of
-    # k_lo 0xABC << 4 = 0xC2, byte 3 = 0xAB; slot 1 (bits 32..119) empty; slot 2 from bit 120:
-    # pos 1 rad = 2^24 (i28: bytes 15..17 zero, low nibble of byte 18 = 1), tau_ff -1 Nm = -2^16
-    # (i26 from bit 148: byte 18 high nibble 0, byte 19 0x00, byte 20 0xF0, byte 21 low 6 bits
-    # 0x3F), vel 0.5 rad/s = 2^17 (i24 from bit 174: byte 23 = 0x80), mode 2 at bit 198 (byte 24
-    # = 0x80); slots 3 and 4 zero
-    (wire.setpoints(0xABC, {2: (1.0, 0.5, -1.0, Mode.PD_VS)}, 14), 2, 0x382,
-     "0e" "c2ab" + "00" * 11 + "000000" "01" "00" "f0" "3f" "00" "80" "80" + "00" * 23),
+    # layout 2 (the "node" is the group). CYCLE group 2 (id 0x402, 48 bytes): counter 3; byte 2 =
+    # enc_valid 0b001 (bits 16..18) | sp_valid 0b010 << 3 = 0x11; k = 0x01020304 (LE, bits 24..55);
+    # slot 1 from bit 56: count -2 (i16 LE, bytes 7..8), no references; slot 2 from bit 154: no
+    # count, pos 1 rad = 2^24 (i28 from bit 170: bit 194 = byte 24 bit 2), tau_ff -1 Nm = -2^16
+    # (i26 from bit 198: its bits 16..25 are bits 214..223, byte 26 = 0xC0, byte 27 = 0xFF), vel
+    # 0.5 rad/s = 2^17 (i24 from bit 224: bit 241 = byte 30 bit 1), mode 2 at bit 248 (byte 31
+    # = 0x02); slot 3 from bit 252 zero, 16 more zero bytes
+    (wire.cycle(0x01020304, {1: -2}, {2: (1.0, 0.5, -1.0, Mode.PD_VS)}, 3), 2, 0x402,
+     "03" "11" "04030201" "feff" + "00" * 15 + "04" "00" "c0" "ff" "0000" "02" "02" + "00" * 16),
+    # TORQUE_SLIM node 2 (id 0x482, 6 bytes): counter 5, tau -1 Nm = -2^16 (i26 from bit 16:
+    # 0x3FF0000, bytes 2..4 = 00 00 FF, bits 40..41 = 0b11), saturated at bit 42, fault 0 at bit
+    # 43, k mod 16 = 0xA at bits 44..47: byte 5 = 0x03 | 0x04 | 0xA0 = 0xA7
+    (wire.TorqueSlim(-1.0, 0xA, True, False, 5), 2, 0x482, "05" "0000ff" "a7"),
+    # TELEMETRY_STEP node 1 (id 0x501, 24 bytes): TELEMETRY's vector above, then tau_obs -0.5 Nm =
+    # -4096 (Q13, i24 LE from bit 144) and torsion 0.25 deg = 2^18 (Q20, i24 LE from bit 168)
+    (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, -0.5, 0.25, 1200, 1), 1, 0x501,
+     "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "00f0ff" "000004"),
 ]
 CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry, Heartbeat, Emcy,
-          wire.SyncEnc, wire.Setpoints}      # the E2E-protected
+          wire.Cycle, wire.TorqueSlim, wire.TelemetryStep}      # the E2E-protected
 
 
 @pytest.mark.parametrize("msg,node,can_id,hexdata", VECTORS, ids=[type(v[0]).__name__ for v in VECTORS])
@@ -243,37 +247,46 @@ def test_every_node_has_one_group_and_slot_and_no_two_nodes_share_one():
     assert wire.group_slot(1) == (1, 1) and wire.group_slot(wire.group_size() + 1) == (2, 1)
 
 
-def test_group_size_is_the_dbc_slots_of_both_group_messages():
-    assert wire.group_size() == 4
-    n_sp = {s.name.rsplit("_", 1)[1] for s in wire.database().get_message_by_name("SETPOINTS").signals
-            if s.name.startswith(("pos_ref_rad_", "tau_ff_nm_", "vel_ref_rad_s_", "mode_"))}
+def test_group_size_is_the_dbc_slots_of_the_cycle_frame():
+    assert wire.group_size() == 3
+    n_sp = {s.name.rsplit("_", 1)[1] for s in wire.database().get_message_by_name("CYCLE").signals
+            if s.name.startswith(("enc_count_", "pos_ref_rad_", "tau_ff_nm_", "vel_ref_rad_s_", "mode_"))}
     assert n_sp == {str(i) for i in range(1, wire.group_size() + 1)}
 
 
-slot_refs = st.tuples(scaled("SETPOINTS", "pos_ref_rad_1"), scaled("SETPOINTS", "vel_ref_rad_s_1"),
-                      scaled("SETPOINTS", "tau_ff_nm_1"), st.sampled_from(Mode))
+def test_a_fourth_slot_would_need_the_64_byte_dlc():
+    # 3 slots: 44 bytes in the 48-byte DLC; the slot is 98 bits, a 4th would be 56 bytes
+    sigs = wire.database().get_message_by_name("CYCLE").signals
+    last = max(s.start + s.length for s in sigs)
+    slot = min(s.start for s in sigs if s.name.endswith("_2")) - min(s.start for s in sigs if s.name.endswith("_1"))
+    assert (slot, math.ceil(last / 8)) == (98, 44)
+    assert 48 * 8 < last + slot <= 64 * 8
+
+
+slot_refs = st.tuples(scaled("CYCLE", "pos_ref_rad_1"), scaled("CYCLE", "vel_ref_rad_s_1"),
+                      scaled("CYCLE", "tau_ff_nm_1"), st.sampled_from(Mode))
 
 
 @settings(max_examples=200, deadline=None)
-@given(node=nodes, k=st.integers(0, 2**32 - 1), count=ints("ENCODER", "enc_count"), refs=slot_refs,
-       others=st.sets(st.integers(1, 4)), ctr=counters)
-def test_each_driver_reads_exactly_its_slot_of_its_groups_frames(node, k, count, refs, others, ctr):
+@given(node=nodes, k=st.integers(0, 2**32 - 1), count=ints("CYCLE", "enc_count_1"), refs=slot_refs,
+       others=st.sets(st.integers(1, 3)), ctr=counters)
+def test_each_driver_reads_exactly_its_slot_of_its_groups_frame(node, k, count, refs, others, ctr):
     g, slot = wire.group_slot(node)
     others = others - {slot}
-    se = wire.sync_enc(k, {slot: count, **{o: o * 1000 for o in others}}, ctr)
-    sp = wire.setpoints(k & 0xFFF, {slot: refs, **{o: (0.0, 0.0, float(o), Mode.PD) for o in others}}, ctr)
-    fe, fs = encode(se, g), encode(sp, g)
-    assert (fe.can_id, fs.can_id) == (wire.can_id(wire.SyncEnc, g), wire.can_id(wire.Setpoints, g))
-    (ge, got_e), (gs, got_s) = decode(fe.can_id, fe.data), decode(fs.can_id, fs.data)
-    assert ge == gs == g
-    assert wire.enc_slot(got_e, slot) == count and got_e.cycle_index == k
-    assert wire.sp_slot(got_s, slot) == refs
-    for s in set(range(1, 5)) - others - {slot}:      # a slot not sent reads as missing
-        assert wire.enc_slot(got_e, s) is None and wire.sp_slot(got_s, s) is None
+    cy = wire.cycle(k, {slot: count, **{o: o * 1000 for o in others}},
+                    {slot: refs, **{o: (0.0, 0.0, float(o), Mode.PD) for o in others}}, ctr)
+    f = encode(cy, g)
+    assert f.can_id == wire.can_id(wire.Cycle, g)
+    got_g, got = decode(f.can_id, f.data)
+    assert got_g == g
+    assert wire.enc_slot(got, slot) == count and got.cycle_index == k
+    assert wire.sp_slot(got, slot) == refs
+    for s in set(range(1, 4)) - others - {slot}:      # a slot not sent reads as missing
+        assert wire.enc_slot(got, s) is None and wire.sp_slot(got, s) is None
 
 
 def test_a_slot_mode_outside_the_setpoint_mode_table_is_a_wire_error():
-    bad = wire.setpoints(0, {1: (0.0, 0.0, 0.0, max(Mode) + 1)})
+    bad = wire.cycle(0, {}, {1: (0.0, 0.0, 0.0, max(Mode) + 1)})
     _, got = decode(*_cid_data(encode(bad, 1)))
     with pytest.raises(WireError):
         wire.sp_slot(got, 1)
@@ -284,17 +297,37 @@ def test_slot_signals_keep_the_setpoint_scales_and_ranges():
     for base, sig in (("pos_ref_rad", "pos_ref_rad"), ("tau_ff_nm", "tau_ff_nm"), ("vel_ref_rad_s", "vel_ref_rad_s")):
         a = wire.database().get_message_by_name("SETPOINT").get_signal_by_name(sig)
         for i in range(1, wire.group_size() + 1):
-            b = wire.database().get_message_by_name("SETPOINTS").get_signal_by_name(f"{base}_{i}")
+            b = wire.database().get_message_by_name("CYCLE").get_signal_by_name(f"{base}_{i}")
             assert (b.scale, b.minimum, b.maximum, b.is_signed) == (a.scale, a.minimum, a.maximum, a.is_signed)
             assert (1 << (b.length - 1)) - 1 >= math.floor(a.maximum / a.scale) > (1 << (b.length - 2))
 
 
+def test_the_slot_count_holds_the_default_theta_limits_of_a_14_bit_encoder():
+    # enc_count_s is i16: +-2 revolutions at 16384 counts; the loader's default theta limits
+    # (+-6.3 rad) are +-16428 counts, inside
+    s = wire.database().get_message_by_name("CYCLE").get_signal_by_name("enc_count_1")
+    assert s.length == 16 and s.is_signed
+    assert math.floor(6.3 / (2 * math.pi) * 16384) + 1 < (1 << 15) - 1
+
+
+def test_slim_torque_keeps_torques_scale_and_range():
+    a = wire.database().get_message_by_name("TORQUE").get_signal_by_name("tau_cmd_nm")
+    b = wire.database().get_message_by_name("TORQUE_SLIM").get_signal_by_name("tau_cmd_nm")
+    assert (b.scale, b.minimum, b.maximum, b.is_signed) == (a.scale, a.minimum, a.maximum, a.is_signed)
+    assert (1 << (b.length - 1)) - 1 >= math.floor(a.maximum / a.scale) > (1 << (b.length - 2))
+    for sig in ("tau_obs_nm", "torsion_est_deg"):
+        a = wire.database().get_message_by_name("TORQUE").get_signal_by_name(sig)
+        b = wire.database().get_message_by_name("TELEMETRY_STEP").get_signal_by_name(sig)
+        assert (b.scale, b.minimum, b.maximum, b.length) == (a.scale, a.minimum, a.maximum, a.length)
+
+
 @pytest.mark.parametrize("msg", [
-    wire.sync_enc(2**32, {1: 0}),
-    wire.sync_enc(0, {1: 2**31}),
-    wire.setpoints(4096, {1: (0.0, 0.0, 0.0, Mode.PD)}),
-    wire.setpoints(0, {3: (6.31, 0.0, 0.0, Mode.PD)}),
-    wire.setpoints(0, {4: (0.0, 0.0, -400.01, Mode.PD)}),
+    wire.cycle(2**32, {1: 0}, {}),
+    wire.cycle(0, {1: 2**15}, {}),
+    wire.cycle(0, {}, {3: (6.31, 0.0, 0.0, Mode.PD)}),
+    wire.cycle(0, {}, {2: (0.0, 0.0, -400.01, Mode.PD)}),
+    wire.TorqueSlim(400.01, 0),
+    wire.TorqueSlim(0.0, 16),
 ])
 def test_group_values_out_of_range_are_rejected_not_clipped(msg):
     with pytest.raises(WireRangeError):
@@ -304,13 +337,13 @@ def test_group_values_out_of_range_are_rejected_not_clipped(msg):
 @pytest.mark.parametrize("group", [0, wire.GROUP_MAX + 1, None, True])
 def test_group_messages_need_a_group_in_range(group):
     with pytest.raises(WireError):
-        encode(wire.sync_enc(0, {}), group)
+        encode(wire.cycle(0, {}, {}), group)
 
 
 @settings(max_examples=100, deadline=None)
 @given(bit=st.integers(0, 8 * 48 - 1))
-def test_any_single_bit_flip_of_a_setpoints_frame_fails_the_crc(bit):
-    f = encode(wire.setpoints(77, {1: (0.3, -1.0, 12.5, Mode.PD_VS), 4: (-0.3, 1.0, 2.5, Mode.PD)}, 3), 5)
+def test_any_single_bit_flip_of_a_cycle_frame_fails_the_crc(bit):
+    f = encode(wire.cycle(77, {1: 5, 3: -9}, {1: (0.3, -1.0, 12.5, Mode.PD_VS), 3: (-0.3, 1.0, 2.5, Mode.PD)}, 3), 5)
     bad = bytearray(f.data)
     bad[bit // 8] ^= 1 << (bit % 8)
     with pytest.raises(E2EError):
@@ -366,38 +399,40 @@ def test_two_joints_at_1_khz_use_less_than_half_the_bus():
     assert load["frames_per_cycle"] == 7
 
 
-def test_layout_2_sends_one_sync_enc_and_one_setpoints_per_group_and_a_torque_per_joint():
+def test_layout_2_sends_one_cycle_per_group_and_a_slim_torque_per_joint():
     for n in range(1, 9):
         groups = -(-n // wire.group_size())
-        assert busload.cycle_frames(n, "grouped") == [("SYNC_ENC", groups), ("SETPOINTS", groups), ("TORQUE", n)]
-        assert busload.cycle_bus_load(n, layout="grouped")["frames_per_cycle"] == 2 * groups + n
+        assert busload.cycle_frames(n, "grouped") == [("CYCLE", groups), ("TORQUE_SLIM", n)]
+        assert busload.cycle_bus_load(n, layout="grouped")["frames_per_cycle"] == groups + n
 
 
-def test_layout_2_carries_four_joints_under_60_percent_and_layout_1_two():
+def test_layout_2_carries_two_joints_under_25_percent_and_five_under_60():
     t = busload.load_table()
-    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 4}
+    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 5}
     loads = [r["grouped"]["load"] for r in t["rows"]]
-    assert loads[3] < 0.6 < loads[4]
-    assert all(r["grouped"]["load"] <= r["per_joint"]["load"] for r in t["rows"][1:])
+    assert loads[1] < 0.25
+    assert loads[4] < 0.6 < loads[5]
+    assert all(r["grouped"]["load"] <= r["per_joint"]["load"] for r in t["rows"])
 
 
-def test_no_grouping_of_these_slots_carries_six_joints_under_60_percent():
-    # the bound: N TORQUE frames plus each sender's slots in its fewest microseconds; the
-    # grouped layout reaches it where a group is full (4 joints)
-    assert busload.sized_grouping_load(6) > 0.6
-    assert busload.sized_grouping_load(2) > 0.25
+def test_six_joints_miss_60_percent_by_the_slow_frames_alone():
+    # issue 13's figure: the cyclic frames of six joints are under 60 %, HEARTBEAT and
+    # TELEMETRY_STEP at 10 Hz each add 0.97 points and take it 0.05 over
+    cyc = busload.cycle_bus_load(6, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"]
+    full = busload.cycle_bus_load(6, layout="grouped")["load"]
+    assert cyc < 0.595 and 0.6 < full < 0.601
+    assert busload.cycle_bus_load(6, layout="grouped", telemetry_hz=9.0)["load"] < 0.6
+
+
+def test_no_sizing_of_the_cycle_slots_beats_the_grouped_layout_for_six_joints():
+    # the bound: N TORQUE_SLIM frames plus the master's slots in their fewest microseconds
     for n in range(1, 9):
         assert busload.sized_grouping_load(n) <= busload.cycle_bus_load(n, layout="grouped", heartbeat_hz=0,
                                                                         telemetry_hz=0)["load"] + 1e-12
-    assert busload.sized_grouping_load(4) == pytest.approx(
-        busload.cycle_bus_load(4, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"])
-
-
-def test_six_joints_under_60_percent_need_both_a_short_torque_and_a_faster_data_phase():
-    assert busload.sized_grouping_load(6, torque_bytes=8) > 0.6
-    assert busload.sized_grouping_load(6, data_bps=8_000_000) > 0.6
-    assert busload.sized_grouping_load(6, torque_bytes=8, data_bps=8_000_000) < 0.6
-    assert busload.sized_grouping_load(2, torque_bytes=8, data_bps=8_000_000) < 0.25
+    for n in (3, 6):       # full groups: the 44 bytes of 3 slots take the 48-byte DLC either way
+        assert busload.sized_grouping_load(n) == pytest.approx(
+            busload.cycle_bus_load(n, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"])
+    assert busload.sized_grouping_load(6, data_bps=8_000_000) < 0.5
 
 
 def test_classic_can_would_not_carry_two_joints_at_1_khz():

@@ -157,9 +157,12 @@ typedef struct {
     uint8_t paced;           /* 0: lockstep (one step per SYNC); 1: paced (jfw_node_period) */
     uint32_t period_us;      /* paced: the port's period; START requires ts_s == period_us */
     int64_t (*clock_ns)(void);   /* optional (NULL): step duration for step_time_max_us */
-    uint8_t grouped;         /* 0: layout 1 (SYNC, ENCODER, SETPOINT per node); 1: layout 2 (the
-                                group frames SYNC_ENC and SETPOINTS of the node's group, its slot:
+    uint8_t grouped;         /* 0: layout 1 (SYNC, ENCODER, SETPOINT per node; TORQUE, TELEMETRY);
+                                1: layout 2 (the CYCLE frame of the node's group, its slot; the
+                                slim TORQUE_SLIM; TELEMETRY_STEP in place of TELEMETRY:
                                 firmware/dbc/README.md "Layout 2"); lockstep only */
+    uint32_t telemetry_period_us;   /* TELEMETRY (layout 2: TELEMETRY_STEP) period of the node's
+                                       clock; 0: JFW_NODE_TELEMETRY_PERIOD_US */
 } jfw_node_config_t;
 
 typedef struct {
@@ -208,6 +211,8 @@ typedef struct {
                                     START, whichever was later */
     uint32_t tx_dropped;
     int32_t omega_q22;           /* the last step's velocity */
+    int32_t tau_obs_q16;         /* the last step's observer residual (layout 2's TELEMETRY_STEP) */
+    int32_t torsion_q28;         /* the last step's virtual-sensor torsion (TELEMETRY_STEP) */
     /* outbox */
     uint8_t tx_count;
     jfw_frame_t tx[JFW_NODE_TX_MAX];
@@ -224,7 +229,7 @@ void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p);
 /* Zeroes the node, state BOOT, the parameter block the factory block of cfg
  * (jfw_node_params_defaults; START is refused until a block is booted). JFW_E_INPUT_NULL, or
  * JFW_E_INPUT_RANGE for a node id outside 1..127, a paced period of 0, or grouped other than
- * 0/1 or with paced (layout 2 is lockstep: its SYNC_ENC is the step's trigger). */
+ * 0/1 or with paced (layout 2 is lockstep: its CYCLE is the step's trigger). */
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
 
 /* The CAN ids a node of this configuration receives (NMT, its layout's cyclic frames, its

@@ -19,6 +19,14 @@ _Static_assert(JFW_NODE_PRE_OPERATIONAL == FJ_CAN_EMCY_EMCY_STATE_PRE_OPERATIONA
 _Static_assert(TAU_OBS_SHIFT > 0 && TORSION_SHIFT > 0, "TORQUE telemetry is narrower than the core");
 _Static_assert(FJ_DBC_TORQUE_TAU_CMD_NM_BP == CORE_Q_TORQUE, "tau_cmd goes on the wire in the core's Q16");
 _Static_assert(FJ_DBC_TELEMETRY_OMEGA_EST_RAD_S_BP == 22, "omega goes on the wire in the core's Q22");
+/* Layout 2: TORQUE_SLIM carries TORQUE's tau_cmd, TELEMETRY_STEP TORQUE's telemetry and TELEMETRY's
+ * signals, at the same scales (the shifts above apply unchanged). */
+_Static_assert(FJ_DBC_TORQUE_SLIM_TAU_CMD_NM_BP == CORE_Q_TORQUE, "TORQUE_SLIM's tau_cmd is the core's Q16");
+_Static_assert(FJ_DBC_TELEMETRY_STEP_TAU_OBS_NM_BP == FJ_DBC_TORQUE_TAU_OBS_NM_BP &&
+               FJ_DBC_TELEMETRY_STEP_TORSION_EST_DEG_BP == FJ_DBC_TORQUE_TORSION_EST_DEG_BP &&
+               FJ_DBC_TELEMETRY_STEP_OMEGA_EST_RAD_S_BP == 22, "TELEMETRY_STEP has TORQUE's and TELEMETRY's scales");
+#define TORQUE_SLIM_K_MASK ((1u << 4) - 1u)   /* TORQUE_SLIM.cycle_index_lo is k mod 16 */
+_Static_assert(FJ_DBC_TORQUE_SLIM_CYCLE_INDEX_LO_RAW_MAX == TORQUE_SLIM_K_MASK, "k mod 16");
 
 void node_sat_inc(uint16_t *c)
 {
@@ -159,13 +167,22 @@ void node_note_params(jfw_node_t *node)
     }
 }
 
-void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
+static int32_t tau_obs_wire(int32_t tau_obs_q16)
 {
-    if (node == NULL) {
-        return;
-    }
-    node->now_us = now_us;
-    struct fj_can_telemetry_t m = {
+    return clamp_i32(rshift_round(tau_obs_q16, TAU_OBS_SHIFT), FJ_DBC_TORQUE_TAU_OBS_NM_RAW_MIN,
+                     FJ_DBC_TORQUE_TAU_OBS_NM_RAW_MAX);
+}
+
+static int32_t torsion_wire(int32_t torsion_q28)
+{
+    return clamp_i32(rshift_round(torsion_q28, TORSION_SHIFT), FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MIN,
+                     FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MAX);
+}
+
+/* Layout 2's TELEMETRY: TELEMETRY's signals and the last step's observer residual and torsion. */
+static void send_telemetry_step(jfw_node_t *node)
+{
+    struct fj_can_telemetry_step_t m = {
         .e2e_counter = node->ctr_telem,
         .omega_est_rad_s = node->omega_q22,
         .deadline_misses = node->deadline_misses,
@@ -174,18 +191,51 @@ void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
         .rx_reject_count = node->rx_rejects,
         .cycle_index_lo = (uint16_t)(node->k_last & 0xFFFFu),
         .late_max_us = node->late_max_us,
+        .tau_obs_nm = tau_obs_wire(node->tau_obs_q16),
+        .torsion_est_deg = torsion_wire(node->torsion_q28),
     };
-    uint8_t b[FJ_CAN_TELEMETRY_LENGTH];
-    int n = fj_can_telemetry_pack(b, &m, sizeof b);
+    uint8_t b[FJ_CAN_TELEMETRY_STEP_LENGTH];
+    int n = fj_can_telemetry_step_pack(b, &m, sizeof b);
     if (n > 0) {
-        uint32_t id = FJ_CAN_TELEMETRY_FRAME_ID + node->cfg.node_id;
+        uint32_t id = FJ_CAN_TELEMETRY_STEP_FRAME_ID + node->cfg.node_id;
         if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_telem) == JFW_OK) {
-            node_send(node, FJ_CAN_TELEMETRY_FRAME_ID, b, n, true);
+            node_send(node, FJ_CAN_TELEMETRY_STEP_FRAME_ID, b, n, true);
+        }
+    }
+}
+
+void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
+{
+    if (node == NULL) {
+        return;
+    }
+    node->now_us = now_us;
+    if (node->cfg.grouped) {
+        send_telemetry_step(node);
+    } else {
+        struct fj_can_telemetry_t m = {
+            .e2e_counter = node->ctr_telem,
+            .omega_est_rad_s = node->omega_q22,
+            .deadline_misses = node->deadline_misses,
+            .step_time_max_us = node->step_time_max_us,
+            .e2e_error_count = node->e2e_errors,
+            .rx_reject_count = node->rx_rejects,
+            .cycle_index_lo = (uint16_t)(node->k_last & 0xFFFFu),
+            .late_max_us = node->late_max_us,
+        };
+        uint8_t b[FJ_CAN_TELEMETRY_LENGTH];
+        int n = fj_can_telemetry_pack(b, &m, sizeof b);
+        if (n > 0) {
+            uint32_t id = FJ_CAN_TELEMETRY_FRAME_ID + node->cfg.node_id;
+            if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_telem) == JFW_OK) {
+                node_send(node, FJ_CAN_TELEMETRY_FRAME_ID, b, n, true);
+            }
         }
     }
     node->step_time_max_us = 0;
     node->late_max_us = 0;
-    node->next_telem_us = node->now_us + JFW_NODE_TELEMETRY_PERIOD_US;
+    node->next_telem_us = node->now_us + (node->cfg.telemetry_period_us != 0u ? (int64_t)node->cfg.telemetry_period_us
+                                                                               : JFW_NODE_TELEMETRY_PERIOD_US);
 }
 
 void node_note_state(jfw_node_t *node)
@@ -228,15 +278,37 @@ void node_enter_fault(jfw_node_t *node, int32_t code, uint32_t detail)
     node_send_emcy(node, code, detail);
 }
 
+/* Layout 2: the command alone (the step telemetry goes in TELEMETRY_STEP). */
+static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
+{
+    struct fj_can_torque_slim_t m = {
+        .e2e_counter = node->ctr_torque,
+        .tau_cmd_nm = out->tau_cmd_q16,
+        .saturated = out->saturated ? 1u : 0u,
+        .fault = jfw_node_state(node) == JFW_NODE_FAULT ? 1u : 0u,
+        .cycle_index_lo = (uint8_t)(k & TORQUE_SLIM_K_MASK),
+    };
+    uint8_t b[FJ_CAN_TORQUE_SLIM_LENGTH];
+    int n = fj_can_torque_slim_pack(b, &m, sizeof b);
+    if (n > 0) {
+        uint32_t id = FJ_CAN_TORQUE_SLIM_FRAME_ID + node->cfg.node_id;
+        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_torque) == JFW_OK) {
+            node_send(node, FJ_CAN_TORQUE_SLIM_FRAME_ID, b, n, true);
+        }
+    }
+}
+
 static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
 {
+    if (node->cfg.grouped) {
+        send_torque_slim(node, out, k);
+        return;
+    }
     struct fj_can_torque_t m = {
         .e2e_counter = node->ctr_torque,
         .tau_cmd_nm = out->tau_cmd_q16,
-        .tau_obs_nm = clamp_i32(rshift_round(out->tau_obs_q16, TAU_OBS_SHIFT),
-                                FJ_DBC_TORQUE_TAU_OBS_NM_RAW_MIN, FJ_DBC_TORQUE_TAU_OBS_NM_RAW_MAX),
-        .torsion_est_deg = clamp_i32(rshift_round(out->torsion_q28, TORSION_SHIFT),
-                                     FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MIN, FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MAX),
+        .tau_obs_nm = tau_obs_wire(out->tau_obs_q16),
+        .torsion_est_deg = torsion_wire(out->torsion_q28),
         .cycle_index_lo = (uint16_t)(k & 0xFFFFu),
         .saturated = out->saturated ? 1u : 0u,
     };
@@ -277,6 +349,8 @@ void node_control_step(jfw_node_t *node, uint32_t k)
         }
     }
     node->omega_q22 = out.omega_q22;
+    node->tau_obs_q16 = out.tau_obs_q16;
+    node->torsion_q28 = out.torsion_q28;
     if (e != JFW_OK && s != JFW_NODE_FAULT) {
         /* limits (330/331) latch in the core; anything else here (an input error the receive
          * checks did not catch) is latched too: torque off is the safe answer to the unknown */

@@ -33,15 +33,14 @@ _Static_assert(FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP <= CORE_Q_VEL, "vel_ref is scale
 _Static_assert((int64_t)FJ_DBC_SETPOINT_VEL_REF_RAD_S_RAW_MAX * VEL_UP < INT32_MAX, "vel_ref fits Q22");
 
 /* Layout 2 (firmware/dbc/README.md "Layout 2"): a node reads slot (id - 1) % SLOTS + 1 of its
- * group's SYNC_ENC and SETPOINTS; the slot tables below are written for the DBC's 4 slots, and the
- * slots carry SETPOINT's scales (so VEL_UP and the core's checks apply unchanged). */
-#define GROUP_SLOTS FJ_DBC_SYNC_ENC_SLOTS
-_Static_assert(FJ_DBC_SETPOINTS_SLOTS == GROUP_SLOTS && GROUP_SLOTS == 4, "the slot tables of on_sync_enc/on_setpoints");
-_Static_assert(FJ_DBC_SETPOINTS_POS_REF_RAD_1_BP == FJ_DBC_SETPOINT_POS_REF_RAD_BP &&
-               FJ_DBC_SETPOINTS_TAU_FF_NM_1_BP == FJ_DBC_SETPOINT_TAU_FF_NM_BP &&
-               FJ_DBC_SETPOINTS_VEL_REF_RAD_S_1_BP == FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP, "SETPOINT's scales");
-#define SETPOINTS_K_MASK 0xFFFu   /* SETPOINTS.cycle_index_lo is k mod 2^12 */
-#define K16_MASK 0xFFFFu          /* ENCODER, SETPOINT: k mod 2^16 */
+ * group's CYCLE; the slot tables below are written for the DBC's 3 slots, and the slots carry
+ * SETPOINT's scales (so VEL_UP and the core's checks apply unchanged). */
+#define GROUP_SLOTS FJ_DBC_CYCLE_SLOTS
+_Static_assert(GROUP_SLOTS == 3, "the slot tables of on_cycle");
+_Static_assert(FJ_DBC_CYCLE_POS_REF_RAD_1_BP == FJ_DBC_SETPOINT_POS_REF_RAD_BP &&
+               FJ_DBC_CYCLE_TAU_FF_NM_1_BP == FJ_DBC_SETPOINT_TAU_FF_NM_BP &&
+               FJ_DBC_CYCLE_VEL_REF_RAD_S_1_BP == FJ_DBC_SETPOINT_VEL_REF_RAD_S_BP, "SETPOINT's scales");
+#define K16_MASK 0xFFFFu          /* ENCODER, SETPOINT: k mod 2^16; CYCLE's k staged so */
 
 static uint32_t group_index(const jfw_node_config_t *cfg)
 {
@@ -51,12 +50,6 @@ static uint32_t group_index(const jfw_node_config_t *cfg)
 static uint32_t slot_index(const jfw_node_config_t *cfg)
 {
     return ((uint32_t)cfg->node_id - JFW_NODE_ID_MIN) % GROUP_SLOTS;
-}
-
-/* The mask of the staged inputs' cycle index: SETPOINTS carries 12 bits, the rest 16. */
-static uint32_t sp_k_mask(const jfw_node_t *node)
-{
-    return node->cfg.grouped ? SETPOINTS_K_MASK : K16_MASK;
 }
 
 int jfw_node_rx_ids(const jfw_node_config_t *cfg, uint32_t *ids, int max)
@@ -69,8 +62,7 @@ int jfw_node_rx_ids(const jfw_node_config_t *cfg, uint32_t *ids, int max)
     int count = 0;
     all[count++] = FJ_CAN_NMT_FRAME_ID;
     if (cfg->grouped) {
-        all[count++] = FJ_CAN_SYNC_ENC_FRAME_ID + group_index(cfg);
-        all[count++] = FJ_CAN_SETPOINTS_FRAME_ID + group_index(cfg);
+        all[count++] = FJ_CAN_CYCLE_FRAME_ID + group_index(cfg);
     } else {
         all[count++] = FJ_CAN_SYNC_FRAME_ID;
         all[count++] = FJ_CAN_ENCODER_FRAME_ID + n;
@@ -418,7 +410,7 @@ static void reject_content(jfw_node_t *node, uint8_t *rejecting, jfw_err_t code,
     *rejecting = 1;
 }
 
-/* A SYNC (or SYNC_ENC) whose E2E verdict is pending (rx == RX_PENDING) or taken (RX_USE): the
+/* A SYNC (or CYCLE) whose E2E verdict is pending (rx == RX_PENDING) or taken (RX_USE): the
  * sequence check; true when the step of cycle_index is to run. */
 static bool sync_settle(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx, uint32_t cycle_index)
 {
@@ -453,14 +445,14 @@ static bool sync_settle(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx,
     return true;
 }
 
-/* The step of an accepted SYNC / SYNC_ENC of cycle_index. */
+/* The step of an accepted SYNC / CYCLE of cycle_index. */
 static void sync_step(jfw_node_t *node, uint32_t cycle_index)
 {
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
         /* the staged inputs of this cycle become the step's; a missing or stale one is bridged
          * on the last inputs that were fresh at a SYNC */
         bool enc_fresh = node->have_enc && node->enc_k == (uint16_t)(cycle_index & K16_MASK);
-        bool sp_fresh = node->have_sp && node->sp_k == (uint16_t)(cycle_index & sp_k_mask(node));
+        bool sp_fresh = node->have_sp && node->sp_k == (uint16_t)(cycle_index & K16_MASK);
         if (enc_fresh) {
             node->in.enc_count = node->in_rx.enc_count;
             node->in_enc = 1;
@@ -602,17 +594,18 @@ static void on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
     stage_setpoint(node, m.pos_ref_rad, m.vel_ref_rad_s, m.tau_ff_nm, m.mode, m.cycle_index_lo, id);
 }
 
-/* Layout 2: the SYNC of the node's group with the group's encoder counts. The sequence check is
- * SYNC's; the node's slot, if its enc_valid bit is set, is staged as an ENCODER of this cycle
- * before the step (a clear bit: the ENCODER stream missing, the watchdog counts). */
-static void on_sync_enc(jfw_node_t *node, const jfw_frame_t *f)
+/* Layout 2: the group's CYCLE, the SYNC of the group with each slot's encoder count and
+ * references. One E2E stream (SYNC's receiver) and SYNC's sequence check; the node's slot is
+ * staged as an ENCODER if its enc_valid bit is set and as a SETPOINT if its sp_valid bit is set,
+ * then the step runs (a clear bit: that stream missing for the cycle, its watchdog counts). */
+static void on_cycle(jfw_node_t *node, const jfw_frame_t *f)
 {
-    struct fj_can_sync_enc_t m;
-    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SYNC, f, FJ_CAN_SYNC_ENC_LENGTH);
+    struct fj_can_cycle_t m;
+    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SYNC, f, FJ_CAN_CYCLE_LENGTH);
     if (rx == RX_DROP) {
         return;
     }
-    if (fj_can_sync_enc_unpack(&m, f->data, f->len) < 0) {
+    if (fj_can_cycle_unpack(&m, f->data, f->len) < 0) {
         if (rx == RX_PENDING) {
             (void)rx_settle(node, JFW_STREAM_SYNC, f, false);   /* unreadable content */
         }
@@ -621,43 +614,22 @@ static void on_sync_enc(jfw_node_t *node, const jfw_frame_t *f)
     if (!sync_settle(node, f, rx, m.cycle_index)) {
         return;
     }
-    const uint32_t slot = slot_index(&node->cfg);
-    const int32_t count[GROUP_SLOTS] = {m.enc_count_1, m.enc_count_2, m.enc_count_3, m.enc_count_4};
-    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && (((uint32_t)m.enc_valid >> slot) & 1u) != 0u) {
-        stage_encoder(node, count[slot], (uint16_t)(m.cycle_index & K16_MASK), f->can_id);
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        const uint32_t slot = slot_index(&node->cfg);
+        const uint16_t k_lo = (uint16_t)(m.cycle_index & K16_MASK);
+        const int16_t count[GROUP_SLOTS] = {m.enc_count_1, m.enc_count_2, m.enc_count_3};
+        const int32_t pos[GROUP_SLOTS] = {m.pos_ref_rad_1, m.pos_ref_rad_2, m.pos_ref_rad_3};
+        const int32_t vel[GROUP_SLOTS] = {m.vel_ref_rad_s_1, m.vel_ref_rad_s_2, m.vel_ref_rad_s_3};
+        const int32_t tau[GROUP_SLOTS] = {m.tau_ff_nm_1, m.tau_ff_nm_2, m.tau_ff_nm_3};
+        const uint8_t mode[GROUP_SLOTS] = {m.mode_1, m.mode_2, m.mode_3};
+        if ((((uint32_t)m.enc_valid >> slot) & 1u) != 0u) {
+            stage_encoder(node, count[slot], k_lo, f->can_id);
+        }
+        if ((((uint32_t)m.sp_valid >> slot) & 1u) != 0u) {
+            stage_setpoint(node, pos[slot], vel[slot], tau[slot], mode[slot], k_lo, f->can_id);
+        }
     }
     sync_step(node, m.cycle_index);
-}
-
-/* Layout 2: the setpoints of the node's group; its slot, if its sp_valid bit is set, is staged as
- * a SETPOINT (a clear bit: the SETPOINT stream missing for this cycle). The frame's E2E verdict
- * and sequence window are the SETPOINT stream's, as one SETPOINT frame's. */
-static void on_setpoints(jfw_node_t *node, const jfw_frame_t *f)
-{
-    struct fj_can_setpoints_t m;
-    rx_verdict_t rx = rx_cyclic(node, JFW_STREAM_SETPOINT, f, FJ_CAN_SETPOINTS_LENGTH);
-    if (rx == RX_DROP) {
-        return;
-    }
-    if (fj_can_setpoints_unpack(&m, f->data, f->len) < 0) {
-        if (rx == RX_PENDING) {
-            (void)rx_settle(node, JFW_STREAM_SETPOINT, f, false);   /* unreadable content */
-        }
-        return;
-    }
-    if (!settle_cyclic_input(node, JFW_STREAM_SETPOINT, f, rx, m.cycle_index_lo, SETPOINTS_K_MASK) ||
-        jfw_node_state(node) != JFW_NODE_OPERATIONAL) {
-        return;
-    }
-    const uint32_t slot = slot_index(&node->cfg);
-    if ((((uint32_t)m.sp_valid >> slot) & 1u) == 0u) {
-        return;
-    }
-    const int32_t pos[GROUP_SLOTS] = {m.pos_ref_rad_1, m.pos_ref_rad_2, m.pos_ref_rad_3, m.pos_ref_rad_4};
-    const int32_t vel[GROUP_SLOTS] = {m.vel_ref_rad_s_1, m.vel_ref_rad_s_2, m.vel_ref_rad_s_3, m.vel_ref_rad_s_4};
-    const int32_t tau[GROUP_SLOTS] = {m.tau_ff_nm_1, m.tau_ff_nm_2, m.tau_ff_nm_3, m.tau_ff_nm_4};
-    const uint8_t mode[GROUP_SLOTS] = {m.mode_1, m.mode_2, m.mode_3, m.mode_4};
-    stage_setpoint(node, pos[slot], vel[slot], tau[slot], mode[slot], m.cycle_index_lo, f->can_id);
 }
 
 void jfw_node_rx_reject(jfw_node_t *node)
@@ -692,10 +664,8 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
             return;
         }
         node_handle_nmt(node, d, len);
-    } else if (node->cfg.grouped && id == FJ_CAN_SYNC_ENC_FRAME_ID + group_index(&node->cfg)) {
-        on_sync_enc(node, frame);
-    } else if (node->cfg.grouped && id == FJ_CAN_SETPOINTS_FRAME_ID + group_index(&node->cfg)) {
-        on_setpoints(node, frame);
+    } else if (node->cfg.grouped && id == FJ_CAN_CYCLE_FRAME_ID + group_index(&node->cfg)) {
+        on_cycle(node, frame);
     } else if (node->cfg.grouped && (id == FJ_CAN_SYNC_FRAME_ID || id == FJ_CAN_ENCODER_FRAME_ID + n ||
                                      id == FJ_CAN_SETPOINT_FRAME_ID + n)) {
         node_sat_inc(&node->rx_rejects);   /* layout 1's streams: not this node's layout */

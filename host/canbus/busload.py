@@ -2,9 +2,10 @@
 from the frame lengths and formats of the DBC, for both cyclic layouts:
 
 - "per_joint" (layout 1, the default): SYNC + ENCODER, SETPOINT and TORQUE per joint;
-- "grouped" (layout 2, issue 13): per group of wire.group_size() joints one SYNC_ENC (the plant's
-  SYNC with the group's encoder counts) and one SETPOINTS (the host's references of the group),
-  and one TORQUE per joint (a driver's frame cannot be shared).
+- "grouped" (layout 2, issue 13): per group of wire.group_size() joints one CYCLE from the bus
+  master (the SYNC of the group with each slot's encoder count and references), and one slim
+  TORQUE_SLIM per joint (a driver's frame cannot be shared); the step telemetry rides in
+  TELEMETRY_STEP at the decimated rate, in place of TELEMETRY.
 
     python -m host.canbus.busload --help
 """
@@ -56,6 +57,7 @@ def frame_time_us(n_bytes: int, *, fd: bool, brs: bool = True,
 
 
 LAYOUTS = ("per_joint", "grouped")
+SLOW_TELEMETRY = {"per_joint": "TELEMETRY", "grouped": "TELEMETRY_STEP"}   # the decimated frame
 LOAD_LIMIT = 0.6          # issue 13: what one bus may carry, worst case
 
 
@@ -67,7 +69,7 @@ def cycle_frames(n_joints: int, layout: str = "per_joint") -> list[tuple[str, in
         return [("SYNC", 1), ("ENCODER", n_joints), ("SETPOINT", n_joints), ("TORQUE", n_joints)]
     if layout == "grouped":
         groups = math.ceil(n_joints / wire.group_size())
-        return [("SYNC_ENC", groups), ("SETPOINTS", groups), ("TORQUE", n_joints)]
+        return [("CYCLE", groups), ("TORQUE_SLIM", n_joints)]
     raise ValueError(f"layout {layout!r}: one of {LAYOUTS}")
 
 
@@ -75,14 +77,15 @@ def cycle_bus_load(n_joints: int = 2, *, layout: str = "per_joint", period_s: fl
                    nominal_bps: int = NOMINAL_BITRATE_BPS, data_bps: int = DATA_BITRATE_BPS,
                    heartbeat_hz: float = 10.0, telemetry_hz: float = 10.0) -> dict[str, float]:
     """Worst-case share of the bus that n joints at 1/period_s use: the cyclic frames of
-    `cycle_frames` plus HEARTBEAT and TELEMETRY at their rates."""
+    `cycle_frames` plus HEARTBEAT and the layout's TELEMETRY (layout 2: TELEMETRY_STEP) at their
+    rates."""
     t_us = 0.0
     frames = cycle_frames(n_joints, layout)
     for name, count in frames:
         m = _message(name)
         t_us += count * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps, data_bps=data_bps)
     slow_us_per_s = 0.0
-    for name, hz in (("HEARTBEAT", heartbeat_hz), ("TELEMETRY", telemetry_hz)):
+    for name, hz in (("HEARTBEAT", heartbeat_hz), (SLOW_TELEMETRY[layout], telemetry_hz)):
         m = _message(name)
         slow_us_per_s += n_joints * hz * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps,
                                                        data_bps=data_bps)
@@ -123,13 +126,12 @@ def _sender_us(name: str, n_joints: int, data_bps: int = DATA_BITRATE_BPS) -> fl
 
 def sized_grouping_load(n_joints: int, period_s: float = 1e-3, *, torque_bytes: int | None = None,
                         data_bps: int = DATA_BITRATE_BPS) -> float:
-    """The worst-case load (cyclic frames only) of layout 2's slots with every group frame sized to
-    the robot: what no grouping of these signals beats, since the N TORQUE frames are fixed and
-    the plant's and the host's slots each take their fewest microseconds. `torque_bytes` and
-    `data_bps`: what a shorter TORQUE (the step telemetry elsewhere) or a faster data phase
-    would give (firmware/dbc/README.md "Layout 2")."""
-    t_us = _sender_us("SYNC_ENC", n_joints, data_bps) + _sender_us("SETPOINTS", n_joints, data_bps)
-    tq = _message("TORQUE").length if torque_bytes is None else torque_bytes
+    """The worst-case load (cyclic frames only) of layout 2's slots with every CYCLE frame sized to
+    the robot: what no grouping of these signals beats, since the N TORQUE_SLIM frames are fixed
+    and the master's slots take their fewest microseconds. `torque_bytes` and `data_bps`: what
+    another TORQUE length or a faster data phase would give (firmware/dbc/README.md "Layout 2")."""
+    t_us = _sender_us("CYCLE", n_joints, data_bps)
+    tq = _message("TORQUE_SLIM").length if torque_bytes is None else torque_bytes
     t_us += n_joints * frame_time_us(tq, fd=True, data_bps=data_bps)
     return t_us * 1e-6 / period_s
 
@@ -150,8 +152,9 @@ def load_table(joints: range = range(1, 9), limit: float = LOAD_LIMIT) -> dict:
     return {"period_s": 1e-3, "nominal_bps": NOMINAL_BITRATE_BPS, "data_bps": DATA_BITRATE_BPS,
             "group_size": wire.group_size(), "limit": limit, "rows": rows,
             "largest_joint_count_under_limit": largest,
-            "note": "worst-case bit stuffing; HEARTBEAT and TELEMETRY at 10 Hz per joint included in "
-                    "'load', not in 'sized_grouping_cyclic_load' (firmware/dbc/README.md \"Layout 2\")"}
+            "note": "worst-case bit stuffing; HEARTBEAT and TELEMETRY (layout 2: TELEMETRY_STEP) at "
+                    "10 Hz per joint included in 'load', not in 'sized_grouping_cyclic_load' "
+                    "(firmware/dbc/README.md \"Layout 2\")"}
 
 
 def markdown(table: dict) -> str:

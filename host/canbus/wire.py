@@ -36,7 +36,7 @@ NODE_ID_MAX = 127
 NODE_ID_MASK = 0x07F          # CAN id bits 6..0: node id
 FUNCTION_MASK = 0x780         # CAN id bits 10..7: function code (cantools decode -m 0x780)
 E2E_COUNTER_MAX = 14          # profile 1: 15 is not a valid counter value
-GROUP_MIN = 1                 # group messages (SYNC_ENC, SETPOINTS): CAN id = the DBC's + group - 1
+GROUP_MIN = 1                 # group messages (CYCLE): CAN id = the DBC's + group - 1
 
 
 class WireError(ValueError):
@@ -162,51 +162,66 @@ class Heartbeat:
 
 # Layout 2 (issue 13, firmware/dbc/README.md "Layout 2"): group messages, one frame per group of
 # group_size() joints, each driver reading its slot (joint_fw --grouped; layout 1 is the default).
-# The slot fields are flat (the DBC's signals); enc_slot/sp_slot read one slot.
+# The slot fields are flat (the DBC's signals); enc_slot/sp_slot read one slot. Its drivers
+# answer TORQUE_SLIM and send TELEMETRY_STEP in place of TELEMETRY.
 
 @dataclasses.dataclass(frozen=True)
-class SyncEnc:
-    DBC_NAME: ClassVar[str] = "SYNC_ENC"
+class Cycle:
+    DBC_NAME: ClassVar[str] = "CYCLE"
     PER_NODE: ClassVar[bool] = False
     cycle_index: int
-    enc_valid: int = 0                 # bit s-1: slot s carries a count
-    enc_count_1: int = 0
-    enc_count_2: int = 0
-    enc_count_3: int = 0
-    enc_count_4: int = 0
-    e2e_counter: int = 0
-
-
-@dataclasses.dataclass(frozen=True)
-class Setpoints:
-    DBC_NAME: ClassVar[str] = "SETPOINTS"
-    PER_NODE: ClassVar[bool] = False
-    cycle_index_lo: int
+    enc_valid: int = 0                 # bit s-1: slot s carries an encoder count
     sp_valid: int = 0                  # bit s-1: slot s carries setpoints
+    enc_count_1: int = 0
     pos_ref_rad_1: float = 0.0
     tau_ff_nm_1: float = 0.0
     vel_ref_rad_s_1: float = 0.0
     mode_1: int = 0
+    enc_count_2: int = 0
     pos_ref_rad_2: float = 0.0
     tau_ff_nm_2: float = 0.0
     vel_ref_rad_s_2: float = 0.0
     mode_2: int = 0
+    enc_count_3: int = 0
     pos_ref_rad_3: float = 0.0
     tau_ff_nm_3: float = 0.0
     vel_ref_rad_s_3: float = 0.0
     mode_3: int = 0
-    pos_ref_rad_4: float = 0.0
-    tau_ff_nm_4: float = 0.0
-    vel_ref_rad_s_4: float = 0.0
-    mode_4: int = 0
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class TorqueSlim:
+    DBC_NAME: ClassVar[str] = "TORQUE_SLIM"
+    PER_NODE: ClassVar[bool] = True
+    tau_cmd_nm: float
+    cycle_index_lo: int                # k mod 16
+    saturated: bool = False
+    fault: bool = False
+    e2e_counter: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class TelemetryStep:
+    DBC_NAME: ClassVar[str] = "TELEMETRY_STEP"
+    PER_NODE: ClassVar[bool] = True
+    omega_est_rad_s: float
+    deadline_misses: int
+    step_time_max_us: int
+    e2e_error_count: int
+    rx_reject_count: int
+    cycle_index_lo: int
+    tau_obs_nm: float = 0.0
+    torsion_est_deg: float = 0.0
+    late_max_us: int = 0
     e2e_counter: int = 0
 
 
 WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,
-                    ParamResponse, Heartbeat, SyncEnc, Setpoints]
+                    ParamResponse, Heartbeat, Cycle, TorqueSlim, TelemetryStep]
 MESSAGE_TYPES: tuple[type, ...] = (Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry,
-                                   ParamRequest, ParamResponse, Heartbeat, SyncEnc, Setpoints)
-GROUP_TYPES: frozenset[type] = frozenset((SyncEnc, Setpoints))   # addressed by group, not node
+                                   ParamRequest, ParamResponse, Heartbeat, Cycle, TorqueSlim, TelemetryStep)
+GROUP_TYPES: frozenset[type] = frozenset((Cycle,))   # addressed by group, not node
 
 
 @dataclasses.dataclass(frozen=True)
@@ -289,13 +304,8 @@ def check_group(group: int | None) -> int:
 
 @functools.cache
 def group_size() -> int:
-    """Joints per group message: the DBC's slots (enc_count_1.. of SYNC_ENC; SETPOINTS has as many)."""
-    def slots(name: str, prefix: str) -> int:
-        return sum(1 for s in _message(name).signals if s.name.startswith(prefix))
-    n = slots("SYNC_ENC", "enc_count_")
-    if n != slots("SETPOINTS", "pos_ref_rad_"):
-        raise WireError("SYNC_ENC and SETPOINTS disagree on the slots per group")
-    return n
+    """Joints per group message: the DBC's slots of CYCLE (enc_count_1..)."""
+    return sum(1 for s in _message("CYCLE").signals if s.name.startswith("enc_count_"))
 
 
 def group_slot(node: int) -> tuple[int, int]:
@@ -307,32 +317,26 @@ def group_slot(node: int) -> tuple[int, int]:
 GROUP_MAX = group_slot(NODE_ID_MAX)[0]    # the group of the last node id
 
 
-def sync_enc(cycle_index: int, counts: dict[int, int], e2e_counter: int = 0) -> SyncEnc:
-    """A SYNC_ENC with `counts` {slot: encoder count}; the other slots are marked missing."""
-    valid = sum(1 << (s - 1) for s in counts)
-    return SyncEnc(cycle_index, valid, e2e_counter=e2e_counter,
-                   **{f"enc_count_{s}": int(c) for s, c in counts.items()})
-
-
-def setpoints(cycle_index_lo: int, refs: dict[int, tuple[float, float, float, int]],
-              e2e_counter: int = 0) -> Setpoints:
-    """A SETPOINTS with `refs` {slot: (pos_ref_rad, vel_ref_rad_s, tau_ff_nm, mode)}; the other
-    slots are marked missing."""
-    kw: dict[str, float | int] = {}
+def cycle(cycle_index: int, counts: dict[int, int], refs: dict[int, tuple[float, float, float, int]],
+          e2e_counter: int = 0) -> Cycle:
+    """A CYCLE with `counts` {slot: encoder count} and `refs` {slot: (pos_ref_rad, vel_ref_rad_s,
+    tau_ff_nm, mode)}; the other slots are marked missing."""
+    kw: dict[str, float | int] = {f"enc_count_{s}": int(c) for s, c in counts.items()}
     for s, (pos, vel, tau, mode) in refs.items():
         kw.update({f"pos_ref_rad_{s}": pos, f"vel_ref_rad_s_{s}": vel, f"tau_ff_nm_{s}": tau,
                    f"mode_{s}": int(mode)})
-    return Setpoints(cycle_index_lo, sum(1 << (s - 1) for s in refs), e2e_counter=e2e_counter, **kw)
+    return Cycle(cycle_index, sum(1 << (s - 1) for s in counts), sum(1 << (s - 1) for s in refs),
+                 e2e_counter=e2e_counter, **kw)
 
 
-def enc_slot(msg: SyncEnc, slot: int) -> int | None:
+def enc_slot(msg: Cycle, slot: int) -> int | None:
     """The count in `slot`, None when its valid bit is clear (that node's ENCODER stream missing)."""
     if not msg.enc_valid >> (slot - 1) & 1:
         return None
     return getattr(msg, f"enc_count_{slot}")
 
 
-def sp_slot(msg: Setpoints, slot: int) -> tuple[float, float, float, Mode] | None:
+def sp_slot(msg: Cycle, slot: int) -> tuple[float, float, float, Mode] | None:
     """(pos_ref_rad, vel_ref_rad_s, tau_ff_nm, mode) of `slot`, None when its valid bit is clear.
     WireError for a mode outside SETPOINT.mode's table (the one table of modes)."""
     if not msg.sp_valid >> (slot - 1) & 1:
@@ -341,7 +345,7 @@ def sp_slot(msg: Setpoints, slot: int) -> tuple[float, float, float, Mode] | Non
     try:
         m = Mode(mode)
     except ValueError as e:
-        raise WireError(f"SETPOINTS slot {slot}: mode {mode} is not a Mode") from e
+        raise WireError(f"CYCLE slot {slot}: mode {mode} is not a Mode") from e
     return (getattr(msg, f"pos_ref_rad_{slot}"), getattr(msg, f"vel_ref_rad_s_{slot}"),
             getattr(msg, f"tau_ff_nm_{slot}"), m)
 
