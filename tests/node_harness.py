@@ -122,35 +122,25 @@ class Node:
     def sync(self, k: int) -> list[Sent]:
         return self.rx("SYNC", None, e2e_counter=self.next_counter("sync"), cycle_index=k)
 
-    # layout 2: the group frames, this node's values in its slot, the other slots `others`
-    def sync_enc(self, k: int, count: int = 0, valid: bool = True, others: dict[int, int] | None = None,
-                 **kw) -> list[Sent]:
+    # layout 2: the group's CYCLE, this node's values in its slot, the other slots `enc_others`
+    # {slot: count} and `sp_others` {slot: (pos_q24, vel_q18, tau_q16, mode)}
+    def cycle_frame(self, k: int, count: int = 0, pos_q24: int = 0, vel_q18: int = 0, tau_q16: int = 0,
+                    mode: int = 0, enc_valid: bool = True, sp_valid: bool = True,
+                    enc_others: dict[int, int] | None = None,
+                    sp_others: dict[int, tuple[int, int, int, int]] | None = None, **kw) -> list[Sent]:
         g, slot = wire.group_slot(self.id)
-        vals = {f"enc_count_{s}": c for s, c in (others or {}).items()}
-        bits = sum(1 << (s - 1) for s in (others or {}))
-        if valid:
-            vals[f"enc_count_{slot}"] = count
-            bits |= 1 << (slot - 1)
-        return self.rx("SYNC_ENC", g, e2e_counter=self.next_counter("sync"), cycle_index=k, enc_valid=bits,
-                       **vals, **kw)
-
-    def setpoints(self, pos_q24: int, vel_q18: int, tau_q16: int, mode: int, k: int, valid: bool = True,
-                  others: dict[int, tuple[int, int, int, int]] | None = None, **kw) -> list[Sent]:
-        g, slot = wire.group_slot(self.id)
-        slots = dict(others or {})
-        if valid:
-            slots[slot] = (pos_q24, vel_q18, tau_q16, mode)
-        vals = {}
-        for s, (p, v, t, m) in slots.items():
+        counts = dict(enc_others or {})
+        refs = dict(sp_others or {})
+        if enc_valid:
+            counts[slot] = count
+        if sp_valid:
+            refs[slot] = (pos_q24, vel_q18, tau_q16, mode)
+        vals = {f"enc_count_{s}": c for s, c in counts.items()}
+        for s, (p, v, t, m) in refs.items():
             vals.update({f"pos_ref_rad_{s}": p, f"vel_ref_rad_s_{s}": v, f"tau_ff_nm_{s}": t, f"mode_{s}": m})
-        return self.rx("SETPOINTS", g, e2e_counter=self.next_counter("sp"), cycle_index_lo=k & 0xFFF,
-                       sp_valid=sum(1 << (s - 1) for s in slots), **vals, **kw)
-
-    def cycle_grouped(self, k: int, count: int = 0, pos_q24: int = 0, vel_q18: int = 0, tau_q16: int = 0,
-                      mode: int = 0, **others) -> list[Sent]:
-        """One lockstep period in layout 2: SETPOINTS, then SYNC_ENC; everything sent."""
-        return (self.setpoints(pos_q24, vel_q18, tau_q16, mode, k, others=others.get("sp_others"))
-                + self.sync_enc(k, count, others=others.get("enc_others")))
+        return self.rx("CYCLE", g, e2e_counter=self.next_counter("sync"), cycle_index=k,
+                       enc_valid=sum(1 << (s - 1) for s in counts), sp_valid=sum(1 << (s - 1) for s in refs),
+                       **vals, **kw)
 
     def param(self, op: int, index: int, value: int = 0, seq: int = 7, **kw) -> list[Sent]:
         return self.rx("PARAM_REQUEST", self.id, param_op=int(op), param_index=index, param_seq=seq,
