@@ -3,7 +3,7 @@ any plant with the 2-link Plant's interface (host.hil.session.HilPlant). Here N 
 the paper's arm side by side as one 4-joint plant, each driver the firmware's own node layer on a
 MemoryBus (host/hil/virtual.py); the lockstep run must equal the in-process loop on the same plant
 bit for bit, as `make hil` does for the arm itself. And layout 2's faults on a MemoryBus: a lost
-SETPOINTS frame is every joint of its group's loss, a stopped SYNC_ENC every joint's SYNC."""
+CYCLE frame is every joint of its group's lost SYNC, a stopped CYCLE stream every joint's."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,13 +12,14 @@ import time
 import numpy as np
 import pytest
 
+from host.canbus import wire
 from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
 from host.control.feedforward import FeedForward
 from host.errors import ConfigError
 from host.hil.faults.injectors import StopStreams, Targeted
-from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
+from host.hil.session import HilRunFailed, RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.study.loop import Setpoints, setpoints_for
 from host.study.runs import StudySetup
@@ -70,8 +71,8 @@ def test_node_ids_of_n_joints_are_1_to_n_and_a_bus_has_127():
 
 
 @pytest.mark.parametrize("k,grouped", [(2, False), (1, True), (2, True), (3, True)],
-                         ids=["4 joints layout 1", "2 joints layout 2", "4 joints layout 2 (one group)",
-                              "6 joints layout 2 (two groups)"])
+                         ids=["4 joints layout 1", "2 joints layout 2", "4 joints layout 2 (a full group and one)",
+                              "6 joints layout 2 (two full groups)"])
 def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff, k, grouped):
     config, cycles = "II.FF+PD+VS", 1500
     sp = quantized_setpoints(setpoints_for(config, ff))
@@ -79,7 +80,8 @@ def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff,
                       for f in dataclasses.fields(sp)})
     wide, wff, wsp = widen(setup, ff, sp, k)
     bus = MemoryBus()
-    drivers = [VirtualDriver(n, grouped=grouped) for n in nodes_for(len(wide.joints))]
+    # TELEMETRY_STEP every 2 ms of the drivers' (wall) clock: samples even in a fast run
+    drivers = [VirtualDriver(n, grouped=grouped, telemetry_period_us=2000) for n in nodes_for(len(wide.joints))]
     for d in drivers:
         bus.attach(d)
     def make(q0):
@@ -100,11 +102,21 @@ def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff,
     assert np.ptp(run.result.q_rad, axis=0).min() > 1e-3
     assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
     assert all(d.state == DriverState.OPERATIONAL for d in drivers)
-    # what went on the wire: per period one SETPOINTS and one SYNC_ENC per group (layout 2) or
-    # SYNC + ENCODER and SETPOINT per joint (layout 1), and a TORQUE per joint
-    groups = -(-2 * k // 4)
-    assert run.frames_sent == cycles * (2 * groups if grouped else 1 + 4 * k)
+    # what went on the wire: per period one CYCLE per group (layout 2) or SYNC + ENCODER and
+    # SETPOINT per joint (layout 1), and a TORQUE (layout 2: TORQUE_SLIM) per joint
+    groups = -(-2 * k // wire.group_size())
+    assert run.frames_sent == cycles * (groups if grouped else 1 + 4 * k)
     assert run.frames_received == cycles * 2 * k
+    if grouped:
+        # the step telemetry: TELEMETRY_STEP's samples at their steps (at its period of the
+        # drivers' clock), NaN between them; each sample is the in-process step's at the wire's
+        # resolution
+        got = ~np.isnan(run.result.tau_obs_nm)
+        assert np.array_equal(got, ~np.isnan(run.result.torsion_est_deg))
+        assert got.sum(axis=0).min() >= 2 and not got.all()
+        assert np.abs(run.result.tau_obs_nm[got] - ref.tau_obs_nm[got]).max() <= 2.0 ** -13
+        assert np.abs(run.result.torsion_est_deg[got] - ref.torsion_est_deg[got]).max() <= 2.0 ** -20
+        assert np.abs(ref.tau_obs_nm[got]).max() > 0.01
 
 
 def grouped_rig(setup, **session_kw):
@@ -118,38 +130,44 @@ def grouped_rig(setup, **session_kw):
     return drivers, session
 
 
-def test_layout_2_a_single_lost_setpoints_frame_is_bridged_for_every_joint_of_its_group(setup, ff):
+def test_layout_2_a_single_lost_cycle_frame_is_bridged_for_every_joint_of_its_group(setup, ff):
     drivers, session = grouped_rig(setup)
     sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
-    inj = Targeted("drop", "SETPOINTS", 1, ks=[300])
+    inj = Targeted("drop", "CYCLE", 1, ks=[300])
     run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
     assert run.plant["emcy"] == [] and inj.dropped == 1
     assert all(d.state == DriverState.OPERATIONAL for d in drivers)
-    # the frame carried both joints' references: both drivers bridged that period
-    assert [d.node.deadline_misses for d in drivers] == [1, 1]
+    # the frame was both joints' SYNC: no driver stepped at 300 (the plant held the last torques,
+    # as a drive's latched command), and the CYCLE of 301 was accepted after the one lost
+    assert np.array_equal(run.result.tau_cmd_nm[300], run.result.tau_cmd_nm[299])
+    assert not np.array_equal(run.result.tau_cmd_nm[301], run.result.tau_cmd_nm[300])
+    assert [d.node.sync_k for d in drivers] == [599, 599]
+    assert [d.node.deadline_misses for d in drivers] == [0, 0]
 
 
-def test_layout_2_a_burst_of_lost_setpoints_beyond_the_e2e_budget_faults_the_whole_group(setup, ff):
-    """Availability (the default): three SETPOINTS of group 1 lost in a row, the frame after them
-    confirms the loss (320 at k = 304) in every driver of the group at once, as three lost
-    SETPOINT frames of one node fault that node in layout 1: one frame, one stream per slot."""
+def test_layout_2_a_burst_of_lost_cycle_frames_is_a_burst_of_lost_syncs_for_the_whole_group(setup, ff):
+    """Availability (the default): three CYCLEs of group 1 lost in a row are three lost SYNCs of
+    every driver of the group (layout 1's SYNC burst): the next CYCLE's counter jump is beyond the
+    E2E budget, so no driver steps on it (held as unconfirmed, e2e_error_count 1; the frame after
+    would confirm the loss, 320) and the lockstep plant waiting on TORQUE_SLIM(303) fails the run
+    naming both nodes, with what was measured until then."""
     drivers, session = grouped_rig(setup)
     sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
-    inj = Targeted("drop", "SETPOINTS", 1, ks=[300, 301, 302])
-    run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
-    assert sorted((e["node"], e["code"], e["k"]) for e in run.plant["emcy"]) == [(1, 320, 304), (2, 320, 304)]
-    assert np.all(run.result.tau_cmd_nm[304:] == 0.0)
-    assert [d.error_code for d in drivers] == [320, 320]
-    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == [
-        {"node": 1, "error_code": 320}, {"node": 2, "error_code": 320}]
+    inj = Targeted("drop", "CYCLE", 1, ks=[300, 301, 302])
+    with pytest.raises(HilRunFailed, match=r"cycle 303: no TORQUE from node\(s\) \[1, 2\]") as e:
+        session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=600)
+    assert e.value.partial.result.t_s.size == 303 and inj.dropped == 3
+    assert [d.node.e2e_errors for d in drivers] == [1, 1]
+    assert [d.node.sync_k for d in drivers] == [299, 299]
+    assert all(d.state == DriverState.OPERATIONAL for d in drivers)
 
 
-def test_layout_2_a_stopped_sync_enc_stream_stops_the_group_by_its_watchdog(setup, ff):
-    """No SYNC_ENC from period 200 on: every driver of the group trips 310 (SYNC absent) at its
+def test_layout_2_a_stopped_cycle_stream_stops_the_group_by_its_watchdog(setup, ff):
+    """No CYCLE from period 200 on: every driver of the group trips 310 (SYNC absent) at its
     timeout in wall time (50 periods here), as a stopped SYNC does in layout 1."""
     drivers, session = grouped_rig(setup, limits={"wd_sync_timeout_periods": 50})
     sp = quantized_setpoints(setpoints_for("II.FF+PD+VS", ff))
-    inj = StopStreams(200, ["SYNC_ENC"])
+    inj = StopStreams(200, ["CYCLE"])
     run = session.run("II.FF+PD+VS", ff, sp, "lockstep", injector=inj, cycles=201)
     assert run.result.t_s.size == 201 and inj.dropped == 1
     deadline = time.monotonic() + 2.0

@@ -2,7 +2,9 @@
 exchange of one period, lockstep or paced, and the paced rig's wall clock.
 
 Lockstep: ENCODER(k), SETPOINT(k) per joint, SYNC(k), then wait for every TORQUE(k); the loop
-applies the actuation delay. Paced: the drivers run on their own clocks; the plant sends its frames,
+applies the actuation delay. Layout 2: CYCLE(k) per group, then every TORQUE_SLIM(k); the step
+telemetry (tau_obs, torsion) is not in the torque frame: its per-step traces are NaN but at the
+steps a TELEMETRY_STEP reported (fill_step_telemetry, after the run). Paced: the drivers run on their own clocks; the plant sends its frames,
 takes the newest TORQUE per joint (held until the next) and the loop applies it at once (delay 0):
 the delay is the drivers' and the bus's own.
 """
@@ -16,6 +18,7 @@ import numpy as np
 from host.canbus import dbc
 from host.errors import ConfigError, LoopAborted, RigError
 from host.hil.plant_node import PlantNode
+from host.study.loop import RunResult
 
 Q_TORQUE = dbc.lsb_per_unit("TORQUE", "tau_cmd_nm")
 Q_TAU_OBS = dbc.lsb_per_unit("TORQUE", "tau_obs_nm")
@@ -66,11 +69,31 @@ class LockstepBusDrivers:
             time.sleep(self.ts_s)            # no SYNC went out (injected): only the clock paces this period
         # rows of the plant's joints without a driver (a demo with one node) stay 0
         u_nm[:self.nj] = np.array(tq, dtype=np.float64) / Q_TORQUE
+        if pnode.grouped:                    # TELEMETRY_STEP's samples fill these after the run
+            tau_obs_nm[:self.nj] = np.nan
+            torsion_est_deg[:self.nj] = np.nan
+            return
         for j, node in enumerate(pnode.nodes):
             t = pnode.last_torque.get(node)  # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
             if t is not None:
                 tau_obs_nm[j] = t[3] / Q_TAU_OBS
                 torsion_est_deg[j] = t[4] / Q_TORSION
+
+
+def fill_step_telemetry(result: RunResult, pnode: PlantNode) -> int:
+    """Layout 2: write each TELEMETRY_STEP's tau_obs and torsion into the run's traces at the step
+    it reports (k_lo = k mod 2^16 of its step, which ran at or before the period it arrived in);
+    returns the samples written."""
+    written = 0
+    n = result.tau_obs_nm.shape[0]
+    for j, node in enumerate(pnode.nodes):
+        for k_rx, k_lo, obs, tor in pnode.step_telemetry.get(node, ()):
+            k = k_rx - ((k_rx - k_lo) & 0xFFFF)
+            if 0 <= k < n:
+                result.tau_obs_nm[k, j] = obs / Q_TAU_OBS
+                result.torsion_est_deg[k, j] = tor / Q_TORSION
+                written += 1
+    return written
 
 
 class PacedBusDrivers:

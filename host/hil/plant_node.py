@@ -3,8 +3,10 @@ the drivers' TORQUE (and EMCY, HEARTBEAT, TELEMETRY) in, over an injected Transp
 
 Lockstep period k (ARCHITECTURE.md "Timing of one control period"): the plant sends ENCODER(k)
 per joint, the host SETPOINT(k) per joint, then SYNC(k); each driver runs one step and answers
-TORQUE(k); grouped (layout 2, firmware/dbc/README.md), the host's SETPOINTS(k) and the plant's
-SYNC_ENC(k) per group of 4 joints, each driver reading its slot. The values are the wire's raw
+TORQUE(k); grouped (layout 2, firmware/dbc/README.md), one CYCLE(k) per group of 3 joints (the
+SYNC with each slot's encoder count and references: in the HIL the plant node is the bus master),
+each driver reading its slot and answering TORQUE_SLIM(k), its step telemetry in TELEMETRY_STEP at
+the decimated rate (booked in `step_telemetry`). The values are the wire's raw
 integers, which are the core's Q formats (the DBC). The plant applies u_k from period k+d on (d = actuation_delay_periods), as the in-process loop does
 (host/study/loop.py runs both).
 
@@ -18,10 +20,20 @@ from typing import Sequence
 
 from host.canbus import wire
 from host.canbus.transport import RawCanBus, Transport
-from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, WireError
+from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, TorqueSlim, WireError
 
 TM_DEADLINE_MISSES = wire.layout("TELEMETRY").signals.index("deadline_misses")
 TM_LATE_MAX = wire.layout("TELEMETRY").signals.index("late_max_us")
+# the layout's torque and telemetry frames; both torque frames have tau_cmd at raw index 2 and
+# the cycle index at 5, both telemetry frames TELEMETRY's signals at the same indices
+_TQ = {False: ("TORQUE", Torque), True: ("TORQUE_SLIM", TorqueSlim)}
+_TM = {False: ("TELEMETRY", wire.Telemetry), True: ("TELEMETRY_STEP", wire.TelemetryStep)}
+TQ_TAU, TQ_K = 2, 5
+for _name, _ in _TQ.values():
+    assert wire.layout(_name).signals.index("tau_cmd_nm") == TQ_TAU and wire.layout(_name).signals.index("cycle_index_lo") == TQ_K
+assert wire.layout("TELEMETRY_STEP").signals[:len(wire.layout("TELEMETRY").signals)] == wire.layout("TELEMETRY").signals
+TS_K, TS_TAU_OBS, TS_TORSION = (wire.layout("TELEMETRY_STEP").signals.index(s)
+                                for s in ("cycle_index_lo", "tau_obs_nm", "torsion_est_deg"))
 
 
 class PlantNode:
@@ -40,12 +52,15 @@ class PlantNode:
 
     def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False) -> None:
         self.nodes = list(nodes)
-        self.grouped = grouped        # layout 2: SETPOINTS and SYNC_ENC per group (firmware/dbc/README.md)
+        self.grouped = grouped        # layout 2: CYCLE per group, TORQUE_SLIM (firmware/dbc/README.md)
         self._groups = _GroupFrames(self.nodes) if grouped else None
-        self._tq_id = {wire.can_id(Torque, n): n for n in self.nodes}
+        self._tq_name, tq_type = _TQ[grouped]
+        self._tm_name, tm_type = _TM[grouped]
+        self._k_mask = (1 << wire.layout(self._tq_name).widths[TQ_K]) - 1   # k mod 2^16, or 16
+        self._tq_id = {wire.can_id(tq_type, n): n for n in self.nodes}
         self._emcy_id = {wire.can_id(Emcy, n): n for n in self.nodes}
         self._hb_id = {wire.can_id(Heartbeat, n): n for n in self.nodes}
-        self._tm_id = {wire.can_id(wire.Telemetry, n): n for n in self.nodes}
+        self._tm_id = {wire.can_id(tm_type, n): n for n in self.nodes}
         self.bus = bus
         self._enc_id = {n: wire.can_id(Encoder, n) for n in self.nodes}
         self._sp_id = {n: wire.can_id(Setpoint, n) for n in self.nodes}
@@ -65,6 +80,9 @@ class PlantNode:
         self.hb_time: dict[int, float] = {}
         self.telemetry: dict[int, tuple[int, ...]] = {}
         self.late_max_us: dict[int, int] = {}  # the worst TELEMETRY late_max_us of this run, per node
+        # layout 2: every TELEMETRY_STEP's (k of the plant's period it arrived in, k_lo of its step,
+        # tau_obs raw Q13, torsion raw Q20), per node
+        self.step_telemetry: dict[int, list[tuple[int, int, int, int]]] = {n: [] for n in self.nodes}
         self.replied = True           # whether the last lockstep period waited for TORQUE
 
     def _send(self, cid: int, data: bytes) -> bool:
@@ -80,8 +98,7 @@ class PlantNode:
                       setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True
                       ) -> list[tuple[str, int | None, int, bytes]]:
         """The frames of period k in bus order: (stream, node, can_id, data); stream is
-        "ENCODER", "SETPOINT" or "SYNC" (node None); grouped, "SETPOINTS" and "SYNC_ENC" (node: the
-        group)."""
+        "ENCODER", "SETPOINT" or "SYNC" (node None); grouped, "CYCLE" (node: the group)."""
         k16, c = k & 0xFFFF, self._ctr
         self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
         if self._groups is not None:
@@ -103,7 +120,7 @@ class PlantNode:
                     setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True) -> bool:
         """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact."""
         frames = self.period_frames(k, counts, setpoints, sync)
-        syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "SYNC_ENC")}
+        syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "CYCLE")}
         out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)
         sent = set()
         for cid, d in out:
@@ -117,7 +134,7 @@ class PlantNode:
         if n is not None:
             self.frames_received += 1
             try:
-                raw = wire.unpack_raw("TORQUE", data, cid)   # (crc, ctr, tau_cmd, tau_obs, torsion, k_lo, sat)
+                raw = wire.unpack_raw(self._tq_name, data, cid)   # tau_cmd at TQ_TAU, k_lo at TQ_K
             except WireError:                                # wrong length or CRC: never applied
                 self.torque_rejects += 1
                 return None
@@ -134,8 +151,10 @@ class PlantNode:
                 self.hb_time[n] = time.monotonic()
             elif cid in self._tm_id:
                 n = self._tm_id[cid]
-                self.telemetry[n] = raw = wire.unpack_raw("TELEMETRY", data, cid)
+                self.telemetry[n] = raw = wire.unpack_raw(self._tm_name, data, cid)
                 self.late_max_us[n] = max(self.late_max_us.get(n, 0), raw[TM_LATE_MAX])
+                if self.grouped:
+                    self.step_telemetry[n].append((k, raw[TS_K], raw[TS_TAU_OBS], raw[TS_TORSION]))
         except (WireError, ValueError):
             self.status_rejects += 1     # a malformed status frame (a flood): counted, not booked
         return None
@@ -149,9 +168,9 @@ class PlantNode:
                 return got
             t = self._take(r[0], r[1], k)
             if t is not None:
-                got[t[0]] = t[1][2]
+                got[t[0]] = t[1][TQ_TAU]
                 self.last_torque[t[0]] = t[1]
-                self.tau_held[t[0]] = t[1][2]
+                self.tau_held[t[0]] = t[1][TQ_TAU]
 
     def lockstep_cycle_raw(self, k: int, counts: Sequence[int],
                            setpoints: Sequence[tuple[int, int, int, int]] | None,
@@ -160,6 +179,7 @@ class PlantNode:
         (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode); None sends no SETPOINT. TimeoutError names
         the nodes that did not answer SYNC(k)."""
         k16 = k & 0xFFFF
+        k_tq = k & self._k_mask
         if self.injector is None and self._groups is None:
             # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
             c = self._ctr
@@ -175,11 +195,10 @@ class PlantNode:
                     send(cid, pack("SETPOINT", (0, c, pos, tff, vel, mode, k16), cid))
             self.replied = send(self._sync_id, pack("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id))
         elif self.injector is None:
-            # layout 2's hot path: the group frames, the SYNC_ENCs last; waited on if every one went out
+            # layout 2's hot path: the CYCLE frames; waited on if every one went out
             replied = True
-            for stream, _, cid, data in self.period_frames(k, counts, setpoints):
-                ok = self._send(cid, data)
-                replied = replied and (ok or stream != "SYNC_ENC")
+            for _, _, cid, data in self.period_frames(k, counts, setpoints):
+                replied = self._send(cid, data) and replied
             self.replied = replied
         else:
             self.replied = self.send_period(k, counts, setpoints)
@@ -206,14 +225,14 @@ class PlantNode:
                 continue
             self.frames_received += 1
             try:
-                raw = wire.unpack_raw("TORQUE", data, cid)
+                raw = wire.unpack_raw(self._tq_name, data, cid)
             except WireError:                       # wrong length or CRC: never applied as torque
                 self.torque_rejects += 1
                 continue
-            if raw[5] == k16:
-                tau[n] = raw[2]
+            if raw[TQ_K] == k_tq:
+                tau[n] = raw[TQ_TAU]
                 self.last_torque[n] = raw
-                self.tau_held[n] = raw[2]
+                self.tau_held[n] = raw[TQ_TAU]
         return [tau[n] for n in self.nodes]
 
     def send_nmt(self, command: int, node: int = 0) -> None:
@@ -225,56 +244,53 @@ class PlantNode:
         self.bus.close()
 
     @staticmethod
-    def rx_ids(nodes: Sequence[int]) -> list[int]:
-        """The CAN ids the plant listens to: the drivers' TORQUE, EMCY, HEARTBEAT and TELEMETRY."""
-        return wire.can_ids((Torque, Emcy, Heartbeat, wire.Telemetry), nodes)
+    def rx_ids(nodes: Sequence[int], grouped: bool = False) -> list[int]:
+        """The CAN ids the plant listens to: the drivers' TORQUE, EMCY, HEARTBEAT and TELEMETRY
+        (grouped: TORQUE_SLIM and TELEMETRY_STEP)."""
+        return wire.can_ids((_TQ[grouped][1], Emcy, Heartbeat, _TM[grouped][1]), nodes)
 
     @classmethod
     def on_iface(cls, iface: str, nodes: Sequence[int], injector=None, grouped: bool = False) -> "PlantNode":
-        """The plant node on SocketCAN's raw socket, kernel-filtered to rx_ids(nodes)."""
-        return cls(RawCanBus(iface, cls.rx_ids(nodes)), nodes, injector, grouped)
+        """The plant node on SocketCAN's raw socket, kernel-filtered to rx_ids(nodes, grouped)."""
+        return cls(RawCanBus(iface, cls.rx_ids(nodes, grouped)), nodes, injector, grouped)
 
 
 class _GroupFrames:
-    """Layout 2's frames of one period: per group one SETPOINTS (the host's) and one SYNC_ENC (the
-    plant's), each node's values in its slot with its valid bit; every SETPOINTS before the first
-    SYNC_ENC, so each driver has its references staged when its step's trigger comes. The raw
-    signal positions are looked up once from the DBC (wire.layout)."""
+    """Layout 2's frames of one period: per group one CYCLE (the bus master's: the SYNC of the
+    group, each node's count and references in its slot with its valid bits). The raw signal
+    positions are looked up once from the DBC (wire.layout)."""
 
     def __init__(self, nodes: Sequence[int]) -> None:
-        sp, se = wire.layout("SETPOINTS").signals, wire.layout("SYNC_ENC").signals
-        self.n_sp, self.n_se = len(sp), len(se)
-        self.i_sp = (sp.index("e2e_counter"), sp.index("sp_valid"), sp.index("cycle_index_lo"))
-        self.i_se = (se.index("e2e_counter"), se.index("enc_valid"), se.index("cycle_index"))
+        sig = wire.layout("CYCLE").signals
+        self.n_sig = len(sig)
+        self.i_hdr = (sig.index("e2e_counter"), sig.index("enc_valid"), sig.index("sp_valid"), sig.index("cycle_index"))
         self.members: dict[int, list[tuple[int, int, tuple[int, ...], int]]] = {}
         for i, n in enumerate(nodes):
             g, slot = wire.group_slot(n)
-            sp_idx = tuple(sp.index(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
-            self.members.setdefault(g, []).append((i, 1 << (slot - 1), sp_idx, se.index(f"enc_count_{slot}")))
-        self.ids = {g: (wire.can_id(wire.Setpoints, g), wire.can_id(wire.SyncEnc, g)) for g in self.members}
-        self.k_mask = (1 << wire.layout("SETPOINTS").widths[self.i_sp[2]]) - 1
+            sp_idx = tuple(sig.index(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
+            self.members.setdefault(g, []).append((i, 1 << (slot - 1), sp_idx, sig.index(f"enc_count_{slot}")))
+        self.ids = {g: wire.can_id(wire.Cycle, g) for g in self.members}
 
     def frames(self, k: int, c: int, counts: Sequence[int],
                setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool
                ) -> list[tuple[str, int | None, int, bytes]]:
-        out, syncs = [], []
+        """No CYCLE at all without `sync` (the SYNC is the frame); without `setpoints` every
+        sp_valid bit is clear."""
+        if not sync:
+            return []
+        out = []
         for g, members in self.members.items():
-            sp_id, se_id = self.ids[g]
-            if setpoints is not None:
-                raw = [0] * self.n_sp
-                valid = 0
-                for i, bit, idx, _ in members:
-                    for j, v in zip(idx, setpoints[i]):
-                        raw[j] = int(v)
-                    valid |= bit
-                raw[self.i_sp[0]], raw[self.i_sp[1]], raw[self.i_sp[2]] = c, valid, k & self.k_mask
-                out.append(("SETPOINTS", g, sp_id, wire.pack_raw("SETPOINTS", raw, sp_id)))
-            if sync:
-                raw = [0] * self.n_se
-                valid = 0
-                for i, bit, _, j in members:
-                    raw[j] = int(counts[i])
-                    valid |= bit
-                raw[self.i_se[0]], raw[self.i_se[1]], raw[self.i_se[2]] = c, valid, k & 0xFFFFFFFF
-                syncs.append(("SYNC_ENC", g, se_id, wire.pack_raw("SYNC_ENC", raw, se_id)))
-        return out + syncs
+            cid = self.ids[g]
+            raw = [0] * self.n_sig
+            enc_valid = sp_valid = 0
+            for i, bit, idx, j in members:
+                raw[j] = int(counts[i])
+                enc_valid |= bit
+                if setpoints is not None:
+                    for jj, v in zip(idx, setpoints[i]):
+                        raw[jj] = int(v)
+                    sp_valid |= bit
+            h = self.i_hdr
+            raw[h[0]], raw[h[1]], raw[h[2]], raw[h[3]] = c, enc_valid, sp_valid, k & 0xFFFFFFFF
+            out.append(("CYCLE", g, cid, wire.pack_raw("CYCLE", raw, cid)))
+        return out

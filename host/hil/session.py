@@ -19,7 +19,7 @@ from host.control import fw
 from host.control.feedforward import FeedForward
 from host.control.params import block_crc32
 from host.errors import ConfigError, LoopAborted, RigError, SimulationError
-from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer
+from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer, fill_step_telemetry
 from host.hil.driver_link import DriverLink, NodeError
 from host.hil.plant_node import TM_DEADLINE_MISSES, PlantNode
 from host.study.loop import InProcessDrivers, RunResult, Setpoints, check_common_timing, run_loop
@@ -148,7 +148,7 @@ class RigSession:
                  mode: str = "lockstep", plant_factory: PlantFactory | None = None, grouped: bool = False) -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
         if grouped and mode != "lockstep":
-            raise ConfigError("layout 2 (grouped) is lockstep only: its SYNC_ENC is the step's trigger")
+            raise ConfigError("layout 2 (grouped) is lockstep only: its CYCLE is the step's trigger")
         self.grouped = grouped
         self.nodes = tuple(nodes_for(len(setup.joints)) if nodes is None else nodes)[:len(setup.joints)]
         if len(self.nodes) != len(setup.joints):
@@ -245,7 +245,7 @@ class RigSession:
         n = sp.pos_ref_rad.shape[0] if cycles is None else min(sp.pos_ref_rad.shape[0], cycles)
         ts, delay = check_common_timing(self.setup.joints)
         plant = plant if plant is not None else self.make_plant(ff.q_r[0])
-        pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes)), self.nodes, injector=injector,
+        pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes, self.grouped)), self.nodes, injector=injector,
                           grouped=self.grouped)
         if mode == "lockstep":
             drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None
@@ -269,6 +269,9 @@ class RigSession:
                 # Stop the drivers while the stream still runs: a paced driver whose frames stop
                 # is right to fault (watchdog), and that is not what ending a run means.
                 pnode.send_nmt(NmtCommand.STOP)
+            if self.grouped:
+                pnode.poll_torques(n)            # the last TELEMETRY_STEP frames waiting
+                fill_step_telemetry(result, pnode)
         finally:
             pnode.close()
         return HilRun(result=result, cycles_per_s=n / result.wall_s, frames_sent=pnode.frames_sent,

@@ -33,17 +33,19 @@ class VirtualDriver:
     """One joint driver: the node layer of node `node_id`, booted with `params` (+ `limits`, units
     as the field names say) as its stored block, or with the core's defaults only (the control
     parameters 0: START is refused until the host wrote them) when `params` is None. `grouped`:
-    layout 2 of the cyclic wire (its group's SYNC_ENC and SETPOINTS, firmware/dbc/README.md)."""
+    layout 2 of the cyclic wire (its group's CYCLE, TORQUE_SLIM, TELEMETRY_STEP: firmware/dbc/README.md);
+    `telemetry_period_us`: the TELEMETRY period of its clock (0: the node's default, 100 ms)."""
 
     def __init__(self, node_id: int, params: JointControlParams | None = None,
                  limits: Mapping[str, float] | None = None, clock_us: Callable[[], int] = monotonic_us,
-                 lib_path=None, grouped: bool = False) -> None:
+                 lib_path=None, grouped: bool = False, telemetry_period_us: int = 0) -> None:
         self.ffi, self.lib = fw.load_library(lib_path)
         ffi, lib = self.ffi, self.lib
         self.node_id, self.clock_us = node_id, clock_us
         self.node = ffi.new("jfw_node_t *")
         cfg = ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": 0, "period_us": 0,
-                                               "grouped": 1 if grouped else 0})
+                                               "grouped": 1 if grouped else 0,
+                                               "telemetry_period_us": telemetry_period_us})
         err = lib.jfw_node_init(self.node, cfg)
         if err != 0:
             raise ConfigError(f"virtual driver {node_id}: jfw_node_init: {fw.error_for(int(err))}")
