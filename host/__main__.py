@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
     h.add_argument("--layout", choices=("per_joint", "grouped"), default="per_joint",
                    help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
-                        "(layout 2: SYNC_ENC and SETPOINTS per group of 4 joints, lockstep only; "
+                        "(layout 2: one CYCLE per group of 3 joints and a slim TORQUE_SLIM per joint, lockstep only; "
                         "firmware/dbc/README.md); default: %(default)s")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     _param_file_args(h)

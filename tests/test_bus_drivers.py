@@ -8,7 +8,8 @@ import pytest
 
 from host.errors import ConfigError, LoopAborted, RigError
 from host.hil.bus_drivers import (PACED_REANCHOR_PERIODS, PACED_TORQUE_LOSS_S, Q_TAU_OBS, Q_TORQUE, Q_TORSION,
-                                  LockstepBusDrivers, PacedBusDrivers, WallClockPacer)
+                                  LockstepBusDrivers, PacedBusDrivers, WallClockPacer, fill_step_telemetry)
+from host.study.loop import RunResult
 
 
 class Clock:
@@ -29,6 +30,8 @@ class ScriptedNode:
 
     def __init__(self, nodes, torques=None, timeout_at=None) -> None:
         self.nodes, self.torques, self.timeout_at = list(nodes), torques or {}, timeout_at
+        self.grouped = False
+        self.step_telemetry: dict[int, list[tuple[int, int, int, int]]] = {n: [] for n in self.nodes}
         self.last_torque: dict[int, tuple] = {}
         self.hb_time: dict[int, float] = {}
         self.sent: list[int] = []
@@ -106,6 +109,25 @@ def test_lockstep_applies_the_torque_of_the_period_and_books_the_telemetry_at_wi
     d.period(0, [0, 0], u, r, dt)
     assert list(u) == [2.5, -0.5] and list(r) == [-1.25, 3.0]
     assert np.allclose(dt, [0.001, -0.002], atol=2 ** -20, rtol=0)
+
+
+def test_layout_2_leaves_the_step_telemetry_nan_and_fills_it_from_telemetry_step_at_its_steps():
+    node = ScriptedNode([1, 2], {0: {1: tq(2.5, -1.25, 0.001), 2: tq(-0.5, 3.0, -0.002)}})
+    node.grouped = True
+    d = LockstepBusDrivers(node, RAW, 1e-3, "x")
+    u, r, dt = rows()
+    d.period(0, [0, 0], u, r, dt)
+    assert list(u) == [2.5, -0.5] and np.isnan(r).all() and np.isnan(dt).all()
+    n = 70000
+    res = RunResult("x", *(np.zeros((n, 2)) for _ in range(10)))
+    res.tau_obs_nm[:] = np.nan
+    # (k it arrived in, k mod 2^16 of its step, tau_obs raw Q13, torsion raw Q20): a sample is
+    # of the latest step at or before its arrival with that k_lo, the 16-bit wrap included
+    node.step_telemetry = {1: [(5, 3, 8192, 1 << 20), (65540, 65535, -8192, 0)], 2: [(69000, 68999 & 0xFFFF, 4, 8)]}
+    assert fill_step_telemetry(res, node) == 3
+    assert res.tau_obs_nm[3, 0] == 8192 / Q_TAU_OBS and res.torsion_est_deg[3, 0] == 1.0
+    assert res.tau_obs_nm[65535, 0] == -1.0 and res.tau_obs_nm[68999, 1] == 4 / Q_TAU_OBS
+    assert np.isnan(res.tau_obs_nm).sum() == 2 * n - 3
 
 
 def test_lockstep_a_timeout_aborts_and_names_a_dead_process():

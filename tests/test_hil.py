@@ -111,16 +111,21 @@ def grouped(tmp_path_factory):
     return out, hil(out, "--layout", "grouped")
 
 
-def test_layout_2_lockstep_hil_is_bit_identical_with_4_frames_a_period_all_in_the_log(grouped):
-    """joint_fw --grouped and the plant node's group frames (firmware/dbc/README.md "Layout 2"):
-    the same trajectories bit for bit, one SETPOINTS and one SYNC_ENC a period for both joints."""
+def test_layout_2_lockstep_hil_is_bit_identical_with_3_frames_a_period_all_in_the_log(grouped):
+    """joint_fw --grouped and the plant node's CYCLE frames (firmware/dbc/README.md "Layout 2"):
+    the same trajectories bit for bit, one CYCLE and two TORQUE_SLIM a period for both joints,
+    the step telemetry in TELEMETRY_STEP at its rate."""
     out, m = grouped
     assert set(m["hil_vs_in_process"]) == {"I.full", "II.FF+PD+VS"}
     assert all(c["bit_identical"] for c in m["hil_vs_in_process"].values()), m["hil_vs_in_process"]
-    assert m["layout"] == "grouped" and m["frames_per_cycle"] == pytest.approx(4.0, abs=0.01)
+    assert m["layout"] == "grouped" and m["frames_per_cycle"] == pytest.approx(3.0, abs=0.01)
     assert m["bus_load"] == pytest.approx(busload.cycle_bus_load(2, layout="grouped")["load"], abs=1e-9)
     cycles = 2 * 5001
     by = m["can_log_by_message"]
-    assert by["SYNC_ENC"] == by["SETPOINTS"] == cycles and by["TORQUE"] == 2 * cycles
-    assert not {"SYNC", "ENCODER", "SETPOINT", "unknown"} & set(by)
+    assert by["CYCLE"] == cycles and by["TORQUE_SLIM"] == 2 * cycles
+    assert by["TELEMETRY_STEP"] >= 2 * 2        # at 10 Hz of each driver's clock, whatever the run's rate
+    for c in m["hil_vs_in_process"].values():   # its samples are the in-process steps' at the wire's resolution
+        assert c["telemetry_samples"] >= 2, c
+        assert c["max_tau_obs_diff_nm"] <= 2.0 ** -13 and c["max_torsion_est_diff_deg"] <= 2.0 ** -20, c
+    assert not {"SYNC", "ENCODER", "SETPOINT", "TORQUE", "TELEMETRY", "unknown"} & set(by)
     assert m["hil_vs_pingpong_ratio"] > 0 and m["pingpong_same_bus"]["c_to_c_round_trips_per_s"] > 0

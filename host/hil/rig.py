@@ -179,7 +179,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
             identical[config] = {
                 "bit_identical": bool(np.array_equal(a.q_rad, b.q_rad) and np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm)),
                 "max_link_error_diff_deg": float(np.abs(a.link_error_deg - b.link_error_deg).max()),
-                "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max())}
+                "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max()),
+                **telemetry_diff(a, b)}
     metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start,
                             "grouped" if grouped else "per_joint")
     if pingpong:
@@ -195,6 +196,17 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         plot_hil_vs_inprocess(hil, inproc, out)
     progress(format_table(metrics))
     return metrics
+
+
+def telemetry_diff(a: RunResult, b: RunResult) -> dict:
+    """The step telemetry of a HIL run against the in-process loop's at the steps it reports (every
+    step in layout 1's TORQUE; layout 2: TELEMETRY_STEP's samples, NaN between)."""
+    got = ~np.isnan(a.tau_obs_nm) & ~np.isnan(a.torsion_est_deg)
+    if not got.any():
+        return {"telemetry_samples": 0, "max_tau_obs_diff_nm": None, "max_torsion_est_diff_deg": None}
+    return {"telemetry_samples": int(got.sum()),
+            "max_tau_obs_diff_nm": float(np.abs(a.tau_obs_nm[got] - b.tau_obs_nm[got]).max()),
+            "max_torsion_est_diff_deg": float(np.abs(a.torsion_est_deg[got] - b.torsion_est_deg[got]).max())}
 
 
 def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
@@ -349,7 +361,7 @@ def main_hil(args) -> int:
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     if args.layout == "grouped" and args.mode != "lockstep":
-        raise ConfigError("--layout grouped is lockstep only (its SYNC_ENC paces the drivers' steps)")
+        raise ConfigError("--layout grouped is lockstep only (its CYCLE paces the drivers' steps)")
     argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
             "--mode", args.mode, "--layout", args.layout] + (["--all"] if args.all else [])
     for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):

@@ -89,8 +89,9 @@ def run_metrics(runs: dict[str, RunResult], t_final_s: float) -> dict[str, dict[
 
 
 def vs_torsion_rms_err_deg(run: RunResult) -> list[float]:
-    """Virtual sensor against the plant's true torsion (Fig. 8 b)."""
-    return np.sqrt(np.mean((run.torsion_est_deg - run.torsion_deg) ** 2, axis=0)).tolist()
+    """Virtual sensor against the plant's true torsion (Fig. 8 b); over the steps that report it
+    (layout 2's HIL: the TELEMETRY_STEP samples, NaN between)."""
+    return np.sqrt(np.nanmean((run.torsion_est_deg - run.torsion_deg) ** 2, axis=0)).tolist()
 
 
 def free_fall_metrics(ff: FreeFallResult, counts_per_rev: int) -> dict:

@@ -109,9 +109,9 @@ def unpack(name: str, data: bytes) -> dict:
 BASE = {name: MSG[name].frame_id for name in MSG}
 NAME_OF_BASE = {v: k for k, v in BASE.items()}
 # layout 2 (firmware/dbc/README.md "Layout 2"): group messages at the DBC's id + group - 1, node N
-# in group (N - 1) / SLOTS + 1 at slot (N - 1) % SLOTS + 1, SLOTS = SYNC_ENC's enc_count_s signals
-GROUPED = ("SYNC_ENC", "SETPOINTS")
-SLOTS = sum(1 for s in MSG["SYNC_ENC"].signals if s.name.startswith("enc_count_"))
+# in group (N - 1) / SLOTS + 1 at slot (N - 1) % SLOTS + 1, SLOTS = CYCLE's enc_count_s signals
+GROUPED = ("CYCLE",)
+SLOTS = sum(1 for s in MSG["CYCLE"].signals if s.name.startswith("enc_count_"))
 
 
 def group_slot(node: int) -> tuple[int, int]:
@@ -182,9 +182,9 @@ class Client:
             self.state, self.error, self.hb_crc = sig["hb_state"], sig["hb_error_code"], sig["hb_param_crc32"]
         elif name == "EMCY":
             self.emcy.append(sig)
-        elif name == "TORQUE":
+        elif name in ("TORQUE", "TORQUE_SLIM"):
             self.torques.append(sig)
-        elif name == "TELEMETRY":
+        elif name in ("TELEMETRY", "TELEMETRY_STEP"):
             self.telemetry = sig
         return name, sig
 
@@ -446,22 +446,23 @@ def test_a_junk_frame_that_passes_the_crc_beside_a_valid_stream_is_not_data_and_
     assert all(code < 300 for code in codes) and c.state == STATE["OPERATIONAL"], codes
 
 
-def test_a_grouped_driver_steps_on_its_groups_sync_enc_with_its_slots_and_ignores_layout_1(driver):
-    """joint_fw --grouped (layout 2): node 6 is slot 2 of group 2; the other slots carry other
-    values, which it must not take; layout 1's SYNC is not its step's trigger."""
-    c = started(driver(6, None, "--grouped"))
-    _, slot = group_slot(6)
+def test_a_grouped_driver_steps_on_its_groups_cycle_with_its_slot_and_ignores_layout_1(driver):
+    """joint_fw --grouped (layout 2): node 5 is slot 2 of group 2; the other slots carry other
+    values, which it must not take; it answers TORQUE_SLIM; layout 1's SYNC is not its step's
+    trigger."""
+    c = started(driver(5, None, "--grouped"))
+    _, slot = group_slot(5)
     others = [s for s in range(1, SLOTS + 1) if s != slot]
     for k in range(2000):
         tau = (k % 200 - 100) << 16
         sp = {f"tau_ff_nm_{s}": -tau for s in others}
         sp.update({f"tau_ff_nm_{slot}": tau, f"mode_{slot}": MODE["FF_ONLY"]})
-        c.send("SETPOINTS", sp_valid=(1 << SLOTS) - 1, cycle_index_lo=k & 0xFFF, **sp)
-        c.send("SYNC_ENC", enc_valid=(1 << SLOTS) - 1, cycle_index=k,
-               **{f"enc_count_{s}": 100 * s for s in range(1, SLOTS + 1)})
-        name, t = c.pump(1.0, until=lambda n, s: n == "TORQUE" and s["cycle_index_lo"] == (k & 0xFFFF))
-        assert t is not None, f"no TORQUE for cycle {k}"
+        c.send("CYCLE", enc_valid=(1 << SLOTS) - 1, sp_valid=(1 << SLOTS) - 1, cycle_index=k,
+               **{f"enc_count_{s}": 100 * s for s in range(1, SLOTS + 1)}, **sp)
+        name, t = c.pump(1.0, until=lambda n, s: n == "TORQUE_SLIM" and s["cycle_index_lo"] == (k & 0xF))
+        assert t is not None, f"no TORQUE_SLIM for cycle {k}"
         assert t["tau_cmd_nm"] == tau
+    assert not [t for t in c.torques if "tau_obs_nm" in t]     # no layout 1 TORQUE
     n_torques = len(c.torques)
     c.send("SYNC", cycle_index=2000)
     c.pump(0.3)

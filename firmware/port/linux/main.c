@@ -1,6 +1,7 @@
 /* joint_fw - one joint driver as a Linux process on a SocketCAN bus (issue 4).
  *
- *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--grouped] [--verbose]
+ *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--grouped]
+ *            [--telemetry-us 100000] [--verbose]
  *
  * The node (state machine, parameter server, E2E, watchdog, control step, every frame sent) is
  * the portable node layer (firmware/include/jfw_node.h) around the core (jointfw.h); this file
@@ -13,8 +14,8 @@
  * Timing: lockstep (default) runs one jfw_step per SYNC, on the ENCODER and SETPOINT frames of the
  * same cycle, and answers with TORQUE: deterministic, as fast as the bus allows. --paced runs on
  * its own clock (clock_nanosleep, absolute deadlines) on the latest frames, as a drive does, and
- * counts the periods that started late. --grouped (layout 2, lockstep): one step per SYNC_ENC of
- * the node's group, on its slots of that frame and of the group's SETPOINTS.
+ * counts the periods that started late. --grouped (layout 2, lockstep): one step per CYCLE of the
+ * node's group, on its slot of that frame; TORQUE_SLIM back, TELEMETRY_STEP in place of TELEMETRY.
  *
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
  * bus error, 2 on a usage or parameter-file error (one line naming the problem).
@@ -43,6 +44,7 @@ typedef struct {
     int paced;
     int64_t period_ns;
     int grouped;
+    uint32_t telemetry_us;
     int verbose;
 } options_t;
 
@@ -201,7 +203,8 @@ static const char *const PARAM_UNITS[JFW_N_PARAMS] = {
 static void usage(FILE *out)
 {
     fprintf(out,
-            "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--grouped] [--verbose]\n"
+            "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--grouped]\n"
+            "                [--telemetry-us US] [--verbose]\n"
             "  One joint driver on a SocketCAN bus (frames and protocol: firmware/dbc/flexjoint.dbc,\n"
             "  firmware/dbc/README.md).\n"
             "  --iface IFACE    CAN interface (e.g. vcan0)\n"
@@ -212,8 +215,10 @@ static void usage(FILE *out)
             "                   configured entirely over CAN; STORE then answers STORAGE_ERROR.\n"
             "  --paced          run on the own clock (clock_nanosleep) instead of one step per SYNC\n"
             "  --period-us US   control period in paced mode (default 1000; must equal ts_s)\n"
-            "  --grouped        layout 2 of the cyclic wire (lockstep only): the SYNC_ENC and SETPOINTS\n"
-            "                   frames of the node's group of 4, its slot (firmware/dbc/README.md)\n"
+            "  --grouped        layout 2 of the cyclic wire (lockstep only): the CYCLE frame of the node's\n"
+            "                   group of 3, its slot; TORQUE_SLIM and TELEMETRY_STEP (firmware/dbc/README.md)\n"
+            "  --telemetry-us US  TELEMETRY (layout 2: TELEMETRY_STEP) period of the own clock\n"
+            "                   (default 100000: 10 Hz)\n"
             "  --verbose        state changes on stderr\n"
             "  Parameter file: one 'name value' per line ('=' allowed between), '#' comments, decimal\n"
             "  values with at most 6 decimals, each name at most once, each value within its range.\n"
@@ -284,6 +289,13 @@ static int parse_args(int argc, char **argv, options_t *o)
             o->paced = 1;
         } else if (strcmp(a, "--grouped") == 0) {
             o->grouped = 1;
+        } else if (strcmp(a, "--telemetry-us") == 0 && v != NULL) {
+            if (parse_int(v, 1000, 10000000, &x) != 0) {
+                fprintf(stderr, "joint_fw: --telemetry-us must be an integer in 1000..10000000, got %s\n", v);
+                return 2;
+            }
+            o->telemetry_us = (uint32_t)x;
+            i++;
         } else if (strcmp(a, "--verbose") == 0) {
             o->verbose = 1;
         } else {
@@ -296,7 +308,7 @@ static int parse_args(int argc, char **argv, options_t *o)
         return 2;
     }
     if (o->grouped && o->paced) {
-        fprintf(stderr, "joint_fw: --grouped is lockstep only (its SYNC_ENC paces the step), not with --paced\n");
+        fprintf(stderr, "joint_fw: --grouped is lockstep only (its CYCLE paces the step), not with --paced\n");
         return 2;
     }
     return 0;
@@ -314,7 +326,7 @@ int main(int argc, char **argv)
     fw.opt = &opt;
     const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
                                    .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns,
-                                   .grouped = opt.grouped ? 1u : 0u};
+                                   .grouped = opt.grouped ? 1u : 0u, .telemetry_period_us = opt.telemetry_us};
     if (jfw_node_init(&fw.node, &cfg) != JFW_OK) {
         fprintf(stderr, "joint_fw: bad node configuration\n");
         return 2;
