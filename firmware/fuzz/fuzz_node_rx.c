@@ -44,11 +44,23 @@ static void drain_outbox(jfw_node_t *n)
         CHECK(f->len <= JFW_FRAME_MAX_DATA);
         if (base == FJ_CAN_TORQUE_FRAME_ID) {
             struct fj_can_torque_t m;
-            CHECK(fj_can_torque_unpack(&m, f->data, f->len) == 0);
+            CHECK(!n->cfg.grouped && fj_can_torque_unpack(&m, f->data, f->len) == 0);
             CHECK(f->data[0] == jfw_e2e_crc(f->can_id, f->data, f->len));
             if (s == JFW_NODE_FAULT) {
                 CHECK(m.tau_cmd_nm == 0);
             }
+        } else if (base == FJ_CAN_TORQUE_SLIM_FRAME_ID) {
+            /* layout 2's slim torque: its layout's only; the fault flag is the state */
+            struct fj_can_torque_slim_t m;
+            CHECK(n->cfg.grouped && fj_can_torque_slim_unpack(&m, f->data, f->len) == 0);
+            CHECK(f->fd && f->data[0] == jfw_e2e_crc(f->can_id, f->data, f->len));
+            CHECK(m.fault == (s == JFW_NODE_FAULT ? 1u : 0u));
+            if (s == JFW_NODE_FAULT) {
+                CHECK(m.tau_cmd_nm == 0);
+            }
+        } else if (base == FJ_CAN_TELEMETRY_STEP_FRAME_ID) {
+            struct fj_can_telemetry_step_t m;
+            CHECK(n->cfg.grouped && fj_can_telemetry_step_unpack(&m, f->data, f->len) == 0);
         } else if (base == FJ_CAN_HEARTBEAT_FRAME_ID) {
             struct fj_can_heartbeat_t m;
             CHECK(fj_can_heartbeat_unpack(&m, f->data, f->len) == 0 && m.hb_state <= JFW_NODE_FAULT);
@@ -59,7 +71,7 @@ static void drain_outbox(jfw_node_t *n)
             CHECK(f->fd && f->data[0] == jfw_e2e_crc(f->can_id, f->data, f->len));
         } else if (base == FJ_CAN_TELEMETRY_FRAME_ID) {
             struct fj_can_telemetry_t m;
-            CHECK(fj_can_telemetry_unpack(&m, f->data, f->len) == 0);
+            CHECK(!n->cfg.grouped && fj_can_telemetry_unpack(&m, f->data, f->len) == 0);
         } else {
             struct fj_can_param_response_t m;
             CHECK(base == FJ_CAN_PARAM_RESPONSE_FRAME_ID && fj_can_param_response_unpack(&m, f->data, f->len) == 0);
