@@ -27,7 +27,8 @@ def rig(setup, **driver_kw):
     drivers = [VirtualDriver(n, **driver_kw) for n in NODES]
     for d in drivers:
         bus.attach(d)
-    return bus, drivers, RigSession(setup, bus.endpoint, NODES, progress=lambda s: None)
+    return bus, drivers, RigSession(setup, bus.endpoint, NODES, progress=lambda s: None,
+                                    grouped=bool(driver_kw.get("grouped")))
 
 
 def test_drivers_out_of_the_box_are_configured_entirely_over_can_and_hold_what_was_written(setup):
@@ -67,6 +68,28 @@ def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop
     # the telemetry rides in TORQUE at the wire's resolution (Q13 Nm, Q20 deg)
     assert np.abs(run.result.tau_obs_nm - ref.tau_obs_nm).max() <= 2.0 ** -13
     assert np.abs(run.result.torsion_est_deg - ref.torsion_est_deg).max() <= 2.0 ** -20
+    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
+    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
+
+
+@pytest.mark.parametrize("config", ["I.full", "III.DOB"])
+def test_layout_2_lockstep_is_bit_identical_and_its_telemetry_step_samples_are_the_loops_steps(setup, ff, config):
+    """Layout 2 (CYCLE, TORQUE_SLIM): torques and plant states bit for bit; the step telemetry is
+    what TELEMETRY_STEP carries at its rate (every 5 ms of the drivers' clock here), NaN between,
+    each sample the in-process step's at the wire's resolution."""
+    _, drivers, session = rig(setup, grouped=True, telemetry_period_us=5000)
+    session.configure()
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    sp = quantized_setpoints(setpoints_for(config, ff))
+    run = session.run(config, ff, sp, "lockstep")
+    ref = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=FixedJointController,
+                          setpoints=sp)
+    assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
+    assert np.array_equal(run.result.q_rad, ref.q_rad)
+    got = ~np.isnan(run.result.tau_obs_nm)
+    assert got.sum(axis=0).min() >= 10 and not got.all()
+    assert np.abs(run.result.tau_obs_nm[got] - ref.tau_obs_nm[got]).max() <= 2.0 ** -13
+    assert np.abs(run.result.torsion_est_deg[got] - ref.torsion_est_deg[got]).max() <= 2.0 ** -20
     assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
     assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
 
