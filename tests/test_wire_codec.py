@@ -67,7 +67,7 @@ VECTORS = [
     (wire.TorqueSlim(-1.0, 0xA, True, False, 5), 2, 0x482, "05" "0000ff" "a7"),
     # TELEMETRY_STEP node 1 (id 0x501, 24 bytes): TELEMETRY's vector above, then tau_obs -0.5 Nm =
     # -4096 (Q13, i24 LE from bit 144) and torsion 0.25 deg = 2^18 (Q20, i24 LE from bit 168)
-    (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, -0.5, 0.25, 1200, 1), 1, 0x501,
+    (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, 1200, 1, tau_obs_nm=-0.5, torsion_est_deg=0.25), 1, 0x501,
      "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "00f0ff" "000004"),
 ]
 CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry, Heartbeat, Emcy,

@@ -179,30 +179,21 @@ static int32_t torsion_wire(int32_t torsion_q28)
                      FJ_DBC_TORQUE_TORSION_EST_DEG_RAW_MAX);
 }
 
-/* Layout 2's TELEMETRY: TELEMETRY's signals and the last step's observer residual and torsion. */
-static void send_telemetry_step(jfw_node_t *node)
+/* A packed cyclic frame of DBC message `base` from this node (n bytes, n <= 0: pack failed),
+ * E2E-protected with the stream's counter *ctr, sent as CAN FD. */
+static void send_protected(jfw_node_t *node, uint32_t base, uint8_t *b, int n, uint8_t *ctr)
 {
-    struct fj_can_telemetry_step_t m = {
-        .e2e_counter = node->ctr_telem,
-        .omega_est_rad_s = node->omega_q22,
-        .deadline_misses = node->deadline_misses,
-        .step_time_max_us = node->step_time_max_us,
-        .e2e_error_count = node->e2e_errors,
-        .rx_reject_count = node->rx_rejects,
-        .cycle_index_lo = (uint16_t)(node->k_last & 0xFFFFu),
-        .late_max_us = node->late_max_us,
-        .tau_obs_nm = tau_obs_wire(node->tau_obs_q16),
-        .torsion_est_deg = torsion_wire(node->torsion_q28),
-    };
-    uint8_t b[FJ_CAN_TELEMETRY_STEP_LENGTH];
-    int n = fj_can_telemetry_step_pack(b, &m, sizeof b);
-    if (n > 0) {
-        uint32_t id = FJ_CAN_TELEMETRY_STEP_FRAME_ID + node->cfg.node_id;
-        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_telem) == JFW_OK) {
-            node_send(node, FJ_CAN_TELEMETRY_STEP_FRAME_ID, b, n, true);
-        }
+    if (n > 0 && jfw_e2e_protect(base + node->cfg.node_id, b, (size_t)n, ctr) == JFW_OK) {
+        node_send(node, base, b, n, true);
     }
 }
+
+/* TELEMETRY's signals, which TELEMETRY_STEP carries at the same names and bits. */
+#define TELEMETRY_SIGNALS(node)                                                                 \
+    .e2e_counter = (node)->ctr_telem, .omega_est_rad_s = (node)->omega_q22,                      \
+    .deadline_misses = (node)->deadline_misses, .step_time_max_us = (node)->step_time_max_us,   \
+    .e2e_error_count = (node)->e2e_errors, .rx_reject_count = (node)->rx_rejects,               \
+    .cycle_index_lo = (uint16_t)((node)->k_last & 0xFFFFu), .late_max_us = (node)->late_max_us
 
 void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
 {
@@ -211,26 +202,16 @@ void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
     }
     node->now_us = now_us;
     if (node->cfg.grouped) {
-        send_telemetry_step(node);
+        /* layout 2: with the last step's observer residual and torsion */
+        struct fj_can_telemetry_step_t m = {TELEMETRY_SIGNALS(node), .tau_obs_nm = tau_obs_wire(node->tau_obs_q16),
+                                            .torsion_est_deg = torsion_wire(node->torsion_q28)};
+        uint8_t b[FJ_CAN_TELEMETRY_STEP_LENGTH];
+        send_protected(node, FJ_CAN_TELEMETRY_STEP_FRAME_ID, b, fj_can_telemetry_step_pack(b, &m, sizeof b),
+                       &node->ctr_telem);
     } else {
-        struct fj_can_telemetry_t m = {
-            .e2e_counter = node->ctr_telem,
-            .omega_est_rad_s = node->omega_q22,
-            .deadline_misses = node->deadline_misses,
-            .step_time_max_us = node->step_time_max_us,
-            .e2e_error_count = node->e2e_errors,
-            .rx_reject_count = node->rx_rejects,
-            .cycle_index_lo = (uint16_t)(node->k_last & 0xFFFFu),
-            .late_max_us = node->late_max_us,
-        };
+        struct fj_can_telemetry_t m = {TELEMETRY_SIGNALS(node)};
         uint8_t b[FJ_CAN_TELEMETRY_LENGTH];
-        int n = fj_can_telemetry_pack(b, &m, sizeof b);
-        if (n > 0) {
-            uint32_t id = FJ_CAN_TELEMETRY_FRAME_ID + node->cfg.node_id;
-            if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_telem) == JFW_OK) {
-                node_send(node, FJ_CAN_TELEMETRY_FRAME_ID, b, n, true);
-            }
-        }
+        send_protected(node, FJ_CAN_TELEMETRY_FRAME_ID, b, fj_can_telemetry_pack(b, &m, sizeof b), &node->ctr_telem);
     }
     node->step_time_max_us = 0;
     node->late_max_us = 0;
@@ -289,13 +270,7 @@ static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_
         .cycle_index_lo = (uint8_t)(k & TORQUE_SLIM_K_MASK),
     };
     uint8_t b[FJ_CAN_TORQUE_SLIM_LENGTH];
-    int n = fj_can_torque_slim_pack(b, &m, sizeof b);
-    if (n > 0) {
-        uint32_t id = FJ_CAN_TORQUE_SLIM_FRAME_ID + node->cfg.node_id;
-        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_torque) == JFW_OK) {
-            node_send(node, FJ_CAN_TORQUE_SLIM_FRAME_ID, b, n, true);
-        }
-    }
+    send_protected(node, FJ_CAN_TORQUE_SLIM_FRAME_ID, b, fj_can_torque_slim_pack(b, &m, sizeof b), &node->ctr_torque);
 }
 
 static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
@@ -313,13 +288,7 @@ static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
         .saturated = out->saturated ? 1u : 0u,
     };
     uint8_t b[FJ_CAN_TORQUE_LENGTH];
-    int n = fj_can_torque_pack(b, &m, sizeof b);
-    if (n > 0) {
-        uint32_t id = FJ_CAN_TORQUE_FRAME_ID + node->cfg.node_id;
-        if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_torque) == JFW_OK) {
-            node_send(node, FJ_CAN_TORQUE_FRAME_ID, b, n, true);
-        }
-    }
+    send_protected(node, FJ_CAN_TORQUE_FRAME_ID, b, fj_can_torque_pack(b, &m, sizeof b), &node->ctr_torque);
 }
 
 void node_control_step(jfw_node_t *node, uint32_t k)

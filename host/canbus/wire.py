@@ -202,19 +202,11 @@ class TorqueSlim:
 
 
 @dataclasses.dataclass(frozen=True)
-class TelemetryStep:
+class TelemetryStep(Telemetry):
+    """Layout 2's TELEMETRY: TELEMETRY's signals and the step telemetry of step cycle_index_lo."""
     DBC_NAME: ClassVar[str] = "TELEMETRY_STEP"
-    PER_NODE: ClassVar[bool] = True
-    omega_est_rad_s: float
-    deadline_misses: int
-    step_time_max_us: int
-    e2e_error_count: int
-    rx_reject_count: int
-    cycle_index_lo: int
     tau_obs_nm: float = 0.0
     torsion_est_deg: float = 0.0
-    late_max_us: int = 0
-    e2e_counter: int = 0
 
 
 WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,
