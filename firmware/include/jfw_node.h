@@ -126,7 +126,7 @@
 #define JFW_NODE_TX_MAX 8                 /* outbox: the most one call sends is 5 frames */
 #define JFW_FRAME_MAX_DATA 64
 #define JFW_NODE_HEARTBEAT_PERIOD_US 100000   /* 10 Hz */
-#define JFW_NODE_TELEMETRY_PERIOD_US 100000   /* 10 Hz */
+#define JFW_NODE_TELEMETRY_PERIOD_US 100000   /* 10 Hz: the default of cfg.telemetry_period_us */
 #define JFW_NODE_STEP_TIMING_STRIDE 64    /* lockstep: every 64th step is timed */
 /* The ENCODER / SETPOINT watchdog of a paced node's factory block (jfw_node_params_defaults),
  * in periods: paced counts them on the driver's own clock, and a Python host inside UML is late
@@ -262,8 +262,8 @@ void jfw_node_rx_reject(jfw_node_t *node);
  * jfw_node_process's timers. Nothing in lockstep. */
 void jfw_node_period(jfw_node_t *node, int64_t now_us, int64_t late_us);
 
-/* Timers: the SYNC watchdog (lockstep, OPERATIONAL), HEARTBEAT every 100 ms, TELEMETRY every
- * 100 ms in OPERATIONAL and FAULT. Call after the frames of a wake-up were received. */
+/* Timers: the SYNC watchdog (lockstep, OPERATIONAL), HEARTBEAT every 100 ms, TELEMETRY (layout 2:
+ * TELEMETRY_STEP) every cfg.telemetry_period_us (default 100 ms) in OPERATIONAL and FAULT. Call after the frames of a wake-up were received. */
 void jfw_node_process(jfw_node_t *node, int64_t now_us);
 
 /* The earliest time jfw_node_process has something to do (for the port's poll timeout). */
