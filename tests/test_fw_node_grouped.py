@@ -27,17 +27,24 @@ def other_slot(node: Node) -> int:
     return 1 if slot != 1 else 2
 
 
+def reference_core(node: Node):
+    """The C core configured with the node's block, stepped by the test beside the node: (joint,
+    inputs, outputs)."""
+    ffi, lib = node.ffi, node.lib
+    ref = ffi.new("jfw_joint_t *")
+    lib.jfw_init(ref)
+    assert lib.jfw_configure(ref, node.block(), ffi.NULL) == 0
+    return ref, ffi.new("jfw_inputs_t *"), ffi.new("jfw_outputs_t *")
+
+
 @pytest.fixture(params=[3, 5], ids=["node 3 (group 1, slot 3)", "node 5 (group 2, slot 2)"])
 def node(request) -> Node:
     return Node(request.param, grouped=True).started()
 
 
 def test_each_cycle_is_answered_with_the_slim_torque_jfw_step_computes_on_the_nodes_slot(node):
-    ffi, lib = node.ffi, node.lib
-    ref = ffi.new("jfw_joint_t *")
-    lib.jfw_init(ref)
-    assert lib.jfw_configure(ref, node.block(), ffi.NULL) == 0
-    inp, out = ffi.new("jfw_inputs_t *"), ffi.new("jfw_outputs_t *")
+    lib = node.lib
+    ref, inp, out = reference_core(node)
     _, slot = wire.group_slot(node.id)
     other = [s for s in range(1, SLOTS + 1) if s != slot]
     for k in range(200):
@@ -57,11 +64,8 @@ def test_each_cycle_is_answered_with_the_slim_torque_jfw_step_computes_on_the_no
 
 
 def test_telemetry_step_carries_the_last_steps_observer_and_torsion_at_its_rate(node):
-    ffi, lib = node.ffi, node.lib
-    ref = ffi.new("jfw_joint_t *")
-    lib.jfw_init(ref)
-    assert lib.jfw_configure(ref, node.block(), ffi.NULL) == 0
-    inp, out = ffi.new("jfw_inputs_t *"), ffi.new("jfw_outputs_t *")
+    lib = node.lib
+    ref, inp, out = reference_core(node)
     q_obs = 16 - dbc.frac_bits("TELEMETRY_STEP", "tau_obs_nm")
     q_tor = 28 - dbc.frac_bits("TELEMETRY_STEP", "torsion_est_deg")
     seen = []

@@ -51,11 +51,10 @@ def test_drivers_out_of_the_box_are_configured_entirely_over_can_and_hold_what_w
     assert all(d.state == DriverState.OPERATIONAL for d in drivers)
 
 
-@pytest.mark.parametrize("config", ["I.full", "II.FF+PD+VS", "III.DOB"])   # III.DOB: mode 3 over the wire (issue 11)
-def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop(setup, ff, config):
-    """The whole trajectory: the session's loop with the drivers' node layer behind the wire gives
-    the plant the same torques, bit for bit, as the in-process loop with the same C core."""
-    _, drivers, session = rig(setup)
+def lockstep_vs_loop(setup, ff, config: str, **driver_kw):
+    """One configuration through the session's loop with the node layer behind the wire (layout
+    1, or `grouped=True`), beside the in-process loop on the same setpoints: (run, reference)."""
+    _, drivers, session = rig(setup, **driver_kw)
     session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for(config, ff))
@@ -65,11 +64,19 @@ def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop
     assert run.result.t_s.size == ref.t_s.size == sp.pos_ref_rad.shape[0]
     assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
     assert np.array_equal(run.result.q_rad, ref.q_rad)
+    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
+    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
+    return run, ref
+
+
+@pytest.mark.parametrize("config", ["I.full", "II.FF+PD+VS", "III.DOB"])   # III.DOB: mode 3 over the wire (issue 11)
+def test_lockstep_through_the_node_layer_is_bit_identical_to_the_in_process_loop(setup, ff, config):
+    """The whole trajectory: the session's loop with the drivers' node layer behind the wire gives
+    the plant the same torques, bit for bit, as the in-process loop with the same C core."""
+    run, ref = lockstep_vs_loop(setup, ff, config)
     # the telemetry rides in TORQUE at the wire's resolution (Q13 Nm, Q20 deg)
     assert np.abs(run.result.tau_obs_nm - ref.tau_obs_nm).max() <= 2.0 ** -13
     assert np.abs(run.result.torsion_est_deg - ref.torsion_est_deg).max() <= 2.0 ** -20
-    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
-    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
 
 
 @pytest.mark.parametrize("config", ["I.full", "III.DOB"])
@@ -77,21 +84,11 @@ def test_layout_2_lockstep_is_bit_identical_and_its_telemetry_step_samples_are_t
     """Layout 2 (CYCLE, TORQUE_SLIM): torques and plant states bit for bit; the step telemetry is
     what TELEMETRY_STEP carries at its rate (every 5 ms of the drivers' clock here), NaN between,
     each sample the in-process step's at the wire's resolution."""
-    _, drivers, session = rig(setup, grouped=True, telemetry_period_us=5000)
-    session.configure()
-    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
-    sp = quantized_setpoints(setpoints_for(config, ff))
-    run = session.run(config, ff, sp, "lockstep")
-    ref = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=FixedJointController,
-                          setpoints=sp)
-    assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
-    assert np.array_equal(run.result.q_rad, ref.q_rad)
+    run, ref = lockstep_vs_loop(setup, ff, config, grouped=True, telemetry_period_us=5000)
     got = ~np.isnan(run.result.tau_obs_nm)
     assert got.sum(axis=0).min() >= 10 and not got.all()
     assert np.abs(run.result.tau_obs_nm[got] - ref.tau_obs_nm[got]).max() <= 2.0 ** -13
     assert np.abs(run.result.torsion_est_deg[got] - ref.torsion_est_deg[got]).max() <= 2.0 ** -20
-    assert run.plant["torque_rejects"] == 0 and run.plant["emcy"] == []
-    assert session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL) == []
 
 
 @pytest.mark.parametrize("policy,k_fault", [(0, 303), (1, 304)], ids=["safety-first", "availability"])
