@@ -167,3 +167,30 @@ def test_pow_abs_sweep_any_eta(lib, eta):
     assert lsb <= POW_MAX_LSB and rel <= POW_MAX_REL and snr >= POW_MIN_SNR_DB
     assert lib.jfw_q_pow_abs_q30(0, eq) == 0
     assert lib.jfw_q_pow_abs_q30(-int(x[-1]), eq) == lib.jfw_q_pow_abs_q30(int(x[-1]), eq)
+
+
+def test_pow15_sweep_and_corners(lib):
+    """eta = 1.5 (Table II) as |x| sqrt|x| (issue 12 item 4, third round): the same bounds as the
+    log2 / exp2 path, over x in (0, 1] deg and the whole int32 range (both parities of the
+    leading bit, INT32_MIN included), odd in x."""
+    x = np.unique(np.concatenate([np.round(np.logspace(-20, 0, 5000, base=2.0) * 2**28),
+                                  np.round(np.logspace(0, 31, 3000, base=2.0)),
+                                  np.random.default_rng(15).integers(1, 2**31, 3000)]).astype(np.int64))
+    x = x[(x >= 1) & (x <= 2**31)]
+    out = np.array([lib.jfw_q_pow15_abs_q30(int(-v) if v == 2**31 else int(v)) for v in x], dtype=float) / 2**30
+    ref = (x / 2**28) ** 1.5
+    big = ref >= 1 / 16
+    rel = float(np.max(np.abs(out[big] - ref[big]) / ref[big]))
+    lsb = max_lsb(ref, out, 30)
+    snr = snr_db(ref, out)
+    print(f"pow15: max rel {rel:.2e}, max {lsb:.2f} LSB(Q30), SNR {snr:.1f} dB")
+    assert lsb <= POW_MAX_LSB and rel <= POW_MAX_REL and snr >= POW_MIN_SNR_DB
+    assert lib.jfw_q_pow15_abs_q30(0) == 0
+    assert lib.jfw_q_pow15_abs_q30(1 << 28) == 1 << 30          # 1 deg: exact
+    for v in (1, 3, 12345, 1 << 20, (1 << 28) - 1, I32_MAX):
+        assert lib.jfw_q_pow15_abs_q30(-v) == lib.jfw_q_pow15_abs_q30(v)
+    # against the general path at eta = 1.5 over the hysteresis' range: both within a few LSB
+    xs = x[x <= 2**28]
+    gen = np.array([lib.jfw_q_pow_abs_q30(int(v), 3 << 23) for v in xs], dtype=np.int64)
+    fast = np.array([lib.jfw_q_pow15_abs_q30(int(v)) for v in xs], dtype=np.int64)
+    assert int(np.max(np.abs(gen - fast))) <= 8

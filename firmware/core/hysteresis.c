@@ -131,7 +131,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
     int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
     int64_t coef_q16 = sgn * cfg->psi_q16 + cfg->xi_q16;                  /* |.| < 2^32 */
-    int64_t p_q30 = q_pow_abs_q30((int32_t)x0, cfg->eta_q24);             /* <= 1/(psi+xi) */
+    /* <= 1/(psi+xi); Table II's eta = 1.5 as |x| sqrt|x| (issue 12 item 4, third round) */
+    int64_t p_q30 = cfg->eta_is_1p5 ? q_pow15_abs_q30(x0) : q_pow_abs_q30(x0, cfg->eta_q24);
     int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
     const int64_t g_q24 = g_q30 >> 6;
     /* bracket: F' >= k1 (w + (1-w) g) >= k1 w, so |D~ - D~_{k-1}| <= |dtau| / (k1 w): the

@@ -239,6 +239,9 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
     c.psi_q16 = (int32_t)from_micro(p->psi, 16);
     c.xi_q16 = (int32_t)from_micro(p->xi, 16);
     c.eta_q24 = (int32_t)from_micro(p->eta, 24);
+    /* the micro-units, not the Q24 value: only an eta given as exactly 1.5 takes the square root
+     * (issue 12 item 4, third round); any other goes through log2 / exp2 */
+    c.eta_is_1p5 = p->eta == 1500000;
     /* x_sat = (psi + xi)^(-1/eta) <= 1 deg needs psi + xi >= 1 */
     if (p->psi + p->xi < M) {
         FAIL(JFW_E_PARAM_DERIVED, 16);

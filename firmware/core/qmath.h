@@ -18,6 +18,8 @@ int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac);
 
 /* |x|^eta for x in Q28 (deg) and eta in Q24 (eta > 0), as Q30. 0 for x == 0. */
 int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24);
+/* |x|^1.5 in Q30 for x in Q28: q_pow_abs_q30 at eta = 1.5 without log2 / exp2 */
+int64_t q_pow15_abs_q30(int32_t x_q28);
 
 /* round(a * b / c) on unsigned 64-bit operands with a 128-bit intermediate; *ovf set (and the
  * result undefined) when c == 0 or the quotient does not fit in int64. Load-time only. */

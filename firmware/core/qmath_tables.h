@@ -60,4 +60,11 @@ static const int32_t EXP2_T_Q30[64] = {
 static const int32_t EXP2_P_Q30[4] = {
     1073741824, 744261128, 257938083, 59920799};
 
+/* 1/sqrt(1 + t), 0 <= t < 1, monomial coefficients c0..c2: |x|^1.5's start */
+static const int32_t RSQRT_P_Q30[3] = {
+    1070391458, -467741438, 159074687};
+
+#define QM_RSQRT_DEG 2u
+#define QM_SQRT2_Q30 1518500250
+
 #endif

@@ -140,6 +140,7 @@ typedef struct {
     int32_t dob_l_q16;           /* L_d of the disturbance observer, 1/s           */
     int32_t kp_dob_q20;          /* PD_VS_DOB's Kp + J w_c^2, Nm/rad               */
     int32_t kd_dob_q20;          /* PD_VS_DOB's Kd + 2 J w_c, Nm s/rad             */
+    uint8_t eta_is_1p5;          /* eta is exactly 1.5 (Table II): |x|^eta as |x| sqrt|x| */
 } jfw_config_t;
 
 typedef struct {

@@ -29,6 +29,7 @@ Q = 30
 TBITS = 6                        # 64 entries per table
 LOG2_DEG = 4
 EXP2_DEG = 3
+RSQRT_DEG = 2                    # 1/sqrt's start for |x|^1.5 (two Newton steps follow)
 
 
 def fit(f, a: float, b: float, deg: int) -> list[int]:
@@ -61,7 +62,9 @@ def tables() -> dict[str, list[int]]:
     lp = fit(lambda t: np.log2(1.0 + t), ulo, uhi, LOG2_DEG)
     e2 = [int(round(2.0 ** (j / n) * (1 << Q))) for j in range(n)]
     ep = fit(np.exp2, 0.0, 1.0 / n, EXP2_DEG)
-    return {"LOG2_INV_Q30": inv, "LOG2_C_Q30": log2c, "LOG2_1P_Q30": lp, "EXP2_T_Q30": e2, "EXP2_P_Q30": ep}
+    rs = fit(lambda t: 1.0 / np.sqrt(1.0 + t), 0.0, 1.0, RSQRT_DEG)
+    return {"LOG2_INV_Q30": inv, "LOG2_C_Q30": log2c, "LOG2_1P_Q30": lp, "EXP2_T_Q30": e2, "EXP2_P_Q30": ep,
+            "RSQRT_P_Q30": rs, "SQRT2_Q30": [int(round(math.sqrt(2.0) * (1 << Q)))]}
 
 
 def log2_q30(tb: dict[str, list[int]], m_q30: int) -> tuple[int, int]:
@@ -80,6 +83,22 @@ def exp2_q30(tb: dict[str, list[int]], f_q30: int) -> tuple[int, int]:
     return rshr(tb["EXP2_T_Q30"][j] * p, Q), max(worst, abs(p))
 
 
+def pow15_q30(tb: dict[str, list[int]], ax: int) -> tuple[int, int]:
+    """|x|^1.5 in Q30 for |x| = ax in Q28, 0 < ax <= 2^31, as qmath.c computes it; and the
+    largest partial sum of its Horner."""
+    n = ax.bit_length() - 1
+    m = ax << (30 - n) if n <= 30 else ax >> (n - 30)           # Q30 in [1, 2)
+    r, worst = horner(tb["RSQRT_P_Q30"], m - (1 << Q))
+    r <<= 1                                                      # Q31
+    for _ in range(2):
+        h = 3 * (1 << 30) - (rshr(m * rshr(r * r, 31), 30) >> 1)   # (3 - m r^2) / 2, Q31
+        r = rshr(r * h, 31)
+    s = rshr(m * r, 30)                                          # sqrt(m) Q31
+    if n & 1:
+        s = rshr(s * tb["SQRT2_Q30"][0], 30)
+    return rshr(ax * s, 43 - (n >> 1)), worst
+
+
 def check(tb: dict[str, list[int]]) -> dict[str, float]:
     rng = np.random.default_rng(12)
     ms = np.concatenate([np.linspace(1 << Q, (1 << (Q + 1)) - 1, 200001).astype(np.int64),
@@ -95,9 +114,17 @@ def check(tb: dict[str, list[int]]) -> dict[str, float]:
         v, w = exp2_q30(tb, int(f))
         ee = max(ee, abs(v / (1 << Q) - 2.0 ** (int(f) / (1 << Q))))
         ew = max(ew, w)
+    pe, pw = 0.0, 0
+    xs = np.unique(np.concatenate([np.geomspace(1, 2**31, 100001).astype(np.int64), rng.integers(1, 2**31, 100000)]))
+    for x in xs:
+        v, w = pow15_q30(tb, int(x))
+        ref = (int(x) / 2**28) ** 1.5
+        pe = max(pe, abs(v / (1 << Q) - ref) / max(ref, 1.0 / 16))
+        pw = max(pw, w)
+    lw = max(lw, pw)
     assert max(lw, ew) < 2**31, "qmath.c's int32 Horner needs the partial sums below 2^31"
     assert all(0 < abs(v) < 2**31 for name in tb for v in tb[name] if v), "the tables are int32"
-    return {"log2_max_abs_error": le, "exp2_max_abs_error": ee,
+    return {"log2_max_abs_error": le, "exp2_max_abs_error": ee, "pow15_max_rel_error_above_1/16": pe,
             "partial_sum_max_over_2^31": max(lw, ew) / 2**31}
 
 
@@ -120,6 +147,11 @@ def header(tb: dict[str, list[int]]) -> str:
     out.append(arr("EXP2_T_Q30", tb["EXP2_T_Q30"]))
     out.append("/* 2^r, 0 <= r < 1/64, monomial coefficients c0..c3 */")
     out.append(arr("EXP2_P_Q30", tb["EXP2_P_Q30"]))
+    out.append("/* 1/sqrt(1 + t), 0 <= t < 1, monomial coefficients c0..c2: |x|^1.5's start */")
+    out.append(arr("RSQRT_P_Q30", tb["RSQRT_P_Q30"]))
+    out.append(f"#define QM_RSQRT_DEG {RSQRT_DEG}u")
+    out.append(f"#define QM_SQRT2_Q30 {tb['SQRT2_Q30'][0]}")
+    out.append("")
     out.append("#endif")
     return "\n".join(out) + "\n"
 
