@@ -146,6 +146,7 @@ BLOCK_FNS: dict[str, BlockFn] = {
     "q_log2_q24": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_log2_q24((int(w[1]) << 32) | int(w[0]), int(w[2]))),),
     "q_exp2_q24": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_exp2_q24(_s32(w[0]), int(w[1]))),
     "q_pow_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow_abs_q30(_s32(w[0]), _s32(w[1]))),
+    "q_pow15_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow15_abs_q30(_s32(w[0]))),
     "q_sadd": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_sadd(_s32(w[0]), _s32(w[1]))),),
     "q_ssub": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_ssub(_s32(w[0]), _s32(w[1]))),),
     "q_smul": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_smul(_s32(w[0]), _s32(w[1]), int(w[2]))),),
@@ -231,6 +232,8 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
     px = np.unique(np.round(np.logspace(-20, 0, 5000, base=2.0) * 2**28).astype(np.int64))
     pow_args = np.concatenate([np.stack([s * px, np.full(len(px), round(eta * 2**24))], axis=1)
                                for eta in (0.5, 1.0, 1.5, 2.0) for s in (1, -1)])
+    p15 = np.unique(np.concatenate([px, np.round(np.logspace(0, 31, 2000, base=2.0)).astype(np.int64) - 1]))
+    pow15_args = np.concatenate([p15, -p15, [i32[0], i32[1], 0]])[:, None]
     edge = np.array([i32[0], i32[0] + 1, -1, 0, 1, i32[1] - 1, i32[1]], dtype=np.int64)
     pairs = np.concatenate([np.stack(np.meshgrid(edge, edge), axis=-1).reshape(-1, 2),
                             rng.integers(*i32, (2000, 2), endpoint=True)])
@@ -249,6 +252,7 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
         block_case("q_log2_q24 (log sweep)", "q_log2_q24", p, thin(log_args)),
         block_case("q_exp2_q24 (sweep)", "q_exp2_q24", p, thin(exp_args)),
         block_case("q_pow_abs_q30 (eta 0.5..2)", "q_pow_abs_q30", p, thin(pow_args)),
+        block_case("q_pow15_abs_q30 (both signs, the int32 range)", "q_pow15_abs_q30", p, thin(pow15_args)),
         block_case("q_sadd (corners + random)", "q_sadd", p, thin(pairs)),
         block_case("q_ssub (corners + random)", "q_ssub", p, thin(pairs)),
         block_case("q_smul (corners + random)", "q_smul", p, thin(smul)),
