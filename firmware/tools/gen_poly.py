@@ -3,7 +3,7 @@ same integer arithmetic.
 
     python firmware/tools/gen_poly.py                 prints core/qmath_tables.h
     python firmware/tools/gen_poly.py --out FILE      writes it
-    python firmware/tools/gen_poly.py --check         prints the errors of the whole log2 / exp2
+    python firmware/tools/gen_poly.py --check         prints the errors of the whole log2 / exp2 / |x|^1.5
 
 log2 (issue 12 item 4): m in [1, 2) is m = c_j (1 + u), j = the top 6 bits of m - 1; INV[j] =
 round(2^30 / c_j) at the centre c_j of the interval, so u = m INV[j] 2^-30 - 1 is within +-1/128
@@ -11,6 +11,8 @@ and log2 m = LOG2C[j] + log2(1 + u), LOG2C[j] = -log2(INV[j] 2^-30) of the round
 the table's rounding of 1/c_j is no error, only LOG2C's rounding to Q30); log2(1+u) is a
 degree-4 polynomial. exp2: f in [0, 1) is f = j/64 + r, 2^f = EXP2T[j] 2^r with r < 1/64 and 2^r a
 degree-3 polynomial. Each replaces a degree-11 / degree-7 polynomial on [0, 1).
+|x|^1.5 (issue 12 item 4, third round: eta = 1.5 without log2 / exp2): 1/sqrt(1 + t), t in [0, 1),
+is a degree-2 start for two Newton steps; sqrt(2) for the odd exponents.
 
 Polynomials: Chebyshev least squares on dense nodes (near-minimax), converted to the monomial
 basis, coefficients rounded to Q30; Horner in Q30 with round half up, partial sums in int32 (the
