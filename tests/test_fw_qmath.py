@@ -194,3 +194,17 @@ def test_pow15_sweep_and_corners(lib):
     gen = np.array([lib.jfw_q_pow_abs_q30(int(v), 3 << 23) for v in xs], dtype=np.int64)
     fast = np.array([lib.jfw_q_pow15_abs_q30(int(v)) for v in xs], dtype=np.int64)
     assert int(np.max(np.abs(gen - fast))) <= 8
+
+
+def test_pow15_is_the_generators_arithmetic(lib):
+    """gen_poly.py --check bounds |x|^1.5 in its own copy of qmath.c's integer arithmetic: the
+    copy must be the C code, bit for bit (both branches of the final shift, odd and even n)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("gen_poly", FW / "tools" / "gen_poly.py")
+    gp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gp)
+    tb = gp.tables()
+    xs = np.unique(np.concatenate([np.round(np.logspace(0, 31, 4000, base=2.0)).astype(np.int64),
+                                   np.random.default_rng(16).integers(1, 2**31, 2000)]))
+    for v in xs[xs <= 2**31 - 1]:
+        assert lib.jfw_q_pow15_abs_q30(int(v)) == gp.pow15_q30(tb, int(v))[0], v

@@ -145,6 +145,14 @@ static uint64_t umul_rshr(uint32_t a, uint32_t b, unsigned s)
     return ((uint64_t)a * b + ((uint64_t)1 << (s - 1u))) >> s;
 }
 
+/* r (3 - m r^2) / 2 in Q31 for m in Q30: r^2 < 2^32 and m r^2 ~ 2^31 (Q31) while r is within
+ * 1e-2 of 1/sqrt(m), so every term is uint32 */
+static uint32_t rsqrt_newton(uint32_t m, uint32_t r)
+{
+    uint32_t h = (3u << 30) - ((uint32_t)umul_rshr(m, (uint32_t)umul_rshr(r, r, 31u), 30u) >> 1);
+    return (uint32_t)umul_rshr(r, h, 31u);
+}
+
 int64_t q_pow15_abs_q30(int32_t x_q28)
 {
     if (x_q28 == 0) {
@@ -153,22 +161,29 @@ int64_t q_pow15_abs_q30(int32_t x_q28)
     uint32_t ax = x_q28 < 0 ? 0u - (uint32_t)x_q28 : (uint32_t)x_q28;   /* <= 2^31 */
     /* eta = 1.5 (Table II, issue 12 item 4, third round): |x|^1.5 = |x| sqrt|x|, with
      * |x| = 2^(n-28) m, m in [1, 2): 1/sqrt(m) from a degree-2 start (3e-3) and two Newton steps
-     * r (3 - m r^2) / 2 (2e-5, then below the Q31 rounding), all on 32x32 products; ~1/4 of
+     * r (3 - m r^2) / 2 (1.4e-5, then below the Q31 rounding), all on 32x32 products; ~1/4 of
      * log2 + exp2 and more accurate (gen_poly.py --check) */
     unsigned n = 31u - clz32(ax);
     uint32_t m = n <= 30u ? ax << (30u - n) : ax >> 1;                  /* Q30 */
     uint32_t r = (uint32_t)horner_q30(RSQRT_P_Q30, QM_RSQRT_DEG, (int32_t)(m - (1u << 30))) << 1;  /* Q31, < 2^31 */
-    for (int i = 0; i < 2; i++) {
-        /* r^2 < 2^32 and m r^2 ~ 2^31 (Q31) while r is within 1e-2, so h < 2^32 */
-        uint32_t h = (3u << 30) - ((uint32_t)umul_rshr(m, (uint32_t)umul_rshr(r, r, 31u), 30u) >> 1);
-        r = (uint32_t)umul_rshr(r, h, 31u);
-    }
+    r = rsqrt_newton(m, r);
+    r = rsqrt_newton(m, r);
     uint32_t s = (uint32_t)umul_rshr(m, r, 30u);                      /* sqrt(m), Q31, < 2^31.5 */
     if (n & 1u) {
         s = (uint32_t)umul_rshr(s, QM_SQRT2_Q30, 30u);                /* sqrt(2 m) < 2^32 */
     }
-    /* |x| sqrt|x| = ax 2^-28 s 2^-31 2^((n-28)/2): ax s < 2^63 */
-    return (int64_t)umul_rshr(s, ax, 43u - (n >> 1));
+    if (n > 28u) {
+        /* |x| sqrt|x| = ax 2^-28 s 2^-31 2^((n-28)/2): ax s < 2^63 */
+        return (int64_t)umul_rshr(s, ax, 43u - (n >> 1));
+    }
+    /* |x| <= 1 deg (the hysteresis state's range): ax = m 2^(n-30) exactly, and the top word of
+     * m s in [2^61, 2^63) leaves a 32-bit rounding shift by k = 42 - n - n/2 (never 1) */
+    uint32_t hi = (uint32_t)(((uint64_t)m * s) >> 31);
+    unsigned k = 42u - n - (n >> 1);
+    if (k == 0u) {
+        return hi;
+    }
+    return k > 32u ? 0 : (int64_t)(((hi >> (k - 1u)) + 1u) >> 1);
 }
 
 uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)

@@ -98,7 +98,10 @@ def pow15_q30(tb: dict[str, list[int]], ax: int) -> tuple[int, int]:
     s = rshr(m * r, 30)                                          # sqrt(m) Q31
     if n & 1:
         s = rshr(s * tb["SQRT2_Q30"][0], 30)
-    return rshr(ax * s, 43 - (n >> 1)), worst
+    if n > 28:
+        return rshr(ax * s, 43 - (n >> 1)), worst
+    hi, k = (m * s) >> 31, 42 - n - (n >> 1)
+    return (hi if k == 0 else 0 if k > 32 else ((hi >> (k - 1)) + 1) >> 1), worst
 
 
 def check(tb: dict[str, list[int]]) -> dict[str, float]:
