@@ -6,6 +6,7 @@ in the docstring from the algorithm's error budget and sits above the measured v
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 import subprocess
 import sys
@@ -199,7 +200,6 @@ def test_pow15_sweep_and_corners(lib):
 def test_pow15_is_the_generators_arithmetic(lib):
     """gen_poly.py --check bounds |x|^1.5 in its own copy of qmath.c's integer arithmetic: the
     copy must be the C code, bit for bit (both branches of the final shift, odd and even n)."""
-    import importlib.util
     spec = importlib.util.spec_from_file_location("gen_poly", FW / "tools" / "gen_poly.py")
     gp = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gp)
