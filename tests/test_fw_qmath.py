@@ -153,19 +153,22 @@ POW_MAX_REL = 6e-8       # where |x|^eta >= 1/16 (there 1 LSB of Q30 is < 1.5e-8
 POW_MIN_SNR_DB = 140.0   # measured 152-158 dB
 
 
+def assert_pow_bounds(ref: np.ndarray, out: np.ndarray, label: str) -> None:
+    big = ref >= 1 / 16
+    rel = float(np.max(np.abs(out[big] - ref[big]) / ref[big]))
+    lsb = max_lsb(ref, out, 30)
+    snr = snr_db(ref, out)
+    print(f"pow {label}: max rel {rel:.2e}, max {lsb:.2f} LSB(Q30), SNR {snr:.1f} dB")
+    assert lsb <= POW_MAX_LSB and rel <= POW_MAX_REL and snr >= POW_MIN_SNR_DB
+
+
 @pytest.mark.parametrize("eta", [0.5, 1.0, 1.5, 2.0])
 def test_pow_abs_sweep_any_eta(lib, eta):
     """|x|^eta over x in (0, 1] deg (Q28), as the hysteresis uses it; Table II has eta = 1.5."""
     x = np.unique(np.round(np.logspace(-20, 0, 5000, base=2.0) * 2**28).astype(np.int64))
     eq = round(eta * 2**24)
     out = np.array([lib.jfw_q_pow_abs_q30(int(v), eq) for v in x], dtype=float) / 2**30
-    ref = (x / 2**28) ** (eq / 2**24)
-    big = ref >= 1 / 16
-    rel = float(np.max(np.abs(out[big] - ref[big]) / ref[big]))
-    lsb = max_lsb(ref, out, 30)
-    snr = snr_db(ref, out)
-    print(f"pow eta={eta}: max rel {rel:.2e}, max {lsb:.2f} LSB(Q30), SNR {snr:.1f} dB")
-    assert lsb <= POW_MAX_LSB and rel <= POW_MAX_REL and snr >= POW_MIN_SNR_DB
+    assert_pow_bounds((x / 2**28) ** (eq / 2**24), out, f"eta={eta}")
     assert lib.jfw_q_pow_abs_q30(0, eq) == 0
     assert lib.jfw_q_pow_abs_q30(-int(x[-1]), eq) == lib.jfw_q_pow_abs_q30(int(x[-1]), eq)
 
@@ -179,13 +182,7 @@ def test_pow15_sweep_and_corners(lib):
                                   np.random.default_rng(15).integers(1, 2**31, 3000)]).astype(np.int64))
     x = x[(x >= 1) & (x <= 2**31)]
     out = np.array([lib.jfw_q_pow15_abs_q30(int(-v) if v == 2**31 else int(v)) for v in x], dtype=float) / 2**30
-    ref = (x / 2**28) ** 1.5
-    big = ref >= 1 / 16
-    rel = float(np.max(np.abs(out[big] - ref[big]) / ref[big]))
-    lsb = max_lsb(ref, out, 30)
-    snr = snr_db(ref, out)
-    print(f"pow15: max rel {rel:.2e}, max {lsb:.2f} LSB(Q30), SNR {snr:.1f} dB")
-    assert lsb <= POW_MAX_LSB and rel <= POW_MAX_REL and snr >= POW_MIN_SNR_DB
+    assert_pow_bounds((x / 2**28) ** 1.5, out, "1.5 by square root")
     assert lib.jfw_q_pow15_abs_q30(0) == 0
     assert lib.jfw_q_pow15_abs_q30(1 << 28) == 1 << 30          # 1 deg: exact
     for v in (1, 3, 12345, 1 << 20, (1 << 28) - 1, I32_MAX):
