@@ -138,5 +138,5 @@ def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
     # each rate is what was counted over the time measured (which is faster is the benchmark's
     # question, `make bench`: a shared machine reorders them, a test must not time them)
     for k in ("c_to_c", "python_can_to_c", "python_raw_to_c"):
-        # (the C program prints its rate to 0.1 round trip/s)
-        assert res[f"{k}_round_trips_per_s"] == pytest.approx(res[k]["round_trips"] / res[k]["elapsed_s"], abs=0.05)
+        # (the C program prints its rate to 0.1 round trip/s and its time to 1 us)
+        assert res[f"{k}_round_trips_per_s"] == pytest.approx(res[k]["round_trips"] / res[k]["elapsed_s"], rel=1e-4)
