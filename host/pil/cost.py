@@ -85,7 +85,7 @@ class StepCost:
                 "bound_at_iteration_cap": round(self.worst + max(0.0, b) * (VS_ITERATION_CAP - int(self.vs_iterations[k, j])), 1)}
 
 
-MODE_NAMES = {0: "FF_ONLY", 1: "PD", 2: "PD_VS"}
+MODE_NAMES = {int(m): m.name for m in dbc.Mode}     # the DBC's mode table, the one source
 
 
 def step_cost(res: StepResult, calib: CalibResult) -> StepCost:
