@@ -407,10 +407,18 @@ def main_hil(args) -> int:
         raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")
     print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
           f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")
+    m = json.loads((out / "metrics.json").read_text())
     if args.mode == "paced":
-        rt = json.loads((out / "metrics.json").read_text())["realtime"]
-        if not rt["within_budget"]:
-            raise RealtimeBudgetExceeded(rt["line"])
+        if not m["realtime"]["within_budget"]:
+            raise RealtimeBudgetExceeded(m["realtime"]["line"])
+    else:
+        # lockstep is deterministic: a run that is not the in-process loop's, bit for bit, is a
+        # failed run (a driver that faulted on the way, a frame lost), not a result to print
+        differ = [c for c, v in m["hil_vs_in_process"].items() if not v.get("bit_identical")]
+        if differ:
+            faults = {c: m.get("driver_faults", {}).get(c, []) for c in differ}
+            raise RigError(f"the lockstep HIL differs from the in-process loop in {', '.join(differ)} "
+                           f"(driver faults: {faults}); results in {out}/metrics.json")
     return 0
 
 
