@@ -75,9 +75,7 @@ def test_node_ids_of_n_joints_are_1_to_n_and_a_bus_has_127():
                               "6 joints layout 2 (two full groups)"])
 def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff, k, grouped):
     config, cycles = "II.FF+PD+VS", 1500
-    sp = quantized_setpoints(setpoints_for(config, ff))
-    sp = Setpoints(**{f.name: (getattr(sp, f.name)[:cycles] if f.name != "mode" else sp.mode)
-                      for f in dataclasses.fields(sp)})
+    sp = quantized_setpoints(setpoints_for(config, ff)).first(cycles)
     wide, wff, wsp = widen(setup, ff, sp, k)
     bus = MemoryBus()
     # TELEMETRY_STEP every 2 ms of the drivers' (wall) clock: samples even in a fast run
@@ -89,7 +87,6 @@ def test_n_joints_on_one_bus_are_bit_identical_to_the_in_process_loop(setup, ff,
     session = RigSession(wide, bus.endpoint, progress=lambda s: None, plant_factory=make, grouped=grouped)
     assert session.nodes == tuple(range(1, 2 * k + 1))
     session.configure()
-    make(wff.q_r[0]).advance(np.zeros(2 * k), wide.ts_s)     # the JIT before START (the SYNC watchdog is 1 s of wall time)
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     run = session.run(config, wff, wsp, "lockstep")
     ref = in_process_reference(config, wff, wide, wsp, FixedJointController, make)

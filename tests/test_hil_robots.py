@@ -5,8 +5,6 @@ lockstep run must equal the in-process loop on a plant of the same robot bit for
 paper's arm does in `make hil`. The UML run of the same code is `make hil ROBOT=ur5`."""
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -16,13 +14,8 @@ from host.control.fw import FixedJointController
 from host.hil.rig import robot_rig
 from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
-from host.study.loop import Setpoints, setpoints_for
+from host.study.loop import setpoints_for
 from tests.exclusive import cpu_heavy
-
-
-def truncated(sp: Setpoints, cycles: int) -> Setpoints:
-    return Setpoints(**{f.name: (getattr(sp, f.name)[:cycles] if f.name != "mode" else sp.mode)
-                        for f in dataclasses.fields(sp)})
 
 
 @pytest.mark.parametrize("config", ["I.full", "II.FF+PD+VS"])
@@ -41,7 +34,7 @@ def test_ur5_over_the_node_layer_is_bit_identical_to_the_in_process_loop(config)
         session = RigSession(setup, bus.endpoint, progress=lambda s: None, plant_factory=make_plant)
         session.configure()
         session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
-        sp = truncated(quantized_setpoints(setpoints_for(config, ff)), cycles)
+        sp = quantized_setpoints(setpoints_for(config, ff)).first(cycles)
         run = session.run(config, ff, sp, "lockstep")
         ref = in_process_reference(config, ff, setup, sp, FixedJointController, make_plant)
     assert run.result.tau_cmd_nm.shape == (cycles, 6)

@@ -130,7 +130,6 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
         ff = feedforward_for(setup)
     nodes = nodes_for(len(setup.joints))
-    make_plant(ff.q_r[0]).advance(np.zeros(len(nodes)), setup.ts_s)  # JIT before the drivers run
     log = out / "can.log"
     hil: dict[str, HilRun] = {}
     failed: str | None = None

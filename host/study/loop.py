@@ -50,6 +50,10 @@ class Setpoints:
     tau_ff_nm: np.ndarray
     mode: Mode
 
+    def first(self, n: int) -> "Setpoints":
+        """The first n samples (a run truncated to n periods)."""
+        return Setpoints(self.pos_ref_rad[:n], self.vel_ref_rad_s[:n], self.tau_ff_nm[:n], self.mode)
+
 
 def setpoints_for(config: str, ff: FeedForward) -> Setpoints:
     if config not in CONFIGS:
