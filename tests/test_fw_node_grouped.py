@@ -58,8 +58,9 @@ def test_each_cycle_is_answered_with_the_slim_torque_jfw_step_computes_on_the_no
         assert only(sent, "TORQUE") == []
         inp.enc_count, inp.pos_ref_q24, inp.vel_ref_q22, inp.tau_ff_q16, inp.mode = count, pos, vel18 * 16, tau, mode
         assert lib.jfw_step(ref, inp, out) == 0
-        assert tq["tau_cmd_nm"] == out.tau_cmd_q16 and tq["cycle_index_lo"] == k % 16
-        assert tq["saturated"] == int(out.saturated) and tq["fault"] == 0
+        # no saturated flag in the 5-byte frame: |tau_cmd| = tau_max says it (firmware/dbc/README.md)
+        assert tq["tau_cmd_nm"] == out.tau_cmd_q16 and tq["cycle_index_lo"] == k % 2
+        assert tq["fault"] == 0 and "saturated" not in tq
     assert node.n.deadline_misses == 0 and node.n.rx_rejects == 0
 
 

@@ -61,10 +61,10 @@ VECTORS = [
     # = 0x02); slot 3 from bit 252 zero, 16 more zero bytes
     (wire.cycle(0x01020304, {1: -2}, {2: (1.0, 0.5, -1.0, Mode.PD_VS)}, 3), 2, 0x402,
      "03" "11" "04030201" "feff" + "00" * 15 + "04" "00" "c0" "ff" "0000" "02" "02" + "00" * 16),
-    # TORQUE_SLIM node 2 (id 0x482, 6 bytes): counter 5, tau -1 Nm = -2^16 (i26 from bit 16:
-    # 0x3FF0000, bytes 2..4 = 00 00 FF, bits 40..41 = 0b11), saturated at bit 42, fault 0 at bit
-    # 43, k mod 16 = 0xA at bits 44..47: byte 5 = 0x03 | 0x04 | 0xA0 = 0xA7
-    (wire.TorqueSlim(-1.0, 0xA, True, False, 5), 2, 0x482, "05" "0000ff" "a7"),
+    # TORQUE_SLIM node 2 (id 0x482, 5 bytes): counter 5 at bits 8..11, fault 1 at bit 12 and k mod
+    # 2 = 1 at bit 13 (the header's high nibble): byte 1 = 0x05 | 0x10 | 0x20 = 0x35; tau -1 Nm =
+    # -2^16 (i26 from bit 14: 0x3FF0000 << 14 sets bits 30..39: byte 3 = 0xC0, byte 4 = 0xFF)
+    (wire.TorqueSlim(-1.0, 1, True, 5), 2, 0x482, "35" "00" "c0" "ff"),
     # TELEMETRY_STEP node 1 (id 0x501, 24 bytes): TELEMETRY's vector above, then tau_obs -0.5 Nm =
     # -4096 (Q13, i24 LE from bit 144) and torsion 0.25 deg = 2^18 (Q20, i24 LE from bit 168)
     (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, 1200, 1, tau_obs_nm=-0.5, torsion_est_deg=0.25), 1, 0x501,
@@ -327,7 +327,7 @@ def test_slim_torque_keeps_torques_scale_and_range():
     wire.cycle(0, {}, {3: (6.31, 0.0, 0.0, Mode.PD)}),
     wire.cycle(0, {}, {2: (0.0, 0.0, -400.01, Mode.PD)}),
     wire.TorqueSlim(400.01, 0),
-    wire.TorqueSlim(0.0, 16),
+    wire.TorqueSlim(0.0, 2),
 ])
 def test_group_values_out_of_range_are_rejected_not_clipped(msg):
     with pytest.raises(WireRangeError):
@@ -406,22 +406,25 @@ def test_layout_2_sends_one_cycle_per_group_and_a_slim_torque_per_joint():
         assert busload.cycle_bus_load(n, layout="grouped")["frames_per_cycle"] == groups + n
 
 
-def test_layout_2_carries_two_joints_under_25_percent_and_five_under_60():
+def test_layout_2_carries_two_joints_under_25_percent_and_six_under_60():
     t = busload.load_table()
-    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 5}
+    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 6}
     loads = [r["grouped"]["load"] for r in t["rows"]]
     assert loads[1] < 0.25
-    assert loads[4] < 0.6 < loads[5]
+    assert loads[5] < 0.6 < loads[6]
     assert all(r["grouped"]["load"] <= r["per_joint"]["load"] for r in t["rows"])
 
 
-def test_six_joints_miss_60_percent_by_the_slow_frames_alone():
-    # issue 13's figure: the cyclic frames of six joints are under 60 %, HEARTBEAT and
-    # TELEMETRY_STEP at 10 Hz each add 0.97 points and take it 0.05 over
-    cyc = busload.cycle_bus_load(6, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"]
+def test_six_joints_fit_under_60_percent_with_the_slow_frames_because_the_torque_frame_is_5_bytes():
+    # issue 13's figure, HEARTBEAT and TELEMETRY_STEP at 10 Hz each included; with a 6-byte
+    # TORQUE_SLIM (the frame before the flags moved into the E2E header's nibble) the cyclic
+    # frames alone were 59.08 % and the slow ones took it over 60 %
+    assert wire.layout("TORQUE_SLIM").length == 5
     full = busload.cycle_bus_load(6, layout="grouped")["load"]
-    assert cyc < 0.595 and 0.6 < full < 0.601
-    assert busload.cycle_bus_load(6, layout="grouped", telemetry_hz=9.0)["load"] < 0.6
+    cyc = busload.cycle_bus_load(6, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"]
+    assert full < 0.59 and full - cyc > 0.009
+    six_byte = busload.sized_grouping_load(6, torque_bytes=6)
+    assert six_byte == pytest.approx(0.5908) and six_byte + (full - cyc) > 0.6
 
 
 def test_no_sizing_of_the_cycle_slots_beats_the_grouped_layout_for_six_joints():

@@ -25,8 +25,8 @@ _Static_assert(FJ_DBC_TORQUE_SLIM_TAU_CMD_NM_BP == CORE_Q_TORQUE, "TORQUE_SLIM's
 _Static_assert(FJ_DBC_TELEMETRY_STEP_TAU_OBS_NM_BP == FJ_DBC_TORQUE_TAU_OBS_NM_BP &&
                FJ_DBC_TELEMETRY_STEP_TORSION_EST_DEG_BP == FJ_DBC_TORQUE_TORSION_EST_DEG_BP &&
                FJ_DBC_TELEMETRY_STEP_OMEGA_EST_RAD_S_BP == 22, "TELEMETRY_STEP has TORQUE's and TELEMETRY's scales");
-#define TORQUE_SLIM_K_MASK ((1u << 4) - 1u)   /* TORQUE_SLIM.cycle_index_lo is k mod 16 */
-_Static_assert(FJ_DBC_TORQUE_SLIM_CYCLE_INDEX_LO_RAW_MAX == TORQUE_SLIM_K_MASK, "k mod 16");
+#define TORQUE_SLIM_K_MASK 1u   /* TORQUE_SLIM.cycle_index_lo is k mod 2 (the one stale frame a lockstep plant meets is k - 1's) */
+_Static_assert(FJ_DBC_TORQUE_SLIM_CYCLE_INDEX_LO_RAW_MAX == TORQUE_SLIM_K_MASK, "k mod 2");
 
 void node_sat_inc(uint16_t *c)
 {
@@ -265,7 +265,6 @@ static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_
     struct fj_can_torque_slim_t m = {
         .e2e_counter = node->ctr_torque,
         .tau_cmd_nm = out->tau_cmd_q16,
-        .saturated = out->saturated ? 1u : 0u,
         .fault = jfw_node_state(node) == JFW_NODE_FAULT ? 1u : 0u,
         .cycle_index_lo = (uint8_t)(k & TORQUE_SLIM_K_MASK),
     };

@@ -195,8 +195,7 @@ class TorqueSlim:
     DBC_NAME: ClassVar[str] = "TORQUE_SLIM"
     PER_NODE: ClassVar[bool] = True
     tau_cmd_nm: float
-    cycle_index_lo: int                # k mod 16
-    saturated: bool = False
+    cycle_index_lo: int                # k mod 2
     fault: bool = False
     e2e_counter: int = 0
 

@@ -24,13 +24,12 @@ from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, T
 
 TM_DEADLINE_MISSES = wire.layout("TELEMETRY").signals.index("deadline_misses")
 TM_LATE_MAX = wire.layout("TELEMETRY").signals.index("late_max_us")
-# the layout's torque and telemetry frames; both torque frames have tau_cmd at raw index 2 and
-# the cycle index at 5, both telemetry frames TELEMETRY's signals at the same indices
+# the layout's torque and telemetry frames; both telemetry frames have TELEMETRY's signals at the
+# same indices
 _TQ = {False: ("TORQUE", Torque), True: ("TORQUE_SLIM", TorqueSlim)}
 _TM = {False: ("TELEMETRY", wire.Telemetry), True: ("TELEMETRY_STEP", wire.TelemetryStep)}
-TQ_TAU, TQ_K = 2, 5
-for _name, _ in _TQ.values():
-    assert wire.layout(_name).signals.index("tau_cmd_nm") == TQ_TAU and wire.layout(_name).signals.index("cycle_index_lo") == TQ_K
+# TORQUE's raw indices of tau_cmd and the cycle index (the paced and layout-1 readers of last_torque)
+TQ_TAU, TQ_K = (wire.layout("TORQUE").signals.index(s) for s in ("tau_cmd_nm", "cycle_index_lo"))
 assert wire.layout("TELEMETRY_STEP").signals[:len(wire.layout("TELEMETRY").signals)] == wire.layout("TELEMETRY").signals
 TS_K, TS_TAU_OBS, TS_TORSION = (wire.layout("TELEMETRY_STEP").signals.index(s)
                                 for s in ("cycle_index_lo", "tau_obs_nm", "torsion_est_deg"))
@@ -56,7 +55,9 @@ class PlantNode:
         self._groups = _GroupFrames(self.nodes) if grouped else None
         self._tq_name, tq_type = _TQ[grouped]
         self._tm_name, tm_type = _TM[grouped]
-        self._k_mask = (1 << wire.layout(self._tq_name).widths[TQ_K]) - 1   # k mod 2^16, or 16
+        sig = wire.layout(self._tq_name).signals
+        self._i_tau, self._i_k = sig.index("tau_cmd_nm"), sig.index("cycle_index_lo")
+        self._k_mask = (1 << wire.layout(self._tq_name).widths[self._i_k]) - 1   # k mod 2^16, or 2
         self._tq_id = {wire.can_id(tq_type, n): n for n in self.nodes}
         self._emcy_id = {wire.can_id(Emcy, n): n for n in self.nodes}
         self._hb_id = {wire.can_id(Heartbeat, n): n for n in self.nodes}
@@ -134,7 +135,7 @@ class PlantNode:
         if n is not None:
             self.frames_received += 1
             try:
-                raw = wire.unpack_raw(self._tq_name, data, cid)   # tau_cmd at TQ_TAU, k_lo at TQ_K
+                raw = wire.unpack_raw(self._tq_name, data, cid)
             except WireError:                                # wrong length or CRC: never applied
                 self.torque_rejects += 1
                 return None
@@ -168,9 +169,9 @@ class PlantNode:
                 return got
             t = self._take(r[0], r[1], k)
             if t is not None:
-                got[t[0]] = t[1][TQ_TAU]
+                got[t[0]] = t[1][self._i_tau]
                 self.last_torque[t[0]] = t[1]
-                self.tau_held[t[0]] = t[1][TQ_TAU]
+                self.tau_held[t[0]] = t[1][self._i_tau]
 
     def lockstep_cycle_raw(self, k: int, counts: Sequence[int],
                            setpoints: Sequence[tuple[int, int, int, int]] | None,
@@ -210,7 +211,7 @@ class PlantNode:
         # ~30 us system call inside UML): until then each wait is timeout_s; from then on one
         # deadline bounds the cycle, so a live node's heartbeats cannot keep a dead node's wait open.
         deadline: float | None = None
-        tq_id, recv = self._tq_id, self.bus.recv
+        tq_id, recv, i_tau, i_k = self._tq_id, self.bus.recv, self._i_tau, self._i_k
         while len(tau) < len(self.nodes):
             got = recv(timeout_s if deadline is None else max(deadline - time.monotonic(), 0.0))
             if got is None:
@@ -229,10 +230,10 @@ class PlantNode:
             except WireError:                       # wrong length or CRC: never applied as torque
                 self.torque_rejects += 1
                 continue
-            if raw[TQ_K] == k_tq:
-                tau[n] = raw[TQ_TAU]
+            if raw[i_k] == k_tq:
+                tau[n] = raw[i_tau]
                 self.last_torque[n] = raw
-                self.tau_held[n] = raw[TQ_TAU]
+                self.tau_held[n] = raw[i_tau]
         return [tau[n] for n in self.nodes]
 
     def send_nmt(self, command: int, node: int = 0) -> None:

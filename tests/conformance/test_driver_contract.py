@@ -459,7 +459,7 @@ def test_a_grouped_driver_steps_on_its_groups_cycle_with_its_slot_and_ignores_la
         sp.update({f"tau_ff_nm_{slot}": tau, f"mode_{slot}": MODE["FF_ONLY"]})
         c.send("CYCLE", enc_valid=(1 << SLOTS) - 1, sp_valid=(1 << SLOTS) - 1, cycle_index=k,
                **{f"enc_count_{s}": 100 * s for s in range(1, SLOTS + 1)}, **sp)
-        name, t = c.pump(1.0, until=lambda n, s: n == "TORQUE_SLIM" and s["cycle_index_lo"] == (k & 0xF))
+        name, t = c.pump(1.0, until=lambda n, s: n == "TORQUE_SLIM" and s["cycle_index_lo"] == (k & 1))
         assert t is not None, f"no TORQUE_SLIM for cycle {k}"
         assert t["tau_cmd_nm"] == tau
     assert not [t for t in c.torques if "tau_obs_nm" in t]     # no layout 1 TORQUE
