@@ -63,3 +63,42 @@ def test_unpack_raw_checks_length_and_crc():
     with pytest.raises(wire.WireError):
         wire.unpack_raw("TORQUE", data[:8], 0x281)
     assert wire.unpack_raw("TORQUE", data, 0x281)[2] == 65536
+
+
+def slot_raw():
+    """(count, (pos_ref Q24, vel_ref Q18, tau_ff Q16, mode)) raw values inside CYCLE's ranges."""
+    lay = wire.layout("CYCLE")
+    rng = {s: (lo, hi) for s, lo, hi in zip(lay.signals, lay.raw_min, lay.raw_max)}
+    ints = [st.integers(*rng[f"{n}_1"]) for n in ("enc_count", "pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm")]
+    return st.tuples(ints[0], st.tuples(ints[1], ints[2], ints[3], st.sampled_from([int(m) for m in wire.Mode])))
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(1, 7), k=st.integers(0, 2**32 - 1), ctr=st.integers(0, wire.E2E_COUNTER_MAX),
+       slots=st.lists(slot_raw(), min_size=7, max_size=7), with_sp=st.booleans())
+def test_the_plant_nodes_cycle_frames_are_the_typed_cycle_encoding(n, k, ctr, slots, with_sp):
+    # the plant's hot path packs CYCLE from its members' fields alone (host/hil/plant_node.py):
+    # the same bytes, CRC included, as cantools' encoding of the typed CYCLE of each group
+    from host.hil.plant_node import _GroupFrames
+    nodes = list(range(1, n + 1))
+    counts = [c for c, _ in slots[:n]]
+    sps = [sp for _, sp in slots[:n]] if with_sp else None
+    got = _GroupFrames(nodes).packed(k, ctr, counts, sps)
+    cyc = wire.layout("CYCLE")
+    q = {s: 1 / wire.database().get_message_by_name("CYCLE").get_signal_by_name(s).scale
+         for s in cyc.signals if s.startswith(("pos_ref", "vel_ref", "tau_ff"))}
+    want = []
+    for g in sorted({wire.group_slot(nd)[0] for nd in nodes}):
+        members = [(wire.group_slot(nd)[1], i) for i, nd in enumerate(nodes) if wire.group_slot(nd)[0] == g]
+        refs = {} if sps is None else {
+            s: (sps[i][0] / q[f"pos_ref_rad_{s}"], sps[i][1] / q[f"vel_ref_rad_s_{s}"],
+                sps[i][2] / q[f"tau_ff_nm_{s}"], wire.Mode(sps[i][3])) for s, i in members}
+        f = wire.encode(wire.cycle(k, {s: counts[i] for s, i in members}, refs, ctr), g)
+        want.append((g, f.can_id, f.data))
+    assert got == want
+
+
+def test_the_plant_nodes_cycle_packer_refuses_a_count_outside_int16():
+    from host.hil.plant_node import _GroupFrames
+    with pytest.raises(wire.WireRangeError, match="enc_count_2"):
+        _GroupFrames([1, 2]).packed(0, 0, [0, 40_000], None)

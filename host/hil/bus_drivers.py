@@ -57,18 +57,21 @@ class LockstepBusDrivers:
                  check: Check | None = None) -> None:
         self.pnode, self.raw, self.ts_s, self.config, self.check = pnode, raw_setpoints, ts_s, config, check
         self.nj = _joints(pnode, raw_setpoints)
+        # Python ints per period and joint, converted once: ~2.5 us a period from numpy rows
+        self.rows = np.asarray(raw_setpoints, dtype=np.int64).tolist()
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
         pnode = self.pnode
         try:
-            tq = pnode.lockstep_cycle_raw(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)])
+            tq = pnode.lockstep_cycle_raw(k, counts, self.rows[k])
         except TimeoutError as e:
             dead = _dead(self.check)         # a dead driver is named with its log tail
             raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e
         if not pnode.replied:
             time.sleep(self.ts_s)            # no SYNC went out (injected): only the clock paces this period
         # rows of the plant's joints without a driver (a demo with one node) stay 0
-        u_nm[:self.nj] = np.array(tq, dtype=np.float64) / Q_TORQUE
+        for j, v in enumerate(tq):
+            u_nm[j] = v / Q_TORQUE
         if pnode.grouped:                    # TELEMETRY_STEP's samples fill these after the run
             tau_obs_nm[:self.nj] = np.nan
             torsion_est_deg[:self.nj] = np.nan

@@ -20,7 +20,7 @@ from typing import Sequence
 
 from host.canbus import wire
 from host.canbus.transport import RawCanBus, Transport
-from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, TorqueSlim, WireError
+from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, TorqueSlim, WireError, WireRangeError
 
 TM_DEADLINE_MISSES = wire.layout("TELEMETRY").signals.index("deadline_misses")
 TM_LATE_MAX = wire.layout("TELEMETRY").signals.index("late_max_us")
@@ -197,8 +197,10 @@ class PlantNode:
             self.replied = send(self._sync_id, pack("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id))
         elif self.injector is None:
             # layout 2's hot path: the CYCLE frames; waited on if every one went out
+            c = self._ctr
+            self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
             replied = True
-            for _, _, cid, data in self.period_frames(k, counts, setpoints):
+            for _, cid, data in self._groups.packed(k, c, counts, setpoints):
                 replied = self._send(cid, data) and replied
             self.replied = replied
         else:
@@ -258,40 +260,57 @@ class PlantNode:
 
 class _GroupFrames:
     """Layout 2's frames of one period: per group one CYCLE (the bus master's: the SYNC of the
-    group, each node's count and references in its slot with its valid bits). The raw signal
-    positions are looked up once from the DBC (wire.layout)."""
+    group, each node's count and references in its slot with its valid bits). The bit positions,
+    widths and raw ranges are taken once from the DBC (wire.layout), and a frame is packed from
+    its members' fields alone: wire.pack_raw's loop over all 21 signals of CYCLE was ~6 us of the
+    lockstep loop's per-period Python (tests/test_rig_protocol.py checks these bytes against
+    cantools' encoding of the same CYCLE)."""
 
     def __init__(self, nodes: Sequence[int]) -> None:
-        sig = wire.layout("CYCLE").signals
-        self.n_sig = len(sig)
-        self.i_hdr = (sig.index("e2e_counter"), sig.index("enc_valid"), sig.index("sp_valid"), sig.index("cycle_index"))
-        self.members: dict[int, list[tuple[int, int, tuple[int, ...], int]]] = {}
+        lay = wire.layout("CYCLE")
+        self.length = lay.length
+
+        def field(name: str) -> tuple[int, int, int, int, str]:
+            j = lay.signals.index(name)
+            return lay.starts[j], (1 << lay.widths[j]) - 1, lay.raw_min[j], lay.raw_max[j], name
+
+        self.s_ctr, self.s_ev, self.s_spv, self.s_k = (field(n)[0] for n in ("e2e_counter", "enc_valid", "sp_valid", "cycle_index"))
+        self.members: dict[int, list[tuple[int, int, tuple, tuple]]] = {}
         for i, n in enumerate(nodes):
             g, slot = wire.group_slot(n)
-            sp_idx = tuple(sig.index(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
-            self.members.setdefault(g, []).append((i, 1 << (slot - 1), sp_idx, sig.index(f"enc_count_{slot}")))
-        self.ids = {g: wire.can_id(wire.Cycle, g) for g in self.members}
+            # setpoints[i] is (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode)
+            sp = tuple(field(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
+            self.members.setdefault(g, []).append((i, 1 << (slot - 1), field(f"enc_count_{slot}"), sp))
+        self.groups = [(g, wire.can_id(wire.Cycle, g), m) for g, m in self.members.items()]
+
+    def packed(self, k: int, c: int, counts: Sequence[int],
+               setpoints: Sequence[Sequence[int]] | None) -> list[tuple[int, int, bytes]]:
+        """(group, can_id, data) per group; without `setpoints` every sp_valid bit is clear.
+        WireRangeError for a value outside its signal's DBC range, as wire.pack_raw."""
+        out = []
+        head = (c << self.s_ctr) | ((k & 0xFFFFFFFF) << self.s_k)
+        for g, cid, members in self.groups:
+            word, ev, spv = head, 0, 0
+            for i, bit, (es, em, elo, ehi, ename), sp in members:
+                v = int(counts[i])
+                if not elo <= v <= ehi:
+                    raise WireRangeError(f"CYCLE.{ename} raw {v} outside [{elo}, {ehi}]")
+                word |= (v & em) << es
+                ev |= bit
+                if setpoints is not None:
+                    for v, (st, m, lo, hi, name) in zip(setpoints[i], sp):
+                        if not lo <= v <= hi:
+                            raise WireRangeError(f"CYCLE.{name} raw {v} outside [{lo}, {hi}]")
+                        word |= (v & m) << st
+                    spv |= bit
+            data = (word | (ev << self.s_ev) | (spv << self.s_spv)).to_bytes(self.length, "little")
+            out.append((g, cid, bytes((wire.e2e_crc(cid, data),)) + data[1:]))
+        return out
 
     def frames(self, k: int, c: int, counts: Sequence[int],
-               setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool
+               setpoints: Sequence[Sequence[int]] | None, sync: bool
                ) -> list[tuple[str, int | None, int, bytes]]:
-        """No CYCLE at all without `sync` (the SYNC is the frame); without `setpoints` every
-        sp_valid bit is clear."""
+        """No CYCLE at all without `sync` (the SYNC is the frame)."""
         if not sync:
             return []
-        out = []
-        for g, members in self.members.items():
-            cid = self.ids[g]
-            raw = [0] * self.n_sig
-            enc_valid = sp_valid = 0
-            for i, bit, idx, j in members:
-                raw[j] = int(counts[i])
-                enc_valid |= bit
-                if setpoints is not None:
-                    for jj, v in zip(idx, setpoints[i]):
-                        raw[jj] = int(v)
-                    sp_valid |= bit
-            h = self.i_hdr
-            raw[h[0]], raw[h[1]], raw[h[2]], raw[h[3]] = c, enc_valid, sp_valid, k & 0xFFFFFFFF
-            out.append(("CYCLE", g, cid, wire.pack_raw("CYCLE", raw, cid)))
-        return out
+        return [("CYCLE", g, cid, data) for g, cid, data in self.packed(k, c, counts, setpoints)]

@@ -106,6 +106,12 @@ def unpack(name: str, data: bytes) -> dict:
     return MSG[name].decode(data, decode_choices=False, scaling=False)
 
 
+def header_nibble_is_data(name: str) -> bool:
+    """The E2E header's high nibble (byte 1, bits 12..15) is reserved, zero, unless the DBC puts a
+    signal there (TORQUE_SLIM does)."""
+    return any(s.start < 16 and s.start + s.length > 12 for s in MSG[name].signals if not s.name.startswith("e2e_"))
+
+
 BASE = {name: MSG[name].frame_id for name in MSG}
 NAME_OF_BASE = {v: k for k, v in BASE.items()}
 # layout 2 (firmware/dbc/README.md "Layout 2"): group messages at the DBC's id + group - 1, node N
@@ -171,7 +177,7 @@ class Client:
         data = bytes(m.data)
         sig = unpack(name, data)
         if "e2e_crc8" in sig:
-            if data[0] != e2e_crc(m.arbitration_id, data) or (data[1] >> 4):
+            if data[0] != e2e_crc(m.arbitration_id, data) or (data[1] >> 4 and not header_nibble_is_data(name)):
                 self.bad_e2e.append(name)
                 return None, None
             last = self.rx_ctr.get(name)

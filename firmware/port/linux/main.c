@@ -23,7 +23,6 @@
 #define _GNU_SOURCE   /* clock_nanosleep, sigaction with -std=c11 */
 #include <errno.h>
 #include <inttypes.h>
-#include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -128,27 +127,21 @@ static int drain(fw_t *fw, int64_t t_us)
 
 static int run_lockstep(fw_t *fw)
 {
-    /* One clock reading per pass, taken when poll returns and used by everything in the pass
-     * (SYNC time, SYNC watchdog, heartbeat, telemetry): inside UML each reading is a system call
-     * of ~30 us, and at ~1,000 cycles/s six of them per driver were a third of the period. The
-     * next poll's timeout is computed from it too, late by the pass's own few microseconds. */
+    /* One clock reading per pass, taken when the wait returns and used by everything in the pass
+     * (SYNC time, SYNC watchdog, heartbeat, telemetry), and one blocking recvmmsg as the wait:
+     * inside UML each system call of a driver (~5 us alone, more with the switches around it) is
+     * the whole rig's time, and a pass was poll(), the clock, recvmmsg and the send. The next
+     * wait's timeout is computed from that reading, late by the pass's own few microseconds. */
+    nb_waiter_t w = {.sock = fw->sock, .rcvtimeo_us = 0};
     int64_t t = now_us();
     while (!stop_requested) {
         int64_t wait_us = jfw_node_next_deadline_us(&fw->node) - t;
-        int timeout_ms = wait_us <= 0 ? 0 : (int)(wait_us / 1000) + 1;
-        struct pollfd p = {.fd = fw->sock, .events = POLLIN, .revents = 0};
-        int pr = poll(&p, 1, timeout_ms);
-        if (pr < 0 && errno != EINTR) {
-            return -errno;
+        int n = nb_wait_drain(&w, &fw->node, wait_us, now_us, &t, on_request, fw);
+        if (n < 0) {
+            return n;
         }
-        t = now_us();
-        if (pr > 0) {
-            int d = drain(fw, t);
-            if (d < 0) {
-                return d;
-            }
-        }
-        /* after the drain: a SYNC that waited in the socket through a stall of this process
+        note_state(fw);
+        /* after the frames: a SYNC that waited in the socket through a stall of this process
          * counts as arrived */
         jfw_node_process(&fw->node, t);
         nb_flush(fw->sock, &fw->node);

@@ -24,4 +24,18 @@ typedef void (*nb_request_fn)(jfw_node_t *node, int64_t now_us, void *ctx);
  * frame. 0, or -errno on a socket error. */
 int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_request_fn on_request, void *ctx);
 
+/* The receive side of a lockstep loop: one blocking recvmmsg per pass instead of poll() and then
+ * recvmmsg (inside UML each system call of a driver costs the whole rig's rate). */
+typedef struct {
+    int sock;
+    int64_t rcvtimeo_us;   /* the SO_RCVTIMEO set, 0 = none yet */
+} nb_waiter_t;
+
+/* Waits up to about timeout_us (0 or less: not at all; a longer wait may come back early, never
+ * later than 1 ms after it) for frames, reads the clock once (*now_us), and hands what came to
+ * jfw_node_rx at that time as nb_drain does. The number of frames of the first batch (0: none
+ * came), or -errno on a socket error. */
+int nb_wait_drain(nb_waiter_t *w, jfw_node_t *node, int64_t timeout_us, int64_t (*clock_us)(void),
+                  int64_t *now_us, nb_request_fn on_request, void *ctx);
+
 #endif
