@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from host.canbus import wire
+from host.hil.plant_node import _GroupFrames
 
 
 def raw_values(name: str):
@@ -79,7 +80,6 @@ def slot_raw():
 def test_the_plant_nodes_cycle_frames_are_the_typed_cycle_encoding(n, k, ctr, slots, with_sp):
     # the plant's hot path packs CYCLE from its members' fields alone (host/hil/plant_node.py):
     # the same bytes, CRC included, as cantools' encoding of the typed CYCLE of each group
-    from host.hil.plant_node import _GroupFrames
     nodes = list(range(1, n + 1))
     counts = [c for c, _ in slots[:n]]
     sps = [sp for _, sp in slots[:n]] if with_sp else None
@@ -99,6 +99,5 @@ def test_the_plant_nodes_cycle_frames_are_the_typed_cycle_encoding(n, k, ctr, sl
 
 
 def test_the_plant_nodes_cycle_packer_refuses_a_count_outside_int16():
-    from host.hil.plant_node import _GroupFrames
     with pytest.raises(wire.WireRangeError, match="enc_count_2"):
         _GroupFrames([1, 2]).packed(0, 0, [0, 40_000], None)

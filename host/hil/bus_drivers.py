@@ -57,13 +57,15 @@ class LockstepBusDrivers:
                  check: Check | None = None) -> None:
         self.pnode, self.raw, self.ts_s, self.config, self.check = pnode, raw_setpoints, ts_s, config, check
         self.nj = _joints(pnode, raw_setpoints)
-        # Python ints per period and joint, converted once: ~2.5 us a period from numpy rows
-        self.rows = np.asarray(raw_setpoints, dtype=np.int64).tolist()
+        self.raw = np.asarray(raw_setpoints, dtype=np.int64)
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
         pnode = self.pnode
         try:
-            tq = pnode.lockstep_cycle_raw(k, counts, self.rows[k])
+            # one row as Python ints (~0.5 us; a generator per value was ~2.5 us). Not the whole run
+            # converted up front: 40,000 ints allocated at once took up to 1.4 s inside UML, after
+            # the drivers' START, and their SYNC watchdog (1 s) tripped
+            tq = pnode.lockstep_cycle_raw(k, counts, self.raw[k].tolist())
         except TimeoutError as e:
             dead = _dead(self.check)         # a dead driver is named with its log tail
             raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e

@@ -25,7 +25,7 @@ GCFLAGS := -ffunction-sections -fdata-sections
 LDFLAGS += -Wl,--gc-sections
 
 .PHONY: all gen clean
-all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw $(BIN)/can_log
+all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw $(BIN)/can_log $(BIN)/clock_check
 
 gen: $(GEN)/fj_can.c
 
@@ -54,9 +54,10 @@ $(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h $(NODE)/*.c $(NODE)/*.
 $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
 	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I$(INC) $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-# joint_fw: main.c (CLI, clock, run loops), node_bus.c (socket <-> node layer), param_file.c
-JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o
-$(BIN)/main.o: main.c node_bus.h param_file.h stop.h $(wildcard $(INC)/*.h $(INC)/*.def)
+# joint_fw: main.c (CLI, run loops), clock.c (the lockstep clock), node_bus.c (socket <-> node layer), param_file.c
+JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o $(BIN)/clock.o
+$(BIN)/main.o: main.c clock.h node_bus.h param_file.h stop.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(BIN)/clock.o: clock.c clock.h
 $(BIN)/node_bus.o: node_bus.c node_bus.h socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h $(INC)/*.def)
 $(BIN)/param_file.o: param_file.c param_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
 $(JFW_OBJS): $(BIN)/%.o: %.c
@@ -65,6 +66,9 @@ $(JFW_OBJS): $(BIN)/%.o: %.c
 
 $(BIN)/joint_fw: $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BUILD)/libjointfw.a
 	$(CC) $(CFLAGS) $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+
+$(BIN)/clock_check: clock_check.c $(BIN)/clock.o
+	$(CC) $(CFLAGS) clock_check.c $(BIN)/clock.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(BIN)/can_pingpong: can_pingpong.c socketcan.h stop.h $(BIN)/socketcan.o $(BIN)/stop.o
 	$(CC) $(CFLAGS) can_pingpong.c $(BIN)/socketcan.o $(BIN)/stop.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@

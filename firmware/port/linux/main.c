@@ -30,6 +30,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "clock.h"
 #include "jfw_node.h"
 #include "node_bus.h"
 #include "param_file.h"
@@ -130,13 +131,14 @@ static int run_lockstep(fw_t *fw)
     /* One clock reading per pass, taken when the wait returns and used by everything in the pass
      * (SYNC time, SYNC watchdog, heartbeat, telemetry), and one blocking recvmmsg as the wait:
      * inside UML each system call of a driver (~5 us alone, more with the switches around it) is
-     * the whole rig's time, and a pass was poll(), the clock, recvmmsg and the send. The next
-     * wait's timeout is computed from that reading, late by the pass's own few microseconds. */
+     * the whole rig's time, and a pass was poll(), clock_gettime, recvmmsg and the send; now it is
+     * the recvmmsg and the send, the clock being the TSC where it can (clock.h). The next wait's
+     * timeout is computed from that reading, late by the pass's own few microseconds. */
     nb_waiter_t w = {.sock = fw->sock, .rcvtimeo_us = 0};
-    int64_t t = now_us();
+    int64_t t = fj_clock_us();
     while (!stop_requested) {
         int64_t wait_us = jfw_node_next_deadline_us(&fw->node) - t;
-        int n = nb_wait_drain(&w, &fw->node, wait_us, now_us, &t, on_request, fw);
+        int n = nb_wait_drain(&w, &fw->node, wait_us, fj_clock_us, &t, on_request, fw);
         if (n < 0) {
             return n;
         }
@@ -339,6 +341,9 @@ int main(int argc, char **argv)
         return 1;
     }
 
+    if (!opt.paced) {
+        fj_clock_init();   /* the lockstep loop's clock (clock.h): 20 ms of calibration where it is the TSC */
+    }
     fw.sock = nb_open(opt.iface, &cfg);
     if (fw.sock < 0) {
         fprintf(stderr, "joint_fw: cannot open %s: %s\n", opt.iface, strerror(-fw.sock));
