@@ -174,6 +174,25 @@ def test_stribeck_exponential_any_mu(fw, mu):
     assert lsb <= 98 and snr >= 140.0
 
 
+@pytest.mark.parametrize("v", [1e-3, 0.05, 2.0, 1000.0])
+def test_stribeck_exponential_mu_m2_any_v(fw, v):
+    """mu = -2 (Table II) takes (V/|w|)^2 by a reciprocal (issue 12 item 4, fourth round): its
+    shifts depend on V, so V over its whole allowed range [1e-3, 1000], with the general path's
+    bound (its error budget is below it: no Q24 rounding of t)."""
+    ffi, lib, _, _ = fw
+    cfg = load_config(replace(P, mu=-2.0, v_s_per_rad=v))
+    assert cfg.mu_is_m2 == 1
+    w = np.unique(np.concatenate([omega_grid(), np.round(np.logspace(-22, 31, 4000, base=2.0)),
+                                  [I32_MAX, I32_MIN]])).astype(np.int64)
+    w = w[(w >= I32_MIN) & (w <= I32_MAX)]
+    out = np.array([lib.jfw_stribeck_exp_q30(cfg, int(q)) for q in w], dtype=float) / 2**30
+    r = np.array([stribeck_exp(q / 2**22, v, -2.0) for q in w])
+    lsb, snr = max_lsb(r, out, 30), snr_db(r, out)
+    print(f"stribeck mu=-2 V={v}: {lsb:.1f} LSB(Q30), {snr:.1f} dB")
+    assert lsb <= 98 and snr >= 140.0
+    assert lib.jfw_stribeck_exp_q30(cfg, 0) == 0
+
+
 # --- eqs. (10)-(12): observer ----------------------------------------------------------------------
 
 OBS_MAX_LSB = 1.5        # Q16 r: output rounding 0.5 + L * (Q24 rounding of p~ - J w) = 0.2 + Q22 omega in J w

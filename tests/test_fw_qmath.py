@@ -205,3 +205,15 @@ def test_pow15_is_the_generators_arithmetic(lib):
                                    np.random.default_rng(16).integers(1, 2**31, 2000)]))
     for v in xs[xs <= 2**31 - 1]:
         assert lib.jfw_q_pow15_abs_q30(int(v)) == gp.pow15_q30(tb, int(v))[0], v
+
+
+def test_recip_u32_bound(lib):
+    """q_recip_u32 (issue 12 item 4, fourth round): 2^63/d - 2 < r < 2^63/d for d in [2^31, 2^32),
+    exactly in integers. Its seed divides by d's top 16 bits plus one, so the error is largest
+    just below and at each multiple of 2^16: every one of them, both ends, and a random sample."""
+    k = np.arange(1, 1 << 15, dtype=np.int64)
+    d = np.concatenate([(1 << 31) + (k << 16) - 1, (1 << 31) + (k << 16), [1 << 31, (1 << 32) - 1],
+                        np.random.default_rng(17).integers(1 << 31, 1 << 32, 100000)])
+    for v in d.tolist():
+        r = lib.jfw_q_recip_u32(v)
+        assert r * v < 1 << 63 < (r + 2) * v, v

@@ -52,5 +52,6 @@ int32_t jfw_q_log2_q24(uint64_t v, uint32_t frac);
 int64_t jfw_q_exp2_q24(int32_t y_q24, uint32_t out_frac);
 int64_t jfw_q_pow_abs_q30(int32_t x_q28, int32_t eta_q24);
 int64_t jfw_q_pow15_abs_q30(int32_t x_q28);
+uint32_t jfw_q_recip_u32(uint32_t d);
 
 #endif

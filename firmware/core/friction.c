@@ -32,9 +32,37 @@ int32_t jfw_sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
     return (int32_t)(omega_q22 < 0 ? -s : s);
 }
 
+/* mu = -2 (Table II): exp(-(V/|w|)^2) = 2^-(k^2), k = V sqrt(log2 e) / |w| from one reciprocal
+ * of |w| (issue 12 item 4, fourth round: log2 and exp2 of the general path were ~1/5 of a moving
+ * joint's step on Cortex-M4). k is Q29 (< 2^32: k < sqrt(32) above w0), k^2 a Q30 exponent, so
+ * no Q24 rounding of t: 2^63/m (2^-31 relative), c_m (2^-31) and k's rounding (half an LSB of
+ * Q29) move exp(-t) by < 2 LSB(Q30), exp2 by 1.85 */
+static int32_t stribeck_exp_m2_q30(const jfw_config_t *cfg, uint32_t a)
+{
+    if (a <= (uint32_t)cfg->stribeck_w0_q22) {
+        return 0;                   /* (V/w)^2 log2 e >= 32: below half an LSB of Q30; w = 0 too */
+    }
+    unsigned n = q_clz32(a);
+    int32_t sh = cfg->stribeck_k_sh - (int32_t)n;          /* >= 31 above w0 */
+    if (sh > 63) {
+        return (int32_t)ONE_Q30;                           /* k < 2^-30: exp(-t) rounds to 1 */
+    }
+    uint64_t p = (uint64_t)cfg->stribeck_c_m * q_recip_u32(a << n);
+    uint32_t k_q29 = (uint32_t)(((p >> (sh - 1)) + 1u) >> 1);
+    uint64_t k2 = (uint64_t)k_q29 * k_q29;                 /* Q58 */
+    int64_t arg_q30 = (int64_t)(((k2 >> 27) + 1u) >> 1);   /* t log2 e, Q30, < 2^36 */
+    if (arg_q30 >= (int64_t)32 << 30) {
+        return 0;
+    }
+    return (int32_t)q_exp2_q30(-arg_q30, 30u);
+}
+
 int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
 {
     int64_t a = abs_omega(omega_q22);
+    if (cfg->mu_is_m2) {
+        return stribeck_exp_m2_q30(cfg, (uint32_t)a);
+    }
     if (a == 0) {
         return cfg->mu_q24 < 0 ? 0 : (int32_t)ONE_Q30;   /* the limits of |w|^mu at 0 */
     }

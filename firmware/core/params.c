@@ -11,6 +11,8 @@
 #define TWO_PI_Q48 1768559438007110LL        /* 2 pi * 2^48 */
 #define LOG2_1E6_Q24 334396231LL             /* log2(10^6) * 2^24 */
 #define LOG2E_Q40 1586259972792LL            /* log2(e) * 2^40 */
+#define SQRT_LOG2E_Q50 1352343608159252LL     /* sqrt(log2 e) * 2^50 */
+#define SQRT_LOG2E_32_Q40 233459798785LL      /* sqrt(log2(e) / 32) * 2^40 */
 
 typedef struct {
     const char *name;
@@ -230,6 +232,22 @@ jfw_err_t jfw_params_load(jfw_config_t *cfg, const jfw_params_t *p, int32_t *bad
         FAIL(JFW_E_PARAM_DERIVED, 9);
     }
     c.stribeck_lc_q24 = (int32_t)lc;
+    /* mu given as exactly -2 (Table II; the micro-units, as eta_is_1p5): V^-mu |w|^mu = (V/|w|)^2,
+     * exp(-t) = 2^-(k^2) with k = V sqrt(log2 e) / |w|, one reciprocal of |w| instead of log2 and
+     * exp2 (issue 12 item 4, fourth round). V sqrt(log2 e) in Q50 is in [2^40.3, 2^60.3] for V
+     * in [1e-3, 1000]; its top 32 bits are kept (2^-31 relative) */
+    c.mu_is_m2 = p->mu == -2000000;
+    uint64_t c50 = q_umuldiv((uint64_t)p->v_s_per_rad, (uint64_t)SQRT_LOG2E_Q50, (uint64_t)M, &ovf);
+    int32_t nb = 0;                                        /* c50 in [2^nb, 2^(nb+1)) */
+    while (nb < 63 && (c50 >> (nb + 1)) != 0u) {
+        nb++;
+    }
+    c.stribeck_c_m = (uint32_t)(c50 >> (nb - 31));         /* nb >= 40 */
+    /* k in Q29 = c_m 2^(nb-81) 2^(22+n) (2^63/m) 2^-63 2^29 = (c_m 2^63/m) >> (93 - nb - n) */
+    c.stribeck_k_sh = 93 - nb;
+    /* exp(-(V/w)^2) < 2^-32 for |w| <= V / sqrt(32 ln 2) = V sqrt(log2 e / 32): <= 2^29.7 in Q22 */
+    c.stribeck_w0_q22 = (int32_t)q_umuldiv((uint64_t)p->v_s_per_rad, (uint64_t)SQRT_LOG2E_32_Q40,
+                                           (uint64_t)M << 18, &ovf);
     c.gamma_log2e_q16 = (int32_t)q_umuldiv((uint64_t)p->gamma_s_per_rad, (uint64_t)LOG2E_Q40,
                                            (uint64_t)M << 24, &ovf);
     c.k1_q16 = (int32_t)from_micro(p->k1_nm_per_deg, 16);

@@ -57,6 +57,18 @@ static inline int32_t q_smul(int32_t a, int32_t b, unsigned s)
     return q_sat32(q_rshr64((int64_t)a * b, s));
 }
 
+/* leading zeros of v != 0: one CLZ on Cortex-M4 (and x86-64's LZCNT/BSR) */
+static inline unsigned q_clz32(uint32_t v)
+{
+#if defined(__GNUC__) || defined(__clang__)
+    return (unsigned)__builtin_clz(v);
+#else
+    unsigned n = 0;
+    while (!(v & 0x80000000u)) { v <<= 1; n++; }
+    return n;
+#endif
+}
+
 static inline int64_t q_abs64(int64_t x) { return x < 0 ? -x : x; }   /* |x| < 2^63 */
 
 static inline int64_t q_clamp64(int64_t x, int64_t lo, int64_t hi)

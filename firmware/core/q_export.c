@@ -15,3 +15,4 @@ int32_t jfw_q_log2_q24(uint64_t v, uint32_t frac) { return q_log2_q24(v, frac <=
 int64_t jfw_q_exp2_q24(int32_t y_q24, uint32_t out_frac) { return q_exp2_q24(y_q24, out_frac <= 62u ? out_frac : 62u); }
 int64_t jfw_q_pow_abs_q30(int32_t x_q28, int32_t eta_q24) { return q_pow_abs_q30(x_q28, eta_q24); }
 int64_t jfw_q_pow15_abs_q30(int32_t x_q28) { return q_pow15_abs_q30(x_q28); }
+uint32_t jfw_q_recip_u32(uint32_t d) { return d >= 0x80000000u ? q_recip_u32(d) : 0u; }

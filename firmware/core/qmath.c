@@ -39,17 +39,6 @@ static unsigned clz64(uint64_t v)   /* v != 0 */
 #endif
 }
 
-static unsigned clz32(uint32_t v)   /* v != 0 */
-{
-#if defined(__GNUC__) || defined(__clang__)
-    return (unsigned)__builtin_clz(v);
-#else
-    unsigned n = 0;
-    while (!(v & 0x80000000u)) { v <<= 1; n++; }
-    return n;
-#endif
-}
-
 /* log2(2^n m 2^-frac) in Q30 for the mantissa m in [2^30, 2^31) (Q30) */
 static int64_t log2_mant_q30(unsigned n, uint32_t m, unsigned frac)
 {
@@ -73,7 +62,7 @@ static int64_t log2_q30(uint64_t v, unsigned frac)
  * leading-zero count, which Cortex-M4 has as single instructions, not their 64-bit sequences */
 static int64_t log2_u32_q30(uint32_t v, unsigned frac)
 {
-    unsigned n = 31u - clz32(v);
+    unsigned n = 31u - q_clz32(v);
     return log2_mant_q30(n, n >= 30u ? v >> (n - 30u) : v << (30u - n), frac);
 }
 
@@ -93,8 +82,9 @@ int32_t q_log2_u32_q24(uint32_t v, unsigned frac)
     return q_sat32(q_rshr64(log2_u32_q30(v, frac), 6));
 }
 
-/* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta on its Q30 exponent */
-static int64_t exp2_q30(int64_t y_q30, unsigned out_frac)
+/* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta and the Stribeck
+ * term at mu = -2 on their Q30 exponents */
+int64_t q_exp2_q30(int64_t y_q30, unsigned out_frac)
 {
     int32_t n = (int32_t)(y_q30 >> 30);                /* floor */
     int32_t f30 = (int32_t)(y_q30 - q_lsh64(n, 30));   /* [0, 2^30) */
@@ -117,7 +107,7 @@ static int64_t exp2_q30(int64_t y_q30, unsigned out_frac)
 
 int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
 {
-    return exp2_q30(q_lsh64(y_q24, 6), out_frac);
+    return q_exp2_q30(q_lsh64(y_q24, 6), out_frac);
 }
 
 int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
@@ -136,7 +126,7 @@ int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
     if (e > (int64_t)31 * ((int64_t)1 << 30)) {
         return INT64_MAX;
     }
-    return exp2_q30(e, 30u);
+    return q_exp2_q30(e, 30u);
 }
 
 /* round(a b 2^-s) for a b < 2^63 - 2^(s-1): one UMULL on Cortex-M4 */
@@ -163,7 +153,7 @@ int64_t q_pow15_abs_q30(int32_t x_q28)
      * |x| = 2^(n-28) m, m in [1, 2): 1/sqrt(m) from a degree-2 start (3e-3) and two Newton steps
      * r (3 - m r^2) / 2 (1.4e-5, then below the Q31 rounding), all on 32x32 products; ~1/4 of
      * log2 + exp2 and more accurate (gen_poly.py --check) */
-    unsigned n = 31u - clz32(ax);
+    unsigned n = 31u - q_clz32(ax);
     uint32_t m = n <= 30u ? ax << (30u - n) : ax >> 1;                  /* Q30 */
     uint32_t r = (uint32_t)horner_q30(RSQRT_P_Q30, QM_RSQRT_DEG, (int32_t)(m - (1u << 30))) << 1;  /* Q31, < 2^31 */
     r = rsqrt_newton(m, r);
@@ -184,6 +174,21 @@ int64_t q_pow15_abs_q30(int32_t x_q28)
         return hi;
     }
     return k > 32u ? 0 : (int64_t)(((hi >> (k - 1u)) + 1u) >> 1);
+}
+
+uint32_t q_recip_u32(uint32_t d)
+{
+    /* issue 12 item 4, fourth round: a reciprocal instead of a 64-bit division (__aeabi_ldivmod,
+     * ~65 Cortex-M4 instructions; the M4 divides only 32 by 32 bits). Seed from the 32-bit divider
+     * on d's top 16 bits, rounded up so that the seed stays below: r0 = 2^63/d (1 - y),
+     * 0 <= y < 2^-14; then r0 (1 + y + y^2), the series of 1/(1 - y) to its third term, leaves
+     * y^3 < 2^-42 and the truncations (each down): 2^63/d - 2 < r < 2^63/d (tests/test_fw_qmath.py
+     * holds every d at the 2^15 seed boundaries and a random sample to it) */
+    uint32_t r0 = (0xffffffffu / ((d >> 16) + 1u)) << 15;
+    uint64_t e = ((uint64_t)1 << 63) - (uint64_t)d * r0;    /* 2^63 y, in [0, 2^49) */
+    uint32_t y = (uint32_t)(e >> 17);                      /* y in Q46, < 2^32 */
+    uint32_t y2 = (uint32_t)(((uint64_t)y * y) >> 46);     /* y^2 in Q46 */
+    return r0 + (uint32_t)(((uint64_t)r0 * (y + y2)) >> 46);
 }
 
 uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)

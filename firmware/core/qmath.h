@@ -16,10 +16,17 @@ int32_t q_log2_u32_q24(uint32_t v, unsigned frac);
 /* 2^(y * 2^-24) as Q(out_frac), rounded; saturates at INT64_MAX, underflows to 0. out_frac <= 62. */
 int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac);
 
+/* 2^(y * 2^-30) as Q(out_frac) for |y| < 2^61, rounded; as q_exp2_q24 (which is it at y_q24 2^6) */
+int64_t q_exp2_q30(int64_t y_q30, unsigned out_frac);
+
 /* |x|^eta for x in Q28 (deg) and eta in Q24 (eta > 0), as Q30. 0 for x == 0. */
 int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24);
 /* |x|^1.5 in Q30 for x in Q28: q_pow_abs_q30 at eta = 1.5 without log2 / exp2 */
 int64_t q_pow15_abs_q30(int32_t x_q28);
+
+/* 2^63 / d for d in [2^31, 2^32), from below: 2^63/d - 2 < result < 2^63/d (a Q32 reciprocal of
+ * d 2^-31 in [1, 2)); one 32-bit division and three 32x32 products, no 64-bit division */
+uint32_t q_recip_u32(uint32_t d);
 
 /* round(a * b / c) on unsigned 64-bit operands with a 128-bit intermediate; *ovf set (and the
  * result undefined) when c == 0 or the quotient does not fit in int64. Load-time only. */

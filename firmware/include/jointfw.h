@@ -141,6 +141,13 @@ typedef struct {
     int32_t kp_dob_q20;          /* PD_VS_DOB's Kp + J w_c^2, Nm/rad               */
     int32_t kd_dob_q20;          /* PD_VS_DOB's Kd + 2 J w_c, Nm s/rad             */
     uint8_t eta_is_1p5;          /* eta is exactly 1.5 (Table II): |x|^eta as |x| sqrt|x| */
+    uint8_t mu_is_m2;            /* mu is exactly -2 (Table II): V^-mu |w|^mu as (V/|w|)^2  */
+    uint32_t stribeck_c_m;       /* mu = -2: V sqrt(log2 e) = c_m 2^(62 - stribeck_k_sh), c_m
+                                    in [2^31, 2^32)                                */
+    int32_t stribeck_k_sh;       /* mu = -2: V sqrt(log2 e) / |w| in Q29 is c_m 2^63/m >>
+                                    (this - n) for |w| = m 2^-(22+n), m in [2^31, 2^32) */
+    int32_t stribeck_w0_q22;     /* mu = -2: V / sqrt(32 ln 2), rad/s: below it exp(-(V/w)^2)
+                                    < 2^-32, 0 in Q30                              */
 } jfw_config_t;
 
 typedef struct {

@@ -147,6 +147,7 @@ BLOCK_FNS: dict[str, BlockFn] = {
     "q_exp2_q24": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_exp2_q24(_s32(w[0]), int(w[1]))),
     "q_pow_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow_abs_q30(_s32(w[0]), _s32(w[1]))),
     "q_pow15_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow15_abs_q30(_s32(w[0]))),
+    "q_recip_u32": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_recip_u32(int(w[0]))),),
     "q_sadd": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_sadd(_s32(w[0]), _s32(w[1]))),),
     "q_ssub": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_ssub(_s32(w[0]), _s32(w[1]))),),
     "q_smul": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_smul(_s32(w[0]), _s32(w[1]), int(w[2]))),),
@@ -234,6 +235,9 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
                                for eta in (0.5, 1.0, 1.5, 2.0) for s in (1, -1)])
     p15 = np.unique(np.concatenate([px, np.round(np.logspace(0, 31, 2000, base=2.0)).astype(np.int64) - 1]))
     pow15_args = np.concatenate([p15, -p15, [i32[0], i32[1], 0]])[:, None]
+    rk = np.arange(1, 1 << 15, 16, dtype=np.int64) << 16
+    recip_args = np.concatenate([(1 << 31) + rk - 1, (1 << 31) + rk, [1 << 31, (1 << 32) - 1, 0, 1],
+                                 rng.integers(1 << 31, 1 << 32, 2000)])[:, None]
     edge = np.array([i32[0], i32[0] + 1, -1, 0, 1, i32[1] - 1, i32[1]], dtype=np.int64)
     pairs = np.concatenate([np.stack(np.meshgrid(edge, edge), axis=-1).reshape(-1, 2),
                             rng.integers(*i32, (2000, 2), endpoint=True)])
@@ -253,6 +257,7 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
         block_case("q_exp2_q24 (sweep)", "q_exp2_q24", p, thin(exp_args)),
         block_case("q_pow_abs_q30 (eta 0.5..2)", "q_pow_abs_q30", p, thin(pow_args)),
         block_case("q_pow15_abs_q30 (both signs, the int32 range)", "q_pow15_abs_q30", p, thin(pow15_args)),
+        block_case("q_recip_u32 (the seed's boundaries + random)", "q_recip_u32", p, thin(recip_args)),
         block_case("q_sadd (corners + random)", "q_sadd", p, thin(pairs)),
         block_case("q_ssub (corners + random)", "q_ssub", p, thin(pairs)),
         block_case("q_smul (corners + random)", "q_smul", p, thin(smul)),
@@ -261,6 +266,9 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
     ]
     for mu in (-2.0, -1.0, 0.5, 2.0):
         cases.append(block_case(f"stribeck_exp_q30 (mu {mu})", "stribeck_exp_q30", replace(p, mu=mu), thin(w)))
+    for v in (1e-3, 1000.0):          # mu = -2's reciprocal path: its shifts depend on V
+        cases.append(block_case(f"stribeck_exp_q30 (mu -2, V {v:g})", "stribeck_exp_q30",
+                                replace(p, mu=-2.0, v_s_per_rad=v), thin(w)))
     for seed, amp in ((0, 300.0), (1, 50.0), (2, 5.0), (3, 400.0)):
         tau = np.round(torque_history(seed, 4000, amp) * 2**16).astype(np.int64)[:seq(4000)]
         cases.append(block_case(f"vs (seed {seed}, {amp:g} Nm)", "vs", p, tau[:, None]))

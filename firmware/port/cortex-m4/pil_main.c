@@ -237,6 +237,7 @@ static const block_shape_t BLOCK_SHAPES[] = {
     {1, 1},   /* 17 q_sneg */
     {4, 1},   /* 18 dob (state): omega, vel_ref, u_applied, tau_ff_applied -> d^ (issue 11) */
     {1, 2},   /* 19 q_pow15_abs_q30: x -> int64 (eta = 1.5, issue 12 item 4) */
+    {1, 1},   /* 20 q_recip_u32: d -> 2^63/d (issue 12 item 4, fourth round) */
 };
 #define N_BLOCKS (sizeof BLOCK_SHAPES / sizeof BLOCK_SHAPES[0])
 
@@ -340,6 +341,9 @@ static void call_block(uint32_t id, const jfw_config_t *c, block_state_t *s, con
     }
     case 19u:
         put64(o, jfw_q_pow15_abs_q30(a));
+        break;
+    case 20u:
+        o[0] = jfw_q_recip_u32(w[0]);
         break;
     default:
         break;
