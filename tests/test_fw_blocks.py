@@ -308,25 +308,28 @@ def test_virtual_sensor_matches_float_for_other_hysteresis_shapes(eta, psi, xi):
 
 @pytest.mark.parametrize("seed,amp", [(0, 300.0), (3, 400.0), (6, 5000.0)])
 def test_virtual_sensor_with_the_kept_torque_is_bit_identical(fw, seed, amp):
-    """jfw_step keeps w alpha(D~) + (1-w) beta(x) in its state for the next entry check (issue 12
-    item 4): the solve with that value must be the solve that evaluates it, step for step, and
-    the kept value must be the torque at the new state, also where x was clamped to x_sat or the
+    """jfw_step keeps w alpha(D~) + (1-w) beta(x) in its state for the next entry check, and k3 D~^2,
+    k3 x^2 for the first iteration (issue 12 item 4): the solve with them must be the solve that
+    evaluates them, step for step, and the kept values must be those at the new state, also where x was clamped to x_sat or the
     torque is far beyond the saturation (amp 5000 Nm: large solves, clamped states)."""
     ffi, lib, cfg, qp = fw
     tau_q = np.round(torque_history(seed, 3000, amp) * 2**16).astype(int)
     xa, da, xb, db = (ffi.new("int32_t *") for _ in range(4))
-    ita, itb, tau = ffi.new("uint8_t *"), ffi.new("uint8_t *"), ffi.new("int64_t *")
+    ita, itb, kept = ffi.new("uint8_t *"), ffi.new("uint8_t *"), ffi.new("jfw_vs_kept_t *")
     clamped = 0
     for q in tau_q:
         a = lib.jfw_vs_update_iter(cfg, xa, da, int(q), ita, ffi.NULL)
-        b = lib.jfw_vs_update_iter(cfg, xb, db, int(q), itb, tau)
+        b = lib.jfw_vs_update_iter(cfg, xb, db, int(q), itb, kept)
         assert (a, xa[0], da[0], ita[0]) == (b, xb[0], db[0], itb[0])
         clamped += abs(xb[0]) == cfg.x_sat_q28
         # the kept torque is the entry check's evaluation at the new state: w alpha(D) + (1-w)
         # alpha(x), rounded once from Q40 (hysteresis.c torque_q16)
         ref = (cfg.w_q24 * lib.jfw_alpha_q16(cfg, db[0]) + cfg.one_minus_w_q24 * lib.jfw_alpha_q16(cfg, xb[0])
                + (1 << 23)) >> 24
-        assert tau[0] == ref
+        assert kept.tau_q16 == ref
+        # and k3 D^2, k3 x^2 at it (hysteresis.c k3d2_q14: D^2 rounded to Q30, k3 D^2 to Q14)
+        for v, k in ((db[0], kept.k3d2_q14), (xb[0], kept.k3x2_q14)):
+            assert k == (cfg.k3_q12 * ((v * v + (1 << 25)) >> 26) + (1 << 27)) >> 28
     assert amp < 1000 or clamped > 0
 
 

@@ -32,10 +32,10 @@ int64_t jfw_alpha_q16(const jfw_config_t *cfg, int64_t d_q28);
 /* step 4, eqs. (13)-(16): updates *x_q28, *delta_q28; returns D~_k, deg Q28 */
 int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16);
 /* the same, and *iterations (if not NULL) = the iterations of the solve (0 .. JFW_VS_MAX_ITER);
- * tau_q16, if not NULL, is w alpha(*delta) + (1-w) beta(*x) on entry (the step keeps it in its
- * state) and is updated with them; NULL: evaluated here */
+ * kept, if not NULL, holds w alpha(*delta) + (1-w) beta(*x), k3 (*delta)^2 and k3 (*x)^2 on entry
+ * (the step keeps them in its state) and is updated with them; NULL: evaluated here */
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
-                           uint8_t *iterations, int64_t *tau_q16);
+                           uint8_t *iterations, jfw_vs_kept_t *kept);
 /* step 5, (17)/(26)/(27) + saturation: u, Nm Q16 (PD_VS_DOB: as PD_VS, the step passes
  * tau_ff + d^ as tau_ff) */
 int32_t jfw_control_law(const jfw_config_t *cfg, uint8_t mode, int32_t pos_ref_q24,

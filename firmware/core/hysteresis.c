@@ -101,7 +101,7 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
 }
 
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
-                           uint8_t *iterations, int64_t *tau_q16)
+                           uint8_t *iterations, jfw_vs_kept_t *kept)
 {
     if (iterations) {
         *iterations = 0;
@@ -113,8 +113,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* the torque at the state: the step keeps it from the last solve's last evaluation (issue 12
      * item 4: the entry check of every step was a torque evaluation, ~80 Cortex-M4 instructions) */
     int64_t tau;
-    if (tau_q16) {
-        tau = *tau_q16;
+    if (kept) {
+        tau = kept->tau_q16;
     } else {
         pt = vs_point(cfg, d0, x0);
         tau = torque_q16(cfg, &pt);
@@ -125,8 +125,14 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
     const int dir = dtau > 0 ? 1 : -1;
-    if (tau_q16) {
-        pt = vs_point(cfg, d0, x0);        /* F' and F'' of the first iteration */
+    if (kept) {
+        /* F' and F'' of the first iteration at the state, whose k3 D^2 and k3 x^2 the last solve
+         * evaluated (issue 12 item 4, fourth round: ~50 Cortex-M4 instructions per solve); D~_{k-1}
+         * and x are within +-2 deg, so the point is them unclamped */
+        pt.d = d0;
+        pt.x = x0;
+        pt.k3d2 = kept->k3d2_q14;
+        pt.k3x2 = kept->k3x2_q14;
     }
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
     int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
@@ -211,13 +217,15 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
     *delta_q28 = d;
-    if (tau_q16) {
+    if (kept) {
         /* the last evaluation was at (d, x1) unless the loop ran out or x1 was clamped */
         if (d_tau != d || *x_q28 != x1) {
             pt = vs_point(cfg, d, *x_q28);
             tau = torque_q16(cfg, &pt);
         }
-        *tau_q16 = tau;
+        kept->tau_q16 = tau;
+        kept->k3d2_q14 = pt.k3d2;
+        kept->k3x2_q14 = pt.k3x2;
     }
     return *delta_q28;
 }

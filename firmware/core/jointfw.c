@@ -187,7 +187,7 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     /* 4. virtual sensor (13)-(16) */
     uint8_t vs_iter = 0;
     int32_t delta = jfw_vs_update_iter(c, &st->x_q28, &st->delta_prev_q28, r, &vs_iter,
-                                       &st->vs_tau_q16);
+                                       &st->vs_kept);
     /* 3b. the disturbance observer of PD_VS_DOB; off in the other modes (it restarts at d^ = 0
      * when the mode comes back) */
     int32_t tff = in->tau_ff_q16;

@@ -150,6 +150,15 @@ typedef struct {
                                     < 2^-32, 0 in Q30                              */
 } jfw_config_t;
 
+/* what the virtual sensor's last solve evaluated at the state (D~_{k-1}, x) and the next solve
+ * starts from (issue 12 item 4): its torque for the entry check and k3 D^2, k3 x^2 for the first
+ * iteration's F' and F''; all 0 at the zero state */
+typedef struct {
+    int64_t tau_q16;             /* w alpha(D~_{k-1}) + (1-w) beta(x), Nm          */
+    int64_t k3d2_q14;            /* k3 D~_{k-1}^2, Nm/deg                          */
+    int64_t k3x2_q14;            /* k3 x^2, Nm/deg                                 */
+} jfw_vs_kept_t;
+
 typedef struct {
     int64_t pll_pos_q40;         /* PLL position, rad                              */
     int64_t pll_vel_q40;         /* PLL velocity, rad/s                            */
@@ -158,8 +167,8 @@ typedef struct {
     int32_t r_prev_q16;          /* r_{k-1}, Nm                                    */
     int32_t delta_prev_q28;      /* D~_{k-1}, deg                                  */
     int32_t x_q28;               /* hysteresis state x, deg (16)                   */
-    int64_t vs_tau_q16;          /* w alpha(D~_{k-1}) + (1-w) beta(x), Nm: the virtual sensor's
-                                    entry check without a torque evaluation (0 at the zero state) */
+    jfw_vs_kept_t vs_kept;       /* the virtual sensor's torque and k3 D^2, k3 x^2 at the state:
+                                    its entry check and first iteration without an evaluation */
     int32_t u_hist_q16[JFW_MAX_DELAY + 1]; /* u_hist[i] = u_{k-1-i}, Nm            */
     int32_t tff_hist_q16[JFW_MAX_DELAY + 1]; /* the host's tau_ff beside u_hist, Nm  */
     int64_t dob_p_q40;           /* disturbance observer: momentum of the tracking error, N m s */
