@@ -195,7 +195,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                  * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
                  * Nm Q44, / F' Q16 -> Q28 */
                 int64_t n2 = q_rshr64(n * n, 28);
-                int64_t c = q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
+                /* n2 = 0 (|n| < 2^13.5: a step after the first, mostly) makes c 0: F'' is not
+                 * evaluated (issue 12 item 4, fourth round) */
+                int64_t c = n2 == 0 ? 0 : q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
                 if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
                     /* both in int32: the same truncated quotient from the 32-bit divider */
                     dn -= (c == (int32_t)c && fp == (int32_t)fp) ? (int32_t)c / (int32_t)fp : c / fp;
