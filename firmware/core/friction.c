@@ -17,7 +17,7 @@ static int64_t abs_omega(int32_t omega_q22)
     return omega_q22 < 0 ? -(int64_t)omega_q22 : (int64_t)omega_q22;
 }
 
-int32_t jfw_sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
+static int32_t sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
 {
     int64_t a = abs_omega(omega_q22);
     /* gamma log2e |w|: Q16 * Q22 = Q38 -> Q24 */
@@ -57,7 +57,7 @@ static int32_t stribeck_exp_m2_q30(const jfw_config_t *cfg, uint32_t a)
     return (int32_t)q_exp2_q30(-arg_q30, 30u);
 }
 
-int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
+static int32_t stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
 {
     int64_t a = abs_omega(omega_q22);
     if (cfg->mu_is_m2) {
@@ -82,13 +82,26 @@ int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
     return (int32_t)q_exp2_q24((int32_t)-arg, 30u);
 }
 
+/* the blocks for the tests; jfw_friction_q16 calls the static ones, which the compiler may inline
+ * (issue 12 item 4, fourth round: an exported function called in its own file stays a call in
+ * the -fPIC x86-64 library, ~20 instructions per step) */
+int32_t jfw_sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
+{
+    return sigmoid_q30(cfg, omega_q22);
+}
+
+int32_t jfw_stribeck_exp_q30(const jfw_config_t *cfg, int32_t omega_q22)
+{
+    return stribeck_exp_q30(cfg, omega_q22);
+}
+
 int32_t jfw_friction_q16(const jfw_config_t *cfg, int32_t omega_q22)
 {
     if (omega_q22 == 0) {
         return 0;          /* sig(0) = 0 and B 0 = 0: a joint at rest skips the exponentials */
     }
-    int64_t sig = jfw_sigmoid_q30(cfg, omega_q22);
-    int64_t es = jfw_stribeck_exp_q30(cfg, omega_q22);
+    int64_t sig = sigmoid_q30(cfg, omega_q22);
+    int64_t es = stribeck_exp_q30(cfg, omega_q22);
     int64_t c = (int64_t)cfg->fc_q16 + q_rshr64((int64_t)cfg->fs_q16 * es, 30);   /* < 2^32 */
     /* magnitude on |w|, sign last: f stays exactly odd under the round-half-up rule */
     int64_t fm = q_rshr64(q_abs64(sig) * c, 30);                                   /* (3), Q16 */

@@ -112,7 +112,7 @@ static jfw_err_t limit_fault(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
     return err;
 }
 
-jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count)
+static jfw_err_t check_encoder(const jfw_joint_t *j, int32_t enc_count)
 {
     if (!j) {
         return JFW_E_INPUT_NULL;
@@ -123,7 +123,7 @@ jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count)
     return JFW_OK;
 }
 
-jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode)
+static jfw_err_t check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode)
 {
     if (!j) {
         return JFW_E_INPUT_NULL;
@@ -139,6 +139,18 @@ jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t 
         return JFW_E_INPUT_RANGE;
         }
     return JFW_OK;
+}
+
+/* the port's checks; jfw_step calls the static ones, which the compiler may inline (an exported
+ * function called in its own file stays a call in the -fPIC x86-64 library, issue 12 item 4) */
+jfw_err_t jfw_check_encoder(const jfw_joint_t *j, int32_t enc_count)
+{
+    return check_encoder(j, enc_count);
+}
+
+jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t vel_ref_q22, uint8_t mode)
+{
+    return check_setpoint(j, pos_ref_q24, vel_ref_q22, mode);
 }
 
 jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
@@ -157,9 +169,9 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     if (in->mode > JFW_MODE_PD_VS_DOB) {
         return reject(j, out, JFW_E_INPUT_MODE);
     }
-    jfw_err_t e = jfw_check_encoder(j, in->enc_count);
+    jfw_err_t e = check_encoder(j, in->enc_count);
     if (e == JFW_OK) {
-        e = jfw_check_setpoint(j, in->pos_ref_q24, in->vel_ref_q22, in->mode);
+        e = check_setpoint(j, in->pos_ref_q24, in->vel_ref_q22, in->mode);
     }
     if (e != JFW_OK) {
         return reject(j, out, e);

@@ -84,7 +84,7 @@ int32_t q_log2_u32_q24(uint32_t v, unsigned frac)
 
 /* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta and the Stribeck
  * term at mu = -2 on their Q30 exponents */
-int64_t q_exp2_q30(int64_t y_q30, unsigned out_frac)
+static int64_t exp2_q30(int64_t y_q30, unsigned out_frac)
 {
     int32_t n = (int32_t)(y_q30 >> 30);                /* floor */
     int32_t f30 = (int32_t)(y_q30 - q_lsh64(n, 30));   /* [0, 2^30) */
@@ -105,9 +105,14 @@ int64_t q_exp2_q30(int64_t y_q30, unsigned out_frac)
     return q_rshr64(m, (unsigned)-sh);
 }
 
+int64_t q_exp2_q30(int64_t y_q30, unsigned out_frac)
+{
+    return exp2_q30(y_q30, out_frac);
+}
+
 int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
 {
-    return q_exp2_q30(q_lsh64(y_q24, 6), out_frac);
+    return exp2_q30(q_lsh64(y_q24, 6), out_frac);
 }
 
 int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
@@ -126,7 +131,7 @@ int64_t q_pow_abs_q30(int32_t x_q28, int32_t eta_q24)
     if (e > (int64_t)31 * ((int64_t)1 << 30)) {
         return INT64_MAX;
     }
-    return q_exp2_q30(e, 30u);
+    return exp2_q30(e, 30u);
 }
 
 /* round(a b 2^-s) for a b < 2^63 - 2^(s-1): one UMULL on Cortex-M4 */
