@@ -160,14 +160,13 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
      * and F'' there reuse the check's point */
     int64_t f = -dtau0;
     int32_t d_tau = d0;                    /* the D that tau was evaluated at */
-    for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
-        if (iterations) {
-            *iterations = (uint8_t)(it + 1);
-        }
+    int it = 0;                            /* iterations begun: the count the caller is told */
+    while (it < JFW_VS_MAX_ITER) {
+        it++;
         if (d == edge) {
             edge_open = false;
         }
-        if (it > 0) {
+        if (it > 1) {
             pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
             tau = torque_q16(cfg, &pt);
             d_tau = d;
@@ -215,6 +214,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             break;
         }
         d = (int32_t)dn;                          /* in [lo, hi]: int32 */
+    }
+    if (iterations) {
+        *iterations = (uint8_t)it;         /* once, not per iteration (issue 12 item 4) */
     }
     int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);

@@ -181,21 +181,6 @@ int64_t q_pow15_abs_q30(int32_t x_q28)
     return k > 32u ? 0 : (int64_t)(((hi >> (k - 1u)) + 1u) >> 1);
 }
 
-uint32_t q_recip_u32(uint32_t d)
-{
-    /* issue 12 item 4, fourth round: a reciprocal instead of a 64-bit division (__aeabi_ldivmod,
-     * ~65 Cortex-M4 instructions; the M4 divides only 32 by 32 bits). Seed from the 32-bit divider
-     * on d's top 16 bits, rounded up so that the seed stays below: r0 = 2^63/d (1 - y),
-     * 0 <= y < 2^-14; then r0 (1 + y + y^2), the series of 1/(1 - y) to its third term, leaves
-     * y^3 < 2^-42 and the truncations (each down): 2^63/d - 2 < r < 2^63/d (tests/test_fw_qmath.py
-     * holds every d at the 2^15 seed boundaries and a random sample to it) */
-    uint32_t r0 = (0xffffffffu / ((d >> 16) + 1u)) << 15;
-    uint64_t e = ((uint64_t)1 << 63) - (uint64_t)d * r0;    /* 2^63 y, in [0, 2^49) */
-    uint32_t y = (uint32_t)(e >> 17);                      /* y in Q46, < 2^32 */
-    uint32_t y2 = (uint32_t)(((uint64_t)y * y) >> 46);     /* y^2 in Q46 */
-    return r0 + (uint32_t)(((uint64_t)r0 * (y + y2)) >> 46);
-}
-
 uint64_t q_umuldiv(uint64_t a, uint64_t b, uint64_t c, bool *ovf)
 {
     *ovf = false;
