@@ -103,9 +103,6 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
                            uint8_t *iterations, jfw_vs_kept_t *kept)
 {
-    if (iterations) {
-        *iterations = 0;
-    }
     /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
      * compares and the products with them are 32-bit on Cortex-M4 */
     const int32_t d0 = *delta_q28, x0 = *x_q28;
@@ -122,6 +119,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     const int64_t dtau0 = (int64_t)r_q16 - tau;
     int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
+        if (iterations) {
+            *iterations = 0;
+        }
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
     const int dir = dtau > 0 ? 1 : -1;

@@ -95,6 +95,7 @@ jfw_err_t jfw_clear_fault(jfw_joint_t *j)
 
 static jfw_err_t reject(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
 {
+    *out = (jfw_outputs_t){0};                       /* torque 0 on every error path */
     /* While in fault last_error keeps the fault's cause (310, 330, ...): the emergency frame and
      * a later diagnosis need it, and every refused step would otherwise replace it with 302. */
     if (err != JFW_E_FAULT_ACTIVE) {
@@ -104,7 +105,8 @@ static jfw_err_t reject(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
     return err;
 }
 
-/* A limit on the measured state was exceeded: latch the fault, torque stays 0 (out is zeroed). */
+/* A limit on the measured state was exceeded: latch the fault, torque stays 0 (the caller zeroed
+ * out before it set the values that say why). */
 static jfw_err_t limit_fault(jfw_joint_t *j, jfw_outputs_t *out, jfw_err_t err)
 {
     jfw_fault(j, (int32_t)err);
@@ -158,7 +160,8 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     if (!j || !in || !out) {
         return JFW_E_INPUT_NULL;
     }
-    *out = (jfw_outputs_t){0};                       /* torque 0 on every error path */
+    /* out is zeroed on each error path and written whole at the end of a step (issue 12 item 4,
+     * fourth round: not zeroed and then written again) */
     if (j->status == JFW_STATUS_UNCONFIGURED) {
         return reject(j, out, JFW_E_NOT_CONFIGURED);
     }
@@ -183,6 +186,7 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     int64_t theta_q40 = jfw_enc_theta_q40(c, in->enc_count);
     int32_t theta_q24 = q_sat32(q_rshr64(theta_q40, 16));
     if (theta_q24 < c->theta_min_q24 || theta_q24 > c->theta_max_q24) {
+        *out = (jfw_outputs_t){0};
         out->theta_q24 = theta_q24;                     /* why, for the port's EMCY detail */
         return limit_fault(j, out, JFW_E_LIMIT_POSITION);
     }
@@ -190,6 +194,7 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     int32_t omega_pd;
     int32_t omega_obs = jfw_pll_update(c, st, theta_q40, &omega_pd);
     if (omega_pd > c->omega_max_q22 || omega_pd < -c->omega_max_q22) {
+        *out = (jfw_outputs_t){0};
         out->theta_q24 = theta_q24;
         out->omega_q22 = omega_pd;
         return limit_fault(j, out, JFW_E_LIMIT_VELOCITY);
@@ -231,13 +236,8 @@ jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
     st->started = 1;
     j->status = JFW_STATUS_RUNNING;
 
-    out->tau_cmd_q16 = u;
-    out->theta_q24 = theta_q24;
-    out->omega_q22 = omega_pd;
-    out->tau_obs_q16 = r;
-    out->torsion_q28 = delta;
-    out->saturated = sat;
-    out->status = j->status;
-    out->vs_iterations = vs_iter;
+    *out = (jfw_outputs_t){.tau_cmd_q16 = u, .theta_q24 = theta_q24, .omega_q22 = omega_pd,
+                           .tau_obs_q16 = r, .torsion_q28 = delta, .saturated = sat,
+                           .status = j->status, .vs_iterations = vs_iter};
     return JFW_OK;
 }
