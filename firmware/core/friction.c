@@ -104,7 +104,10 @@ int32_t jfw_friction_q16(const jfw_config_t *cfg, int32_t omega_q22)
     int64_t es = stribeck_exp_q30(cfg, omega_q22);
     int64_t c = (int64_t)cfg->fc_q16 + q_rshr64((int64_t)cfg->fs_q16 * es, 30);   /* < 2^32 */
     /* magnitude on |w|, sign last: f stays exactly odd under the round-half-up rule */
-    int64_t fm = q_rshr64(q_abs64(sig) * c, 30);                                   /* (3), Q16 */
+    int64_t asig = q_abs64(sig);
+    /* sig = 1 (gamma |w| log2 e >= 32: |w| > 0.044 rad/s at Table II) leaves c itself, exactly:
+     * no 64-bit product (issue 12 item 4, fourth round) */
+    int64_t fm = asig == ONE_Q30 ? c : q_rshr64(asig * c, 30);                     /* (3), Q16 */
     int64_t fv = q_rshr64((int64_t)cfg->b_q16 * abs_omega(omega_q22), 22);         /* B |w| */
     return q_sat32(omega_q22 < 0 ? -(fm + fv) : fm + fv);
 }
