@@ -103,6 +103,15 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
                            uint8_t *iterations, jfw_vs_kept_t *kept)
 {
+    /* the step's entry check first, before anything the solve needs: the compiler can return from
+     * it without the solve's frame (issue 12 item 4, fourth round: half of Fig. 6's steps, the
+     * joint at rest, end here) */
+    if (kept && q_abs64((int64_t)r_q16 - kept->tau_q16) <= VS_F_TOL_Q16) {
+        if (iterations) {
+            *iterations = 0;
+        }
+        return *delta_q28;
+    }
     /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
      * compares and the products with them are 32-bit on Cortex-M4 */
     const int32_t d0 = *delta_q28, x0 = *x_q28;
