@@ -22,11 +22,12 @@ int32_t jfw_pll_update(const jfw_config_t *cfg, jfw_state_t *st, int64_t theta_q
     if (!st->started) {
         st->pll_pos_q40 = theta_q40;
         st->pll_vel_q40 = 0;
+        st->pll_vel_q22 = 0;
         *omega_pd_q22 = 0;
         return 0;
     }
     /* pos += Ts vel: Q36 * Q22 = Q58 -> Q40 (vel rounded to Q22 first: 1e-10 rad per step) */
-    int32_t vel_q22 = q_sat32(q_rshr64(st->pll_vel_q40, 18));
+    int32_t vel_q22 = st->pll_vel_q22;   /* q_sat32(q_rshr64(pll_vel_q40, 18)), from the last step */
     st->pll_pos_q40 += q_rshr64((int64_t)cfg->ts_q36 * vel_q22, 18);
     /* e in Q32 (+-0.5 rad = +-1300 counts of tracking error before it clips) */
     int32_t e_q32 = q_sat32(q_rshr64(theta_q40 - st->pll_pos_q40, 8));
@@ -34,6 +35,7 @@ int32_t jfw_pll_update(const jfw_config_t *cfg, jfw_state_t *st, int64_t theta_q
     st->pll_vel_q40 = q_clamp64(st->pll_vel_q40 + q_rshr64((int64_t)cfg->pll_g2_q16 * e_q32, 8),
                                 -PLL_VEL_LIM_Q40, PLL_VEL_LIM_Q40);      /* Q48 -> Q40 */
     int32_t omega_obs = q_sat32(q_rshr64(st->pll_vel_q40, 18));
+    st->pll_vel_q22 = omega_obs;          /* issue 12 item 4, fourth round: kept, not rounded again */
     /* The integrator state lags by 2a/bw under an acceleration a: fine for the observer (its own
      * lag 1/L is as long), too late for the Kd term. vel + 2 bw e, the derivative of the position
      * estimate, has no steady lag (ARCHITECTURE.md step 2). Q16 * Q32 = Q48 -> Q22. */

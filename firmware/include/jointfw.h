@@ -162,6 +162,8 @@ typedef struct {
 typedef struct {
     int64_t pll_pos_q40;         /* PLL position, rad                              */
     int64_t pll_vel_q40;         /* PLL velocity, rad/s                            */
+    int32_t pll_vel_q22;         /* pll_vel_q40 rounded to Q22 and saturated, rad/s: the next
+                                    prediction's velocity without its rounding again */
     int64_t p_obs_q40;           /* generalized momentum estimate p~, N m s (10)   */
     int32_t omega_prev_q22;      /* omega_obs_{k-1}, rad/s                         */
     int32_t r_prev_q16;          /* r_{k-1}, Nm                                    */
