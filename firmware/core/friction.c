@@ -32,7 +32,7 @@ static int32_t sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
     return (int32_t)(omega_q22 < 0 ? -s : s);
 }
 
-/* mu = -2 (Table II): exp(-(V/|w|)^2) = 2^-(k^2), k = V sqrt(log2 e) / |w| from one reciprocal
+/* eq. (3)'s exp(-V^-mu |w|^mu) at mu = -2 (Table II): exp(-(V/|w|)^2) = 2^-(k^2), k = V sqrt(log2 e) / |w| from one reciprocal
  * of |w| (issue 12 item 4, fourth round: log2 and exp2 of the general path were ~1/5 of a moving
  * joint's step on Cortex-M4). k is Q29 (< 2^32: k < sqrt(32) above w0), k^2 a Q30 exponent, so
  * no Q24 rounding of t: 2^63/m (2^-31 relative), c_m (2^-31) and k's rounding (half an LSB of
