@@ -101,10 +101,16 @@ int32_t jfw_vs_update(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q2
 }
 
 int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *delta_q28, int32_t r_q16,
-                           uint8_t *iterations, int64_t *tau_q16)
+                           uint8_t *iterations, jfw_vs_kept_t *kept)
 {
-    if (iterations) {
-        *iterations = 0;
+    /* the step's entry check first, before anything the solve needs: the compiler can return from
+     * it without the solve's frame (issue 12 item 4, fourth round: half of Fig. 6's steps, the
+     * joint at rest, end here) */
+    if (kept && q_abs64((int64_t)r_q16 - kept->tau_q16) <= VS_F_TOL_Q16) {
+        if (iterations) {
+            *iterations = 0;
+        }
+        return *delta_q28;
     }
     /* D, the bracket and its far end are int32 (within +-2 deg, or D~_{k-1} itself): their
      * compares and the products with them are 32-bit on Cortex-M4 */
@@ -113,8 +119,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     /* the torque at the state: the step keeps it from the last solve's last evaluation (issue 12
      * item 4: the entry check of every step was a torque evaluation, ~80 Cortex-M4 instructions) */
     int64_t tau;
-    if (tau_q16) {
-        tau = *tau_q16;
+    if (kept) {
+        tau = kept->tau_q16;
     } else {
         pt = vs_point(cfg, d0, x0);
         tau = torque_q16(cfg, &pt);
@@ -122,11 +128,20 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     const int64_t dtau0 = (int64_t)r_q16 - tau;
     int64_t dtau = dtau0;
     if (q_abs64(dtau) <= VS_F_TOL_Q16) {
+        if (iterations) {
+            *iterations = 0;
+        }
         return *delta_q28;                 /* D~_{k-1} is the root to the solve's tolerance */
     }
     const int dir = dtau > 0 ? 1 : -1;
-    if (tau_q16) {
-        pt = vs_point(cfg, d0, x0);        /* F' and F'' of the first iteration */
+    if (kept) {
+        /* F' and F'' of the first iteration at the state, whose k3 D^2 and k3 x^2 the last solve
+         * evaluated (issue 12 item 4, fourth round: ~50 Cortex-M4 instructions per solve); D~_{k-1}
+         * and x are within +-2 deg, so the point is them unclamped */
+        pt.d = d0;
+        pt.x = x0;
+        pt.k3d2 = kept->k3d2_q14;
+        pt.k3x2 = kept->k3x2_q14;
     }
     /* g = 1 - (psi sgn(dD x) + xi)|x|^eta, eq. (16); >= 0 inside +-x_sat, < 2 as psi, xi >= 0 */
     int64_t sgn = (x0 == 0) ? 0 : ((x0 > 0) == (dir > 0) ? 1 : -1);
@@ -154,14 +169,13 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
      * and F'' there reuse the check's point */
     int64_t f = -dtau0;
     int32_t d_tau = d0;                    /* the D that tau was evaluated at */
-    for (int it = 0; it < JFW_VS_MAX_ITER; it++) {
-        if (iterations) {
-            *iterations = (uint8_t)(it + 1);
-        }
+    int it = 0;                            /* iterations begun: the count the caller is told */
+    while (it < JFW_VS_MAX_ITER) {
+        it++;
         if (d == edge) {
             edge_open = false;
         }
-        if (it > 0) {
+        if (it > 1) {
             pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
             tau = torque_q16(cfg, &pt);
             d_tau = d;
@@ -189,7 +203,9 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                  * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
                  * Nm Q44, / F' Q16 -> Q28 */
                 int64_t n2 = q_rshr64(n * n, 28);
-                int64_t c = q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
+                /* n2 = 0 (|n| < 2^13.5: a step after the first, mostly) makes c 0: F'' is not
+                 * evaluated (issue 12 item 4, fourth round) */
+                int64_t c = n2 == 0 ? 0 : q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
                 if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
                     /* both in int32: the same truncated quotient from the 32-bit divider */
                     dn -= (c == (int32_t)c && fp == (int32_t)fp) ? (int32_t)c / (int32_t)fp : c / fp;
@@ -208,16 +224,21 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         }
         d = (int32_t)dn;                          /* in [lo, hi]: int32 */
     }
+    if (iterations) {
+        *iterations = (uint8_t)it;         /* once, not per iteration (issue 12 item 4) */
+    }
     int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
     *delta_q28 = d;
-    if (tau_q16) {
+    if (kept) {
         /* the last evaluation was at (d, x1) unless the loop ran out or x1 was clamped */
         if (d_tau != d || *x_q28 != x1) {
             pt = vs_point(cfg, d, *x_q28);
             tau = torque_q16(cfg, &pt);
         }
-        *tau_q16 = tau;
+        kept->tau_q16 = tau;
+        kept->k3d2_q14 = pt.k3d2;
+        kept->k3x2_q14 = pt.k3x2;
     }
     return *delta_q28;
 }

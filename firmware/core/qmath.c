@@ -39,17 +39,6 @@ static unsigned clz64(uint64_t v)   /* v != 0 */
 #endif
 }
 
-static unsigned clz32(uint32_t v)   /* v != 0 */
-{
-#if defined(__GNUC__) || defined(__clang__)
-    return (unsigned)__builtin_clz(v);
-#else
-    unsigned n = 0;
-    while (!(v & 0x80000000u)) { v <<= 1; n++; }
-    return n;
-#endif
-}
-
 /* log2(2^n m 2^-frac) in Q30 for the mantissa m in [2^30, 2^31) (Q30) */
 static int64_t log2_mant_q30(unsigned n, uint32_t m, unsigned frac)
 {
@@ -73,7 +62,7 @@ static int64_t log2_q30(uint64_t v, unsigned frac)
  * leading-zero count, which Cortex-M4 has as single instructions, not their 64-bit sequences */
 static int64_t log2_u32_q30(uint32_t v, unsigned frac)
 {
-    unsigned n = 31u - clz32(v);
+    unsigned n = 31u - q_clz32(v);
     return log2_mant_q30(n, n >= 30u ? v >> (n - 30u) : v << (30u - n), frac);
 }
 
@@ -93,7 +82,8 @@ int32_t q_log2_u32_q24(uint32_t v, unsigned frac)
     return q_sat32(q_rshr64(log2_u32_q30(v, frac), 6));
 }
 
-/* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta on its Q30 exponent */
+/* 2^(y 2^-30) as Q(out_frac) for |y| < 2^61: q_exp2_q24 on y_q24 2^6, |x|^eta and the Stribeck
+ * term at mu = -2 on their Q30 exponents */
 static int64_t exp2_q30(int64_t y_q30, unsigned out_frac)
 {
     int32_t n = (int32_t)(y_q30 >> 30);                /* floor */
@@ -113,6 +103,11 @@ static int64_t exp2_q30(int64_t y_q30, unsigned out_frac)
         return 0;
     }
     return q_rshr64(m, (unsigned)-sh);
+}
+
+int64_t q_exp2_q30(int64_t y_q30, unsigned out_frac)
+{
+    return exp2_q30(y_q30, out_frac);
 }
 
 int64_t q_exp2_q24(int32_t y_q24, unsigned out_frac)
@@ -163,7 +158,7 @@ int64_t q_pow15_abs_q30(int32_t x_q28)
      * |x| = 2^(n-28) m, m in [1, 2): 1/sqrt(m) from a degree-2 start (3e-3) and two Newton steps
      * r (3 - m r^2) / 2 (1.4e-5, then below the Q31 rounding), all on 32x32 products; ~1/4 of
      * log2 + exp2 and more accurate (gen_poly.py --check) */
-    unsigned n = 31u - clz32(ax);
+    unsigned n = 31u - q_clz32(ax);
     uint32_t m = n <= 30u ? ax << (30u - n) : ax >> 1;                  /* Q30 */
     uint32_t r = (uint32_t)horner_q30(RSQRT_P_Q30, QM_RSQRT_DEG, (int32_t)(m - (1u << 30))) << 1;  /* Q31, < 2^31 */
     r = rsqrt_newton(m, r);

@@ -141,18 +141,36 @@ typedef struct {
     int32_t kp_dob_q20;          /* PD_VS_DOB's Kp + J w_c^2, Nm/rad               */
     int32_t kd_dob_q20;          /* PD_VS_DOB's Kd + 2 J w_c, Nm s/rad             */
     uint8_t eta_is_1p5;          /* eta is exactly 1.5 (Table II): |x|^eta as |x| sqrt|x| */
+    uint8_t mu_is_m2;            /* mu is exactly -2 (Table II): V^-mu |w|^mu as (V/|w|)^2  */
+    uint32_t stribeck_c_m;       /* mu = -2: V sqrt(log2 e) = c_m 2^(62 - stribeck_k_sh), c_m
+                                    in [2^31, 2^32)                                */
+    int32_t stribeck_k_sh;       /* mu = -2: V sqrt(log2 e) / |w| in Q29 is c_m 2^63/m >>
+                                    (this - n) for |w| = m 2^-(22+n), m in [2^31, 2^32) */
+    int32_t stribeck_w0_q22;     /* mu = -2: V / sqrt(32 ln 2), rad/s: below it exp(-(V/w)^2)
+                                    < 2^-32, 0 in Q30                              */
 } jfw_config_t;
+
+/* what the virtual sensor's last solve evaluated at the state (D~_{k-1}, x) and the next solve
+ * starts from (issue 12 item 4): its torque for the entry check and k3 D^2, k3 x^2 for the first
+ * iteration's F' and F''; all 0 at the zero state */
+typedef struct {
+    int64_t tau_q16;             /* w alpha(D~_{k-1}) + (1-w) beta(x), Nm          */
+    int64_t k3d2_q14;            /* k3 D~_{k-1}^2, Nm/deg                          */
+    int64_t k3x2_q14;            /* k3 x^2, Nm/deg                                 */
+} jfw_vs_kept_t;
 
 typedef struct {
     int64_t pll_pos_q40;         /* PLL position, rad                              */
     int64_t pll_vel_q40;         /* PLL velocity, rad/s                            */
+    int32_t pll_vel_q22;         /* pll_vel_q40 rounded to Q22 and saturated, rad/s: the next
+                                    prediction's velocity without its rounding again */
     int64_t p_obs_q40;           /* generalized momentum estimate p~, N m s (10)   */
     int32_t omega_prev_q22;      /* omega_obs_{k-1}, rad/s                         */
     int32_t r_prev_q16;          /* r_{k-1}, Nm                                    */
     int32_t delta_prev_q28;      /* D~_{k-1}, deg                                  */
     int32_t x_q28;               /* hysteresis state x, deg (16)                   */
-    int64_t vs_tau_q16;          /* w alpha(D~_{k-1}) + (1-w) beta(x), Nm: the virtual sensor's
-                                    entry check without a torque evaluation (0 at the zero state) */
+    jfw_vs_kept_t vs_kept;       /* the virtual sensor's torque and k3 D^2, k3 x^2 at the state:
+                                    its entry check and first iteration without an evaluation */
     int32_t u_hist_q16[JFW_MAX_DELAY + 1]; /* u_hist[i] = u_{k-1-i}, Nm            */
     int32_t tff_hist_q16[JFW_MAX_DELAY + 1]; /* the host's tau_ff beside u_hist, Nm  */
     int64_t dob_p_q40;           /* disturbance observer: momentum of the tracking error, N m s */
