@@ -4,8 +4,10 @@
  * it is a system call of ~5 us, one of the three a lockstep driver makes per pass, and every guest
  * process shares one virtual CPU; on an ordinary host it is a ~20 ns vDSO call. On x86-64 with an
  * invariant TSC (CPUID 0x80000007 EDX bit 8) the clock is the TSC, converted with a rate measured
- * against CLOCK_MONOTONIC over 20 ms at init and re-anchored to CLOCK_MONOTONIC once per second
- * of TSC time (the rate then from the whole baseline), never going backwards. Elsewhere, or
+ * against CLOCK_MONOTONIC over 20 ms at init and re-anchored to CLOCK_MONOTONIC after as long
+ * as it has run, at most once a second of TSC time (the rate each time from the whole baseline;
+ * each anchor a pair of readings the TSC brackets), never going backwards: within ~10 us of
+ * CLOCK_MONOTONIC (clock_check). Elsewhere, or
  * without that CPU feature, it is CLOCK_MONOTONIC. The paced loop keeps CLOCK_MONOTONIC: it
  * sleeps with clock_nanosleep on that clock's absolute deadlines. */
 #ifndef FJ_CLOCK_H
