@@ -55,9 +55,9 @@ class LockstepBusDrivers:
 
     def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, ts_s: float, config: str,
                  check: Check | None = None) -> None:
-        self.pnode, self.raw, self.ts_s, self.config, self.check = pnode, raw_setpoints, ts_s, config, check
-        self.nj = _joints(pnode, raw_setpoints)
+        self.pnode, self.ts_s, self.config, self.check = pnode, ts_s, config, check
         self.raw = np.asarray(raw_setpoints, dtype=np.int64)
+        self.nj = _joints(pnode, raw_setpoints)
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
         pnode = self.pnode

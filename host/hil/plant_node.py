@@ -55,9 +55,9 @@ class PlantNode:
         self._groups = _GroupFrames(self.nodes) if grouped else None
         self._tq_name, tq_type = _TQ[grouped]
         self._tm_name, tm_type = _TM[grouped]
-        sig = wire.layout(self._tq_name).signals
-        self._i_tau, self._i_k = sig.index("tau_cmd_nm"), sig.index("cycle_index_lo")
-        self._k_mask = (1 << wire.layout(self._tq_name).widths[self._i_k]) - 1   # k mod 2^16, or 2
+        tq_lay = wire.layout(self._tq_name)
+        self._i_tau, self._i_k = tq_lay.signals.index("tau_cmd_nm"), tq_lay.signals.index("cycle_index_lo")
+        self._k_mask = (1 << tq_lay.widths[self._i_k]) - 1   # k mod 2^16, or 2
         self._tq_id = {wire.can_id(tq_type, n): n for n in self.nodes}
         self._emcy_id = {wire.can_id(Emcy, n): n for n in self.nodes}
         self._hb_id = {wire.can_id(Heartbeat, n): n for n in self.nodes}
@@ -86,6 +86,12 @@ class PlantNode:
         self.step_telemetry: dict[int, list[tuple[int, int, int, int]]] = {n: [] for n in self.nodes}
         self.replied = True           # whether the last lockstep period waited for TORQUE
 
+    def _next_counter(self) -> int:
+        """The E2E counter of this period's frames (one per period, shared by all of them)."""
+        c = self._ctr
+        self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+        return c
+
     def _send(self, cid: int, data: bytes) -> bool:
         try:
             self.bus.send(cid, data, True)
@@ -100,8 +106,7 @@ class PlantNode:
                       ) -> list[tuple[str, int | None, int, bytes]]:
         """The frames of period k in bus order: (stream, node, can_id, data); stream is
         "ENCODER", "SETPOINT" or "SYNC" (node None); grouped, "CYCLE" (node: the group)."""
-        k16, c = k & 0xFFFF, self._ctr
-        self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+        k16, c = k & 0xFFFF, self._next_counter()
         if self._groups is not None:
             return self._groups.frames(k, c, counts, setpoints, sync)
         frames = []
@@ -183,8 +188,7 @@ class PlantNode:
         k_tq = k & self._k_mask
         if self.injector is None and self._groups is None:
             # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
-            c = self._ctr
-            self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+            c = self._next_counter()
             pack, send = wire.pack_raw, self._send
             for i, n in enumerate(self.nodes):
                 cid = self._enc_id[n]
@@ -197,8 +201,7 @@ class PlantNode:
             self.replied = send(self._sync_id, pack("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id))
         elif self.injector is None:
             # layout 2's hot path: the CYCLE frames; waited on if every one went out
-            c = self._ctr
-            self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
+            c = self._next_counter()
             replied = True
             for _, cid, data in self._groups.packed(k, c, counts, setpoints):
                 replied = self._send(cid, data) and replied
@@ -263,7 +266,7 @@ class _GroupFrames:
     group, each node's count and references in its slot with its valid bits). The bit positions,
     widths and raw ranges are taken once from the DBC (wire.layout), and a frame is packed from
     its members' fields alone: wire.pack_raw's loop over all 21 signals of CYCLE was ~6 us of the
-    lockstep loop's per-period Python (tests/test_rig_protocol.py checks these bytes against
+    lockstep loop's per-period Python (tests/test_wire_fast.py checks these bytes against
     cantools' encoding of the same CYCLE)."""
 
     def __init__(self, nodes: Sequence[int]) -> None:
@@ -275,13 +278,13 @@ class _GroupFrames:
             return lay.starts[j], (1 << lay.widths[j]) - 1, lay.raw_min[j], lay.raw_max[j], name
 
         self.s_ctr, self.s_ev, self.s_spv, self.s_k = (field(n)[0] for n in ("e2e_counter", "enc_valid", "sp_valid", "cycle_index"))
-        self.members: dict[int, list[tuple[int, int, tuple, tuple]]] = {}
+        members: dict[int, list[tuple[int, int, tuple, tuple]]] = {}
         for i, n in enumerate(nodes):
             g, slot = wire.group_slot(n)
             # setpoints[i] is (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode)
             sp = tuple(field(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
-            self.members.setdefault(g, []).append((i, 1 << (slot - 1), field(f"enc_count_{slot}"), sp))
-        self.groups = [(g, wire.can_id(wire.Cycle, g), m) for g, m in self.members.items()]
+            members.setdefault(g, []).append((i, 1 << (slot - 1), field(f"enc_count_{slot}"), sp))
+        self.groups = [(g, wire.can_id(wire.Cycle, g), m) for g, m in members.items()]
 
     def packed(self, k: int, c: int, counts: Sequence[int],
                setpoints: Sequence[Sequence[int]] | None) -> list[tuple[int, int, bytes]]:
