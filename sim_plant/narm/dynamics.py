@@ -63,6 +63,19 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _inertia_times(m, x0, x1, x2, Ic, w0, w1, w2, v0, v1, v2):
+    """A body's spatial inertia (mass m, com x, rotational inertia Ic about the com) times the
+    motion [w; v]: [Ic w + x cross f; f], f = m (v - x cross w)."""
+    c0, c1, c2 = _cross(x0, x1, x2, w0, w1, w2)
+    f0, f1, f2 = m * (v0 - c0), m * (v1 - c1), m * (v2 - c2)
+    c0, c1, c2 = _cross(x0, x1, x2, f0, f1, f2)
+    n0 = Ic[0, 0] * w0 + Ic[0, 1] * w1 + Ic[0, 2] * w2 + c0
+    n1 = Ic[1, 0] * w0 + Ic[1, 1] * w1 + Ic[1, 2] * w2 + c1
+    n2 = Ic[2, 0] * w0 + Ic[2, 1] * w1 + Ic[2, 2] * w2 + c2
+    return n0, n1, n2, f0, f1, f2
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
     """R[i] = rot[i] @ (rotation by q[i] about axis[i]) (Rodrigues, on tree_arrays' rot K, rot K^2)."""
     rot, rk, rk2 = tr[1], tr[8], tr[9]
@@ -125,18 +138,8 @@ def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: 
         m, x0, x1, x2 = mass[i], com[i, 0], com[i, 1], com[i, 2]
         Ic = inertia[i]
         # f = I a + v x* I v, with I [w; v] = [Ic w + c x f; m (v - c x w)] (body about its com c)
-        c0, c1, c2 = _cross(x0, x1, x2, B0, B1, B2)
-        f0, f1, f2 = m * (L0 - c0), m * (L1 - c1), m * (L2 - c2)
-        c0, c1, c2 = _cross(x0, x1, x2, f0, f1, f2)
-        n0 = Ic[0, 0] * B0 + Ic[0, 1] * B1 + Ic[0, 2] * B2 + c0
-        n1 = Ic[1, 0] * B0 + Ic[1, 1] * B1 + Ic[1, 2] * B2 + c1
-        n2 = Ic[2, 0] * B0 + Ic[2, 1] * B1 + Ic[2, 2] * B2 + c2
-        c0, c1, c2 = _cross(x0, x1, x2, W0, W1, W2)
-        h0, h1, h2 = m * (V0 - c0), m * (V1 - c1), m * (V2 - c2)
-        c0, c1, c2 = _cross(x0, x1, x2, h0, h1, h2)
-        k0 = Ic[0, 0] * W0 + Ic[0, 1] * W1 + Ic[0, 2] * W2 + c0
-        k1 = Ic[1, 0] * W0 + Ic[1, 1] * W1 + Ic[1, 2] * W2 + c1
-        k2 = Ic[2, 0] * W0 + Ic[2, 1] * W1 + Ic[2, 2] * W2 + c2
+        n0, n1, n2, f0, f1, f2 = _inertia_times(m, x0, x1, x2, Ic, B0, B1, B2, L0, L1, L2)
+        k0, k1, k2, h0, h1, h2 = _inertia_times(m, x0, x1, x2, Ic, W0, W1, W2, V0, V1, V2)
         c0, c1, c2 = _cross(W0, W1, W2, k0, k1, k2)
         d0, d1, d2 = _cross(V0, V1, V2, h0, h1, h2)
         e0, e1, e2 = _cross(W0, W1, W2, h0, h1, h2)
