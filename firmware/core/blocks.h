@@ -53,5 +53,17 @@ int64_t jfw_q_exp2_q24(int32_t y_q24, uint32_t out_frac);
 int64_t jfw_q_pow_abs_q30(int32_t x_q28, int32_t eta_q24);
 int64_t jfw_q_pow15_abs_q30(int32_t x_q28);
 uint32_t jfw_q_recip_u32(uint32_t d);
+uint32_t jfw_q_udiv_u64_u32_soft(uint64_t n, uint32_t d);
+int64_t jfw_q_div_s64_32bit(int64_t num, int64_t den);
+
+/* jfw_step is compiled with every call in it inlined where the compiler can (GCC's and clang's
+ * flatten; across the blocks' files only with link-time optimisation, as the Cortex-M4 image is
+ * built): the blocks' calls, with the control law's nine arguments, were ~25 of a joint step's
+ * ~1,020 Cortex-M4 instructions (issue 12 item 4, fifth round). Other compilers: no attribute. */
+#if defined(__GNUC__) || defined(__clang__)
+#define JFW_FLATTEN __attribute__((flatten))
+#else
+#define JFW_FLATTEN
+#endif
 
 #endif

@@ -27,7 +27,8 @@ static int32_t sigmoid_q30(const jfw_config_t *cfg, int32_t omega_q22)
         s = ONE_Q30;                                 /* E < 2^-32: below half an LSB of Q30 */
     } else {
         int64_t e = q_exp2_q24((int32_t)-z, 30u);    /* (0, 2^30] */
-        s = (q_lsh64(ONE_Q30 - e, 30) + (ONE_Q30 + e) / 2) / (ONE_Q30 + e);
+        /* (1 - E) / (1 + E) rounded: the quotient <= 2^30 and the divisor in (2^30, 2^31] */
+        s = q_div_s64(q_lsh64(ONE_Q30 - e, 30) + (ONE_Q30 + e) / 2, ONE_Q30 + e);
     }
     return (int32_t)(omega_q22 < 0 ? -s : s);
 }

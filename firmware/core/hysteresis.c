@@ -195,7 +195,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             fp = 1;
         }
         if (q_abs64(f) < ((int64_t)1 << 33)) {
-            int64_t n = q_lsh64(f, 28) / fp;                             /* Newton step, Q28 */
+            int64_t n = q_div_s64(q_lsh64(f, 28), fp);                   /* Newton step, Q28 */
             dn = d - n;
             if (q_abs64(n) < CHEB_N_MAX_Q28) {
                 /* Chebyshev's third-order step D - n - F'' n^2 / (2 F'), n = F / F' (issue 12
@@ -207,8 +207,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                  * evaluated (issue 12 item 4, fourth round) */
                 int64_t c = n2 == 0 ? 0 : q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
                 if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
-                    /* both in int32: the same truncated quotient from the 32-bit divider */
-                    dn -= (c == (int32_t)c && fp == (int32_t)fp) ? (int32_t)c / (int32_t)fp : c / fp;
+                    dn -= q_div_s64(c, fp);
                 }
             }
         } else {

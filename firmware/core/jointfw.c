@@ -155,7 +155,7 @@ jfw_err_t jfw_check_setpoint(const jfw_joint_t *j, int32_t pos_ref_q24, int32_t 
     return check_setpoint(j, pos_ref_q24, vel_ref_q22, mode);
 }
 
-jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
+JFW_FLATTEN jfw_err_t jfw_step(jfw_joint_t *j, const jfw_inputs_t *in, jfw_outputs_t *out)
 {
     if (!j || !in || !out) {
         return JFW_E_INPUT_NULL;

@@ -16,3 +16,12 @@ int64_t jfw_q_exp2_q24(int32_t y_q24, uint32_t out_frac) { return q_exp2_q24(y_q
 int64_t jfw_q_pow_abs_q30(int32_t x_q28, int32_t eta_q24) { return q_pow_abs_q30(x_q28, eta_q24); }
 int64_t jfw_q_pow15_abs_q30(int32_t x_q28) { return q_pow15_abs_q30(x_q28); }
 uint32_t jfw_q_recip_u32(uint32_t d) { return d >= 0x80000000u ? q_recip_u32(d) : 0u; }
+/* outside their domains 0, not undefined behaviour: the tests probe the domains' edges */
+uint32_t jfw_q_udiv_u64_u32_soft(uint64_t n, uint32_t d)
+{
+    return (d != 0u && (n >> 32) < d) ? q_udiv_u64_u32_soft(n, d) : 0u;
+}
+int64_t jfw_q_div_s64_32bit(int64_t num, int64_t den)
+{
+    return (den >= 1 && num != INT64_MIN) ? q_div_s64_32bit(num, den) : 0;
+}

@@ -6,6 +6,8 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "q.h"
+
 #define Q_LOG2_NEG_INF ((int32_t)(-0x7fffffff - 1))   /* q_log2_q24(0) */
 
 /* log2(v * 2^-frac) as Q24 (int32); v > 0, frac <= 62. Q_LOG2_NEG_INF for v == 0. */
@@ -40,6 +42,72 @@ static inline uint32_t q_recip_u32(uint32_t d)
     uint32_t y = (uint32_t)(e >> 17);                      /* y in Q46, < 2^32 */
     uint32_t y2 = (uint32_t)(((uint64_t)y * y) >> 46);     /* y^2 in Q46 */
     return r0 + (uint32_t)(((uint64_t)r0 * (y + y2)) >> 46);
+}
+
+/* floor(n / d) for d != 0 and n / d < 2^32 (n's high word below d): the 64-by-32 long division
+ * in two 16-bit quotient digits, each from one 32-bit division and at most two corrections
+ * (Hacker's Delight, 2nd ed., Fig. 9-3, divlu). Exact: the same quotient as C's `/`, which on a
+ * 32-bit target is a library call (__aeabi_uldivmod, ~65 Cortex-M4 instructions: issue 12 item
+ * 4, fifth round). Normalising d to its top bit makes each digit's estimate from d's top 16 bits
+ * at most 2 too large; n's high word < d keeps n 2^s within 64 bits. */
+static inline uint32_t q_udiv_u64_u32_soft(uint64_t n, uint32_t d)
+{
+    unsigned s = q_clz32(d);
+    d <<= s;
+    n <<= s;
+    const uint32_t dh = d >> 16, dl = d & 0xffffu;
+    const uint32_t nh = (uint32_t)(n >> 32), n1 = (uint32_t)n >> 16, n0 = (uint32_t)n & 0xffffu;
+    uint32_t q1 = nh / dh, r = nh - q1 * dh;
+    /* q1 < 2^16 is tested first, so q1 dl < 2^32; r < 2^16 keeps r 2^16 + n1 within 32 bits */
+    while (q1 > 0xffffu || q1 * dl > ((r << 16) | n1)) {
+        q1--;
+        r += dh;
+        if (r > 0xffffu) {
+            break;
+        }
+    }
+    const uint32_t n21 = (nh << 16) + n1 - q1 * d;     /* the remainder < d: mod 2^32 is exact */
+    uint32_t q0 = n21 / dh;
+    r = n21 - q0 * dh;
+    while (q0 > 0xffffu || q0 * dl > ((r << 16) | n0)) {
+        q0--;
+        r += dh;
+        if (r > 0xffffu) {
+            break;
+        }
+    }
+    return (q1 << 16) + q0;
+}
+
+/* num / den truncated towards 0 for den >= 1, as C's `/`, on a 32-bit target: the 32-bit
+ * divider where both operands fit, the long division above where den and the quotient do, the
+ * library's 64-bit division (__aeabi_ldivmod, ~65 Cortex-M4 instructions) only beyond. Compiled
+ * everywhere, so that the tests hold it against Python's integers on the build machine too */
+static inline int64_t q_div_s64_32bit(int64_t num, int64_t den)
+{
+    const uint64_t a = num < 0 ? (uint64_t)0 - (uint64_t)num : (uint64_t)num;
+    int64_t q;
+    if (den > (int64_t)UINT32_MAX || (a >> 32) >= (uint64_t)den) {
+        return num / den;
+    } else if ((a >> 32) == 0u) {
+        q = (int64_t)((uint32_t)a / (uint32_t)den);
+    } else {
+        q = (int64_t)q_udiv_u64_u32_soft(a, (uint32_t)den);
+    }
+    return num < 0 ? -q : q;
+}
+
+/* num / den truncated towards 0, den >= 1: the native division where the target has a 64-bit
+ * divider (one instruction on x86-64 and AArch64), q_div_s64_32bit on a 32-bit one (issue 12
+ * item 4, fifth round). The same quotient either way: `make pil` holds the Cortex-M4's against
+ * the x86-64's bit for bit, tests/test_fw_qmath.py both paths against Python's integers. */
+static inline int64_t q_div_s64(int64_t num, int64_t den)
+{
+#if UINTPTR_MAX > 0xffffffffu
+    return num / den;
+#else
+    return q_div_s64_32bit(num, den);
+#endif
 }
 
 /* round(a * b / c) on unsigned 64-bit operands with a 128-bit intermediate; *ovf set (and the

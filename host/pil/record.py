@@ -148,6 +148,10 @@ BLOCK_FNS: dict[str, BlockFn] = {
     "q_pow_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow_abs_q30(_s32(w[0]), _s32(w[1]))),
     "q_pow15_abs_q30": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_pow15_abs_q30(_s32(w[0]))),
     "q_recip_u32": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_recip_u32(int(w[0]))),),
+    "q_udiv_u64_u32_soft": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_udiv_u64_u32_soft(
+        (int(w[1]) << 32) | int(w[0]), int(w[2]))),),
+    "q_div_s64_32bit": lambda ffi, lib, cfg, s, w: _split64(lib.jfw_q_div_s64_32bit(
+        _join64(w[0], w[1]), _join64(w[2], w[3]))),
     "q_sadd": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_sadd(_s32(w[0]), _s32(w[1]))),),
     "q_ssub": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_ssub(_s32(w[0]), _s32(w[1]))),),
     "q_smul": lambda ffi, lib, cfg, s, w: (_u32(lib.jfw_q_smul(_s32(w[0]), _s32(w[1]), int(w[2]))),),
@@ -180,6 +184,29 @@ def block_case(name: str, block: str, params: JointControlParams, args) -> Block
 def _i64_words(v: np.ndarray) -> np.ndarray:
     u = np.asarray(v, dtype=np.int64).astype(np.uint64)
     return np.stack([(u & 0xFFFFFFFF).astype(np.int64), (u >> np.uint64(32)).astype(np.int64)], axis=1)
+
+
+def _division_args(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The words of the 32-bit targets' divisions (qmath.h, issue 12 item 4, fifth round): n = q d
+    + r with quotients at the ends of the long division's 16-bit digits and remainders 0, 1, d - 1
+    (where its digit estimates are corrected), divisors of every bit length; and signed numerators
+    over each way of q_div_s64_32bit (32-bit, long, the library's beyond 2^32 quotients or divisors)."""
+    m32 = (1 << 32) - 1
+    divs = [1, 2, 3, 0xFFFF, 0x10000, 0x10001, 0x7FFFFFFF, 0x80000000, 0x80000001, 0xFFFFFFFE, m32]
+    divs += [int(rng.integers(1 << (b - 1), (1 << b) - 1, endpoint=True)) for b in rng.integers(1, 33, 120)]
+    udiv, sdiv = [], []
+    for d in divs:
+        for q in (0, 1, 0xFFFF, 0x10000, 0xFFFF0000, m32, int(rng.integers(0, 1 << 32))):
+            for r in sorted({0, 1, d - 1, int(rng.integers(0, d))}):
+                if r < d:
+                    n = q * d + r
+                    udiv.append((n & m32, n >> 32, d))
+                    for num in (n >> 1, -(n >> 1)):
+                        sdiv.append((num & m32, (num >> 32) & m32, d, 0))
+    for den in ((1 << 32), (1 << 32) + 1, (1 << 62) + 3, (1 << 63) - 1, 5):
+        for num in (0, 1, -1, (1 << 63) - 1, -(1 << 63) + 1, 1 << 40, -(1 << 40)):
+            sdiv.append((num & m32, (num >> 32) & m32, den & m32, den >> 32))
+    return np.array(udiv, dtype=np.int64), np.array(sdiv, dtype=np.int64)
 
 
 def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float = 1.0) -> list[BlockCase]:
@@ -239,6 +266,7 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
     recip_args = np.concatenate([(1 << 31) + rk - 1, (1 << 31) + rk, [1 << 31, (1 << 32) - 1, 0, 1],
                                  rng.integers(1 << 31, 1 << 32, 2000)])[:, None]
     edge = np.array([i32[0], i32[0] + 1, -1, 0, 1, i32[1] - 1, i32[1]], dtype=np.int64)
+    udiv_args, sdiv_args = _division_args(rng)
     pairs = np.concatenate([np.stack(np.meshgrid(edge, edge), axis=-1).reshape(-1, 2),
                             rng.integers(*i32, (2000, 2), endpoint=True)])
     smul = np.concatenate([np.stack([pairs[:, 0], pairs[:, 1], np.full(len(pairs), s)], axis=1)
@@ -258,6 +286,9 @@ def block_cases(p: JointControlParams, p_deg: JointControlParams, scale: float =
         block_case("q_pow_abs_q30 (eta 0.5..2)", "q_pow_abs_q30", p, thin(pow_args)),
         block_case("q_pow15_abs_q30 (both signs, the int32 range)", "q_pow15_abs_q30", p, thin(pow15_args)),
         block_case("q_recip_u32 (the seed's boundaries + random)", "q_recip_u32", p, thin(recip_args)),
+        block_case("q_udiv_u64_u32_soft (digit ends, remainders 0, 1, d - 1)", "q_udiv_u64_u32_soft", p,
+                   thin(udiv_args)),
+        block_case("q_div_s64_32bit (each of its three ways, both signs)", "q_div_s64_32bit", p, thin(sdiv_args)),
         block_case("q_sadd (corners + random)", "q_sadd", p, thin(pairs)),
         block_case("q_ssub (corners + random)", "q_ssub", p, thin(pairs)),
         block_case("q_smul (corners + random)", "q_smul", p, thin(smul)),

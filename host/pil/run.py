@@ -83,7 +83,7 @@ class PilReport:
         return {
             "command": "make pil" if plan.n_steps is None else "make test (short PIL case)",
             "target": f"QEMU {target.MACHINE} (Cortex-M4), -icount {target.ICOUNT}, image "
-                      "firmware/build/m4pil/pil.elf (firmware/port/cortex-m4, arm-none-eabi-gcc -O2, soft-float)",
+                      "firmware/build/m4pil/pil.elf (firmware/port/cortex-m4, arm-none-eabi-gcc -O3 -flto, soft-float)",
             "bit_identity": {
                 "steps_identical_pct": round(self.share_identical("step"), 4),
                 "block_calls_identical_pct": round(self.share_identical("block"), 4),

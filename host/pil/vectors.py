@@ -31,7 +31,8 @@ BLOCKS: dict[str, tuple[int, int, int]] = {
     "alpha_q16": (7, 2, 2), "vs": (8, 1, 4), "control_law": (9, 7, 2), "q_log2_q24": (10, 3, 1),
     "q_exp2_q24": (11, 2, 2), "q_pow_abs_q30": (12, 2, 2), "q_sadd": (13, 2, 1), "q_ssub": (14, 2, 1),
     "q_smul": (15, 3, 1), "q_sabs": (16, 1, 1), "q_sneg": (17, 1, 1), "dob": (18, 4, 1),
-    "q_pow15_abs_q30": (19, 1, 2), "q_recip_u32": (20, 1, 1),
+    "q_pow15_abs_q30": (19, 1, 2), "q_recip_u32": (20, 1, 1), "q_udiv_u64_u32_soft": (21, 3, 1),
+    "q_div_s64_32bit": (22, 4, 2),
 }
 
 

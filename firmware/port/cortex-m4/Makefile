@@ -7,9 +7,13 @@
 #   make -C firmware/port/cortex-m4 clean
 #
 # The image links the core (all of core/, with q_export.c for the block vectors), the node layer
-# and the DBC's pack/unpack, compiled here with the port's flags (PIL_OPT, default -O2: the speed a
-# product would build with; `make cross` measures size at -Os). Soft-float ABI and no FPU use:
-# the core has no float, and the image is checked for none like `make cross` does.
+# and the DBC's pack/unpack, compiled here with the port's flags (PIL_OPT, default -O3 -flto: the
+# speed a product would build with; `make cross` measures size at -Os). Link-time optimisation
+# lets jfw_step's flatten (core/blocks.h JFW_FLATTEN) inline the blocks from their files: PD_VS on
+# Fig. 6, mean Cortex-M4 instructions per joint step, -O2 1025, -O2 -flto 1017, with flatten 990,
+# -O3 -flto with flatten 976 (issue 12 item 4, fifth round; FIXED_POINT.md "Cost of the step").
+# Soft-float ABI and no FPU use: the core has no float, and the image is checked for none like
+# `make cross` does.
 
 ROOT    := $(abspath ../../..)
 FW      := $(ROOT)/firmware
@@ -19,7 +23,7 @@ OUT     := $(BUILD)/m4pil
 PY      ?= $(ROOT)/.venv/bin/python
 ARM_CC  ?= arm-none-eabi-gcc
 CC_HOST ?= gcc
-PIL_OPT ?= -O2
+PIL_OPT ?= -O3 -flto
 WARN    := -Wall -Wextra -Wconversion -Wsign-conversion -Wshadow -Wpedantic -Werror
 INC     := -I$(FW)/include -I$(FW)/core -I$(GEN) -I.
 ARM_FLAGS := -mcpu=cortex-m4 -mthumb -mfloat-abi=soft -ffunction-sections -fdata-sections

@@ -238,6 +238,8 @@ static const block_shape_t BLOCK_SHAPES[] = {
     {4, 1},   /* 18 dob (state): omega, vel_ref, u_applied, tau_ff_applied -> d^ (issue 11) */
     {1, 2},   /* 19 q_pow15_abs_q30: x -> int64 (eta = 1.5, issue 12 item 4) */
     {1, 1},   /* 20 q_recip_u32: d -> 2^63/d (issue 12 item 4, fourth round) */
+    {3, 1},   /* 21 q_udiv_u64_u32_soft: uint64 n, d -> n / d (issue 12 item 4, fifth round) */
+    {4, 2},   /* 22 q_div_s64_32bit: int64 num, int64 den -> int64 num / den (the same) */
 };
 #define N_BLOCKS (sizeof BLOCK_SHAPES / sizeof BLOCK_SHAPES[0])
 
@@ -344,6 +346,12 @@ static void call_block(uint32_t id, const jfw_config_t *c, block_state_t *s, con
         break;
     case 20u:
         o[0] = jfw_q_recip_u32(w[0]);
+        break;
+    case 21u:
+        o[0] = jfw_q_udiv_u64_u32_soft(((uint64_t)w[1] << 32) | w[0], w[2]);
+        break;
+    case 22u:
+        put64(o, jfw_q_div_s64_32bit(get64(w), get64(w + 2)));
         break;
     default:
         break;

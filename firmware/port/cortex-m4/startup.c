@@ -33,11 +33,12 @@ void Default_Handler(void)
     board_exit(BOARD_EXIT_FAULT);
 }
 
-/* newlib's init/fini arrays call these (no crt0: -nostartfiles) */
+/* newlib's init/fini arrays call these (no crt0: -nostartfiles); `used`, because newlib is not
+ * part of the image's link-time optimisation, which would otherwise drop them */
 void _init(void);
 void _fini(void);
-void _init(void) {}
-void _fini(void) {}
+__attribute__((used)) void _init(void) {}
+__attribute__((used)) void _fini(void) {}
 
 typedef void (*vector_t)(void);
 
