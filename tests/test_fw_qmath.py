@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from host.control.fw import load_library
+from host.pil.sweeps import DIVISION_QUOTIENTS, divisors
 
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
 i32 = st.integers(I32_MIN, I32_MAX)
@@ -219,23 +220,15 @@ def test_recip_u32_bound(lib):
         assert r * v < 1 << 63 < (r + 2) * v, v
 
 
-def _divisors(rng: np.random.Generator, n: int) -> list[int]:
-    """d over every bit length (log-uniform), with the ends of the 16-bit digits and of 32 bits."""
-    edges = [1, 2, 3, 0xFFFF, 0x10000, 0x10001, 0x7FFFFFFF, 0x80000000, 0x80000001, 0xFFFFFFFE, 0xFFFFFFFF]
-    bits = rng.integers(1, 33, n)
-    return edges + [int(rng.integers(1 << (b - 1), (1 << b) - 1, endpoint=True)) for b in bits]
-
-
 def test_long_division_is_the_exact_quotient(lib):
     """q_udiv_u64_u32_soft, the 64-by-32 long division of the 32-bit targets (issue 12 item 4,
     fifth round), is floor(n / d) exactly wherever its precondition n / d < 2^32 holds: n = q d + r
     with quotients at the ends of its two 16-bit digits and remainders 0, 1 and d - 1, where the
     digit estimates need their corrections, for divisors of every bit length."""
     rng = np.random.default_rng(23)
-    qs = [0, 1, 0xFFFF, 0x10000, 0x10001, 0xFFFF0000, 0xFFFEFFFF, 0xFFFFFFFF]
     checked = 0
-    for d in _divisors(rng, 3000):
-        for q in qs + [int(rng.integers(0, 1 << 32))]:
+    for d in divisors(rng, 3000):
+        for q in DIVISION_QUOTIENTS + (int(rng.integers(0, 1 << 32)),):
             for r in {0, 1, d - 1, int(rng.integers(0, d))}:
                 if r >= d:
                     continue
@@ -253,7 +246,7 @@ def test_division_of_the_32_bit_targets_is_cs_division(lib):
     closed loop."""
     rng = np.random.default_rng(29)
     nums = [0, 1, -1, (1 << 32) - 1, 1 << 32, -(1 << 32), (1 << 63) - 1, -(1 << 63) + 1]
-    dens = _divisors(rng, 600) + [1 << 32, (1 << 32) + 1, (1 << 62) + 3, (1 << 63) - 1]
+    dens = divisors(rng, 600) + [1 << 32, (1 << 32) + 1, (1 << 62) + 3, (1 << 63) - 1]
     ways = {"32-bit": 0, "long": 0, "library": 0}
     for den in dens:
         for num in nums + [int(v) for v in rng.integers(-(1 << 62), 1 << 62, 8)] + [den * int(rng.integers(0, 1 << 32)) + 7]:

@@ -22,7 +22,7 @@ from host.control.params import JointControlParams
 from host.errors import PilError
 from host.hil.session import NODES, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver, monotonic_us
-from host.pil.sweeps import omega_grid, torque_history
+from host.pil.sweeps import DIVISION_QUOTIENTS, divisors, omega_grid, torque_history
 from host.pil.vectors import (BLOCKS, EV_BOOT, EV_PROCESS, EV_RX, STEP_OUT_FIELDS, BlockCase, Frame, NodeCase,
                               NodeEvent, StepCase)
 from host.study.loop import run_closed_loop, setpoints_for
@@ -192,11 +192,9 @@ def _division_args(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     (where its digit estimates are corrected), divisors of every bit length; and signed numerators
     over each way of q_div_s64_32bit (32-bit, long, the library's beyond 2^32 quotients or divisors)."""
     m32 = (1 << 32) - 1
-    divs = [1, 2, 3, 0xFFFF, 0x10000, 0x10001, 0x7FFFFFFF, 0x80000000, 0x80000001, 0xFFFFFFFE, m32]
-    divs += [int(rng.integers(1 << (b - 1), (1 << b) - 1, endpoint=True)) for b in rng.integers(1, 33, 120)]
     udiv, sdiv = [], []
-    for d in divs:
-        for q in (0, 1, 0xFFFF, 0x10000, 0xFFFF0000, m32, int(rng.integers(0, 1 << 32))):
+    for d in divisors(rng, 120):
+        for q in DIVISION_QUOTIENTS + (int(rng.integers(0, 1 << 32)),):
             for r in sorted({0, 1, d - 1, int(rng.integers(0, d))}):
                 if r < d:
                     n = q * d + r

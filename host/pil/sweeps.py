@@ -20,3 +20,15 @@ def torque_history(seed: int, n: int, amp: float) -> np.ndarray:
     for f in (0.3, 0.7, 1.9, 4.1):
         tau += rng.normal() * np.sin(2 * np.pi * f * t + rng.uniform(0, 6.3))
     return amp * tau / np.max(np.abs(tau))
+
+
+# the 64-by-32 long division's corners (core/qmath.h q_udiv_u64_u32_soft): quotients at the ends of
+# its two 16-bit digits, where the digit estimates need their corrections
+DIVISION_QUOTIENTS = (0, 1, 0xFFFF, 0x10000, 0x10001, 0xFFFF0000, 0xFFFEFFFF, 0xFFFFFFFF)
+
+
+def divisors(rng: np.random.Generator, n: int) -> list[int]:
+    """32-bit divisors: the ends of the 16-bit digits and of 32 bits, then n of every bit length
+    (log-uniform)."""
+    edges = [1, 2, 3, 0xFFFF, 0x10000, 0x10001, 0x7FFFFFFF, 0x80000000, 0x80000001, 0xFFFFFFFE, 0xFFFFFFFF]
+    return edges + [int(rng.integers(1 << (b - 1), (1 << b) - 1, endpoint=True)) for b in rng.integers(1, 33, n)]

@@ -11,7 +11,7 @@
 # speed a product would build with; `make cross` measures size at -Os). Link-time optimisation
 # lets jfw_step's flatten (core/blocks.h JFW_FLATTEN) inline the blocks from their files: PD_VS on
 # Fig. 6, mean Cortex-M4 instructions per joint step, -O2 1025, -O2 -flto 1017, with flatten 990,
-# -O3 -flto with flatten 976 (issue 12 item 4, fifth round; FIXED_POINT.md "Cost of the step").
+# -O3 -flto with flatten 981 (issue 12 item 4, fifth round; FIXED_POINT.md "Cost of the step").
 # Soft-float ABI and no FPU use: the core has no float, and the image is checked for none like
 # `make cross` does.
 
