@@ -132,7 +132,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
                         "(layout 2: one CYCLE per group of 3 joints and a slim TORQUE_SLIM per joint, lockstep only; "
                         "firmware/dbc/README.md); default: %(default)s")
+    h.add_argument("--cycles", type=int, default=None, metavar="N",
+                   help="run only the first N periods of each configuration (a short run; default: the whole trajectory)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
+    h.add_argument("--compile-only", action="store_true", help=argparse.SUPPRESS)
     _param_file_args(h)
     h.set_defaults(fn=_cmd_hil)
 

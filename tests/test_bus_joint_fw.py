@@ -95,7 +95,8 @@ def test_bad_parameter_files_are_rejected_before_the_bus_naming_the_field(fw, pa
 
 # --- on the bus ------------------------------------------------------------------------------
 
-inside = pytest.mark.skipif(not bus.iface_exists(IFACE), reason=f"no {IFACE} here (run through host.hil.bus)")
+# on the interface itself; where there is none, test_inside_tests_pass_on_the_bus runs these inside a bus
+inside = pytest.mark.on_bus
 
 
 @pytest.fixture
@@ -522,13 +523,9 @@ def test_inside_two_drivers_and_the_plant_run_in_lockstep():
 
 
 @pytest.mark.hil
+@pytest.mark.uml
+@pytest.mark.via_bus
 def test_inside_tests_pass_on_the_bus(fw):
-    if bus.iface_exists(IFACE):
-        pytest.skip("the inside tests ran directly")
-    try:
-        bus.probe(IFACE)
-    except bus.BusUnavailable as e:
-        pytest.skip(str(e))
     out = io.BytesIO()
     r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "inside and not on_the_bus",
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)

@@ -18,11 +18,9 @@ import json
 REPO = Path(__file__).resolve().parent.parent
 
 
-def _plan_or_skip():
-    try:
-        return bus.probe("vcan0")
-    except bus.BusUnavailable as e:
-        pytest.skip(str(e))
+def _plan():
+    """The bus this machine gives (BusUnavailable, a failure, where there is none: never a skip)."""
+    return bus.probe("vcan0")
 
 
 @pytest.fixture
@@ -66,8 +64,9 @@ def test_sse_only_env_keeps_callers_tunables_and_choices():
 
 
 @pytest.mark.hil
+@pytest.mark.uml
 def test_command_sees_the_bus_and_its_exit_status_and_output_come_back(tmp_path, uml_tmp):
-    _plan_or_skip()
+    _plan()
     out = io.BytesIO()
     script = ('test -e /sys/class/net/$FLEXJOINT_IFACE || exit 99; '
               'echo "cwd=$(pwd) var=$FJ_TEST_VAR bus=$FLEXJOINT_BUS"; '
@@ -85,8 +84,9 @@ def test_command_sees_the_bus_and_its_exit_status_and_output_come_back(tmp_path,
 
 
 @pytest.mark.hil
+@pytest.mark.uml
 def test_inside_the_runner_the_bus_already_exists():
-    _plan_or_skip()
+    _plan()
     out = io.BytesIO()
     r = bus.run_on_bus([sys.executable, "-m", "host.hil.bus", "--probe"], cwd=REPO, out=out, timeout_s=120)
     assert r.returncode == 0
@@ -94,8 +94,9 @@ def test_inside_the_runner_the_bus_already_exists():
 
 
 @pytest.mark.hil
+@pytest.mark.uml
 def test_timeout_stops_the_command_and_leaves_nothing_behind(uml_tmp):
-    _plan_or_skip()
+    _plan()
     out = io.BytesIO()
     t0 = time.monotonic()
     r = bus.run_on_bus(["sh", "-c", "echo started; sleep 300"], out=out, timeout_s=8)
@@ -105,8 +106,9 @@ def test_timeout_stops_the_command_and_leaves_nothing_behind(uml_tmp):
 
 
 @pytest.mark.hil
+@pytest.mark.uml
 def test_output_is_streamed_while_the_command_runs_and_ctrl_c_cleans_up(uml_tmp):
-    _plan_or_skip()
+    _plan()
     p = subprocess.Popen([sys.executable, "-m", "host.hil.bus", "--", "sh", "-c",
                           "echo early; sleep 60; echo late"], cwd=REPO, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
@@ -126,8 +128,9 @@ def test_output_is_streamed_while_the_command_runs_and_ctrl_c_cleans_up(uml_tmp)
 
 
 @pytest.mark.hil
+@pytest.mark.uml
 def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
-    _plan_or_skip()
+    _plan()
     subprocess.run(["make", "-s", "-C", str(REPO / "firmware" / "port" / "linux")], check=True)
     target = tmp_path / "pp.json"
     assert bus.main(["--quiet", "--duration-s", "1", "--pingpong", str(target)]) == 0
@@ -140,3 +143,13 @@ def test_pingpong_rates_are_measured_c_to_c_and_python_to_c(tmp_path):
     for k in ("c_to_c", "python_can_to_c", "python_raw_to_c"):
         # (the C program prints its rate to 0.1 round trip/s and its time to 1 us)
         assert res[f"{k}_round_trips_per_s"] == pytest.approx(res[k]["round_trips"] / res[k]["elapsed_s"], rel=1e-4)
+
+
+def test_a_command_killed_for_the_hosts_map_count_is_told_so():
+    """UML's console line when the host refuses its mmap names the cause and what to do; a
+    console without it gives no diagnosis (the exit status is then all there is)."""
+    line = b"do_syscall_stub : ret = -12, offset = 0, data = 0000000000000000\n"
+    assert bus._saw_map_count(b"boot noise\n" + line)
+    why = bus._diagnose(True)
+    assert "vm.max_map_count" in why and "sysctl -w vm.max_map_count" in why and "prepare" in why
+    assert bus._diagnose(bus._saw_map_count(b"Linux version 6.1 ... booting\n")) == ""

@@ -14,6 +14,7 @@ from host.control.params import FW_GAIN_MAX, FW_L_MAX_PER_S, FW_MAX_DELAY, FW_TS
 from host.paths import CONTROL_TOML, PLANT_TOML
 from host.errors import ConfigError
 from host.canbus import wire
+from host.control import fw
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROL = CONTROL_TOML.read_text()
@@ -150,7 +151,6 @@ def test_bad_plant_file_is_a_config_error_too(tmp_path):
 # --- consistency with the firmware and the wire -------------------------------------------------
 
 def test_host_ranges_are_the_firmware_ranges():
-    fw = pytest.importorskip("host.control.fw")
     ffi, lib = fw.load_library()
     lo, hi = ffi.new("int64_t *"), ffi.new("int64_t *")
     idx = {n: i for i, n in enumerate(fw.C_PARAM_FIELDS)}
@@ -167,15 +167,18 @@ def test_host_ranges_are_the_firmware_ranges():
 
 
 def test_edge_values_the_host_accepts_the_firmware_accepts(tmp_path):
-    fw = pytest.importorskip("host.control.fw")
     text = CONTROL
     for k, v in (("vel_bw_rad_s", "[999.0, 0.001]"), ("observer_l_per_s", "[1000.0, 0.001]"),
                  ("tau_max_nm", "[400.0, 0.001]"), ("actuation_delay_periods", "8"),
                  ("kp_printed", "[2047.0, 0.0]"), ("kd_printed", "[0.0, 2047.0]"),
                  ("dob_l_per_s", "[1000.0, 0.0]"), ("dob_bw_rad_s", "[0.0, 0.0]")):
         text = set_key(k, v, text)
-    for p in load_joint_params(control_toml=write(tmp_path, text)):
-        fw.FixedJointController(p)
+    params = load_joint_params(control_toml=write(tmp_path, text))
+    assert len(params) == 2
+    for p in params:
+        fx = fw.FixedJointController(p)          # the firmware's own range check: jfw_configure
+        assert fx.status == fx.lib.JFW_STATUS_READY
+        assert fx.joint.cfg.delay == 8           # the edge value reached the configured block
 
 
 def test_the_third_modes_stiffness_is_checked_against_the_gains_it_adds_to(tmp_path):

@@ -28,13 +28,9 @@ def test_the_client_imports_nothing_of_the_project():
 
 
 @pytest.mark.hil
+@pytest.mark.uml
+@pytest.mark.via_bus
 def test_the_driver_keeps_its_contract_with_an_independent_client_on_the_bus():
-    if bus.iface_exists("vcan0"):
-        pytest.skip("vcan0 exists: the conformance tests ran in the suite directly")
-    try:
-        bus.probe("vcan0")
-    except bus.BusUnavailable as e:
-        pytest.skip(str(e))
     subprocess.run(["make", "-s", "-C", str(REPO / "firmware" / "port" / "linux")], check=True)
     out = io.BytesIO()
     r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--noconftest",

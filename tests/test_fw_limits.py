@@ -142,10 +142,13 @@ def test_references_outside_the_limits_are_input_errors(kw):
     assert fx.step(good) == FixedJointController(P).step(good)   # nothing reached the state
 
 
-def test_references_on_the_limits_are_accepted():
+@pytest.mark.parametrize("sign", [+1, -1])
+def test_references_on_the_limits_are_accepted(sign):
+    """Inclusive limits: a reference on them is stepped (PD pulls towards it), not refused."""
     fx = FixedJointController(P)
-    fx.step(JointInputs(0, 6.3, 20.0, 0.0, Mode.PD))
-    fx.step(JointInputs(0, -6.3, -20.0, 0.0, Mode.PD))
+    out = fx.step(JointInputs(0, sign * 6.3, sign * 20.0, 0.0, Mode.PD))
+    assert fx.status != FAULT
+    assert np.sign(out.tau_cmd_nm) == sign and abs(out.tau_cmd_nm) > 1.0
 
 
 @pytest.mark.parametrize("limits,code,field", [

@@ -1,5 +1,6 @@
 """The HIL over CAN (vcan, or User Mode Linux where this kernel has no CAN), as `make hil` runs it."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +12,7 @@ from host.canbus import busload, wire
 from tests.exclusive import cpu_heavy
 
 REPO = Path(__file__).resolve().parent.parent
-pytestmark = pytest.mark.hil
+pytestmark = [pytest.mark.hil, pytest.mark.uml]
 
 
 def hil(out: Path, *extra: str) -> dict:
@@ -129,3 +130,23 @@ def test_layout_2_lockstep_hil_is_bit_identical_with_3_frames_a_period_all_in_th
         assert c["max_tau_obs_diff_nm"] <= 2.0 ** -13 and c["max_torsion_est_diff_deg"] <= 2.0 ** -20, c
     assert not {"SYNC", "ENCODER", "SETPOINT", "TORQUE", "TELEMETRY", "unknown"} & set(by)
     assert m["hil_vs_pingpong_ratio"] > 0 and m["pingpong_same_bus"]["c_to_c_round_trips_per_s"] > 0
+
+
+def test_a_robots_hil_runs_from_a_cold_numba_cache(tmp_path):
+    """`make hil ROBOT=...` in a fresh clone, where numba's cache is empty: the plant's kernels are
+    compiled on the host before the bus starts (compiled inside UML, UR5's exhausted the host's
+    vm.max_map_count and the guest killed the run: exit status 137), and the run is bit-identical."""
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    out = tmp_path / "hil"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    with cpu_heavy():
+        r = subprocess.run([sys.executable, "-m", "host", "hil", "--robot", "paper2link", "--cycles", "300",
+                            "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=900, env=env)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "plant kernels compiled or loaded from numba's cache on the host" in r.stdout
+    assert any(cache.rglob("*.nbi"))                 # the cache was cold, and the host filled it
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m["hil_vs_in_process"]) == {"I.full", "II.FF+PD+VS"}
+    assert all(v["bit_identical"] for v in m["hil_vs_in_process"].values()), m["hil_vs_in_process"]
+    assert m["driver_faults"] == {"I.full": [], "II.FF+PD+VS": []}

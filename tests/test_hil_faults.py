@@ -32,7 +32,7 @@ IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 # the timing-sensitive floods inside UML: not beside the other UML run (tests/test_hil.py) nor the
 # dask sweep of tests/test_sweep.py, which take the CPU they are timed against (a flood's SYNC gap
 # beyond the 1 s watchdog, 310, was seen in make test under load, never in this module alone)
-pytestmark = pytest.mark.hil
+pytestmark = [pytest.mark.hil, pytest.mark.uml]
 
 BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
@@ -53,10 +53,7 @@ DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood
 
 @pytest.fixture(scope="module")
 def faults(tmp_path_factory):
-    try:
-        plan = bus.probe(IFACE)
-    except bus.BusUnavailable as e:
-        pytest.skip(str(e))
+    plan = bus.probe(IFACE)          # BusUnavailable where there is no bus: a failure, never a skip
     out = tmp_path_factory.mktemp("faults")
     buf = io.BytesIO()
     with wallclock_exclusive():       # no CPU-heavy test beside the suite's timing (tests/exclusive.py)

@@ -82,10 +82,7 @@ def test_an_unknown_fixture_is_refused():
 def user_run(tmp_path_factory):
     """A hidden set through the experiments on the HIL (joint_fw drivers on the CAN bus, the
     bus logger), then the CLI on a stripped copy of what they wrote."""
-    try:
-        plan = bus.probe(IFACE)
-    except bus.BusUnavailable as e:
-        pytest.skip(str(e))
+    plan = bus.probe(IFACE)          # BusUnavailable where there is no bus: a failure, never a skip
     root = tmp_path_factory.mktemp("ident")
     with cpu_heavy():       # a UML run and two fitting processes: not beside the fault suite
         return _user_run(root, plan)
@@ -119,11 +116,15 @@ def _user_run(root: Path, plan) -> dict:
             "metrics": json.loads((user / "out" / "metrics.json").read_text())}
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_the_description_points_only_at_the_users_files(user_run):
     d = load_description(user_run["user"] / "experiments.toml")
     assert d.log.parent == user_run["user"].resolve() and d.dbc.name == "bus.dbc"
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_the_identified_files_load_as_they_are(user_run):
     s = user_run["metrics"]["sets"]["log"]
     setup = load_setup(plant_toml=s["plant_toml"], control_toml=s["control_toml"])
@@ -133,6 +134,8 @@ def test_the_identified_files_load_as_they_are(user_run):
         assert (user_run["user"] / "out" / png).stat().st_size > 10_000
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_every_parameter_identified_by_design_is_within_5_percent_of_the_hidden_truth(user_run):
     cmp = user_run["metrics"]["sets"]["log"]["comparison"]
     errs = pipeline.identifiable_errors(cmp)
@@ -143,12 +146,16 @@ def test_every_parameter_identified_by_design_is_within_5_percent_of_the_hidden_
     assert not bad, bad
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_the_closed_loop_with_the_identified_model_is_within_10_percent_of_the_true_model(user_run):
     cl = user_run["metrics"]["sets"]["log"]["closed_loop"]
     assert set(cl) == {"I.full", "II.FF+PD+VS"}
     assert pipeline.worst_ratio(cl) <= 1.10, cl
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_the_fit_itself_shows_that_14_bit_cannot_resolve_the_hysteresis(user_run):
     cmp = user_run["metrics"]["sets"]["log"]["comparison"]
     for j in ("0", "1"):
@@ -162,6 +169,8 @@ def test_the_fit_itself_shows_that_14_bit_cannot_resolve_the_hysteresis(user_run
         assert abs(fine["x_sat_deg (derived)"]["rel_error"]) < 0.05
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_a_sample_lost_from_the_log_stops_the_fit_with_the_sample_named(user_run):
     desc = load_description(user_run["desc"])
     frames = read_frames(desc)
@@ -174,6 +183,8 @@ def test_a_sample_lost_from_the_log_stops_the_fit_with_the_sample_named(user_run
     assert segment_samples(desc, desc.experiment("friction"), frames)[0].counts.size > 20000
 
 
+@pytest.mark.hil
+@pytest.mark.uml
 def test_a_description_without_a_clamped_experiment_is_refused(user_run, tmp_path):
     text = user_run["desc"].read_text()
     head, *exps = text.split("[[experiment]]")

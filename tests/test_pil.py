@@ -24,6 +24,8 @@ from host.study.loop import CONFIGS
 from host.study.runs import load_setup
 from tests.exclusive import cpu_heavy
 
+pytestmark = pytest.mark.pil
+
 
 @pytest.fixture(autouse=True)
 def _not_beside_the_hil_fault_suite():
@@ -73,8 +75,11 @@ def test_the_stamp_counts_instructions_forty_per_systick_tick(short_run):
 
 
 def test_every_step_has_a_cost_and_none_overran_its_period(short_run):
+    # one cost per replayed step case: an empty list must not pass
+    steps = {c.name for c in short_run.checks if c.kind == "step"}
+    assert {c.case for c in short_run.costs} == steps and len(short_run.costs) == len(steps)
     for c in short_run.costs:
-        assert np.all(c.instructions > 0)
+        assert c.instructions.size > 0 and np.all(c.instructions > 0)
         assert c.worst * cost.cycles(1.0) < 1e-3 * cost.F_CLK_HZ     # far inside a 1 ms period
 
 

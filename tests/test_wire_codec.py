@@ -180,9 +180,18 @@ def test_out_of_range_values_are_rejected_not_clipped(msg):
         encode(msg, 1 if type(msg).PER_NODE else None)
 
 
-def test_limits_themselves_are_accepted():
-    encode(Torque(-400.0, -800.0, -1.0, 65535, True, 14), 127)
-    encode(Setpoint(-6.3, 20.0, 400.0, Mode.FF_ONLY, 65535), 1)
+@pytest.mark.parametrize("msg,node", [
+    (Torque(-400.0, -800.0, -1.0, 65535, True, 14), 127),
+    (Setpoint(-6.3, 20.0, 400.0, Mode.FF_ONLY, 65535), 1),
+])
+def test_limits_themselves_are_accepted(msg, node):
+    """The ranges are inclusive: a value on a limit is encoded, and arrives within half a
+    resolution step, not clipped to the next grid point inside."""
+    got_node, got = decode(*_cid_data(encode(msg, node)))
+    assert got_node == node and type(got) is type(msg)
+    for f in dataclasses.fields(msg):
+        want, have = getattr(msg, f.name), getattr(got, f.name)
+        assert have == pytest.approx(want, abs=2**-16), f.name
 
 
 def test_non_finite_values_are_rejected():

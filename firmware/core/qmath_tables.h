@@ -40,7 +40,7 @@ static const int32_t LOG2_C_Q30[64] = {
 
 /* log2(1 + u), |u| <= 1/128 + 2^-30, monomial coefficients c0..c4 */
 static const int32_t LOG2_1P_Q30[5] = {
-    0, 1549082004, -774541002, 516383941, -387293789};
+    0, 1549082004, -774541002, 516383941, -387293774};
 
 /* 2^(j / 64) */
 static const int32_t EXP2_T_Q30[64] = {

@@ -14,8 +14,8 @@ degree-3 polynomial. Each replaces a degree-11 / degree-7 polynomial on [0, 1).
 |x|^1.5 (issue 12 item 4, third round: eta = 1.5 without log2 / exp2): 1/sqrt(1 + t), t in [0, 1),
 is a degree-2 start for two Newton steps; sqrt(2) for the odd exponents.
 
-Polynomials: Chebyshev least squares on dense nodes (near-minimax), converted to the monomial
-basis, coefficients rounded to Q30; Horner in Q30 with round half up, partial sums in int32 (the
+Polynomials: Chebyshev least squares on dense nodes (near-minimax) in 60-digit mpmath, converted
+to the monomial basis, coefficients rounded to Q30 (the same header on every machine); Horner in Q30 with round half up, partial sums in int32 (the
 check asserts that they fit).
 """
 from __future__ import annotations
@@ -23,9 +23,11 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+from mpmath import mp, mpf
 
 Q = 30
 TBITS = 6                        # 64 entries per table
@@ -34,11 +36,53 @@ EXP2_DEG = 3
 RSQRT_DEG = 2                    # 1/sqrt's start for |x|^1.5 (two Newton steps follow)
 
 
-def fit(f, a: float, b: float, deg: int) -> list[int]:
-    x = np.cos(np.pi * (np.arange(4000) + 0.5) / 4000) * (b - a) / 2 + (a + b) / 2
-    c = np.polynomial.chebyshev.Chebyshev.fit(x, f(x), deg, domain=[a, b])
-    mono = c.convert(kind=np.polynomial.Polynomial, domain=[a, b], window=[a, b]).coef
-    return [int(round(v * (1 << Q))) for v in mono]
+NODES = 4000                     # Chebyshev nodes of the least-squares fit
+DPS = 60                         # decimal digits of the fit's arithmetic (Q30 needs about 10)
+
+
+def fit(f, a, b, deg: int) -> list[int]:
+    """Least squares of degree deg on NODES Chebyshev nodes of [a, b] (near-minimax), as monomial
+    coefficients in Q30.
+
+    In mpmath at DPS digits, not numpy: on Chebyshev nodes the least-squares coefficients are the
+    discrete Chebyshev transform (discrete orthogonality, deg < NODES), so no linear solve is
+    needed. A float64 solve through LAPACK is not good enough for a byte-exact header: converting
+    the Chebyshev series on log2's interval of width 1/64 to monomials multiplies the fit's
+    rounding by about 128^4, which moved c4 by 16 LSB and made its last digit depend on the CPU's
+    OpenBLAS kernel. At 60 digits the result is the exact least-squares solution rounded once, on
+    every machine (mpmath's arithmetic is integer-based and correctly rounded)."""
+    with mp.workdps(DPS):
+        lo, hi = mpf(a), mpf(b)
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        cheb = [mpf(0)] * (deg + 1)
+        for k in range(NODES):
+            th = mp.pi * (2 * k + 1) / (2 * NODES)
+            fx = f(mid + half * mp.cos(th))
+            for j in range(deg + 1):
+                cheb[j] += fx * mp.cos(j * th)
+        cheb = [c * 2 / NODES for c in cheb]
+        cheb[0] /= 2
+        # sum_j cheb_j T_j(s), s = (x - mid) / half, as a polynomial in s (T_j by recurrence) ...
+        t_prev, t_cur = [mpf(1)], [mpf(0), mpf(1)]
+        in_s = [cheb[0]] + [mpf(0)] * deg
+        for j in range(1, deg + 1):
+            for i, v in enumerate(t_cur):
+                in_s[i] += cheb[j] * v
+            t_prev, t_cur = t_cur, [-v for v in t_prev] + [mpf(0)] * 2
+            for i, v in enumerate([mpf(0)] + [2 * v for v in t_prev]):
+                t_cur[i] += v
+        # ... then in x, expanding ((x - mid) / half)^i binomially.
+        mono = [mpf(0)] * (deg + 1)
+        for i, c in enumerate(in_s):
+            for m in range(i + 1):
+                mono[m] += c * mp.binomial(i, m) * (-mid) ** (i - m) / half ** i
+        return [int(mp.nint(v * (1 << Q))) for v in mono]
+
+
+def q30(v) -> int:
+    """round(v 2^30), v an mpmath number: the tables' constants, rounded once from DPS digits."""
+    with mp.workdps(DPS):
+        return int(mp.nint(v * (1 << Q)))
 
 
 def rshr(x: int, s: int) -> int:
@@ -56,17 +100,19 @@ def horner(coef: list[int], t_q30: int) -> tuple[int, int]:
 
 def tables() -> dict[str, list[int]]:
     n = 1 << TBITS
-    inv = [int(round((1 << Q) / (1.0 + (j + 0.5) / n))) for j in range(n)]
-    log2c = [int(round(-math.log2(v / (1 << Q)) * (1 << Q))) for v in inv]
-    # u's range over all j: m in [1 + j/n, 1 + (j+1)/n) times INV[j] (the rounding of u included)
-    ulo = min((1.0 + j / n) * inv[j] / (1 << Q) - 1.0 for j in range(n)) - 2.0 ** -Q
-    uhi = max((1.0 + (j + 1) / n) * inv[j] / (1 << Q) - 1.0 for j in range(n)) + 2.0 ** -Q
-    lp = fit(lambda t: np.log2(1.0 + t), ulo, uhi, LOG2_DEG)
-    e2 = [int(round(2.0 ** (j / n) * (1 << Q))) for j in range(n)]
-    ep = fit(np.exp2, 0.0, 1.0 / n, EXP2_DEG)
-    rs = fit(lambda t: 1.0 / np.sqrt(1.0 + t), 0.0, 1.0, RSQRT_DEG)
+    inv = [round(Fraction(1 << Q) / (1 + Fraction(2 * j + 1, 2 * n))) for j in range(n)]
+    with mp.workdps(DPS):
+        log2c = [q30(-mp.log(mpf(v) / (1 << Q), 2)) for v in inv]
+        # u's range over all j: m in [1 + j/n, 1 + (j+1)/n) times INV[j] (the rounding of u included)
+        ulo = min((1 + mpf(j) / n) * inv[j] / (1 << Q) - 1 for j in range(n)) - mpf(2) ** -Q
+        uhi = max((1 + mpf(j + 1) / n) * inv[j] / (1 << Q) - 1 for j in range(n)) + mpf(2) ** -Q
+        lp = fit(lambda t: mp.log(1 + t, 2), ulo, uhi, LOG2_DEG)
+        e2 = [q30(mp.power(2, mpf(j) / n)) for j in range(n)]
+        ep = fit(lambda t: mp.power(2, t), 0, mpf(1) / n, EXP2_DEG)
+        rs = fit(lambda t: 1 / mp.sqrt(1 + t), 0, 1, RSQRT_DEG)
+        sqrt2 = q30(mp.sqrt(2))
     return {"LOG2_INV_Q30": inv, "LOG2_C_Q30": log2c, "LOG2_1P_Q30": lp, "EXP2_T_Q30": e2, "EXP2_P_Q30": ep,
-            "RSQRT_P_Q30": rs, "SQRT2_Q30": [int(round(math.sqrt(2.0) * (1 << Q)))]}
+            "RSQRT_P_Q30": rs, "SQRT2_Q30": [sqrt2]}
 
 
 def log2_q30(tb: dict[str, list[int]], m_q30: int) -> tuple[int, int]:

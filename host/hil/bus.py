@@ -80,6 +80,7 @@ class BusRun:
     boot_s: float        # UML: spawn until the command starts; 0 otherwise
     elapsed_s: float     # whole run, boot and power-off included
     timed_out: bool = False
+    diagnosis: str = ""  # UML: what its console says killed the command, where it recognises it
 
 
 def iface_exists(iface: str) -> bool:
@@ -154,13 +155,17 @@ def run_on_bus(
     env: Mapping[str, str] | None = None,
     out: BinaryIO | None = None,
     mem: str = "1G",
+    prepare: Sequence[str] | None = None,
 ) -> BusRun:
     """Run `argv` where `iface` is a CAN interface and return its exit status.
 
-    The output goes to `out` (default: this process's stdout) as it is produced. Raises
-    BusUnavailable when no bus can be had, UmlFailed when UML breaks before the command ends.
-    A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started and
-    removes the temporary files before it propagates.
+    `prepare`: a command run on this host first, in the environment `argv` will have on the bus
+    (for UML: its CPU feature settings, so numba's cache key matches), e.g. to compile what `argv`
+    would otherwise compile inside UML; when it fails, its exit status is the run's and `argv`
+    does not run. The output goes to `out` (default: this process's stdout) as it is produced.
+    Raises BusUnavailable when no bus can be had, UmlFailed when UML breaks before the command
+    ends. A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started
+    and removes the temporary files before it propagates.
     """
     if not argv:
         raise ValueError("no command given")
@@ -175,7 +180,8 @@ def run_on_bus(
     if method == "existing":
         if not iface_exists(iface):
             raise BusUnavailable(f"{iface} does not exist (method=existing)")
-        return _run_local(argv, iface, "existing", timeout_s, cwd, env, out)
+        return _prepared(prepare, iface, "existing", timeout_s, cwd, env, out) or \
+            _run_local(argv, iface, "existing", timeout_s, cwd, env, out)
     if method == "kernel":
         made = not iface_exists(iface)
         if made:
@@ -183,14 +189,15 @@ def run_on_bus(
             if why is not None:
                 raise BusUnavailable(f"cannot create {iface} on this kernel ({why}). " + _what_to_do(iface))
         try:
-            return _run_local(argv, iface, "kernel", timeout_s, cwd, env, out)
+            return _prepared(prepare, iface, "kernel", timeout_s, cwd, env, out) or \
+                _run_local(argv, iface, "kernel", timeout_s, cwd, env, out)
         finally:
             if made:
                 subprocess.run(["ip", "link", "del", iface], capture_output=True)
     if method == "uml":
         if _uml_modules_dir() is None:
             raise BusUnavailable(_what_to_do(iface))
-        return _run_uml(argv, iface, timeout_s, cwd, env, out, mem)
+        return _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare)
     raise ValueError(f"unknown method {method!r} (auto, existing, kernel, uml)")
 
 
@@ -215,6 +222,16 @@ def _pump(src: BinaryIO, dst: BinaryIO) -> None:
     for chunk in iter(lambda: src.read1(65536), b""):
         dst.write(chunk)
         dst.flush()
+
+
+def _prepared(prepare, iface, method, timeout_s, cwd, env, out) -> BusRun | None:
+    """Run `prepare` (if any) on this host; its BusRun where it failed, None where it passed."""
+    if not prepare:
+        return None
+    r = _run_local(prepare, iface, method, timeout_s, cwd, env, out)
+    if r.returncode == 0:
+        return None
+    return dataclasses.replace(r, diagnosis=f"the preparation on the host failed: {shlex.join(prepare)}")
 
 
 def _run_local(argv, iface, method, timeout_s, cwd, env, out) -> BusRun:
@@ -305,7 +322,30 @@ def _write_env(path: Path, env: Mapping[str, str]) -> None:
     path.write_text("".join(lines))
 
 
-def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
+# What UML's console says when the host refused it memory: its process's mmap (syscall 9) failed,
+# in practice because the host's vm.max_map_count was reached; the guest then kills the command.
+_MAP_COUNT_SIGNS = (b"vm.max_map_count", b"do_syscall_stub")
+
+
+def _saw_map_count(console: bytes) -> bool:
+    return any(sign in console for sign in _MAP_COUNT_SIGNS)
+
+
+def _diagnose(saw_map_count: bool) -> str:
+    """The cause of a killed command, where UML's console named one; "" otherwise."""
+    if not saw_map_count:
+        return ""
+    try:
+        limit = Path("/proc/sys/vm/max_map_count").read_text().strip()
+    except OSError:
+        limit = "unknown"
+    return (f"UML ran out of host memory mappings (vm.max_map_count, {limit} on this host: its mmap "
+            "failed and the guest killed the command). Whatever the command compiles or allocates at "
+            "large should happen before the bus starts (run_on_bus(prepare=...)); or raise the limit: "
+            "sysctl -w vm.max_map_count=262144")
+
+
+def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun:
     # FLEXJOINT_UML_TMP: where the run's temporary files go (tests point it at their own folder).
     # It must be visible at the same path inside UML, which the hostfs root guarantees.
     root = os.environ.get("FLEXJOINT_UML_TMP") or None
@@ -328,6 +368,10 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
     workaround = _host_needs_xstate_workaround()
     if workaround:
         cenv = _uml_sse_only_env(cenv)
+    failed = _prepared(prepare, iface, "uml", timeout_s, cwd, cenv, out)
+    if failed is not None:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        return failed
     _write_env(run_dir / "env.sh", cenv)
     (run_dir / "cmd.sh").write_text("exec " + shlex.join(argv) + "\n")
     cmdline = [
@@ -348,7 +392,7 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
 
     t0 = time.monotonic()
     boot_log = bytearray()
-    state = {"boot_s": None, "end_seen": False}
+    state = {"boot_s": None, "end_seen": False, "carry": b"", "map_count": False}
     begin = BEGIN_MARK + token.encode()
     end = END_MARK + token.encode()
     proc = None
@@ -370,6 +414,10 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
             in_cmd = False
             pending = b""
             for chunk in iter(lambda: proc.stdout.read1(65536), b""):
+                # the kernel's own messages come interleaved with the command's output
+                seen = state["carry"] + chunk
+                state["map_count"] = state["map_count"] or _saw_map_count(seen)
+                state["carry"] = seen[-64:]
                 if not in_cmd and not state["end_seen"]:
                     boot_log.extend(chunk)
                     i = boot_log.find(begin)
@@ -420,9 +468,11 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem) -> BusRun:
         status = status_file.read_text().strip() if status_file.exists() else ""
         if not status.isdigit():
             tail = bytes(boot_log[-3000:]).decode(errors="replace")
+            why = _diagnose(state["map_count"])
             raise UmlFailed(f"UML ended without the command's exit status (status={status!r}, "
-                            f"UML exit {proc.returncode}); console tail:\n{tail}")
-        return BusRun(int(status), "uml", iface, state["boot_s"] or 0.0, elapsed)
+                            f"UML exit {proc.returncode}){'; ' + why if why else ''}; console tail:\n{tail}")
+        return BusRun(int(status), "uml", iface, state["boot_s"] or 0.0, elapsed,
+                      diagnosis=_diagnose(state["map_count"]) if status != "0" else "")
     finally:
         if proc is not None:
             kill_group(proc)

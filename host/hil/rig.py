@@ -47,9 +47,9 @@ from host.hil.params_file import params_file_text
 from host.hil.plots import plot_hil_vs_inprocess
 from host.hil.procs import Child, ProcessGroup
 from host.hil.session import (NODES, HilRun, HilRunFailed, PlantFactory, Progress, RigSession, default_plant_factory,
-                              in_process_reference, nodes_for, quantized_setpoints)
+                              in_process_reference, nodes_for, quantized_setpoints, warm_plant)
 from host.paths import CAN_LOG, JOINT_FW, REPO
-from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, setpoints_for
+from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, Setpoints, setpoints_for
 from host.study.arm import ArmSetup, arm_feedforward, load_arm_setup
 from host.study.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
 from sim_plant.narm.plant import ArmPlant
@@ -144,7 +144,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                                  plant_factory=make_plant, grouped=grouped)
             n_params = session.configure()
             for config in configs:
-                sp = quantized_setpoints(setpoints_for(config, ff))
+                sp = _setpoints(config, ff, cycles)
                 session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
                 try:
                     hook = None if on_cycle is None else (lambda k: on_cycle(k, pg))
@@ -170,9 +170,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         finally:
             log_status = stop_logger(pg)
             logf.close()
-    cycles = sum(r.result.t_s.size for r in hil.values())
+    periods_run = sum(r.result.t_s.size for r in hil.values())
     if failed is not None:
-        metrics = build_failed_metrics(setup, hil, log, cycles, mode, n_params, time.perf_counter() - t_start, failed)
+        metrics = build_failed_metrics(setup, hil, log, periods_run, mode, n_params, time.perf_counter() - t_start, failed)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
         raise RigError(f"HIL run failed: {failed} (partial metrics in {out / 'metrics.json'}, CAN log {log})")
 
@@ -180,7 +180,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     identical: dict[str, dict] = {}
     if compare:
         for config in configs:
-            sp = quantized_setpoints(setpoints_for(config, ff))
+            sp = _setpoints(config, ff, cycles)
             inproc[config] = in_process_reference(config, ff, setup, sp, FixedJointController, make_plant)
             a, b = hil[config].result, inproc[config]
             identical[config] = {
@@ -188,7 +188,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 "max_link_error_diff_deg": float(np.abs(a.link_error_deg - b.link_error_deg).max()),
                 "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max()),
                 **telemetry_diff(a, b)}
-    metrics = build_metrics(setup, hil, identical, log, cycles, mode, n_params, time.perf_counter() - t_start,
+    metrics = build_metrics(setup, hil, identical, log, periods_run, mode, n_params, time.perf_counter() - t_start,
                             "grouped" if grouped else "per_joint")
     metrics["robot"] = setup.robot.name if isinstance(setup, ArmSetup) else "paper (sim_plant/params/plant.toml)"
     if pingpong:
@@ -204,6 +204,29 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         plot_hil_vs_inprocess(hil, inproc, out)
     progress(format_table(metrics))
     return metrics
+
+
+def _setpoints(config: str, ff: FeedForward, cycles: int | None) -> Setpoints:
+    """The drivers' setpoints of one configuration as they travel (quantized), the first `cycles`
+    periods where given: the HIL run and its in-process reference take the same ones."""
+    sp = quantized_setpoints(setpoints_for(config, ff))
+    return sp if cycles is None else sp.first(cycles)
+
+
+def compile_kernels(robot: str | Path | None, plant_toml: str | Path | None = None,
+                    control_toml: str | Path | None = None) -> None:
+    """Compile (or load from numba's cache) the plant kernels a HIL run of this setup needs.
+
+    Run on the host before a bus inside User Mode Linux comes up (`bus.run_on_bus(prepare=...)`):
+    compiling UR5's kernels inside UML maps so much memory through UML's host process that it hits
+    the host's vm.max_map_count and the guest's process is killed (exit status 137). Compiled here,
+    in the environment the command will have inside, the run inside finds them in the cache."""
+    if robot is not None:
+        setup, _, make_plant = robot_rig(robot, control_toml)
+    else:
+        setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
+        make_plant = default_plant_factory(setup)
+    warm_plant(setup, make_plant)
 
 
 def telemetry_diff(a: RunResult, b: RunResult) -> dict:
@@ -373,11 +396,19 @@ def main_hil(args) -> int:
     out = Path(args.out if args.out is not None else ("out/hil" if args.robot is None else f"out/hil/{_robot_dir_name(args.robot)}"))
     if args.robot is not None and args.plant_params:
         raise ConfigError("--robot brings its own plant (robot.toml): --plant-params is for the paper's arm")
+    if args.compile_only:
+        t0 = time.perf_counter()
+        compile_kernels(args.robot, args.plant_params, args.control_params)
+        print(f"plant kernels compiled or loaded from numba's cache on the host: {time.perf_counter() - t0:.1f} s",
+              flush=True)
+        return 0
     if args.inside_bus:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
                    plant_toml=args.plant_params, control_toml=args.control_params,
-                   grouped=args.layout == "grouped", pingpong=True, robot=args.robot)
+                   grouped=args.layout == "grouped", pingpong=True, robot=args.robot, cycles=args.cycles)
         return 0
+    if args.cycles is not None and args.cycles < 1:
+        raise ConfigError(f"--cycles: {args.cycles}; allowed: 1 or more periods")
     # bad configuration: a one-line error before any process starts
     if args.robot is not None:
         load_arm_setup(args.robot, args.control_params)
@@ -394,8 +425,11 @@ def main_hil(args) -> int:
             argv += [flag, str(Path(v).resolve())]
     if args.robot is not None:   # a shipped robot's name as it is, a robot.toml by its absolute path
         argv += ["--robot", str(Path(args.robot).resolve()) if Path(args.robot).suffix == ".toml" else args.robot]
+    if args.cycles is not None:
+        argv += ["--cycles", str(args.cycles)]
     try:
-        res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO))
+        res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO),
+                             prepare=argv + ["--compile-only"])
     except bus.BusUnavailable as e:
         raise BusError(str(e)) from e
     if res.returncode != 0:
@@ -403,6 +437,8 @@ def main_hil(args) -> int:
             why = ": " + json.loads((out / "metrics.json").read_text())["failed"]
         except (OSError, ValueError, KeyError) as e:
             why = f" (no reason recorded: {e})"     # the exit status is all there is
+        if res.diagnosis:
+            why += f"; {res.diagnosis}"
         raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")
     print(f"bus: {res.method} ({res.iface}), boot {res.boot_s:.1f} s, total {res.elapsed_s:.1f} s; "
           f"results in {out}/metrics.json, {out}/can.log, {out}/hil_vs_in_process.png")

@@ -121,6 +121,19 @@ def default_plant_factory(setup: StudySetup) -> PlantFactory:
     return lambda q0: Plant(setup.plant, q0_rad=q0)
 
 
+def warm_plant(setup: StudySetup, make_plant: PlantFactory) -> None:
+    """One period of a throwaway plant, and every value the loop reads of it (HilPlant): compiles,
+    or loads from numba's cache, every kernel the plant of `setup` runs, so that the first period
+    of a run does not pay for it (UR5's joint torques are a kernel of their own)."""
+    ts, _ = check_common_timing(setup.joints)
+    zeros = np.zeros(len(setup.joints))
+    plant = make_plant(zeros)
+    plant.advance(zeros, ts)
+    plant.encoder_counts()
+    for name in ("q_rad", "theta_rad", "torsion_deg", "joint_torque_nm"):
+        getattr(plant, name)
+
+
 def in_process_reference(config: str, ff: FeedForward, setup: StudySetup, sp: Setpoints,
                          controller_factory: Callable, plant_factory: PlantFactory | None = None) -> RunResult:
     """The same configuration in this process (one controller per joint, the same plant): what a
@@ -162,12 +175,9 @@ class RigSession:
         self.block_crc = {node: block_crc32(v) for node, v in self.blocks.items()}
 
     def _warm_plant(self) -> None:
-        """One period of a throwaway plant before the drivers start: a cold numba cache compiles
-        the plant's kernels here (seconds), not after START, where the drivers' SYNC watchdog (310,
-        wall time) would count the compile as a lost bus."""
-        ts, _ = check_common_timing(self.setup.joints)
-        zeros = np.zeros(len(self.nodes))
-        self.make_plant(zeros).advance(zeros, ts)
+        """A cold numba cache compiles the plant's kernels here (seconds), not after START, where
+        the drivers' SYNC watchdog (310, wall time) would count the compile as a lost bus."""
+        warm_plant(self.setup, self.make_plant)
 
     def _link_bus(self) -> Transport:
         return self.open_transport(DriverLink.rx_ids(self.nodes))

@@ -88,9 +88,11 @@ class RunResult:
     def metrics(self, t_final_s: float) -> dict[str, list[float]]:
         e = self.link_error_deg
         late = self.t_s > t_final_s
+        # a run cut short (hil --cycles) has no final phase: NaN, not a mean of nothing
+        final = np.abs(e[late]).mean(axis=0) if late.any() else np.full(e.shape[1], np.nan)
         return {"rms_deg": np.sqrt(np.mean(e**2, axis=0)).tolist(),
                 "max_deg": np.abs(e).max(axis=0).tolist(),
-                "final_deg": np.abs(e[late]).mean(axis=0).tolist()}
+                "final_deg": final.tolist()}
 
 
 class Recorder:

@@ -25,6 +25,9 @@ REPO = Path(__file__).resolve().parents[2]
 DBC = cantools.database.load_file(str(REPO / "firmware" / "dbc" / "flexjoint.dbc"), strict=True)
 JOINT_FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+# every test talks to a driver on IFACE; where there is none, tests/test_conformance_on_bus.py runs
+# this file inside a bus (the suite's conftest deselects it here)
+pytestmark = [pytest.mark.hil, pytest.mark.on_bus]
 MSG = {m.name: m for m in DBC.messages}
 CHOICE = {(m.name, s.name): {str(v): int(k) for k, v in (s.choices or {}).items()} for m in DBC.messages for s in m.signals}
 STATE = CHOICE[("HEARTBEAT", "hb_state")]
