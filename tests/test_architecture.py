@@ -8,14 +8,15 @@ import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 from host.canbus import dbc, wire
 from host.control import fw
-from host.control.params import PARAM_TABLE, TOML_KEY_OF_FIELD, JointControlParams, param_table
-from host.paths import REPO
+from host.control.params import PARAM_TABLE, TOML_KEY_OF_FIELD, JointControlParams, load_joint_params, param_table
+from host.paths import CONTROL_TOML, PLANT_TOML, REPO
 
 PY_SOURCES = sorted(p for d in ("host", "sim_plant", "tests", "firmware/tools", "firmware/bench")
                     for p in (REPO / d).rglob("*.py"))
@@ -100,8 +101,25 @@ def test_the_python_parameters_are_derived_from_the_table():
     control = [p for p in PARAM_TABLE if p.default_micro is None]
     assert [f.name for f in fields] == [p.name for p in control]
     assert all((f.type is int) == p.integer for f, p in zip(fields, control))
-    assert set(TOML_KEY_OF_FIELD) == {p.name for p in control}
+    assert TOML_KEY_OF_FIELD == {p.name: p.toml_key for p in control}
     assert fw.C_PARAM_FIELDS == [p.name for p in PARAM_TABLE]
+
+
+def test_every_control_field_is_read_from_the_toml_key_the_table_names():
+    """jfw_params.def's TOML key of a field is where load_joint_params takes its value: each key
+    exists in the shipped files, and every joint's value is the file's (the gains per rad)."""
+    files = {name: tomllib.loads(path.read_text()) for name, path in (("plant", PLANT_TOML), ("control", CONTROL_TOML))}
+    joints = load_joint_params()
+    for p in PARAM_TABLE:
+        if p.default_micro is not None:
+            continue
+        section, key = p.toml_key.split(".", 1)
+        where = [f for f in files.values() if key in f.get(section, {})]
+        assert len(where) == 1, (p.name, p.toml_key)
+        value = where[0][section][key]
+        for i, jp in enumerate(joints):
+            want = value[i] if isinstance(value, list) else value
+            assert getattr(jp, p.name) == want, (p.name, p.toml_key, i)
 
 
 def test_the_control_modes_of_the_dbc_are_the_cores():

@@ -119,9 +119,11 @@ PARAM_TABLE = param_table()
 SPEC = {p.name: p for p in PARAM_TABLE}
 # The control parameters (no default in the core: the host must give them) and the limits and
 # watchdog timeouts that follow them (defaults in the core, set per controller or per rig mode).
-CONTROL_FIELDS_C = tuple(p.name for p in PARAM_TABLE if p.default_micro is None)
+CONTROL_SPECS = tuple(p for p in PARAM_TABLE if p.default_micro is None)
+CONTROL_FIELDS_C = tuple(p.name for p in CONTROL_SPECS)
 LIMIT_FIELDS = tuple(p.name for p in PARAM_TABLE if p.default_micro is not None)
-TOML_KEY_OF_FIELD: dict[str, str] = {p.name: p.toml_key for p in PARAM_TABLE if p.toml_key}
+# Where each field of JointControlParams comes from, for error messages that name the TOML key.
+TOML_KEY_OF_FIELD: dict[str, str] = {p.name: p.toml_key for p in CONTROL_SPECS}
 
 
 def _x_sat_deg(self) -> float:
@@ -131,7 +133,7 @@ def _x_sat_deg(self) -> float:
 
 JointControlParams = dataclasses.make_dataclass(
     "JointControlParams",
-    [(p.name, int if p.integer else float) for p in PARAM_TABLE if p.default_micro is None],
+    [(p.name, int if p.integer else float) for p in CONTROL_SPECS],
     frozen=True, namespace={"x_sat_deg": property(_x_sat_deg), "__module__": __name__,
                             "__doc__": "Everything one joint's driver step needs, field for field the "
                                        "control rows of jfw_params.def (units in the names; the "
@@ -272,8 +274,11 @@ def validate_control(ctrl: dict, gain_unit: str | None = None, n_joints: int = N
     tau = _cfg_per_joint("driver.tau_max_nm", drv["tau_max_nm"], 0.0, WIRE_TAU_MAX_NM, lo_open=True,
                          why="Nm; the TORQUE frame carries +-400 Nm", n=n_joints)
     delay = _cfg_integer("driver.actuation_delay_periods", drv["actuation_delay_periods"], 0, FW_MAX_DELAY)
-    return {"unit": unit, "scale": scale, "ts_s": ts, "kp": kp, "kd": kd, "l_per_s": l_per_s, "dob_l_per_s": dob_l, "dob_bw_rad_s": dob_bw,
-            "vel_bw_rad_s": bw, "tau_max_nm": tau, "actuation_delay_periods": delay}
+    # by the TOML key that jfw_params.def names for each field (the gains per rad, as the core takes them)
+    return {"gains.gain_unit": unit, "driver.sample_period_s": ts,
+            "gains.kp_printed": [v * scale for v in kp], "gains.kd_printed": [v * scale for v in kd],
+            "gains.observer_l_per_s": l_per_s, "gains.dob_l_per_s": dob_l, "gains.dob_bw_rad_s": dob_bw,
+            "driver.vel_bw_rad_s": bw, "driver.tau_max_nm": tau, "driver.actuation_delay_periods": delay}
 
 
 def _validate_plant(path: Path) -> None:
@@ -282,21 +287,6 @@ def _validate_plant(path: Path) -> None:
         load_plant_params(path)
     except ParameterError as exc:
         raise ConfigError(str(exc)) from None
-
-
-# Where each field of JointControlParams comes from, for error messages that name the TOML key.
-TOML_KEY_OF_FIELD: dict[str, str] = {
-    "ts_s": "driver.sample_period_s", "counts_per_rev": "encoder.counts_per_rev",
-    "kp_nm_per_rad": "gains.kp_printed", "kd_nms_per_rad": "gains.kd_printed",
-    "l_per_s": "gains.observer_l_per_s", "j_kgm2": "motor.inertia_kgm2", "fc_nm": "motor.coulomb_nm",
-    "fs_nm": "motor.stribeck_nm", "b_nms_per_rad": "motor.viscous_nms_per_rad",
-    "v_s_per_rad": "motor.stribeck_vel_s_per_rad", "mu": "motor.stribeck_shape",
-    "gamma_s_per_rad": "motor.sigmoid_gamma_s_per_rad", "k1_nm_per_deg": "joint.k1_nm_per_deg",
-    "k3_nm_per_deg3": "joint.k3_nm_per_deg3", "w": "joint.weight", "psi": "joint.psi", "xi": "joint.xi",
-    "eta": "joint.eta", "vel_bw_rad_s": "driver.vel_bw_rad_s", "tau_max_nm": "driver.tau_max_nm",
-    "actuation_delay_periods": "driver.actuation_delay_periods", "dob_l_per_s": "gains.dob_l_per_s",
-    "dob_bw_rad_s": "gains.dob_bw_rad_s",
-}
 
 
 def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
@@ -318,34 +308,22 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
 
 def joint_params_from(c: dict, counts_per_rev: int, mot: Mapping, jnt: Mapping) -> list[JointControlParams]:
     """One JointControlParams per joint from validate_control's values and the plant's [motor] and
-    [joint] fields (plant.toml's names, a sequence per field, as many as c's per-joint lists)."""
+    [joint] fields (plant.toml's names, a sequence per field, as many as c's per-joint lists): each
+    field from where jfw_params.def's TOML key says, [encoder] being counts_per_rev."""
+    plant = {"motor": mot, "joint": jnt}
     out = []
-    for i in range(len(c["kp"])):
-        out.append(JointControlParams(
-            ts_s=c["ts_s"],
-            counts_per_rev=counts_per_rev,
-            kp_nm_per_rad=c["kp"][i] * c["scale"],
-            kd_nms_per_rad=c["kd"][i] * c["scale"],
-            l_per_s=c["l_per_s"][i],
-            j_kgm2=float(mot["inertia_kgm2"][i]),
-            fc_nm=float(mot["coulomb_nm"][i]),
-            fs_nm=float(mot["stribeck_nm"][i]),
-            b_nms_per_rad=float(mot["viscous_nms_per_rad"][i]),
-            v_s_per_rad=float(mot["stribeck_vel_s_per_rad"][i]),
-            mu=float(mot["stribeck_shape"][i]),
-            gamma_s_per_rad=float(mot["sigmoid_gamma_s_per_rad"][i]),
-            k1_nm_per_deg=float(jnt["k1_nm_per_deg"][i]),
-            k3_nm_per_deg3=float(jnt["k3_nm_per_deg3"][i]),
-            w=float(jnt["weight"][i]),
-            psi=float(jnt["psi"][i]),
-            xi=float(jnt["xi"][i]),
-            eta=float(jnt["eta"][i]),
-            vel_bw_rad_s=c["vel_bw_rad_s"][i],
-            tau_max_nm=c["tau_max_nm"][i],
-            actuation_delay_periods=c["actuation_delay_periods"],
-            dob_l_per_s=c["dob_l_per_s"][i],
-            dob_bw_rad_s=c["dob_bw_rad_s"][i],
-        ))
+    for i in range(len(c["gains.kp_printed"])):
+        kw = {}
+        for p in CONTROL_SPECS:
+            section, key = p.toml_key.split(".", 1)
+            if section == "encoder":
+                v = counts_per_rev
+            elif section in plant:
+                v = plant[section][key][i]
+            else:
+                v = c[p.toml_key][i] if isinstance(c[p.toml_key], list) else c[p.toml_key]
+            kw[p.name] = int(v) if p.integer else float(v)
+        out.append(JointControlParams(**kw))
         _check_dob_gains(out[-1], i)
     return out
 

@@ -1,0 +1,1 @@
+"""The firmware's benchmarks (a package for the import contract only)."""

@@ -1,0 +1,1 @@
+"""Generators of the firmware's tables and headers (a package for the import contract only)."""
