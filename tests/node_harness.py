@@ -48,27 +48,44 @@ def with_raw(name: str, data: bytes, signal: str, value: int) -> bytes:
 
 
 class Node:
-    def __init__(self, node_id: int = NODE, paced: bool = False, period_us: int = TS_US, grouped: bool = False):
+    def __init__(self, node_id: int = NODE, paced: bool = False, period_us: int = TS_US, grouped: bool = False,
+                 storage=None):
+        """`storage`: an object with store(block) and load(block), each returning (jfw_err_t,
+        detail), given to the node as its jfw_node_storage_t (None: the test answers STORE and
+        RESET_NODE itself, through store_done and boot, as a port with slow storage does)."""
         self.ffi, self.lib = load_library()
+        ffi = self.ffi
         self.id = node_id
-        self.n = self.ffi.new("jfw_node_t *")
-        cfg = self.ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": int(paced),
-                                                   "period_us": period_us, "grouped": int(grouped)})
+        self.n = ffi.new("jfw_node_t *")
+        fields = {"node_id": node_id, "paced": int(paced), "period_us": period_us, "grouped": int(grouped)}
+        if storage is not None:
+            def call(fn, block, detail) -> int:
+                err, detail[0] = fn(block)
+                return err
+            self._callbacks = (
+                ffi.callback("jfw_err_t(void *, const jfw_params_t *, uint32_t *)",
+                             lambda ctx, b, d: call(storage.store, b, d), error=int(self.lib.JFW_E_PARAM_STORE)),
+                ffi.callback("jfw_err_t(void *, jfw_params_t *, uint32_t *)",
+                             lambda ctx, b, d: call(storage.load, b, d), error=int(self.lib.JFW_E_PARAM_FILE)))
+            self._storage = ffi.new("jfw_node_storage_t *", {"store": self._callbacks[0], "load": self._callbacks[1]})
+            fields["storage"] = self._storage
+        cfg = ffi.new("jfw_node_config_t *", fields)
         assert self.lib.jfw_node_init(self.n, cfg) == 0
+        self._out = ffi.new("const jfw_frame_t **")
         self.t = 0
         self.counters: dict[str, int] = {}
 
     # --- the port's side ---------------------------------------------------------------------
     def outbox(self) -> list[Sent]:
         out = []
-        for i in range(self.n.tx_count):
-            f = self.n.tx[i]
+        n = self.lib.jfw_node_outbox(self.n, self._out)
+        for f in self._out[0][0:n]:
             data = bytes(self.ffi.buffer(f.data, f.len))
             msg_type, node = wire.split_id(f.can_id)
             name = msg_type.DBC_NAME
             vals = wire.unpack_raw(name, data, f.can_id)     # checks the E2E CRC of cyclic frames
             out.append(Sent(name, node, dict(zip(wire.layout(name).signals, vals)), bool(f.fd)))
-        self.n.tx_count = 0
+        self.lib.jfw_node_outbox_done(self.n, 0)
         return out
 
     def block(self, **limits):

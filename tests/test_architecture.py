@@ -173,3 +173,26 @@ def test_every_wire_message_class_carries_exactly_its_dbc_signals():
         for s in m.signals:
             if s.choices and s.name in fields:
                 assert hasattr(dbc, str(fields[s.name])), (t.DBC_NAME, s.name, fields[s.name])
+
+
+def test_the_node_layers_files_call_one_way():
+    """firmware/node: node_rx.c dispatches to the services (NMT, parameters, cyclic streams), the
+    services call node.c, node.c calls none of them: no two files call each other, no cycle."""
+    files = sorted((REPO / "firmware" / "node").glob("*.c"))
+    texts = {f.name: re.sub(r"/\*.*?\*/|//[^\n]*", "", f.read_text(), flags=re.S) for f in files}
+    defined = {name: set(re.findall(r"^[a-z][\w \*]*?\b(\w+)\(", t, re.M)) - {"if", "for", "while", "switch", "return"}
+               for name, t in texts.items()}
+    owner = {fn: name for name, fns in defined.items() for fn in fns if not re.search(rf"^static\b[^\n]*\b{fn}\(",
+                                                                                      texts[name], re.M)}
+    calls = {name: {owner[c] for c in re.findall(r"\b(\w+)\(", t) if owner.get(c, name) != name}
+             for name, t in texts.items()}
+    assert set(texts) == {"node.c", "node_nmt.c", "node_params.c", "node_cyclic.c", "node_rx.c"}
+    assert calls["node.c"] == set()
+    assert calls["node_rx.c"] >= {"node_nmt.c", "node_params.c", "node_cyclic.c"}
+
+    def reaches(a: str, seen: set[str]) -> set[str]:
+        for b in calls[a] - seen:
+            seen |= {b} | reaches(b, seen | {b})
+        return seen
+    for name in texts:
+        assert name not in reaches(name, set()), (name, calls)

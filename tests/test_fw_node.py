@@ -569,6 +569,73 @@ def test_a_store_the_port_could_not_do_is_storage_error_with_emcy_106(node):
     assert node.state == DriverState.PRE_OPERATIONAL
 
 
+class MemoryStorage:
+    """A port's parameter storage (jfw_node_storage_t) in memory: what the node stores, and what
+    a failing medium answers."""
+
+    def __init__(self, ffi, store_err=(0, 0), load_err=(0, 0)):
+        self.ffi, self.store_err, self.load_err = ffi, store_err, load_err
+        self.stored = None
+        self.calls: list[str] = []
+
+    def store(self, block):
+        self.calls.append("store")
+        if self.store_err[0] == 0:
+            self.stored = self.ffi.new("jfw_params_t *", block[0])
+        return self.store_err
+
+    def load(self, block):
+        self.calls.append("load")
+        if self.load_err[0] == 0 and self.stored is not None:
+            block[0] = self.stored[0]
+        return self.load_err
+
+
+def test_a_store_through_the_ports_storage_is_answered_within_the_request():
+    """cfg.storage: the STORE writes the held block through the port's store and the response
+    comes with the request's own call; nothing is left pending."""
+    probe = Node()
+    storage = MemoryStorage(probe.ffi)
+    node = Node(storage=storage)
+    node.boot()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    r = response(node.param(ParamOp.STORE, 0, seq=41))
+    assert (r["param_op"], r["param_status"], r["param_seq"], r["param_value_micro"]) == \
+        (ParamOp.STORE, ParamStatus.OK, 41, node.params_crc())
+    assert storage.calls == ["store"] and storage.stored.tau_max_nm == 300_000_000
+    assert not node.lib.jfw_node_store_requested(node.n)
+
+
+def test_a_store_the_ports_storage_refused_is_storage_error_with_its_detail():
+    node = Node(storage=MemoryStorage(Node().ffi, store_err=(106, 28)))
+    node.boot()
+    sent = node.param(ParamOp.STORE, 0, seq=6)
+    assert response(sent)["param_status"] == ParamStatus.STORAGE_ERROR and response(sent)["param_seq"] == 6
+    assert emcy(sent) == [(106, DriverState.PRE_OPERATIONAL, 28)]
+
+
+def test_reset_node_through_the_ports_storage_boots_the_stored_block_within_the_command():
+    storage = MemoryStorage(Node().ffi)
+    node = Node(storage=storage)
+    node.boot()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    node.param(ParamOp.STORE, 0)
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 200_000_000)      # held, not stored
+    sent = node.nmt(RESET_NODE)
+    assert hb_states(sent) == [DriverState.BOOT, DriverState.PRE_OPERATIONAL] and emcy(sent) == []
+    assert storage.calls == ["store", "load"] and not node.lib.jfw_node_reset_requested(node.n)
+    assert node.n.params.tau_max_nm == 300_000_000
+
+
+def test_reset_node_whose_load_fails_keeps_the_block_and_sends_emcy_105_with_the_ports_detail():
+    node = Node(storage=MemoryStorage(Node().ffi, load_err=(105, 12)))
+    node.boot()
+    node.param(ParamOp.WRITE, IDX_TAU_MAX, 300_000_000)
+    sent = node.nmt(RESET_NODE)
+    assert emcy(sent) == [(105, DriverState.PRE_OPERATIONAL, 12)]
+    assert node.state == DriverState.PRE_OPERATIONAL and node.n.params.tau_max_nm == 300_000_000
+
+
 @pytest.mark.parametrize("op", [ParamOp.STORE, ParamOp.RESTORE_DEFAULTS])
 def test_store_and_restore_defaults_outside_pre_operational_are_wrong_state(node, op):
     node.started()

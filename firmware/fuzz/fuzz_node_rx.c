@@ -38,8 +38,11 @@ static void drain_outbox(jfw_node_t *n)
     CHECK(n->params_crc == jfw_params_crc32(&n->params));   /* the cached CRC follows every change */
     /* lockstep steps only on inputs taken at a SYNC: never on a staged frame not yet fresh */
     CHECK(n->cfg.paced || !n->in_enc || n->have_enc);
-    for (uint8_t i = 0; i < n->tx_count; i++) {
-        const jfw_frame_t *f = &n->tx[i];
+    const jfw_frame_t *out = NULL;
+    const int count = jfw_node_outbox(n, &out);
+    CHECK(count == n->tx_count);
+    for (int i = 0; i < count; i++) {
+        const jfw_frame_t *f = &out[i];
         uint32_t base = f->can_id - n->cfg.node_id;
         CHECK(f->len <= JFW_FRAME_MAX_DATA);
         if (base == FJ_CAN_TORQUE_FRAME_ID) {
@@ -77,7 +80,7 @@ static void drain_outbox(jfw_node_t *n)
             CHECK(base == FJ_CAN_PARAM_RESPONSE_FRAME_ID && fj_can_param_response_unpack(&m, f->data, f->len) == 0);
         }
     }
-    n->tx_count = 0;
+    jfw_node_outbox_done(n, 0u);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)

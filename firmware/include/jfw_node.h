@@ -7,10 +7,11 @@
  *
  * Time is passed in, never read: every call that may send or time out takes now_us, the port's
  * monotonic clock in microseconds (any origin; differences only). Frames go out through the
- * outbox node->tx[0 .. tx_count): after every call the port sends them in order and sets
- * tx_count = 0. A frame that does not fit the outbox (JFW_NODE_TX_MAX) is dropped and counted
- * in tx_dropped; the port adds there the frames its own driver could not send. No callbacks, so
- * cffi drives it as a port does.
+ * outbox: after every call the port sends jfw_node_outbox's frames in order and calls
+ * jfw_node_outbox_done. A frame that does not fit the outbox (JFW_NODE_TX_MAX) is dropped and
+ * counted in tx_dropped, as are the frames the port's own driver could not send. The port's
+ * services come in through the configuration, as the time does: cfg.storage, the parameter
+ * storage (a file, a flash page), and cfg.clock_ns, a clock for the step's duration.
  *
  * Call sequence:
  *   jfw_node_init(node, &cfg)                       once (state BOOT, nothing sent)
@@ -18,16 +19,20 @@
  *   jfw_node_boot(node, &scratch, JFW_OK, 0, now)   BOOT -> PRE_OPERATIONAL (HEARTBEAT BOOT,
  *                                                   HEARTBEAT + TELEMETRY PRE_OPERATIONAL)
  *   loop:
- *     jfw_node_rx(node, &frame, now)                every received frame
+ *     jfw_node_rx(node, &frame, now)                every received frame; a PARAM STORE or NMT
+ *                                                   RESET_NODE is served through cfg.storage
+ *                                                   within the call
  *     jfw_node_period(node, now, late_us)           paced only: once per period of the own clock,
  *                                                   after the frames received up to then
  *     jfw_node_process(node, now)                   timers: SYNC watchdog (lockstep), HEARTBEAT,
  *                                                   TELEMETRY; at the latest at
  *                                                   jfw_node_next_deadline_us(node)
- *     if jfw_node_store_requested(node): the port stores node->params (its storage: file,
- *       flash...) and calls jfw_node_store_done(node, err, detail, now)
- *     if jfw_node_reset_requested(node): the port loads the block again into a scratch block
- *       and calls jfw_node_boot(node, &scratch, err, detail, now) (err != JFW_OK: loading failed)
+ *     jfw_node_outbox / jfw_node_outbox_done        after each of these calls: send, then empty
+ * Without cfg.storage (a port whose storage completes later, e.g. a flash erase, or a test) the
+ * port answers the requests itself: if jfw_node_store_requested(node), it stores
+ * jfw_node_params(node) and calls jfw_node_store_done(node, err, detail, now); if
+ * jfw_node_reset_requested(node), it loads the block into a scratch block and calls
+ * jfw_node_boot(node, &scratch, err, detail, now) (err != JFW_OK: loading failed).
  *
  * Parameter lifecycle (CANopen style, issue 9): node->params is the held block, volatile, written
  * over CAN in PRE_OPERATIONAL; PARAM STORE asks the port to store it; RESET_NODE boots the stored
@@ -152,6 +157,21 @@ typedef struct {
     uint8_t data[JFW_FRAME_MAX_DATA];
 } jfw_frame_t;
 
+/* The port's parameter storage (the Linux port's parameter file, an MCU's flash page): what PARAM
+ * STORE writes and NMT RESET_NODE boots. Both run within jfw_node_rx, so each must complete
+ * there; a storage that cannot (a flash erase of tens of ms in the control loop) is left out of
+ * the configuration and answered through jfw_node_store_done / jfw_node_boot instead. */
+typedef struct {
+    /* Writes *block where load finds it. JFW_OK, or JFW_E_PARAM_STORE and *detail for the EMCY
+     * (the port's: e.g. an errno). */
+    jfw_err_t (*store)(void *ctx, const jfw_params_t *block, uint32_t *detail);
+    /* *block holds the factory block of the node's configuration on entry (the values of the
+     * fields the storage does not hold); the stored block into it and JFW_OK, or the reason
+     * (JFW_E_PARAM_FILE) and *detail (e.g. the line number): the block held is kept. */
+    jfw_err_t (*load)(void *ctx, jfw_params_t *block, uint32_t *detail);
+    void *ctx;
+} jfw_node_storage_t;
+
 typedef struct {
     uint8_t node_id;         /* JFW_NODE_ID_MIN..MAX: CAN id = base + node_id */
     uint8_t paced;           /* 0: lockstep (one step per SYNC); 1: paced (jfw_node_period) */
@@ -163,6 +183,8 @@ typedef struct {
                                 firmware/dbc/README.md "Layout 2"); lockstep only */
     uint32_t telemetry_period_us;   /* TELEMETRY (layout 2: TELEMETRY_STEP) period of the node's
                                        clock; 0: JFW_NODE_TELEMETRY_PERIOD_US */
+    const jfw_node_storage_t *storage;   /* optional (NULL: the port answers STORE and RESET_NODE
+                                            through jfw_node_store_done and jfw_node_boot) */
 } jfw_node_config_t;
 
 typedef struct {
@@ -289,5 +311,22 @@ jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, 
 
 /* The TELEMETRY frame now, out of schedule (the port sends it at exit: the final counters). */
 void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us);
+
+/* The outbox: the frames the last calls queued, oldest first (*frames valid until the next call
+ * into the node); returns how many. 0 and *frames NULL for a NULL node. */
+int jfw_node_outbox(const jfw_node_t *node, const jfw_frame_t **frames);
+/* The outbox was sent: empties it; `dropped` of its frames the port's driver could not send
+ * (counted in tx_dropped, saturating). */
+void jfw_node_outbox_done(jfw_node_t *node, uint32_t dropped);
+
+/* The block held (what a STORE writes; HEARTBEAT's CRC is its jfw_params_crc32). */
+const jfw_params_t *jfw_node_params(const jfw_node_t *node);
+
+/* The diagnostic counters TELEMETRY carries (since START where jfw_node.h says so). */
+typedef struct {
+    uint16_t e2e_errors, rx_rejects, deadline_misses;
+    uint32_t tx_dropped;
+} jfw_node_counters_t;
+void jfw_node_counters(const jfw_node_t *node, jfw_node_counters_t *out);
 
 #endif /* JFW_NODE_H */

@@ -1,5 +1,6 @@
-/* node.c - the node's state, its timers, the outbox and the control step (jfw_node.h).
- * Receive, NMT and the parameter server are node_rx.c. */
+/* node.c - the node's state, its timers, the outbox and the control step (jfw_node.h). It calls
+ * none of the services (node_priv.h): receive is node_rx.c, NMT node_nmt.c, the parameter server
+ * node_params.c, the cyclic streams node_cyclic.c. */
 #include "node_priv.h"
 
 /* The node's states are the DBC's hb_state and emcy_state tables, so they go on the wire as is. */
@@ -108,26 +109,6 @@ bool jfw_node_reset_requested(const jfw_node_t *node)
 bool jfw_node_store_requested(const jfw_node_t *node)
 {
     return node != NULL && node->store_requested != 0;
-}
-
-jfw_err_t jfw_node_store_done(jfw_node_t *node, jfw_err_t err, uint32_t detail, int64_t now_us)
-{
-    if (node == NULL) {
-        return JFW_E_INPUT_NULL;
-    }
-    if (!node->store_requested) {
-        return JFW_E_INPUT_RANGE;   /* nothing asked for: nothing to answer */
-    }
-    node->now_us = now_us;
-    node->store_requested = 0;
-    node_param_response(node, FJ_CAN_PARAM_REQUEST_PARAM_OP_STORE_CHOICE,
-                        err == JFW_OK ? FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_OK_CHOICE
-                                      : FJ_CAN_PARAM_RESPONSE_PARAM_STATUS_STORAGE_ERROR_CHOICE,
-                        node->store_index, node->store_seq, (int64_t)node->params_crc);
-    if (err != JFW_OK) {
-        node_send_emcy(node, (int32_t)err, detail);
-    }
-    return JFW_OK;
 }
 
 void node_send_heartbeat(jfw_node_t *node)
@@ -475,4 +456,43 @@ int64_t jfw_node_next_deadline_us(const jfw_node_t *node)
         t = node->last_sync_us + node->sync_timeout_us;
     }
     return t;
+}
+
+int jfw_node_outbox(const jfw_node_t *node, const jfw_frame_t **frames)
+{
+    if (node == NULL) {
+        if (frames != NULL) {
+            *frames = NULL;
+        }
+        return 0;
+    }
+    if (frames != NULL) {
+        *frames = node->tx;
+    }
+    return node->tx_count;
+}
+
+void jfw_node_outbox_done(jfw_node_t *node, uint32_t dropped)
+{
+    if (node == NULL) {
+        return;
+    }
+    node->tx_count = 0;
+    node->tx_dropped = dropped > UINT32_MAX - node->tx_dropped ? UINT32_MAX : node->tx_dropped + dropped;
+}
+
+const jfw_params_t *jfw_node_params(const jfw_node_t *node)
+{
+    return node == NULL ? NULL : &node->params;
+}
+
+void jfw_node_counters(const jfw_node_t *node, jfw_node_counters_t *out)
+{
+    if (node == NULL || out == NULL) {
+        return;
+    }
+    out->e2e_errors = node->e2e_errors;
+    out->rx_rejects = node->rx_rejects;
+    out->deadline_misses = node->deadline_misses;
+    out->tx_dropped = node->tx_dropped;
 }

@@ -1,5 +1,7 @@
-/* node_priv.h - what node.c (state, timers, transmit, step) and node_rx.c (receive, NMT,
- * parameter server) share; not part of the public API (jfw_node.h). */
+/* node_priv.h - what the node's files share; not part of the public API (jfw_node.h). node.c is
+ * the node itself (state, timers, outbox, EMCY, the control step) and calls no service; the
+ * services (node_nmt.c, node_params.c, node_cyclic.c) call node.c; node_rx.c dispatches a
+ * received frame to them. One way: node_rx -> services -> node. */
 #ifndef JFW_NODE_PRIV_H
 #define JFW_NODE_PRIV_H
 
@@ -24,9 +26,6 @@ void node_send_heartbeat(jfw_node_t *node);
 void node_params_changed(jfw_node_t *node);
 /* HEARTBEAT now if the held block's CRC-32 differs from the one the last HEARTBEAT reported. */
 void node_note_params(jfw_node_t *node);
-/* Sends one PARAM_RESPONSE. */
-void node_param_response(jfw_node_t *node, uint32_t op, uint32_t status, uint32_t index, uint32_t seq,
-                         int64_t value);
 void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail);
 /* Sends HEARTBEAT and TELEMETRY if the reported state changed since the last HEARTBEAT. */
 void node_note_state(jfw_node_t *node);
@@ -36,8 +35,15 @@ void node_enter_fault(jfw_node_t *node, int32_t code, uint32_t detail);
 /* One control period: jfw_step on the latest inputs and TORQUE (0 in FAULT). */
 void node_control_step(jfw_node_t *node, uint32_t k);
 
-/* node_rx.c */
+/* node_nmt.c: an NMT frame's data */
 void node_handle_nmt(jfw_node_t *node, const uint8_t *d, uint8_t len);
+/* node_params.c: a PARAM_REQUEST frame's data */
 void node_handle_param(jfw_node_t *node, const uint8_t *d, uint8_t len);
+/* node_cyclic.c: the cyclic frames of layout 1 (SYNC, this node's ENCODER and SETPOINT) and of
+ * layout 2 (its group's CYCLE) */
+void node_on_sync(jfw_node_t *node, const jfw_frame_t *f);
+void node_on_encoder(jfw_node_t *node, const jfw_frame_t *f);
+void node_on_setpoint(jfw_node_t *node, const jfw_frame_t *f);
+void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f);
 
 #endif /* JFW_NODE_PRIV_H */

@@ -15,14 +15,10 @@ from typing import Callable
 
 import numpy as np
 
-from host.canbus import dbc
 from host.errors import ConfigError, LoopAborted, RigError
-from host.hil.plant_node import PlantNode
+from host.hil.plant_node import Q_TAU_OBS, Q_TORQUE, Q_TORSION, DriverReply, PlantNode
 from host.study.loop import RunResult
 
-Q_TORQUE = dbc.lsb_per_unit("TORQUE", "tau_cmd_nm")
-Q_TAU_OBS = dbc.lsb_per_unit("TORQUE", "tau_obs_nm")
-Q_TORSION = dbc.lsb_per_unit("TORQUE", "torsion_est_deg")
 # Paced: a node whose TORQUE frames stop for this long (wall time; UML stalls up to ~0.2 s) is lost.
 PACED_TORQUE_LOSS_S = 1.0
 # Paced: a plant stalled for longer than this (UML does that for up to 0.2 s) resumes from now:
@@ -79,10 +75,11 @@ class LockstepBusDrivers:
             torsion_est_deg[:self.nj] = np.nan
             return
         for j, node in enumerate(pnode.nodes):
-            t = pnode.last_torque.get(node)  # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
+            t = pnode.last_torque.get(node)
             if t is not None:
-                tau_obs_nm[j] = t[3] / Q_TAU_OBS
-                torsion_est_deg[j] = t[4] / Q_TORSION
+                r = DriverReply.of_torque(t)
+                tau_obs_nm[j] = r.tau_obs_nm
+                torsion_est_deg[j] = r.torsion_est_deg
 
 
 def fill_step_telemetry(result: RunResult, pnode: PlantNode) -> int:
@@ -120,8 +117,8 @@ class PacedBusDrivers:
         for j, node in enumerate(pnode.nodes):
             if node in got:
                 self.last_tq[node] = now
-                t = pnode.last_torque[node]
-                self.u[j], tau_obs_nm[j], torsion_est_deg[j] = t[2] / Q_TORQUE, t[3] / Q_TAU_OBS, t[4] / Q_TORSION
+                r = DriverReply.of_torque(pnode.last_torque[node])
+                self.u[j], tau_obs_nm[j], torsion_est_deg[j] = r.tau_cmd_nm, r.tau_obs_nm, r.torsion_est_deg
         u_nm[:self.nj] = self.u
         lost = [node for node in pnode.nodes if now - self.last_tq[node] > PACED_TORQUE_LOSS_S]
         dead = _dead(self.check) if lost or (k + 1) % 100 == 0 else None

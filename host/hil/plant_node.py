@@ -16,9 +16,9 @@ send/recv with cantools' encoding ~240 cycles/s, RawCanBus with wire.pack_raw ~1
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
-from host.canbus import wire
+from host.canbus import dbc, wire
 from host.canbus.transport import RawCanBus, Transport
 from host.canbus.wire import Emcy, Encoder, Heartbeat, Setpoint, Sync, Torque, TorqueSlim, WireError, WireRangeError
 
@@ -28,11 +28,35 @@ TM_LATE_MAX = wire.layout("TELEMETRY").signals.index("late_max_us")
 # same indices
 _TQ = {False: ("TORQUE", Torque), True: ("TORQUE_SLIM", TorqueSlim)}
 _TM = {False: ("TELEMETRY", wire.Telemetry), True: ("TELEMETRY_STEP", wire.TelemetryStep)}
-# TORQUE's raw indices of tau_cmd and the cycle index (the paced and layout-1 readers of last_torque)
-TQ_TAU, TQ_K = (wire.layout("TORQUE").signals.index(s) for s in ("tau_cmd_nm", "cycle_index_lo"))
+# TORQUE's raw indices of its signals and the scales of its values (DriverReply.of_torque reads
+# layout 1's last_torque with them)
+TQ_TAU, TQ_TAU_OBS, TQ_TORSION, TQ_K, TQ_SAT = (
+    wire.layout("TORQUE").signals.index(s)
+    for s in ("tau_cmd_nm", "tau_obs_nm", "torsion_est_deg", "cycle_index_lo", "saturated"))
+Q_TORQUE = dbc.lsb_per_unit("TORQUE", "tau_cmd_nm")
+Q_TAU_OBS = dbc.lsb_per_unit("TORQUE", "tau_obs_nm")
+Q_TORSION = dbc.lsb_per_unit("TORQUE", "torsion_est_deg")
 assert wire.layout("TELEMETRY_STEP").signals[:len(wire.layout("TELEMETRY").signals)] == wire.layout("TELEMETRY").signals
 TS_K, TS_TAU_OBS, TS_TORSION = (wire.layout("TELEMETRY_STEP").signals.index(s)
                                 for s in ("cycle_index_lo", "tau_obs_nm", "torsion_est_deg"))
+
+
+class DriverReply(NamedTuple):
+    """One driver's TORQUE(k) as the closed loop takes it: the wire's values in their units (exact:
+    the scales are powers of two). A NamedTuple, not a frozen dataclass: it is built per joint and
+    period on the lockstep loop's hot path, and constructs in about half the time."""
+    tau_cmd_nm: float
+    tau_obs_nm: float
+    torsion_est_deg: float
+    cycle_index_lo: int             # k mod 2^16 of the step that computed it
+    saturated: bool
+
+    @classmethod
+    def of_torque(cls, raw: Sequence[int]) -> "DriverReply":
+        """The reply of a TORQUE frame's raw values (wire.unpack_raw order, as `last_torque` holds
+        them in layout 1; layout 2's TORQUE_SLIM carries no step telemetry and is not one)."""
+        return cls(raw[TQ_TAU] / Q_TORQUE, raw[TQ_TAU_OBS] / Q_TAU_OBS, raw[TQ_TORSION] / Q_TORSION,
+                   raw[TQ_K], bool(raw[TQ_SAT]))
 
 
 class PlantNode:
@@ -73,7 +97,7 @@ class PlantNode:
         self.tx_failed = 0            # sends the socket refused (ENOBUFS): the frame is lost
         self.torque_rejects = 0       # TORQUE frames not applied: wrong length or CRC
         self.status_rejects = 0       # EMCY/HEARTBEAT/TELEMETRY frames that did not decode
-        self.last_torque: dict[int, tuple[int, ...]] = {}
+        self.last_torque: dict[int, tuple[int, ...]] = {}   # raw, per node; DriverReply.of_torque reads it
         self.tau_held: dict[int, int] = {n: 0 for n in self.nodes}
         self.emcy: list[dict] = []    # {"k", "node", "code", "state", "detail"}
         self.hb_state: dict[int, int] = {}

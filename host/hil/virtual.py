@@ -10,8 +10,10 @@ test needs no CAN bus, no UML and no joint_fw process.
 
 What the Linux port does around the node layer, this does too, in the same order: every received
 frame to jfw_node_rx, then jfw_node_process (the SYNC watchdog, HEARTBEAT, TELEMETRY), the outbox
-sent in order; PARAM STORE copies the held block into the stored one and on NMT RESET_NODE the
-stored block is booted again (as the port writes and reloads its parameter file). Lockstep only: a paced driver runs on its own clock, which a MemoryBus has not.
+sent in order. Its parameter storage (the node's jfw_node_storage_t, as the port's is its
+parameter file) is the stored block in memory: PARAM STORE copies the held block into it and NMT
+RESET_NODE boots it again. Lockstep only: a paced driver runs on its own clock, which a MemoryBus
+has not.
 """
 from __future__ import annotations
 
@@ -43,9 +45,17 @@ class VirtualDriver:
         ffi, lib = self.ffi, self.lib
         self.node_id, self.clock_us = node_id, clock_us
         self.node = ffi.new("jfw_node_t *")
+        # the node calls these within jfw_node_rx; the references keep them alive as long as it
+        store_fail = int(lib.JFW_E_PARAM_STORE)
+        self._callbacks = (
+            ffi.callback("jfw_err_t(void *, const jfw_params_t *, uint32_t *)", self._store_block, error=store_fail),
+            ffi.callback("jfw_err_t(void *, jfw_params_t *, uint32_t *)", self._load_block,
+                         error=int(lib.JFW_E_PARAM_FILE)))
+        self._storage = ffi.new("jfw_node_storage_t *", {"store": self._callbacks[0], "load": self._callbacks[1]})
         cfg = ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": 0, "period_us": 0,
                                                "grouped": 1 if grouped else 0,
-                                               "telemetry_period_us": telemetry_period_us})
+                                               "telemetry_period_us": telemetry_period_us,
+                                               "storage": self._storage})
         err = lib.jfw_node_init(self.node, cfg)
         if err != 0:
             raise ConfigError(f"virtual driver {node_id}: jfw_node_init: {fw.error_for(int(err))}")
@@ -55,6 +65,7 @@ class VirtualDriver:
             self.stored = ffi.new("jfw_params_t *")
             lib.jfw_params_defaults(self.stored)
         self._rx = ffi.new("jfw_frame_t *")
+        self._out = ffi.new("const jfw_frame_t **")
         self.silent = False           # a test's dead driver: receives nothing, sends nothing
         self._boot()
 
@@ -63,21 +74,26 @@ class VirtualDriver:
         if err != 0:
             raise ConfigError(f"virtual driver {self.node_id}: jfw_node_boot: {fw.error_for(int(err))}")
 
-    def _store(self, now: int) -> None:
-        """The storage of a driver in memory is its stored block, as a file is joint_fw's; like the
+    def _store_block(self, ctx, block, detail) -> int:
+        """PARAM STORE: the stored block of a driver in memory, as a file is joint_fw's; like the
         Linux port it stores only a block that loads back (not the factory block: EMCY 106)."""
-        held = self.ffi.addressof(self.node, "params")
         cfg, bad = self.ffi.new("jfw_config_t *"), self.ffi.new("int32_t *")
-        if self.lib.jfw_params_load(cfg, held, bad) != 0:
-            self.lib.jfw_node_store_done(self.node, self.lib.JFW_E_PARAM_STORE, 0x10000 + bad[0], now)
-            return
-        self.ffi.memmove(self.stored, held, self.ffi.sizeof("jfw_params_t"))
-        self.lib.jfw_node_store_done(self.node, 0, 0, now)
+        if self.lib.jfw_params_load(cfg, block, bad) != 0:
+            detail[0] = 0x10000 + bad[0]
+            return int(self.lib.JFW_E_PARAM_STORE)
+        self.ffi.memmove(self.stored, block, self.ffi.sizeof("jfw_params_t"))
+        return 0
+
+    def _load_block(self, ctx, block, detail) -> int:
+        """NMT RESET_NODE: the stored block."""
+        self.ffi.memmove(block, self.stored, self.ffi.sizeof("jfw_params_t"))
+        return 0
 
     def _outbox(self) -> list[Frame]:
-        node, ffi = self.node, self.ffi
-        out = [(int(f.can_id), bytes(ffi.buffer(f.data, f.len)), bool(f.fd)) for f in node.tx[0:node.tx_count]]
-        node.tx_count = 0
+        ffi, lib = self.ffi, self.lib
+        n = lib.jfw_node_outbox(self.node, self._out)
+        out = [(int(f.can_id), bytes(ffi.buffer(f.data, f.len)), bool(f.fd)) for f in self._out[0][0:n]]
+        lib.jfw_node_outbox_done(self.node, 0)
         return [] if self.silent else out
 
     def on_frame(self, can_id: int, data: bytes, fd: bool) -> list[Frame]:
@@ -86,11 +102,7 @@ class VirtualDriver:
         f, now = self._rx, self.clock_us()
         f.can_id, f.len, f.fd = can_id, len(data), 1 if fd else 0
         self.ffi.memmove(f.data, data, len(data))
-        self.lib.jfw_node_rx(self.node, f, now)
-        if self.lib.jfw_node_store_requested(self.node):
-            self._store(now)
-        if self.lib.jfw_node_reset_requested(self.node):
-            self._boot()
+        self.lib.jfw_node_rx(self.node, f, now)          # a STORE or RESET_NODE is served within
         self.lib.jfw_node_process(self.node, now)
         return self._outbox()
 
@@ -112,11 +124,11 @@ class VirtualDriver:
     @property
     def heartbeat_crc(self) -> int:
         """hb_param_crc32 as the node reports it: the CRC-32 of its held block (the core's)."""
-        return int(self.lib.jfw_params_crc32(self.ffi.addressof(self.node, "params")))
+        return int(self.lib.jfw_params_crc32(self.lib.jfw_node_params(self.node)))
 
     def param(self, index: int) -> int:
         v = self.ffi.new("int64_t *")
-        err = self.lib.jfw_param_get(self.ffi.addressof(self.node, "params"), index, v)
+        err = self.lib.jfw_param_get(self.lib.jfw_node_params(self.node), index, v)
         if err != 0:
             raise fw.error_for(int(err))
         return int(v[0])

@@ -403,24 +403,46 @@ static int run_block(void)
  * with the first frames of its next wake-up, as host/hil/virtual.py does) */
 static int write_outbox(jfw_node_t *node, uint32_t ticks, int keep)
 {
-    uint32_t h[2] = {keep ? 0u : node->tx_count, ticks};
+    const jfw_frame_t *out = NULL;
+    const int count = jfw_node_outbox(node, &out);
+    uint32_t h[2] = {keep ? 0u : (uint32_t)count, ticks};
     if (keep) {
         return write_words(h, 2);
     }
     if (write_words(h, 2) != 0) {
         return -1;
     }
-    for (uint32_t i = 0; i < node->tx_count; i++) {
-        const jfw_frame_t *f = &node->tx[i];
+    for (int i = 0; i < count; i++) {
+        const jfw_frame_t *f = &out[i];
         uint32_t w[PIL_FRAME_WORDS] = {f->can_id, f->len, f->fd};
         memcpy(&w[3], f->data, JFW_FRAME_MAX_DATA);
         if (write_words(w, PIL_FRAME_WORDS) != 0) {
             return -1;
         }
     }
-    node->tx_count = 0;
+    jfw_node_outbox_done(node, 0u);
     return 0;
 }
+
+/* The image has no parameter storage: a STORE is answered STORAGE_ERROR (EMCY 106), a RESET_NODE
+ * keeps the block held (EMCY 105), as a board without flash would answer. */
+static jfw_err_t no_store(void *ctx, const jfw_params_t *block, uint32_t *detail)
+{
+    (void)ctx;
+    (void)block;
+    (void)detail;
+    return JFW_E_PARAM_STORE;
+}
+
+static jfw_err_t no_load(void *ctx, jfw_params_t *block, uint32_t *detail)
+{
+    (void)ctx;
+    (void)block;
+    (void)detail;
+    return JFW_E_PARAM_FILE;
+}
+
+static const jfw_node_storage_t NO_STORAGE = {.store = no_store, .load = no_load, .ctx = NULL};
 
 static int run_node(void)
 {
@@ -430,7 +452,7 @@ static int run_node(void)
     }
     static jfw_node_t node;
     jfw_node_config_t cfg = {.node_id = (uint8_t)h[0], .paced = 0u, .period_us = 0u, .clock_ns = NULL,
-                             .grouped = 0u};
+                             .grouped = 0u, .storage = &NO_STORAGE};
     uint32_t n = h[1];
     uint32_t o[4] = {PIL_NODE, h[0], n, (uint32_t)jfw_node_init(&node, &cfg)};
     if (write_words(o, 4) != 0) {
@@ -472,12 +494,6 @@ static int run_node(void)
         } else {
             if (e[0] == PIL_EV_RX) {
                 jfw_node_rx(&node, &f, now);
-            }
-            if (jfw_node_store_requested(&node)) {
-                (void)jfw_node_store_done(&node, JFW_E_PARAM_STORE, 0u, now);
-            }
-            if (jfw_node_reset_requested(&node)) {
-                (void)jfw_node_boot(&node, NULL, JFW_E_PARAM_FILE, 0u, now);
             }
             jfw_node_process(&node, now);
         }

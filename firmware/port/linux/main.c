@@ -79,49 +79,47 @@ static void note_state(fw_t *fw)
 }
 
 
-/* PARAM STORE: the held block into the file; NMT RESET_NODE: the file again, into a scratch
- * block the node commits only if it parsed (without --params: the factory block). */
-static void on_request(jfw_node_t *node, int64_t t_us, void *ctx)
+/* The node's parameter storage (jfw_node_storage_t): PARAM STORE writes the held block into the
+ * --params file, NMT RESET_NODE parses the file again over the factory block (without --params:
+ * nothing stored, the factory block boots). */
+static jfw_err_t store_block(void *ctx, const jfw_params_t *block, uint32_t *detail)
 {
-    fw_t *fw = ctx;
+    const fw_t *fw = ctx;
     char err[512];
-    if (jfw_node_store_requested(node)) {
-        if (fw->opt->params_path == NULL) {
-            fprintf(stderr, "joint_fw[%d]: store: no --params file to store into\n", fw->opt->node);
-            (void)jfw_node_store_done(node, JFW_E_PARAM_STORE, 0u, t_us);
-        } else {
-            int rc = pf_store_file(fw->opt->params_path, &node->params, err, sizeof err);
-            if (rc != 0) {
-                fprintf(stderr, "joint_fw[%d]: store: %s\n", fw->opt->node, err);
-            }
-            /* detail: errno of the failed call, or 0x10000 + the field that would not load back */
-            uint32_t detail = rc > 0 ? (uint32_t)rc : (rc < 0 ? 0x10000u + (uint32_t)(-rc - 1) : 0u);
-            (void)jfw_node_store_done(node, rc == 0 ? JFW_OK : JFW_E_PARAM_STORE, detail, t_us);
-        }
+    if (fw->opt->params_path == NULL) {
+        fprintf(stderr, "joint_fw[%d]: store: no --params file to store into\n", fw->opt->node);
+        return JFW_E_PARAM_STORE;
     }
-    if (jfw_node_reset_requested(node)) {
-        jfw_params_t scratch;
-        if (fw->opt->params_path == NULL) {
-            jfw_node_params_defaults(&node->cfg, &scratch);   /* the factory block of this mode */
-            (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
-        } else {
-            jfw_params_t defaults;
-            jfw_node_params_defaults(&node->cfg, &defaults);
-            int rc = pf_load_file(fw->opt->params_path, &defaults, &scratch, err, sizeof err);
-            if (rc != 0) {
-                fprintf(stderr, "joint_fw[%d]: reset: %s (parameters kept)\n", fw->opt->node, err);
-                (void)jfw_node_boot(node, NULL, JFW_E_PARAM_FILE, rc > 0 ? (uint32_t)rc : 0u, t_us);
-            } else {
-                (void)jfw_node_boot(node, &scratch, JFW_OK, 0, t_us);
-            }
-        }
+    int rc = pf_store_file(fw->opt->params_path, block, err, sizeof err);
+    if (rc == 0) {
+        return JFW_OK;
     }
-    note_state(fw);
+    fprintf(stderr, "joint_fw[%d]: store: %s\n", fw->opt->node, err);
+    /* detail: errno of the failed call, or 0x10000 + the field that would not load back */
+    *detail = rc > 0 ? (uint32_t)rc : 0x10000u + (uint32_t)(-rc - 1);
+    return JFW_E_PARAM_STORE;
+}
+
+static jfw_err_t load_block(void *ctx, jfw_params_t *block, uint32_t *detail)
+{
+    const fw_t *fw = ctx;
+    char err[512];
+    if (fw->opt->params_path == NULL) {
+        return JFW_OK;                  /* *block is the factory block of this mode */
+    }
+    const jfw_params_t defaults = *block;
+    int rc = pf_load_file(fw->opt->params_path, &defaults, block, err, sizeof err);
+    if (rc == 0) {
+        return JFW_OK;
+    }
+    fprintf(stderr, "joint_fw[%d]: reset: %s (parameters kept)\n", fw->opt->node, err);
+    *detail = rc > 0 ? (uint32_t)rc : 0u;
+    return JFW_E_PARAM_FILE;
 }
 
 static int drain(fw_t *fw, int64_t t_us)
 {
-    int d = nb_drain(fw->sock, &fw->node, t_us, on_request, fw);
+    int d = nb_drain(fw->sock, &fw->node, t_us);
     note_state(fw);
     return d;
 }
@@ -138,7 +136,7 @@ static int run_lockstep(fw_t *fw)
     int64_t t = fj_clock_us();
     while (!stop_requested) {
         int64_t wait_us = jfw_node_next_deadline_us(&fw->node) - t;
-        int n = nb_wait_drain(&w, &fw->node, wait_us, fj_clock_us, &t, on_request, fw);
+        int n = nb_wait_drain(&w, &fw->node, wait_us, fj_clock_us, &t);
         if (n < 0) {
             return n;
         }
@@ -319,9 +317,11 @@ int main(int argc, char **argv)
     static fw_t fw;
     memset(&fw, 0, sizeof fw);
     fw.opt = &opt;
+    const jfw_node_storage_t storage = {.store = store_block, .load = load_block, .ctx = &fw};
     const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
                                    .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns,
-                                   .grouped = opt.grouped ? 1u : 0u, .telemetry_period_us = opt.telemetry_us};
+                                   .grouped = opt.grouped ? 1u : 0u, .telemetry_period_us = opt.telemetry_us,
+                                   .storage = &storage};
     if (jfw_node_init(&fw.node, &cfg) != JFW_OK) {
         fprintf(stderr, "joint_fw: bad node configuration\n");
         return 2;
@@ -360,10 +360,11 @@ int main(int argc, char **argv)
     }
     close(fw.sock);
     /* one line for the rig's log: what was discarded, and what could not be sent */
-    const jfw_node_t *n = &fw.node;
+    jfw_node_counters_t c;
+    jfw_node_counters(&fw.node, &c);
     fprintf(stderr, "joint_fw[%d]: exit: state %d error %d e2e_errors %u rx_rejects %u tx_dropped %" PRIu32
-            " deadline_misses %u\n", opt.node, (int)s, (int)jfw_node_error_code(n), (unsigned)n->e2e_errors,
-            (unsigned)n->rx_rejects, n->tx_dropped, (unsigned)n->deadline_misses);
+            " deadline_misses %u\n", opt.node, (int)s, (int)jfw_node_error_code(&fw.node), (unsigned)c.e2e_errors,
+            (unsigned)c.rx_rejects, c.tx_dropped, (unsigned)c.deadline_misses);
     if (rc < 0) {
         fprintf(stderr, "joint_fw: bus error: %s\n", strerror(-rc));
         return 1;

@@ -29,8 +29,11 @@ int nb_open(const char *iface, const jfw_node_config_t *cfg)
 
 void nb_flush(int sock, jfw_node_t *node)
 {
-    for (uint8_t i = 0; i < node->tx_count; i++) {
-        const jfw_frame_t *t = &node->tx[i];
+    const jfw_frame_t *out = NULL;
+    const int n = jfw_node_outbox(node, &out);
+    uint32_t dropped = 0u;
+    for (int i = 0; i < n; i++) {
+        const jfw_frame_t *t = &out[i];
         struct canfd_frame f;
         memset(&f, 0, sizeof f);
         f.can_id = t->can_id;
@@ -39,11 +42,11 @@ void nb_flush(int sock, jfw_node_t *node)
         memcpy(f.data, t->data, t->len);
         size_t sz = t->fd ? sizeof(struct canfd_frame) : sizeof(struct can_frame);
         ssize_t w = send(sock, &f, sz, MSG_DONTWAIT);
-        if (w != (ssize_t)sz && node->tx_dropped < UINT32_MAX) {
-            node->tx_dropped++;   /* ENOBUFS/EAGAIN: dropped, never retried */
+        if (w != (ssize_t)sz) {
+            dropped++;   /* ENOBUFS/EAGAIN: dropped, never retried */
         }
     }
-    node->tx_count = 0;
+    jfw_node_outbox_done(node, dropped);
 }
 
 /* At most this many frames per call: a flood on the driver's own ids (cangen -I 302 -g 0) must
@@ -54,7 +57,7 @@ void nb_flush(int sock, jfw_node_t *node)
 
 /* Hands batch frames f[0..n) to the node at now_us; see nb_drain. */
 static void deliver(int sock, jfw_node_t *node, const struct mmsghdr *m, const struct canfd_frame *f, int n,
-                    int64_t now_us, nb_request_fn on_request, void *ctx)
+                    int64_t now_us)
 {
     for (int i = 0; i < n; i++) {
         size_t r = m[i].msg_len;
@@ -68,12 +71,8 @@ static void deliver(int sock, jfw_node_t *node, const struct mmsghdr *m, const s
         fr.fd = r == sizeof(struct canfd_frame) ? 1u : 0u;
         fr.len = f[i].len;
         memcpy(fr.data, f[i].data, f[i].len <= CANFD_MAX_DLEN ? f[i].len : CANFD_MAX_DLEN);
-        jfw_node_rx(node, &fr, now_us);
+        jfw_node_rx(node, &fr, now_us);   /* a STORE or RESET_NODE is served within (cfg.storage) */
         nb_flush(sock, node);
-        if (jfw_node_store_requested(node) || jfw_node_reset_requested(node)) {
-            on_request(node, now_us, ctx);   /* the frames behind it reach the stored/rebooted node */
-            nb_flush(sock, node);
-        }
     }
 }
 
@@ -92,14 +91,14 @@ static int receive(int sock, int flags)
     return n;
 }
 
-static int drain_rest(int sock, jfw_node_t *node, int done, int64_t now_us, nb_request_fn on_request, void *ctx)
+static int drain_rest(int sock, jfw_node_t *node, int done, int64_t now_us)
 {
     while (done < NB_DRAIN_MAX_FRAMES) {
         int n = receive(sock, MSG_DONTWAIT);
         if (n <= 0) {
             return n;
         }
-        deliver(sock, node, rx_m, rx_f, n, now_us, on_request, ctx);
+        deliver(sock, node, rx_m, rx_f, n, now_us);
         done += n;
         if (n < NB_DRAIN_BATCH) {
             return 0;
@@ -108,12 +107,12 @@ static int drain_rest(int sock, jfw_node_t *node, int done, int64_t now_us, nb_r
     return 0;
 }
 
-int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_request_fn on_request, void *ctx)
+int nb_drain(int sock, jfw_node_t *node, int64_t now_us)
 {
     /* One recvmmsg per batch instead of one recv per frame (and none to learn that the queue is
      * empty when a batch comes back short): inside UML every guest process shares one virtual
      * CPU, so each system call of a driver costs the whole rig's rate. */
-    return drain_rest(sock, node, 0, now_us, on_request, ctx);
+    return drain_rest(sock, node, 0, now_us);
 }
 
 /* The kernel's receive timeout for a wait of timeout_us: a power of two of microseconds at or
@@ -130,7 +129,7 @@ static int64_t rcvtimeo_bucket_us(int64_t timeout_us)
 }
 
 int nb_wait_drain(nb_waiter_t *w, jfw_node_t *node, int64_t timeout_us, int64_t (*clock_us)(void),
-                  int64_t *now_us, nb_request_fn on_request, void *ctx)
+                  int64_t *now_us)
 {
     int flags = MSG_DONTWAIT;
     if (timeout_us > 0) {
@@ -149,10 +148,10 @@ int nb_wait_drain(nb_waiter_t *w, jfw_node_t *node, int64_t timeout_us, int64_t 
     if (n <= 0) {
         return n;
     }
-    deliver(w->sock, node, rx_m, rx_f, n, *now_us, on_request, ctx);
+    deliver(w->sock, node, rx_m, rx_f, n, *now_us);
     if (n < NB_DRAIN_BATCH) {
         return n;
     }
-    int r = drain_rest(w->sock, node, n, *now_us, on_request, ctx);
+    int r = drain_rest(w->sock, node, n, *now_us);
     return r < 0 ? r : n;
 }

@@ -11,18 +11,14 @@
  * (jfw_node_rx_ids of cfg). Returns the socket or -errno. */
 int nb_open(const char *iface, const jfw_node_config_t *cfg);
 
-/* Sends node->tx[0..tx_count) and empties the outbox. Never blocks: a frame the socket cannot
- * take is dropped and counted in node->tx_dropped (the next period sends fresh data). */
+/* Sends the node's outbox and empties it. Never blocks: a frame the socket cannot take is
+ * dropped and counted in the node's tx_dropped (the next period sends fresh data). */
 void nb_flush(int sock, jfw_node_t *node);
 
-/* The port's answer to a request the node cannot serve itself: PARAM STORE (store node->params,
- * jfw_node_store_done) and NMT RESET_NODE (load the block, jfw_node_boot). */
-typedef void (*nb_request_fn)(jfw_node_t *node, int64_t now_us, void *ctx);
-
 /* Hands every waiting frame (at most 64 per call) to jfw_node_rx at now_us, flushing the outbox
- * after each; after a frame that requested a store or a reset, on_request runs before the next
- * frame. 0, or -errno on a socket error. */
-int nb_drain(int sock, jfw_node_t *node, int64_t now_us, nb_request_fn on_request, void *ctx);
+ * after each (a STORE or RESET_NODE is served within jfw_node_rx, through the node's storage, so
+ * the frames behind it reach the stored or rebooted node). 0, or -errno on a socket error. */
+int nb_drain(int sock, jfw_node_t *node, int64_t now_us);
 
 /* The receive side of a lockstep loop: one blocking recvmmsg per pass instead of poll() and then
  * recvmmsg (inside UML each system call of a driver costs the whole rig's rate). */
@@ -36,6 +32,6 @@ typedef struct {
  * jfw_node_rx at that time as nb_drain does. The number of frames of the first batch (0: none
  * came), or -errno on a socket error. */
 int nb_wait_drain(nb_waiter_t *w, jfw_node_t *node, int64_t timeout_us, int64_t (*clock_us)(void),
-                  int64_t *now_us, nb_request_fn on_request, void *ctx);
+                  int64_t *now_us);
 
 #endif
