@@ -13,9 +13,9 @@ from host.hil import rig
 from host.ident import cli as identify_cli
 from host.pil import run as pil_run
 from host.study import paper
-from host.study.arm import load_arm_setup, run_arm_configs
-from host.study.loop import CONFIGS, MAIN_CONFIGS
-from host.study.runs import feedforward_for, load_setup, run_configs
+from host.loop.arm import load_arm_setup, run_arm_configs
+from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS
+from host.loop.runs import feedforward_for, load_setup, run_configs
 from host.sweep import cli as sweep_cli
 from sim_plant.narm.robot import shipped_robots
 from sim_plant.params import ParameterError

@@ -15,10 +15,11 @@ from host.control import fw
 from host.hil import rig
 from host.pil import run as pil_run
 from host.study import fixed_vs_float
-from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
-from host.study.runs import feedforward_for, load_setup, run_configs
+from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
+from host.loop.runs import feedforward_for, load_setup, run_configs
 from host.sweep import bench as sweep_bench
-from host.study.arm import load_arm_setup, arm_feedforward, run_arm_configs
+from host.loop.arm import load_arm_setup, arm_feedforward, run_arm_configs
+from host.loop.delay import delayed
 from sim_plant.bench import bench_arm_plant, compare_paper_free_fall
 from sim_plant.bench import bench_plant as plant_figures
 from sim_plant.narm.plant import ArmPlant
@@ -87,7 +88,7 @@ def bench_arms() -> dict:
         for c, r in runs.items()}
     r = runs["II.FF+PD+VS"]
     delay = ur5.joints[0].actuation_delay_periods
-    applied = np.vstack([np.zeros((delay, ur5.robot.n_joints)), r.tau_cmd_nm[:len(r.tau_cmd_nm) - delay]])
+    applied = delayed(r.tau_cmd_nm, delay)
     rtf = [_replay_rtf(ArmPlant(ur5.robot, ff5.q_r[0]), applied, ur5.ts_s) for _ in range(3)]
     res["ur5_plant_alone_along_II.FF+PD+VS"] = {
         "realtime_factor_best_of_3": max(w for w, _ in rtf), "realtime_factor_cpu_best_of_3": max(c for _, c in rtf),

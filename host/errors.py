@@ -28,7 +28,7 @@ class RealtimeBudgetExceeded(RigError):
 
 class LoopAborted(FlexjointError, RuntimeError):
     """A closed-loop run stopped before its end (a driver lost, a process gone); `partial` is the
-    run until then (host.study.loop.RunResult), filled in by the loop."""
+    run until then (host.loop.closed_loop.RunResult), filled in by the loop."""
 
     def __init__(self, message: str) -> None:
         super().__init__(message)

@@ -14,7 +14,7 @@ import os
 import pytest
 
 from host.hil import bus
-from host.study.runs import feedforward_for, load_setup
+from host.loop.runs import feedforward_for, load_setup
 
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 # what needs the bus or the emulator: counted apart in the summary

@@ -1,4 +1,4 @@
-"""The n-joint host side (host.control.arm_ff, host.study.arm): the drivers' blocks, the n-joint
+"""The n-joint host side (host.control.arm_ff, host.loop.arm): the drivers' blocks, the n-joint
 C^4 trajectory, the feed-forward through Pinocchio, and the closed loop on an ArmPlant: for the
 paper's arm the same as the 2-link study, for UR5 a loop that tracks."""
 from __future__ import annotations
@@ -13,8 +13,8 @@ from host.control import fw
 from host.control.arm_ff import load_arm_joint_params
 from host.errors import ConfigError
 from host.paths import CONTROL_TOML
-from host.study.arm import arm_feedforward, load_arm_setup, run_arm_configs
-from host.study.loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
+from host.loop.arm import arm_feedforward, load_arm_setup, run_arm_configs
+from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from sim_plant.narm.plant import ArmPlant
 
 TOL = 1e-9

@@ -1,4 +1,4 @@
-"""The compiled batch loop (host/study/batch.py) is the in-process fixed-point loop, bit for bit.
+"""The compiled batch loop (host/loop/batch.py) is the in-process fixed-point loop, bit for bit.
 
 Both step the same numba RK4 of sim_plant and the same C core; every recorded signal of every
 configuration must be equal, not close. A driver fault ends the compiled run at the period where
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from host.control import fw
-from host.study.batch import STOP_OK, run_batch
-from host.study.loop import CONFIGS, run_closed_loop
-from host.study.runs import feedforward_for, load_setup
+from host.loop.batch import STOP_OK, run_batch
+from host.loop.closed_loop import CONFIGS, run_closed_loop
+from host.loop.runs import feedforward_for, load_setup
 
 SIGNALS = ("q_rad", "theta_rad", "counts", "joint_torque_nm", "tau_cmd_nm", "tau_obs_nm", "torsion_est_deg")
 

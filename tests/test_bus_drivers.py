@@ -9,7 +9,7 @@ import pytest
 from host.errors import ConfigError, LoopAborted, RigError
 from host.hil.bus_drivers import (PACED_REANCHOR_PERIODS, PACED_TORQUE_LOSS_S, Q_TAU_OBS, Q_TORQUE, Q_TORSION,
                                   LockstepBusDrivers, PacedBusDrivers, WallClockPacer, fill_step_telemetry)
-from host.study.loop import RunResult
+from host.loop.closed_loop import RunResult
 
 
 class Clock:

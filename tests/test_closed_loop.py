@@ -11,8 +11,8 @@ two and is filtered by the plant's inertia. The test asserts the issue's 1e-3 de
 import numpy as np
 import pytest
 
-from host.study.loop import MAIN_CONFIGS, run_closed_loop
-from host.study.runs import load_setup
+from host.loop.closed_loop import MAIN_CONFIGS, run_closed_loop
+from host.loop.runs import load_setup
 from host.control import fw
 from host.bench import fixed_vs_float_deg
 from host.study import fixed_vs_float

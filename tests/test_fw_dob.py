@@ -24,8 +24,8 @@ from host.control.params import load_joint_params
 from host.errors import ConfigError
 from host.paths import CONTROL_TOML
 from host.study import fixed_vs_float
-from host.study.batch import run_batch
-from host.study.runs import feedforward_for, load_setup
+from host.loop.batch import run_batch
+from host.loop.runs import feedforward_for, load_setup
 from host.sweep.spec import GROUPS
 from tests.exclusive import cpu_heavy
 from tests.test_fw_blocks import max_lsb, observer_inputs, snr_db

@@ -13,8 +13,8 @@ from host.control.fw import (FixedJointController, InputError, ParamError, Runti
 from host.canbus.dbc import Mode
 from host.control.jointfw import JointInputs
 from host.control.fw import PARAM_FIELDS, to_micro
-from host.study.loop import run_closed_loop
-from host.study.runs import feedforward_for, load_setup
+from host.loop.closed_loop import run_closed_loop
+from host.loop.runs import feedforward_for, load_setup
 
 P = load_joint_params()[0]
 FAULT = 3

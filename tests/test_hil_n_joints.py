@@ -21,8 +21,8 @@ from host.errors import ConfigError
 from host.hil.faults.injectors import StopStreams, Targeted
 from host.hil.session import HilRunFailed, RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
-from host.study.loop import Setpoints, setpoints_for
-from host.study.runs import StudySetup
+from host.loop.closed_loop import Setpoints, setpoints_for
+from host.loop.runs import StudySetup
 from sim_plant.plant import Plant
 
 

@@ -14,7 +14,7 @@ from host.control.fw import FixedJointController
 from host.hil.rig import robot_rig
 from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
-from host.study.loop import setpoints_for
+from host.loop.closed_loop import setpoints_for
 from tests.exclusive import cpu_heavy
 
 

@@ -32,7 +32,7 @@ from host.ident import pipeline
 from host.ident.description import load_description
 from host.ident.logdata import read_frames, segment_samples
 from host.paths import DBC
-from host.study.runs import load_setup
+from host.loop.runs import load_setup
 from tests.exclusive import cpu_heavy
 from sim_plant.friction import motor_friction_nm
 from sim_plant.params import load_plant_params

@@ -20,8 +20,8 @@ from host.pil.run import PilPlan, build_cases, run
 from host.paths import FIRMWARE
 from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepResult, decode, encode
 from host.study import fixed_vs_float
-from host.study.loop import CONFIGS
-from host.study.runs import load_setup
+from host.loop.closed_loop import CONFIGS
+from host.loop.runs import load_setup
 from tests.exclusive import cpu_heavy
 
 pytestmark = pytest.mark.pil

@@ -19,7 +19,7 @@ from host.hil.driver_link import DriverLink, NodeError
 from host.hil.faults.injectors import Targeted
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver
-from host.study.loop import run_closed_loop, setpoints_for
+from host.loop.closed_loop import run_closed_loop, setpoints_for
 
 
 def rig(setup, **driver_kw):

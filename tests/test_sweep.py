@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from host.errors import ConfigError
-from host.study.batch import run_batch
-from host.study.runs import load_setup
+from host.loop.batch import run_batch
+from host.loop.runs import load_setup
 from tests.exclusive import cpu_heavy
 from host.sweep.design import PARAMETERS, expand
 from host.sweep.freefall import FreeFallTask, run_free_fall_task

@@ -24,7 +24,7 @@ from pathlib import Path
 from host.pil.record import record_steps
 from host.pil.target import PIL_ELF
 from host.pil.vectors import CalibCase, encode
-from host.study.runs import load_setup
+from host.loop.runs import load_setup
 
 HARNESS = ("measure", "run_steps", "pil_run")
 BANDS = ((0, 1200, "no solve"), (1200, 2100, "2 iterations"), (2100, 10**9, "3 or more"))

@@ -1,4 +1,4 @@
-"""The drivers of the closed loop (host/study/loop.py) when they are on a bus: the plant node's
+"""The drivers of the closed loop (host/loop/closed_loop.py) when they are on a bus: the plant node's
 exchange of one period, lockstep or paced, and the paced rig's wall clock.
 
 Lockstep: ENCODER(k), SETPOINT(k) per joint, SYNC(k), then wait for every TORQUE(k); the loop
@@ -17,7 +17,7 @@ import numpy as np
 
 from host.errors import ConfigError, LoopAborted, RigError
 from host.hil.plant_node import Q_TAU_OBS, Q_TORQUE, Q_TORSION, DriverReply, PlantNode
-from host.study.loop import RunResult
+from host.loop.closed_loop import RunResult
 
 # Paced: a node whose TORQUE frames stop for this long (wall time; UML stalls up to ~0.2 s) is lost.
 PACED_TORQUE_LOSS_S = 1.0

@@ -1,5 +1,5 @@
 """A lockstep demo on a bus: one joint_fw per node and the plant holding its start pose with PD,
-through the same closed loop as every run (host/study/loop.py).
+through the same closed loop as every run (host/loop/closed_loop.py).
 
     python -m host.hil.bus -- python -m host.hil.demo lockstep [--nodes 1 2] [--cycles 2000]
 
@@ -28,7 +28,7 @@ from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
 from host.hil.rig import start_drivers
 from host.paths import JOINT_FW
-from host.study.loop import run_loop
+from host.loop.closed_loop import run_loop
 from sim_plant.params import load_plant_params
 from sim_plant.plant import Plant
 

@@ -8,7 +8,7 @@ SYNC with each slot's encoder count and references: in the HIL the plant node is
 each driver reading its slot and answering TORQUE_SLIM(k), its step telemetry in TELEMETRY_STEP at
 the decimated rate (booked in `step_telemetry`). The values are the wire's raw
 integers, which are the core's Q formats (the DBC). The plant applies u_k from period k+d on (d = actuation_delay_periods), as the in-process loop does
-(host/study/loop.py runs both).
+(host/loop/closed_loop.py runs both).
 
 Measured inside UML on this machine, two joint_fw processes and the plant in lockstep: python-can
 send/recv with cantools' encoding ~240 cycles/s, RawCanBus with wire.pack_raw ~1,600 cycles/s.

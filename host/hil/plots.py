@@ -9,7 +9,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from host.hil.session import HilRun  # noqa: E402
-from host.study.loop import RunResult  # noqa: E402
+from host.loop.closed_loop import RunResult  # noqa: E402
 
 
 def plot_hil_vs_inprocess(hil: dict[str, HilRun], inproc: dict[str, RunResult], out: Path) -> Path:

@@ -49,9 +49,9 @@ from host.hil.procs import Child, ProcessGroup
 from host.hil.session import (NODES, HilRun, HilRunFailed, PlantFactory, Progress, RigSession, default_plant_factory,
                               in_process_reference, nodes_for, quantized_setpoints, warm_plant)
 from host.paths import CAN_LOG, JOINT_FW, REPO
-from host.study.loop import CONFIGS, MAIN_CONFIGS, RunResult, Setpoints, setpoints_for
-from host.study.arm import ArmSetup, arm_feedforward, load_arm_setup
-from host.study.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
+from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, RunResult, Setpoints, setpoints_for
+from host.loop.arm import ArmSetup, arm_feedforward, load_arm_setup
+from host.loop.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
 from sim_plant.narm.plant import ArmPlant
 
 BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"

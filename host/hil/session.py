@@ -1,6 +1,6 @@
 """The HIL rig's protocol, whatever carries it: drivers configured over CAN (every parameter written
 and read back), NMT per configuration, and one configuration run through the closed loop
-(host/study/loop.py) with the plant node. The transport is injected (`open_transport(rx_ids)`), so
+(host/loop/closed_loop.py) with the plant node. The transport is injected (`open_transport(rx_ids)`), so
 the same code runs on SocketCAN against joint_fw processes (host/hil/rig.py) and on a MemoryBus
 against the drivers' own C node layer through cffi (host/hil/virtual.py, tests/test_rig_protocol.py).
 """
@@ -22,8 +22,9 @@ from host.errors import ConfigError, LoopAborted, RigError, SimulationError
 from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer, fill_step_telemetry
 from host.hil.driver_link import DriverLink, NodeError
 from host.hil.plant_node import TM_DEADLINE_MISSES, PlantNode
-from host.study.loop import InProcessDrivers, RunResult, Setpoints, check_common_timing, run_loop
-from host.study.runs import StudySetup
+from host.loop.closed_loop import InProcessDrivers, RunResult, Setpoints, check_common_timing, run_loop
+from host.loop.delay import compile_delay_line
+from host.loop.runs import StudySetup
 from sim_plant.plant import Plant
 
 
@@ -122,10 +123,11 @@ def default_plant_factory(setup: StudySetup) -> PlantFactory:
 
 
 def warm_plant(setup: StudySetup, make_plant: PlantFactory) -> None:
-    """One period of a throwaway plant, and every value the loop reads of it (HilPlant): compiles,
-    or loads from numba's cache, every kernel the plant of `setup` runs, so that the first period
-    of a run does not pay for it (UR5's joint torques are a kernel of their own)."""
+    """One period of a throwaway plant, and every value the loop reads of it (HilPlant), and the
+    loop's delay line: compiles, or loads from numba's cache, every kernel a run of `setup` runs,
+    so that its first period does not pay for it (UR5's joint torques are a kernel of their own)."""
     ts, _ = check_common_timing(setup.joints)
+    compile_delay_line()
     zeros = np.zeros(len(setup.joints))
     plant = make_plant(zeros)
     plant.advance(zeros, ts)

@@ -14,7 +14,7 @@ from host.ident import fit, pipeline, report, runner
 from host.ident.description import load_description
 from host.ident.experiments import TORQUE_NOISE_NM, default_plan
 from host.paths import CONTROL_TOML, REPO
-from host.study.runs import load_setup
+from host.loop.runs import load_setup
 from sim_plant.params import PlantParams, load_plant_params
 
 CRITERIA = {"rel_error": 0.05, "closed_loop_ratio": 1.10}

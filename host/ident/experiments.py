@@ -35,8 +35,8 @@ from host.control.feedforward import FeedForward
 from host.hil.session import HilRunFailed, RigSession, quantized_setpoints
 from host.ident.description import Description, ExperimentSegment, JointSignals
 from host.paths import DBC
-from host.study.loop import Setpoints
-from host.study.runs import StudySetup
+from host.loop.closed_loop import Setpoints
+from host.loop.runs import StudySetup
 from host.canbus.wire import DriverState, NmtCommand
 from host.errors import RigError
 from sim_plant.params import PlantParams

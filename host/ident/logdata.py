@@ -17,6 +17,7 @@ import numpy as np
 from host.canbus import canlog
 from host.errors import IdentificationError
 from host.ident.description import Description, ExperimentSegment
+from host.loop.delay import delayed
 
 
 @dataclass(frozen=True)
@@ -81,10 +82,8 @@ def segment_samples(desc: Description, seg: ExperimentSegment, frames: list[canl
             c = collections.Counter("encoder" if k not in counts else "torque" for k in missing)
             raise IdentificationError(f"{seg.name}: joint {j}: {len(missing)} sample(s) without a pair "
                                       f"({dict(c)}), the first at index {missing[0] - k0} of the segment")
-        n = k1 - k0 + 1
         c_arr = np.array([counts[k] for k in range(k0, k1 + 1)], dtype=np.int64)
         u_cmd = np.array([torque[k] for k in range(k0, k1 + 1)], dtype=np.float64)
-        u_app = np.zeros(n)
-        u_app[d:] = u_cmd[:n - d] if d > 0 else u_cmd
+        u_app = delayed(u_cmd, d)
         out[j] = JointSamples(counts=c_arr, u_applied_nm=u_app, u_commanded_nm=u_cmd)
     return out

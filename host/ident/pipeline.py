@@ -26,8 +26,8 @@ from host.ident.description import Description, load_description
 from host.ident.experiments import default_plan
 from host.ident.logdata import JointSamples, read_frames, segment_samples
 from host.ident.runner import run_in_memory
-from host.study.loop import MAIN_CONFIGS
-from host.study.runs import StudySetup, feedforward_for, load_setup, run_configs
+from host.loop.closed_loop import MAIN_CONFIGS
+from host.loop.runs import StudySetup, feedforward_for, load_setup, run_configs
 from sim_plant.params import PlantParams
 
 IDENTIFIABLE_REL = 0.05

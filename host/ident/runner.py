@@ -14,7 +14,7 @@ from host.hil.session import NODES, RigSession
 from host.hil.virtual import VirtualDriver
 from host.ident.description import Description, description_text
 from host.ident.experiments import BENCH_LIMITS, TORQUE_NOISE_NM, Experiment, Progress, run_plan
-from host.study.runs import StudySetup
+from host.loop.runs import StudySetup
 from host.errors import RigError
 from host.paths import JOINT_FW
 from sim_plant.params import PlantParams

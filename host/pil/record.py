@@ -1,6 +1,6 @@
 """The x86 side of PIL: the vectors and what the x86 build answers to them.
 
-Step vectors are recorded from the in-process fixed-point closed loop (host.study.loop with the C
+Step vectors are recorded from the in-process fixed-point closed loop (host.loop.closed_loop with the C
 core through cffi): every joint's integer inputs and outputs at every period, so the image replays
 exactly what the x86 core saw. Node vectors are a lockstep session of the rig over a memory bus
 with the drivers' node layer through cffi (host/hil/virtual.py): every frame and time each node
@@ -25,8 +25,8 @@ from host.hil.virtual import VirtualDriver, monotonic_us
 from host.pil.sweeps import DIVISION_QUOTIENTS, divisors, omega_grid, torque_history
 from host.pil.vectors import (BLOCKS, EV_BOOT, EV_PROCESS, EV_RX, STEP_OUT_FIELDS, BlockCase, Frame, NodeCase,
                               NodeEvent, StepCase)
-from host.study.loop import run_closed_loop, setpoints_for
-from host.study.runs import StudySetup, feedforward_for
+from host.loop.closed_loop import run_closed_loop, setpoints_for
+from host.loop.runs import StudySetup, feedforward_for
 
 
 class RecordingController(fw.FixedJointController):

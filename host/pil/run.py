@@ -14,8 +14,8 @@ from host.pil.check import CaseCheck, check_block, check_node, check_step
 from host.pil.record import block_cases, record_nodes, record_steps
 from host.pil.vectors import (BlockResult, CalibCase, CalibResult, Case, NodeResult, StepCase, StepResult, decode,
                               encode)
-from host.study.loop import CONFIGS
-from host.study.runs import load_setup
+from host.loop.closed_loop import CONFIGS
+from host.loop.runs import load_setup
 
 # the configurations whose closed loop is replayed: every mode (I.FF: FF_ONLY, I.full: PD,
 # II.FF+PD+VS: PD_VS) with Table I's gains per rad, and the two main ones with them per deg

@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 from host.study import rootlocus  # noqa: E402
 from host.control.friction import friction_nm
 from host.control.params import JointControlParams  # noqa: E402
-from host.study.loop import RunResult  # noqa: E402
+from host.loop.closed_loop import RunResult  # noqa: E402
 from host.control.trajectory import Trajectory, cartesian_xz  # noqa: E402
 from sim_plant import hysteresis  # noqa: E402
 from sim_plant.params import PlantParams  # noqa: E402

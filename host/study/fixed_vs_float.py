@@ -19,8 +19,8 @@ import numpy as np
 from host.control import fw
 from host.control.jointfw import JointInputs
 from host.control.params import PARAM_TABLE, JointControlParams
-from host.study.loop import RunResult, run_closed_loop, setpoints_for
-from host.study.runs import StudySetup, feedforward_for, load_setup
+from host.loop.closed_loop import RunResult, run_closed_loop, setpoints_for
+from host.loop.runs import StudySetup, feedforward_for, load_setup
 
 # A parameter set is a robot and its controller: the plant's motor and transmission (Table II's
 # sections of plant.toml) drawn, the controller's model of them equal to the plant's (as Table I/II

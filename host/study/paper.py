@@ -10,8 +10,8 @@ import numpy as np
 
 from host.study import figures, report, rootlocus
 from host.study.report_notes import notes
-from host.study.loop import PAPER_CONFIGS
-from host.study.runs import (StudySetup, feedforward_for, free_fall_metrics, load_setup, run_configs,
+from host.loop.closed_loop import PAPER_CONFIGS
+from host.loop.runs import (StudySetup, feedforward_for, free_fall_metrics, load_setup, run_configs,
                         run_free_fall, run_metrics, variant_label, vs_torsion_rms_err_deg)
 
 Progress = Callable[[str], None]

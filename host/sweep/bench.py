@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from host.control.fw import FixedJointController
-from host.study.batch import run_batch
-from host.study.loop import CONFIGS, run_closed_loop
-from host.study.runs import feedforward_for, load_setup
+from host.loop.batch import run_batch
+from host.loop.closed_loop import CONFIGS, run_closed_loop
+from host.loop.runs import feedforward_for, load_setup
 from host.sweep.runner import dask_client, run_sweep, warm_up
 from host.sweep.spec import parse_spec
 

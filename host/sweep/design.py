@@ -16,7 +16,7 @@ import numpy as np
 
 from host.errors import ConfigError
 from host.sweep.spec import ERROR_FACTORS, GROUPS, Block, Distribution, SweepSpec
-from host.study.runs import StudySetup
+from host.loop.runs import StudySetup
 from sim_plant.plant import DEFAULT_DT_S
 
 PARAMETERS = tuple(p for g in GROUPS.values() for p in g)

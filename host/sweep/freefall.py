@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from host.study.runs import free_fall_metrics
+from host.loop.runs import free_fall_metrics
 from sim_plant.params import load_plant_params
 from sim_plant.plant import free_fall
 

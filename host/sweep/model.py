@@ -21,8 +21,8 @@ import numpy as np
 from host.control import fw
 from host.control.feedforward import compute_feedforward
 from host.errors import ConfigError
-from host.study.batch import STOP_NONFINITE, STOP_OK, run_batch
-from host.study.runs import load_setup
+from host.loop.batch import STOP_NONFINITE, STOP_OK, run_batch
+from host.loop.runs import load_setup
 from host.sweep.design import PARAMETERS, Point
 from host.sweep.spec import GROUPS, SweepSpec, Thresholds
 

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from host.study.loop import CONFIGS, MAIN_CONFIGS, PAPER_CONFIGS, THIRD_CONFIG  # noqa: E402
+from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, PAPER_CONFIGS, THIRD_CONFIG  # noqa: E402
 from host.sweep.design import PARAMETERS  # noqa: E402
 from host.sweep.freefall import PAPER_CREEP_DEG, PAPER_SETTLE_S  # noqa: E402
 from host.sweep.spec import GROUPS, SweepSpec  # noqa: E402

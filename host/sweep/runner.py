@@ -20,8 +20,8 @@ from typing import Callable, Iterator
 
 from distributed import Client, LocalCluster, as_completed
 
-from host.study.batch import run_batch
-from host.study.runs import feedforward_for, load_setup
+from host.loop.batch import run_batch
+from host.loop.runs import feedforward_for, load_setup
 from host.sweep.design import expand
 from host.sweep.freefall import FreeFallTask, run_free_fall_task
 from host.sweep.model import run_task, tasks_for

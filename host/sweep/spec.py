@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from host.errors import ConfigError
-from host.study.loop import CONFIGS
+from host.loop.closed_loop import CONFIGS
 
 # Parameter groups of the controllers' model: the fields of JointControlParams a group scales,
 # and the plant fields (section, name) that the group scales in the feed-forward's rigid-body model.

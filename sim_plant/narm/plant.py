@@ -10,7 +10,7 @@ which moves the free fall and the closed loop by < 1e-9 rad (tests/test_narm_pla
 tests/test_arm_ff.py; make bench over the whole runs: ~1e-14 rad, the same encoder counts).
 
 `ArmPlant` has `sim_plant.plant.Plant`'s interface (advance, encoder_counts, q_rad, theta_rad,
-torsion_deg, joint_torque_nm, copy, t_s, dt_s), so host/study/loop.py's run_loop steps it.
+torsion_deg, joint_torque_nm, copy, t_s, dt_s), so host/loop/closed_loop.py's run_loop steps it.
 """
 from __future__ import annotations
 

@@ -49,8 +49,8 @@ from host.hil.procs import ProcessGroup
 from host.hil.rig import run_inside, start_drivers, start_logger, stop_logger
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
 from host.paths import REPO
-from host.study.loop import setpoints_for
-from host.study.runs import feedforward_for, load_setup
+from host.loop.closed_loop import setpoints_for
+from host.loop.runs import feedforward_for, load_setup
 from sim_plant.plant import Plant
 
 CASE_CONFIG = "II.FF+PD+VS"

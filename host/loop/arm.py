@@ -1,6 +1,6 @@
 """The study's closed loop on an n-joint arm from a URDF (sim_plant.narm): the robot, its drivers'
 parameters, the trajectory and the feed-forward through Pinocchio, and the six configurations of
-Sec. V run in-process through host.study.loop.run_closed_loop with an ArmPlant.
+Sec. V run in-process through host.loop.closed_loop.run_closed_loop with an ArmPlant.
 
     setup = load_arm_setup("ur5")
     runs = run_arm_configs(setup, list(CONFIGS), controller="fixed")   # {config: RunResult}
@@ -19,7 +19,7 @@ from host.control.jointfw import JointController
 from host.control.params import JointControlParams
 from host.control.trajectory import Trajectory
 from host.errors import ConfigError
-from host.study.loop import ControllerFactory, RunResult, run_closed_loop
+from host.loop.closed_loop import ControllerFactory, RunResult, run_closed_loop
 from sim_plant.narm.plant import ArmPlant
 from sim_plant.narm.robot import Robot, load_robot
 from sim_plant.params import ParameterError

@@ -12,7 +12,6 @@ lockstep and in-process the loop applies the delay d; a paced rig has it from it
 """
 from __future__ import annotations
 
-import collections
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol, Sequence
@@ -24,6 +23,7 @@ from host.control.feedforward import FeedForward
 from host.control.jointfw import JointController, JointInputs, JointOutputs
 from host.control.params import JointControlParams
 from host.errors import ConfigError, LoopAborted, SimulationError
+from host.loop.delay import DelayLine
 from sim_plant.params import PlantParams
 from sim_plant.plant import Plant
 
@@ -169,7 +169,7 @@ def run_loop(config: str, plant: PlantLike, drivers: Drivers, n: int, ts_s: floa
     """n periods of the closed loop. `on_cycle(k)` runs before period k (fault injection).
     LoopAborted from the drivers is raised again with `.partial`, the RunResult until then."""
     nj = len(plant.q_rad)
-    pending: collections.deque[np.ndarray] = collections.deque([np.zeros(nj)] * delay_periods)
+    line = DelayLine(delay_periods, nj)
     rec = Recorder(config, t_s, q_ref_rad, n, nj)
     u_rows, r_rows, d_rows = rec.rec["u"], rec.rec["r"], rec.rec["dtilde"]
     t0 = time.perf_counter()
@@ -182,8 +182,7 @@ def run_loop(config: str, plant: PlantLike, drivers: Drivers, n: int, ts_s: floa
                 on_cycle(k)
             counts = rec.plant_state(k, plant)
             drivers.period(k, counts, u_rows[k], r_rows[k], d_rows[k])
-            pending.append(u_rows[k].copy())
-            plant.advance(pending.popleft(), ts_s)
+            plant.advance(line.push(u_rows[k]), ts_s)
             if pacer is not None:
                 pacer.wait(k)
             if progress is not None and ((k + 1) % progress_every == 0 or k + 1 == n):

@@ -1,7 +1,7 @@
 """The closed loop compiled for batch work: plant RK4, the C core per joint and the delay queue in
 one numba function, calling the fixed-point core (the same libjointfw.so cffi loads) by address.
 
-It is `host.study.loop.run_closed_loop` with `FixedJointController`, bit for bit (the test suite
+It is `host.loop.closed_loop.run_closed_loop` with `FixedJointController`, bit for bit (the test suite
 compares every recorded signal): the same numba RK4 of sim_plant (`_rk4_steps`), the same encoder
 quantizer (`rad_to_count_nb`, the formula of `rad_to_count`), the setpoints converted to the core's
 Q formats exactly as `fw.to_fixed` does (round half to even of value * 2^frac, checked against
@@ -31,7 +31,8 @@ from host.control import fw
 from host.control.feedforward import FeedForward
 from host.control.params import JointControlParams
 from host.errors import ConfigError
-from host.study.loop import Setpoints, check_common_timing, setpoints_for
+from host.loop.closed_loop import Setpoints, check_common_timing, setpoints_for
+from host.loop.delay import delay_push
 from sim_plant.encoder import rad_to_count_nb
 from sim_plant.params import P_M2, PlantParams, pack
 from sim_plant.plant import DEFAULT_DT_S, IQ, ITH, N_STATE, RAD2DEG, _joint_torques, _n_steps, _rk4_steps
@@ -80,7 +81,8 @@ def _kernel(lib_path: str):
         work = np.empty((6, N_STATE))
         inp = np.zeros(_IN_WORDS, dtype=np.int32)
         out = np.zeros(_OUT_WORDS, dtype=np.int32)
-        pending = np.zeros((delay + 1, 2))       # ring of the commands not yet applied
+        pending = np.zeros((delay + 1, 2))       # the delay line's ring (host/loop/delay.py)
+        applied = np.zeros(2)
         head = 0
         for k in range(n):
             for j in range(2):
@@ -106,15 +108,9 @@ def _kernel(lib_path: str):
                 rec_r[k, j] = out[3] / 65536.0
                 rec_d[k, j] = out[4] / 268435456.0
                 rec_sat[k, j] = out[5] & 0xFF
-            # the delay queue: u_k goes in, u_(k-d) is applied over [t_k, t_k+1]
-            pending[(head + delay) % (delay + 1), 0] = rec_u[k, 0]
-            pending[(head + delay) % (delay + 1), 1] = rec_u[k, 1]
-            u1 = pending[head, 0]
-            u2 = pending[head, 1]
-            pending[head, 0] = 0.0
-            pending[head, 1] = 0.0
-            head = (head + 1) % (delay + 1)
-            if not _rk4_steps(p, y, u1, u2, dt, sub, work):
+            # u_k goes in, u_(k-d) is applied over [t_k, t_k+1]
+            head = delay_push(pending, head, rec_u[k], applied)
+            if not _rk4_steps(p, y, applied[0], applied[1], dt, sub, work):
                 return k + 1, STOP_NONFINITE, -1
         return n, STOP_OK, -1
 

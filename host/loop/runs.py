@@ -14,7 +14,7 @@ import numpy as np
 from host.control.feedforward import FeedForward, compute_feedforward
 from host.errors import ConfigError
 from host.control.params import JointControlParams, load_joint_params, TOML_KEY_OF_FIELD
-from host.study.loop import CONFIGS, ControllerFactory, RunResult, run_closed_loop
+from host.loop.closed_loop import CONFIGS, ControllerFactory, RunResult, run_closed_loop
 from host.control.trajectory import Trajectory, load_trajectory_params
 from sim_plant.params import PlantParams, load_plant_params
 from sim_plant.plant import FreeFallResult, free_fall
