@@ -7,7 +7,7 @@ import dataclasses
 
 from host.control.params import load_joint_params
 from host.canbus import wire
-from host.control.fw import load_library, params_to_c
+from host.control.fw import load_library, node_storage, params_to_c
 
 P = load_joint_params()[0]
 NODE = 3
@@ -62,13 +62,9 @@ class Node:
             def call(fn, block, detail) -> int:
                 err, detail[0] = fn(block)
                 return err
-            self._callbacks = (
-                ffi.callback("jfw_err_t(void *, const jfw_params_t *, uint32_t *)",
-                             lambda ctx, b, d: call(storage.store, b, d), error=int(self.lib.JFW_E_PARAM_STORE)),
-                ffi.callback("jfw_err_t(void *, jfw_params_t *, uint32_t *)",
-                             lambda ctx, b, d: call(storage.load, b, d), error=int(self.lib.JFW_E_PARAM_FILE)))
-            self._storage = ffi.new("jfw_node_storage_t *", {"store": self._callbacks[0], "load": self._callbacks[1]})
-            fields["storage"] = self._storage
+            self._storage = node_storage(ffi, self.lib, lambda ctx, b, d: call(storage.store, b, d),
+                                         lambda ctx, b, d: call(storage.load, b, d))
+            fields["storage"] = self._storage.struct
         cfg = ffi.new("jfw_node_config_t *", fields)
         assert self.lib.jfw_node_init(self.n, cfg) == 0
         self._out = ffi.new("const jfw_frame_t **")

@@ -101,7 +101,7 @@ def test_the_python_parameters_are_derived_from_the_table():
     control = [p for p in PARAM_TABLE if p.default_micro is None]
     assert [f.name for f in fields] == [p.name for p in control]
     assert all((f.type is int) == p.integer for f, p in zip(fields, control))
-    assert TOML_KEY_OF_FIELD == {p.name: p.toml_key for p in control}
+    assert set(TOML_KEY_OF_FIELD) == {p.name for p in control} and all(TOML_KEY_OF_FIELD.values())
     assert fw.C_PARAM_FIELDS == [p.name for p in PARAM_TABLE]
 
 

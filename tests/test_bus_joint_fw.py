@@ -527,9 +527,11 @@ def test_inside_two_drivers_and_the_plant_run_in_lockstep():
 @pytest.mark.via_bus
 def test_inside_tests_pass_on_the_bus(fw):
     out = io.BytesIO()
-    r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "inside and not on_the_bus",
+    r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "on_bus",
                         str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
-    n_inside = sum(1 for name in globals() if name.startswith("test_inside_") and name != "test_inside_tests_pass_on_the_bus")
-    assert f"{n_inside} passed" in text, text         # every inside test ran: none skipped on the bus
+    # the tests marked on_bus here (what the conftest deselected outside), each of them run and passed
+    n_on_bus = sum(1 for f in globals().values()
+                   if callable(f) and any(m.name == "on_bus" for m in getattr(f, "pytestmark", [])))
+    assert n_on_bus >= 10 and f"{n_on_bus} passed" in text, text

@@ -12,6 +12,7 @@ from host.canbus import wire
 from host.canbus.wire import DriverState, NmtCommand, ParamOp, ParamStatus
 
 from tests.node_harness import NODE, P, TS_US, Node, names, only
+from host.control import fw
 from host.control.params import block_crc32
 
 HB_US = 100_000
@@ -589,6 +590,17 @@ class MemoryStorage:
         if self.load_err[0] == 0 and self.stored is not None:
             block[0] = self.stored[0]
         return self.load_err
+
+
+def test_init_refuses_a_storage_without_both_halves():
+    """A storage whose store or load is missing would leave its requests pending for ever: refused."""
+    probe = Node()
+    ffi, lib = probe.ffi, probe.lib
+    for half in ("store", "load"):
+        storage = fw.node_storage(ffi, lib, lambda ctx, b, d: 0, lambda ctx, b, d: 0)
+        setattr(storage.struct, half, ffi.NULL)
+        cfg = ffi.new("jfw_node_config_t *", {"node_id": NODE, "storage": storage.struct})
+        assert lib.jfw_node_init(ffi.new("jfw_node_t *"), cfg) == 204, half
 
 
 def test_a_store_through_the_ports_storage_is_answered_within_the_request():

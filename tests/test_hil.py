@@ -139,13 +139,15 @@ def test_a_robots_hil_runs_from_a_cold_numba_cache(tmp_path):
     cache = tmp_path / "numba-cache"
     cache.mkdir()
     out = tmp_path / "hil"
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    # numba says each cache file it writes: all on the host, before the bus, none inside
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), NUMBA_DEBUG_CACHE="1")
     with cpu_heavy():
         r = subprocess.run([sys.executable, "-m", "host", "hil", "--robot", "paper2link", "--cycles", "300",
                             "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=900, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert "plant kernels compiled or loaded from numba's cache on the host" in r.stdout
-    assert any(cache.rglob("*.nbi"))                 # the cache was cold, and the host filled it
+    host, marker, inside = r.stdout.partition("kernels of the run (feed-forward, plant, delay line) compiled or loaded from numba's cache on the host")
+    assert marker and "[cache] data saved to" in host          # the cache was cold: the host compiled
+    assert "[cache] data saved to" not in inside, [l for l in inside.splitlines() if "saved" in l]
     m = json.loads((out / "metrics.json").read_text())
     assert set(m["hil_vs_in_process"]) == {"I.full", "II.FF+PD+VS"}
     assert all(v["bit_identical"] for v in m["hil_vs_in_process"].values()), m["hil_vs_in_process"]

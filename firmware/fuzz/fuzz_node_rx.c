@@ -3,7 +3,9 @@
  * reported FAULT and its code are the core's status and last_error), sends torque 0 in FAULT,
  * and every frame it sends unpacks with the DBC's code.
  *
- * Input: byte 0 bit 0 = paced, bit 1 = START right after boot (with the TOML parameters).
+ * Input: byte 0 bit 0 = paced, bit 1 = START right after boot (with the TOML parameters), bit 2
+ * = layout 2 (lockstep), bit 3 = the port's storage in the configuration (STORE and RESET_NODE
+ * served within jfw_node_rx), bit 4 = that storage fails.
  * Then records, op = byte & 3:
  *   0: a frame: id (2 bytes LE, 0x000-0xFFFF: ids above 0x7FF must be rejected), len (0-255),
  *      fd flag, then min(len, 64) data bytes; the CRC byte is recomputed when the next byte's
@@ -83,6 +85,35 @@ static void drain_outbox(jfw_node_t *n)
     jfw_node_outbox_done(n, 0u);
 }
 
+/* The port's storage when the input selects one (data[0] bit 3): a block in memory, whose store
+ * and load fail when data[0] bit 4 says so; both are called from inside jfw_node_rx. */
+static jfw_params_t stored_block;
+static uint8_t storage_fails;
+
+static jfw_err_t fuzz_store(void *ctx, const jfw_params_t *block, uint32_t *detail)
+{
+    (void)ctx;
+    *detail = 3u;
+    if (storage_fails) {
+        return JFW_E_PARAM_STORE;
+    }
+    stored_block = *block;
+    return JFW_OK;
+}
+
+static jfw_err_t fuzz_load(void *ctx, jfw_params_t *block, uint32_t *detail)
+{
+    (void)ctx;
+    *detail = 9u;
+    if (storage_fails) {
+        return JFW_E_PARAM_FILE;
+    }
+    *block = stored_block;
+    return JFW_OK;
+}
+
+static const jfw_node_storage_t FUZZ_STORAGE = {.store = fuzz_store, .load = fuzz_load, .ctx = NULL};
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     if (size < 1) {
@@ -91,11 +122,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     static jfw_node_t node;
     /* bit 0 paced, bit 2 (lockstep only) layout 2: both layouts' receive paths get the frames */
     const uint8_t paced = (uint8_t)(data[0] & 1u);
+    const bool with_storage = (data[0] & 8u) != 0u;
+    storage_fails = (uint8_t)((data[0] & 16u) != 0u);
     const jfw_node_config_t cfg = {.node_id = 5, .paced = paced, .period_us = 1000, .clock_ns = NULL,
-                                   .grouped = (uint8_t)(!paced && (data[0] & 4u) != 0u)};
+                                   .grouped = (uint8_t)(!paced && (data[0] & 4u) != 0u),
+                                   .storage = with_storage ? &FUZZ_STORAGE : NULL};
     CHECK(jfw_node_init(&node, &cfg) == JFW_OK);
     jfw_params_t block = JFW_TOML_DEFAULTS;
     jfw_params_defaults(&block);
+    stored_block = block;
     int64_t t = 1000000;
     CHECK(jfw_node_boot(&node, &block, JFW_OK, 0, t) == JFW_OK);
     drain_outbox(&node);
@@ -129,6 +164,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                 f.data[0] = jfw_e2e_crc(f.can_id, f.data, f.len);
             }
             jfw_node_rx(&node, &f, t);
+            if (with_storage) {
+                /* served within the call: nothing is ever left for the port */
+                CHECK(!jfw_node_store_requested(&node) && !jfw_node_reset_requested(&node));
+            }
             if (jfw_node_store_requested(&node)) {
                 CHECK(jfw_node_state(&node) == JFW_NODE_PRE_OPERATIONAL);
                 drain_outbox(&node);

@@ -48,10 +48,12 @@
  *   OPERATIONAL -> PRE_OPERATIONAL   NMT STOP / ENTER_PRE_OPERATIONAL (no TORQUE from then on)
  *   OPERATIONAL -> FAULT        a fault latched in the core (jfw_fault: status FAULT, last_error)
  *   FAULT -> PRE_OPERATIONAL    NMT RESET_FAULT (jfw_clear_fault)
- *   any -> reset requested      NMT RESET_NODE: nothing changes until the port calls
- *                               jfw_node_boot: BOOT -> PRE_OPERATIONAL with the new block, or, if
- *                               the port could not load one, with the block held before and
- *                               EMCY JFW_E_PARAM_FILE (detail: the port's, e.g. the line number)
+ *   any -> BOOT -> PRE_OPERATIONAL   NMT RESET_NODE: the stored block loaded through cfg.storage
+ *                               and booted (jfw_node_boot) within the call; if the storage could
+ *                               not load one, the block held before is kept with EMCY
+ *                               JFW_E_PARAM_FILE (detail: the port's, e.g. the line number).
+ *                               Without cfg.storage nothing changes until the port calls
+ *                               jfw_node_boot
  * One latch: FAULT is the core's status (jfw_joint_t.status == JFW_STATUS_FAULT) and the fault's
  * code is the core's last_error; the node keeps only BOOT / PRE_OPERATIONAL / OPERATIONAL.
  * HEARTBEAT's error code: the fault's code in FAULT (and in the BOOT of a reset from FAULT), the
@@ -184,7 +186,8 @@ typedef struct {
     uint32_t telemetry_period_us;   /* TELEMETRY (layout 2: TELEMETRY_STEP) period of the node's
                                        clock; 0: JFW_NODE_TELEMETRY_PERIOD_US */
     const jfw_node_storage_t *storage;   /* optional (NULL: the port answers STORE and RESET_NODE
-                                            through jfw_node_store_done and jfw_node_boot) */
+                                            through jfw_node_store_done and jfw_node_boot); kept
+                                            as a pointer: *storage must outlive the node */
 } jfw_node_config_t;
 
 typedef struct {
@@ -251,7 +254,8 @@ void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p);
 /* Zeroes the node, state BOOT, the parameter block the factory block of cfg
  * (jfw_node_params_defaults; START is refused until a block is booted). JFW_E_INPUT_NULL, or
  * JFW_E_INPUT_RANGE for a node id outside 1..127, a paced period of 0, or grouped other than
- * 0/1 or with paced (layout 2 is lockstep: its CYCLE is the step's trigger). */
+ * 0/1 or with paced (layout 2 is lockstep: its CYCLE is the step's trigger), or a storage
+ * without both its store and its load (a request it could not serve would wait forever). */
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
 
 /* The CAN ids a node of this configuration receives (NMT, its layout's cyclic frames, its
@@ -295,11 +299,13 @@ int64_t jfw_node_next_deadline_us(const jfw_node_t *node);
 jfw_node_state_t jfw_node_state(const jfw_node_t *node);
 int32_t jfw_node_error_code(const jfw_node_t *node);
 
-/* NMT RESET_NODE was received: the port loads the block and calls jfw_node_boot. */
+/* NMT RESET_NODE was received and is not served yet (only without cfg.storage: the port loads
+ * the block and calls jfw_node_boot). */
 bool jfw_node_reset_requested(const jfw_node_t *node);
 
-/* PARAM STORE was accepted (PRE_OPERATIONAL): the port writes node->params into its storage
- * (the block RESET_NODE boots) and calls jfw_node_store_done. One STORE at a time: a STORE
+/* PARAM STORE was accepted (PRE_OPERATIONAL) and is not answered yet (only without cfg.storage:
+ * the port writes jfw_node_params(node) into its storage, the block RESET_NODE boots, and calls
+ * jfw_node_store_done). One STORE at a time: a STORE
  * received while one is pending is answered BAD_REQUEST at once (rx_reject_count), the pending
  * one keeps its index and seq. */
 bool jfw_node_store_requested(const jfw_node_t *node);

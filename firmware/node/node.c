@@ -340,6 +340,9 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
         cfg->grouped > 1u || (cfg->grouped && cfg->paced)) {
         return JFW_E_INPUT_RANGE;
     }
+    if (cfg->storage != NULL && (cfg->storage->store == NULL || cfg->storage->load == NULL)) {
+        return JFW_E_INPUT_RANGE;   /* the requests of the missing half would never be served */
+    }
     *node = (jfw_node_t){0};
     node->cfg = *cfg;
     jfw_node_params_defaults(cfg, &node->params);

@@ -17,7 +17,7 @@ _Static_assert(JFW_E2E_POLICY_AVAILABILITY == 1 && JFW_E2E_N_POLICIES == 2, "e2e
 static void serve_reset(jfw_node_t *node)
 {
     const jfw_node_storage_t *st = node->cfg.storage;
-    if (st == NULL || st->load == NULL) {
+    if (st == NULL) {
         return;
     }
     jfw_params_t scratch;

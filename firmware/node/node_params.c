@@ -65,7 +65,7 @@ static bool param_op_known(uint32_t op)
 static void serve_store(jfw_node_t *node)
 {
     const jfw_node_storage_t *st = node->cfg.storage;
-    if (st == NULL || st->store == NULL) {
+    if (st == NULL) {
         return;
     }
     uint32_t detail = 0u;

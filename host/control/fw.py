@@ -14,11 +14,13 @@ int32 range raise (a NaN must not reach the core as some integer).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
 import re
 from pathlib import Path
+from typing import Callable
 
 from cffi import FFI
 
@@ -202,6 +204,25 @@ def params_to_c(ffi: FFI, params: JointControlParams, limits: dict[str, float] |
             raise ParamError(104, f"{name}: not a limit field (one of {', '.join(LIMIT_FIELDS)})", name)
         setattr(p, name, to_micro(value, name))
     return p
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeStorage:
+    """A jfw_node_storage_t (firmware/include/jfw_node.h) whose store and load are Python
+    callables: `struct` goes into jfw_node_config_t.storage; the object keeps the cffi callbacks
+    alive, and must live as long as the node."""
+    struct: object
+    callbacks: tuple
+
+
+def node_storage(ffi: FFI, lib, store: Callable, load: Callable) -> NodeStorage:
+    """store(ctx, block, detail) and load(ctx, block, detail) as the node calls them (jfw_err_t
+    returned, *detail set on failure). An exception inside one cannot cross the C call: it is
+    printed by cffi and answered as a failed store (JFW_E_PARAM_STORE) or load (JFW_E_PARAM_FILE)."""
+    callbacks = (
+        ffi.callback("jfw_err_t(void *, const jfw_params_t *, uint32_t *)", store, error=int(lib.JFW_E_PARAM_STORE)),
+        ffi.callback("jfw_err_t(void *, jfw_params_t *, uint32_t *)", load, error=int(lib.JFW_E_PARAM_FILE)))
+    return NodeStorage(ffi.new("jfw_node_storage_t *", {"store": callbacks[0], "load": callbacks[1]}), callbacks)
 
 
 def block_values(block) -> list[int]:

@@ -275,7 +275,7 @@ def validate_control(ctrl: dict, gain_unit: str | None = None, n_joints: int = N
                          why="Nm; the TORQUE frame carries +-400 Nm", n=n_joints)
     delay = _cfg_integer("driver.actuation_delay_periods", drv["actuation_delay_periods"], 0, FW_MAX_DELAY)
     # by the TOML key that jfw_params.def names for each field (the gains per rad, as the core takes them)
-    return {"gains.gain_unit": unit, "driver.sample_period_s": ts,
+    return {"driver.sample_period_s": ts,
             "gains.kp_printed": [v * scale for v in kp], "gains.kd_printed": [v * scale for v in kd],
             "gains.observer_l_per_s": l_per_s, "gains.dob_l_per_s": dob_l, "gains.dob_bw_rad_s": dob_bw,
             "driver.vel_bw_rad_s": bw, "driver.tau_max_nm": tau, "driver.actuation_delay_periods": delay}

@@ -80,7 +80,8 @@ class BusRun:
     boot_s: float        # UML: spawn until the command starts; 0 otherwise
     elapsed_s: float     # whole run, boot and power-off included
     timed_out: bool = False
-    diagnosis: str = ""  # UML: what its console says killed the command, where it recognises it
+    diagnosis: str = ""  # what killed the command, where it is known (UML's console; the prepare)
+    prepared: bool = True  # False: the prepare failed and the command did not run
 
 
 def iface_exists(iface: str) -> bool:
@@ -161,8 +162,8 @@ def run_on_bus(
 
     `prepare`: a command run on this host first, in the environment `argv` will have on the bus
     (for UML: its CPU feature settings, so numba's cache key matches), e.g. to compile what `argv`
-    would otherwise compile inside UML; when it fails, its exit status is the run's and `argv`
-    does not run. The output goes to `out` (default: this process's stdout) as it is produced.
+    would otherwise compile inside UML, with a timeout of its own (timeout_s); when it fails, its
+    exit status is the run's, `prepared` is False and `argv` does not run. The output goes to `out` (default: this process's stdout) as it is produced.
     Raises BusUnavailable when no bus can be had, UmlFailed when UML breaks before the command
     ends. A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started
     and removes the temporary files before it propagates.
@@ -231,7 +232,8 @@ def _prepared(prepare, iface, method, timeout_s, cwd, env, out) -> BusRun | None
     r = _run_local(prepare, iface, method, timeout_s, cwd, env, out)
     if r.returncode == 0:
         return None
-    return dataclasses.replace(r, diagnosis=f"the preparation on the host failed: {shlex.join(prepare)}")
+    return dataclasses.replace(r, prepared=False,
+                               diagnosis=f"the preparation on the host failed: {shlex.join(prepare)}")
 
 
 def _run_local(argv, iface, method, timeout_s, cwd, env, out) -> BusRun:
@@ -349,9 +351,6 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun
     # FLEXJOINT_UML_TMP: where the run's temporary files go (tests point it at their own folder).
     # It must be visible at the same path inside UML, which the hostfs root guarantees.
     root = os.environ.get("FLEXJOINT_UML_TMP") or None
-    run_dir = Path(tempfile.mkdtemp(prefix="flexjoint-uml-", dir=root))
-    token = secrets.token_hex(8)
-    umid = f"fj{token[:10]}"
     cenv = dict(env)
     # The caller's venv first on PATH and the repo on PYTHONPATH: `python -m ...` inside means
     # the same interpreter and the same work tree as outside.
@@ -368,10 +367,13 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun
     workaround = _host_needs_xstate_workaround()
     if workaround:
         cenv = _uml_sse_only_env(cenv)
+    # before any temporary file: a prepare that fails or is interrupted leaves nothing behind
     failed = _prepared(prepare, iface, "uml", timeout_s, cwd, cenv, out)
     if failed is not None:
-        shutil.rmtree(run_dir, ignore_errors=True)
         return failed
+    run_dir = Path(tempfile.mkdtemp(prefix="flexjoint-uml-", dir=root))
+    token = secrets.token_hex(8)
+    umid = f"fj{token[:10]}"
     _write_env(run_dir / "env.sh", cenv)
     (run_dir / "cmd.sh").write_text("exec " + shlex.join(argv) + "\n")
     cmdline = [

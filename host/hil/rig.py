@@ -215,16 +215,19 @@ def _setpoints(config: str, ff: FeedForward, cycles: int | None) -> Setpoints:
 
 def compile_kernels(robot: str | Path | None, plant_toml: str | Path | None = None,
                     control_toml: str | Path | None = None) -> None:
-    """Compile (or load from numba's cache) the plant kernels a HIL run of this setup needs.
+    """Compile (or load from numba's cache) the kernels a HIL run of this setup needs: the
+    feed-forward's, the plant's and the delay line's.
 
     Run on the host before a bus inside User Mode Linux comes up (`bus.run_on_bus(prepare=...)`):
     compiling UR5's kernels inside UML maps so much memory through UML's host process that it hits
     the host's vm.max_map_count and the guest's process is killed (exit status 137). Compiled here,
     in the environment the command will have inside, the run inside finds them in the cache."""
+    # the feed-forward too: its inverse hysteresis map is a numba kernel (host/control/hysteresis.py)
     if robot is not None:
         setup, _, make_plant = robot_rig(robot, control_toml)
     else:
         setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
+        feedforward_for(setup)
         make_plant = default_plant_factory(setup)
     warm_plant(setup, make_plant)
 
@@ -399,8 +402,8 @@ def main_hil(args) -> int:
     if args.compile_only:
         t0 = time.perf_counter()
         compile_kernels(args.robot, args.plant_params, args.control_params)
-        print(f"plant kernels compiled or loaded from numba's cache on the host: {time.perf_counter() - t0:.1f} s",
-              flush=True)
+        print("kernels of the run (feed-forward, plant, delay line) compiled or loaded from numba's cache "
+              f"on the host: {time.perf_counter() - t0:.1f} s", flush=True)
         return 0
     if args.inside_bus:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
@@ -433,10 +436,13 @@ def main_hil(args) -> int:
     except bus.BusUnavailable as e:
         raise BusError(str(e)) from e
     if res.returncode != 0:
-        try:
-            why = ": " + json.loads((out / "metrics.json").read_text())["failed"]
-        except (OSError, ValueError, KeyError) as e:
-            why = f" (no reason recorded: {e})"     # the exit status is all there is
+        if not res.prepared:
+            why = ""                                # the run did not start: out/ is an earlier run's
+        else:
+            try:
+                why = ": " + json.loads((out / "metrics.json").read_text())["failed"]
+            except (OSError, ValueError, KeyError) as e:
+                why = f" (no reason recorded: {e})"     # the exit status is all there is
         if res.diagnosis:
             why += f"; {res.diagnosis}"
         raise RigError(f"the HIL run failed on the bus ({res.method}) with exit status {res.returncode}{why}")

@@ -40,22 +40,18 @@ class VirtualDriver:
 
     def __init__(self, node_id: int, params: JointControlParams | None = None,
                  limits: Mapping[str, float] | None = None, clock_us: Callable[[], int] = monotonic_us,
-                 lib_path=None, grouped: bool = False, telemetry_period_us: int = 0) -> None:
+                 lib_path=None, grouped: bool = False, telemetry_period_us: int = 0, storage: bool = True) -> None:
         self.ffi, self.lib = fw.load_library(lib_path)
         ffi, lib = self.ffi, self.lib
         self.node_id, self.clock_us = node_id, clock_us
         self.node = ffi.new("jfw_node_t *")
-        # the node calls these within jfw_node_rx; the references keep them alive as long as it
-        store_fail = int(lib.JFW_E_PARAM_STORE)
-        self._callbacks = (
-            ffi.callback("jfw_err_t(void *, const jfw_params_t *, uint32_t *)", self._store_block, error=store_fail),
-            ffi.callback("jfw_err_t(void *, jfw_params_t *, uint32_t *)", self._load_block,
-                         error=int(lib.JFW_E_PARAM_FILE)))
-        self._storage = ffi.new("jfw_node_storage_t *", {"store": self._callbacks[0], "load": self._callbacks[1]})
+        # storage=False: none in the configuration, STORE and RESET_NODE stay pending for the
+        # caller to see (the PIL's recorder refuses them: the image has no storage)
+        self._storage = fw.node_storage(ffi, lib, self._store_block, self._load_block) if storage else None
         cfg = ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": 0, "period_us": 0,
                                                "grouped": 1 if grouped else 0,
                                                "telemetry_period_us": telemetry_period_us,
-                                               "storage": self._storage})
+                                               "storage": self._storage.struct if storage else ffi.NULL})
         err = lib.jfw_node_init(self.node, cfg)
         if err != 0:
             raise ConfigError(f"virtual driver {node_id}: jfw_node_init: {fw.error_for(int(err))}")

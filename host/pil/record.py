@@ -323,7 +323,7 @@ class RecordingDriver(VirtualDriver):
         self.events: list[NodeEvent] = []
         self._now, self._period_us, self._wall = 1_000_000, period_us, monotonic_us()
         self._sync_id = dbc.message("SYNC").frame_id
-        super().__init__(node_id, params, clock_us=self._clock)
+        super().__init__(node_id, params, clock_us=self._clock, storage=False)
 
     def _clock(self) -> int:
         wall = monotonic_us()
@@ -336,15 +336,15 @@ class RecordingDriver(VirtualDriver):
         super()._boot()
         self.events.append(NodeEvent(EV_BOOT, self._now, block=fw.block_values(self.stored)))
 
-    def _store(self, now: int) -> None:
-        raise PilError("a recorded session asked for PARAM STORE: the PIL image has no storage")
-
     def on_frame(self, can_id: int, data: bytes, fd: bool) -> list[Frame]:
-        if self.lib.jfw_node_reset_requested(self.node):
-            raise PilError("a recorded session reset the node: the PIL image has no parameter file")
         if can_id == self._sync_id:
             self._now += self._period_us - 1
         out = super().on_frame(can_id, data, fd)
+        # no storage here (storage=False): a request stays pending, and the image has none either
+        if self.lib.jfw_node_store_requested(self.node):
+            raise PilError("a recorded session asked for PARAM STORE: the PIL image has no storage")
+        if self.lib.jfw_node_reset_requested(self.node):
+            raise PilError("a recorded session reset the node: the PIL image has no parameter file")
         self.events.append(NodeEvent(EV_RX, self._now, frame=(can_id, bytes(data), bool(fd)), expected=list(out)))
         return out
 

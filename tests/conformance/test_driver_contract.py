@@ -4,9 +4,10 @@ firmware/include/jfw_params.def, firmware/include/jointfw.h). It imports python-
 the standard library, nothing of the project's Python, so what it finds is what a third party
 implementing a host would find.
 
-It needs a CAN interface (FLEXJOINT_IFACE, default vcan0) and a built joint_fw; without them
-every test skips. `tests/test_conformance_on_bus.py` runs it inside a bus where the kernel has no
-CAN:   python -m pytest --noconftest tests/conformance
+It needs a CAN interface (FLEXJOINT_IFACE, default vcan0) and a built joint_fw. Where there is
+no interface the suite's conftest deselects it (marker on_bus), and
+`tests/test_conformance_on_bus.py` runs it inside a bus (User Mode Linux):
+python -m pytest --noconftest tests/conformance
 """
 from __future__ import annotations
 

@@ -66,8 +66,13 @@ def seeds() -> dict[str, bytes]:
     seq = bytes((2,)) + b"".join(cyclic(k, k % 15) + frame("SYNC", None, e2e_counter=k % 15,
                                                            cycle_index=k if k != 7 else 70)
                                  + bytes(bad_sync) + wait(1, 1000) for k in range(20))
+    # the lifecycle and a RESET_NODE with the port's storage in the configuration (byte 0 bit 3),
+    # then the same with a storage that fails (bit 4): both served within jfw_node_rx
+    reset = frame("NMT", None, nmt_command=129, nmt_node=5)
+    storage = bytes((8,)) + lifecycle[1:] + reset
+    storage_fails = bytes((8 | 16,)) + lifecycle[1:] + reset
     return {"lockstep": lock, "paced": paced, "params": params, "nmt": nmt, "lifecycle": lifecycle,
-            "sync_sequence": seq}
+            "sync_sequence": seq, "storage": storage, "storage_fails": storage_fails}
 
 
 def main() -> None:
