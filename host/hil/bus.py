@@ -163,9 +163,9 @@ def run_on_bus(
     `prepare`: a command run on this host first, in the environment `argv` will have on the bus
     (for UML: its CPU feature settings, so numba's cache key matches), e.g. to compile what `argv`
     would otherwise compile inside UML, with a timeout of its own (timeout_s); when it fails, its
-    exit status is the run's, `prepared` is False and `argv` does not run. The output goes to `out` (default: this process's stdout) as it is produced.
-    Raises BusUnavailable when no bus can be had, UmlFailed when UML breaks before the command
-    ends. A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started
+    exit status is the run's, `prepared` is False and `argv` does not run. The output of both goes
+    to `out` (default: this process's stdout) as it is produced. Raises BusUnavailable when no
+    bus can be had, UmlFailed when UML breaks before the command ends. A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started
     and removes the temporary files before it propagates.
     """
     if not argv:

@@ -176,11 +176,6 @@ class RigSession:
                        for node, jp in zip(self.nodes, setup.joints)}
         self.block_crc = {node: block_crc32(v) for node, v in self.blocks.items()}
 
-    def _warm_plant(self) -> None:
-        """A cold numba cache compiles the plant's kernels here (seconds), not after START, where
-        the drivers' SYNC watchdog (310, wall time) would count the compile as a lost bus."""
-        warm_plant(self.setup, self.make_plant)
-
     def _link_bus(self) -> Transport:
         return self.open_transport(DriverLink.rx_ids(self.nodes))
 
@@ -223,7 +218,9 @@ class RigSession:
             if command == NmtCommand.START:
                 for node in self.nodes:
                     self._check_block(link, node)
-                self._warm_plant()
+                # a cold numba cache compiles here (seconds), not after START, where the drivers'
+                # SYNC watchdog (310, wall time) would count the compile as a lost bus
+                warm_plant(self.setup, self.make_plant)
             link.nmt(command)
             for node in self.nodes:
                 try:
