@@ -179,7 +179,7 @@ test-sanitize: all
 
 # The bench driver and the fuzz harness start from the TOML files' parameters, not a typed copy
 # (TOML_DEFAULTS is defined above check-style, which names it as a prerequisite).
-$(TOML_DEFAULTS): tools/gen_params_header.py $(ROOT)/sim_plant/params/plant.toml $(ROOT)/host/params/control.toml
+$(TOML_DEFAULTS): tools/gen_params_header.py $(ROOT)/sim_plant/robots/paper2link/plant.toml $(ROOT)/sim_plant/robots/paper2link/control.toml
 	$(PY) tools/gen_params_header.py $@
 
 $(BUILD)/bench_step: bench/bench_step.c $(BUILD)/libjointfw.a $(TOML_DEFAULTS)

@@ -7,17 +7,16 @@ import sys
 from pathlib import Path
 
 from host import bench
-from host.errors import ConfigError, FlexjointError, RealtimeBudgetExceeded
-from host.control.fw import FirmwareError, FixedJointController
+from host.errors import FlexjointError, RealtimeBudgetExceeded
+from host.control.fw import FirmwareError
 from host.hil import rig
 from host.ident import cli as identify_cli
 from host.pil import run as pil_run
 from host.study import paper
-from host.loop.arm import load_arm_setup, run_arm_configs
 from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS
-from host.loop.runs import feedforward_for, load_setup, run_configs
+from host.loop.runs import CONTROLLERS, feedforward_for, load_setup, run_configs
 from host.sweep import cli as sweep_cli
-from sim_plant.narm.robot import shipped_robots
+from sim_plant.robot import shipped_robots
 from sim_plant.params import ParameterError
 
 
@@ -27,31 +26,16 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_run_robot(args: argparse.Namespace) -> int:
-    """--robot: the n-joint plant from the robot's URDF (sim_plant.narm), its control file."""
-    if args.plant_params or args.mass_convention:
-        raise ConfigError("--robot: the robot's drive is in its robot.toml; --plant-params and "
-                          "--mass-convention are the paper arm's 2-link plant")
-    setup = load_arm_setup(args.robot, control_toml=args.control_params, gain_unit=args.gain_unit)
-    print(f"{setup.robot.name}: {setup.robot.n_joints} joints from {setup.robot.urdf_path.name} "
-          f"({', '.join(setup.robot.joint_names)})")
-    runs = run_arm_configs(setup, args.config, args.controller, progress=print)
-    for c, r in runs.items():
-        print(c, json.dumps(r.metrics(setup.traj.p.t_return_end_s)))
-    return 0
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
-    if args.robot is not None:
-        return _cmd_run_robot(args)
     setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit,
-                       plant_toml=args.plant_params, control_toml=args.control_params)
-    factory = None
-    if args.controller == "fixed":
-        factory = FixedJointController
-    runs = run_configs(setup, args.config, ff=feedforward_for(setup), controller_factory=factory, progress=print)
-    for c, r in runs.items():
-        print(c, json.dumps(r.metrics(setup.traj.p.t_return_end_s)))
+                       plant_toml=args.plant_params, control_toml=args.control_params, robot=args.robot)
+    r = setup.robot
+    source = r.urdf_path.name if r.urdf_path is not None else "plant.toml"
+    print(f"{r.name}: {r.n_joints} joints from {source} ({', '.join(r.joint_names)})")
+    runs = run_configs(setup, args.config, ff=feedforward_for(setup), controller_factory=CONTROLLERS[args.controller],
+                       progress=print)
+    for c, res in runs.items():
+        print(c, json.dumps(res.metrics(setup.traj.p.t_return_end_s)))
     return 0
 
 
@@ -71,9 +55,9 @@ def _cmd_hil(args: argparse.Namespace) -> int:
 
 def _param_file_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant-params", metavar="TOML", default=None,
-                   help="plant parameters (default: sim_plant/params/plant.toml, Table II)")
+                   help="plant parameters (default: sim_plant/robots/paper2link/plant.toml, Table II)")
     p.add_argument("--control-params", metavar="TOML", default=None,
-                   help="controller parameters (default: host/params/control.toml, Table I + driver)")
+                   help="controller parameters (default: sim_plant/robots/paper2link/control.toml, Table I + driver)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,13 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--controller", choices=("float", "fixed"), default="float",
                    help="float reference or the C fixed-point firmware through cffi (default: %(default)s)")
     r.add_argument("--mass-convention", choices=("equal", "half"), default=None,
-                   help="override links.mass_convention of sim_plant/params/plant.toml")
+                   help="override links.mass_convention of sim_plant/robots/paper2link/plant.toml")
     r.add_argument("--gain-unit", choices=("rad", "deg"), default=None,
-                   help="read Table I's gains as Nm/rad or Nm/deg (overrides host/params/control.toml)")
+                   help="read Table I's gains as Nm/rad or Nm/deg (overrides sim_plant/robots/paper2link/control.toml)")
     r.add_argument("--robot", metavar="NAME", default=None,
-                   help=f"an n-joint arm from its URDF (sim_plant/robots/NAME: {', '.join(shipped_robots())}) "
-                        "or a robot.toml path, with its control file (host/params/robots/NAME.toml; "
-                        "paper2link: host/params/control.toml); default: the paper's 2-link plant")
+                   help=f"a robot (sim_plant/robots/NAME: {', '.join(shipped_robots())}) or a robot.toml path, "
+                        "with the control.toml beside it; default: paper2link, the paper's arm, from its plant.toml")
     _param_file_args(r)
     r.set_defaults(fn=_cmd_run)
 
@@ -122,9 +105,9 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
     h.add_argument("--out", default=None, help="output folder (default: out/hil, out/hil/NAME with --robot)")
     h.add_argument("--robot", metavar="NAME", default=None,
-                   help=f"the HIL of an n-joint arm from its URDF (sim_plant/robots/NAME: {', '.join(shipped_robots())}) "
-                        "or a robot.toml path: one joint_fw per joint, its control file (host/params/robots/NAME.toml); "
-                        "default: the paper's 2-link arm (sim_plant/params/plant.toml)")
+                   help=f"the HIL of a robot (sim_plant/robots/NAME: {', '.join(shipped_robots())}) or a robot.toml "
+                        "path: one joint_fw per joint, the control.toml beside it; default: paper2link, the "
+                        "paper's arm, from its plant.toml")
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
                    help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")

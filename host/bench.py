@@ -18,11 +18,11 @@ from host.study import fixed_vs_float
 from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.loop.runs import feedforward_for, load_setup, run_configs
 from host.sweep import bench as sweep_bench
-from host.loop.arm import load_arm_setup, arm_feedforward, run_arm_configs
 from host.loop.delay import delayed
-from sim_plant.bench import bench_arm_plant, compare_paper_free_fall
 from sim_plant.bench import bench_plant as plant_figures
-from sim_plant.narm.plant import ArmPlant
+from sim_plant.bench import compare_with_two_link
+from sim_plant.plant import Plant
+from sim_plant.reference import two_link
 
 
 def _machine() -> dict:
@@ -31,7 +31,7 @@ def _machine() -> dict:
 
 
 def bench_plant(out: Path) -> dict:
-    res = dict(plant_figures())
+    res = dict(plant_figures("paper2link", t_end_s=900.0))
     setup = load_setup()
     ff = feedforward_for(setup)
     run_configs(setup, ["II.FF"], ff=ff)  # warm-up: numba compile, caches
@@ -47,7 +47,7 @@ def bench_plant(out: Path) -> dict:
     return res
 
 
-def _replay_rtf(plant: ArmPlant, u_applied_nm: np.ndarray, ts_s: float) -> tuple[float, float]:
+def _replay_rtf(plant: Plant, u_applied_nm: np.ndarray, ts_s: float) -> tuple[float, float]:
     """Real-time factors (wall, the thread's CPU time) of the plant alone along a run: its applied
     torques replayed, one advance per period as run_loop calls it."""
     t0, c0 = time.perf_counter(), time.thread_time()
@@ -58,49 +58,50 @@ def _replay_rtf(plant: ArmPlant, u_applied_nm: np.ndarray, ts_s: float) -> tuple
 
 
 def bench_arms() -> dict:
-    """The n-joint plant (issue 13): its real-time factor for the paper's arm from its URDF and for
-    UR5 (free fall; and the plant alone along UR5's II.FF+PD+VS closed loop, replayed), the paper's
-    arm from its URDF against the 2-link plant over the whole free fall and the six configurations'
-    5 s closed loop with the C core, and UR5's six configurations (C core per joint)."""
+    """The one n-joint plant: its real-time factor for the paper's arm and for UR5 (free fall; and
+    the plant alone along UR5's II.FF+PD+VS closed loop, replayed); the paper's arm against the
+    former 2-link kernel (sim_plant.reference.two_link), side by side, over the whole free fall and
+    the configurations' 5 s closed loop with the C core; and UR5's configurations (C core per joint)."""
     res: dict = {"load_avg_1_5_15": list(os.getloadavg()),
-                 "free_fall": {"paper2link": bench_arm_plant("paper2link", [0.0, 0.0], 60.0),
-                               "ur5": bench_arm_plant("ur5", [0.0] * 6, 20.0)}}
-    res["paper2link_vs_2link_free_fall"] = compare_paper_free_fall(900.0)
-    setup, arm = load_setup(), load_arm_setup("paper2link")
-    ff, ffa = feedforward_for(setup), arm_feedforward(arm)
+                 "free_fall": {"paper2link": plant_figures("paper2link", t_end_s=60.0),
+                               "ur5": plant_figures("ur5", t_end_s=20.0)}}
+    res["paper2link_vs_two_link_reference_free_fall"] = compare_with_two_link(900.0)
+    setup = load_setup()
+    ff = feedforward_for(setup)
     cmp = {}
     for c in CONFIGS:
-        a = run_closed_loop(c, ff, setup.plant, setup.joints, fw.FixedJointController)
-        b = run_closed_loop(c, ffa, None, arm.joints, fw.FixedJointController, plant=ArmPlant(arm.robot, ffa.q_r[0]))
-        cmp[c] = {"max_abs_diff_q_rad": float(np.abs(a.q_rad - b.q_rad).max()),
-                  "max_abs_diff_theta_rad": float(np.abs(a.theta_rad - b.theta_rad).max()),
+        a = run_closed_loop(c, ff, None, setup.joints, fw.FixedJointController,
+                            plant=two_link.Plant(setup.plant, ff.q_r[0]))
+        b = run_closed_loop(c, ff, setup.robot, setup.joints, fw.FixedJointController)
+        cmp[c] = {"bit_identical_q": bool(np.array_equal(a.q_rad, b.q_rad)),
+                  "bit_identical_theta": bool(np.array_equal(a.theta_rad, b.theta_rad)),
                   "counts_identical": bool(np.array_equal(a.counts, b.counts)),
                   "tau_cmd_identical": bool(np.array_equal(a.tau_cmd_nm, b.tau_cmd_nm))}
-    res["paper2link_vs_2link_closed_loop_5s_fixed_core"] = cmp
-    ur5 = load_arm_setup("ur5")
+    res["paper2link_vs_two_link_reference_closed_loop_5s_fixed_core"] = cmp
+    ur5 = load_setup(robot="ur5")
     t0 = time.perf_counter()
-    ff5 = arm_feedforward(ur5)
+    ff5 = feedforward_for(ur5)
     res["ur5_feedforward_wall_s"] = round(time.perf_counter() - t0, 3)
-    runs = run_arm_configs(ur5, list(CONFIGS), "fixed", ff5)
-    res["ur5_six_configs_fixed_core"] = {
+    runs = run_configs(ur5, list(CONFIGS), ff=ff5, controller_factory=fw.FixedJointController)
+    res["ur5_configs_fixed_core"] = {
         c: {"rms_deg": r.metrics(ur5.traj.p.t_return_end_s)["rms_deg"],
             "max_deg": r.metrics(ur5.traj.p.t_return_end_s)["max_deg"], "loop_wall_s": round(r.wall_s, 3)}
         for c, r in runs.items()}
     r = runs["II.FF+PD+VS"]
     delay = ur5.joints[0].actuation_delay_periods
     applied = delayed(r.tau_cmd_nm, delay)
-    rtf = [_replay_rtf(ArmPlant(ur5.robot, ff5.q_r[0]), applied, ur5.ts_s) for _ in range(3)]
+    rtf = [_replay_rtf(Plant(ur5.robot, ff5.q_r[0]), applied, ur5.ts_s) for _ in range(3)]
     res["ur5_plant_alone_along_II.FF+PD+VS"] = {
         "realtime_factor_best_of_3": max(w for w, _ in rtf), "realtime_factor_cpu_best_of_3": max(c for _, c in rtf),
-        "what": "the applied torques of the run replayed into a fresh ArmPlant, one advance per 1 ms period"}
+        "what": "the applied torques of the run replayed into a fresh Plant, one advance per 1 ms period"}
     return res
 
 
 def fixed_vs_float_deg(setup, config: str, fixed_factory) -> float:
     """max |link error (fixed C core) - link error (float reference)| over the trajectory, deg."""
     ff = feedforward_for(setup)
-    a = run_closed_loop(config, ff, setup.plant, setup.joints)
-    b = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fixed_factory)
+    a = run_closed_loop(config, ff, setup.robot, setup.joints)
+    b = run_closed_loop(config, ff, setup.robot, setup.joints, controller_factory=fixed_factory)
     return float(np.abs(a.link_error_deg - b.link_error_deg).max())
 
 

@@ -1,6 +1,6 @@
 """Plant parameters (Table II of the paper): typed, validated, immutable.
 
-`load_plant_params()` reads `sim_plant/params/plant.toml` (or another file of the same layout),
+`load_plant_params()` reads `sim_plant/robots/paper2link/plant.toml` (or another file of the same layout),
 checks every field and returns a frozen `PlantParams`. Every constructor validates, so a
 `dataclasses.replace(...)` or `PlantParams.with_overrides(...)` copy is checked as well.
 
@@ -24,7 +24,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-DEFAULT_PARAMS_PATH = Path(__file__).with_name("params") / "plant.toml"
+DEFAULT_PARAMS_PATH = Path(__file__).with_name("robots") / "paper2link" / "plant.toml"
 MASS_CONVENTIONS = ("equal", "half")
 N_JOINTS = 2
 
@@ -64,7 +64,7 @@ def _check_range(name: str, v: float, lo: float | None, hi: float | None,
 
 def _per_joint(name: str, value: Any, lo: float | None = None, hi: float | None = None,
                lo_open: bool = True, hi_open: bool = True, n: int | None = N_JOINTS) -> np.ndarray:
-    """One number per joint: exactly n of them, or (n None: the n-joint arms of sim_plant.narm,
+    """One number per joint: exactly n of them, or (n None: the n-joint arms of sim_plant.robot,
     whose loader checks the count against the URDF) any nonzero count."""
     want = "[joint 1, joint 2]" if n == N_JOINTS else "one per joint"
     try:
@@ -93,7 +93,7 @@ class _Section:
     __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
 
     # how many numbers a per-joint field holds: the paper's arm 2; None for ArmMotorParams and
-    # ArmJointParams, the n-joint arms of sim_plant.narm (whose loader matches n to the URDF)
+    # ArmJointParams, the n-joint arms of sim_plant.robot (whose loader matches n to the URDF)
     _n_joints: ClassVar[int | None] = N_JOINTS
 
     def _per_joint(self, name: str, value: Any, lo: float | None = None, hi: float | None = None,
@@ -201,12 +201,12 @@ class JointParams(_Section):
 
 
 class ArmMotorParams(MotorParams):
-    """MotorParams of an n-joint arm (sim_plant.narm): the same fields, checks and units, n numbers each."""
+    """MotorParams of an n-joint arm (sim_plant.robot): the same fields, checks and units, n numbers each."""
     _n_joints = None
 
 
 class ArmJointParams(JointParams):
-    """JointParams of an n-joint arm (sim_plant.narm): the same fields, checks and units, n numbers each."""
+    """JointParams of an n-joint arm (sim_plant.robot): the same fields, checks and units, n numbers each."""
     _n_joints = None
 
 

@@ -20,8 +20,8 @@ def test_the_compiled_loop_is_the_fixed_point_loop_bit_for_bit(gain_unit):
     s = load_setup(gain_unit=gain_unit)
     f = feedforward_for(s)
     for c in CONFIGS:
-        py = run_closed_loop(c, f, s.plant, s.joints, controller_factory=fw.FixedJointController)
-        nb = run_batch(c, f, s.plant, s.joints)
+        py = run_closed_loop(c, f, s.robot, s.joints, controller_factory=fw.FixedJointController)
+        nb = run_batch(c, f, s.robot, s.joints)
         assert nb.stop == STOP_OK and nb.n_done == len(py.t_s), c
         for name in SIGNALS:
             assert np.array_equal(getattr(nb, name), getattr(py, name)), (c, name)
@@ -46,12 +46,12 @@ def test_a_driver_fault_stops_the_compiled_run_where_the_python_loop_raises_it(s
     limits = {"vel_max_rad_s": 0.5}
     _Counting.steps = 0
     with pytest.raises(fw.RuntimeFault) as e:
-        run_closed_loop("I.full", ff, setup.plant, setup.joints,
+        run_closed_loop("I.full", ff, setup.robot, setup.joints,
                         controller_factory=lambda jp: _Counting(jp, limits))
     assert e.value.code == 331
-    nb = run_batch("I.full", ff, setup.plant, setup.joints, limits=limits)
+    nb = run_batch("I.full", ff, setup.robot, setup.joints, limits=limits)
     assert nb.stop == 331 and not nb.completed
     k = nb.n_done
     assert _Counting.steps in (2 * k, 2 * k + 1)     # joint 1's step of period k, or joint 2's
-    free = run_batch("I.full", ff, setup.plant, setup.joints)   # the same run up to the fault
+    free = run_batch("I.full", ff, setup.robot, setup.joints)   # the same run up to the fault
     assert np.array_equal(nb.q_rad[:k + 1], free.q_rad[:k + 1])

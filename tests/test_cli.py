@@ -30,16 +30,16 @@ def _edited(tmp_path: Path, source: Path, old: str, new: str) -> Path:
 
 
 @pytest.mark.parametrize("kind, source, old, new, field, allowed", [
-    ("control", REPO / "host/params/control.toml", "tau_max_nm = [400.0, 400.0]", "tau_max_nm = [400.0, -3.0]",
+    ("control", REPO / "sim_plant/robots/paper2link/control.toml", "tau_max_nm = [400.0, 400.0]", "tau_max_nm = [400.0, -3.0]",
      "driver.tau_max_nm[1]", "(0, 400]"),
-    ("plant", REPO / "sim_plant/params/plant.toml", "weight = [0.4, 0.4]", "weight = [0.4, 1.7]",
+    ("plant", REPO / "sim_plant/robots/paper2link/plant.toml", "weight = [0.4, 0.4]", "weight = [0.4, 1.7]",
      "joint.weight[1]", "(0, 1]"),
     # in range for the plant, beyond what the fixed-point formats hold: refused before any start
-    ("plant", REPO / "sim_plant/params/plant.toml", "k3_nm_per_deg3 = [50000.0, 50000.0]",
+    ("plant", REPO / "sim_plant/robots/paper2link/plant.toml", "k3_nm_per_deg3 = [50000.0, 50000.0]",
      "k3_nm_per_deg3 = [50000.0, 200000.0]", "joint.k3_nm_per_deg3[1]", "[0, 131071]"),
-    ("control", REPO / "host/params/control.toml", "start_deg = [-90.0, 0.0]", 'start_deg = [-90.0, "x"]',
+    ("control", REPO / "sim_plant/robots/paper2link/control.toml", "start_deg = [-90.0, 0.0]", 'start_deg = [-90.0, "x"]',
      "trajectory.start_deg[1]", "a number"),
-    ("control", REPO / "host/params/control.toml", "t_end_s = 5.0", "t_end_s = 2.0",
+    ("control", REPO / "sim_plant/robots/paper2link/control.toml", "t_end_s = 5.0", "t_end_s = 2.0",
      "trajectory.t_end_s", ">= t_return_end_s"),
 ])
 def test_a_bad_parameter_file_gives_one_line_naming_the_field_and_range(tmp_path, kind, source, old, new,

@@ -23,7 +23,7 @@ MAX_FIXED_VS_FLOAT_DEG = 1e-3
 
 @pytest.fixture(scope="module")
 def float_runs(setup, ff):
-    return {c: run_closed_loop(c, ff, setup.plant, setup.joints) for c in MAIN_CONFIGS}
+    return {c: run_closed_loop(c, ff, setup.robot, setup.joints) for c in MAIN_CONFIGS}
 
 
 def test_the_closed_loop_starts_at_rest_on_the_reference(float_runs):

@@ -19,6 +19,7 @@ from host.canbus.dbc import Mode
 from host.control import fw
 from host.control.dob import dob_gains, dob_update
 from host.control.feedforward import compute_feedforward
+from sim_plant.paper_urdf import paper_robot
 from host.control.jointfw import JointController, JointInputs
 from host.control.params import load_joint_params
 from host.errors import ConfigError
@@ -248,9 +249,9 @@ def test_the_third_configuration_holds_where_both_approaches_break_down(gain_uni
     if group == "inertia":
         model_plant = setup.plant.with_overrides(links={"inertia_kgm2": setup.plant.links.inertia_kgm2 * (1 + err)})
     ff_nominal = feedforward_for(setup)
-    ff = compute_feedforward(setup.traj, model_plant, joints, setup.ts_s)
-    worst = {c: max(run_batch(c, ff, setup.plant, joints).metrics(3.2)["rms_deg"]) for c in ("I.full", "II.FF+PD+VS", "III.DOB")}
-    nominal = max(run_batch("III.DOB", ff_nominal, setup.plant, setup.joints).metrics(3.2)["rms_deg"])
+    ff = compute_feedforward(setup.traj, paper_robot(model_plant), joints, setup.ts_s)
+    worst = {c: max(run_batch(c, ff, setup.robot, joints).metrics(3.2)["rms_deg"]) for c in ("I.full", "II.FF+PD+VS", "III.DOB")}
+    nominal = max(run_batch("III.DOB", ff_nominal, setup.robot, setup.joints).metrics(3.2)["rms_deg"])
     print(gain_unit, group, err, worst, nominal)
     assert worst["I.full"] > 0.5 and worst["II.FF+PD+VS"] > 0.5
     assert worst["III.DOB"] <= 2.0 * nominal

@@ -186,7 +186,7 @@ def test_a_block_without_the_limit_fields_is_rejected_not_run_unlimited():
 @pytest.mark.parametrize("config", ["I.FF", "I.FF+PD", "I.full", "II.FF", "II.FF+PD", "II.FF+PD+VS"])
 def test_fig6_trajectory_never_trips_the_default_limits(config):
     setup = load_setup()
-    r = run_closed_loop(config, feedforward_for(setup), setup.plant, setup.joints,
+    r = run_closed_loop(config, feedforward_for(setup), setup.robot, setup.joints,
                         controller_factory=FixedJointController)      # a fault would raise
     d = limit_defaults()
     assert np.abs(r.theta_rad).max() < d["theta_max_rad"] / 2

@@ -32,7 +32,7 @@ class ArmsSideBySide:
 
     def __init__(self, setup: StudySetup, q0_rad: np.ndarray) -> None:
         q0 = np.asarray(q0_rad).reshape(-1, 2)
-        self.arms = [Plant(setup.plant, q0_rad=q) for q in q0]
+        self.arms = [Plant(setup.robot, q0_rad=q) for q in q0]
 
     def _cat(self, name: str) -> np.ndarray:
         return np.concatenate([getattr(a, name) for a in self.arms])
@@ -56,7 +56,7 @@ def tiled(x, k: int):
 
 def widen(setup: StudySetup, ff: FeedForward, sp: Setpoints, k: int):
     """The setup, feed-forward and setpoints of k arms tracking the same trajectory."""
-    wide = StudySetup(plant=setup.plant, joints=list(setup.joints) * k, traj=setup.traj)
+    wide = dataclasses.replace(setup, joints=list(setup.joints) * k)
     wff = FeedForward(**{f.name: tiled(getattr(ff, f.name), k) for f in dataclasses.fields(ff)})
     wsp = Setpoints(**{f.name: tiled(getattr(sp, f.name), k) for f in dataclasses.fields(sp)})
     return wide, wff, wsp

@@ -1,6 +1,6 @@
 """`make hil ROBOT=...` (issue 13 item 5): the HIL of a URDF arm, one driver per joint. Here the
 drivers are the firmware's own node layer through cffi on a MemoryBus (host/hil/virtual.py), the
-plant is the robot's (sim_plant.narm), the references and feed-forward come through Pinocchio; the
+plant is the robot's (sim_plant.plant), the references and the feed-forward are the robot's; the
 lockstep run must equal the in-process loop on a plant of the same robot bit for bit, as the
 paper's arm does in `make hil`. The UML run of the same code is `make hil ROBOT=ur5`."""
 from __future__ import annotations
@@ -11,10 +11,10 @@ import pytest
 from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
-from host.hil.rig import robot_rig
-from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
+from host.hil.session import RigSession, default_plant_factory, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.loop.closed_loop import setpoints_for
+from host.loop.runs import feedforward_for, load_setup
 from tests.exclusive import cpu_heavy
 
 
@@ -24,7 +24,8 @@ def test_ur5_over_the_node_layer_is_bit_identical_to_the_in_process_loop(config)
     every period equal the in-process loop's, and every joint moves."""
     cycles = 1200                                   # through the rise (t < 1.1 s) into the hold
     with cpu_heavy():
-        setup, ff, make_plant = robot_rig("ur5")
+        setup = load_setup(robot="ur5")
+        ff, make_plant = feedforward_for(setup), default_plant_factory(setup)
         nodes = nodes_for(len(setup.joints))
         assert nodes == (1, 2, 3, 4, 5, 6)
         bus = MemoryBus()

@@ -36,6 +36,7 @@ from host.loop.runs import load_setup
 from tests.exclusive import cpu_heavy
 from sim_plant.friction import motor_friction_nm
 from sim_plant.params import load_plant_params
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.plant import Plant, open_loop_theta
 
 REPO = Path(__file__).resolve().parent.parent
@@ -44,7 +45,7 @@ IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 
 
 def test_a_clamped_link_stays_where_it_was_clamped_while_the_motor_twists_the_joint():
-    p = Plant(load_plant_params(), q0_rad=[0.3, -0.2], fixture="clamped")
+    p = Plant(paper_robot(load_plant_params()), q0_rad=[0.3, -0.2], fixture="clamped")
     for _ in range(200):
         p.advance([150.0, -150.0], 1e-3)
     assert np.array_equal(p.q_rad, [0.3, -0.2])
@@ -53,7 +54,7 @@ def test_a_clamped_link_stays_where_it_was_clamped_while_the_motor_twists_the_jo
 
 def test_a_decoupled_drive_runs_up_to_the_speed_where_friction_balances_the_torque():
     params = load_plant_params()
-    p = Plant(params, q0_rad=[0.0, 0.0], fixture="decoupled")
+    p = Plant(paper_robot(params), q0_rad=[0.0, 0.0], fixture="decoupled")
     for _ in range(12000):
         p.advance([20.0, -14.0], 1e-3)
     f = motor_friction_nm(params, p.dtheta_rad_s)
@@ -65,17 +66,17 @@ def test_the_fits_open_loop_model_integrates_exactly_as_the_plant_does():
     params = load_plant_params()
     u = np.random.default_rng(4).uniform(-200.0, 200.0, (300, 2))
     for fixture in ("clamped", "decoupled", "arm"):
-        p = Plant(params, q0_rad=[0.0, 0.0], fixture=fixture)
+        p = Plant(paper_robot(params), q0_rad=[0.0, 0.0], fixture=fixture)
         theta = []
         for k in range(u.shape[0]):
             theta.append(p.theta_rad)
             p.advance(u[k], 1e-3)
-        assert np.array_equal(open_loop_theta(params, u, 1e-3, fixture), np.array(theta)), fixture
+        assert np.array_equal(open_loop_theta(paper_robot(params), u, 1e-3, fixture), np.array(theta)), fixture
 
 
 def test_an_unknown_fixture_is_refused():
     with pytest.raises(ValueError, match="fixture"):
-        Plant(load_plant_params(), q0_rad=[0.0, 0.0], fixture="vise")
+        Plant(paper_robot(load_plant_params()), q0_rad=[0.0, 0.0], fixture="vise")
 
 
 @pytest.fixture(scope="module")

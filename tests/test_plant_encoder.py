@@ -6,6 +6,7 @@ import pytest
 
 from sim_plant.encoder import count_to_rad, rad_to_count, rad_to_count_nb
 from sim_plant.params import load_plant_params
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.plant import Plant
 
 CPR = 16384
@@ -52,7 +53,7 @@ def test_numba_quantizer_equals_numpy_quantizer():
 
 
 def test_plant_reports_the_floor_quantized_motor_angle():
-    plant = Plant(load_plant_params(), q0_rad=[0.3, -1.2], theta0_rad=[0.3 + 1e-4, -1.2])
+    plant = Plant(paper_robot(load_plant_params()), q0_rad=[0.3, -1.2], theta0_rad=[0.3 + 1e-4, -1.2])
     counts = plant.encoder_counts()
     assert counts.dtype == np.int64 and counts.shape == (2,)
     np.testing.assert_array_equal(counts, np.floor(plant.theta_rad / (2 * np.pi) * CPR).astype(np.int64))

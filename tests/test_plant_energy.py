@@ -10,6 +10,7 @@ import numpy as np
 
 from sim_plant.friction import motor_friction_nm
 from sim_plant.params import load_plant_params
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.plant import free_fall
 
 DEG = np.pi / 180.0
@@ -24,7 +25,7 @@ ELASTIC_LOSSLESS = load_plant_params().with_overrides(
 
 
 def total_energy_j(params, r) -> np.ndarray:
-    """Per recorded row, J (vectorised H, P of sim_plant.rigid_body's formulas, rewritten here
+    """Per recorded row, J (vectorised H, P of sim_plant.reference.rigid_body's formulas, rewritten here
     so the test does not lean on the module it checks more than needed)."""
     m1, m2 = params.links.masses_kg
     l, lc, inertia, g = params.links.length_m, params.links.com_m, params.links.inertia_kgm2, params.links.gravity_m_s2
@@ -51,7 +52,7 @@ def dissipated_j(params, r) -> np.ndarray:
 
 
 def test_energy_is_conserved_without_friction_damping_and_plastic_hysteresis():
-    r = free_fall(ELASTIC_LOSSLESS, t_end_s=T_END_S, record_dt_s=1e-3)
+    r = free_fall(paper_robot(ELASTIC_LOSSLESS), t_end_s=T_END_S, record_dt_s=1e-3)
     e = total_energy_j(ELASTIC_LOSSLESS, r)
     # the test means something only if energy is exchanged: the links' kinetic energy peaks near 100 J
     assert np.ptp(np.degrees(r.q_rad[:, 0])) > 60.0
@@ -60,7 +61,7 @@ def test_energy_is_conserved_without_friction_damping_and_plastic_hysteresis():
 
 def test_joint_damping_never_increases_energy_and_dissipates_its_work():
     params = ELASTIC_LOSSLESS.with_overrides(joint={"damping_nms_per_deg": [1.0, 1.0]})
-    r = free_fall(params, t_end_s=T_END_S, record_dt_s=1e-4)
+    r = free_fall(paper_robot(params), t_end_s=T_END_S, record_dt_s=1e-4)
     e = total_energy_j(params, r)
     lost = dissipated_j(params, r)
     assert lost[-1] > 1e-3  # the damper does work (6 mJ)
@@ -70,7 +71,7 @@ def test_joint_damping_never_increases_energy_and_dissipates_its_work():
 
 def test_friction_and_damping_never_increase_energy_and_dissipate_their_work():
     params = load_plant_params().with_overrides(joint={"weight": [1.0, 1.0]})
-    r = free_fall(params, t_end_s=T_END_S, record_dt_s=1e-4)
+    r = free_fall(paper_robot(params), t_end_s=T_END_S, record_dt_s=1e-4)
     e = total_energy_j(params, r)
     lost = dissipated_j(params, r)
     assert lost[-1] > 10.0  # friction takes most of the ~98 J swing

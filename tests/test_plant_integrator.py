@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sim_plant.params import load_plant_params
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.plant import DEFAULT_DT_S, Plant, free_fall
 
 PARAMS = load_plant_params()
@@ -20,12 +21,12 @@ TS_S = 1e-3  # the controller period: advance() is called with it
 
 
 def free_fall_states(dt_s: float, t_end_s: float = 0.5) -> np.ndarray:
-    r = free_fall(PARAMS, t_end_s=t_end_s, record_dt_s=TS_S, dt_s=dt_s)
+    r = free_fall(paper_robot(PARAMS), t_end_s=t_end_s, record_dt_s=TS_S, dt_s=dt_s)
     return np.hstack([r.theta_rad, r.torsion_deg, r.x_deg])
 
 
 def driven_states(dt_s: float, torques_nm: np.ndarray) -> np.ndarray:
-    plant = Plant(PARAMS, q0_rad=np.radians([-90.0, 0.0]), dt_s=dt_s)
+    plant = Plant(paper_robot(PARAMS), q0_rad=np.radians([-90.0, 0.0]), dt_s=dt_s)
     rows = []
     for u in torques_nm:
         plant.advance(u, TS_S)
@@ -70,7 +71,7 @@ def test_random_full_scale_torques_stay_accurate_at_the_default_step():
 def test_free_fall_swings_out_within_five_seconds_and_then_creeps_hanging_down():
     """Fig. 5's "fast time scale up to about t = 5 s": the arm swings through the hanging pose a
     few times, then only the slow creep (~1e-3 rad/s) is left, about hanging down."""
-    r = free_fall(PARAMS, t_end_s=6.0, record_dt_s=1e-2)
+    r = free_fall(paper_robot(PARAMS), t_end_s=6.0, record_dt_s=1e-2)
     q_deg = np.degrees(r.q_rad)
     assert q_deg[:, 0].min() < -120.0  # it falls through the hanging pose
     late = r.t_s >= 5.0
@@ -81,8 +82,8 @@ def test_free_fall_swings_out_within_five_seconds_and_then_creeps_hanging_down()
 
 
 def test_free_fall_matches_stepping_the_plant_with_zero_torque():
-    r = free_fall(PARAMS, t_end_s=0.2, record_dt_s=TS_S)
-    plant = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    r = free_fall(paper_robot(PARAMS), t_end_s=0.2, record_dt_s=TS_S)
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0])
     for _ in range(200):
         plant.advance(np.zeros(2), TS_S)
     np.testing.assert_array_equal(plant.theta_rad, r.theta_rad[-1])
@@ -91,7 +92,7 @@ def test_free_fall_matches_stepping_the_plant_with_zero_torque():
 
 
 def test_plant_starts_at_rest_with_zero_torsion_and_theta_defaulting_to_q():
-    plant = Plant(PARAMS, q0_rad=[0.1, 0.2])
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.1, 0.2])
     np.testing.assert_array_equal(plant.theta_rad, [0.1, 0.2])
     np.testing.assert_array_equal(plant.dq_rad_s, 0.0)
     np.testing.assert_array_equal(plant.dtheta_rad_s, 0.0)
@@ -101,21 +102,21 @@ def test_plant_starts_at_rest_with_zero_torsion_and_theta_defaulting_to_q():
 
 
 def test_hanging_arm_without_torque_stays_at_rest():
-    plant = Plant(PARAMS, q0_rad=np.radians([-90.0, 0.0]))
+    plant = Plant(paper_robot(PARAMS), q0_rad=np.radians([-90.0, 0.0]))
     plant.advance([0.0, 0.0], 1.0)
     assert np.abs(plant.q_rad - np.radians([-90.0, 0.0])).max() < 1e-9
     assert plant.t_s == pytest.approx(1.0, abs=1e-12)
 
 
 def test_time_counts_steps_without_drift():
-    plant = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0])
     for _ in range(1000):
         plant.advance((0.0, 0.0), TS_S)
     assert plant.t_s == 1.0
 
 
 def test_advance_rejects_a_duration_that_is_not_a_multiple_of_the_step():
-    plant = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0])
     with pytest.raises(ValueError, match="multiple of dt_s"):
         plant.advance([0.0, 0.0], 1.5e-4)
     with pytest.raises(ValueError, match="multiple of dt_s"):
@@ -123,7 +124,7 @@ def test_advance_rejects_a_duration_that_is_not_a_multiple_of_the_step():
 
 
 def test_advance_rejects_a_non_finite_torque():
-    plant = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0])
     with pytest.raises(ValueError, match="tau_motor_nm"):
         plant.advance([np.nan, 0.0], TS_S)
 
@@ -131,22 +132,22 @@ def test_advance_rejects_a_non_finite_torque():
 def test_a_diverging_integration_raises_instead_of_returning_garbage():
     """A step far beyond stability (0.1 s against the 2500 1/s friction eigenvalue) must not
     silently produce NaN states."""
-    plant = Plant(PARAMS, q0_rad=[0.0, 0.0], dt_s=0.1)
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0], dt_s=0.1)
     with pytest.raises(FloatingPointError, match="non-finite"):
         plant.advance([400.0, -400.0], 20.0)
 
 
 def test_constructor_rejects_bad_initial_state_and_step():
     with pytest.raises(ValueError):
-        Plant(PARAMS, q0_rad=[0.0, 0.0, 0.0])
+        Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0, 0.0])
     with pytest.raises(ValueError):
-        Plant(PARAMS, q0_rad=[np.nan, 0.0])
+        Plant(paper_robot(PARAMS), q0_rad=[np.nan, 0.0])
     with pytest.raises(ValueError):
-        Plant(PARAMS, q0_rad=[0.0, 0.0], dt_s=0.0)
+        Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0], dt_s=0.0)
 
 
 def test_copy_is_independent_and_identical():
-    a = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    a = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0])
     a.advance([5.0, -5.0], 0.05)
     b = a.copy()
     a.advance([50.0, 0.0], 0.05)
@@ -158,7 +159,7 @@ def test_copy_is_independent_and_identical():
 
 
 def test_state_properties_are_copies():
-    plant = Plant(PARAMS, q0_rad=[0.0, 0.0])
+    plant = Plant(paper_robot(PARAMS), q0_rad=[0.0, 0.0])
     for name in ("q_rad", "dq_rad_s", "theta_rad", "dtheta_rad_s", "x_deg", "torsion_deg", "joint_torque_nm"):
         v = getattr(plant, name)
         assert v.shape == (2,)
@@ -169,7 +170,7 @@ def test_state_properties_are_copies():
 def test_motor_torque_drives_the_motor_against_the_joint():
     """Sign convention of eq. (2): a positive u accelerates theta positively and winds up
     positive torsion (theta ahead of q)."""
-    plant = Plant(PARAMS, q0_rad=np.radians([-90.0, 0.0]))
+    plant = Plant(paper_robot(PARAMS), q0_rad=np.radians([-90.0, 0.0]))
     plant.advance([100.0, 100.0], 0.01)
     assert np.all(plant.dtheta_rad_s > 0.0)
     assert np.all(plant.torsion_deg > 0.0) and np.all(plant.joint_torque_nm > 0.0)

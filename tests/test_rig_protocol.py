@@ -59,7 +59,7 @@ def lockstep_vs_loop(setup, ff, config: str, **driver_kw):
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     sp = quantized_setpoints(setpoints_for(config, ff))
     run = session.run(config, ff, sp, "lockstep")
-    ref = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=FixedJointController,
+    ref = run_closed_loop(config, ff, setup.robot, setup.joints, controller_factory=FixedJointController,
                           setpoints=sp)
     assert run.result.t_s.size == ref.t_s.size == sp.pos_ref_rad.shape[0]
     assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)

@@ -1,4 +1,5 @@
-"""Rigid-link terms H, C, G (sim_plant.rigid_body) against Pinocchio, an independent rigid-body
+"""The written-out rigid-link terms H, C, G (sim_plant.reference.rigid_body, the reference the n-joint
+terms are held to) against Pinocchio, an independent rigid-body
 library, over random states, for both mass conventions; and why the paper's printed H is not used."""
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from sim_plant import rigid_body
+from sim_plant.reference import rigid_body
 from sim_plant.params import load_plant_params, pack
 
 TOL = 1e-9

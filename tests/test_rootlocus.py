@@ -4,12 +4,12 @@ import pytest
 
 from host.study import rootlocus
 from host.control.params import load_joint_params
-from sim_plant.params import load_plant_params
+from sim_plant.robot import load_robot
 
 
 @pytest.fixture(scope="module")
 def lin():
-    return rootlocus.linear_joint(load_joint_params()[0], load_plant_params())
+    return rootlocus.linear_joint(load_joint_params()[0], load_robot("paper2link"))
 
 
 def closed_loop_eigenvalues(lin: dict, kp: float) -> np.ndarray:
@@ -28,14 +28,14 @@ def closed_loop_eigenvalues(lin: dict, kp: float) -> np.ndarray:
 
 @pytest.mark.parametrize("kp", [1.3, 74.5, 1e3, 1e4])
 def test_derived_polynomial_roots_are_the_closed_loop_eigenvalues(lin, kp):
-    rl = rootlocus.root_locus(load_joint_params()[0], load_plant_params(), kp_range=(kp, kp), n=1)
+    rl = rootlocus.root_locus(load_joint_params()[0], load_robot("paper2link"), kp_range=(kp, kp), n=1)
     roots = rl["derived"]["roots"][0]
     eig = closed_loop_eigenvalues(lin, kp)
     np.testing.assert_allclose(np.sort_complex(roots), eig, rtol=1e-6, atol=1e-6)
 
 
 def test_nominal_plant_zeros_are_the_link_resonance(lin):
-    rl = rootlocus.root_locus(load_joint_params()[0], load_plant_params(), n=2)
+    rl = rootlocus.root_locus(load_joint_params()[0], load_robot("paper2link"), n=2)
     w = np.sqrt(lin["K_nm_per_rad"] / lin["H_kgm2"])
     np.testing.assert_allclose(np.sort(np.abs(rl["nominal_zeros"].imag)), [w, w], rtol=1e-9)
     assert np.all(np.abs(rl["nominal_zeros"].real) < 1e-9 * w)

@@ -128,7 +128,7 @@ def test_the_nominal_point_is_the_papers_run(setup, ff):
     assert task.point.block == "nominal"
     rows = {r["config"]: r for r in run_task(task)}
     for c in spec.configs:
-        m = run_batch(c, ff, setup.plant, setup.joints).metrics(setup.traj.p.t_return_end_s)
+        m = run_batch(c, ff, setup.robot, setup.joints).metrics(setup.traj.p.t_return_end_s)
         assert [rows[c]["rms_deg_j1"], rows[c]["rms_deg_j2"]] == m["rms_deg"]
         assert [rows[c]["final_deg_j1"], rows[c]["final_deg_j2"]] == m["final_deg"]
         assert rows[c]["status"] == "ok"

@@ -7,13 +7,15 @@ Control II (Sec. V, eq. 27): the reduced feed-forward u~_r = (H + J) ddq_r + C +
 which ignores the joint elasticity.
 
 Both are computed offline over the whole trajectory (the host streams them to the drivers as
-setpoints), in float, with the same model the plant uses: a perfect-model study, as the paper's.
+setpoints), in float, for any robot: eq. (1)'s inverse dynamics by the compiled RNEA and CRBA of
+sim_plant.dynamics on the robot's kinematic tree (held to Pinocchio's in the tests), with the
+same model the plant uses unless the caller passes another robot: a perfect-model study, as the
+paper's. Compiled rather than numpy's vectorised sin and cos, which take another code path on
+AVX-512 machines: the feed-forward is the same on every CPU.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -21,8 +23,9 @@ from host.control.friction import friction_nm
 from host.control.hysteresis import inverse_series
 from host.control.params import JointControlParams
 from host.control.trajectory import Trajectory
-from sim_plant import rigid_body
-from sim_plant.params import PlantParams
+from host.errors import ConfigError
+from sim_plant.dynamics import inverse_dynamics_rows
+from sim_plant.robot import Robot
 
 DEG = np.pi / 180.0
 
@@ -43,28 +46,10 @@ class FeedForward:
     u_tilde_r_nm: np.ndarray    # eq. (27), Control II
 
 
-def rigid_body_torques(plant: PlantParams, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """(H(q) ddq + C(q, dq) + G(q), H(q) ddq) for every row; eq. (1) with tau on the right."""
-    h_ddq = np.matmul(rigid_body.inertia_matrix(plant, q), ddq[..., None])[..., 0]
-    return h_ddq + rigid_body.coriolis_vector(plant, q, dq) + rigid_body.gravity_vector(plant, q), h_ddq
-
-
-# (q, dq, ddq) -> (H ddq + C + G, H ddq), rows of joint vectors: eq. (1)'s inverse dynamics
-InverseDynamics = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-
-
-def compute_feedforward(traj: Trajectory, plant: PlantParams, joints: list[JointControlParams],
-                        ts_s: float, oversample: int = 10, align_to_actuation: bool = True) -> FeedForward:
-    """The paper's arm: `feedforward_from` with the written-out terms of sim_plant.rigid_body."""
-    return feedforward_from(traj, functools.partial(rigid_body_torques, plant), joints, ts_s, oversample,
-                            align_to_actuation)
-
-
-def feedforward_from(traj: Trajectory, inverse_dynamics: InverseDynamics, joints: list[JointControlParams],
-                     ts_s: float, oversample: int = 10, align_to_actuation: bool = True) -> FeedForward:
-    """Evaluate everything on a grid `oversample` times finer than Ts and return it at t_k = k Ts,
-    for any arm whose eq. (1) `inverse_dynamics` gives (the n-joint arms: host.control.arm_ff).
+def compute_feedforward(traj: Trajectory, robot: Robot, joints: list[JointControlParams], ts_s: float,
+                        oversample: int = 10, align_to_actuation: bool = True) -> FeedForward:
+    """Control I's (5)-(8) and Control II's (27) feed-forward for the robot along traj: everything
+    evaluated on a grid `oversample` times finer than Ts and returned at t_k = k Ts.
 
     align_to_actuation: the torque computed at t_k is held on [t_(k+d), t_(k+d+1)] (d = actuation
     delay, ARCHITECTURE.md), so the feed-forward torques streamed for sample k are evaluated at the
@@ -77,6 +62,9 @@ def feedforward_from(traj: Trajectory, inverse_dynamics: InverseDynamics, joints
     eq. (6) are central differences of the analytic tau_r on that grid (tau_r is C^2 since q_r is
     C^4, so they converge at second order).
     """
+    if len(joints) != robot.n_joints or len(traj.p.start_deg) != robot.n_joints:
+        raise ConfigError(f"joints: {len(joints)} driver blocks and a trajectory of {len(traj.p.start_deg)} joints "
+                          f"for the {robot.n_joints} joints of {robot.name}")
     h = ts_s / oversample
     delay = joints[0].actuation_delay_periods
     lead = int(round((delay + 0.5) * oversample)) if align_to_actuation else 0
@@ -85,7 +73,7 @@ def feedforward_from(traj: Trajectory, inverse_dynamics: InverseDynamics, joints
     t_fine = np.arange(n_fine) * h
     d = traj.derivatives(t_fine, order=2)
     q, dq, ddq = d[0], d[1], d[2]
-    tau_r, h_ddq = inverse_dynamics(q, dq, ddq)
+    tau_r, h_ddq = inverse_dynamics_rows(robot.tree, q, dq, ddq)
     dtau_r = np.gradient(tau_r, h, axis=0, edge_order=2)
     ddtau_r = np.gradient(dtau_r, h, axis=0, edge_order=2)
 

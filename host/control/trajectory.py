@@ -2,7 +2,7 @@
 
 Section V describes it only in words: q_r(0) = [-90, 0] deg, [0, 90] deg held from t = 1.1 s to
 1.6 s, back to [-90, 0] deg at t = 3.2 s, both joints with the same shape. The figure is not
-available, so the segment timing is a parameter (host/params/control.toml, [trajectory]).
+available, so the segment timing is a parameter (sim_plant/robots/paper2link/control.toml, [trajectory]).
 
 Each transition uses the degree-9 polynomial s(u) whose first four derivatives vanish at u = 0
 and u = 1, so q_r is C^4 at the junctions, as eq. (7) needs q_r^(4).

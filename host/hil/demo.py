@@ -29,8 +29,8 @@ from host.hil.procs import ProcessGroup
 from host.hil.rig import start_drivers
 from host.paths import JOINT_FW
 from host.loop.closed_loop import run_loop
-from sim_plant.params import load_plant_params
 from sim_plant.plant import Plant
+from sim_plant.robot import load_robot
 
 TAU_MAX_INDEX = SPEC["tau_max_nm"].index
 
@@ -42,10 +42,11 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, progress=None) 
     jparams = load_joint_params()
     ts, delay = jparams[0].ts_s, jparams[0].actuation_delay_periods
     q0 = np.radians([-90.0, 0.0])
-    plant = Plant(load_plant_params(), q0_rad=q0)
+    robot = load_robot("paper2link")
+    plant = Plant(robot, q0_rad=q0)
     # Compile the integrator before the drivers run: a first-call JIT pause inside the lockstep
     # loop would look like a dead bus.
-    Plant(load_plant_params(), q0_rad=q0).advance(np.zeros(2), ts)
+    Plant(robot, q0_rad=q0).advance(np.zeros(2), ts)
     with tempfile.TemporaryDirectory(prefix="flexjoint-node-") as tmp, ProcessGroup() as pg:
         start_drivers(pg, iface, Path(tmp), jparams[:len(nodes)], "lockstep", nodes=nodes)
         with RawCanBus(iface, DriverLink.rx_ids(nodes)) as bus:

@@ -50,9 +50,7 @@ from host.hil.session import (NODES, HilRun, HilRunFailed, PlantFactory, Progres
                               in_process_reference, nodes_for, quantized_setpoints, warm_plant)
 from host.paths import CAN_LOG, JOINT_FW, REPO
 from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, RunResult, Setpoints, setpoints_for
-from host.loop.arm import ArmSetup, arm_feedforward, load_arm_setup
 from host.loop.runs import StudySetup, feedforward_for, load_setup, run_metrics, vs_torsion_rms_err_deg
-from sim_plant.narm.plant import ArmPlant
 
 BITRATE = "CAN FD, 1 Mbit/s arbitration, 5 Mbit/s data (BRS)"
 CANDUMP_RCVBUF_BYTES = 8 << 20
@@ -112,23 +110,20 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
     log, stops every process, and then raises RigError with the reason.
 
-    N joints (N = len(setup.joints)): one joint_fw per joint, nodes 1..N. `setup` and
-    `plant_factory` (q0 -> a plant with session.HilPlant's interface) replace the TOML files'
-    2-link arm; the in-process reference runs on a plant of the same factory. `robot`: a shipped
-    robot (sim_plant/robots/NAME) or a robot.toml, with its control file (`control_toml`, default
-    the robot's own): the URDF arm's plant, drivers, trajectory and feed-forward. `grouped`: layout 2
+    N joints (N = len(setup.joints)): one joint_fw per joint, nodes 1..N. `robot`: a shipped robot
+    (sim_plant/robots/NAME) or a robot.toml, with its control file (`control_toml`, default the
+    robot's own; default robot: the paper's arm from `plant_toml`). `setup` and `plant_factory`
+    (q0 -> a plant with session.HilPlant's interface) replace what the files give; the in-process
+    reference runs on a plant of the same factory. `grouped`: layout 2
     of the cyclic wire (lockstep). `pingpong`: after the runs, the C-to-C round trips on the same
     bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     out.mkdir(parents=True, exist_ok=True)
-    if robot is not None:
-        setup, ff, make_plant = robot_rig(robot, control_toml)
-    else:
-        if setup is None:
-            setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
-        make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
-        ff = feedforward_for(setup)
+    if setup is None:
+        setup = load_setup(plant_toml=plant_toml, control_toml=control_toml, robot=robot)
+    make_plant = plant_factory if plant_factory is not None else default_plant_factory(setup)
+    ff = feedforward_for(setup)
     nodes = nodes_for(len(setup.joints))
     log = out / "can.log"
     hil: dict[str, HilRun] = {}
@@ -190,7 +185,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 **telemetry_diff(a, b)}
     metrics = build_metrics(setup, hil, identical, log, periods_run, mode, n_params, time.perf_counter() - t_start,
                             "grouped" if grouped else "per_joint")
-    metrics["robot"] = setup.robot.name if isinstance(setup, ArmSetup) else "paper (sim_plant/params/plant.toml)"
+    metrics["robot"] = setup.robot.name
     if pingpong:
         # the bus's own C-to-C rate, same bus and same machine load as the runs just done
         rates = ping.pingpong_rates(iface)
@@ -223,13 +218,9 @@ def compile_kernels(robot: str | Path | None, plant_toml: str | Path | None = No
     the host's vm.max_map_count and the guest's process is killed (exit status 137). Compiled here,
     in the environment the command will have inside, the run inside finds them in the cache."""
     # the feed-forward too: its inverse hysteresis map is a numba kernel (host/control/hysteresis.py)
-    if robot is not None:
-        setup, _, make_plant = robot_rig(robot, control_toml)
-    else:
-        setup = load_setup(plant_toml=plant_toml, control_toml=control_toml)
-        feedforward_for(setup)
-        make_plant = default_plant_factory(setup)
-    warm_plant(setup, make_plant)
+    setup = load_setup(plant_toml=plant_toml, control_toml=control_toml, robot=robot)
+    feedforward_for(setup)
+    warm_plant(setup, default_plant_factory(setup))
 
 
 def telemetry_diff(a: RunResult, b: RunResult) -> dict:
@@ -241,13 +232,6 @@ def telemetry_diff(a: RunResult, b: RunResult) -> dict:
     return {"telemetry_samples": int(got.sum()),
             "max_tau_obs_diff_nm": float(np.abs(a.tau_obs_nm[got] - b.tau_obs_nm[got]).max()),
             "max_torsion_est_diff_deg": float(np.abs(a.torsion_est_deg[got] - b.torsion_est_deg[got]).max())}
-
-
-def robot_rig(robot: str | Path, control_toml: str | Path | None = None) -> tuple[ArmSetup, FeedForward, PlantFactory]:
-    """A URDF arm's HIL (issue 13): its drivers' parameters and trajectory, the feed-forward
-    through Pinocchio, and its plant (sim_plant.narm), which the in-process reference shares."""
-    arm = load_arm_setup(robot, control_toml)
-    return arm, arm_feedforward(arm), lambda q0: ArmPlant(arm.robot, q0_rad=q0)
 
 
 def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
@@ -413,10 +397,7 @@ def main_hil(args) -> int:
     if args.cycles is not None and args.cycles < 1:
         raise ConfigError(f"--cycles: {args.cycles}; allowed: 1 or more periods")
     # bad configuration: a one-line error before any process starts
-    if args.robot is not None:
-        load_arm_setup(args.robot, args.control_params)
-    else:
-        load_setup(plant_toml=args.plant_params, control_toml=args.control_params)
+    load_setup(plant_toml=args.plant_params, control_toml=args.control_params, robot=args.robot)
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     if args.layout == "grouped" and args.mode != "lockstep":

@@ -119,7 +119,7 @@ def _no_check() -> None:
 
 def default_plant_factory(setup: StudySetup) -> PlantFactory:
     """The setup's arm (sim_plant's Plant) at rest at q0."""
-    return lambda q0: Plant(setup.plant, q0_rad=q0)
+    return lambda q0: Plant(setup.robot, q0_rad=q0)
 
 
 def warm_plant(setup: StudySetup, make_plant: PlantFactory) -> None:

@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
                         "true parameters to compare with, if known")
     p.add_argument("--prior-plant", default=None, metavar="TOML",
                    help="the model before identification: gamma and the links, which are not "
-                        "identified (default: sim_plant/params/plant.toml)")
+                        "identified (default: sim_plant/robots/paper2link/plant.toml)")
     p.add_argument("--control-params", default=None, metavar="TOML", help="the control TOML the drivers use")
     p.add_argument("--hidden", type=int, default=0, metavar="N",
                    help="also identify N seeded hidden parameter sets (on a MemoryBus) and validate")

@@ -40,6 +40,7 @@ from host.loop.runs import StudySetup
 from host.canbus.wire import DriverState, NmtCommand
 from host.errors import RigError
 from sim_plant.params import PlantParams
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.plant import Plant
 
 CALIBRATION_COUNTS_PER_REV = 1 << 24
@@ -148,7 +149,7 @@ def run_plan(plan: Sequence[Experiment], true_plant: PlantParams, prior: StudySe
             session = make_session(dataclasses.replace(prior, joints=joints))
             session.configure()
         pp = true_plant.with_overrides(encoder={"counts_per_rev": ex.counts_per_rev})
-        plant = NoisyTorquePlant(Plant(pp, q0_rad=np.zeros(2), fixture=ex.fixture), noise_nm, seed + i)
+        plant = NoisyTorquePlant(Plant(paper_robot(pp), q0_rad=np.zeros(2), fixture=ex.fixture), noise_nm, seed + i)
         n = ex.tau_nm.size
         session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
         t0 = clock()

@@ -33,6 +33,7 @@ from scipy.optimize import least_squares
 
 from sim_plant.friction import friction_torque_nm
 from sim_plant.params import PlantParams
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.plant import open_loop_theta
 
 TWO_PI = 2.0 * math.pi
@@ -97,7 +98,7 @@ def simulate_joint(base: PlantParams, joint: int, values: dict[str, float], u_jo
               fixture: str) -> np.ndarray:
     u = np.zeros((u_joint.size, 2))
     u[:, joint] = u_joint
-    return open_loop_theta(with_joint_values(base, joint, values), u, ts_s, fixture)[:, joint]
+    return open_loop_theta(paper_robot(with_joint_values(base, joint, values)), u, ts_s, fixture)[:, joint]
 
 
 def _least_squares(names: tuple[str, ...], start: dict[str, float], residual, joint: int, stage: str,

@@ -27,7 +27,7 @@ from host.ident.experiments import default_plan
 from host.ident.logdata import JointSamples, read_frames, segment_samples
 from host.ident.runner import run_in_memory
 from host.loop.closed_loop import MAIN_CONFIGS
-from host.loop.runs import StudySetup, feedforward_for, load_setup, run_configs
+from host.loop.runs import StudySetup, feedforward_for, load_setup, paper_setup, run_configs
 from sim_plant.params import PlantParams
 
 IDENTIFIABLE_REL = 0.05
@@ -147,7 +147,7 @@ _UNITS = {"inertia_kgm2": "J, kg m^2", "coulomb_nm": "Fc, Nm", "stribeck_nm": "F
 
 
 def plant_toml_text(p: PlantParams, header: str) -> str:
-    """A plant TOML in sim_plant/params/plant.toml's format (every key with its unit)."""
+    """A plant TOML in sim_plant/robots/paper2link/plant.toml's format (every key with its unit)."""
     lk = p.links
     lines = [f"# {ln}" for ln in header.splitlines()] + [
         "", "[links]                        # not identified: the prior's",
@@ -233,7 +233,7 @@ def closed_loop(true: PlantParams, ident_plant: PlantParams, control_toml: Path 
         setup = load_setup(plant_toml=path, control_toml=control_toml)
         # the model is the controller's; the simulated arm is always the true plant
         ff = feedforward_for(setup)
-        runs = run_configs(StudySetup(plant=true, joints=setup.joints, traj=setup.traj), list(configs), ff=ff,
+        runs = run_configs(paper_setup(true, setup.joints, setup.traj), list(configs), ff=ff,
                            controller_factory=FixedJointController)
         t_final = setup.traj.p.t_return_end_s
         rms[label] = {c: r.metrics(t_final)["rms_deg"] for c, r in runs.items()}

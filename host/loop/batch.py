@@ -2,7 +2,8 @@
 one numba function, calling the fixed-point core (the same libjointfw.so cffi loads) by address.
 
 It is `host.loop.closed_loop.run_closed_loop` with `FixedJointController`, bit for bit (the test suite
-compares every recorded signal): the same numba RK4 of sim_plant (`_rk4_steps`), the same encoder
+compares every recorded signal), for any robot: the plant's own integrator (`rk4_steps_nb` on the
+plant's `kernel_args`), the same encoder
 quantizer (`rad_to_count_nb`, the formula of `rad_to_count`), the setpoints converted to the core's
 Q formats exactly as `fw.to_fixed` does (round half to even of value * 2^frac, checked against
 int32), the outputs decoded as `fw.from_fixed` does, and the timing of ARCHITECTURE.md: at t_k the
@@ -11,7 +12,7 @@ counts, the step, then [t_k, t_k+1] integrated with u_(k-d) (0 before any comman
 What differs is where a fault goes: the Python loop raises (FirmwareError), the batch loop stops
 at that period and returns its code, so a sweep books a driver fault as a result of the run.
 
-    res = run_batch("II.FF+PD+VS", ff, setup.plant, setup.joints)   # -> BatchResult
+    res = run_batch("II.FF+PD+VS", ff, setup.robot, setup.joints)   # -> BatchResult
     res.metrics(t_final_s)                                          # as RunResult.metrics
 """
 from __future__ import annotations
@@ -23,6 +24,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 from numba import njit
@@ -34,8 +36,11 @@ from host.errors import ConfigError
 from host.loop.closed_loop import Setpoints, check_common_timing, setpoints_for
 from host.loop.delay import delay_push
 from sim_plant.encoder import rad_to_count_nb
-from sim_plant.params import P_M2, PlantParams, pack
-from sim_plant.plant import DEFAULT_DT_S, IQ, ITH, N_STATE, RAD2DEG, _joint_torques, _n_steps, _rk4_steps
+from sim_plant.params import ParameterError
+import sim_plant.plant
+from sim_plant.plant import DEFAULT_DT_S, RAD2DEG, Plant, n_steps_of
+from sim_plant.reference import two_link
+from sim_plant.robot import Robot
 
 # jfw_inputs_t as int32 words: enc_count, pos_ref_q24, vel_ref_q22, tau_ff_q16, mode (uint8 in the
 # low byte of word 4, little-endian; the rest is padding). jfw_outputs_t: tau_cmd_q16, theta_q24,
@@ -64,9 +69,12 @@ def library_path(lib_path=None) -> str:
 
 
 @functools.cache
-def _kernel(lib_path: str):
+def _kernel(lib_path: str, kernels: ModuleType = sim_plant.plant):
     """The compiled loop for one library (compiled once per process: the C step's address is a
-    constant of the machine code, so it is not cached on disk)."""
+    constant of the machine code, so it is not cached on disk). `kernels`: the module whose
+    rk4_steps_nb and joint_torques_nb the loop steps (sim_plant.plant; the bench passes
+    sim_plant.reference.two_link to time the former 2-link kernel in the same loop)."""
+    rk4_steps_nb, joint_torques_nb = kernels.rk4_steps_nb, kernels.joint_torques_nb
     ffi, lib = fw.load_library(lib_path)
     _check_layout(ffi)
     addr = int(ffi.cast("uintptr_t", ffi.addressof(lib, "jfw_step")))
@@ -75,24 +83,22 @@ def _kernel(lib_path: str):
     joint_size = ffi.sizeof("jfw_joint_t")
 
     @njit(nogil=True)
-    def loop(p, y, dt, sub, cpr, delay, pos_q24, vel_q22, tff_q16, mode, joints, rec_q, rec_th,
+    def loop(links, pj, mount, y, dt, sub, cpr, delay, pos_q24, vel_q22, tff_q16, mode, joints, rec_q, rec_th,
              rec_counts, rec_u, rec_r, rec_d, rec_sat, rec_tau):
-        n = pos_q24.shape[0]
-        work = np.empty((6, N_STATE))
+        n, nj = pos_q24.shape
+        work = np.empty((7, 5 * nj))    # sim_plant.plant.new_work
         inp = np.zeros(_IN_WORDS, dtype=np.int32)
         out = np.zeros(_OUT_WORDS, dtype=np.int32)
-        pending = np.zeros((delay + 1, 2))       # the delay line's ring (host/loop/delay.py)
-        applied = np.zeros(2)
+        pending = np.zeros((delay + 1, nj))      # the delay line's ring (host/loop/delay.py)
+        applied = np.zeros(nj)
         head = 0
         for k in range(n):
-            for j in range(2):
-                rec_q[k, j] = y[IQ + j]
-                rec_th[k, j] = y[ITH + j]
-            t1, t2 = _joint_torques(p, y)
-            rec_tau[k, 0] = t1
-            rec_tau[k, 1] = t2
-            for j in range(2):
-                c = rad_to_count_nb(y[ITH + j], cpr)
+            for j in range(nj):
+                rec_q[k, j] = y[j]
+                rec_th[k, j] = y[2 * nj + j]
+            joint_torques_nb(pj, y, nj, rec_tau[k])
+            for j in range(nj):
+                c = rad_to_count_nb(y[2 * nj + j], cpr)
                 rec_counts[k, j] = c
                 if c < -2147483648 or c > 2147483647:
                     return k, STOP_ENC_RANGE, j
@@ -110,7 +116,7 @@ def _kernel(lib_path: str):
                 rec_sat[k, j] = out[5] & 0xFF
             # u_k goes in, u_(k-d) is applied over [t_k, t_k+1]
             head = delay_push(pending, head, rec_u[k], applied)
-            if not _rk4_steps(p, y, applied[0], applied[1], dt, sub, work):
+            if not rk4_steps_nb(links, pj, y, applied, dt, sub, mount, work):
                 return k + 1, STOP_NONFINITE, -1
         return n, STOP_OK, -1
 
@@ -168,35 +174,38 @@ class BatchResult:
         """RunResult.metrics over the periods run (a stopped run: up to its stop)."""
         e = self.link_error_deg
         if e.shape[0] == 0:
-            nan = [math.nan, math.nan]
+            nan = [math.nan] * self.q_rad.shape[1]
             return {"rms_deg": nan, "max_deg": nan, "final_deg": nan}
         late = self.t_s[:self.n_done] > t_final_s
-        final = np.abs(e[late]).mean(axis=0).tolist() if late.any() else [math.nan, math.nan]
+        final = np.abs(e[late]).mean(axis=0).tolist() if late.any() else [math.nan] * e.shape[1]
         return {"rms_deg": np.sqrt(np.mean(e**2, axis=0)).tolist(),
                 "max_deg": np.abs(e).max(axis=0).tolist(), "final_deg": final}
 
 
-def packed_plant(plant: PlantParams, payload_kg: float = 0.0) -> np.ndarray:
-    """sim_plant's packed parameters, with a payload added to link 2's mass at its centre of mass
-    (the model of the controllers does not know it; point mass at the c.o.m.: I2 unchanged)."""
-    p = pack(plant)
-    if not (math.isfinite(payload_kg) and payload_kg >= 0.0):
-        raise ConfigError(f"payload_kg: {payload_kg!r} must be a non-negative number of kg")
-    p[P_M2] += payload_kg
-    return p
-
-
-def run_batch(config: str, ff: FeedForward, plant_params: PlantParams, joints: list[JointControlParams],
+def run_batch(config: str, ff: FeedForward, robot: Robot, joints: list[JointControlParams],
               *, setpoints: Setpoints | None = None, payload_kg: float = 0.0,
-              limits: dict[str, float] | None = None, lib_path=None) -> BatchResult:
+              limits: dict[str, float] | None = None, lib_path=None, reference_plant=None) -> BatchResult:
     """One configuration over the whole trajectory in the compiled loop on the fixed-point core;
-    the same arguments (and the same records) as run_closed_loop with FixedJointController."""
+    the same arguments (and the same records) as run_closed_loop with FixedJointController.
+    payload_kg: a point mass at the last link's centre of mass, in the plant only (the model of
+    the controllers does not know it). reference_plant: the bench's side-by-side run on the former
+    2-link kernel (sim_plant.reference.two_link's PlantParams), never a study's."""
     sp = setpoints if setpoints is not None else setpoints_for(config, ff)
     ts, delay = check_common_timing(joints)
-    if len(joints) != 2:
-        raise ConfigError(f"joints: the plant has 2 joints, got {len(joints)} parameter sets")
-    loop, ffi, lib, joint_size = _kernel(library_path(lib_path))
-    bufs = np.zeros(2 * joint_size, dtype=np.uint8)
+    nj = robot.n_joints
+    if len(joints) != nj or sp.pos_ref_rad.shape[1] != nj:
+        raise ConfigError(f"joints: {robot.name} has {nj} joints, got {len(joints)} parameter sets and "
+                          f"setpoints for {sp.pos_ref_rad.shape[1]}")
+    try:
+        plant = Plant(robot.with_payload(payload_kg), q0_rad=ff.q_r[0], dt_s=DEFAULT_DT_S)
+    except ParameterError as e:
+        raise ConfigError(str(e)) from None
+    if reference_plant is None:
+        kernels, (links, pj, mount) = sim_plant.plant, plant.kernel_args
+    else:
+        kernels, (links, pj, mount) = two_link, two_link.kernel_args(reference_plant, payload_kg)
+    loop, ffi, lib, joint_size = _kernel(library_path(lib_path), kernels)
+    bufs = np.zeros(nj * joint_size, dtype=np.uint8)
     bad = ffi.new("int32_t *")
     for j, jp in enumerate(joints):
         ptr = ffi.from_buffer("jfw_joint_t *", bufs[j * joint_size:(j + 1) * joint_size])
@@ -205,22 +214,18 @@ def run_batch(config: str, ff: FeedForward, plant_params: PlantParams, joints: l
         if err != 0:
             raise fw._param_error(ffi, lib, int(err), int(bad[0]))
     n = sp.pos_ref_rad.shape[0]
-    dt = DEFAULT_DT_S
-    sub = _n_steps(ts, dt)
-    q0 = np.asarray(ff.q_r[0], dtype=np.float64)
-    y = np.zeros(N_STATE)
-    y[IQ:IQ + 2] = q0
-    y[ITH:ITH + 2] = q0
-    rec = {k: np.zeros((n, 2)) for k in ("q", "th", "u", "r", "d", "tau")}
-    counts = np.zeros((n, 2), dtype=np.int64)
-    sat = np.zeros((n, 2), dtype=np.uint8)
+    sub = n_steps_of(ts, plant.dt_s)
+    y = plant.state
+    rec = {k: np.zeros((n, nj)) for k in ("q", "th", "u", "r", "d", "tau")}
+    counts = np.zeros((n, nj), dtype=np.int64)
+    sat = np.zeros((n, nj), dtype=np.uint8)
     pos = _fixed(sp.pos_ref_rad, fw.Q_ANGLE, "pos_ref_rad")
     vel = _fixed(sp.vel_ref_rad_s, fw.Q_VEL, "vel_ref_rad_s")
     tff = _fixed(sp.tau_ff_nm, fw.Q_TORQUE, "tau_ff_nm")
     t0 = time.perf_counter()
-    k, stop, sj = loop(packed_plant(plant_params, payload_kg), y, dt, sub,
-                       float(plant_params.encoder.counts_per_rev), delay, pos, vel, tff, int(sp.mode), bufs,
-                       rec["q"], rec["th"], counts, rec["u"], rec["r"], rec["d"], sat, rec["tau"])
+    k, stop, sj = loop(links, pj, mount, y, plant.dt_s, sub, float(robot.encoder.counts_per_rev), delay, pos, vel,
+                       tff, int(sp.mode), bufs, rec["q"], rec["th"], counts, rec["u"], rec["r"], rec["d"], sat,
+                       rec["tau"])
     wall = time.perf_counter() - t0
     return BatchResult(config=config, t_s=ff.t_s, q_ref_rad=ff.q_r, q_rad=rec["q"], theta_rad=rec["th"],
                        counts=counts, joint_torque_nm=rec["tau"], tau_cmd_nm=rec["u"], tau_obs_nm=rec["r"],

@@ -24,8 +24,8 @@ from host.control.jointfw import JointController, JointInputs, JointOutputs
 from host.control.params import JointControlParams
 from host.errors import ConfigError, LoopAborted, SimulationError
 from host.loop.delay import DelayLine
-from sim_plant.params import PlantParams
 from sim_plant.plant import Plant
+from sim_plant.robot import Robot
 
 CONFIGS: dict[str, tuple[str, Mode, str]] = {
     # name: (reference the PD sees, mode, feed-forward torque)
@@ -120,7 +120,7 @@ class Recorder:
 
 
 class PlantLike(Protocol):
-    """What the loop reads of a plant and does with it (sim_plant.plant.Plant, ArmPlant)."""
+    """What the loop reads of a plant and does with it (sim_plant.plant.Plant, or a rig's wrapper)."""
 
     @property
     def q_rad(self) -> np.ndarray: ...
@@ -228,25 +228,23 @@ def check_common_timing(joints: Sequence[JointControlParams]) -> tuple[float, in
     return ts, delay
 
 
-def run_closed_loop(config: str, ff: FeedForward, plant_params: PlantParams | None,
-                    joints: list[JointControlParams],
+def run_closed_loop(config: str, ff: FeedForward, robot: Robot | None, joints: list[JointControlParams],
                     controller_factory: ControllerFactory = JointController,
                     setpoints: Setpoints | None = None, plant: PlantLike | None = None) -> RunResult:
     """Run one configuration of Table I's study in-process over the whole trajectory.
 
     setpoints: instead of the configuration's own (e.g. rounded to the wire's resolution, as the
     HIL rig does to compare bit for bit).
-    plant: instead of the paper's arm Plant(plant_params) at q_r(0), any plant of the same
-    interface with one joint per driver block (an n-joint arm: sim_plant.narm.plant.ArmPlant)."""
+    plant: instead of the robot's Plant at rest at q_r(0), any plant of the same interface with
+    one joint per driver block (robot may then be None)."""
     sp = setpoints if setpoints is not None else setpoints_for(config, ff)
     ts, delay = check_common_timing(joints)
     n = sp.pos_ref_rad.shape[0]
     if plant is None:
-        if plant_params is None:
-            raise ConfigError("run_closed_loop: give plant_params (the paper's arm) or a plant")
-        plant = Plant(plant_params, q0_rad=ff.q_r[0])
+        if robot is None:
+            raise ConfigError("run_closed_loop: give the robot or a plant")
+        plant = Plant(robot, q0_rad=ff.q_r[0])
     if len(plant.q_rad) != len(joints):
         raise ConfigError(f"run_closed_loop: {len(joints)} driver blocks for a plant of {len(plant.q_rad)} joints")
     drivers = InProcessDrivers([controller_factory(jp) for jp in joints], sp)
     return run_loop(config, plant, drivers, n, ts, delay, ff.t_s, ff.q_r)
-

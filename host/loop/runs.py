@@ -1,6 +1,11 @@
-"""The numerical study of Section V: six closed-loop runs and the free fall, as metrics.
+"""The study's runs on any robot: its setup (one type for every robot), the configurations of
+Sec. V in-process, the free fall, as metrics.
 
 Shared by `make figures` (in-process, float controllers), the HIL (same schema) and the tests.
+
+    setup = load_setup()                      # the paper's arm (paper2link) from its plant.toml
+    setup = load_setup(robot="ur5")           # any robot of sim_plant/robots/NAME (or a robot.toml)
+    runs = run_configs(setup, list(CONFIGS))  # {config: RunResult}
 """
 from __future__ import annotations
 
@@ -11,39 +16,85 @@ from typing import Callable
 
 import numpy as np
 
-from host.control.feedforward import FeedForward, compute_feedforward
-from host.errors import ConfigError
-from host.control.params import JointControlParams, load_joint_params, TOML_KEY_OF_FIELD
-from host.loop.closed_loop import CONFIGS, ControllerFactory, RunResult, run_closed_loop
-from host.control.trajectory import Trajectory, load_trajectory_params
-from sim_plant.params import PlantParams, load_plant_params
-from sim_plant.plant import FreeFallResult, free_fall
 from host.control import fw
+from host.control.feedforward import FeedForward, compute_feedforward
+from host.control.jointfw import JointController
+from host.control.params import (JointControlParams, TOML_KEY_OF_FIELD, _load_toml, joint_params_from,
+                                 load_joint_params, validate_control)
+from host.control.trajectory import Trajectory, load_trajectory_params
+from host.errors import ConfigError
+from host.loop.closed_loop import CONFIGS, ControllerFactory, RunResult, run_closed_loop
+from host.paths import CONTROL_TOML
+from sim_plant.paper_urdf import paper_robot
+from sim_plant.params import ParameterError, PlantParams, load_plant_params
+from sim_plant.plant import FreeFallResult, free_fall
+from sim_plant.robot import Robot, load_robot, robot_toml_path
 
 Progress = Callable[[str], None]
+PAPER_ROBOT = "paper2link"
+CONTROLLERS: dict[str, ControllerFactory] = {"float": JointController, "fixed": fw.FixedJointController}
 
 
 @dataclass(frozen=True)
 class StudySetup:
-    plant: PlantParams
+    """A robot, its drivers' parameters and its trajectory: what every run of the project starts
+    from. `plant` is the paper arm's plant.toml the robot was made of (identification, the sweeps
+    and the paper's figures vary or print its numbers); None for a robot read from its URDF."""
+    robot: Robot
     joints: list[JointControlParams]
     traj: Trajectory
+    plant: PlantParams | None = None
 
     @property
     def ts_s(self) -> float:
         return self.joints[0].ts_s
 
+    @property
+    def n_joints(self) -> int:
+        return self.robot.n_joints
+
+
+def paper_setup(plant: PlantParams, joints: list[JointControlParams], traj: Trajectory) -> StudySetup:
+    """The paper's arm with these plant.toml numbers (a varied plant of a study)."""
+    return StudySetup(robot=paper_robot(plant), joints=joints, traj=traj, plant=plant)
+
+
+def control_toml_for(robot: str | Path) -> Path:
+    """The control file of a robot: control.toml beside its robot.toml."""
+    path = (CONTROL_TOML if str(robot) == PAPER_ROBOT else robot_toml_path(robot).parent / "control.toml")
+    if not path.is_file():
+        raise ConfigError(f"robot {robot!r}: no control parameters ({path}); pass --control-params")
+    return path
+
 
 def load_setup(mass_convention: str | None = None, gain_unit: str | None = None,
-               plant_toml: str | Path | None = None, control_toml: str | Path | None = None) -> StudySetup:
-    """The parameter files (default: the packaged ones), with the two ambiguous choices of the
-    paper overridable. Every field is checked here, before anything starts."""
-    plant = load_plant_params(plant_toml)
-    if mass_convention is not None:
-        plant = plant.with_overrides(links={"mass_convention": mass_convention})
-    joints = load_joint_params(plant_toml, control_toml, gain_unit=gain_unit)
+               plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
+               robot: str | Path | None = None) -> StudySetup:
+    """A robot with its control file; every field is checked here, before anything starts.
+
+    robot None or "paper2link": the paper's arm from plant.toml (default: the shipped Table II),
+    with the two ambiguous choices of the paper overridable (mass_convention, gain_unit). Another
+    shipped robot's name or a robot.toml path: the robot from its URDF and robot.toml, its drivers
+    and trajectory from the control.toml beside it (or control_toml)."""
+    if robot is None or str(robot) == PAPER_ROBOT:
+        plant = load_plant_params(plant_toml)
+        if mass_convention is not None:
+            plant = plant.with_overrides(links={"mass_convention": mass_convention})
+        joints = load_joint_params(plant_toml, control_toml, gain_unit=gain_unit)
+        check_against_firmware(joints)
+        return paper_setup(plant, joints, Trajectory(load_trajectory_params(control_toml)))
+    if plant_toml is not None or mass_convention is not None:
+        raise ConfigError("--robot brings its own plant (robot.toml): --plant-params and --mass-convention "
+                          "are the paper's arm's")
+    try:
+        r = load_robot(robot)
+    except ParameterError as e:
+        raise ConfigError(str(e)) from None
+    path = Path(control_toml) if control_toml else control_toml_for(robot)
+    c = validate_control(_load_toml(path), gain_unit, n_joints=r.n_joints)
+    joints = joint_params_from(c, r.encoder.counts_per_rev, vars(r.motor), vars(r.joint))
     check_against_firmware(joints)
-    return StudySetup(plant=plant, joints=joints, traj=Trajectory(load_trajectory_params(control_toml)))
+    return StudySetup(robot=r, joints=joints, traj=Trajectory(load_trajectory_params(path, n_joints=r.n_joints)))
 
 
 def check_against_firmware(joints: list[JointControlParams]) -> None:
@@ -65,7 +116,7 @@ def check_against_firmware(joints: list[JointControlParams]) -> None:
 
 
 def feedforward_for(setup: StudySetup) -> FeedForward:
-    return compute_feedforward(setup.traj, setup.plant, setup.joints, setup.ts_s)
+    return compute_feedforward(setup.traj, setup.robot, setup.joints, setup.ts_s)
 
 
 def run_configs(setup: StudySetup, configs: list[str], ff: FeedForward | None = None,
@@ -76,11 +127,10 @@ def run_configs(setup: StudySetup, configs: list[str], ff: FeedForward | None = 
     for c in configs:
         t0 = time.perf_counter()
         kw = {} if controller_factory is None else {"controller_factory": controller_factory}
-        runs[c] = run_closed_loop(c, ff, setup.plant, setup.joints, **kw)
+        runs[c] = run_closed_loop(c, ff, setup.robot, setup.joints, **kw)
         if progress:
-            e = runs[c].metrics(setup.traj.p.t_return_end_s)
-            progress(f"  {c:<12} rms {e['rms_deg'][0]:.4f} / {e['rms_deg'][1]:.4f} deg"
-                     f"  ({time.perf_counter() - t0:.1f} s)")
+            rms = runs[c].metrics(setup.traj.p.t_return_end_s)["rms_deg"]
+            progress(f"  {c:<12} rms " + " / ".join(f"{e:.4f}" for e in rms) + f" deg  ({time.perf_counter() - t0:.1f} s)")
     return runs
 
 
@@ -110,7 +160,7 @@ def free_fall_metrics(ff: FreeFallResult, counts_per_rev: int) -> dict:
 
 
 def run_free_fall(setup: StudySetup, t_end_s: float = 900.0) -> FreeFallResult:
-    return free_fall(setup.plant, t_end_s=t_end_s, record_dt_s=1e-3)
+    return free_fall(setup.robot, t_end_s=t_end_s, record_dt_s=1e-3)
 
 
 def all_configs() -> list[str]:

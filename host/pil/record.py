@@ -65,7 +65,7 @@ def record_steps(setup: StudySetup, config: str, name: str, n_steps: int | None 
         ctrls.append(c)
         return c
 
-    run_closed_loop(config, feedforward_for(setup), setup.plant, setup.joints, controller_factory=factory)
+    run_closed_loop(config, feedforward_for(setup), setup.robot, setup.joints, controller_factory=factory)
     n = len(ctrls[0].inputs) if n_steps is None else n_steps
     inputs = np.stack([np.asarray(c.inputs[:n], dtype=np.int64) for c in ctrls], axis=1)
     expected = np.stack([np.asarray(c.outputs[:n], dtype=np.int64) for c in ctrls], axis=1)

@@ -15,7 +15,7 @@ from host.control.params import JointControlParams  # noqa: E402
 from host.loop.closed_loop import RunResult  # noqa: E402
 from host.control.trajectory import Trajectory, cartesian_xz  # noqa: E402
 from sim_plant import hysteresis  # noqa: E402
-from sim_plant.params import PlantParams  # noqa: E402
+from sim_plant.robot import Robot  # noqa: E402
 from sim_plant.plant import FreeFallResult  # noqa: E402
 
 JOINTS = ("1st joint", "2nd joint")
@@ -28,8 +28,8 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def fig2_root_locus(joint: JointControlParams, plant: PlantParams, out: Path) -> Path:
-    rl = rootlocus.root_locus(joint, plant)
+def fig2_root_locus(joint: JointControlParams, robot: Robot, out: Path) -> Path:
+    rl = rootlocus.root_locus(joint, robot)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     for ax, key, title in ((axes[0], "derived", "derived from (18)-(22)"),
                            (axes[1], "printed", "eq. (25) as printed")):
@@ -48,7 +48,7 @@ def fig2_root_locus(joint: JointControlParams, plant: PlantParams, out: Path) ->
     return _save(fig, out / "fig2_root_locus.png")
 
 
-def fig4_nonlinear_curves(joint: JointControlParams, plant: PlantParams, out: Path) -> Path:
+def fig4_nonlinear_curves(joint: JointControlParams, robot: Robot, out: Path) -> Path:
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     w = np.linspace(-3, 3, 4001)
     a.plot(w, [friction_nm(joint, v) for v in w])
@@ -59,9 +59,9 @@ def fig4_nonlinear_curves(joint: JointControlParams, plant: PlantParams, out: Pa
     # A decaying torsion oscillation shows the major loop and nested minor loops.
     t = np.linspace(0, 6, 60001)
     torsion = 0.12 * np.exp(-0.25 * t) * np.sin(2 * np.pi * t) + 0.02 * np.sin(2 * np.pi * 7 * t) * (t > 3)
-    x = hysteresis.x_along_path(torsion, 0.0, float(plant.joint.psi[0]), float(plant.joint.xi[0]),
-                                float(plant.joint.eta[0]))
-    jp = plant.joint
+    x = hysteresis.x_along_path(torsion, 0.0, float(robot.joint.psi[0]), float(robot.joint.xi[0]),
+                                float(robot.joint.eta[0]))
+    jp = robot.joint
     tau = (jp.weight[0] * hysteresis.alpha_nm(torsion, jp.k1_nm_per_deg[0], jp.k3_nm_per_deg3[0])
            + (1 - jp.weight[0]) * hysteresis.beta_nm(x, jp.k1_nm_per_deg[0], jp.k3_nm_per_deg3[0]))
     b.plot(torsion, tau, lw=0.8)

@@ -20,7 +20,7 @@ from host.control import fw
 from host.control.jointfw import JointInputs
 from host.control.params import PARAM_TABLE, JointControlParams
 from host.loop.closed_loop import RunResult, run_closed_loop, setpoints_for
-from host.loop.runs import StudySetup, feedforward_for, load_setup
+from host.loop.runs import StudySetup, feedforward_for, load_setup, paper_setup
 
 # A parameter set is a robot and its controller: the plant's motor and transmission (Table II's
 # sections of plant.toml) drawn, the controller's model of them equal to the plant's (as Table I/II
@@ -135,7 +135,7 @@ def random_setup(seed: int, gain_unit: str) -> StudySetup:
     sections: dict[str, dict] = {"motor": {}, "joint": {}}
     for name, (sec, field) in MODEL_FIELDS.items():
         sections[sec][field] = np.array([getattr(j, name) for j in joints])
-    return StudySetup(plant=base.plant.with_overrides(**sections), joints=joints, traj=base.traj)
+    return paper_setup(base.plant.with_overrides(**sections), joints, base.traj)
 
 
 def open_loop(setup: StudySetup, config: str, ff, float_run: RunResult) -> tuple[float, float]:
@@ -155,8 +155,8 @@ def open_loop(setup: StudySetup, config: str, ff, float_run: RunResult) -> tuple
 
 def compare(setup: StudySetup, config: str, seed: int = -1, gain_unit: str = "") -> Comparison:
     ff = feedforward_for(setup)
-    a = run_closed_loop(config, ff, setup.plant, setup.joints)
-    b = run_closed_loop(config, ff, setup.plant, setup.joints, controller_factory=fw.FixedJointController)
+    a = run_closed_loop(config, ff, setup.robot, setup.joints)
+    b = run_closed_loop(config, ff, setup.robot, setup.joints, controller_factory=fw.FixedJointController)
     d = np.abs(a.link_error_deg - b.link_error_deg).max(axis=1)
     flips = np.flatnonzero(np.any(a.counts != b.counts, axis=1))
     flip = int(flips[0]) if len(flips) else None

@@ -35,12 +35,12 @@ def study_metrics(setup: StudySetup, runs, ffall, ff=None) -> dict:
         # how well Control I's transformation (5) predicts the torsion the plant really has
         err = runs["I.full"].torsion_deg - ff.torsion_r_deg
         m["I.full_torsion_vs_transform_rms_deg"] = np.sqrt(np.mean(err**2, axis=0)).tolist()
-    rl = rootlocus.root_locus(setup.joints[0], setup.plant)
+    rl = rootlocus.root_locus(setup.joints[0], setup.robot)
     m["root_locus"] = {"kp_stable_max_nm_per_rad": rootlocus.stable_kp_limit(rl),
                        "kp_swept_nm_per_rad": list(rl["kp_range"]),
                        "kp_used_nm_per_rad": setup.joints[0].kp_nm_per_rad}
     if ffall is not None:
-        m["free_fall"] = free_fall_metrics(ffall, setup.plant.encoder.counts_per_rev)
+        m["free_fall"] = free_fall_metrics(ffall, setup.robot.encoder.counts_per_rev)
         m["free_fall"]["large_motion_end_s"] = large_motion_end_s(ffall)
         th = np.degrees(ffall.theta_rad)
         m["free_fall"]["excursion_deg"] = (th.max(axis=0) - th.min(axis=0)).tolist()
@@ -80,8 +80,8 @@ def run(out_dir: Path, free_fall_s: float = 900.0, progress: Progress = print) -
 
     progress(f"[{time.perf_counter() - t_start:6.1f} s] figures")
     s, j0 = default_setup, default_setup.joints[0]
-    figures.fig2_root_locus(j0, s.plant, out_dir)
-    figures.fig4_nonlinear_curves(j0, s.plant, out_dir)
+    figures.fig2_root_locus(j0, s.robot, out_dir)
+    figures.fig4_nonlinear_curves(j0, s.robot, out_dir)
     figures.fig5_free_fall(free_falls[DEFAULT_VARIANT[0]], out_dir)
     figures.fig6_trajectory(s.traj, s.plant.links.length_m, out_dir)
     figures.fig_errors(default_runs, ["I.FF", "I.FF+PD", "I.full"], "Fig. 7: Control I, link position error",

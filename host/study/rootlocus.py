@@ -16,8 +16,8 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from host.control.params import JointControlParams
-from sim_plant import rigid_body
-from sim_plant.params import PlantParams
+from sim_plant.dynamics import mass_matrix
+from sim_plant.robot import Robot
 
 DEG_PER_RAD = 180.0 / np.pi
 
@@ -26,16 +26,16 @@ def _sorted_roots(coeffs_low_first: np.ndarray) -> np.ndarray:
     return np.sort_complex(np.roots(coeffs_low_first[::-1]))
 
 
-def linear_joint(joint: JointControlParams, plant: PlantParams) -> dict[str, float]:
+def linear_joint(joint: JointControlParams, robot: Robot) -> dict[str, float]:
     """Linearisation point: K = K1 (the initial slope of (14)-(16) at the origin, both terms),
-    H^ = h22 (the decoupled inertia of the 2nd link), B, J of the motor."""
-    h = rigid_body.inertia_matrix(plant, np.zeros(2))
+    H^ = h22 (the decoupled inertia of the 2nd link, at q = 0), B, J of the motor."""
+    h = mass_matrix(robot.tree, np.zeros(robot.n_joints))
     return {"K_nm_per_rad": joint.k1_nm_per_deg * DEG_PER_RAD, "H_kgm2": float(h[1, 1]),
             "J_kgm2": joint.j_kgm2, "B_nms_per_rad": joint.b_nms_per_rad, "L_per_s": joint.l_per_s}
 
 
-def root_locus(joint: JointControlParams, plant: PlantParams, kp_range=(1e-2, 2e5), n: int = 400) -> dict:
-    lin = linear_joint(joint, plant)
+def root_locus(joint: JointControlParams, robot: Robot, kp_range=(1e-2, 2e5), n: int = 400) -> dict:
+    lin = linear_joint(joint, robot)
     K, H, J, B, L = (lin[k] for k in ("K_nm_per_rad", "H_kgm2", "J_kgm2", "B_nms_per_rad", "L_per_s"))
     Pl = np.array([K, 0.0, H])
     Pm = np.array([K, B, J])

@@ -32,25 +32,54 @@ factors = {{ friction_error_rel = {{ uniform = [-0.1, 0.1] }}, hysteresis_error_
 """
 
 
-def bench_loops(n_compiled: int = 60, n_python: int = 6) -> dict:
+def bench_loops(n_compiled: int = 60, n_python: int = 6, rounds: int = 3) -> dict:
+    """Runs/s of the compiled loop on the one n-joint plant and, in the same loop, on the former
+    2-link kernel (sim_plant.reference.two_link), alternated `rounds` times (best of each), their
+    records bit for bit; the Python loop; UR5 in the compiled loop."""
     setup = load_setup()
     ff = feedforward_for(setup)
     configs = list(CONFIGS)
-    run_batch(configs[0], ff, setup.plant, setup.joints)          # compile
+
+    def rate(**kw) -> float:
+        t0 = time.perf_counter()
+        for i in range(n_compiled):
+            run_batch(configs[i % len(configs)], ff, setup.robot, setup.joints, **kw)
+        return n_compiled / (time.perf_counter() - t0)
+
+    run_batch(configs[0], ff, setup.robot, setup.joints)                                     # compile
+    run_batch(configs[0], ff, setup.robot, setup.joints, reference_plant=setup.plant)
+    new, ref = [], []
+    for _ in range(rounds):
+        new.append(rate())
+        ref.append(rate(reference_plant=setup.plant))
+    same_as_reference = all(
+        np.array_equal(getattr(run_batch(c, ff, setup.robot, setup.joints), a),
+                       getattr(run_batch(c, ff, setup.robot, setup.joints, reference_plant=setup.plant), a))
+        for c in configs for a in ("q_rad", "theta_rad", "counts", "tau_cmd_nm", "joint_torque_nm"))
     t0 = time.perf_counter()
-    for i in range(n_compiled):
-        run_batch(configs[i % len(configs)], ff, setup.plant, setup.joints)
-    compiled = n_compiled / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    py_runs = [run_closed_loop(configs[i % len(configs)], ff, setup.plant, setup.joints,
+    py_runs = [run_closed_loop(configs[i % len(configs)], ff, setup.robot, setup.joints,
                                controller_factory=FixedJointController) for i in range(n_python)]
     python = n_python / (time.perf_counter() - t0)
-    identical = all(np.array_equal(getattr(py, a), getattr(run_batch(py.config, ff, setup.plant, setup.joints), a))
+    identical = all(np.array_equal(getattr(py, a), getattr(run_batch(py.config, ff, setup.robot, setup.joints), a))
                     for py in py_runs for a in ("q_rad", "theta_rad", "counts", "tau_cmd_nm", "tau_obs_nm",
                                                 "torsion_est_deg"))
-    return {"compiled_loop_runs_per_s": round(compiled, 1), "python_loop_runs_per_s": round(python, 2),
+    ur5 = load_setup(robot="ur5")
+    ff5 = feedforward_for(ur5)
+    run_batch(configs[0], ff5, ur5.robot, ur5.joints)
+    t0 = time.perf_counter()
+    for c in configs:
+        run_batch(c, ff5, ur5.robot, ur5.joints)
+    ur5_rate = len(configs) / (time.perf_counter() - t0)
+    compiled = max(new)
+    return {"compiled_loop_runs_per_s": round(compiled, 1),
+            "compiled_loop_two_link_reference_runs_per_s": round(max(ref), 1),
+            "ratio_n_joint_plant_over_two_link_reference": round(compiled / max(ref), 3),
+            "bit_identical_to_two_link_reference": bool(same_as_reference),
+            "python_loop_runs_per_s": round(python, 2),
             "speedup": round(compiled / python, 1), "bit_identical_on_runs_measured": bool(identical),
-            "runs": {"compiled": n_compiled, "python": n_python}, "target_runs_per_s": 30}
+            "ur5_compiled_loop_runs_per_s": round(ur5_rate, 2),
+            "runs": {"compiled": n_compiled, "rounds": rounds, "python": n_python, "ur5": len(configs)},
+            "target_runs_per_s": 30}
 
 
 def bench_sweep(out: Path, draws: int = 24) -> dict:

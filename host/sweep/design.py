@@ -37,7 +37,7 @@ class Point:
 
 def nominal_values(setup: StudySetup) -> dict[str, float]:
     j = setup.joints[0]
-    return {"payload_kg": 0.0, "encoder_bits": int(round(math.log2(setup.plant.encoder.counts_per_rev))),
+    return {"payload_kg": 0.0, "encoder_bits": int(round(math.log2(setup.robot.encoder.counts_per_rev))),
             "sample_period_s": j.ts_s, "actuation_delay_periods": j.actuation_delay_periods,
             "observer_l_per_s": j.l_per_s}
 

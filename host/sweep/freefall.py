@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.loop.runs import free_fall_metrics
+from sim_plant.paper_urdf import paper_robot
 from sim_plant.params import load_plant_params
 from sim_plant.plant import free_fall
 
@@ -35,7 +36,7 @@ def _near(x: float, target: float) -> bool:
 
 def run_free_fall_task(task: FreeFallTask) -> list[dict]:
     plant = load_plant_params().with_overrides(links={"mass_convention": task.mass_convention})
-    res = free_fall(plant, t_end_s=task.t_end_s, record_dt_s=RECORD_DT_S, theta0_rad=np.radians(task.pose_deg))
+    res = free_fall(paper_robot(plant), t_end_s=task.t_end_s, record_dt_s=RECORD_DT_S, theta0_rad=np.radians(task.pose_deg))
     m = free_fall_metrics(res, plant.encoder.counts_per_rev)
     creep = m["creep_after_5s_deg"]
     settled = m["settle_time_s"] < task.t_end_s - 1.0

@@ -6,7 +6,7 @@ Where each error goes (model = Table II x (1 + e), the plant stays Table II):
   sensor, the friction compensation) and the feed-forward (5)-(8), (27);
 - link inertia I: the feed-forward's rigid-body model (1);
 - damping: no controller models the joint damping D, so its "error" is the plant's D off Table II;
-- payload on link 2: the plant only (a mass at link 2's centre of mass);
+- payload on link 2: the plant only (a mass at link 2's centre of mass, Robot.with_payload);
 - encoder resolution, Ts, d, L: plant and drivers alike (no error: an operating condition).
 """
 from __future__ import annotations
@@ -25,6 +25,7 @@ from host.loop.batch import STOP_NONFINITE, STOP_OK, run_batch
 from host.loop.runs import load_setup
 from host.sweep.design import PARAMETERS, Point
 from host.sweep.spec import GROUPS, SweepSpec, Thresholds
+from sim_plant.paper_urdf import paper_robot
 
 CONTROLLER_FIELDS = GROUPS["friction"] + GROUPS["hysteresis"] + ("j_kgm2",)
 STATUSES = ("ok", "breakdown", "saturated", "fault", "unstable", "rejected")
@@ -124,7 +125,8 @@ def run_task(task: Task) -> list[dict]:
     t0 = time.perf_counter()
     try:
         setup, plant, model_plant, joints, payload = models_for(task)
-        ff = compute_feedforward(setup.traj, model_plant, joints, joints[0].ts_s)
+        robot = paper_robot(plant)
+        ff = compute_feedforward(setup.traj, paper_robot(model_plant), joints, joints[0].ts_s)
     except (ConfigError, ValueError) as e:      # a model the plant or the feed-forward refuses
         return _rejected(task, str(e).splitlines()[0])
     ff_s = time.perf_counter() - t0
@@ -134,7 +136,7 @@ def run_task(task: Task) -> list[dict]:
         row = _row_head(task, c)
         t1 = time.perf_counter()
         try:
-            res = run_batch(c, ff, plant, joints, payload_kg=payload)
+            res = run_batch(c, ff, robot, joints, payload_kg=payload)
         except fw.FirmwareError as e:           # a parameter block the fixed-point core refuses
             rows += [r for r in _rejected(task, str(e).splitlines()[0]) if r["config"] == c]
             continue

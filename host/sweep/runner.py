@@ -159,5 +159,5 @@ def warm_up() -> bool:
     """Compile the batch loop in this process (client.run(warm_up) on every worker before timing)."""
     setup = load_setup()
     ff = feedforward_for(setup)
-    run_batch("II.FF+PD+VS", ff, setup.plant, setup.joints)
+    run_batch("II.FF+PD+VS", ff, setup.robot, setup.joints)
     return True

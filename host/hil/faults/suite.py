@@ -560,7 +560,7 @@ def _warm_up() -> None:
     """Compile the plant's integrator (numba) before any driver runs: a first-call JIT pause of
     seconds inside a lockstep run would look like a stopped SYNC to the drivers."""
     setup = load_setup()
-    Plant(setup.plant, q0_rad=np.zeros(2)).advance(np.zeros(2), setup.ts_s)
+    Plant(setup.robot, q0_rad=np.zeros(setup.n_joints)).advance(np.zeros(setup.n_joints), setup.ts_s)
 
 
 def run_suite(selected: Sequence[str] | None, iface: str, out: Path, progress=print) -> dict:

@@ -25,14 +25,56 @@ import math
 import numpy as np
 from numba import njit
 
-from sim_plant.narm.robot import KinematicTree
+from sim_plant.robot import KinematicTree
 
-# LLVM's fast-math flags without nnan/ninf: contraction (FMA), reassociation and reciprocals make
-# the n-joint kernels ~9 % faster (UR5: 20.6x -> 22.4x real time, make bench); a non-finite state
-# must still be seen (rk4_steps_nb's isfinite), which nnan/ninf would let LLVM fold away. The
-# results move by rounding only (the paper's arm still matches the 2-link plant to ~1e-14 rad,
-# tests/test_narm_plant.py); the 2-link plant keeps strict IEEE order (its bit-for-bit checks).
-FASTMATH = {"contract", "reassoc", "arcp", "nsz", "afn"}
+# --- the planar two-joint chain: eq. (1) written out ------------------------------------------
+# Spong, Hutchinson, Vidyasagar, "Robot Modeling and Control", Sec. 7.4, with each link's centre
+# of mass on its x axis at lc_i, izz_i about it, joint 2 at l along link 1's x axis, gravity g
+# along -y of the base:
+#     h11 = m1 lc1^2 + m2 (l^2 + lc2^2 + 2 l lc2 cos q2) + I1 + I2
+#     h12 = m2 (lc2^2 + l lc2 cos q2) + I2,   h22 = m2 lc2^2 + I2
+#     c1  = -m2 l lc2 sin q2 (2 dq1 dq2 + dq2^2),   c2 = m2 l lc2 sin q2 dq1^2
+#     g1  = (m1 lc1 + m2 l) g cos q1 + m2 lc2 g cos(q1 + q2),   g2 = m2 lc2 g cos(q1 + q2)
+# Only izz enters (both joints turn about z); the paper's printed terms and why they are not an
+# inertia matrix: sim_plant/reference/rigid_body.py and ../shared/notes/paper-notes.md.
+P2_M1, P2_M2, P2_L, P2_LC1, P2_LC2, P2_I1, P2_I2, P2_G = range(8)
+
+
+def planar2_constants(tree: KinematicTree) -> np.ndarray | None:
+    """[m1, m2, l, lc1, lc2, I1, I2, g] when the tree is a planar chain of two revolute joints
+    about z with the geometry above (the paper's arm), else None (the generic terms apply)."""
+    if tree.n_joints != 2 or tree.parent.tolist() != [-1, 0]:
+        return None
+    z = np.array([0.0, 0.0, 1.0])
+    if not (np.array_equal(tree.axis[0], z) and np.array_equal(tree.axis[1], z)
+            and np.array_equal(tree.rot[0], np.eye(3)) and np.array_equal(tree.rot[1], np.eye(3))):
+        return None
+    l, ly, _ = tree.trans[1]
+    g = tree.gravity_m_s2
+    if ly != 0.0 or tree.com_m[0, 1] != 0.0 or tree.com_m[1, 1] != 0.0 or g[0] != 0.0:
+        return None
+    return np.array([tree.mass_kg[0], tree.mass_kg[1], l, tree.com_m[0, 0], tree.com_m[1, 0],
+                     tree.inertia_kgm2[0, 2, 2], tree.inertia_kgm2[1, 2, 2], -g[1]])
+
+
+@njit(cache=True, inline="always")
+def planar2_ddq(c: np.ndarray, q1: float, q2: float, dq1: float, dq2: float, tau1: float, tau2: float
+                ) -> tuple[float, float]:
+    """(ddq1, ddq2) = H^-1 (tau - C - G) of the planar chain, the 2x2 inverse written out."""
+    m1, m2, l, lc1, lc2, i1, i2, g = c[P2_M1], c[P2_M2], c[P2_L], c[P2_LC1], c[P2_LC2], c[P2_I1], c[P2_I2], c[P2_G]
+    c2 = np.cos(q2)
+    h11 = m1 * lc1 * lc1 + m2 * (l * l + lc2 * lc2 + 2.0 * l * lc2 * c2) + (i1 + i2)
+    h12 = m2 * (lc2 * lc2 + l * lc2 * c2) + i2
+    h22 = m2 * lc2 * lc2 + i2
+    hc = -m2 * l * lc2 * np.sin(q2)
+    cc1, cc2 = hc * (2.0 * dq1 * dq2 + dq2 * dq2), -hc * dq1 * dq1
+    c12 = np.cos(q1 + q2)
+    g2 = m2 * lc2 * g * c12
+    g1 = (m1 * lc1 + m2 * l) * g * np.cos(q1) + g2
+    r1 = tau1 - cc1 - g1
+    r2 = tau2 - cc2 - g2
+    inv_det = 1.0 / (h11 * h22 - h12 * h12)
+    return (h22 * r1 - h12 * r2) * inv_det, (h11 * r2 - h12 * r1) * inv_det
 
 
 def tree_arrays(tree: KinematicTree) -> tuple:
@@ -57,12 +99,12 @@ def workspace(n: int) -> tuple:
             np.zeros((2, n)))
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def _inertia_times(m, x0, x1, x2, Ic, w0, w1, w2, v0, v1, v2):
     """A body's spatial inertia (mass m, com x, rotational inertia Ic about the com) times the
     motion [w; v]: [Ic w + x cross f; f], f = m (v - x cross w)."""
@@ -75,7 +117,7 @@ def _inertia_times(m, x0, x1, x2, Ic, w0, w1, w2, v0, v1, v2):
     return n0, n1, n2, f0, f1, f2
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
     """R[i] = rot[i] @ (rotation by q[i] about axis[i]) (Rodrigues, on tree_arrays' rot K, rot K^2)."""
     rot, rk, rk2 = tr[1], tr[8], tr[9]
@@ -86,7 +128,7 @@ def placements_nb(tr: tuple, q: np.ndarray, R: np.ndarray) -> None:
                 R[i, r, c] = rot[i, r, c] + s * rk[i, r, c] + t * rk2[i, r, c]
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: bool, mf: np.ndarray,
             tau: np.ndarray) -> None:
     """tau = H ddq + C dq (+ G if gravity), R from placements_nb; mf (n, 12) is scratch:
@@ -164,7 +206,7 @@ def rnea_nb(tr: tuple, R: np.ndarray, dq: np.ndarray, ddq: np.ndarray, gravity: 
             mf[lam, 5] += F2
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def crba_nb(tr: tuple, R: np.ndarray, cm: np.ndarray, cc: np.ndarray, H: np.ndarray) -> None:
     """H(q) (full, symmetric), R from placements_nb; cm (n,), cc (n, 12) scratch: the composite
     bodies' masses, centres of mass (3) and inertias about them (9), each in its joint's frame."""
@@ -232,7 +274,7 @@ def crba_nb(tr: tuple, R: np.ndarray, cm: np.ndarray, cc: np.ndarray, H: np.ndar
             cc[lam, 0], cc[lam, 1], cc[lam, 2] = z0, z1, z2
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def cholesky_solve_nb(H: np.ndarray, b: np.ndarray) -> None:
     """b = H^-1 b for symmetric positive definite H; H's lower triangle is overwritten by its
     Cholesky factor L (with 1/L_jj on the diagonal)."""
@@ -261,7 +303,7 @@ def cholesky_solve_nb(H: np.ndarray, b: np.ndarray) -> None:
         b[i] = s * H[i, i]
 
 
-@njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+@njit(cache=True, inline="always", error_model="numpy")
 def forward_dynamics_nb(tr: tuple, ws: tuple, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
                         ddq: np.ndarray) -> None:
     """ddq = H(q)^-1 (tau - C(q, dq) dq - G(q)), eq. (1) solved for the link accelerations."""
@@ -307,3 +349,27 @@ def forward_dynamics(tree: KinematicTree, q, dq, tau) -> np.ndarray:
     forward_dynamics_nb(tree_arrays(tree), workspace(n), np.ascontiguousarray(q, dtype=float),
                         np.ascontiguousarray(dq, dtype=float), np.ascontiguousarray(tau, dtype=float), ddq)
     return ddq
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_dynamics_rows_nb(tr, ws, q, dq, ddq, tau, h_ddq) -> None:
+    R, mf, cm, cc, H, vec = ws
+    n = q.shape[1]
+    for k in range(q.shape[0]):
+        placements_nb(tr, q[k], R)
+        rnea_nb(tr, R, dq[k], ddq[k], True, mf, tau[k])
+        crba_nb(tr, R, cm, cc, H)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += H[i, j] * ddq[k, j]
+            h_ddq[k, i] = s
+
+
+def inverse_dynamics_rows(tree: KinematicTree, q, dq, ddq) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (1)'s inverse dynamics along rows (k, n) of (q, dq, ddq): (H ddq + C dq + G, H ddq), Nm;
+    compiled (the feed-forward evaluates it on every point of a 10x oversampled trajectory)."""
+    q_, dq_, ddq_ = (np.ascontiguousarray(v, dtype=np.float64) for v in (q, dq, ddq))
+    tau, h_ddq = np.empty_like(q_), np.empty_like(q_)
+    _inverse_dynamics_rows_nb(tree_arrays(tree), workspace(tree.n_joints), q_, dq_, ddq_, tau, h_ddq)
+    return tau, h_ddq

@@ -7,20 +7,22 @@ A robot is a folder sim_plant/robots/NAME/ with robot.toml:
     # urdf_package = "example-robot-data"    #   a file of an installed Python package (its
     # urdf_path = "cmeel.prefix/share/..."   #   distribution's own file list finds it)
     gravity_m_s2 = [0.0, -9.8, 0.0]          # gravity in the URDF's base frame, m/s^2
-    transmission = "../../params/plant.toml" # the [motor], [joint], [encoder] tables of that file, or
+    transmission = "plant.toml" # the [motor], [joint], [encoder] tables of that file, or
     # [motor], [joint], [encoder] here, one number per joint (the fields and units of plant.toml)
 
 The rigid links come from the URDF through Pinocchio (fixed joints merged into their parent
 body); every moving joint must be a one-axis revolute joint (nq = nv = 1). The per-joint motor
 (eqs. 2-4) and transmission (eqs. 14-16 + damping) follow the joints in the URDF's order.
 
-`KinematicTree` holds what the compiled dynamics (sim_plant.narm.dynamics) need, extracted once
+`KinematicTree` holds what the compiled dynamics (sim_plant.dynamics) need, extracted once
 from the Pinocchio model: per joint the parent, the placement in the parent's frame, the axis,
 and the body's mass, centre of mass and inertia about it.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +33,7 @@ import pinocchio as pin
 
 from sim_plant.params import ArmJointParams, ArmMotorParams, EncoderParams, ParameterError
 
-ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
 _TRANSMISSION_SECTIONS = ("motor", "joint", "encoder")
 
@@ -65,7 +67,7 @@ class KinematicTree:
 class Robot:
     """A robot: its name, the URDF, the Pinocchio model, the constants, the per-joint drive."""
     name: str
-    urdf_path: Path
+    urdf_path: Path | None           # None: a model built in memory (sim_plant.paper_urdf.paper_robot)
     joint_names: tuple[str, ...]
     model: Any                      # pinocchio.Model (gravity set from robot.toml)
     tree: KinematicTree
@@ -76,6 +78,31 @@ class Robot:
     @property
     def n_joints(self) -> int:
         return self.tree.n_joints
+
+    def with_payload(self, payload_kg: float) -> "Robot":
+        """The robot with a point mass at the last link's centre of mass (its inertia about that
+        centre unchanged): what the robustness sweeps add to the plant and not to the model."""
+        if not (math.isfinite(payload_kg) and payload_kg >= 0.0):
+            raise ParameterError(f"payload_kg: {payload_kg!r} must be a non-negative number of kg")
+        if payload_kg == 0.0:
+            return self
+        mass = self.tree.mass_kg.copy()
+        mass[-1] += payload_kg
+        return dataclasses.replace(self, tree=dataclasses.replace(self.tree, mass_kg=mass))
+
+
+def robot_from_model(name: str, urdf_path: Path | None, model: Any, motor: ArmMotorParams,
+                     joint: ArmJointParams, encoder: EncoderParams) -> Robot:
+    """A Robot of a Pinocchio model (gravity set) and one drive per moving joint, checked."""
+    tree = extract_tree(model)
+    for sec_name, obj in (("motor", motor), ("joint", joint)):
+        for f, v in vars(obj).items():
+            if v.shape != (tree.n_joints,):
+                where = urdf_path.name if urdf_path else name
+                raise ParameterError(f"{sec_name}.{f}: expected {tree.n_joints} numbers (one per joint of "
+                                     f"{where}), got {v.tolist()}")
+    return Robot(name=name, urdf_path=urdf_path, joint_names=tuple(model.names[1:]), model=model, tree=tree,
+                 motor=motor, joint=joint, encoder=encoder)
 
 
 def _read_toml(path: Path) -> dict:
@@ -189,7 +216,6 @@ def load_robot(name_or_path: str | Path) -> Robot:
     urdf = _urdf_path(sec, path.parent)
     model = pin.buildModelFromUrdf(str(urdf))
     model.gravity = pin.Motion(_vector3("robot.gravity_m_s2", sec.get("gravity_m_s2")), np.zeros(3))
-    tree = extract_tree(model)
     if "transmission" in sec:
         if any(s in raw for s in _TRANSMISSION_SECTIONS):
             raise ParameterError("robot.transmission: give the file or the [motor]/[joint]/[encoder] tables, not both")
@@ -202,11 +228,4 @@ def load_robot(name_or_path: str | Path) -> Robot:
     motor = _section(ArmMotorParams, "motor", trans_raw["motor"])
     joint = _section(ArmJointParams, "joint", trans_raw["joint"])
     encoder = _section(EncoderParams, "encoder", trans_raw.get("encoder", {}))
-    for sec_name, obj in (("motor", motor), ("joint", joint)):
-        for f, v in vars(obj).items():
-            if v.shape != (tree.n_joints,):
-                raise ParameterError(f"{sec_name}.{f}: expected {tree.n_joints} numbers (one per joint of "
-                                     f"{urdf.name}), got {v.tolist()}")
-    return Robot(name=str(sec.get("name", path.parent.name)), urdf_path=urdf,
-                 joint_names=tuple(model.names[1:]), model=model, tree=tree, motor=motor, joint=joint,
-                 encoder=encoder)
+    return robot_from_model(str(sec.get("name", path.parent.name)), urdf, model, motor, joint, encoder)

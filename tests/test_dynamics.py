@@ -1,15 +1,16 @@
-"""The n-joint rigid-body terms (sim_plant.narm.dynamics, compiled) against Pinocchio's own
+"""The n-joint rigid-body terms (sim_plant.dynamics, compiled) against Pinocchio's own
 algorithms on the same URDF, for both shipped robots over random states; the paper's arm as a URDF
-against its written-out terms (sim_plant.rigid_body); the robot loader's checks."""
+against its written-out terms (sim_plant.reference.rigid_body); the planar two-joint form; the
+compiled inverse dynamics the feed-forward uses; the robot loader's checks."""
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from sim_plant import rigid_body
-from sim_plant.narm import dynamics, paper_urdf
-from sim_plant.narm.robot import ROBOTS_DIR, load_robot, shipped_robots
+from sim_plant.reference import rigid_body
+from sim_plant import dynamics, paper_urdf
+from sim_plant.robot import ROBOTS_DIR, load_robot, shipped_robots
 from sim_plant.params import ParameterError, load_plant_params
 
 TOL = 1e-9
@@ -108,3 +109,51 @@ def test_a_drive_with_the_wrong_number_of_joints_is_rejected_naming_the_field(tm
 def test_an_unknown_robot_name_is_rejected_listing_the_shipped_ones():
     with pytest.raises(ParameterError, match="ur5"):
         load_robot("no_such_robot")
+
+
+def test_the_planar_two_joint_form_is_chosen_for_the_paper_arm_alone():
+    c = dynamics.planar2_constants(load_robot("paper2link").tree)
+    lk = load_plant_params().links
+    assert c is not None and c.tolist() == [lk.mass_kg, lk.mass_kg, lk.length_m, lk.com_m, lk.com_m,
+                                            lk.inertia_kgm2, lk.inertia_kgm2, lk.gravity_m_s2]
+    assert dynamics.planar2_constants(load_robot("ur5").tree) is None
+
+
+def test_the_planar_two_joint_form_is_the_generic_forward_dynamics():
+    robot = load_robot("paper2link")
+    c = dynamics.planar2_constants(robot.tree)
+    for q, dq, _, tau in random_states(2):
+        got = dynamics.planar2_ddq.py_func(c, q[0], q[1], dq[0], dq[1], tau[0], tau[1])
+        np.testing.assert_allclose(got, dynamics.forward_dynamics(robot.tree, q, dq, tau), rtol=0, atol=TOL)
+
+
+@pytest.mark.parametrize("name", shipped_robots())
+def test_the_compiled_inverse_dynamics_along_rows_is_pinocchios(name):
+    robot = load_robot(name)
+    m, d = robot.model, robot.model.createData()
+    rows = list(random_states(robot.n_joints))
+    q, dq, ddq = (np.array([r[k] for r in rows]) for k in range(3))
+    tau, h_ddq = dynamics.inverse_dynamics_rows(robot.tree, q, dq, ddq)
+    for k in range(len(rows)):
+        np.testing.assert_allclose(tau[k], pin.rnea(m, d, q[k], dq[k], ddq[k]), rtol=0, atol=TOL)
+        h = pin.crba(m, d, q[k])
+        h = np.triu(h) + np.triu(h, 1).T
+        np.testing.assert_allclose(h_ddq[k], h @ ddq[k], rtol=0, atol=TOL)
+
+
+def test_a_payload_adds_its_mass_to_the_last_link_at_its_centre_of_mass():
+    robot = load_robot("ur5")
+    heavy = robot.with_payload(5.0)
+    assert heavy.tree.mass_kg[-1] == robot.tree.mass_kg[-1] + 5.0
+    np.testing.assert_array_equal(heavy.tree.mass_kg[:-1], robot.tree.mass_kg[:-1])
+    np.testing.assert_array_equal(heavy.tree.com_m, robot.tree.com_m)
+    assert robot.with_payload(0.0) is robot
+    with pytest.raises(ParameterError, match="payload_kg"):
+        robot.with_payload(-1.0)
+
+
+def test_the_paper_robot_of_plant_toml_is_the_shipped_paper2link():
+    a, b = paper_urdf.paper_robot(load_plant_params()), load_robot("paper2link")
+    for f in ("parent", "rot", "trans", "axis", "mass_kg", "com_m", "inertia_kgm2", "gravity_m_s2"):
+        np.testing.assert_array_equal(getattr(a.tree, f), getattr(b.tree, f), err_msg=f)
+    assert a.motor == b.motor and a.joint == b.joint and a.encoder == b.encoder
