@@ -42,7 +42,7 @@ bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, f
 sweep: firmware  ## robustness sweep on dask (default study: model errors, the six configurations and III.DOB): out/sweep/REPORT.md
 	$(PY) -m host sweep host/sweep/studies/default.toml --out out/sweep $(SWEEP_ARGS)
 
-hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN; ROBOT=ur5 (or paper2link): a URDF arm, one joint_fw per joint; HIL_ARGS="--plant-params F --control-params F"
+hil: firmware  ## the main job: Control I (full) and Control II (FF+PD+VS) over CAN; ROBOT=ur5 (default paper2link, the paper's arm from plant.toml; or a robot.toml path): one joint_fw per joint; HIL_ARGS="--plant-params F --control-params F"
 	$(PY) -m host hil $(if $(ROBOT),--robot $(ROBOT)) $(HIL_ARGS)
 
 hil-all: firmware  ## the HIL run with every configuration (the six of Sec. V and III.DOB)

@@ -42,8 +42,7 @@ def bench_plant(robot_name: str = "paper2link", q0_rad=None, t_end_s: float = 90
     advance_s = (time.perf_counter() - t0) / n_advance_calls
     steps = int(round(t_end_s / r.dt_s))
     return {"robot": robot_name, "joints": robot.n_joints,
-            "links": "planar two-joint form" if robot.n_joints == 2 and plant.kernel_args[0].ndim == 1
-            else "generic RNEA/CRBA",
+            "link_form": plant.link_form,
             "free_fall_q0_rad": q0.tolist(), "free_fall_sim_s": t_end_s, "free_fall_wall_s": r.wall_s,
             "realtime_factor": t_end_s / r.wall_s, "integration_steps": steps, "steps_per_s": steps / r.wall_s,
             # the thread's own CPU time: the factor on one core, without the time the shared

@@ -12,7 +12,7 @@ The links' eq. (1) comes in one of two forms, chosen from the robot's kinematic 
 plant is made (`link_model`), each compiled into the kernel by its type:
 - a planar chain of two revolute joints about parallel z axes, gravity in the plane along -y
   (the paper's arm): the written-out H, C, G of Spong et al., Sec. 7.4, from the tree's constants
-  (sim_plant.dynamics.planar2_ddq_nb), ~4x cheaper than the generic terms;
+  (sim_plant.dynamics.planar2_ddq), ~4x cheaper than the generic terms;
 - any other tree: RNEA/CRBA and a Cholesky solve (sim_plant.dynamics.forward_dynamics_nb).
 The two agree to ~1e-15 on the paper's arm (tests/test_plant_links.py), and the written-out form
 is, operation for operation, the former 2-link plant (sim_plant/reference/two_link.py, kept as the
@@ -431,6 +431,11 @@ class Plant(PlantReadings):
     @property
     def robot(self) -> Robot:
         return self._robot
+
+    @property
+    def link_form(self) -> str:
+        """Which form of eq. (1) the kernel runs: "planar2" (written out) or "tree" (RNEA/CRBA)."""
+        return "planar2" if isinstance(self._links, np.ndarray) else "tree"
 
     @property
     def kernel_args(self) -> tuple:

@@ -81,7 +81,9 @@ class Robot:
 
     def with_payload(self, payload_kg: float) -> "Robot":
         """The robot with a point mass at the last link's centre of mass (its inertia about that
-        centre unchanged): what the robustness sweeps add to the plant and not to the model."""
+        centre unchanged): what the robustness sweeps add to the plant and not to the model. Only
+        the kinematic tree, which the plant and the feed-forward read, carries it; `model` (the
+        Pinocchio model: the tests' reference, the URDF's effort limits) stays the URDF's."""
         if not (math.isfinite(payload_kg) and payload_kg >= 0.0):
             raise ParameterError(f"payload_kg: {payload_kg!r} must be a non-negative number of kg")
         if payload_kg == 0.0:
@@ -89,6 +91,27 @@ class Robot:
         mass = self.tree.mass_kg.copy()
         mass[-1] += payload_kg
         return dataclasses.replace(self, tree=dataclasses.replace(self.tree, mass_kg=mass))
+
+    def with_link_inertia(self, factor: float) -> "Robot":
+        """Every body's rotational inertia about its centre of mass times factor (the masses and
+        the centres unchanged): the sweeps' link-inertia model error. The tree only, as with_payload."""
+        if not (math.isfinite(factor) and factor > 0.0):
+            raise ParameterError(f"link inertia factor: {factor!r} must be a positive number")
+        return _scaled_inertia(self, factor)
+
+    def with_drive(self, motor: ArmMotorParams | None = None, joint: ArmJointParams | None = None,
+                   encoder: EncoderParams | None = None) -> "Robot":
+        """The robot with another drive (checked per joint as robot.toml's)."""
+        motor, joint, encoder = motor or self.motor, joint or self.joint, encoder or self.encoder
+        for sec_name, obj in (("motor", motor), ("joint", joint)):
+            for f, v in vars(obj).items():
+                if v.shape != (self.n_joints,):
+                    raise ParameterError(f"{sec_name}.{f}: expected {self.n_joints} numbers, got {v.tolist()}")
+        return dataclasses.replace(self, motor=motor, joint=joint, encoder=encoder)
+
+
+def _scaled_inertia(robot: "Robot", factor: float) -> "Robot":
+    return dataclasses.replace(robot, tree=dataclasses.replace(robot.tree, inertia_kgm2=robot.tree.inertia_kgm2 * factor))
 
 
 def robot_from_model(name: str, urdf_path: Path | None, model: Any, motor: ArmMotorParams,

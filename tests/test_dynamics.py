@@ -4,6 +4,7 @@ against its written-out terms (sim_plant.reference.rigid_body); the planar two-j
 compiled inverse dynamics the feed-forward uses; the robot loader's checks."""
 from __future__ import annotations
 
+import dataclasses
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -117,6 +118,38 @@ def test_the_planar_two_joint_form_is_chosen_for_the_paper_arm_alone():
     assert c is not None and c.tolist() == [lk.mass_kg, lk.mass_kg, lk.length_m, lk.com_m, lk.com_m,
                                             lk.inertia_kgm2, lk.inertia_kgm2, lk.gravity_m_s2]
     assert dynamics.planar2_constants(load_robot("ur5").tree) is None
+
+
+def _varied(tree, **arrays):
+    out = {}
+    for name, (index, value) in arrays.items():
+        a = getattr(tree, name).copy()
+        a[index] = value
+        out[name] = a
+    return dataclasses.replace(tree, **out)
+
+
+@pytest.mark.parametrize("change", [
+    {"com_m": ((1, 1), 0.05)},                 # a centre of mass off its link's x axis
+    {"gravity_m_s2": ((0,), 1.0)},             # gravity with an x component
+    {"axis": ((1, 2), -1.0)},                  # joint 2 turning about -z
+    {"rot": ((1, 0, 1), 0.1)},                 # joint 2's frame rotated
+    {"trans": ((1, 1), 0.1)},                  # joint 2 off link 1's x axis
+], ids=["com_off_axis", "gravity_x", "axis_minus_z", "rotated_frame", "joint_off_axis"])
+def test_a_chain_outside_the_planar_forms_assumptions_takes_the_generic_terms(change):
+    assert dynamics.planar2_constants(_varied(load_robot("paper2link").tree, **change)) is None
+
+
+def test_offsets_along_z_keep_the_planar_form_and_its_motion():
+    """z offsets of the centres of mass and of joint 2, and gravity's z part, do not enter the
+    z-axis dynamics: the planar form stays chosen and still equals the generic terms."""
+    tree = _varied(load_robot("paper2link").tree, com_m=((0, 2), 0.03), trans=((1, 2), -0.02))
+    tree = _varied(tree, gravity_m_s2=((2,), -1.5))
+    c = dynamics.planar2_constants(tree)
+    assert c is not None
+    for q, dq, _, tau in random_states(2):
+        got = dynamics.planar2_ddq.py_func(c, q[0], q[1], dq[0], dq[1], tau[0], tau[1])
+        np.testing.assert_allclose(got, dynamics.forward_dynamics(tree, q, dq, tau), rtol=0, atol=TOL)
 
 
 def test_the_planar_two_joint_form_is_the_generic_forward_dynamics():

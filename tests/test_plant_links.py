@@ -83,7 +83,8 @@ def test_the_closed_loop_on_the_paper_arm_is_the_former_plants_bit_for_bit(setup
 def test_the_batch_loop_on_the_former_kernel_is_the_same_loop_bit_for_bit(setup, ff):
     # the bench times both in one loop (host/sweep/bench.py): what it times must be the same run
     a = run_batch("II.FF+PD+VS", ff, setup.robot, setup.joints)
-    b = run_batch("II.FF+PD+VS", ff, setup.robot, setup.joints, reference_plant=setup.plant)
+    b = run_batch("II.FF+PD+VS", ff, setup.robot, setup.joints,
+                  plant_kernels=(two_link, two_link.kernel_args(setup.plant)))
     for f in ("q_rad", "theta_rad", "counts", "tau_cmd_nm", "joint_torque_nm"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
 

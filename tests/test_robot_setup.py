@@ -13,11 +13,12 @@ from host.__main__ import main
 from host.control.feedforward import compute_feedforward
 from host.control.params import load_joint_params
 from host.errors import ConfigError
+from host.loop.batch import run_batch
 from host.loop.closed_loop import MAIN_CONFIGS
 from host.loop.runs import CONTROLLERS, feedforward_for, load_setup, run_configs
 from host.paths import CONTROL_TOML, PLANT_TOML, ROBOTS
 from sim_plant.reference import rigid_body
-from sim_plant.robot import shipped_robots
+from sim_plant.robot import load_robot, shipped_robots
 
 SHORT_S = 1.3     # through the rise and into the hold of Fig. 6: every configuration's transient
 
@@ -43,10 +44,13 @@ def test_every_shipped_robot_keeps_all_of_its_configuration_in_its_folder():
     assert CONTROL_TOML.parent == PLANT_TOML.parent == ROBOTS / "paper2link"
 
 
-def test_the_paper_arm_by_name_is_the_default_setup(setup):
-    named = load_setup(robot="paper2link")
-    assert named.joints == setup.joints and named.robot.n_joints == 2
-    assert named.plant is not None and setup.plant is not None
+@pytest.mark.parametrize("how", ["paper2link", str(ROBOTS / "paper2link" / "robot.toml")])
+def test_the_paper_arm_by_name_or_robot_toml_is_the_default_setup(setup, how):
+    named = load_setup(robot=how)
+    assert named.joints == setup.joints and named.plant is not None
+    shipped = load_robot("paper2link")
+    for f in ("parent", "rot", "trans", "axis", "mass_kg", "com_m", "inertia_kgm2", "gravity_m_s2"):
+        np.testing.assert_array_equal(getattr(named.robot.tree, f), getattr(shipped.tree, f), err_msg=f)
 
 
 def test_the_feedforward_of_the_paper_arm_is_its_written_out_inverse_dynamics(setup, ff):
@@ -108,8 +112,20 @@ def test_ur5_closed_loop_tracks_the_trajectory_on_every_joint(ur5_setup, ur5_ff,
     assert np.all(np.isfinite(run.q_rad))
 
 
-def test_the_paper_arm_gets_the_same_driver_blocks_from_its_files_either_way(setup):
+def test_the_paper_arms_blocks_from_plant_toml_are_its_robots(setup):
+    # load_joint_params reads plant.toml's sections, load_setup the robot made of them
     assert load_joint_params() == setup.joints
+
+
+def test_the_batch_loop_runs_ur5_as_the_python_loop_bit_for_bit(ur5_setup, ur5_ff):
+    ff = _head(ur5_ff, 400)
+    a = run_batch("II.FF+PD+VS", ff, ur5_setup.robot, ur5_setup.joints)
+    b = run_configs(ur5_setup, ["II.FF+PD+VS"], ff=ff, controller_factory=CONTROLLERS["fixed"])["II.FF+PD+VS"]
+    assert a.stop == 0 and a.q_rad.shape == (400, 6)
+    for f in ("q_rad", "theta_rad", "counts", "tau_cmd_nm", "tau_obs_nm", "torsion_est_deg"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    heavy = run_batch("II.FF+PD+VS", ff, ur5_setup.robot, ur5_setup.joints, payload_kg=5.0)
+    assert not np.array_equal(heavy.q_rad, a.q_rad)          # the payload is in the plant
 
 
 def test_the_cli_runs_a_robot_by_name_and_names_the_shipped_ones_for_an_unknown_one(capsys):

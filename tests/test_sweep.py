@@ -12,7 +12,7 @@ import pytest
 
 from host.errors import ConfigError
 from host.loop.batch import run_batch
-from host.loop.runs import load_setup
+from host.loop.runs import feedforward_for, load_setup
 from tests.exclusive import cpu_heavy
 from host.sweep.design import PARAMETERS, expand
 from host.sweep.freefall import FreeFallTask, run_free_fall_task
@@ -110,14 +110,56 @@ def test_each_model_error_goes_where_the_docs_say():
     errors = {k: 0.0 for k in PARAMETERS} | {"fc_nm": 0.1, "k1_nm_per_deg": -0.2, "j_kgm2": 0.3,
                                                "link_inertia_kgm2": 0.25, "damping_nms_per_deg": -0.5}
     task = Task(dataclasses.replace(point, errors=errors), spec.configs, "deg", "equal", spec.thresholds)
-    setup, plant, model_plant, joints, payload = models_for(task)
+    setup, plant, model, joints, payload = models_for(task)
     for jp, nom in zip(joints, setup.joints):
         assert jp.fc_nm == pytest.approx(1.1 * nom.fc_nm) and jp.k1_nm_per_deg == pytest.approx(0.8 * nom.k1_nm_per_deg)
         assert jp.j_kgm2 == pytest.approx(1.3 * nom.j_kgm2) and jp.fs_nm == nom.fs_nm
-    assert plant.links == setup.plant.links and plant.motor == setup.plant.motor      # the plant is Table II ...
-    assert np.allclose(plant.joint.damping_nms_per_deg, 0.5 * setup.plant.joint.damping_nms_per_deg)  # ... but D
-    assert model_plant.links.inertia_kgm2 == pytest.approx(1.25 * setup.plant.links.inertia_kgm2)
+    nominal = setup.robot
+    # the plant is the nominal robot ... but for D
+    np.testing.assert_array_equal(plant.tree.inertia_kgm2, nominal.tree.inertia_kgm2)
+    assert plant.motor == nominal.motor
+    np.testing.assert_allclose(plant.joint.damping_nms_per_deg, 0.5 * nominal.joint.damping_nms_per_deg)
+    # the model's links are 25 % heavier in rotation, its masses and drive as the plant's
+    np.testing.assert_allclose(model.tree.inertia_kgm2, 1.25 * nominal.tree.inertia_kgm2)
+    np.testing.assert_array_equal(model.tree.mass_kg, nominal.tree.mass_kg)
     assert payload == 0.0
+
+
+UR5_SMALL = """
+[study]
+name = "ur5_small"
+seed = 3
+robot = "ur5"
+configs = ["II.FF+PD+VS"]
+gain_units = ["rad"]
+
+[[block]]
+name = "nominal"
+kind = "grid"
+factors = { inertia_error_rel = [0.0, 0.2], payload_kg = [0.0, 3.0] }
+"""
+
+
+def test_a_sweep_runs_on_ur5_with_a_row_column_per_joint():
+    spec = parse_spec(UR5_SMALL)
+    setup = load_setup(robot="ur5", gain_unit="rad")
+    tasks = tasks_for(spec, expand(spec, setup))
+    assert len(tasks) == 4 and all(t.n_joints == 6 for t in tasks)
+    with cpu_heavy():
+        nominal = run_task(tasks[0])[0]
+        heavy = run_task(tasks[1])[0]
+        m = run_batch("II.FF+PD+VS", feedforward_for(setup), setup.robot, setup.joints).metrics(
+            setup.traj.p.t_return_end_s)
+    # the nominal point's row holds the robot's own run, joint by joint
+    assert [nominal[f"rms_deg_j{i}"] for i in range(1, 7)] == m["rms_deg"]
+    assert nominal["rms_deg"] == max(m["rms_deg"]) and nominal["stop"] == 0
+    assert nominal["status"] == ("ok" if max(m["rms_deg"]) <= spec.thresholds.rms_deg else "breakdown")
+    assert heavy["payload_kg"] == 3.0 and heavy["rms_deg"] != nominal["rms_deg"]
+
+
+def test_the_paper_arms_own_choices_are_refused_for_another_robot():
+    with pytest.raises(ConfigError, match="mass_convention and \\[free_fall\\] are the paper's arm's"):
+        parse_spec(UR5_SMALL.replace('robot = "ur5"', 'robot = "ur5"\nmass_convention = "half"'))
 
 
 def test_the_nominal_point_is_the_papers_run(setup, ff):

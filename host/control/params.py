@@ -162,7 +162,8 @@ FW_MAX_DELAY = int(SPEC["actuation_delay_periods"].max)
 WIRE_TAU_MAX_NM = dbc.physical_range("TORQUE", "tau_cmd_nm")[1]   # what a TORQUE frame carries
 
 
-def _load_toml(path: Path) -> dict:
+def read_toml(path: Path) -> dict:
+    """A TOML file, or ConfigError naming it (missing, not TOML)."""
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
@@ -281,14 +282,6 @@ def validate_control(ctrl: dict, gain_unit: str | None = None, n_joints: int = N
             "driver.vel_bw_rad_s": bw, "driver.tau_max_nm": tau, "driver.actuation_delay_periods": delay}
 
 
-def _validate_plant(path: Path) -> None:
-    """plant.toml through sim_plant's own checks, its ParameterError as the host's ConfigError."""
-    try:
-        load_plant_params(path)
-    except ParameterError as exc:
-        raise ConfigError(str(exc)) from None
-
-
 def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
                       gain_unit: str | None = None) -> list[JointControlParams]:
     """Per-joint driver parameters from plant.toml (Table II) and control.toml (Table I + driver).
@@ -299,11 +292,22 @@ def load_joint_params(plant_toml: str | Path | None = None, control_toml: str | 
     one-line message naming the field and the allowed range.
     """
     plant_path = Path(plant_toml) if plant_toml else PLANT_TOML
-    _validate_plant(plant_path)
-    plant = _load_toml(plant_path)
-    ctrl = _load_toml(Path(control_toml) if control_toml else CONTROL_TOML)
-    c = validate_control(ctrl, gain_unit)
-    return joint_params_from(c, int(plant["encoder"]["counts_per_rev"]), plant["motor"], plant["joint"])
+    try:
+        plant = load_plant_params(plant_path)
+    except ParameterError as exc:
+        raise ConfigError(str(exc)) from None
+    return drive_joint_params(vars(plant.motor), vars(plant.joint), plant.encoder.counts_per_rev,
+                              control_toml if control_toml else CONTROL_TOML, gain_unit, n_joints=2)
+
+
+def drive_joint_params(mot: Mapping, jnt: Mapping, counts_per_rev: int, control_toml: str | Path,
+                       gain_unit: str | None = None, n_joints: int = 2) -> list[JointControlParams]:
+    """One driver block per joint of a robot's drive ([motor], [joint] fields, a sequence each;
+    the encoder's counts per revolution) and its control file's gains and driver settings, every
+    field checked against the firmware's ranges: the one path of every robot (load_joint_params
+    for the paper's arm from plant.toml, host.loop.runs.load_setup for any robot)."""
+    c = validate_control(read_toml(Path(control_toml)), gain_unit, n_joints=n_joints)
+    return joint_params_from(c, counts_per_rev, mot, jnt)
 
 
 def joint_params_from(c: dict, counts_per_rev: int, mot: Mapping, jnt: Mapping) -> list[JointControlParams]:

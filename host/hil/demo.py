@@ -20,7 +20,7 @@ import numpy as np
 from host.canbus.dbc import Mode
 from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
-from host.control.params import SPEC, load_joint_params
+from host.control.params import SPEC
 from host.errors import FlexjointError
 from host.hil.bus_drivers import LockstepBusDrivers
 from host.hil.driver_link import DriverLink, NodeError
@@ -29,8 +29,8 @@ from host.hil.procs import ProcessGroup
 from host.hil.rig import start_drivers
 from host.paths import JOINT_FW
 from host.loop.closed_loop import run_loop
+from host.loop.runs import load_setup
 from sim_plant.plant import Plant
-from sim_plant.robot import load_robot
 
 TAU_MAX_INDEX = SPEC["tau_max_nm"].index
 
@@ -39,10 +39,10 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, progress=None) 
     """joint_fw per node + the real plant in lockstep holding the start pose with PD."""
     if not JOINT_FW.exists():
         raise FileNotFoundError(f"{JOINT_FW} missing: make -C firmware/port/linux")
-    jparams = load_joint_params()
+    setup = load_setup()
+    jparams, robot = setup.joints, setup.robot
     ts, delay = jparams[0].ts_s, jparams[0].actuation_delay_periods
     q0 = np.radians([-90.0, 0.0])
-    robot = load_robot("paper2link")
     plant = Plant(robot, q0_rad=q0)
     # Compile the integrator before the drivers run: a first-call JIT pause inside the lockstep
     # loop would look like a dead bus.

@@ -39,7 +39,6 @@ from sim_plant.encoder import rad_to_count_nb
 from sim_plant.params import ParameterError
 import sim_plant.plant
 from sim_plant.plant import DEFAULT_DT_S, RAD2DEG, Plant, n_steps_of
-from sim_plant.reference import two_link
 from sim_plant.robot import Robot
 
 # jfw_inputs_t as int32 words: enc_count, pos_ref_q24, vel_ref_q22, tau_ff_q16, mode (uint8 in the
@@ -72,8 +71,8 @@ def library_path(lib_path=None) -> str:
 def _kernel(lib_path: str, kernels: ModuleType = sim_plant.plant):
     """The compiled loop for one library (compiled once per process: the C step's address is a
     constant of the machine code, so it is not cached on disk). `kernels`: the module whose
-    rk4_steps_nb and joint_torques_nb the loop steps (sim_plant.plant; the bench passes
-    sim_plant.reference.two_link to time the former 2-link kernel in the same loop)."""
+    rk4_steps_nb and joint_torques_nb the loop steps (sim_plant.plant; the bench passes the
+    former 2-link kernel to time it in the same loop)."""
     rk4_steps_nb, joint_torques_nb = kernels.rk4_steps_nb, kernels.joint_torques_nb
     ffi, lib = fw.load_library(lib_path)
     _check_layout(ffi)
@@ -184,12 +183,14 @@ class BatchResult:
 
 def run_batch(config: str, ff: FeedForward, robot: Robot, joints: list[JointControlParams],
               *, setpoints: Setpoints | None = None, payload_kg: float = 0.0,
-              limits: dict[str, float] | None = None, lib_path=None, reference_plant=None) -> BatchResult:
+              limits: dict[str, float] | None = None, lib_path=None,
+              plant_kernels: tuple[ModuleType, tuple] | None = None) -> BatchResult:
     """One configuration over the whole trajectory in the compiled loop on the fixed-point core;
     the same arguments (and the same records) as run_closed_loop with FixedJointController.
     payload_kg: a point mass at the last link's centre of mass, in the plant only (the model of
-    the controllers does not know it). reference_plant: the bench's side-by-side run on the former
-    2-link kernel (sim_plant.reference.two_link's PlantParams), never a study's."""
+    the controllers does not know it). plant_kernels: (a module with sim_plant.plant's
+    rk4_steps_nb and joint_torques_nb, its (links, pj, mount)) in place of the robot's Plant: how
+    the bench times the former 2-link kernel in this same loop (host/sweep/bench.py)."""
     sp = setpoints if setpoints is not None else setpoints_for(config, ff)
     ts, delay = check_common_timing(joints)
     nj = robot.n_joints
@@ -200,10 +201,7 @@ def run_batch(config: str, ff: FeedForward, robot: Robot, joints: list[JointCont
         plant = Plant(robot.with_payload(payload_kg), q0_rad=ff.q_r[0], dt_s=DEFAULT_DT_S)
     except ParameterError as e:
         raise ConfigError(str(e)) from None
-    if reference_plant is None:
-        kernels, (links, pj, mount) = sim_plant.plant, plant.kernel_args
-    else:
-        kernels, (links, pj, mount) = two_link, two_link.kernel_args(reference_plant, payload_kg)
+    kernels, (links, pj, mount) = plant_kernels if plant_kernels is not None else (sim_plant.plant, plant.kernel_args)
     loop, ffi, lib, joint_size = _kernel(library_path(lib_path), kernels)
     bufs = np.zeros(nj * joint_size, dtype=np.uint8)
     bad = ffi.new("int32_t *")

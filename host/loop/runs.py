@@ -19,12 +19,11 @@ import numpy as np
 from host.control import fw
 from host.control.feedforward import FeedForward, compute_feedforward
 from host.control.jointfw import JointController
-from host.control.params import (JointControlParams, TOML_KEY_OF_FIELD, _load_toml, joint_params_from,
-                                 load_joint_params, validate_control)
+from host.control.params import JointControlParams, TOML_KEY_OF_FIELD, drive_joint_params
 from host.control.trajectory import Trajectory, load_trajectory_params
 from host.errors import ConfigError
 from host.loop.closed_loop import CONFIGS, ControllerFactory, RunResult, run_closed_loop
-from host.paths import CONTROL_TOML
+from host.paths import ROBOTS
 from sim_plant.paper_urdf import paper_robot
 from sim_plant.params import ParameterError, PlantParams, load_plant_params
 from sim_plant.plant import FreeFallResult, free_fall
@@ -61,10 +60,23 @@ def paper_setup(plant: PlantParams, joints: list[JointControlParams], traj: Traj
 
 def control_toml_for(robot: str | Path) -> Path:
     """The control file of a robot: control.toml beside its robot.toml."""
-    path = (CONTROL_TOML if str(robot) == PAPER_ROBOT else robot_toml_path(robot).parent / "control.toml")
+    try:
+        path = robot_toml_path(robot).parent / "control.toml"
+    except ParameterError as e:
+        raise ConfigError(str(e)) from None
     if not path.is_file():
-        raise ConfigError(f"robot {robot!r}: no control parameters ({path}); pass --control-params")
+        raise ConfigError(f"robot {str(robot)!r}: no control parameters ({path}); pass --control-params")
     return path
+
+
+def is_paper_robot(robot: str | Path | None) -> bool:
+    """The paper's arm, by name or by its robot.toml: the robot made from plant.toml."""
+    if robot is None or str(robot) == PAPER_ROBOT:
+        return True
+    try:
+        return robot_toml_path(robot).resolve().parent == (ROBOTS / PAPER_ROBOT)
+    except ParameterError:
+        return False
 
 
 def load_setup(mass_convention: str | None = None, gain_unit: str | None = None,
@@ -72,29 +84,34 @@ def load_setup(mass_convention: str | None = None, gain_unit: str | None = None,
                robot: str | Path | None = None) -> StudySetup:
     """A robot with its control file; every field is checked here, before anything starts.
 
-    robot None or "paper2link": the paper's arm from plant.toml (default: the shipped Table II),
-    with the two ambiguous choices of the paper overridable (mass_convention, gain_unit). Another
-    shipped robot's name or a robot.toml path: the robot from its URDF and robot.toml, its drivers
-    and trajectory from the control.toml beside it (or control_toml)."""
-    if robot is None or str(robot) == PAPER_ROBOT:
-        plant = load_plant_params(plant_toml)
+    robot None or "paper2link" (or its robot.toml): the paper's arm from plant.toml (default: the
+    shipped Table II), with the two ambiguous choices of the paper overridable (mass_convention,
+    gain_unit). Another shipped robot's name or a robot.toml path: the robot from its URDF and
+    robot.toml. Either way its drivers and trajectory come from the control.toml beside its
+    robot.toml (or control_toml), through one loader."""
+    plant = None
+    if is_paper_robot(robot):
+        try:
+            plant = load_plant_params(plant_toml)
+        except ParameterError as e:
+            raise ConfigError(str(e)) from None
         if mass_convention is not None:
             plant = plant.with_overrides(links={"mass_convention": mass_convention})
-        joints = load_joint_params(plant_toml, control_toml, gain_unit=gain_unit)
-        check_against_firmware(joints)
-        return paper_setup(plant, joints, Trajectory(load_trajectory_params(control_toml)))
-    if plant_toml is not None or mass_convention is not None:
-        raise ConfigError("--robot brings its own plant (robot.toml): --plant-params and --mass-convention "
-                          "are the paper's arm's")
-    try:
-        r = load_robot(robot)
-    except ParameterError as e:
-        raise ConfigError(str(e)) from None
-    path = Path(control_toml) if control_toml else control_toml_for(robot)
-    c = validate_control(_load_toml(path), gain_unit, n_joints=r.n_joints)
-    joints = joint_params_from(c, r.encoder.counts_per_rev, vars(r.motor), vars(r.joint))
+        r = paper_robot(plant)
+    else:
+        if plant_toml is not None or mass_convention is not None:
+            raise ConfigError("--robot brings its own plant (robot.toml): --plant-params and --mass-convention "
+                              "are the paper's arm's")
+        try:
+            r = load_robot(robot)
+        except ParameterError as e:
+            raise ConfigError(str(e)) from None
+    path = Path(control_toml) if control_toml else control_toml_for(r.name if plant is not None else robot)
+    joints = drive_joint_params(vars(r.motor), vars(r.joint), r.encoder.counts_per_rev, path, gain_unit,
+                                n_joints=r.n_joints)
     check_against_firmware(joints)
-    return StudySetup(robot=r, joints=joints, traj=Trajectory(load_trajectory_params(path, n_joints=r.n_joints)))
+    return StudySetup(robot=r, joints=joints, traj=Trajectory(load_trajectory_params(path, n_joints=r.n_joints)),
+                      plant=plant)
 
 
 def check_against_firmware(joints: list[JointControlParams]) -> None:

@@ -16,6 +16,7 @@ from host.loop.closed_loop import CONFIGS, run_closed_loop
 from host.loop.runs import feedforward_for, load_setup
 from host.sweep.runner import dask_client, run_sweep, warm_up
 from host.sweep.spec import parse_spec
+from sim_plant.reference import two_link
 
 BENCH_SPEC = """
 [study]
@@ -46,15 +47,16 @@ def bench_loops(n_compiled: int = 60, n_python: int = 6, rounds: int = 3) -> dic
             run_batch(configs[i % len(configs)], ff, setup.robot, setup.joints, **kw)
         return n_compiled / (time.perf_counter() - t0)
 
+    former = (two_link, two_link.kernel_args(setup.plant))       # the former 2-link kernel, same loop
     run_batch(configs[0], ff, setup.robot, setup.joints)                                     # compile
-    run_batch(configs[0], ff, setup.robot, setup.joints, reference_plant=setup.plant)
+    run_batch(configs[0], ff, setup.robot, setup.joints, plant_kernels=former)
     new, ref = [], []
     for _ in range(rounds):
         new.append(rate())
-        ref.append(rate(reference_plant=setup.plant))
+        ref.append(rate(plant_kernels=former))
     same_as_reference = all(
         np.array_equal(getattr(run_batch(c, ff, setup.robot, setup.joints), a),
-                       getattr(run_batch(c, ff, setup.robot, setup.joints, reference_plant=setup.plant), a))
+                       getattr(run_batch(c, ff, setup.robot, setup.joints, plant_kernels=former), a))
         for c in configs for a in ("q_rad", "theta_rad", "counts", "tau_cmd_nm", "joint_torque_nm"))
     t0 = time.perf_counter()
     py_runs = [run_closed_loop(configs[i % len(configs)], ff, setup.robot, setup.joints,

@@ -331,13 +331,16 @@ def write_report(spec: SweepSpec, rows: list[dict], falls: list[dict], out: Path
     if tops:
         L += ["The parameter whose error hurts most (Monte Carlo, below): " + "; ".join(tops) + ".", ""]
     for u in units:
+        joints = sorted({int(k.rsplit("_j", 1)[1]) for r in nominal.values() for k in r
+                         if k.startswith("rms_deg_j")})
+        head = [f"RMS j{j}" for j in joints] + [f"final j{j}" for j in joints]
         L += [f"## Nominal model, gains per {u}", "",
-              "| configuration | RMS j1 | RMS j2 | final j1 | final j2 | status |", "|---|---|---|---|---|---|"]
+              "| configuration | " + " | ".join(head) + " | status |", "|---|" + "---|" * (len(head) + 1)]
         for c in CONFIGS:
             r = nominal.get((u, c))
             if r:
-                L.append(f"| {c} | {_fmt(r['rms_deg_j1'])} | {_fmt(r['rms_deg_j2'])} | {_fmt(r['final_deg_j1'])} "
-                         f"| {_fmt(r['final_deg_j2'])} | {r['status']} |")
+                cells = [_fmt(r[f"rms_deg_j{j}"]) for j in joints] + [_fmt(r[f"final_deg_j{j}"]) for j in joints]
+                L.append(f"| {c} | " + " | ".join(cells) + f" | {r['status']} |")
         L.append("")
     L += ["## How the runs ended", "", "Runs per status over the whole study (fault codes: jointfw.h's jfw_err_t):", ""]
     for u in units:

@@ -21,7 +21,7 @@ from typing import Callable, Iterator
 from distributed import Client, LocalCluster, as_completed
 
 from host.loop.batch import run_batch
-from host.loop.runs import feedforward_for, load_setup
+from host.loop.runs import feedforward_for, is_paper_robot, load_setup
 from host.sweep.design import expand
 from host.sweep.freefall import FreeFallTask, run_free_fall_task
 from host.sweep.model import run_task, tasks_for
@@ -121,7 +121,8 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int = 2, scheduler: str | Non
               fresh: bool = False, progress: Progress = print, client: Client | None = None) -> SweepSummary:
     """Every point of the spec not yet in out/results (and the free falls not yet in
     out/free_fall), on dask; the rows land in Parquet parts as they complete."""
-    setup = load_setup(mass_convention=spec.mass_convention)
+    paper = is_paper_robot(spec.robot)
+    setup = load_setup(mass_convention=spec.mass_convention if paper else None, robot=spec.robot)
     tasks = tasks_for(spec, expand(spec, setup))
     store = ResultStore(out / "results", key="task_id")
     store.claim(spec.fingerprint, fresh)

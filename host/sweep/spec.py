@@ -9,7 +9,8 @@ Layout (units in the names; host/sweep/studies/default.toml is the worked exampl
     seed = 20261215                      # every random draw follows from it
     configs = ["I.full", "II.FF+PD+VS"]  # or "all": the six of Sec. V and III.DOB (issue 11)
     gain_units = ["rad", "deg"]          # how Table I's gains are read: every point runs under each
-    mass_convention = "equal"            # the plant's, and the controllers' model of it
+    mass_convention = "equal"            # the plant's, and the controllers' model of it (paper2link only)
+    robot = "paper2link"                 # or "ur5", a shipped robot, or a robot.toml path
 
     [thresholds]                         # where a run counts as broken down
     rms_deg = 1.0                        # worst joint's link RMS error beyond this, deg
@@ -111,6 +112,7 @@ class SweepSpec:
     blocks: tuple[Block, ...]
     free_fall: FreeFallSpec | None = None
     source: str = field(default="", compare=False)     # the TOML text, for the results' fingerprint
+    robot: str = "paper2link"     # a shipped robot's name or a robot.toml path
 
     @property
     def fingerprint(self) -> str:
@@ -223,7 +225,7 @@ def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
         raise ConfigError(f"{origin}: not valid TOML ({e})") from None
     _unknown(raw, ("study", "thresholds", "block", "free_fall"), "")
     st = _table(raw, "study", "")
-    _unknown(st, ("name", "seed", "configs", "gain_units", "mass_convention"), "study.")
+    _unknown(st, ("name", "seed", "configs", "gain_units", "mass_convention", "robot"), "study.")
     name = st.get("name")
     if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
         raise ConfigError(f"study.name: expected a folder name, got {name!r}")
@@ -240,6 +242,12 @@ def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
     mass = st.get("mass_convention", "equal")
     if mass not in ("equal", "half"):
         raise ConfigError(f"study.mass_convention: {mass!r} is not one of 'equal', 'half'")
+    robot = st.get("robot", "paper2link")
+    if not isinstance(robot, str) or not robot:
+        raise ConfigError(f"study.robot: expected a shipped robot's name or a robot.toml path, got {robot!r}")
+    if robot != "paper2link" and ("mass_convention" in st or "free_fall" in raw):
+        raise ConfigError(f"study.robot = {robot!r}: mass_convention and [free_fall] are the paper's arm's "
+                          "(paper2link) only")
     th_raw = raw.get("thresholds", {})
     if not isinstance(th_raw, dict):
         raise ConfigError("thresholds: expected a TOML table [thresholds]")
@@ -258,7 +266,7 @@ def parse_spec(text: str, origin: str = "<spec>") -> SweepSpec:
         raise ConfigError("free_fall: expected a TOML table [free_fall]")
     ff = _free_fall(raw["free_fall"]) if "free_fall" in raw else None
     return SweepSpec(name=name, seed=seed, configs=tuple(configs), gain_units=tuple(units), mass_convention=mass,
-                     thresholds=th, blocks=blocks, free_fall=ff, source=text)
+                     thresholds=th, blocks=blocks, free_fall=ff, source=text, robot=robot)
 
 
 def load_spec(path: str | Path) -> SweepSpec:

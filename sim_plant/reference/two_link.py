@@ -52,14 +52,20 @@ from sim_plant.encoder import rad_to_count_nb
 from sim_plant.friction import friction_nb
 from sim_plant.hysteresis import joint_torque_nb, joint_torque_nm, x_rate_nb
 from sim_plant.params import FIXTURES, P_ETA, P_FIXTURE, P_GAMMA, P_J, P_M2, P_PSI, P_XI, PlantParams, pack
-# the substep criterion and the step count are the one plant's (the same functions, moved there)
-from sim_plant.plant import (DEFAULT_DT_S, MAX_SUBSTEPS, FreeFallResult, PlantReadings, joint_substeps_nb,
-                             n_steps_of)
+# the readings and the result record are the one plant's (data, not arithmetic); every kernel
+# below is the former plant's, frozen
+from sim_plant.plant import FreeFallResult, PlantReadings
 from sim_plant.reference.rigid_body import coriolis_nb, gravity_nb, inertia_nb
 
 RAD2DEG = 180.0 / math.pi
 N_STATE = 10
 IQ, IDQ, ITH, IDTH, IX = 0, 2, 4, 6, 8  # offsets of the per-joint pairs in y
+
+DEFAULT_DT_S = 1e-4
+SIGMOID_BAND = 6.0    # |gamma dtheta| below which the sigmoid (4) is not yet flat (tanh(3) = 0.995)
+SIGMOID_RES = 0.5     # max change of gamma dtheta per sub-step inside the band
+HYST_RES = 0.5        # max (local rate of eq. 16) x (sub-step)
+MAX_SUBSTEPS = 64
 
 
 
@@ -173,6 +179,26 @@ def _substeps_needed(p: np.ndarray, y0: np.ndarray, y1: np.ndarray, dt: float) -
 
 
 @njit(cache=True)
+def joint_substeps_nb(v0: float, v1: float, x0: float, x1: float, w0: float, w1: float, gamma: float,
+                      psi: float, xi: float, eta: float, dt: float) -> int:
+    """_substeps_needed's criterion for one joint (also the n-joint plant's, sim_plant.narm): motor
+    speeds v, hysteresis states x (deg) and torsion rates w = dtheta - dq (rad/s) at both ends."""
+    m = 1
+    if v0 * v1 <= 0.0 or min(abs(v0), abs(v1)) * gamma < SIGMOID_BAND:
+        mi = int(math.ceil(abs(v1 - v0) * gamma / SIGMOID_RES))
+        if mi > m:
+            m = mi
+    gain = eta * (abs(psi) + abs(xi))
+    for ax0, w in ((abs(x0), w0), (abs(x1), w1)):
+        ax = max(ax0, 1e-9)
+        rate = gain * ax ** (eta - 1.0) * abs(w) * RAD2DEG
+        mi = int(math.ceil(rate * dt / HYST_RES))
+        if mi > m:
+            m = mi
+    return m
+
+
+@njit(cache=True)
 def _rk4_steps(p: np.ndarray, y: np.ndarray, u1: float, u2: float, dt: float, n_steps: int,
                work: np.ndarray) -> bool:
     """n_steps of RK4 (sub-stepped where needed) with constant u, in place on y; work is
@@ -203,7 +229,11 @@ def _joint_torques(p: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return t1, t2
 
 
-_n_steps = n_steps_of
+def _n_steps(duration_s: float, dt_s: float) -> int:
+    n = round(duration_s / dt_s)
+    if n < 0 or abs(n * dt_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
+        raise ValueError(f"duration_s: {duration_s!r} must be a non-negative multiple of dt_s = {dt_s!r}")
+    return int(n)
 
 
 class Plant(PlantReadings):
