@@ -7,7 +7,7 @@ import dataclasses
 
 from host.control.params import load_joint_params
 from host.canbus import wire
-from host.control.fw import load_library, node_storage, params_to_c
+from host.control.fw import load_library, node_board, node_storage, params_to_c
 
 P = load_joint_params()[0]
 NODE = 3
@@ -49,10 +49,12 @@ def with_raw(name: str, data: bytes, signal: str, value: int) -> bytes:
 
 class Node:
     def __init__(self, node_id: int = NODE, paced: bool = False, period_us: int = TS_US, grouped: bool = False,
-                 storage=None):
+                 storage=None, board=None):
         """`storage`: an object with store(block) and load(block), each returning (jfw_err_t,
         detail), given to the node as its jfw_node_storage_t (None: the test answers STORE and
-        RESET_NODE itself, through store_done and boot, as a port with slow storage does)."""
+        RESET_NODE itself, through store_done and boot, as a port with slow storage does).
+        `board`: an object with encoder_read(k) -> count or None and torque_write(k, tau_q16),
+        the node's jfw_board_t (None: the encoder comes over the bus)."""
         self.ffi, self.lib = load_library()
         ffi = self.ffi
         self.id = node_id
@@ -65,6 +67,9 @@ class Node:
             self._storage = node_storage(ffi, self.lib, lambda ctx, b, d: call(storage.store, b, d),
                                          lambda ctx, b, d: call(storage.load, b, d))
             fields["storage"] = self._storage.struct
+        if board is not None:
+            self._board = node_board(ffi, board.encoder_read, board.torque_write)
+            fields["board"] = self._board.struct
         cfg = ffi.new("jfw_node_config_t *", fields)
         assert self.lib.jfw_node_init(self.n, cfg) == 0
         self._out = ffi.new("const jfw_frame_t **")

@@ -5,7 +5,9 @@
  *
  * Input: byte 0 bit 0 = paced, bit 1 = START right after boot (with the TOML parameters), bit 2
  * = layout 2 (lockstep), bit 3 = the port's storage in the configuration (STORE and RESET_NODE
- * served within jfw_node_rx), bit 4 = that storage fails.
+ * served within jfw_node_rx), bit 4 = that storage fails, bit 5 = a board (jfw_board_t: the
+ * encoder read from it, a count on two cycles of three; the torque written to it must be 0 in
+ * FAULT).
  * Then records, op = byte & 3:
  *   0: a frame: id (2 bytes LE, 0x000-0xFFFF: ids above 0x7FF must be rejected), len (0-255),
  *      fd flag, then min(len, 64) data bytes; the CRC byte is recomputed when the next byte's
@@ -114,6 +116,27 @@ static jfw_err_t fuzz_load(void *ctx, jfw_params_t *block, uint32_t *detail)
 
 static const jfw_node_storage_t FUZZ_STORAGE = {.store = fuzz_store, .load = fuzz_load, .ctx = NULL};
 
+/* The board when the input selects one (data[0] bit 5): counts of a slow ramp, none on every
+ * third cycle (a lost I/O link frame); the torque it is given is checked against the state. */
+static const jfw_node_t *board_node;
+
+static bool fuzz_encoder_read(void *ctx, uint32_t k, int32_t *count)
+{
+    (void)ctx;
+    *count = (int32_t)(k % 4096u);
+    return (k % 3u) != 2u;
+}
+
+static void fuzz_torque_write(void *ctx, uint32_t k, int32_t tau_cmd_q16)
+{
+    (void)ctx;
+    (void)k;
+    CHECK(jfw_node_state(board_node) != JFW_NODE_FAULT || tau_cmd_q16 == 0);
+}
+
+static const jfw_board_t FUZZ_BOARD = {.encoder_read = fuzz_encoder_read, .torque_write = fuzz_torque_write,
+                                       .ctx = NULL};
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
     if (size < 1) {
@@ -126,7 +149,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     storage_fails = (uint8_t)((data[0] & 16u) != 0u);
     const jfw_node_config_t cfg = {.node_id = 5, .paced = paced, .period_us = 1000, .clock_ns = NULL,
                                    .grouped = (uint8_t)(!paced && (data[0] & 4u) != 0u),
-                                   .storage = with_storage ? &FUZZ_STORAGE : NULL};
+                                   .storage = with_storage ? &FUZZ_STORAGE : NULL,
+                                   .board = (data[0] & 32u) != 0u ? &FUZZ_BOARD : NULL};
+    board_node = &node;
     CHECK(jfw_node_init(&node, &cfg) == JFW_OK);
     jfw_params_t block = JFW_TOML_DEFAULTS;
     jfw_params_defaults(&block);

@@ -174,6 +174,24 @@ typedef struct {
     void *ctx;
 } jfw_node_storage_t;
 
+/* The drive's own board: the encoder it reads and the power stage it drives, as an MCU port
+ * implements them with its timer-encoder and its PWM or current loop (the Linux port: over the
+ * plant I/O link, a second bus that is not the control bus). With a board the control bus carries
+ * no encoder: ENCODER frames are not this node's (not in jfw_node_rx_ids; rx_reject_count), a
+ * CYCLE's encoder slots and enc_valid bits are not read; the count of cycle k is read at its step
+ * (lockstep: the SYNC or CYCLE of k; paced: period k), range-checked as an ENCODER's content
+ * (203), and a cycle without one is bridged on the last count as a lost ENCODER is (deadline_misses;
+ * the encoder watchdog, 311). Both functions run within the node's calls and must not block. */
+typedef struct {
+    /* The count of cycle k: true and *count, or false (none for this cycle: an I/O link frame
+     * lost, an encoder error). */
+    bool (*encoder_read)(void *ctx, uint32_t k, int32_t *count);
+    /* The torque command of cycle k's step, Q16 Nm: 0 in FAULT and before the first step of a run
+     * (safe torque off). TORQUE on the control bus carries the same value, as telemetry. */
+    void (*torque_write)(void *ctx, uint32_t k, int32_t tau_cmd_q16);
+    void *ctx;
+} jfw_board_t;
+
 typedef struct {
     uint8_t node_id;         /* JFW_NODE_ID_MIN..MAX: CAN id = base + node_id */
     uint8_t paced;           /* 0: lockstep (one step per SYNC); 1: paced (jfw_node_period) */
@@ -188,6 +206,8 @@ typedef struct {
     const jfw_node_storage_t *storage;   /* optional (NULL: the port answers STORE and RESET_NODE
                                             through jfw_node_store_done and jfw_node_boot); kept
                                             as a pointer: *storage must outlive the node */
+    const jfw_board_t *board;   /* optional (NULL: the encoder arrives in ENCODER frames or CYCLE
+                                   slots, the torque leaves in TORQUE only); *board outlives the node */
 } jfw_node_config_t;
 
 typedef struct {
@@ -254,8 +274,9 @@ void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p);
 /* Zeroes the node, state BOOT, the parameter block the factory block of cfg
  * (jfw_node_params_defaults; START is refused until a block is booted). JFW_E_INPUT_NULL, or
  * JFW_E_INPUT_RANGE for a node id outside 1..127, a paced period of 0, or grouped other than
- * 0/1 or with paced (layout 2 is lockstep: its CYCLE is the step's trigger), or a storage
- * without both its store and its load (a request it could not serve would wait forever). */
+ * 0/1 or with paced (layout 2 is lockstep: its CYCLE is the step's trigger), a storage
+ * without both its store and its load (a request it could not serve would wait forever), or a
+ * board without both its encoder_read and its torque_write. */
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
 
 /* The CAN ids a node of this configuration receives (NMT, its layout's cyclic frames, its

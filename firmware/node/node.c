@@ -255,6 +255,10 @@ static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_
 
 static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
 {
+    const jfw_board_t *board = node->cfg.board;
+    if (board != NULL) {
+        board->torque_write(board->ctx, k, out->tau_cmd_q16);   /* the power stage first */
+    }
     if (node->cfg.grouped) {
         send_torque_slim(node, out, k);
         return;
@@ -343,6 +347,9 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
     if (cfg->storage != NULL && (cfg->storage->store == NULL || cfg->storage->load == NULL)) {
         return JFW_E_INPUT_RANGE;   /* the requests of the missing half would never be served */
     }
+    if (cfg->board != NULL && (cfg->board->encoder_read == NULL || cfg->board->torque_write == NULL)) {
+        return JFW_E_INPUT_RANGE;   /* a step needs both: its measurement and its actuator */
+    }
     *node = (jfw_node_t){0};
     node->cfg = *cfg;
     jfw_node_params_defaults(cfg, &node->params);
@@ -384,7 +391,7 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
     return JFW_OK;
 }
 
-static void periodic(jfw_node_t *node)
+void node_periodic(jfw_node_t *node)
 {
     if (node->now_us >= node->next_hb_us) {
         node_send_heartbeat(node);
@@ -407,42 +414,7 @@ void jfw_node_process(jfw_node_t *node, int64_t now_us)
         now_us - node->last_sync_us >= node->sync_timeout_us) {
         node_enter_fault(node, JFW_E_WATCHDOG_SYNC, node->k_last);
     }
-    periodic(node);
-}
-
-void jfw_node_period(jfw_node_t *node, int64_t now_us, int64_t late_us)
-{
-    if (node == NULL || !node->cfg.paced) {
-        return;
-    }
-    node->now_us = now_us;
-    /* A late period still runs exactly one step on the newest inputs (the port does not burst
-     * through the deadlines it missed). Lateness alone is no fault: what it breaks, stale inputs
-     * or a runaway, the watchdog and the limits catch. */
-    if (late_us > (int64_t)node->late_max_us) {
-        node->late_max_us = (uint16_t)(late_us > UINT16_MAX ? UINT16_MAX : late_us);
-    }
-    if (late_us > (int64_t)(node->cfg.period_us / 2u)) {
-        node_sat_inc(&node->deadline_misses);
-    }
-    /* Not before the first ENCODER and SETPOINT after START: a step on no measurement would
-     * start the PLL at angle 0 and see the first real count as a jump (a velocity-limit fault).
-     * The watchdog counts from then on too: before, no torque is commanded (no TORQUE frame),
-     * so a host that takes its time to start streaming is not a fault. */
-    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->have_enc && node->have_sp) {
-        node->wd_ticking = 1;
-    }
-    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->wd_ticking) {
-        jfw_err_t e = jfw_wd_tick(&node->joint);   /* one tick per period of the own clock */
-        if (e != JFW_OK) {
-            node_enter_fault(node, (int32_t)e, node->k_paced);
-        }
-    }
-    jfw_node_state_t s = jfw_node_state(node);
-    if ((s == JFW_NODE_OPERATIONAL && node->wd_ticking) || s == JFW_NODE_FAULT) {
-        node_control_step(node, node->k_paced++);
-    }
-    periodic(node);
+    node_periodic(node);
 }
 
 int64_t jfw_node_next_deadline_us(const jfw_node_t *node)

@@ -1,6 +1,7 @@
 /* node_cyclic.c - the cyclic streams: SYNC, ENCODER, SETPOINT (layout 1) and the group's CYCLE
  * (layout 2), each through E2E and the content checks, the inputs staged and the step run on the
- * SYNC (jfw_node.h "Receive"). */
+ * SYNC (jfw_node.h "Receive"), or on the port's period (paced); with a board (cfg.board) the
+ * encoder of each cycle read from it instead of the bus. */
 #include "node_priv.h"
 
 /* The SETPOINT's scales are the core's formats except the velocity (Q18 on the wire, Q22 in the
@@ -188,9 +189,14 @@ static bool sync_settle(jfw_node_t *node, const jfw_frame_t *f, rx_verdict_t rx,
     return true;
 }
 
+static void stage_encoder(jfw_node_t *node, int32_t count, uint16_t k_lo, uint32_t id);
+
 /* The step of an accepted SYNC / CYCLE of cycle_index. */
 static void sync_step(jfw_node_t *node, uint32_t cycle_index)
 {
+    if (node->cfg.board != NULL && jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        node_board_encoder(node, cycle_index);   /* the count of this cycle, from the board */
+    }
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
         /* the staged inputs of this cycle become the step's; a missing or stale one is bridged
          * on the last inputs that were fresh at a SYNC */
@@ -273,6 +279,16 @@ static void stage_encoder(jfw_node_t *node, int32_t count, uint16_t k_lo, uint32
         node->in.enc_count = count;
         node->in_enc = 1;
         (void)jfw_wd_feed(&node->joint, JFW_STREAM_ENCODER);
+    }
+}
+
+void node_board_encoder(jfw_node_t *node, uint32_t k)
+{
+    const jfw_board_t *board = node->cfg.board;
+    int32_t count = 0;
+    if (board->encoder_read(board->ctx, k, &count)) {
+        /* EMCY 203's detail 0 (no CAN id): the board's own encoder */
+        stage_encoder(node, count, (uint16_t)(k & K16_MASK), 0u);
     }
 }
 
@@ -378,7 +394,7 @@ void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f)
         const int32_t vel[GROUP_SLOTS] = {m.vel_ref_rad_s_1, m.vel_ref_rad_s_2, m.vel_ref_rad_s_3};
         const int32_t tau[GROUP_SLOTS] = {m.tau_ff_nm_1, m.tau_ff_nm_2, m.tau_ff_nm_3};
         const uint8_t mode[GROUP_SLOTS] = {m.mode_1, m.mode_2, m.mode_3};
-        if ((((uint32_t)m.enc_valid >> slot) & 1u) != 0u) {
+        if (node->cfg.board == NULL && (((uint32_t)m.enc_valid >> slot) & 1u) != 0u) {
             stage_encoder(node, count[slot], k_lo, f->can_id);
         }
         if ((((uint32_t)m.sp_valid >> slot) & 1u) != 0u) {
@@ -386,4 +402,43 @@ void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f)
         }
     }
     sync_step(node, m.cycle_index);
+}
+
+/* Paced: the step trigger is the port's own clock (jfw_node.h jfw_node_period). */
+void jfw_node_period(jfw_node_t *node, int64_t now_us, int64_t late_us)
+{
+    if (node == NULL || !node->cfg.paced) {
+        return;
+    }
+    node->now_us = now_us;
+    /* A late period still runs exactly one step on the newest inputs (the port does not burst
+     * through the deadlines it missed). Lateness alone is no fault: what it breaks, stale inputs
+     * or a runaway, the watchdog and the limits catch. */
+    if (late_us > (int64_t)node->late_max_us) {
+        node->late_max_us = (uint16_t)(late_us > UINT16_MAX ? UINT16_MAX : late_us);
+    }
+    if (late_us > (int64_t)(node->cfg.period_us / 2u)) {
+        node_sat_inc(&node->deadline_misses);
+    }
+    if (node->cfg.board != NULL && jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
+        node_board_encoder(node, node->k_paced);   /* this period's count, from the board */
+    }
+    /* Not before the first ENCODER and SETPOINT after START: a step on no measurement would
+     * start the PLL at angle 0 and see the first real count as a jump (a velocity-limit fault).
+     * The watchdog counts from then on too: before, no torque is commanded (no TORQUE frame),
+     * so a host that takes its time to start streaming is not a fault. */
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->have_enc && node->have_sp) {
+        node->wd_ticking = 1;
+    }
+    if (jfw_node_state(node) == JFW_NODE_OPERATIONAL && node->wd_ticking) {
+        jfw_err_t e = jfw_wd_tick(&node->joint);   /* one tick per period of the own clock */
+        if (e != JFW_OK) {
+            node_enter_fault(node, (int32_t)e, node->k_paced);
+        }
+    }
+    jfw_node_state_t s = jfw_node_state(node);
+    if ((s == JFW_NODE_OPERATIONAL && node->wd_ticking) || s == JFW_NODE_FAULT) {
+        node_control_step(node, node->k_paced++);
+    }
+    node_periodic(node);
 }

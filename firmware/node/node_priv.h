@@ -34,6 +34,8 @@ void node_set_state(jfw_node_t *node, jfw_node_state_t s);
 void node_enter_fault(jfw_node_t *node, int32_t code, uint32_t detail);
 /* One control period: jfw_step on the latest inputs and TORQUE (0 in FAULT). */
 void node_control_step(jfw_node_t *node, uint32_t k);
+/* The timers of jfw_node_process: HEARTBEAT, TELEMETRY when due. */
+void node_periodic(jfw_node_t *node);
 
 /* node_nmt.c: an NMT frame's data */
 void node_handle_nmt(jfw_node_t *node, const uint8_t *d, uint8_t len);
@@ -45,5 +47,7 @@ void node_on_sync(jfw_node_t *node, const jfw_frame_t *f);
 void node_on_encoder(jfw_node_t *node, const jfw_frame_t *f);
 void node_on_setpoint(jfw_node_t *node, const jfw_frame_t *f);
 void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f);
+/* With a board (cfg.board): cycle k's count read from it and staged as an ENCODER's content. */
+void node_board_encoder(jfw_node_t *node, uint32_t k);
 
 #endif /* JFW_NODE_PRIV_H */

@@ -22,7 +22,9 @@ int jfw_node_rx_ids(const jfw_node_config_t *cfg, uint32_t *ids, int max)
         all[count++] = FJ_CAN_CYCLE_FRAME_ID + group_index(cfg);
     } else {
         all[count++] = FJ_CAN_SYNC_FRAME_ID;
-        all[count++] = FJ_CAN_ENCODER_FRAME_ID + n;
+        if (cfg->board == NULL) {
+            all[count++] = FJ_CAN_ENCODER_FRAME_ID + n;   /* with a board the encoder is its own */
+        }
         all[count++] = FJ_CAN_SETPOINT_FRAME_ID + n;
     }
     all[count++] = FJ_CAN_PARAM_REQUEST_FRAME_ID + n;
@@ -71,7 +73,7 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
         node_sat_inc(&node->rx_rejects);   /* layout 1's streams: not this node's layout */
     } else if (id == FJ_CAN_SYNC_FRAME_ID) {
         node_on_sync(node, frame);
-    } else if (id == FJ_CAN_ENCODER_FRAME_ID + n) {
+    } else if (id == FJ_CAN_ENCODER_FRAME_ID + n && node->cfg.board == NULL) {
         node_on_encoder(node, frame);
     } else if (id == FJ_CAN_SETPOINT_FRAME_ID + n) {
         node_on_setpoint(node, frame);

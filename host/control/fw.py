@@ -225,6 +225,33 @@ def node_storage(ffi: FFI, lib, store: Callable, load: Callable) -> NodeStorage:
     return NodeStorage(ffi.new("jfw_node_storage_t *", {"store": callbacks[0], "load": callbacks[1]}), callbacks)
 
 
+@dataclasses.dataclass(frozen=True)
+class NodeBoard:
+    """A jfw_board_t (firmware/include/jfw_node.h) of Python callables: `struct` goes into
+    jfw_node_config_t.board; the object keeps the cffi callbacks alive, and must live as long as
+    the node."""
+    struct: object
+    callbacks: tuple
+
+
+def node_board(ffi: FFI, encoder_read: Callable[[int], int | None], torque_write: Callable[[int, int], None]
+               ) -> NodeBoard:
+    """A drive's board for the node (jfw_node.h jfw_board_t): encoder_read(k) -> the count of
+    cycle k or None (none for this cycle), torque_write(k, tau_cmd_q16). An exception inside one
+    cannot cross the C call: cffi prints it, a read counts as no count."""
+    def read(ctx, k, count) -> bool:
+        c = encoder_read(int(k))
+        if c is None:
+            return False
+        count[0] = int(c)
+        return True
+
+    callbacks = (ffi.callback("bool(void *, uint32_t, int32_t *)", read, error=False),
+                 ffi.callback("void(void *, uint32_t, int32_t)", lambda ctx, k, tau: torque_write(int(k), int(tau))))
+    return NodeBoard(ffi.new("jfw_board_t *", {"encoder_read": callbacks[0], "torque_write": callbacks[1]}),
+                     callbacks)
+
+
 def block_values(block) -> list[int]:
     """The micro-unit values of a jfw_params_t in index order."""
     return [int(getattr(block, name)) for name in C_PARAM_FIELDS]
