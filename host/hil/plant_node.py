@@ -73,8 +73,12 @@ class PlantNode:
     The plant waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
     it never got): otherwise the last torques are held, as a drive's latched command is."""
 
-    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False) -> None:
+    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False,
+                 io_link=None) -> None:
+        """io_link: the plant I/O link the drives' boards read their counts from (host/hil/io_link.py);
+        None: the counts go on the control bus (ENCODER frames, CYCLE's encoder slots)."""
         self.nodes = list(nodes)
+        self.io_link = io_link
         self.grouped = grouped        # layout 2: CYCLE per group, TORQUE_SLIM (firmware/dbc/README.md)
         self._groups = _GroupFrames(self.nodes) if grouped else None
         self._tq_name, tq_type = _TQ[grouped]
@@ -134,7 +138,7 @@ class PlantNode:
         if self._groups is not None:
             return self._groups.frames(k, c, counts, setpoints, sync)
         frames = []
-        for i, n in enumerate(self.nodes):
+        for i, n in enumerate(self.nodes if counts is not None else ()):
             cid = self._enc_id[n]
             frames.append(("ENCODER", n, cid, wire.pack_raw("ENCODER", (0, c, int(counts[i]), k16), cid)))
         if setpoints is not None:
@@ -210,11 +214,16 @@ class PlantNode:
         the nodes that did not answer SYNC(k)."""
         k16 = k & 0xFFFF
         k_tq = k & self._k_mask
+        if self.io_link is not None:
+            # the drives read their own encoders: the counts go on the plant I/O link, the
+            # control bus carries none
+            self.io_link.publish(k, dict(zip(self.nodes, counts)))
+            counts = None
         if self.injector is None and self._groups is None:
             # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
             c = self._next_counter()
             pack, send = wire.pack_raw, self._send
-            for i, n in enumerate(self.nodes):
+            for i, n in enumerate(self.nodes if counts is not None else ()):
                 cid = self._enc_id[n]
                 send(cid, pack("ENCODER", (0, c, int(counts[i]), k16), cid))
             if setpoints is not None:
@@ -312,18 +321,20 @@ class _GroupFrames:
 
     def packed(self, k: int, c: int, counts: Sequence[int],
                setpoints: Sequence[Sequence[int]] | None) -> list[tuple[int, int, bytes]]:
-        """(group, can_id, data) per group; without `setpoints` every sp_valid bit is clear.
-        WireRangeError for a value outside its signal's DBC range, as wire.pack_raw."""
+        """(group, can_id, data) per group; without `setpoints` every sp_valid bit is clear, without
+        `counts` (the drives read their own encoders) every enc_valid bit. WireRangeError for a
+        value outside its signal's DBC range, as wire.pack_raw."""
         out = []
         head = (c << self.s_ctr) | ((k & 0xFFFFFFFF) << self.s_k)
         for g, cid, members in self.groups:
             word, ev, spv = head, 0, 0
             for i, bit, (es, em, elo, ehi, ename), sp in members:
-                v = int(counts[i])
-                if not elo <= v <= ehi:
-                    raise WireRangeError(f"CYCLE.{ename} raw {v} outside [{elo}, {ehi}]")
-                word |= (v & em) << es
-                ev |= bit
+                if counts is not None:
+                    v = int(counts[i])
+                    if not elo <= v <= ehi:
+                        raise WireRangeError(f"CYCLE.{ename} raw {v} outside [{elo}, {ehi}]")
+                    word |= (v & em) << es
+                    ev |= bit
                 if setpoints is not None:
                     for v, (st, m, lo, hi, name) in zip(setpoints[i], sp):
                         if not lo <= v <= hi:

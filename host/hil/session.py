@@ -155,16 +155,19 @@ class RigSession:
     micro-units the in-process core gets); its CRC-32 is what the driver's HEARTBEAT must report
     before every START, so a driver that lost what was written (a reset, a second host) is found
     before it runs, not after. `grouped`: the cyclic frames in layout 2 (the drivers must be
-    started so too)."""
+    started so too). `io_link`: the drives read their encoders on their boards through this plant
+    I/O link (host/hil/io_link.py) and the control bus carries no count."""
 
     def __init__(self, setup: StudySetup, open_transport: OpenTransport, nodes: Sequence[int] | None = None,
                  check: Callable[[], None] = _no_check, progress: Progress = print,
                  timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None,
-                 mode: str = "lockstep", plant_factory: PlantFactory | None = None, grouped: bool = False) -> None:
+                 mode: str = "lockstep", plant_factory: PlantFactory | None = None, grouped: bool = False,
+                 io_link=None) -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
         if grouped and mode != "lockstep":
             raise ConfigError("layout 2 (grouped) is lockstep only: its CYCLE is the step's trigger")
         self.grouped = grouped
+        self.io_link = io_link      # the drives' plant I/O link (host/hil/io_link.py), None: counts on the bus
         self.nodes = tuple(nodes_for(len(setup.joints)) if nodes is None else nodes)[:len(setup.joints)]
         if len(self.nodes) != len(setup.joints):
             raise ConfigError(f"{len(setup.joints)} joints, {len(self.nodes)} nodes")
@@ -255,7 +258,7 @@ class RigSession:
         ts, delay = check_common_timing(self.setup.joints)
         plant = plant if plant is not None else self.make_plant(ff.q_r[0])
         pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes, self.grouped)), self.nodes, injector=injector,
-                          grouped=self.grouped)
+                          grouped=self.grouped, io_link=self.io_link)
         if mode == "lockstep":
             drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None
             def report(k: int, total: int, wall: float) -> None:

@@ -40,7 +40,8 @@ class VirtualDriver:
 
     def __init__(self, node_id: int, params: JointControlParams | None = None,
                  limits: Mapping[str, float] | None = None, clock_us: Callable[[], int] = monotonic_us,
-                 lib_path=None, grouped: bool = False, telemetry_period_us: int = 0, storage: bool = True) -> None:
+                 lib_path=None, grouped: bool = False, telemetry_period_us: int = 0, storage: bool = True,
+                 board=None) -> None:
         self.ffi, self.lib = fw.load_library(lib_path)
         ffi, lib = self.ffi, self.lib
         self.node_id, self.clock_us = node_id, clock_us
@@ -48,10 +49,14 @@ class VirtualDriver:
         # storage=False: none in the configuration, STORE and RESET_NODE stay pending for the
         # caller to see (the PIL's recorder refuses them: the image has no storage)
         self._storage = fw.node_storage(ffi, lib, self._store_block, self._load_block) if storage else None
+        # board: the drive's encoder and power stage on the plant I/O link (host/hil/io_link.py);
+        # None: the encoder comes over the control bus
+        self._board = fw.node_board(ffi, board.encoder_read, board.torque_write) if board is not None else None
         cfg = ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": 0, "period_us": 0,
                                                "grouped": 1 if grouped else 0,
                                                "telemetry_period_us": telemetry_period_us,
-                                               "storage": self._storage.struct if storage else ffi.NULL})
+                                               "storage": self._storage.struct if storage else ffi.NULL,
+                                               "board": self._board.struct if board is not None else ffi.NULL})
         err = lib.jfw_node_init(self.node, cfg)
         if err != 0:
             raise ConfigError(f"virtual driver {node_id}: jfw_node_init: {fw.error_for(int(err))}")

@@ -1,0 +1,68 @@
+"""The robot's bus as a robot has it, in memory: each drive reads its encoder on its own board
+through the plant I/O link (host/hil/io_link.py), the control bus carries the master's cycle and
+the drives' answers only. The lockstep run stays bit for bit the in-process loop, in both
+layouts; the link's loss trips the encoder watchdog as a lost ENCODER stream does."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from host.canbus import wire
+from host.canbus.transport import MemoryBus
+from host.canbus.wire import DriverState, NmtCommand
+from host.control.fw import FixedJointController
+from host.hil.io_link import MemoryIoLink
+from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
+from host.hil.virtual import VirtualDriver
+from host.loop.closed_loop import setpoints_for
+
+CYCLES = 800        # through the rise of Fig. 6's trajectory (t < 1.1 s)
+
+
+def _session(setup, grouped: bool, link: MemoryIoLink):
+    bus = MemoryBus(record=True)
+    nodes = nodes_for(len(setup.joints))
+    drivers = [VirtualDriver(n, grouped=grouped, board=link.board(n)) for n in nodes]
+    for d in drivers:
+        bus.attach(d)
+    s = RigSession(setup, bus.endpoint, nodes, progress=lambda m: None, grouped=grouped, io_link=link)
+    s.configure()
+    s.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    return bus, drivers, s
+
+
+@pytest.mark.parametrize("grouped", [False, True], ids=["layout1", "layout2"])
+def test_a_run_with_the_encoders_on_the_boards_is_the_in_process_loop_bit_for_bit(setup, ff, grouped):
+    link = MemoryIoLink()
+    bus, drivers, session = _session(setup, grouped, link)
+    config = "II.FF+PD+VS"
+    sp = quantized_setpoints(setpoints_for(config, ff)).first(CYCLES)
+    run = session.run(config, ff, sp, "lockstep")
+    ref = in_process_reference(config, ff, setup, sp, FixedJointController)
+    assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
+    assert np.array_equal(run.result.q_rad, ref.q_rad)
+    # the control bus carried no count: no ENCODER frame, every CYCLE's enc_valid clear
+    sent = [wire.split_id(cid)[0].DBC_NAME for cid, _, _ in bus.frames]
+    assert "ENCODER" not in sent
+    cycles = [wire.decode(cid, d)[1] for cid, d, _ in bus.frames if wire.split_id(cid)[0].DBC_NAME == "CYCLE"]
+    assert (len(cycles) == CYCLES) == grouped and all(int(m.enc_valid) == 0 for m in cycles)
+    # every step read its board and wrote the torque the bus's TORQUE carried
+    assert link.lost == 0 and link.reads == CYCLES * len(drivers)
+    for i, n in enumerate(session.nodes):
+        k, tau = link.torques[n]
+        assert k == CYCLES - 1 and tau == round(run.result.tau_cmd_nm[-1, i] * 65536)
+
+
+def test_a_drive_whose_io_link_goes_silent_faults_on_its_encoder_watchdog(setup, ff):
+    stop_at = 300
+    link = MemoryIoLink(drop=lambda node, k: node == 2 and k >= stop_at)
+    bus, drivers, session = _session(setup, False, link)
+    sp = quantized_setpoints(setpoints_for("I.full", ff)).first(stop_at + 40)
+    run = session.run("I.full", ff, sp, "lockstep")
+    codes = [(e["node"], e["code"]) for e in run.plant["emcy"]]
+    assert codes == [(2, 311)]
+    k_fault = next(e["k"] for e in run.plant["emcy"] if e["code"] == 311)
+    wd = int(drivers[1].node.params.wd_encoder_timeout_periods) // 1_000_000     # the block's, in periods
+    assert stop_at < k_fault <= stop_at + wd + 1
+    assert drivers[1].state == DriverState.FAULT and drivers[0].state == DriverState.OPERATIONAL
+    assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 1] == 0.0)     # safe torque off from then on
