@@ -115,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
                         "(layout 2: one CYCLE per group of 3 joints and a slim TORQUE_SLIM per joint, lockstep only; "
                         "firmware/dbc/README.md); default: %(default)s")
+    h.add_argument("--io-iface", metavar="IFACE", default=None,
+                   help="each drive reads its encoder on its own board, over the plant I/O link on IFACE "
+                        "(vcan1 inside User Mode Linux; firmware/dbc/plant_io.dbc), and the control bus carries "
+                        "no count, as a robot's bus; default: the counts on the control bus (lockstep only)")
     h.add_argument("--cycles", type=int, default=None, metavar="N",
                    help="run only the first N periods of each configuration (a short run; default: the whole trajectory)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)

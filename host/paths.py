@@ -11,6 +11,7 @@ JOINT_FW = FW_BIN / "joint_fw"
 CAN_LOG = FW_BIN / "can_log"
 PINGPONG = FW_BIN / "can_pingpong"
 DBC = FIRMWARE / "dbc" / "flexjoint.dbc"
+IO_DBC = FIRMWARE / "dbc" / "plant_io.dbc"     # the plant I/O link, a bus of its own
 PARAMS_DEF = FIRMWARE / "include" / "jfw_params.def"
 ROBOTS = REPO / "sim_plant" / "robots"   # one folder per robot: robot.toml, its plant and control files
 CONTROL_TOML = ROBOTS / "paper2link" / "control.toml"

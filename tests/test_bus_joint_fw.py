@@ -25,6 +25,7 @@ from host.hil.demo import lockstep_demo
 from host.hil.driver_link import DriverLink, NodeError, open_bus, recv, send
 from host.hil.params_file import params_file_text
 from host.hil.plant_node import PlantNode
+from host.hil.rig import run_inside
 from host.control.params import block_crc32
 
 REPO = Path(__file__).resolve().parent.parent
@@ -522,6 +523,21 @@ def test_inside_two_drivers_and_the_plant_run_in_lockstep():
     assert 7 <= res["frames_per_cycle"] < 8       # 7 per cycle plus heartbeats and telemetry
 
 
+@inside
+@pytest.mark.parametrize("grouped", [False, True], ids=["layout1", "layout2"])
+def test_inside_the_drives_read_their_encoders_over_the_plant_io_link_bit_for_bit(fw, tmp_path, grouped):
+    """joint_fw --io-iface: each drive reads its count of each cycle on its board, over the plant
+    I/O link (vcan1 inside the bus), and writes its torque there; the control bus carries no count,
+    and the run is the in-process loop's bit for bit."""
+    m = run_inside(["II.FF+PD+VS"], IFACE, tmp_path, cycles=400, progress=lambda s: None, grouped=grouped,
+                   io_iface="vcan1")
+    assert m["hil_vs_in_process"]["II.FF+PD+VS"]["bit_identical"] and "plant I/O link vcan1" in m["encoder"]
+    ids = {int(line.split()[2].split("#")[0], 16) for line in (tmp_path / "can.log").read_text().splitlines()}
+    assert not ids & {wire.can_id(wire.Encoder, n) for n in (1, 2)}          # no count on the control bus
+    assert wire.can_id(wire.Cycle, 1) in ids if grouped else wire.can_id(wire.Sync) in ids
+    assert "0 steps without a count" in (tmp_path / "joint_fw_node1.log").read_text()
+
+
 @pytest.mark.hil
 @pytest.mark.uml
 @pytest.mark.via_bus
@@ -532,6 +548,8 @@ def test_inside_tests_pass_on_the_bus(fw):
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
     # the tests marked on_bus here (what the conftest deselected outside), each of them run and passed
-    n_on_bus = sum(1 for f in globals().values()
+    def instances(f) -> int:        # a parametrized test runs once per parameter set
+        return max(1, sum(len(m.args[1]) for m in f.pytestmark if m.name == "parametrize"))
+    n_on_bus = sum(instances(f) for f in globals().values()
                    if callable(f) and any(m.name == "on_bus" for m in getattr(f, "pytestmark", [])))
     assert n_on_bus >= 10 and f"{n_on_bus} passed" in text, text

@@ -11,7 +11,7 @@ from host.canbus import wire
 from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
-from host.hil.io_link import MemoryIoLink
+from host.hil.io_link import MemoryIoLink, io_can_id, io_database, pack_io
 from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.loop.closed_loop import setpoints_for
@@ -66,3 +66,16 @@ def test_a_drive_whose_io_link_goes_silent_faults_on_its_encoder_watchdog(setup,
     assert stop_at < k_fault <= stop_at + wd + 1
     assert drivers[1].state == DriverState.FAULT and drivers[0].state == DriverState.OPERATIONAL
     assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 1] == 0.0)     # safe torque off from then on
+
+
+@pytest.mark.parametrize("name", ["IO_ENCODER", "IO_TORQUE"])
+@pytest.mark.parametrize("value, k", [(0, 0), (-5, 7), (2**31 - 1, 2**32 - 1), (-(2**31), 123456)])
+def test_the_io_links_frames_are_the_dbcs_byte_for_byte(name, value, k):
+    """plant_io.dbc is the one description of the link: the plant's struct packing (its hot path)
+    and the C port's generated code (board_io.c) both hold to cantools' encoding of it."""
+    msg = io_database().get_message_by_name(name)
+    sig = "enc_count" if name == "IO_ENCODER" else "tau_cmd_nm"
+    phys = value if name == "IO_ENCODER" else value * msg.get_signal_by_name(sig).scale
+    assert pack_io(value, k) == msg.encode({sig: phys, "cycle_index": k}, scaling=True, strict=False)
+    assert msg.length == 8 and not msg.is_fd
+    assert io_can_id(name, 3) == msg.frame_id + 3

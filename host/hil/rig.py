@@ -43,6 +43,7 @@ from host.control.fw import FixedJointController
 from host.control.params import JointControlParams
 from host.errors import BusError, ConfigError, RealtimeBudgetExceeded, RigError
 from host.hil import bus, ping
+from host.hil.io_link import SocketIoLink
 from host.hil.params_file import params_file_text
 from host.hil.plots import plot_hil_vs_inprocess
 from host.hil.procs import Child, ProcessGroup
@@ -62,10 +63,11 @@ LOGGER = "can logger"
 
 def start_drivers(pg: ProcessGroup, iface: str, folder: Path, joints: Sequence[JointControlParams],
                   mode: str = "lockstep", limits: Mapping[str, float] | None = None,
-                  nodes: Sequence[int] = NODES, grouped: bool = False) -> dict[int, Child]:
+                  nodes: Sequence[int] = NODES, grouped: bool = False, io_iface: str | None = None) -> dict[int, Child]:
     """One joint_fw per joint (node i drives joint i): its parameter file folder/node<N>.params
     (with `limits`, units as the field names say), its output in folder/joint_fw_node<N>.log;
-    `grouped`: layout 2 of the cyclic wire."""
+    `grouped`: layout 2 of the cyclic wire; `io_iface`: each drive reads its encoder on its board
+    over the plant I/O link on that interface (joint_fw --io-iface)."""
     children = {}
     for node, jp in zip(nodes, joints):
         pf = folder / f"node{node}.params"
@@ -75,6 +77,8 @@ def start_drivers(pg: ProcessGroup, iface: str, folder: Path, joints: Sequence[J
             argv.append("--paced")
         if grouped:
             argv.append("--grouped")
+        if io_iface is not None:
+            argv += ["--io-iface", io_iface]
         children[node] = pg.start(f"joint_fw node {node}", argv, log_path=folder / f"joint_fw_node{node}.log")
     return children
 
@@ -104,7 +108,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                on_cycle: Callable[[int, ProcessGroup], None] | None = None,
                plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
                setup: StudySetup | None = None, plant_factory: PlantFactory | None = None,
-               grouped: bool = False, pingpong: bool = False, robot: str | Path | None = None) -> dict:
+               grouped: bool = False, pingpong: bool = False, robot: str | Path | None = None,
+               io_iface: str | None = None) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
@@ -114,7 +119,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     (sim_plant/robots/NAME) or a robot.toml, with its control file (`control_toml`, default the
     robot's own; default robot: the paper's arm from `plant_toml`). `setup` and `plant_factory`
     (q0 -> a plant with session.HilPlant's interface) replace what the files give; the in-process
-    reference runs on a plant of the same factory. `grouped`: layout 2
+    reference runs on a plant of the same factory. `io_iface`: the drives read their encoders on
+    their boards over the plant I/O link on that interface (host/hil/io_link.py), the control bus
+    carries no count. `grouped`: layout 2
     of the cyclic wire (lockstep). `pingpong`: after the runs, the C-to-C round trips on the same
     bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
     if not JOINT_FW.exists():
@@ -130,13 +137,15 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     failed: str | None = None
     n_params = 0
     t_start = time.perf_counter()
+    io_link = None
     with ProcessGroup() as pg:
         logf = open(log, "wb")
         try:
             start_logger(pg, iface, logf)
-            start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes, grouped=grouped)
+            start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes, grouped=grouped, io_iface=io_iface)
+            io_link = SocketIoLink(io_iface, nodes) if io_iface is not None else None
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), nodes, pg.check_alive, progress, mode=mode,
-                                 plant_factory=make_plant, grouped=grouped)
+                                 plant_factory=make_plant, grouped=grouped, io_link=io_link)
             n_params = session.configure()
             for config in configs:
                 sp = _setpoints(config, ff, cycles)
@@ -165,6 +174,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         finally:
             log_status = stop_logger(pg)
             logf.close()
+            if io_link is not None:
+                io_link.close()
     periods_run = sum(r.result.t_s.size for r in hil.values())
     if failed is not None:
         metrics = build_failed_metrics(setup, hil, log, periods_run, mode, n_params, time.perf_counter() - t_start, failed)
@@ -186,6 +197,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     metrics = build_metrics(setup, hil, identical, log, periods_run, mode, n_params, time.perf_counter() - t_start,
                             "grouped" if grouped else "per_joint")
     metrics["robot"] = setup.robot.name
+    metrics["encoder"] = (f"each drive's board, over the plant I/O link {io_iface} (no count on the control bus)"
+                          if io_iface is not None else "on the control bus")
     if pingpong:
         # the bus's own C-to-C rate, same bus and same machine load as the runs just done
         rates = ping.pingpong_rates(iface)
@@ -392,7 +405,8 @@ def main_hil(args) -> int:
     if args.inside_bus:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
                    plant_toml=args.plant_params, control_toml=args.control_params,
-                   grouped=args.layout == "grouped", pingpong=True, robot=args.robot, cycles=args.cycles)
+                   grouped=args.layout == "grouped", pingpong=True, robot=args.robot, cycles=args.cycles,
+                   io_iface=args.io_iface)
         return 0
     if args.cycles is not None and args.cycles < 1:
         raise ConfigError(f"--cycles: {args.cycles}; allowed: 1 or more periods")
@@ -402,6 +416,9 @@ def main_hil(args) -> int:
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     if args.layout == "grouped" and args.mode != "lockstep":
         raise ConfigError("--layout grouped is lockstep only (its CYCLE paces the drivers' steps)")
+    if args.io_iface is not None and args.mode != "lockstep":
+        raise ConfigError("--io-iface is lockstep only for now (a paced plant would have to stream the counts "
+                          "on its own clock)")
     argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
             "--mode", args.mode, "--layout", args.layout] + (["--all"] if args.all else [])
     for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):
@@ -411,6 +428,8 @@ def main_hil(args) -> int:
         argv += ["--robot", str(Path(args.robot).resolve()) if Path(args.robot).suffix == ".toml" else args.robot]
     if args.cycles is not None:
         argv += ["--cycles", str(args.cycles)]
+    if args.io_iface is not None:
+        argv += ["--io-iface", args.io_iface]
     try:
         res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO),
                              prepare=argv + ["--compile-only"])

@@ -12,6 +12,7 @@ BUILD   ?= $(ROOT)/firmware/build
 GEN     := $(BUILD)/gen
 BIN     := $(BUILD)/linux
 DBC     := $(ROOT)/firmware/dbc/flexjoint.dbc
+IO_DBC  := $(ROOT)/firmware/dbc/plant_io.dbc
 CORE    := $(ROOT)/firmware/core
 NODE    := $(ROOT)/firmware/node
 INC     := $(ROOT)/firmware/include
@@ -27,7 +28,7 @@ LDFLAGS += -Wl,--gc-sections
 .PHONY: all gen clean
 all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw $(BIN)/can_log $(BIN)/clock_check
 
-gen: $(GEN)/fj_can.c
+gen: $(GEN)/fj_can.c $(GEN)/fj_io.c
 
 # Every output is written under a temporary name and renamed: two makes at once (parallel test
 # workers) then never see or link a half-written file.
@@ -36,6 +37,17 @@ $(GEN)/fj_can.c $(GEN)/fj_can.h &: $(DBC)
 	tmp=$$(mktemp -d $(GEN)/.gen.XXXXXX) && \
 	$(PYTHON) -m cantools generate_c_source --no-floating-point-numbers --database-name fj_can -o $$tmp $(DBC) && \
 	mv -f $$tmp/fj_can.h $(GEN)/fj_can.h && mv -f $$tmp/fj_can.c $(GEN)/fj_can.c && rmdir $$tmp
+
+# the plant I/O link's frames (board_io.c), from its own DBC: a bus of its own
+$(GEN)/fj_io.c $(GEN)/fj_io.h &: $(IO_DBC)
+	@mkdir -p $(GEN)
+	tmp=$$(mktemp -d $(GEN)/.gen.XXXXXX) && \
+	$(PYTHON) -m cantools generate_c_source --no-floating-point-numbers --database-name fj_io -o $$tmp $(IO_DBC) && \
+	mv -f $$tmp/fj_io.h $(GEN)/fj_io.h && mv -f $$tmp/fj_io.c $(GEN)/fj_io.c && rmdir $$tmp
+
+$(BIN)/fj_io.o: $(GEN)/fj_io.c $(GEN)/fj_io.h
+	@mkdir -p $(BIN)
+	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(GEN)/wire_vectors.c: $(DBC) gen_wire_vectors_c.py
 	@mkdir -p $(GEN)
@@ -54,9 +66,11 @@ $(BUILD)/libjointfw.a: $(wildcard $(CORE)/*.c $(CORE)/*.h $(NODE)/*.c $(NODE)/*.
 $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
 	$(CC) $(CFLAGS) $(GCFLAGS) -I$(GEN) -I$(INC) $^ $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
-# joint_fw: main.c (CLI, run loops), clock.c (the lockstep clock), node_bus.c (socket <-> node layer), param_file.c
-JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o $(BIN)/clock.o
-$(BIN)/main.o: main.c clock.h node_bus.h param_file.h stop.h $(wildcard $(INC)/*.h $(INC)/*.def)
+# joint_fw: main.c (CLI, run loops), clock.c (the lockstep clock), node_bus.c (socket <-> node layer), param_file.c,
+# board_io.c (the board over the plant I/O link, --io-iface)
+JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o $(BIN)/clock.o $(BIN)/board_io.o
+$(BIN)/main.o: main.c clock.h node_bus.h param_file.h stop.h board_io.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(BIN)/board_io.o: board_io.c board_io.h socketcan.h $(GEN)/fj_io.h $(wildcard $(INC)/*.h)
 $(BIN)/clock.o: clock.c clock.h
 $(BIN)/node_bus.o: node_bus.c node_bus.h socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h $(INC)/*.def)
 $(BIN)/param_file.o: param_file.c param_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
@@ -64,8 +78,8 @@ $(JFW_OBJS): $(BIN)/%.o: %.c
 	@mkdir -p $(BIN)
 	$(CC) $(CFLAGS) -I$(GEN) -I$(INC) -c $< -o $@.$$$$ && mv -f $@.$$$$ $@
 
-$(BIN)/joint_fw: $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BUILD)/libjointfw.a
-	$(CC) $(CFLAGS) $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
+$(BIN)/joint_fw: $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BIN)/fj_io.o $(BUILD)/libjointfw.a
+	$(CC) $(CFLAGS) $(JFW_OBJS) $(BIN)/socketcan.o $(BIN)/stop.o $(BIN)/fj_io.o $(BUILD)/libjointfw.a $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(BIN)/clock_check: clock_check.c $(BIN)/clock.o
 	$(CC) $(CFLAGS) clock_check.c $(BIN)/clock.o $(LDFLAGS) -o $@.$$$$ && mv -f $@.$$$$ $@

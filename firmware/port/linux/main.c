@@ -1,7 +1,7 @@
 /* joint_fw - one joint driver as a Linux process on a SocketCAN bus (issue 4).
  *
  *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--grouped]
- *            [--telemetry-us 100000] [--verbose]
+ *            [--io-iface vcan1] [--telemetry-us 100000] [--verbose]
  *
  * The node (state machine, parameter server, E2E, watchdog, control step, every frame sent) is
  * the portable node layer (firmware/include/jfw_node.h) around the core (jointfw.h); this file
@@ -16,6 +16,9 @@
  * its own clock (clock_nanosleep, absolute deadlines) on the latest frames, as a drive does, and
  * counts the periods that started late. --grouped (layout 2, lockstep): one step per CYCLE of the
  * node's group, on its slot of that frame; TORQUE_SLIM back, TELEMETRY_STEP in place of TELEMETRY.
+ * --io-iface: the drive reads its encoder on its own board, here over the plant I/O link on that
+ * interface (board_io.c, firmware/dbc/plant_io.dbc), and writes its torque there too; the control
+ * bus then carries no count (no ENCODER frame, CYCLE's encoder slots unread).
  *
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
  * bus error, 2 on a usage or parameter-file error (one line naming the problem).
@@ -30,6 +33,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "board_io.h"
 #include "clock.h"
 #include "jfw_node.h"
 #include "node_bus.h"
@@ -46,10 +50,12 @@ typedef struct {
     int grouped;
     uint32_t telemetry_us;
     int verbose;
+    const char *io_iface;   /* the plant I/O link of the board; NULL: the encoder over the bus */
 } options_t;
 
 typedef struct {
     int sock;
+    bio_t io;                 /* the board over the plant I/O link (--io-iface) */
     const options_t *opt;
     jfw_node_t node;
     jfw_node_state_t state_seen;   /* for --verbose */
@@ -197,7 +203,7 @@ static void usage(FILE *out)
 {
     fprintf(out,
             "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--grouped]\n"
-            "                [--telemetry-us US] [--verbose]\n"
+            "                [--io-iface IFACE] [--telemetry-us US] [--verbose]\n"
             "  One joint driver on a SocketCAN bus (frames and protocol: firmware/dbc/flexjoint.dbc,\n"
             "  firmware/dbc/README.md).\n"
             "  --iface IFACE    CAN interface (e.g. vcan0)\n"
@@ -210,6 +216,10 @@ static void usage(FILE *out)
             "  --period-us US   control period in paced mode (default 1000; must equal ts_s)\n"
             "  --grouped        layout 2 of the cyclic wire (lockstep only): the CYCLE frame of the node's\n"
             "                   group of 3, its slot; TORQUE_SLIM and TELEMETRY_STEP (firmware/dbc/README.md)\n"
+            "  --io-iface IFACE the drive's own encoder and power stage: read each cycle's count from and\n"
+            "                   write the torque to the plant I/O link on IFACE (firmware/dbc/plant_io.dbc);\n"
+            "                   the control bus then carries no count (default: the counts in ENCODER\n"
+            "                   frames or in the CYCLE's encoder slots)\n"
             "  --telemetry-us US  TELEMETRY (layout 2: TELEMETRY_STEP) period of the own clock\n"
             "                   (default 100000: 10 Hz)\n"
             "  --verbose        state changes on stderr\n"
@@ -289,6 +299,9 @@ static int parse_args(int argc, char **argv, options_t *o)
             }
             o->telemetry_us = (uint32_t)x;
             i++;
+        } else if (strcmp(a, "--io-iface") == 0 && v != NULL) {
+            o->io_iface = v;
+            i++;
         } else if (strcmp(a, "--verbose") == 0) {
             o->verbose = 1;
         } else {
@@ -318,10 +331,18 @@ int main(int argc, char **argv)
     memset(&fw, 0, sizeof fw);
     fw.opt = &opt;
     const jfw_node_storage_t storage = {.store = store_block, .load = load_block, .ctx = &fw};
+    if (opt.io_iface != NULL) {
+        int e = bio_open(&fw.io, opt.io_iface, opt.node);
+        if (e < 0) {
+            fprintf(stderr, "joint_fw: cannot open the plant I/O link %s: %s\n", opt.io_iface, strerror(-e));
+            return 1;
+        }
+    }
+    const jfw_board_t board = bio_board(&fw.io);
     const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
                                    .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns,
                                    .grouped = opt.grouped ? 1u : 0u, .telemetry_period_us = opt.telemetry_us,
-                                   .storage = &storage};
+                                   .storage = &storage, .board = opt.io_iface != NULL ? &board : NULL};
     if (jfw_node_init(&fw.node, &cfg) != JFW_OK) {
         fprintf(stderr, "joint_fw: bad node configuration\n");
         return 2;
@@ -359,6 +380,11 @@ int main(int argc, char **argv)
         nb_flush(fw.sock, &fw.node);
     }
     close(fw.sock);
+    if (opt.io_iface != NULL) {
+        fprintf(stderr, "joint_fw[%d]: I/O link: %" PRIu32 " steps without a count, %" PRIu32 " bad frames, %" PRIu32
+                " torques not sent\n", opt.node, fw.io.lost, fw.io.rx_bad, fw.io.tx_failed);
+        close(fw.io.sock);
+    }
     /* one line for the rig's log: what was discarded, and what could not be sent */
     jfw_node_counters_t c;
     jfw_node_counters(&fw.node, &c);

@@ -1,0 +1,71 @@
+/* board_io.c - the drive's board over the plant I/O link (board_io.h). */
+#define _GNU_SOURCE
+#include "board_io.h"
+
+#include <errno.h>
+#include <linux/can.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include "fj_io.h"
+#include "socketcan.h"
+
+int bio_open(bio_t *b, const char *iface, int node)
+{
+    memset(b, 0, sizeof *b);
+    b->node = node;
+    const struct can_filter f = {.can_id = (canid_t)(FJ_IO_IO_ENCODER_FRAME_ID + (uint32_t)node), .can_mask = CAN_SFF_MASK};
+    b->sock = sc_open(iface, &f, 1, 0);
+    return b->sock < 0 ? b->sock : 0;
+}
+
+/* Every IO_ENCODER waiting, the newest kept: the link carries one count per cycle. */
+static void drain(bio_t *b)
+{
+    struct can_frame fr;
+    for (;;) {
+        ssize_t r = recv(b->sock, &fr, sizeof fr, MSG_DONTWAIT);
+        if (r < 0) {
+            return;   /* EAGAIN: nothing more; another error: the count stays the last one */
+        }
+        struct fj_io_io_encoder_t m;
+        if ((size_t)r != sizeof fr || fr.can_dlc != FJ_IO_IO_ENCODER_LENGTH ||
+            fj_io_io_encoder_unpack(&m, fr.data, fr.can_dlc) < 0) {
+            b->rx_bad++;
+            continue;
+        }
+        b->count = m.enc_count;
+        b->k = m.cycle_index;
+        b->have = true;
+    }
+}
+
+static bool encoder_read(void *ctx, uint32_t k, int32_t *count)
+{
+    bio_t *b = ctx;
+    drain(b);
+    if (!b->have || b->k != k) {
+        b->lost++;
+        return false;
+    }
+    *count = b->count;
+    return true;
+}
+
+static void torque_write(void *ctx, uint32_t k, int32_t tau_cmd_q16)
+{
+    bio_t *b = ctx;
+    const struct fj_io_io_torque_t m = {.tau_cmd_nm = tau_cmd_q16, .cycle_index = k};
+    struct can_frame fr = {.can_id = (canid_t)(FJ_IO_IO_TORQUE_FRAME_ID + (uint32_t)b->node),
+                           .can_dlc = FJ_IO_IO_TORQUE_LENGTH};
+    (void)fj_io_io_torque_pack(fr.data, &m, sizeof fr.data);
+    if (send(b->sock, &fr, sizeof fr, MSG_DONTWAIT) != (ssize_t)sizeof fr) {
+        b->tx_failed++;
+    }
+}
+
+jfw_board_t bio_board(bio_t *b)
+{
+    return (jfw_board_t){.encoder_read = encoder_read, .torque_write = torque_write, .ctx = b};
+}
