@@ -50,17 +50,23 @@ class SocketIoLink:
     that steps on the SYNC has its count waiting). The drives' IO_TORQUE are not read back here:
     the plant takes the same value from TORQUE on the control bus, for now."""
 
-    def __init__(self, iface: str, nodes) -> None:
+    def __init__(self, iface: str, nodes, drop: Callable[[int, int], bool] | None = None) -> None:
+        """drop(node, k): whether node's count of cycle k is lost on the link (the fault suite's)."""
         self.iface = iface
         self._ids = {n: io_can_id("IO_ENCODER", n) for n in nodes}
         self.bus = RawCanBus(iface, [])          # sends only: no frame of the link is queued here
+        self._drop = drop
         self.frames_sent = 0
+        self.dropped = 0
 
     def publish(self, k: int, counts: Mapping[int, int]) -> None:
-        send = self.bus.send
+        send, drop = self.bus.send, self._drop
         for n, c in counts.items():
+            if drop is not None and drop(n, k):
+                self.dropped += 1
+                continue
             send(self._ids[n], pack_io(c, k), False)
-        self.frames_sent += len(counts)
+            self.frames_sent += 1
 
     def close(self) -> None:
         self.bus.close()

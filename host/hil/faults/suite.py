@@ -44,6 +44,7 @@ from host.canbus.transport import RawCanBus
 from host.errors import FlexjointError, RigError
 from host.hil import bus
 from host.hil.faults.injectors import Injector, Random, StopStreams, Targeted
+from host.hil.io_link import SocketIoLink
 from host.hil.plant_node import PlantNode
 from host.hil.procs import ProcessGroup
 from host.hil.rig import run_inside, start_drivers, start_logger, stop_logger
@@ -55,6 +56,7 @@ from sim_plant.plant import Plant
 
 CASE_CONFIG = "II.FF+PD+VS"
 CASE_CYCLES = 1000              # 1 s of the Fig. 6 trajectory per case
+IO_IFACE = "vcan1"             # the plant I/O link inside the bus (host/hil/uml/init.sh)
 PROCESS_NAMES = ("joint_fw", "can_log", "candump", "cangen")
 E2E_FAULTS = (320, 321)
 # the e2e_policy parameter (firmware/dbc/README.md "Protocol"): 0 safety-first, 1 availability
@@ -98,6 +100,8 @@ class Case:
     fault_codes: tuple[int, ...] = ()
     safe_within: int | None = None                    # stated bound on the time to safe state, periods
     nominal_periods: int | None = None                # wall-time/own-clock cases: the watchdog's timeout
+    io: bool = False                                  # the encoders on the drives' boards, over the plant I/O link
+    io_drop: Callable[[int, int], bool] | None = None # (node, k): that count lost on the I/O link
 
 
 def cases() -> list[Case]:
@@ -160,6 +164,14 @@ def cases() -> list[Case]:
              mode="paced", injector=lambda: StopStreams(500, ["ENCODER", "SETPOINT"]), trip_k=500,
              limits={"vel_max_rad_s": 500},
              expect="fault", fault_nodes=(1, 2), fault_codes=(311,), nominal_periods=50),
+        # the robot's bus as a robot has it: each drive reads its encoder on its board (vcan1)
+        Case("io_baseline", "the encoders on the drives' boards over the plant I/O link (vcan1): no count on "
+                            "the control bus", io=True),
+        # a lost I/O link is a lost encoder: node 1's watchdog (wd_encoder_timeout_periods, 10) trips
+        # 311 after 10 periods without a count, node 2 runs on; as a stopped ENCODER stream
+        Case("io_link_lost", "the plant I/O link of node 1 silent from period 300 (node 2's goes on)",
+             io=True, io_drop=lambda node, k: node == 1 and k >= 300, trip_k=300,
+             expect="fault", fault_nodes=(1,), fault_codes=(311,), safe_within=11),
         Case("kill_driver", "joint_fw node 2 SIGKILLed at period 500 (the rig's own run path)",
              kill_node_at=(2, 500), expect="rig_failed"),
         Case("kill_driver_paced", "paced: joint_fw node 2 SIGKILLed at period 500 (the rig's own run path)",
@@ -309,13 +321,14 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
 
 def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
     limits = dict(case.limits)
-    return {"limits": limits, "children": start_drivers(pg, iface, out, setup.joints, case.mode, limits)}
+    return {"limits": limits, "children": start_drivers(pg, iface, out, setup.joints, case.mode, limits,
+                                                        io_iface=IO_IFACE if case.io else None)}
 
 
-def _session(setup, case: Case, iface: str, pg: ProcessGroup) -> RigSession:
+def _session(setup, case: Case, iface: str, pg: ProcessGroup, io_link=None) -> RigSession:
     """The drivers booted and started (their parameters are the files', no writes over CAN)."""
     session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, lambda s: None,
-                         timeouts_s=(10.0, 5.0), limits=case.limits, mode=case.mode)
+                         timeouts_s=(10.0, 5.0), limits=case.limits, mode=case.mode, io_link=io_link)
     session.wait_booted()
     session.nmt(wire.NmtCommand.START, wire.DriverState.OPERATIONAL)
     return session
@@ -340,8 +353,9 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
         with open(log, "wb") as logf:
             start_logger(pg, iface, logf)
             drv = _start_drivers(pg, setup, case, iface, out)
+            io_link = SocketIoLink(IO_IFACE, NODES, drop=case.io_drop) if case.io else None
             try:
-                session = _session(setup, case, iface, pg)
+                session = _session(setup, case, iface, pg, io_link)
                 flood = []
 
                 def on_cycle(k: int) -> None:
@@ -366,6 +380,8 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                         exit_codes[c.name] = c.proc.returncode
                 time.sleep(0.05)
                 stop_logger(pg)
+                if io_link is not None:
+                    io_link.close()
     orphans = running_processes()
     frames = canlog.read_log(log)
     res: dict = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "injected": inj.describe(),
@@ -378,6 +394,10 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                  "plant": run.plant if run is not None else {}, "drivers": {}}
     if case.cangen is not None:
         res["injected"] = {"kind": "flood", "cangen": ["cangen", iface, *case.cangen], "from_period": case.cangen_at}
+    if io_link is not None:
+        res["io_link"] = {"iface": IO_IFACE, "counts_sent": io_link.frames_sent, "counts_dropped": io_link.dropped}
+        if case.io_drop is not None:
+            res["injected"] = {"kind": "io_link_lost", "what": case.what, "counts_dropped": io_link.dropped}
     for node in NODES:
         v = driver_view(frames, node)
         res["drivers"][str(node)] = {
