@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("--io-iface", metavar="IFACE", default=None,
                    help="each drive reads its encoder on its own board, over the plant I/O link on IFACE "
                         "(vcan1 inside User Mode Linux; firmware/dbc/plant_io.dbc), and the control bus carries "
-                        "no count, as a robot's bus; default: the counts on the control bus (lockstep only)")
+                        "no count, as a robot's bus; default: the counts on the control bus")
     h.add_argument("--cycles", type=int, default=None, metavar="N",
                    help="run only the first N periods of each configuration (a short run; default: the whole trajectory)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)

@@ -152,7 +152,11 @@ class PlantNode:
 
     def send_period(self, k: int, counts: Sequence[int],
                     setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True) -> bool:
-        """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact."""
+        """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact.
+        With the plant I/O link the counts go there (once per period), not on the control bus."""
+        if self.io_link is not None and counts is not None:
+            self.io_link.publish(k, dict(zip(self.nodes, counts)))
+            counts = None
         frames = self.period_frames(k, counts, setpoints, sync)
         syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "CYCLE")}
         out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)

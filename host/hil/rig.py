@@ -416,9 +416,6 @@ def main_hil(args) -> int:
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     if args.layout == "grouped" and args.mode != "lockstep":
         raise ConfigError("--layout grouped is lockstep only (its CYCLE paces the drivers' steps)")
-    if args.io_iface is not None and args.mode != "lockstep":
-        raise ConfigError("--io-iface is lockstep only for now (a paced plant would have to stream the counts "
-                          "on its own clock)")
     argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
             "--mode", args.mode, "--layout", args.layout] + (["--all"] if args.all else [])
     for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):

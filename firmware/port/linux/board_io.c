@@ -11,10 +11,11 @@
 #include "fj_io.h"
 #include "socketcan.h"
 
-int bio_open(bio_t *b, const char *iface, int node)
+int bio_open(bio_t *b, const char *iface, int node, bool paced)
 {
     memset(b, 0, sizeof *b);
     b->node = node;
+    b->paced = paced;
     const struct can_filter f = {.can_id = (canid_t)(FJ_IO_IO_ENCODER_FRAME_ID + (uint32_t)node), .can_mask = CAN_SFF_MASK};
     b->sock = sc_open(iface, &f, 1, 0);
     return b->sock < 0 ? b->sock : 0;
@@ -38,6 +39,7 @@ static void drain(bio_t *b)
         b->count = m.enc_count;
         b->k = m.cycle_index;
         b->have = true;
+        b->fresh = true;
     }
 }
 
@@ -45,6 +47,16 @@ static bool encoder_read(void *ctx, uint32_t k, int32_t *count)
 {
     bio_t *b = ctx;
     drain(b);
+    if (b->paced) {
+        bool fresh = b->fresh;
+        b->fresh = false;
+        if (!fresh) {
+            b->lost++;
+            return false;
+        }
+        *count = b->count;
+        return true;
+    }
     if (!b->have || b->k != k) {
         b->lost++;
         return false;

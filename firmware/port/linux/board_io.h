@@ -19,14 +19,20 @@ typedef struct {
     uint32_t rx_bad;       /* frames of the wrong size on the link (counted, never used) */
     uint32_t tx_failed;    /* IO_TORQUE frames the socket refused */
     uint32_t lost;         /* steps the link had no count of their cycle for */
+    bool paced;            /* the drive runs on its own clock: the newest count, if it is new */
+    bool fresh;            /* paced: a count arrived since the last read */
 } bio_t;
 
-/* A raw CAN socket on iface filtered to this node's IO_ENCODER. 0, or -errno. */
-int bio_open(bio_t *b, const char *iface, int node);
+/* A raw CAN socket on iface filtered to this node's IO_ENCODER. 0, or -errno. paced: the drive
+ * steps on its own clock, whose period numbers are not the plant's cycles: a read takes the
+ * newest count if one arrived since the last read (as a timer-encoder latched at the period's
+ * tick), and a period without one is bridged, counting toward the encoder watchdog. */
+int bio_open(bio_t *b, const char *iface, int node, bool paced);
 
 /* The jfw_board_t of b (ctx = b): encoder_read drains the link without blocking and answers
  * with the count of cycle k if that is the latest received (lockstep: the plant sends it before
- * the master's SYNC or CYCLE of k, and a vcan delivers at send, so it is waiting); torque_write
+ * the master's SYNC or CYCLE of k, and a vcan delivers at send, so it is waiting; paced: the
+ * newest, if new); torque_write
  * sends IO_TORQUE without blocking. */
 jfw_board_t bio_board(bio_t *b);
 

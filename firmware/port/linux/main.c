@@ -332,7 +332,7 @@ int main(int argc, char **argv)
     fw.opt = &opt;
     const jfw_node_storage_t storage = {.store = store_block, .load = load_block, .ctx = &fw};
     if (opt.io_iface != NULL) {
-        int e = bio_open(&fw.io, opt.io_iface, opt.node);
+        int e = bio_open(&fw.io, opt.io_iface, opt.node, opt.paced != 0);
         if (e < 0) {
             fprintf(stderr, "joint_fw: cannot open the plant I/O link %s: %s\n", opt.io_iface, strerror(-e));
             return 1;
