@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
     h.add_argument("--layout", choices=("per_joint", "grouped"), default="per_joint",
                    help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
-                        "(layout 2: one CYCLE per group of 3 joints and a slim TORQUE_SLIM per joint, lockstep only; "
+                        "(layout 2: one CYCLE per group of 3 joints and a slim TORQUE_SLIM per joint; "
                         "firmware/dbc/README.md); default: %(default)s")
     h.add_argument("--io-iface", metavar="IFACE", default=None,
                    help="each drive reads its encoder on its own board, over the plant I/O link on IFACE "

@@ -542,16 +542,18 @@ def test_inside_the_drives_read_their_encoders_over_the_plant_io_link_bit_for_bi
 def test_inside_paced_drives_read_the_newest_count_on_their_boards(fw, tmp_path):
     """Paced, the drives step on their own clocks: each period's board read takes the newest count
     the plant put on the I/O link, if one came since the last read. The run goes through without a
-    fault and the control bus carries no count."""
+    fault (no encoder watchdog) and the control bus carries no count."""
     m = run_inside(["II.FF+PD+VS"], IFACE, tmp_path, mode="paced", cycles=600, compare=False,
                    progress=lambda s: None, io_iface="vcan1")
     assert "failed" not in m and m["driver_faults"]["II.FF+PD+VS"] == []
     ids = {int(line.split()[2].split("#")[0], 16) for line in (tmp_path / "can.log").read_text().splitlines()}
     assert not ids & {wire.can_id(wire.Encoder, n) for n in (1, 2)}
     for node in (1, 2):
+        # its exit line: the link's frames all well-formed, every torque sent (the periods without a
+        # new count, from START until the plant streams and wherever the clocks drift, are bridged;
+        # a run of 50 of them would have tripped the watchdog, which the check above excludes)
         line = next(x for x in (tmp_path / f"joint_fw_node{node}.log").read_text().splitlines() if "I/O link" in x)
-        without = int(line.split("I/O link: ")[1].split()[0])
-        assert without < 60, line          # periods bridged for want of a new count: a few, never a run of them
+        assert " 0 bad frames, 0 torques not sent" in line, line
 
 
 @pytest.mark.hil

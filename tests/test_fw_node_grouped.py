@@ -12,7 +12,7 @@ import pytest
 from host.canbus import dbc, wire
 from host.canbus.wire import DriverState
 
-from tests.node_harness import Node, only
+from tests.node_harness import TS_US, Node, only
 
 WD_INPUT = 10
 SLOTS = wire.group_size()
@@ -153,9 +153,25 @@ def test_the_rx_ids_are_the_layouts_frames_of_the_nodes_group():
     assert lib.jfw_node_rx_ids(ffi.NULL, ids, 8) == 0
 
 
-def test_layout_2_is_lockstep_only():
+def test_layout_2_takes_0_or_1_only():
     n = Node()
-    cfg = n.ffi.new("jfw_node_config_t *", {"node_id": 1, "paced": 1, "period_us": 1000, "grouped": 1})
-    assert n.lib.jfw_node_init(n.n, cfg) != 0
     cfg = n.ffi.new("jfw_node_config_t *", {"node_id": 1, "grouped": 2})
     assert n.lib.jfw_node_init(n.n, cfg) != 0
+
+
+def test_paced_layout_2_takes_the_newest_slot_and_steps_on_its_own_clock():
+    """Paced, the CYCLE is data, not the step's trigger: its slot becomes the newest inputs, and
+    the step runs once per period of the node's clock on them (a period without a new CYCLE
+    bridged on the newest), answered with TORQUE_SLIM."""
+    n = Node(paced=True, grouped=True)
+    ts = TS_US
+    n.boot(n.block(wd_encoder_timeout_periods=50, wd_setpoint_timeout_periods=50))
+    n.nmt(wire.NmtCommand.START)
+    assert n.state == DriverState.OPERATIONAL
+    assert only(n.cycle_frame(0, count=10, tau_q16=3 << 16), "TORQUE_SLIM") == []   # no step on the CYCLE
+    taus = [only(n.period(ts), "TORQUE_SLIM")[0]["tau_cmd_nm"]]
+    n.cycle_frame(1, count=12, tau_q16=5 << 16)
+    taus += [only(n.period(2 * ts), "TORQUE_SLIM")[0]["tau_cmd_nm"]]
+    taus += [only(n.period(3 * ts), "TORQUE_SLIM")[0]["tau_cmd_nm"]]     # no new CYCLE: the newest
+    assert taus == [3 << 16, 5 << 16, 5 << 16]
+    assert getattr(n.n, "in").enc_count == 12

@@ -143,12 +143,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         return 0;
     }
     static jfw_node_t node;
-    /* bit 0 paced, bit 2 (lockstep only) layout 2: both layouts' receive paths get the frames */
+    /* bit 0 paced, bit 2 layout 2: both layouts' receive paths get the frames, in both modes */
     const uint8_t paced = (uint8_t)(data[0] & 1u);
     const bool with_storage = (data[0] & 8u) != 0u;
     storage_fails = (uint8_t)((data[0] & 16u) != 0u);
     const jfw_node_config_t cfg = {.node_id = 5, .paced = paced, .period_us = 1000, .clock_ns = NULL,
-                                   .grouped = (uint8_t)(!paced && (data[0] & 4u) != 0u),
+                                   .grouped = (uint8_t)((data[0] & 4u) != 0u),
                                    .storage = with_storage ? &FUZZ_STORAGE : NULL,
                                    .board = (data[0] & 32u) != 0u ? &FUZZ_BOARD : NULL};
     board_node = &node;

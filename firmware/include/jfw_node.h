@@ -200,7 +200,9 @@ typedef struct {
     uint8_t grouped;         /* 0: layout 1 (SYNC, ENCODER, SETPOINT per node; TORQUE, TELEMETRY);
                                 1: layout 2 (the CYCLE frame of the node's group, its slot; the
                                 slim TORQUE_SLIM; TELEMETRY_STEP in place of TELEMETRY:
-                                firmware/dbc/README.md "Layout 2"); lockstep only */
+                                firmware/dbc/README.md "Layout 2"). Lockstep: the CYCLE is the
+                                step's trigger; paced: its slot is the newest input, the step
+                                runs on the port's clock */
     uint32_t telemetry_period_us;   /* TELEMETRY (layout 2: TELEMETRY_STEP) period of the node's
                                        clock; 0: JFW_NODE_TELEMETRY_PERIOD_US */
     const jfw_node_storage_t *storage;   /* optional (NULL: the port answers STORE and RESET_NODE
@@ -273,8 +275,8 @@ void jfw_node_params_defaults(const jfw_node_config_t *cfg, jfw_params_t *p);
 
 /* Zeroes the node, state BOOT, the parameter block the factory block of cfg
  * (jfw_node_params_defaults; START is refused until a block is booted). JFW_E_INPUT_NULL, or
- * JFW_E_INPUT_RANGE for a node id outside 1..127, a paced period of 0, or grouped other than
- * 0/1 or with paced (layout 2 is lockstep: its CYCLE is the step's trigger), a storage
+ * JFW_E_INPUT_RANGE for a node id outside 1..127, a paced period of 0, grouped other than
+ * 0/1, a storage
  * without both its store and its load (a request it could not serve would wait forever), or a
  * board without both its encoder_read and its torque_write. */
 jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);

@@ -341,7 +341,7 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
         return JFW_E_INPUT_NULL;
     }
     if (cfg->node_id < JFW_NODE_ID_MIN || cfg->node_id > JFW_NODE_ID_MAX || (cfg->paced && cfg->period_us == 0u) ||
-        cfg->grouped > 1u || (cfg->grouped && cfg->paced)) {
+        cfg->grouped > 1u) {
         return JFW_E_INPUT_RANGE;
     }
     if (cfg->storage != NULL && (cfg->storage->store == NULL || cfg->storage->load == NULL)) {

@@ -369,7 +369,9 @@ void node_on_setpoint(jfw_node_t *node, const jfw_frame_t *f)
 /* Layout 2: the group's CYCLE, the SYNC of the group with each slot's encoder count and
  * references. One E2E stream (SYNC's receiver) and SYNC's sequence check; the node's slot is
  * staged as an ENCODER if its enc_valid bit is set and as a SETPOINT if its sp_valid bit is set,
- * then the step runs (a clear bit: that stream missing for the cycle, its watchdog counts). */
+ * then the step runs (a clear bit: that stream missing for the cycle, its watchdog counts).
+ * Paced: the slot is the newest input (as ENCODER and SETPOINT frames are), the step runs on the
+ * port's clock (jfw_node_period), not on the CYCLE. */
 void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f)
 {
     struct fj_can_cycle_t m;
@@ -383,8 +385,9 @@ void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f)
         }
         return;
     }
-    if (!sync_settle(node, f, rx, m.cycle_index)) {
-        return;
+    const bool step = sync_settle(node, f, rx, m.cycle_index);
+    if (!step && !node->cfg.paced) {
+        return;   /* lockstep: out of sequence, not stepped on and not taken */
     }
     if (jfw_node_state(node) == JFW_NODE_OPERATIONAL) {
         const uint32_t slot = slot_index(&node->cfg);
@@ -401,7 +404,9 @@ void node_on_cycle(jfw_node_t *node, const jfw_frame_t *f)
             stage_setpoint(node, pos[slot], vel[slot], tau[slot], mode[slot], k_lo, f->can_id);
         }
     }
-    sync_step(node, m.cycle_index);
+    if (step) {
+        sync_step(node, m.cycle_index);
+    }
 }
 
 /* Paced: the step trigger is the port's own clock (jfw_node.h jfw_node_period). */

@@ -111,12 +111,19 @@ class PacedBusDrivers:
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
         pnode = self.pnode
-        pnode.send_period(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)], sync=False)
+        # layout 2's CYCLE carries the setpoints: sent every period, the data of the paced drivers'
+        # newest inputs (their steps run on their own clocks, not on it); layout 1 sends no SYNC
+        pnode.send_period(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)],
+                          sync=pnode.grouped)
         got = pnode.poll_torques(k)
         now = self.clock()
         for j, node in enumerate(pnode.nodes):
             if node in got:
                 self.last_tq[node] = now
+                if pnode.grouped:            # TORQUE_SLIM: the command alone (TELEMETRY_STEP: after the run)
+                    self.u[j] = got[node] / Q_TORQUE
+                    tau_obs_nm[j] = torsion_est_deg[j] = np.nan
+                    continue
                 r = DriverReply.of_torque(pnode.last_torque[node])
                 self.u[j], tau_obs_nm[j], torsion_est_deg[j] = r.tau_cmd_nm, r.tau_obs_nm, r.torsion_est_deg
         u_nm[:self.nj] = self.u

@@ -414,8 +414,6 @@ def main_hil(args) -> int:
     load_setup(plant_toml=args.plant_params, control_toml=args.control_params, robot=args.robot)
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
-    if args.layout == "grouped" and args.mode != "lockstep":
-        raise ConfigError("--layout grouped is lockstep only (its CYCLE paces the drivers' steps)")
     argv = [sys.executable, "-m", "host", "hil", "--inside-bus", "--iface", args.iface, "--out", str(out),
             "--mode", args.mode, "--layout", args.layout] + (["--all"] if args.all else [])
     for flag, v in (("--plant-params", args.plant_params), ("--control-params", args.control_params)):

@@ -164,8 +164,6 @@ class RigSession:
                  mode: str = "lockstep", plant_factory: PlantFactory | None = None, grouped: bool = False,
                  io_link=None) -> None:
         self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
-        if grouped and mode != "lockstep":
-            raise ConfigError("layout 2 (grouped) is lockstep only: its CYCLE is the step's trigger")
         self.grouped = grouped
         self.io_link = io_link      # the drives' plant I/O link (host/hil/io_link.py), None: counts on the bus
         self.nodes = tuple(nodes_for(len(setup.joints)) if nodes is None else nodes)[:len(setup.joints)]

@@ -14,8 +14,9 @@
  * Timing: lockstep (default) runs one jfw_step per SYNC, on the ENCODER and SETPOINT frames of the
  * same cycle, and answers with TORQUE: deterministic, as fast as the bus allows. --paced runs on
  * its own clock (clock_nanosleep, absolute deadlines) on the latest frames, as a drive does, and
- * counts the periods that started late. --grouped (layout 2, lockstep): one step per CYCLE of the
- * node's group, on its slot of that frame; TORQUE_SLIM back, TELEMETRY_STEP in place of TELEMETRY.
+ * counts the periods that started late. --grouped (layout 2): the CYCLE of the node's group, its
+ * slot of that frame (lockstep: one step per CYCLE; paced: the newest inputs); TORQUE_SLIM back,
+ * TELEMETRY_STEP in place of TELEMETRY.
  * --io-iface: the drive reads its encoder on its own board, here over the plant I/O link on that
  * interface (board_io.c, firmware/dbc/plant_io.dbc), and writes its torque there too; the control
  * bus then carries no count (no ENCODER frame, CYCLE's encoder slots unread).
@@ -214,7 +215,7 @@ static void usage(FILE *out)
             "                   configured entirely over CAN; STORE then answers STORAGE_ERROR.\n"
             "  --paced          run on the own clock (clock_nanosleep) instead of one step per SYNC\n"
             "  --period-us US   control period in paced mode (default 1000; must equal ts_s)\n"
-            "  --grouped        layout 2 of the cyclic wire (lockstep only): the CYCLE frame of the node's\n"
+            "  --grouped        layout 2 of the cyclic wire: the CYCLE frame of the node's\n"
             "                   group of 3, its slot; TORQUE_SLIM and TELEMETRY_STEP (firmware/dbc/README.md)\n"
             "  --io-iface IFACE the drive's own encoder and power stage: read each cycle's count from and\n"
             "                   write the torque to the plant I/O link on IFACE (firmware/dbc/plant_io.dbc);\n"
@@ -311,10 +312,6 @@ static int parse_args(int argc, char **argv, options_t *o)
     }
     if (o->iface == NULL || o->node < 0) {
         fprintf(stderr, "joint_fw: --iface and --node are required (see --help)\n");
-        return 2;
-    }
-    if (o->grouped && o->paced) {
-        fprintf(stderr, "joint_fw: --grouped is lockstep only (its CYCLE paces the step), not with --paced\n");
         return 2;
     }
     return 0;
