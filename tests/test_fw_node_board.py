@@ -67,6 +67,7 @@ def test_each_step_takes_the_boards_count_and_is_the_bus_fed_nodes_step(grouped)
     counts: the torques are equal frame for frame, and the board gets each of them."""
     board = Board({k: motion(k)[0] for k in range(200)})
     a, b = Node(grouped=grouped).started(), Node(grouped=grouped, board=board).started()
+    board.torques.clear()                             # the transitions' torque 0 of boot and START
     for k in range(200):
         count, pos, vel, tau, mode = motion(k)
         if grouped:
@@ -92,7 +93,7 @@ def test_a_cycle_without_a_count_is_bridged_and_the_encoder_watchdog_trips_at_it
         n.setpoint(0, 0, 5 << 16, 0, k)
         codes += emcy_codes(n.sync(k))
     assert codes == [311] and n.state == DriverState.FAULT
-    assert n.n.deadline_misses >= wd - 1
+    assert n.n.deadline_misses == wd                # every cycle without a count was bridged
     assert board.torques[-1] == (wd, 0)             # safe torque off, through the board too
 
 
@@ -107,12 +108,53 @@ def test_a_count_beyond_the_angle_format_from_the_board_is_emcy_203_with_detail_
     assert n.state == DriverState.OPERATIONAL          # discarded and bridged, not a fault
 
 
-def test_before_the_first_step_and_in_fault_the_board_gets_torque_zero():
+def test_before_the_first_step_the_board_gets_torque_zero():
     board = Board()
     n = Node(board=board).started()
+    board.torques.clear()
     n.setpoint(0, 0, 7 << 16, 0, 0)
     n.sync(0)                                         # no count yet: no step on nothing
     assert board.torques == [(0, 0)]
+
+
+def _running(board: Board) -> Node:
+    """A node stepping at 7 Nm on its board's counts (cycles 0-4)."""
+    n = Node(board=board).started()
+    for k in range(5):
+        n.setpoint(0, 0, 7 << 16, 0, k)
+        n.sync(k)
+    assert board.torques[-1] == (4, 7 << 16)
+    return n
+
+
+def test_stop_puts_torque_zero_on_the_board_at_once():
+    board = Board({k: 0 for k in range(10)})
+    n = _running(board)
+    n.nmt(NmtCommand.STOP)
+    assert n.state == DriverState.PRE_OPERATIONAL and board.torques[-1] == (4, 0)
+
+
+def test_a_sync_watchdog_fault_puts_torque_zero_on_the_board_without_a_step():
+    """310 is found in jfw_node_process, with no SYNC to step on: the power stage must still stop."""
+    board = Board({k: 0 for k in range(10)})
+    n = _running(board)
+    timeout_us = int(n.n.sync_timeout_us)
+    sent = n.process(n.t + timeout_us + 1)
+    assert emcy_codes(sent) == [310] and n.state == DriverState.FAULT
+    assert board.torques[-1] == (4, 0)
+
+
+def test_a_paced_period_without_a_new_count_is_bridged_and_trips_the_watchdog_in_time():
+    board = Board({0: 50})
+    n = Node(paced=True, board=board)
+    n.boot(n.block(wd_encoder_timeout_periods=5, wd_setpoint_timeout_periods=50))
+    n.nmt(START)
+    n.setpoint(0, 0, 3 << 16, 0, 0)
+    codes = []
+    for t in range(1, 12):
+        codes += emcy_codes(n.period(t * TS_US))
+    assert codes == [311] and n.state == DriverState.FAULT
+    assert board.torques[-1][1] == 0
 
 
 def test_a_paced_node_reads_its_board_once_per_period():
@@ -120,6 +162,7 @@ def test_a_paced_node_reads_its_board_once_per_period():
     n = Node(paced=True, board=board)
     n.boot(n.block(wd_encoder_timeout_periods=50, wd_setpoint_timeout_periods=50))
     n.nmt(START)
+    board.torques.clear()                             # the transitions' torque 0 of boot and START
     n.setpoint(0, 0, 3 << 16, 0, 0)
     tq = [only(n.period(t * TS_US), "TORQUE") for t in range(1, 6)]
     assert [t[0]["tau_cmd_nm"] for t in tq] == [3 << 16] * 5

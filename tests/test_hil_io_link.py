@@ -66,13 +66,15 @@ def test_a_drive_whose_io_link_goes_silent_faults_on_its_encoder_watchdog(setup,
     assert stop_at < k_fault <= stop_at + wd + 1
     assert drivers[1].state == DriverState.FAULT and drivers[0].state == DriverState.OPERATIONAL
     assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 1] == 0.0)     # safe torque off from then on
+    assert link.torques[2][1] == 0                                   # on the drive's power stage too
 
 
 @pytest.mark.parametrize("name", ["IO_ENCODER", "IO_TORQUE"])
 @pytest.mark.parametrize("value, k", [(0, 0), (-5, 7), (2**31 - 1, 2**32 - 1), (-(2**31), 123456)])
 def test_the_io_links_frames_are_the_dbcs_byte_for_byte(name, value, k):
     """plant_io.dbc is the one description of the link: the plant's struct packing (its hot path)
-    and the C port's generated code (board_io.c) both hold to cantools' encoding of it."""
+    holds to cantools' encoding of it (the C port's pack/unpack is cantools' own generated code;
+    the on_bus runs hold the two ends together)."""
     msg = io_database().get_message_by_name(name)
     sig = "enc_count" if name == "IO_ENCODER" else "tau_cmd_nm"
     phys = value if name == "IO_ENCODER" else value * msg.get_signal_by_name(sig).scale

@@ -4,10 +4,10 @@
  * and every frame it sends unpacks with the DBC's code.
  *
  * Input: byte 0 bit 0 = paced, bit 1 = START right after boot (with the TOML parameters), bit 2
- * = layout 2 (lockstep), bit 3 = the port's storage in the configuration (STORE and RESET_NODE
+ * = layout 2, bit 3 = the port's storage in the configuration (STORE and RESET_NODE
  * served within jfw_node_rx), bit 4 = that storage fails, bit 5 = a board (jfw_board_t: the
- * encoder read from it, a count on two cycles of three; the torque written to it must be 0 in
- * FAULT).
+ * encoder read from it, a count on two cycles of three; whenever the node is not OPERATIONAL the
+ * last torque written to it must be 0: safe torque off at every transition, not at a next step).
  * Then records, op = byte & 3:
  *   0: a frame: id (2 bytes LE, 0x000-0xFFFF: ids above 0x7FF must be rejected), len (0-255),
  *      fd flag, then min(len, 64) data bytes; the CRC byte is recomputed when the next byte's
@@ -30,6 +30,8 @@
 
 #define CHECK(c) do { if (!(c)) { fprintf(stderr, "fuzz_node_rx: check failed at line %d: %s\n", __LINE__, #c); abort(); } } while (0)
 
+static int32_t board_last_tau;   /* the last torque the node wrote to the board (input bit 5) */
+
 static void drain_outbox(jfw_node_t *n)
 {
     CHECK(n->tx_count <= JFW_NODE_TX_MAX);
@@ -40,6 +42,8 @@ static void drain_outbox(jfw_node_t *n)
         CHECK(jfw_node_error_code(n) == n->joint.last_error);
     }
     CHECK(n->params_crc == jfw_params_crc32(&n->params));   /* the cached CRC follows every change */
+    /* with a board: outside OPERATIONAL the power stage holds 0, from the transition on */
+    CHECK(n->cfg.board == NULL || jfw_node_state(n) == JFW_NODE_OPERATIONAL || board_last_tau == 0);
     /* lockstep steps only on inputs taken at a SYNC: never on a staged frame not yet fresh */
     CHECK(n->cfg.paced || !n->in_enc || n->have_enc);
     const jfw_frame_t *out = NULL;
@@ -132,6 +136,7 @@ static void fuzz_torque_write(void *ctx, uint32_t k, int32_t tau_cmd_q16)
     (void)ctx;
     (void)k;
     CHECK(jfw_node_state(board_node) != JFW_NODE_FAULT || tau_cmd_q16 == 0);
+    board_last_tau = tau_cmd_q16;
 }
 
 static const jfw_board_t FUZZ_BOARD = {.encoder_read = fuzz_encoder_read, .torque_write = fuzz_torque_write,
@@ -152,6 +157,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
                                    .storage = with_storage ? &FUZZ_STORAGE : NULL,
                                    .board = (data[0] & 32u) != 0u ? &FUZZ_BOARD : NULL};
     board_node = &node;
+    board_last_tau = 0;
     CHECK(jfw_node_init(&node, &cfg) == JFW_OK);
     jfw_params_t block = JFW_TOML_DEFAULTS;
     jfw_params_defaults(&block);

@@ -11,7 +11,8 @@
  * jfw_node_outbox_done. A frame that does not fit the outbox (JFW_NODE_TX_MAX) is dropped and
  * counted in tx_dropped, as are the frames the port's own driver could not send. The port's
  * services come in through the configuration, as the time does: cfg.storage, the parameter
- * storage (a file, a flash page), and cfg.clock_ns, a clock for the step's duration.
+ * storage (a file, a flash page), cfg.board, the drive's own encoder and power stage (optional:
+ * without it the encoder arrives over the bus), and cfg.clock_ns, a clock for the step's duration.
  *
  * Call sequence:
  *   jfw_node_init(node, &cfg)                       once (state BOOT, nothing sent)
@@ -45,7 +46,8 @@
  *   PRE_OPERATIONAL -> OPERATIONAL   NMT START if jfw_configure accepts the block (and, paced,
  *                               ts_s equals the port's period); else EMCY (code, bad field index)
  *                               and HEARTBEAT with the code, state unchanged
- *   OPERATIONAL -> PRE_OPERATIONAL   NMT STOP / ENTER_PRE_OPERATIONAL (no TORQUE from then on)
+ *   OPERATIONAL -> PRE_OPERATIONAL   NMT STOP / ENTER_PRE_OPERATIONAL (no TORQUE from then on;
+ *                               a board's torque_write gets 0 at once)
  *   OPERATIONAL -> FAULT        a fault latched in the core (jfw_fault: status FAULT, last_error)
  *   FAULT -> PRE_OPERATIONAL    NMT RESET_FAULT (jfw_clear_fault)
  *   any -> BOOT -> PRE_OPERATIONAL   NMT RESET_NODE: the stored block loaded through cfg.storage
@@ -69,13 +71,15 @@
  *   106 JFW_E_PARAM_STORE, port's detail  STORE: the port could not store the block
  *   205, cycle_index           lockstep: first of a run of SYNCs out of sequence (not stepped on)
  *   203 / 204, CAN id          first of a run of ENCODER / SETPOINT frames with content out of
- *                              range (OPERATIONAL; discarded, counted in rx_reject_count)
+ *                              range (OPERATIONAL; discarded, counted in rx_reject_count); 203
+ *                              with detail 0: a board's count out of range
  *   310, cycle index           SYNC watchdog: lockstep, wd_sync_timeout_periods x ts_s without a
  *                              valid SYNC (checked in jfw_node_process)
  *   311 / 312, cycle index     ENCODER / SETPOINT watchdog (jfw_wd_tick per SYNC or per period)
  *   320 / 321, CAN id          E2E counter / CRC fault of a cyclic stream (jfw_e2e_check)
  *   330 / 331, cycle index     position / velocity limit (jfw_step), and any other step error
- * Every fault: TORQUE carries 0 from then on (still sent, so a lockstep plant goes on), latched.
+ * Every fault: TORQUE carries 0 from then on (still sent, so a lockstep plant goes on), latched;
+ * a board's torque_write gets 0 at the fault itself.
  *
  * Receive: NMT (own node or broadcast), SYNC, and this node's ENCODER, SETPOINT, PARAM_REQUEST.
  * Counted in rx_reject_count: a wrong DLC, an unknown id, the wrong frame type (NMT classic, the
@@ -101,7 +105,9 @@
  * TORQUE. Residual risk: a CRC-valid junk frame with the genuine next counter, the next cycle's
  * index and in-range content, arriving before the genuine one, is the cycle's input (odds per
  * random junk frame ~ 1/256 x 2/15 x 2/65536). Paced: one step per jfw_node_period on the latest
- * inputs, from the first ENCODER + SETPOINT after START on; no SYNC, so no cycle window: any
+ * inputs, from the first encoder count (ENCODER, a CYCLE slot or the board) and setpoint (SETPOINT
+ * or a CYCLE slot) after START on; a CYCLE is then data, not the step's trigger (its E2E is
+ * checked, its sequence not); no SYNC, so no cycle window: any
  * CRC-valid junk frame with an in-window counter (~ 1/256 x 2/15 = 1/1920 per junk frame) and
  * in-range content is taken as the newest input (one period; the E2E counter and the limits are
  * the only checks).
@@ -179,9 +185,12 @@ typedef struct {
  * plant I/O link, a second bus that is not the control bus). With a board the control bus carries
  * no encoder: ENCODER frames are not this node's (not in jfw_node_rx_ids; rx_reject_count), a
  * CYCLE's encoder slots and enc_valid bits are not read; the count of cycle k is read at its step
- * (lockstep: the SYNC or CYCLE of k; paced: period k), range-checked as an ENCODER's content
- * (203), and a cycle without one is bridged on the last count as a lost ENCODER is (deadline_misses;
- * the encoder watchdog, 311). Both functions run within the node's calls and must not block. */
+ * (lockstep: the SYNC or CYCLE of k; paced: each period of the port's clock, k the node's own
+ * period count), range-checked as an ENCODER's content (203, detail 0), and a cycle without one is
+ * bridged on the last count as a missing ENCODER is (lockstep: deadline_misses; both: the encoder
+ * watchdog, 311). Every torque the node commands goes to torque_write, and 0 at once on every
+ * transition out of OPERATIONAL (STOP, FAULT, RESET_NODE), not only at the next step. Both
+ * functions run within the node's calls and must not block. */
 typedef struct {
     /* The count of cycle k: true and *count, or false (none for this cycle: an I/O link frame
      * lost, an encoder error). */

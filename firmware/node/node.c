@@ -202,7 +202,14 @@ void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
 
 void node_note_state(jfw_node_t *node)
 {
-    if (jfw_node_state(node) != (jfw_node_state_t)node->state_sent) {
+    const jfw_node_state_t s = jfw_node_state(node);
+    if (s != (jfw_node_state_t)node->state_sent) {
+        const jfw_board_t *board = node->cfg.board;
+        if (board != NULL && s != JFW_NODE_OPERATIONAL) {
+            /* safe torque off at the transition itself: a power stage must not hold the last
+             * command until a next step that may never come (STOP, a SYNC watchdog fault) */
+            board->torque_write(board->ctx, node->k_last, 0);
+        }
         node_send_heartbeat(node);
         jfw_node_send_telemetry(node, node->now_us);   /* the counters at every transition are in the log */
     }

@@ -117,12 +117,16 @@ class PacedBusDrivers:
                           sync=pnode.grouped)
         got = pnode.poll_torques(k)
         now = self.clock()
+        if pnode.grouped:
+            # TORQUE_SLIM carries the command alone; a paced driver numbers its steps on its own
+            # clock, so its TELEMETRY_STEP samples are not placed in the plant's periods: none
+            tau_obs_nm[:self.nj] = np.nan
+            torsion_est_deg[:self.nj] = np.nan
         for j, node in enumerate(pnode.nodes):
             if node in got:
                 self.last_tq[node] = now
-                if pnode.grouped:            # TORQUE_SLIM: the command alone (TELEMETRY_STEP: after the run)
+                if pnode.grouped:
                     self.u[j] = got[node] / Q_TORQUE
-                    tau_obs_nm[j] = torsion_est_deg[j] = np.nan
                     continue
                 r = DriverReply.of_torque(pnode.last_torque[node])
                 self.u[j], tau_obs_nm[j], torsion_est_deg[j] = r.tau_cmd_nm, r.tau_obs_nm, r.torsion_est_deg

@@ -120,6 +120,14 @@ class PlantNode:
         self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
         return c
 
+    def _counts_on_bus(self, k: int, counts):
+        """The counts the control bus carries for period k: with the plant I/O link none (the drives
+        read their own encoders: the counts go on the link, once), else these."""
+        if self.io_link is None or counts is None:
+            return counts
+        self.io_link.publish(k, dict(zip(self.nodes, counts)))
+        return None
+
     def _send(self, cid: int, data: bytes) -> bool:
         try:
             self.bus.send(cid, data, True)
@@ -154,9 +162,7 @@ class PlantNode:
                     setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True) -> bool:
         """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact.
         With the plant I/O link the counts go there (once per period), not on the control bus."""
-        if self.io_link is not None and counts is not None:
-            self.io_link.publish(k, dict(zip(self.nodes, counts)))
-            counts = None
+        counts = self._counts_on_bus(k, counts)
         frames = self.period_frames(k, counts, setpoints, sync)
         syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "CYCLE")}
         out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)
@@ -218,11 +224,7 @@ class PlantNode:
         the nodes that did not answer SYNC(k)."""
         k16 = k & 0xFFFF
         k_tq = k & self._k_mask
-        if self.io_link is not None:
-            # the drives read their own encoders: the counts go on the plant I/O link, the
-            # control bus carries none
-            self.io_link.publish(k, dict(zip(self.nodes, counts)))
-            counts = None
+        counts = self._counts_on_bus(k, counts)
         if self.injector is None and self._groups is None:
             # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
             c = self._next_counter()

@@ -122,7 +122,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     reference runs on a plant of the same factory. `io_iface`: the drives read their encoders on
     their boards over the plant I/O link on that interface (host/hil/io_link.py), the control bus
     carries no count. `grouped`: layout 2
-    of the cyclic wire (lockstep). `pingpong`: after the runs, the C-to-C round trips on the same
+    of the cyclic wire. `pingpong`: after the runs, the C-to-C round trips on the same
     bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
@@ -143,7 +143,11 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         try:
             start_logger(pg, iface, logf)
             start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes, grouped=grouped, io_iface=io_iface)
-            io_link = SocketIoLink(io_iface, nodes) if io_iface is not None else None
+            if io_iface is not None:
+                try:
+                    io_link = SocketIoLink(io_iface, nodes)
+                except OSError as e:
+                    raise RigError(f"the plant I/O link {io_iface}: {e}") from e
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), nodes, pg.check_alive, progress, mode=mode,
                                  plant_factory=make_plant, grouped=grouped, io_link=io_link)
             n_params = session.configure()

@@ -279,8 +279,10 @@ class RigSession:
                 # Stop the drivers while the stream still runs: a paced driver whose frames stop
                 # is right to fault (watchdog), and that is not what ending a run means.
                 pnode.send_nmt(NmtCommand.STOP)
-            if self.grouped:
-                pnode.poll_torques(n)            # the last TELEMETRY_STEP frames waiting
+            if self.grouped and mode == "lockstep":
+                # the last TELEMETRY_STEP frames waiting, placed at the steps they report (a paced
+                # driver's step numbers are its own clock's: not placed)
+                pnode.poll_torques(n)
                 fill_step_telemetry(result, pnode)
         finally:
             pnode.close()

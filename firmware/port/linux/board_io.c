@@ -16,7 +16,10 @@ int bio_open(bio_t *b, const char *iface, int node, bool paced)
     memset(b, 0, sizeof *b);
     b->node = node;
     b->paced = paced;
-    const struct can_filter f = {.can_id = (canid_t)(FJ_IO_IO_ENCODER_FRAME_ID + (uint32_t)node), .can_mask = CAN_SFF_MASK};
+    /* standard data frames of that id only: an extended or remote frame with the same low bits is
+     * not a count */
+    const struct can_filter f = {.can_id = (canid_t)(FJ_IO_IO_ENCODER_FRAME_ID + (uint32_t)node),
+                                 .can_mask = CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG};
     b->sock = sc_open(iface, &f, 1, 0);
     return b->sock < 0 ? b->sock : 0;
 }
@@ -31,7 +34,8 @@ static void drain(bio_t *b)
             return;   /* EAGAIN: nothing more; another error: the count stays the last one */
         }
         struct fj_io_io_encoder_t m;
-        if ((size_t)r != sizeof fr || fr.can_dlc != FJ_IO_IO_ENCODER_LENGTH ||
+        if ((size_t)r != sizeof fr || (fr.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != 0u ||
+            fr.can_dlc != FJ_IO_IO_ENCODER_LENGTH ||
             fj_io_io_encoder_unpack(&m, fr.data, fr.can_dlc) < 0) {
             b->rx_bad++;
             continue;

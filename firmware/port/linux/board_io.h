@@ -31,8 +31,10 @@ int bio_open(bio_t *b, const char *iface, int node, bool paced);
 
 /* The jfw_board_t of b (ctx = b): encoder_read drains the link without blocking and answers
  * with the count of cycle k if that is the latest received (lockstep: the plant sends it before
- * the master's SYNC or CYCLE of k, and a vcan delivers at send, so it is waiting; paced: the
- * newest, if new); torque_write
+ * the master's SYNC or CYCLE of k; that it is then waiting here rests on the kernel's vcan, which
+ * queues a frame at every receiving socket within the send call: an assumption of the HIL, which
+ * its bit-identity checks would catch failing, not a property of a real bus; paced: the newest,
+ * if new); torque_write
  * sends IO_TORQUE without blocking. */
 jfw_board_t bio_board(bio_t *b);
 

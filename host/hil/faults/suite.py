@@ -353,8 +353,9 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
         with open(log, "wb") as logf:
             start_logger(pg, iface, logf)
             drv = _start_drivers(pg, setup, case, iface, out)
-            io_link = SocketIoLink(IO_IFACE, NODES, drop=case.io_drop) if case.io else None
+            io_link = None
             try:
+                io_link = SocketIoLink(IO_IFACE, NODES, drop=case.io_drop) if case.io else None
                 session = _session(setup, case, iface, pg, io_link)
                 flood = []
 
