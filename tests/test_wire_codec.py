@@ -408,6 +408,17 @@ def test_two_joints_at_1_khz_use_less_than_half_the_bus():
     assert load["frames_per_cycle"] == 7
 
 
+def test_with_the_encoders_on_the_boards_layout_1_sends_no_encoder_and_layout_2_the_same_cycle():
+    for n in (1, 2, 6):
+        on_bus, local = busload.cycle_bus_load(n), busload.cycle_bus_load(n, encoder_on_bus=False)
+        assert local["frames_per_cycle"] == on_bus["frames_per_cycle"] - n and local["load"] < on_bus["load"]
+        assert ("ENCODER", n) not in busload.cycle_frames(n, encoder_on_bus=False)
+        # CYCLE has one length: its encoder slots unused still take their bits
+        assert busload.cycle_bus_load(n, layout="grouped", encoder_on_bus=False) == \
+            busload.cycle_bus_load(n, layout="grouped")
+    assert busload.cycle_bus_load(2, encoder_on_bus=False)["frames_per_cycle"] == 5
+
+
 def test_layout_2_sends_one_cycle_per_group_and_a_slim_torque_per_joint():
     for n in range(1, 9):
         groups = -(-n // wire.group_size())

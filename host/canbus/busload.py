@@ -61,12 +61,15 @@ SLOW_TELEMETRY = {"per_joint": "TELEMETRY", "grouped": "TELEMETRY_STEP"}   # the
 LOAD_LIMIT = 0.6          # issue 13: what one bus may carry, worst case
 
 
-def cycle_frames(n_joints: int, layout: str = "per_joint") -> list[tuple[str, int]]:
-    """(DBC message name, count) sent in one lockstep control period with n joints."""
+def cycle_frames(n_joints: int, layout: str = "per_joint", encoder_on_bus: bool = True) -> list[tuple[str, int]]:
+    """(DBC message name, count) sent in one lockstep control period with n joints.
+    encoder_on_bus False: the drives read their encoders on their boards (the plant I/O link), so
+    layout 1 sends no ENCODER; layout 2's CYCLE keeps its length (its encoder slots stay unused)."""
     if n_joints < 1:
         raise ValueError("at least one joint")
     if layout == "per_joint":
-        return [("SYNC", 1), ("ENCODER", n_joints), ("SETPOINT", n_joints), ("TORQUE", n_joints)]
+        enc = [("ENCODER", n_joints)] if encoder_on_bus else []
+        return [("SYNC", 1), *enc, ("SETPOINT", n_joints), ("TORQUE", n_joints)]
     if layout == "grouped":
         groups = math.ceil(n_joints / wire.group_size())
         return [("CYCLE", groups), ("TORQUE_SLIM", n_joints)]
@@ -75,12 +78,13 @@ def cycle_frames(n_joints: int, layout: str = "per_joint") -> list[tuple[str, in
 
 def cycle_bus_load(n_joints: int = 2, *, layout: str = "per_joint", period_s: float = 1e-3,
                    nominal_bps: int = NOMINAL_BITRATE_BPS, data_bps: int = DATA_BITRATE_BPS,
-                   heartbeat_hz: float = 10.0, telemetry_hz: float = 10.0) -> dict[str, float]:
+                   heartbeat_hz: float = 10.0, telemetry_hz: float = 10.0,
+                   encoder_on_bus: bool = True) -> dict[str, float]:
     """Worst-case share of the bus that n joints at 1/period_s use: the cyclic frames of
     `cycle_frames` plus HEARTBEAT and the layout's TELEMETRY (layout 2: TELEMETRY_STEP) at their
     rates."""
     t_us = 0.0
-    frames = cycle_frames(n_joints, layout)
+    frames = cycle_frames(n_joints, layout, encoder_on_bus)
     for name, count in frames:
         m = _message(name)
         t_us += count * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps, data_bps=data_bps)

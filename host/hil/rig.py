@@ -199,7 +199,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                 "max_torque_diff_nm": float(np.abs(a.tau_cmd_nm - b.tau_cmd_nm).max()),
                 **telemetry_diff(a, b)}
     metrics = build_metrics(setup, hil, identical, log, periods_run, mode, n_params, time.perf_counter() - t_start,
-                            "grouped" if grouped else "per_joint")
+                            "grouped" if grouped else "per_joint", encoder_on_bus=io_iface is None)
     metrics["robot"] = setup.robot.name
     metrics["encoder"] = (f"each drive's board, over the plant I/O link {io_iface} (no count on the control bus)"
                           if io_iface is not None else "on the control bus")
@@ -252,14 +252,15 @@ def telemetry_diff(a: RunResult, b: RunResult) -> dict:
 
 
 def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, log: Path, cycles: int,
-                  mode: str, n_params: int, wall_s: float, layout: str = "per_joint") -> dict:
+                  mode: str, n_params: int, wall_s: float, layout: str = "per_joint",
+                  encoder_on_bus: bool = True) -> dict:
     runs = {c: r.result for c, r in hil.items()}
     m: dict = {"runs": run_metrics(runs, setup.traj.p.t_return_end_s),
                "free_fall": {"not_run": "the free fall has u = 0: no driver in the loop (see out/paper)"}}
     if "II.FF+PD+VS" in runs:
         m["vs_torsion_rms_err_deg"] = vs_torsion_rms_err_deg(runs["II.FF+PD+VS"])
     stats = canlog.log_stats(log, cycles)
-    load = busload.cycle_bus_load(len(setup.joints), layout=layout)
+    load = busload.cycle_bus_load(len(setup.joints), layout=layout, encoder_on_bus=encoder_on_bus)
     sent = sum(r.frames_sent for r in hil.values())
     received = sum(r.frames_received for r in hil.values())
     m.update({
