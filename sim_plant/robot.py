@@ -97,33 +97,30 @@ class Robot:
         the centres unchanged): the sweeps' link-inertia model error. The tree only, as with_payload."""
         if not (math.isfinite(factor) and factor > 0.0):
             raise ParameterError(f"link inertia factor: {factor!r} must be a positive number")
-        return _scaled_inertia(self, factor)
+        return dataclasses.replace(self, tree=dataclasses.replace(self.tree, inertia_kgm2=self.tree.inertia_kgm2 * factor))
 
     def with_drive(self, motor: ArmMotorParams | None = None, joint: ArmJointParams | None = None,
                    encoder: EncoderParams | None = None) -> "Robot":
         """The robot with another drive (checked per joint as robot.toml's)."""
         motor, joint, encoder = motor or self.motor, joint or self.joint, encoder or self.encoder
-        for sec_name, obj in (("motor", motor), ("joint", joint)):
-            for f, v in vars(obj).items():
-                if v.shape != (self.n_joints,):
-                    raise ParameterError(f"{sec_name}.{f}: expected {self.n_joints} numbers, got {v.tolist()}")
+        _check_drive(self.n_joints, self.name, motor, joint)
         return dataclasses.replace(self, motor=motor, joint=joint, encoder=encoder)
 
 
-def _scaled_inertia(robot: "Robot", factor: float) -> "Robot":
-    return dataclasses.replace(robot, tree=dataclasses.replace(robot.tree, inertia_kgm2=robot.tree.inertia_kgm2 * factor))
+def _check_drive(n_joints: int, where: str, motor: ArmMotorParams, joint: ArmJointParams) -> None:
+    """One number per joint in every drive field: ParameterError naming the first that has not."""
+    for sec_name, obj in (("motor", motor), ("joint", joint)):
+        for f, v in vars(obj).items():
+            if v.shape != (n_joints,):
+                raise ParameterError(f"{sec_name}.{f}: expected {n_joints} numbers (one per joint of "
+                                     f"{where}), got {v.tolist()}")
 
 
 def robot_from_model(name: str, urdf_path: Path | None, model: Any, motor: ArmMotorParams,
                      joint: ArmJointParams, encoder: EncoderParams) -> Robot:
     """A Robot of a Pinocchio model (gravity set) and one drive per moving joint, checked."""
     tree = extract_tree(model)
-    for sec_name, obj in (("motor", motor), ("joint", joint)):
-        for f, v in vars(obj).items():
-            if v.shape != (tree.n_joints,):
-                where = urdf_path.name if urdf_path else name
-                raise ParameterError(f"{sec_name}.{f}: expected {tree.n_joints} numbers (one per joint of "
-                                     f"{where}), got {v.tolist()}")
+    _check_drive(tree.n_joints, urdf_path.name if urdf_path else name, motor, joint)
     return Robot(name=name, urdf_path=urdf_path, joint_names=tuple(model.names[1:]), model=model, tree=tree,
                  motor=motor, joint=joint, encoder=encoder)
 

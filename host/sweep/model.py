@@ -60,7 +60,7 @@ def tasks_for(spec: SweepSpec, points: list[Point]) -> list[Task]:
 
 
 def _n_joints(robot: str) -> int:
-    return 2 if is_paper_robot(robot) else load_robot(robot).n_joints
+    return load_robot(robot).n_joints      # the paper's arm too: its shipped robot.toml
 
 
 def _scaled(v, e: float):
