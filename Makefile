@@ -49,7 +49,7 @@ hil-all: firmware  ## the HIL run with every configuration (the six of Sec. V an
 	$(PY) -m host hil --all
 
 faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.json
-	$(PY) -m host.hil.bus -- $(PY) -m host.hil.faults --out out/hil
+	$(PY) -m host.hil.bus --io-iface vcan1 -- $(PY) -m host.hil.faults --out out/hil
 
 identify: firmware  ## identification over the HIL (Table II), 3 hidden sets, encoder study: out/identify/REPORT.md
 	$(PY) -m host identify --hidden 3 --resolution-study

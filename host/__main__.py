@@ -111,14 +111,20 @@ def main(argv: list[str] | None = None) -> int:
     h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
                    help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
                         "(exit status 3 when the run was late beyond its real-time budget: not a result)")
-    h.add_argument("--layout", choices=("per_joint", "grouped"), default="per_joint",
-                   help="the cyclic frames: per_joint (layout 1: SYNC, ENCODER and SETPOINT per joint) or grouped "
-                        "(layout 2: one CYCLE per group of 3 joints and a slim TORQUE_SLIM per joint; "
-                        "firmware/dbc/README.md); default: %(default)s")
-    h.add_argument("--io-iface", metavar="IFACE", default=None,
-                   help="each drive reads its encoder on its own board, over the plant I/O link on IFACE "
-                        "(vcan1 inside User Mode Linux; firmware/dbc/plant_io.dbc), and the control bus carries "
-                        "no count, as a robot's bus; default: the counts on the control bus")
+    h.add_argument("--layout", choices=("per_joint", "grouped"), default="grouped",
+                   help="the cyclic frames: grouped (layout 2: one CYCLE per group of 3 joints with the "
+                        "references, a slim TORQUE_SLIM per joint) or per_joint (layout 1: SETPOINT per joint "
+                        "and SYNC, TORQUE with the step telemetry in every frame; firmware/dbc/README.md); "
+                        "default: %(default)s")
+    h.add_argument("--io-iface", metavar="IFACE", default="vcan1",
+                   help="the drives' plant I/O link: each drive reads its encoder and drives its torque on its "
+                        "own board, over IFACE (firmware/dbc/plant_io.dbc), and the control bus carries what a "
+                        "robot's bus carries; default: %(default)s (made beside the control bus, inside User "
+                        "Mode Linux too)")
+    h.add_argument("--encoder-on-bus", action="store_true",
+                   help="no I/O link: the counts travel in the master's cycle on the control bus (ENCODER frames, "
+                        "CYCLE's encoder slots), the mode of the fault suite's ENCODER cases and of a bench drive "
+                        "fed by another node's encoder")
     h.add_argument("--cycles", type=int, default=None, metavar="N",
                    help="run only the first N periods of each configuration (a short run; default: the whole trajectory)")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)

@@ -8,12 +8,14 @@ xdist 3.8 it does not group: it sets item._nodeid, which pytest no longer reads.
 from __future__ import annotations
 
 import fcntl
+import os
 from contextlib import AbstractContextManager, contextmanager
-from typing import Iterator
+from typing import Callable, Iterator, TypeVar
 
 from host.paths import FW_BUILD
 
 LOCK = FW_BUILD / ".wallclock-tests.lock"
+T = TypeVar("T")
 
 
 @contextmanager
@@ -35,3 +37,23 @@ def wallclock_exclusive() -> AbstractContextManager[None]:
 def cpu_heavy() -> AbstractContextManager[None]:
     """A CPU-heavy test: beside others of its kind, not beside the fault suite."""
     return _locked(fcntl.LOCK_SH)
+
+
+def once_per_run(name: str, compute: Callable[[], T], dump: Callable[[T], str], load: Callable[[str], T]) -> T:
+    """`compute()` once per test run, whatever the xdist worker asking: a module's fixture is built
+    once per worker that runs any of its tests, and the fault suite (minutes inside UML) must not
+    run twice. The first worker computes under a file lock and leaves `dump(result)` for the
+    others, keyed by xdist's run id (every worker of one run has the same)."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"solo-{os.getpid()}"
+    path = FW_BUILD / ".once" / f"{run}-{name}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            if path.exists():
+                return load(path.read_text())
+            result = compute()
+            path.write_text(dump(result))
+            return result
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)

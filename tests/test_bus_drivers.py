@@ -1,4 +1,4 @@
-"""The closed loop's drivers on a bus (host/hil/bus_drivers.py) against a scripted plant node and
+"""The closed loop's drivers on a bus (host/hil/bus_drivers.py) against a scripted bus master (and I/O link) and
 a scripted clock: what each period applies, when a node counts as lost, how the paced clock
 counts late periods and restarts after a stall. No bus, no process."""
 from __future__ import annotations
@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from host.errors import ConfigError, LoopAborted, RigError
+from host.hil.io_link import IOLinkTimeout
 from host.hil.bus_drivers import (PACED_REANCHOR_PERIODS, PACED_TORQUE_LOSS_S, Q_TAU_OBS, Q_TORQUE, Q_TORSION,
                                   LockstepBusDrivers, PacedBusDrivers, WallClockPacer, fill_step_telemetry)
 from host.loop.closed_loop import RunResult
@@ -26,7 +27,7 @@ class Clock:
 
 
 class ScriptedNode:
-    """A PlantNode whose answers are scripted per period: torques[k] = {node: raw TORQUE tuple}."""
+    """A BusMaster whose answers are scripted per period: torques[k] = {node: raw TORQUE tuple}."""
 
     def __init__(self, nodes, torques=None, timeout_at=None) -> None:
         self.nodes, self.torques, self.timeout_at = list(nodes), torques or {}, timeout_at
@@ -37,7 +38,7 @@ class ScriptedNode:
         self.sent: list[int] = []
         self.replied = True
 
-    def send_period(self, k, counts, setpoints, sync=True):
+    def send_period(self, k, setpoints, sync=True, counts=None):
         self.sent.append(k)
 
     def poll_torques(self, k):
@@ -45,7 +46,7 @@ class ScriptedNode:
         self.last_torque.update(got)
         return {n: t[2] for n, t in got.items()}
 
-    def lockstep_cycle_raw(self, k, counts, setpoints, timeout_s=1.0):
+    def lockstep_cycle_raw(self, k, setpoints, timeout_s=1.0, counts=None):
         if k == self.timeout_at:
             raise TimeoutError(f"cycle {k}: no TORQUE from node(s) [2] within 1.0 s")
         self.sent.append(k)
@@ -100,6 +101,60 @@ def test_paced_a_dead_driver_process_aborts_with_its_own_line():
     with pytest.raises(LoopAborted, match=r"period 99: joint_fw node 2 \(pid 7\) exited with status -9$"):
         for k in range(200):                   # the processes are looked at every 100th period
             d.period(k, [0, 0], *rows())
+
+
+class ScriptedLink:
+    """The plant's side of an I/O link whose power stages drive `torques[k]` = {node: raw Q16}."""
+
+    def __init__(self, torques) -> None:
+        self.torques_by_k, self.held, self.published = torques, {}, []
+
+    def publish(self, k, counts):
+        self.published.append((k, dict(counts)))
+
+    def torques(self, k, nodes, timeout_s=1.0):
+        if k not in self.torques_by_k:
+            raise IOLinkTimeout(f"cycle {k}: no IO_TORQUE from node(s) {list(nodes)}")
+        self.held.update(self.torques_by_k[k])
+        return [self.torques_by_k[k][n] for n in nodes]
+
+    def poll(self):
+        return dict(self.held)
+
+
+def test_lockstep_with_an_io_link_applies_the_power_stages_torque_and_counts_a_mismatch():
+    node = ScriptedNode([1, 2], {0: {1: tq(1.0), 2: tq(2.0)}, 1: {1: tq(1.0), 2: tq(2.0)}})
+    link = ScriptedLink({0: {1: round(1.0 * Q_TORQUE), 2: round(2.0 * Q_TORQUE)},
+                         1: {1: round(1.0 * Q_TORQUE), 2: round(-2.0 * Q_TORQUE)}})
+    d = LockstepBusDrivers(node, RAW, 1e-3, "x", io_link=link)
+    applied = []
+    for k in range(2):
+        u, r, dt = rows()
+        d.period(k, [5, 6], u, r, dt)
+        applied.append(u.copy())
+    assert np.array_equal(np.array(applied), [[1.0, 2.0], [1.0, -2.0]])
+    assert d.torque_mismatch == 1
+    assert link.published == [(0, {1: 5, 2: 6}), (1, {1: 5, 2: 6})]     # the counts on the link
+
+
+def test_lockstep_a_power_stage_silent_on_the_io_link_aborts_naming_the_node():
+    node = ScriptedNode([1, 2], {0: {1: tq(0.0), 2: tq(0.0)}})
+    d = LockstepBusDrivers(node, RAW, 1e-3, "II.FF+PD+VS", io_link=ScriptedLink({}))
+    with pytest.raises(LoopAborted, match=r"II.FF\+PD\+VS: cycle 0: no IO_TORQUE from node\(s\) \[1, 2\]"):
+        d.period(0, [0, 0], *rows())
+
+
+def test_paced_with_an_io_link_applies_the_newest_torque_of_each_power_stage():
+    clock = Clock()
+    node = ScriptedNode([1, 2], {0: {1: tq(9.0), 2: tq(9.0)}})
+    link = ScriptedLink({})
+    d = PacedBusDrivers(node, RAW, "x", clock=clock, io_link=link)
+    u, r, dt = rows()
+    d.period(0, [0, 0], u, r, dt)
+    assert np.array_equal(u, [0.0, 0.0])           # nothing on the link yet: the stages hold 0
+    link.held = {1: round(0.5 * Q_TORQUE)}
+    d.period(1, [0, 0], u, r, dt)
+    assert np.array_equal(u, [0.5, 0.0])
 
 
 def test_lockstep_applies_the_torque_of_the_period_and_books_the_telemetry_at_wire_resolution():

@@ -18,13 +18,14 @@ import pytest
 
 from host.hil import bus
 from host.canbus import wire
+from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
 from host.control.fw import C_PARAM_FIELDS, limit_defaults, load_library
 from host.control.params import SPEC, load_joint_params
 from host.hil.demo import lockstep_demo
 from host.hil.driver_link import DriverLink, NodeError, open_bus, recv, send
 from host.hil.params_file import params_file_text
-from host.hil.plant_node import PlantNode
+from host.hil.master import BusMaster
 from host.hil.rig import run_inside
 from host.control.params import block_crc32
 
@@ -139,10 +140,10 @@ def test_inside_lockstep_answers_each_sync_with_the_torque_of_that_cycle(driver)
     p, b, link = driver
     link.nmt(NmtCommand.START, 3)
     link.wait_state(3, DriverState.OPERATIONAL)
-    plant = PlantNode(b, [3])                     # the plant node on python-can's bus, as a Transport
+    plant = BusMaster(b, [3])                     # the master on python-can's bus, as a Transport
     sp = (round(0.01 * (1 << 24)), 0, round(2.5 * (1 << 16)), int(wire.Mode.FF_ONLY))
     for k in range(50):
-        assert plant.lockstep_cycle_raw(k, [0], [sp]) == [sp[2]]   # FF_ONLY: u = tau_ff, exactly
+        assert plant.lockstep_cycle_raw(k, [sp], counts=[0]) == [sp[2]]   # FF_ONLY: u = tau_ff, exactly
         tq = plant.last_torque[3]                 # (crc, counter, tau_cmd, tau_obs, torsion, k_lo, sat)
         assert tq[5] == k and tq[6] == 0
 
@@ -470,10 +471,10 @@ def test_inside_without_params_the_driver_boots_the_factory_block_and_is_configu
             assert [(n, e.emcy_error_code) for n, e in link.emcy] == [(10, 106)]
             link.nmt(NmtCommand.START, 10)
             link.wait_state(10, DriverState.OPERATIONAL)
-            plant = PlantNode(b, [10])
+            plant = BusMaster(b, [10])
             sp = (0, 0, round(1.5 * (1 << 16)), int(wire.Mode.FF_ONLY))
             for k in range(20):
-                assert plant.lockstep_cycle_raw(k, [0], [sp]) == [sp[2]]
+                assert plant.lockstep_cycle_raw(k, [sp], counts=[0]) == [sp[2]]
     finally:
         _stop(p)
 
@@ -536,6 +537,22 @@ def test_inside_the_drives_read_their_encoders_over_the_plant_io_link_bit_for_bi
     assert not ids & {wire.can_id(wire.Encoder, n) for n in (1, 2)}          # no count on the control bus
     assert wire.can_id(wire.Cycle, 1) in ids if grouped else wire.can_id(wire.Sync) in ids
     assert "0 steps without a count" in (tmp_path / "joint_fw_node1.log").read_text()
+
+
+@inside
+def test_inside_one_system_call_sends_and_receives_a_batch_of_frames_as_single_sends_would():
+    """RawCanBus.send_many / recv_many (sendmmsg, recvmmsg: the HIL's hot path inside UML) carry
+    classic and FD frames byte for byte, in order; recv_many returns what is queued, up to its
+    limit, and [] when nothing comes within the timeout."""
+    frames = [(0x100 + i, bytes(range(i, i + 8))) for i in range(5)]
+    fd_frames = [(0x480 + i, bytes([i]) * 48) for i in range(3)]
+    with RawCanBus(IFACE, None) as rx, RawCanBus(IFACE, []) as tx:
+        assert tx.send_many(frames) == 5 and tx.send_many(fd_frames, fd=True) == 3
+        got = rx.recv_many(4, 1.0) + rx.recv_many(16, 1.0)
+        assert got == frames + fd_frames
+        t0 = time.monotonic()
+        assert rx.recv_many(4, 0.1) == [] and time.monotonic() - t0 >= 0.1
+        assert rx.recv_many(4, 0.0) == []
 
 
 @inside

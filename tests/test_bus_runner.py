@@ -83,6 +83,28 @@ def test_command_sees_the_bus_and_its_exit_status_and_output_come_back(tmp_path,
     assert _leftovers(uml_tmp) == []
 
 
+def test_an_existing_control_bus_without_the_io_link_is_not_taken_and_the_error_names_the_link(monkeypatch):
+    monkeypatch.setattr(bus, "iface_exists", lambda iface: iface == "vcan0")
+    monkeypatch.setattr(bus, "_kernel_has_can", lambda: False)
+    monkeypatch.setattr(bus, "UML_KERNEL", Path("/nonexistent/linux.uml"))
+    assert bus.probe("vcan0").method == "existing"
+    with pytest.raises(bus.BusUnavailable, match="vcan1 does not exist"):
+        bus.run_on_bus(["true"], iface="vcan0", io_iface="vcan1", method="existing")
+    with pytest.raises(bus.BusUnavailable, match="ip link add dev vcan1"):
+        bus.probe("vcan0", io_iface="vcan1")
+
+
+@pytest.mark.hil
+@pytest.mark.uml
+def test_the_command_sees_the_io_link_beside_the_control_bus(tmp_path, uml_tmp):
+    _plan()
+    out = io.BytesIO()
+    script = 'test -e /sys/class/net/$FLEXJOINT_IFACE && test -e /sys/class/net/$FLEXJOINT_IO_IFACE && echo "io=$FLEXJOINT_IO_IFACE"'
+    r = bus.run_on_bus(["sh", "-c", script], cwd=tmp_path, out=out, timeout_s=120, io_iface="vcan3")
+    assert r.returncode == 0, out.getvalue().decode()
+    assert "io=vcan3" in out.getvalue().decode()
+
+
 @pytest.mark.hil
 @pytest.mark.uml
 def test_inside_the_runner_the_bus_already_exists():

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host.canbus import busload, wire
+from host.canbus import busload, canlog, wire
 from tests.exclusive import cpu_heavy
 
 REPO = Path(__file__).resolve().parent.parent
@@ -25,6 +25,7 @@ def hil(out: Path, *extra: str) -> dict:
 
 @pytest.fixture(scope="module")
 def lockstep(tmp_path_factory):
+    """`make hil` as it is: layout 2, the encoders on the drives' boards over the plant I/O link."""
     out = tmp_path_factory.mktemp("hil")
     return out, hil(out)
 
@@ -46,18 +47,30 @@ def test_hil_metrics_follow_the_paper_schema_plus_the_transport(lockstep):
         assert all(len(v) == 2 and all(np.isfinite(v)) for v in r.values())
     for key in ("transport", "mode", "cycles_per_s", "frames_per_cycle", "bus_load", "bitrate"):
         assert key in m
-    assert m["mode"] == "lockstep"
-    assert m["frames_per_cycle"] == pytest.approx(7.0, abs=0.01)   # SYNC + 2 x (ENCODER, SETPOINT, TORQUE)
-    assert 0.0 < m["bus_load"] < 0.5
+    assert m["mode"] == "lockstep" and m["layout"] == "grouped"
+    assert m["frames_per_cycle"] == pytest.approx(3.0, abs=0.01)   # CYCLE + 2 x TORQUE_SLIM
+    assert m["bus_load"] == pytest.approx(busload.cycle_bus_load(2, layout="grouped", encoder_on_bus=False)["load"],
+                                          abs=1e-9)
+    assert "plant I/O link vcan1" in m["encoder"]
 
 
-def test_every_cycle_is_in_the_can_log(lockstep):
+def test_the_control_bus_carries_only_what_a_robots_bus_carries(lockstep):
+    """Every period's CYCLE and both drives' TORQUE_SLIM, no count (no ENCODER, every CYCLE's
+    enc_valid clear), and the plant applied the torque each power stage got on the I/O link,
+    which is what each drive reported on the control bus."""
     out, m = lockstep
     by = m["can_log_by_message"]
     cycles = 2 * 5001
-    assert by["SYNC"] == cycles
-    assert by["ENCODER"] == by["SETPOINT"] == by["TORQUE"] == 2 * cycles
-    assert by.get("unknown", 0) == 0
+    assert by["CYCLE"] == cycles and by["TORQUE_SLIM"] == 2 * cycles
+    assert not {"SYNC", "ENCODER", "SETPOINT", "TORQUE", "unknown"} & set(by)
+    cycle_id = wire.can_id(wire.Cycle, 1)
+    enc_valid = [int(wire.decode(cid, d)[1].enc_valid) for _, cid, d, _ in canlog.read_log(out / "can.log")
+                 if cid == cycle_id]
+    assert len(enc_valid) == cycles and set(enc_valid) == {0}
+    for config in ("I.full", "II.FF+PD+VS"):
+        assert m["plant"][config]["io_torque_mismatch"] == 0
+        io = m["plant"][config]["io_link"]
+        assert io["counts_sent"] == io["torques_taken"] == 2 * 5001 and io["torque_rejects"] == 0
 
 
 def test_the_candump_log_decodes_with_cantools_and_the_dbc(lockstep):
@@ -68,7 +81,7 @@ def test_the_candump_log_decodes_with_cantools_and_the_dbc(lockstep):
                        input=sample, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     decoded = r.stdout
-    for name in ("SYNC(", "ENCODER(", "SETPOINT(", "TORQUE(", "HEARTBEAT("):
+    for name in ("CYCLE(", "TORQUE_SLIM(", "HEARTBEAT("):
         assert name in decoded, name
     assert "Unknown frame id" not in decoded
 
@@ -83,10 +96,11 @@ def test_a_paced_run_completes_and_gives_a_real_time_verdict_that_its_exit_statu
     periods = sum(5001 for _ in m["runs"])
     # a counter that is not counting periods (garbage, or counting frames) would exceed this
     assert all(isinstance(v, int) and v <= periods for v in m["deadline_misses"].values())
-    # no SYNC paces a paced run: every TORQUE in the log is a step of a driver's own clock
+    # no SYNC paces a paced run (layout 2's CYCLE carries the references, the drives step on
+    # their own clocks): every TORQUE_SLIM in the log is a step of a driver's own clock
     by = m["can_log_by_message"]
-    assert by.get("SYNC", 0) == 0
-    assert by["TORQUE"] > 0.5 * 2 * periods
+    assert m["layout"] == "grouped" and by.get("SYNC", 0) == 0
+    assert by["TORQUE_SLIM"] > 0.5 * 2 * periods
     # the verdict follows from the counts against the stated budget, and the exit status from it
     rt, budget = m["realtime"], m["realtime"]["budget"]
     late = rt["plant"]["late_periods"] > budget["late_periods_fraction"] * periods or \
@@ -106,30 +120,37 @@ def test_a_paced_run_completes_and_gives_a_real_time_verdict_that_its_exit_statu
         assert all(f["error_code"] in (310, 311, 312, 320, 321, 330, 331) for f in faults), faults
 
 
-@pytest.fixture(scope="module")
-def grouped(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil-grouped")
-    return out, hil(out, "--layout", "grouped")
-
-
-def test_layout_2_lockstep_hil_is_bit_identical_with_3_frames_a_period_all_in_the_log(grouped):
-    """joint_fw --grouped and the plant node's CYCLE frames (firmware/dbc/README.md "Layout 2"):
-    the same trajectories bit for bit, one CYCLE and two TORQUE_SLIM a period for both joints,
-    the step telemetry in TELEMETRY_STEP at its rate."""
-    out, m = grouped
-    assert set(m["hil_vs_in_process"]) == {"I.full", "II.FF+PD+VS"}
-    assert all(c["bit_identical"] for c in m["hil_vs_in_process"].values()), m["hil_vs_in_process"]
-    assert m["layout"] == "grouped" and m["frames_per_cycle"] == pytest.approx(3.0, abs=0.01)
-    assert m["bus_load"] == pytest.approx(busload.cycle_bus_load(2, layout="grouped")["load"], abs=1e-9)
-    cycles = 2 * 5001
-    by = m["can_log_by_message"]
-    assert by["CYCLE"] == cycles and by["TORQUE_SLIM"] == 2 * cycles
-    assert by["TELEMETRY_STEP"] >= 2 * 2        # at 10 Hz of each driver's clock, whatever the run's rate
-    for c in m["hil_vs_in_process"].values():   # its samples are the in-process steps' at the wire's resolution
+def test_layout_2s_step_telemetry_is_the_in_process_steps_at_the_wires_resolution(lockstep):
+    """TELEMETRY_STEP at its rate (10 Hz of each driver's clock, whatever the run's rate): its
+    samples are the in-process steps' at the wire's resolution; the ping-pong ran beside."""
+    out, m = lockstep
+    assert m["can_log_by_message"]["TELEMETRY_STEP"] >= 2 * 2
+    for c in m["hil_vs_in_process"].values():
         assert c["telemetry_samples"] >= 2, c
         assert c["max_tau_obs_diff_nm"] <= 2.0 ** -13 and c["max_torsion_est_diff_deg"] <= 2.0 ** -20, c
-    assert not {"SYNC", "ENCODER", "SETPOINT", "TORQUE", "TELEMETRY", "unknown"} & set(by)
     assert m["hil_vs_pingpong_ratio"] > 0 and m["pingpong_same_bus"]["c_to_c_round_trips_per_s"] > 0
+
+
+@pytest.fixture(scope="module")
+def layout1_on_bus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hil-layout1")
+    return out, hil(out, "--layout", "per_joint", "--encoder-on-bus")
+
+
+def test_layout_1_with_the_encoder_on_the_bus_is_bit_identical_with_7_frames_a_period_all_in_the_log(layout1_on_bus):
+    """The former default (firmware/dbc/README.md "Layout 1", encoder over CAN): the same
+    trajectories bit for bit, SYNC and per joint ENCODER, SETPOINT and TORQUE every period."""
+    out, m = layout1_on_bus
+    assert set(m["hil_vs_in_process"]) == {"I.full", "II.FF+PD+VS"}
+    assert all(c["bit_identical"] for c in m["hil_vs_in_process"].values()), m["hil_vs_in_process"]
+    assert m["layout"] == "per_joint" and m["frames_per_cycle"] == pytest.approx(7.0, abs=0.01)
+    assert m["bus_load"] == pytest.approx(busload.cycle_bus_load(2)["load"], abs=1e-9)
+    cycles = 2 * 5001
+    by = m["can_log_by_message"]
+    assert by["SYNC"] == cycles
+    assert by["ENCODER"] == by["SETPOINT"] == by["TORQUE"] == 2 * cycles
+    assert not {"CYCLE", "TORQUE_SLIM", "unknown"} & set(by)
+    assert m["encoder"] == "on the control bus"
 
 
 def test_a_robots_hil_runs_from_a_cold_numba_cache(tmp_path):

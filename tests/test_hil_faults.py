@@ -10,7 +10,9 @@ a valid stream (repeats, a flood of random frames at full rate, a flood of the S
 and counted and no joint stops, under safety-first it trips the fault it is documented to; a
 stopped SYNC or plant stream trips the watchdog; a killed driver fails the run with a reason
 naming it, with the CAN log and partial metrics on disk; the rig never leaves a joint_fw, candump
-or cangen behind, not even when it is SIGKILLed itself.
+or cangen behind, not even when it is SIGKILLed itself. The same on the robot's bus as `make hil`
+runs it (the l2_ cases: layout 2, the encoders on the drives' boards over the plant I/O link),
+where a fault on a group's CYCLE faults both of its drives.
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ import pytest
 from host.hil import bus
 from host.control import fw
 from host.hil.faults.suite import cases
-from tests.exclusive import wallclock_exclusive
+from tests.exclusive import once_per_run, wallclock_exclusive
 
 REPO = Path(__file__).resolve().parent.parent
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
@@ -34,7 +36,10 @@ IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 # beyond the 1 s watchdog, 310, was seen in make test under load, never in this module alone)
 pytestmark = [pytest.mark.hil, pytest.mark.uml]
 
-BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct")
+BRIDGED = ("baseline", "drop_1pct", "delay_late_1pct", "dup_1pct", "corrupt_1pct",
+           # the robot's bus (layout 2, the encoders on the boards): a lost CYCLE is bridged too
+           "l2_baseline", "l2_drop_1pct", "l2_cycle_lost_safety", "l2_cycle_lost_avail", "l2_dup_1pct",
+           "l2_corrupt_1pct")
 # case: (faulting nodes, codes, stated bound on the periods to safe state counted by cycle index)
 BEYOND_BUDGET = {
     "drop_burst3": ((1,), (320,), 3),       # availability: 303 is the candidate, 304 confirms the loss
@@ -47,24 +52,45 @@ BEYOND_BUDGET = {
     "flood_targeted": ((1,), (320, 321), None),
     "flood_sync_safety": ((1, 2), (320, 321), None),
 }
+# layout 2: the CYCLE is the group's SYNC and references: a fault on it faults both drives of the
+# group; the first torque-0 answer comes one period later than layout 1's (the tripping frame is
+# the trigger itself, or follows the trigger stepped on), and a CYCLE that trips is not answered,
+# so the lockstep run stops in its period
+BEYOND_BUDGET_L2 = {
+    "l2_cycle_burst2_safety": ((1, 2), (320,), 1),   # 302 trips, is not answered: the run stops there
+    "l2_delay_reorder": ((1, 2), (320,), 2),
+    "l2_dup_burst": ((1, 2), (320,), 1),
+    "l2_corrupt_burst2": ((1, 2), (321,), 1),
+    "l2_cycle_burst2_avail_paced": ((1, 2), (320,), None),   # a paced master's next CYCLE confirms the loss
+    "l2_flood_cycle_safety": ((1, 2), (320, 321), None),
+}
+# availability in lockstep: the CYCLE after the gap is the loss's candidate, not stepped on; the
+# master's wait for its answer stops the run naming the group, whose drives trip 310
+GROUP_STOPS_L2 = ("l2_cycle_burst3", "l2_cycle_burst2_avail", "l2_corrupt_burst2_avail")
 # availability: junk beside the valid stream, discarded and counted, no joint stops
-DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood_targeted_avail")
+DISCARDED = ("dup_burst_avail", "flood_random_avail", "flood_sync_avail", "flood_targeted_avail",
+             "l2_dup_burst_avail", "l2_flood_random_avail", "l2_flood_cycle_avail")
 
 
-@pytest.fixture(scope="module")
-def faults(tmp_path_factory):
+def _run_suite(out: Path) -> dict:
     plan = bus.probe(IFACE)          # BusUnavailable where there is no bus: a failure, never a skip
-    out = tmp_path_factory.mktemp("faults")
     buf = io.BytesIO()
     with wallclock_exclusive():       # no CPU-heavy test beside the suite's timing (tests/exclusive.py)
         r = bus.run_on_bus([sys.executable, "-m", "host.hil.faults", "--out", str(out)], iface=IFACE, cwd=REPO,
-                           out=buf, timeout_s=600)
+                           out=buf, timeout_s=600, io_iface="vcan1")
     text = buf.getvalue().decode(errors="replace")
     path = out / "faults.json"
     assert path.exists(), f"no faults.json ({plan.method}, exit {r.returncode}):\n{text[-4000:]}"
     doc = json.loads(path.read_text())
     doc["_stdout"], doc["_rc"] = text, r.returncode
     return doc
+
+
+@pytest.fixture(scope="module")
+def faults(tmp_path_factory):
+    """The suite, run once per test run (both xdist workers may have tests of this module)."""
+    out = tmp_path_factory.mktemp("faults")
+    return once_per_run("faults.json", lambda: _run_suite(out), json.dumps, json.loads)
 
 
 def _safe(case: dict, node: int) -> dict:
@@ -85,16 +111,27 @@ def test_single_losses_delays_duplicates_and_bit_flips_are_bridged_without_a_fau
     for node in ("1", "2"):
         assert not c["drivers"][node]["safe_state"]["fault"], (name, node, c["drivers"][node])
         assert c["drivers"][node]["transitions"][-1] == "OPERATIONAL"
-    if name != "baseline":
+    if not name.endswith("baseline"):
         # what was injected was seen and counted by the drivers (E2E counters or bridged periods)
         seen = sum(sum(c["drivers"][n]["telemetry_last"].values()) for n in ("1", "2"))
-        assert c["injected"]["count"] > 0 and seen > 0, c["injected"]
+        assert c["injected"].get("count", len(c["injected_events"])) > 0 and seen > 0, c["injected"]
 
 
 def test_the_baseline_loses_no_frame(faults):
     f = faults["cases"]["baseline"]["frames"]
     assert f["sent_not_logged"] == 0 and f["torque_lost_to_plant"] == 0 and f["injected_drops"] == 0
     assert f["plant_sent"] == 5 * 1000          # SYNC + 2 x (ENCODER, SETPOINT) per period
+
+
+def test_the_robot_bus_baseline_carries_one_cycle_a_period_and_the_counts_on_the_link(faults):
+    c = faults["cases"]["l2_baseline"]
+    f = c["frames"]
+    assert f["sent_not_logged"] == 0 and f["torque_lost_to_plant"] == 0
+    assert f["plant_sent"] == 1000              # the master's CYCLE, one per period for both drives
+    assert f["torque_logged"] == 2 * 1000       # TORQUE_SLIM of both
+    io = c["io_link"]
+    assert io["counts_sent"] == io["torques_taken"] == 2 * 1000 and io["torque_rejects"] == 0
+    assert c["plant"]["io_torque_mismatch"] == 0
 
 
 @pytest.mark.parametrize("name", sorted(BEYOND_BUDGET))
@@ -112,6 +149,47 @@ def test_beyond_the_e2e_budget_the_node_faults_with_its_code_and_torque_is_off_f
         if bound is not None:
             assert s["time_basis"] == "cycle index"
             assert 0 <= s["time_to_safe_periods"] <= bound, (name, s)
+
+
+@pytest.mark.parametrize("name", sorted(BEYOND_BUDGET_L2))
+def test_on_the_robots_bus_beyond_the_budget_the_group_faults_within_its_stated_periods(faults, name):
+    nodes, codes, bound = BEYOND_BUDGET_L2[name]
+    c = faults["cases"][name]
+    for node in nodes:
+        s = _safe(c, node)
+        assert s["fault"] and s["code"] in codes and s["torque_zero_after_fault"], (name, node, s)
+        assert c["drivers"][str(node)]["transitions"][-1] == f"FAULT({s['code']})"
+        if bound is not None:
+            assert s["time_basis"].startswith("cycle index"), s
+            assert 0 <= s["time_to_safe_periods"] <= bound, (name, s)
+
+
+@pytest.mark.parametrize("name", GROUP_STOPS_L2)
+def test_under_availability_a_lockstep_burst_on_the_cycle_stops_the_run_naming_the_group(faults, name):
+    c = faults["cases"][name]
+    assert not c["completed"] and "no TORQUE from node(s) [1, 2]" in c["failed"], c["failed"]
+    assert 300 <= c["cycles_run"] <= 303
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert s["fault"] and s["code"] == 310 and s["torque_zero_after_fault"], s
+
+
+@pytest.mark.parametrize("name", ["l2_stop_cycle_safety", "l2_stop_cycle_avail"])
+def test_a_stopped_cycle_trips_the_sync_watchdog_of_the_group_under_either_policy(faults, name):
+    """No input stream runs ahead of a stopped CYCLE on the robot's bus (the counts are on the
+    boards): 310 under availability too, unlike layout 1's stop_sync_avail."""
+    c = faults["cases"][name]
+    for node in (1, 2):
+        s = _safe(c, node)
+        assert s["fault"] and s["code"] == 310 and s["time_basis"].startswith("wall"), s
+        assert s["time_to_safe_periods"] >= c["limits"]["wd_sync_timeout_periods"] - 1, s
+
+
+def test_on_the_robots_bus_a_silent_io_link_trips_the_encoder_watchdog_of_that_drive_alone(faults):
+    c = faults["cases"]["l2_io_link_lost"]
+    s1, s2 = _safe(c, 1), _safe(c, 2)
+    assert s1["fault"] and s1["code"] == 311 and s1["torque_zero_after_fault"], s1
+    assert 0 < s1["time_to_safe_periods"] <= 11 and not s2["fault"], (s1, s2)
 
 
 def test_a_stopped_sync_under_availability_stops_every_node_sooner_by_the_input_streams(faults):
@@ -132,8 +210,9 @@ def test_a_stopped_sync_trips_the_sync_watchdog_on_every_node(faults):
         assert s["time_to_safe_periods"] >= c["limits"]["wd_sync_timeout_periods"] - 1, s
 
 
-def test_a_stopped_plant_stream_trips_the_paced_watchdog_within_its_timeout(faults):
-    c = faults["cases"]["plant_stop"]
+@pytest.mark.parametrize("name", ["plant_stop", "l2_plant_stop"])
+def test_a_stopped_plant_stream_trips_the_paced_watchdog_within_its_timeout(faults, name):
+    c = faults["cases"][name]
     # a paced node's own default (its factory block), unless the case set one
     timeout = c["limits"].get("wd_encoder_timeout_periods", int(fw.load_library()[1].JFW_NODE_PACED_WD_PERIODS))
     for node in (1, 2):
@@ -144,7 +223,7 @@ def test_a_stopped_plant_stream_trips_the_paced_watchdog_within_its_timeout(faul
         assert timeout - 1 <= s["time_to_safe_periods"] <= timeout + 1, s
 
 
-@pytest.mark.parametrize("name", ["kill_driver", "kill_driver_paced"])
+@pytest.mark.parametrize("name", ["kill_driver", "kill_driver_paced", "l2_kill_driver", "l2_kill_driver_paced"])
 def test_a_killed_driver_fails_the_run_naming_it_and_leaves_log_and_partial_metrics(faults, name):
     c = faults["cases"][name]
     assert not c["completed"] and c["names_the_node"] and c["error_lines"] == 1, c["failed"]
@@ -184,7 +263,9 @@ def test_a_flood_of_random_frames_under_safety_first_is_survived_and_counted(fau
 
 
 @pytest.mark.parametrize("name,codes", [("flood_sync_full_avail", (310, 311, 312, 320)),
-                                        ("flood_sync_full_safety", (310, 311, 312, 320, 321))])
+                                        ("flood_sync_full_safety", (310, 311, 312, 320, 321)),
+                                        ("l2_flood_cycle_full_avail", (310, 311, 312, 320)),
+                                        ("l2_flood_cycle_full_safety", (310, 311, 312, 320, 321))])
 def test_a_full_rate_flood_of_the_sync_id_ends_in_a_safe_state_and_under_availability_never_by_a_crc(faults, name, codes):
     """No policy keeps a starved stream alive; under availability the junk itself faults nothing
     (never 321): the genuine streams' loss (SYNCs the plant could not send) or absence stops a

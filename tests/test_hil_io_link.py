@@ -1,6 +1,6 @@
 """The robot's bus as a robot has it, in memory: each drive reads its encoder on its own board
-through the plant I/O link (host/hil/io_link.py), the control bus carries the master's cycle and
-the drives' answers only. The lockstep run stays bit for bit the in-process loop, in both
+through the plant I/O link (host/hil/io_link.py) and the plant applies the torque its power stage
+got there; the control bus carries the master's cycle and the drives' answers only. The lockstep run stays bit for bit the in-process loop, in both
 layouts; the link's loss trips the encoder watchdog as a lost ENCODER stream does."""
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ def test_a_run_with_the_encoders_on_the_boards_is_the_in_process_loop_bit_for_bi
     ref = in_process_reference(config, ff, setup, sp, FixedJointController)
     assert np.array_equal(run.result.tau_cmd_nm, ref.tau_cmd_nm)
     assert np.array_equal(run.result.q_rad, ref.q_rad)
+    assert run.plant["io_torque_mismatch"] == 0        # the power stages got what TORQUE reported
     # the control bus carried no count: no ENCODER frame, every CYCLE's enc_valid clear
     sent = [wire.split_id(cid)[0].DBC_NAME for cid, _, _ in bus.frames]
     assert "ENCODER" not in sent
@@ -49,8 +50,29 @@ def test_a_run_with_the_encoders_on_the_boards_is_the_in_process_loop_bit_for_bi
     # every step read its board and wrote the torque the bus's TORQUE carried
     assert link.lost == 0 and link.reads == CYCLES * len(drivers)
     for i, n in enumerate(session.nodes):
-        k, tau = link.torques[n]
+        k, tau = link.torques_written[n]
         assert k == CYCLES - 1 and tau == round(run.result.tau_cmd_nm[-1, i] * 65536)
+
+
+class _OffByOneLsb(MemoryIoLink):
+    """A power stage that drives 1 LSB (2^-16 N m) more than it was told: a plant that took its
+    torque from the bus's TORQUE instead of the link would not see it."""
+
+    def torques(self, k, nodes, timeout_s=1.0):
+        return [t + 1 for t in super().torques(k, nodes, timeout_s)]
+
+
+def test_the_plant_applies_the_torque_of_the_power_stage_not_the_one_the_bus_reports(setup, ff):
+    link = _OffByOneLsb()
+    bus, drivers, session = _session(setup, True, link)
+    config = "II.FF+PD+VS"
+    sp = quantized_setpoints(setpoints_for(config, ff)).first(200)
+    run = session.run(config, ff, sp, "lockstep")
+    ref = in_process_reference(config, ff, setup, sp, FixedJointController)
+    # every period applied the link's torque, and every period's differed from TORQUE(k)'s
+    assert run.plant["io_torque_mismatch"] == 200
+    # the first period's inputs are the reference's: its torque is the reference's + 1 LSB exactly
+    assert np.array_equal(run.result.tau_cmd_nm[0], ref.tau_cmd_nm[0] + 2.0**-16)
 
 
 def test_a_drive_whose_io_link_goes_silent_faults_on_its_encoder_watchdog(setup, ff):
@@ -66,7 +88,7 @@ def test_a_drive_whose_io_link_goes_silent_faults_on_its_encoder_watchdog(setup,
     assert stop_at < k_fault <= stop_at + wd + 1
     assert drivers[1].state == DriverState.FAULT and drivers[0].state == DriverState.OPERATIONAL
     assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 1] == 0.0)     # safe torque off from then on
-    assert link.torques[2][1] == 0                                   # on the drive's power stage too
+    assert link.torques_written[2][1] == 0                                   # on the drive's power stage too
 
 
 @pytest.mark.parametrize("name", ["IO_ENCODER", "IO_TORQUE"])

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from host.canbus import wire
-from host.hil.plant_node import _GroupFrames
+from host.hil.master import _GroupFrames
 
 
 def raw_values(name: str):
@@ -77,8 +77,8 @@ def slot_raw():
 @settings(max_examples=200, deadline=None)
 @given(n=st.integers(1, 7), k=st.integers(0, 2**32 - 1), ctr=st.integers(0, wire.E2E_COUNTER_MAX),
        slots=st.lists(slot_raw(), min_size=7, max_size=7), with_sp=st.booleans())
-def test_the_plant_nodes_cycle_frames_are_the_typed_cycle_encoding(n, k, ctr, slots, with_sp):
-    # the plant's hot path packs CYCLE from its members' fields alone (host/hil/plant_node.py):
+def test_the_masters_cycle_frames_are_the_typed_cycle_encoding(n, k, ctr, slots, with_sp):
+    # the plant's hot path packs CYCLE from its members' fields alone (host/hil/master.py):
     # the same bytes, CRC included, as cantools' encoding of the typed CYCLE of each group
     nodes = list(range(1, n + 1))
     counts = [c for c, _ in slots[:n]]
@@ -98,6 +98,6 @@ def test_the_plant_nodes_cycle_frames_are_the_typed_cycle_encoding(n, k, ctr, sl
     assert got == want
 
 
-def test_the_plant_nodes_cycle_packer_refuses_a_count_outside_int16():
+def test_the_masters_cycle_packer_refuses_a_count_outside_int16():
     with pytest.raises(wire.WireRangeError, match="enc_count_2"):
         _GroupFrames([1, 2]).packed(0, 0, [0, 40_000], None)

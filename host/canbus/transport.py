@@ -14,6 +14,9 @@ caller counts it as a lost frame.
 from __future__ import annotations
 
 import collections
+import ctypes
+import errno
+import functools
 import math
 import socket
 import struct
@@ -39,6 +42,44 @@ _EFF_RTR_ERR = 0x80000000 | 0x40000000 | 0x20000000
 
 
 RCVTIMEO_STEP_S = 0.05
+MSG_WAITFORONE = 0x10000        # recvmmsg: wait for the first frame only, then take what is queued
+
+
+class _IoVec(ctypes.Structure):
+    _fields_ = [("iov_base", ctypes.c_void_p), ("iov_len", ctypes.c_size_t)]
+
+
+class _MsgHdr(ctypes.Structure):
+    _fields_ = [("msg_name", ctypes.c_void_p), ("msg_namelen", ctypes.c_uint32),
+                ("msg_iov", ctypes.POINTER(_IoVec)), ("msg_iovlen", ctypes.c_size_t),
+                ("msg_control", ctypes.c_void_p), ("msg_controllen", ctypes.c_size_t),
+                ("msg_flags", ctypes.c_int)]
+
+
+class _MMsgHdr(ctypes.Structure):
+    _fields_ = [("msg_hdr", _MsgHdr), ("msg_len", ctypes.c_uint)]
+
+
+@functools.cache
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+class _MMsg:
+    """Preallocated frames for sendmmsg/recvmmsg: n frames in one system call (inside UML every
+    system call of any guest process costs the whole rig's rate)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.buf = ctypes.create_string_buffer(_CANFD.size * n)
+        self.iov = (_IoVec * n)()
+        self.msgs = (_MMsgHdr * n)()
+        base = ctypes.addressof(self.buf)
+        for i in range(n):
+            self.iov[i].iov_base = base + i * _CANFD.size
+            self.iov[i].iov_len = _CANFD.size
+            self.msgs[i].msg_hdr.msg_iov = ctypes.pointer(self.iov[i])
+            self.msgs[i].msg_hdr.msg_iovlen = 1
 
 
 class RawCanBus:
@@ -58,6 +99,65 @@ class RawCanBus:
             raise
         self.sock.settimeout(None)          # blocking: the timeout is the kernel's (SO_RCVTIMEO)
         self._rcvtimeo_s: float | None = None
+        self._mm: _MMsg | None = None
+
+    def _batch(self, n: int) -> _MMsg:
+        if self._mm is None or self._mm.n < n:
+            self._mm = _MMsg(max(n, 8))
+        return self._mm
+
+    def send_many(self, frames: "list[tuple[int, bytes]]", fd: bool = False) -> int:
+        """Every frame in one sendmmsg; how many went out (fewer: the socket refused the rest,
+        ENOBUFS under a flood, lost as a refused send is)."""
+        if not frames:
+            return 0
+        mm = self._batch(len(frames))
+        for i, (cid, data) in enumerate(frames):
+            if fd:
+                _CANFD.pack_into(mm.buf, i * _CANFD.size, cid, len(data), CANFD_BRS, 0, 0, data)
+            else:
+                _CAN.pack_into(mm.buf, i * _CANFD.size, cid, len(data), 0, 0, 0, data)
+            mm.iov[i].iov_len = _CANFD.size if fd else _CAN.size
+        n = _libc().sendmmsg(self.sock.fileno(), mm.msgs, len(frames), 0)
+        if n < 0:
+            e = ctypes.get_errno()
+            if e in (errno.ENOBUFS, errno.EAGAIN):
+                return 0
+            raise OSError(e, f"sendmmsg: {errno.errorcode.get(e, e)}")
+        return n
+
+    def recv_many(self, max_n: int, timeout_s: float | None) -> "list[tuple[int, bytes]]":
+        """The next frame and every frame queued behind it, up to max_n, in one recvmmsg; [] on
+        timeout (0: do not wait). The timeout as recv's."""
+        mm = self._batch(max_n)
+        for i in range(max_n):
+            mm.iov[i].iov_len = _CANFD.size
+        if timeout_s is not None and timeout_s <= 0.0:
+            flags = socket.MSG_DONTWAIT
+        else:
+            self._set_timeout(timeout_s)
+            flags = MSG_WAITFORONE
+        n = _libc().recvmmsg(self.sock.fileno(), mm.msgs, max_n, flags, None)
+        if n < 0:
+            e = ctypes.get_errno()
+            if e in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
+                return []
+            raise OSError(e, f"recvmmsg: {errno.errorcode.get(e, e)}")
+        raw, out = mm.buf.raw, []
+        for i in range(n):
+            o = i * _CANFD.size
+            can_id, ln = int.from_bytes(raw[o:o + 4], "little"), raw[o + 4]
+            if can_id & _EFF_RTR_ERR:
+                continue                    # not a standard data frame: not flexjoint's
+            out.append((can_id & 0x7FF, raw[o + 8:o + 8 + ln]))
+        return out
+
+    def _set_timeout(self, timeout_s: float | None) -> None:
+        step = None if timeout_s is None else RCVTIMEO_STEP_S * math.ceil(timeout_s / RCVTIMEO_STEP_S)
+        if step != self._rcvtimeo_s:
+            sec, usec = (0, 0) if step is None else (int(step), int(round((step % 1.0) * 1e6)))
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, usec))
+            self._rcvtimeo_s = step
 
     def send(self, can_id: int, data: bytes, fd: bool) -> None:
         if fd:
@@ -76,11 +176,7 @@ class RawCanBus:
             if timeout_s is not None and timeout_s <= 0.0:
                 raw = self.sock.recv(72, socket.MSG_DONTWAIT)
             else:
-                step = None if timeout_s is None else RCVTIMEO_STEP_S * math.ceil(timeout_s / RCVTIMEO_STEP_S)
-                if step != self._rcvtimeo_s:
-                    sec, usec = (0, 0) if step is None else (int(step), int(round((step % 1.0) * 1e6)))
-                    self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO, struct.pack("ll", sec, usec))
-                    self._rcvtimeo_s = step
+                self._set_timeout(timeout_s)
                 raw = self.sock.recv(72)
         except (TimeoutError, BlockingIOError):   # EAGAIN: the timeout passed, or nothing queued
             return None

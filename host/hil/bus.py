@@ -4,7 +4,7 @@ User Mode Linux where this kernel has no CAN.
     python -m host.hil.bus [--iface vcan0] [--timeout-s 600] [--method auto|existing|kernel|uml] -- CMD ...
     python -m host.hil.bus --probe          # say which path would be taken, change nothing
 
-The command sees `FLEXJOINT_IFACE` (the interface name) and `FLEXJOINT_BUS` (existing, kernel or
+The command sees `FLEXJOINT_IFACE` (the interface name), `FLEXJOINT_IO_IFACE` (with --io-iface, and always inside UML: the second bus, vcan1 by default) and `FLEXJOINT_BUS` (existing, kernel or
 uml) in its environment; its exit status is the runner's exit status (124 on timeout, 130 on Ctrl-C).
 
 Why UML needs more than booting (measured on this project's machines, see ../shared/notes/vcan.md):
@@ -121,23 +121,27 @@ def _try_create_kernel_iface(iface: str) -> str | None:
     return None
 
 
-def probe(iface: str = "vcan0") -> BusPlan:
-    """Which path `run_on_bus(method="auto")` takes, without changing anything."""
-    if iface_exists(iface):
-        return BusPlan("existing", iface, f"/sys/class/net/{iface} exists")
+def probe(iface: str = "vcan0", io_iface: str | None = None) -> BusPlan:
+    """Which path `run_on_bus(method="auto")` takes, without changing anything. `io_iface`: a
+    second bus the command needs too (the drives' plant I/O link)."""
+    wanted = [iface] + ([io_iface] if io_iface else [])
+    if all(iface_exists(i) for i in wanted):
+        return BusPlan("existing", iface, f"/sys/class/net/{' and '.join(wanted)} exist")
     if _kernel_has_can() and os.geteuid() == 0:
         return BusPlan("kernel", iface, "this kernel has AF_CAN; vcan would be created as root")
     mods = _uml_modules_dir()
     if mods is not None:
         return BusPlan("uml", iface, f"{UML_KERNEL} with CAN modules in {mods}")
-    raise BusUnavailable(_what_to_do(iface))
+    raise BusUnavailable(_what_to_do(*[i for i in wanted if not iface_exists(i)]))
 
 
-def _what_to_do(iface: str) -> str:
+def _what_to_do(*ifaces: str) -> str:
+    names = " and ".join(ifaces)
+    make = " && ".join(f"sudo ip link add dev {i} type vcan && sudo ip link set up {i}" for i in ifaces)
     return (
-        f"no CAN bus: {iface} does not exist, this kernel cannot make one here, and User Mode Linux "
-        f"with CAN modules is not installed. Either run  sudo modprobe vcan && sudo ip link add dev "
-        f"{iface} type vcan && sudo ip link set up {iface}  or install Debian's UML:  "
+        f"no CAN bus: {names} {'does' if len(ifaces) == 1 else 'do'} not exist, this kernel cannot make "
+        f"one here, and User Mode Linux with CAN modules is not installed. Either run  sudo modprobe vcan "
+        f"&& {make}  or install Debian's UML:  "
         f"sudo apt-get install user-mode-linux  (it ships {UML_KERNEL} and the vcan modules)."
     )
 
@@ -157,8 +161,10 @@ def run_on_bus(
     out: BinaryIO | None = None,
     mem: str = "1G",
     prepare: Sequence[str] | None = None,
+    io_iface: str | None = None,
 ) -> BusRun:
-    """Run `argv` where `iface` is a CAN interface and return its exit status.
+    """Run `argv` where `iface` (and `io_iface`, a second bus: the drives' plant I/O link, when
+    given) is a CAN interface and return its exit status.
 
     `prepare`: a command run on this host first, in the environment `argv` will have on the bus
     (for UML: its CPU feature settings, so numba's cache key matches), e.g. to compile what `argv`
@@ -173,31 +179,36 @@ def run_on_bus(
     cwd = os.fspath(cwd or os.getcwd())
     env = dict(os.environ if env is None else env)
     out = out if out is not None else sys.stdout.buffer
+    wanted = [iface] + ([io_iface] if io_iface else [])
+    if io_iface:
+        env["FLEXJOINT_IO_IFACE"] = io_iface
     if method == "auto":
-        try:
-            method = probe(iface).method
-        except BusUnavailable:
-            raise
+        method = probe(iface, io_iface).method
     if method == "existing":
-        if not iface_exists(iface):
-            raise BusUnavailable(f"{iface} does not exist (method=existing)")
+        missing = [i for i in wanted if not iface_exists(i)]
+        if missing:
+            raise BusUnavailable(f"{' and '.join(missing)} does not exist (method=existing). " + _what_to_do(missing[0]))
         return _prepared(prepare, iface, "existing", timeout_s, cwd, env, out) or \
             _run_local(argv, iface, "existing", timeout_s, cwd, env, out)
     if method == "kernel":
-        made = not iface_exists(iface)
-        if made:
-            why = _try_create_kernel_iface(iface)
-            if why is not None:
-                raise BusUnavailable(f"cannot create {iface} on this kernel ({why}). " + _what_to_do(iface))
+        made = []
         try:
+            for i in wanted:
+                if not iface_exists(i):
+                    why = _try_create_kernel_iface(i)
+                    if why is not None:
+                        raise BusUnavailable(f"cannot create {i} on this kernel ({why}). " + _what_to_do(i))
+                    made.append(i)
             return _prepared(prepare, iface, "kernel", timeout_s, cwd, env, out) or \
                 _run_local(argv, iface, "kernel", timeout_s, cwd, env, out)
         finally:
-            if made:
-                subprocess.run(["ip", "link", "del", iface], capture_output=True)
+            for i in made:
+                subprocess.run(["ip", "link", "del", i], capture_output=True)
     if method == "uml":
         if _uml_modules_dir() is None:
             raise BusUnavailable(_what_to_do(iface))
+        if io_iface and io_iface == iface:
+            raise BusUnavailable(f"the plant I/O link must be a bus of its own, not the control bus {iface}")
         return _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare)
     raise ValueError(f"unknown method {method!r} (auto, existing, kernel, uml)")
 
@@ -361,6 +372,7 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun
     repo = str(REPO)
     cenv["PYTHONPATH"] = repo + (os.pathsep + cenv["PYTHONPATH"] if cenv.get("PYTHONPATH") else "")
     cenv.update(FLEXJOINT_IFACE=iface, FLEXJOINT_BUS="uml", FLEXJOINT_CWD=cwd)
+    cenv.setdefault("FLEXJOINT_IO_IFACE", "vcan1")      # init.sh makes it beside the control bus
     # One thread per BLAS/OpenMP pool: fewer context switches in the one-CPU guest.
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         cenv.setdefault(k, "1")
@@ -499,6 +511,10 @@ def main(args: Sequence[str] | None = None) -> int:
                     "status is the command's (124 timeout, 130 interrupted).",
     )
     ap.add_argument("--iface", default="vcan0", help="CAN interface name (default vcan0)")
+    ap.add_argument("--io-iface", default=None, metavar="IFACE",
+                    help="a second interface the command needs too: the drives' plant I/O link (inside "
+                         "User Mode Linux there is always vcan1; on a kernel with CAN it is created as "
+                         "the control bus is)")
     ap.add_argument("--method", default="auto", choices=["auto", "existing", "kernel", "uml"],
                     help="force a path (default: auto, in the order existing, kernel, uml)")
     ap.add_argument("--timeout-s", type=float, default=None, help="stop the command after this many s")
@@ -516,7 +532,7 @@ def main(args: Sequence[str] | None = None) -> int:
     cmd = ns.cmd[1:] if ns.cmd[:1] == ["--"] else ns.cmd
     try:
         if ns.probe:
-            plan = probe(ns.iface)
+            plan = probe(ns.iface, ns.io_iface)
             print(f"{plan.method}: {plan.detail}")
             return 0
         if ns.pingpong is not None:
@@ -534,7 +550,8 @@ def main(args: Sequence[str] | None = None) -> int:
         # Ctrl-C / SIGINT must still stop UML and clean up.
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGHUP, on_term)
-        r = run_on_bus(cmd, iface=ns.iface, method=ns.method, timeout_s=ns.timeout_s, mem=ns.mem)
+        r = run_on_bus(cmd, iface=ns.iface, method=ns.method, timeout_s=ns.timeout_s, mem=ns.mem,
+                       io_iface=ns.io_iface)
     except BusUnavailable as e:
         print(f"host.hil.bus: {e}", file=sys.stderr)
         return 2

@@ -1,12 +1,18 @@
-"""The drivers of the closed loop (host/loop/closed_loop.py) when they are on a bus: the plant node's
-exchange of one period, lockstep or paced, and the paced rig's wall clock.
+"""The drivers of the closed loop (host/loop/closed_loop.py) when they are on a bus: one period of
+the simulated robot, its two roles apart: the plant on the drives' plant I/O link (counts out,
+the power stages' torque in: host/hil/io_link.py) and the bus master on the control bus
+(host/hil/master.py); lockstep or paced, and the paced rig's wall clock.
 
-Lockstep: ENCODER(k), SETPOINT(k) per joint, SYNC(k), then wait for every TORQUE(k); the loop
-applies the actuation delay. Layout 2: CYCLE(k) per group, then every TORQUE_SLIM(k); the step
+Lockstep: the counts of k on the I/O link, SETPOINT(k) per joint and SYNC(k), the master waits
+for every TORQUE(k), the plant takes every drive's IO_TORQUE(k) (the torque it applies; counted
+in `torque_mismatch` where it differs from what TORQUE(k) reported); the loop applies the
+actuation delay. Without an I/O link (encoder over CAN, host/hil/master.py) the counts go in the
+master's cycle and the plant applies TORQUE(k). Layout 2: CYCLE(k) per group, then every TORQUE_SLIM(k); the step
 telemetry (tau_obs, torsion) is not in the torque frame: its per-step traces are NaN but at the
-steps a TELEMETRY_STEP reported (fill_step_telemetry, after the run). Paced: the drivers run on their own clocks; the plant sends its frames,
-takes the newest TORQUE per joint (held until the next) and the loop applies it at once (delay 0):
-the delay is the drivers' and the bus's own.
+steps a TELEMETRY_STEP reported (fill_step_telemetry, after the run). Paced: the drivers run on their own clocks; the plant publishes its counts and the master
+sends its frames, the plant takes the newest torque per joint (IO_TORQUE, or TORQUE without a
+link; held until the next) and the loop applies it at once (delay 0): the delay is the drivers'
+and the bus's own.
 """
 from __future__ import annotations
 
@@ -16,7 +22,8 @@ from typing import Callable
 import numpy as np
 
 from host.errors import ConfigError, LoopAborted, RigError
-from host.hil.plant_node import Q_TAU_OBS, Q_TORQUE, Q_TORSION, DriverReply, PlantNode
+from host.hil.io_link import IOLinkTimeout
+from host.hil.master import Q_TAU_OBS, Q_TORQUE, Q_TORSION, BusMaster, DriverReply
 from host.loop.closed_loop import RunResult
 
 # Paced: a node whose TORQUE frames stop for this long (wall time; UML stalls up to ~0.2 s) is lost.
@@ -27,7 +34,7 @@ PACED_REANCHOR_PERIODS = 10
 Check = Callable[[], None]          # raises RigError naming a process that died
 
 
-def _joints(pnode: PlantNode, raw_setpoints: np.ndarray) -> int:
+def _joints(pnode: BusMaster, raw_setpoints: np.ndarray) -> int:
     """One node per joint of the setpoints: node i drives joint i."""
     if raw_setpoints.shape[1] != len(pnode.nodes):
         raise ConfigError(f"{len(pnode.nodes)} nodes for setpoints of {raw_setpoints.shape[1]} joints")
@@ -47,22 +54,36 @@ def _dead(check: Check | None) -> str | None:
 
 class LockstepBusDrivers:
     """Period k as one lockstep exchange on the bus; raw setpoints [N, joints, 4] int64
-    (pos_ref Q24, vel_ref Q18, tau_ff Q16, mode)."""
+    (pos_ref Q24, vel_ref Q18, tau_ff Q16, mode). `io_link`: the plant's side of the drives' I/O
+    link; None: encoder over CAN."""
 
-    def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, ts_s: float, config: str,
-                 check: Check | None = None) -> None:
-        self.pnode, self.ts_s, self.config, self.check = pnode, ts_s, config, check
+    def __init__(self, pnode: BusMaster, raw_setpoints: np.ndarray, ts_s: float, config: str,
+                 check: Check | None = None, io_link=None) -> None:
+        self.pnode, self.ts_s, self.config, self.check, self.io_link = pnode, ts_s, config, check, io_link
         self.raw = np.asarray(raw_setpoints, dtype=np.int64)
         self.nj = _joints(pnode, raw_setpoints)
+        self.torque_mismatch = 0     # periods where a power stage's torque differed from TORQUE(k)
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
-        pnode = self.pnode
+        pnode, io = self.pnode, self.io_link
         try:
             # one row as Python ints (~0.5 us; a generator per value was ~2.5 us). Not the whole run
             # converted up front: 40,000 ints allocated at once took up to 1.4 s inside UML, after
             # the drivers' START, and their SYNC watchdog (1 s) tripped
-            tq = pnode.lockstep_cycle_raw(k, counts, self.raw[k].tolist())
-        except TimeoutError as e:
+            if io is None:
+                tq = pnode.lockstep_cycle_raw(k, self.raw[k].tolist(), counts=counts)
+            else:
+                io.publish(k, dict(zip(pnode.nodes, counts)))
+                tq_bus = pnode.lockstep_cycle_raw(k, self.raw[k].tolist())
+                if pnode.replied:
+                    # the drives wrote their power stages before they answered: already waiting
+                    tq = io.torques(k, pnode.nodes)
+                    if tq != tq_bus:
+                        self.torque_mismatch += 1
+                else:
+                    io.poll()
+                    tq = [io.held.get(n, 0) for n in pnode.nodes]
+        except (TimeoutError, IOLinkTimeout) as e:
             dead = _dead(self.check)         # a dead driver is named with its log tail
             raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e
         if not pnode.replied:
@@ -82,7 +103,7 @@ class LockstepBusDrivers:
                 torsion_est_deg[j] = r.torsion_est_deg
 
 
-def fill_step_telemetry(result: RunResult, pnode: PlantNode) -> int:
+def fill_step_telemetry(result: RunResult, pnode: BusMaster) -> int:
     """Layout 2: write each TELEMETRY_STEP's tau_obs and torsion into the run's traces at the step
     it reports (k_lo = k mod 2^16 of its step, which ran at or before the period it arrived in);
     returns the samples written."""
@@ -100,23 +121,31 @@ def fill_step_telemetry(result: RunResult, pnode: PlantNode) -> int:
 
 class PacedBusDrivers:
     """Period k on a paced bus: send, take what arrived, hold the last torque per joint. A node
-    silent for PACED_TORQUE_LOSS_S, or a dead process, aborts the run naming it."""
+    silent for PACED_TORQUE_LOSS_S (on the control bus), or a dead process, aborts the run naming
+    it. `io_link`: the plant's side of the drives' I/O link (the torque applied is the newest
+    IO_TORQUE); None: encoder over CAN."""
 
-    def __init__(self, pnode: PlantNode, raw_setpoints: np.ndarray, config: str,
-                 check: Check | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, pnode: BusMaster, raw_setpoints: np.ndarray, config: str,
+                 check: Check | None = None, clock: Callable[[], float] = time.monotonic,
+                 io_link=None) -> None:
         self.pnode, self.raw, self.config, self.check, self.clock = pnode, raw_setpoints, config, check, clock
+        self.io_link = io_link
         self.nj = _joints(pnode, raw_setpoints)
         self.u = np.zeros(self.nj)
         self.last_tq = {node: clock() for node in pnode.nodes}
 
     def period(self, k, counts, u_nm, tau_obs_nm, torsion_est_deg) -> None:
-        pnode = self.pnode
+        pnode, io = self.pnode, self.io_link
+        if io is not None:
+            io.publish(k, dict(zip(pnode.nodes, counts)))
         # layout 2's CYCLE carries the setpoints: sent every period, the data of the paced drivers'
         # newest inputs (their steps run on their own clocks, not on it); layout 1 sends no SYNC
-        pnode.send_period(k, counts, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)],
-                          sync=pnode.grouped)
+        pnode.send_period(k, [tuple(int(v) for v in self.raw[k, j]) for j in range(self.nj)],
+                          sync=pnode.grouped, counts=counts if io is None else None)
         got = pnode.poll_torques(k)
         now = self.clock()
+        if io is not None:
+            io.poll()
         if pnode.grouped:
             # TORQUE_SLIM carries the command alone; a paced driver numbers its steps on its own
             # clock, so its TELEMETRY_STEP samples are not placed in the plant's periods: none
@@ -127,9 +156,11 @@ class PacedBusDrivers:
                 self.last_tq[node] = now
                 if pnode.grouped:
                     self.u[j] = got[node] / Q_TORQUE
-                    continue
-                r = DriverReply.of_torque(pnode.last_torque[node])
-                self.u[j], tau_obs_nm[j], torsion_est_deg[j] = r.tau_cmd_nm, r.tau_obs_nm, r.torsion_est_deg
+                else:
+                    r = DriverReply.of_torque(pnode.last_torque[node])
+                    self.u[j], tau_obs_nm[j], torsion_est_deg[j] = r.tau_cmd_nm, r.tau_obs_nm, r.torsion_est_deg
+            if io is not None:
+                self.u[j] = io.held.get(node, 0) / Q_TORQUE      # what the power stage drives
         u_nm[:self.nj] = self.u
         lost = [node for node in pnode.nodes if now - self.last_tq[node] > PACED_TORQUE_LOSS_S]
         dead = _dead(self.check) if lost or (k + 1) % 100 == 0 else None

@@ -24,7 +24,7 @@ from host.control.params import SPEC
 from host.errors import FlexjointError
 from host.hil.bus_drivers import LockstepBusDrivers
 from host.hil.driver_link import DriverLink, NodeError
-from host.hil.plant_node import PlantNode
+from host.hil.master import BusMaster
 from host.hil.procs import ProcessGroup
 from host.hil.rig import start_drivers
 from host.paths import JOINT_FW
@@ -63,7 +63,7 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, progress=None) 
         # hold the start pose: pos_ref = the angle the start count decodes to, in Q24
         hold = np.array([[(round(int(counts0[i]) * 2 * np.pi / jparams[i].counts_per_rev * (1 << 24)), 0, 0,
                            int(Mode.PD)) for i in range(len(nodes))]], dtype=np.int64)
-        pnode = PlantNode.on_iface(iface, nodes)
+        pnode = BusMaster.on_iface(iface, nodes)
         try:
             drivers = LockstepBusDrivers(pnode, np.broadcast_to(hold, (cycles, len(nodes), 4)), ts, "hold",
                                          pg.check_alive)

@@ -70,7 +70,7 @@ def python_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[s
 
 def python_raw_ping(iface: str, duration_s: float = 2.0, fd: bool = False) -> dict[str, float]:
     """As python_ping, with Python's own AF_CAN raw socket (no python-can): the fast path of
-    host.hil.plant_node (RawCanBus)."""
+    host.hil.master (RawCanBus)."""
 
     frame = struct.Struct("=IBBBB64s" if fd else "=IBBBB8s")
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)

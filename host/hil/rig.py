@@ -280,6 +280,8 @@ def build_metrics(setup: StudySetup, hil: dict[str, HilRun], identical: dict, lo
         "driver_telemetry_last": stats["telemetry_last"],
         "deadline_misses": driver_deadline_misses(hil),
         "plant_late_periods": {c: r.result.extra.get("plant_late_periods", 0) for c, r in hil.items()},
+        # the master's view of each run (rejects, EMCY, heartbeats) and the plant's I/O link
+        "plant": {c: r.plant for c, r in hil.items()},
         "realtime": realtime_verdict(hil, setup.ts_s) if mode == "paced" else None,
         "driver_faults": {c: r.result.extra.get("driver_faults", []) for c, r in hil.items()},
         "parameters_written_over_can": n_params,
@@ -397,6 +399,9 @@ def _robot_dir_name(robot: str) -> str:
 
 
 def main_hil(args) -> int:
+    io_iface = None if getattr(args, "encoder_on_bus", False) else args.io_iface
+    if io_iface is not None and io_iface == args.iface:
+        raise ConfigError(f"--io-iface {io_iface}: the plant I/O link is a bus of its own, not the control bus")
     configs = list(CONFIGS) if args.all else list(MAIN_CONFIGS)
     out = Path(args.out if args.out is not None else ("out/hil" if args.robot is None else f"out/hil/{_robot_dir_name(args.robot)}"))
     if args.robot is not None and args.plant_params:
@@ -411,7 +416,7 @@ def main_hil(args) -> int:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
                    plant_toml=args.plant_params, control_toml=args.control_params,
                    grouped=args.layout == "grouped", pingpong=True, robot=args.robot, cycles=args.cycles,
-                   io_iface=args.io_iface)
+                   io_iface=io_iface)
         return 0
     if args.cycles is not None and args.cycles < 1:
         raise ConfigError(f"--cycles: {args.cycles}; allowed: 1 or more periods")
@@ -428,11 +433,10 @@ def main_hil(args) -> int:
         argv += ["--robot", str(Path(args.robot).resolve()) if Path(args.robot).suffix == ".toml" else args.robot]
     if args.cycles is not None:
         argv += ["--cycles", str(args.cycles)]
-    if args.io_iface is not None:
-        argv += ["--io-iface", args.io_iface]
+    argv += ["--encoder-on-bus"] if io_iface is None else ["--io-iface", io_iface]
     try:
         res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO),
-                             prepare=argv + ["--compile-only"])
+                             prepare=argv + ["--compile-only"], io_iface=io_iface)
     except bus.BusUnavailable as e:
         raise BusError(str(e)) from e
     if res.returncode != 0:
@@ -466,7 +470,7 @@ def main_hil(args) -> int:
 def bench(out: Path) -> dict:
     """out/bench/hil.json: the lockstep rate of a HIL run beside a raw C-to-C ping-pong, same bus, same run."""
     argv = [sys.executable, "-m", "host.hil.rig_bench", str(out / "hil.json")]
-    res = bus.run_on_bus(argv, cwd=str(REPO), timeout_s=900.0)
+    res = bus.run_on_bus(argv, cwd=str(REPO), timeout_s=900.0, io_iface="vcan1")
     if res.returncode != 0:
         raise RigError(f"HIL bench failed with exit status {res.returncode}")
     return json.loads((out / "hil.json").read_text())

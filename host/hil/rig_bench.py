@@ -1,5 +1,6 @@
 """Inside a bus (host/hil/rig.py bench): the HIL lockstep rate beside raw ping-pong rates on the same bus,
-for both layouts of the cyclic wire (firmware/dbc/README.md "Layout 2"), each with its ratio.
+for `make hil`'s default (layout 2, the encoders on the drives' boards over the plant I/O link
+vcan1) and both layouts with the encoder over CAN (firmware/dbc/README.md), each with its ratio.
 
     python -m host.hil.bus -- python -m host.hil.rig_bench out/bench/hil.json
 """
@@ -16,14 +17,19 @@ from host.canbus import busload
 from host.hil.rig import BITRATE, run_inside
 
 
-REPEATS = 3      # the shared machine's load drifts within a minute: A B, B A, A B, medians
+REPEATS = 3      # the shared machine's load drifts within a minute: A B C, C B A, A B C, medians
+DEFAULT = "grouped_io_link"
+# variant -> (layout 2, the plant I/O link's interface or None: encoder over CAN)
+VARIANTS = {DEFAULT: (True, "vcan1"), "grouped": (True, None), "per_joint": (False, None)}
 
 
-def one_run(iface: str, layout: str) -> dict:
-    """II.FF+PD+VS in lockstep in `layout`, then the C-to-C ping-pong on the same bus."""
+def one_run(iface: str, variant: str) -> dict:
+    """II.FF+PD+VS in lockstep in `variant`, then the C-to-C ping-pong on the same bus."""
+    grouped, io_iface = VARIANTS[variant]
+    io_iface = os.environ.get("FLEXJOINT_IO_IFACE", io_iface) if io_iface else None
     with tempfile.TemporaryDirectory(prefix="flexjoint-hil-bench-") as tmp:
-        m = run_inside(["II.FF+PD+VS"], iface, Path(tmp), compare=False, grouped=layout == "grouped",
-                       pingpong=True, progress=lambda s: print(s, flush=True))
+        m = run_inside(["II.FF+PD+VS"], iface, Path(tmp), compare=False, grouped=grouped,
+                       pingpong=True, progress=lambda s: print(s, flush=True), io_iface=io_iface)
     return {"lockstep_cycles_per_s": m["cycles_per_s"], "frames_per_cycle": m["frames_per_cycle"],
             "bus_load_at_1khz_2_joints": m["bus_load"], "pingpong_same_bus": m["pingpong_same_bus"],
             "c_to_c_round_trips_per_s": m["pingpong_same_bus"]["c_to_c_round_trips_per_s"],
@@ -33,10 +39,10 @@ def one_run(iface: str, layout: str) -> dict:
 def main(argv: list[str]) -> int:
     out = Path(argv[0]) if argv else Path("out/bench/hil.json")
     iface = os.environ.get("FLEXJOINT_IFACE", "vcan0")
-    runs: dict[str, list[dict]] = {"per_joint": [], "grouped": []}
+    runs: dict[str, list[dict]] = {v: [] for v in VARIANTS}
     for r in range(REPEATS):
-        for layout in (("per_joint", "grouped") if r % 2 == 0 else ("grouped", "per_joint")):
-            runs[layout].append(one_run(iface, layout))
+        for variant in (list(VARIANTS) if r % 2 == 0 else list(VARIANTS)[::-1]):
+            runs[variant].append(one_run(iface, variant))
     by_layout = {}
     for layout, rs in runs.items():
         by_layout[layout] = {
@@ -53,15 +59,17 @@ def main(argv: list[str]) -> int:
             "best_cycles_per_s": max(r["lockstep_cycles_per_s"] for r in rs),
             "best_ratio": max(r["lockstep_cycles_per_s"] for r in rs) / max(
                 max(r["c_to_c_round_trips_per_s"] for r in rr) for rr in runs.values())}
-    first = runs["per_joint"][0]
+    first = runs[DEFAULT][0]
     res = {
         "transport": first["transport"], "mode": "lockstep", "bitrate": BITRATE,
-        "lockstep_cycles_per_s": by_layout["per_joint"]["median_cycles_per_s"], "target_cycles_per_s": 1000.0,
+        "default": f"{DEFAULT} (make hil)",
+        "lockstep_cycles_per_s": by_layout[DEFAULT]["median_cycles_per_s"], "target_cycles_per_s": 1000.0,
+        "hil_vs_pingpong_median_ratio": by_layout[DEFAULT]["median_ratio"], "ratio_target": 0.3,
         "frames_per_cycle": first["frames_per_cycle"],
         "bus_load_at_1khz_2_joints": first["bus_load_at_1khz_2_joints"], "bus_load_target": 0.5,
-        "bus_load_detail": busload.cycle_bus_load(2),
+        "bus_load_detail": busload.cycle_bus_load(2, layout="grouped", encoder_on_bus=False),
         "pingpong_same_bus": first["pingpong_same_bus"],
-        "repeats": REPEATS, "order": "per_joint, grouped; then grouped, per_joint; ...",
+        "repeats": REPEATS, "order": ", ".join(VARIANTS) + "; then reversed; ...",
         "by_layout": by_layout,
         "load_average_after": os.getloadavg(),
     }

@@ -1,6 +1,6 @@
 """The HIL rig's protocol, whatever carries it: drivers configured over CAN (every parameter written
 and read back), NMT per configuration, and one configuration run through the closed loop
-(host/loop/closed_loop.py) with the plant node. The transport is injected (`open_transport(rx_ids)`), so
+(host/loop/closed_loop.py) with the bus master and the plant (on the drives' I/O link, or encoder over CAN). The transport is injected (`open_transport(rx_ids)`), so
 the same code runs on SocketCAN against joint_fw processes (host/hil/rig.py) and on a MemoryBus
 against the drivers' own C node layer through cffi (host/hil/virtual.py, tests/test_rig_protocol.py).
 """
@@ -21,7 +21,7 @@ from host.control.params import block_crc32
 from host.errors import ConfigError, LoopAborted, RigError, SimulationError
 from host.hil.bus_drivers import LockstepBusDrivers, PacedBusDrivers, WallClockPacer, fill_step_telemetry
 from host.hil.driver_link import DriverLink, NodeError
-from host.hil.plant_node import TM_DEADLINE_MISSES, PlantNode
+from host.hil.master import TM_DEADLINE_MISSES, BusMaster
 from host.loop.closed_loop import InProcessDrivers, RunResult, Setpoints, check_common_timing, run_loop
 from host.loop.delay import compile_delay_line
 from host.loop.runs import StudySetup
@@ -29,7 +29,7 @@ from sim_plant.plant import Plant
 
 
 class HilPlant(Protocol):
-    """What the HIL (the loop, the plant node's counts and torques) needs of a plant with N joints,
+    """What the HIL (the loop, the plant's counts and torques) needs of a plant with N joints,
     N = len(q_rad): what sim_plant's 2-link Plant offers, so an n-joint plant with the same
     methods drops in (`plant_factory`). Arrays have one entry per joint, in node order."""
     q_rad: np.ndarray
@@ -92,7 +92,7 @@ class HilRun:
     cycles_per_s: float
     frames_sent: int
     frames_received: int
-    plant: dict = dataclasses.field(default_factory=dict)   # the plant node's view (rejects, EMCY...)
+    plant: dict = dataclasses.field(default_factory=dict)   # the master's and the I/O link's view (rejects, EMCY...)
 
 
 class HilRunFailed(RigError):
@@ -103,8 +103,16 @@ class HilRunFailed(RigError):
         self.partial = partial
 
 
-def _plant_view(pnode: PlantNode) -> dict:
-    return {"torque_rejects": pnode.torque_rejects, "status_rejects": pnode.status_rejects,
+def _plant_view(pnode: BusMaster, drivers=None, io_before: dict | None = None) -> dict:
+    """The master's view of one run, and the I/O link's counters of this run (`io_before`: the
+    link's view when the run began; the link lives across a session's runs)."""
+    io = getattr(drivers, "io_link", None)
+    extra = {}
+    if io is not None:
+        now, before = io.view(), io_before or {}
+        extra = {"io_link": {k: v - before.get(k, 0) if isinstance(v, int) else v for k, v in now.items()},
+                 "io_torque_mismatch": getattr(drivers, "torque_mismatch", 0)}
+    return {**extra, "torque_rejects": pnode.torque_rejects, "status_rejects": pnode.status_rejects,
             "tx_failed": pnode.tx_failed, "emcy": list(pnode.emcy),
             # the drivers' own timing during this run (TELEMETRY counts from NMT START)
             "driver_deadline_misses": {str(n): t[TM_DEADLINE_MISSES] for n, t in pnode.telemetry.items()},
@@ -246,8 +254,8 @@ class RigSession:
     def run(self, config: str, ff: FeedForward, sp: Setpoints, mode: str = "lockstep", injector=None,
             cycles: int | None = None, on_cycle: Callable[[int], None] | None = None,
             plant: Plant | None = None) -> HilRun:
-        """One configuration through the closed loop with the plant node; `cycles` truncates it,
-        `injector` (host/hil/faults) sits in the plant's sender, `on_cycle(k)` runs before period k.
+        """One configuration through the closed loop with the bus master and the plant; `cycles` truncates it,
+        `injector` (host/hil/faults) sits in the master's sender, `on_cycle(k)` runs before period k.
         `plant`: instead of the setup's arm at rest at q_r(0) (an identification's test bench);
         `ff` then gives only the time base and the reference recorded (t_s, q_r).
         A run that cannot go on raises HilRunFailed with what was measured until then."""
@@ -255,14 +263,24 @@ class RigSession:
         n = sp.pos_ref_rad.shape[0] if cycles is None else min(sp.pos_ref_rad.shape[0], cycles)
         ts, delay = check_common_timing(self.setup.joints)
         plant = plant if plant is not None else self.make_plant(ff.q_r[0])
-        pnode = PlantNode(self.open_transport(PlantNode.rx_ids(self.nodes, self.grouped)), self.nodes, injector=injector,
-                          grouped=self.grouped, io_link=self.io_link)
+        io_before = None
+        if self.io_link is not None:
+            # what the power stages got before this run: the transitions' torque-off (BOOT, STOP),
+            # whose cycle index (the drive's last step, 0 after a boot) could pass for this run's
+            # first: taken now, held (started drives write no torque before their first step)
+            self.io_link.poll()
+            io_before = self.io_link.view()
+        # the simulated robot's two roles: the bus master on the control bus, the plant on the
+        # drives' I/O link (self.io_link; None: encoder over CAN, host/hil/master.py)
+        pnode = BusMaster(self.open_transport(BusMaster.rx_ids(self.nodes, self.grouped)), self.nodes, injector=injector,
+                          grouped=self.grouped)
         if mode == "lockstep":
-            drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check), None
+            drivers, pacer = LockstepBusDrivers(pnode, raw, ts, config, self.check, io_link=self.io_link), None
             def report(k: int, total: int, wall: float) -> None:
                 self.progress(f"  {config:<12} {k:5d}/{total} cycles  {k / wall:6.0f} cycles/s")
         else:
-            drivers, pacer, delay = PacedBusDrivers(pnode, raw, config, self.check), WallClockPacer(ts), 0
+            drivers, pacer, delay = (PacedBusDrivers(pnode, raw, config, self.check, io_link=self.io_link),
+                                     WallClockPacer(ts), 0)
             def report(k: int, total: int, wall: float) -> None:
                 self.progress(f"  {config:<12} {k:5d}/{total} periods (paced, plant late {pacer.late} times)")
         try:
@@ -272,7 +290,7 @@ class RigSession:
             except LoopAborted as e:
                 part = e.partial
                 raise HilRunFailed(str(e), HilRun(part, part.t_s.size / max(part.wall_s, 1e-9), pnode.frames_sent,
-                                                  pnode.frames_received, _plant_view(pnode))) from e
+                                                  pnode.frames_received, _plant_view(pnode, drivers, io_before))) from e
             except SimulationError as e:       # the plant diverged: a failed run, not a crash of the rig
                 raise HilRunFailed(f"{config}: {e}") from e
             if mode != "lockstep":
@@ -287,4 +305,4 @@ class RigSession:
         finally:
             pnode.close()
         return HilRun(result=result, cycles_per_s=n / result.wall_s, frames_sent=pnode.frames_sent,
-                      frames_received=pnode.frames_received, plant=_plant_view(pnode))
+                      frames_received=pnode.frames_received, plant=_plant_view(pnode, drivers, io_before))

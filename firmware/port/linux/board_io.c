@@ -24,26 +24,39 @@ int bio_open(bio_t *b, const char *iface, int node, bool paced)
     return b->sock < 0 ? b->sock : 0;
 }
 
-/* Every IO_ENCODER waiting, the newest kept: the link carries one count per cycle. */
+#define BIO_BATCH 8
+
+/* Every IO_ENCODER waiting, the newest kept: the link carries one count per cycle. One recvmmsg
+ * per batch, not one recv per frame and another to learn the queue is empty: inside UML each
+ * system call of a drive costs the whole rig's rate (node_bus.c drains the control bus so). */
 static void drain(bio_t *b)
 {
-    struct can_frame fr;
+    struct canfd_frame f[BIO_BATCH];
+    struct iovec iov[BIO_BATCH];
+    struct mmsghdr m[BIO_BATCH];
     for (;;) {
-        ssize_t r = recv(b->sock, &fr, sizeof fr, MSG_DONTWAIT);
-        if (r < 0) {
+        sc_mmsg_prepare(m, iov, f, BIO_BATCH, NULL, 0);
+        int n = recvmmsg(b->sock, m, BIO_BATCH, MSG_DONTWAIT, NULL);
+        if (n <= 0) {
             return;   /* EAGAIN: nothing more; another error: the count stays the last one */
         }
-        struct fj_io_io_encoder_t m;
-        if ((size_t)r != sizeof fr || (fr.can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != 0u ||
-            fr.can_dlc != FJ_IO_IO_ENCODER_LENGTH ||
-            fj_io_io_encoder_unpack(&m, fr.data, fr.can_dlc) < 0) {
-            b->rx_bad++;
-            continue;
+        for (int i = 0; i < n; i++) {
+            const struct canfd_frame *fr = &f[i];
+            struct fj_io_io_encoder_t enc;
+            if (m[i].msg_len != sizeof(struct can_frame) ||
+                (fr->can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) != 0u ||
+                fr->len != FJ_IO_IO_ENCODER_LENGTH || fj_io_io_encoder_unpack(&enc, fr->data, fr->len) < 0) {
+                b->rx_bad++;
+                continue;
+            }
+            b->count = enc.enc_count;
+            b->k = enc.cycle_index;
+            b->have = true;
+            b->fresh = true;
         }
-        b->count = m.enc_count;
-        b->k = m.cycle_index;
-        b->have = true;
-        b->fresh = true;
+        if (n < BIO_BATCH) {
+            return;
+        }
     }
 }
 

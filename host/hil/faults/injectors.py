@@ -1,4 +1,4 @@
-"""Fault injectors: between the plant node's frames of a period and the wire (PlantNode's
+"""Fault injectors: between the bus master's frames of a period and the wire (BusMaster's
 `injector`), they drop, hold back, duplicate or corrupt frames, and record what they did."""
 from __future__ import annotations
 
@@ -97,9 +97,11 @@ class Random(Injector):
         self._last: dict[tuple, int] = {}
 
     def describe(self) -> dict:
-        return {"kind": self.kind, "rate": self.rate, "streams": "SYNC, ENCODER, SETPOINT (all nodes)",
+        streams = sorted({e["stream"] for e in self.events})
+        return {"kind": self.kind, "rate": self.rate,
+                "streams": "every cyclic stream of the master (and the plant's ENCODER on the bus), all nodes",
                 "isolated": True, "count": len(self.events),
-                "by_stream": {s: sum(1 for e in self.events if e["stream"] == s) for s in ("SYNC", "ENCODER", "SETPOINT")}}
+                "by_stream": {s: sum(1 for e in self.events if e["stream"] == s) for s in streams}}
 
     def period(self, k, frames):
         out, after_sync = [], []

@@ -20,12 +20,22 @@ periods by the cycle index in the frames (lockstep: deterministic). Where no TOR
 valid SYNC to the EMCY divided by Ts ("wall"); in paced mode it is the number of TORQUE frames the
 driver sent (its own clock's periods) between the last ENCODER and the EMCY.
 
+The l2_ cases run on the robot's bus as `make hil` does: layout 2 (one CYCLE per group of 3
+joints: the group's SYNC and references) with the encoders on the drives' boards over the plant
+I/O link (vcan1). There a drive does not step on, nor answer, a CYCLE that trips it: where no
+TORQUE_SLIM follows the EMCY and the lockstep run stopped, the time to safe state is the period it
+stopped in (the drive's board got torque 0 at the transition). Under availability a burst's
+first CYCLE after the gap is the loss's candidate, not stepped on: the lockstep master's wait for
+its answer stops the run naming the group ("group_stops"; a paced master's next CYCLE confirms the
+loss, 320: l2_cycle_burst2_avail_paced).
+
 Errors are exceptions (RigError); only main() turns them into an exit status: 0 when every case
 showed its safety property, 1 otherwise (faults.json is written in both cases).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import select
@@ -45,7 +55,7 @@ from host.errors import FlexjointError, RigError
 from host.hil import bus
 from host.hil.faults.injectors import Injector, Random, StopStreams, Targeted
 from host.hil.io_link import SocketIoLink
-from host.hil.plant_node import PlantNode
+from host.hil.master import BusMaster
 from host.hil.procs import ProcessGroup
 from host.hil.rig import run_inside, start_drivers, start_logger, stop_logger
 from host.hil.session import NODES, HilRunFailed, RigSession, quantized_setpoints
@@ -95,17 +105,22 @@ class Case:
     cangen_at: int = 0                                # period at which cangen starts
     kill_node_at: tuple[int, int] | None = None       # (node, period): SIGKILL that driver
     trip_k: int | None = None                         # first injected fault that must trip
-    expect: str = "no_fault"                          # no_fault | no_fault_rejects | fault | rig_failed | no_orphans | survive
+    expect: str = "no_fault"                          # no_fault | no_fault_rejects | fault | group_stops | rig_failed | no_orphans | survive
     fault_nodes: tuple[int, ...] = ()
     fault_codes: tuple[int, ...] = ()
     safe_within: int | None = None                    # stated bound on the time to safe state, periods
     nominal_periods: int | None = None                # wall-time/own-clock cases: the watchdog's timeout
     io: bool = False                                  # the encoders on the drives' boards, over the plant I/O link
     io_drop: Callable[[int, int], bool] | None = None # (node, k): that count lost on the I/O link
+    layout: str = "per_joint"                         # the cyclic wire: per_joint (layout 1) or grouped (layout 2)
+
+    @property
+    def grouped(self) -> bool:
+        return self.layout == "grouped"
 
 
 def cases() -> list[Case]:
-    return [
+    base = [
         Case("baseline", "no injection: 1 s of the trajectory in lockstep"),
         Case("drop_1pct", "1 % of the cyclic frames dropped, isolated single losses",
              injector=lambda: Random("drop", 0.01)),
@@ -210,20 +225,151 @@ def cases() -> list[Case]:
         Case("kill_rig", "the rig's process (plant, ProcessGroup) SIGKILLed mid-run: its children must go",
              expect="no_orphans"),
     ]
+    return base + robot_bus_cases({c.name: c for c in base})
+
+
+def _l2(name: str, what: str, **kw) -> Case:
+    """A case on the robot's bus as `make hil` runs it: layout 2 (one CYCLE per group of 3 joints,
+    the SYNC and the references of both drives here), the encoders on the drives' boards over the
+    plant I/O link."""
+    return Case("l2_" + name, "layout 2 + I/O link: " + what, io=True, layout="grouped", **kw)
+
+
+def robot_bus_cases(layout1: dict[str, Case]) -> list[Case]:
+    """Today's cases that apply to the robot's bus, and its own. Not here: the ENCODER-stream
+    cases (no count travels on this bus; a lost count on the board's link is io_link_lost's
+    watchdog case), delay_late (no frame of a period goes before its CYCLE: the CYCLE is the
+    period's one downstream frame), the flood of one node's ENCODER id (no such stream: the CYCLE
+    floods cover the downstream id), kill_rig (the rig's own processes, whatever the layout)."""
+    cyc = lambda action, ks, **kw: (lambda: Targeted(action, "CYCLE", 1, ks, **kw))   # group 1: nodes 1, 2
+    flood_cycle = ["-I", "401", "-L", "48", "-f", "-D", "r", "-g", "0"]
+
+    def same(name: str) -> Case:
+        """Layout 1's case as it is, on the robot's bus."""
+        c = layout1[name]
+        return dataclasses.replace(c, name="l2_" + name, what="layout 2 + I/O link: " + c.what, io=True, layout="grouped")
+
+    return [
+        _l2("baseline", "no injection: 1 s of the trajectory in lockstep"),
+        _l2("drop_1pct", "1 % of the CYCLE frames dropped, isolated single losses",
+            injector=lambda: Random("drop", 0.01)),
+        # a lost CYCLE is a lost SYNC of its group: no step, the plant holds the power stages' torque
+        _l2("cycle_lost_safety", "safety-first: the CYCLE of period 300 dropped: bridged",
+            injector=cyc("drop", [300]), limits=SAFETY_FIRST),
+        _l2("cycle_lost_avail", "availability: the CYCLE of period 300 dropped: bridged",
+            injector=cyc("drop", [300]), limits=AVAILABILITY),
+        # a burst faults the group, both of its drives. Safety-first: the first CYCLE after the gap
+        # trips 320 (the drive does not step on it: its torque 0 goes to the board at the EMCY).
+        # Availability: that CYCLE is the loss's candidate, not stepped on, and in lockstep the
+        # master waits for its TORQUE_SLIM in vain: the run stops naming both nodes (simulated
+        # time stands still, the plant integrates no further period) and the drives trip the SYNC
+        # watchdog, 310, with torque 0. A robot's paced master sends the next CYCLE, which
+        # confirms the loss: 320 (the _paced case).
+        _l2("cycle_burst3", "3 CYCLEs in a row dropped (periods 300-302): the run stops at the candidate, "
+                            "the group faults",
+            injector=cyc("drop", [300, 301, 302]), expect="group_stops", fault_nodes=(1, 2), fault_codes=(310,)),
+        _l2("cycle_burst2_safety", "safety-first: 2 CYCLEs in a row dropped (300-301): the group faults",
+            injector=cyc("drop", [300, 301]), trip_k=301, limits=SAFETY_FIRST,
+            expect="fault", fault_nodes=(1, 2), fault_codes=(320,), safe_within=1),   # 302 trips: the run stops
+        _l2("cycle_burst2_avail", "availability: 2 CYCLEs in a row dropped (300-301): the run stops at the "
+                                  "candidate, the group faults",
+            injector=cyc("drop", [300, 301]), limits=AVAILABILITY,
+            expect="group_stops", fault_nodes=(1, 2), fault_codes=(310,)),
+        _l2("cycle_burst2_avail_paced", "paced, availability: 2 CYCLEs in a row dropped (300-301): the next "
+                                        "confirms the loss, the group faults",
+            mode="paced", injector=cyc("drop", [300, 301]), trip_k=301, limits=AVAILABILITY,
+            expect="fault", fault_nodes=(1, 2), fault_codes=(320,)),
+        # 301's CYCLE is stepped on (one lost: bridged), the stale 300 behind it trips: the first
+        # torque-0 answer is 302's (layout 1: 1, the stale ENCODER trips before its SYNC)
+        _l2("delay_reorder", "safety-first: the CYCLE of period 300 held back one period (arrives after 301's: "
+                             "stale)", injector=cyc("reorder", [300]), trip_k=300, limits=SAFETY_FIRST,
+            expect="fault", fault_nodes=(1, 2), fault_codes=(320,), safe_within=2),
+        _l2("dup_1pct", "1 % of the CYCLE frames sent twice", injector=lambda: Random("dup", 0.01)),
+        # the repeats follow the CYCLE stepped on: the second one trips, and the first torque-0
+        # answer is 301's (layout 1: 0, the repeats come before their SYNC)
+        _l2("dup_burst", "safety-first: the CYCLE of period 300 sent 3 times (2 repeats in a row)",
+            injector=cyc("dup", [300], copies=3), trip_k=300, limits=SAFETY_FIRST,
+            expect="fault", fault_nodes=(1, 2), fault_codes=(320,), safe_within=1),
+        _l2("dup_burst_avail", "availability: the CYCLE of period 300 sent 3 times: the repeats are discarded",
+            injector=cyc("dup", [300], copies=3), limits=AVAILABILITY, expect="no_fault_rejects"),
+        _l2("corrupt_1pct", "one bit flipped in 1 % of the CYCLE frames, isolated",
+            injector=lambda: Random("corrupt", 0.01)),
+        # the second corrupted CYCLE trips and is no step: the first torque-0 answer is 302's
+        _l2("corrupt_burst2", "safety-first: one bit flipped in the CYCLE of periods 300 and 301",
+            injector=cyc("corrupt", [300, 301]), trip_k=301, limits=SAFETY_FIRST,
+            expect="fault", fault_nodes=(1, 2), fault_codes=(321,), safe_within=1),
+        # corrupted = lost: as cycle_burst2_avail
+        _l2("corrupt_burst2_avail", "availability: one bit flipped in the CYCLE of periods 300 and 301: the run "
+                                    "stops at the candidate, the group faults",
+            injector=cyc("corrupt", [300, 301]), limits=AVAILABILITY,
+            expect="group_stops", fault_nodes=(1, 2), fault_codes=(310,)),
+        # a stopped CYCLE is a stopped SYNC; no input stream runs ahead of it on this bus (the
+        # counts are on the boards), so the SYNC watchdog trips under either policy
+        _l2("stop_cycle_safety", "safety-first: the CYCLE stops at period 300 (the I/O link goes on); "
+                                 "wd_sync_timeout_periods = 300",
+            cycles=900, injector=lambda: StopStreams(300, ["CYCLE"]),
+            limits={"wd_sync_timeout_periods": 300, **SAFETY_FIRST},
+            trip_k=300, expect="fault", fault_nodes=(1, 2), fault_codes=(310,), nominal_periods=300),
+        _l2("stop_cycle_avail", "availability: the CYCLE stops at period 300 (the I/O link goes on); "
+                                "wd_sync_timeout_periods = 300",
+            cycles=900, injector=lambda: StopStreams(300, ["CYCLE"]),
+            limits={"wd_sync_timeout_periods": 300, **AVAILABILITY},
+            trip_k=300, expect="fault", fault_nodes=(1, 2), fault_codes=(310,), nominal_periods=300),
+        _l2("plant_stop", "paced: the master's CYCLE and the plant's I/O link stop at period 500 (processes "
+                          "alive); vel_max_rad_s = 500",
+            mode="paced", injector=lambda: StopStreams(500, ["CYCLE"]), io_drop=lambda node, k: k >= 500,
+            trip_k=500, limits={"vel_max_rad_s": 500},
+            expect="fault", fault_nodes=(1, 2), fault_codes=(311, 312), nominal_periods=50),
+        *(same(n) for n in ("io_link_lost", "kill_driver", "kill_driver_paced", "flood_random_safety",
+                            "flood_random_avail")),
+        _l2("flood_cycle_safety", "safety-first: cangen on group 1's CYCLE id 0x401 (500 random 48-byte FD "
+                                  "frames, -g 0) at period 300",
+            cangen=flood_cycle + ["-n", "500", "-i"], cangen_at=300, trip_k=300,
+            limits={**SAFETY_FIRST, **JUNK_WD}, expect="fault", fault_nodes=(1, 2), fault_codes=E2E_FAULTS),
+        _l2("flood_cycle_avail", "availability: cangen on group 1's CYCLE id 0x401 (500 random 48-byte FD "
+                                 "frames, -g 0) at period 300",
+            cangen=flood_cycle + ["-n", "500", "-i"], cangen_at=300,
+            limits={**AVAILABILITY, **JUNK_WD}, expect="no_fault_rejects"),
+        _l2("flood_cycle_full_avail", "availability: cangen on the CYCLE id 0x401 at full rate (-g 0) from "
+                                      "period 300 on",
+            cangen=flood_cycle + ["-i"], cangen_at=300, limits=AVAILABILITY, expect="survive",
+            fault_codes=ABSENCE_FAULTS + (320,)),
+        _l2("flood_cycle_full_safety", "safety-first: cangen on the CYCLE id 0x401 at full rate (-g 0) from "
+                                       "period 300 on",
+            cangen=flood_cycle + ["-i"], cangen_at=300, limits=SAFETY_FIRST, expect="survive",
+            fault_codes=E2E_FAULTS + ABSENCE_FAULTS),
+    ]
 
 
 _STATE = {int(s): s.name for s in wire.DriverState}
 
 
-def driver_view(frames, node: int) -> dict:
-    """What the bus shows of one driver: state transitions, EMCY, TORQUE, last TELEMETRY."""
+def driver_view(frames, node: int, grouped: bool = False) -> dict:
+    """What the bus shows of one driver: state transitions, EMCY, TORQUE, last TELEMETRY.
+    `torques`: (log index, time, k mod 2^16 of the step, tau raw). Layout 2's TORQUE_SLIM carries
+    k mod 2 only: its step is the newest CYCLE of the node's group in the log that has that
+    parity (lockstep: the master sends CYCLE(k+1) only after every TORQUE_SLIM(k); a stale CYCLE
+    held back and sent later does not move the newest)."""
     hb_id, em_id = wire.can_id(wire.Heartbeat, node), wire.can_id(wire.Emcy, node)
-    tq_id, tm_id = wire.can_id(wire.Torque, node), wire.can_id(wire.Telemetry, node)
+    tq_name, tm_name = ("TORQUE_SLIM", "TELEMETRY_STEP") if grouped else ("TORQUE", "TELEMETRY")
+    tq_id = wire.can_id(wire.TorqueSlim if grouped else wire.Torque, node)
+    tm_id = wire.can_id(wire.TelemetryStep if grouped else wire.Telemetry, node)
+    cyc_id = wire.can_id(wire.Cycle, wire.group_slot(node)[0]) if grouped else None
+    i_cyc_k = wire.layout("CYCLE").signals.index("cycle_index")
+    i_tq_k, i_tq_tau = (wire.layout(tq_name).signals.index(x) for x in ("cycle_index_lo", "tau_cmd_nm"))
+    k_newest = None
     transitions, emcy, torques, telemetry = [], [], [], None
     rejected = 0
     last = None
     for i, (t, cid, d, fd) in enumerate(frames):
         try:
+            if cid == cyc_id:
+                k = wire.unpack_raw("CYCLE", d, cid)[i_cyc_k]   # CRC checked: a flood's is not the master's
+                # ... but one random frame in 256 passes a CRC-8: the master's index moves by one
+                # per period (a few more past frames lost or corrupted), not by thousands
+                if k_newest is None or k_newest < k <= k_newest + 8:
+                    k_newest = k
+                continue
             # HEARTBEAT and EMCY carry the E2E header: decode checks the CRC, a flood's frame on
             # the driver's id is not the driver's
             if cid == hb_id:
@@ -237,10 +383,14 @@ def driver_view(frames, node: int) -> dict:
                 emcy.append({"i": i, "t": t, "code": int(m.emcy_error_code), "state": int(m.emcy_state),
                              "detail": int(m.emcy_detail)})
             elif cid == tq_id:
-                raw = wire.unpack_raw("TORQUE", d, cid)       # CRC checked: a flood's frame is not ours
-                torques.append((i, t, raw[5], raw[2]))
+                raw = wire.unpack_raw(tq_name, d, cid)        # CRC checked: a flood's frame is not ours
+                if grouped:
+                    k = None if k_newest is None else (k_newest - ((k_newest - raw[i_tq_k]) & 1)) & 0xFFFF
+                else:
+                    k = raw[i_tq_k]
+                torques.append((i, t, k, raw[i_tq_tau]))
             elif cid == tm_id:
-                raw = wire.unpack_raw("TELEMETRY", d, cid)
+                raw = wire.unpack_raw(tm_name, d, cid)
                 telemetry = {"deadline_misses": raw[3], "e2e_error_count": raw[5], "rx_reject_count": raw[6],
                              "late_max_us": raw[8]}
         except (wire.WireError, ValueError):
@@ -256,8 +406,9 @@ def _exit_line(log: Path) -> str | None:
     return lines[-1] if lines else None
 
 
-def safe_state(view: dict, frames, node: int, case: Case) -> dict:
-    """The first fault EMCY of the node and when torque went to 0 (module docstring)."""
+def safe_state(view: dict, frames, node: int, case: Case, stopped_at: int | None = None) -> dict:
+    """The first fault EMCY of the node and when torque went to 0 (module docstring); `stopped_at`:
+    the period a lockstep run stopped in (None: it completed)."""
     faults = [e for e in view["emcy"] if 300 <= e["code"] < 400]
     if not faults:
         return {"fault": False}
@@ -266,31 +417,49 @@ def safe_state(view: dict, frames, node: int, case: Case) -> dict:
     res: dict = {"fault": True, "code": em["code"], "emcy_t": em["t"],
                  "torque_zero_after_fault": all(tau == 0 for *_, tau in after),
                  "torque_frames_after_fault": len(after)}
-    if case.mode == "lockstep" and after:
+    if case.mode == "lockstep" and case.grouped and not after and stopped_at is not None and case.nominal_periods is None:
+        # layout 2: a drive does not step on the CYCLE that trips it and answers it with no
+        # TORQUE_SLIM, so the lockstep run stops in that period: the first period the drive did
+        # not drive a torque in (its board got torque 0 at the transition, node_note_state)
+        res["safe_k"] = stopped_at
+        if case.trip_k is not None:
+            res["time_to_safe_periods"] = stopped_at - case.trip_k
+            res["time_basis"] = "cycle index (the run stopped at the CYCLE that tripped it)"
+    elif case.mode == "lockstep" and after and after[0][2] is not None and case.nominal_periods is None:
         k_safe = after[0][2]
         res["safe_k"] = k_safe
         if case.trip_k is not None:
             res["time_to_safe_periods"] = (k_safe - case.trip_k) % 65536
             res["time_basis"] = "cycle index"
     elif case.mode == "lockstep":
-        sync_id = wire.can_id(wire.Sync)
+        # layout 2: the group's CYCLE is its SYNC
+        sync_id = wire.can_id(wire.Cycle, wire.group_slot(node)[0]) if case.grouped else wire.can_id(wire.Sync)
+        name = "CYCLE" if case.grouped else "SYNC"
         syncs = [t for (t, cid, d, fd) in frames if cid == sync_id and t <= em["t"]]
         if syncs:
             res["time_to_safe_periods"] = round((em["t"] - syncs[-1]) / TS_S, 1)
-            res["time_basis"] = "wall time since the last SYNC / Ts"
+            res["time_basis"] = f"wall time since the last {name} / Ts"
     else:
-        enc_id = wire.can_id(wire.Encoder, node)
+        # the last input the plant side sent the node before the fault: its ENCODER (layout 1 on the
+        # bus), its group's CYCLE (layout 2)
+        enc_id = wire.can_id(wire.Cycle, wire.group_slot(node)[0]) if case.grouped else wire.can_id(wire.Encoder, node)
+        name = "CYCLE" if case.grouped else "ENCODER"
         idx = [i for i, (t, cid, d, fd) in enumerate(frames) if cid == enc_id and i < em["i"]]
         if idx:
             n_tq = sum(1 for (i, *_rest) in view["torques"] if idx[-1] < i < em["i"])
             res["time_to_safe_periods"] = n_tq
-            res["time_basis"] = "driver clock periods (TORQUE frames) since the last ENCODER"
+            res["time_basis"] = f"driver clock periods (TORQUE frames) since the last {name}"
     return res
 
 
-def frames_lost(frames, sent: int, injected_drops: int, torque_received: int, nodes: Sequence[int]) -> dict:
-    cyc_ids = {wire.can_id(wire.Sync)} | {wire.can_id(t, n) for n in nodes for t in (wire.Encoder, wire.Setpoint)}
-    tq_ids = {wire.can_id(wire.Torque, n) for n in nodes}
+def frames_lost(frames, sent: int, injected_drops: int, torque_received: int, nodes: Sequence[int],
+                grouped: bool = False) -> dict:
+    if grouped:
+        cyc_ids = {wire.can_id(wire.Cycle, wire.group_slot(n)[0]) for n in nodes}
+        tq_ids = {wire.can_id(wire.TorqueSlim, n) for n in nodes}
+    else:
+        cyc_ids = {wire.can_id(wire.Sync)} | {wire.can_id(t, n) for n in nodes for t in (wire.Encoder, wire.Setpoint)}
+        tq_ids = {wire.can_id(wire.Torque, n) for n in nodes}
     logged = sum(1 for f in frames if f[1] in cyc_ids)
     tq_logged = sum(1 for f in frames if f[1] in tq_ids)
     return {"plant_sent": sent, "injected_drops": injected_drops, "plant_frames_logged": logged,
@@ -322,13 +491,14 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
 def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
     limits = dict(case.limits)
     return {"limits": limits, "children": start_drivers(pg, iface, out, setup.joints, case.mode, limits,
-                                                        io_iface=IO_IFACE if case.io else None)}
+                                                        grouped=case.grouped, io_iface=IO_IFACE if case.io else None)}
 
 
 def _session(setup, case: Case, iface: str, pg: ProcessGroup, io_link=None) -> RigSession:
     """The drivers booted and started (their parameters are the files', no writes over CAN)."""
     session = RigSession(setup, lambda ids: RawCanBus(iface, ids), NODES, pg.check_alive, lambda s: None,
-                         timeouts_s=(10.0, 5.0), limits=case.limits, mode=case.mode, io_link=io_link)
+                         timeouts_s=(10.0, 5.0), limits=case.limits, mode=case.mode, io_link=io_link,
+                         grouped=case.grouped)
     session.wait_booted()
     session.nmt(wire.NmtCommand.START, wire.DriverState.OPERATIONAL)
     return session
@@ -385,7 +555,8 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                     io_link.close()
     orphans = running_processes()
     frames = canlog.read_log(log)
-    res: dict = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "injected": inj.describe(),
+    res: dict = {"what": case.what, "mode": case.mode, "layout": case.layout, "io_link": case.io,
+                 "cycles": case.cycles, "injected": inj.describe(),
                  "injected_events": inj.events[:20], "limits": drv["limits"], "trip_k": case.trip_k,
                  "expect": case.expect, "stated_safe_within_periods": case.safe_within,
                  "nominal_timeout_periods": case.nominal_periods,
@@ -396,19 +567,20 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
     if case.cangen is not None:
         res["injected"] = {"kind": "flood", "cangen": ["cangen", iface, *case.cangen], "from_period": case.cangen_at}
     if io_link is not None:
-        res["io_link"] = {"iface": IO_IFACE, "counts_sent": io_link.frames_sent, "counts_dropped": io_link.dropped}
+        res["io_link"] = io_link.view()
         if case.io_drop is not None:
             res["injected"] = {"kind": "io_link_lost", "what": case.what, "counts_dropped": io_link.dropped}
     for node in NODES:
-        v = driver_view(frames, node)
+        v = driver_view(frames, node, case.grouped)
         res["drivers"][str(node)] = {
             "transitions": [f"{x['state']}({x['error_code']})" if x["error_code"] else x["state"] for x in v["transitions"]],
             "emcy_codes": [e["code"] for e in v["emcy"]],
             "telemetry_last": v["telemetry_last"],
             "exit_line": _exit_line(out / f"joint_fw_node{node}.log"),
-            "safe_state": safe_state(v, frames, node, case)}
+            "safe_state": safe_state(v, frames, node, case,
+                                     None if failed is None or run is None else int(run.result.t_s.size))}
     res["frames"] = frames_lost(frames, run.frames_sent if run is not None else 0, inj.dropped,
-                                run.frames_received if run is not None else 0, NODES)
+                                run.frames_received if run is not None else 0, NODES, case.grouped)
     return res
 
 
@@ -428,7 +600,8 @@ def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
     error = None
     try:
         run_inside([CASE_CONFIG], iface, out, mode=case.mode, compare=False, progress=lambda s: None,
-                   cycles=case.cycles, on_cycle=on_cycle)
+                   cycles=case.cycles, on_cycle=on_cycle, grouped=case.grouped,
+                   io_iface=IO_IFACE if case.io else None)
     except RigError as e:
         error = str(e)
     orphans = running_processes()
@@ -437,7 +610,8 @@ def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
     except (OSError, ValueError) as e:
         metrics = {"unreadable": str(e)}     # the verdict then says the partial metrics are missing
     frames = canlog.read_log(out / "can.log")
-    res = {"what": case.what, "mode": case.mode, "cycles": case.cycles, "expect": case.expect,
+    res = {"what": case.what, "mode": case.mode, "layout": case.layout, "io_link": case.io,
+           "cycles": case.cycles, "expect": case.expect,
            "injected": {"kind": "kill", "signal": "SIGKILL", "node": node, "period": k_kill, "pid": killed.get("pid")},
            "completed": error is None, "failed": error, "error_lines": error.count("\n") + 1 if error else 0,
            "names_the_node": bool(error) and f"joint_fw node {node}" in error,
@@ -445,7 +619,7 @@ def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
            "can_log_on_disk": (out / "can.log").exists(), "can_log_frames": len(frames),
            "orphans_after": orphans, "wall_s": round(time.monotonic() - t0, 2), "drivers": {}}
     for n in NODES:
-        v = driver_view(frames, n)
+        v = driver_view(frames, n, case.grouped)
         res["drivers"][str(n)] = {"transitions": [x["state"] for x in v["transitions"]],
                                   "last_torque_k": v["torques"][-1][2] if v["torques"] else None,
                                   "exit_line": _exit_line(out / f"joint_fw_node{n}.log")}
@@ -504,11 +678,11 @@ def _child_run(out: Path, iface: str) -> int:
         pg.start("candump", ["candump", "-L", iface], stdout=logf)
         _start_drivers(pg, setup, case, iface, out)
         _session(setup, case, iface, pg)
-        pnode = PlantNode.on_iface(iface, NODES)
+        pnode = BusMaster.on_iface(iface, NODES)
         hold = [(0, 0, 0, int(wire.Mode.PD))] * len(NODES)   # PD to angle 0 at count 0: torque 0
         k = 0
         while True:
-            pnode.lockstep_cycle_raw(k, [0] * len(NODES), hold)
+            pnode.lockstep_cycle_raw(k, hold, counts=[0] * len(NODES))
             k += 1
             if k == 100:
                 print("RUNNING", flush=True)
@@ -549,6 +723,15 @@ def verdict(case: Case, r: dict) -> tuple[bool, str]:
         ok = base and rejects > 0 and safe
         return ok, (f"drivers alive, {rejects} frames rejected, completed {r['completed']}, "
                     f"faults {({n: s['code'] for n, s in faulted.items()}) or 'none'}")
+    if case.expect == "group_stops":
+        # lockstep, layout 2: the run stopped at the candidate naming every node of the group, which
+        # then faulted as stated with torque 0
+        named = bool(r["failed"]) and f"node(s) {list(case.fault_nodes)}" in r["failed"]
+        ok = (alive and not r["orphans_after"] and not r["completed"] and named
+              and set(faulted) == set(case.fault_nodes)
+              and all(s["code"] in case.fault_codes and s["torque_zero_after_fault"] for s in faulted.values()))
+        codes = {n: s["code"] for n, s in faulted.items()}
+        return ok, f"run stopped at period {r['cycles_run']}: {r['failed']}; FAULT {codes}"
     # fault
     ok = base and set(faulted) == set(case.fault_nodes)
     for n in case.fault_nodes:
@@ -568,12 +751,12 @@ def verdict(case: Case, r: dict) -> tuple[bool, str]:
 
 
 def format_table(results: dict) -> str:
-    lines = [f"{'case':<19}{'ok':<4}{'periods to safe':>16}{'lost':>6}  reaction", "-" * 100]
+    lines = [f"{'case':<28}{'ok':<4}{'periods to safe':>16}{'lost':>6}  reaction", "-" * 110]
     for name, r in results.items():
         times = [str(d["safe_state"].get("time_to_safe_periods")) for d in r.get("drivers", {}).values()
                  if isinstance(d, dict) and d.get("safe_state", {}).get("fault")]
         lost = r.get("frames", {}).get("injected_drops", "")
-        lines.append(f"{name:<19}{'yes' if r['ok'] else 'NO':<4}{','.join(times) or '-':>16}{lost!s:>6}  {r['reaction']}")
+        lines.append(f"{name:<28}{'yes' if r['ok'] else 'NO':<4}{','.join(times) or '-':>16}{lost!s:>6}  {r['reaction']}")
     return "\n".join(lines)
 
 
@@ -629,7 +812,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = ap.parse_args(argv)
     if ns.list:
         for c in cases():
-            print(f"{c.name:<16} {c.mode:<9} {c.what}")
+            print(f"{c.name:<28} {c.mode:<9} {c.layout:<10} {c.what}")
         return 0
     if ns.child_run:
         return _child_run(Path(ns.child_run), ns.iface)

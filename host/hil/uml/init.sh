@@ -56,8 +56,9 @@ ip link set lo up 2>/dev/null || true
 ip link add dev "$FLEXJOINT_IFACE" type vcan || fail_setup "ip link add $FLEXJOINT_IFACE" 22
 ip link set up "$FLEXJOINT_IFACE" || fail_setup "ip link set up $FLEXJOINT_IFACE" 23
 # the plant I/O link of the drives' boards (joint_fw --io-iface): a bus of its own
-ip link add dev vcan1 type vcan || fail_setup "ip link add vcan1" 22
-ip link set up vcan1 || fail_setup "ip link set up vcan1" 23
+io="${FLEXJOINT_IO_IFACE:-vcan1}"
+ip link add dev "$io" type vcan || fail_setup "ip link add $io" 22
+ip link set up "$io" || fail_setup "ip link set up $io" 23
 cd "$FLEXJOINT_CWD" || fail_setup "cd $FLEXJOINT_CWD" 24
 
 echo "@@FLEXJOINT-BEGIN $token $(cut -d' ' -f1 /proc/uptime)" > /dev/console

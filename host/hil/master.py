@@ -1,14 +1,25 @@
-"""The plant's side of the CAN bus: one control period's ENCODER, SETPOINT and SYNC frames out,
-the drivers' TORQUE (and EMCY, HEARTBEAT, TELEMETRY) in, over an injected Transport.
+"""The bus master of the robot's control bus: each control period's cycle out (layout 1: SETPOINT
+per joint and SYNC; layout 2: one CYCLE per group of 3 joints with each slot's references), the
+drives' TORQUE (and EMCY, HEARTBEAT, TELEMETRY) in, over an injected Transport. It holds the
+trajectory's setpoints and feed-forward and nothing of the plant: the same master runs against the
+simulated robot and a real one. The simulated robot's plant is another role, on the drives' plant
+I/O link (host/hil/io_link.py): it puts each period's encoder counts there and applies the torque
+each drive's board writes there.
 
-Lockstep period k (ARCHITECTURE.md "Timing of one control period"): the plant sends ENCODER(k)
-per joint, the host SETPOINT(k) per joint, then SYNC(k); each driver runs one step and answers
-TORQUE(k); grouped (layout 2, firmware/dbc/README.md), one CYCLE(k) per group of 3 joints (the
-SYNC with each slot's encoder count and references: in the HIL the plant node is the bus master),
-each driver reading its slot and answering TORQUE_SLIM(k), its step telemetry in TELEMETRY_STEP at
-the decimated rate (booked in `step_telemetry`). The values are the wire's raw
-integers, which are the core's Q formats (the DBC). The plant applies u_k from period k+d on (d = actuation_delay_periods), as the in-process loop does
-(host/loop/closed_loop.py runs both).
+Lockstep period k (ARCHITECTURE.md "Timing of one control period"): the plant's counts of k on
+the I/O link, the master's SETPOINT(k) per joint then SYNC(k) (or CYCLE(k) per group); each drive
+reads its count on its board, runs one step, writes its torque to its power stage (IO_TORQUE) and
+answers TORQUE(k) (layout 2: TORQUE_SLIM(k), its step telemetry in TELEMETRY_STEP at the decimated
+rate, booked in `step_telemetry`). The values are the wire's raw integers, which are the core's Q
+formats (the DBC). The plant applies u_k from period k+d on (d = actuation_delay_periods), as the
+in-process loop does (host/loop/closed_loop.py runs both).
+
+Encoder over CAN (`counts=` given to a period): the master's cycle also carries the plant's counts
+(ENCODER frames in layout 1, CYCLE's encoder slots in layout 2), as the simulation did before the
+drives had boards. Who uses it: the fault suite's cases that inject on the ENCODER stream, the
+identification's experiments and the PIL's node sessions, which have not moved to the I/O link
+yet; and a bench drive whose encoder is another node's (an encoder read by a test stand and
+forwarded on the bus), which is what the mode models. A robot's master sends no count.
 
 Measured inside UML on this machine, two joint_fw processes and the plant in lockstep: python-can
 send/recv with cantools' encoding ~240 cycles/s, RawCanBus with wire.pack_raw ~1,600 cycles/s.
@@ -59,9 +70,10 @@ class DriverReply(NamedTuple):
                    raw[TQ_K], bool(raw[TQ_SAT]))
 
 
-class PlantNode:
-    """The plant's side of the bus: one control period's frames, in the wire's raw units (= the core's Q
-    formats): counts, pos_ref Q24, vel_ref Q18, tau_ff Q16 in; tau_cmd Q16 out per node.
+class BusMaster:
+    """The master's side of the bus: one control period's frames, in the wire's raw units (= the core's Q
+    formats): pos_ref Q24, vel_ref Q18, tau_ff Q16 (and in encoder-over-CAN mode the counts) out;
+    tau_cmd Q16 in per node.
 
     What comes back is checked as the drivers check what they get: a TORQUE frame with a wrong
     length or E2E CRC is never applied as torque (counted in `torque_rejects`). EMCY and HEARTBEAT
@@ -70,15 +82,11 @@ class PlantNode:
 
     `injector` (optional, host/hil/faults) sees the frames of each period before they go out and
     returns what actually goes on the wire: it may drop, hold back, duplicate or corrupt frames.
-    The plant waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
+    The master waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
     it never got): otherwise the last torques are held, as a drive's latched command is."""
 
-    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False,
-                 io_link=None) -> None:
-        """io_link: the plant I/O link the drives' boards read their counts from (host/hil/io_link.py);
-        None: the counts go on the control bus (ENCODER frames, CYCLE's encoder slots)."""
+    def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False) -> None:
         self.nodes = list(nodes)
-        self.io_link = io_link
         self.grouped = grouped        # layout 2: CYCLE per group, TORQUE_SLIM (firmware/dbc/README.md)
         self._groups = _GroupFrames(self.nodes) if grouped else None
         self._tq_name, tq_type = _TQ[grouped]
@@ -120,14 +128,6 @@ class PlantNode:
         self._ctr = 0 if c >= wire.E2E_COUNTER_MAX else c + 1
         return c
 
-    def _counts_on_bus(self, k: int, counts):
-        """The counts the control bus carries for period k: with the plant I/O link none (the drives
-        read their own encoders: the counts go on the link, once), else these."""
-        if self.io_link is None or counts is None:
-            return counts
-        self.io_link.publish(k, dict(zip(self.nodes, counts)))
-        return None
-
     def _send(self, cid: int, data: bytes) -> bool:
         try:
             self.bus.send(cid, data, True)
@@ -137,11 +137,12 @@ class PlantNode:
         self.frames_sent += 1
         return True
 
-    def period_frames(self, k: int, counts: Sequence[int],
-                      setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True
+    def period_frames(self, k: int, setpoints: Sequence[tuple[int, int, int, int]] | None,
+                      sync: bool = True, counts: Sequence[int] | None = None
                       ) -> list[tuple[str, int | None, int, bytes]]:
         """The frames of period k in bus order: (stream, node, can_id, data); stream is
-        "ENCODER", "SETPOINT" or "SYNC" (node None); grouped, "CYCLE" (node: the group)."""
+        "ENCODER" (encoder over CAN only), "SETPOINT" or "SYNC" (node None); grouped, "CYCLE"
+        (node: the group)."""
         k16, c = k & 0xFFFF, self._next_counter()
         if self._groups is not None:
             return self._groups.frames(k, c, counts, setpoints, sync)
@@ -158,12 +159,10 @@ class PlantNode:
             frames.append(("SYNC", None, self._sync_id, wire.pack_raw("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id)))
         return frames
 
-    def send_period(self, k: int, counts: Sequence[int],
-                    setpoints: Sequence[tuple[int, int, int, int]] | None, sync: bool = True) -> bool:
-        """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact.
-        With the plant I/O link the counts go there (once per period), not on the control bus."""
-        counts = self._counts_on_bus(k, counts)
-        frames = self.period_frames(k, counts, setpoints, sync)
+    def send_period(self, k: int, setpoints: Sequence[tuple[int, int, int, int]] | None,
+                    sync: bool = True, counts: Sequence[int] | None = None) -> bool:
+        """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact."""
+        frames = self.period_frames(k, setpoints, sync, counts)
         syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "CYCLE")}
         out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)
         sent = set()
@@ -216,15 +215,13 @@ class PlantNode:
                 self.last_torque[t[0]] = t[1]
                 self.tau_held[t[0]] = t[1][self._i_tau]
 
-    def lockstep_cycle_raw(self, k: int, counts: Sequence[int],
-                           setpoints: Sequence[tuple[int, int, int, int]] | None,
-                           timeout_s: float = 1.0) -> list[int]:
+    def lockstep_cycle_raw(self, k: int, setpoints: Sequence[tuple[int, int, int, int]] | None,
+                           timeout_s: float = 1.0, counts: Sequence[int] | None = None) -> list[int]:
         """tau_cmd_q16 of each node (in `nodes` order) for period k. `setpoints[i]` =
-        (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode); None sends no SETPOINT. TimeoutError names
-        the nodes that did not answer SYNC(k)."""
+        (pos_ref_q24, vel_ref_q18, tau_ff_q16, mode); None sends no SETPOINT. `counts`: encoder
+        over CAN (module doc). TimeoutError names the nodes that did not answer SYNC(k)."""
         k16 = k & 0xFFFF
         k_tq = k & self._k_mask
-        counts = self._counts_on_bus(k, counts)
         if self.injector is None and self._groups is None:
             # the hot path of `make hil` (~1,000+ cycles/s inside UML): no frame list, no copies
             c = self._next_counter()
@@ -246,7 +243,7 @@ class PlantNode:
                 replied = self._send(cid, data) and replied
             self.replied = replied
         else:
-            self.replied = self.send_period(k, counts, setpoints)
+            self.replied = self.send_period(k, setpoints, counts=counts)
         if not self.replied:
             self.poll_torques(k)
             return [self.tau_held[n] for n in self.nodes]
@@ -254,34 +251,42 @@ class PlantNode:
         # The clock is read only once a frame other than TORQUE arrived (a clock reading is a
         # ~30 us system call inside UML): until then each wait is timeout_s; from then on one
         # deadline bounds the cycle, so a live node's heartbeats cannot keep a dead node's wait open.
+        # On a raw socket one recvmmsg takes the first frame and every one queued behind it.
         deadline: float | None = None
-        tq_id, recv, i_tau, i_k = self._tq_id, self.bus.recv, self._i_tau, self._i_k
+        tq_id, i_tau, i_k = self._tq_id, self._i_tau, self._i_k
+        recv, recv_many = self.bus.recv, getattr(self.bus, "recv_many", None)
+        batch = 2 * len(self.nodes) + 4
         while len(tau) < len(self.nodes):
-            got = recv(timeout_s if deadline is None else max(deadline - time.monotonic(), 0.0))
-            if got is None:
+            wait = timeout_s if deadline is None else max(deadline - time.monotonic(), 0.0)
+            if recv_many is not None:
+                frames = recv_many(batch, wait)
+            else:
+                r = recv(wait)
+                frames = () if r is None else (r,)
+            if not frames:
                 raise TimeoutError(f"cycle {k}: no TORQUE from node(s) "
                                    f"{sorted(set(self.nodes) - set(tau))} within {timeout_s} s")
-            cid, data = got
-            n = tq_id.get(cid)
-            if n is None:
-                self._take(cid, data, k)            # EMCY, HEARTBEAT, TELEMETRY: booked
-                if deadline is None:
-                    deadline = time.monotonic() + timeout_s
-                continue
-            self.frames_received += 1
-            try:
-                raw = wire.unpack_raw(self._tq_name, data, cid)
-            except WireError:                       # wrong length or CRC: never applied as torque
-                self.torque_rejects += 1
-                continue
-            if raw[i_k] == k_tq:
-                tau[n] = raw[i_tau]
-                self.last_torque[n] = raw
-                self.tau_held[n] = raw[i_tau]
+            for cid, data in frames:
+                n = tq_id.get(cid)
+                if n is None:
+                    self._take(cid, data, k)            # EMCY, HEARTBEAT, TELEMETRY: booked
+                    if deadline is None:
+                        deadline = time.monotonic() + timeout_s
+                    continue
+                self.frames_received += 1
+                try:
+                    raw = wire.unpack_raw(self._tq_name, data, cid)
+                except WireError:                       # wrong length or CRC: never applied as torque
+                    self.torque_rejects += 1
+                    continue
+                if raw[i_k] == k_tq:
+                    tau[n] = raw[i_tau]
+                    self.last_torque[n] = raw
+                    self.tau_held[n] = raw[i_tau]
         return [tau[n] for n in self.nodes]
 
     def send_nmt(self, command: int, node: int = 0) -> None:
-        """An NMT command on the plant's own transport (a paced run's STOP, sent while the stream
+        """An NMT command on the master's own transport (a paced run's STOP, sent while the stream
         still runs)."""
         self.bus.send(wire.can_id(wire.Nmt), wire.pack_raw("NMT", (int(command), node)), False)
 
@@ -290,19 +295,20 @@ class PlantNode:
 
     @staticmethod
     def rx_ids(nodes: Sequence[int], grouped: bool = False) -> list[int]:
-        """The CAN ids the plant listens to: the drivers' TORQUE, EMCY, HEARTBEAT and TELEMETRY
+        """The CAN ids the master listens to: the drivers' TORQUE, EMCY, HEARTBEAT and TELEMETRY
         (grouped: TORQUE_SLIM and TELEMETRY_STEP)."""
         return wire.can_ids((_TQ[grouped][1], Emcy, Heartbeat, _TM[grouped][1]), nodes)
 
     @classmethod
-    def on_iface(cls, iface: str, nodes: Sequence[int], injector=None, grouped: bool = False) -> "PlantNode":
-        """The plant node on SocketCAN's raw socket, kernel-filtered to rx_ids(nodes, grouped)."""
+    def on_iface(cls, iface: str, nodes: Sequence[int], injector=None, grouped: bool = False) -> "BusMaster":
+        """The bus master on SocketCAN's raw socket, kernel-filtered to rx_ids(nodes, grouped)."""
         return cls(RawCanBus(iface, cls.rx_ids(nodes, grouped)), nodes, injector, grouped)
 
 
 class _GroupFrames:
     """Layout 2's frames of one period: per group one CYCLE (the bus master's: the SYNC of the
-    group, each node's count and references in its slot with its valid bits). The bit positions,
+    group, each node's references, and in encoder-over-CAN mode its count, in its slot with its
+    valid bits). The bit positions,
     widths and raw ranges are taken once from the DBC (wire.layout), and a frame is packed from
     its members' fields alone: wire.pack_raw's loop over all 21 signals of CYCLE was ~6 us of the
     lockstep loop's per-period Python (tests/test_wire_fast.py checks these bytes against
