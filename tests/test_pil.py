@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from host.pil import cost, target
-from host.pil.check import check_step
-from host.pil.record import record_steps
+from host.pil.check import check_node, check_step
+from host.pil.record import record_nodes, record_steps
 from host.pil.run import PilPlan, build_cases, run
 from host.paths import FIRMWARE
-from host.pil.vectors import BLOCKS, STEP_OUT_FIELDS, BlockCase, StepResult, decode, encode
+from host.pil.vectors import BLOCKS, EV_RX, STEP_OUT_FIELDS, BlockCase, NodeResult, StepResult, decode, encode
 from host.study import fixed_vs_float
 from host.loop.closed_loop import CONFIGS
 from host.loop.runs import load_setup
@@ -61,7 +61,9 @@ def test_the_node_layer_steps_and_answers_every_period_of_the_session(short_run)
     """The recorded session is a real run: each driver sent a TORQUE per SYNC, and the image's
     node layer cost per period includes a step (more than the step's own minimum)."""
     nodes = [c for c in short_run.checks if c.kind == "node"]
-    assert len(nodes) == 2 and all(c.ok for c in nodes)
+    # both drivers of the session in layout 1 with the encoder over CAN, and on the robot's bus
+    assert len(nodes) == 4 and all(c.ok for c in nodes)
+    assert sum("on the robot's bus" in c.name for c in nodes) == 2
     step_min = min(float(c.instructions.min()) for c in short_run.costs)
     for nc in short_run.node_costs:
         assert len(nc.per_period) >= 299 and float(np.median(nc.per_period)) > step_min
@@ -88,6 +90,31 @@ def test_the_x86_build_of_the_pil_application_answers_as_the_cffi_library():
     case = record_steps(load_setup(), "II.FF+PD+VS", "x86 copy", n_steps=200)
     res = decode([case], target.run_host(encode([case])))[0]
     assert isinstance(res, StepResult) and check_step(res).ok
+
+
+def test_on_the_robots_bus_each_step_reads_its_board_once_and_writes_its_torque_once():
+    """The board's calls are part of what the image must reproduce: in the recorded session each
+    CYCLE the drive steps on reads the encoder of that cycle and writes that cycle's torque."""
+    setup = load_setup()
+    cases = record_nodes(setup, "II.FF+PD+VS", 40, robot_bus=True)
+    assert [c.board and c.grouped for c in cases] == [True, True]
+    for c in cases:
+        steps = [e for e in c.events if e.expected_reads]
+        assert len(steps) == 40
+        for e in steps:
+            assert e.kind == EV_RX and len(e.expected_reads) == len(e.expected_writes) == 1
+            assert e.expected_writes[0][0] == e.expected_reads[0] and e.answers[0] is not None
+
+
+def test_a_torque_written_differently_by_the_image_is_a_difference_named_so():
+    case = record_nodes(load_setup(), "I.full", 20, robot_bus=True)[0]
+    writes = [list(e.expected_writes) for e in case.events]
+    k = next(i for i, w in enumerate(writes) if w)
+    writes[k][0] = (writes[k][0][0], writes[k][0][1] + 1)
+    res = NodeResult(case, 0, [e.expected for e in case.events], np.zeros(len(case.events), np.uint32),
+                     [e.expected_reads for e in case.events], writes)
+    first = check_node(res).first
+    assert first is not None and first.step == k and first.field == "torques written (k, tau_cmd_q16)"
 
 
 def test_a_difference_is_reported_at_its_first_step_with_the_field_and_both_values():

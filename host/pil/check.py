@@ -97,12 +97,21 @@ def check_node(res: NodeResult) -> CaseCheck:
     n = len(c.events)
     if res.init_err != 0:
         return CaseCheck(c.name, "node", n, 0, Difference(c.name, -1, -1, "jfw_node_init", res.init_err, 0))
-    same = [box == e.expected for box, e in zip(res.outboxes, c.events)]
+    same_box = [box == e.expected for box, e in zip(res.outboxes, c.events)]
+    # with a board its calls too: the cycle of every encoder read, every torque written
+    same_io = [not c.board or (rd == e.expected_reads and wr == e.expected_writes)
+               for e, rd, wr in zip(c.events, res.reads or [[]] * n, res.writes or [[]] * n)]
+    same = [a and b for a, b in zip(same_box, same_io)]
     first = None
     if not all(same):
         k = same.index(False)
         box, exp = res.outboxes[k], c.events[k].expected
-        if len(box) != len(exp):
+        if same_box[k]:
+            e, rd, wr = c.events[k], res.reads[k], res.writes[k]
+            what, a, b = (("encoder reads (cycles)", rd, e.expected_reads) if rd != e.expected_reads
+                          else ("torques written (k, tau_cmd_q16)", wr, e.expected_writes))
+            first = Difference(c.name, k, -1, what, a, b)
+        elif len(box) != len(exp):
             first = Difference(c.name, k, -1, "frames in the outbox", len(box), len(exp))
         else:
             i = next(i for i, (a, b) in enumerate(zip(box, exp)) if a != b)

@@ -126,7 +126,9 @@ class NodeCost:
 def node_cost(res: NodeResult, calib: CalibResult) -> NodeCost:
     if np.any(res.ticks == TICKS_INVALID):
         raise PilError(f"{res.case.name}: a measured node call saw the period interrupt")
-    sync_id = dbc.message("SYNC").frame_id
+    # the period's trigger: the SYNC, or in layout 2 the CYCLE of the node's group
+    sync_id = dbc.message("SYNC").frame_id if not res.case.grouped else \
+        dbc.message("CYCLE").frame_id + (res.case.node_id - 1) // 3
     ins = res.ticks.astype(float) * calib.instructions_per_tick
     periods, acc, seen = [], 0.0, False
     for e, v in zip(res.case.events, ins):

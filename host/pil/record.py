@@ -20,6 +20,7 @@ from host.canbus.wire import DriverState, NmtCommand
 from host.control import fw
 from host.control.params import JointControlParams
 from host.errors import PilError
+from host.hil.io_link import MemoryIoLink
 from host.hil.session import NODES, RigSession, quantized_setpoints
 from host.hil.virtual import VirtualDriver, monotonic_us
 from host.pil.sweeps import DIVISION_QUOTIENTS, divisors, omega_grid, torque_history
@@ -319,11 +320,34 @@ class RecordingDriver(VirtualDriver):
     is slow); before and after, the wall clock's progress (the host's configuration waits for
     HEARTBEATs in wall time)."""
 
-    def __init__(self, node_id: int, params: JointControlParams | None = None, period_us: int = 1000) -> None:
+    def __init__(self, node_id: int, params: JointControlParams | None = None, period_us: int = 1000,
+                 board=None, grouped: bool = False) -> None:
+        """board: the drive's board (host.hil.io_link's), whose every call is kept with the event
+        it happened in; grouped: layout 2 (the step's trigger is the group's CYCLE)."""
         self.events: list[NodeEvent] = []
         self._now, self._period_us, self._wall = 1_000_000, period_us, monotonic_us()
-        self._sync_id = dbc.message("SYNC").frame_id
-        super().__init__(node_id, params, clock_us=self._clock, storage=False)
+        self._sync_id = dbc.message("CYCLE").frame_id + (node_id - 1) // 3 if grouped else dbc.message("SYNC").frame_id
+        self._calls: tuple[list, list, list] = ([], [], [])     # answers, read cycles, writes
+        self._inner = board
+        super().__init__(node_id, params, clock_us=self._clock, storage=False, grouped=grouped,
+                         board=None if board is None else self)
+
+    # the board as the node layer calls it (VirtualDriver's board=): the recorded one's answers
+    def encoder_read(self, k: int) -> int | None:
+        v = self._inner.encoder_read(k)
+        self._calls[0].append(v)
+        self._calls[1].append(int(k))
+        return v
+
+    def torque_write(self, k: int, tau_cmd_q16: int) -> None:
+        self._inner.torque_write(k, tau_cmd_q16)
+        self._calls[2].append((int(k), int(tau_cmd_q16)))
+
+    def _event(self, e: NodeEvent) -> None:
+        e.answers, e.expected_reads, e.expected_writes = (list(c) for c in self._calls)
+        for c in self._calls:
+            c.clear()
+        self.events.append(e)
 
     def _clock(self) -> int:
         wall = monotonic_us()
@@ -334,7 +358,7 @@ class RecordingDriver(VirtualDriver):
 
     def _boot(self) -> None:
         super()._boot()
-        self.events.append(NodeEvent(EV_BOOT, self._now, block=fw.block_values(self.stored)))
+        self._event(NodeEvent(EV_BOOT, self._now, block=fw.block_values(self.stored)))
 
     def on_frame(self, can_id: int, data: bytes, fd: bool) -> list[Frame]:
         if can_id == self._sync_id:
@@ -345,25 +369,30 @@ class RecordingDriver(VirtualDriver):
             raise PilError("a recorded session asked for PARAM STORE: the PIL image has no storage")
         if self.lib.jfw_node_reset_requested(self.node):
             raise PilError("a recorded session reset the node: the PIL image has no parameter file")
-        self.events.append(NodeEvent(EV_RX, self._now, frame=(can_id, bytes(data), bool(fd)), expected=list(out)))
+        self._event(NodeEvent(EV_RX, self._now, frame=(can_id, bytes(data), bool(fd)), expected=list(out)))
         return out
 
     def poll(self) -> list[Frame]:
         out = super().poll()
-        self.events.append(NodeEvent(EV_PROCESS, self._now, expected=list(out)))
+        self._event(NodeEvent(EV_PROCESS, self._now, expected=list(out)))
         return out
 
 
-def record_nodes(setup: StudySetup, config: str, cycles: int | None = None) -> list[NodeCase]:
+def record_nodes(setup: StudySetup, config: str, cycles: int | None = None,
+                 robot_bus: bool = False) -> list[NodeCase]:
     """A lockstep session over a memory bus (host/hil/session.py, as tests/test_rig_protocol.py
     runs it): boot, configuration over CAN, START, `cycles` periods of `config` (all: None), STOP;
-    one NODE case per driver."""
+    one NODE case per driver. `robot_bus`: as `make hil` runs it, layout 2 with each drive's
+    encoder and torque on its board (the plant I/O link in memory), every board call recorded;
+    else layout 1 with the encoder over CAN."""
     ff = feedforward_for(setup)
     bus = MemoryBus()
-    drivers = [RecordingDriver(n, period_us=round(setup.ts_s * 1e6)) for n in NODES[:len(setup.joints)]]
+    link = MemoryIoLink() if robot_bus else None
+    drivers = [RecordingDriver(n, period_us=round(setup.ts_s * 1e6), board=None if link is None else link.board(n),
+                               grouped=robot_bus) for n in NODES[:len(setup.joints)]]
     for d in drivers:
         bus.attach(d)
-    session = RigSession(setup, bus.endpoint, NODES, progress=lambda s: None)
+    session = RigSession(setup, bus.endpoint, NODES, progress=lambda s: None, grouped=robot_bus, io_link=link)
     session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     session.run(config, ff, quantized_setpoints(setpoints_for(config, ff)), "lockstep", cycles=cycles)
@@ -371,4 +400,6 @@ def record_nodes(setup: StudySetup, config: str, cycles: int | None = None) -> l
     if faulted:
         raise PilError(f"the recorded {config} session faulted node(s) {faulted}: not a run to replay")
     session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL)
-    return [NodeCase(f"node {d.node_id}, {config} session", d.node_id, d.events) for d in drivers]
+    where = " on the robot's bus (layout 2, encoder and torque on the board)" if robot_bus else ""
+    return [NodeCase(f"node {d.node_id}, {config} session{where}", d.node_id, d.events, board=robot_bus,
+                     grouped=robot_bus) for d in drivers]

@@ -135,7 +135,9 @@ def build_cases(plan: PilPlan) -> list[Case]:
         cases.append(record_steps(setups[unit], config, f"{config}, gains per {unit}", plan.n_steps, plan.reps))
     cases += block_cases(setups["rad"].joints[0], setups["deg"].joints[0], plan.block_scale)
     for config in plan.node_configs:
+        # the encoder over CAN in layout 1, and the robot's bus as make hil runs it
         cases += record_nodes(setups["rad"], config, plan.node_cycles)
+        cases += record_nodes(setups["rad"], config, plan.node_cycles, robot_bus=True)
     return cases
 
 

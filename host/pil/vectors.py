@@ -79,6 +79,15 @@ class NodeEvent:
     frame: Frame | None = None     # EV_RX: the frame received
     block: list[int] | None = None  # EV_BOOT: the block booted (micro-units)
     expected: list[Frame] = field(default_factory=list)    # the x86 node's outbox after it
+    # with a board: what its encoder answered the x86 node in this event, in order (None: no
+    # count), the cycle of each read, and each torque written (k, tau_cmd_q16)
+    answers: list[int | None] = field(default_factory=list)
+    expected_reads: list[int] = field(default_factory=list)
+    expected_writes: list[tuple[int, int]] = field(default_factory=list)
+
+
+NODE_BOARD, NODE_GROUPED = 1, 2                  # pil_main.c PIL_NODE_* flags
+MAX_BOARD_CALLS = 8                              # pil_main.c PIL_MAX_IO
 
 
 @dataclass
@@ -86,6 +95,12 @@ class NodeCase:
     name: str
     node_id: int
     events: list[NodeEvent]
+    board: bool = False            # the node reads its encoder and writes its torque on a board
+    grouped: bool = False          # layout 2
+
+    @property
+    def flags(self) -> int:
+        return (NODE_BOARD if self.board else 0) | (NODE_GROUPED if self.grouped else 0)
 
 
 @dataclass
@@ -94,6 +109,8 @@ class NodeResult:
     init_err: int
     outboxes: list[list[Frame]]
     ticks: np.ndarray              # per event
+    reads: list[list[int]] = field(default_factory=list)              # with a board, per event
+    writes: list[list[tuple[int, int]]] = field(default_factory=list)
 
 
 @dataclass
@@ -151,9 +168,14 @@ def encode(cases: list[Case]) -> bytes:
         if isinstance(c, CalibCase):
             out.append(_w(KIND_CALIB, c.n_loops))
         elif isinstance(c, NodeCase):
-            out.append(_w(KIND_NODE, c.node_id, len(c.events)))
+            out.append(_w(KIND_NODE, c.node_id, len(c.events), c.flags))
             for e in c.events:
                 out.append(_w(e.kind) + np.asarray([e.now_us], dtype="<i8").tobytes())
+                if c.board:
+                    if len(e.answers) > MAX_BOARD_CALLS:
+                        raise VectorFormatError(f"{c.name}: {len(e.answers)} encoder reads in one event")
+                    out.append(_w(len(e.answers)) + b"".join(
+                        _w(0, 0) if v is None else _w(1, v & 0xFFFFFFFF) for v in e.answers))
                 if e.kind == EV_BOOT:
                     assert e.block is not None
                     out.append(_params(e.block))
@@ -202,9 +224,9 @@ def decode(cases: list[Case], data: bytes) -> list[Result]:
     res: list[Result] = []
     for c in cases:
         if isinstance(c, NodeCase):
-            r.expect(c.name, [KIND_NODE, c.node_id, len(c.events)])
+            r.expect(c.name, [KIND_NODE, c.node_id, len(c.events), c.flags])
             init_err = int(r.take(1)[0])
-            boxes, ticks = [], []
+            boxes, ticks, reads, writes = [], [], [], []
             for _ in c.events:
                 n_tx, t = (int(v) for v in r.take(2))
                 ticks.append(t)
@@ -213,7 +235,12 @@ def decode(cases: list[Case], data: bytes) -> list[Result]:
                     w = r.take(FRAME_WORDS)
                     box.append((int(w[0]), w[3:].tobytes()[:int(w[1])], bool(w[2])))
                 boxes.append(box)
-            res.append(NodeResult(c, init_err, boxes, np.asarray(ticks, dtype=np.uint32)))
+                if c.board:
+                    reads.append([int(v) for v in r.take(int(r.take(1)[0]))])
+                    n_wr = int(r.take(1)[0])
+                    writes.append([(int(k), int(tau)) for k, tau in
+                                   r.take(2 * n_wr).astype(np.uint32).view(np.int32).reshape(n_wr, 2)])
+            res.append(NodeResult(c, init_err, boxes, np.asarray(ticks, dtype=np.uint32), reads, writes))
         elif isinstance(c, CalibCase):
             r.expect("calib", [KIND_CALIB, c.n_loops])
             loop, empty = (int(v) for v in r.take(2))

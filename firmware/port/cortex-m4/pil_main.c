@@ -17,11 +17,16 @@
  *                                             out: kind, id, n_calls, n_in, n_out, load error,
  *                                                  sizeof(jfw_config_t) / 4, the jfw_config_t,
  *                                                  n_calls x the block's output words
- *     PIL_NODE   node_id, n_events, then per event: type, now_us (int64), and for PIL_EV_RX the
- *                frame (can_id, len, fd, 16 data words)
- *                                             out: kind, node_id, n_events, jfw_node_init's
+ *     PIL_NODE   node_id, n_events, flags (PIL_NODE_BOARD: the node has a board; PIL_NODE_GROUPED:
+ *                layout 2), then per event: type, now_us (int64), with a board the encoder reads
+ *                the event answers (n, then n x (valid, count)), and for PIL_EV_RX the frame
+ *                (can_id, len, fd, 16 data words)
+ *                                             out: kind, node_id, n_events, flags, jfw_node_init's
  *                                                  error, then per event: the outbox's frame
- *                                                  count, the ticks of the call, the frames
+ *                                                  count, the ticks of the call, the frames, and
+ *                                                  with a board the cycle of each encoder read
+ *                                                  (n, n x k) and each torque written (n, n x
+ *                                                  (k, tau_cmd_q16))
  *                The node layer as a port drives it (port/linux/main.c's order): PIL_EV_BOOT boots
  *                the block that follows its time (JFW_N_PARAMS int64) with jfw_node_boot;
  *                PIL_EV_RX is jfw_node_rx then jfw_node_process, PIL_EV_PROCESS jfw_node_process
@@ -46,6 +51,9 @@
 #define PIL_STEP 1u
 #define PIL_BLOCK 2u
 #define PIL_NODE 4u
+#define PIL_NODE_BOARD 1u
+#define PIL_NODE_GROUPED 2u
+#define PIL_MAX_IO 8u                         /* board calls recorded per event */
 #define PIL_EV_BOOT 0u
 #define PIL_EV_RX 1u
 #define PIL_EV_PROCESS 2u
@@ -444,18 +452,102 @@ static jfw_err_t no_load(void *ctx, jfw_params_t *block, uint32_t *detail)
 
 static const jfw_node_storage_t NO_STORAGE = {.store = no_store, .load = no_load, .ctx = NULL};
 
+/* The board of a recorded session (jfw_board_t): the encoder answers each event what the build
+ * machine's board answered in it, in order; every read's cycle and every torque written are the
+ * event's output, so the host compares them with the recording. A read beyond the recorded ones
+ * answers "no count" and is output all the same (its cycle), so the comparison sees it. */
+typedef struct {
+    uint32_t n_answers, valid[PIL_MAX_IO];
+    int32_t count[PIL_MAX_IO];
+    uint32_t n_reads, read_k[PIL_MAX_IO];
+    uint32_t n_writes, write_k[PIL_MAX_IO];
+    int32_t write_tau[PIL_MAX_IO];
+} pil_io_t;
+
+static pil_io_t pil_io;
+
+static bool pil_encoder_read(void *ctx, uint32_t k, int32_t *count)
+{
+    pil_io_t *io = ctx;
+    const uint32_t i = io->n_reads;
+    if (i < PIL_MAX_IO) {
+        io->read_k[i] = k;
+    }
+    io->n_reads++;
+    if (i >= io->n_answers) {
+        return false;
+    }
+    *count = io->count[i];
+    return io->valid[i] != 0u;
+}
+
+static void pil_torque_write(void *ctx, uint32_t k, int32_t tau_cmd_q16)
+{
+    pil_io_t *io = ctx;
+    if (io->n_writes < PIL_MAX_IO) {
+        io->write_k[io->n_writes] = k;
+        io->write_tau[io->n_writes] = tau_cmd_q16;
+    }
+    io->n_writes++;
+}
+
+static const jfw_board_t PIL_BOARD = {.encoder_read = pil_encoder_read, .torque_write = pil_torque_write,
+                                      .ctx = &pil_io};
+
+static int read_answers(void)
+{
+    uint32_t n;
+    if (read_words(&n, 1) != 0 || n > PIL_MAX_IO) {
+        return -1;
+    }
+    pil_io.n_answers = n;
+    for (uint32_t i = 0; i < n; i++) {
+        uint32_t w[2];
+        if (read_words(w, 2) != 0) {
+            return -1;
+        }
+        pil_io.valid[i] = w[0];
+        pil_io.count[i] = (int32_t)w[1];
+    }
+    pil_io.n_reads = 0u;
+    pil_io.n_writes = 0u;
+    return 0;
+}
+
+/* The event's board calls: more than PIL_MAX_IO of a kind is a format error of the session. */
+static int write_board_calls(void)
+{
+    if (pil_io.n_reads > PIL_MAX_IO || pil_io.n_writes > PIL_MAX_IO) {
+        return -1;
+    }
+    if (write_words(&pil_io.n_reads, 1) != 0 || write_words(pil_io.read_k, pil_io.n_reads) != 0 ||
+        write_words(&pil_io.n_writes, 1) != 0) {
+        return -1;
+    }
+    for (uint32_t i = 0; i < pil_io.n_writes; i++) {
+        uint32_t w[2] = {pil_io.write_k[i], (uint32_t)pil_io.write_tau[i]};
+        if (write_words(w, 2) != 0) {
+            return -1;
+        }
+    }
+    return 0;
+}
+
 static int run_node(void)
 {
-    uint32_t h[2];
-    if (read_words(h, 2) != 0) {
+    uint32_t h[3];
+    if (read_words(h, 3) != 0) {
         return PIL_E_FORMAT;
     }
     static jfw_node_t node;
+    const int board = (h[2] & PIL_NODE_BOARD) != 0u;
+    memset(&pil_io, 0, sizeof pil_io);
     jfw_node_config_t cfg = {.node_id = (uint8_t)h[0], .paced = 0u, .period_us = 0u, .clock_ns = NULL,
-                             .grouped = 0u, .storage = &NO_STORAGE};
+                             .grouped = (h[2] & PIL_NODE_GROUPED) != 0u ? 1u : 0u, .storage = &NO_STORAGE,
+                             .board = board ? &PIL_BOARD : NULL};
     uint32_t n = h[1];
-    uint32_t o[4] = {PIL_NODE, h[0], n, (uint32_t)jfw_node_init(&node, &cfg)};
-    if (write_words(o, 4) != 0) {
+    uint32_t o[5] = {PIL_NODE, h[0], n, h[2], (uint32_t)jfw_node_init(&node, &cfg)};
+    if (write_words(o, 5) != 0) {
         return PIL_E_IO;
     }
     if (board_period_start(1000u) != 0) {
@@ -469,6 +561,9 @@ static int run_node(void)
         int64_t now = get64(&e[1]);
         static jfw_params_t block;
         static jfw_frame_t f;
+        if (board && read_answers() != 0) {
+            return PIL_E_FORMAT;
+        }
         if (e[0] == PIL_EV_BOOT) {
             memset(&block, 0, sizeof block);
             if (read_params(&block) != 0) {
@@ -502,6 +597,9 @@ static int run_node(void)
         uint32_t ticks = board_periods() == p0 ? (t1 + m - t0) % m : PIL_TICKS_INVALID;
         if (write_outbox(&node, ticks, e[0] == PIL_EV_BOOT) != 0) {
             return PIL_E_IO;
+        }
+        if (board && write_board_calls() != 0) {
+            return PIL_E_FORMAT;
         }
     }
     return PIL_OK;
