@@ -158,6 +158,7 @@ def test_on_the_robots_bus_beyond_the_budget_the_group_faults_within_its_stated_
     for node in nodes:
         s = _safe(c, node)
         assert s["fault"] and s["code"] in codes and s["torque_zero_after_fault"], (name, node, s)
+        assert c["power_stage_end"][str(node)] == 0      # its board got torque 0, not only its answers
         assert c["drivers"][str(node)]["transitions"][-1] == f"FAULT({s['code']})"
         if bound is not None:
             assert s["time_basis"].startswith("cycle index"), s
@@ -171,7 +172,8 @@ def test_under_availability_a_lockstep_burst_on_the_cycle_stops_the_run_naming_t
     assert 300 <= c["cycles_run"] <= 303
     for node in (1, 2):
         s = _safe(c, node)
-        assert s["fault"] and s["code"] == 310 and s["torque_zero_after_fault"], s
+        # no TORQUE_SLIM follows (the run stopped): the torque 0 is the power stage's, on the link
+        assert s["fault"] and s["code"] == 310 and c["power_stage_end"][str(node)] == 0, (s, c["power_stage_end"])
 
 
 @pytest.mark.parametrize("name", ["l2_stop_cycle_safety", "l2_stop_cycle_avail"])

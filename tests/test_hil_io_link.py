@@ -11,7 +11,7 @@ from host.canbus import wire
 from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.fw import FixedJointController
-from host.hil.io_link import MemoryIoLink, io_can_id, io_database, pack_io
+from host.hil.io_link import IOLinkTimeout, MemoryIoLink, SocketIoLink, io_can_id, io_database, pack_io
 from host.hil.session import RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.loop.closed_loop import setpoints_for
@@ -89,6 +89,55 @@ def test_a_drive_whose_io_link_goes_silent_faults_on_its_encoder_watchdog(setup,
     assert drivers[1].state == DriverState.FAULT and drivers[0].state == DriverState.OPERATIONAL
     assert np.all(run.result.tau_cmd_nm[k_fault + 1:, 1] == 0.0)     # safe torque off from then on
     assert link.torques_written[2][1] == 0                                   # on the drive's power stage too
+
+
+class _LinkBus:
+    """The I/O link's socket, scripted: what recv_many returns in turn; what was sent."""
+
+    def __init__(self, batches) -> None:
+        self.batches, self.sent = list(batches), []
+
+    def send_many(self, frames, fd=False):
+        self.sent += frames
+        return len(frames)
+
+    def recv_many(self, max_n, timeout_s):
+        return self.batches.pop(0) if self.batches else []
+
+    def close(self):
+        pass
+
+
+def _tq(node, tau, k):
+    return io_can_id("IO_TORQUE", node), pack_io(tau, k)
+
+
+def test_the_socket_link_applies_the_first_torque_of_the_cycle_and_holds_a_later_torque_off():
+    """A drive that faults after its step writes its torque-off with the same cycle: the step's
+    torque is the period's, the torque-off is held from the next on; a frame of an older cycle
+    (a transition's, before the run) is never taken for this one."""
+    bus = _LinkBus([[_tq(1, 99, 6), _tq(1, 500, 7)], [_tq(2, -300, 7), _tq(1, 0, 7)]])
+    link = SocketIoLink("vcan1", [1, 2], bus=bus)
+    link.publish(7, {1: 10, 2: -20})
+    assert bus.sent == [(io_can_id("IO_ENCODER", 1), pack_io(10, 7)), (io_can_id("IO_ENCODER", 2), pack_io(-20, 7))]
+    assert link.torques(7, [1, 2]) == [500, -300]
+    assert link.held == {1: 0, 2: -300} and link.torques_taken == 2
+
+
+def test_the_socket_link_names_the_silent_power_stage_and_refuses_a_short_frame():
+    bus = _LinkBus([[(io_can_id("IO_TORQUE", 1), b"\x01\x02")], [_tq(1, 5, 3)]])
+    link = SocketIoLink("vcan1", [1, 2], bus=bus)
+    with pytest.raises(IOLinkTimeout, match=r"cycle 3: no IO_TORQUE from node\(s\) \[2\] on the plant I/O link vcan1"):
+        link.torques(3, [1, 2], timeout_s=0.01)
+    assert link.torque_rejects == 1 and link.held[1] == 5
+
+
+def test_the_memory_link_applies_the_first_torque_of_the_cycle_as_the_socket_link_does():
+    link = MemoryIoLink()
+    board = link.board(1)
+    board.torque_write(4, 700)
+    board.torque_write(4, 0)                 # the transition's torque-off after the step
+    assert link.torques(4, [1]) == [700] and link.held == {1: 0}
 
 
 @pytest.mark.parametrize("name", ["IO_ENCODER", "IO_TORQUE"])

@@ -128,7 +128,8 @@ class RawCanBus:
 
     def recv_many(self, max_n: int, timeout_s: float | None) -> "list[tuple[int, bytes]]":
         """The next frame and every frame queued behind it, up to max_n, in one recvmmsg; [] on
-        timeout (0: do not wait). The timeout as recv's."""
+        timeout (0: do not wait). The timeout as recv's. Extended, remote and error frames are
+        skipped (recv returns an extended id masked; the HIL's sockets are filtered to standard ids)."""
         mm = self._batch(max_n)
         for i in range(max_n):
             mm.iov[i].iov_len = _CANFD.size
@@ -137,20 +138,25 @@ class RawCanBus:
         else:
             self._set_timeout(timeout_s)
             flags = MSG_WAITFORONE
-        n = _libc().recvmmsg(self.sock.fileno(), mm.msgs, max_n, flags, None)
-        if n < 0:
-            e = ctypes.get_errno()
-            if e in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
-                return []
-            raise OSError(e, f"recvmmsg: {errno.errorcode.get(e, e)}")
-        raw, out = mm.buf.raw, []
-        for i in range(n):
-            o = i * _CANFD.size
-            can_id, ln = int.from_bytes(raw[o:o + 4], "little"), raw[o + 4]
-            if can_id & _EFF_RTR_ERR:
-                continue                    # not a standard data frame: not flexjoint's
-            out.append((can_id & 0x7FF, raw[o + 8:o + 8 + ln]))
-        return out
+        while True:
+            n = _libc().recvmmsg(self.sock.fileno(), mm.msgs, max_n, flags, None)
+            if n < 0:
+                e = ctypes.get_errno()
+                if e == errno.EINTR:
+                    continue                # a signal is not the end of the wait (as Python's recv)
+                if e in (errno.EAGAIN, errno.EWOULDBLOCK):
+                    return []
+                raise OSError(e, f"recvmmsg: {errno.errorcode.get(e, e)}")
+            raw, out = mm.buf.raw, []
+            for i in range(n):
+                o = i * _CANFD.size
+                can_id, ln = int.from_bytes(raw[o:o + 4], "little"), raw[o + 4]
+                if can_id & _EFF_RTR_ERR:
+                    continue                # not a standard data frame: not flexjoint's
+                out.append((can_id & 0x7FF, raw[o + 8:o + 8 + ln]))
+            if out or n == 0:
+                return out
+            # only frames that are not flexjoint's: not a timeout, wait on
 
     def _set_timeout(self, timeout_s: float | None) -> None:
         step = None if timeout_s is None else RCVTIMEO_STEP_S * math.ceil(timeout_s / RCVTIMEO_STEP_S)

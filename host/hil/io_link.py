@@ -9,8 +9,8 @@ The plant's side has one interface, whatever carries it:
     publish(k, counts)            cycle k's counts, by node, before the master's cycle of k
     torques(k, nodes, timeout_s)  lockstep: each node's torque of its step k (IOLinkTimeout if one
                                   has none within the timeout), in `nodes` order
-    poll()                        every torque waiting, without blocking: the newest per node,
-                                  held (paced, or a period whose SYNC the master lost)
+    poll()                        without blocking, what each power stage holds now (the newest
+                                  torque per node: paced, or a period whose SYNC the master lost)
     held                          the torque each node's power stage holds, Q16
 
 `SocketIoLink` is the link on a SocketCAN bus of its own (vcan1 inside User Mode Linux; joint_fw
@@ -65,13 +65,15 @@ class SocketIoLink:
     that steps on the SYNC has its count waiting); each drive's IO_TORQUE read back, the torque the
     plant applies."""
 
-    def __init__(self, iface: str, nodes, drop: Callable[[int, int], bool] | None = None) -> None:
-        """drop(node, k): whether node's count of cycle k is lost on the link (the fault suite's)."""
+    def __init__(self, iface: str, nodes, drop: Callable[[int, int], bool] | None = None, bus=None) -> None:
+        """drop(node, k): whether node's count of cycle k is lost on the link (the fault suite's);
+        bus: what carries the link (send_many, recv_many, close), default a raw socket on iface
+        kernel-filtered to the drives' IO_TORQUE."""
         self.iface = iface
         self.nodes = list(nodes)
         self._ids = {n: io_can_id("IO_ENCODER", n) for n in self.nodes}
         self._tq_ids = {io_can_id("IO_TORQUE", n): n for n in self.nodes}
-        self.bus = RawCanBus(iface, list(self._tq_ids))   # the drives' IO_TORQUE, kernel-filtered
+        self.bus = bus if bus is not None else RawCanBus(iface, list(self._tq_ids))
         self._drop = drop
         self.frames_sent = 0
         self.dropped = 0
@@ -162,6 +164,7 @@ class MemoryIoLink:
         self._counts: dict[int, int] = {}
         self._drop = drop
         self.torques_written: dict[int, tuple[int, int]] = {}     # node -> (k, tau_cmd_q16) written last
+        self._step_torque: dict[int, tuple[int, int]] = {}        # node -> the first write of its newest k
         self.reads = 0
         self.lost = 0
 
@@ -174,12 +177,18 @@ class MemoryIoLink:
         self._k, self._counts = k, dict(counts)
 
     def torques(self, k: int, nodes: Sequence[int], timeout_s: float = 1.0) -> list[int]:
-        missing = [n for n in nodes if self.torques_written.get(n, (None,))[0] != k & 0xFFFFFFFF]
+        # the step's torque of k, the first of k, as SocketIoLink's (a transition's torque-off of the
+        # same k after it is held: it applies from the next period on)
+        missing = [n for n in nodes if self._step_torque.get(n, (None,))[0] != k & 0xFFFFFFFF]
         if missing:
             raise IOLinkTimeout(f"cycle {k}: no torque of cycle {k} from node(s) {missing} on the I/O link")
-        return [self.torques_written[n][1] for n in nodes]
+        return [self._step_torque[n][1] for n in nodes]
 
     def poll(self) -> dict[int, int]:
+        """What each power stage holds; the writes so far are taken, as a socket's queue is: none
+        of them is a later cycle's step torque (the boot's torque-off has cycle 0, as the first
+        step of a run)."""
+        self._step_torque.clear()
         return self.held
 
     def view(self) -> dict:
@@ -205,4 +214,7 @@ class _Board:
         return self.link._read(self.node, k)
 
     def torque_write(self, k: int, tau_cmd_q16: int) -> None:
-        self.link.torques_written[self.node] = (k, tau_cmd_q16)
+        link = self.link
+        link.torques_written[self.node] = (k, tau_cmd_q16)
+        if link._step_torque.get(self.node, (None,))[0] != k:
+            link._step_torque[self.node] = (k, tau_cmd_q16)

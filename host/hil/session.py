@@ -111,7 +111,8 @@ def _plant_view(pnode: BusMaster, drivers=None, io_before: dict | None = None) -
     if io is not None:
         now, before = io.view(), io_before or {}
         extra = {"io_link": {k: v - before.get(k, 0) if isinstance(v, int) else v for k, v in now.items()},
-                 "io_torque_mismatch": getattr(drivers, "torque_mismatch", 0)}
+                 # lockstep only: paced, the newest torque of each side is not one step's
+                 "io_torque_mismatch": getattr(drivers, "torque_mismatch", None)}
     return {**extra, "torque_rejects": pnode.torque_rejects, "status_rejects": pnode.status_rejects,
             "tx_failed": pnode.tx_failed, "emcy": list(pnode.emcy),
             # the drivers' own timing during this run (TELEMETRY counts from NMT START)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.errors import PilError
-from host.canbus import dbc
+from host.canbus import dbc, wire
 from host.pil.vectors import EV_RX, STEP_OUT_FIELDS, TICKS_INVALID, CalibResult, NodeResult, StepResult
 
 # The virtual sensor's Newton/bisection iterations per step (jfw_outputs_t.vs_iterations): the
@@ -127,8 +127,8 @@ def node_cost(res: NodeResult, calib: CalibResult) -> NodeCost:
     if np.any(res.ticks == TICKS_INVALID):
         raise PilError(f"{res.case.name}: a measured node call saw the period interrupt")
     # the period's trigger: the SYNC, or in layout 2 the CYCLE of the node's group
-    sync_id = dbc.message("SYNC").frame_id if not res.case.grouped else \
-        dbc.message("CYCLE").frame_id + (res.case.node_id - 1) // 3
+    sync_id = wire.can_id(wire.Cycle, wire.group_slot(res.case.node_id)[0]) if res.case.grouped else \
+        dbc.message("SYNC").frame_id
     ins = res.ticks.astype(float) * calib.instructions_per_tick
     periods, acc, seen = [], 0.0, False
     for e, v in zip(res.case.events, ins):

@@ -238,8 +238,9 @@ def decode(cases: list[Case], data: bytes) -> list[Result]:
                 if c.board:
                     reads.append([int(v) for v in r.take(int(r.take(1)[0]))])
                     n_wr = int(r.take(1)[0])
-                    writes.append([(int(k), int(tau)) for k, tau in
-                                   r.take(2 * n_wr).astype(np.uint32).view(np.int32).reshape(n_wr, 2)])
+                    w = r.take(2 * n_wr).reshape(n_wr, 2)
+                    # the cycle unsigned as the node's k, the torque a signed Q16
+                    writes.append([(int(k), int(np.uint32(tau).view(np.int32))) for k, tau in w])
             res.append(NodeResult(c, init_err, boxes, np.asarray(ticks, dtype=np.uint32), reads, writes))
         elif isinstance(c, CalibCase):
             r.expect("calib", [KIND_CALIB, c.n_loops])

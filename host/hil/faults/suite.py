@@ -518,6 +518,7 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
     t0 = time.monotonic()
     failed = None
     run = None
+    power_end: dict[str, int] | None = None
     exit_codes: dict[str, int | None] = {}
     with ProcessGroup() as pg:
         with open(log, "wb") as logf:
@@ -542,6 +543,12 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                 for c in flood:
                     pg.stop(c, signal.SIGINT)
                 time.sleep(0.15)       # heartbeats and telemetry of the end into the log
+                if io_link is not None:
+                    # what each power stage holds now, before the drivers are stopped (the log is
+                    # the control bus's: a drive that answers no TORQUE_SLIM after its fault shows
+                    # its torque 0 only here)
+                    io_link.poll()
+                    power_end = {str(n): int(io_link.held.get(n, 0)) for n in NODES}
             finally:
                 # drivers first (their last TELEMETRY goes out on SIGTERM), then the logger (flushes on SIGINT)
                 for node, c in drv["children"].items():
@@ -555,8 +562,8 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
                     io_link.close()
     orphans = running_processes()
     frames = canlog.read_log(log)
-    res: dict = {"what": case.what, "mode": case.mode, "layout": case.layout, "io_link": case.io,
-                 "cycles": case.cycles, "injected": inj.describe(),
+    res: dict = {"what": case.what, "mode": case.mode, "layout": case.layout, "on_io_link": case.io,
+                 "power_stage_end": power_end, "cycles": case.cycles, "injected": inj.describe(),
                  "injected_events": inj.events[:20], "limits": drv["limits"], "trip_k": case.trip_k,
                  "expect": case.expect, "stated_safe_within_periods": case.safe_within,
                  "nominal_timeout_periods": case.nominal_periods,
@@ -610,7 +617,7 @@ def run_kill_driver(case: Case, iface: str, out: Path) -> dict:
     except (OSError, ValueError) as e:
         metrics = {"unreadable": str(e)}     # the verdict then says the partial metrics are missing
     frames = canlog.read_log(out / "can.log")
-    res = {"what": case.what, "mode": case.mode, "layout": case.layout, "io_link": case.io,
+    res = {"what": case.what, "mode": case.mode, "layout": case.layout, "on_io_link": case.io,
            "cycles": case.cycles, "expect": case.expect,
            "injected": {"kind": "kill", "signal": "SIGKILL", "node": node, "period": k_kill, "pid": killed.get("pid")},
            "completed": error is None, "failed": error, "error_lines": error.count("\n") + 1 if error else 0,
@@ -703,7 +710,10 @@ def verdict(case: Case, r: dict) -> tuple[bool, str]:
     drivers = r["drivers"]
     faulted = {int(n): d["safe_state"] for n, d in drivers.items() if d["safe_state"]["fault"]}
     alive = all(v in (0, None) for v in r["driver_exit"].values())
-    base = alive and not r["orphans_after"]
+    # on the I/O link a faulted drive's power stage holds torque 0 at the end (not only its answers)
+    power = r.get("power_stage_end")
+    stage_off = power is None or all(power[str(n)] == 0 for n in faulted)
+    base = alive and not r["orphans_after"] and stage_off
     if case.expect == "no_fault":
         ok = base and not faulted and r["completed"]
         return ok, "bridged, no fault" if ok else f"faults {faulted}, completed {r['completed']}"
@@ -727,7 +737,7 @@ def verdict(case: Case, r: dict) -> tuple[bool, str]:
         # lockstep, layout 2: the run stopped at the candidate naming every node of the group, which
         # then faulted as stated with torque 0
         named = bool(r["failed"]) and f"node(s) {list(case.fault_nodes)}" in r["failed"]
-        ok = (alive and not r["orphans_after"] and not r["completed"] and named
+        ok = (alive and not r["orphans_after"] and stage_off and not r["completed"] and named
               and set(faulted) == set(case.fault_nodes)
               and all(s["code"] in case.fault_codes and s["torque_zero_after_fault"] for s in faulted.values()))
         codes = {n: s["code"] for n, s in faulted.items()}
