@@ -9,7 +9,7 @@ from typing import Iterable
 
 from host.canbus.dbc import message as _message
 from host.canbus.errors import WireError
-from host.canbus.messages import GROUP_TYPES, MESSAGE_TYPES
+from host.canbus.messages import GROUP_TYPES, MESSAGE_TYPES, Cycle, Sync
 
 NODE_ID_MIN = 1
 NODE_ID_MAX = 127
@@ -89,3 +89,10 @@ def group_slot(node: int) -> tuple[int, int]:
 
 
 GROUP_MAX = group_slot(NODE_ID_MAX)[0]    # the group of the last node id
+
+
+def step_trigger_id(node: int, grouped: bool) -> int:
+    """The CAN id of the frame a lockstep node steps on: the broadcast SYNC (layout 1), its
+    group's CYCLE (layout 2)."""
+    group, _ = group_slot(node)
+    return can_id(Cycle, group) if grouped else can_id(Sync)

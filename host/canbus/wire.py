@@ -32,7 +32,8 @@ from host.canbus.codec import DBC_PATH, database, decode, decode_raw, encode, en
 from host.canbus.e2e import E2E_COUNTER_MAX, crc8_j1850, e2e_crc, is_cyclic
 from host.canbus.errors import E2EError, WireError, WireRangeError
 from host.canbus.ids import (FUNCTION_MASK, GROUP_MAX, GROUP_MIN, NODE_ID_MASK, NODE_ID_MAX, NODE_ID_MIN, base_id,
-                             can_id, can_ids, check_group, check_node, group_size, group_slot, split_id)
+                             can_id, can_ids, check_group, check_node, group_size, group_slot, split_id,
+                             step_trigger_id)
 from host.canbus.messages import (GROUP_TYPES, MESSAGE_TYPES, Cycle, DriverState, Emcy, Encoder, Frame, Heartbeat,
                                   Mode, Nmt, NmtCommand, ParamOp, ParamRequest, ParamResponse, ParamStatus, Setpoint,
                                   Sync, Telemetry, TelemetryStep, Torque, TorqueSlim, WireMessage)
@@ -46,7 +47,7 @@ __all__ = [
     "layout", "pack_raw", "unpack_raw",
     # ids.py
     "NODE_ID_MIN", "NODE_ID_MAX", "NODE_ID_MASK", "FUNCTION_MASK", "GROUP_MIN", "GROUP_MAX",
-    "base_id", "can_id", "can_ids", "split_id", "check_node", "check_group", "group_size", "group_slot",
+    "base_id", "can_id", "can_ids", "split_id", "check_node", "check_group", "group_size", "group_slot", "step_trigger_id",
     # slots.py
     "cycle", "enc_slot", "sp_slot",
     # e2e.py

@@ -127,8 +127,7 @@ def node_cost(res: NodeResult, calib: CalibResult) -> NodeCost:
     if np.any(res.ticks == TICKS_INVALID):
         raise PilError(f"{res.case.name}: a measured node call saw the period interrupt")
     # the period's trigger: the SYNC, or in layout 2 the CYCLE of the node's group
-    sync_id = wire.can_id(wire.Cycle, wire.group_slot(res.case.node_id)[0]) if res.case.grouped else \
-        dbc.message("SYNC").frame_id
+    sync_id = wire.step_trigger_id(res.case.node_id, res.case.grouped)
     ins = res.ticks.astype(float) * calib.instructions_per_tick
     periods, acc, seen = [], 0.0, False
     for e, v in zip(res.case.events, ins):

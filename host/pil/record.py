@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from host.canbus import dbc, wire
+from host.canbus import wire
 from host.canbus.transport import MemoryBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control import fw
@@ -326,7 +326,7 @@ class RecordingDriver(VirtualDriver):
         it happened in; grouped: layout 2 (the step's trigger is the group's CYCLE)."""
         self.events: list[NodeEvent] = []
         self._now, self._period_us, self._wall = 1_000_000, period_us, monotonic_us()
-        self._sync_id = wire.can_id(wire.Cycle, wire.group_slot(node_id)[0]) if grouped else dbc.message("SYNC").frame_id
+        self._sync_id = wire.step_trigger_id(node_id, grouped)
         self._calls: tuple[list, list, list] = ([], [], [])     # answers, read cycles, writes
         self._inner = board
         super().__init__(node_id, params, clock_us=self._clock, storage=False, grouped=grouped,

@@ -354,7 +354,7 @@ def driver_view(frames, node: int, grouped: bool = False) -> dict:
     tq_name, tm_name = ("TORQUE_SLIM", "TELEMETRY_STEP") if grouped else ("TORQUE", "TELEMETRY")
     tq_id = wire.can_id(wire.TorqueSlim if grouped else wire.Torque, node)
     tm_id = wire.can_id(wire.TelemetryStep if grouped else wire.Telemetry, node)
-    cyc_id = wire.can_id(wire.Cycle, wire.group_slot(node)[0]) if grouped else None
+    cyc_id = wire.step_trigger_id(node, True) if grouped else None
     i_cyc_k = wire.layout("CYCLE").signals.index("cycle_index")
     i_tq_k, i_tq_tau = (wire.layout(tq_name).signals.index(x) for x in ("cycle_index_lo", "tau_cmd_nm"))
     k_newest = None
@@ -433,7 +433,7 @@ def safe_state(view: dict, frames, node: int, case: Case, stopped_at: int | None
             res["time_basis"] = "cycle index"
     elif case.mode == "lockstep":
         # layout 2: the group's CYCLE is its SYNC
-        sync_id = wire.can_id(wire.Cycle, wire.group_slot(node)[0]) if case.grouped else wire.can_id(wire.Sync)
+        sync_id = wire.step_trigger_id(node, case.grouped)
         name = "CYCLE" if case.grouped else "SYNC"
         syncs = [t for (t, cid, d, fd) in frames if cid == sync_id and t <= em["t"]]
         if syncs:
@@ -442,7 +442,7 @@ def safe_state(view: dict, frames, node: int, case: Case, stopped_at: int | None
     else:
         # the last input the plant side sent the node before the fault: its ENCODER (layout 1 on the
         # bus), its group's CYCLE (layout 2)
-        enc_id = wire.can_id(wire.Cycle, wire.group_slot(node)[0]) if case.grouped else wire.can_id(wire.Encoder, node)
+        enc_id = wire.step_trigger_id(node, True) if case.grouped else wire.can_id(wire.Encoder, node)
         name = "CYCLE" if case.grouped else "ENCODER"
         idx = [i for i, (t, cid, d, fd) in enumerate(frames) if cid == enc_id and i < em["i"]]
         if idx:
@@ -455,7 +455,7 @@ def safe_state(view: dict, frames, node: int, case: Case, stopped_at: int | None
 def frames_lost(frames, sent: int, injected_drops: int, torque_received: int, nodes: Sequence[int],
                 grouped: bool = False) -> dict:
     if grouped:
-        cyc_ids = {wire.can_id(wire.Cycle, wire.group_slot(n)[0]) for n in nodes}
+        cyc_ids = {wire.step_trigger_id(n, True) for n in nodes}
         tq_ids = {wire.can_id(wire.TorqueSlim, n) for n in nodes}
     else:
         cyc_ids = {wire.can_id(wire.Sync)} | {wire.can_id(t, n) for n in nodes for t in (wire.Encoder, wire.Setpoint)}
