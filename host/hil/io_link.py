@@ -37,6 +37,7 @@ from host.paths import IO_DBC
 # (the cycle index). One struct for the hot path (a cantools encode is ~20 us a frame, and the
 # plant sends one per drive per cycle); tests/test_hil_io_link.py holds it to the DBC's encoding.
 IO_FRAME = struct.Struct("<iI")
+POLL_BATCH = 32          # IO_TORQUE frames taken by one recvmmsg of a poll
 
 
 @functools.cache
@@ -136,13 +137,17 @@ class SocketIoLink:
         return [got[n] for n in nodes]
 
     def poll(self) -> dict[int, int]:
+        """One recvmmsg, and another only after a full batch: a short batch is the queue's end (the
+        paced plant polls every period, and inside UML each system call is the rig's time)."""
         got: dict[int, int] = {}
-        while frames := self.bus.recv_many(32, 0.0):
+        while True:
+            frames = self.bus.recv_many(POLL_BATCH, 0.0)
             for cid, data in frames:
                 n = self._take(cid, data)
                 if n is not None:
                     got[n] = self.held[n]
-        return got
+            if len(frames) < POLL_BATCH:
+                return got
 
     def view(self) -> dict:
         return {"iface": self.iface, "counts_sent": self.frames_sent, "counts_dropped": self.dropped,
