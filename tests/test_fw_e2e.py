@@ -290,7 +290,7 @@ def test_policy_enum_init_and_range():
 
 def test_the_e2e_policy_parameter_is_row_27_integer_0_or_1_default_1():
     lo, hi, v = ffi.new("int64_t *"), ffi.new("int64_t *"), ffi.new("int64_t *")
-    assert ffi.string(lib.jfw_param_name(27)) == b"e2e_policy" and lib.JFW_N_PARAMS == 30   # 28, 29: issue 11
+    assert ffi.string(lib.jfw_param_name(27)) == b"e2e_policy" and lib.JFW_N_PARAMS == 31   # 28, 29: issue 11; 30: issue 20
     assert lib.jfw_param_range(27, lo, hi) == 0 and (lo[0], hi[0]) == (0, 1_000_000)
     assert lib.jfw_param_default(27, v) and v[0] == 1_000_000
 

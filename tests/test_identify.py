@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from host.canbus import wire
 from host.errors import IdentificationError
 from host.hil import bus
 from host.ident import pipeline
@@ -42,6 +43,7 @@ from sim_plant.plant import Plant, open_loop_theta
 REPO = Path(__file__).resolve().parent.parent
 HIDDEN_SEED = 20261215
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+IO_IFACE = os.environ.get("FLEXJOINT_IO_IFACE", "vcan1")
 
 
 def test_a_clamped_link_stays_where_it_was_clamped_while_the_motor_twists_the_joint():
@@ -83,7 +85,7 @@ def test_an_unknown_fixture_is_refused():
 def user_run(tmp_path_factory):
     """A hidden set through the experiments on the HIL (joint_fw drivers on the CAN bus, the
     bus logger), then the CLI on a stripped copy of what they wrote."""
-    plan = bus.probe(IFACE)          # BusUnavailable where there is no bus: a failure, never a skip
+    plan = bus.probe(IFACE, IO_IFACE)    # BusUnavailable where there is no bus: a failure, never a skip
     root = tmp_path_factory.mktemp("ident")
     with cpu_heavy():       # a UML run and two fitting processes: not beside the fault suite
         return _user_run(root, plan)
@@ -94,8 +96,9 @@ def _user_run(root: Path, plan) -> dict:
     (root / "hidden.toml").write_text(pipeline.plant_toml_text(true, "the hidden set"))
     buf = io.BytesIO()
     r = bus.run_on_bus([sys.executable, "-m", "host", "identify", "--inside-bus", "--iface", IFACE,
-                        "--out", str(root / "rig"), "--true-plant", str(root / "hidden.toml"), "--seed", "3"],
-                       iface=IFACE, cwd=REPO, out=buf, timeout_s=600)
+                        "--io-iface", IO_IFACE, "--out", str(root / "rig"), "--true-plant", str(root / "hidden.toml"),
+                        "--seed", "3"],
+                       iface=IFACE, io_iface=IO_IFACE, cwd=REPO, out=buf, timeout_s=600)
     desc_path = root / "rig" / "experiments.toml"
     assert r.returncode == 0 and desc_path.exists(), \
         f"experiments failed ({plan.method}, exit {r.returncode}):\n{buf.getvalue().decode(errors='replace')[-3000:]}"
@@ -115,6 +118,26 @@ def _user_run(root: Path, plan) -> dict:
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return {"root": root, "user": user, "true": true, "desc": desc_path,
             "metrics": json.loads((user / "out" / "metrics.json").read_text())}
+
+
+@pytest.mark.hil
+@pytest.mark.uml
+def test_the_fit_reads_only_what_a_robots_control_bus_carries(user_run):
+    """The log is the control bus of layout 2 with the encoders on the boards: no ENCODER frame, no
+    CYCLE with a count in it; each joint is read from its drive's TRACE, one per step."""
+    desc = load_description(user_run["desc"])
+    frames = read_frames(desc)
+    ids = {f[1] for f in frames}
+    assert not ids & {wire.can_id(wire.Encoder, n) for n in (1, 2)}
+    cycle_id = wire.can_id(wire.Cycle, 1)
+    cycles = [wire.decode(cid, data)[1] for _, cid, data, _ in frames if cid == cycle_id]
+    assert cycles and all(c.enc_valid == 0 for c in cycles)
+    assert [(j.encoder_message, j.torque_message) for j in desc.joints] == [("TRACE", "TRACE")] * 2
+    seg = desc.experiment("friction")
+    n_steps = sum(1 for t, cid, *_ in frames if cid == cycle_id and seg.t_start_s <= t <= seg.t_end_s)
+    n_traces = sum(1 for t, cid, *_ in frames if cid == desc.joints[0].encoder_frame_id
+                   and seg.t_start_s <= t <= seg.t_end_s)
+    assert n_traces == n_steps > 20000
 
 
 @pytest.mark.hil

@@ -38,7 +38,7 @@ static const size_t OFFSETS[JFW_N_PARAMS] = {
 #include "jfw_params.def"
 #undef JFW_PARAM
 };
-_Static_assert(JFW_N_PARAMS == 30, "JFW_API_VERSION 5 has 30 parameters: a new field is an API change");
+_Static_assert(JFW_N_PARAMS == 31, "JFW_API_VERSION 6 has 31 parameters: a new field is an API change");
 _Static_assert(sizeof(jfw_params_t) == JFW_N_PARAMS * sizeof(int64_t), "one int64 per field");
 
 static int64_t field_value(const jfw_params_t *p, int32_t i)

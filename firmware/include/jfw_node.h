@@ -136,7 +136,7 @@
 
 #define JFW_NODE_ID_MIN 1
 #define JFW_NODE_ID_MAX 127
-#define JFW_NODE_TX_MAX 8                 /* outbox: the most one call sends is 5 frames */
+#define JFW_NODE_TX_MAX 8                 /* outbox: the most one call sends is 6 frames */
 #define JFW_FRAME_MAX_DATA 64
 #define JFW_NODE_HEARTBEAT_PERIOD_US 100000   /* 10 Hz */
 #define JFW_NODE_TELEMETRY_PERIOD_US 100000   /* 10 Hz: the default of cfg.telemetry_period_us */
@@ -249,6 +249,8 @@ typedef struct {
     uint32_t k_last;             /* cycle index of the last step */
     uint32_t k_paced;            /* paced: periods stepped */
     uint8_t ctr_torque, ctr_telem;   /* E2E counters of the sent cyclic frames */
+    uint8_t ctr_trace;           /* E2E counter of TRACE (issue 20) */
+    uint16_t trace_period;       /* TRACE every n-th step, 0 off: trace_period_periods taken at START */
     uint8_t ctr_hb, ctr_emcy;    /* E2E counters of HEARTBEAT and EMCY (issue 9) */
     uint32_t hb_crc_sent;        /* hb_param_crc32 of the last HEARTBEAT */
     uint32_t params_crc;         /* jfw_params_crc32(&params), cached: recomputed when the block

@@ -21,10 +21,11 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 5            /* 2: limits and watchdog fields appended (issue 5);
+#define JFW_API_VERSION 6            /* 2: limits and watchdog fields appended (issue 5);
                                         3: e2e_policy appended, watchdog defaults (issue 9);
                                         4: jfw_outputs_t.vs_iterations appended (issue 12);
-                                        5: mode PD_VS_DOB, parameters dob_l_per_s, dob_bw_rad_s (issue 11) */
+                                        5: mode PD_VS_DOB, parameters dob_l_per_s, dob_bw_rad_s (issue 11);
+                                        6: parameter trace_period_periods appended (issue 20) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
 #define JFW_VS_MAX_ITER 40           /* the virtual sensor's cap on Newton/bisection iterations per
@@ -77,7 +78,8 @@ typedef enum {
  * Fields 0-20 and 28-29 are the control parameters (host JointControlParams, no defaults); fields
  * 21-26 are the limits and watchdog timeouts (issue 5), 27 the E2E policy (issue 9); 21-27 have
  * defaults (jfw_params_defaults()); 28-29 (dob_l_per_s, dob_bw_rad_s, issue 11)
- * are appended to keep the indices.
+ * are appended to keep the indices, and 30 (trace_period_periods, issue 20: the node's TRACE
+ * stream, with a default) after them.
  * The table (name, unit, range, integer, default, TOML key) is include/jfw_params.def, once:
  * the struct, the index enum and params.c's table are expanded from it. */
 #define JFW_M 1000000LL              /* micro-units per unit, for the ranges in jfw_params.def */
@@ -87,7 +89,7 @@ typedef enum {
 #define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) JFW_PARAM_##name,
 #include "jfw_params.def"
 #undef JFW_PARAM
-    JFW_N_PARAMS                     /* 30 */
+    JFW_N_PARAMS                     /* 31 */
 } jfw_param_index_t;
 typedef struct {
 #define JFW_PARAM(name, unit, min_micro, max_micro, integer, default_micro, toml_key) int64_t name;

@@ -23,6 +23,7 @@ _Static_assert(FJ_DBC_TELEMETRY_OMEGA_EST_RAD_S_BP == 22, "omega goes on the wir
 /* Layout 2: TORQUE_SLIM carries TORQUE's tau_cmd, TELEMETRY_STEP TORQUE's telemetry and TELEMETRY's
  * signals, at the same scales (the shifts above apply unchanged). */
 _Static_assert(FJ_DBC_TORQUE_SLIM_TAU_CMD_NM_BP == CORE_Q_TORQUE, "TORQUE_SLIM's tau_cmd is the core's Q16");
+_Static_assert(FJ_DBC_TRACE_TAU_CMD_NM_BP == CORE_Q_TORQUE, "TRACE's tau_cmd is the core's Q16");
 _Static_assert(FJ_DBC_TELEMETRY_STEP_TAU_OBS_NM_BP == FJ_DBC_TORQUE_TAU_OBS_NM_BP &&
                FJ_DBC_TELEMETRY_STEP_TORSION_EST_DEG_BP == FJ_DBC_TORQUE_TORSION_EST_DEG_BP &&
                FJ_DBC_TELEMETRY_STEP_OMEGA_EST_RAD_S_BP == 22, "TELEMETRY_STEP has TORQUE's and TELEMETRY's scales");
@@ -260,6 +261,20 @@ static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_
     send_protected(node, FJ_CAN_TORQUE_SLIM_FRAME_ID, b, fj_can_torque_slim_pack(b, &m, sizeof b), &node->ctr_torque);
 }
 
+/* TRACE (issue 20): what an experiment records from the control bus, the count the step read
+ * (on the board or from the bus) and the command the power stage got, paired by k. */
+static void send_trace(jfw_node_t *node, int32_t enc_count, int32_t tau_cmd_q16, uint32_t k)
+{
+    struct fj_can_trace_t m = {
+        .e2e_counter = node->ctr_trace,
+        .cycle_index_lo = (uint16_t)(k & 0xFFFFu),
+        .enc_count = enc_count,
+        .tau_cmd_nm = tau_cmd_q16,
+    };
+    uint8_t b[FJ_CAN_TRACE_LENGTH];
+    send_protected(node, FJ_CAN_TRACE_FRAME_ID, b, fj_can_trace_pack(b, &m, sizeof b), &node->ctr_trace);
+}
+
 static void send_torque(jfw_node_t *node, const jfw_outputs_t *out, uint32_t k)
 {
     const jfw_board_t *board = node->cfg.board;
@@ -320,6 +335,10 @@ void node_control_step(jfw_node_t *node, uint32_t k)
         out.tau_cmd_q16 = 0;   /* safe torque off, still sent so a lockstep plant goes on */
     }
     send_torque(node, &out, k);
+    if (node->trace_period != 0u && jfw_node_state(node) == JFW_NODE_OPERATIONAL &&
+        k % node->trace_period == 0u) {
+        send_trace(node, node->in.enc_count, out.tau_cmd_q16, k);
+    }
 }
 
 static void e2e_init_all(jfw_node_t *node)

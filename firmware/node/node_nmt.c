@@ -51,6 +51,9 @@ static void start_operational(jfw_node_t *node)
         jfw_e2e_rx_reset(&node->rx[s]);
         (void)jfw_e2e_rx_set_policy(&node->rx[s], policy);
     }
+    /* the trace a host asked for (integer 0..10000, range-checked at the write) holds for the run */
+    node->trace_period = (uint16_t)(node->params.trace_period_periods / JFW_PARAM_SCALE);
+    node->ctr_trace = 0;
     /* SYNC is supervised in time here (lockstep) or not at all (paced: no SYNC); the core counts
      * ENCODER and SETPOINT per control period. */
     (void)jfw_wd_arm(&node->joint, (1u << JFW_STREAM_ENCODER) | (1u << JFW_STREAM_SETPOINT));

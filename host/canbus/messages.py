@@ -168,10 +168,23 @@ class TelemetryStep(Telemetry):
     torsion_est_deg: float = 0.0
 
 
+@dataclasses.dataclass(frozen=True)
+class Trace:
+    """On request (parameter trace_period_periods, issue 20): step cycle_index_lo's encoder count
+    and torque command, what an experiment records from the control bus in either layout."""
+    DBC_NAME: ClassVar[str] = "TRACE"
+    PER_NODE: ClassVar[bool] = True
+    enc_count: int
+    tau_cmd_nm: float
+    cycle_index_lo: int
+    e2e_counter: int = 0
+
+
 WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,
-                    ParamResponse, Heartbeat, Cycle, TorqueSlim, TelemetryStep]
+                    ParamResponse, Heartbeat, Cycle, TorqueSlim, TelemetryStep, Trace]
 MESSAGE_TYPES: tuple[type, ...] = (Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry,
-                                   ParamRequest, ParamResponse, Heartbeat, Cycle, TorqueSlim, TelemetryStep)
+                                   ParamRequest, ParamResponse, Heartbeat, Cycle, TorqueSlim, TelemetryStep,
+                                   Trace)
 GROUP_TYPES: frozenset[type] = frozenset((Cycle,))   # addressed by group, not node
 
 

@@ -36,7 +36,7 @@ from host.canbus.ids import (FUNCTION_MASK, GROUP_MAX, GROUP_MIN, NODE_ID_MASK, 
                              step_trigger_id)
 from host.canbus.messages import (GROUP_TYPES, MESSAGE_TYPES, Cycle, DriverState, Emcy, Encoder, Frame, Heartbeat,
                                   Mode, Nmt, NmtCommand, ParamOp, ParamRequest, ParamResponse, ParamStatus, Setpoint,
-                                  Sync, Telemetry, TelemetryStep, Torque, TorqueSlim, WireMessage)
+                                  Sync, Telemetry, TelemetryStep, Torque, TorqueSlim, Trace, WireMessage)
 from host.canbus.packing import layout, pack_raw, unpack_raw
 from host.canbus.slots import cycle, enc_slot, sp_slot
 
@@ -55,7 +55,7 @@ __all__ = [
     # messages.py
     "NmtCommand", "DriverState", "Mode", "ParamOp", "ParamStatus",
     "Nmt", "Sync", "Emcy", "Encoder", "Setpoint", "Torque", "Telemetry", "ParamRequest", "ParamResponse",
-    "Heartbeat", "Cycle", "TorqueSlim", "TelemetryStep", "WireMessage", "MESSAGE_TYPES", "GROUP_TYPES", "Frame",
+    "Heartbeat", "Cycle", "TorqueSlim", "TelemetryStep", "Trace", "WireMessage", "MESSAGE_TYPES", "GROUP_TYPES", "Frame",
     # errors.py
     "WireError", "WireRangeError", "E2EError",
 ]

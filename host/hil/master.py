@@ -17,9 +17,10 @@ in-process loop does (host/loop/closed_loop.py runs both).
 Encoder over CAN (`counts=` given to a period): the master's cycle also carries the plant's counts
 (ENCODER frames in layout 1, CYCLE's encoder slots in layout 2), as the simulation did before the
 drives had boards. Who uses it: the fault suite's cases that inject on the ENCODER stream, the
-identification's experiments, which have not moved to the I/O link yet, the PIL's layout-1
-node sessions (beside its sessions on the robot's bus); and a bench drive whose encoder is another node's (an encoder read by a test stand and
-forwarded on the bus), which is what the mode models. A robot's master sends no count.
+PIL's layout-1 node sessions (beside its sessions on the robot's bus); and a bench drive whose
+encoder is another node's (an encoder read by a test stand and forwarded on the bus), which is
+what the mode models. A robot's master sends no count. (Identification records the drives' own
+TRACE on the robot's bus: host/ident/experiments.py.)
 
 Measured inside UML on this machine, two joint_fw processes and the plant in lockstep: python-can
 send/recv with cantools' encoding ~240 cycles/s, RawCanBus with wire.pack_raw ~1,600 cycles/s.

@@ -50,7 +50,11 @@ def add_parser(sub) -> None:
     p.add_argument("--in-memory", action="store_true",
                    help="run the experiments on a MemoryBus (the drivers' C node layer through cffi) "
                         "instead of the CAN bus")
-    p.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
+    p.add_argument("--iface", default="vcan0", help="the control bus (default: %(default)s)")
+    p.add_argument("--io-iface", metavar="IFACE", default="vcan1",
+                   help="the drives' plant I/O link: each drive reads its encoder on its board over IFACE, "
+                        "and the fit reads the drives' TRACE on the control bus (default: %(default)s, made "
+                        "beside the control bus)")
     p.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--resolution-study", nargs="*", type=int, default=None, metavar="BITS",
                    help="also run the clamped-link experiment with a motor encoder of each resolution "
@@ -106,7 +110,7 @@ def main(args: argparse.Namespace) -> int:
     plan = default_plan(prior_setup.ts_s, prior.encoder.counts_per_rev)
     if args.inside_bus:
         runner.run_on_iface(plan, true if true is not None else load_plant_params(), prior_setup, args.iface,
-                            out, seed=args.seed, noise_nm=args.noise_nm, progress=_say)
+                            out, seed=args.seed, noise_nm=args.noise_nm, progress=_say, io_iface=args.io_iface)
         return 0
     t_all = time.perf_counter()
     metrics: dict = {"criteria": CRITERIA, "sets": {}}
@@ -125,13 +129,14 @@ def main(args: argparse.Namespace) -> int:
             label = "MemoryBus (C node layer)"
         else:
             argv = [sys.executable, "-m", "host", "identify", "--inside-bus", "--iface", args.iface,
-                    "--out", str(folder), "--seed", str(args.seed), "--noise-nm", repr(args.noise_nm)]
+                    "--io-iface", args.io_iface, "--out", str(folder), "--seed", str(args.seed), "--noise-nm", repr(args.noise_nm)]
             for flag, v in (("--true-plant", args.true_plant), ("--control-params", args.control_params)):
                 if v:
                     argv += [flag, v]
-            _say(f"experiments on the CAN bus ({args.iface}), joint_fw drivers, candump log")
+            _say(f"experiments on the robot's bus ({args.iface}, layout 2; the plant I/O link {args.io_iface}), "
+                 "joint_fw drivers tracing every step, the control bus logged")
             try:
-                res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1200.0, cwd=str(REPO))
+                res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1200.0, cwd=str(REPO), io_iface=args.io_iface)
             except bus.BusUnavailable as e:
                 raise BusError(str(e)) from e
             if res.returncode != 0:

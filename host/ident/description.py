@@ -10,11 +10,11 @@ DBC (README "Identification" documents it for a user's own robot).
     torque_noise_nm = 0.1                # informational: what the log's author states, Nm
 
     [[joint]]                            # one table per joint, in joint order
-    encoder_message = "ENCODER"          # DBC message and signal of the motor encoder count
-    encoder_frame_id = 0x181             # the CAN id it appears with on this bus
+    encoder_message = "TRACE"            # DBC message and signal of the motor encoder count
+    encoder_frame_id = 0x681             # the CAN id it appears with on this bus
     encoder_signal = "enc_count"
-    torque_message = "TORQUE"            # DBC message and signal of the commanded torque, Nm
-    torque_frame_id = 0x281
+    torque_message = "TRACE"             # DBC message and signal of the commanded torque, Nm
+    torque_frame_id = 0x681              # (one message may carry both, as a drive's TRACE does)
     torque_signal = "tau_cmd_nm"
     index_signal = "cycle_index_lo"      # a sample counter both messages carry (pairs them)
 

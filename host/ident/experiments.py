@@ -1,7 +1,9 @@
 """The identification experiments, as a lab runs them on an elastic joint, through the project's
-real path: the drivers in FF_ONLY stream the commanded torque (the excitation goes out in the
-SETPOINT frames' tau_ff), the plant simulator is mounted in a test fixture, every frame is on the
-bus and in the log.
+real path: the robot's bus of `make hil` (layout 2, each drive reading its encoder on its board
+over the plant I/O link), the drivers in FF_ONLY commanding the excitation (CYCLE's tau_ff), the
+plant simulator mounted in a test fixture. The fit reads what the control bus carries: each
+drive's TRACE of every step (the count it read, the torque it commanded), asked for with the
+parameter trace_period_periods, every frame in the log; never the harness.
 
 1. "friction": the drive with the link taken off (fixture "decoupled"), a staircase of constant
    torques alternating in sign, each held 2 s: every level runs the motor up towards the speed
@@ -52,7 +54,10 @@ TORQUE_NOISE_NM = 0.02
 # a 28 s lockstep run inside UML can stall for over a second (the 1 s SYNC watchdog tripped once),
 # and a bench run has no arm to protect: the SYNC watchdog at its 10 s maximum
 BENCH_LIMITS = {"vel_max_rad_s": 100.0, "theta_min_rad": -120.0, "theta_max_rad": 120.0,
-                "wd_sync_timeout_periods": 10000}
+                "wd_sync_timeout_periods": 10000,
+                # what the fit reads: each drive's TRACE of every step (count and command), which it
+                # streams on request on the control bus (issue 20), not the plant's harness
+                "trace_period_periods": 1}
 FRICTION_LEVELS_NM = (12.0, 15.0, 18.0, 22.0, 28.0, 36.0, 48.0)
 LEVEL_HOLD_S = 2.0
 TORSION_AMPLITUDES_NM = (80.0, 160.0, 320.0)
@@ -120,9 +125,11 @@ def _setpoints(tau: np.ndarray, nj: int) -> Setpoints:
 
 
 def joint_signals(nodes: Sequence[int]) -> tuple[JointSignals, ...]:
-    return tuple(JointSignals(encoder_message="ENCODER", encoder_frame_id=wire.can_id(wire.Encoder, n),
-                              encoder_signal="enc_count", torque_message="TORQUE",
-                              torque_frame_id=wire.can_id(wire.Torque, n), torque_signal="tau_cmd_nm",
+    """Where the fit reads each joint in the log: the drive's own TRACE, the count it read on its
+    board and the torque it commanded, paired by the step index the frame carries."""
+    return tuple(JointSignals(encoder_message="TRACE", encoder_frame_id=wire.can_id(wire.Trace, n),
+                              encoder_signal="enc_count", torque_message="TRACE",
+                              torque_frame_id=wire.can_id(wire.Trace, n), torque_signal="tau_cmd_nm",
                               index_signal="cycle_index_lo") for n in nodes)
 
 

@@ -65,7 +65,7 @@ def segment_samples(desc: Description, seg: ExperimentSegment, frames: list[canl
                 m = enc_msg.decode(data, decode_choices=False)
                 enc_idx.append(int(m[sig.index_signal]))
                 enc[len(enc_idx) - 1] = int(m[sig.encoder_signal])
-            elif cid == sig.torque_frame_id:
+            if cid == sig.torque_frame_id:      # TRACE carries both: the same frame
                 m = tq_msg.decode(data, decode_choices=False)
                 tq_idx.append(int(m[sig.index_signal]))
                 tq[len(tq_idx) - 1] = float(m[sig.torque_signal])
