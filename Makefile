@@ -29,14 +29,14 @@ pil: firmware pil-image  ## processor-in-the-loop: the core on an emulated Corte
 	$(PY) -m host pil
 
 test: firmware pil-image  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
-	$(PY) -m pytest -q -n 2 $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n 2 --dist loadfile $(PYTEST_ARGS)
 	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
 	@$(MAKE) -s -C firmware test-sanitize
 
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
 
-bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, sweep.json, canlayout.json, hil.json
+bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, sweep.json, canlayout.json, hil.json, drive.json
 	$(PY) -m host bench
 
 sweep: firmware  ## robustness sweep on dask (default study: model errors, the six configurations and III.DOB): out/sweep/REPORT.md

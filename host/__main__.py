@@ -1,139 +1,58 @@
-"""flexjoint's command line: `python -m host --help`."""
+"""flexjoint's command line: `flexjoint --help` (the console script), `python -m host --help`.
+
+Each command's module is loaded only when that command runs (or for the whole `--help`), by name
+from COMMANDS, as pip loads its commands: `flexjoint drive scan` starts in well under a second
+instead of after the ~4 s of importing the studies, the HIL rig and the sweeps it does not use.
+This module imports nothing of host/ but the errors: it is the top of the layer contract, and no
+module imports it."""
 from __future__ import annotations
 
 import argparse
-import json
+import importlib
 import sys
-from pathlib import Path
 
-from host import bench
 from host.errors import FlexjointError, RealtimeBudgetExceeded
-from host.control.fw import FirmwareError
-from host.hil import rig
-from host.ident import cli as identify_cli
-from host.pil import run as pil_run
-from host.study import paper
-from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS
-from host.loop.runs import CONTROLLERS, feedforward_for, load_setup, run_configs
-from host.sweep import cli as sweep_cli
-from sim_plant.robot import shipped_robots
-from sim_plant.params import ParameterError
+
+# command -> the module whose add_parser(sub[, name]) builds its parser (and sets its handler)
+COMMANDS: dict[str, tuple[str, bool]] = {
+    "figures": ("host.cli_study", True), "run": ("host.cli_study", True), "bench": ("host.cli_study", True),
+    "pil": ("host.cli_study", True), "hil": ("host.cli_study", True),
+    "identify": ("host.ident.cli", False), "sweep": ("host.sweep.cli", False),
+    "drive": ("host.drive.cli", False), "sim": ("host.drive.sim_cli", False),
+}
 
 
-def _cmd_figures(args: argparse.Namespace) -> int:
-    m = paper.run(Path(args.out), free_fall_s=args.free_fall_s)
-    print(json.dumps({c: r["rms_deg"] for c, r in m["runs"].items()}, indent=1))
-    return 0
+def _add(sub, name: str) -> None:
+    module, by_name = COMMANDS[name]
+    m = importlib.import_module(module)
+    if by_name:
+        m.add_parser(sub, name)
+    else:
+        m.add_parser(sub)
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    setup = load_setup(mass_convention=args.mass_convention, gain_unit=args.gain_unit,
-                       plant_toml=args.plant_params, control_toml=args.control_params, robot=args.robot)
-    r = setup.robot
-    source = r.urdf_path.name if r.urdf_path is not None else "plant.toml"
-    print(f"{r.name}: {r.n_joints} joints from {source} ({', '.join(r.joint_names)})")
-    runs = run_configs(setup, args.config, ff=feedforward_for(setup), controller_factory=CONTROLLERS[args.controller],
-                       progress=print)
-    for c, res in runs.items():
-        print(c, json.dumps(res.metrics(setup.traj.p.t_return_end_s)))
-    return 0
-
-
-def _cmd_bench(args: argparse.Namespace) -> int:
-    bench.run_all(Path(args.out), skip=set(args.skip))
-    return 0
-
-
-def _cmd_pil(args: argparse.Namespace) -> int:
-    plan = pil_run.PilPlan.short() if args.short else pil_run.PilPlan(reps=args.reps)
-    return pil_run.main(Path(args.out), plan)
-
-
-def _cmd_hil(args: argparse.Namespace) -> int:
-    return rig.main_hil(args)
-
-
-def _param_file_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--plant-params", metavar="TOML", default=None,
-                   help="plant parameters (default: sim_plant/robots/paper2link/plant.toml, Table II)")
-    p.add_argument("--control-params", metavar="TOML", default=None,
-                   help="controller parameters (default: sim_plant/robots/paper2link/control.toml, Table I + driver)")
+def _command_of(argv: list[str]) -> str | None:
+    """The command argv names (its first word), or None (no command, or --help): then every
+    command's parser is built, for the full help and the list of choices."""
+    first = next((a for a in argv if not a.startswith("-")), None)
+    return first if first in COMMANDS else None
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m host", description=(
+    ap = argparse.ArgumentParser(prog="flexjoint", description=(
         "flexjoint: fixed-point joint-driver firmware for flexible-joint robots, the paper's study "
         "(Ruderman, 'Compensation of Nonlinear Torsion in Flexible Joint Robots') in-process and "
         "hardware-in-the-loop over SocketCAN."),
         epilog="Usually run through make: `make hil` (main job), `make test`, `make figures`, `make bench`, "
-               "`make sweep`.")
+               "`make sweep`. Drives on a bus: `flexjoint sim` (a simulated robot), `flexjoint drive --help`. "
+               "`flexjoint` is `.venv/bin/python -m host`.")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
-    f = sub.add_parser("figures", help="reproduce Figs. 2, 4-9, metrics.json and REPORT.md (in-process, float)")
-    f.add_argument("--out", default="out/paper", help="output folder (default: %(default)s)")
-    f.add_argument("--free-fall-s", type=float, default=900.0, help="simulated free-fall time, s (default: %(default)s)")
-    f.set_defaults(fn=_cmd_figures)
-
-    r = sub.add_parser("run", help="one or more closed-loop runs in-process, printing their link errors")
-    r.add_argument("config", nargs="+", choices=list(CONFIGS), help="configuration(s): the six of Sec. V, III.DOB (issue 11)")
-    r.add_argument("--controller", choices=("float", "fixed"), default="float",
-                   help="float reference or the C fixed-point firmware through cffi (default: %(default)s)")
-    r.add_argument("--mass-convention", choices=("equal", "half"), default=None,
-                   help="override links.mass_convention of sim_plant/robots/paper2link/plant.toml")
-    r.add_argument("--gain-unit", choices=("rad", "deg"), default=None,
-                   help="read Table I's gains as Nm/rad or Nm/deg (overrides sim_plant/robots/paper2link/control.toml)")
-    r.add_argument("--robot", metavar="NAME", default=None,
-                   help=f"a robot (sim_plant/robots/NAME: {', '.join(shipped_robots())}) or a robot.toml path, "
-                        "with the control.toml beside it; default: paper2link, the paper's arm, from its plant.toml")
-    _param_file_args(r)
-    r.set_defaults(fn=_cmd_run)
-
-    b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
-    b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "canlayout", "hil"), help="parts to skip")
-    b.set_defaults(fn=_cmd_bench)
-
-    pl = sub.add_parser("pil", help="processor-in-the-loop: the core on QEMU's Cortex-M4 (mps2-an386) against x86, "
-                                    "bit for bit, and its cost per step (out/bench/pil.json)")
-    pl.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    pl.add_argument("--reps", type=int, default=8, help="runs of each step per measurement (default: %(default)s)")
-    pl.add_argument("--short", action="store_true", help="the short case of make test (400 periods, thinned sweeps)")
-    pl.set_defaults(fn=_cmd_pil)
-
-    h = sub.add_parser("hil", help="the HIL run over CAN (vcan, or User Mode Linux where the kernel has no CAN)")
-    h.add_argument("--all", action="store_true", help=f"every configuration: the six of Sec. V and III.DOB (default: {', '.join(MAIN_CONFIGS)})")
-    h.add_argument("--iface", default="vcan0", help="CAN interface (default: %(default)s)")
-    h.add_argument("--out", default=None, help="output folder (default: out/hil, out/hil/NAME with --robot)")
-    h.add_argument("--robot", metavar="NAME", default=None,
-                   help=f"the HIL of a robot (sim_plant/robots/NAME: {', '.join(shipped_robots())}) or a robot.toml "
-                        "path: one joint_fw per joint, the control.toml beside it; default: paper2link, the "
-                        "paper's arm, from its plant.toml")
-    h.add_argument("--mode", choices=("lockstep", "paced"), default="lockstep",
-                   help="lockstep: one step per SYNC, deterministic; paced: drivers on their own 1 kHz clock "
-                        "(exit status 3 when the run was late beyond its real-time budget: not a result)")
-    h.add_argument("--layout", choices=("per_joint", "grouped"), default="grouped",
-                   help="the cyclic frames: grouped (layout 2: one CYCLE per group of 3 joints with the "
-                        "references, a slim TORQUE_SLIM per joint) or per_joint (layout 1: SETPOINT per joint "
-                        "and SYNC, TORQUE with the step telemetry in every frame; firmware/dbc/README.md); "
-                        "default: %(default)s")
-    h.add_argument("--io-iface", metavar="IFACE", default="vcan1",
-                   help="the drives' plant I/O link: each drive reads its encoder and drives its torque on its "
-                        "own board, over IFACE (firmware/dbc/plant_io.dbc), and the control bus carries what a "
-                        "robot's bus carries; default: %(default)s (made beside the control bus, inside User "
-                        "Mode Linux too)")
-    h.add_argument("--encoder-on-bus", action="store_true",
-                   help="no I/O link: the counts travel in the master's cycle on the control bus (ENCODER frames, "
-                        "CYCLE's encoder slots), the mode of the fault suite's ENCODER cases and of a bench drive "
-                        "fed by another node's encoder")
-    h.add_argument("--cycles", type=int, default=None, metavar="N",
-                   help="run only the first N periods of each configuration (a short run; default: the whole trajectory)")
-    h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
-    h.add_argument("--compile-only", action="store_true", help=argparse.SUPPRESS)
-    _param_file_args(h)
-    h.set_defaults(fn=_cmd_hil)
-
-    identify_cli.add_parser(sub)
-    sweep_cli.add_parser(sub)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    only = _command_of(argv)
+    for name in COMMANDS:
+        if only is None or name == only:
+            _add(sub, name)
 
     args = ap.parse_args(argv)
     try:
@@ -142,13 +61,26 @@ def main(argv: list[str] | None = None) -> int:
         # the run completed and wrote its results, but a late paced run is not a result
         print(f"error: {e}", file=sys.stderr)
         return 3
-    except (FlexjointError, ParameterError, FirmwareError) as e:
-        # one line: the message names the field and its range; a traceback would bury it
-        print(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        if not isinstance(e, _one_line_errors()):
+            raise
+        # one line: the message names the field and its range; a traceback would bury it
+        print(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
+        return 2
+
+
+def _one_line_errors() -> tuple[type, ...]:
+    """FlexjointError, and the firmware's and the plant parameters' own errors if their modules
+    were imported (a module not imported raised none of its errors)."""
+    out: list[type] = [FlexjointError]
+    for module, name in (("host.control.fw", "FirmwareError"), ("sim_plant.params", "ParameterError")):
+        m = sys.modules.get(module)
+        if m is not None:
+            out.append(getattr(m, name))
+    return tuple(out)
 
 
 if __name__ == "__main__":

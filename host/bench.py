@@ -156,6 +156,11 @@ def bench_hil(out: Path) -> dict:
     return rig.bench(out)
 
 
+def bench_drive(out: Path) -> dict:
+    """out/bench/drive.json: the drive tool against UR5's six joint_fw drives (host/drive/bus_bench.py)."""
+    return rig.bench_on_bus("host.drive.bus_bench", out / "drive.json", 1800.0)
+
+
 def bench_sweep(out: Path) -> dict:
     return sweep_bench.run(out)
 
@@ -164,7 +169,7 @@ def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
                      ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("sweep", bench_sweep),
-                     ("canlayout", bench_canlayout), ("hil", bench_hil)):
+                     ("canlayout", bench_canlayout), ("hil", bench_hil), ("drive", bench_drive)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

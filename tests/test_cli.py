@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from host.__main__ import COMMANDS
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -14,11 +16,24 @@ def cli(*args: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
-@pytest.mark.parametrize("cmd", [[], ["figures"], ["run"], ["bench"], ["hil"]])
+@pytest.mark.parametrize("cmd", [[], ["figures"], ["run"], ["bench"], ["pil"], ["hil"], ["identify"], ["sweep"],
+                                 ["drive"], ["drive", "params"], ["sim"]])
 def test_every_command_has_help(cmd):
     r = cli(*cmd, "--help")
-    assert r.returncode == 0
-    assert "usage: python -m host" in r.stdout
+    assert r.returncode == 0, r.stderr
+    assert f"usage: flexjoint {' '.join(cmd)}".rstrip() in r.stdout
+
+
+def test_the_whole_help_lists_every_command():
+    r = cli("--help")
+    assert all(name in r.stdout for name in COMMANDS)
+
+
+def test_the_console_script_is_the_same_cli():
+    """`flexjoint` in .venv/bin (host/scripts/setup.sh writes it from pyproject.toml) runs host.__main__."""
+    exe = Path(sys.executable).parent / "flexjoint"
+    r = subprocess.run([str(exe), "drive", "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "usage: flexjoint drive" in r.stdout
 
 
 def _edited(tmp_path: Path, source: Path, old: str, new: str) -> Path:

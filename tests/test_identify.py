@@ -34,7 +34,7 @@ from host.ident.description import load_description
 from host.ident.logdata import read_frames, segment_samples
 from host.paths import DBC
 from host.loop.runs import load_setup
-from tests.exclusive import cpu_heavy
+from tests.exclusive import cpu_heavy, once_per_run
 from sim_plant.friction import motor_friction_nm
 from sim_plant.params import load_plant_params
 from sim_plant.paper_urdf import paper_robot
@@ -87,8 +87,15 @@ def user_run(tmp_path_factory):
     bus logger), then the CLI on a stripped copy of what they wrote."""
     plan = bus.probe(IFACE, IO_IFACE)    # BusUnavailable where there is no bus: a failure, never a skip
     root = tmp_path_factory.mktemp("ident")
-    with cpu_heavy():       # a UML run and two fitting processes: not beside the fault suite
-        return _user_run(root, plan)
+
+    def compute() -> dict:
+        with cpu_heavy():       # a UML run and two fitting processes: not beside the fault suite
+            return _user_run(root, plan)
+
+    # minutes inside UML: once per run, whichever xdist worker asks first (the others read its files)
+    return once_per_run("identify.json", compute,
+                        lambda r: json.dumps({k: str(r[k]) for k in ("root", "user", "desc")} | {"metrics": r["metrics"]}),
+                        lambda t: {k: (Path(v) if k != "metrics" else v) for k, v in json.loads(t).items()})
 
 
 def _user_run(root: Path, plan) -> dict:
@@ -116,7 +123,7 @@ def _user_run(root: Path, plan) -> dict:
                         "--description", "experiments.toml", "--true-plant", "truth.toml", "--out", "out"],
                        cwd=user, env=env, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    return {"root": root, "user": user, "true": true, "desc": desc_path,
+    return {"root": root, "user": user, "desc": desc_path,
             "metrics": json.loads((user / "out" / "metrics.json").read_text())}
 
 
@@ -135,9 +142,12 @@ def test_the_fit_reads_only_what_a_robots_control_bus_carries(user_run):
     assert [(j.encoder_message, j.torque_message) for j in desc.joints] == [("TRACE", "TRACE")] * 2
     seg = desc.experiment("friction")
     n_steps = sum(1 for t, cid, *_ in frames if cid == cycle_id and seg.t_start_s <= t <= seg.t_end_s)
-    n_traces = sum(1 for t, cid, *_ in frames if cid == desc.joints[0].encoder_frame_id
-                   and seg.t_start_s <= t <= seg.t_end_s)
-    assert n_traces == n_steps > 20000
+    k_traced = [wire.decode(cid, data)[1].cycle_index_lo for t, cid, data, _ in frames
+                if cid == desc.joints[0].encoder_frame_id and seg.t_start_s <= t <= seg.t_end_s]
+    # one TRACE per step, none missing (k mod 2^16 steps by one); the master waits for the power
+    # stages, not for TRACE: the segment's last step may be traced just after its end time
+    assert all((b - a) % 65536 == 1 for a, b in zip(k_traced, k_traced[1:]))
+    assert n_steps - 1 <= len(k_traced) <= n_steps and n_steps > 20000
 
 
 @pytest.mark.hil

@@ -28,7 +28,8 @@ VECTORS = [
     (Nmt(NmtCommand.START, 0), None, 0x000, "0100"),
     # HEARTBEAT node 2 (FD, E2E header): counter 4, state 3, error 7 (LE u16), cycle 99 (LE u32),
     # block CRC 0xDEADBEEF (LE u32), 3 pad bytes
-    (Heartbeat(DriverState.FAULT, 7, 99, 0xDEADBEEF, 4), 2, 0x702, "04" "03" "0700" "63000000" "efbeadde" "000000"),
+    (Heartbeat(DriverState.FAULT, 7, 99, 0xDEADBEEF, 4, hb_uptime_s=0x012345), 2, 0x702,
+     "04" "03" "0700" "63000000" "efbeadde" "452301"),
     # ENCODER node 1: counter 5, count -2 = FFFFFFFE (LE), k_lo 0x1234 (LE)
     (Encoder(-2, 0x1234, 5), 1, 0x181, "05feffffff3412"),
     # SETPOINT node 3: pos 1 rad = 2^24 (Q24), tau_ff -1 Nm = -2^16 (Q16), vel 0.5 rad/s = 2^17

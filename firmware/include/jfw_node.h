@@ -253,6 +253,7 @@ typedef struct {
     uint16_t trace_period;       /* TRACE every n-th step, 0 off: trace_period_periods taken at START */
     uint8_t ctr_hb, ctr_emcy;    /* E2E counters of HEARTBEAT and EMCY (issue 9) */
     uint32_t hb_crc_sent;        /* hb_param_crc32 of the last HEARTBEAT */
+    int64_t boot_us;             /* now_us of the last jfw_node_boot: HEARTBEAT hb_uptime_s */
     uint32_t params_crc;         /* jfw_params_crc32(&params), cached: recomputed when the block
                                     changes (init, boot, write, RESTORE_DEFAULTS) only. A port
                                     that writes params itself must boot it (jfw_node_boot). */

@@ -112,6 +112,17 @@ bool jfw_node_store_requested(const jfw_node_t *node)
     return node != NULL && node->store_requested != 0;
 }
 
+/* Whole seconds since the last boot, saturating at the signal's maximum (2^24 - 1 s). */
+static uint32_t uptime_s(const jfw_node_t *node)
+{
+    const int64_t up_us = node->now_us - node->boot_us;
+    if (up_us <= 0) {
+        return 0u;
+    }
+    const int64_t s = up_us / 1000000;
+    return s > (int64_t)FJ_DBC_HEARTBEAT_HB_UPTIME_S_RAW_MAX ? (uint32_t)FJ_DBC_HEARTBEAT_HB_UPTIME_S_RAW_MAX : (uint32_t)s;
+}
+
 void node_send_heartbeat(jfw_node_t *node)
 {
     jfw_node_state_t s = jfw_node_state(node);
@@ -120,7 +131,8 @@ void node_send_heartbeat(jfw_node_t *node)
                                    .hb_state = (uint8_t)s,
                                    .hb_error_code = (uint16_t)jfw_node_error_code(node),
                                    .hb_cycle_index = node->k_last,
-                                   .hb_param_crc32 = crc};
+                                   .hb_param_crc32 = crc,
+                                   .hb_uptime_s = uptime_s(node)};
     uint8_t b[FJ_CAN_HEARTBEAT_LENGTH];
     int n = fj_can_heartbeat_pack(b, &m, sizeof b);
     if (n > 0) {
@@ -394,6 +406,7 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
         return JFW_E_INPUT_NULL;
     }
     node->now_us = now_us;
+    node->boot_us = now_us;
     node->reset_requested = 0;
     node->store_requested = 0;   /* a reboot answers no pending STORE: the host times out and asks again */
     node->state = JFW_NODE_BOOT;

@@ -118,6 +118,7 @@ class Heartbeat:
     hb_cycle_index: int = 0
     hb_param_crc32: int = 0          # CRC-32 of the held parameter block (host.control.params.block_crc32)
     e2e_counter: int = 0
+    hb_uptime_s: int = 0             # s since the node's last boot (power-up, RESET_NODE); after the counter: appended
 
 
 # Layout 2 (issue 13, firmware/dbc/README.md "Layout 2"): group messages, one frame per group of

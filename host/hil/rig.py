@@ -467,10 +467,16 @@ def main_hil(args) -> int:
     return 0
 
 
+def bench_on_bus(module: str, out_json: Path, timeout_s: float) -> dict:
+    """`python -m module OUT_JSON` on the bus (vcan0 and the I/O link vcan1; UML where the kernel
+    has no CAN), and the JSON it wrote."""
+    res = bus.run_on_bus([sys.executable, "-m", module, str(out_json)], cwd=str(REPO), timeout_s=timeout_s,
+                         io_iface="vcan1")
+    if res.returncode != 0:
+        raise RigError(f"{module} failed on the bus with exit status {res.returncode}")
+    return json.loads(out_json.read_text())
+
+
 def bench(out: Path) -> dict:
     """out/bench/hil.json: the lockstep rate of a HIL run beside a raw C-to-C ping-pong, same bus, same run."""
-    argv = [sys.executable, "-m", "host.hil.rig_bench", str(out / "hil.json")]
-    res = bus.run_on_bus(argv, cwd=str(REPO), timeout_s=900.0, io_iface="vcan1")
-    if res.returncode != 0:
-        raise RigError(f"HIL bench failed with exit status {res.returncode}")
-    return json.loads((out / "hil.json").read_text())
+    return bench_on_bus("host.hil.rig_bench", out / "hil.json", 900.0)

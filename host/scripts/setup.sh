@@ -40,3 +40,20 @@ fi
 # The repo root on the venv's path, so host/ and sim_plant/ import from the work tree as they are.
 site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
 echo "$PWD" > "$site/flexjoint-worktree.pth"
+# The console scripts of pyproject.toml's [project.scripts] (`flexjoint`, the CLI of `python -m host`)
+# into .venv/bin, as pip writes an entry point's wrapper; from the work tree (the .pth above), so
+# there is no build step and no copy to go stale.
+.venv/bin/python - <<'PYEOF'
+import os, sys, tomllib
+from pathlib import Path
+scripts = tomllib.loads(Path("pyproject.toml").read_text())["project"].get("scripts", {})
+bindir = Path(".venv/bin")
+for name, target in scripts.items():
+    module, func = target.split(":")
+    text = (f"#!{Path(sys.executable).absolute()}\n# written by host/scripts/setup.sh from pyproject.toml [project.scripts]\n"
+            f"import sys\nfrom {module} import {func}\nif __name__ == '__main__':\n    sys.exit({func}())\n")
+    path = bindir / name
+    if not path.exists() or path.read_text() != text:
+        path.write_text(text)
+        path.chmod(0o755)
+PYEOF

@@ -1,0 +1,97 @@
+"""`flexjoint sim`: the simulated robot on a bus, until Ctrl-C (host/drive/sim.py).
+
+On a kernel with CAN (vcan0 and vcan1 exist, e.g. inside `python -m host.hil.bus --io-iface vcan1 --
+...`): one joint_fw process per joint on vcan0, their boards' I/O link on vcan1, as `make hil`.
+Without kernel CAN (this machine): the firmware's node layer in this process on python-can's
+udp_multicast interface, which `flexjoint drive ... --interface udp_multicast` reaches from any
+process of the machine."""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import tempfile
+import time
+from pathlib import Path
+
+from can.interfaces.udp_multicast import UdpMulticastBus
+
+from host.drive.cli import open_bus
+from host.drive.errors import BusOpenError
+from host.drive.sim import SimRobot
+from host.hil.bus import iface_exists
+from host.paths import JOINT_FW
+from sim_plant.robot import shipped_robots
+
+
+def default_interface() -> tuple[str, str]:
+    """socketcan vcan0 where the kernel has it, else python-can's udp_multicast."""
+    if iface_exists("vcan0"):
+        return "socketcan", "vcan0"
+    return "udp_multicast", UdpMulticastBus.DEFAULT_GROUP_IPv4
+
+
+def _robot(args, interface: str, channel: str, folder: Path) -> SimRobot:
+    if interface == "socketcan":
+        if not iface_exists(channel):
+            raise BusOpenError(f"cannot open socketcan channel {channel!r}: no such interface (`ip link show`); "
+                               "without kernel CAN, `flexjoint sim` runs on udp_multicast (its default here)")
+        if not iface_exists(args.io_iface):
+            raise BusOpenError(f"the drives' plant I/O link {args.io_iface!r} does not exist: "
+                               f"sudo ip link add dev {args.io_iface} type vcan && sudo ip link set up {args.io_iface}")
+        if not JOINT_FW.exists():
+            raise BusOpenError(f"{JOINT_FW} is missing: run `make` first")
+        return SimRobot.joint_fw(args.robot, channel, args.io_iface, folder, trajectory=args.trajectory)
+    master_bus = open_bus(interface, channel)
+    return SimRobot.in_process(args.robot, open_bus(interface, channel), master_bus, trajectory=args.trajectory)
+
+
+def main(args: argparse.Namespace) -> int:
+    interface, channel = default_interface()
+    if args.interface and args.interface != interface:
+        interface = args.interface
+        channel = "vcan0" if interface == "socketcan" else UdpMulticastBus.DEFAULT_GROUP_IPv4
+    channel = args.channel or channel
+    with tempfile.TemporaryDirectory(prefix="flexjoint-sim-") as tmp:
+        robot = _robot(args, interface, channel, Path(tmp))
+        kind = (f"one joint_fw per joint, their boards on {args.io_iface}" if interface == "socketcan"
+                else "the firmware's node layer in this process")
+        what = "running Control II's trajectory in a loop" if args.trajectory else "holding the pose"
+        print(f"flexjoint sim: {robot.setup.robot.name} ({len(robot.nodes)} joints: "
+              f"{', '.join(robot.setup.robot.joint_names)}), drives {', '.join(map(str, robot.nodes))} on "
+              f"{interface} {channel} ({kind}), layout 2, the bus master at {1 / robot.setup.ts_s:.0f} Hz, "
+              f"{what} once every drive is OPERATIONAL (brakes on until then)")
+        hint = f"--interface {interface}" + (f" --channel {channel}" if args.channel else "")
+        print(f"try: flexjoint drive scan {hint}   (Ctrl-C here stops the robot)", flush=True)
+        signal.signal(signal.SIGTERM, lambda *_: robot.stop())
+        t0 = time.monotonic()
+        try:
+            robot.run(args.seconds, progress=(lambda line: print(line, flush=True)) if not args.quiet else None)
+        except KeyboardInterrupt:
+            print("Ctrl-C: stopping the robot")     # the way a sim ends
+        finally:
+            robot.close()
+    s = robot.stats
+    print(f"stopped after {time.monotonic() - t0:.1f} s: {s.periods} periods, {s.late_periods} late, "
+          f"{s.moving_periods} with the drives running")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sim", help="a simulated robot on a bus (drives, plant, bus master) until Ctrl-C",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--robot", default=None, metavar="NAME",
+                   help=f"a shipped robot ({', '.join(shipped_robots())}) or a robot.toml path (default: paper2link)")
+    p.add_argument("--interface", default=os.environ.get("FLEXJOINT_INTERFACE"),
+                   help="socketcan (joint_fw processes) or a python-can interface (the node layer in-process); "
+                        "default: socketcan if vcan0 exists, else udp_multicast")
+    p.add_argument("--channel", default=os.environ.get("FLEXJOINT_CHANNEL"),
+                   help="its channel (default: vcan0; udp_multicast: python-can's group, or GROUP:PORT)")
+    p.add_argument("--io-iface", default=os.environ.get("FLEXJOINT_IO_IFACE", "vcan1"),
+                   help="socketcan: the drives' plant I/O link (default: %(default)s)")
+    p.add_argument("--trajectory", action="store_true",
+                   help="run the paper's trajectory (Control II's setpoints) in a loop while the drives run")
+    p.add_argument("--seconds", type=float, default=None, help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true", help="no status line every 5 s")
+    p.set_defaults(fn=main)
+
