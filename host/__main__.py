@@ -76,7 +76,8 @@ def _one_line_errors() -> tuple[type, ...]:
     """FlexjointError, and the firmware's and the plant parameters' own errors if their modules
     were imported (a module not imported raised none of its errors)."""
     out: list[type] = [FlexjointError]
-    for module, name in (("host.control.fw", "FirmwareError"), ("sim_plant.params", "ParameterError")):
+    for module, name in (("host.control.fw", "FirmwareError"), ("sim_plant.params", "ParameterError"),
+                         ("host.canbus.errors", "WireError")):
         m = sys.modules.get(module)
         if m is not None:
             out.append(getattr(m, name))

@@ -559,17 +559,31 @@ def test_inside_one_system_call_sends_and_receives_a_batch_of_frames_as_single_s
 def test_inside_paced_drives_read_the_newest_count_on_their_boards(fw, tmp_path):
     """Paced, the drives step on their own clocks: each period's board read takes the newest count
     the plant put on the I/O link, if one came since the last read. The run goes through without a
-    fault (no encoder watchdog) and the control bus carries no count."""
-    m = run_inside(["II.FF+PD+VS"], IFACE, tmp_path, mode="paced", cycles=600, compare=False,
-                   progress=lambda s: None, io_iface="vcan1")
-    assert "failed" not in m and m["driver_faults"]["II.FF+PD+VS"] == []
-    ids = {int(line.split()[2].split("#")[0], 16) for line in (tmp_path / "can.log").read_text().splitlines()}
+    fault (no encoder watchdog) and the control bus carries no count.
+
+    A paced run inside UML is late now and then (the plant shares the guest's one CPU with the
+    drives and the suite's other worker): a fault in a run over its real-time budget is the lateness's
+    (the arm runs away: 331), not the boards', and the run is made again, up to 3 times; a fault in
+    a run within its budget fails at once, and so do 3 faulted runs."""
+    tries = []
+    for attempt in range(3):
+        folder = tmp_path / f"try{attempt}"
+        m = run_inside(["II.FF+PD+VS"], IFACE, folder, mode="paced", cycles=600, compare=False,
+                       progress=lambda s: None, io_iface="vcan1")
+        faults = m.get("driver_faults", {}).get("II.FF+PD+VS", [])
+        if "failed" not in m and faults == []:
+            break
+        tries.append((m.get("failed"), faults, m["realtime"]["line"]))
+        assert not m["realtime"]["within_budget"], tries          # within budget: the boards' fault
+    else:
+        raise AssertionError(f"3 paced runs faulted, each over its real-time budget: {tries}")
+    ids = {int(line.split()[2].split("#")[0], 16) for line in (folder / "can.log").read_text().splitlines()}
     assert not ids & {wire.can_id(wire.Encoder, n) for n in (1, 2)}
     for node in (1, 2):
         # its exit line: the link's frames all well-formed, every torque sent (the periods without a
         # new count, from START until the plant streams and wherever the clocks drift, are bridged;
         # a run of 50 of them would have tripped the watchdog, which the check above excludes)
-        line = next(x for x in (tmp_path / f"joint_fw_node{node}.log").read_text().splitlines() if "I/O link" in x)
+        line = next(x for x in (folder / f"joint_fw_node{node}.log").read_text().splitlines() if "I/O link" in x)
         assert " 0 bad frames, 0 torques not sent" in line, line
 
 

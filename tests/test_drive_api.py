@@ -315,3 +315,41 @@ def test_a_commanders_cycle_steps_the_drives_with_its_references(channel, groupe
     finally:
         net.close()
         sim.close()
+
+
+def test_a_load_whose_values_depend_on_each_other_loads_in_any_order(robot):
+    """The drive checks each write against the held block (theta_min < theta_max): a file moving
+    both limits past each other is written again until it is in, not left half-written."""
+    _, net = robot
+    d = net.drive(1)
+    # the held limits are [-6.3, 6.3] rad; [7, 8] needs theta_max first, the file has theta_min first
+    d.load({"theta_min_rad": 7_000_000, "theta_max_rad": 8_000_000})
+    assert d.read("theta_min_rad").value == 7.0 and d.read("theta_max_rad").value == 8.0
+
+
+def test_a_block_that_cannot_load_is_refused_naming_what_was_left(robot):
+    _, net = robot
+    d = net.drive(1)
+    # theta_max 8 goes in (above the held theta_min), theta_min 9 never can: named, with its EMCY
+    with pytest.raises(DriveRefused, match=r"node 1: the block does not load as a whole: 1 of 2 written, "
+                                           r"refused: node 1: WRITE theta_min_rad: OUT_OF_RANGE: 103 "):
+        d.load({"theta_min_rad": 9_000_000, "theta_max_rad": 8_000_000})
+
+
+def test_a_refusal_names_its_own_emcy_never_an_older_one(robot):
+    _, net = robot
+    d = net.drive(2)
+    with pytest.raises(DriveRefused, match=r"OUT_OF_RANGE: 10[0-9] "):
+        d.write("l_per_s", 30000)                     # a derived check: its EMCY
+    # theta_min above theta_max: refused by the drive's block check, with its own EMCY or none, but
+    # not the l_per_s one above
+    with pytest.raises(DriveRefused) as e:
+        d.write("theta_min_rad", 7.0)
+    assert "l_per_s" not in str(e.value) and "0x" not in str(e.value).split("theta_min_rad")[0]
+
+
+@pytest.mark.parametrize("value,match", [("1.0000005", "more than 6 decimals"), ("1e999999", "outside the allowed"),
+                                         ("3" * 5000, r"'3333.*\.\.\. is outside")])
+def test_a_value_the_drive_cannot_hold_exactly_is_refused(value, match):
+    with pytest.raises(ParameterError, match=match):
+        P.to_micro(P.spec("kp_nm_per_rad"), value)

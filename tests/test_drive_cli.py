@@ -246,3 +246,15 @@ def test_the_simulated_robot_is_reached_from_another_process_and_holds_its_pose(
             p.kill()
     assert p.returncode == 0, stderr
     assert "stopped after" in stdout and "with the drives running" in stdout
+
+
+def test_a_node_id_that_cannot_be_is_a_usage_error_naming_the_range(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["drive", "status", "200"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "200 is not a node id (1..127)" in err and "Traceback" not in err
+
+
+def test_a_udp_channel_with_a_bad_port_is_one_line(capsys):
+    rc, _, err = _run(capsys, "drive", "scan", "--interface", "udp_multicast", "--channel", "239.1.1.1:abc")
+    assert rc == 2 and "the port must be 1..65535" in err and len(err.strip().splitlines()) == 1, err

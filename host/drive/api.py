@@ -100,6 +100,7 @@ class Stream:
         self._missed_unread = 0
         self.received = 0
         self.closed = False
+        self.net_error: Callable[[], BaseException | None] | None = None
 
     def _offer(self, s: Sample) -> None:
         if not isinstance(s.msg, self.types) or (self.nodes is not None and s.node not in self.nodes):
@@ -115,7 +116,9 @@ class Stream:
 
     def get(self, timeout_s: float = 1.0, max_n: int = 100_000) -> Batch:
         """What arrived since the last call (waiting up to timeout_s for the first), and how many
-        were lost meanwhile."""
+        were lost meanwhile. DriveError once the bus under the network failed."""
+        if self.net_error is not None and self.net_error() is not None:
+            raise DriveError(None, f"the bus failed: {self.net_error()}")
         with self._cv:
             if not self._q:
                 self._cv.wait(timeout_s)
@@ -171,7 +174,8 @@ class DriveNetwork:
             bus.set_filters(receive_filters(self.listen))
         self._cv = threading.Condition()
         self._nodes: dict[int, _NodeBook] = collections.defaultdict(_NodeBook)
-        self._responses: dict[tuple[int, int], ParamResponse] = {}
+        # every PARAM_RESPONSE by (node, seq): a list, as another tool's request may share the seq
+        self._responses: dict[tuple[int, int], list[ParamResponse]] = {}
         self._streams: list[Stream] = []
         self._seq = random.randrange(256)      # two tools on one bus start apart; answers match op, index, seq
         self._req_lock = threading.Lock()
@@ -207,7 +211,7 @@ class DriveNetwork:
                 self._cv.notify_all()
         elif isinstance(msg, ParamResponse):
             with self._cv:
-                self._responses[(node, msg.param_seq)] = msg
+                self._responses.setdefault((node, msg.param_seq), []).append(msg)
                 self._cv.notify_all()
 
     def _wait(self, done: Callable[[], object], timeout_s: float, what: Callable[[], DriveError]):
@@ -248,9 +252,11 @@ class DriveNetwork:
 
     def scan(self, window_s: float = SCAN_WINDOW_S) -> list[DriveInfo]:
         """Every drive whose HEARTBEAT arrives within `window_s` (a drive sends one every 100 ms),
-        by node id."""
+        by node id. DriveError if the bus failed meanwhile (not an empty bus)."""
         t0 = self.clock()
         time.sleep(max(0.0, window_s - (self.clock() - t0)))
+        if self.error is not None:
+            raise DriveError(None, f"the bus failed: {self.error}")
         out = []
         for n in self.nodes_seen():
             i = self.info(n)
@@ -269,6 +275,7 @@ class DriveNetwork:
                 raise DriveError(None, f"this network does not listen to {', '.join(deaf)}: open it with "
                                        f"listen= including them (or None: every frame)")
         s = Stream(types, None if nodes is None else frozenset(nodes), maxlen)
+        s.net_error = lambda: self.error
         self._streams.append(s)
         return s
 
@@ -411,14 +418,14 @@ class Drive:
             key = (self.node, seq)
             with self.net._cv:
                 self.net._responses.pop(key, None)
+                n_emcy = len(self.net._nodes[self.node].emcy)
             self.net.send(ParamRequest(op, index, value_micro, seq), self.node)
 
             def answered():
-                r = self.net._responses.get(key)
                 # another tool's request may have used this seq: its answer is for another op/index
-                if r is not None and r.param_op == op and (op in (ParamOp.STORE, ParamOp.RESTORE_DEFAULTS)
-                                                           or r.param_index == index):
-                    return r
+                for r in self.net._responses.get(key, ()):
+                    if r.param_op == op and (op in (ParamOp.STORE, ParamOp.RESTORE_DEFAULTS) or r.param_index == index):
+                        return r
                 return None
 
             name = PARAM_TABLE[index].name if 0 <= index < len(PARAM_TABLE) else f"index {index}"
@@ -428,10 +435,13 @@ class Drive:
             why = ""
             if r.param_status == ParamStatus.WRONG_STATE:
                 why = f": the drive is {self.state.name}; parameters change in PRE_OPERATIONAL only"
-            time.sleep(0.005)                # an EMCY with the reason follows a refused derived check
-            e = self.last_emcy()
-            if r.param_status == ParamStatus.OUT_OF_RANGE and e is not None:
-                why = f": {self.emcy_text(e)}"
+            with self.net._cv:
+                # a refused derived check sends its EMCY before the response (one reader: booked first)
+                new = self.net._nodes[self.node].emcy[n_emcy:]
+            if r.param_status == ParamStatus.OUT_OF_RANGE and new:
+                why = f": {self.emcy_text(new[-1][1])}"
+            elif r.param_status == ParamStatus.OUT_OF_RANGE and 0 <= index < len(PARAM_TABLE):
+                why = f": the drive's range is {P.range_text(PARAM_TABLE[index])}"
             raise DriveRefused(self.node, f"{op.name} {name}: {r.param_status.name}{why}", r.param_status.name)
         return r
 
@@ -457,10 +467,30 @@ class Drive:
             p = P.spec(name)
             if not p.min_micro <= m <= p.max_micro:
                 raise P.ParameterError(f"{name}: {P.ParamValue(p, m).text()} is outside {P.range_text(p)}")
-        out = {}
         for name, m in micro.items():
             p = P.spec(name)
-            out[name] = P.ParamValue(p, self._request(ParamOp.WRITE, p.index, m).param_value_micro)
+            if p.integer and m % P.MICRO:
+                raise P.ParameterError(f"{name}: {P.ParamValue(p, m).micro / P.MICRO!r} is not an integer")
+        # the drive checks each write against the whole held block (theta_min < theta_max, the
+        # derived formats): a value refused now may be accepted once the others are in, so the
+        # refused ones are written again after the rest until a pass changes nothing
+        out: dict[str, P.ParamValue] = {}
+        pending = dict(micro)
+        while pending:
+            refused: dict[str, DriveRefused] = {}
+            for name, m in pending.items():
+                p = P.spec(name)
+                try:
+                    out[name] = P.ParamValue(p, self._request(ParamOp.WRITE, p.index, m).param_value_micro)
+                except DriveRefused as e:
+                    if e.status != ParamStatus.OUT_OF_RANGE.name:
+                        raise
+                    refused[name] = e
+            if len(refused) == len(pending):
+                left = "; ".join(str(e) for e in refused.values())
+                raise DriveRefused(self.node, f"the block does not load as a whole: {len(out)} of {len(micro)} "
+                                              f"written, refused: {left}", ParamStatus.OUT_OF_RANGE.name)
+            pending = {n: micro[n] for n in refused}
         self.check_crc()
         return out
 

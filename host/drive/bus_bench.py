@@ -57,10 +57,10 @@ def _start(*argv: str, out=subprocess.PIPE) -> subprocess.Popen:
                             text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
 
 
-def _stop(p: subprocess.Popen) -> str:
+def _stop(p: subprocess.Popen, timeout_s: float = 180.0) -> str:
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=60)
-    if p.returncode != 0:
+    out, err = p.communicate(timeout=timeout_s)
+    if p.returncode not in (0, 130):          # 130: stopped by the SIGINT while still starting
         raise RuntimeError(f"{' '.join(p.args[2:])}: exit {p.returncode}: {err.strip()[-500:]}")
     return out or ""
 
@@ -134,7 +134,9 @@ def sim_with_joint_fw(iface: str, io_iface: str, robot: str = "paper2link") -> d
     sim = _start("sim", "--robot", robot, "--interface", "socketcan", "--channel", iface, "--io-iface", io_iface,
                  "--seconds", "300", "--quiet")     # stopped below (SIGINT), once the tool is done
     try:
-        deadline = time.monotonic() + 30.0
+        # the sim starts in seconds, or in minutes inside UML on a cold numba cache (its plant's
+        # kernels compile): the drives are looked for until it is up
+        deadline = time.monotonic() + 240.0
         found: list[str] = []
         while time.monotonic() < deadline:
             r, _ = _flexjoint("drive", "scan", "--interface", "socketcan", "--channel", iface, check=False)

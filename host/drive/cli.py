@@ -44,6 +44,8 @@ def open_bus(interface: str, channel: str, fd: bool = True) -> can.BusABC:
         kwargs["receive_own_messages"] = False
     if interface == "udp_multicast" and channel.count(":") == 1 and "." in channel:
         group, port = channel.split(":")         # GROUP:PORT, IPv4 (two robots on one machine)
+        if not port.isdigit() or not 0 < int(port) < 65536:
+            raise BusOpenError(f"udp_multicast channel {channel!r}: the port must be 1..65535 (GROUP:PORT)")
         kwargs["channel"], kwargs["port"] = group, int(port)
     try:
         return can.Bus(**kwargs)
@@ -56,6 +58,17 @@ def open_bus(interface: str, channel: str, fd: bool = True) -> can.BusABC:
             hint = (f"; `ip link show {channel}` lists it if it exists. Without kernel CAN, run "
                     "`flexjoint sim` and use --interface udp_multicast (README \"Talk to a drive\")")
         raise BusOpenError(f"cannot open {interface} channel {channel!r}: {e}{hint}") from None
+
+
+def node_id(text: str) -> int:
+    """argparse type of a node id: 1..127, said in the usage error otherwise."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a node id (1..127)") from None
+    if not wire.NODE_ID_MIN <= n <= wire.NODE_ID_MAX:
+        raise argparse.ArgumentTypeError(f"{n} is not a node id ({wire.NODE_ID_MIN}..{wire.NODE_ID_MAX})")
+    return n
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -233,16 +246,21 @@ def _record_python_can(bus: can.BusABC, out: Path, fmt: str, seconds: float | No
     """Record with python-can's reader (any interface); the frames in memory until the end."""
     frames: list[tuple[float, int, bytes, bool]] = []
 
+    failed: list[BaseException] = []
+
     class _Raw(can.Listener):
         def on_message_received(self, m: can.Message) -> None:
             if not (m.is_error_frame or m.is_remote_frame or m.is_extended_id):
                 frames.append((m.timestamp, m.arbitration_id, bytes(m.data), m.is_fd))
 
+        def on_error(self, exc: Exception) -> None:
+            failed.append(exc)             # the reader stops: the recording ends here, and says so
+
     notifier = can.Notifier(bus, [_Raw()], timeout=0.05)
     t_end = None if seconds is None else time.monotonic() + seconds
     stopped = "time"
     try:
-        while t_end is None or time.monotonic() < t_end:
+        while (t_end is None or time.monotonic() < t_end) and not failed:
             time.sleep(0.05)
     except KeyboardInterrupt:
         stopped = "Ctrl-C"           # the normal end of an open-ended recording: the file is written below
@@ -250,6 +268,9 @@ def _record_python_can(bus: can.BusABC, out: Path, fmt: str, seconds: float | No
         notifier.stop(timeout=1.0)
         bus.shutdown()
     _write(out, fmt, list(frames))
+    if failed:
+        raise BusOpenError(f"the bus failed during the recording ({failed[0]}): {len(frames)} frames up to it "
+                           f"written to {out}")
     print(f"recording stopped by {stopped}")
     return len(frames)
 
@@ -296,6 +317,9 @@ def cmd_record(args) -> int:
                         p.kill()
                         p.wait()
             err = p.stderr.read().decode(errors="replace").strip() if p.stderr else ""
+        if p.returncode not in (0, -signal.SIGINT, 130) and stopped != "Ctrl-C":
+            raise BusOpenError(f"the C logger failed (exit {p.returncode}): {err or 'no message'}; "
+                               f"what it wrote is in {raw}")
         frames = canlog.read_log(raw)
         if fmt == "mcap":
             stats = convert(raw, out, frames=frames)
@@ -334,7 +358,7 @@ def add_parser(sub) -> None:
     p.set_defaults(fn=cmd_scan)
 
     p = ds.add_parser("status", help="one drive: state, fault by name, last EMCY, telemetry")
-    p.add_argument("node", type=int)
+    p.add_argument("node", type=node_id)
     _bus_args(p)
     p.add_argument("--timeout", type=float, default=1.0, help="s to wait for its heartbeat (default: %(default)s)")
     p.set_defaults(fn=cmd_status)
@@ -343,7 +367,7 @@ def add_parser(sub) -> None:
                       description="get [NAME ...] | set NAME VALUE [NAME VALUE ...] | dump [FILE.toml] | "
                                   "load FILE.toml | store | restore-defaults. Values in the units the table states "
                                   "(`dump` lists every parameter with its unit and range).")
-    p.add_argument("node", type=int)
+    p.add_argument("node", type=node_id)
     p.add_argument("op", choices=("get", "set", "dump", "load", "store", "restore-defaults"))
     p.add_argument("names", nargs="*", help="get: names; set: NAME VALUE pairs; dump/load: the file")
     _bus_args(p)
@@ -351,7 +375,7 @@ def add_parser(sub) -> None:
     p.set_defaults(fn=lambda a: cmd_params(_file_arg(a)))
 
     p = ds.add_parser("nmt", help="a state change: start, stop, pre-op, reset, clear-fault")
-    p.add_argument("node", type=int)
+    p.add_argument("node", type=node_id)
     p.add_argument("command", choices=tuple(NMT_WORDS))
     _bus_args(p)
     p.add_argument("--timeout", type=float, default=2.0, help="s to wait for the new state (default: %(default)s)")

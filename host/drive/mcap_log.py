@@ -4,8 +4,10 @@ DBC describes (topic /flexjoint/<MESSAGE> for a broadcast message, /flexjoint/<M
 the frame's signals decoded to physical values by the DBC (units in the schema), as JSON with a
 JSON schema derived from the DBC, once per message.
 
-log_time is when the recorder took the frame, publish_time the bus's receive time (the kernel's
-timestamp); a candump log has one time, which goes into both. A frame the DBC does not describe,
+log_time and publish_time are both the frame's receive time (the kernel's timestamp on socketcan,
+python-can's elsewhere): the recorders (the C logger, python-can's reader) keep one time per frame,
+as a candump log does. The frame's bus time is also in each message (`bus_time_s`). E2E is not
+judged here: a corrupted frame is recorded as it was received (`host.canbus.wire.decode` judges it). A frame the DBC does not describe,
 or whose length is wrong, goes to /flexjoint/undecoded with its id and bytes: none is dropped.
 """
 from __future__ import annotations

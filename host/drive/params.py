@@ -53,23 +53,33 @@ def range_text(p: ParamSpec) -> str:
     return f"[{lo}, {hi}] {p.unit}".rstrip() + (" (an integer)" if p.integer else "")
 
 
+def _shown(value: object) -> str:
+    r = repr(value)
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
 def to_micro(p: ParamSpec, value: object) -> int:
     """`value` (a number, or its text) in micro-units, checked against the table: ParameterError
     naming the parameter, the allowed range and unit, for the wrong type or a value outside it."""
     if isinstance(value, bool) or not isinstance(value, (int, float, str, Decimal)):
-        raise ParameterError(f"{p.name}: {value!r} is not a number ({type(value).__name__}); "
+        raise ParameterError(f"{p.name}: {_shown(value)} is not a number ({type(value).__name__}); "
                              f"allowed {range_text(p)}")
     try:
         d = Decimal(str(value).strip()) if not isinstance(value, float) else Decimal(repr(value))
-    except ArithmeticError:
-        raise ParameterError(f"{p.name}: {value!r} is not a number; allowed {range_text(p)}") from None
+    except (ArithmeticError, ValueError):
+        raise ParameterError(f"{p.name}: {_shown(value)} is not a number; allowed {range_text(p)}") from None
     if not d.is_finite():
-        raise ParameterError(f"{p.name}: {value!r} is not finite; allowed {range_text(p)}")
+        raise ParameterError(f"{p.name}: {_shown(value)} is not finite; allowed {range_text(p)}")
+    if abs(d) > Decimal(2) ** 63 / MICRO:
+        raise ParameterError(f"{p.name}: {_shown(value)} is outside the allowed range {range_text(p)}")
     if p.integer and d != d.to_integral_value():
-        raise ParameterError(f"{p.name}: {value!r} is not an integer; allowed {range_text(p)}")
-    micro = int((d * MICRO).to_integral_value())
+        raise ParameterError(f"{p.name}: {_shown(value)} is not an integer; allowed {range_text(p)}")
+    scaled = d * MICRO
+    if scaled != scaled.to_integral_value():
+        raise ParameterError(f"{p.name}: {_shown(value)} has more than 6 decimals: the drive holds micro-units")
+    micro = int(scaled)
     if not p.min_micro <= micro <= p.max_micro:
-        raise ParameterError(f"{p.name}: {value!r} is outside the allowed range {range_text(p)}")
+        raise ParameterError(f"{p.name}: {_shown(value)} is outside the allowed range {range_text(p)}")
     return micro
 
 

@@ -81,6 +81,8 @@ class InProcessDrives:
                              boards=lambda n: self.boards[n])
 
     def publish(self, k: int, counts: Sequence[int]) -> None:
+        if self.sim.error is not None:          # the drives' thread died: the robot stops, saying why
+            raise RuntimeError(f"the simulated drives stopped: {self.sim.error}") from self.sim.error
         for n, c in zip(self.nodes, counts):
             b = self.boards[n]
             b.counts[k] = b.newest = int(c)
@@ -198,8 +200,8 @@ class SimRobot:
                 self._i += 1
                 if self._i >= self.raw.shape[0]:
                     self._i, self.stats.trajectory_runs = 0, self.stats.trajectory_runs + 1
-            elif not moving:
-                self._i = 0
+            # held (a drive not running), the reference stays where the held arm is: a restart goes
+            # on from there, not from the trajectory's start
             self.master.send_period(k, [tuple(int(v) for v in row) for row in self.raw[self._i]], sync=True)
             if stepping:
                 tau = self.drives.torques_q16(k, stepping, STEP_TIMEOUT_S)
