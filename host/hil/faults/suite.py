@@ -532,8 +532,18 @@ def run_case(case: Case, iface: str, out: Path, progress=print) -> dict:
 
                 def on_cycle(k: int) -> None:
                     if case.cangen is not None and k == case.cangen_at:
-                        flood.append(pg.start("cangen", ["cangen", iface, *case.cangen],
-                                              log_path=out / "cangen.log"))
+                        c = pg.start("cangen", ["cangen", iface, *case.cangen], log_path=out / "cangen.log")
+                        if "-n" in case.cangen:
+                            # a burst of N frames: all of it on the bus before period k goes on (the
+                            # lockstep drives wait for their step meanwhile). Started and left to
+                            # itself, a loaded UML guest had not sent it before the run's last
+                            # period, and the case saw no flood (a fresh clone's CI)
+                            try:
+                                c.proc.wait(timeout=30.0)
+                            except subprocess.TimeoutExpired:
+                                flood.append(c)     # stopped with the others after the run
+                        else:
+                            flood.append(c)
                 try:
                     run = session.run(CASE_CONFIG, ff, sp, case.mode, injector=inj, cycles=case.cycles,
                                       on_cycle=on_cycle)
