@@ -229,11 +229,16 @@ class DriveNetwork:
                 self._cv.wait(min(left, 0.05))
 
     # --- what the bus says ---------------------------------------------------------------------
+    def send_raw(self, can_id: int, data: bytes, fd: bool) -> None:
+        """One frame on the bus (CAN FD with bit-rate switch, as the DBC has them); can.CanError
+        when the bus refuses it within 0.5 s."""
+        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_fd=fd, bitrate_switch=fd,
+                                  is_extended_id=False), timeout=0.5)
+
     def send(self, msg: wire.WireMessage, node: int | None = None) -> None:
         f = wire.encode(msg, node)
         try:
-            self.bus.send(can.Message(arbitration_id=f.can_id, data=f.data, is_fd=f.is_fd, bitrate_switch=f.brs,
-                                      is_extended_id=False), timeout=0.5)
+            self.send_raw(f.can_id, f.data, f.is_fd)
         except can.CanError as e:
             raise DriveError(node, f"sending {msg.DBC_NAME} failed: {e}") from e
 
@@ -463,14 +468,12 @@ class Drive:
         """Write a parameter file (host.drive.params.load_file) or a name -> micro-units mapping;
         every value is checked before the first is sent. Then the block's CRC is checked."""
         micro = P.load_file(values) if isinstance(values, (str, Path)) else dict(values)
-        for name, m in micro.items():
+        for name, m in micro.items():               # every value checked before the first is sent
             p = P.spec(name)
             if not p.min_micro <= m <= p.max_micro:
                 raise P.ParameterError(f"{name}: {P.ParamValue(p, m).text()} is outside {P.range_text(p)}")
-        for name, m in micro.items():
-            p = P.spec(name)
             if p.integer and m % P.MICRO:
-                raise P.ParameterError(f"{name}: {P.ParamValue(p, m).micro / P.MICRO!r} is not an integer")
+                raise P.ParameterError(f"{name}: {m / P.MICRO!r} is not an integer")
         # the drive checks each write against the whole held block (theta_min < theta_max, the
         # derived formats): a value refused now may be accepted once the others are in, so the
         # refused ones are written again after the rest until a pass changes nothing
@@ -573,10 +576,9 @@ class _SendOnly:
 
     def send(self, can_id: int, data: bytes, fd: bool) -> None:
         try:
-            self.net.bus.send(can.Message(arbitration_id=can_id, data=data, is_fd=fd, bitrate_switch=fd,
-                                          is_extended_id=False), timeout=0.5)
+            self.net.send_raw(can_id, data, fd)
         except can.CanError as e:
-            raise OSError(str(e)) from e
+            raise OSError(str(e)) from e        # a Transport's refusal: the master counts it lost
 
     def recv(self, timeout_s: float | None):
         return None

@@ -144,9 +144,9 @@ class SimStats:
 
 class SimRobot:
     """The robot `robot` (a shipped name or a robot.toml): `drives` built by `make_drives(nodes,
-    joints)`, the bus master on `master_transport` (a Transport on the control bus)."""
+    joints)`, the bus master on `open_master(nodes)` (a Transport on the control bus)."""
 
-    def __init__(self, robot: str | None, make_drives, master_transport, trajectory: bool = False) -> None:
+    def __init__(self, robot: str | None, make_drives, open_master, trajectory: bool = False) -> None:
         self.setup = load_setup(robot=robot)
         self.nodes = nodes_for(len(self.setup.joints))
         ff = feedforward_for(self.setup)
@@ -155,7 +155,7 @@ class SimRobot:
         warm_plant(self.setup, make_plant)
         self.plant = make_plant(ff.q_r[0])
         self.ts = self.setup.ts_s
-        self.master = BusMaster(master_transport, self.nodes, grouped=True)
+        self.master = BusMaster(open_master(self.nodes), self.nodes, grouped=True)
         self.drives: Drives = make_drives(self.nodes, self.setup.joints)
         self.trajectory = trajectory       # run the trajectory (in a loop) while all drives run
         self.stats = SimStats()
@@ -167,15 +167,13 @@ class SimRobot:
     def in_process(cls, robot: str | None, bus_drives: can.BusABC, bus_master: can.BusABC,
                    trajectory: bool = False) -> "SimRobot":
         return cls(robot, lambda nodes, joints: InProcessDrives(bus_drives, nodes, joints),
-                   PythonCanTransport(bus_master), trajectory)
+                   lambda nodes: PythonCanTransport(bus_master), trajectory)
 
     @classmethod
     def joint_fw(cls, robot: str | None, iface: str, io_iface: str, folder: Path,
                  trajectory: bool = False) -> "SimRobot":
-        setup = load_setup(robot=robot)
-        nodes = nodes_for(len(setup.joints))
-        return cls(robot, lambda nodes_, joints: JointFwDrives(iface, io_iface, nodes_, joints, folder),
-                   RawCanBus(iface, BusMaster.rx_ids(nodes, grouped=True)), trajectory)
+        return cls(robot, lambda nodes, joints: JointFwDrives(iface, io_iface, nodes, joints, folder),
+                   lambda nodes: RawCanBus(iface, BusMaster.rx_ids(nodes, grouped=True)), trajectory)
 
     def states(self) -> dict[int, int | None]:
         return {n: self.master.hb_state.get(n) for n in self.nodes}
