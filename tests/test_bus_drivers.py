@@ -37,6 +37,7 @@ class ScriptedNode:
         self.hb_time: dict[int, float] = {}
         self.sent: list[int] = []
         self.replied = True
+        self.triggered = self.nodes
 
     def send_period(self, k, setpoints, sync=True, counts=None):
         self.sent.append(k)

@@ -19,6 +19,7 @@ from host.control.fw import FixedJointController
 from host.control.feedforward import FeedForward
 from host.errors import ConfigError
 from host.hil.faults.injectors import StopStreams, Targeted
+from host.hil.io_link import MemoryIoLink
 from host.hil.session import HilRunFailed, RigSession, in_process_reference, nodes_for, quantized_setpoints
 from host.hil.virtual import VirtualDriver
 from host.loop.closed_loop import Setpoints, setpoints_for
@@ -173,3 +174,56 @@ def test_layout_2_a_stopped_cycle_stream_stops_the_group_by_its_watchdog(setup, 
             d.poll()
         time.sleep(0.01)
     assert [d.error_code for d in drivers] == [310, 310]
+
+
+class _AnswersInFlight:
+    """A control bus whose answers are still in flight when the master polls without waiting, as
+    on a socket (on a MemoryBus the drives answer inside send): recv(0) finds nothing."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+
+    def send(self, can_id, data, fd):
+        self.inner.send(can_id, data, fd)
+
+    def recv(self, timeout_s):
+        return None if timeout_s == 0 else self.inner.recv(timeout_s)
+
+    def close(self):
+        self.inner.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+@pytest.mark.parametrize("board", [False, True], ids=["encoder over CAN", "encoders on the boards"])
+def test_layout_2_a_lost_cycle_of_one_group_holds_that_group_and_the_others_get_their_own_step(setup, ff, board):
+    """4 joints, groups {1, 2, 3} and {4}: group 2's CYCLE(300) is lost. Node 4 did not step and
+    its power stage holds k-1's torque; nodes 1-3 stepped on k = 300, and the plant applies their
+    torque of 300, the in-process loop's, never their k-1's because their answers were not yet in."""
+    config, cycles, lost = "II.FF+PD+VS", 400, 300
+    sp = quantized_setpoints(setpoints_for(config, ff)).first(cycles)
+    wide, wff, wsp = widen(setup, ff, sp, 2)
+    bus = MemoryBus()
+    link = MemoryIoLink() if board else None
+    drivers = [VirtualDriver(n, grouped=True, board=link.board(n) if board else None) for n in nodes_for(4)]
+    for d in drivers:
+        bus.attach(d)
+    def make(q0):
+        return ArmsSideBySide(wide, q0)
+    session = RigSession(wide, lambda ids: _AnswersInFlight(bus.endpoint(ids)), progress=lambda s: None,
+                         plant_factory=make, grouped=True, io_link=link)
+    session.configure()
+    session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+    inj = Targeted("drop", "CYCLE", 2, ks=[lost])
+    run = session.run(config, wff, wsp, "lockstep", injector=inj)
+    ref = in_process_reference(config, wff, wide, wsp, FixedJointController, make)
+    tau = run.result.tau_cmd_nm
+    assert inj.dropped == 1 and run.plant["emcy"] == []
+    assert np.array_equal(tau[:lost], ref.tau_cmd_nm[:lost])
+    assert np.array_equal(tau[lost, :3], ref.tau_cmd_nm[lost, :3])     # their own step of 300
+    assert tau[lost, 3] == tau[lost - 1, 3] != ref.tau_cmd_nm[lost, 3]  # node 4 held
+    assert [d.node.sync_k for d in drivers] == [cycles - 1] * 4

@@ -78,11 +78,15 @@ class LockstepBusDrivers:
                 if pnode.replied:
                     # the drives wrote their power stages before they answered: already waiting
                     tq = io.torques(k, pnode.nodes)
-                    if tq != tq_bus:
-                        self.torque_mismatch += 1
+                elif pnode.triggered:
+                    # a group's CYCLE lost: its drives hold their torque, the others stepped on k
+                    got = dict(zip(pnode.triggered, io.torques(k, pnode.triggered)))
+                    tq = [got[n] if n in got else io.held.get(n, 0) for n in pnode.nodes]
                 else:
                     io.poll()
                     tq = [io.held.get(n, 0) for n in pnode.nodes]
+                if pnode.triggered and tq != tq_bus:
+                    self.torque_mismatch += 1
         except (TimeoutError, IOLinkTimeout) as e:
             dead = _dead(self.check)         # a dead driver is named with its log tail
             raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e

@@ -83,8 +83,9 @@ class BusMaster:
 
     `injector` (optional, host/hil/faults) sees the frames of each period before they go out and
     returns what actually goes on the wire: it may drop, hold back, duplicate or corrupt frames.
-    The master waits for TORQUE(k) only if SYNC(k) went out intact (a driver cannot answer a SYNC
-    it never got): otherwise the last torques are held, as a drive's latched command is."""
+    The master waits for a node's TORQUE(k) only if its trigger (SYNC(k), or its group's CYCLE(k))
+    went out intact (a driver cannot answer a SYNC it never got): otherwise that node's last torque
+    is held, as a drive's latched command is, and the other groups' are still waited for."""
 
     def __init__(self, bus: Transport, nodes: Sequence[int], injector=None, grouped: bool = False) -> None:
         self.nodes = list(nodes)
@@ -121,7 +122,8 @@ class BusMaster:
         # layout 2: every TELEMETRY_STEP's (k of the plant's period it arrived in, k_lo of its step,
         # tau_obs raw Q13, torsion raw Q20), per node
         self.step_telemetry: dict[int, list[tuple[int, int, int, int]]] = {n: [] for n in self.nodes}
-        self.replied = True           # whether the last lockstep period waited for TORQUE
+        self.replied = True           # whether every node got the last lockstep period's trigger
+        self.triggered: list[int] = self.nodes   # the nodes that got it, and were waited for
 
     def _next_counter(self) -> int:
         """The E2E counter of this period's frames (one per period, shared by all of them)."""
@@ -162,15 +164,18 @@ class BusMaster:
 
     def send_period(self, k: int, setpoints: Sequence[tuple[int, int, int, int]] | None,
                     sync: bool = True, counts: Sequence[int] | None = None) -> bool:
-        """Put period k's frames on the wire (through the injector); True if SYNC(k) went out intact."""
+        """Put period k's frames on the wire (through the injector); True if every node's trigger
+        (SYNC(k), or its group's CYCLE(k)) went out intact. `triggered` names the nodes that got it."""
         frames = self.period_frames(k, setpoints, sync, counts)
-        syncs = {(cid, d) for s, _, cid, d in frames if s in ("SYNC", "CYCLE")}
+        triggers = {(cid, d): (self.nodes if s == "SYNC" else self._groups.members(g))
+                    for s, g, cid, d in frames if s in ("SYNC", "CYCLE")}
         out = [(cid, d) for _, _, cid, d in frames] if self.injector is None else self.injector.period(k, frames)
-        sent = set()
+        got: set[int] = set()
         for cid, d in out:
-            if self._send(cid, d) and (cid, d) in syncs:
-                sent.add((cid, d))
-        return bool(syncs) and sent == syncs    # every driver got its step's trigger
+            if self._send(cid, d) and (cid, d) in triggers:
+                got.update(triggers[cid, d])
+        self.triggered = [n for n in self.nodes if n in got]
+        return len(self.triggered) == len(self.nodes)
 
     def _take(self, cid: int, data: bytes, k: int) -> tuple[int, tuple[int, ...]] | None:
         """Book one received frame; (node, TORQUE raw) for a TORQUE that passed the checks."""
@@ -236,18 +241,25 @@ class BusMaster:
                     cid = self._sp_id[n]
                     send(cid, pack("SETPOINT", (0, c, pos, tff, vel, mode, k16), cid))
             self.replied = send(self._sync_id, pack("SYNC", (0, c, k & 0xFFFFFFFF), self._sync_id))
+            self.triggered = self.nodes if self.replied else []
         elif self.injector is None:
-            # layout 2's hot path: the CYCLE frames; waited on if every one went out
+            # layout 2's hot path: the CYCLE frames; a group is waited on if its CYCLE went out
             c = self._next_counter()
-            replied = True
-            for _, cid, data in self._groups.packed(k, c, counts, setpoints):
-                replied = self._send(cid, data) and replied
-            self.replied = replied
+            lost = [g for g, cid, data in self._groups.packed(k, c, counts, setpoints) if not self._send(cid, data)]
+            self.replied = not lost
+            self.triggered = self.nodes if not lost else [
+                n for g, _, m in self._groups.groups if g not in lost for n in self._groups.members(g)]
         else:
             self.replied = self.send_period(k, setpoints, counts=counts)
         if not self.replied:
+            # the nodes whose trigger was lost hold their last torque (a drive's latched command);
+            # the others answer k and are waited for, so no group is given k-1's torque for k
+            waited = self.triggered
             self.poll_torques(k)
-            return [self.tau_held[n] for n in self.nodes]
+            if not waited:
+                return [self.tau_held[n] for n in self.nodes]
+        else:
+            waited = self.nodes
         tau: dict[int, int] = {}
         # The clock is read only once a frame other than TORQUE arrived (a clock reading is a
         # ~30 us system call inside UML): until then each wait is timeout_s; from then on one
@@ -257,7 +269,7 @@ class BusMaster:
         tq_id, i_tau, i_k = self._tq_id, self._i_tau, self._i_k
         recv, recv_many = self.bus.recv, getattr(self.bus, "recv_many", None)
         batch = 2 * len(self.nodes) + 4
-        while len(tau) < len(self.nodes):
+        while len(tau) < len(waited):
             wait = timeout_s if deadline is None else max(deadline - time.monotonic(), 0.0)
             if recv_many is not None:
                 frames = recv_many(batch, wait)
@@ -266,7 +278,7 @@ class BusMaster:
                 frames = () if r is None else (r,)
             if not frames:
                 raise TimeoutError(f"cycle {k}: no TORQUE from node(s) "
-                                   f"{sorted(set(self.nodes) - set(tau))} within {timeout_s} s")
+                                   f"{sorted(set(waited) - set(tau))} within {timeout_s} s")
             for cid, data in frames:
                 n = tq_id.get(cid)
                 if n is None:
@@ -284,7 +296,7 @@ class BusMaster:
                     tau[n] = raw[i_tau]
                     self.last_torque[n] = raw
                     self.tau_held[n] = raw[i_tau]
-        return [tau[n] for n in self.nodes]
+        return [tau[n] if n in tau else self.tau_held[n] for n in self.nodes]
 
     def send_nmt(self, command: int, node: int = 0) -> None:
         """An NMT command on the master's own transport (a paced run's STOP, sent while the stream
@@ -331,6 +343,7 @@ class _GroupFrames:
             sp = tuple(field(f"{name}_{slot}") for name in ("pos_ref_rad", "vel_ref_rad_s", "tau_ff_nm", "mode"))
             members.setdefault(g, []).append((i, 1 << (slot - 1), field(f"enc_count_{slot}"), sp))
         self.groups = [(g, wire.can_id(wire.Cycle, g), m) for g, m in members.items()]
+        self._members = {g: [nodes[i] for i, *_ in m] for g, m in members.items()}
 
     def packed(self, k: int, c: int, counts: Sequence[int],
                setpoints: Sequence[Sequence[int]] | None) -> list[tuple[int, int, bytes]]:
@@ -357,6 +370,10 @@ class _GroupFrames:
             data = (word | (ev << self.s_ev) | (spv << self.s_spv)).to_bytes(self.length, "little")
             out.append((g, cid, bytes((wire.e2e_crc(cid, data),)) + data[1:]))
         return out
+
+    def members(self, g: int) -> list[int]:
+        """The nodes of group g."""
+        return self._members[g]
 
     def frames(self, k: int, c: int, counts: Sequence[int],
                setpoints: Sequence[Sequence[int]] | None, sync: bool
