@@ -12,6 +12,7 @@ import numpy as np
 
 from host.canbus import busload
 from host.control import fw
+from host.dashboard import bench as dashboard_bench
 from host.hil import rig
 from host.pil import run as pil_run
 from host.study import fixed_vs_float
@@ -161,6 +162,14 @@ def bench_drive(out: Path) -> dict:
     return rig.bench_on_bus("host.drive.bus_bench", out / "drive.json", 1800.0)
 
 
+def bench_dashboard(out: Path) -> dict:
+    """out/bench/dashboard.json: the lockstep HIL's rate with the dashboard's page open against
+    without (host/dashboard/bench.py)."""
+    res = dashboard_bench.measure(out / "dashboard.json")
+    return {k: res[k] for k in ("ratio_with_page_open", "ratio_spread", "ratio_target")} | {
+        "written": str(out / "dashboard.json")}
+
+
 def bench_sweep(out: Path) -> dict:
     return sweep_bench.run(out)
 
@@ -169,7 +178,8 @@ def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
                      ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("sweep", bench_sweep),
-                     ("canlayout", bench_canlayout), ("hil", bench_hil), ("drive", bench_drive)):
+                     ("canlayout", bench_canlayout), ("hil", bench_hil), ("drive", bench_drive),
+                     ("dashboard", bench_dashboard)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

@@ -18,7 +18,7 @@ from host.loop.runs import feedforward_for, load_setup
 
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 # what needs the bus or the emulator: counted apart in the summary
-NEEDS_BUS_OR_QEMU = ("hil", "pil", "uml", "on_bus", "via_bus")
+NEEDS_BUS_OR_QEMU = ("hil", "pil", "uml", "on_bus", "via_bus", "browser")
 
 
 @pytest.fixture(scope="session")
@@ -69,7 +69,7 @@ class NothingPassesBySkipping:
     def pytest_terminal_summary(self, terminalreporter) -> None:
         b = self.bus_or_qemu
         terminalreporter.write_line(
-            f"tests that need the CAN bus or QEMU (markers {', '.join(NEEDS_BUS_OR_QEMU)}): "
+            f"tests that need the CAN bus, QEMU or a browser (markers {', '.join(NEEDS_BUS_OR_QEMU)}): "
             f"{b['passed']} passed, {b['failed']} failed, {b['skipped']} skipped")
         if self.skipped:
             terminalreporter.write_line(f"FAILED: {len(self.skipped)} test(s) skipped; this suite skips nothing "

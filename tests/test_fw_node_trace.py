@@ -1,5 +1,5 @@
-"""TRACE on request (parameter trace_period_periods, issue 20): a drive streams the count it read and
-the torque it commanded, step by step, on the control bus, so that an experiment records a joint
+"""TRACE on request (parameter trace_period_periods, issue 20): a drive streams the count it read,
+the torque it commanded and the step's torsion estimate and observer torque, step by step, on the control bus, so that an experiment records a joint
 from what a robot's bus carries instead of from the plant's harness. Off by default; taken at START;
 never in FAULT; the same frames whether the encoder is on the board or on the bus."""
 from __future__ import annotations
@@ -55,6 +55,24 @@ def test_every_step_is_traced_with_the_count_it_read_and_the_torque_it_commanded
         assert trace["tau_cmd_nm"] == tau_cmd          # the same Q16 the power stage got
     if board is not None:
         assert [t for _, t in board.torques[-300:]] == [s[2] for s in steps]
+
+
+def test_the_trace_carries_the_steps_torsion_observer_torque_and_reference():
+    """The link angle theta - Delta~ of one step and its error need all of that step: TRACE's
+    torsion and observer torque are TORQUE's of the same step (layout 1, where TORQUE carries
+    them), bit for bit, and its reference is the SETPOINT's the step ran on."""
+    n = Node()
+    n.started(n.block(trace_period_periods=1))
+    moved = 0
+    for k in range(300):
+        count, pos, vel, tau, mode = motion(k)
+        sent = n.cycle(k, count, pos, vel, tau, mode)
+        trace, torque = only(sent, "TRACE")[0], only(sent, "TORQUE")[0]
+        assert trace["torsion_est_deg"] == torque["torsion_est_deg"], k
+        assert trace["tau_obs_nm"] == torque["tau_obs_nm"], k
+        assert trace["pos_ref_rad"] == round(pos * 2**24) / 2**24, k    # the step's reference, Q24
+        moved += trace["torsion_est_deg"] != 0.0
+    assert moved > 100                                 # the estimate moved: not zeros compared
 
 
 def test_a_trace_period_of_n_sends_every_nth_step():

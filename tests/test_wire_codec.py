@@ -70,10 +70,13 @@ VECTORS = [
     # -4096 (Q13, i24 LE from bit 144) and torsion 0.25 deg = 2^18 (Q20, i24 LE from bit 168)
     (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, 1200, 1, tau_obs_nm=-0.5, torsion_est_deg=0.25), 1, 0x501,
      "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "00f0ff" "000004"),
-    # TRACE node 2 (id 0x682, 12 bytes): counter 3, k 0x1234 (u16 LE from bit 16), count -2 (i32 LE
-    # from bit 32), tau_cmd -1 Nm = -2^16 (Q16, i32 LE from bit 64)
-    (wire.Trace(enc_count=-2, tau_cmd_nm=-1.0, cycle_index_lo=0x1234, e2e_counter=3), 2, 0x682,
-     "03" "3412" "feffffff" "0000ffff"),
+    # TRACE node 2 (id 0x682, 24 bytes): counter 3, k 0x1234 (u16 LE from bit 16), count -2 (i32 LE
+    # from bit 32), tau_cmd -1 Nm = -2^16 (Q16, i32 LE from bit 64), torsion 0.25 deg = 2^18 (Q20,
+    # i24 LE from bit 96), tau_obs -0.5 Nm = -4096 (Q13, i24 LE from bit 120), pos_ref -0.5 rad =
+    # -2^23 (Q24, i28 LE from bit 144: 0xF800000), 2 bytes of padding
+    (wire.Trace(enc_count=-2, tau_cmd_nm=-1.0, cycle_index_lo=0x1234, e2e_counter=3, torsion_est_deg=0.25,
+                tau_obs_nm=-0.5, pos_ref_rad=-0.5), 2, 0x682,
+     "03" "3412" "feffffff" "0000ffff" "000004" "00f0ff" "0000800f" "0000"),
 ]
 CYCLIC = {Sync, Encoder, Setpoint, Torque, Telemetry, Heartbeat, Emcy,
           wire.Cycle, wire.TorqueSlim, wire.TelemetryStep, wire.Trace}      # the E2E-protected

@@ -21,11 +21,12 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 6            /* 2: limits and watchdog fields appended (issue 5);
+#define JFW_API_VERSION 7            /* 2: limits and watchdog fields appended (issue 5);
                                         3: e2e_policy appended, watchdog defaults (issue 9);
                                         4: jfw_outputs_t.vs_iterations appended (issue 12);
                                         5: mode PD_VS_DOB, parameters dob_l_per_s, dob_bw_rad_s (issue 11);
-                                        6: parameter trace_period_periods appended (issue 20) */
+                                        6: parameter trace_period_periods appended (issue 20);
+                                        7: TRACE carries the step's torsion and observer torque (issue 22) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
 #define JFW_VS_MAX_ITER 40           /* the virtual sensor's cap on Newton/bisection iterations per

@@ -274,14 +274,21 @@ static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_
 }
 
 /* TRACE (issue 20): what an experiment records from the control bus, the count the step read
- * (on the board or from the bus) and the command the power stage got, paired by k. */
-static void send_trace(jfw_node_t *node, int32_t enc_count, int32_t tau_cmd_q16, uint32_t k)
+ * (on the board or from the bus) and the command the power stage got, paired by k; and the
+ * step's torsion estimate, observer torque and reference (issue 22), so that the link angle
+ * theta - Delta~ and its error are known at the step from this frame alone: a live view reads no
+ * TELEMETRY_STEP of another step and not the master's CYCLE at 1 kHz. */
+static void send_trace(jfw_node_t *node, int32_t enc_count, const jfw_outputs_t *out, uint32_t k)
 {
     struct fj_can_trace_t m = {
         .e2e_counter = node->ctr_trace,
         .cycle_index_lo = (uint16_t)(k & 0xFFFFu),
         .enc_count = enc_count,
-        .tau_cmd_nm = tau_cmd_q16,
+        .tau_cmd_nm = out->tau_cmd_q16,
+        .torsion_est_deg = torsion_wire(out->torsion_q28),
+        .tau_obs_nm = tau_obs_wire(out->tau_obs_q16),
+        .pos_ref_rad = clamp_i32(node->in.pos_ref_q24, FJ_DBC_TRACE_POS_REF_RAD_RAW_MIN,
+                                 FJ_DBC_TRACE_POS_REF_RAD_RAW_MAX),
     };
     uint8_t b[FJ_CAN_TRACE_LENGTH];
     send_protected(node, FJ_CAN_TRACE_FRAME_ID, b, fj_can_trace_pack(b, &m, sizeof b), &node->ctr_trace);
@@ -349,7 +356,7 @@ void node_control_step(jfw_node_t *node, uint32_t k)
     send_torque(node, &out, k);
     if (node->trace_period != 0u && jfw_node_state(node) == JFW_NODE_OPERATIONAL &&
         k % node->trace_period == 0u) {
-        send_trace(node, node->in.enc_count, out.tau_cmd_q16, k);
+        send_trace(node, node->in.enc_count, &out, k);
     }
 }
 

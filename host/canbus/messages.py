@@ -171,14 +171,18 @@ class TelemetryStep(Telemetry):
 
 @dataclasses.dataclass(frozen=True)
 class Trace:
-    """On request (parameter trace_period_periods, issue 20): step cycle_index_lo's encoder count
-    and torque command, what an experiment records from the control bus in either layout."""
+    """On request (parameter trace_period_periods, issue 20): step cycle_index_lo's encoder count,
+    torque command, torsion estimate, observer torque and reference, what an experiment or a live view records
+    from the control bus in either layout."""
     DBC_NAME: ClassVar[str] = "TRACE"
     PER_NODE: ClassVar[bool] = True
     enc_count: int
     tau_cmd_nm: float
     cycle_index_lo: int
     e2e_counter: int = 0
+    torsion_est_deg: float = 0.0       # the step's virtual-sensor torsion (issue 22)
+    tau_obs_nm: float = 0.0            # the step's observer torque
+    pos_ref_rad: float = 0.0           # the reference the step ran on
 
 
 WireMessage = Union[Nmt, Sync, Emcy, Encoder, Setpoint, Torque, Telemetry, ParamRequest,

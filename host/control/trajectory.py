@@ -125,6 +125,63 @@ class Trajectory:
         return t, self.derivatives(t)
 
 
+@dataclass(frozen=True)
+class SineParams:
+    """q_r = start + amplitude (1 - cos(2 pi f t)) / 2 per joint over `periods` whole periods."""
+    start_deg: tuple[float, ...]
+    amplitude_deg: float = 10.0
+    frequency_hz: float = 0.5
+    periods: int = 2
+
+    def __post_init__(self) -> None:
+        if not (self.frequency_hz > 0 and self.periods >= 1 and math.isfinite(self.amplitude_deg)):
+            raise ConfigError(f"sine trajectory: need frequency_hz > 0, periods >= 1, a finite amplitude (got {self})")
+
+    @property
+    def t_end_s(self) -> float:
+        return self.periods / self.frequency_hz
+
+
+class SineTrajectory:
+    """A raised cosine about the start pose: at rest at t = 0 and at every whole period, so run in a
+    loop it is smooth from one pass to the next (C^inf); only the first start from rest steps the
+    acceleration, by amplitude (2 pi f)^2 / 2 (0.86 rad/s^2 at the defaults). The interface of
+    Trajectory (p.start_deg, t_end_s, derivatives, sample): what compute_feedforward needs."""
+
+    def __init__(self, params: SineParams) -> None:
+        self.p = params
+        self._q0 = np.radians(np.asarray(params.start_deg, dtype=float))
+
+    @property
+    def t_end_s(self) -> float:
+        return self.p.t_end_s
+
+    def derivatives(self, t_s: np.ndarray | float, order: int = 4) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        w = 2.0 * math.pi * self.p.frequency_hz
+        a = math.radians(self.p.amplitude_deg) / 2.0
+        out = np.zeros((order + 1, t.size, self._q0.size))
+        out[0] = self._q0 + a
+        for k in range(order + 1):
+            # d^k/dt^k of -a cos(w t) = -a w^k cos(w t + k pi / 2)
+            out[k] += (-a * w**k * np.cos(w * t + k * math.pi / 2))[:, None]
+        return out
+
+    def sample(self, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
+        n = int(round(self.t_end_s / ts_s)) + 1
+        t = np.arange(n) * ts_s
+        return t, self.derivatives(t)
+
+
+def step_params(start_deg: tuple[float, ...], step_deg: float = 10.0) -> TrajectoryParams:
+    """A step of `step_deg` on every joint from the start pose and back: Fig. 6's C^4 shape with a
+    0.4 s rise, held 1.1 s, 0.4 s back, 1.1 s at rest (3 s). A 0.2 s rise needs 448 N m of
+    feed-forward on the paper arm's joint 1, beyond the wire's 400 (SETPOINT.tau_ff_nm); 0.4 s, 122."""
+    return TrajectoryParams(start_deg=tuple(start_deg), via_deg=tuple(v + step_deg for v in start_deg),
+                            t_rise_start_s=0.0, t_rise_end_s=0.4, t_hold_end_s=1.5, t_return_end_s=1.9,
+                            t_end_s=3.0)
+
+
 def cartesian_xz(q_rad: np.ndarray, link_length_m: float) -> tuple[np.ndarray, np.ndarray]:
     """End-effector position, eqs. (28)-(29)."""
     q1, q2 = q_rad[..., 0], q_rad[..., 1]

@@ -16,6 +16,8 @@ faster than the drives' period. It learns the drives' states from their HEARTBEA
 """
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,19 +29,63 @@ import numpy as np
 
 from host.canbus.transport import PythonCanTransport, RawCanBus
 from host.canbus.wire import DriverState
+from host.control.feedforward import FeedForward, compute_feedforward
+from host.control.fw import FixedJointController
+from host.control.trajectory import SineParams, SineTrajectory, Trajectory, step_params
+from host.errors import ConfigError
 from host.drive.simdrives import SimDrives
 from host.hil.io_link import IOLinkTimeout, SocketIoLink
 from host.hil.master import BusMaster
 from host.hil.procs import ProcessGroup
 from host.hil.rig import start_drivers
-from host.hil.session import default_plant_factory, nodes_for, quantized_setpoints, raw_setpoints, warm_plant
-from host.loop.closed_loop import setpoints_for
-from host.loop.runs import feedforward_for, load_setup
+from host.hil.session import (default_plant_factory, in_process_reference, nodes_for, quantized_setpoints,
+                              raw_setpoints, warm_plant)
+from host.loop.closed_loop import Setpoints, setpoints_for
+from host.loop.runs import StudySetup, load_setup
 
-SIM_LIMITS = {"trace_period_periods": 0}
 CONFIG = "II.FF+PD+VS"        # the setpoints the master sends (the paper's Control II)
+TRAJECTORIES = ("paper", "step", "sine")   # what the master can run (trajectory_for)
 BOARD_HISTORY = 8             # cycles an in-process board keeps the plant's counts of
 STEP_TIMEOUT_S = 0.2          # lockstep: how long the plant waits for a drive's step
+HB_STALE_S = 0.35             # a drive's HEARTBEAT (10 Hz) older than this: the drive is lost
+
+
+def sim_limits(trace_period_periods: int = 0) -> dict[str, int]:
+    """The limit fields the sim's drives are booted with: TRACE every n-th step (0: off)."""
+    return {"trace_period_periods": int(trace_period_periods)}
+
+
+def trajectory_for(name: str, setup: StudySetup):
+    """The link trajectory `name` of TRAJECTORIES for the robot: its own (Fig. 6's for the paper's
+    arm), a 10 deg step of every joint from its start pose and back, or a raised cosine of 10 deg
+    at 0.5 Hz about it. ConfigError naming the choices for another name."""
+    start = tuple(setup.traj.p.start_deg)
+    if name == "paper":
+        return setup.traj
+    if name == "step":
+        return Trajectory(step_params(start))
+    if name == "sine":
+        return SineTrajectory(SineParams(start))
+    raise ConfigError(f"trajectory {name!r}: choose one of {', '.join(TRAJECTORIES)}")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A trajectory's setpoints on the wire and its feed-forward."""
+    name: str
+    ff: FeedForward
+    sp: Setpoints
+    raw: np.ndarray                    # [N, joints, 4] (host.hil.session.raw_setpoints)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The in-process loop's run of a plan from rest at its start pose: what the bus should show."""
+    name: str
+    t_s: np.ndarray
+    q_rad: np.ndarray                  # [N, joints], the plant's link angles
+    q_ref_rad: np.ndarray
+    tau_cmd_nm: np.ndarray
 
 
 class Drives(Protocol):
@@ -48,6 +94,8 @@ class Drives(Protocol):
     def publish(self, k: int, counts: Sequence[int]) -> None: ...
 
     def torques_q16(self, k: int, nodes: Sequence[int], timeout_s: float) -> list[int] | None: ...   # None: a step missing
+
+    def unplug(self, node: int, unplugged: bool) -> None: ...   # the drive's CAN cable pulled (or back)
 
     def close(self) -> None: ...
 
@@ -74,10 +122,10 @@ class _Board:
 class InProcessDrives:
     """The firmware's node layer per joint on `bus` (host/drive/simdrives.py), boards in memory."""
 
-    def __init__(self, bus: can.BusABC, nodes: Sequence[int], joints) -> None:
+    def __init__(self, bus: can.BusABC, nodes: Sequence[int], joints, limits: dict[str, int]) -> None:
         self.nodes = tuple(nodes)
         self.boards = {n: _Board() for n in self.nodes}
-        self.sim = SimDrives(bus, self.nodes, params=joints, limits=SIM_LIMITS, grouped=True,
+        self.sim = SimDrives(bus, self.nodes, params=joints, limits=limits, grouped=True,
                              boards=lambda n: self.boards[n])
 
     def publish(self, k: int, counts: Sequence[int]) -> None:
@@ -96,6 +144,9 @@ class InProcessDrives:
             time.sleep(0.0002)
         return [self.boards[n].torque_q16 for n in nodes]
 
+    def unplug(self, node: int, unplugged: bool) -> None:
+        self.sim.silence(node, unplugged)
+
     def close(self) -> None:
         self.sim.close()
 
@@ -104,12 +155,13 @@ class JointFwDrives:
     """One joint_fw process per joint on the control bus `iface`, each reading its encoder and
     driving its torque over the plant I/O link on `io_iface` (host/hil/io_link.py), as `make hil`."""
 
-    def __init__(self, iface: str, io_iface: str, nodes: Sequence[int], joints, folder: Path) -> None:
+    def __init__(self, iface: str, io_iface: str, nodes: Sequence[int], joints, folder: Path,
+                 limits: dict[str, int]) -> None:
         self.nodes = tuple(nodes)
         self.pg = ProcessGroup()
         self.pg.__enter__()
         try:
-            start_drivers(self.pg, iface, folder, joints, "lockstep", SIM_LIMITS, nodes=self.nodes, grouped=True,
+            self.children = start_drivers(self.pg, iface, folder, joints, "lockstep", limits, nodes=self.nodes, grouped=True,
                           io_iface=io_iface)
             self.link = SocketIoLink(io_iface, self.nodes)
         except BaseException:
@@ -119,6 +171,10 @@ class JointFwDrives:
     def publish(self, k: int, counts: Sequence[int]) -> None:
         self.pg.check_alive()
         self.link.publish(k, dict(zip(self.nodes, (int(c) for c in counts))))
+
+    def unplug(self, node: int, unplugged: bool) -> None:
+        """The process stopped (SIGSTOP) or continued: silent on both buses, as a pulled cable."""
+        os.kill(self.children[node].pid, signal.SIGSTOP if unplugged else signal.SIGCONT)
 
     def torques_q16(self, k: int, nodes: Sequence[int], timeout_s: float) -> list[int] | None:
         try:
@@ -144,20 +200,28 @@ class SimStats:
 
 class SimRobot:
     """The robot `robot` (a shipped name or a robot.toml): `drives` built by `make_drives(nodes,
-    joints)`, the bus master on `open_master(nodes)` (a Transport on the control bus)."""
+    joints)`, the bus master on `open_master(nodes)` (a Transport on the control bus).
+    `trajectory`: the one of TRAJECTORIES run in a loop while every drive runs (None: the pose
+    held); select() changes it at the next pass."""
 
-    def __init__(self, robot: str | None, make_drives, open_master, trajectory: bool = False) -> None:
+    def __init__(self, robot: str | None, make_drives, open_master, trajectory: str | None = None) -> None:
         self.setup = load_setup(robot=robot)
         self.nodes = nodes_for(len(self.setup.joints))
-        ff = feedforward_for(self.setup)
-        self.raw = raw_setpoints(quantized_setpoints(setpoints_for(CONFIG, ff)))
+        self._plans: dict[str, Plan] = {}
+        self._predictions: dict[str, Prediction] = {}
+        self._lock = threading.Lock()
+        self.plan = self.plan_for(trajectory or "paper")
         make_plant = default_plant_factory(self.setup)
         warm_plant(self.setup, make_plant)
-        self.plant = make_plant(ff.q_r[0])
+        self.plant = make_plant(self.plan.ff.q_r[0])
         self.ts = self.setup.ts_s
         self.master = BusMaster(open_master(self.nodes), self.nodes, grouped=True)
         self.drives: Drives = make_drives(self.nodes, self.setup.joints)
-        self.trajectory = trajectory       # run the trajectory (in a loop) while all drives run
+        self.trajectory = trajectory       # run (in a loop) while all drives run; None: hold
+        self._next: str | None = trajectory
+        self.pass_k0 = -1                  # the cycle index the current pass began at (-1: none yet)
+        self.cycle_paused = False          # the master sends no CYCLE (a dead master, for a watchdog)
+        self.unplugged: set[int] = set()   # drives off the bus (unplug)
         self.stats = SimStats()
         self._stop = threading.Event()
         self._i = 0                        # the trajectory's sample
@@ -165,21 +229,83 @@ class SimRobot:
 
     @classmethod
     def in_process(cls, robot: str | None, bus_drives: can.BusABC, bus_master: can.BusABC,
-                   trajectory: bool = False) -> "SimRobot":
-        return cls(robot, lambda nodes, joints: InProcessDrives(bus_drives, nodes, joints),
+                   trajectory: str | None = None, trace_period_periods: int = 0) -> "SimRobot":
+        limits = sim_limits(trace_period_periods)
+        return cls(robot, lambda nodes, joints: InProcessDrives(bus_drives, nodes, joints, limits),
                    lambda nodes: PythonCanTransport(bus_master), trajectory)
 
     @classmethod
     def joint_fw(cls, robot: str | None, iface: str, io_iface: str, folder: Path,
-                 trajectory: bool = False) -> "SimRobot":
-        return cls(robot, lambda nodes, joints: JointFwDrives(iface, io_iface, nodes, joints, folder),
+                 trajectory: str | None = None, trace_period_periods: int = 0) -> "SimRobot":
+        limits = sim_limits(trace_period_periods)
+        return cls(robot, lambda nodes, joints: JointFwDrives(iface, io_iface, nodes, joints, folder, limits),
                    lambda nodes: RawCanBus(iface, BusMaster.rx_ids(nodes, grouped=True)), trajectory)
+
+    def plan_for(self, name: str) -> Plan:
+        """The setpoints of trajectory `name` for this robot (computed once)."""
+        with self._lock:
+            if name not in self._plans:
+                ff = compute_feedforward(trajectory_for(name, self.setup), self.setup.robot, self.setup.joints,
+                                         self.setup.ts_s)
+                sp = quantized_setpoints(setpoints_for(CONFIG, ff))
+                self._plans[name] = Plan(name, ff, sp, raw_setpoints(sp))
+            return self._plans[name]
+
+    def prediction(self, name: str) -> Prediction:
+        """Trajectory `name` run by the in-process loop (the fixed-point core per joint on the same
+        plant) from rest at its start pose: bit for bit what the drives do on a first pass from rest."""
+        plan = self.plan_for(name)
+        with self._lock:
+            got = self._predictions.get(name)
+        if got is None:
+            r = in_process_reference(CONFIG, plan.ff, self.setup, plan.sp, FixedJointController)
+            got = Prediction(name, r.t_s, r.q_rad, plan.ff.q_r, r.tau_cmd_nm)
+            with self._lock:
+                self._predictions[name] = got
+        return got
+
+    def select(self, name: str | None) -> None:
+        """Run trajectory `name` from its next pass on (None: hold the start pose); ConfigError for
+        an unknown name. A pass under way finishes first: every trajectory starts and ends at the
+        robot's start pose at rest, the one sample a reference may be held at while the arm moves
+        (a held sample mid-pass has a velocity and an acceleration's feed-forward: the arm left it
+        at 40 deg of error)."""
+        if name is not None:
+            self.plan_for(name)
+        with self._lock:
+            self._next = name
+            if self._i == 0:
+                self.trajectory = name
+                if name is not None:
+                    self.plan = self._plans[name]
+
+    def unplug(self, node: int, unplugged: bool = True) -> None:
+        """Drive `node` off the bus (or back): it neither receives nor sends, as with its cable pulled;
+        the others go on. ConfigError for a node the robot does not have."""
+        if node not in self.nodes:
+            raise ConfigError(f"node {node}: the robot's drives are {', '.join(map(str, self.nodes))}")
+        self.drives.unplug(node, unplugged)
+        self.unplugged = {n for n in self.unplugged if n != node} | ({node} if unplugged else set())
+
+    def pause_cycle(self, paused: bool = True) -> None:
+        """Stop (or resume) the master's CYCLE, as a master that died: the drives' SYNC watchdog
+        trips after its timeout (310); the arm is held meanwhile."""
+        self.cycle_paused = paused
+
+    def pass_info(self) -> tuple[str | None, int]:
+        """(the trajectory running, the cycle index its current pass began at; -1 before the first)."""
+        with self._lock:
+            return self.trajectory, self.pass_k0
 
     def states(self) -> dict[int, int | None]:
         return {n: self.master.hb_state.get(n) for n in self.nodes}
 
     def operational(self) -> list[int]:
-        return [n for n, s in self.states().items() if s == int(DriverState.OPERATIONAL)]
+        """The drives whose last HEARTBEAT (within HB_STALE_S) says OPERATIONAL: a drive silent for
+        longer is not waited for, as a master drops a drive whose heartbeat it lost."""
+        now = time.monotonic()
+        return [n for n, s in self.states().items() if s == int(DriverState.OPERATIONAL)
+                and now - self.master.hb_time.get(n, now) <= HB_STALE_S]
 
     def run(self, seconds: float | None = None, progress=None) -> SimStats:
         """Until stop() or `seconds`: each period the plant's counts on the boards, the master's
@@ -192,15 +318,22 @@ class SimRobot:
         last_report = t0
         while not self._stop.is_set() and (seconds is None or time.monotonic() - t0 < seconds):
             self.drives.publish(k, self.plant.encoder_counts())
-            stepping = self.operational()
+            stepping = [] if self.cycle_paused else self.operational()
             moving = len(stepping) == len(self.nodes)
-            if moving and self.trajectory:
-                self._i += 1
-                if self._i >= self.raw.shape[0]:
-                    self._i, self.stats.trajectory_runs = 0, self.stats.trajectory_runs + 1
+            if moving and self.trajectory is not None:
+                with self._lock:
+                    if self._i == 0:
+                        self.pass_k0 = k
+                    self._i += 1
+                    if self._i >= self.plan.raw.shape[0]:
+                        self._i, self.stats.trajectory_runs = 0, self.stats.trajectory_runs + 1
+                        self.trajectory = self._next          # a selected trajectory from its pass on
+                        if self._next is not None:
+                            self.plan = self._plans[self._next]
             # held (a drive not running), the reference stays where the held arm is: a restart goes
             # on from there, not from the trajectory's start
-            self.master.send_period(k, [tuple(int(v) for v in row) for row in self.raw[self._i]], sync=True)
+            if not self.cycle_paused:
+                self.master.send_period(k, [tuple(int(v) for v in row) for row in self.plan.raw[self._i]], sync=True)
             if stepping:
                 tau = self.drives.torques_q16(k, stepping, STEP_TIMEOUT_S)
                 if tau is None:

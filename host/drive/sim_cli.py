@@ -18,7 +18,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 
 from host.drive.cli import open_bus
 from host.drive.errors import BusOpenError
-from host.drive.sim import SimRobot
+from host.drive.sim import TRAJECTORIES, SimRobot
 from host.hil.bus import iface_exists
 from host.paths import JOINT_FW
 from sim_plant.robot import shipped_robots
@@ -31,7 +31,8 @@ def default_interface() -> tuple[str, str]:
     return "udp_multicast", UdpMulticastBus.DEFAULT_GROUP_IPv4
 
 
-def _robot(args, interface: str, channel: str, folder: Path) -> SimRobot:
+def robot_for(args, interface: str, channel: str, folder: Path) -> SimRobot:
+    """The simulated robot of `args` (robot, io_iface, trajectory, trace_period) on the bus."""
     if interface == "socketcan":
         if not iface_exists(channel):
             raise BusOpenError(f"cannot open socketcan channel {channel!r}: no such interface (`ip link show`); "
@@ -41,9 +42,21 @@ def _robot(args, interface: str, channel: str, folder: Path) -> SimRobot:
                                f"sudo ip link add dev {args.io_iface} type vcan && sudo ip link set up {args.io_iface}")
         if not JOINT_FW.exists():
             raise BusOpenError(f"{JOINT_FW} is missing: run `make` first")
-        return SimRobot.joint_fw(args.robot, channel, args.io_iface, folder, trajectory=args.trajectory)
+        return SimRobot.joint_fw(args.robot, channel, args.io_iface, folder, trajectory=args.trajectory,
+                                 trace_period_periods=args.trace_period)
     master_bus = open_bus(interface, channel)
-    return SimRobot.in_process(args.robot, open_bus(interface, channel), master_bus, trajectory=args.trajectory)
+    try:
+        drives_bus = open_bus(interface, channel)
+    except BaseException:
+        master_bus.shutdown()
+        raise
+    try:
+        return SimRobot.in_process(args.robot, drives_bus, master_bus, trajectory=args.trajectory,
+                                   trace_period_periods=args.trace_period)
+    except BaseException:        # a robot that does not load: its buses closed, the error said once
+        drives_bus.shutdown()
+        master_bus.shutdown()
+        raise
 
 
 def main(args: argparse.Namespace) -> int:
@@ -53,10 +66,11 @@ def main(args: argparse.Namespace) -> int:
         channel = "vcan0" if interface == "socketcan" else UdpMulticastBus.DEFAULT_GROUP_IPv4
     channel = args.channel or channel
     with tempfile.TemporaryDirectory(prefix="flexjoint-sim-") as tmp:
-        robot = _robot(args, interface, channel, Path(tmp))
+        robot = robot_for(args, interface, channel, Path(tmp))
         kind = (f"one joint_fw per joint, their boards on {args.io_iface}" if interface == "socketcan"
                 else "the firmware's node layer in this process")
-        what = "running Control II's trajectory in a loop" if args.trajectory else "holding the pose"
+        what = (f"running the {args.trajectory} trajectory (Control II's setpoints) in a loop" if args.trajectory
+                else "holding the pose")
         print(f"flexjoint sim: {robot.setup.robot.name} ({len(robot.nodes)} joints: "
               f"{', '.join(robot.setup.robot.joint_names)}), drives {', '.join(map(str, robot.nodes))} on "
               f"{interface} {channel} ({kind}), layout 2, the bus master at {1 / robot.setup.ts_s:.0f} Hz, "
@@ -89,8 +103,12 @@ def add_parser(sub) -> None:
                    help="its channel (default: vcan0; udp_multicast: python-can's group, or GROUP:PORT)")
     p.add_argument("--io-iface", default=os.environ.get("FLEXJOINT_IO_IFACE", "vcan1"),
                    help="socketcan: the drives' plant I/O link (default: %(default)s)")
-    p.add_argument("--trajectory", action="store_true",
-                   help="run the paper's trajectory (Control II's setpoints) in a loop while the drives run")
+    p.add_argument("--trajectory", nargs="?", const="paper", default=None, choices=TRAJECTORIES,
+                   help="run a trajectory (Control II's setpoints) in a loop while the drives run: the robot's own "
+                        "(paper, the default of a bare --trajectory), a 10 deg step, a 10 deg sine at 0.5 Hz")
+    p.add_argument("--trace-period", type=int, default=0, metavar="N",
+                   help="the drives stream TRACE (count and torque) every N-th step, parameter "
+                        "trace_period_periods (default 0: off; the dashboard plots positions from it)")
     p.add_argument("--seconds", type=float, default=None, help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true", help="no status line every 5 s")
     p.set_defaults(fn=main)

@@ -162,6 +162,7 @@ def run_on_bus(
     mem: str = "1G",
     prepare: Sequence[str] | None = None,
     io_iface: str | None = None,
+    host_net: "HostNet | None" = None,
 ) -> BusRun:
     """Run `argv` where `iface` (and `io_iface`, a second bus: the drives' plant I/O link, when
     given) is a CAN interface and return its exit status.
@@ -169,7 +170,10 @@ def run_on_bus(
     `prepare`: a command run on this host first, in the environment `argv` will have on the bus
     (for UML: its CPU feature settings, so numba's cache key matches), e.g. to compile what `argv`
     would otherwise compile inside UML, with a timeout of its own (timeout_s); when it fails, its
-    exit status is the run's, `prepared` is False and `argv` does not run. The output of both goes
+    exit status is the run's, `prepared` is False and `argv` does not run. `host_net`: inside UML,
+    an Ethernet link to this host (a tap device, made and removed here), so that a server on the
+    bus's side is reached from this host (a browser on the dashboard); elsewhere the command runs
+    on this host and needs none. The output of both goes
     to `out` (default: this process's stdout) as it is produced. Raises BusUnavailable when no
     bus can be had, UmlFailed when UML breaks before the command ends. A KeyboardInterrupt (Ctrl-C) or any other exception stops everything that was started
     and removes the temporary files before it propagates.
@@ -209,7 +213,7 @@ def run_on_bus(
             raise BusUnavailable(_what_to_do(iface))
         if io_iface and io_iface == iface:
             raise BusUnavailable(f"the plant I/O link must be a bus of its own, not the control bus {iface}")
-        return _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare)
+        return _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare, host_net)
     raise ValueError(f"unknown method {method!r} (auto, existing, kernel, uml)")
 
 
@@ -358,7 +362,29 @@ def _diagnose(saw_map_count: bool) -> str:
             "sysctl -w vm.max_map_count=262144")
 
 
-def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun:
+@dataclasses.dataclass(frozen=True)
+class HostNet:
+    """A point-to-point IPv4 link between this host and a UML guest: the host's end on a tap device,
+    the guest's eth0 (FLEXJOINT_GUEST_ADDR inside). Made for one run, removed after it."""
+    host_addr: str = "10.77.0.1"
+    guest_addr: str = "10.77.0.2"
+    prefix: int = 30
+    routes: tuple[str, ...] = ()      # networks routed over the link on both ends (e.g. a multicast range)
+
+
+def _make_tap(name: str, net: HostNet) -> None:
+    for cmd in (["ip", "tuntap", "add", "dev", name, "mode", "tap"],
+                ["ip", "addr", "add", f"{net.host_addr}/{net.prefix}", "dev", name],
+                ["ip", "link", "set", name, "up"],
+                *(["ip", "route", "add", r, "dev", name] for r in net.routes)):
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            subprocess.run(["ip", "link", "del", name], capture_output=True)
+            raise BusUnavailable(f"cannot make the tap device {name} for UML's link to this host "
+                                 f"({' '.join(cmd)}: {r.stderr.strip()}): it needs root and /dev/net/tun")
+
+
+def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None, host_net: HostNet | None = None) -> BusRun:
     # FLEXJOINT_UML_TMP: where the run's temporary files go (tests point it at their own folder).
     # It must be visible at the same path inside UML, which the hostfs root guarantees.
     root = os.environ.get("FLEXJOINT_UML_TMP") or None
@@ -394,6 +420,12 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun
         "con0=null,fd:1", "con=null", "ssl=null",
         f"flexjoint_run={run_dir}", f"flexjoint_token={token}",
     ]
+    tap = None
+    if host_net is not None:
+        tap = f"fjt{token[:8]}"
+        cmdline += [f"eth0=tuntap,{tap}", f"flexjoint_net={host_net.guest_addr}/{host_net.prefix}"]
+        if host_net.routes:
+            cmdline.append(f"flexjoint_routes={','.join(host_net.routes)}")
     seccomp = _seccomp_fail_xstate_probe() if workaround else None
     libc = ctypes.CDLL(None, use_errno=True)
 
@@ -413,6 +445,8 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun
     uml_tmp = None
     timed_out = False
     try:
+        if tap is not None:
+            _make_tap(tap, host_net)
         # UML's memory file (sparse, unlinked) goes to TMPDIR; tmpfs avoids disk writeback.
         shm = Path("/dev/shm")
         mem_root = root or (shm if shm.is_dir() else None)
@@ -490,6 +524,8 @@ def _run_uml(argv, iface, timeout_s, cwd, env, out, mem, prepare=None) -> BusRun
     finally:
         if proc is not None:
             kill_group(proc)
+        if tap is not None:
+            subprocess.run(["ip", "link", "del", tap], capture_output=True)
         shutil.rmtree(run_dir, ignore_errors=True)
         if uml_tmp is not None:
             shutil.rmtree(uml_tmp, ignore_errors=True)

@@ -109,7 +109,7 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
                setup: StudySetup | None = None, plant_factory: PlantFactory | None = None,
                grouped: bool = False, pingpong: bool = False, robot: str | Path | None = None,
-               io_iface: str | None = None) -> dict:
+               io_iface: str | None = None, limits: Mapping[str, float] | None = None) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
@@ -121,7 +121,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     (q0 -> a plant with session.HilPlant's interface) replace what the files give; the in-process
     reference runs on a plant of the same factory. `io_iface`: the drives read their encoders on
     their boards over the plant I/O link on that interface (host/hil/io_link.py), the control bus
-    carries no count. `grouped`: layout 2
+    carries no count. `limits`: the drives' limit, watchdog and policy fields that differ from
+    their defaults (e.g. trace_period_periods for a live view). `grouped`: layout 2
     of the cyclic wire. `pingpong`: after the runs, the C-to-C round trips on the same
     bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
     if not JOINT_FW.exists():
@@ -142,14 +143,14 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
         logf = open(log, "wb")
         try:
             start_logger(pg, iface, logf)
-            start_drivers(pg, iface, out, setup.joints, mode, nodes=nodes, grouped=grouped, io_iface=io_iface)
+            start_drivers(pg, iface, out, setup.joints, mode, limits, nodes=nodes, grouped=grouped, io_iface=io_iface)
             if io_iface is not None:
                 try:
                     io_link = SocketIoLink(io_iface, nodes)
                 except OSError as e:
                     raise RigError(f"the plant I/O link {io_iface}: {e}") from e
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), nodes, pg.check_alive, progress, mode=mode,
-                                 plant_factory=make_plant, grouped=grouped, io_link=io_link)
+                                 plant_factory=make_plant, grouped=grouped, io_link=io_link, limits=limits)
             n_params = session.configure()
             for config in configs:
                 sp = _setpoints(config, ff, cycles)

@@ -59,6 +59,16 @@ ip link set up "$FLEXJOINT_IFACE" || fail_setup "ip link set up $FLEXJOINT_IFACE
 io="${FLEXJOINT_IO_IFACE:-vcan1}"
 ip link add dev "$io" type vcan || fail_setup "ip link add $io" 22
 ip link set up "$io" || fail_setup "ip link set up $io" 23
+# bus.py's host_net: an Ethernet link to the host (a tap there), e.g. for a browser on a server here
+if [ -n "$flexjoint_net" ]; then
+    ip addr add "$flexjoint_net" dev eth0 || fail_setup "ip addr add $flexjoint_net dev eth0" 25
+    ip link set eth0 up || fail_setup "ip link set eth0 up" 25
+    for r in $(echo "${flexjoint_routes:-}" | tr ',' ' '); do
+        ip route add "$r" dev eth0 || fail_setup "ip route add $r dev eth0" 25
+    done
+    FLEXJOINT_GUEST_ADDR="${flexjoint_net%/*}"
+    export FLEXJOINT_GUEST_ADDR
+fi
 cd "$FLEXJOINT_CWD" || fail_setup "cd $FLEXJOINT_CWD" 24
 
 echo "@@FLEXJOINT-BEGIN $token $(cut -d' ' -f1 /proc/uptime)" > /dev/console

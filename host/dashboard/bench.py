@@ -1,0 +1,205 @@
+"""Does the dashboard disturb the robot? (`make bench`'s dashboard part, issue 22 item 3.)
+
+Inside the bus (User Mode Linux here, with an Ethernet link to this host), the lockstep HIL of
+`make hil` (II.FF+PD+VS, layout 2, the drives on their boards over vcan1) with every drive's TRACE
+every 10th step (what the dashboard plots), three times one after the other: without a dashboard,
+with `flexjoint dashboard` attached to the same bus and its page open in chromium, and without
+again. The figure is the rate with the page open against the mean of the two without (target >=
+0.9). The dashboard and the browser run on this host, as on an operator's PC with a CAN adapter:
+the adapter is host.drive.bridge inside UML (the drives' status frames to the host, a person's
+requests back). A dashboard server inside UML, on the one CPU the plant, the master and the drives
+share, halved the rate (0.48-0.59 measured with the page open; 0.77-0.94 with no page).
+
+    python -m host.dashboard.bench [--out out/bench/dashboard.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from playwright.sync_api import sync_playwright
+
+from host.hil import bus
+from host.hil.rig import run_inside
+from host.paths import REPO
+
+LIMITS = {"trace_period_periods": 10}
+PORT = 5006
+ORDER = ("without", "with", "without", "with", "without")   # the machine's load drifts: alternated, medians
+CHROMIUM = "/usr/bin/chromium"
+WAIT_S = 300.0
+GROUP = "239.77.0.1"          # the host's udp_multicast group, routed over UML's link (HostNet.routes)
+ROUTE = "239.77.0.0/16"
+
+
+def _wait_file(path: Path, timeout_s: float, alive=lambda: True) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        if time.monotonic() > deadline or not alive():
+            raise TimeoutError(f"{path.name} did not appear within {timeout_s:.0f} s")
+        time.sleep(0.1)
+
+
+def inside(run_dir: Path, cycles: int | None, group: str) -> int:
+    """The runs, inside the bus; for the middle one the gateway of the dashboard on the host (the
+    drives' status frames to the host's udp_multicast group over the link). To run_dir/result.json."""
+    iface = os.environ.get("FLEXJOINT_IFACE", "vcan0")
+    io_iface = os.environ.get("FLEXJOINT_IO_IFACE", "vcan1")
+    runs = []
+    for i, label in enumerate(ORDER):
+        gw = None
+        if label == "with":
+            gw = subprocess.Popen([sys.executable, "-m", "host.drive.bridge", "--robot-side", f"socketcan:{iface}",
+                                   "--tool-side", f"udp_multicast:{group}"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            print(gw.stdout.readline().strip(), flush=True)
+            (run_dir / f"ready-{i}").write_text("bridge up\n")
+            _wait_file(run_dir / f"page-open-{i}", WAIT_S, lambda: gw.poll() is None)
+        try:
+            with tempfile.TemporaryDirectory(prefix="flexjoint-dash-bench-") as tmp:
+                m = run_inside(["II.FF+PD+VS"], iface, Path(tmp), compare=False, grouped=True, io_iface=io_iface,
+                               limits=LIMITS, cycles=cycles, progress=lambda s: print(s, flush=True))
+            runs.append({"run": i, "dashboard": label, "cycles_per_s": m["cycles_per_s"],
+                         "frames_per_cycle": m["frames_per_cycle"]})
+            print(f"run {i} ({label} the dashboard): {m['cycles_per_s']:.0f} cycles/s", flush=True)
+        finally:
+            if gw is not None:
+                (run_dir / f"run-done-{i}").write_text("done\n")
+                _wait_file(run_dir / f"page-closed-{i}", 60.0)
+                gw.terminate()
+                try:
+                    print(gw.communicate(timeout=15)[0].strip(), flush=True)
+                except subprocess.TimeoutExpired:
+                    gw.kill()
+    (run_dir / "result.json").write_text(json.dumps(runs))
+    return 0
+
+
+def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -> None:
+    """This host's side: the dashboard, and its page open in chromium while run i runs."""
+    _wait_file(run_dir / f"ready-{i}", WAIT_S, alive)
+    url = start_dashboard()
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, headless=True)
+        try:
+            pg = b.new_page(viewport={"width": 1400, "height": 1400})
+            errors: list[str] = []
+            pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            pg.goto(url)
+            pg.wait_for_function("() => window.Bokeh !== undefined && Bokeh.documents.length > 0", timeout=60_000)
+            # the drives exist only while the run runs (run_inside starts and stops them): the page is
+            # open from before the run's first frame to after its last
+            (run_dir / f"page-open-{i}").write_text("open\n")
+            t0 = time.monotonic()
+            ks, nodes = [], 0
+            while not (run_dir / f"run-done-{i}").exists() and alive():
+                got = pg.evaluate("() => { const d = Bokeh.documents[0]; const s = d.get_model_by_name('trace_1'); "
+                                  "const n = d.get_model_by_name('nodes'); "
+                                  "return [s && s.data.k.length ? s.data.k[s.data.k.length - 1] : -1, n.data.node.length] }")
+                ks.append((time.monotonic() - t0, got[0]))
+                nodes = max(nodes, got[1])
+                time.sleep(0.1)
+            shown = [(t, k) for t, k in ks if k >= 0]
+            # how often the page's newest sample moved while the drives ran: its update rate as seen
+            moves = sum(1 for a, b2 in zip(shown, shown[1:]) if b2[1] != a[1])
+            span = shown[-1][0] - shown[0][0] if len(shown) > 1 else 0.0
+            page_log.update({"page_open_s": time.monotonic() - t0, "polls": len(ks), "drives_shown": nodes,
+                             "trace_k_shown": [shown[0][1], shown[-1][1]] if shown else None,
+                             "newest_sample_moved_per_s": moves / span if span else 0.0,
+                             "console_errors": errors})
+            out = REPO / "out" / "dashboard"
+            out.mkdir(parents=True, exist_ok=True)
+            pg.screenshot(path=str(out / f"attached-to-hil-run{i}.png"), full_page=True)
+        finally:
+            b.close()
+            (run_dir / f"page-closed-{i}").write_text("closed\n")
+
+
+def measure(out_json: Path, cycles: int | None = None) -> dict:
+    run_dir = Path(tempfile.mkdtemp(prefix="dash-bench-", dir=REPO / "out"))
+    page_log: dict = {}
+    result: dict = {}
+    group = f"{GROUP}:{random.randrange(45000, 60000)}"
+    procs: dict[str, subprocess.Popen] = {}
+
+    def start_dashboard() -> str:
+        # once the link and its route exist: the multicast group is joined on the interface its
+        # route names at the time of the join
+        if "dash" in procs:
+            return procs["url"]
+        dash = procs["dash"] = subprocess.Popen(
+            [sys.executable, "-m", "host", "dashboard", "--interface", "udp_multicast", "--channel", group,
+             "--port", "0"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = dash.stdout.readline()
+        if not line.startswith("flexjoint dashboard: http"):
+            dash.kill()
+            raise RuntimeError(f"the dashboard did not start: {line!r} {dash.stderr.read()}")
+        procs["url"] = line.split()[2]
+        return procs["url"]
+
+    def on_bus() -> None:
+        argv = [sys.executable, "-m", "host.dashboard.bench", "--inside", str(run_dir), "--group", group]
+        if cycles is not None:
+            argv += ["--cycles", str(cycles)]
+        result["bus"] = bus.run_on_bus(argv, iface="vcan0", io_iface="vcan1", cwd=str(REPO), timeout_s=1200.0,
+                                       host_net=bus.HostNet(routes=(ROUTE,)))
+
+    t = threading.Thread(target=on_bus, name="dashboard-bench-bus")
+    t.start()
+    try:
+        for i, label in enumerate(ORDER):
+            if label == "with":
+                page_log[f"run {i}"] = {}
+                _watch_page(start_dashboard, i, run_dir, page_log[f"run {i}"], t.is_alive)
+    finally:
+        t.join()
+        if "dash" in procs:
+            procs["dash"].terminate()
+            procs["dash"].wait(timeout=15)
+    try:
+        r = result.get("bus")
+        if r is None or r.returncode != 0:
+            raise RuntimeError(f"the runs inside the bus failed: {r}")
+        runs = json.loads((run_dir / "result.json").read_text())
+    finally:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    without = [x["cycles_per_s"] for x in runs if x["dashboard"] == "without"]
+    with_ = [x["cycles_per_s"] for x in runs if x["dashboard"] == "with"]
+    res = {"what": "lockstep HIL rate, II.FF+PD+VS, layout 2 on the I/O link, TRACE every 10th step; the "
+                   "dashboard and its page in chromium on the host, attached to the bus inside UML through "
+                   "host.drive.bridge (the drives' status frames over UML's link to the host)",
+           "transport": r.method, "order": list(ORDER), "runs": runs,
+           "ratio_with_page_open": statistics.median(with_) / statistics.median(without), "ratio_target": 0.9,
+           "ratio_spread": [min(with_) / max(without), max(with_) / min(without)],
+           "page": page_log}
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    out_json.write_text(json.dumps(res, indent=2))
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m host.dashboard.bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="out/bench/dashboard.json")
+    ap.add_argument("--cycles", type=int, default=None, help="periods per run (default: the whole trajectory)")
+    ap.add_argument("--inside", metavar="DIR", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--group", default=None, help=argparse.SUPPRESS)
+    ns = ap.parse_args(argv)
+    if ns.inside:
+        return inside(Path(ns.inside), ns.cycles, ns.group)
+    res = measure(Path(ns.out), ns.cycles)
+    print(json.dumps({k: v for k, v in res.items() if k != "page"}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,404 @@
+"""The dashboard's page, one Bokeh document per browser session, built on the shared LiveModel: the
+nodes' table, per joint the live plots (a rolling window of robot time), the NMT buttons, the
+parameter table of a selected drive edited in place, and on the simulated robot the trajectory
+with the in-process prediction beside the measured link angle.
+
+The page only listens until a person presses a button or edits a value: every command runs on a
+worker thread (a drive's answer takes up to its timeout) and comes back to the page as a message;
+a refused value, a drive that vanished or a failed bus is a line in the page, never a traceback,
+and the server goes on."""
+from __future__ import annotations
+
+import html
+import math
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Callable
+
+import numpy as np
+
+from bokeh.core.property.validation import without_property_validation
+from bokeh.document import Document
+from bokeh.layouts import column, row
+from bokeh.models import (Button, ColumnDataSource, DataRange1d, DataTable, Div, Select, StringEditor,
+                          TableColumn)
+from bokeh.plotting import figure
+
+from host.canbus.wire import NmtCommand
+from host.control.params import PARAM_TABLE
+from host.dashboard.live import COLUMNS, LiveModel, NodeRow, RobotScale
+from host.drive import params as P
+from host.drive.errors import DriveError, ParameterError
+from host.drive.sim import TRAJECTORIES, SimRobot
+
+NODE_FIELDS = ("node", "state", "fault", "last_emcy", "hb_age_s", "crc", "uptime_s")
+PARAM_FIELDS = ("index", "name", "value", "unit", "range", "default")
+NMT_BUTTONS = (("Start", NmtCommand.START, "success"), ("Stop", NmtCommand.STOP, "warning"),
+               ("Reset", NmtCommand.RESET_NODE, "default"), ("Clear fault", NmtCommand.RESET_FAULT, "primary"))
+MAX_ROWS_PER_UPDATE = 400     # per joint and update: more are decimated in order (History.since)
+PREDICTION_STRIDE = 10        # the prediction's samples plotted: every 10th period
+AGE_EVERY = 5                 # updates between two refreshes of the heartbeat ages (2 Hz at 10 Hz)
+
+
+@dataclass
+class DashboardContext:
+    """What every page of one server shares: the model, the robot's names, the sim if it is ours."""
+    model: LiveModel
+    title: str
+    joint_names: dict[int, str]
+    sim: SimRobot | None = None
+    window_s: float = 10.0
+    update_ms: int = 100
+    executor: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(2, thread_name_prefix="dash"))
+    commands: list[str] = field(default_factory=list)     # what a person made the page send (the log)
+
+
+def _esc(s: object) -> str:
+    return html.escape(str(s))
+
+
+class Page:
+    """One session's document. `doc` is filled in __init__; every change to it is made on the
+    server's loop (the periodic update, a widget's callback, or a worker's next-tick callback)."""
+
+    def __init__(self, doc: Document, ctx: DashboardContext) -> None:
+        self.doc, self.ctx, self.model = doc, ctx, ctx.model
+        self.cursors: dict[int, int] = {}
+        self.sources: dict[int, ColumnDataSource] = {}
+        self.pred_sources: dict[int, ColumnDataSource] = {}
+        self._pred_shown: tuple[str | None, int] = (None, -1)
+        self._param_node: int | None = None
+        self._param_shown: list[str] = []         # the value column as last read from the drive
+        self._reverting = False
+        self._greeted = False
+        self._nodes_shown: dict = {}
+        self.updates = 0
+
+        self.status = Div(text=self._status_html("waiting for the bus", "info"), width=1200)
+        self.nodes_src = ColumnDataSource({f: [] for f in NODE_FIELDS}, name="nodes")
+        self.nodes_table = DataTable(source=self.nodes_src, width=900, height=190, index_position=None,
+                                     reorderable=False,
+                                     columns=[TableColumn(field=f, title=t) for f, t in (
+                                         ("node", "node"), ("state", "state"), ("fault", "fault"),
+                                         ("last_emcy", "last EMCY"), ("hb_age_s", "heartbeat age, s"),
+                                         ("crc", "parameter CRC"), ("uptime_s", "up, s"))])
+        self.target = Select(title="NMT to", value="all", options=["all"], width=120)
+        buttons = []
+        for label, cmd, kind in NMT_BUTTONS:
+            b = Button(label=label, button_type=kind, width=100)
+            b.on_click(partial(self._nmt, cmd))
+            buttons.append(b)
+        controls = [self.target, row(*buttons)]
+        if ctx.sim is not None:
+            self.trajectory = Select(title="trajectory (next pass)", value=ctx.sim.trajectory or "hold",
+                                     options=["hold", *TRAJECTORIES], width=200)
+            self.trajectory.on_change("value", self._select_trajectory)
+            self.cycle_button = Button(label="Stop the master's cycle", button_type="danger", width=220)
+            self.cycle_button.on_click(self._toggle_cycle)
+            self.unplug = Select(title="drive off the bus (cable pulled)", value="none",
+                                 options=["none", *map(str, ctx.sim.nodes)], width=220)
+            self.unplug.on_change("value", self._unplug)
+            controls += [self.trajectory, self.cycle_button, self.unplug]
+        self.plots = column()
+        self.param_node = Select(title="parameters of node", value="", options=[""], width=160)
+        self.param_node.on_change("value", lambda attr, old, new: self._read_params())
+        read_b = Button(label="Read", width=80)
+        read_b.on_click(self._read_params)
+        store_b = Button(label="STORE", button_type="warning", width=80)
+        store_b.on_click(self._store)
+        restore_b = Button(label="Restore defaults", width=140)
+        restore_b.on_click(self._restore)
+        self.params_src = ColumnDataSource({f: [] for f in PARAM_FIELDS}, name="params")
+        self.params_src.on_change("data", self._edited)
+        self.params_table = DataTable(source=self.params_src, editable=True, width=900, height=560,
+                                      index_position=None, reorderable=False, columns=[
+                                          TableColumn(field="index", title="#", width=30),
+                                          TableColumn(field="name", title="name", width=200),
+                                          TableColumn(field="value", title="value (edit)", editor=StringEditor(),
+                                                      width=140),
+                                          TableColumn(field="unit", title="unit", width=80),
+                                          TableColumn(field="range", title="range", width=260),
+                                          TableColumn(field="default", title="default", width=100)])
+        doc.title = f"flexjoint dashboard: {ctx.title}"
+        doc.add_root(column(
+            Div(text=f"<h2 style='margin:4px 0'>flexjoint dashboard: {_esc(ctx.title)}</h2>"),
+            self.status,
+            row(self.nodes_table, column(*controls)),
+            self.plots,
+            Div(text="<h3 style='margin:4px 0'>Parameters</h3><p style='margin:0'>Edit a value in place "
+                     "(Enter writes it and reads it back; parameters change in PRE_OPERATIONAL: Stop first). "
+                     "STORE keeps the held block over a reset.</p>"),
+            row(self.param_node, read_b, store_b, restore_b),
+            self.params_table))
+        doc.add_periodic_callback(self.update, ctx.update_ms)
+
+    # --- messages ------------------------------------------------------------------------------
+    @staticmethod
+    def _status_html(text: str, kind: str) -> str:
+        color = {"info": "#333", "ok": "#1a7f37", "error": "#b42318"}[kind]
+        return (f"<div id='fj-status' data-kind='{kind}' style='color:{color};font-family:monospace'>"
+                f"{_esc(text)}</div>")
+
+    def say(self, text: str, kind: str = "info") -> None:
+        self.status.text = self._status_html(text, kind)
+
+    def _later(self, fn: Callable[[], object], done: Callable[[object], None], what: str,
+               failed: Callable[[], None] | None = None) -> None:
+        """fn() on a worker; done(result), or the error's message (and failed()), back on the page's loop."""
+        self.ctx.commands.append(what)
+        self.say(f"{what} ...")
+        fut: Future = self.ctx.executor.submit(fn)
+
+        def error(msg: str) -> None:
+            self.say(msg, "error")
+            if failed is not None:
+                failed()
+
+        def finished(f: Future) -> None:
+            try:
+                result = f.result()
+            except (DriveError, ParameterError) as e:
+                msg = f"{what}: {e}"
+                self.doc.add_next_tick_callback(lambda: error(msg))
+                return
+            except Exception as e:          # anything else: a line in the page, the server goes on
+                msg = f"{what}: {type(e).__name__}: {e}"
+                self.doc.add_next_tick_callback(lambda: error(msg))
+                return
+            self.doc.add_next_tick_callback(lambda: done(result))
+
+        fut.add_done_callback(finished)
+
+    # --- the periodic update ---------------------------------------------------------------------
+    @without_property_validation
+    def update(self) -> None:
+        # every change of this update in one PATCH-DOC message, not one per change; the values are
+        # this module's own (numpy float columns, strings): Bokeh's per-element validation of each
+        # streamed column was two thirds of an update
+        self.doc.hold("combine")
+        try:
+            self._update()
+        finally:
+            self.doc.unhold()
+
+    def _update(self) -> None:
+        self.updates += 1
+        m = self.model
+        m.pump()
+        if m.error is not None:
+            self.say(f"the bus failed: {m.error} (the page keeps what it has; restart the dashboard "
+                     f"once the bus is back)", "error")
+        rows = m.nodes()
+        self._update_nodes(rows)
+        if self.updates == 1 or (not self._greeted and rows):
+            self._greeted = bool(rows)
+            self.say(f"{len(rows)} drive(s) on the bus: {', '.join(str(r.node) for r in rows) or 'none yet'}"
+                     + ("" if rows else " (waiting for a HEARTBEAT)"))
+        for n in m.joints():
+            if n not in self.sources:
+                self._add_joint(n)
+            cur, cols = m.history[n].since(self.cursors.get(n, 0), MAX_ROWS_PER_UPDATE)
+            self.cursors[n] = cur
+            if cols["k"]:
+                rollover = max(100, int(self.ctx.window_s / max(self._spacing_s(cols), 1e-4)))
+                # numpy columns: Bokeh sends them as binary buffers and concatenates them as arrays
+                # (lists were 8 ms an update per joint, JSON-encoded number by number)
+                self.sources[n].stream({c: np.asarray(v, dtype=np.float64) for c, v in cols.items()},
+                                       rollover=rollover)
+        self._update_prediction()
+
+    @staticmethod
+    def _spacing_s(cols: dict[str, list]) -> float:
+        t = cols["t_s"]
+        return (t[-1] - t[0]) / (len(t) - 1) if len(t) > 1 and t[-1] > t[0] else 0.01
+
+    def _update_nodes(self, rows: list[NodeRow]) -> None:
+        """A state, fault, EMCY or CRC that changed at once; the heartbeat ages twice a second."""
+        data = {f: [getattr(r, f) if f != "hb_age_s" else round(r.hb_age_s, 1) for r in rows] for f in NODE_FIELDS}
+        key = {f: v for f, v in data.items() if f not in ("hb_age_s", "uptime_s")}
+        if key != self._nodes_shown or self.updates % AGE_EVERY == 0:
+            self._nodes_shown = key
+            if data != dict(self.nodes_src.data):
+                self.nodes_src.data = data
+        ids = [str(r.node) for r in rows]
+        if ["all", *ids] != list(self.target.options):
+            self.target.options = ["all", *ids]
+            self.param_node.options = ["", *ids]
+
+    def _add_joint(self, node: int) -> None:
+        src = ColumnDataSource({c: np.zeros(0) for c in COLUMNS}, name=f"trace_{node}")
+        self.sources[node] = src
+        name = self.ctx.joint_names.get(node, f"joint {node}")
+        x = DataRange1d(follow="end", follow_interval=self.ctx.window_s, range_padding=0)
+        common = dict(height=230, width=330, x_range=x, x_axis_label="robot time k Ts, s", tools="pan,wheel_zoom,reset,save")
+        pos = figure(title=f"node {node} ({name}): link angle, deg", **common)
+        pos.line("t_s", "ref_deg", source=src, color="#999999", line_width=2, legend_label="reference (CYCLE)")
+        pos.line("t_s", "q_hat_deg", source=src, color="#1f77b4", legend_label="drive: theta - torsion")
+        if self.ctx.sim is not None:
+            pred = ColumnDataSource({"t_s": [], "q_deg": []}, name=f"prediction_{node}")
+            self.pred_sources[node] = pred
+            pos.line("t_s", "q_deg", source=pred, color="#ff7f0e", line_dash="dashed", legend_label="prediction")
+        pos.legend.location = "top_left"
+        pos.legend.label_text_font_size = "8pt"
+        err = figure(title="link error ref - (theta - torsion), deg", **common)
+        err.line("t_s", "err_deg", source=src, color="#d62728")
+        tq = figure(title="torque command and observer, Nm", **common)
+        tq.line("t_s", "tau_cmd_nm", source=src, color="#2ca02c", legend_label="command")
+        tq.line("t_s", "tau_obs_nm", source=src, color="#9467bd", legend_label="observer")
+        tq.legend.label_text_font_size = "8pt"
+        tors = figure(title="virtual sensor's torsion, deg", **common)
+        tors.line("t_s", "torsion_deg", source=src, color="#8c564b")
+        self.plots.children.append(row(pos, err, tq, tors))
+
+    def _update_prediction(self) -> None:
+        sim = self.ctx.sim
+        if sim is None:
+            return
+        shown = sim.pass_info()
+        if shown == self._pred_shown or shown[0] is None or shown[1] < 0:
+            return
+        name, k0 = shown
+        self._pred_shown = shown
+
+        def show(pred) -> None:
+            ts = self.model.scale.ts_s
+            idx = range(0, pred.q_rad.shape[0], PREDICTION_STRIDE)
+            for j, n in enumerate(sim.nodes):
+                src = self.pred_sources.get(n)
+                if src is not None:
+                    src.data = {"t_s": [(k0 + i) * ts for i in idx],
+                                "q_deg": [math.degrees(pred.q_rad[i, j]) for i in idx]}
+            self.say(f"trajectory {name}: pass from k = {k0}; prediction: the in-process loop from rest", "ok")
+
+        self._later(lambda: sim.prediction(name), show, f"predicting the {name} trajectory")
+
+    # --- buttons -----------------------------------------------------------------------------------
+    def _targets(self) -> list[int]:
+        return [r.node for r in self.model.nodes()] if self.target.value == "all" else [int(self.target.value)]
+
+    def _nmt(self, cmd: NmtCommand) -> None:
+        nodes = self._targets()
+        net = self.model.net
+
+        def run() -> list[str]:
+            out = []
+            for n in nodes:
+                out.append(f"node {n}: {net.drive(n).nmt(cmd).state.name}")
+            return out
+
+        self._later(run, lambda r: self.say(f"NMT {cmd.name}: " + "; ".join(r), "ok"),
+                    f"NMT {cmd.name} to node(s) {', '.join(map(str, nodes)) or '(none seen)'}")
+
+    def _select_trajectory(self, attr, old, new) -> None:
+        sim = self.ctx.sim
+        name = None if new == "hold" else new
+        self._later(lambda: sim.select(name), lambda _: self.say(
+            f"trajectory {new}: from the next pass (a pass under way finishes first)", "ok"),
+            f"selecting the {new} trajectory")
+
+    def _toggle_cycle(self) -> None:
+        sim = self.ctx.sim
+        running = not sim.cycle_paused
+        sim.pause_cycle(running)
+        self.cycle_button.label = "Run the master's cycle" if running else "Stop the master's cycle"
+        self.say("the master's cycle stopped: the drives' SYNC watchdog will trip" if running
+                 else "the master's cycle runs again (a faulted drive needs Clear fault and Start)", "info")
+
+    def _unplug(self, attr, old, new) -> None:
+        sim = self.ctx.sim
+        for n in list(sim.unplugged):
+            sim.unplug(n, False)
+        if new != "none":
+            sim.unplug(int(new), True)
+            self.say(f"drive {new} is off the bus: its heartbeat age grows, and what is sent to it times out", "info")
+        else:
+            self.say("every drive is on the bus again", "info")
+
+    # --- parameters ----------------------------------------------------------------------------
+    def _read_params(self) -> None:
+        if not self.param_node.value:
+            return
+        node = int(self.param_node.value)
+        net = self.model.net
+
+        def run():
+            return net.drive(node).dump()
+
+        def show(values) -> None:
+            self._param_node = node
+            self._param_shown = [values[p.name].text() for p in PARAM_TABLE]
+            self._reverting = True
+            self.params_src.data = {
+                "index": [p.index for p in PARAM_TABLE], "name": [p.name for p in PARAM_TABLE],
+                "value": list(self._param_shown), "unit": [p.unit for p in PARAM_TABLE],
+                "range": [P.range_text(p) for p in PARAM_TABLE],
+                "default": ["(required)" if p.default_micro is None else P.ParamValue(p, p.default_micro).text()
+                            for p in PARAM_TABLE]}
+            self._reverting = False
+            cpr, ts = values["counts_per_rev"].value, values["ts_s"].value
+            sc = self.model.scale
+            self.model.set_scale(RobotScale({**sc.counts_per_rev, node: int(cpr)}, float(ts)))
+            self.say(f"node {node}: {len(values)} parameters read", "ok")
+
+        self._later(run, show, f"reading node {node}'s parameters")
+
+    def _edited(self, attr, old, new) -> None:
+        if self._reverting or self._param_node is None:
+            return
+        values = list(new.get("value", []))
+        changed = [i for i, (a, b) in enumerate(zip(values, self._param_shown)) if str(a) != b]
+        if not changed:
+            return
+        i = changed[0]
+        p, text, node = PARAM_TABLE[i], str(values[i]).strip(), self._param_node
+        try:
+            P.to_micro(p, text)
+        except ParameterError as e:
+            self._revert(i)
+            self.say(f"refused in the page, nothing sent: {e}", "error")
+            return
+        net = self.model.net
+
+        def run():
+            d = net.drive(node)
+            d.write(p.name, text)
+            return d.read(p.name)
+
+        def show(v) -> None:
+            self._param_shown[i] = v.text()
+            self._revert(i)
+            self.say(f"node {node}: {p.name} = {v.text()} {p.unit} written and read back", "ok")
+
+        # a refused write leaves the cell as the drive holds it
+        self._later(run, show, f"writing {p.name} = {text} to node {node}", failed=lambda: self._revert(i))
+
+    def _revert(self, i: int) -> None:
+        self._reverting = True
+        try:
+            self.params_src.patch({"value": [(i, self._param_shown[i])]})
+        finally:
+            self._reverting = False
+
+    def _store(self) -> None:
+        node = self._param_node
+        if node is None:
+            self.say("select a node's parameters first", "error")
+            return
+        net = self.model.net
+        self._later(lambda: net.drive(node).store(), lambda crc: self.say(
+            f"node {node}: block STOREd, CRC 0x{crc:08X}", "ok"), f"STORE on node {node}")
+
+    def _restore(self) -> None:
+        node = self._param_node
+        if node is None:
+            self.say("select a node's parameters first", "error")
+            return
+        net = self.model.net
+
+        def done(crc) -> None:
+            self.say(f"node {node}: factory defaults held (CRC 0x{crc:08X}; STORE keeps them)", "ok")
+            self._read_params()
+
+        self._later(lambda: net.drive(node).restore_defaults(), done, f"restoring node {node}'s defaults")
+

@@ -1,0 +1,95 @@
+"""A gateway between two python-can buses, as a CAN adapter joins a PC to a robot's bus: the drives'
+status frames (STATUS_TYPES: HEARTBEAT, EMCY, PARAM_RESPONSE, TELEMETRY, TRACE) from the robot's
+side to the tool's, a tool's requests (NMT, PARAM_REQUEST) back; never the cyclic stream, which a
+tool watching the robot does not need and which would cost the robot's CPU twice per frame.
+
+Where the robot's bus is inside User Mode Linux (this machine), the gateway runs there on vcan0 and
+the tool's side is python-can's udp_multicast over UML's link to the host (host.hil.bus.HostNet
+with the group's route), so `flexjoint dashboard` or `flexjoint drive` run on the host's CPU, not
+on the one the robot's processes share:
+
+    python -m host.drive.bridge --robot-side socketcan:vcan0 --tool-side udp_multicast:239.77.0.1:47000
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from typing import Iterable
+
+import can
+
+from host.canbus import wire
+from host.drive.api import STATUS_TYPES, receive_filters
+from host.drive.cli import open_bus
+
+REQUEST_TYPES: tuple[type, ...] = (wire.Nmt, wire.ParamRequest)
+
+
+class Bridge:
+    """Frames of `up` types from `robot` to `tool`, of `down` types from `tool` to `robot`, each in its
+    own thread, until close(). `forwarded` counts per direction; a frame a bus refused is counted
+    in `lost` (the other side is gone or full), never raised."""
+
+    def __init__(self, robot: can.BusABC, tool: can.BusABC, up: Iterable[type] = STATUS_TYPES,
+                 down: Iterable[type] = REQUEST_TYPES) -> None:
+        self.robot, self.tool = robot, tool
+        robot.set_filters(receive_filters(up))
+        tool.set_filters(receive_filters(down))
+        self.forwarded = {"up": 0, "down": 0}
+        self.lost = {"up": 0, "down": 0}
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._pump, args=(robot, tool, "up"), daemon=True),
+                         threading.Thread(target=self._pump, args=(tool, robot, "down"), daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _pump(self, src: can.BusABC, dst: can.BusABC, way: str) -> None:
+        while not self._stop.is_set():
+            m = src.recv(timeout=0.1)
+            if m is None or m.is_error_frame:
+                continue
+            try:
+                dst.send(m, timeout=0.1)
+                self.forwarded[way] += 1
+            except can.CanError:
+                self.lost[way] += 1          # the far side full or gone: as a frame lost on a bus
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        self.robot.shutdown()
+        self.tool.shutdown()
+
+
+def _bus(spec: str) -> can.BusABC:
+    interface, _, channel = spec.partition(":")
+    if not channel:
+        raise SystemExit(f"error: {spec!r}: INTERFACE:CHANNEL, e.g. socketcan:vcan0 or udp_multicast:239.77.0.1:47000")
+    return open_bus(interface, channel)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m host.drive.bridge", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot-side", required=True, metavar="INTERFACE:CHANNEL")
+    ap.add_argument("--tool-side", required=True, metavar="INTERFACE:CHANNEL")
+    ns = ap.parse_args(argv)
+    b = Bridge(_bus(ns.robot_side), _bus(ns.tool_side))
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    print(f"bridge: {ns.robot_side} <-> {ns.tool_side}", flush=True)
+    try:
+        done.wait()
+    except KeyboardInterrupt:
+        print("Ctrl-C: stopping the bridge")     # the way a bridge ends
+    finally:
+        b.close()
+    print(f"bridge: forwarded {b.forwarded}, lost {b.lost}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
