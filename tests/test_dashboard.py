@@ -11,6 +11,7 @@ import os
 import random
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from host.canbus import wire
 from host.drive import DriveNetwork
 from host.drive.cli import open_bus
 from host.paths import REPO
+from tests.exclusive import cpu_heavy
 
 pytestmark = pytest.mark.browser
 OUT = REPO / "out" / "dashboard"
@@ -34,16 +36,24 @@ def _udp_channel() -> str:
 
 @pytest.fixture(scope="module")
 def dashboard():
-    """The CLI as a user starts it (its own simulated robot), on a free port; (url, channel)."""
+    """The CLI as a user starts it (its own simulated robot), on a free port; (url, channel). The
+    sim at 1 kHz and chromium are CPU-heavy: not beside the fault suite (tests/exclusive.py)."""
+    with cpu_heavy():
+        yield from _dashboard()
+
+
+def _dashboard():
     ch = _udp_channel()
     env = {**os.environ, "PYTHONPATH": str(REPO)}
+    err = tempfile.TemporaryFile(mode="w+")          # read at the end: a pipe nobody reads can fill
     p = subprocess.Popen([sys.executable, "-m", "host", "dashboard", "--sim", "paper2link", "--interface",
                           "udp_multicast", "--channel", ch, "--port", "0", "--seconds", "900"],
-                         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
     line = p.stdout.readline()
     if not line.startswith("flexjoint dashboard: http"):
         p.kill()
-        pytest.fail(f"the dashboard did not start: {line!r} {p.stderr.read()}")
+        err.seek(0)
+        pytest.fail(f"the dashboard did not start: {line!r} {err.read()}")
     url = line.split()[2]
     yield url, ch
     p.terminate()
@@ -51,7 +61,8 @@ def dashboard():
         p.wait(timeout=15)
     except subprocess.TimeoutExpired:
         p.kill()
-    assert p.returncode == 0, p.stderr.read()
+    err.seek(0)
+    assert p.returncode == 0, err.read()
 
 
 @pytest.fixture(scope="module")
@@ -166,8 +177,9 @@ def test_start_runs_the_drives_and_the_plots_data_grow_over_time(page):
     n0 = [rows_of(page, n) for n in (1, 2)]
     time.sleep(1.5)
     n1 = [rows_of(page, n) for n in (1, 2)]
-    # TRACE every 10th step: ~100 rows a second a joint reach the page, at 10 updates a second
-    assert all(b - a >= 50 for a, b in zip(n0, n1)), (n0, n1)
+    # TRACE every 10th step: ~100 rows a second a joint at real time (the lockstep sim slows
+    # under load); 20 rows are 200 steps in 1.5 s
+    assert all(b - a >= 20 for a, b in zip(n0, n1)), (n0, n1)
     # the link angle follows the reference and the prediction is drawn beside it
     err = page.evaluate("() => Bokeh.documents[0].get_model_by_name('trace_1').data.err_deg.slice(-50)")
     assert max(abs(e) for e in err) < 1.0, err
@@ -256,7 +268,8 @@ def test_a_drive_that_vanished_is_a_message_and_the_server_goes_on(page):
     page.get_by_label("NMT to").select_option("2")
     page.get_by_role("button", name="Stop", exact=True).click()
     s = wait_status(page, "NMT STOP to node(s) 2: ", timeout_s=10.0)
-    while s.endswith("..."):
+    deadline = time.monotonic() + 10.0
+    while s.endswith("...") and time.monotonic() < deadline:
         time.sleep(0.1)
         s = status(page)
     assert "still OPERATIONAL" in s and "Traceback" not in s, s

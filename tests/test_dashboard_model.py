@@ -63,15 +63,19 @@ def test_a_trace_is_one_row_with_its_steps_link_angle_reference_and_error_across
 
 @pytest.mark.parametrize("robot", ["paper2link", "ur5"])
 @pytest.mark.parametrize("name", TRAJECTORIES)
-def test_every_trajectory_the_page_offers_fits_the_wire_and_starts_and_ends_at_rest(robot, name):
+def test_every_trajectory_the_page_offers_fits_the_wire_and_its_passes_join_at_the_start_pose(robot, name):
     setup = load_setup(robot=robot)
     traj = trajectory_for(name, setup)
     ff = compute_feedforward(traj, setup.robot, setup.joints, setup.ts_s)
     raw = raw_setpoints(quantized_setpoints(setpoints_for("II.FF+PD+VS", ff)))   # ConfigError off the wire
     assert raw.shape[1] == len(setup.joints)
-    # a pass starts and ends at the start pose at rest: passes run back to back, and a hold is there
+    # a pass starts and ends at the start pose with no velocity: passes run back to back
     assert np.allclose(ff.q_r[0], np.radians(setup.traj.p.start_deg)) and np.allclose(ff.q_r[-1], ff.q_r[0])
     assert np.abs(ff.dq_r[[0, -1]]).max() < 1e-9
+    if name == "paper":
+        # the sample a hold holds (SimRobot.select(None)): at rest in acceleration too, its
+        # feed-forward the static one alone (the sine's first sample has its acceleration's)
+        assert np.abs(ff.ddq_r[[0, -1]]).max() < 1e-9
 
 
 def test_an_unknown_trajectory_is_refused_naming_the_choices():

@@ -199,11 +199,14 @@ class _AnswersInFlight:
         self.close()
 
 
+@pytest.mark.parametrize("in_flight", [False, True], ids=["answers in at once", "answers in flight"])
 @pytest.mark.parametrize("board", [False, True], ids=["encoder over CAN", "encoders on the boards"])
-def test_layout_2_a_lost_cycle_of_one_group_holds_that_group_and_the_others_get_their_own_step(setup, ff, board):
+def test_layout_2_a_lost_cycle_of_one_group_holds_that_group_and_the_others_get_their_own_step(setup, ff, board,
+                                                                                               in_flight):
     """4 joints, groups {1, 2, 3} and {4}: group 2's CYCLE(300) is lost. Node 4 did not step and
     its power stage holds k-1's torque; nodes 1-3 stepped on k = 300, and the plant applies their
-    torque of 300, the in-process loop's, never their k-1's because their answers were not yet in."""
+    torque of 300, the in-process loop's: never their k-1's because their answers were not yet in
+    (in flight), and no timeout because they were (a MemoryBus answers inside send)."""
     config, cycles, lost = "II.FF+PD+VS", 400, 300
     sp = quantized_setpoints(setpoints_for(config, ff)).first(cycles)
     wide, wff, wsp = widen(setup, ff, sp, 2)
@@ -214,7 +217,8 @@ def test_layout_2_a_lost_cycle_of_one_group_holds_that_group_and_the_others_get_
         bus.attach(d)
     def make(q0):
         return ArmsSideBySide(wide, q0)
-    session = RigSession(wide, lambda ids: _AnswersInFlight(bus.endpoint(ids)), progress=lambda s: None,
+    wrap = _AnswersInFlight if in_flight else (lambda ep: ep)
+    session = RigSession(wide, lambda ids: wrap(bus.endpoint(ids)), progress=lambda s: None,
                          plant_factory=make, grouped=True, io_link=link)
     session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)

@@ -2,10 +2,9 @@
 
 Inside the bus (User Mode Linux here, with an Ethernet link to this host), the lockstep HIL of
 `make hil` (II.FF+PD+VS, layout 2, the drives on their boards over vcan1) with every drive's TRACE
-every 10th step (what the dashboard plots), three times one after the other: without a dashboard,
-with `flexjoint dashboard` attached to the same bus and its page open in chromium, and without
-again. The figure is the rate with the page open against the mean of the two without (target >=
-0.9). The dashboard and the browser run on this host, as on an operator's PC with a CAN adapter:
+every 10th step (what the dashboard plots), five times one after the other, alternating without a
+dashboard and with `flexjoint dashboard` attached to the same bus and its page open in chromium.
+The figure is the median rate with the page open against the median without (target >= 0.9). The dashboard and the browser run on this host, as on an operator's PC with a CAN adapter:
 the adapter is host.drive.bridge inside UML (the drives' status frames to the host, a person's
 requests back). A dashboard server inside UML, on the one CPU the plant, the master and the drives
 share, halved the rate (0.48-0.59 measured with the page open; 0.77-0.94 with no page).

@@ -8,7 +8,7 @@ EMCY by name, heartbeat age, parameter CRC), per joint the live link angle again
 reference, the link error, the torque command and the observer's torque, and the virtual sensor's
 torsion, from each drive's TRACE frames (parameter 30 trace_period_periods: the simulated robot's
 drives send one every 10th step; on a real bus ask a drive for it with `flexjoint drive params N
-write trace_period_periods 10` before START), the parameter table of a selected drive, edited in
+set trace_period_periods 10` before START), the parameter table of a selected drive, edited in
 place, and the NMT buttons. It sends nothing until a button is pressed or a value is edited.
 
 With --sim the robot is the one `flexjoint sim` runs (joint_fw processes where vcan0 and vcan1
@@ -61,14 +61,15 @@ def main(args: argparse.Namespace) -> int:
             sim_thread.start()
         else:
             setup = load_setup(robot=args.robot)
-        model = LiveModel.open_network(open_bus(interface, channel), _scale(setup))
-        names = {i + 1: n for i, n in enumerate(setup.robot.joint_names)}
-        what = f"simulated {setup.robot.name}" if sim is not None else f"{interface} {channel}"
-        ctx = DashboardContext(model, f"{what} ({interface} {channel})", names, sim=sim, window_s=args.window_s)
-        server = DashboardServer(ctx, port=args.port, address=args.address)
+        model = server = None
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         try:
+            model = LiveModel.open_network(open_bus(interface, channel), _scale(setup))
+            names = {i + 1: n for i, n in enumerate(setup.robot.joint_names)}
+            what = f"simulated {setup.robot.name}" if sim is not None else f"{interface} {channel}"
+            ctx = DashboardContext(model, f"{what} ({interface} {channel})", names, sim=sim, window_s=args.window_s)
+            server = DashboardServer(ctx, port=args.port, address=args.address)
             server.start()
             print(f"flexjoint dashboard: {server.url}  ({what}, {len(setup.joints)} joints; Ctrl-C stops"
                   f"{' the robot and' if sim else ''} the server)", flush=True)
@@ -78,8 +79,10 @@ def main(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             print("Ctrl-C: stopping the dashboard")     # the way a dashboard ends
         finally:
-            server.stop()
-            model.close()
+            if server is not None:
+                server.stop()
+            if model is not None:
+                model.close()
             if sim is not None:
                 sim.stop()
                 if sim_thread is not None:

@@ -5,8 +5,9 @@ every page reads from its own cursor.
 
 Everything here is listened to; nothing is sent. The link angle is the drive's own estimate,
 theta - Delta~ (the virtual sensor's torsion of the same step), and the link error is the step's
-reference minus it: what Control II's PD acts on (eq. (17)); for Control I's PD the
-reference is the motor angle's and the error is the motor-side one. Robot time, k Ts, is the
+reference minus it: what Control II's PD acts on (eq. (17)), the configuration the simulated
+robot runs. Under Control I the reference is the motor angle's, theta_r, and this difference is
+theta_r - theta + Delta~, the motor-side error plus the torsion: not a link error. Robot time, k Ts, is the
 x axis: the cycle index orders the samples, not the host's clock.
 """
 from __future__ import annotations
@@ -26,6 +27,7 @@ from host.drive.api import DriveNetwork, error_name
 from host.drive.errors import DriveError
 
 # the history's columns per joint (one row per TRACE frame)
+TRACE_GAP_S = 5.0        # a TRACE after a longer silence is placed by the HEARTBEAT's cycle index
 COLUMNS = ("k", "t_s", "theta_deg", "q_hat_deg", "ref_deg", "err_deg", "tau_cmd_nm", "torsion_deg", "tau_obs_nm")
 
 
@@ -88,6 +90,7 @@ class LiveModel:
         self._stream = net.stream((wire.Trace, Emcy), maxlen=200_000)
         self.history: dict[int, History] = {}
         self._last_k: dict[int, int] = {}
+        self._last_t: dict[int, float] = {}    # this host's clock at the node's last TRACE
         self.missed = 0
         self.error: str | None = None          # the bus failed: the page says so, the server goes on
         self._lock = threading.Lock()
@@ -101,12 +104,14 @@ class LiveModel:
         self.scale = scale
 
     def _unwrap(self, node: int, k_lo: int) -> int:
-        """TRACE's 16-bit cycle index, full: the nearest to the node's last TRACE, or before the
-        first to its HEARTBEAT's cycle index (10 Hz: within a few thousand cycles of any step)."""
+        """TRACE's 16-bit cycle index, full: the nearest to the node's last TRACE if that came within
+        TRACE_GAP_S, else to its HEARTBEAT's 32-bit cycle index (10 Hz: within a few thousand
+        cycles of any step). A drive sends TRACE only while OPERATIONAL: after a stop or a fault
+        longer than 2^15 cycles its last TRACE would put the next in the wrong 2^16 window."""
         ref = self._last_k.get(node)
-        if ref is None:
+        if ref is None or self.clock() - self._last_t.get(node, -math.inf) > TRACE_GAP_S:
             info = self.net.info(node)
-            ref = info.cycle_index if info is not None else k_lo
+            ref = info.cycle_index if info is not None else (k_lo if ref is None else ref)
         return ref + ((k_lo - ref + 0x8000) & 0xFFFF) - 0x8000
 
     def pump(self) -> int:
@@ -128,7 +133,7 @@ class LiveModel:
 
     def _add_trace(self, node: int, t: wire.Trace) -> int:
         k = self._unwrap(node, t.cycle_index_lo)
-        self._last_k[node] = k
+        self._last_k[node], self._last_t[node] = k, self.clock()
         theta = 2.0 * math.pi * t.enc_count / self.scale.cpr(node)
         q_hat = theta - math.radians(t.torsion_est_deg)
         ref = t.pos_ref_rad

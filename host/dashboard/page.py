@@ -70,7 +70,9 @@ class Page:
         self._pred_shown: tuple[str | None, int] = (None, -1)
         self._param_node: int | None = None
         self._param_shown: list[str] = []         # the value column as last read from the drive
+        self._cells: list[str] = []               # the value column as the page shows it
         self._reverting = False
+        self._writing: str | None = None           # the parameter whose write is in flight
         self._greeted = False
         self._nodes_shown: dict = {}
         self.updates = 0
@@ -328,6 +330,7 @@ class Page:
         def show(values) -> None:
             self._param_node = node
             self._param_shown = [values[p.name].text() for p in PARAM_TABLE]
+            self._cells = list(self._param_shown)
             self._reverting = True
             self.params_src.data = {
                 "index": [p.index for p in PARAM_TABLE], "name": [p.name for p in PARAM_TABLE],
@@ -346,11 +349,19 @@ class Page:
     def _edited(self, attr, old, new) -> None:
         if self._reverting or self._param_node is None:
             return
-        values = list(new.get("value", []))
-        changed = [i for i, (a, b) in enumerate(zip(values, self._param_shown)) if str(a) != b]
+        # the cell this edit changed: where the table differs from what it showed before the edit
+        # (kept here: Bokeh's `old` of a patched list column is the patched list itself); a cell
+        # whose write is still in flight differs from the drive's value, but not from that
+        values = [str(v) for v in new.get("value", [])]
+        changed = [i for i, (a, b) in enumerate(zip(values, self._cells)) if a != b]
+        self._cells = values
         if not changed:
             return
         i = changed[0]
+        if self._writing is not None:
+            self._revert(i)
+            self.say(f"refused in the page, nothing sent: the write of {self._writing} is still in flight", "error")
+            return
         p, text, node = PARAM_TABLE[i], str(values[i]).strip(), self._param_node
         try:
             P.to_micro(p, text)
@@ -366,17 +377,23 @@ class Page:
             return d.read(p.name)
 
         def show(v) -> None:
+            self._writing = None
             self._param_shown[i] = v.text()
             self._revert(i)
             self.say(f"node {node}: {p.name} = {v.text()} {p.unit} written and read back", "ok")
 
-        # a refused write leaves the cell as the drive holds it
-        self._later(run, show, f"writing {p.name} = {text} to node {node}", failed=lambda: self._revert(i))
+        def refused() -> None:       # a refused write leaves the cell as the drive holds it
+            self._writing = None
+            self._revert(i)
+
+        self._writing = p.name
+        self._later(run, show, f"writing {p.name} = {text} to node {node}", failed=refused)
 
     def _revert(self, i: int) -> None:
         self._reverting = True
         try:
             self.params_src.patch({"value": [(i, self._param_shown[i])]})
+            self._cells[i] = self._param_shown[i]
         finally:
             self._reverting = False
 

@@ -4,6 +4,7 @@ its own (`start`, tests and a script that goes on)."""
 from __future__ import annotations
 
 import asyncio
+import socket
 import threading
 
 from bokeh.application import Application
@@ -30,10 +31,13 @@ class DashboardServer:
 
     def _build(self) -> Server:
         app = Application(FunctionHandler(self._make_doc))
-        # the page's own origin only (a page elsewhere must not reach a server that commands drives);
-        # with port 0 the port is not known before the server binds: localhost's of any port
-        hosts = sorted({self.address, "localhost", "127.0.0.1"})
-        origins = [f"{h}:{self._port}" for h in hosts] if self._port else hosts
+        # the page's own origin only (a page elsewhere must not reach a server that commands drives):
+        # port 0 is resolved to a free port first, so that the allow-list names it
+        if self._port == 0:
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sk:
+                sk.bind((self.address, 0))
+                self._port = sk.getsockname()[1]
+        origins = [f"{h}:{self._port}" for h in sorted({self.address, "localhost", "127.0.0.1"})]
         server = Server({"/": app}, io_loop=IOLoop.current(), port=self._port, address=self.address,
                         allow_websocket_origin=origins, check_unused_sessions_milliseconds=2000,
                         unused_session_lifetime_milliseconds=5000)
@@ -73,6 +77,7 @@ class DashboardServer:
 
     def stop(self) -> None:
         if self._server is None:
+            self.ctx.executor.shutdown(wait=False, cancel_futures=True)
             return
         loop = self._server.io_loop
 

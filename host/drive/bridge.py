@@ -39,6 +39,7 @@ class Bridge:
         tool.set_filters(receive_filters(down))
         self.forwarded = {"up": 0, "down": 0}
         self.lost = {"up": 0, "down": 0}
+        self.error: str | None = None
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._pump, args=(robot, tool, "up"), daemon=True),
                          threading.Thread(target=self._pump, args=(tool, robot, "down"), daemon=True)]
@@ -47,7 +48,12 @@ class Bridge:
 
     def _pump(self, src: can.BusABC, dst: can.BusABC, way: str) -> None:
         while not self._stop.is_set():
-            m = src.recv(timeout=0.1)
+            try:
+                m = src.recv(timeout=0.1)
+            except (can.CanError, OSError) as e:     # the side is gone: the bridge stops, saying why
+                self.error = f"{way}: receiving failed: {e}"
+                self._stop.set()
+                return
             if m is None or m.is_error_frame:
                 continue
             try:
@@ -82,13 +88,15 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     print(f"bridge: {ns.robot_side} <-> {ns.tool_side}", flush=True)
     try:
-        done.wait()
+        while not done.wait(0.5) and b.error is None:
+            pass
     except KeyboardInterrupt:
         print("Ctrl-C: stopping the bridge")     # the way a bridge ends
     finally:
         b.close()
-    print(f"bridge: forwarded {b.forwarded}, lost {b.lost}", flush=True)
-    return 0
+    print(f"bridge: forwarded {b.forwarded}, lost {b.lost}" + (f"; stopped: {b.error}" if b.error else ""),
+          flush=True)
+    return 1 if b.error else 0
 
 
 if __name__ == "__main__":

@@ -158,6 +158,7 @@ class JointFwDrives:
     def __init__(self, iface: str, io_iface: str, nodes: Sequence[int], joints, folder: Path,
                  limits: dict[str, int]) -> None:
         self.nodes = tuple(nodes)
+        self.stopped: set[int] = set()
         self.pg = ProcessGroup()
         self.pg.__enter__()
         try:
@@ -173,8 +174,11 @@ class JointFwDrives:
         self.link.publish(k, dict(zip(self.nodes, (int(c) for c in counts))))
 
     def unplug(self, node: int, unplugged: bool) -> None:
-        """The process stopped (SIGSTOP) or continued: silent on both buses, as a pulled cable."""
+        """The process stopped (SIGSTOP) or continued: it neither reads nor sends, as with its cable
+        pulled; unlike a pulled cable, the frames sent to it meanwhile queue in its sockets and are
+        served (stale) when it continues."""
         os.kill(self.children[node].pid, signal.SIGSTOP if unplugged else signal.SIGCONT)
+        self.stopped = (self.stopped - {node}) | ({node} if unplugged else set())
 
     def torques_q16(self, k: int, nodes: Sequence[int], timeout_s: float) -> list[int] | None:
         try:
@@ -183,6 +187,8 @@ class JointFwDrives:
             return None                 # a step missing: the caller counts the period late
 
     def close(self) -> None:
+        for n in self.stopped:       # a stopped process would not see its SIGTERM until killed
+            os.kill(self.children[n].pid, signal.SIGCONT)
         try:
             self.link.close()
         finally:
@@ -210,7 +216,10 @@ class SimRobot:
         self._plans: dict[str, Plan] = {}
         self._predictions: dict[str, Prediction] = {}
         self._lock = threading.Lock()
-        self.plan = self.plan_for(trajectory or "paper")
+        # a hold is the robot's own trajectory's first sample: at rest in every derivative up to
+        # the fourth (Fig. 6's shape); the sine's first sample has its acceleration's feed-forward
+        self._rest = self.plan_for("paper")
+        self.plan = self.plan_for(trajectory) if trajectory else self._rest
         make_plant = default_plant_factory(self.setup)
         warm_plant(self.setup, make_plant)
         self.plant = make_plant(self.plan.ff.q_r[0])
@@ -242,14 +251,17 @@ class SimRobot:
                    lambda nodes: RawCanBus(iface, BusMaster.rx_ids(nodes, grouped=True)), trajectory)
 
     def plan_for(self, name: str) -> Plan:
-        """The setpoints of trajectory `name` for this robot (computed once)."""
+        """The setpoints of trajectory `name` for this robot (computed once, outside the lock: the
+        feed-forward takes up to a second, and the 1 kHz loop and every page take the lock)."""
         with self._lock:
-            if name not in self._plans:
-                ff = compute_feedforward(trajectory_for(name, self.setup), self.setup.robot, self.setup.joints,
-                                         self.setup.ts_s)
-                sp = quantized_setpoints(setpoints_for(CONFIG, ff))
-                self._plans[name] = Plan(name, ff, sp, raw_setpoints(sp))
-            return self._plans[name]
+            got = self._plans.get(name)
+        if got is None:
+            ff = compute_feedforward(trajectory_for(name, self.setup), self.setup.robot, self.setup.joints,
+                                     self.setup.ts_s)
+            sp = quantized_setpoints(setpoints_for(CONFIG, ff))
+            with self._lock:
+                got = self._plans.setdefault(name, Plan(name, ff, sp, raw_setpoints(sp)))
+        return got
 
     def prediction(self, name: str) -> Prediction:
         """Trajectory `name` run by the in-process loop (the fixed-point core per joint on the same
@@ -267,17 +279,17 @@ class SimRobot:
     def select(self, name: str | None) -> None:
         """Run trajectory `name` from its next pass on (None: hold the start pose); ConfigError for
         an unknown name. A pass under way finishes first: every trajectory starts and ends at the
-        robot's start pose at rest, the one sample a reference may be held at while the arm moves
-        (a held sample mid-pass has a velocity and an acceleration's feed-forward: the arm left it
-        at 40 deg of error)."""
+        robot's start pose, and a hold holds the robot's own trajectory's first sample, at rest in
+        every derivative (a sample held mid-pass has a velocity and an acceleration's feed-forward:
+        the arm left it at 40 deg of error; the sine's first sample still has its acceleration's,
+        2.7 deg off on the paper arm's joint 1)."""
         if name is not None:
             self.plan_for(name)
         with self._lock:
             self._next = name
             if self._i == 0:
                 self.trajectory = name
-                if name is not None:
-                    self.plan = self._plans[name]
+                self.plan = self._plans[name] if name is not None else self._rest
 
     def unplug(self, node: int, unplugged: bool = True) -> None:
         """Drive `node` off the bus (or back): it neither receives nor sends, as with its cable pulled;
@@ -328,8 +340,7 @@ class SimRobot:
                     if self._i >= self.plan.raw.shape[0]:
                         self._i, self.stats.trajectory_runs = 0, self.stats.trajectory_runs + 1
                         self.trajectory = self._next          # a selected trajectory from its pass on
-                        if self._next is not None:
-                            self.plan = self._plans[self._next]
+                        self.plan = self._plans[self._next] if self._next is not None else self._rest
             # held (a drive not running), the reference stays where the held arm is: a restart goes
             # on from there, not from the trajectory's start
             if not self.cycle_paused:

@@ -90,7 +90,7 @@ class LockstepBusDrivers:
         except (TimeoutError, IOLinkTimeout) as e:
             dead = _dead(self.check)         # a dead driver is named with its log tail
             raise LoopAborted(f"{self.config}: {e}" + (f"; {dead}" if dead else "")) from e
-        if not pnode.replied:
+        if not pnode.triggered:
             time.sleep(self.ts_s)            # no SYNC went out (injected): only the clock paces this period
         # rows of the plant's joints without a driver (a demo with one node) stay 0
         for j, v in enumerate(tq):

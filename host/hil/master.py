@@ -253,10 +253,12 @@ class BusMaster:
             self.replied = self.send_period(k, setpoints, counts=counts)
         if not self.replied:
             # the nodes whose trigger was lost hold their last torque (a drive's latched command);
-            # the others answer k and are waited for, so no group is given k-1's torque for k
+            # the others answer k and are waited for below (not polled here: a poll would book
+            # their TORQUE(k) as held and the wait would never see it), so no group is given k-1's
+            # torque for k
             waited = self.triggered
-            self.poll_torques(k)
             if not waited:
+                self.poll_torques(k)
                 return [self.tau_held[n] for n in self.nodes]
         else:
             waited = self.nodes
