@@ -20,6 +20,7 @@ import sys
 import pytest
 
 from host.hil import bus
+from host.hil.rig import prepare_kernels_argv
 from host.paths import REPO
 from tests.exclusive import cpu_heavy, once_per_run
 
@@ -34,9 +35,12 @@ def bench(tmp_path_factory):
     def compute() -> dict:
         buf = io.BytesIO()
         with cpu_heavy():
+            # the kernels of UR5's rig and of the paper arm's sim compiled on the host first, in the
+            # bus's environment: a fresh clone's cold numba cache compiled them inside UML for ~3 min,
+            # beside another UML run, and the sim's stop ran out of its time
             r = bus.run_on_bus([sys.executable, "-m", "host.drive.bus_bench", str(out), "--cycles", "400",
                                 "--only", "idle", "record", "sim"], iface=IFACE, io_iface=IO_IFACE, cwd=REPO,
-                               out=buf, timeout_s=600)
+                               out=buf, timeout_s=600, prepare=prepare_kernels_argv())
         assert r.returncode == 0 and out.exists(), buf.getvalue().decode(errors="replace")[-3000:]
         return json.loads(out.read_text())
 

@@ -29,7 +29,7 @@ from pathlib import Path
 from playwright.sync_api import sync_playwright
 
 from host.hil import bus
-from host.hil.rig import run_inside
+from host.hil.rig import prepare_kernels_argv, run_inside
 from host.paths import REPO
 
 LIMITS = {"trace_period_periods": 10}
@@ -151,7 +151,7 @@ def measure(out_json: Path, cycles: int | None = None) -> dict:
         if cycles is not None:
             argv += ["--cycles", str(cycles)]
         result["bus"] = bus.run_on_bus(argv, iface="vcan0", io_iface="vcan1", cwd=str(REPO), timeout_s=1200.0,
-                                       host_net=bus.HostNet(routes=(ROUTE,)))
+                                       host_net=bus.HostNet(routes=(ROUTE,)), prepare=prepare_kernels_argv((None,)))
 
     t = threading.Thread(target=on_bus, name="dashboard-bench-bus")
     t.start()

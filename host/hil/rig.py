@@ -468,11 +468,20 @@ def main_hil(args) -> int:
     return 0
 
 
+def prepare_kernels_argv(robots: Sequence[str | None] = (None, "ur5")) -> list[str]:
+    """A `run_on_bus(prepare=...)` command compiling every kernel a run of these robots needs (the
+    paper's arm: None) on the host, in the environment the bus's command will have: inside UML
+    with a cold numba cache, the simulated robot's kernels took ~3 min to compile there, and a run
+    that waited for it ran out of its time."""
+    calls = "; ".join(f"compile_kernels({r!r})" for r in robots)
+    return [sys.executable, "-c", f"from host.hil.rig import compile_kernels; {calls}"]
+
+
 def bench_on_bus(module: str, out_json: Path, timeout_s: float) -> dict:
     """`python -m module OUT_JSON` on the bus (vcan0 and the I/O link vcan1; UML where the kernel
     has no CAN), and the JSON it wrote."""
     res = bus.run_on_bus([sys.executable, "-m", module, str(out_json)], cwd=str(REPO), timeout_s=timeout_s,
-                         io_iface="vcan1")
+                         io_iface="vcan1", prepare=prepare_kernels_argv())
     if res.returncode != 0:
         raise RigError(f"{module} failed on the bus with exit status {res.returncode}")
     return json.loads(out_json.read_text())
