@@ -25,14 +25,12 @@ import threading
 import webbrowser
 from pathlib import Path
 
-from can.interfaces.udp_multicast import UdpMulticastBus
-
 from host.dashboard.live import LiveModel, RobotScale
 from host.dashboard.page import DashboardContext
 from host.dashboard.server import DashboardServer
 from host.drive.cli import open_bus
 from host.drive.sim import TRAJECTORIES, SimRobot
-from host.drive.sim_cli import default_interface, robot_for
+from host.drive.sim_cli import bus_of, default_interface, robot_for
 from host.loop.runs import load_setup
 from sim_plant.robot import shipped_robots
 
@@ -44,11 +42,7 @@ def _scale(setup) -> RobotScale:
 
 
 def main(args: argparse.Namespace) -> int:
-    interface, channel = default_interface() if args.sim else ("socketcan", "vcan0")
-    if args.interface and args.interface != interface:
-        interface = args.interface
-        channel = "vcan0" if interface == "socketcan" else UdpMulticastBus.DEFAULT_GROUP_IPv4
-    channel = args.channel or channel
+    interface, channel = bus_of(args, default_interface() if args.sim else ("socketcan", "vcan0"))
     with tempfile.TemporaryDirectory(prefix="flexjoint-dashboard-") as tmp:
         sim: SimRobot | None = None
         sim_thread: threading.Thread | None = None

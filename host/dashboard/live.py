@@ -13,6 +13,7 @@ x axis: the cycle index orders the samples, not the host's clock.
 from __future__ import annotations
 
 import collections
+import itertools
 import math
 import threading
 import time
@@ -71,7 +72,8 @@ class History:
         """Columns of the rows after `cursor`; decimated by taking every m-th (in order) if more
         than `max_rows` are new, so a slow page gets the shape of the stream, never a reordering."""
         new = min(self.appended - cursor, len(self._rows))
-        rows = list(self._rows)[len(self._rows) - new:] if new > 0 else []
+        # the newest `new` rows from the right end: every page's update takes ~16 of up to 20,000
+        rows = list(itertools.islice(reversed(self._rows), max(new, 0)))[::-1]
         if max_rows is not None and len(rows) > max_rows:
             step = math.ceil(len(rows) / max_rows)
             rows = rows[::step]

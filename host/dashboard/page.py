@@ -51,7 +51,6 @@ class DashboardContext:
     window_s: float = 10.0
     update_ms: int = 100
     executor: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(2, thread_name_prefix="dash"))
-    commands: list[str] = field(default_factory=list)     # what a person made the page send (the log)
 
 
 def _esc(s: object) -> str:
@@ -148,7 +147,6 @@ class Page:
     def _later(self, fn: Callable[[], object], done: Callable[[object], None], what: str,
                failed: Callable[[], None] | None = None) -> None:
         """fn() on a worker; done(result), or the error's message (and failed()), back on the page's loop."""
-        self.ctx.commands.append(what)
         self.say(f"{what} ...")
         fut: Future = self.ctx.executor.submit(fn)
 
@@ -397,19 +395,23 @@ class Page:
         finally:
             self._reverting = False
 
-    def _store(self) -> None:
-        node = self._param_node
-        if node is None:
+    def _block_node(self) -> int | None:
+        """The node whose block the table shows (STORE, restore act on it), or None, said."""
+        if self._param_node is None:
             self.say("select a node's parameters first", "error")
+        return self._param_node
+
+    def _store(self) -> None:
+        node = self._block_node()
+        if node is None:
             return
         net = self.model.net
         self._later(lambda: net.drive(node).store(), lambda crc: self.say(
             f"node {node}: block STOREd, CRC 0x{crc:08X}", "ok"), f"STORE on node {node}")
 
     def _restore(self) -> None:
-        node = self._param_node
+        node = self._block_node()
         if node is None:
-            self.say("select a node's parameters first", "error")
             return
         net = self.model.net
 

@@ -20,14 +20,13 @@ class DashboardServer:
 
     def __init__(self, ctx: DashboardContext, port: int = 5006, address: str = "127.0.0.1") -> None:
         self.ctx, self.address, self._port = ctx, address, port
-        self.pages: list[Page] = []
         self._server: Server | None = None
         self._thread: threading.Thread | None = None
         self._started = threading.Event()
         self._error: BaseException | None = None
 
     def _make_doc(self, doc) -> None:
-        self.pages.append(Page(doc, self.ctx))
+        Page(doc, self.ctx)          # kept alive by its document's callbacks, gone with the session
 
     def _build(self) -> Server:
         app = Application(FunctionHandler(self._make_doc))

@@ -158,7 +158,6 @@ class JointFwDrives:
     def __init__(self, iface: str, io_iface: str, nodes: Sequence[int], joints, folder: Path,
                  limits: dict[str, int]) -> None:
         self.nodes = tuple(nodes)
-        self.stopped: set[int] = set()
         self.pg = ProcessGroup()
         self.pg.__enter__()
         try:
@@ -178,7 +177,6 @@ class JointFwDrives:
         pulled; unlike a pulled cable, the frames sent to it meanwhile queue in its sockets and are
         served (stale) when it continues."""
         os.kill(self.children[node].pid, signal.SIGSTOP if unplugged else signal.SIGCONT)
-        self.stopped = (self.stopped - {node}) | ({node} if unplugged else set())
 
     def torques_q16(self, k: int, nodes: Sequence[int], timeout_s: float) -> list[int] | None:
         try:
@@ -187,8 +185,6 @@ class JointFwDrives:
             return None                 # a step missing: the caller counts the period late
 
     def close(self) -> None:
-        for n in self.stopped:       # a stopped process would not see its SIGTERM until killed
-            os.kill(self.children[n].pid, signal.SIGCONT)
         try:
             self.link.close()
         finally:
@@ -380,6 +376,8 @@ class SimRobot:
 
     def close(self) -> None:
         try:
+            for n in list(self.unplugged):     # back on the bus first: a stopped joint_fw would not
+                self.unplug(n, False)          # see its SIGTERM until it is killed
             self.drives.close()
         finally:
             self.master.close()

@@ -24,6 +24,16 @@ from host.paths import JOINT_FW
 from sim_plant.robot import shipped_robots
 
 
+def bus_of(args, default: tuple[str, str]) -> tuple[str, str]:
+    """The (interface, channel) of `args` (--interface, --channel): `default`, or another
+    interface's default channel (vcan0 for socketcan, python-can's group otherwise)."""
+    interface, channel = default
+    if args.interface and args.interface != interface:
+        interface = args.interface
+        channel = "vcan0" if interface == "socketcan" else UdpMulticastBus.DEFAULT_GROUP_IPv4
+    return interface, args.channel or channel
+
+
 def default_interface() -> tuple[str, str]:
     """socketcan vcan0 where the kernel has it, else python-can's udp_multicast."""
     if iface_exists("vcan0"):
@@ -60,11 +70,7 @@ def robot_for(args, interface: str, channel: str, folder: Path) -> SimRobot:
 
 
 def main(args: argparse.Namespace) -> int:
-    interface, channel = default_interface()
-    if args.interface and args.interface != interface:
-        interface = args.interface
-        channel = "vcan0" if interface == "socketcan" else UdpMulticastBus.DEFAULT_GROUP_IPv4
-    channel = args.channel or channel
+    interface, channel = bus_of(args, default_interface())
     with tempfile.TemporaryDirectory(prefix="flexjoint-sim-") as tmp:
         robot = robot_for(args, interface, channel, Path(tmp))
         kind = (f"one joint_fw per joint, their boards on {args.io_iface}" if interface == "socketcan"
