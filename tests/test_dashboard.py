@@ -100,7 +100,13 @@ def status(pg: Page) -> str:
     return pg.locator("#fj-status").inner_text()
 
 
-def wait_status(pg: Page, text: str, timeout_s: float = 10.0) -> str:
+# a page under load (the other test worker's numba and UML on the same two cores) lags the bus by
+# seconds: the waits allow 30 s, the one figure of time the issue names (a fault shown within a
+# second) is measured, not waited for
+WAIT_S = 30.0
+
+
+def wait_status(pg: Page, text: str, timeout_s: float = WAIT_S) -> str:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         s = status(pg)
@@ -116,7 +122,7 @@ def node_rows(pg: Page) -> list[list[str]]:
         "rows => rows.map(r => Array.from(r.querySelectorAll('.slick-cell')).map(c => c.innerText.trim()))")
 
 
-def wait_states(pg: Page, state: str, timeout_s: float = 10.0) -> list[list[str]]:
+def wait_states(pg: Page, state: str, timeout_s: float = WAIT_S) -> list[list[str]]:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         rows = node_rows(pg)
@@ -174,12 +180,14 @@ def test_start_runs_the_drives_and_the_plots_data_grow_over_time(page):
     wait_states(page, "OPERATIONAL")
     page.get_by_label("trajectory (next pass)").select_option("paper")
     wait_status(page, "trajectory paper: pass from k =", timeout_s=30.0)
-    n0 = [rows_of(page, n) for n in (1, 2)]
+    k0 = [last_k(page, n) for n in (1, 2)]
     time.sleep(1.5)
-    n1 = [rows_of(page, n) for n in (1, 2)]
-    # TRACE every 10th step: ~100 rows a second a joint at real time (the lockstep sim slows
-    # under load); 20 rows are 200 steps in 1.5 s
-    assert all(b - a >= 20 for a, b in zip(n0, n1)), (n0, n1)
+    k1 = [last_k(page, n) for n in (1, 2)]
+    # the newest step shown moves on (the number of rows does not: the window rolls over once
+    # it is full, 10 s of robot time); 200 steps in 1.5 s where real time would be 1,500 (the
+    # lockstep sim slows under load)
+    assert all(b - a >= 200 for a, b in zip(k0, k1)), (k0, k1)
+    assert all(rows_of(page, n) > 20 for n in (1, 2))
     # the link angle follows the reference and the prediction is drawn beside it
     err = page.evaluate("() => Bokeh.documents[0].get_model_by_name('trace_1').data.err_deg.slice(-50)")
     assert max(abs(e) for e in err) < 1.0, err
@@ -267,7 +275,7 @@ def test_a_drive_that_vanished_is_a_message_and_the_server_goes_on(page):
     time.sleep(0.5)
     page.get_by_label("NMT to").select_option("2")
     page.get_by_role("button", name="Stop", exact=True).click()
-    s = wait_status(page, "NMT STOP to node(s) 2: ", timeout_s=10.0)
+    s = wait_status(page, "NMT STOP to node(s) 2: ")
     deadline = time.monotonic() + 10.0
     while s.endswith("...") and time.monotonic() < deadline:
         time.sleep(0.1)
