@@ -164,10 +164,10 @@ def bench_drive(out: Path) -> dict:
 
 def bench_dashboard(out: Path) -> dict:
     """out/bench/dashboard.json: the lockstep HIL's rate with the dashboard's page open against
-    without (host/dashboard/bench.py)."""
-    res = dashboard_bench.measure(out / "dashboard.json")
-    return {k: res[k] for k in ("ratio_with_page_open", "ratio_spread", "ratio_target")} | {
-        "written": str(out / "dashboard.json")}
+    without, the robot and the browser on separate CPUs and on shared ones (host/dashboard/bench.py)."""
+    res = dashboard_bench.measure_both(out / "dashboard.json")
+    return {"ratio_with_page_open": res["ratio_with_page_open"], "ratio_target": res["ratio_target"],
+            **{m: r["ratio_with_page_open"] for m, r in res["modes"].items()}, "written": str(out / "dashboard.json")}
 
 
 def bench_sweep(out: Path) -> dict:

@@ -177,7 +177,8 @@ def test_every_wire_message_class_carries_exactly_its_dbc_signals():
 
 def test_the_node_layers_files_call_one_way():
     """firmware/node: node_rx.c dispatches to the services (NMT, parameters, cyclic streams), the
-    services call node.c, node.c calls none of them: no two files call each other, no cycle."""
+    services call node.c, node.c calls none of them (nor does cmac.c, the authenticator): no two files
+    call each other, no cycle."""
     files = sorted((REPO / "firmware" / "node").glob("*.c"))
     texts = {f.name: re.sub(r"/\*.*?\*/|//[^\n]*", "", f.read_text(), flags=re.S) for f in files}
     defined = {name: set(re.findall(r"^[a-z][\w \*]*?\b(\w+)\(", t, re.M)) - {"if", "for", "while", "switch", "return"}
@@ -186,8 +187,9 @@ def test_the_node_layers_files_call_one_way():
                                                                                       texts[name], re.M)}
     calls = {name: {owner[c] for c in re.findall(r"\b(\w+)\(", t) if owner.get(c, name) != name}
              for name, t in texts.items()}
-    assert set(texts) == {"node.c", "node_nmt.c", "node_params.c", "node_cyclic.c", "node_rx.c"}
+    assert set(texts) == {"node.c", "node_nmt.c", "node_params.c", "node_cyclic.c", "node_rx.c", "cmac.c"}
     assert calls["node.c"] == set()
+    assert calls["cmac.c"] == set()          # AES and CMAC: a leaf the services may call
     assert calls["node_rx.c"] >= {"node_nmt.c", "node_params.c", "node_cyclic.c"}
 
     def reaches(a: str, seen: set[str]) -> set[str]:

@@ -8,7 +8,11 @@ runs it (host/drive/bus_bench.py, the short case of `make bench`'s drive part):
   frame (kernel timestamp, id, data);
 - `flexjoint sim` on the bus (a joint_fw per joint, their boards on the I/O link) is found by
   `drive scan` from another process, its drives started and stopped by `drive nmt`, stepping at
-  the master's cycle while they run (`drive monitor`).
+  the master's cycle while they run (`drive monitor`);
+- the native gateway (the C can_udp_gateway that `python -m host.drive.bridge` runs between socketcan
+  and udp_multicast) carries the drives' status frames to the group byte for byte, a tool's NMT and
+  PARAM_REQUEST to the bus, never the master's CYCLE either way, and counts a packet that is not
+  a frame.
 The monitor's cost on the run's rate is a benchmark figure (out/bench/drive.json), not asserted."""
 from __future__ import annotations
 
@@ -39,7 +43,7 @@ def bench(tmp_path_factory):
             # bus's environment: a fresh clone's cold numba cache compiled them inside UML for ~3 min,
             # beside another UML run, and the sim's stop ran out of its time
             r = bus.run_on_bus([sys.executable, "-m", "host.drive.bus_bench", str(out), "--cycles", "400",
-                                "--only", "idle", "record", "sim"], iface=IFACE, io_iface=IO_IFACE, cwd=REPO,
+                                "--only", "idle", "record", "sim", "gateway"], iface=IFACE, io_iface=IO_IFACE, cwd=REPO,
                                out=buf, timeout_s=600, prepare=prepare_kernels_argv())
         assert r.returncode == 0 and out.exists(), buf.getvalue().decode(errors="replace")[-3000:]
         return json.loads(out.read_text())
@@ -81,3 +85,16 @@ def test_the_simulated_robots_joint_fw_drives_are_driven_by_the_tool(bench):
     # lockstep: a step is late only when a drive did not answer within 0.2 s (a stall of the
     # UML guest), never as a matter of course
     assert moving > 500 and late <= moving // 100, sim["sim_last_line"]
+
+
+@pytest.mark.hil
+@pytest.mark.uml
+def test_the_native_gateway_carries_status_up_and_requests_down_byte_for_byte(bench):
+    gw = bench["gateway"]
+    assert gw["first_line"].startswith("bridge: socketcan:") and "(native," in gw["first_line"], gw
+    assert gw["returncode"] == 0, gw["stderr"]
+    assert gw["got_up"] == gw["sent_up"]              # id, data, FD, BRS: the 64-byte one too; no CYCLE
+    assert gw["got_down"] == gw["sent_down"]          # NMT and PARAM_REQUEST; not the tool's CYCLE
+    # up 4; down 2; the CYCLE and the gateway's own 4 looped packets stopped by the filters; one bad
+    assert gw["last_line"] == ("bridge: forwarded {'up': 4, 'down': 2}, lost {'up': 0, 'down': 0}; "
+                               "not forwarded down: 5 by the filters, 1 not a frame"), gw

@@ -528,10 +528,22 @@ def test_every_heartbeat_carries_the_crc32_of_the_held_block(node):
     sent = node.boot()
     (boot_hb, pre_hb) = only(sent, "HEARTBEAT")
     assert pre_hb["hb_param_crc32"] == block_crc32(held_values(node)) == node.params_crc()
-    factory = node.ffi.new("jfw_params_t *")
-    node.lib.jfw_params_defaults(factory)
-    assert boot_hb["hb_param_crc32"] == node.lib.jfw_params_crc32(factory)   # the block before the boot
+    assert boot_hb["hb_param_crc32"] == node.params_crc()
     assert only(node.process(HB_US), "HEARTBEAT")[0]["hb_param_crc32"] == node.params_crc()
+
+
+def test_the_boot_heartbeat_carries_the_crc_of_the_block_booted_not_of_the_one_before(node):
+    node.boot()
+    before = node.params_crc()
+    b = node.block()
+    b.tau_max_nm = 300_000_000                     # a stored block other than the one held
+    sent = node.boot(b)
+    assert node.params_crc() != before
+    assert [h["hb_param_crc32"] for h in only(sent, "HEARTBEAT")] == [node.params_crc()] * 2
+    # a file that did not load: the block held is kept, and BOOT says so with its CRC
+    held = node.params_crc()
+    sent = node.boot(None, err=node.lib.JFW_E_PARAM_FILE, detail=3)
+    assert [h["hb_param_crc32"] for h in only(sent, "HEARTBEAT")] == [held] * 2
 
 
 def test_a_write_that_changes_the_block_sends_a_heartbeat_at_once_with_the_new_crc(node):

@@ -300,7 +300,8 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg);
 int jfw_node_rx_ids(const jfw_node_config_t *cfg, uint32_t *ids, int max);
 
 /* (Re)boot: HEARTBEAT BOOT, the joint re-initialised (jfw_init), the E2E receivers reset, then
- * PRE_OPERATIONAL. err == JFW_OK: *scratch becomes the block held. err != JFW_OK (the port could
+ * PRE_OPERATIONAL. err == JFW_OK: *scratch becomes the block held, before the BOOT heartbeat, which
+ * carries its CRC (every heartbeat carries the CRC of the block the node holds and will run). err != JFW_OK (the port could
  * not load a block; scratch is ignored and may be NULL): the block held before is kept and, once
  * PRE_OPERATIONAL, EMCY with code err and detail is sent, and HEARTBEAT reports err until the next
  * START (the Linux port passes JFW_E_PARAM_FILE and the file's line). Clears reset_requested.

@@ -417,12 +417,14 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
     node->reset_requested = 0;
     node->store_requested = 0;   /* a reboot answers no pending STORE: the host times out and asks again */
     node->state = JFW_NODE_BOOT;
-    node_send_heartbeat(node);
-    /* committed only when the port loaded the whole block: a half-parsed one never runs */
+    /* committed only when the port loaded the whole block: a half-parsed one never runs. Before
+     * the BOOT heartbeat, so that it carries the CRC of the block the node will run (it carried
+     * the previous one's, and a host comparing CRCs saw the right one only 2-3 ms later) */
     if (err == JFW_OK) {
         node->params = *scratch;
         node_params_changed(node);
     }
+    node_send_heartbeat(node);
     jfw_init(&node->joint);
     e2e_init_all(node);
     node->have_enc = 0;

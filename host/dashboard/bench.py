@@ -37,6 +37,10 @@ PORT = 5006
 ORDER = ("without", "with", "without", "with", "without")   # the machine's load drifts: alternated, medians
 CHROMIUM = "/usr/bin/chromium"
 WAIT_S = 300.0
+# passes of the trajectory (5 s, ~3 s of HIL here) per run, the page open across them: one pass
+# was shorter than the page's own start (its plots made at the first TRACE), and a run was over
+# before the page drew
+REPEAT = 3
 GROUP = "239.77.0.1"          # the host's udp_multicast group, routed over UML's link (HostNet.routes)
 ROUTE = "239.77.0.0/16"
 
@@ -44,7 +48,9 @@ ROUTE = "239.77.0.0/16"
 def _wait_file(path: Path, timeout_s: float, alive=lambda: True) -> None:
     deadline = time.monotonic() + timeout_s
     while not path.exists():
-        if time.monotonic() > deadline or not alive():
+        if not alive():
+            raise RuntimeError(f"the other side stopped before {path.name} appeared (its error is above)")
+        if time.monotonic() > deadline:
             raise TimeoutError(f"{path.name} did not appear within {timeout_s:.0f} s")
         time.sleep(0.1)
 
@@ -65,12 +71,19 @@ def inside(run_dir: Path, cycles: int | None, group: str) -> int:
             (run_dir / f"ready-{i}").write_text("bridge up\n")
             _wait_file(run_dir / f"page-open-{i}", WAIT_S, lambda: gw.poll() is None)
         try:
-            with tempfile.TemporaryDirectory(prefix="flexjoint-dash-bench-") as tmp:
-                m = run_inside(["II.FF+PD+VS"], iface, Path(tmp), compare=False, grouped=True, io_iface=io_iface,
-                               limits=LIMITS, cycles=cycles, progress=lambda s: print(s, flush=True))
-            runs.append({"run": i, "dashboard": label, "cycles_per_s": m["cycles_per_s"],
-                         "frames_per_cycle": m["frames_per_cycle"]})
-            print(f"run {i} ({label} the dashboard): {m['cycles_per_s']:.0f} cycles/s", flush=True)
+            rates, fpc = [], None
+            for _ in range(REPEAT):
+                with tempfile.TemporaryDirectory(prefix="flexjoint-dash-bench-") as tmp:
+                    m = run_inside(["II.FF+PD+VS"], iface, Path(tmp), compare=False, grouped=True, io_iface=io_iface,
+                                   limits=LIMITS, cycles=cycles, progress=lambda s: None)
+                rates.append(m["cycles_per_s"])
+                fpc = m["frames_per_cycle"]
+            # the trajectory's periods per second over the REPEAT passes (harmonic mean: the time they took)
+            rate = len(rates) / sum(1.0 / r for r in rates)
+            runs.append({"run": i, "dashboard": label, "cycles_per_s": rate, "passes_cycles_per_s": rates,
+                         "frames_per_cycle": fpc})
+            print(f"run {i} ({label} the dashboard): {rate:.0f} cycles/s (passes {', '.join(f'{r:.0f}' for r in rates)})",
+                  flush=True)
         finally:
             if gw is not None:
                 (run_dir / f"run-done-{i}").write_text("done\n")
@@ -82,6 +95,20 @@ def inside(run_dir: Path, cycles: int | None, group: str) -> int:
                     gw.kill()
     (run_dir / "result.json").write_text(json.dumps(runs))
     return 0
+
+
+def _chromium_cpu_s() -> float:
+    """CPU seconds of every chromium process of this host, so far."""
+    tick, total = os.sysconf("SC_CLK_TCK"), 0.0
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if b"chromium" not in Path(f"/proc/{pid}/cmdline").read_bytes():
+                continue
+            f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue           # the process ended between the listing and the read: nothing to count
+        total += (int(f[11]) + int(f[12])) / tick
+    return total
 
 
 def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -> None:
@@ -98,23 +125,32 @@ def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -
             pg.wait_for_function("() => window.Bokeh !== undefined && Bokeh.documents.length > 0", timeout=60_000)
             # the drives exist only while the run runs (run_inside starts and stops them): the page is
             # open from before the run's first frame to after its last
+            # the page's update rate as the page itself sees it: the server's PATCH-DOC messages it
+            # applied (polling the page from here waits behind its paint and undercounts)
+            pg.evaluate("() => { const d = Bokeh.documents[0]; const apply = d.apply_json_patch.bind(d); "
+                        "window.__fj_patches = 0; d.apply_json_patch = (...a) => { window.__fj_patches++; "
+                        "return apply(...a) } }")
             (run_dir / f"page-open-{i}").write_text("open\n")
             t0 = time.monotonic()
-            ks, nodes = [], 0
+            cpu0 = _chromium_cpu_s()
+            ks, nodes, moving = [], 0, []
             while not (run_dir / f"run-done-{i}").exists() and alive():
                 got = pg.evaluate("() => { const d = Bokeh.documents[0]; const s = d.get_model_by_name('trace_1'); "
                                   "const n = d.get_model_by_name('nodes'); "
-                                  "return [s && s.data.k.length ? s.data.k[s.data.k.length - 1] : -1, n.data.node.length] }")
+                                  "return [s && s.data.k.length ? s.data.k[s.data.k.length - 1] : -1, "
+                                  "n.data.node.length, window.__fj_patches] }")
                 ks.append((time.monotonic() - t0, got[0]))
                 nodes = max(nodes, got[1])
+                if len(ks) > 1 and got[0] >= 0 and got[0] != ks[-2][1]:
+                    moving.append((time.monotonic(), got[2]))     # this run's TRACE arriving
                 time.sleep(0.1)
+            span = time.monotonic() - t0
             shown = [(t, k) for t, k in ks if k >= 0]
-            # how often the page's newest sample moved while the drives ran: its update rate as seen
-            moves = sum(1 for a, b2 in zip(shown, shown[1:]) if b2[1] != a[1])
-            span = shown[-1][0] - shown[0][0] if len(shown) > 1 else 0.0
-            page_log.update({"page_open_s": time.monotonic() - t0, "polls": len(ks), "drives_shown": nodes,
+            page_log.update({"page_open_s": span, "polls": len(ks), "drives_shown": nodes,
                              "trace_k_shown": [shown[0][1], shown[-1][1]] if shown else None,
-                             "newest_sample_moved_per_s": moves / span if span else 0.0,
+                             "page_updates_per_s": ((moving[-1][1] - moving[0][1]) / (moving[-1][0] - moving[0][0])
+                                                    if len(moving) > 1 else 0.0),
+                             "chromium_cpu_cores": (_chromium_cpu_s() - cpu0) / span if span else 0.0,
                              "console_errors": errors})
             out = REPO / "out" / "dashboard"
             out.mkdir(parents=True, exist_ok=True)
@@ -124,7 +160,11 @@ def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -
             (run_dir / f"page-closed-{i}").write_text("closed\n")
 
 
-def measure(out_json: Path, cycles: int | None = None) -> dict:
+def measure(cycles: int | None = None, separate_cpus: bool = True) -> dict:
+    """The five runs; `separate_cpus`: UML (the robot) on CPU 0, the dashboard and chromium (the
+    operator's PC) on CPU 1, as a robot and the PC watching it are two computers."""
+    pin = separate_cpus
+    mine = os.sched_getaffinity(0)
     run_dir = Path(tempfile.mkdtemp(prefix="dash-bench-", dir=REPO / "out"))
     page_log: dict = {}
     result: dict = {}
@@ -147,6 +187,8 @@ def measure(out_json: Path, cycles: int | None = None) -> dict:
         return procs["url"]
 
     def on_bus() -> None:
+        if pin:
+            os.sched_setaffinity(0, {0})        # this thread's children: UML, the robot, on CPU 0
         argv = [sys.executable, "-m", "host.dashboard.bench", "--inside", str(run_dir), "--group", group]
         if cycles is not None:
             argv += ["--cycles", str(cycles)]
@@ -155,6 +197,8 @@ def measure(out_json: Path, cycles: int | None = None) -> dict:
 
     t = threading.Thread(target=on_bus, name="dashboard-bench-bus")
     t.start()
+    if pin:
+        os.sched_setaffinity(0, {1})            # the operator's side: the dashboard, chromium, on CPU 1
     try:
         for i, label in enumerate(ORDER):
             if label == "with":
@@ -165,6 +209,7 @@ def measure(out_json: Path, cycles: int | None = None) -> dict:
         if "dash" in procs:
             procs["dash"].terminate()
             procs["dash"].wait(timeout=15)
+        os.sched_setaffinity(0, mine)
     try:
         r = result.get("bus")
         if r is None or r.returncode != 0:
@@ -174,13 +219,27 @@ def measure(out_json: Path, cycles: int | None = None) -> dict:
         shutil.rmtree(run_dir, ignore_errors=True)
     without = [x["cycles_per_s"] for x in runs if x["dashboard"] == "without"]
     with_ = [x["cycles_per_s"] for x in runs if x["dashboard"] == "with"]
-    res = {"what": "lockstep HIL rate, II.FF+PD+VS, layout 2 on the I/O link, TRACE every 10th step; the "
-                   "dashboard and its page in chromium on the host, attached to the bus inside UML through "
-                   "host.drive.bridge (the drives' status frames over UML's link to the host)",
-           "transport": r.method, "order": list(ORDER), "runs": runs,
-           "ratio_with_page_open": statistics.median(with_) / statistics.median(without), "ratio_target": 0.9,
-           "ratio_spread": [min(with_) / max(without), max(with_) / min(without)],
-           "page": page_log}
+    return {"cpus": "separate: UML on CPU 0, the dashboard and chromium on CPU 1" if pin else
+                    "shared: UML, the dashboard and chromium on the same two CPUs",
+            "transport": r.method, "order": list(ORDER), "runs": runs,
+            "ratio_with_page_open": statistics.median(with_) / statistics.median(without),
+            "ratio_spread": [min(with_) / max(without), max(with_) / min(without)],
+            "page": page_log}
+
+
+def measure_both(out_json: Path, cycles: int | None = None, modes: tuple[bool, ...] = (True, False)) -> dict:
+    res: dict = {"what": "lockstep HIL rate, II.FF+PD+VS, layout 2 on the I/O link, TRACE every 10th step, "
+                         f"{REPEAT} passes a run; the dashboard and its page in chromium on the host, attached "
+                         "to the bus inside UML through host.drive.bridge's native gateway (the drives' status "
+                         "frames over UML's link to the host)",
+                 "ratio_target": 0.9, "modes": {}}
+    for separate in modes:
+        name = "separate_cpus" if separate else "shared_cpus"
+        print(f"== {name}", flush=True)
+        res["modes"][name] = measure(cycles, separate)
+    first = next(iter(res["modes"].values()))
+    # the robot and the operator's PC are two computers: the figure is the separate CPUs' one when measured
+    res["ratio_with_page_open"] = res["modes"].get("separate_cpus", first)["ratio_with_page_open"]
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(res, indent=2))
     return res
@@ -190,13 +249,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m host.dashboard.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="out/bench/dashboard.json")
     ap.add_argument("--cycles", type=int, default=None, help="periods per run (default: the whole trajectory)")
+    ap.add_argument("--cpus", choices=("both", "separate", "shared"), default="both",
+                    help="separate: UML on CPU 0, the dashboard and chromium on CPU 1 (a robot and the PC "
+                         "watching it are two computers); shared: all on both CPUs; both (default)")
     ap.add_argument("--inside", metavar="DIR", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--group", default=None, help=argparse.SUPPRESS)
     ns = ap.parse_args(argv)
     if ns.inside:
         return inside(Path(ns.inside), ns.cycles, ns.group)
-    res = measure(Path(ns.out), ns.cycles)
-    print(json.dumps({k: v for k, v in res.items() if k != "page"}, indent=1))
+    modes = {"both": (True, False), "separate": (True,), "shared": (False,)}[ns.cpus]
+    res = measure_both(Path(ns.out), ns.cycles, modes)
+    print(json.dumps({"ratio_with_page_open": res["ratio_with_page_open"], "ratio_target": res["ratio_target"],
+                      **{m: {k: v for k, v in r.items() if k in ("ratio_with_page_open", "ratio_spread", "cpus")}
+                         for m, r in res["modes"].items()}}, indent=1))
     return 0
 
 

@@ -1,5 +1,5 @@
 """The dashboard's page, one Bokeh document per browser session, built on the shared LiveModel: the
-nodes' table, per joint the live plots (a rolling window of robot time), the NMT buttons, the
+nodes' table, the live plots with a line per joint (a rolling window of robot time), the NMT buttons, the
 parameter table of a selected drive edited in place, and on the simulated robot the trajectory
 with the in-process prediction beside the measured link angle.
 
@@ -21,7 +21,7 @@ import numpy as np
 from bokeh.core.property.validation import without_property_validation
 from bokeh.document import Document
 from bokeh.layouts import column, row
-from bokeh.models import (Button, ColumnDataSource, DataRange1d, DataTable, Div, Select, StringEditor,
+from bokeh.models import (Button, ColumnDataSource, CustomJSTickFormatter, DataRange1d, DataTable, Div, Select, StringEditor,
                           TableColumn)
 from bokeh.plotting import figure
 
@@ -38,6 +38,19 @@ NMT_BUTTONS = (("Start", NmtCommand.START, "success"), ("Stop", NmtCommand.STOP,
                ("Reset", NmtCommand.RESET_NODE, "default"), ("Clear fault", NmtCommand.RESET_FAULT, "primary"))
 MAX_ROWS_PER_UPDATE = 400     # per joint and update: more are decimated in order (History.since)
 PREDICTION_STRIDE = 10        # the prediction's samples plotted: every 10th period
+# The y tick labels at one width whatever the values: BokehJS measures every axis label at every
+# paint and, when an axis's width changed, lays the page out again. Measured on the paper arm's
+# page in chromium: 0.58 of a core against 0.62 with the default formatter (the figures' number
+# was what mattered, see _figures). Digits and U+2007 (figure space) are one width in a tabular
+# font; the sign's place is kept by U+2007 too.
+FIXED_WIDTH_TICKS = CustomJSTickFormatter(code="""
+    const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
+    const dec = Math.max(0, Math.min(4, -Math.floor(Math.log10(step || 1) + 1e-9)));
+    const s = Math.abs(tick).toFixed(dec);
+    const body = (tick < 0 && Number(s) !== 0 ? "\u2212" : "\u2007") + s;
+    return "\u2007".repeat(Math.max(0, 9 - body.length)) + body;
+""")
+JOINT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 AGE_EVERY = 5                 # updates between two refreshes of the heartbeat ages (2 Hz at 10 Hz)
 
 
@@ -66,6 +79,7 @@ class Page:
         self.cursors: dict[int, int] = {}
         self.sources: dict[int, ColumnDataSource] = {}
         self.pred_sources: dict[int, ColumnDataSource] = {}
+        self._figs: dict[str, figure] = {}
         self._pred_shown: tuple[str | None, int] = (None, -1)
         self._param_node: int | None = None
         self._param_shown: list[str] = []         # the value column as last read from the drive
@@ -226,30 +240,50 @@ class Page:
             self.target.options = ["all", *ids]
             self.param_node.options = ["", *ids]
 
+    def _figures(self) -> dict[str, figure]:
+        """The four plots, made with the first joint: one line per joint in each. Chromium paints a
+        Bokeh figure in ~7 ms plus ~2.5 ms a 1,000-point line (headless, measured here): a figure
+        per joint and quantity took 0.85 of a core for the paper arm's 8 at 10 Hz and would take
+        three cores for UR5's 24; the four shared ones take 0.5-0.6 for the paper arm."""
+        if self._figs:
+            return self._figs
+        x = DataRange1d(follow="end", follow_interval=self.ctx.window_s, range_padding=0)
+        common = dict(height=250, width=560, x_range=x, x_axis_label="robot time k Ts, s",
+                      tools="pan,wheel_zoom,reset,save")
+        pred = ", prediction (dashed)" if self.ctx.sim is not None else ""
+        self._figs = {
+            "pos": figure(title=f"link angle, deg: \u03b8 \u2212 \u0394\u0303 (solid), reference (dotted){pred}", **common),
+            "err": figure(title="link error, deg: reference \u2212 (\u03b8 \u2212 \u0394\u0303)", **common),
+            "tq": figure(title="torque, Nm: command (solid), the observer's (dashed)", **common),
+            "tors": figure(title="torsion, deg: the virtual sensor's \u0394\u0303", **common)}
+        for f in self._figs.values():
+            f.yaxis.formatter = FIXED_WIDTH_TICKS
+            f.toolbar.autohide = True
+        self.plots.children.append(column(row(self._figs["pos"], self._figs["err"]),
+                                          row(self._figs["tq"], self._figs["tors"])))
+        return self._figs
+
     def _add_joint(self, node: int) -> None:
         src = ColumnDataSource({c: np.zeros(0) for c in COLUMNS}, name=f"trace_{node}")
         self.sources[node] = src
-        name = self.ctx.joint_names.get(node, f"joint {node}")
-        x = DataRange1d(follow="end", follow_interval=self.ctx.window_s, range_padding=0)
-        common = dict(height=230, width=330, x_range=x, x_axis_label="robot time k Ts, s", tools="pan,wheel_zoom,reset,save")
-        pos = figure(title=f"node {node} ({name}): link angle, deg", **common)
-        pos.line("t_s", "ref_deg", source=src, color="#999999", line_width=2, legend_label="reference (CYCLE)")
-        pos.line("t_s", "q_hat_deg", source=src, color="#1f77b4", legend_label="drive: theta - torsion")
+        figs = self._figures()
+        color = JOINT_COLORS[(len(self.sources) - 1) % len(JOINT_COLORS)]
+        label = f"{node} {self.ctx.joint_names.get(node, f'joint {node}')}"
+        pos = figs["pos"]
+        pos.line("t_s", "ref_deg", source=src, color=color, line_dash="dotted", line_width=2)
+        pos.line("t_s", "q_hat_deg", source=src, color=color, legend_label=label)
         if self.ctx.sim is not None:
             pred = ColumnDataSource({"t_s": [], "q_deg": []}, name=f"prediction_{node}")
             self.pred_sources[node] = pred
-            pos.line("t_s", "q_deg", source=pred, color="#ff7f0e", line_dash="dashed", legend_label="prediction")
-        pos.legend.location = "top_left"
-        pos.legend.label_text_font_size = "8pt"
-        err = figure(title="link error ref - (theta - torsion), deg", **common)
-        err.line("t_s", "err_deg", source=src, color="#d62728")
-        tq = figure(title="torque command and observer, Nm", **common)
-        tq.line("t_s", "tau_cmd_nm", source=src, color="#2ca02c", legend_label="command")
-        tq.line("t_s", "tau_obs_nm", source=src, color="#9467bd", legend_label="observer")
-        tq.legend.label_text_font_size = "8pt"
-        tors = figure(title="virtual sensor's torsion, deg", **common)
-        tors.line("t_s", "torsion_deg", source=src, color="#8c564b")
-        self.plots.children.append(row(pos, err, tq, tors))
+            pos.line("t_s", "q_deg", source=pred, color=color, line_dash="dashed", alpha=0.7)
+        figs["err"].line("t_s", "err_deg", source=src, color=color, legend_label=label)
+        figs["tq"].line("t_s", "tau_cmd_nm", source=src, color=color, legend_label=label)
+        figs["tq"].line("t_s", "tau_obs_nm", source=src, color=color, line_dash="dashed")
+        figs["tors"].line("t_s", "torsion_deg", source=src, color=color, legend_label=label)
+        for f in figs.values():
+            f.legend.location = "top_left"
+            f.legend.label_text_font_size = "8pt"
+            f.legend.click_policy = "hide"        # a joint's lines hidden from its legend entry
 
     def _update_prediction(self) -> None:
         sim = self.ctx.sim

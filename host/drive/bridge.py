@@ -9,10 +9,18 @@ with the group's route), so `flexjoint dashboard` or `flexjoint drive` run on th
 on the one the robot's processes share:
 
     python -m host.drive.bridge --robot-side socketcan:vcan0 --tool-side udp_multicast:239.77.0.1:47000
+
+Between socketcan and an IPv4 udp_multicast group the gateway is the port's C program
+(firmware/build/linux/can_udp_gateway, `--engine native`, the default there), run with this module's
+filters, which come from the DBC: the Python gateway's threads cost a lockstep HIL inside UML a
+tenth of its rate, the C one's batches a few hundredths (out/bench/dashboard.json). `--engine
+python` runs this module's Bridge between any two python-can buses.
 """
 from __future__ import annotations
 
 import argparse
+import ipaddress
+import os
 import signal
 import sys
 import threading
@@ -23,8 +31,38 @@ import can
 from host.canbus import wire
 from host.drive.api import STATUS_TYPES, receive_filters
 from host.drive.cli import open_bus
+from host.paths import REPO
 
 REQUEST_TYPES: tuple[type, ...] = (wire.Nmt, wire.ParamRequest)
+NATIVE = REPO / "firmware" / "build" / "linux" / "can_udp_gateway"
+
+
+def native_argv(iface: str, group: str, up: Iterable[type] = STATUS_TYPES, down: Iterable[type] = REQUEST_TYPES,
+                loop: bool = False, period_ms: int = 20) -> list[str]:
+    """The C gateway's command line between socketcan `iface` and udp_multicast `group`
+    ("ADDR:PORT"), with the filters of `up` and `down` (the same python-can filters the Bridge sets).
+    `loop`: the group's packets reach this host's own sockets too. `period_ms`: what queued is
+    moved every period_ms (0: at every frame)."""
+    argv = [str(NATIVE), "--iface", iface, "--group", group, "--period-ms", str(period_ms)]
+    for way, types in (("--up", up), ("--down", down)):
+        for f in receive_filters(types):
+            argv += [way, f"{f['can_id']:#x}/{f['can_mask']:#x}"]
+    return argv + (["--loop"] if loop else [])
+
+
+def native_possible(robot_side: str, tool_side: str) -> str | None:
+    """None when the C gateway serves these two sides, else why not."""
+    r_if, _, _ = robot_side.partition(":")
+    t_if, _, group = tool_side.partition(":")
+    if r_if != "socketcan" or t_if != "udp_multicast":
+        return "the native gateway joins socketcan (robot side) to udp_multicast (tool side)"
+    addr = group.rpartition(":")[0]
+    try:
+        if not isinstance(ipaddress.ip_address(addr), ipaddress.IPv4Address):
+            return f"the native gateway takes an IPv4 group, not {addr}"
+    except ValueError:
+        return f"the native gateway needs the group as ADDR:PORT, not {group!r}"
+    return None
 
 
 class Bridge:
@@ -82,7 +120,26 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robot-side", required=True, metavar="INTERFACE:CHANNEL")
     ap.add_argument("--tool-side", required=True, metavar="INTERFACE:CHANNEL")
+    ap.add_argument("--engine", choices=("auto", "native", "python"), default="auto",
+                    help="native: the C gateway (socketcan to an IPv4 udp_multicast group); python: "
+                         "this module's threads, any two buses; auto (default): native where it serves")
+    ap.add_argument("--loop", action="store_true",
+                    help="native: the group's packets also reach this host's own sockets (a tool on "
+                         "the same host); python's udp_multicast always loops")
+    ap.add_argument("--period-ms", type=int, default=20,
+                    help="native: move what queued every N ms, 0..1000 (default 20; 0: woken by every frame, "
+                         "which in a lockstep HIL on one CPU costs the run a context switch a frame)")
     ns = ap.parse_args(argv)
+    why_not = native_possible(ns.robot_side, ns.tool_side)
+    if ns.engine == "native" and why_not:
+        raise SystemExit(f"error: --engine native: {why_not}")
+    if ns.engine != "python" and why_not is None:
+        if not NATIVE.exists():
+            raise SystemExit(f"error: {NATIVE} is missing: run `make` (or --engine python)")
+        args = native_argv(ns.robot_side.partition(":")[2], ns.tool_side.partition(":")[2], loop=ns.loop,
+                           period_ms=ns.period_ms)
+        sys.stdout.flush()
+        os.execv(args[0], args)            # the gateway is the C program from here on: no Python left
     b = Bridge(_bus(ns.robot_side), _bus(ns.tool_side))
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())

@@ -8,7 +8,9 @@ process (`python -m host drive ...`):
   the same run, frame for frame (kernel timestamp, id, data) inside the rig log's window;
 - `drive monitor` attached to a lockstep HIL run: the run's cycles/s with it against without it,
   one after the other on the same bus, in the order A B B A (the machine's load drifts);
-- `flexjoint sim` with its joint_fw drives, and the tool against it from other processes.
+- `flexjoint sim` with its joint_fw drives, and the tool against it from other processes;
+- the native gateway (`python -m host.drive.bridge`, the C can_udp_gateway) between the bus and a
+  udp_multicast group looped on this machine: what goes up and down, frame for frame.
 
     python -m host.hil.bus --io-iface vcan1 -- python -m host.drive.bus_bench out/bench/drive.json [--cycles N]
 """
@@ -19,6 +21,7 @@ import json
 import os
 import re
 import signal
+import socket
 import statistics
 import subprocess
 import sys
@@ -26,9 +29,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from host.canbus import canlog
+import can
+
+from host.canbus import canlog, wire
 from host.canbus.wire import DriverState
-from host.drive.api import DriveNetwork
+from host.drive.api import STATUS_TYPES, DriveNetwork, receive_filters
+from host.drive.bridge import REQUEST_TYPES
 from host.drive.cli import open_bus
 from host.hil.procs import ProcessGroup
 from host.hil.rig import run_inside, start_drivers
@@ -165,14 +171,83 @@ def sim_with_joint_fw(iface: str, io_iface: str, robot: str = "paper2link") -> d
             "stopped": stopped, "sim_first_line": out.splitlines()[0] if out else "", "sim_last_line": last[-1] if last else ""}
 
 
+PARTS = ("idle", "record", "monitor", "sim", "gateway")
+GATEWAY_GROUP = "239.78.0.1"
+
+
+def _frame(msg, node=None, brs: bool | None = None) -> can.Message:
+    f = wire.encode(msg, node)
+    return can.Message(arbitration_id=f.can_id, data=f.data, is_fd=f.is_fd, is_extended_id=False,
+                       bitrate_switch=f.brs if brs is None else brs)
+
+
+def _as_seen(m: can.Message) -> list:
+    return [hex(m.arbitration_id), m.data.hex(), m.is_fd, m.bitrate_switch]
+
+
+def gateway_both_ways(iface: str) -> dict:
+    """The native gateway between `iface` and a group on this machine's loopback (--loop): every
+    status frame sent on the bus arrives in the group with its id, data, FD and BRS flags; a tool's
+    NMT and PARAM_REQUEST arrive on the bus; the master's CYCLE goes neither way; a packet that is
+    not a frame is counted, not forwarded."""
+    for cmd in (["ip", "link", "set", "lo", "multicast", "on"], ["ip", "route", "replace", f"{GATEWAY_GROUP}/32", "dev", "lo"]):
+        subprocess.run(cmd, check=True, capture_output=True)
+    group = f"{GATEWAY_GROUP}:{47000 + os.getpid() % 1000}"
+    gw = subprocess.Popen([sys.executable, "-m", "host.drive.bridge", "--robot-side", f"socketcan:{iface}",
+                           "--tool-side", f"udp_multicast:{group}", "--loop", "--period-ms", "5"],
+                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    first = gw.stdout.readline().strip()
+    robot = open_bus("socketcan", iface)
+    tool = open_bus("udp_multicast", group)
+    try:
+        tool.set_filters(receive_filters(STATUS_TYPES))      # the tool's own requests loop back to it too
+        robot.set_filters(receive_filters(REQUEST_TYPES + (wire.Cycle,)))
+        time.sleep(0.5)
+        up = [_frame(wire.Heartbeat(DriverState.OPERATIONAL, 0, 0x1234ABCD, 7, 0, hb_uptime_s=3), 2),
+              _frame(wire.Trace(enc_count=-5, tau_cmd_nm=0.5, cycle_index_lo=7), 2),
+              _frame(wire.Trace(enc_count=9, tau_cmd_nm=-1.5, cycle_index_lo=8), 6, brs=False),
+              can.Message(arbitration_id=wire.can_id(wire.Trace, 3), data=bytes(range(64)), is_fd=True,
+                          is_extended_id=False, bitrate_switch=True)]
+        for m in up:
+            robot.send(m)
+        robot.send(_frame(wire.Cycle(cycle_index=7, sp_valid=1, enc_valid=0), 1))      # the master's: stays
+        got_up = _drain(tool, 1.0)
+        down = [_frame(wire.Nmt(wire.NmtCommand.START, 2)), _frame(wire.ParamRequest(wire.ParamOp.READ, 2, 0, 9), 2)]
+        for m in down:
+            tool.send(m)
+        tool.send(_frame(wire.Cycle(cycle_index=8, sp_valid=1, enc_valid=0), 1))       # not a tool's to send
+        addr, port = group.rsplit(":", 1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as raw:
+            raw.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            raw.sendto(b"\x81\xa4data\xc4\xffnot a frame", (addr, int(port)))
+        got_down = _drain(robot, 1.0)
+    finally:
+        robot.shutdown()
+        tool.shutdown()
+        gw.terminate()
+        out, err = gw.communicate(timeout=30)
+    return {"first_line": first, "last_line": out.strip().splitlines()[-1] if out.strip() else "", "stderr": err,
+            "returncode": gw.returncode, "sent_up": [_as_seen(m) for m in up], "got_up": [_as_seen(m) for m in got_up],
+            "sent_down": [_as_seen(m) for m in down], "got_down": [_as_seen(m) for m in got_down]}
+
+
+def _drain(b: can.BusABC, wait_s: float) -> list[can.Message]:
+    got, deadline = [], time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        m = b.recv(timeout=0.05)
+        if m is not None:
+            got.append(m)
+    return got
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m host.drive.bus_bench")
     ap.add_argument("out", help="the JSON to write")
     ap.add_argument("--cycles", type=int, default=2000, help="periods of each HIL run (default: %(default)s)")
-    ap.add_argument("--only", choices=("idle", "record", "monitor", "sim"), nargs="*", default=None,
-                    help="only these parts (default: all)")
+    ap.add_argument("--only", choices=PARTS, nargs="*", default=None, help="only these parts (default: all)")
     args = ap.parse_args(argv)
-    parts = set(args.only or ("idle", "record", "monitor", "sim"))
+    parts = set(args.only or PARTS)
     iface = os.environ.get("FLEXJOINT_IFACE", "vcan0")
     io_iface = os.environ.get("FLEXJOINT_IO_IFACE", "vcan1")
     with tempfile.TemporaryDirectory(prefix="flexjoint-drive-bench-") as tmp:
@@ -187,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
             res["monitor"] = monitor_ratio(iface, io_iface, folder, args.cycles)
         if "sim" in parts:
             res["sim"] = sim_with_joint_fw(iface, io_iface)
+        if "gateway" in parts:
+            res["gateway"] = gateway_both_ways(iface)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1))
     print(json.dumps(res, indent=1))

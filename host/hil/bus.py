@@ -376,7 +376,8 @@ def _make_tap(name: str, net: HostNet) -> None:
     for cmd in (["ip", "tuntap", "add", "dev", name, "mode", "tap"],
                 ["ip", "addr", "add", f"{net.host_addr}/{net.prefix}", "dev", name],
                 ["ip", "link", "set", name, "up"],
-                *(["ip", "route", "add", r, "dev", name] for r in net.routes)):
+                # replace, not add: a run killed before its cleanup leaves its tap's route behind
+                *(["ip", "route", "replace", r, "dev", name] for r in net.routes)):
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
             subprocess.run(["ip", "link", "del", name], capture_output=True)

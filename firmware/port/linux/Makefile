@@ -26,7 +26,7 @@ GCFLAGS := -ffunction-sections -fdata-sections
 LDFLAGS += -Wl,--gc-sections
 
 .PHONY: all gen clean
-all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw $(BIN)/can_log $(BIN)/clock_check
+all: $(BIN)/can_pingpong $(BIN)/wire_vectors $(BIN)/joint_fw $(BIN)/can_log $(BIN)/clock_check $(BIN)/can_udp_gateway
 
 gen: $(GEN)/fj_can.c $(GEN)/fj_io.c
 
@@ -96,6 +96,10 @@ $(BIN)/socketcan.o: socketcan.c socketcan.h
 
 $(BIN)/can_log: can_log.c socketcan.h stop.h $(BIN)/socketcan.o $(BIN)/stop.o
 	$(CC) $(CFLAGS) can_log.c $(BIN)/socketcan.o $(BIN)/stop.o -o $@.$$$$ && mv -f $@.$$$$ $@
+
+# the robot's bus to python-can's udp_multicast (host.drive.bridge execs it with the DBC's filters)
+$(BIN)/can_udp_gateway: can_udp_gateway.c socketcan.h stop.h $(BIN)/socketcan.o $(BIN)/stop.o
+	$(CC) $(CFLAGS) can_udp_gateway.c $(BIN)/socketcan.o $(BIN)/stop.o -o $@.$$$$ && mv -f $@.$$$$ $@
 
 $(BIN)/stop.o: stop.c stop.h
 	@mkdir -p $(BIN)
