@@ -4,7 +4,7 @@
 #   make                 build/libjointfw.so (cffi), build/libjointfw.a, build/libjointfw_san.so
 #                        (-fsanitize=undefined,address): each the core + the node layer + the DBC's
 #                        generated pack/unpack (build/gen/fj_can.c); build/jointfw_cdef.h (the cffi
-#                        cdef: jointfw.h, jfw_e2e.h, jfw_node.h, jfw_cmac.h, blocks.h); build/gen/fj_dbc.h
+#                        cdef: jointfw.h, jfw_e2e.h, jfw_node.h, jfw_cmac.h, jfw_secoc.h, blocks.h); build/gen/fj_dbc.h
 #                        (the DBC's raw ranges and binary points, tools/gen_dbc_header.py)
 #   make cross           core and node for Cortex-M4 (soft-float ABI): fails if a floating-point
 #                        symbol or instruction is in either, prints code and data size of each
@@ -98,16 +98,16 @@ $(BUILD)/libjointfw_san.so: $(SANOBJS)
 	$(CC) -shared $(SANFLAGS) -o $@ $^
 
 # the declarations cffi parses: the public headers and the block API, preprocessed
-$(BUILD)/jointfw_cdef.h: include/jointfw.h include/jfw_e2e.h include/jfw_node.h include/jfw_cmac.h include/jfw_params.def core/blocks.h
+$(BUILD)/jointfw_cdef.h: include/jointfw.h include/jfw_e2e.h include/jfw_node.h include/jfw_cmac.h include/jfw_secoc.h include/jfw_params.def core/blocks.h
 	@mkdir -p $(BUILD)
-	printf '#include "jointfw.h"\n#include "jfw_e2e.h"\n#include "jfw_node.h"\n#include "jfw_cmac.h"\n#include "blocks.h"\n' | $(CC) -E -P -DJFW_CDEF $(INC) - > $@.$$$$ && mv -f $@.$$$$ $@
+	printf '#include "jointfw.h"\n#include "jfw_e2e.h"\n#include "jfw_node.h"\n#include "jfw_cmac.h"\n#include "jfw_secoc.h"\n#include "blocks.h"\n' | $(CC) -E -P -DJFW_CDEF $(INC) - > $@.$$$$ && mv -f $@.$$$$ $@
 
 # core/ and node/ (and the generated fj_can.h they use) include no header but these three; the
 # node layer's own headers are the project's and fj_can.h ("..." includes)
 check-includes: $(GEN)/fj_can.h
 	@bad=$$(grep -h '^\s*#\s*include\s*<' $(SRCS) $(HDRS) $(NODE_SRCS) $(wildcard node/*.h) $(GEN)/fj_can.h | grep -v -E '<(stdint|stdbool|stddef)\.h>' || true); \
 	if [ -n "$$bad" ]; then echo "core/node include a forbidden header: $$bad"; exit 1; fi
-	@bad=$$(grep -h '^\s*#\s*include\s*"' $(NODE_SRCS) $(wildcard node/*.h) | grep -v -E '"(jointfw|jfw_e2e|jfw_node|jfw_cmac|node_priv|fj_can|fj_dbc)\.h"' || true); \
+	@bad=$$(grep -h '^\s*#\s*include\s*"' $(NODE_SRCS) $(wildcard node/*.h) | grep -v -E '"(jointfw|jfw_e2e|jfw_node|jfw_cmac|jfw_secoc|node_priv|fj_can|fj_dbc)\.h"' || true); \
 	if [ -n "$$bad" ]; then echo "node includes an unexpected header: $$bad"; exit 1; fi
 
 # the DBC's numbers for C (raw ranges, binary points): firmware/tools/gen_dbc_header.py

@@ -15,6 +15,7 @@ from host.control import fw
 from host.dashboard import bench as dashboard_bench
 from host.hil import rig
 from host.pil import run as pil_run
+from host.pil import secoc_cost
 from host.study import fixed_vs_float
 from host.loop.closed_loop import CONFIGS, MAIN_CONFIGS, run_closed_loop
 from host.loop.runs import feedforward_for, load_setup, run_configs
@@ -144,6 +145,15 @@ def bench_pil(out: Path) -> dict:
             "vs_newton": d["vs_newton"], "written": str(out / "pil.json")}
 
 
+def bench_secoc(out: Path) -> dict:
+    """out/bench/secoc.json: the bus authentication's AES-CMAC on the emulated Cortex-M4 (issue 23)."""
+    res = secoc_cost.report(secoc_cost.measure())
+    (out / "secoc.json").write_text(json.dumps(res, indent=1))
+    return {"cmac_init_instructions": res["cmac_init_instructions"],
+            "verify_instructions_by_payload_bytes": res["verify_instructions_by_payload_bytes"],
+            "written": str(out / "secoc.json")}
+
+
 def bench_canlayout(out: Path) -> dict:
     """out/bench/canlayout.json: frames per period and worst-case load of both cyclic layouts for
     1..8 joints at 1 kHz, from the DBC (no measurement: the arithmetic of host/canbus/busload.py)."""
@@ -177,7 +187,8 @@ def bench_sweep(out: Path) -> dict:
 def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
-                     ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("sweep", bench_sweep),
+                     ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("secoc", bench_secoc),
+                     ("sweep", bench_sweep),
                      ("canlayout", bench_canlayout), ("hil", bench_hil), ("drive", bench_drive),
                      ("dashboard", bench_dashboard)):
         if name in skip:

@@ -187,9 +187,11 @@ def test_the_node_layers_files_call_one_way():
                                                                                       texts[name], re.M)}
     calls = {name: {owner[c] for c in re.findall(r"\b(\w+)\(", t) if owner.get(c, name) != name}
              for name, t in texts.items()}
-    assert set(texts) == {"node.c", "node_nmt.c", "node_params.c", "node_cyclic.c", "node_rx.c", "cmac.c"}
+    assert set(texts) == {"node.c", "node_nmt.c", "node_params.c", "node_cyclic.c", "node_rx.c", "cmac.c",
+                          "secoc.c"}
     assert calls["node.c"] == set()
     assert calls["cmac.c"] == set()          # AES and CMAC: a leaf the services may call
+    assert calls["secoc.c"] == {"cmac.c"}    # the frame's authenticator, on CMAC only
     assert calls["node_rx.c"] >= {"node_nmt.c", "node_params.c", "node_cyclic.c"}
 
     def reaches(a: str, seen: set[str]) -> set[str]:

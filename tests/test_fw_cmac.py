@@ -50,7 +50,8 @@ def test_aes128_encrypts_the_fips197_appendix_c1_example():
 def test_aes128_key_expansion_ends_in_fips197_appendix_a1s_last_round_key():
     aes = ffi.new("jfw_aes128_t *")
     lib.jfw_aes128_expand(aes, RFC4493_KEY)
-    assert bytes(aes.rk)[160:176].hex() == "d014f9a8c9ee2589e13f0cc8b6630ca6"
+    last = b"".join(int(w).to_bytes(4, "little") for w in aes.rk[40:44])      # a column a word, byte r at 8r
+    assert last.hex() == "d014f9a8c9ee2589e13f0cc8b6630ca6"
 
 
 def test_aes128_agrees_with_openssl_on_random_keys_and_blocks():

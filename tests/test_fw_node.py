@@ -14,6 +14,7 @@ from host.canbus.wire import DriverState, NmtCommand, ParamOp, ParamStatus
 from tests.node_harness import NODE, P, TS_US, Node, names, only
 from host.control import fw
 from host.control.params import block_crc32
+from host.drive.cli import saturating
 
 HB_US = 100_000
 START, STOP, PRE_OP = NmtCommand.START, NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL
@@ -111,8 +112,46 @@ def test_start_outside_pre_operational_and_reset_fault_outside_fault_change_noth
 def test_a_malformed_nmt_frame_and_an_unknown_command_are_counted_as_rejects(node):
     node.boot()
     node.rx("NMT", None, length=1, nmt_command=1, nmt_node=NODE)
+    node.rx("NMT", None, length=8, nmt_command=1, nmt_node=NODE)     # classic CAN's full 8: not NMT's 2
     node.nmt(7)
-    assert node.n.rx_rejects == 2 and node.state == DriverState.PRE_OPERATIONAL
+    assert node.n.rx_rejects == 3 and node.state == DriverState.PRE_OPERATIONAL
+
+
+def test_a_host_whose_sync_index_runs_one_ahead_gets_emcy_205_at_once_and_fault_320_at_the_fourth_sync(node):
+    # documented (issue 23, firmware/dbc/README.md): a SYNC out of sequence is not stepped on and
+    # its E2E verdict is not committed, so the receiver's counter reference stays while the host's
+    # counter runs on; at the fourth such SYNC the counter is beyond max_delta of the reference:
+    # 320, after the 205 that named the cause. No TORQUE answers those SYNCs.
+    node.started()
+    for k in range(3):
+        node.cycle(k)
+    seen = []
+    for k in range(4, 8):                          # 3 expected: the host sends 4, 5, ...
+        sent = node.cycle(k)
+        seen.append((emcy(sent), len(only(sent, "TORQUE"))))
+    assert [e for e, _ in seen] == [[(205, DriverState.OPERATIONAL, 4)], [], [], [(320, DriverState.FAULT, 128)]]
+    assert [t for _, t in seen] == [0, 0, 0, 0] and node.error_code == 320
+
+
+def test_the_bad_input_counters_are_the_runs_reset_by_start(node):
+    node.boot()
+    node.rx("NMT", None, length=1, nmt_command=1, nmt_node=NODE)     # rejected in PRE_OPERATIONAL
+    node.n.e2e_errors = 7
+    assert node.n.rx_rejects == 1
+    (tm,) = only(node.nmt(START), "TELEMETRY")                      # the run's first TELEMETRY
+    assert (tm["rx_reject_count"], tm["e2e_error_count"]) == (0, 0)
+    node.rx("NMT", None, length=1, nmt_command=1, nmt_node=NODE)
+    (tm,) = only(node.nmt(STOP), "TELEMETRY")
+    assert tm["rx_reject_count"] == 1                               # counted in the run, kept after it
+
+
+def test_a_bad_input_counter_stops_at_65535_and_the_tool_reads_it_as_a_floor(node):
+    node.boot()
+    node.n.rx_rejects = 65534
+    for _ in range(3):
+        node.rx("NMT", None, length=1, nmt_command=1, nmt_node=NODE)
+    assert node.n.rx_rejects == 65535                                # saturated, never wrapped to 0
+    assert (saturating(65535), saturating(65534), saturating(0)) == (">=65535", "65534", "0")
 
 
 def test_reset_fault_returns_to_pre_operational_clearing_the_core_latch(node):
@@ -197,6 +236,20 @@ def test_a_write_that_breaks_a_derived_constant_is_refused_with_emcy_naming_inde
     assert response(sent)["param_status"] == ParamStatus.OUT_OF_RANGE
     assert emcy(sent) == [(103, DriverState.PRE_OPERATIONAL, IDX_L << 16 | IDX_L)]
     assert node.n.params.l_per_s == round(P.l_per_s * 1e6)
+
+
+def test_an_observer_gain_beyond_one_per_period_is_refused_with_emcy_103_like_every_refused_derived_write(node):
+    # L Ts > 1 (Ts = 1 ms): inside l_per_s's own range, but the observer's discrete update would
+    # overshoot; refused as the other writes that break a derived format are: OUT_OF_RANGE, EMCY
+    # with the code and detail index << 16 | field, the block held unchanged
+    node.boot()
+    held = node.params_crc()
+    for value in (1_001_000_000, 32_767_000_000):
+        sent = node.param(ParamOp.WRITE, IDX_L, value)
+        assert response(sent)["param_status"] == ParamStatus.OUT_OF_RANGE
+        assert emcy(sent) == [(103, DriverState.PRE_OPERATIONAL, IDX_L << 16 | IDX_L)]
+        assert node.params_crc() == held
+    assert response(node.param(ParamOp.WRITE, IDX_L, 999_000_000))["param_status"] == ParamStatus.OK
 
 
 def test_a_write_outside_pre_operational_is_wrong_state(node):

@@ -12,7 +12,7 @@ import pytest
 from host.canbus import dbc, wire
 from host.canbus.wire import DriverState
 
-from tests.node_harness import TS_US, Node, only
+from tests.node_harness import TS_US, Node, frame_data, only
 
 WD_INPUT = 10
 SLOTS = wire.group_size()
@@ -175,3 +175,33 @@ def test_paced_layout_2_takes_the_newest_slot_and_steps_on_its_own_clock():
     taus += [only(n.period(3 * ts), "TORQUE_SLIM")[0]["tau_cmd_nm"]]     # no new CYCLE: the newest
     assert taus == [3 << 16, 5 << 16, 5 << 16]
     assert getattr(n.n, "in").enc_count == 12
+
+
+def _cycle_with_reserved_bits(node: Node, k: int, count: int) -> list:
+    """The group's CYCLE of period k with every reserved bit set (bits 22-23, between the valid
+    masks and the cycle index, and the tail after the last slot), its CRC over them: only a check
+    of the reserved bits could refuse it."""
+    g, slot = wire.group_slot(node.id)
+    cid, data = frame_data("CYCLE", g, e2e_counter=node.next_counter("sync"), cycle_index=k,
+                           enc_valid=1 << (slot - 1), sp_valid=1 << (slot - 1), **{f"enc_count_{slot}": count})
+    d = bytearray(data)
+    d[2] |= 0xC0                                         # bits 22, 23
+    used = max(s.start + s.length for s in dbc.message("CYCLE").signals)
+    for bit in range(used, 8 * len(d)):
+        d[bit // 8] |= 1 << (bit % 8)
+    d[0] = wire.e2e_crc(cid, bytes(d))
+    f = node.ffi.new("jfw_frame_t *", {"can_id": cid, "len": len(d), "fd": 1})
+    node.ffi.memmove(f.data, bytes(d), len(d))
+    node.lib.jfw_node_rx(node.n, f, node.t)
+    return node.outbox()
+
+
+def test_the_reserved_bits_of_cycle_are_ignored_as_the_contract_says(node):
+    # decided (issue 23): CYCLE's reserved bits are for a later version of the master and are not
+    # checked, unlike the E2E header's reserved nibble; a sender sends 0 (firmware/dbc/README.md)
+    twin = Node(node.id, grouped=True).started()
+    for k in range(20):
+        a = node.cycle_frame(k, 100 + k)
+        b = _cycle_with_reserved_bits(twin, k, 100 + k)
+        assert only(a, "TORQUE_SLIM") == only(b, "TORQUE_SLIM") != []
+    assert twin.n.rx_rejects == 0 and twin.state == DriverState.OPERATIONAL

@@ -2,7 +2,7 @@
  * the bus's command and status frames in the SecOC manner (issue 23). Portable C for the node
  * layer: no malloc, no float, no OS header; the caller owns every buffer.
  *
- * A key is expanded once (jfw_aes128_expand, 176 bytes of round keys) and the CMAC subkeys K1, K2
+ * A key is expanded once (jfw_aes128_expand, 44 words of round keys) and the CMAC subkeys K1, K2
  * derived from it once (jfw_cmac_init); a MAC is then one AES block per 16 bytes of message, the
  * last one xored with K1 (a full block) or padded 10* and xored with K2. A receiver compares a
  * truncated MAC with jfw_ct_equal, whose time does not depend on where the bytes differ.
@@ -28,10 +28,11 @@
 
 #define JFW_AES_BLOCK_BYTES 16
 #define JFW_AES128_KEY_BYTES 16
-#define JFW_AES128_ROUND_KEY_BYTES 176
+#define JFW_AES128_ROUND_KEY_WORDS 44
 
 typedef struct {
-    uint8_t rk[JFW_AES128_ROUND_KEY_BYTES];      /* the 11 round keys, FIPS 197 5.2 */
+    /* the 11 round keys of FIPS 197 5.2, a column a word: key byte 4c + r in bits 8r..8r+7 of w[c] */
+    uint32_t rk[JFW_AES128_ROUND_KEY_WORDS];
 } jfw_aes128_t;
 
 typedef struct {

@@ -21,89 +21,92 @@ static const uint8_t SBOX[256] = {
     0x8c, 0xa1, 0x89, 0x0d, 0xbf, 0xe6, 0x42, 0x68, 0x41, 0x99, 0x2d, 0x0f, 0xb0, 0x54, 0xbb, 0x16,
 };
 
-/* FIPS 197 4.2.1: multiplication by x in GF(2^8), without a branch on the (secret) top bit */
-static uint8_t xtime(uint8_t b)
+/* The state and the round keys are four 32-bit columns, byte r of a column in bits 8r..8r+7
+ * (FIPS 197's s[r, c] in word c): SubBytes and ShiftRows become four table loads per column and
+ * MixColumns a handful of word operations, where the byte-wise form took ~2,700 Cortex-M4
+ * instructions a block (secoc_cost.c). */
+
+static uint32_t load_col(const uint8_t *b)
 {
-    return (uint8_t)((uint8_t)(b << 1) ^ (uint8_t)(0x1Bu & (0u - (unsigned)(b >> 7))));
+    return (uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24;
+}
+
+static void store_col(uint8_t *b, uint32_t w)
+{
+    b[0] = (uint8_t)w;
+    b[1] = (uint8_t)(w >> 8);
+    b[2] = (uint8_t)(w >> 16);
+    b[3] = (uint8_t)(w >> 24);
+}
+
+static uint32_t rotr8(uint32_t w)
+{
+    return w >> 8 | w << 24;
+}
+
+static uint32_t sub_word(uint32_t w)
+{
+    return (uint32_t)SBOX[w & 0xFFu] | (uint32_t)SBOX[(w >> 8) & 0xFFu] << 8 |
+           (uint32_t)SBOX[(w >> 16) & 0xFFu] << 16 | (uint32_t)SBOX[w >> 24] << 24;
+}
+
+/* FIPS 197 4.2.1: multiplication by x in GF(2^8) of the four bytes at once, without a branch on
+ * the (secret) top bits */
+static uint32_t xtime4(uint32_t w)
+{
+    return ((w & 0x7F7F7F7Fu) << 1) ^ (((w >> 7) & 0x01010101u) * 0x1Bu);
 }
 
 void jfw_aes128_expand(jfw_aes128_t *aes, const uint8_t key[JFW_AES128_KEY_BYTES])
 {
-    uint8_t *w = aes->rk;
-    for (unsigned i = 0; i < 16u; i++) {
-        w[i] = key[i];
+    uint32_t *w = aes->rk;
+    for (unsigned i = 0; i < 4u; i++) {
+        w[i] = load_col(key + 4u * i);
     }
-    uint8_t rcon = 0x01;
-    for (unsigned i = 16; i < JFW_AES128_ROUND_KEY_BYTES; i += 4u) {
-        uint8_t t0 = w[i - 4u], t1 = w[i - 3u], t2 = w[i - 2u], t3 = w[i - 1u];
-        if (i % 16u == 0u) {            /* RotWord, SubWord, Rcon (5.2) */
-            uint8_t r = t0;
-            t0 = (uint8_t)(SBOX[t1] ^ rcon);
-            t1 = SBOX[t2];
-            t2 = SBOX[t3];
-            t3 = SBOX[r];
-            rcon = xtime(rcon);
+    uint32_t rcon = 0x01;
+    for (unsigned i = 4; i < JFW_AES128_ROUND_KEY_WORDS; i++) {
+        uint32_t t = w[i - 1u];
+        if (i % 4u == 0u) {             /* RotWord, SubWord, Rcon (5.2) */
+            t = sub_word(rotr8(t)) ^ rcon;
+            rcon = xtime4(rcon);
         }
-        w[i] = (uint8_t)(w[i - 16u] ^ t0);
-        w[i + 1u] = (uint8_t)(w[i - 15u] ^ t1);
-        w[i + 2u] = (uint8_t)(w[i - 14u] ^ t2);
-        w[i + 3u] = (uint8_t)(w[i - 13u] ^ t3);
-    }
-}
-
-static void add_round_key(uint8_t s[16], const uint8_t *rk)
-{
-    for (unsigned i = 0; i < 16u; i++) {
-        s[i] = (uint8_t)(s[i] ^ rk[i]);
-    }
-}
-
-/* SubBytes and ShiftRows (5.1.1, 5.1.2) together; the state is column-major, s[r + 4c] */
-static void sub_shift(uint8_t s[16])
-{
-    uint8_t t[16];
-    for (unsigned c = 0; c < 4u; c++) {
-        for (unsigned r = 0; r < 4u; r++) {
-            t[r + 4u * c] = SBOX[s[r + 4u * ((c + r) % 4u)]];
-        }
-    }
-    for (unsigned i = 0; i < 16u; i++) {
-        s[i] = t[i];
-    }
-}
-
-/* MixColumns (5.1.3) */
-static void mix_columns(uint8_t s[16])
-{
-    for (unsigned c = 0; c < 4u; c++) {
-        uint8_t *col = &s[4u * c];
-        uint8_t a0 = col[0], a1 = col[1], a2 = col[2], a3 = col[3];
-        uint8_t all = (uint8_t)(a0 ^ a1 ^ a2 ^ a3);
-        col[0] = (uint8_t)(a0 ^ all ^ xtime((uint8_t)(a0 ^ a1)));
-        col[1] = (uint8_t)(a1 ^ all ^ xtime((uint8_t)(a1 ^ a2)));
-        col[2] = (uint8_t)(a2 ^ all ^ xtime((uint8_t)(a2 ^ a3)));
-        col[3] = (uint8_t)(a3 ^ all ^ xtime((uint8_t)(a3 ^ a0)));
+        w[i] = w[i - 4u] ^ t;
     }
 }
 
 void jfw_aes128_encrypt(const jfw_aes128_t *aes, const uint8_t in[JFW_AES_BLOCK_BYTES],
                         uint8_t out[JFW_AES_BLOCK_BYTES])
 {
-    uint8_t s[16];
-    for (unsigned i = 0; i < 16u; i++) {
-        s[i] = in[i];
+    const uint32_t *rk = aes->rk;
+    uint32_t s0 = load_col(in) ^ rk[0], s1 = load_col(in + 4) ^ rk[1];
+    uint32_t s2 = load_col(in + 8) ^ rk[2], s3 = load_col(in + 12) ^ rk[3];
+    for (unsigned round = 1; round <= 10u; round++) {
+        /* SubBytes and ShiftRows (5.1.1, 5.1.2): byte r of column c from column c + r */
+        uint32_t t0 = (uint32_t)SBOX[s0 & 0xFFu] | (uint32_t)SBOX[(s1 >> 8) & 0xFFu] << 8 |
+                      (uint32_t)SBOX[(s2 >> 16) & 0xFFu] << 16 | (uint32_t)SBOX[s3 >> 24] << 24;
+        uint32_t t1 = (uint32_t)SBOX[s1 & 0xFFu] | (uint32_t)SBOX[(s2 >> 8) & 0xFFu] << 8 |
+                      (uint32_t)SBOX[(s3 >> 16) & 0xFFu] << 16 | (uint32_t)SBOX[s0 >> 24] << 24;
+        uint32_t t2 = (uint32_t)SBOX[s2 & 0xFFu] | (uint32_t)SBOX[(s3 >> 8) & 0xFFu] << 8 |
+                      (uint32_t)SBOX[(s0 >> 16) & 0xFFu] << 16 | (uint32_t)SBOX[s1 >> 24] << 24;
+        uint32_t t3 = (uint32_t)SBOX[s3 & 0xFFu] | (uint32_t)SBOX[(s0 >> 8) & 0xFFu] << 8 |
+                      (uint32_t)SBOX[(s1 >> 16) & 0xFFu] << 16 | (uint32_t)SBOX[s2 >> 24] << 24;
+        if (round < 10u) {
+            /* MixColumns (5.1.3): out_r = 2 (a_r ^ a_r+1) ^ a_r+1 ^ a_r+2 ^ a_r+3, a_r+1 = rotr8 */
+            uint32_t r0 = rotr8(t0), r1 = rotr8(t1), r2 = rotr8(t2), r3 = rotr8(t3);
+            t0 = xtime4(t0 ^ r0) ^ r0 ^ rotr8(r0) ^ rotr8(rotr8(r0));
+            t1 = xtime4(t1 ^ r1) ^ r1 ^ rotr8(r1) ^ rotr8(rotr8(r1));
+            t2 = xtime4(t2 ^ r2) ^ r2 ^ rotr8(r2) ^ rotr8(rotr8(r2));
+            t3 = xtime4(t3 ^ r3) ^ r3 ^ rotr8(r3) ^ rotr8(rotr8(r3));
+        }
+        s0 = t0 ^ rk[4u * round];
+        s1 = t1 ^ rk[4u * round + 1u];
+        s2 = t2 ^ rk[4u * round + 2u];
+        s3 = t3 ^ rk[4u * round + 3u];
     }
-    add_round_key(s, aes->rk);
-    for (unsigned round = 1; round < 10u; round++) {
-        sub_shift(s);
-        mix_columns(s);
-        add_round_key(s, aes->rk + 16u * round);
-    }
-    sub_shift(s);
-    add_round_key(s, aes->rk + 160);
-    for (unsigned i = 0; i < 16u; i++) {
-        out[i] = s[i];
-    }
+    store_col(out, s0);
+    store_col(out + 4, s1);
+    store_col(out + 8, s2);
+    store_col(out + 12, s3);
 }
 
 /* RFC 4493 2.3: out = in << 1, xor Rb = 0x87 into the last byte when in's top bit was set

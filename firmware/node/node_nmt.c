@@ -45,6 +45,10 @@ static void start_operational(jfw_node_t *node)
     node->deadline_misses = 0;
     node->late_max_us = 0;
     node->step_time_max_us = 0;
+    /* the bad-input counters too: "since start" is since this START, so that a flood of an earlier
+     * run, which saturates them at 65535, does not hide the next run's frames (issue 23) */
+    node->e2e_errors = 0;
+    node->rx_rejects = 0;
     /* e2e_policy passed jfw_configure (integer 0..1): the receivers judge the streams with it */
     const uint32_t policy = (uint32_t)(node->params.e2e_policy / JFW_PARAM_SCALE);
     for (int s = 0; s < JFW_N_STREAMS; s++) {

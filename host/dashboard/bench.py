@@ -2,14 +2,18 @@
 
 Inside the bus (User Mode Linux here, with an Ethernet link to this host), the lockstep HIL of
 `make hil` (II.FF+PD+VS, layout 2, the drives on their boards over vcan1) with every drive's TRACE
-every 10th step (what the dashboard plots), five times one after the other, alternating without a
-dashboard and with `flexjoint dashboard` attached to the same bus and its page open in chromium.
-The figure is the median rate with the page open against the median without (target >= 0.9). The dashboard and the browser run on this host, as on an operator's PC with a CAN adapter:
-the adapter is host.drive.bridge inside UML (the drives' status frames to the host, a person's
-requests back). A dashboard server inside UML, on the one CPU the plant, the master and the drives
-share, halved the rate (0.48-0.59 measured with the page open; 0.77-0.94 with no page).
+every 10th step (what the dashboard plots): five runs of REPEAT passes one after the other,
+alternating without a dashboard and with `flexjoint dashboard` attached to the same bus and its
+page open in chromium. The figure is the median rate with the page open against the median
+without (target >= 0.9), measured twice: with UML (the robot) on CPU 0 and the dashboard and
+chromium (the operator's PC) on CPU 1, as a robot and the PC watching it are two computers; and
+with all of them on the same two CPUs. The dashboard and the browser run on this host, as on an
+operator's PC with a CAN adapter: the adapter is host.drive.bridge inside UML (its native gateway:
+the drives' status frames to the host, a person's requests back). A dashboard server inside UML, on
+the one CPU the plant, the master and the drives share, halved the rate (0.48-0.59 measured with
+the page open; 0.77-0.94 with no page).
 
-    python -m host.dashboard.bench [--out out/bench/dashboard.json]
+    python -m host.dashboard.bench [--out out/bench/dashboard.json] [--cpus both|separate|shared]
 """
 from __future__ import annotations
 

@@ -107,6 +107,11 @@ def cmd_scan(args) -> int:
     return 0
 
 
+def saturating(count: int, full: int = 0xFFFF) -> str:
+    """A drive's 16-bit saturating counter as a person reads it: at its maximum it is a floor."""
+    return f">={count}" if count >= full else str(count)
+
+
 def cmd_status(args) -> int:
     with _network(args) as net:
         d = net.drive(args.node, timeout_s=args.timeout)
@@ -125,7 +130,8 @@ def cmd_status(args) -> int:
         if tel:
             m = tel[-1].msg
             print(f"  telemetry: omega {m.omega_est_rad_s:+.4f} rad/s, deadline misses {m.deadline_misses}, "
-                  f"E2E errors {m.e2e_error_count}, rx rejects {m.rx_reject_count}, step max {m.step_time_max_us} us")
+                  f"E2E errors {saturating(m.e2e_error_count)}, rx rejects {saturating(m.rx_reject_count)} (since START), "
+                  f"step max {m.step_time_max_us} us")
         if i.state == DriverState.FAULT:
             print(f"  FAULT {i.error_code} {i.error_name}: `flexjoint drive nmt {args.node} clear-fault` clears it")
             return 3

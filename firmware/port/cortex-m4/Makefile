@@ -33,7 +33,7 @@ HDRS    := $(wildcard $(FW)/include/*.h $(FW)/include/*.def $(FW)/core/*.h $(FW)
 PORT_SRCS := startup.c board_mps2_an386.c pil_main.c
 
 .PHONY: all clean
-all: $(OUT)/pil.elf $(OUT)/pil_host
+all: $(OUT)/pil.elf $(OUT)/pil_host $(OUT)/secoc_cost.elf
 
 $(GEN)/fj_can.c $(GEN)/fj_can.h:
 	$(MAKE) -C $(FW)/port/linux gen
@@ -55,6 +55,14 @@ $(OUT)/pil.elf: $(PORT_SRCS) $(CORE_SRCS) $(NODE_SRCS) $(HDRS) mps2_an386.ld $(G
 $(OUT)/pil_host: board_host.c pil_main.c $(CORE_SRCS) $(NODE_SRCS) $(HDRS) $(GEN)/fj_can.c $(GEN)/fj_can.h
 	@mkdir -p $(OUT)
 	$(CC_HOST) -std=c11 $(WARN) -O2 -g -DPIL_HOST_MAIN $(INC) board_host.c pil_main.c $(CORE_SRCS) $(NODE_SRCS) -x c $(GEN)/fj_can.c -o $@.tmp
+	mv -f $@.tmp $@
+
+# the bus authentication's cost (secoc_cost.c): AES-CMAC and the SecOC MAC alone, on the same board
+$(OUT)/secoc_cost.elf: startup.c board_mps2_an386.c secoc_cost.c $(FW)/node/cmac.c $(FW)/node/secoc.c $(HDRS) mps2_an386.ld
+	@mkdir -p $(OUT)
+	$(ARM_CC) -std=c11 $(WARN) $(ARM_FLAGS) $(PIL_OPT) $(INC) --specs=rdimon.specs -nostartfiles \
+	  -T mps2_an386.ld -Wl,--gc-sections startup.c board_mps2_an386.c secoc_cost.c $(FW)/node/cmac.c \
+	  $(FW)/node/secoc.c -o $@.tmp
 	mv -f $@.tmp $@
 
 clean:
