@@ -114,3 +114,11 @@ def test_a_replayed_or_reordered_frame_is_refused_and_a_frame_after_a_loss_is_ta
             lib.jfw_secoc_fresh_accept(f, cand)
             taken.append(cand)
     assert taken == [1, 2, 4, 5, 6]
+
+
+def test_the_freshness_wraps_at_2_to_the_32_alike_in_c_and_on_the_host():
+    # past 2^32 the value wraps to small numbers (a key is to be replaced before, jfw_secoc.h)
+    for last, low, expected in ((0xFFFF_FFF0, 0x05, 0x05), (0xFFFF_FFFF, 0xFF, 0xFF), (0xFFFF_FF05, 0x05, 0x05),
+                                (0xFFFF_FF05, 0x06, 0xFFFF_FF06)):
+        assert lib.jfw_secoc_fresh_candidate(_c_fresh(last), low) == expected
+        assert secoc.Freshness(last).candidate(low) == expected

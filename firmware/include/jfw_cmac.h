@@ -7,10 +7,11 @@
  * last one xored with K1 (a full block) or padded 10* and xored with K2. A receiver compares a
  * truncated MAC with jfw_ct_equal, whose time does not depend on where the bytes differ.
  *
- * Timing: the S-box is a 256-byte table indexed by secret-dependent bytes. On a Cortex-M4 without
- * data cache (the target) a table load takes the same cycles for every index; on a host CPU with
- * caches it does not, which matters to an attacker who can time the host, not the bus. The
- * comparison of a received MAC is constant-time everywhere.
+ * Timing: the S-box is a 256-byte table indexed by secret-dependent bytes. On a Cortex-M4 core
+ * without caches a table load takes the same cycles for every index, but a part's flash
+ * accelerator (an STM32's ART cache) does not: a port that must resist timing puts SBOX in SRAM. On
+ * a host CPU with caches the time depends on the index, which matters to an attacker who can time
+ * the host, not the bus. The comparison of a received MAC is constant-time everywhere.
  *
  * Checked in tests/test_fw_cmac.py against FIPS 197 appendix C.1, the four examples of RFC 4493
  * section 4 (= SP 800-38B D.1) and the `cryptography` package's CMAC on random keys and lengths.

@@ -7,13 +7,17 @@
  *
  * The data id is the frame's CAN id: a frame replayed under another id or node fails. The
  * freshness makes a recorded frame worthless later: for the cyclic frames it is the cycle index
- * both ends know (not sent); for the event frames (NMT, PARAM_REQUEST, HEARTBEAT, EMCY) a 32-bit
- * counter per sender and message, of which the frame carries the low JFW_SECOC_FV_TX_BITS.
+ * (which they carry already, whole or its low bits); for the event frames (NMT, PARAM_REQUEST,
+ * HEARTBEAT, EMCY) a 32-bit counter per sender and message, starting at 1 (a receiver's `last`
+ * starts at 0, so 0 is never taken), of which the frame carries the low JFW_SECOC_FV_TX_BITS. A
+ * 32-bit freshness wraps (the cycle index after 49.7 days at 1 kHz): a key must be replaced before,
+ * or the oldest recorded frames become fresh again.
  *
  * Why 32 bits of MAC: the most a forger can try is what the bus carries, about 10^4 frames a second
  * on a 1/5 Mbit/s CAN FD bus given to nothing else; at 2^-32 a try one forgery is expected after
- * ~5 days of a saturated bus, while the receiver counts every failed frame and reports them (EMCY,
- * rate limited): the attack is seen within the first second. A 64-bit MAC would cost four more
+ * ~5 days of a saturated bus, while a receiver that counts every failed frame and reports them
+ * (EMCY, rate limited: the policy the wiring is to add, not built yet) sees the attack within the
+ * first second. A 64-bit MAC would cost four more
  * bytes in every authenticated frame (the 1 kHz TORQUE and CYCLE among them) for margin a
  * saturating attack does not need; SecOC's profiles for CAN use 24 to 64 bits.
  *
@@ -21,8 +25,9 @@
  * for received low bits r is (last's high bits, r) if that is above last, else (last's high bits
  * + 1, r). A frame is accepted only if its MAC verifies for the candidate, and only then does the
  * candidate become the last value: a replayed or reordered frame has a candidate whose MAC fails
- * (its own freshness is at or below last), and a frame more than 2^JFW_SECOC_FV_TX_BITS - 1
- * ahead cannot be reconstructed (the sender resynchronises, see firmware/dbc/README.md).
+ * (its own freshness is at or below last); the candidates are last + 1 .. last + 2^N
+ * (N = JFW_SECOC_FV_TX_BITS), so after more than 2^N frames lost in a row the next cannot be
+ * reconstructed: the sender must then resynchronise (the wiring's to define; not built yet).
  *
  * Portable C for the node layer (no malloc, no float); the comparison of a received MAC is
  * constant-time (jfw_ct_equal). Bit for bit host/canbus/secoc.py (tests/test_fw_secoc.py).

@@ -43,9 +43,10 @@ class Freshness:
     last: int = 0
 
     def candidate(self, fv_low: int) -> int:
+        """The freshness these low bits stand for, modulo 2^32 as in C (jfw_secoc_fresh_candidate)."""
         m = (1 << FV_TX_BITS) - 1
         c = (self.last & ~m) | (fv_low & m)
-        return c if c > self.last else c + m + 1
+        return (c if c > self.last else c + m + 1) & 0xFFFFFFFF
 
     def accept(self, candidate: int) -> None:
         self.last = candidate

@@ -129,11 +129,13 @@ def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -
             pg.wait_for_function("() => window.Bokeh !== undefined && Bokeh.documents.length > 0", timeout=60_000)
             # the drives exist only while the run runs (run_inside starts and stops them): the page is
             # open from before the run's first frame to after its last
-            # the page's update rate as the page itself sees it: the server's PATCH-DOC messages it
-            # applied (polling the page from here waits behind its paint and undercounts)
-            pg.evaluate("() => { const d = Bokeh.documents[0]; const apply = d.apply_json_patch.bind(d); "
-                        "window.__fj_patches = 0; d.apply_json_patch = (...a) => { window.__fj_patches++; "
-                        "return apply(...a) } }")
+            # the page's update rate as the page itself sees it: the rows streamed into node 1's
+            # plots (one stream an update of the server, every 100 ms at most), counted in the page
+            # (polling the page from here waits behind its paint and undercounts; a count of the
+            # PATCH-DOC messages overcounts, one message per joint's stream)
+            pg.evaluate("() => { window.__fj_streams = 0; const hook = setInterval(() => { "
+                        "const s = Bokeh.documents[0].get_model_by_name('trace_1'); if (s) { "
+                        "s.streaming.connect(() => window.__fj_streams++); clearInterval(hook) } }, 20) }")
             (run_dir / f"page-open-{i}").write_text("open\n")
             t0 = time.monotonic()
             cpu0 = _chromium_cpu_s()
@@ -142,7 +144,7 @@ def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -
                 got = pg.evaluate("() => { const d = Bokeh.documents[0]; const s = d.get_model_by_name('trace_1'); "
                                   "const n = d.get_model_by_name('nodes'); "
                                   "return [s && s.data.k.length ? s.data.k[s.data.k.length - 1] : -1, "
-                                  "n.data.node.length, window.__fj_patches] }")
+                                  "n.data.node.length, window.__fj_streams] }")
                 ks.append((time.monotonic() - t0, got[0]))
                 nodes = max(nodes, got[1])
                 if len(ks) > 1 and got[0] >= 0 and got[0] != ks[-2][1]:
@@ -154,6 +156,7 @@ def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -
                              "trace_k_shown": [shown[0][1], shown[-1][1]] if shown else None,
                              "page_updates_per_s": ((moving[-1][1] - moving[0][1]) / (moving[-1][0] - moving[0][0])
                                                     if len(moving) > 1 else 0.0),
+                             # every chromium process of this host: the bench runs one
                              "chromium_cpu_cores": (_chromium_cpu_s() - cpu0) / span if span else 0.0,
                              "console_errors": errors})
             out = REPO / "out" / "dashboard"
@@ -169,6 +172,9 @@ def measure(cycles: int | None = None, separate_cpus: bool = True) -> dict:
     operator's PC) on CPU 1, as a robot and the PC watching it are two computers."""
     pin = separate_cpus
     mine = os.sched_getaffinity(0)
+    if pin and not {0, 1} <= mine:
+        raise RuntimeError(f"separate CPUs need CPUs 0 and 1; this process may run on {sorted(mine)} "
+                           f"(--cpus shared measures without them)")
     run_dir = Path(tempfile.mkdtemp(prefix="dash-bench-", dir=REPO / "out"))
     page_log: dict = {}
     result: dict = {}

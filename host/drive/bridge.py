@@ -12,9 +12,12 @@ on the one the robot's processes share:
 
 Between socketcan and an IPv4 udp_multicast group the gateway is the port's C program
 (firmware/build/linux/can_udp_gateway, `--engine native`, the default there), run with this module's
-filters, which come from the DBC: the Python gateway's threads cost a lockstep HIL inside UML a
-tenth of its rate, the C one's batches a few hundredths (out/bench/dashboard.json). `--engine
-python` runs this module's Bridge between any two python-can buses.
+filters, which come from the DBC: the Python gateway's threads cost a lockstep HIL inside UML about
+a tenth of its rate, the C one's batches nothing measurable (README, "Does it disturb the robot?").
+`--engine python` runs this module's Bridge between any two python-can buses (and `auto` does where
+the C program is not built). The engines differ in two ways: the native one carries standard data
+frames only (the DBC has nothing else) and does not loop the group back to this host's own sockets
+unless `--loop`; python-can's udp_multicast always loops.
 """
 from __future__ import annotations
 
@@ -133,9 +136,12 @@ def main(argv: list[str] | None = None) -> int:
     why_not = native_possible(ns.robot_side, ns.tool_side)
     if ns.engine == "native" and why_not:
         raise SystemExit(f"error: --engine native: {why_not}")
-    if ns.engine != "python" and why_not is None:
-        if not NATIVE.exists():
+    if ns.engine != "python" and why_not is None and not NATIVE.exists():
+        if ns.engine == "native":
             raise SystemExit(f"error: {NATIVE} is missing: run `make` (or --engine python)")
+        print(f"bridge: {NATIVE.name} is not built (`make` builds it): the Python gateway serves", file=sys.stderr)
+        why_not = "not built"
+    if ns.engine != "python" and why_not is None:
         args = native_argv(ns.robot_side.partition(":")[2], ns.tool_side.partition(":")[2], loop=ns.loop,
                            period_ms=ns.period_ms)
         sys.stdout.flush()

@@ -41,7 +41,7 @@
 
 #define BATCH 32
 #define MAX_FILTERS 64
-#define PACKET_MAX 256          /* a 64-byte CAN FD frame packs to 196 bytes */
+#define PACKET_MAX 256          /* a 64-byte CAN FD frame packs to 220 bytes */
 
 struct filters {
     struct can_filter f[MAX_FILTERS];
@@ -331,21 +331,22 @@ static int passes(const struct filters *fs, canid_t id)
     return 0;
 }
 
-/* "0x700/0x780": an id and its mask, as python-can's can_id/can_mask (standard ids; an extended
- * one has CAN_EFF_FLAG set in both, as the kernel's filters have it) */
-static int parse_filter(const char *s, struct filters *fs, int extended)
+/* "0x700/0x780": a standard id and its mask, as python-can's can_id/can_mask. Only standard data
+ * frames pass (the mask includes CAN_EFF_FLAG and CAN_RTR_FLAG): the DBC has no extended id and no
+ * remote frame, where the Python gateway would carry a remote frame too. */
+static int parse_filter(const char *s, struct filters *fs)
 {
     char *end;
     unsigned long id = strtoul(s, &end, 0);
-    if (*end != '/' || fs->n == MAX_FILTERS) {
+    if (end == s || *end != '/' || fs->n == MAX_FILTERS) {
         return -1;
     }
-    unsigned long mask = strtoul(end + 1, &end, 0);
-    if (*end != '\0' || id > CAN_EFF_MASK || mask > CAN_EFF_MASK) {
+    const char *m = end + 1;
+    unsigned long mask = strtoul(m, &end, 0);
+    if (end == m || *end != '\0' || id > CAN_SFF_MASK || mask > CAN_SFF_MASK) {
         return -1;
     }
-    canid_t flag = extended ? CAN_EFF_FLAG : 0u;
-    fs->f[fs->n].can_id = (canid_t)id | flag;
+    fs->f[fs->n].can_id = (canid_t)id;
     fs->f[fs->n].can_mask = (canid_t)mask | CAN_EFF_FLAG | CAN_RTR_FLAG;
     fs->n++;
     return 0;
@@ -434,7 +435,10 @@ static int forward_up(int can_fd, int udp_fd, const struct sockaddr_in *dst, str
             if (k < 0 && errno == EINTR) {
                 continue;
             }
-            c->up_lost += m - sent;        /* the link down or its queue full: lost, as on a bus */
+            if (k < 0 && errno != ENOBUFS && errno != EAGAIN && errno != EWOULDBLOCK) {
+                return -errno;             /* no route, the link gone: the gateway stops, saying why */
+            }
+            c->up_lost += m - sent;        /* the queue full: lost, as on a bus */
             break;
         }
         sent += (unsigned)k;
@@ -470,8 +474,12 @@ static int forward_down(int udp_fd, int can_fd, const struct filters *down, stru
             c->down_filtered++;
         } else if (write(can_fd, &f, (size_t)mtu) == mtu) {
             c->down++;
+        } else if (errno == ENOBUFS || errno == EAGAIN || errno == EWOULDBLOCK) {
+            c->down_lost++;                /* the CAN side's queue full: lost, as on a bus */
+        } else if (errno == EINVAL) {
+            c->down_bad++;                 /* a CAN FD frame for an interface without FD: not its frame */
         } else {
-            c->down_lost++;                /* the CAN side's queue full (ENOBUFS): lost, as on a bus */
+            return -errno;                 /* the interface gone: the gateway stops, saying why */
         }
     }
     return n;
@@ -504,8 +512,8 @@ int main(int argc, char **argv)
             group = argv[++i];
         } else if ((strcmp(argv[i], "--up") == 0 || strcmp(argv[i], "--down") == 0) && more) {
             struct filters *fs = argv[i][2] == 'u' ? &up : &down;
-            if (parse_filter(argv[++i], fs, 0) != 0) {
-                fprintf(stderr, "can_udp_gateway: %s: a filter is ID/MASK, e.g. 0x700/0x780 (at most %d)\n",
+            if (parse_filter(argv[++i], fs) != 0) {
+                fprintf(stderr, "can_udp_gateway: %s: a filter is ID/MASK of standard ids, e.g. 0x700/0x780 (at most %d)\n",
                         argv[i], MAX_FILTERS);
                 return 1;
             }
@@ -540,10 +548,18 @@ int main(int argc, char **argv)
         close(can_fd);
         return 1;
     }
-    if (stop_on_signals() != 0) {
-        perror("can_udp_gateway: sigaction");
+    /* SIGINT and SIGTERM are let in only inside ppoll: one that came between the test of
+     * stop_requested and a blocking wait (--period-ms 0, an idle bus) would otherwise be missed */
+    sigset_t stops, waiting;
+    sigemptyset(&stops);
+    sigaddset(&stops, SIGINT);
+    sigaddset(&stops, SIGTERM);
+    if (stop_on_signals() != 0 || sigprocmask(SIG_BLOCK, &stops, &waiting) != 0) {
+        perror("can_udp_gateway: signals");
         return 1;
     }
+    sigdelset(&waiting, SIGINT);
+    sigdelset(&waiting, SIGTERM);
     printf("bridge: socketcan:%s <-> udp_multicast:%s (native, %zu up and %zu down filters)\n", iface, group,
            up.n, down.n);
     fflush(stdout);
@@ -563,12 +579,13 @@ int main(int argc, char **argv)
             rc = 2;
             break;
         }
-        int r = poll(fds, 2, period_ms > 0 ? 0 : -1);
+        const struct timespec now = {0, 0};
+        int r = ppoll(fds, 2, period_ms > 0 ? &now : NULL, &waiting);
         if (r < 0) {
             if (errno == EINTR) {
                 continue;
             }
-            perror("can_udp_gateway: poll");
+            perror("can_udp_gateway: ppoll");
             rc = 2;
             break;
         }
