@@ -10,6 +10,7 @@ FW_BIN = FW_BUILD / "linux"
 JOINT_FW = FW_BIN / "joint_fw"
 CAN_LOG = FW_BIN / "can_log"
 PINGPONG = FW_BIN / "can_pingpong"
+CAN_UDP_GATEWAY = FW_BIN / "can_udp_gateway"
 DBC = FIRMWARE / "dbc" / "flexjoint.dbc"
 IO_DBC = FIRMWARE / "dbc" / "plant_io.dbc"     # the plant I/O link, a bus of its own
 PARAMS_DEF = FIRMWARE / "include" / "jfw_params.def"

@@ -198,6 +198,24 @@ def test_start_runs_the_drives_and_the_plots_data_grow_over_time(page):
     assert page.console_errors == []
 
 
+def test_a_second_browser_on_the_same_server_plots_too_and_the_first_goes_on(page, browser, dashboard):
+    url, _ = dashboard
+    second = browser.new_page(viewport={"width": 1400, "height": 1700})
+    try:
+        second.goto(url)
+        second.wait_for_function("() => window.Bokeh !== undefined && Bokeh.documents.length > 0", timeout=20_000)
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline and rows_of(second, 1) == 0:
+            time.sleep(0.1)
+        assert rows_of(second, 1) > 0 and rows_of(second, 2) > 0   # each session's plots of its own
+        k0 = last_k(page, 1)
+        time.sleep(1.5)
+        assert last_k(page, 1) > k0                                   # the first page still updates
+    finally:
+        second.close()
+    assert page.console_errors == []
+
+
 def test_a_gain_edited_in_the_page_is_read_back_from_the_drive_over_can(page, net):
     page.get_by_label("trajectory (next pass)").select_option("hold")
     page.get_by_role("button", name="Stop", exact=True).click()

@@ -43,13 +43,22 @@ PREDICTION_STRIDE = 10        # the prediction's samples plotted: every 10th per
 # page in chromium: 0.58 of a core against 0.62 with the default formatter (the figures' number
 # was what mattered, see _figures). Digits and U+2007 (figure space) are one width in a tabular
 # font; the sign's place is kept by U+2007 too.
-FIXED_WIDTH_TICKS = CustomJSTickFormatter(code="""
+FIXED_WIDTH_TICKS_JS = """
     const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
     const dec = Math.max(0, Math.min(4, -Math.floor(Math.log10(step || 1) + 1e-9)));
     const s = Math.abs(tick).toFixed(dec);
     const body = (tick < 0 && Number(s) !== 0 ? "\u2212" : "\u2007") + s;
     return "\u2007".repeat(Math.max(0, 9 - body.length)) + body;
-""")
+"""
+
+
+def fixed_width_ticks() -> CustomJSTickFormatter:
+    """A formatter of its own for every axis: a Bokeh model belongs to one document, and one shared
+    by every page's plots left a second browser's session without plots (and the first one's
+    updates failing)."""
+    return CustomJSTickFormatter(code=FIXED_WIDTH_TICKS_JS)
+
+
 JOINT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 AGE_EVERY = 5                 # updates between two refreshes of the heartbeat ages (2 Hz at 10 Hz)
 
@@ -257,7 +266,7 @@ class Page:
             "tq": figure(title="torque, Nm: command (solid), the observer's (dashed)", **common),
             "tors": figure(title="torsion, deg: the virtual sensor's \u0394\u0303", **common)}
         for f in self._figs.values():
-            f.yaxis.formatter = FIXED_WIDTH_TICKS
+            f.yaxis.formatter = fixed_width_ticks()
             f.toolbar.autohide = True
         self.plots.children.append(column(row(self._figs["pos"], self._figs["err"]),
                                           row(self._figs["tq"], self._figs["tors"])))

@@ -34,10 +34,10 @@ import can
 from host.canbus import wire
 from host.drive.api import STATUS_TYPES, receive_filters
 from host.drive.cli import open_bus
-from host.paths import REPO
+from host.paths import CAN_UDP_GATEWAY
 
 REQUEST_TYPES: tuple[type, ...] = (wire.Nmt, wire.ParamRequest)
-NATIVE = REPO / "firmware" / "build" / "linux" / "can_udp_gateway"
+NATIVE = CAN_UDP_GATEWAY
 
 
 def native_argv(iface: str, group: str, up: Iterable[type] = STATUS_TYPES, down: Iterable[type] = REQUEST_TYPES,
