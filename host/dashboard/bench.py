@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import shutil
@@ -101,6 +102,24 @@ def inside(run_dir: Path, cycles: int | None, group: str) -> int:
     return 0
 
 
+def update_rate(updates: list[list[float]]) -> dict:
+    """The page's updates a second while the robot's stream flows, from (time in s, newest cycle
+    index shown) at each update the page took. The server streams only what is new: between the
+    passes of a run (the drives stopped, the next pass's processes starting) there is nothing to
+    draw, and a rate over the whole time the page was open counts those pauses as missed updates.
+    A pause is a gap after which the cycle index starts over (a new pass); every other gap, however
+    long, is the page's or the server's own and counts."""
+    gaps, pauses = [], []
+    for (t0, k0), (t1, k1) in zip(updates, updates[1:]):
+        (pauses if k1 < k0 else gaps).append(t1 - t0)
+    q = statistics.quantiles(gaps, n=20) if len(gaps) >= 2 else [math.nan] * 19
+    return {"page_updates": len(updates),
+            "page_updates_per_s": len(gaps) / sum(gaps) if gaps and sum(gaps) > 0 else 0.0,
+            "update_interval_ms": {"median": 1e3 * statistics.median(gaps) if gaps else math.nan,
+                                   "p95": 1e3 * q[18], "max": 1e3 * max(gaps, default=math.nan)},
+            "pauses_between_passes_s": [round(g, 2) for g in pauses]}
+
+
 def _chromium_cpu_s() -> float:
     """CPU seconds of every chromium process of this host, so far."""
     tick, total = os.sysconf("SC_CLK_TCK"), 0.0
@@ -130,32 +149,30 @@ def _watch_page(start_dashboard, i: int, run_dir: Path, page_log: dict, alive) -
             # the drives exist only while the run runs (run_inside starts and stops them): the page is
             # open from before the run's first frame to after its last
             # the page's update rate as the page itself sees it: the rows streamed into node 1's
-            # plots (one stream an update of the server, every 100 ms at most), counted in the page
+            # plots (one stream an update of the server, every update_ms at most), counted in the page
             # (polling the page from here waits behind its paint and undercounts; a count of the
             # PATCH-DOC messages overcounts, one message per joint's stream)
-            pg.evaluate("() => { window.__fj_streams = 0; const hook = setInterval(() => { "
+            pg.evaluate("() => { window.__fj_streams = []; const hook = setInterval(() => { "
                         "const s = Bokeh.documents[0].get_model_by_name('trace_1'); if (s) { "
-                        "s.streaming.connect(() => window.__fj_streams++); clearInterval(hook) } }, 20) }")
+                        "s.streaming.connect(() => window.__fj_streams.push([performance.now() / 1000, s.data.k[s.data.k.length - 1]])); "
+                        "clearInterval(hook) } }, 20) }")
             (run_dir / f"page-open-{i}").write_text("open\n")
             t0 = time.monotonic()
             cpu0 = _chromium_cpu_s()
-            ks, nodes, moving = [], 0, []
+            ks, nodes = [], 0
             while not (run_dir / f"run-done-{i}").exists() and alive():
                 got = pg.evaluate("() => { const d = Bokeh.documents[0]; const s = d.get_model_by_name('trace_1'); "
                                   "const n = d.get_model_by_name('nodes'); "
                                   "return [s && s.data.k.length ? s.data.k[s.data.k.length - 1] : -1, "
-                                  "n.data.node.length, window.__fj_streams] }")
+                                  "n.data.node.length] }")
                 ks.append((time.monotonic() - t0, got[0]))
                 nodes = max(nodes, got[1])
-                if len(ks) > 1 and got[0] >= 0 and got[0] != ks[-2][1]:
-                    moving.append((time.monotonic(), got[2]))     # this run's TRACE arriving
                 time.sleep(0.1)
             span = time.monotonic() - t0
             shown = [(t, k) for t, k in ks if k >= 0]
             page_log.update({"page_open_s": span, "polls": len(ks), "drives_shown": nodes,
                              "trace_k_shown": [shown[0][1], shown[-1][1]] if shown else None,
-                             "page_updates_per_s": ((moving[-1][1] - moving[0][1]) / (moving[-1][0] - moving[0][0])
-                                                    if len(moving) > 1 else 0.0),
+                             **update_rate(pg.evaluate("() => window.__fj_streams")),
                              # every chromium process of this host: the bench runs one
                              "chromium_cpu_cores": (_chromium_cpu_s() - cpu0) / span if span else 0.0,
                              "console_errors": errors})

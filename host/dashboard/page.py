@@ -60,7 +60,7 @@ def fixed_width_ticks() -> CustomJSTickFormatter:
 
 
 JOINT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
-AGE_EVERY = 5                 # updates between two refreshes of the heartbeat ages (2 Hz at 10 Hz)
+AGE_REFRESH_MS = 500          # the heartbeat ages are refreshed twice a second, not every update
 
 
 @dataclass
@@ -71,7 +71,10 @@ class DashboardContext:
     joint_names: dict[int, str]
     sim: SimRobot | None = None
     window_s: float = 10.0
-    update_ms: int = 100
+    # the server's update period: at 100 ms the page can have at most 10 updates a second, and
+    # every callback the server's loop runs late is one fewer (measured attached to the HIL: median
+    # 100 ms, p95 122 ms, 9.9-11.0 a second); at 80 ms it keeps the issue's 10 with that jitter
+    update_ms: int = 80
     executor: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(2, thread_name_prefix="dash"))
 
 
@@ -240,7 +243,7 @@ class Page:
         """A state, fault, EMCY or CRC that changed at once; the heartbeat ages twice a second."""
         data = {f: [getattr(r, f) if f != "hb_age_s" else round(r.hb_age_s, 1) for r in rows] for f in NODE_FIELDS}
         key = {f: v for f, v in data.items() if f not in ("hb_age_s", "uptime_s")}
-        if key != self._nodes_shown or self.updates % AGE_EVERY == 0:
+        if key != self._nodes_shown or self.updates % max(1, round(AGE_REFRESH_MS / self.ctx.update_ms)) == 0:
             self._nodes_shown = key
             if data != dict(self.nodes_src.data):
                 self.nodes_src.data = data
