@@ -167,6 +167,12 @@ def bench_hil(out: Path) -> dict:
     return rig.bench(out)
 
 
+def bench_auth(out: Path) -> dict:
+    """out/bench/auth.json: the lockstep HIL's rate with the bus authenticated against without
+    (issue 23, host/hil/auth_bench.py)."""
+    return rig.bench_on_bus("host.hil.auth_bench", out / "auth.json", 1800.0)
+
+
 def bench_drive(out: Path) -> dict:
     """out/bench/drive.json: the drive tool against UR5's six joint_fw drives (host/drive/bus_bench.py)."""
     return rig.bench_on_bus("host.drive.bus_bench", out / "drive.json", 1800.0)
@@ -189,7 +195,7 @@ def run_all(out: Path, skip: set[str] = frozenset()) -> None:
     for name, fn in (("plant", bench_plant), ("firmware", bench_firmware),
                      ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("secoc", bench_secoc),
                      ("sweep", bench_sweep),
-                     ("canlayout", bench_canlayout), ("hil", bench_hil), ("drive", bench_drive),
+                     ("canlayout", bench_canlayout), ("hil", bench_hil), ("auth", bench_auth), ("drive", bench_drive),
                      ("dashboard", bench_dashboard)):
         if name in skip:
             continue

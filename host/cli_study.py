@@ -122,6 +122,10 @@ def _add_hil(sub) -> None:
                         "fed by another node's encoder")
     h.add_argument("--cycles", type=int, default=None, metavar="N",
                    help="run only the first N periods of each configuration (a short run; default: the whole trajectory)")
+    h.add_argument("--no-auth", action="store_true",
+                   help="the drives and the master without authentication (joint_fw --no-auth); by default layout "
+                        "2 runs authenticated with keys made for the run: the MACs of firmware/dbc/README.md "
+                        "\"Authentication\" on NMT, PARAM_REQUEST, CYCLE, TORQUE_SLIM, HEARTBEAT and EMCY")
     h.add_argument("--inside-bus", action="store_true", help=argparse.SUPPRESS)
     h.add_argument("--compile-only", action="store_true", help=argparse.SUPPRESS)
     _param_file_args(h)

@@ -7,6 +7,7 @@ import dataclasses
 
 from host.control.params import load_joint_params
 from host.canbus import wire
+from host.canbus.auth import HostAuth, Keyring
 from host.control.fw import load_library, node_board, node_storage, params_to_c
 
 P = load_joint_params()[0]
@@ -20,6 +21,8 @@ class Sent:
     node: int | None
     sig: dict                  # raw signal values by name
     fd: bool
+    authentic: bool | None = None   # with keys: whether the host's HostAuth took it (None: no keys)
+    data: bytes = b""
 
 
 def is_fd(name: str) -> bool:
@@ -49,12 +52,15 @@ def with_raw(name: str, data: bytes, signal: str, value: int) -> bytes:
 
 class Node:
     def __init__(self, node_id: int = NODE, paced: bool = False, period_us: int = TS_US, grouped: bool = False,
-                 storage=None, board=None):
+                 storage=None, board=None, keys: Keyring | None = None, session_seed: int = 0x5E55_0001):
         """`storage`: an object with store(block) and load(block), each returning (jfw_err_t,
         detail), given to the node as its jfw_node_storage_t (None: the test answers STORE and
         RESET_NODE itself, through store_done and boot, as a port with slow storage does).
         `board`: an object with encoder_read(k) -> count or None and torque_write(k, tau_q16),
-        the node's jfw_board_t (None: the encoder comes over the bus)."""
+        the node's jfw_board_t (None: the encoder comes over the bus). `keys`: the node
+        authenticates with its keys of this keyring (and its first session is session_seed), and
+        `self.host` (a HostAuth of the same keyring) seals what rx sends unless told raw=True and
+        checks what the node sends (Sent.authentic)."""
         self.ffi, self.lib = load_library()
         ffi = self.ffi
         self.id = node_id
@@ -70,6 +76,13 @@ class Node:
         if board is not None:
             self._board = node_board(ffi, board.encoder_read, board.torque_write)
             fields["board"] = self._board.struct
+        self.host: HostAuth | None = None
+        if keys is not None:
+            self._keys = ffi.new("jfw_node_keys_t *", {"drive_key": list(keys.drive_keys[node_id]),
+                                                        "cycle_key": list(keys.cycle_key)})
+            fields["keys"] = self._keys
+            fields["session_seed"] = session_seed
+            self.host = HostAuth(keys)
         cfg = ffi.new("jfw_node_config_t *", fields)
         assert self.lib.jfw_node_init(self.n, cfg) == 0
         self._out = ffi.new("const jfw_frame_t **")
@@ -85,7 +98,8 @@ class Node:
             msg_type, node = wire.split_id(f.can_id)
             name = msg_type.DBC_NAME
             vals = wire.unpack_raw(name, data, f.can_id)     # checks the E2E CRC of cyclic frames
-            out.append(Sent(name, node, dict(zip(wire.layout(name).signals, vals)), bool(f.fd)))
+            authentic = None if self.host is None else self.host.incoming(f.can_id, data)
+            out.append(Sent(name, node, dict(zip(wire.layout(name).signals, vals)), bool(f.fd), authentic, data))
         self.lib.jfw_node_outbox_done(self.n, 0)
         return out
 
@@ -98,12 +112,16 @@ class Node:
         return self.outbox()
 
     def rx(self, name: str, node: int | None = None, corrupt: bool = False, length: int | None = None,
-           fd: bool | None = None, reserved: int = 0, unchecked: dict | None = None, **raw) -> list[Sent]:
+           fd: bool | None = None, reserved: int = 0, unchecked: dict | None = None, raw_frame: bool = False,
+           **raw) -> list[Sent]:
         """One frame of DBC message `name` into jfw_node_rx: the DBC's frame type unless `fd` says
         otherwise; `corrupt` breaks the CRC, `length` cuts or pads, `reserved` sets the high nibble
         of byte 1 (the CRC recomputed over it, so only the reserved-bit check can reject it),
-        `unchecked` sets signals outside their DBC range (with_raw)."""
+        `unchecked` sets signals outside their DBC range (with_raw); with keys the frame is sealed by
+        self.host (NMT, PARAM_REQUEST, CYCLE) unless `raw_frame` (an attacker's, without the keys)."""
         cid, data = frame_data(name, node, **raw)
+        if self.host is not None and not raw_frame:
+            data = self.host.outgoing(cid, data)
         for sig, v in (unchecked or {}).items():
             data = with_raw(name, data, sig, v)
         if reserved:
@@ -120,6 +138,19 @@ class Node:
         self.ffi.memmove(f.data, data, len(data))
         self.lib.jfw_node_rx(self.n, f, self.t)
         return self.outbox()
+
+    def rx_bytes(self, can_id: int, data: bytes, fd: bool = True) -> list[Sent]:
+        """A frame as it is (a recorded one replayed, an attacker's)."""
+        f = self.ffi.new("jfw_frame_t *", {"can_id": can_id, "len": len(data), "fd": int(fd)})
+        self.ffi.memmove(f.data, data, len(data))
+        self.lib.jfw_node_rx(self.n, f, self.t)
+        return self.outbox()
+
+    def sealed(self, name: str, node: int | None = None, **raw) -> tuple[int, bytes]:
+        """(CAN id, data) of a frame as the host would send it now (its freshness taken): to send
+        later, out of order, or twice."""
+        cid, data = frame_data(name, node, **raw)
+        return cid, self.host.outgoing(cid, data)
 
     def nmt(self, cmd: int, node: int | None = None) -> list[Sent]:
         return self.rx("NMT", None, nmt_command=int(cmd), nmt_node=self.id if node is None else node)

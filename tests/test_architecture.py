@@ -176,8 +176,9 @@ def test_every_wire_message_class_carries_exactly_its_dbc_signals():
 
 
 def test_the_node_layers_files_call_one_way():
-    """firmware/node: node_rx.c dispatches to the services (NMT, parameters, cyclic streams), the
-    services call node.c, node.c calls none of them (nor does cmac.c, the authenticator): no two files
+    """firmware/node: node_rx.c dispatches to the services (NMT, parameters, cyclic streams) after
+    node_auth.c's check, the services call node.c, node.c calls none of them, only node_keys.c (the
+    keys and the MAC of a sent frame, a leaf on the authenticator, as cmac.c is one): no two files
     call each other, no cycle."""
     files = sorted((REPO / "firmware" / "node").glob("*.c"))
     texts = {f.name: re.sub(r"/\*.*?\*/|//[^\n]*", "", f.read_text(), flags=re.S) for f in files}
@@ -188,8 +189,10 @@ def test_the_node_layers_files_call_one_way():
     calls = {name: {owner[c] for c in re.findall(r"\b(\w+)\(", t) if owner.get(c, name) != name}
              for name, t in texts.items()}
     assert set(texts) == {"node.c", "node_nmt.c", "node_params.c", "node_cyclic.c", "node_rx.c", "cmac.c",
-                          "secoc.c"}
-    assert calls["node.c"] == set()
+                          "secoc.c", "node_keys.c", "node_auth.c"}
+    assert calls["node.c"] <= {"node_keys.c"}   # its frames sealed with the node's keys, a leaf
+    assert calls["node_keys.c"] <= {"secoc.c", "cmac.c"}
+    assert calls["node_rx.c"] >= {"node_auth.c"}   # every command frame checked before its service
     assert calls["cmac.c"] == set()          # AES and CMAC: a leaf the services may call
     assert calls["secoc.c"] == {"cmac.c"}    # the frame's authenticator, on CMAC only
     assert calls["node_rx.c"] >= {"node_nmt.c", "node_params.c", "node_cyclic.c"}

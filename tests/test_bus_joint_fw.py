@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from host.canbus.auth import Keyring
 from host.hil import bus
 from host.canbus import wire
 from host.canbus.transport import RawCanBus
@@ -50,7 +51,7 @@ def params_text():
 def test_help_names_the_required_options(fw):
     r = subprocess.run([str(fw), "--help"], capture_output=True, text=True)
     assert r.returncode == 0
-    for opt in ("--iface", "--node", "--params", "--paced"):
+    for opt in ("--iface", "--node", "--params", "--paced", "--keys", "--no-auth"):
         assert opt in r.stdout
 
 
@@ -69,9 +70,14 @@ def test_help_says_what_a_parameter_file_must_contain_and_that_it_is_optional(fw
 @pytest.mark.parametrize("args,needle", [
     ([], "required"),
     (["--iface", "vcan0"], "--iface and --node are required"),
-    (["--iface", "vcan0", "--node", "0", "--params", "x"], "--node must be an integer in 1..127"),
-    (["--iface", "vcan0", "--node", "1", "--params", "/nonexistent"], "cannot open /nonexistent"),
+    (["--iface", "vcan0", "--node", "0", "--no-auth", "--params", "x"], "--node must be an integer in 1..127"),
+    (["--iface", "vcan0", "--node", "1", "--no-auth", "--params", "/nonexistent"], "cannot open /nonexistent"),
     (["--bogus"], "unknown or incomplete argument --bogus"),
+    # issue 23: authentication is chosen, never a default
+    (["--iface", "vcan0", "--node", "1"], "give one of --keys FILE (an authenticated bus) and --no-auth"),
+    (["--iface", "vcan0", "--node", "1", "--keys", "k", "--no-auth"], "give one of --keys FILE"),
+    (["--iface", "vcan0", "--node", "1", "--keys", "k"], "--keys needs --grouped"),
+    (["--iface", "vcan0", "--node", "1", "--keys", "/nonexistent", "--grouped"], "key file /nonexistent"),
 ])
 def test_bad_command_lines_exit_2_with_one_line(fw, args, needle):
     r = subprocess.run([str(fw), *args], capture_output=True, text=True)
@@ -89,7 +95,7 @@ def test_bad_command_lines_exit_2_with_one_line(fw, args, needle):
 def test_bad_parameter_files_are_rejected_before_the_bus_naming_the_field(fw, params_text, tmp_path, edit, needle):
     pf = tmp_path / "p"
     pf.write_text(edit(params_text))
-    r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--params", str(pf)],
+    r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--no-auth", "--params", str(pf)],
                        capture_output=True, text=True)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr
@@ -105,7 +111,7 @@ inside = pytest.mark.on_bus
 def driver(fw, params_text, tmp_path):
     pf = tmp_path / "node3.params"
     pf.write_text(params_text)
-    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "3", "--params", str(pf)],
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "3", "--no-auth", "--params", str(pf)],
                          stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     with open_bus(IFACE, [3]) as b:
         link = DriverLink(b)
@@ -170,7 +176,7 @@ def test_inside_start_with_a_parameter_file_the_core_rejects_sends_emcy_and_stay
     pf = tmp_path / "bad.params"
     pf.write_text(params_text.replace("l_per_s 100.000000", "l_per_s 32767.000000"))
     assert pf.read_text() != params_text
-    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "5", "--params", str(pf)], stdin=subprocess.DEVNULL)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "5", "--no-auth", "--params", str(pf)], stdin=subprocess.DEVNULL)
     try:
         with open_bus(IFACE, [5]) as b:
             link = DriverLink(b)
@@ -193,7 +199,7 @@ def test_inside_reset_node_reloads_the_file_and_a_bad_file_keeps_the_block_with_
     driver stays PRE_OPERATIONAL with the block it had, which still starts."""
     pf = tmp_path / "node7.params"
     pf.write_text(params_text)
-    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "7", "--params", str(pf)], stdin=subprocess.DEVNULL,
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "7", "--no-auth", "--params", str(pf)], stdin=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, text=True)
     try:
         with open_bus(IFACE, [7]) as b:
@@ -233,7 +239,7 @@ def test_inside_a_paced_driver_refuses_to_start_when_its_clock_is_not_the_config
     # the PLL and the observer integrate over ts_s: a clock of another period would rescale them
     pf = tmp_path / "node.params"
     pf.write_text(params_text)
-    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf), "--paced",
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--no-auth", "--params", str(pf), "--paced",
                           "--period-us", "2000"], stdin=subprocess.DEVNULL)
     try:
         with open_bus(IFACE, [6]) as b:
@@ -256,7 +262,7 @@ def test_inside_out_of_range_setpoints_are_discarded_with_one_emcy_and_a_lasting
     and the 10th period without a valid SETPOINT latches 312 (torque off, heartbeat FAULT)."""
     pf = tmp_path / "p"
     pf.write_text(params_text + "vel_max_rad_s 1.000000\nwd_setpoint_timeout_periods 10\n")
-    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--params", str(pf)], stdin=subprocess.DEVNULL)
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "6", "--no-auth", "--params", str(pf)], stdin=subprocess.DEVNULL)
     try:
         with open_bus(IFACE, [6]) as b:
             link = DriverLink(b)
@@ -294,7 +300,7 @@ def test_inside_paced_mode_steps_on_its_own_clock_and_reports_deadline_misses(fw
     pf = tmp_path / "p"
     # python-can inside UML streams far below 1 kHz: the watchdog gets 1 s (1000 periods) here
     pf.write_text(params_text + "wd_encoder_timeout_periods 1000\nwd_setpoint_timeout_periods 1000\n")
-    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "4", "--params", str(pf), "--paced"],
+    p = subprocess.Popen([str(fw), "--iface", IFACE, "--node", "4", "--no-auth", "--params", str(pf), "--paced"],
                          stdin=subprocess.DEVNULL)
     try:
         with open_bus(IFACE, [4]) as b:
@@ -348,7 +354,7 @@ def _read_block(link, node: int) -> list[int]:
 
 
 def _spawn(fw, node: int, pf=None, *extra):
-    args = [str(fw), "--iface", IFACE, "--node", str(node)] + (["--params", str(pf)] if pf else []) + list(extra)
+    args = [str(fw), "--iface", IFACE, "--node", str(node), "--no-auth"] + (["--params", str(pf)] if pf else []) + list(extra)
     return subprocess.Popen(args, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -602,3 +608,29 @@ def test_inside_tests_pass_on_the_bus(fw):
     n_on_bus = sum(instances(f) for f in globals().values()
                    if callable(f) and any(m.name == "on_bus" for m in getattr(f, "pytestmark", [])))
     assert n_on_bus >= 10 and f"{n_on_bus} passed" in text, text
+
+
+@pytest.mark.parametrize("text,mode,needle", [
+    ("drive_key = 000102030405060708090a0b0c0d0e0f\ncycle_key = 101112131415161718191a1b1c1d1e1f\n", 0o644,
+     "readable by others (mode 644): chmod 600 it"),
+    ("drive_key = 0001\ncycle_key = 101112131415161718191a1b1c1d1e1f\n", 0o600, "line 1: drive_key must be 32 hex digits"),
+    ("drive_key = 000102030405060708090a0b0c0d0e0f\n", 0o600, "cycle_key missing"),
+    ("drive_key = 000102030405060708090a0b0c0d0e0f\ndrive_key = 000102030405060708090a0b0c0d0e0f\n", 0o600,
+     "line 2: drive_key given twice"),
+    ("secret = 1\n", 0o600, "line 1: expected 'drive_key = HEX' or 'cycle_key = HEX'"),
+])
+def test_a_bad_key_file_stops_the_driver_with_one_line_before_it_touches_the_bus(fw, tmp_path, text, mode, needle):
+    kf = tmp_path / "node1.keys"
+    kf.write_text(text)
+    kf.chmod(mode)
+    r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--grouped", "--keys", str(kf)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_the_hosts_keyring_writes_a_key_file_the_driver_takes(fw, tmp_path):
+    kf = Keyring.generate([1]).write_drive_file(1, tmp_path / "node1.keys")
+    assert kf.stat().st_mode & 0o777 == 0o600
+    r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--grouped", "--keys", str(kf)],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "cannot open nonexistent0" in r.stderr      # past the keys, at the bus

@@ -18,7 +18,8 @@ CONFORMANCE = REPO / "tests" / "conformance"
 
 
 def test_the_client_imports_nothing_of_the_project():
-    allowed = {"can", "cantools", "pytest", "__future__"} | set(sys.stdlib_module_names)
+    # cryptography: AES-CMAC, as a third party computes the MACs of the authenticated bus (issue 23)
+    allowed = {"can", "cantools", "cryptography", "pytest", "__future__"} | set(sys.stdlib_module_names)
     for path in CONFORMANCE.glob("*.py"):
         for n in ast.walk(ast.parse(path.read_text())):
             mods = [a.name for a in n.names] if isinstance(n, ast.Import) else \

@@ -112,9 +112,10 @@ def test_start_outside_pre_operational_and_reset_fault_outside_fault_change_noth
 def test_a_malformed_nmt_frame_and_an_unknown_command_are_counted_as_rejects(node):
     node.boot()
     node.rx("NMT", None, length=1, nmt_command=1, nmt_node=NODE)
-    node.rx("NMT", None, length=8, nmt_command=1, nmt_node=NODE)     # classic CAN's full 8: not NMT's 2
+    node.rx("NMT", None, length=2, nmt_command=1, nmt_node=NODE)     # NMT's 2 bytes before issue 23: not its 16
+    node.rx("NMT", None, length=12, nmt_command=1, nmt_node=NODE)
     node.nmt(7)
-    assert node.n.rx_rejects == 3 and node.state == DriverState.PRE_OPERATIONAL
+    assert node.n.rx_rejects == 4 and node.state == DriverState.PRE_OPERATIONAL
 
 
 def test_a_host_whose_sync_index_runs_one_ahead_gets_emcy_205_at_once_and_fault_320_at_the_fourth_sync(node):
@@ -767,10 +768,11 @@ def test_a_cyclic_frame_as_classic_can_is_rejected(node, name):
     assert node.n.rx_rejects == 1 and node.n.e2e_errors == 0 and node.n.rx[0].count[0] == 0
 
 
-def test_a_param_request_as_classic_can_and_an_nmt_as_can_fd_are_rejected(node):
+def test_a_param_request_and_an_nmt_as_classic_can_are_rejected(node):
+    # NMT is CAN FD since issue 23 (16 bytes: the freshness and the MAC), as every frame a drive takes
     node.boot()
     assert node.param(ParamOp.READ, IDX_TAU_MAX, fd=False) == []
-    assert node.rx("NMT", None, fd=True, nmt_command=1, nmt_node=NODE) == []
+    assert node.rx("NMT", None, fd=False, length=8, nmt_command=1, nmt_node=NODE) == []
     assert node.n.rx_rejects == 2 and node.state == DriverState.PRE_OPERATIONAL
 
 

@@ -1,8 +1,8 @@
 """The authenticator of a bus frame (include/jfw_secoc.h, host/canbus/secoc.py; issue 23): the C
 node layer and the host compute the same truncated MAC for every id, payload length and freshness;
 a MAC fails for any other bit of the id, the payload, the freshness or the key, and for any other
-MAC; a receiver's freshness takes a frame only ahead of the last one it accepted, so a replayed or
-reordered frame is refused and a frame after lost ones (fewer than 256) is taken."""
+MAC; the session and run keys are derived alike; a sealed frame is laid out as the DBC says. What a
+drive does with a frame that fails (and the freshness rules): tests/test_fw_node_auth.py."""
 from __future__ import annotations
 
 import random
@@ -12,6 +12,7 @@ from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
 from host.canbus import secoc
+from host.canbus.e2e import e2e_crc
 from host.control.fw import load_library
 
 ffi, lib = load_library()
@@ -81,44 +82,31 @@ def test_the_mac_fails_for_any_other_bit_of_id_payload_freshness_key_or_mac():
     assert not c_verify(key, cid, pay[:-1], fv, mac)                       # a truncated payload
 
 
-def _c_fresh(last: int):
-    f = ffi.new("jfw_secoc_fresh_t *")
-    f.last = last
-    return f
+def test_a_session_or_run_key_is_derived_alike_in_c_and_on_the_host():
+    """jfw_secoc_derive = secoc.derive: AES-CMAC(master, label || value big endian) as a key; a MAC
+    under the C key verifies under the host's and not under the master's or the other label's."""
+    rng = random.Random(17)
+    for _ in range(20):
+        master, value = rng.randbytes(16), rng.getrandbits(32)
+        for label in (secoc.LABEL_SESSION, secoc.LABEL_RUN):
+            out = ffi.new("jfw_cmac_t *")
+            lib.jfw_secoc_derive(out, c_key(master), label, value)
+            derived = secoc.derive(master, label, value)
+            mac = ffi.new("uint8_t[4]")
+            assert lib.jfw_secoc_mac(out, 0x701, b"frame", 5, 9, mac)
+            assert bytes(mac) == secoc.mac(derived, 0x701, b"frame", 9)
+            assert bytes(mac) != secoc.mac(master, 0x701, b"frame", 9)
+        assert secoc.derive(master, secoc.LABEL_SESSION, value) != secoc.derive(master, secoc.LABEL_RUN, value)
 
 
-@pytest.mark.parametrize("last,low,expected", [
-    (0, 1, 1),                     # the first frame of a sender counting from 1
-    (0x0105, 0x06, 0x0106),        # the next one
-    (0x0105, 0x10, 0x0110),        # ten lost: still taken
-    (0x01FF, 0x00, 0x0200),        # the low byte wrapped
-    (0x0105, 0x05, 0x0205),        # the last frame again: only 256 ahead would match, its MAC fails
-    (0x0105, 0x04, 0x0204),        # an older frame: the same
-])
-def test_the_freshness_candidate_is_the_next_value_with_those_low_bits(last, low, expected):
-    assert lib.jfw_secoc_fresh_candidate(_c_fresh(last), low) == expected
-    assert secoc.Freshness(last).candidate(low) == expected
-
-
-def test_a_replayed_or_reordered_frame_is_refused_and_a_frame_after_a_loss_is_taken():
-    """A sender's frames 1..6 with their MACs; the receiver sees 1, 2, 2 (replay), 4 (3 lost),
-    3 (late), 5, 6: it takes 1, 2, 4, 5, 6."""
-    key, cid = bytes(range(16)), 0x702
-    frames = {fv: (b"hb" + bytes([fv]), secoc.mac(key, cid, b"hb" + bytes([fv]), fv)) for fv in range(1, 7)}
-    f = _c_fresh(0)
-    taken = []
-    for sent in (1, 2, 2, 4, 3, 5, 6):
-        pay, mac = frames[sent]
-        cand = lib.jfw_secoc_fresh_candidate(f, sent & 0xFF)
-        if c_verify(key, cid, pay, cand, mac):
-            lib.jfw_secoc_fresh_accept(f, cand)
-            taken.append(cand)
-    assert taken == [1, 2, 4, 5, 6]
-
-
-def test_the_freshness_wraps_at_2_to_the_32_alike_in_c_and_on_the_host():
-    # past 2^32 the value wraps to small numbers (a key is to be replaced before, jfw_secoc.h)
-    for last, low, expected in ((0xFFFF_FFF0, 0x05, 0x05), (0xFFFF_FFFF, 0xFF, 0xFF), (0xFFFF_FF05, 0x05, 0x05),
-                                (0xFFFF_FF05, 0x06, 0xFFFF_FF06)):
-        assert lib.jfw_secoc_fresh_candidate(_c_fresh(last), low) == expected
-        assert secoc.Freshness(last).candidate(low) == expected
+def test_a_sealed_frame_carries_its_mac_last_and_an_e2e_crc_over_it():
+    key = secoc.Key(bytes(range(16)))
+    data = bytes([0, 3]) + bytes(range(2, 16)) + bytes(4)
+    sealed = secoc.seal(key, 0x101, data, 77, e2e=True)
+    assert sealed[1:-4] == data[1:-4] and sealed[-4:] == key.mac(0x101, data[1:-4], 77)
+    assert sealed[0] == e2e_crc(0x101, sealed)
+    assert secoc.check(key, 0x101, sealed, 77, e2e=True)
+    assert not secoc.check(key, 0x101, sealed, 78, e2e=True)
+    req = secoc.seal(key, 0x000, bytes(16), 5, e2e=False)                 # a request: no CRC, byte 0 under the MAC
+    assert req[-4:] == key.mac(0x000, bytes(12), 5) and secoc.check(key, 0x000, req, 5, e2e=False)
+    assert not secoc.check(key, 0x000, bytes([1]) + req[1:], 5, e2e=False)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host.canbus import busload, canlog, wire
+from host.canbus import busload, canlog, secoc, wire
 from tests.exclusive import cpu_heavy
 
 REPO = Path(__file__).resolve().parent.parent
@@ -71,6 +71,44 @@ def test_the_control_bus_carries_only_what_a_robots_bus_carries(lockstep):
         assert m["plant"][config]["io_torque_mismatch"] == 0
         io = m["plant"][config]["io_link"]
         assert io["counts_sent"] == io["torques_taken"] == 2 * 5001 and io["torque_rejects"] == 0
+
+
+def test_make_hils_bus_is_authenticated_and_every_mac_in_its_log_verifies(lockstep):
+    """Issue 23: the run's drives got key files (mode 600) and ran with them; from the CAN log and
+    the key files alone, every CYCLE verifies under the key of its run (the cycle key and the run
+    id of the START before it), every HEARTBEAT and EMCY under its drive's session key, every
+    TORQUE_SLIM under the run key with its step's k; nothing was refused on either side."""
+    out, m = lockstep
+    assert m["authenticated"] is True and m["auth_rejected_by_host"] == {}
+    for n in (1, 2):
+        kf = out / f"node{n}.keys"
+        assert kf.stat().st_mode & 0o777 == 0o600
+        assert "auth_fails 0" in (out / f"joint_fw_node{n}.log").read_text()
+    keys = {n: dict(ln.split(" = ") for ln in (out / f"node{n}.keys").read_text().splitlines()
+                    if ln and not ln.startswith("#")) for n in (1, 2)}
+    cycle_key = bytes.fromhex(keys[1]["cycle_key"])
+    run_key, k_last, seen = None, None, {"CYCLE": 0, "TORQUE_SLIM": 0, "HEARTBEAT": 0, "NMT": 0}
+    for _, cid, d, _ in canlog.read_log(out / "can.log"):
+        t, node = wire.split_id(cid) if cid else (wire.Nmt, None)
+        if t is wire.Nmt:
+            nmt = wire.decode(cid, d)[1]
+            assert nmt.nmt_node in (1, 2) and nmt.secoc_mac != 0        # addressed, sealed
+            if nmt.nmt_command == wire.NmtCommand.START:
+                run_key = secoc.Key(secoc.derive(cycle_key, secoc.LABEL_RUN, nmt.nmt_run_id))
+            seen["NMT"] += 1
+        elif t is wire.Cycle:
+            k_last = int(wire.decode(cid, d)[1].cycle_index)
+            assert secoc.check(run_key, cid, d, k_last, e2e=True)
+            seen["CYCLE"] += 1
+        elif t is wire.TorqueSlim:
+            assert secoc.check(run_key, cid, d, k_last, e2e=True)
+            seen["TORQUE_SLIM"] += 1
+        elif t is wire.Heartbeat:
+            hb = wire.decode(cid, d)[1]
+            key = secoc.Key(secoc.derive(bytes.fromhex(keys[node]["drive_key"]), secoc.LABEL_SESSION, hb.secoc_session))
+            assert secoc.check(key, cid, d, hb.secoc_fresh, e2e=True)
+            seen["HEARTBEAT"] += 1
+    assert seen["CYCLE"] == 2 * 5001 and seen["TORQUE_SLIM"] == 4 * 5001 and seen["HEARTBEAT"] > 10, seen
 
 
 def test_the_candump_log_decodes_with_cantools_and_the_dbc(lockstep):

@@ -61,12 +61,20 @@ def test_the_node_layer_steps_and_answers_every_period_of_the_session(short_run)
     """The recorded session is a real run: each driver sent a TORQUE per SYNC, and the image's
     node layer cost per period includes a step (more than the step's own minimum)."""
     nodes = [c for c in short_run.checks if c.kind == "node"]
-    # both drivers of the session in layout 1 with the encoder over CAN, and on the robot's bus
-    assert len(nodes) == 4 and all(c.ok for c in nodes)
-    assert sum("on the robot's bus" in c.name for c in nodes) == 2
+    # both drivers of the session in layout 1 with the encoder over CAN, on the robot's bus, and
+    # on the robot's bus authenticated (issue 23)
+    assert len(nodes) == 6 and all(c.ok for c in nodes)
+    assert sum("on the robot's bus" in c.name for c in nodes) == 4
+    assert sum("authenticated" in c.name for c in nodes) == 2
     step_min = min(float(c.instructions.min()) for c in short_run.costs)
     for nc in short_run.node_costs:
         assert len(nc.per_period) >= 299 and float(np.median(nc.per_period)) > step_min
+    # an authenticated period verifies its CYCLE (44 bytes: 4 AES blocks) and seals its TORQUE_SLIM
+    # (1 block): more than 4 blocks of AES, ~1,040 instructions each, above the same period without
+    by = {nc.case: float(np.median(nc.per_period)) for nc in short_run.node_costs}
+    for name, med in by.items():
+        if "authenticated" in name:
+            assert med - by[name.replace(", authenticated", "")] > 4 * 1000, (name, by)
 
 
 def test_the_stamp_counts_instructions_forty_per_systick_tick(short_run):

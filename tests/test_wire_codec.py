@@ -24,12 +24,18 @@ def crc(can_id: int, payload_from_byte1: bytes) -> int:
 # --- byte vectors: expected bytes written out from the DBC layout, checked both ways -------------
 
 VECTORS = [
-    # NMT START to every node: command byte 0x01, node byte 0x00
-    (Nmt(NmtCommand.START, 0), None, 0x000, "0100"),
+    # NMT START to every node (16 bytes, CAN FD since issue 23): command byte 0x01, node byte 0x00,
+    # 2 reserved, run id, freshness, MAC: all 0 (unauthenticated)
+    (Nmt(NmtCommand.START, 0), None, 0x000, "0100" + "00" * 14),
+    # NMT START to node 2, authenticated: run id 0x11223344, freshness 5, MAC bytes aa bb cc dd
+    # (the signal secoc_mac is their little-endian reading)
+    (Nmt(NmtCommand.START, 2, 0x11223344, 5, 0xDDCCBBAA), None, 0x000, "0102" "0000" "44332211" "05000000" "aabbccdd"),
     # HEARTBEAT node 2 (FD, E2E header): counter 4, state 3, error 7 (LE u16), cycle 99 (LE u32),
-    # block CRC 0xDEADBEEF (LE u32), 3 pad bytes
-    (Heartbeat(DriverState.FAULT, 7, 99, 0xDEADBEEF, 4, hb_uptime_s=0x012345), 2, 0x702,
-     "04" "03" "0700" "63000000" "efbeadde" "452301"),
+    # block CRC 0xDEADBEEF (LE u32), uptime (LE u24), then (32 bytes since issue 23) session
+    # 0x01020304, last request freshness 9, freshness 10, MAC 0 (LE u32 each)
+    (Heartbeat(DriverState.FAULT, 7, 99, 0xDEADBEEF, 4, hb_uptime_s=0x012345, secoc_session=0x01020304,
+               secoc_req_fresh=9, secoc_fresh=10), 2, 0x702,
+     "04" "03" "0700" "63000000" "efbeadde" "452301" "04030201" "09000000" "0a000000" "00000000"),
     # ENCODER node 1: counter 5, count -2 = FFFFFFFE (LE), k_lo 0x1234 (LE)
     (Encoder(-2, 0x1234, 5), 1, 0x181, "05feffffff3412"),
     # SETPOINT node 3: pos 1 rad = 2^24 (Q24), tau_ff -1 Nm = -2^16 (Q16), vel 0.5 rad/s = 2^17
@@ -42,13 +48,17 @@ VECTORS = [
      "00" "00009001" "00f0ff" "000004" "0100" "01" "00"),
     # SYNC: counter 7, k = 0x01020304 (LE), two pad bytes
     (Sync(0x01020304, 7), None, 0x080, "07" "04030201" "0000"),
-    # PARAM_REQUEST node 2: write (2), index 13, seq 9, pad, K3 = 5e10 micro = 0x0BA43B7400 (LE i64)
-    (ParamRequest(ParamOp.WRITE, 13, 50_000_000_000, 9), 2, 0x602, "020d0900" "00743ba40b000000"),
+    # PARAM_REQUEST node 2: write (2), index 13, seq 9, pad, K3 = 5e10 micro = 0x0BA43B7400 (LE i64),
+    # freshness 0x0100 (LE u32), MAC 0 (20 bytes since issue 23)
+    (ParamRequest(ParamOp.WRITE, 13, 50_000_000_000, 9, secoc_fresh=0x100), 2, 0x602,
+     "020d0900" "00743ba40b000000" "00010000" "00000000"),
     # PARAM_RESPONSE node 2: op 1 | status 2 << 4 = 0x21, index 4, seq 255, value -1
     (ParamResponse(ParamOp.READ, ParamStatus.OUT_OF_RANGE, 4, -1, 255), 2, 0x582,
      "2104ff00" "ffffffffffffffff"),
     # EMCY node 5 (FD, E2E header): counter 2, code 310 = 0x0136, state 3, detail 0x281, count 1, 2 pad
-    (Emcy(310, DriverState.FAULT, 0x281, 1, 2), 5, 0x105, "02" "3601" "03" "81020000" "01" "0000"),
+    # then (20 bytes since issue 23) freshness 3 and MAC 0x04030201 (bytes 01 02 03 04)
+    (Emcy(310, DriverState.FAULT, 0x281, 1, 2, 3, 0x04030201), 5, 0x105,
+     "02" "3601" "03" "81020000" "01" "0000" "03000000" "01020304"),
     # TELEMETRY node 1: omega -1 rad/s = -2^22 (Q22), misses 2, step 150 us, e2e 3, rejects 4, k 9,
     # late 1200 us (20 bytes)
     (Telemetry(-1.0, 2, 150, 3, 4, 9, 1200, 1), 1, 0x301,
@@ -65,11 +75,13 @@ VECTORS = [
     # TORQUE_SLIM node 2 (id 0x482, 5 bytes): counter 5 at bits 8..11, fault 1 at bit 12 and k mod
     # 2 = 1 at bit 13 (the header's high nibble): byte 1 = 0x05 | 0x10 | 0x20 = 0x35; tau -1 Nm =
     # -2^16 (i26 from bit 14: 0x3FF0000 << 14 sets bits 30..39: byte 3 = 0xC0, byte 4 = 0xFF)
-    (wire.TorqueSlim(-1.0, 1, True, 5), 2, 0x482, "35" "00" "c0" "ff"),
+    # (12 bytes since issue 23: bytes 5..7 reserved, the MAC in bytes 8..11)
+    (wire.TorqueSlim(-1.0, 1, True, 5), 2, 0x482, "35" "00" "c0" "ff" + "00" * 7),
     # TELEMETRY_STEP node 1 (id 0x501, 24 bytes): TELEMETRY's vector above, then tau_obs -0.5 Nm =
     # -4096 (Q13, i24 LE from bit 144) and torsion 0.25 deg = 2^18 (Q20, i24 LE from bit 168)
-    (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, 1200, 1, tau_obs_nm=-0.5, torsion_est_deg=0.25), 1, 0x501,
-     "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "00f0ff" "000004"),
+    # (32 bytes since issue 23: then auth_fail_count 7, u16 LE from bit 192, 6 pad bytes)
+    (wire.TelemetryStep(-1.0, 2, 150, 3, 4, 9, 1200, 1, tau_obs_nm=-0.5, torsion_est_deg=0.25, auth_fail_count=7),
+     1, 0x501, "01" "0000c0ff" "0200" "9600" "0300" "0400" "0900" "b004" "00f0ff" "000004" "0700" + "00" * 6),
     # TRACE node 2 (id 0x682, 24 bytes): counter 3, k 0x1234 (u16 LE from bit 16), count -2 (i32 LE
     # from bit 32), tau_cmd -1 Nm = -2^16 (Q16, i32 LE from bit 64), torsion 0.25 deg = 2^18 (Q20,
     # i24 LE from bit 96), tau_obs -0.5 Nm = -4096 (Q13, i24 LE from bit 120), pos_ref -0.5 rad =
@@ -273,7 +285,7 @@ def test_group_size_is_the_dbc_slots_of_the_cycle_frame():
 
 def test_a_fourth_slot_would_need_the_64_byte_dlc():
     # 3 slots: 44 bytes in the 48-byte DLC; the slot is 98 bits, a 4th would be 56 bytes
-    sigs = wire.database().get_message_by_name("CYCLE").signals
+    sigs = [s for s in wire.database().get_message_by_name("CYCLE").signals if s.name != "secoc_mac"]
     last = max(s.start + s.length for s in sigs)
     slot = min(s.start for s in sigs if s.name.endswith("_2")) - min(s.start for s in sigs if s.name.endswith("_1"))
     assert (slot, math.ceil(last / 8)) == (98, 44)
@@ -434,25 +446,34 @@ def test_layout_2_sends_one_cycle_per_group_and_a_slim_torque_per_joint():
         assert busload.cycle_bus_load(n, layout="grouped")["frames_per_cycle"] == groups + n
 
 
-def test_layout_2_carries_two_joints_under_25_percent_and_six_under_60():
+def test_layout_2_carries_two_joints_under_30_percent_and_four_under_60_with_the_macs_six_without():
+    # issue 23: the MAC takes TORQUE_SLIM from 5 to 12 bytes (14 us a joint and period, worst case),
+    # HEARTBEAT from 16 to 32 bytes, EMCY from 12 to 20, TELEMETRY_STEP from 24 to 32; CYCLE's MAC
+    # fits the 4 bytes its 48-byte DLC had free
     t = busload.load_table()
-    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 6}
+    assert t["largest_joint_count_under_limit"] == {"per_joint": 2, "grouped": 4, "grouped_without_authentication": 6}
     loads = [r["grouped"]["load"] for r in t["rows"]]
-    assert loads[1] < 0.25
-    assert loads[5] < 0.6 < loads[6]
+    plain = [r["grouped_without_authentication"]["load"] for r in t["rows"]]
+    assert loads[1] < 0.3 and plain[1] < 0.25
+    assert loads[3] < 0.6 < loads[4]
+    assert plain[5] < 0.6 < plain[6]
     assert all(r["grouped"]["load"] <= r["per_joint"]["load"] for r in t["rows"])
+    assert all(b > a for a, b in zip(plain, loads))
 
 
-def test_six_joints_fit_under_60_percent_with_the_slow_frames_because_the_torque_frame_is_5_bytes():
+def test_six_joints_fit_under_60_percent_without_the_macs_because_the_torque_frame_is_5_bytes():
     # issue 13's figure, HEARTBEAT and TELEMETRY_STEP at 10 Hz each included; with a 6-byte
     # TORQUE_SLIM (the frame before the flags moved into the E2E header's nibble) the cyclic
-    # frames alone were 59.08 % and the slow ones took it over 60 %
-    assert wire.layout("TORQUE_SLIM").length == 5
-    full = busload.cycle_bus_load(6, layout="grouped")["load"]
-    cyc = busload.cycle_bus_load(6, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"]
+    # frames alone were 59.08 % and the slow ones took it over 60 %. With the MAC (issue 23) the
+    # frame is 12 bytes: six joints need the faster data phase or a second bus (README)
+    assert busload.frame_length("TORQUE_SLIM", authenticated=False) == 5
+    assert wire.layout("TORQUE_SLIM").length == 12
+    full = busload.cycle_bus_load(6, layout="grouped", authenticated=False)["load"]
+    cyc = busload.cycle_bus_load(6, layout="grouped", heartbeat_hz=0, telemetry_hz=0, authenticated=False)["load"]
     assert full < 0.59 and full - cyc > 0.009
     six_byte = busload.sized_grouping_load(6, torque_bytes=6)
     assert six_byte == pytest.approx(0.5908) and six_byte + (full - cyc) > 0.6
+    assert busload.cycle_bus_load(6, layout="grouped")["load"] > 0.6
 
 
 def test_no_sizing_of_the_cycle_slots_beats_the_grouped_layout_for_six_joints():
@@ -463,7 +484,8 @@ def test_no_sizing_of_the_cycle_slots_beats_the_grouped_layout_for_six_joints():
     for n in (3, 6):       # full groups: the 44 bytes of 3 slots take the 48-byte DLC either way
         assert busload.sized_grouping_load(n) == pytest.approx(
             busload.cycle_bus_load(n, layout="grouped", heartbeat_hz=0, telemetry_hz=0)["load"])
-    assert busload.sized_grouping_load(6, data_bps=8_000_000) < 0.5
+    # with the MACs, six joints' cyclic frames fit the limit at an 8 Mbit/s data phase
+    assert busload.sized_grouping_load(6, data_bps=8_000_000) < busload.LOAD_LIMIT
 
 
 def test_classic_can_would_not_carry_two_joints_at_1_khz():

@@ -26,6 +26,7 @@
 #include "fj_can.h"
 #include "jfw_e2e.h"
 #include "jfw_node.h"
+#include "jfw_secoc.h"
 #include "toml_defaults.h"
 
 #define CHECK(c) do { if (!(c)) { fprintf(stderr, "fuzz_node_rx: check failed at line %d: %s\n", __LINE__, #c); abort(); } } while (0)
@@ -152,10 +153,16 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     const uint8_t paced = (uint8_t)(data[0] & 1u);
     const bool with_storage = (data[0] & 8u) != 0u;
     storage_fails = (uint8_t)((data[0] & 16u) != 0u);
+    /* bit 6 with layout 2: an authenticating node (issue 23), so that arbitrary frames meet the
+     * MAC and freshness checks too */
+    static const jfw_node_keys_t FUZZ_KEYS = {.drive_key = {1, 2, 3}, .cycle_key = {4, 5, 6}};
+    const uint8_t grouped = (uint8_t)((data[0] & 4u) != 0u);
+    const bool authed = grouped && (data[0] & 64u) != 0u;
     const jfw_node_config_t cfg = {.node_id = 5, .paced = paced, .period_us = 1000, .clock_ns = NULL,
-                                   .grouped = (uint8_t)((data[0] & 4u) != 0u),
+                                   .grouped = grouped,
                                    .storage = with_storage ? &FUZZ_STORAGE : NULL,
-                                   .board = (data[0] & 32u) != 0u ? &FUZZ_BOARD : NULL};
+                                   .board = (data[0] & 32u) != 0u ? &FUZZ_BOARD : NULL,
+                                   .keys = authed ? &FUZZ_KEYS : NULL, .session_seed = 77u};
     board_node = &node;
     board_last_tau = 0;
     CHECK(jfw_node_init(&node, &cfg) == JFW_OK);
@@ -166,8 +173,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     CHECK(jfw_node_boot(&node, &block, JFW_OK, 0, t) == JFW_OK);
     drain_outbox(&node);
     if (data[0] & 2u) {
-        jfw_frame_t start = {.can_id = FJ_CAN_NMT_FRAME_ID, .len = 2, .fd = 0,
+        jfw_frame_t start = {.can_id = FJ_CAN_NMT_FRAME_ID, .len = FJ_CAN_NMT_LENGTH, .fd = 1,
                              .data = {FJ_CAN_NMT_NMT_COMMAND_START_CHOICE, 5}};
+        if (authed) {
+            /* sealed as the host seals it: freshness 1 under the node's session key */
+            start.data[8] = 1u;
+            CHECK(jfw_secoc_mac(&node.k_session, FJ_CAN_NMT_FRAME_ID, start.data, FJ_CAN_NMT_LENGTH - 4u, 1u,
+                                start.data + FJ_CAN_NMT_LENGTH - 4u));
+        }
         jfw_node_rx(&node, &start, t);
         CHECK(jfw_node_state(&node) == JFW_NODE_OPERATIONAL);
         drain_outbox(&node);

@@ -81,9 +81,9 @@
  * Every fault: TORQUE carries 0 from then on (still sent, so a lockstep plant goes on), latched;
  * a board's torque_write gets 0 at the fault itself.
  *
- * Receive: NMT (own node or broadcast), SYNC, and this node's ENCODER, SETPOINT, PARAM_REQUEST.
- * Counted in rx_reject_count: a wrong DLC, an unknown id, the wrong frame type (NMT classic, the
- * others CAN FD), a cyclic frame with the reserved high nibble of byte 1 set, a bad NMT command,
+ * Receive: NMT (own node, or broadcast without keys), SYNC, and this node's ENCODER, SETPOINT,
+ * PARAM_REQUEST. Counted in rx_reject_count: a wrong DLC, an unknown id, the wrong frame type
+ * (every frame CAN FD, NMT too since issue 23), a cyclic frame with the reserved high nibble of byte 1 set, a bad NMT command,
  * a PARAM_REQUEST of the wrong length or with an unknown op (answered BAD_REQUEST), a lockstep
  * SYNC whose cycle_index is not the last accepted + 1 (+ the SYNCs its E2E counter shows lost).
  * Cyclic frames go through the core's E2E receiver while OPERATIONAL or FAULT, with the policy
@@ -99,6 +99,16 @@
  * The value range checks (203/204) come after the commit, as they did.
  * HEARTBEAT and EMCY are CAN FD with the E2E header and their own counters, like TORQUE and
  * TELEMETRY.
+ * Authentication (cfg.keys; firmware/dbc/README.md "Authentication"): before any service sees it,
+ * an NMT addressed to this node (a broadcast one is refused: a MAC is one drive's), a
+ * PARAM_REQUEST, and a CYCLE once a START keyed the run, must carry the truncated AES-CMAC of its
+ * key and a freshness above the last one accepted (requests: secoc_fresh, one count for both;
+ * CYCLE: its cycle_index). A frame that fails is dropped, reaches no E2E receiver and no service,
+ * and counts in auth_fails (TELEMETRY_STEP auth_fail_count, since START), with EMCY JFW_E_AUTH
+ * (detail: CAN id << 16 | auth_fails) at most once per JFW_NODE_AUTH_EMCY_PERIOD_US; it changes
+ * nothing else. HEARTBEAT, EMCY (session key, secoc_fresh) and TORQUE_SLIM (run key, freshness the
+ * last verified CYCLE's index, its low 16 bits in secoc_fresh_lo) carry the MAC; the E2E CRC is
+ * computed last, over the MAC too.
  * Lockstep: received ENCODER/SETPOINT content is staged (in_rx); SYNC(k) takes it into the step's
  * inputs (in) only if its cycle_index_lo is k & 0xFFFF, else the period is bridged on the last
  * inputs that were fresh at a SYNC (deadline_misses); one jfw_step per SYNC, answered with
@@ -131,6 +141,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #endif
+#include "jfw_cmac.h"
 #include "jfw_e2e.h"
 #include "jointfw.h"
 
@@ -201,6 +212,22 @@ typedef struct {
     void *ctx;
 } jfw_board_t;
 
+/* The keys of an authenticating node (issue 23; firmware/dbc/README.md "Authentication"),
+ * provisioned per drive and kept where the port keeps its parameter block (an MCU: the same flash
+ * page, outside the block's CRC; the Linux port: joint_fw --keys FILE), never on the bus.
+ *   drive_key: this drive's own. Its session key, derived at every boot from it and the session
+ *              (HEARTBEAT secoc_session), authenticates NMT and PARAM_REQUEST to this drive and
+ *              its HEARTBEAT and EMCY.
+ *   cycle_key: the robot's, shared by the bus master and its drives. The run key, derived at NMT
+ *              START from it and the START's nmt_run_id, authenticates CYCLE and TORQUE_SLIM. */
+typedef struct {
+    uint8_t drive_key[JFW_AES128_KEY_BYTES];
+    uint8_t cycle_key[JFW_AES128_KEY_BYTES];
+} jfw_node_keys_t;
+
+/* At most one EMCY JFW_E_AUTH a second: an attacker's flood is reported, not relayed. */
+#define JFW_NODE_AUTH_EMCY_PERIOD_US 1000000
+
 typedef struct {
     uint8_t node_id;         /* JFW_NODE_ID_MIN..MAX: CAN id = base + node_id */
     uint8_t paced;           /* 0: lockstep (one step per SYNC); 1: paced (jfw_node_period) */
@@ -219,6 +246,12 @@ typedef struct {
                                             as a pointer: *storage must outlive the node */
     const jfw_board_t *board;   /* optional (NULL: the encoder arrives in ENCODER frames or CYCLE
                                    slots, the torque leaves in TORQUE only); *board outlives the node */
+    const jfw_node_keys_t *keys;   /* NULL: no authentication (chosen explicitly by the port:
+                                      joint_fw --no-auth); else the node authenticates (layout 2
+                                      only: jfw_node_init refuses keys with grouped 0) and *keys
+                                      outlives the node */
+    uint32_t session_seed;   /* with keys: the first boot's session (the port's random value at
+                                power-up); every later boot (RESET_NODE) takes the next one */
 } jfw_node_config_t;
 
 typedef struct {
@@ -272,6 +305,19 @@ typedef struct {
     int32_t omega_q22;           /* the last step's velocity */
     int32_t tau_obs_q16;         /* the last step's observer residual (layout 2's TELEMETRY_STEP) */
     int32_t torsion_q28;         /* the last step's virtual-sensor torsion (TELEMETRY_STEP) */
+    /* authentication (cfg.keys != NULL; node_auth.c) */
+    jfw_cmac_t k_drive, k_cycle;  /* the provisioned keys, expanded at init */
+    jfw_cmac_t k_session;        /* this boot's, from k_drive and session */
+    jfw_cmac_t k_run;            /* this run's, from k_cycle and the START's run id */
+    uint8_t run_keyed;           /* k_run holds a START's key: CYCLE is verified (OPERATIONAL, FAULT) */
+    uint8_t run_fresh_any;       /* a CYCLE verified in this run (run_fresh_last is valid) */
+    uint32_t run_fresh_last;     /* the last verified CYCLE's cycle_index */
+    uint32_t session, session_next;
+    uint32_t req_fresh_last;     /* the last accepted NMT / PARAM_REQUEST freshness of the session */
+    uint32_t tx_fresh;           /* the last HEARTBEAT / EMCY freshness sent */
+    uint16_t auth_fails;         /* since START, saturating (TELEMETRY_STEP auth_fail_count) */
+    uint8_t auth_emcy_sent;      /* an EMCY JFW_E_AUTH was sent at auth_emcy_us */
+    int64_t auth_emcy_us;
     /* outbox */
     uint8_t tx_count;
     jfw_frame_t tx[JFW_NODE_TX_MAX];
@@ -368,6 +414,7 @@ const jfw_params_t *jfw_node_params(const jfw_node_t *node);
 typedef struct {
     uint16_t e2e_errors, rx_rejects, deadline_misses;
     uint32_t tx_dropped;
+    uint16_t auth_fails;
 } jfw_node_counters_t;
 void jfw_node_counters(const jfw_node_t *node, jfw_node_counters_t *out);
 

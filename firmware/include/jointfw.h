@@ -21,12 +21,13 @@
 #include <stdint.h>
 #endif
 
-#define JFW_API_VERSION 7            /* 2: limits and watchdog fields appended (issue 5);
+#define JFW_API_VERSION 8            /* 2: limits and watchdog fields appended (issue 5);
                                         3: e2e_policy appended, watchdog defaults (issue 9);
                                         4: jfw_outputs_t.vs_iterations appended (issue 12);
                                         5: mode PD_VS_DOB, parameters dob_l_per_s, dob_bw_rad_s (issue 11);
                                         6: parameter trace_period_periods appended (issue 20);
-                                        7: TRACE carries the step's torsion and observer torque (issue 22) */
+                                        7: TRACE carries the step's torsion and observer torque (issue 22);
+                                        8: authenticated frames, jfw_node_config_t.keys (issue 23) */
 #define JFW_PARAM_SCALE 1000000      /* parameters are int64 value * 10^6 ("micro-units") */
 #define JFW_MAX_DELAY 8              /* largest actuation_delay_periods */
 #define JFW_VS_MAX_ITER 40           /* the virtual sensor's cap on Newton/bisection iterations per
@@ -48,6 +49,7 @@ typedef enum {
     JFW_E_INPUT_ENC_RANGE = 203,    /* encoder count outside the +-127 rad angle format */
     JFW_E_INPUT_RANGE = 204,        /* a setpoint outside its range or format (host side: NaN/inf) */
     JFW_E_INPUT_SEQUENCE = 205,     /* lockstep: a SYNC whose cycle_index does not follow the last one */
+    JFW_E_AUTH = 206,               /* a frame failed its authentication (MAC or freshness): dropped */
     JFW_E_NOT_CONFIGURED = 301,     /* jfw_step before a successful jfw_configure       */
     JFW_E_FAULT_ACTIVE = 302,       /* the joint is in fault: torque is off until jfw_clear_fault */
     JFW_E_WATCHDOG_SYNC = 310,      /* no valid SYNC for wd_sync_timeout_periods periods       */

@@ -132,12 +132,16 @@ void node_send_heartbeat(jfw_node_t *node)
                                    .hb_error_code = (uint16_t)jfw_node_error_code(node),
                                    .hb_cycle_index = node->k_last,
                                    .hb_param_crc32 = crc,
-                                   .hb_uptime_s = uptime_s(node)};
+                                   .hb_uptime_s = uptime_s(node),
+                                   .secoc_session = node->session,
+                                   .secoc_req_fresh = node->req_fresh_last,
+                                   .secoc_fresh = node_auth_next_fresh(node)};
     uint8_t b[FJ_CAN_HEARTBEAT_LENGTH];
     int n = fj_can_heartbeat_pack(b, &m, sizeof b);
     if (n > 0) {
         uint32_t id = FJ_CAN_HEARTBEAT_FRAME_ID + node->cfg.node_id;
         if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_hb) == JFW_OK) {
+            node_seal(node, id, b, n, false, m.secoc_fresh);
             node_send(node, FJ_CAN_HEARTBEAT_FRAME_ID, b, n, true);
         }
     }
@@ -198,7 +202,8 @@ void jfw_node_send_telemetry(jfw_node_t *node, int64_t now_us)
     if (node->cfg.grouped) {
         /* layout 2: with the last step's observer residual and torsion */
         struct fj_can_telemetry_step_t m = {TELEMETRY_SIGNALS(node), .tau_obs_nm = tau_obs_wire(node->tau_obs_q16),
-                                            .torsion_est_deg = torsion_wire(node->torsion_q28)};
+                                            .torsion_est_deg = torsion_wire(node->torsion_q28),
+                                            .auth_fail_count = node->auth_fails};
         uint8_t b[FJ_CAN_TELEMETRY_STEP_LENGTH];
         send_protected(node, FJ_CAN_TELEMETRY_STEP_FRAME_ID, b, fj_can_telemetry_step_pack(b, &m, sizeof b),
                        &node->ctr_telem);
@@ -239,12 +244,13 @@ void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail)
     node->emcy_count++;
     struct fj_can_emcy_t m = {.e2e_counter = node->ctr_emcy, .emcy_error_code = (uint16_t)code,
                               .emcy_state = (uint8_t)jfw_node_state(node), .emcy_detail = detail,
-                              .emcy_count = node->emcy_count};
+                              .emcy_count = node->emcy_count, .secoc_fresh = node_auth_next_fresh(node)};
     uint8_t b[FJ_CAN_EMCY_LENGTH];
     int n = fj_can_emcy_pack(b, &m, sizeof b);
     if (n > 0) {
         uint32_t id = FJ_CAN_EMCY_FRAME_ID + node->cfg.node_id;
         if (jfw_e2e_protect(id, b, (size_t)n, &node->ctr_emcy) == JFW_OK) {
+            node_seal(node, id, b, n, false, m.secoc_fresh);
             node_send(node, FJ_CAN_EMCY_FRAME_ID, b, n, true);
         }
     }
@@ -269,8 +275,18 @@ static void send_torque_slim(jfw_node_t *node, const jfw_outputs_t *out, uint32_
         .fault = jfw_node_state(node) == JFW_NODE_FAULT ? 1u : 0u,
         .cycle_index_lo = (uint8_t)(k & TORQUE_SLIM_K_MASK),
     };
+    /* the run's key, and the cycle index of the last CYCLE verified: the inputs of this step
+     * (lockstep: k itself, which the master waits for; paced: the newest cycle, which the master
+     * sent some periods before), its low 16 bits in the frame */
+    const uint32_t fresh = node->run_fresh_any ? node->run_fresh_last : k;
+    m.secoc_fresh_lo = node_auth_on(node) ? (uint16_t)(fresh & 0xFFFFu) : 0u;
     uint8_t b[FJ_CAN_TORQUE_SLIM_LENGTH];
-    send_protected(node, FJ_CAN_TORQUE_SLIM_FRAME_ID, b, fj_can_torque_slim_pack(b, &m, sizeof b), &node->ctr_torque);
+    const int n = fj_can_torque_slim_pack(b, &m, sizeof b);
+    const uint32_t id = FJ_CAN_TORQUE_SLIM_FRAME_ID + node->cfg.node_id;
+    if (n > 0 && jfw_e2e_protect(id, b, (size_t)n, &node->ctr_torque) == JFW_OK) {
+        node_seal(node, id, b, n, true, fresh);
+        node_send(node, FJ_CAN_TORQUE_SLIM_FRAME_ID, b, n, true);
+    }
 }
 
 /* TRACE (issue 20): what an experiment records from the control bus, the count the step read
@@ -395,8 +411,12 @@ jfw_err_t jfw_node_init(jfw_node_t *node, const jfw_node_config_t *cfg)
     if (cfg->board != NULL && (cfg->board->encoder_read == NULL || cfg->board->torque_write == NULL)) {
         return JFW_E_INPUT_RANGE;   /* a step needs both: its measurement and its actuator */
     }
+    if (cfg->keys != NULL && !cfg->grouped) {
+        return JFW_E_INPUT_RANGE;   /* layout 1's SYNC, ENCODER, SETPOINT carry no MAC (README "Authentication") */
+    }
     *node = (jfw_node_t){0};
     node->cfg = *cfg;
+    node_auth_init(node);
     jfw_node_params_defaults(cfg, &node->params);
     node_params_changed(node);
     jfw_init(&node->joint);
@@ -417,6 +437,7 @@ jfw_err_t jfw_node_boot(jfw_node_t *node, const jfw_params_t *scratch, jfw_err_t
     node->reset_requested = 0;
     node->store_requested = 0;   /* a reboot answers no pending STORE: the host times out and asks again */
     node->state = JFW_NODE_BOOT;
+    node_auth_boot(node);   /* before the BOOT heartbeat, which is the new session's first frame */
     /* committed only when the port loaded the whole block: a half-parsed one never runs. Before
      * the BOOT heartbeat, so that it carries the CRC of the block the node will run (it carried
      * the previous one's, and a host comparing CRCs saw the right one only 2-3 ms later) */
@@ -518,4 +539,5 @@ void jfw_node_counters(const jfw_node_t *node, jfw_node_counters_t *out)
     out->rx_rejects = node->rx_rejects;
     out->deadline_misses = node->deadline_misses;
     out->tx_dropped = node->tx_dropped;
+    out->auth_fails = node->auth_fails;
 }

@@ -49,6 +49,7 @@ static void start_operational(jfw_node_t *node)
      * run, which saturates them at 65535, does not hide the next run's frames (issue 23) */
     node->e2e_errors = 0;
     node->rx_rejects = 0;
+    node_auth_start(node);
     /* e2e_policy passed jfw_configure (integer 0..1): the receivers judge the streams with it */
     const uint32_t policy = (uint32_t)(node->params.e2e_policy / JFW_PARAM_SCALE);
     for (int s = 0; s < JFW_N_STREAMS; s++) {
@@ -94,6 +95,9 @@ void node_handle_nmt(jfw_node_t *node, const uint8_t *d, uint8_t len)
                 node_send_emcy(node, (int32_t)e, (uint32_t)bad);
                 node_send_heartbeat(node);
             } else {
+                /* the run's cyclic frames under the key of this START's run id (authenticated:
+                 * node_auth_nmt passed it) */
+                node_auth_run(node, m.nmt_run_id);
                 start_operational(node);
             }
         }

@@ -37,6 +37,23 @@ void node_control_step(jfw_node_t *node, uint32_t k);
 /* The timers of jfw_node_process: HEARTBEAT, TELEMETRY when due. */
 void node_periodic(jfw_node_t *node);
 
+/* node_auth.c: authentication (cfg.keys; jfw_node.h "Authentication"). Without keys every check
+ * passes and nothing is sealed. */
+bool node_auth_on(const jfw_node_t *node);
+void node_auth_init(jfw_node_t *node);          /* jfw_node_init: the keys expanded */
+void node_auth_boot(jfw_node_t *node);          /* jfw_node_boot: the next session and its key */
+void node_auth_run(jfw_node_t *node, uint32_t run_id);   /* an authenticated START: the run key */
+void node_auth_start(jfw_node_t *node);         /* START accepted: auth_fails counts from 0 */
+uint32_t node_auth_next_fresh(jfw_node_t *node);   /* HEARTBEAT / EMCY's secoc_fresh (0 without keys) */
+/* Whether a received NMT / PARAM_REQUEST / CYCLE goes on to its service; false: it failed its
+ * authentication, was counted (and maybe reported) and is dropped. */
+bool node_auth_nmt(jfw_node_t *node, const jfw_frame_t *f);
+bool node_auth_param(jfw_node_t *node, const jfw_frame_t *f);
+bool node_auth_cycle(jfw_node_t *node, const jfw_frame_t *f);
+/* An E2E-protected frame b[0..n) of CAN id `id`, packed and protected: its MAC (the session key,
+ * or the run key) over bytes 1..n-4 and `fresh` into its last 4 bytes, then its CRC again. */
+void node_seal(jfw_node_t *node, uint32_t id, uint8_t *b, int n, bool run_key, uint32_t fresh);
+
 /* node_nmt.c: an NMT frame's data */
 void node_handle_nmt(jfw_node_t *node, const uint8_t *d, uint8_t len);
 /* node_params.c: a PARAM_REQUEST frame's data */

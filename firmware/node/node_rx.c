@@ -58,16 +58,21 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
     }
     const uint8_t *d = frame->data;
     const uint32_t n = node->cfg.node_id;
-    /* the frame type is the DBC's: NMT classic CAN, everything else this node receives CAN FD;
-     * a frame of the other type is rejected (rx_reject_count) */
+    /* every frame this node receives is CAN FD (the DBC's); a classic one is rejected
+     * (rx_reject_count). With keys, NMT, PARAM_REQUEST and CYCLE pass their authentication
+     * before their service sees them (node_auth.c) */
     if (id == FJ_CAN_NMT_FRAME_ID) {
-        if (frame->fd) {
+        if (!frame->fd) {
             node_sat_inc(&node->rx_rejects);
             return;
         }
-        node_handle_nmt(node, d, len);
+        if (node_auth_nmt(node, frame)) {
+            node_handle_nmt(node, d, len);
+        }
     } else if (node->cfg.grouped && id == FJ_CAN_CYCLE_FRAME_ID + group_index(&node->cfg)) {
-        node_on_cycle(node, frame);
+        if (node_auth_cycle(node, frame)) {
+            node_on_cycle(node, frame);
+        }
     } else if (node->cfg.grouped && (id == FJ_CAN_SYNC_FRAME_ID || id == FJ_CAN_ENCODER_FRAME_ID + n ||
                                      id == FJ_CAN_SETPOINT_FRAME_ID + n)) {
         node_sat_inc(&node->rx_rejects);   /* layout 1's streams: not this node's layout */
@@ -82,7 +87,9 @@ void jfw_node_rx(jfw_node_t *node, const jfw_frame_t *frame, int64_t now_us)
             node_sat_inc(&node->rx_rejects);
             return;
         }
-        node_handle_param(node, d, len);
+        if (node_auth_param(node, frame)) {
+            node_handle_param(node, d, len);
+        }
     } else {
         node_sat_inc(&node->rx_rejects);   /* the port's filter should have kept it out */
     }

@@ -42,18 +42,14 @@ bool jfw_secoc_verify(const jfw_cmac_t *key, uint16_t data_id, const uint8_t *pa
     return jfw_ct_equal(expected, mac, JFW_SECOC_MAC_BYTES);
 }
 
-uint32_t jfw_secoc_fresh_candidate(const jfw_secoc_fresh_t *f, uint32_t fv_low)
+void jfw_secoc_derive(jfw_cmac_t *out, const jfw_cmac_t *master, const uint8_t label[4], uint32_t value)
 {
-    const uint32_t mask = (1u << JFW_SECOC_FV_TX_BITS) - 1u;
-    const uint32_t low = fv_low & mask;
-    uint32_t c = (f->last & ~mask) | low;
-    if (c <= f->last) {
-        c += mask + 1u;         /* the low bits wrapped since the last accepted value */
+    uint8_t msg[8];
+    uint8_t key[JFW_AES_BLOCK_BYTES];
+    for (unsigned i = 0; i < 4u; i++) {
+        msg[i] = label[i];
+        msg[4u + i] = (uint8_t)(value >> (24u - 8u * i));
     }
-    return c;
-}
-
-void jfw_secoc_fresh_accept(jfw_secoc_fresh_t *f, uint32_t candidate)
-{
-    f->last = candidate;
+    jfw_cmac(master, msg, sizeof msg, key);
+    jfw_cmac_init(out, key);
 }

@@ -24,6 +24,14 @@ NOMINAL_BITRATE_BPS = 1_000_000
 DATA_BITRATE_BPS = 5_000_000
 
 
+_FD_DLC = (12, 16, 20, 24, 32, 48, 64)
+
+
+def _fd_length(n_bytes: int) -> int:
+    """The shortest CAN FD data length that holds n_bytes."""
+    return n_bytes if n_bytes <= 8 else next(d for d in _FD_DLC if d >= n_bytes)
+
+
 def frame_bits(n_bytes: int, *, fd: bool, brs: bool = True) -> tuple[int, int]:
     """(bits at the nominal rate, bits at the data rate) of one 11-bit-id data frame with the most
     stuff bits possible, interframe space included.
@@ -76,34 +84,43 @@ def cycle_frames(n_joints: int, layout: str = "per_joint", encoder_on_bus: bool 
     raise ValueError(f"layout {layout!r}: one of {LAYOUTS}")
 
 
+def _is_auth_signal(name: str) -> bool:
+    """The authentication's signals (issue 23): the MACs, freshness values, session, run id, and
+    the count of frames that failed."""
+    return name.startswith("secoc_") or name in ("nmt_run_id", "auth_fail_count")
+
+
+def frame_length(name: str, authenticated: bool = True) -> int:
+    """Message `name`'s data length: the DBC's, or (authenticated=False) the shortest CAN FD length
+    its other signals need, the frame as it was before the authentication's bytes (issue 23)."""
+    m = _message(name)
+    if authenticated:
+        return m.length
+    bits = max((s.start + s.length for s in m.signals if not _is_auth_signal(s.name)), default=0)
+    return _fd_length(math.ceil(bits / 8)) if m.is_fd else m.length
+
+
 def cycle_bus_load(n_joints: int = 2, *, layout: str = "per_joint", period_s: float = 1e-3,
                    nominal_bps: int = NOMINAL_BITRATE_BPS, data_bps: int = DATA_BITRATE_BPS,
                    heartbeat_hz: float = 10.0, telemetry_hz: float = 10.0,
-                   encoder_on_bus: bool = True) -> dict[str, float]:
+                   encoder_on_bus: bool = True, authenticated: bool = True) -> dict[str, float]:
     """Worst-case share of the bus that n joints at 1/period_s use: the cyclic frames of
     `cycle_frames` plus HEARTBEAT and the layout's TELEMETRY (layout 2: TELEMETRY_STEP) at their
-    rates."""
+    rates. authenticated=False: the frames without the authentication's bytes (frame_length)."""
     t_us = 0.0
     frames = cycle_frames(n_joints, layout, encoder_on_bus)
     for name, count in frames:
         m = _message(name)
-        t_us += count * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps, data_bps=data_bps)
+        t_us += count * frame_time_us(frame_length(name, authenticated), fd=m.is_fd, nominal_bps=nominal_bps,
+                                      data_bps=data_bps)
     slow_us_per_s = 0.0
     for name, hz in (("HEARTBEAT", heartbeat_hz), (SLOW_TELEMETRY[layout], telemetry_hz)):
         m = _message(name)
-        slow_us_per_s += n_joints * hz * frame_time_us(m.length, fd=m.is_fd, nominal_bps=nominal_bps,
-                                                       data_bps=data_bps)
+        slow_us_per_s += n_joints * hz * frame_time_us(frame_length(name, authenticated), fd=m.is_fd,
+                                                       nominal_bps=nominal_bps, data_bps=data_bps)
     load = (t_us / period_s + slow_us_per_s) * 1e-6
     return {"cycle_us": t_us, "load": load, "frames_per_cycle": float(sum(c for _, c in frames)),
             "nominal_bps": float(nominal_bps), "data_bps": float(data_bps)}
-
-
-_FD_DLC = (12, 16, 20, 24, 32, 48, 64)
-
-
-def _fd_length(n_bytes: int) -> int:
-    """The shortest CAN FD data length that holds n_bytes."""
-    return n_bytes if n_bytes <= 8 else next(d for d in _FD_DLC if d >= n_bytes)
 
 
 def _slot_bits(name: str) -> tuple[int, int]:
@@ -151,24 +168,30 @@ def load_table(joints: range = range(1, 9), limit: float = LOAD_LIMIT) -> dict:
             row[lay] = {"frames_per_period": int(d["frames_per_cycle"]), "load": round(d["load"], 4),
                         "cycle_us": round(d["cycle_us"], 1)}
         row["sized_grouping_cyclic_load"] = round(sized_grouping_load(n), 4)
+        row["grouped_without_authentication"] = {"load": round(cycle_bus_load(n, layout="grouped",
+                                                                             authenticated=False)["load"], 4)}
         rows.append(row)
-    largest = {lay: max((r["joints"] for r in rows if r[lay]["load"] < limit), default=0) for lay in LAYOUTS}
+    largest = {lay: max((r["joints"] for r in rows if r[lay]["load"] < limit), default=0)
+               for lay in (*LAYOUTS, "grouped_without_authentication")}
     return {"period_s": 1e-3, "nominal_bps": NOMINAL_BITRATE_BPS, "data_bps": DATA_BITRATE_BPS,
             "group_size": wire.group_size(), "limit": limit, "rows": rows,
             "largest_joint_count_under_limit": largest,
             "note": "worst-case bit stuffing; HEARTBEAT and TELEMETRY (layout 2: TELEMETRY_STEP) at "
-                    "10 Hz per joint included in 'load', not in 'sized_grouping_cyclic_load' "
-                    "(firmware/dbc/README.md \"Layout 2\")"}
+                    "10 Hz per joint included in 'load', not in 'sized_grouping_cyclic_load'; "
+                    "'grouped_without_authentication': layout 2's frames without the MACs and "
+                    "freshness values of issue 23, as they were before it (firmware/dbc/README.md "
+                    "\"Layout 2\", \"Authentication\")"}
 
 
 def markdown(table: dict) -> str:
     """The README's table of `load_table`."""
-    lines = ["| joints | layout 1: frames / period | load | layout 2: frames / period | load |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = ["| joints | layout 1: frames / period | load | layout 2: frames / period | load | "
+             "layout 2 without the MACs |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for r in table["rows"]:
-        a, b = r["per_joint"], r["grouped"]
+        a, b, u = r["per_joint"], r["grouped"], r["grouped_without_authentication"]
         lines.append(f"| {r['joints']} | {a['frames_per_period']} | {100 * a['load']:.1f} % | "
-                     f"{b['frames_per_period']} | {100 * b['load']:.1f} % |")
+                     f"{b['frames_per_period']} | {100 * b['load']:.1f} % | {100 * u['load']:.1f} % |")
     return "\n".join(lines)
 
 

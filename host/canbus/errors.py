@@ -1,5 +1,6 @@
 """The wire's errors: a frame or a value that the wire cannot carry (WireError), a value outside its
-DBC range (WireRangeError), a cyclic frame whose E2E CRC does not match (E2EError)."""
+DBC range (WireRangeError), a cyclic frame whose E2E CRC does not match (E2EError), a frame the
+host cannot authenticate (AuthError: no key, a session not yet known, a broadcast NMT)."""
 from __future__ import annotations
 
 
@@ -13,3 +14,7 @@ class WireRangeError(WireError):
 
 class E2EError(WireError):
     """A cyclic frame whose CRC does not match its content and CAN id."""
+
+
+class AuthError(WireError):
+    """A frame this host cannot authenticate, or a keyring it cannot use (host/canbus/auth.py)."""

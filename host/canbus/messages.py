@@ -19,7 +19,10 @@ class Nmt:
     DBC_NAME: ClassVar[str] = "NMT"
     PER_NODE: ClassVar[bool] = False
     nmt_command: NmtCommand
-    nmt_node: int = 0                  # 0: every node
+    nmt_node: int = 0                  # 0: every node (unauthenticated drives only)
+    nmt_run_id: int = 0                # START: the run's id (host/canbus/auth.py fills it in)
+    secoc_fresh: int = 0               # the authentication's (host/canbus/auth.py seals the frame)
+    secoc_mac: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +42,8 @@ class Emcy:
     emcy_detail: int = 0
     emcy_count: int = 0
     e2e_counter: int = 0
+    secoc_fresh: int = 0
+    secoc_mac: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,6 +101,8 @@ class ParamRequest:
     param_index: int
     param_value_micro: int = 0       # value in its unit * 10^6 (jfw_param_set)
     param_seq: int = 0
+    secoc_fresh: int = 0
+    secoc_mac: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,6 +126,10 @@ class Heartbeat:
     hb_param_crc32: int = 0          # CRC-32 of the held parameter block (host.control.params.block_crc32)
     e2e_counter: int = 0
     hb_uptime_s: int = 0             # s since the node's last boot (power-up, RESET_NODE); after the counter: appended
+    secoc_session: int = 0           # the authentication's (issue 23): the drive's session,
+    secoc_req_fresh: int = 0         # the last request freshness it accepted,
+    secoc_fresh: int = 0             # this frame's freshness and MAC
+    secoc_mac: int = 0
 
 
 # Layout 2 (issue 13, firmware/dbc/README.md "Layout 2"): group messages, one frame per group of
@@ -149,6 +160,7 @@ class Cycle:
     vel_ref_rad_s_3: float = 0.0
     mode_3: int = 0
     e2e_counter: int = 0
+    secoc_mac: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,6 +171,8 @@ class TorqueSlim:
     cycle_index_lo: int                # k mod 2
     fault: bool = False
     e2e_counter: int = 0
+    secoc_fresh_lo: int = 0            # the authentication's: the freshness's low 16 bits
+    secoc_mac: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,6 +181,7 @@ class TelemetryStep(Telemetry):
     DBC_NAME: ClassVar[str] = "TELEMETRY_STEP"
     tau_obs_nm: float = 0.0
     torsion_est_deg: float = 0.0
+    auth_fail_count: int = 0           # frames that failed their authentication since START (issue 23)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -76,7 +76,8 @@ def tool_on_idle_drives(iface: str, io_iface: str, folder: Path) -> dict:
     setup = load_setup(robot=ROBOT)
     nodes = nodes_for(len(setup.joints))
     with ProcessGroup() as pg:
-        start_drivers(pg, iface, folder, setup.joints, "lockstep", nodes=nodes, grouped=True, io_iface=io_iface)
+        start_drivers(pg, iface, folder, setup.joints, "lockstep", nodes=nodes, grouped=True, io_iface=io_iface,
+                      keys=None)
         with DriveNetwork(open_bus("socketcan", iface), own_bus=True) as net:
             for n in nodes:
                 net.drive(n, timeout_s=20.0).wait_state(DriverState.PRE_OPERATIONAL, timeout_s=20.0)

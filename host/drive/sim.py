@@ -161,8 +161,10 @@ class JointFwDrives:
         self.pg = ProcessGroup()
         self.pg.__enter__()
         try:
+            # the drive tool and the dashboard talk to it without keys: its drives run --no-auth
+            # (the authenticated bus is make hil's and tests/test_fw_node_auth.py's)
             self.children = start_drivers(self.pg, iface, folder, joints, "lockstep", limits, nodes=self.nodes, grouped=True,
-                          io_iface=io_iface)
+                                          io_iface=io_iface, keys=None)
             self.link = SocketIoLink(io_iface, self.nodes)
         except BaseException:
             self.pg.__exit__(None, None, None)

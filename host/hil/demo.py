@@ -48,7 +48,7 @@ def lockstep_demo(iface: str, nodes: Sequence[int], cycles: int, progress=None) 
     # loop would look like a dead bus.
     Plant(robot, q0_rad=q0).advance(np.zeros(2), ts)
     with tempfile.TemporaryDirectory(prefix="flexjoint-node-") as tmp, ProcessGroup() as pg:
-        start_drivers(pg, iface, Path(tmp), jparams[:len(nodes)], "lockstep", nodes=nodes)
+        start_drivers(pg, iface, Path(tmp), jparams[:len(nodes)], "lockstep", nodes=nodes, keys=None)
         with RawCanBus(iface, DriverLink.rx_ids(nodes)) as bus:
             link = DriverLink(bus)
             for n in nodes:

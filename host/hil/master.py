@@ -300,10 +300,12 @@ class BusMaster:
                     self.tau_held[n] = raw[i_tau]
         return [tau[n] if n in tau else self.tau_held[n] for n in self.nodes]
 
-    def send_nmt(self, command: int, node: int = 0) -> None:
+    def send_nmt(self, command: int, node: int | None = None) -> None:
         """An NMT command on the master's own transport (a paced run's STOP, sent while the stream
-        still runs)."""
-        self.bus.send(wire.can_id(wire.Nmt), wire.pack_raw("NMT", (int(command), node)), False)
+        still runs), to `node` or to each of the master's nodes in turn (None): one per drive, as an
+        authenticated bus needs (a broadcast NMT carries no drive's MAC)."""
+        for n in (self.nodes if node is None else [node]):
+            self.bus.send(wire.can_id(wire.Nmt), wire.encode(wire.Nmt(command, n)).data, True)
 
     def close(self) -> None:
         self.bus.close()

@@ -36,6 +36,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 from host.canbus import busload, canlog
+from host.canbus.auth import HostAuth, Keyring
 from host.canbus.transport import RawCanBus
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.feedforward import FeedForward
@@ -63,16 +64,23 @@ LOGGER = "can logger"
 
 def start_drivers(pg: ProcessGroup, iface: str, folder: Path, joints: Sequence[JointControlParams],
                   mode: str = "lockstep", limits: Mapping[str, float] | None = None,
-                  nodes: Sequence[int] = NODES, grouped: bool = False, io_iface: str | None = None) -> dict[int, Child]:
+                  nodes: Sequence[int] = NODES, grouped: bool = False, io_iface: str | None = None, *,
+                  keys: Keyring | None) -> dict[int, Child]:
     """One joint_fw per joint (node i drives joint i): its parameter file folder/node<N>.params
     (with `limits`, units as the field names say), its output in folder/joint_fw_node<N>.log;
     `grouped`: layout 2 of the cyclic wire; `io_iface`: each drive reads its encoder on its board
-    over the plant I/O link on that interface (joint_fw --io-iface)."""
+    over the plant I/O link on that interface (joint_fw --io-iface). `keys`: each drive
+    authenticates the bus with its keys of this keyring (its key file folder/node<N>.keys, mode
+    600: joint_fw --keys); None runs them with --no-auth. No default: the choice is the caller's."""
     children = {}
     for node, jp in zip(nodes, joints):
         pf = folder / f"node{node}.params"
         pf.write_text(params_file_text(jp, limits))
         argv = [str(JOINT_FW), "--iface", iface, "--node", str(node), "--params", str(pf)]
+        if keys is None:
+            argv.append("--no-auth")
+        else:
+            argv += ["--keys", str(keys.write_drive_file(node, folder / f"node{node}.keys"))]
         if mode == "paced":
             argv.append("--paced")
         if grouped:
@@ -109,7 +117,8 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
                plant_toml: str | Path | None = None, control_toml: str | Path | None = None,
                setup: StudySetup | None = None, plant_factory: PlantFactory | None = None,
                grouped: bool = False, pingpong: bool = False, robot: str | Path | None = None,
-               io_iface: str | None = None, limits: Mapping[str, float] | None = None) -> dict:
+               io_iface: str | None = None, limits: Mapping[str, float] | None = None,
+               authenticated: bool = True) -> dict:
     """The whole HIL run on `iface` (inside the bus). `cycles` truncates every configuration and
     `on_cycle(k, pg)` runs before each period (both for fault injection, host/hil/faults). A run
     that fails still writes metrics.json (what was measured, "failed": the reason) and the CAN
@@ -124,7 +133,9 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     carries no count. `limits`: the drives' limit, watchdog and policy fields that differ from
     their defaults (e.g. trace_period_periods for a live view). `grouped`: layout 2
     of the cyclic wire. `pingpong`: after the runs, the C-to-C round trips on the same
-    bus (host/hil/ping.py), and the lockstep rate's ratio to them."""
+    bus (host/hil/ping.py), and the lockstep rate's ratio to them. `authenticated` (layout 2
+    only): the drives and the master authenticate the bus with keys made for this run (issue 23;
+    the drives' key files beside their parameter files); False runs them with --no-auth."""
     if not JOINT_FW.exists():
         raise RigError(f"{JOINT_FW} is missing: run `make` first")
     out.mkdir(parents=True, exist_ok=True)
@@ -139,18 +150,22 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     n_params = 0
     t_start = time.perf_counter()
     io_link = None
+    keys: Keyring | None = None
     with ProcessGroup() as pg:
         logf = open(log, "wb")
         try:
             start_logger(pg, iface, logf)
-            start_drivers(pg, iface, out, setup.joints, mode, limits, nodes=nodes, grouped=grouped, io_iface=io_iface)
+            keys = Keyring.generate(nodes) if authenticated and grouped else None   # layout 1 carries no MAC
+            start_drivers(pg, iface, out, setup.joints, mode, limits, nodes=nodes, grouped=grouped, io_iface=io_iface,
+                          keys=keys)
             if io_iface is not None:
                 try:
                     io_link = SocketIoLink(io_iface, nodes)
                 except OSError as e:
                     raise RigError(f"the plant I/O link {io_iface}: {e}") from e
             session = RigSession(setup, lambda ids: RawCanBus(iface, ids), nodes, pg.check_alive, progress, mode=mode,
-                                 plant_factory=make_plant, grouped=grouped, io_link=io_link, limits=limits)
+                                 plant_factory=make_plant, grouped=grouped, io_link=io_link, limits=limits,
+                                 auth=HostAuth(keys) if keys is not None else None)
             n_params = session.configure()
             for config in configs:
                 sp = _setpoints(config, ff, cycles)
@@ -202,6 +217,10 @@ def run_inside(configs: Sequence[str], iface: str, out: Path, mode: str = "locks
     metrics = build_metrics(setup, hil, identical, log, periods_run, mode, n_params, time.perf_counter() - t_start,
                             "grouped" if grouped else "per_joint", encoder_on_bus=io_iface is None)
     metrics["robot"] = setup.robot.name
+    metrics["authenticated"] = keys is not None
+    if keys is not None:
+        # frames the host dropped for their MAC or freshness (none in a run without an attacker)
+        metrics["auth_rejected_by_host"] = {f"0x{cid:03X}": n for cid, n in session.auth.rejected.items()}
     metrics["encoder"] = (f"each drive's board, over the plant I/O link {io_iface} (no count on the control bus)"
                           if io_iface is not None else "on the control bus")
     if pingpong:
@@ -417,7 +436,7 @@ def main_hil(args) -> int:
         run_inside(configs, args.iface, out, mode=args.mode, progress=lambda s: print(s, flush=True),
                    plant_toml=args.plant_params, control_toml=args.control_params,
                    grouped=args.layout == "grouped", pingpong=True, robot=args.robot, cycles=args.cycles,
-                   io_iface=io_iface)
+                   io_iface=io_iface, authenticated=not getattr(args, "no_auth", False))
         return 0
     if args.cycles is not None and args.cycles < 1:
         raise ConfigError(f"--cycles: {args.cycles}; allowed: 1 or more periods")
@@ -435,6 +454,8 @@ def main_hil(args) -> int:
     if args.cycles is not None:
         argv += ["--cycles", str(args.cycles)]
     argv += ["--encoder-on-bus"] if io_iface is None else ["--io-iface", io_iface]
+    if getattr(args, "no_auth", False):
+        argv.append("--no-auth")
     try:
         res = bus.run_on_bus(argv, iface=args.iface, timeout_s=1800.0, cwd=str(REPO),
                              prepare=argv + ["--compile-only"], io_iface=io_iface)

@@ -13,6 +13,7 @@ from typing import Callable, Mapping, Protocol, Sequence
 import numpy as np
 
 from host.canbus import dbc, wire
+from host.canbus.auth import AuthTransport, HostAuth
 from host.canbus.transport import Transport
 from host.canbus.wire import DriverState, NmtCommand, ParamOp
 from host.control import fw
@@ -171,8 +172,14 @@ class RigSession:
                  check: Callable[[], None] = _no_check, progress: Progress = print,
                  timeouts_s: tuple[float, float] = (10.0, 2.0), limits: Mapping[str, float] | None = None,
                  mode: str = "lockstep", plant_factory: PlantFactory | None = None, grouped: bool = False,
-                 io_link=None) -> None:
-        self.setup, self.open_transport, self.check, self.progress = setup, open_transport, check, progress
+                 io_link=None, auth: HostAuth | None = None) -> None:
+        self.setup, self.check, self.progress = setup, check, progress
+        # auth: the drives authenticate (issue 23); every transport of the session seals and checks
+        # with it: one state (the drives' sessions, the request counts, the run) for the link and
+        # the master alike
+        self.auth = auth
+        self.open_transport: OpenTransport = (open_transport if auth is None else
+                                              (lambda ids: AuthTransport(open_transport(ids), auth)))
         self.grouped = grouped
         self.io_link = io_link      # the drives' plant I/O link (host/hil/io_link.py), None: counts on the bus
         self.nodes = tuple(nodes_for(len(setup.joints)) if nodes is None else nodes)[:len(setup.joints)]
@@ -231,7 +238,12 @@ class RigSession:
                 # a cold numba cache compiles here (seconds), not after START, where the drivers'
                 # SYNC watchdog (310, wall time) would count the compile as a lost bus
                 warm_plant(self.setup, self.make_plant)
-            link.nmt(command)
+            # one per drive: a broadcast NMT cannot carry a MAC (each is one drive's key), and it
+            # is what an unauthenticated drive takes the same way
+            if command == NmtCommand.START and self.auth is not None:
+                self.auth.new_run()          # a new run id: the cyclic frames of a run before do not verify
+            for node in self.nodes:
+                link.nmt(command, node)
             for node in self.nodes:
                 try:
                     link.wait_state(node, state, timeout_s=t, check=self.check)

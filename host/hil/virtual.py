@@ -17,9 +17,11 @@ has not.
 """
 from __future__ import annotations
 
+import secrets
 import time
 from typing import Callable, Mapping
 
+from host.canbus.auth import Keyring
 from host.control import fw
 from host.control.params import JointControlParams
 from host.errors import ConfigError
@@ -41,7 +43,7 @@ class VirtualDriver:
     def __init__(self, node_id: int, params: JointControlParams | None = None,
                  limits: Mapping[str, float] | None = None, clock_us: Callable[[], int] = monotonic_us,
                  lib_path=None, grouped: bool = False, telemetry_period_us: int = 0, storage: bool = True,
-                 board=None) -> None:
+                 board=None, keys: Keyring | None = None, session_seed: int | None = None) -> None:
         self.ffi, self.lib = fw.load_library(lib_path)
         ffi, lib = self.ffi, self.lib
         self.node_id, self.clock_us = node_id, clock_us
@@ -52,11 +54,18 @@ class VirtualDriver:
         # board: the drive's encoder and power stage on the plant I/O link (host/hil/io_link.py);
         # None: the encoder comes over the control bus
         self._board = fw.node_board(ffi, board.encoder_read, board.torque_write) if board is not None else None
+        # keys: the node authenticates with its keys of the keyring (layout 2), its first session
+        # session_seed (random unless given, as the Linux port's getrandom); None: without
+        self._keys = ffi.NULL if keys is None else ffi.new("jfw_node_keys_t *", {
+            "drive_key": list(keys.drive_keys[node_id]), "cycle_key": list(keys.cycle_key)})
         cfg = ffi.new("jfw_node_config_t *", {"node_id": node_id, "paced": 0, "period_us": 0,
                                                "grouped": 1 if grouped else 0,
                                                "telemetry_period_us": telemetry_period_us,
                                                "storage": self._storage.struct if storage else ffi.NULL,
-                                               "board": self._board.struct if board is not None else ffi.NULL})
+                                               "board": self._board.struct if board is not None else ffi.NULL,
+                                               "keys": self._keys,
+                                               "session_seed": secrets.randbits(32) if session_seed is None
+                                               else session_seed})
         err = lib.jfw_node_init(self.node, cfg)
         if err != 0:
             raise ConfigError(f"virtual driver {node_id}: jfw_node_init: {fw.error_for(int(err))}")

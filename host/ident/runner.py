@@ -44,7 +44,7 @@ def run_on_iface(plan: list[Experiment], true_plant: PlantParams, prior: StudySe
             try:
                 start_logger(pg, iface, logf)
                 start_drivers(pg, iface, out, prior.joints, "lockstep", BENCH_LIMITS, nodes=nodes, grouped=True,
-                              io_iface=io_iface)
+                              io_iface=io_iface, keys=None)
                 try:
                     io_link = SocketIoLink(io_iface, nodes)
                 except OSError as e:

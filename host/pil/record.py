@@ -22,6 +22,7 @@ from host.control.params import JointControlParams
 from host.errors import PilError
 from host.hil.io_link import MemoryIoLink
 from host.hil.session import NODES, RigSession, quantized_setpoints
+from host.canbus.auth import HostAuth, Keyring
 from host.hil.virtual import VirtualDriver, monotonic_us
 from host.pil.sweeps import DIVISION_QUOTIENTS, divisors, omega_grid, torque_history
 from host.pil.vectors import (BLOCKS, EV_BOOT, EV_PROCESS, EV_RX, STEP_OUT_FIELDS, BlockCase, Frame, NodeCase,
@@ -321,7 +322,7 @@ class RecordingDriver(VirtualDriver):
     HEARTBEATs in wall time)."""
 
     def __init__(self, node_id: int, params: JointControlParams | None = None, period_us: int = 1000,
-                 board=None, grouped: bool = False) -> None:
+                 board=None, grouped: bool = False, keys: Keyring | None = None, session_seed: int = 0) -> None:
         """board: the drive's board (host.hil.io_link's), whose every call is kept with the event
         it happened in; grouped: layout 2 (the step's trigger is the group's CYCLE)."""
         self.events: list[NodeEvent] = []
@@ -330,7 +331,7 @@ class RecordingDriver(VirtualDriver):
         self._calls: tuple[list, list, list] = ([], [], [])     # answers, read cycles, writes
         self._inner = board
         super().__init__(node_id, params, clock_us=self._clock, storage=False, grouped=grouped,
-                         board=None if board is None else self)
+                         board=None if board is None else self, keys=keys, session_seed=session_seed)
 
     # the board as the node layer calls it (VirtualDriver's board=): the recorded one's answers
     def encoder_read(self, k: int) -> int | None:
@@ -378,21 +379,31 @@ class RecordingDriver(VirtualDriver):
         return out
 
 
+# the authenticated session's keys: fixed, so that a PIL run replays the same frames (they are a
+# test's, never a robot's)
+PIL_KEYS = Keyring(bytes(range(16)), {n: bytes([n]) * 16 for n in range(1, 8)})
+PIL_SESSION_SEED = 0x5E55_0001
+
+
 def record_nodes(setup: StudySetup, config: str, cycles: int | None = None,
-                 robot_bus: bool = False) -> list[NodeCase]:
+                 robot_bus: bool = False, authenticated: bool = False) -> list[NodeCase]:
     """A lockstep session over a memory bus (host/hil/session.py, as tests/test_rig_protocol.py
     runs it): boot, configuration over CAN, START, `cycles` periods of `config` (all: None), STOP;
     one NODE case per driver. `robot_bus`: as `make hil` runs it, layout 2 with each drive's
     encoder and torque on its board (the plant I/O link in memory), every board call recorded;
-    else layout 1 with the encoder over CAN."""
+    else layout 1 with the encoder over CAN. `authenticated` (robot_bus only): the drives and the
+    host authenticate the bus (issue 23) with PIL_KEYS."""
+    keys = PIL_KEYS if authenticated and robot_bus else None
     ff = feedforward_for(setup)
     bus = MemoryBus()
     link = MemoryIoLink() if robot_bus else None
     drivers = [RecordingDriver(n, period_us=round(setup.ts_s * 1e6), board=None if link is None else link.board(n),
-                               grouped=robot_bus) for n in NODES[:len(setup.joints)]]
+                               grouped=robot_bus, keys=keys, session_seed=PIL_SESSION_SEED)
+               for n in NODES[:len(setup.joints)]]
     for d in drivers:
         bus.attach(d)
-    session = RigSession(setup, bus.endpoint, NODES, progress=lambda s: None, grouped=robot_bus, io_link=link)
+    session = RigSession(setup, bus.endpoint, NODES, progress=lambda s: None, grouped=robot_bus, io_link=link,
+                         auth=None if keys is None else HostAuth(keys, run_id=0x0123_4567))
     session.configure()
     session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
     session.run(config, ff, quantized_setpoints(setpoints_for(config, ff)), "lockstep", cycles=cycles)
@@ -401,5 +412,8 @@ def record_nodes(setup: StudySetup, config: str, cycles: int | None = None,
         raise PilError(f"the recorded {config} session faulted node(s) {faulted}: not a run to replay")
     session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL)
     where = " on the robot's bus (layout 2, encoder and torque on the board)" if robot_bus else ""
+    where += ", authenticated" if keys is not None else ""
     return [NodeCase(f"node {d.node_id}, {config} session{where}", d.node_id, d.events, board=robot_bus,
-                     grouped=robot_bus) for d in drivers]
+                     grouped=robot_bus,
+                     keys=None if keys is None else (keys.drive_keys[d.node_id], keys.cycle_key, PIL_SESSION_SEED))
+            for d in drivers]

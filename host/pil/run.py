@@ -138,6 +138,7 @@ def build_cases(plan: PilPlan) -> list[Case]:
         # the encoder over CAN in layout 1, and the robot's bus as make hil runs it
         cases += record_nodes(setups["rad"], config, plan.node_cycles)
         cases += record_nodes(setups["rad"], config, plan.node_cycles, robot_bus=True)
+        cases += record_nodes(setups["rad"], config, plan.node_cycles, robot_bus=True, authenticated=True)
     return cases
 
 

@@ -86,7 +86,7 @@ class NodeEvent:
     expected_writes: list[tuple[int, int]] = field(default_factory=list)
 
 
-NODE_BOARD, NODE_GROUPED = 1, 2                  # pil_main.c PIL_NODE_* flags
+NODE_BOARD, NODE_GROUPED, NODE_AUTH = 1, 2, 4    # pil_main.c PIL_NODE_* flags
 MAX_BOARD_CALLS = 8                              # pil_main.c PIL_MAX_IO
 
 
@@ -97,10 +97,13 @@ class NodeCase:
     events: list[NodeEvent]
     board: bool = False            # the node reads its encoder and writes its torque on a board
     grouped: bool = False          # layout 2
+    # the node authenticates (issue 23): its drive key, the cycle key, its first session
+    keys: tuple[bytes, bytes, int] | None = None
 
     @property
     def flags(self) -> int:
-        return (NODE_BOARD if self.board else 0) | (NODE_GROUPED if self.grouped else 0)
+        return ((NODE_BOARD if self.board else 0) | (NODE_GROUPED if self.grouped else 0)
+                | (NODE_AUTH if self.keys is not None else 0))
 
 
 @dataclass
@@ -169,6 +172,9 @@ def encode(cases: list[Case]) -> bytes:
             out.append(_w(KIND_CALIB, c.n_loops))
         elif isinstance(c, NodeCase):
             out.append(_w(KIND_NODE, c.node_id, len(c.events), c.flags))
+            if c.keys is not None:
+                drive_key, cycle_key, seed = c.keys
+                out.append(bytes(drive_key) + bytes(cycle_key) + _w(seed & 0xFFFFFFFF))
             for e in c.events:
                 out.append(_w(e.kind) + np.asarray([e.now_us], dtype="<i8").tobytes())
                 if c.board:

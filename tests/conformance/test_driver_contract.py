@@ -1,7 +1,8 @@
 """An independent client of joint_fw: the driver's contract on the bus, checked from the DBC and
 the documents alone (firmware/dbc/flexjoint.dbc, firmware/dbc/README.md "Protocol",
-firmware/include/jfw_params.def, firmware/include/jointfw.h). It imports python-can, cantools and
-the standard library, nothing of the project's Python, so what it finds is what a third party
+firmware/include/jfw_params.def, firmware/include/jointfw.h). It imports python-can, cantools,
+`cryptography` (AES-CMAC, for the authenticated bus) and the standard library, nothing of the
+project's Python, so what it finds is what a third party
 implementing a host would find.
 
 It needs a CAN interface (FLEXJOINT_IFACE, default vcan0) and a built joint_fw. Where there is
@@ -21,6 +22,8 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from cryptography.hazmat.primitives.ciphers import algorithms
+from cryptography.hazmat.primitives.cmac import CMAC
 
 REPO = Path(__file__).resolve().parents[2]
 DBC = cantools.database.load_file(str(REPO / "firmware" / "dbc" / "flexjoint.dbc"), strict=True)
@@ -150,6 +153,11 @@ class Client:
         self.telemetry: dict | None = None
         self.bad_e2e: list[str] = []
         self.rx_ctr: dict[str, int] = {}
+        self.hb: dict | None = None                  # the last HEARTBEAT's signals
+        self.hb_data: bytes = b""
+        # an authenticated client (firmware/dbc/README.md "Authentication"): seals what it sends
+        # (name, can id, data) -> data
+        self.sealer = None
 
     def send(self, name: str, fd: bool | None = None, length: int | None = None, corrupt: bool = False,
              reserved: int = 0, junk: bool = False, **signals) -> None:
@@ -168,6 +176,8 @@ class Client:
             data[0] = e2e_crc(cid, data)
         if corrupt:
             data[0] ^= 0x5A
+        if self.sealer is not None:
+            data = bytearray(self.sealer(name, cid, bytes(data)))
         if length is not None:
             data = (data + bytes(64))[:length]
         fd = is_fd(name) if fd is None else fd
@@ -190,6 +200,7 @@ class Client:
             self.rx_ctr[name] = sig["e2e_counter"]
         if name == "HEARTBEAT":
             self.state, self.error, self.hb_crc = sig["hb_state"], sig["hb_error_code"], sig["hb_param_crc32"]
+            self.hb, self.hb_data = sig, data
         elif name == "EMCY":
             self.emcy.append(sig)
         elif name in ("TORQUE", "TORQUE_SLIM"):
@@ -271,7 +282,10 @@ def driver(tmp_path):
     procs = []
 
     def start(node: int = 9, params: Path | None = None, *extra: str) -> Client:
-        argv = [str(JOINT_FW), "--iface", IFACE, "--node", str(node), *(["--params", str(params)] if params else []), *extra]
+        # --no-auth: this client has no keys (the authenticated bus: tests/test_fw_node_auth.py,
+        # tests/test_hil.py's authenticated run)
+        argv = [str(JOINT_FW), "--iface", IFACE, "--node", str(node), "--no-auth",
+                *(["--params", str(params)] if params else []), *extra]
         procs.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
         c = Client(bus, node)
         c.wait_state("PRE_OPERATIONAL")
@@ -477,3 +491,199 @@ def test_a_grouped_driver_steps_on_its_groups_cycle_with_its_slot_and_ignores_la
     c.send("SYNC", cycle_index=2000)
     c.pump(0.3)
     assert len(c.torques) == n_torques and not c.bad_e2e and not c.emcy
+
+
+# --- what a client meets (issue 23, firmware/dbc/README.md "What a client meets") ----------------
+
+def test_an_nmt_of_another_length_or_as_classic_can_is_ignored_and_counted(driver):
+    c = started(driver())
+    c.send("NMT", length=2, nmt_command=NMT["STOP"], nmt_node=c.node)       # NMT's length before issue 23
+    c.send("NMT", fd=False, length=8, nmt_command=NMT["STOP"], nmt_node=c.node)
+    for k in range(150):                                                     # a TELEMETRY at 10 Hz comes
+        assert c.cycle(k, enc=100) is not None
+    assert c.state == STATE["OPERATIONAL"] and c.telemetry["rx_reject_count"] == 2
+
+
+def test_a_host_whose_sync_index_runs_one_ahead_gets_205_then_320_at_the_fourth_sync(driver):
+    c = started(driver())
+    for k in range(3):
+        assert c.cycle(k) is not None
+    got = []
+    for k in range(4, 8):                                                    # 3 expected
+        c.send("ENCODER", enc_count=0, cycle_index_lo=k)
+        c.send("SETPOINT", pos_ref_rad=0, vel_ref_rad_s=0, tau_ff_nm=0, mode=0, cycle_index_lo=k)
+        c.send("SYNC", cycle_index=k)
+        # well inside the SYNC watchdog's second (a faulted driver answers with torque 0)
+        got.append(c.pump(0.2, until=lambda n, sig: n == "TORQUE")[1])
+    assert got == [None] * 4
+    c.wait(lambda: len(c.emcy) >= 2, 1.0)
+    assert [e["emcy_error_code"] for e in c.emcy] == [ERR["JFW_E_INPUT_SEQUENCE"], ERR["JFW_E_E2E_COUNTER"]]
+    assert c.emcy[0]["emcy_detail"] == 4
+
+
+def test_an_observer_gain_beyond_one_per_period_is_refused_with_emcy_103(driver):
+    c = driver()
+    c.write_block(my_block())                                                # a block that loads, Ts 1 ms
+    r = c.param("WRITE", INDEX["l_per_s"], 1_500 * 1_000_000)                # in its range, L Ts = 1.5
+    assert r["param_status"] == STATUS["OUT_OF_RANGE"]
+    c.wait(lambda: any(e["emcy_error_code"] == ERR["JFW_E_PARAM_DERIVED"] for e in c.emcy), 2.0)
+
+
+def test_the_bad_input_counters_count_from_start(driver):
+    c = started(driver())
+    c.send("NMT", length=2, nmt_command=NMT["STOP"], nmt_node=c.node)
+    for k in range(150):
+        c.cycle(k)
+    assert c.telemetry["rx_reject_count"] == 1
+    c.nmt("STOP")
+    c.wait_state("PRE_OPERATIONAL")
+    c.nmt("START")
+    c.wait_state("OPERATIONAL")
+    c.telemetry = None
+    for k in range(150):
+        c.cycle(k)
+    assert c.telemetry is not None and c.telemetry["rx_reject_count"] == 0
+
+
+def test_the_boot_heartbeat_carries_the_crc_of_the_block_booted(driver, tmp_path):
+    values = my_block()
+    pf = tmp_path / "node.params"
+    pf.write_text("".join(f"{r['name']} {v // 1_000_000}.{v % 1_000_000:06d}\n" if v >= 0 else
+                          f"{r['name']} -{(-v) // 1_000_000}.{(-v) % 1_000_000:06d}\n"
+                          for r, v in zip(ROWS, values)))
+    c = Client(can.Bus(interface="socketcan", channel=IFACE, fd=True), 9)
+    boot = []
+    p = subprocess.Popen([str(JOINT_FW), "--iface", IFACE, "--node", "9", "--no-auth", "--params", str(pf)],
+                         stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        c.pump(3.0, until=lambda n, sig: n == "HEARTBEAT" and boot.append(sig) is None and sig["hb_state"] == STATE["BOOT"])
+        assert boot and boot[0]["hb_state"] == STATE["BOOT"] and boot[0]["hb_param_crc32"] == block_crc(values)
+    finally:
+        p.terminate()
+        p.wait(5)
+        c.bus.shutdown()
+
+
+def test_the_reserved_bits_of_a_cycle_are_ignored(driver):
+    """CYCLE's bits 22..23 and the tail after its last slot are reserved, and a driver ignores them
+    (unlike the E2E header's nibble): a frame with them set is stepped on."""
+    c = started(driver(5, None, "--grouped"))
+    _, slot = group_slot(5)
+    cid = BASE["CYCLE"] + group_slot(5)[0] - 1
+    tail = max(x.start + x.length for x in MSG["CYCLE"].signals if not x.name.startswith("secoc_"))
+    for k in range(20):
+        ctr = c.ctr.get("CYCLE", 0)
+        c.ctr["CYCLE"] = (ctr + 1) % 15
+        d = bytearray(pack("CYCLE", cid, e2e_counter=ctr, enc_valid=(1 << SLOTS) - 1, sp_valid=(1 << SLOTS) - 1,
+                           cycle_index=k, **{f"enc_count_{slot}": 100, f"tau_ff_nm_{slot}": 1 << 16,
+                                             f"mode_{slot}": MODE["FF_ONLY"]}))
+        d[2] |= 0xC0                                   # bits 22, 23
+        d[tail // 8] |= 0xFF << (tail % 8) & 0xFF      # the bits after the last slot in its byte
+        d[0] = e2e_crc(cid, d)
+        c.bus.send(can.Message(arbitration_id=cid, data=bytes(d), is_extended_id=False, is_fd=True, bitrate_switch=True))
+        name, t = c.pump(1.0, until=lambda n, sig: n == "TORQUE_SLIM" and sig["cycle_index_lo"] == (k & 1))
+        assert t is not None and t["tau_cmd_nm"] == 1 << 16, k
+    assert not c.emcy
+
+
+# --- the authenticated bus (issue 23, firmware/dbc/README.md "Authentication"), from the text alone ---
+
+def cmac(key: bytes, msg: bytes) -> bytes:
+    c = CMAC(algorithms.AES(key))
+    c.update(msg)
+    return c.finalize()
+
+
+def mac(key: bytes, can_id: int, covered: bytes, fresh: int) -> bytes:
+    """The first 4 bytes of AES-CMAC(key, id (2 bytes, big endian) || bytes || freshness (4, big endian))."""
+    return cmac(key, can_id.to_bytes(2, "big") + covered + fresh.to_bytes(4, "big"))[:4]
+
+
+def sealed(key: bytes, can_id: int, data: bytes, fresh: int, e2e: bool) -> bytes:
+    """The MAC in the last 4 bytes, over bytes 1.. (E2E frames: byte 0, the CRC, computed after) or 0.."""
+    n = len(data) - 4
+    out = bytearray(data[:n] + mac(key, can_id, data[1 if e2e else 0:n], fresh))
+    if e2e:
+        out[0] = e2e_crc(can_id, out)
+    return bytes(out)
+
+
+def signal_byte(name: str, signal: str) -> int:
+    return next(x.start for x in MSG[name].signals if x.name == signal) // 8
+
+
+@pytest.fixture
+def authed(tmp_path):
+    """joint_fw node 4 (group 2, slot 1) with keys of this client's making, and the client that
+    seals its requests with the drive's session key and its cycles with the run key."""
+    drive_key, cycle_key = bytes(range(16)), bytes(range(100, 116))
+    kf = tmp_path / "node4.keys"
+    kf.write_text(f"drive_key = {drive_key.hex()}\ncycle_key = {cycle_key.hex()}\n")
+    kf.chmod(0o600)
+    bus = can.Bus(interface="socketcan", channel=IFACE, fd=True)
+    p = subprocess.Popen([str(JOINT_FW), "--iface", IFACE, "--node", "4", "--grouped", "--keys", str(kf)],
+                         stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    c = Client(bus, 4)
+    c.wait_state("PRE_OPERATIONAL")
+    session = c.hb["secoc_session"]
+    c.session_key = cmac(drive_key, b"FJ-S" + session.to_bytes(4, "big"))
+    c.next_fresh = c.hb["secoc_req_fresh"] + 1
+    c.run_id = 0x0BADCAFE
+    c.run_key = cmac(cycle_key, b"FJ-R" + c.run_id.to_bytes(4, "big"))
+
+    def seal(name: str, cid: int, data: bytes) -> bytes:
+        if name in ("NMT", "PARAM_REQUEST"):
+            fresh, c.next_fresh = c.next_fresh, c.next_fresh + 1
+            d = bytearray(data)
+            at = signal_byte(name, "secoc_fresh")
+            d[at:at + 4] = fresh.to_bytes(4, "little")
+            if name == "NMT" and d[0] == NMT["START"]:
+                at = signal_byte("NMT", "nmt_run_id")
+                d[at:at + 4] = c.run_id.to_bytes(4, "little")
+            return sealed(c.session_key, cid, bytes(d), fresh, e2e=False)
+        if name == "CYCLE":
+            return sealed(c.run_key, cid, data, unpack("CYCLE", data)["cycle_index"], e2e=True)
+        return data
+
+    c.sealer = seal
+    yield c
+    p.terminate()
+    assert p.wait(5) == 0, p.stderr.read()
+    bus.shutdown()
+
+
+def test_an_authenticated_driver_answers_only_frames_sealed_with_its_keys(authed):
+    c = authed
+    # its heartbeat verifies under the session key: the drive's own
+    hb_id = BASE["HEARTBEAT"] + 4
+    d = c.hb_data
+    assert d[-4:] == mac(c.session_key, hb_id, d[1:-4], c.hb["secoc_fresh"])
+    # a request without the key (the MAC zero): no answer, EMCY 206 naming it and the count
+    c.sealer, seal = None, c.sealer
+    c.send("PARAM_REQUEST", param_op=OP["READ"], param_index=0, param_seq=1, secoc_fresh=c.next_fresh)
+    assert c.pump(0.5, until=lambda n, sig: n == "PARAM_RESPONSE") == (None, None)
+    c.wait(lambda: c.emcy, 2.0)
+    assert c.emcy[-1]["emcy_error_code"] == ERR["JFW_E_AUTH"]
+    assert c.emcy[-1]["emcy_detail"] == ((BASE["PARAM_REQUEST"] + 4) << 16) | 1
+    c.sealer = seal
+    assert c.param("READ", INDEX["tau_max_nm"])["param_status"] == STATUS["OK"]
+    started(c)
+    # the cycles under the run key of this START; the answers under it too, with the step's k
+    tq_id = BASE["TORQUE_SLIM"] + 4
+    for k in range(200):
+        c.send("CYCLE", enc_valid=1, sp_valid=1, cycle_index=k, enc_count_1=100, tau_ff_nm_1=(k % 50) << 16,
+               mode_1=MODE["FF_ONLY"])
+        m = None
+        while m is None or m.arbitration_id != tq_id:
+            m = c.bus.recv(1.0)
+            assert m is not None, f"no TORQUE_SLIM for cycle {k}"
+            c._book(m)
+        d = bytes(m.data)
+        assert d[-4:] == mac(c.run_key, tq_id, d[1:-4], k) and c.torques[-1]["tau_cmd_nm"] == (k % 50) << 16
+    # a broadcast NMT is not taken from anyone: counted in TELEMETRY_STEP's auth_fail_count
+    # (since START: the unsealed request before it is not in it)
+    c.send("NMT", nmt_command=NMT["STOP"], nmt_node=0)
+    c.telemetry = None
+    c.wait(lambda: c.telemetry is not None, 2.0)
+    assert c.state == STATE["OPERATIONAL"] and c.telemetry["auth_fail_count"] == 1
+    assert not c.bad_e2e

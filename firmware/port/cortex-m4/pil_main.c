@@ -17,7 +17,8 @@
  *                                             out: kind, id, n_calls, n_in, n_out, load error,
  *                                                  sizeof(jfw_config_t) / 4, the jfw_config_t,
  *                                                  n_calls x the block's output words
- *     PIL_NODE   node_id, n_events, flags (PIL_NODE_BOARD: the node has a board; PIL_NODE_GROUPED:
+ *     PIL_NODE   node_id, n_events, flags (PIL_NODE_AUTH: then 4 words of drive key, 4 of cycle
+ *                key and the session seed, the node authenticates; PIL_NODE_BOARD: the node has a board; PIL_NODE_GROUPED:
  *                layout 2), then per event: type, now_us (int64), with a board the encoder reads
  *                the event answers (n, then n x (valid, count)), and for PIL_EV_RX the frame
  *                (can_id, len, fd, 16 data words)
@@ -53,6 +54,7 @@
 #define PIL_NODE 4u
 #define PIL_NODE_BOARD 1u
 #define PIL_NODE_GROUPED 2u
+#define PIL_NODE_AUTH 4u                      /* keys follow the header: the node authenticates */
 #define PIL_MAX_IO 8u                         /* board calls recorded per event */
 #define PIL_EV_BOOT 0u
 #define PIL_EV_RX 1u
@@ -540,11 +542,22 @@ static int run_node(void)
         return PIL_E_FORMAT;
     }
     static jfw_node_t node;
+    static jfw_node_keys_t keys;
+    uint32_t kw[9] = {0};
+    const int authed = (h[2] & PIL_NODE_AUTH) != 0u;
+    if (authed) {
+        if (read_words(kw, 9) != 0) {
+            return PIL_E_FORMAT;
+        }
+        memcpy(keys.drive_key, &kw[0], sizeof keys.drive_key);
+        memcpy(keys.cycle_key, &kw[4], sizeof keys.cycle_key);
+    }
     const int board = (h[2] & PIL_NODE_BOARD) != 0u;
     memset(&pil_io, 0, sizeof pil_io);
     jfw_node_config_t cfg = {.node_id = (uint8_t)h[0], .paced = 0u, .period_us = 0u, .clock_ns = NULL,
                              .grouped = (h[2] & PIL_NODE_GROUPED) != 0u ? 1u : 0u, .storage = &NO_STORAGE,
-                             .board = board ? &PIL_BOARD : NULL};
+                             .board = board ? &PIL_BOARD : NULL, .keys = authed ? &keys : NULL,
+                             .session_seed = kw[8]};
     uint32_t n = h[1];
     uint32_t o[5] = {PIL_NODE, h[0], n, h[2], (uint32_t)jfw_node_init(&node, &cfg)};
     if (write_words(o, 5) != 0) {

@@ -68,8 +68,9 @@ $(BIN)/wire_vectors: $(GEN)/wire_vectors.c $(BIN)/fj_can.o $(BUILD)/libjointfw.a
 
 # joint_fw: main.c (CLI, run loops), clock.c (the lockstep clock), node_bus.c (socket <-> node layer), param_file.c,
 # board_io.c (the board over the plant I/O link, --io-iface)
-JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o $(BIN)/clock.o $(BIN)/board_io.o
-$(BIN)/main.o: main.c clock.h node_bus.h param_file.h stop.h board_io.h $(wildcard $(INC)/*.h $(INC)/*.def)
+JFW_OBJS := $(BIN)/main.o $(BIN)/node_bus.o $(BIN)/param_file.o $(BIN)/clock.o $(BIN)/board_io.o $(BIN)/key_file.o
+$(BIN)/main.o: main.c clock.h node_bus.h param_file.h stop.h board_io.h key_file.h $(wildcard $(INC)/*.h $(INC)/*.def)
+$(BIN)/key_file.o: key_file.c key_file.h $(wildcard $(INC)/*.h)
 $(BIN)/board_io.o: board_io.c board_io.h socketcan.h $(GEN)/fj_io.h $(wildcard $(INC)/*.h)
 $(BIN)/clock.o: clock.c clock.h
 $(BIN)/node_bus.o: node_bus.c node_bus.h socketcan.h $(GEN)/fj_can.h $(wildcard $(INC)/*.h $(INC)/*.def)

@@ -1,7 +1,7 @@
 /* joint_fw - one joint driver as a Linux process on a SocketCAN bus (issue 4).
  *
- *   joint_fw --iface vcan0 --node N [--params FILE] [--paced] [--period-us 1000] [--grouped]
- *            [--io-iface vcan1] [--telemetry-us 100000] [--verbose]
+ *   joint_fw --iface vcan0 --node N (--keys FILE | --no-auth) [--params FILE] [--paced]
+ *            [--period-us 1000] [--grouped] [--io-iface vcan1] [--telemetry-us 100000] [--verbose]
  *
  * The node (state machine, parameter server, E2E, watchdog, control step, every frame sent) is
  * the portable node layer (firmware/include/jfw_node.h) around the core (jointfw.h); this file
@@ -21,6 +21,10 @@
  * interface (board_io.c, firmware/dbc/plant_io.dbc), and writes its torque there too; the control
  * bus then carries no count (no ENCODER frame, CYCLE's encoder slots unread).
  *
+ * --keys: the drive authenticates its bus (issue 23, firmware/dbc/README.md "Authentication"; layout
+ * 2 only) with the keys of the file (key_file.h), its first session from getrandom(2); --no-auth
+ * runs without, and one of the two must be given: no drive runs unauthenticated by default.
+ *
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
  * bus error, 2 on a usage or parameter-file error (one line naming the problem).
  */
@@ -31,12 +35,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/random.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "board_io.h"
 #include "clock.h"
 #include "jfw_node.h"
+#include "key_file.h"
 #include "node_bus.h"
 #include "param_file.h"
 #include "stop.h"
@@ -52,6 +58,8 @@ typedef struct {
     uint32_t telemetry_us;
     int verbose;
     const char *io_iface;   /* the plant I/O link of the board; NULL: the encoder over the bus */
+    const char *keys_path;  /* --keys; NULL with no_auth */
+    int no_auth;
 } options_t;
 
 typedef struct {
@@ -203,12 +211,17 @@ static const char *const PARAM_UNITS[JFW_N_PARAMS] = {
 static void usage(FILE *out)
 {
     fprintf(out,
-            "usage: joint_fw --iface IFACE --node N [--params FILE] [--paced] [--period-us US] [--grouped]\n"
-            "                [--io-iface IFACE] [--telemetry-us US] [--verbose]\n"
+            "usage: joint_fw --iface IFACE --node N (--keys FILE | --no-auth) [--params FILE] [--paced]\n"
+            "                [--period-us US] [--grouped] [--io-iface IFACE] [--telemetry-us US] [--verbose]\n"
             "  One joint driver on a SocketCAN bus (frames and protocol: firmware/dbc/flexjoint.dbc,\n"
             "  firmware/dbc/README.md).\n"
             "  --iface IFACE    CAN interface (e.g. vcan0)\n"
             "  --node N         node id %d..%d: CAN id = base + N\n"
+            "  --keys FILE      authenticate the bus (layout 2: --grouped) with this drive's keys:\n"
+            "                   'drive_key = HEX' and 'cycle_key = HEX', 32 hex digits each, the file\n"
+            "                   readable by its owner only (firmware/dbc/README.md \"Authentication\")\n"
+            "  --no-auth        run without authentication: any node on the bus can command the joint.\n"
+            "                   One of --keys and --no-auth is required\n"
             "  --params FILE    the driver's parameter storage: booted at start and on NMT RESET_NODE,\n"
             "                   written (atomically, every field) on PARAM STORE. Without it the driver\n"
             "                   boots out of the box: the factory block (defaults, control parameters 0),\n"
@@ -305,6 +318,11 @@ static int parse_args(int argc, char **argv, options_t *o)
             i++;
         } else if (strcmp(a, "--verbose") == 0) {
             o->verbose = 1;
+        } else if (strcmp(a, "--keys") == 0 && v != NULL) {
+            o->keys_path = v;
+            i++;
+        } else if (strcmp(a, "--no-auth") == 0) {
+            o->no_auth = 1;
         } else {
             fprintf(stderr, "joint_fw: unknown or incomplete argument %s (see --help)\n", a);
             return 2;
@@ -312,6 +330,14 @@ static int parse_args(int argc, char **argv, options_t *o)
     }
     if (o->iface == NULL || o->node < 0) {
         fprintf(stderr, "joint_fw: --iface and --node are required (see --help)\n");
+        return 2;
+    }
+    if ((o->keys_path != NULL) == (o->no_auth != 0)) {
+        fprintf(stderr, "joint_fw: give one of --keys FILE (an authenticated bus) and --no-auth (see --help)\n");
+        return 2;
+    }
+    if (o->keys_path != NULL && !o->grouped) {
+        fprintf(stderr, "joint_fw: --keys needs --grouped: layout 1's frames carry no MAC\n");
         return 2;
     }
     return 0;
@@ -336,10 +362,26 @@ int main(int argc, char **argv)
         }
     }
     const jfw_board_t board = bio_board(&fw.io);
+    static jfw_node_keys_t keys;
+    uint32_t session_seed = 0;
+    if (opt.keys_path != NULL) {
+        char kerr[512];
+        if (kf_load_file(opt.keys_path, &keys, kerr, sizeof kerr) != 0) {
+            fprintf(stderr, "joint_fw: %s\n", kerr);
+            return 2;
+        }
+        /* the first session: a value no earlier power-up is likely to have used (each later boot,
+         * RESET_NODE, takes the next one) */
+        if (getrandom(&session_seed, sizeof session_seed, 0) != (ssize_t)sizeof session_seed) {
+            perror("joint_fw: getrandom");
+            return 1;
+        }
+    }
     const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
                                    .period_us = (uint32_t)(opt.period_ns / 1000), .clock_ns = now_ns,
                                    .grouped = opt.grouped ? 1u : 0u, .telemetry_period_us = opt.telemetry_us,
-                                   .storage = &storage, .board = opt.io_iface != NULL ? &board : NULL};
+                                   .storage = &storage, .board = opt.io_iface != NULL ? &board : NULL,
+                                   .keys = opt.keys_path != NULL ? &keys : NULL, .session_seed = session_seed};
     if (jfw_node_init(&fw.node, &cfg) != JFW_OK) {
         fprintf(stderr, "joint_fw: bad node configuration\n");
         return 2;
@@ -386,8 +428,9 @@ int main(int argc, char **argv)
     jfw_node_counters_t c;
     jfw_node_counters(&fw.node, &c);
     fprintf(stderr, "joint_fw[%d]: exit: state %d error %d e2e_errors %u rx_rejects %u tx_dropped %" PRIu32
-            " deadline_misses %u\n", opt.node, (int)s, (int)jfw_node_error_code(&fw.node), (unsigned)c.e2e_errors,
-            (unsigned)c.rx_rejects, c.tx_dropped, (unsigned)c.deadline_misses);
+            " deadline_misses %u auth_fails %u\n", opt.node, (int)s, (int)jfw_node_error_code(&fw.node),
+            (unsigned)c.e2e_errors, (unsigned)c.rx_rejects, c.tx_dropped, (unsigned)c.deadline_misses,
+            (unsigned)c.auth_fails);
     if (rc < 0) {
         fprintf(stderr, "joint_fw: bus error: %s\n", strerror(-rc));
         return 1;

@@ -490,8 +490,11 @@ def running_processes(names: Sequence[str] = PROCESS_NAMES) -> list[dict]:
 
 def _start_drivers(pg: ProcessGroup, setup, case: Case, iface: str, out: Path) -> dict:
     limits = dict(case.limits)
+    # the E2E and watchdog cases without authentication: with it a corrupted frame fails its MAC
+    # before the E2E sees it (tests/test_fw_node_auth.py)
     return {"limits": limits, "children": start_drivers(pg, iface, out, setup.joints, case.mode, limits,
-                                                        grouped=case.grouped, io_iface=IO_IFACE if case.io else None)}
+                                                        grouped=case.grouped, io_iface=IO_IFACE if case.io else None,
+                                                        keys=None)}
 
 
 def _session(setup, case: Case, iface: str, pg: ProcessGroup, io_link=None) -> RigSession:

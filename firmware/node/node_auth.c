@@ -1,0 +1,95 @@
+/* node_auth.c - the check of a received command frame before any service sees it (issue 23;
+ * jfw_node.h "Authentication", firmware/dbc/README.md "Authentication"), and what a frame that
+ * fails costs: a count and an EMCY a second at most, nothing else. The keys: node_keys.c. */
+#include "jfw_secoc.h"
+#include "node_priv.h"
+
+/* Where the DBC puts the freshness of a request (secoc_fresh) and a CYCLE's cycle_index: the
+ * generated pack code is the layout; these offsets are checked against it below. */
+#define NMT_FRESH_BYTE 8u
+#define PARAM_FRESH_BYTE 12u
+#define CYCLE_INDEX_BYTE 3u
+_Static_assert(FJ_CAN_NMT_LENGTH == 16 && FJ_CAN_PARAM_REQUEST_LENGTH == 20 && FJ_CAN_CYCLE_LENGTH == 48 &&
+               FJ_CAN_TORQUE_SLIM_LENGTH == 12 && FJ_CAN_HEARTBEAT_LENGTH == 32 && FJ_CAN_EMCY_LENGTH == 20,
+               "the authenticated frames end in their 4-byte MAC (the DBC's secoc_mac)");
+
+static uint32_t le32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+void node_auth_start(jfw_node_t *node)
+{
+    node->auth_fails = 0u;
+    node->auth_emcy_sent = 0u;
+}
+
+/* The frame is dropped: counted, and reported once a period at most (an attacker's flood is not
+ * relayed as a flood of EMCY). */
+static bool failed(jfw_node_t *node, uint32_t id)
+{
+    node_sat_inc(&node->auth_fails);
+    if (!node->auth_emcy_sent || node->now_us - node->auth_emcy_us >= JFW_NODE_AUTH_EMCY_PERIOD_US) {
+        node->auth_emcy_sent = 1u;
+        node->auth_emcy_us = node->now_us;
+        node_send_emcy(node, JFW_E_AUTH, (id << 16) | node->auth_fails);
+    }
+    return false;
+}
+
+/* A request (NMT, PARAM_REQUEST): no E2E header, the MAC over every byte before it, the freshness
+ * above the last one accepted in this session. */
+static bool request_ok(jfw_node_t *node, const jfw_frame_t *f, unsigned fresh_byte)
+{
+    const uint32_t fresh = le32(f->data + fresh_byte);
+    const size_t n = (size_t)f->len - JFW_SECOC_MAC_BYTES;
+    if (!jfw_secoc_verify(&node->k_session, (uint16_t)f->can_id, f->data, n, fresh, f->data + n) ||
+        fresh <= node->req_fresh_last) {
+        return failed(node, f->can_id);
+    }
+    node->req_fresh_last = fresh;
+    return true;
+}
+
+/* A frame of the wrong type or length goes on to its service, which rejects it as malformed
+ * (rx_reject_count): it was never a frame whose MAC could be checked. */
+bool node_auth_nmt(jfw_node_t *node, const jfw_frame_t *f)
+{
+    if (!node_auth_on(node) || !f->fd || f->len != FJ_CAN_NMT_LENGTH ||
+        (f->data[1] != node->cfg.node_id && f->data[1] != 0u)) {
+        return true;                     /* malformed, or another drive's: the service sees to it */
+    }
+    if (f->data[1] == 0u) {
+        return failed(node, f->can_id);  /* a broadcast: no MAC can be made with every drive's key */
+    }
+    return request_ok(node, f, NMT_FRESH_BYTE);
+}
+
+bool node_auth_param(jfw_node_t *node, const jfw_frame_t *f)
+{
+    if (!node_auth_on(node) || !f->fd || f->len != FJ_CAN_PARAM_REQUEST_LENGTH) {
+        return true;
+    }
+    return request_ok(node, f, PARAM_FRESH_BYTE);
+}
+
+bool node_auth_cycle(jfw_node_t *node, const jfw_frame_t *f)
+{
+    /* before a START keyed the run (PRE_OPERATIONAL) a CYCLE is not used for anything: its CRC
+     * alone is checked, as without authentication */
+    if (!node_auth_on(node) || !f->fd || f->len != FJ_CAN_CYCLE_LENGTH || !node->run_keyed) {
+        return true;
+    }
+    const uint32_t k = le32(f->data + CYCLE_INDEX_BYTE);
+    const size_t n = (size_t)f->len - JFW_SECOC_MAC_BYTES;
+    /* byte 0, the E2E CRC, is computed over the MAC and so is not under it; a verified CYCLE at or
+     * below the last one is a replay (the master sends each cycle once) */
+    if (!jfw_secoc_verify(&node->k_run, (uint16_t)f->can_id, f->data + 1, n - 1u, k, f->data + n) ||
+        (node->run_fresh_any && k <= node->run_fresh_last)) {
+        return failed(node, f->can_id);
+    }
+    node->run_fresh_any = 1u;
+    node->run_fresh_last = k;
+    return true;
+}
+
