@@ -11,7 +11,9 @@
  * item 4 made it cheaper: no second evaluation at D~_{k-1}, Chebyshev's third-order step, k3 D^2
  * shared by F, F' and F'', one rounding per torque; its second round: no torque evaluation for the
  * entry check (the step keeps it), the bracket from a reciprocal of k1 w (FIXED_POINT.md
- * "Nonlinear functions", "Divisions").
+ * "Nonlinear functions", "Divisions"). Issue 25: the root is first sought on F's own cubic
+ * polynomial in the step, with one evaluation of F at its end; the bracketed solve decides only
+ * where that point misses the stop (2 of 90,018 joint steps on Fig. 6) or the polynomial's domain.
  *
  * Torsion and x are deg Q28 with |D| <= 2 deg: then with k3 <= 131071 Nm/deg^3 (checked at load)
  * every product below stays under 2^63 (bounds at each line). The cubic is evaluated as
@@ -25,6 +27,16 @@
 #define ONE_Q30 ((int64_t)1 << 30)
 #define CHEB_N_MAX_Q28 ((int64_t)1 << 24)   /* 0.06 deg: above it, plain Newton (and no overflow) */
 #define VS_F_TOL_Q16 1                     /* stop at |F| <= 1 LSB of the Q16 torque */
+/* the polynomial's domain (issue 25), each bound keeping its products below 2^63: A1 in [1, 2^15)
+ * Nm/deg (a normalised 32-bit reciprocal), |dtau| < 2^31 LSB (int32), |h| < 2^24 LSB (0.06 deg),
+ * |c2|, c3 <= 1024 /deg, /deg^2 (Table II: <= 22 and <= 667, FIXED_POINT.md); outside it, or after
+ * VS_POLY_MAX_ITER iterations, the bracketed solve */
+#define VS_POLY_A1_MIN_Q16 ((int64_t)1 << 16)
+#define VS_POLY_A1_MAX_Q16 ((int64_t)1 << 31)
+#define VS_POLY_DTAU_MAX_Q16 ((int64_t)1 << 31)
+#define VS_POLY_H_MAX_Q28 ((int64_t)1 << 24)
+#define VS_POLY_C_MAX_Q28 ((int64_t)1 << 38)
+#define VS_POLY_MAX_ITER 6
 
 /* D clamped to +-2 deg, where every bound below holds; int32 so that the products with it are
  * 32x32->64 (one SMULL on Cortex-M4 instead of a 64x64 sequence) */
@@ -150,78 +162,172 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int64_t p_q30 = cfg->eta_is_1p5 ? q_pow15_abs_q30(x0) : q_pow_abs_q30(x0, cfg->eta_q24);
     int64_t g_q30 = q_clamp64(ONE_Q30 - q_rshr64(coef_q16 * p_q30, 16), 0, 2 * ONE_Q30);
     const int64_t g_q24 = g_q30 >> 6;
-    /* bracket: F' >= k1 (w + (1-w) g) >= k1 w, so |D~ - D~_{k-1}| <= |dtau| / (k1 w): the
-     * reciprocal from the load (issue 12 item 4, second round: the division by k1 (w + (1-w) g)
-     * was one of the solve's two or three 64-bit divisions). The wider end only moves where a step
-     * beyond the bracket is clipped to; |dtau| >= 4 k1 w reaches the +-2 deg limit from anywhere */
-    int64_t adtau = q_abs64(dtau);
-    int64_t off = adtau < cfg->k1w_x4_q16 ? ((adtau * cfg->inv_k1w_q44) >> 32) + 1   /* < 2^63 */
-                                          : 2 * D_LIM_Q28;
-    /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet; a step beyond it goes onto
-     * it once (issue 12: rejecting it as outside the open bracket left bisection alone) */
-    const int32_t edge = (int32_t)q_clamp64(dir > 0 ? d0 + off : d0 - off, -D_LIM_Q28, D_LIM_Q28);
-    bool edge_open = true;
-    int32_t lo = d0, hi = edge;
-    if (lo > hi) { int32_t t = lo; lo = hi; hi = t; }
-    int32_t d = d0;
-    /* the first iteration is at D~_{k-1}, where x = x_{k-1} and F = -dtau is known already: its
-     * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
-     * and F'' there reuse the check's point */
-    int64_t f = -dtau0;
-    int32_t d_tau = d0;                    /* the D that tau was evaluated at */
     int it = 0;                            /* iterations begun: the count the caller is told */
-    while (it < JFW_VS_MAX_ITER) {
-        it++;
-        if (d == edge) {
-            edge_open = false;
-        }
-        if (it > 1) {
-            pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
-            tau = torque_q16(cfg, &pt);
-            d_tau = d;
-            f = tau - r_q16;
-            if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
-                break;
-            }
-            /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root,
-             * F's own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
-            if (q_abs64(f) <= VS_F_TOL_Q16) {
-                break;
-            }
-        }
-        int64_t dn;
-        int64_t fp = slope_q16(cfg, &pt, g_q24);                          /* F', Nm/deg Q16 */
-        if (fp < 1) {
-            fp = 1;
-        }
-        if (q_abs64(f) < ((int64_t)1 << 33)) {
-            int64_t n = q_div_s64(q_lsh64(f, 28), fp);                   /* Newton step, Q28 */
-            dn = d - n;
-            if (q_abs64(n) < CHEB_N_MAX_Q28) {
-                /* Chebyshev's third-order step D - n - F'' n^2 / (2 F'), n = F / F' (issue 12
-                 * item 4): the cubic's curvature left ~2 Newton steps per solve on Fig. 6, this
-                 * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
-                 * Nm Q44, / F' Q16 -> Q28 */
-                int64_t n2 = q_rshr64(n * n, 28);
-                /* n2 = 0 (|n| < 2^13.5: a step after the first, mostly) makes c 0: F'' is not
-                 * evaluated (issue 12 item 4, fourth round) */
-                int64_t c = n2 == 0 ? 0 : q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
-                if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
-                    dn -= q_div_s64(c, fp);
+    int32_t d = d0;
+    int32_t d_tau = d0;                    /* the D that tau was evaluated at */
+    bool solved = false, evaluated = false;
+    /* issue 25: eq. (13) on its own Taylor polynomial. With g fixed within the step F is a cubic
+     * in h = D - D~_{k-1}, so F(D~_{k-1} + h) = F0 + A1 h + A2 h^2 + A3 h^3 exactly, and divided by
+     * A1 = F'(D~_{k-1}): q(h) = n0 + h + c2 h^2 + c3 h^3. Newton runs on q in Q28 with 32x32 and
+     * 64x32 products and one 32-bit division per iteration; only the end point is evaluated with
+     * eq. (13)'s own torque, and it is taken only if |F| <= 1 LSB there, the stop of the bracketed
+     * solve below, which runs from the start otherwise (FIXED_POINT.md "The solve on its
+     * polynomial"). The polynomial proposes, the exact F decides: the error budget stays the
+     * bracketed solve's */
+    const vs_point_t pt0 = pt;
+    const int64_t fp0 = slope_q16(cfg, &pt0, g_q24);                   /* A1, Nm/deg Q16 */
+    if (fp0 >= VS_POLY_A1_MIN_Q16 && fp0 < VS_POLY_A1_MAX_Q16 && q_abs64(dtau0) < VS_POLY_DTAU_MAX_Q16) {
+        /* 1/A1 = R 2^(s - 63) 2^16 for A1 = m 2^-s in Q16 units, m in [2^31, 2^32) */
+        const unsigned s = q_clz32((uint32_t)fp0);
+        const uint32_t rcp = q_recip_u32((uint32_t)fp0 << s);
+        /* n0 = F0 / A1 (Q28 deg): F0 R 2^(s - 35), F0 = -dtau < 2^31, R < 2^32 */
+        const int64_t n0 = -q_rshr64((int64_t)dtau0 * rcp, 35u - s);
+        /* c2 = F'' / (2 A1): F'' in Q12 (< 2^31 checked), times R 2^(s - 32) */
+        const int64_t fpp_q12 = q_rshr64(curvature_q16(cfg, &pt0, g_q24), 4);
+        /* c3 = A3 / A1, A3 = k3 (w + (1-w) g^3): g^3 < 8 (Q30 < 2^33), w + (1-w) g^3 < 2^27 in
+         * Q24, A3 < 2^20 Nm/deg^3 = 2^30 in Q10, times R 2^(s - 29) */
+        const uint64_t g2 = ((uint64_t)g_q30 * (uint64_t)g_q30) >> 30;          /* < 2^32 */
+        const uint64_t g3 = (g2 * (uint64_t)g_q30) >> 30;                        /* < 2^33 */
+        const int64_t wg3_q24 = cfg->w_q24 + (int64_t)(((uint64_t)(uint32_t)cfg->one_minus_w_q24 * g3) >> 30);
+        const int64_t a3_q10 = q_rshr64(cfg->k3_q12 * wg3_q24, 26);
+        if (q_abs64(fpp_q12) <= Q_INT32_MAX && q_abs64(n0) < VS_POLY_H_MAX_Q28) {
+            const int64_t c2 = q_rshr64(fpp_q12 * rcp, 32u - s);                 /* Q28 1/deg */
+            const int64_t c3 = q_rshr64(a3_q10 * rcp, 29u - s);                  /* Q28 1/deg^2 */
+            if (q_abs64(c2) <= VS_POLY_C_MAX_Q28 && c3 <= VS_POLY_C_MAX_Q28) {
+                /* Chebyshev's step from h = 0 (q'(0) = 1, q''(0) = 2 c2): -n0 - c2 n0^2, n0^2 < 2^20 Q28 */
+                int64_t h = -n0 - q_rshr64(c2 * q_rshr64(n0 * n0, 28), 28);
+                /* the polynomial's root to a quarter of the torque LSB over A1 or one LSB of D (tol,
+                 * Q28 deg): a Newton step is the last when what it leaves is below it */
+                const int64_t tol = 1 + (int64_t)((uint64_t)rcp >> (37u - s));   /* < 2^11; 1: D's LSB */
+                bool ok = q_abs64(h) < VS_POLY_H_MAX_Q28;
+                while (ok && it < VS_POLY_MAX_ITER) {
+                    it++;
+                    /* |c2|, |c3| <= 2^38 and |h| < 2^24 bound each product below 2^63 */
+                    const int64_t s3 = q_rshr64(c3 * h, 28);                     /* c3 h, < 2^34 */
+                    const int64_t u = c2 + s3;                                   /* c2 + c3 h */
+                    const int64_t v = q_rshr64(u * h, 28);                       /* c2 h + c3 h^2 */
+                    const int64_t q = n0 + h + q_rshr64(v * h, 28);              /* q(h), Q28 deg */
+                    const int64_t qp = ((int64_t)1 << 28) + 2 * v + q_rshr64(s3 * h, 28);   /* q'(h) */
+                    if (qp < ((int64_t)1 << 27) || qp >= ((int64_t)1 << 31) || q_abs64(q) > Q_INT32_MAX) {
+                        ok = false;
+                        break;
+                    }
+                    /* 1 / q' in Q15 from the 32-bit divider (within 2^-14): the iteration converges
+                     * to q's root whatever the quotient's rounding, the rounding only slows it */
+                    const uint32_t inv_q15 = 0x80000000u / (uint32_t)(qp >> 12);
+                    const int64_t step = q_rshr64(q * inv_q15, 15);
+                    h -= step;
+                    if (q_abs64(h) >= VS_POLY_H_MAX_Q28) {
+                        ok = false;
+                    } else if (q_abs64(step) <= tol) {
+                        break;
+                    } else if (q_abs64(step) <= (tol << 12)) {
+                        /* what the step leaves: q''/2 step^2 with q''/2 = c2 + 3 c3 h, and the
+                         * quotient's 2^-13.9 of it (below tol / 4 here): done if below tol / 2 */
+                        const int64_t as = q_abs64(step);
+                        if (2 * q_rshr64(q_rshr64(q_abs64(u + 2 * s3) * as, 28) * as, 28) <= tol) {
+                            break;
+                        }
+                    }
+                }
+                if (ok) {
+                    it++;
+                    evaluated = true;
+                    d = d_lim((int64_t)d0 + h);
+                    pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
+                    tau = torque_q16(cfg, &pt);
+                    d_tau = d;
+                    solved = q_abs64(tau - r_q16) <= VS_F_TOL_Q16;
                 }
             }
+        }
+    }
+    /* the bracketed solve, from the polynomial's point if it was evaluated, else from D~_{k-1};
+     * its iterations counted after the polynomial's */
+    if (!solved) {
+        /* bracket: F' >= k1 (w + (1-w) g) >= k1 w, so |D~ - D~_{k-1}| <= |dtau| / (k1 w): the
+         * reciprocal from the load (issue 12 item 4, second round: the division by k1 (w + (1-w) g)
+         * was one of the solve's two or three 64-bit divisions). The wider end only moves where a step
+         * beyond the bracket is clipped to; |dtau| >= 4 k1 w reaches the +-2 deg limit from anywhere */
+        int64_t adtau = q_abs64(dtau);
+        int64_t off = adtau < cfg->k1w_x4_q16 ? ((adtau * cfg->inv_k1w_q44) >> 32) + 1   /* < 2^63 */
+                                              : 2 * D_LIM_Q28;
+        /* the bracket's far end, d0 + dtau / F'_min, is not evaluated yet; a step beyond it goes onto
+         * it once (issue 12: rejecting it as outside the open bracket left bisection alone) */
+        const int32_t edge = (int32_t)q_clamp64(dir > 0 ? d0 + off : d0 - off, -D_LIM_Q28, D_LIM_Q28);
+        bool edge_open = true;
+        int32_t lo = d0, hi = edge;
+        if (lo > hi) { int32_t t = lo; lo = hi; hi = t; }
+        /* the first iteration is at D~_{k-1}, where x = x_{k-1} and F = -dtau is known already: its
+         * evaluation is skipped (issue 12 item 4); the bracket [lo, hi] holds it as an end, and F'
+         * and F'' there reuse the check's point */
+        int64_t f = -dtau0;
+        if (evaluated && d > lo && d < hi) {
+            /* the polynomial's point, evaluated and inside the bracket: an end of it, and the
+             * iterations go on from it (F' there from its point) */
+            f = tau - r_q16;
+            if (f > 0) { hi = d; } else { lo = d; }
         } else {
-            dn = lo + ((int64_t)hi - lo) / 2;
+            pt = pt0;
+            d = d0;
+            d_tau = d0;
+            tau = (int64_t)r_q16 - dtau0;
         }
-        if (edge_open && ((dir > 0 && dn >= edge) || (dir < 0 && dn <= edge))) {
-            dn = edge;                            /* onto the far end, evaluated next */
-        } else if (!(dn > lo && dn < hi)) {
-            dn = lo + ((int64_t)hi - lo) / 2;     /* left the bracket */
+        bool first = true;
+        while (it < JFW_VS_MAX_ITER) {
+            it++;
+            if (d == edge) {
+                edge_open = false;
+            }
+            if (!first) {
+                pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
+                tau = torque_q16(cfg, &pt);
+                d_tau = d;
+                f = tau - r_q16;
+                if (f > 0) { hi = d; } else if (f < 0) { lo = d; } else {
+                    break;
+                }
+                /* |F| of one torque LSB: D is within 1 / F' (~7 LSB of Q28 at Table II) of the root,
+                 * F's own staircase at Q16; the iterations beyond it only bisect that step (issue 12) */
+                if (q_abs64(f) <= VS_F_TOL_Q16) {
+                    break;
+                }
+            }
+            int64_t dn;
+            int64_t fp = slope_q16(cfg, &pt, g_q24);                          /* F', Nm/deg Q16 */
+            if (fp < 1) {
+                fp = 1;
+            }
+            if (q_abs64(f) < ((int64_t)1 << 33)) {
+                int64_t n = q_div_s64(q_lsh64(f, 28), fp);                   /* Newton step, Q28 */
+                dn = d - n;
+                if (q_abs64(n) < CHEB_N_MAX_Q28) {
+                    /* Chebyshev's third-order step D - n - F'' n^2 / (2 F'), n = F / F' (issue 12
+                     * item 4): the cubic's curvature left ~2 Newton steps per solve on Fig. 6, this
+                     * removes most of the second. n^2 < 2^20 Q28, times F'' (< 2^39 Q16) < 2^59,
+                     * Nm Q44, / F' Q16 -> Q28 */
+                    int64_t n2 = q_rshr64(n * n, 28);
+                    /* n2 = 0 (|n| < 2^13.5: a step after the first, mostly) makes c 0: F'' is not
+                     * evaluated (issue 12 item 4, fourth round) */
+                    int64_t c = n2 == 0 ? 0 : q_rshr64(n2 * curvature_q16(cfg, &pt, g_q24), 1);
+                    if (q_abs64(c) >= fp) {               /* else the quotient is 0: no division */
+                        dn -= q_div_s64(c, fp);
+                    }
+                }
+            } else {
+                dn = lo + ((int64_t)hi - lo) / 2;
+            }
+            if (edge_open && ((dir > 0 && dn >= edge) || (dir < 0 && dn <= edge))) {
+                dn = edge;                            /* onto the far end, evaluated next */
+            } else if (!(dn > lo && dn < hi)) {
+                dn = lo + ((int64_t)hi - lo) / 2;     /* left the bracket */
+            }
+            if (dn == d) {
+                break;
+            }
+            d = (int32_t)dn;                          /* in [lo, hi]: int32 */
+            first = false;
         }
-        if (dn == d) {
-            break;
-        }
-        d = (int32_t)dn;                          /* in [lo, hi]: int32 */
     }
     if (iterations) {
         *iterations = (uint8_t)it;         /* once, not per iteration (issue 12 item 4) */
