@@ -81,6 +81,18 @@ static vs_point_t vs_point(const jfw_config_t *cfg, int32_t d_q28, int64_t x_q28
     return pt;
 }
 
+/* the same for D and X known within +-2 deg: no clamps (issue 25: the polynomial's point, |D -
+ * D~_{k-1}| < 2^24 LSB, ~20 Cortex-M4 instructions of 64-bit compares per step) */
+static vs_point_t vs_point_in(const jfw_config_t *cfg, int32_t d_q28, int32_t x_q28)
+{
+    vs_point_t pt;
+    pt.d = d_q28;
+    pt.x = x_q28;
+    pt.k3d2 = k3d2_q14(cfg, d_q28);
+    pt.k3x2 = k3d2_q14(cfg, x_q28);
+    return pt;
+}
+
 /* w alpha(D) + (1-w) beta(X), Nm Q16; each term < 2^37 Q16, times its Q24 weight < 2^61, the
  * two (weights summing to 1) < 2^61 too: one rounding of the sum instead of one per term */
 static int64_t torque_q16(const jfw_config_t *cfg, const vs_point_t *pt)
@@ -165,6 +177,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     int it = 0;                            /* iterations begun: the count the caller is told */
     int32_t d = d0;
     int32_t d_tau = d0;                    /* the D that tau was evaluated at */
+    int64_t x_tau = x0;                    /* and its x of eq. (16), before the clamp to x_sat */
     bool solved = false, evaluated = false;
     /* issue 25: eq. (13) on its own Taylor polynomial. With g fixed within the step F is a cubic
      * in h = D - D~_{k-1}, so F(D~_{k-1} + h) = F0 + A1 h + A2 h^2 + A3 h^3 exactly, and divided by
@@ -233,8 +246,12 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                 if (ok) {
                     it++;
                     evaluated = true;
-                    d = d_lim((int64_t)d0 + h);
-                    pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
+                    /* |h| < 2^24: d0 + h within int32, clamped to +-2 deg as an int32; |x| <= x_sat
+                     * <= 1 deg and |g (D - D~_{k-1})| < 2^25 keep X within +-1.2 deg */
+                    const int32_t dh = (int32_t)(d0 + h);
+                    d = dh < -(int32_t)D_LIM_Q28 ? -(int32_t)D_LIM_Q28 : (dh > (int32_t)D_LIM_Q28 ? (int32_t)D_LIM_Q28 : dh);
+                    x_tau = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
+                    pt = vs_point_in(cfg, d, (int32_t)x_tau);
                     tau = torque_q16(cfg, &pt);
                     d_tau = d;
                     solved = q_abs64(tau - r_q16) <= VS_F_TOL_Q16;
@@ -271,6 +288,7 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
             pt = pt0;
             d = d0;
             d_tau = d0;
+            x_tau = x0;
             tau = (int64_t)r_q16 - dtau0;
         }
         bool first = true;
@@ -280,7 +298,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
                 edge_open = false;
             }
             if (!first) {
-                pt = vs_point(cfg, d, x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30));   /* < 2^32 */
+                x_tau = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);                /* < 2^32 */
+                pt = vs_point(cfg, d, x_tau);
                 tau = torque_q16(cfg, &pt);
                 d_tau = d;
                 f = tau - r_q16;
@@ -332,7 +351,8 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
     if (iterations) {
         *iterations = (uint8_t)it;         /* once, not per iteration (issue 12 item 4) */
     }
-    int64_t x1 = x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
+    /* x of eq. (16) at the accepted D: the last evaluation's unless the loop ran out */
+    const int64_t x1 = d_tau == d ? x_tau : x0 + q_rshr64(g_q30 * ((int64_t)d - d0), 30);
     *x_q28 = (int32_t)q_clamp64(x1, -(int64_t)cfg->x_sat_q28, (int64_t)cfg->x_sat_q28);
     *delta_q28 = d;
     if (kept) {
