@@ -333,6 +333,25 @@ def test_virtual_sensor_with_the_kept_torque_is_bit_identical(fw, seed, amp):
     assert amp < 1000 or clamped > 0
 
 
+@pytest.mark.parametrize("seed,amp", [(0, 300.0), (1, 50.0), (2, 5.0), (3, 400.0)])
+def test_virtual_sensor_accepts_only_a_point_within_one_torque_lsb(fw, seed, amp):
+    """The solve's stop, on which the block's budget rests (FIXED_POINT.md "The solve on its
+    polynomial", issue 25): a D~ is taken where eq. (13)'s own torque is within 1 LSB of r, whether
+    the polynomial in the step proposed it or the bracketed solve found it. Within the saturation
+    (|r| <= 400 Nm at Table II the Q28 grid of D is finer than the torque LSB), at every step that
+    solved and whose x was not clamped to x_sat (there the kept torque is at the clamped x)."""
+    ffi, lib, cfg, qp = fw
+    tau_q = np.round(torque_history(seed, 3000, amp) * 2**16).astype(int)
+    x, d, it, kept = ffi.new("int32_t *"), ffi.new("int32_t *"), ffi.new("uint8_t *"), ffi.new("jfw_vs_kept_t *")
+    solved = 0
+    for q in tau_q:
+        lib.jfw_vs_update_iter(cfg, x, d, int(q), it, kept)
+        if it[0] > 0 and abs(x[0]) != cfg.x_sat_q28:
+            solved += 1
+            assert abs(kept.tau_q16 - int(q)) <= 1, (int(q), kept.tau_q16, it[0])
+    assert solved > 1000
+
+
 # --- step 5: control law + saturation -----------------------------------------------------------------
 
 LAW_MAX_LSB = 1.0        # Q16: the sum is rounded once; D~ -> rad in Q24 adds Kp 3e-8 Nm
