@@ -195,11 +195,15 @@ int32_t jfw_vs_update_iter(const jfw_config_t *cfg, int32_t *x_q28, int32_t *del
         const uint32_t rcp = q_recip_u32((uint32_t)fp0 << s);
         /* n0 = F0 / A1 (Q28 deg): F0 R 2^(s - 35), F0 = -dtau < 2^31, R < 2^32 */
         const int64_t n0 = -q_rshr64((int64_t)dtau0 * rcp, 35u - s);
-        /* c2 = F'' / (2 A1): F'' in Q12 (< 2^31 checked), times R 2^(s - 32) */
-        const int64_t fpp_q12 = q_rshr64(curvature_q16(cfg, &pt0, g_q24), 4);
+        /* c2 = F'' / (2 A1) = A2 / A1, A2 = 3 k3 (w D~ + (1-w) g^2 x): the weighted point in Q28
+         * (|w D~| <= 2^29, (1-w) g^2 < 2^26 in Q24, times |x| <= 2^28), 3 k3 < 2^30.6 in Q12, A2 in
+         * Q11 (< 2^31 checked) times R 2^(s - 32) */
+        const uint64_t g2 = ((uint64_t)g_q30 * (uint64_t)g_q30) >> 30;          /* < 2^32 */
+        const int64_t vg2_q24 = (int64_t)(((uint64_t)(uint32_t)cfg->one_minus_w_q24 * g2) >> 30);
+        const int64_t s2_q28 = q_rshr64((int64_t)cfg->w_q24 * d0 + vg2_q24 * x0, 24);   /* < 2^30 */
+        const int64_t fpp_q12 = q_rshr64(3 * (int64_t)cfg->k3_q12 * s2_q28, 27);        /* 2 A2 */
         /* c3 = A3 / A1, A3 = k3 (w + (1-w) g^3): g^3 < 8 (Q30 < 2^33), w + (1-w) g^3 < 2^27 in
          * Q24, A3 < 2^20 Nm/deg^3 = 2^30 in Q10, times R 2^(s - 29) */
-        const uint64_t g2 = ((uint64_t)g_q30 * (uint64_t)g_q30) >> 30;          /* < 2^32 */
         const uint64_t g3 = (g2 * (uint64_t)g_q30) >> 30;                        /* < 2^33 */
         const int64_t wg3_q24 = cfg->w_q24 + (int64_t)(((uint64_t)(uint32_t)cfg->one_minus_w_q24 * g3) >> 30);
         const int64_t a3_q10 = q_rshr64(cfg->k3_q12 * wg3_q24, 26);
