@@ -24,6 +24,7 @@ import can
 import pytest
 
 from host.canbus import wire
+from host.canbus.auth import AuthenticatedBus, HostAuth, Keyring
 from host.canbus.wire import DriverState, NmtCommand
 from host.control.params import PARAM_TABLE, block_crc32, load_joint_params
 from host.drive import (DriveError, DriveFaulted, JointSetpoint, DriveNetwork, DriveRefused, DriveTimeout, NoDrive,
@@ -353,3 +354,45 @@ def test_a_refusal_names_its_own_emcy_never_an_older_one(robot):
 def test_a_value_the_drive_cannot_hold_exactly_is_refused(value, match):
     with pytest.raises(ParameterError, match=match):
         P.to_micro(P.spec("kp_nm_per_rad"), value)
+
+
+# --- an authenticated robot (issue 23): the tool with the robot's keyring, and without ---------------
+
+def test_with_the_robots_keyring_the_tool_reads_writes_and_starts_an_authenticated_drive(channel):
+    keys = Keyring.generate([1, 2])
+    sim = SimDrives(_bus(channel), (1, 2), params=PARAMS, grouped=True, keys=keys)
+    net = DriveNetwork(AuthenticatedBus(_bus(channel), HostAuth(keys)), own_bus=True)
+    try:
+        d = net.drive(1)                                       # at once: the send waits for a HEARTBEAT
+        assert d.write("kp_nm_per_rad", 321.5).micro == 321_500_000
+        assert d.read("kp_nm_per_rad").text() == "321.5"
+        assert d.nmt(NmtCommand.START).state == DriverState.OPERATIONAL
+        assert d.nmt(NmtCommand.STOP).state == DriverState.PRE_OPERATIONAL
+        assert [s.drivers[n].node.auth_fails for s in (sim,) for n in (1, 2)] == [0, 0]
+    finally:
+        net.close()
+        sim.close()
+
+
+def test_without_the_keyring_the_tool_is_not_answered_and_the_drive_counts_it(channel):
+    keys = Keyring.generate([1])
+    sim = SimDrives(_bus(channel), (1,), params=PARAMS, grouped=True, keys=keys)
+    stranger = DriveNetwork(_bus(channel), own_bus=True)
+    other = DriveNetwork(AuthenticatedBus(_bus(channel), HostAuth(Keyring.generate([1]))), own_bus=True)
+    try:
+        with pytest.raises(DriveTimeout, match="no PARAM_RESPONSE"):
+            stranger.drive(1).write("kp_nm_per_rad", 1.0)
+        with sim.lock:
+            node = sim.drivers[1].node
+            assert node.state == DriverState.PRE_OPERATIONAL and node.auth_fails == 1     # counted, dropped
+            assert node.params.kp_nm_per_rad == to_micro(PARAMS[0].kp_nm_per_rad, "kp_nm_per_rad")
+        # a keyring of another robot: the drive's HEARTBEAT does not verify, it is never seen (the
+        # message says why), and nothing is sent
+        with pytest.raises(NoDrive, match="HEARTBEATs failed authentication"):
+            other.drive(1).nmt(NmtCommand.START)
+        with sim.lock:
+            assert sim.drivers[1].node.auth_fails == 1 and sim.drivers[1].node.state == DriverState.PRE_OPERATIONAL
+    finally:
+        stranger.close()
+        other.close()
+        sim.close()

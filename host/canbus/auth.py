@@ -206,19 +206,40 @@ class HostAuth:
     # --- what this host receives ----------------------------------------------------------------
     def incoming(self, can_id: int, data: bytes) -> bool:
         """Whether a received frame may be used: HEARTBEAT, EMCY, TORQUE_SLIM checked (a frame of the
-        wrong length is left to the decoder, which refuses it); False: dropped, counted."""
-        if can_id == NMT_ID or can_id > 0x7FF:
+        wrong length is left to the decoder, which refuses it); False: dropped, counted. Another
+        host's requests it hears (NMT, PARAM_REQUEST) are taken in when their MAC holds: its next
+        request count goes above theirs, and a START's run id becomes this host's run (the master
+        streams the cycles of a run another tool of the robot's keyring started)."""
+        if can_id > 0x7FF:
+            return True
+        if can_id == NMT_ID:
+            self._heard_request(wire.Nmt, data[1] if len(data) > 1 else 0, can_id, bytes(data))
             return True
         try:
             t, node = wire.split_id(can_id)
         except WireError:
             return True                         # not a flexjoint frame: the decoder refuses it
+        if t is wire.ParamRequest:
+            self._heard_request(t, node, can_id, bytes(data))
+            return True
         if t not in (wire.Heartbeat, wire.Emcy, wire.TorqueSlim) or len(data) != wire.layout(t.DBC_NAME).length:
             return True
         ok = self._check(t, node, can_id, bytes(data))
         if not ok:
             self.rejected[can_id] += 1
         return ok
+
+    def _heard_request(self, t: type, node: int, can_id: int, data: bytes) -> None:
+        d = self._drives.get(node)
+        if d is None or d.session_key is None or len(data) != wire.layout(t.DBC_NAME).length:
+            return
+        at = self._fresh_nmt if t is wire.Nmt else self._fresh_param
+        fresh = _le32(data, at)
+        if fresh < d.next_req or not check(d.session_key, can_id, data, fresh, False):
+            return                                   # one this host sent or knows of, or not genuine
+        d.next_req = (fresh + 1) & _U32
+        if t is wire.Nmt and data[0] == int(wire.NmtCommand.START):
+            self.new_run(_le32(data, self._run_nmt))
 
     def _check(self, t: type, node: int, can_id: int, data: bytes) -> bool:
         d = self._drives.get(node)

@@ -30,6 +30,7 @@ from typing import Callable, Iterable, Mapping
 
 import can
 
+from host.canbus.errors import AuthError
 from host.canbus import dbc, wire
 from host.canbus.wire import (DriverState, Emcy, Heartbeat, Mode, NmtCommand, ParamOp, ParamRequest, ParamResponse,
                               ParamStatus)
@@ -237,10 +238,30 @@ class DriveNetwork:
 
     def send(self, msg: wire.WireMessage, node: int | None = None) -> None:
         f = wire.encode(msg, node)
+        target = node if node is not None else getattr(msg, "nmt_node", None)
         try:
-            self.send_raw(f.can_id, f.data, f.is_fd)
+            try:
+                self.send_raw(f.can_id, f.data, f.is_fd)
+            except AuthError:
+                # an authenticated bus (host/canbus/auth.py) seals a request with the session of
+                # the drive's last HEARTBEAT: a command right after the network opened waits for one
+                if not target:
+                    raise
+                self._wait(lambda: self.info(target) is not None, 1.0, lambda: DriveError(
+                    target, "no authenticated HEARTBEAT within 1 s: the drive's session is not known"))
+                self.send_raw(f.can_id, f.data, f.is_fd)
         except can.CanError as e:
-            raise DriveError(node, f"sending {msg.DBC_NAME} failed: {e}") from e
+            raise DriveError(target, f"sending {msg.DBC_NAME} failed: {e}") from e
+        except AuthError as e:
+            raise DriveError(target, f"cannot authenticate {msg.DBC_NAME}: {e}") from e
+
+    def auth_note(self, node: int) -> str:
+        """On an authenticated bus (host/canbus/auth.py's AuthenticatedBus): how many of the
+        node's HEARTBEATs failed their MAC, "" when none did or the bus is not authenticated."""
+        auth = getattr(self.bus, "auth", None)
+        n = 0 if auth is None else auth.rejected.get(wire.can_id(wire.Heartbeat, node), 0)
+        return (f"; {n} of its HEARTBEATs failed authentication (the keyring of another robot, or not this "
+                f"drive's key?)") if n else ""
 
     def nodes_seen(self) -> list[int]:
         with self._cv:
@@ -354,7 +375,8 @@ class Drive:
             return b is not None and b.heartbeat is not None and (not fresh or b.hb_time >= t0)
 
         self.net._wait(seen, timeout_s, lambda: NoDrive(
-            self.node, f"no HEARTBEAT within {timeout_s:g} s: no drive with this id on the bus, or it is silent"))
+            self.node, f"no HEARTBEAT within {timeout_s:g} s: no drive with this id on the bus, or it is silent"
+                       + self.net.auth_note(self.node)))
         info = self.net.info(self.node)
         assert info is not None
         return info

@@ -25,6 +25,8 @@ from pathlib import Path
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
+from host.canbus.auth import AuthenticatedBus, HostAuth, Keyring
+from host.canbus.errors import AuthError
 from host.canbus import canlog, wire
 from host.canbus.wire import DriverState, NmtCommand
 from host.drive import params as P
@@ -78,6 +80,10 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
                    help="the interface's channel (default: $FLEXJOINT_CHANNEL, or vcan0; udp_multicast: its group, "
                         "python-can's default group, or GROUP:PORT)")
     p.add_argument("--no-fd", dest="fd", action="store_false", help="classic CAN only")
+    p.add_argument("--keys", default=os.environ.get("FLEXJOINT_KEYS"), metavar="KEYRING",
+                   help="an authenticated robot (firmware/dbc/README.md \"Authentication\"): the robot's keyring "
+                        "(a TOML file: cycle_key and [drive_keys]); what is sent is sealed, what is received checked "
+                        "(default: $FLEXJOINT_KEYS, or none: drives run --no-auth)")
 
 
 def _channel(args) -> str:
@@ -88,8 +94,20 @@ def _channel(args) -> str:
     return "vcan0"
 
 
+def tool_bus(args) -> can.BusABC:
+    """The tool's bus, sealed and checked with the keyring of --keys when given."""
+    bus = open_bus(args.interface, _channel(args), args.fd)
+    if getattr(args, "keys", None):
+        try:
+            return AuthenticatedBus(bus, HostAuth(Keyring.load(args.keys)))
+        except AuthError as e:
+            bus.shutdown()
+            raise BusOpenError(str(e)) from None
+    return bus
+
+
 def _network(args) -> DriveNetwork:
-    return DriveNetwork(open_bus(args.interface, _channel(args), args.fd), own_bus=True)
+    return DriveNetwork(tool_bus(args), own_bus=True)
 
 
 def cmd_scan(args) -> int:
@@ -195,7 +213,7 @@ def cmd_monitor(args) -> int:
     listens to the drives' status frames only (10 Hz each): a monitor beside a running robot costs
     its host nothing measurable (README); --all receives and counts every frame (the 1 kHz ones too)."""
     listen = None if args.all else STATUS_TYPES
-    with DriveNetwork(open_bus(args.interface, _channel(args), args.fd), own_bus=True, listen=listen) as net:
+    with DriveNetwork(tool_bus(args), own_bus=True, listen=listen) as net:
         types = STATUS_TYPES if listen is not None else STATUS_TYPES + CYCLIC_TYPES
         s = net.stream(types=tuple(t for t in types if t is not wire.ParamResponse), maxlen=200_000)
         t_end = None if args.seconds is None else time.monotonic() + args.seconds

@@ -17,6 +17,7 @@ from typing import Callable, Sequence
 import can
 
 from host.control.params import JointControlParams
+from host.canbus.auth import Keyring
 from host.hil.virtual import VirtualDriver
 
 POLL_PERIOD_S = 0.001
@@ -28,10 +29,12 @@ class SimDrives:
     `boards`: node -> a board (host/hil/io_link.py's MemoryIoLink.board(node)) or None."""
 
     def __init__(self, bus: can.BusABC, nodes: Sequence[int], params: Sequence[JointControlParams] | None = None,
-                 limits=None, grouped: bool = True, boards: Callable[[int], object] | None = None) -> None:
+                 limits=None, grouped: bool = True, boards: Callable[[int], object] | None = None,
+                 keys: Keyring | None = None) -> None:
         self.bus = bus
+        # keys: the drives authenticate the bus with their keys of this keyring (issue 23)
         self.drivers = {n: VirtualDriver(n, None if params is None else params[i], limits=limits, grouped=grouped,
-                                         board=None if boards is None else boards(n))
+                                         board=None if boards is None else boards(n), keys=keys)
                         for i, n in enumerate(nodes)}
         self.lock = threading.Lock()       # held while a node runs: a caller may look at one between calls
         self.sent = 0
