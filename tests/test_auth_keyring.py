@@ -33,7 +33,15 @@ def test_two_generated_keyrings_share_no_key():
 def test_a_bad_keyring_is_refused_naming_the_problem(tmp_path, text, needle):
     p = tmp_path / "k.toml"
     p.write_text(text)
+    p.chmod(0o600)
     with pytest.raises(AuthError, match=needle):
+        Keyring.load(p)
+
+
+def test_a_keyring_others_can_read_is_refused(tmp_path):
+    p = Keyring.generate([1]).write(tmp_path / "k.toml")
+    p.chmod(0o644)
+    with pytest.raises(AuthError, match=r"readable by others \(mode 644\): chmod 600 it"):
         Keyring.load(p)
 
 

@@ -631,6 +631,12 @@ def test_a_bad_key_file_stops_the_driver_with_one_line_before_it_touches_the_bus
 def test_the_hosts_keyring_writes_a_key_file_the_driver_takes(fw, tmp_path):
     kf = Keyring.generate([1]).write_drive_file(1, tmp_path / "node1.keys")
     assert kf.stat().st_mode & 0o777 == 0o600
-    r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--grouped", "--keys", str(kf)],
-                       capture_output=True, text=True)
-    assert r.returncode == 1 and "cannot open nonexistent0" in r.stderr      # past the keys, at the bus
+    sessions = []
+    for _ in range(3):
+        r = subprocess.run([str(fw), "--iface", "nonexistent0", "--node", "1", "--grouped", "--keys", str(kf)],
+                           capture_output=True, text=True)
+        assert r.returncode == 1 and "cannot open nonexistent0" in r.stderr      # past the keys, at the bus
+        sessions.append(int((tmp_path / "node1.keys.session").read_text()))
+    # the next session base beside the key file: up by 65,536 at every start (a host takes only a
+    # session above the one it follows)
+    assert sessions[1] - sessions[0] == sessions[2] - sessions[1] == 65536

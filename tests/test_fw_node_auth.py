@@ -211,7 +211,7 @@ def test_the_host_refuses_a_forged_replayed_or_stale_status_frame_of_a_drive():
     first, hb = frames(boot, "HEARTBEAT")                            # BOOT, then PRE_OPERATIONAL
     hb_id = wire.can_id(wire.Heartbeat, NODE)
     assert not host.incoming(hb_id, first.data)                      # the older one again: a replay
-    assert host.incoming(hb_id, hb.data)                             # the last one again: a copy, nothing new
+    assert not host.incoming(hb_id, hb.data)                         # the last one again: a replay too
     fake = frame_data("HEARTBEAT", NODE, e2e_counter=5, hb_state=int(DriverState.FAULT), hb_error_code=310,
                       secoc_session=hb.sig["secoc_session"], secoc_fresh=hb.sig["secoc_fresh"] + 1)
     assert not host.incoming(*fake)                                  # a FAULT 310 with the public CRC: forged
@@ -219,7 +219,7 @@ def test_the_host_refuses_a_forged_replayed_or_stale_status_frame_of_a_drive():
     assert not host.incoming(em_id, em)
     tq_id, tq = frame_data("TORQUE_SLIM", NODE, e2e_counter=1, tau_cmd_nm=2**16 * 100)
     assert not host.incoming(tq_id, tq)
-    assert host.rejected[hb_id] == 2 and host.rejected[em_id] == 1 and host.rejected[tq_id] == 1
+    assert host.rejected[hb_id] == 3 and host.rejected[em_id] == 1 and host.rejected[tq_id] == 1
     later = node.process(node.t + 100_000)                           # the next genuine heartbeat: taken
     assert [s.authentic for s in frames(later, "HEARTBEAT")] == [True]
 
@@ -257,3 +257,72 @@ def test_keys_with_layout_1_are_refused_at_init():
     assert lib.jfw_node_init(n, cfg) == 204                          # JFW_E_INPUT_RANGE
     cfg.grouped = 1
     assert lib.jfw_node_init(n, cfg) == 0
+
+
+# --- after the review: what an attacker could still try ----------------------------------------------
+
+def test_the_host_refuses_a_replayed_torque_answer_of_the_same_run():
+    node = authed().started()
+    answers = []
+    for k in range(40):
+        answers += frames(cycle(node, k), "TORQUE_SLIM")
+    assert all(a.authentic for a in answers)
+    tq_id = wire.can_id(wire.TorqueSlim, NODE)
+    for old in (answers[5], answers[9], answers[-1]):               # the same E2E counter as a later one, too
+        assert not node.host.incoming(tq_id, old.data)
+    assert [a.authentic for a in frames(cycle(node, 40), "TORQUE_SLIM")] == [True]
+
+
+def test_a_heartbeat_of_a_lower_session_never_takes_the_host_off_the_drives_session():
+    """A drive's sessions only go up (the Linux port keeps them in a file): a HEARTBEAT recorded at
+    an earlier power-up (a lower session) is a replay, however genuine its MAC; the host goes on
+    with the drive it follows and can still command it."""
+    earlier = Node(NODE, grouped=True, keys=KEYS, session_seed=1000)
+    recorded = frames(earlier.boot(), "HEARTBEAT")[-1]
+    node = authed(session_seed=5000)
+    node.boot()
+    hb_id = wire.can_id(wire.Heartbeat, NODE)
+    assert not node.host.incoming(hb_id, recorded.data)
+    assert node.host.session(NODE) == 5000
+    node.param(ParamOp.READ, IDX_KP)
+    assert node.n.auth_fails == 0 and node.host.rejected[hb_id] == 1
+    # and a genuine reboot of a higher session is followed
+    node.nmt(NmtCommand.RESET_NODE)
+    assert [s.authentic for s in frames(node.boot(), "HEARTBEAT")] == [True, True] and node.host.session(NODE) == 5001
+
+
+def test_a_start_of_the_run_a_drive_is_in_keeps_the_runs_freshness():
+    """A START with the run id the drive runs under (a host that did not make a new run) does not
+    make the run's recorded cycles fresh again; this host makes a new run for a second START."""
+    node = authed().started()
+    g, _ = wire.group_slot(NODE)
+    recorded = [cycle_data(node, k) for k in range(3)]
+    for c in recorded:
+        node.rx_bytes(*c)
+    run_id = node.host.run_id
+    node.nmt(NmtCommand.STOP)
+    node.host._started.clear()                                       # a host that did not make a new run
+    node.nmt(NmtCommand.START)
+    assert node.host.run_id == run_id and node.state == DriverState.OPERATIONAL
+    for c in recorded:
+        assert torque(node.rx_bytes(*c)) == []
+    assert node.n.auth_fails == 3
+    node.nmt(NmtCommand.STOP)
+    node.nmt(NmtCommand.START)                                       # this host: a second START, a new run
+    assert node.host.run_id != run_id
+
+
+def test_a_param_request_of_another_length_is_a_failed_frame_not_a_bad_request_answer():
+    node = authed()
+    node.boot()
+    sent = node.rx("PARAM_REQUEST", NODE, raw_frame=True, length=12, param_op=int(ParamOp.READ), param_index=0,
+                   param_seq=42)
+    assert only(sent, "PARAM_RESPONSE") == [] and node.n.auth_fails == 1
+
+
+def test_heartbeat_and_emcy_count_their_freshness_apart():
+    node = authed()
+    boot = node.boot()
+    (hb,) = [s for s in frames(boot, "HEARTBEAT")][-1:]
+    em = frames(node.rx_bytes(*forged("PARAM_REQUEST", NODE, param_op=1, param_index=0, secoc_fresh=1)), "EMCY")
+    assert em and em[0].authentic and em[0].sig["secoc_fresh"] == 1 and hb.sig["secoc_fresh"] == 2

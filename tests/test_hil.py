@@ -76,8 +76,9 @@ def test_the_control_bus_carries_only_what_a_robots_bus_carries(lockstep):
 def test_make_hils_bus_is_authenticated_and_every_mac_in_its_log_verifies(lockstep):
     """Issue 23: the run's drives got key files (mode 600) and ran with them; from the CAN log and
     the key files alone, every CYCLE verifies under the key of its run (the cycle key and the run
-    id of the START before it), every HEARTBEAT and EMCY under its drive's session key, every
-    TORQUE_SLIM under the run key with its step's k; nothing was refused on either side."""
+    id of the START before it), every HEARTBEAT and EMCY under its drive's session key with its
+    freshness above the last of its kind, every TORQUE_SLIM under the run key with its step's k;
+    nothing was refused on either side."""
     out, m = lockstep
     assert m["authenticated"] is True and m["auth_rejected_by_host"] == {}
     for n in (1, 2):
@@ -88,6 +89,8 @@ def test_make_hils_bus_is_authenticated_and_every_mac_in_its_log_verifies(lockst
                     if ln and not ln.startswith("#")) for n in (1, 2)}
     cycle_key = bytes.fromhex(keys[1]["cycle_key"])
     run_key, k_last, seen = None, None, {"CYCLE": 0, "TORQUE_SLIM": 0, "HEARTBEAT": 0, "NMT": 0}
+    session: dict[int, int] = {}
+    last_fresh: dict[tuple, int] = {}
     for _, cid, d, _ in canlog.read_log(out / "can.log"):
         t, node = wire.split_id(cid) if cid else (wire.Nmt, None)
         if t is wire.Nmt:
@@ -103,11 +106,16 @@ def test_make_hils_bus_is_authenticated_and_every_mac_in_its_log_verifies(lockst
         elif t is wire.TorqueSlim:
             assert secoc.check(run_key, cid, d, k_last, e2e=True)
             seen["TORQUE_SLIM"] += 1
-        elif t is wire.Heartbeat:
-            hb = wire.decode(cid, d)[1]
-            key = secoc.Key(secoc.derive(bytes.fromhex(keys[node]["drive_key"]), secoc.LABEL_SESSION, hb.secoc_session))
-            assert secoc.check(key, cid, d, hb.secoc_fresh, e2e=True)
-            seen["HEARTBEAT"] += 1
+        elif t in (wire.Heartbeat, wire.Emcy):
+            m = wire.decode(cid, d)[1]
+            if t is wire.Heartbeat:
+                session[node] = m.secoc_session
+            key = secoc.Key(secoc.derive(bytes.fromhex(keys[node]["drive_key"]), secoc.LABEL_SESSION, session[node]))
+            assert secoc.check(key, cid, d, m.secoc_fresh, e2e=True)
+            # a count per message and session, each frame above the last
+            assert m.secoc_fresh > last_fresh.get((t, node, session[node]), 0)
+            last_fresh[(t, node, session[node])] = m.secoc_fresh
+            seen[t.DBC_NAME] = seen.get(t.DBC_NAME, 0) + 1
     assert seen["CYCLE"] == 2 * 5001 and seen["TORQUE_SLIM"] == 4 * 5001 and seen["HEARTBEAT"] > 10, seen
 
 

@@ -84,7 +84,8 @@ def test_an_attacker_on_the_bus_during_the_run_changes_nothing_and_each_attack_i
     # (rx_reject_count is no measure here: a MemoryBus gives a drive every frame, the others' answers too)
     assert [d.node.e2e_errors for d in drivers] == [0, 0]
     assert sum(d.node.auth_fails for d in drivers) == sent["drive"] > 0
+    # the forged ones, and not one genuine HEARTBEAT
     assert sum(n for cid, n in session.auth.rejected.items()
-               if wire.split_id(cid)[0] is wire.Heartbeat) >= sent["host"] > 0
+               if wire.split_id(cid)[0] is wire.Heartbeat) == sent["host"] > 0
     # the drives reported it, at most once a second each (EMCY 206), and the run went on
     assert {e["code"] for e in run.plant["emcy"]} == {206}

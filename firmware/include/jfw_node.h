@@ -312,9 +312,10 @@ typedef struct {
     uint8_t run_keyed;           /* k_run holds a START's key: CYCLE is verified (OPERATIONAL, FAULT) */
     uint8_t run_fresh_any;       /* a CYCLE verified in this run (run_fresh_last is valid) */
     uint32_t run_fresh_last;     /* the last verified CYCLE's cycle_index */
+    uint32_t run_id;             /* the START's run id k_run is of */
     uint32_t session, session_next;
     uint32_t req_fresh_last;     /* the last accepted NMT / PARAM_REQUEST freshness of the session */
-    uint32_t tx_fresh;           /* the last HEARTBEAT / EMCY freshness sent */
+    uint32_t tx_fresh_hb, tx_fresh_emcy;   /* the last HEARTBEAT / EMCY freshness sent (a count each) */
     uint16_t auth_fails;         /* since START, saturating (TELEMETRY_STEP auth_fail_count) */
     uint8_t auth_emcy_sent;      /* an EMCY JFW_E_AUTH was sent at auth_emcy_us */
     int64_t auth_emcy_us;

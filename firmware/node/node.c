@@ -135,7 +135,7 @@ void node_send_heartbeat(jfw_node_t *node)
                                    .hb_uptime_s = uptime_s(node),
                                    .secoc_session = node->session,
                                    .secoc_req_fresh = node->req_fresh_last,
-                                   .secoc_fresh = node_auth_next_fresh(node)};
+                                   .secoc_fresh = node_auth_next_fresh(node, false)};
     uint8_t b[FJ_CAN_HEARTBEAT_LENGTH];
     int n = fj_can_heartbeat_pack(b, &m, sizeof b);
     if (n > 0) {
@@ -244,7 +244,7 @@ void node_send_emcy(jfw_node_t *node, int32_t code, uint32_t detail)
     node->emcy_count++;
     struct fj_can_emcy_t m = {.e2e_counter = node->ctr_emcy, .emcy_error_code = (uint16_t)code,
                               .emcy_state = (uint8_t)jfw_node_state(node), .emcy_detail = detail,
-                              .emcy_count = node->emcy_count, .secoc_fresh = node_auth_next_fresh(node)};
+                              .emcy_count = node->emcy_count, .secoc_fresh = node_auth_next_fresh(node, true)};
     uint8_t b[FJ_CAN_EMCY_LENGTH];
     int n = fj_can_emcy_pack(b, &m, sizeof b);
     if (n > 0) {

@@ -43,8 +43,9 @@ static bool request_ok(jfw_node_t *node, const jfw_frame_t *f, unsigned fresh_by
 {
     const uint32_t fresh = le32(f->data + fresh_byte);
     const size_t n = (size_t)f->len - JFW_SECOC_MAC_BYTES;
-    if (!jfw_secoc_verify(&node->k_session, (uint16_t)f->can_id, f->data, n, fresh, f->data + n) ||
-        fresh <= node->req_fresh_last) {
+    /* the freshness first: it is public, and a replayed frame costs no MAC */
+    if (fresh <= node->req_fresh_last ||
+        !jfw_secoc_verify(&node->k_session, (uint16_t)f->can_id, f->data, n, fresh, f->data + n)) {
         return failed(node, f->can_id);
     }
     node->req_fresh_last = fresh;
@@ -67,8 +68,14 @@ bool node_auth_nmt(jfw_node_t *node, const jfw_frame_t *f)
 
 bool node_auth_param(jfw_node_t *node, const jfw_frame_t *f)
 {
-    if (!node_auth_on(node) || !f->fd || f->len != FJ_CAN_PARAM_REQUEST_LENGTH) {
+    if (!node_auth_on(node)) {
         return true;
+    }
+    /* one of another length is no request either: without keys the service answers it
+     * BAD_REQUEST with its op and seq, which would let anyone answer a host's pending request
+     * through the genuine drive */
+    if (!f->fd || f->len != FJ_CAN_PARAM_REQUEST_LENGTH) {
+        return failed(node, f->can_id);
     }
     return request_ok(node, f, PARAM_FRESH_BYTE);
 }
@@ -84,8 +91,8 @@ bool node_auth_cycle(jfw_node_t *node, const jfw_frame_t *f)
     const size_t n = (size_t)f->len - JFW_SECOC_MAC_BYTES;
     /* byte 0, the E2E CRC, is computed over the MAC and so is not under it; a verified CYCLE at or
      * below the last one is a replay (the master sends each cycle once) */
-    if (!jfw_secoc_verify(&node->k_run, (uint16_t)f->can_id, f->data + 1, n - 1u, k, f->data + n) ||
-        (node->run_fresh_any && k <= node->run_fresh_last)) {
+    if ((node->run_fresh_any && k <= node->run_fresh_last) ||
+        !jfw_secoc_verify(&node->k_run, (uint16_t)f->can_id, f->data + 1, n - 1u, k, f->data + n)) {
         return failed(node, f->can_id);
     }
     node->run_fresh_any = 1u;

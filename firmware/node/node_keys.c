@@ -35,8 +35,10 @@ void node_auth_boot(jfw_node_t *node)
     node->session = node->session_next++;
     jfw_secoc_derive(&node->k_session, &node->k_drive, LABEL_SESSION, node->session);
     node->req_fresh_last = 0u;
-    node->tx_fresh = 0u;
+    node->tx_fresh_hb = 0u;
+    node->tx_fresh_emcy = 0u;
     node->run_keyed = 0u;
+    node->auth_emcy_sent = 0u;   /* the port's clock may start again at a boot */
 }
 
 void node_auth_run(jfw_node_t *node, uint32_t run_id)
@@ -44,14 +46,26 @@ void node_auth_run(jfw_node_t *node, uint32_t run_id)
     if (!node_auth_on(node)) {
         return;
     }
+    /* a START of the run it is in keeps the run's freshness: with it reset, the run's recorded
+     * cycles would be fresh again */
+    if (node->run_keyed && run_id == node->run_id) {
+        return;
+    }
     jfw_secoc_derive(&node->k_run, &node->k_cycle, LABEL_RUN, run_id);
+    node->run_id = run_id;
     node->run_keyed = 1u;
     node->run_fresh_any = 0u;
 }
 
-uint32_t node_auth_next_fresh(jfw_node_t *node)
+uint32_t node_auth_next_fresh(jfw_node_t *node, bool emcy)
 {
-    return node_auth_on(node) ? ++node->tx_fresh : 0u;
+    /* one count per message: a controller with several transmit buffers sends the lower id first
+     * (EMCY 0x100+N before a HEARTBEAT 0x700+N queued before it), and one count shared would make
+     * the receiver take the later one as a replay */
+    if (!node_auth_on(node)) {
+        return 0u;
+    }
+    return emcy ? ++node->tx_fresh_emcy : ++node->tx_fresh_hb;
 }
 
 void node_seal(jfw_node_t *node, uint32_t id, uint8_t *b, int n, bool run_key, uint32_t fresh)

@@ -44,7 +44,7 @@ void node_auth_init(jfw_node_t *node);          /* jfw_node_init: the keys expan
 void node_auth_boot(jfw_node_t *node);          /* jfw_node_boot: the next session and its key */
 void node_auth_run(jfw_node_t *node, uint32_t run_id);   /* an authenticated START: the run key */
 void node_auth_start(jfw_node_t *node);         /* START accepted: auth_fails counts from 0 */
-uint32_t node_auth_next_fresh(jfw_node_t *node);   /* HEARTBEAT / EMCY's secoc_fresh (0 without keys) */
+uint32_t node_auth_next_fresh(jfw_node_t *node, bool emcy);   /* HEARTBEAT's / EMCY's secoc_fresh (0 without keys) */
 /* Whether a received NMT / PARAM_REQUEST / CYCLE goes on to its service; false: it failed its
  * authentication, was counted (and maybe reported) and is dropped. */
 bool node_auth_nmt(jfw_node_t *node, const jfw_frame_t *f);

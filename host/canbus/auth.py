@@ -11,15 +11,18 @@ node_auth.c, node_keys.c) checks and seals them.
     NMT, PARAM_REQUEST to drive N   the session key of N (from its HEARTBEAT's secoc_session and
                                     N's key), secoc_fresh = the next request count (above the
                                     HEARTBEAT's secoc_req_fresh and every one this host sent)
-    NMT START                       also nmt_run_id = this run's id (HostAuth.run_id)
+    NMT START                       also nmt_run_id = this run's id (HostAuth.run_id; a second
+                                    START to a drive is a new run)
     CYCLE                           the run key (the robot's cycle key and run_id), freshness its
                                     cycle_index
-    HEARTBEAT, EMCY from N          N's session key, secoc_fresh above the last one taken from N;
-                                    a HEARTBEAT of a session not seen before is a new session
-                                    (a reboot) if its MAC holds; one of an earlier session is a replay
+    HEARTBEAT, EMCY from N          N's session key, secoc_fresh above the last one taken from N
+                                    (a count per message); a HEARTBEAT of a higher session is a
+                                    boot if its MAC holds, one of a lower session a replay (a
+                                    drive's sessions only go up)
     TORQUE_SLIM from N              the run key, freshness the cycle index of the last CYCLE the
                                     drive verified (lockstep: the step's k; paced: one the master
-                                    sent before), taken with the frame's secoc_fresh_lo
+                                    sent before), taken with the frame's secoc_fresh_lo, only ahead
+                                    of N's last one in the run
 
 What fails is dropped and counted (`HostAuth.rejected`, per CAN id); it never raises on receive.
 What this host cannot seal (a request to a drive whose session it has not seen, a broadcast NMT, a
@@ -29,9 +32,12 @@ from __future__ import annotations
 
 import os
 import secrets
+import stat
+import threading
+import time
 import tomllib
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping
 
@@ -90,6 +96,12 @@ class Keyring:
         digits each). AuthError naming the problem."""
         p = Path(path)
         try:
+            mode = p.stat().st_mode
+        except FileNotFoundError as e:
+            raise AuthError(f"keyring {p}: no such file") from e
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise AuthError(f"keyring {p}: readable by others (mode {mode & 0o777:03o}): chmod 600 it")
+        try:
             doc = tomllib.loads(p.read_text())
             drives = {int(n): bytes.fromhex(v) for n, v in doc.get("drive_keys", {}).items()}
             return cls(bytes.fromhex(doc["cycle_key"]), drives)
@@ -129,18 +141,23 @@ class _Drive:
     key: bytes
     session: int | None = None
     session_key: Key | None = None
-    rx_fresh: int = 0                # the last HEARTBEAT/EMCY freshness taken in this session
+    rx_fresh_hb: int = 0             # the last HEARTBEAT freshness taken in this session
+    rx_fresh_emcy: int = 0           # the last EMCY freshness (a count of its own: a lower id may overtake)
     next_req: int = 1                # the next request freshness this host sends
-    seen: set[int] = field(default_factory=set)   # sessions taken: an older one's frames are replays
-    last: bytes = b""                # the last status frame taken: a second receiver of this host sees it too
+    tq_fresh: int | None = None      # the last TORQUE_SLIM taken in this run: its freshness and E2E counter
+    tq_ctr: int = 0
 
 
 class HostAuth:
-    """One host's authentication state on one bus: the drives' sessions, its request counts, the run."""
+    """One host's authentication state on one bus: the drives' sessions, its request counts, the run.
+    `lock` is held by outgoing() and incoming(), and by the wrappers below around a seal and its
+    send (python-can's receive thread checks while the caller's thread seals)."""
 
     def __init__(self, keys: Keyring, run_id: int | None = None) -> None:
         self.keys = keys
+        self.lock = threading.RLock()
         self._drives = {n: _Drive(k) for n, k in keys.drive_keys.items()}
+        self._started: set[int] = set()              # the drives sent a START with this run id
         self.rejected: Counter[int] = Counter()      # frames dropped, per CAN id
         self.new_run(run_id)
         self._last_cycle_k: int | None = None
@@ -156,9 +173,13 @@ class HostAuth:
 
     def new_run(self, run_id: int | None = None) -> int:
         """A new run: its id (random unless given) goes in the next START, its key seals the CYCLEs."""
-        self.run_id = secrets.randbits(32) if run_id is None else run_id & _U32
-        self._run_key = Key(derive(self.keys.cycle_key, LABEL_RUN, self.run_id))
-        return self.run_id
+        with self.lock:
+            self.run_id = secrets.randbits(32) if run_id is None else run_id & _U32
+            self._run_key = Key(derive(self.keys.cycle_key, LABEL_RUN, self.run_id))
+            self._started = set()
+            for d in self._drives.values():
+                d.tq_fresh = None
+            return self.run_id
 
     def session(self, node: int) -> int | None:
         d = self._drives.get(node)
@@ -173,6 +194,10 @@ class HostAuth:
     # --- what this host sends -------------------------------------------------------------------
     def outgoing(self, can_id: int, data: bytes) -> bytes:
         """`data` sealed for the bus: NMT, PARAM_REQUEST, CYCLE; any other frame as it is."""
+        with self.lock:
+            return self._outgoing(can_id, data)
+
+    def _outgoing(self, can_id: int, data: bytes) -> bytes:
         try:
             t, node = wire.split_id(can_id) if can_id != NMT_ID else (wire.Nmt, None)
         except WireError:
@@ -182,6 +207,11 @@ class HostAuth:
             if node == 0:
                 raise AuthError("a broadcast NMT cannot be authenticated (a MAC is one drive's): send one per node")
             if data[0] == int(wire.NmtCommand.START):
+                # a second START to a drive in this run is a new run: the drive keeps a run's
+                # freshness only under its id, and the run's recorded cycles must not verify again
+                if node in self._started:
+                    self.new_run()
+                self._started.add(node)
                 data = _put32(data, self._run_nmt, self.run_id)
             return self._request(node, can_id, data, self._fresh_nmt)
         if t is wire.ParamRequest:
@@ -210,6 +240,10 @@ class HostAuth:
         host's requests it hears (NMT, PARAM_REQUEST) are taken in when their MAC holds: its next
         request count goes above theirs, and a START's run id becomes this host's run (the master
         streams the cycles of a run another tool of the robot's keyring started)."""
+        with self.lock:
+            return self._incoming(can_id, data)
+
+    def _incoming(self, can_id: int, data: bytes) -> bool:
         if can_id > 0x7FF:
             return True
         if can_id == NMT_ID:
@@ -239,53 +273,64 @@ class HostAuth:
             return                                   # one this host sent or knows of, or not genuine
         d.next_req = (fresh + 1) & _U32
         if t is wire.Nmt and data[0] == int(wire.NmtCommand.START):
-            self.new_run(_le32(data, self._run_nmt))
+            run_id = _le32(data, self._run_nmt)
+            if run_id != self.run_id:
+                self.new_run(run_id)
+            self._started.add(node)
 
     def _check(self, t: type, node: int, can_id: int, data: bytes) -> bool:
         d = self._drives.get(node)
-        if t is wire.TorqueSlim:
-            k = self._last_cycle_k
-            if k is None:
-                return False
-            # the freshness is the cycle index of the last CYCLE the drive verified (lockstep: k;
-            # paced: one the master sent some periods before), the one at or below k with the
-            # frame's low 16 bits
-            lo = _le16(data, self._tq_fresh_lo)
-            return check(self._run_key, can_id, data, (k - ((k - lo) & 0xFFFF)) & _U32, True)
         if d is None:
             return False
-        if data == d.last:
-            return True                  # the frame just taken, through this host's other transport
-        ok = self._check_status(t, d, can_id, data)
-        if ok:
-            d.last = data
-        return ok
+        if t is wire.TorqueSlim:
+            return self._check_torque(d, can_id, data)
+        return self._check_status(t, d, can_id, data)
+
+    def _check_torque(self, d: _Drive, can_id: int, data: bytes) -> bool:
+        """The freshness is the cycle index of the last CYCLE the drive verified (lockstep: the
+        step's k; paced: one the master sent some periods before): the one at or below this host's
+        last CYCLE with the frame's low 16 bits. Taken only ahead of the node's last TORQUE_SLIM of
+        the run, or (paced: several answers on one CYCLE) at the same freshness with the E2E
+        counter 1..7 ahead; a replayed answer of the run is refused."""
+        k = self._last_cycle_k
+        if k is None:
+            return False
+        lo = _le16(data, self._tq_fresh_lo)
+        fresh = (k - ((k - lo) & 0xFFFF)) & _U32
+        ctr = data[1] & 0x0F
+        if d.tq_fresh is not None and not (fresh > d.tq_fresh or
+                                           (fresh == d.tq_fresh and 1 <= (ctr - d.tq_ctr) % 15 <= 7)):
+            return False
+        if not check(self._run_key, can_id, data, fresh, True):
+            return False
+        d.tq_fresh, d.tq_ctr = fresh, ctr
+        return True
 
     def _check_status(self, t: type, d: _Drive, can_id: int, data: bytes) -> bool:
         if t is wire.Heartbeat:
             at_s, at_req, at_f = self._hb
             session, fresh = _le32(data, at_s), _le32(data, at_f)
             if session != d.session:
-                if session in d.seen:
-                    return False                              # a frame of an earlier session: a replay
+                # a drive's sessions only go up (the Linux port keeps them in a file, an MCU in its
+                # flash): a session below the one followed is a recorded one, never a boot
+                if d.session is not None and session < d.session:
+                    return False
                 key = Key(derive(d.key, LABEL_SESSION, session))
                 if not check(key, can_id, data, fresh, True):
                     return False
-                if d.session is not None:
-                    d.seen.add(d.session)
                 # a new session (a boot): its counts started again, under its own key
-                d.session, d.session_key, d.rx_fresh = session, key, fresh
+                d.session, d.session_key, d.rx_fresh_hb, d.rx_fresh_emcy = session, key, fresh, 0
                 d.next_req = (_le32(data, at_req) + 1) & _U32
                 return True
-            if fresh <= d.rx_fresh or not check(d.session_key, can_id, data, fresh, True):
+            if fresh <= d.rx_fresh_hb or not check(d.session_key, can_id, data, fresh, True):
                 return False
-            d.rx_fresh = fresh
-            d.next_req = max(d.next_req, _le32(data, at_req) + 1)
+            d.rx_fresh_hb = fresh
+            d.next_req = max(d.next_req, (_le32(data, at_req) + 1) & _U32)
             return True
         fresh = _le32(data, self._fresh_emcy)                 # EMCY
-        if d.session_key is None or fresh <= d.rx_fresh or not check(d.session_key, can_id, data, fresh, True):
+        if d.session_key is None or fresh <= d.rx_fresh_emcy or not check(d.session_key, can_id, data, fresh, True):
             return False
-        d.rx_fresh = fresh
+        d.rx_fresh_emcy = fresh
         return True
 
 
@@ -300,16 +345,23 @@ class AuthTransport:
             self.send_many = self._send_many
 
     def send(self, can_id: int, data: bytes, fd: bool) -> None:
-        self.inner.send(can_id, self.auth.outgoing(can_id, data), fd)
+        with self.auth.lock:             # sealed and sent in the order of the freshness
+            self.inner.send(can_id, self.auth.outgoing(can_id, data), fd)
 
     def _send_many(self, frames: list[tuple[int, bytes]], fd: bool = False) -> int:
-        return self.inner.send_many([(c, self.auth.outgoing(c, d)) for c, d in frames], fd)
+        with self.auth.lock:
+            return self.inner.send_many([(c, self.auth.outgoing(c, d)) for c, d in frames], fd)
 
     def recv(self, timeout_s: float | None) -> tuple[int, bytes] | None:
+        # the caller's timeout holds while frames are dropped (a flood of forged ones)
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
-            got = self.inner.recv(timeout_s)
+            left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+            got = self.inner.recv(left)
             if got is None or self.auth.incoming(*got):
                 return got
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
 
     def _recv_many(self, n: int, timeout_s: float | None) -> list[tuple[int, bytes]]:
         return [f for f in self.inner.recv_many(n, timeout_s) if self.auth.incoming(*f)]
@@ -334,11 +386,14 @@ class AuthenticatedBus(can.BusABC):
         self.channel_info = f"authenticated {getattr(inner, 'channel_info', '')}".strip()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame):
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            self.inner.send(msg, timeout)
+            return
+        with self.auth.lock:             # sealed and sent in the order of the freshness
             sealed = self.auth.outgoing(msg.arbitration_id, bytes(msg.data))
-            msg = can.Message(arbitration_id=msg.arbitration_id, data=sealed, is_extended_id=False,
-                              is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch, timestamp=msg.timestamp)
-        self.inner.send(msg, timeout)
+            self.inner.send(can.Message(arbitration_id=msg.arbitration_id, data=sealed, is_extended_id=False,
+                                        is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
+                                        timestamp=msg.timestamp), timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         m = self.inner.recv(timeout)

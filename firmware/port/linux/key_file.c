@@ -6,7 +6,11 @@
 #include <errno.h>
 #include <stdio.h>
 #include <string.h>
+#include <fcntl.h>
+#include <stdlib.h>
+#include <sys/random.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 static int hex_digit(int c)
 {
@@ -39,7 +43,12 @@ int kf_load_file(const char *path, jfw_node_keys_t *keys, char *err, size_t err_
         return -1;
     }
     struct stat st;
-    if (fstat(fileno(f), &st) == 0 && (st.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
+    if (fstat(fileno(f), &st) != 0) {
+        snprintf(err, err_len, "key file %s: %s", path, strerror(errno));
+        fclose(f);
+        return -1;
+    }
+    if ((st.st_mode & (S_IRWXG | S_IRWXO)) != 0) {
         snprintf(err, err_len, "key file %s: readable by others (mode %03o): chmod 600 it", path,
                  (unsigned)(st.st_mode & 0777));
         fclose(f);
@@ -52,6 +61,11 @@ int kf_load_file(const char *path, jfw_node_keys_t *keys, char *err, size_t err_
     int rc = 0;
     while (rc == 0 && fgets(line, sizeof line, f) != NULL) {
         lineno++;
+        if (strchr(line, '\n') == NULL && !feof(f)) {
+            snprintf(err, err_len, "key file %s line %d: longer than %zu characters", path, lineno, sizeof line - 2);
+            rc = -1;
+            break;
+        }
         char *hash = strchr(line, '#');
         if (hash != NULL) {
             *hash = '\0';
@@ -96,4 +110,57 @@ int kf_load_file(const char *path, jfw_node_keys_t *keys, char *err, size_t err_
         rc = -1;
     }
     return rc;
+}
+
+int kf_next_session(const char *keys_path, uint32_t *session, char *err, size_t err_len)
+{
+    char path[4096];
+    char tmp[4096 + 8];
+    if (snprintf(path, sizeof path, "%s.session", keys_path) >= (int)sizeof path ||
+        snprintf(tmp, sizeof tmp, "%s.tmp", path) >= (int)sizeof tmp) {
+        snprintf(err, err_len, "key file %s: path too long", keys_path);
+        return -1;
+    }
+    uint32_t base = 0;
+    FILE *f = fopen(path, "r");
+    if (f != NULL) {
+        unsigned long v = 0;
+        int n = fscanf(f, "%lu", &v);
+        fclose(f);
+        if (n != 1 || v > 0xFFFFFFFFul) {
+            snprintf(err, err_len, "session file %s: not a 32-bit number", path);
+            return -1;
+        }
+        base = (uint32_t)v;
+    } else if (errno == ENOENT) {
+        /* the first power-up: a random start in the lower half, so that sessions go up for a long time */
+        if (getrandom(&base, sizeof base, 0) != (ssize_t)sizeof base) {
+            snprintf(err, err_len, "session file %s: getrandom: %s", path, strerror(errno));
+            return -1;
+        }
+        base = (base >> 1) & ~(KF_SESSIONS_PER_BOOT - 1u);
+    } else {
+        snprintf(err, err_len, "session file %s: %s", path, strerror(errno));
+        return -1;
+    }
+    if (base > 0xFFFFFFFFu - KF_SESSIONS_PER_BOOT) {
+        snprintf(err, err_len, "session file %s: the sessions are used up: provision new keys", path);
+        return -1;
+    }
+    int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    if (fd < 0) {
+        snprintf(err, err_len, "session file %s: %s", tmp, strerror(errno));
+        return -1;
+    }
+    char text[16];
+    int len = snprintf(text, sizeof text, "%lu\n", (unsigned long)(base + KF_SESSIONS_PER_BOOT));
+    bool ok = write(fd, text, (size_t)len) == len && fsync(fd) == 0;
+    ok = (close(fd) == 0) && ok;
+    if (!ok || rename(tmp, path) != 0) {
+        snprintf(err, err_len, "session file %s: %s", path, strerror(errno));
+        unlink(tmp);
+        return -1;
+    }
+    *session = base;
+    return 0;
 }

@@ -11,11 +11,20 @@
 #define FJ_KEY_FILE_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "jfw_node.h"
 
 /* 0 and *keys, or -1 with a one-line reason in err. A file readable by others than its owner is
  * refused: a key another user can read is no key. */
 int kf_load_file(const char *path, jfw_node_keys_t *keys, char *err, size_t err_len);
+
+/* The drive's sessions only go up (a host takes a session above the one it follows, never one
+ * below: a recorded HEARTBEAT of an earlier power-up is then a replay). The next session base is
+ * kept in `keys_path`.session: at every power-up it is read, KF_SESSIONS_PER_BOOT higher is
+ * written back (atomically) and *session is the value read; its first value is random
+ * (getrandom). 0, or -1 with a one-line reason in err. */
+#define KF_SESSIONS_PER_BOOT 65536u      /* RESET_NODEs of one power-up: the node takes session + 1 each */
+int kf_next_session(const char *keys_path, uint32_t *session, char *err, size_t err_len);
 
 #endif

@@ -22,7 +22,8 @@
  * bus then carries no count (no ENCODER frame, CYCLE's encoder slots unread).
  *
  * --keys: the drive authenticates its bus (issue 23, firmware/dbc/README.md "Authentication"; layout
- * 2 only) with the keys of the file (key_file.h), its first session from getrandom(2); --no-auth
+ * 2 only) with the keys of the file (key_file.h), its first session above every earlier power-up's
+ * (FILE.session, written at each start); --no-auth
  * runs without, and one of the two must be given: no drive runs unauthenticated by default.
  *
  * Errors are values inside; only main() decides the exit status: 0 after SIGINT/SIGTERM, 1 on a
@@ -35,7 +36,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/random.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -370,11 +370,11 @@ int main(int argc, char **argv)
             fprintf(stderr, "joint_fw: %s\n", kerr);
             return 2;
         }
-        /* the first session: a value no earlier power-up is likely to have used (each later boot,
-         * RESET_NODE, takes the next one) */
-        if (getrandom(&session_seed, sizeof session_seed, 0) != (ssize_t)sizeof session_seed) {
-            perror("joint_fw: getrandom");
-            return 1;
+        /* the first session: above every one an earlier power-up used (key_file.h); each later
+         * boot, RESET_NODE, takes the next one */
+        if (kf_next_session(opt.keys_path, &session_seed, kerr, sizeof kerr) != 0) {
+            fprintf(stderr, "joint_fw: %s\n", kerr);
+            return 2;
         }
     }
     const jfw_node_config_t cfg = {.node_id = (uint8_t)opt.node, .paced = opt.paced ? 1u : 0u,
