@@ -683,7 +683,7 @@ def test_an_authenticated_driver_answers_only_frames_sealed_with_its_keys(authed
     # a broadcast NMT is not taken from anyone: counted in TELEMETRY_STEP's auth_fail_count
     # (since START: the unsealed request before it is not in it)
     c.send("NMT", nmt_command=NMT["STOP"], nmt_node=0)
-    c.telemetry = None
-    c.wait(lambda: c.telemetry is not None, 2.0)
+    # a TELEMETRY_STEP sent before the drive took the NMT in still says 0: the next ones say 1
+    c.wait(lambda: c.telemetry is not None and c.telemetry["auth_fail_count"] >= 1, 2.0)
     assert c.state == STATE["OPERATIONAL"] and c.telemetry["auth_fail_count"] == 1
     assert not c.bad_e2e
