@@ -4,14 +4,17 @@
 #include "jfw_secoc.h"
 #include "node_priv.h"
 
-/* Where the DBC puts the freshness of a request (secoc_fresh) and a CYCLE's cycle_index: the
- * generated pack code is the layout; these offsets are checked against it below. */
-#define NMT_FRESH_BYTE 8u
-#define PARAM_FRESH_BYTE 12u
-#define CYCLE_INDEX_BYTE 3u
-_Static_assert(FJ_CAN_NMT_LENGTH == 16 && FJ_CAN_PARAM_REQUEST_LENGTH == 20 && FJ_CAN_CYCLE_LENGTH == 48 &&
-               FJ_CAN_TORQUE_SLIM_LENGTH == 12 && FJ_CAN_HEARTBEAT_LENGTH == 32 && FJ_CAN_EMCY_LENGTH == 20,
-               "the authenticated frames end in their 4-byte MAC (the DBC's secoc_mac)");
+/* Where the DBC puts the freshness of a request (secoc_fresh) and a CYCLE's cycle_index, read as
+ * whole bytes before the frame is unpacked (fj_dbc.h's start bits: never retyped here). */
+#define NMT_FRESH_BYTE (FJ_DBC_NMT_SECOC_FRESH_START / 8u)
+#define PARAM_FRESH_BYTE (FJ_DBC_PARAM_REQUEST_SECOC_FRESH_START / 8u)
+#define CYCLE_INDEX_BYTE (FJ_DBC_CYCLE_CYCLE_INDEX_START / 8u)
+_Static_assert(FJ_DBC_NMT_SECOC_FRESH_START % 8 == 0 && FJ_DBC_PARAM_REQUEST_SECOC_FRESH_START % 8 == 0 &&
+               FJ_DBC_CYCLE_CYCLE_INDEX_START % 8 == 0, "the freshness values are byte-aligned u32s (le32)");
+/* the authenticated frames end in their 4-byte MAC: what node_seal writes and the checks read */
+#define MAC_LAST(msg) (FJ_DBC_##msg##_SECOC_MAC_START == (FJ_CAN_##msg##_LENGTH - JFW_SECOC_MAC_BYTES) * 8)
+_Static_assert(MAC_LAST(NMT) && MAC_LAST(PARAM_REQUEST) && MAC_LAST(CYCLE) && MAC_LAST(TORQUE_SLIM) &&
+               MAC_LAST(HEARTBEAT) && MAC_LAST(EMCY), "secoc_mac is the frame's last 4 bytes");
 
 static uint32_t le32(const uint8_t *p)
 {

@@ -1,6 +1,7 @@
 """Writes build/gen/fj_dbc.h: per signal of dbc/flexjoint.dbc its raw range (the DBC's [min|max]
 in raw units: (phys - offset) / scale, rounded) and, for a power-of-two scale 2^-n, its binary point
-n, as integer #defines, and the slot count of each group message (FJ_DBC_<MSG>_SLOTS). cantools' generated fj_can.h has the pack/unpack, the VAL_ tables
+n, and its start bit (little endian, as the DBC's every signal: FJ_DBC_<MSG>_<SIG>_START), as
+integer #defines, and the slot count of each group message (FJ_DBC_<MSG>_SLOTS). cantools' generated fj_can.h has the pack/unpack, the VAL_ tables
 (*_CHOICE) and *_is_in_range, but no constant a static assertion or a shift could use: this header
 is the DBC's numbers for the C side, so that nothing there retypes them.
 
@@ -40,6 +41,8 @@ def main(dbc: str, out: str) -> None:
                 lines.append(f"#define {name}_{tag} {lit}")
             if scale.numerator == 1 and scale.denominator & (scale.denominator - 1) == 0:
                 lines.append(f"#define {name}_BP {scale.denominator.bit_length() - 1}   /* scale 2^-n */")
+            if sig.byte_order == "little_endian":
+                lines.append(f"#define {name}_START {sig.start}")
         # a group message's slots (signals named <name>_1.._n, layout 2): the slot count the
         # node's slot tables are checked against
         slots = {int(sig.name.rsplit("_", 1)[1]) for sig in msg.signals if sig.name.rsplit("_", 1)[-1].isdigit()}

@@ -35,11 +35,6 @@ def mac(key: bytes, data_id: int, payload: bytes, freshness: int) -> bytes:
     return Key(key).mac(data_id, payload, freshness)
 
 
-def verify(key: bytes, data_id: int, payload: bytes, freshness: int, received: bytes) -> bool:
-    """True iff `received` is the truncated MAC (compared in constant time)."""
-    return len(received) == MAC_BYTES and hmac.compare_digest(mac(key, data_id, payload, freshness), received)
-
-
 class Key:
     """A CMAC key expanded once: a MAC is then a copy of the keyed context, not a key set-up."""
 

@@ -25,11 +25,10 @@ import threading
 import webbrowser
 from pathlib import Path
 
-from host.canbus.auth import AuthenticatedBus, HostAuth, Keyring
 from host.dashboard.live import LiveModel, RobotScale
 from host.dashboard.page import DashboardContext
 from host.dashboard.server import DashboardServer
-from host.drive.cli import open_bus
+from host.drive.cli import keys_arg, open_bus, with_keyring
 from host.drive.sim import TRAJECTORIES, SimRobot
 from host.drive.sim_cli import bus_of, default_interface, robot_for
 from host.loop.runs import load_setup
@@ -60,11 +59,8 @@ def main(args: argparse.Namespace) -> int:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         try:
-            bus = open_bus(interface, channel)
-            if args.keys:
-                # an authenticated robot: the page's buttons seal what they send, its status is checked
-                bus = AuthenticatedBus(bus, HostAuth(Keyring.load(args.keys)))
-            model = LiveModel.open_network(bus, _scale(setup))
+            # an authenticated robot (--keys): the page's buttons seal what they send, its status is checked
+            model = LiveModel.open_network(with_keyring(open_bus(interface, channel), args.keys), _scale(setup))
             names = {i + 1: n for i, n in enumerate(setup.robot.joint_names)}
             what = f"simulated {setup.robot.name}" if sim is not None else f"{interface} {channel}"
             ctx = DashboardContext(model, f"{what} ({interface} {channel})", names, sim=sim, window_s=args.window_s)
@@ -113,9 +109,7 @@ def add_parser(sub) -> None:
     p.add_argument("--address", default="127.0.0.1",
                    help="the address the page is served on (default %(default)s: this machine only; another "
                         "interface's address serves the page to the machines on that network)")
-    p.add_argument("--keys", default=os.environ.get("FLEXJOINT_KEYS"), metavar="KEYRING",
-                   help="an authenticated robot: the robot's keyring (firmware/dbc/README.md \"Authentication\"; "
-                        "default: $FLEXJOINT_KEYS, or none)")
+    keys_arg(p)
     p.add_argument("--window-s", type=float, default=10.0, help="the plots' rolling window, s (default %(default)s)")
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
     p.add_argument("--seconds", type=float, default=None, help="stop after S seconds (default: until Ctrl-C)")

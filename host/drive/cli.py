@@ -80,6 +80,11 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
                    help="the interface's channel (default: $FLEXJOINT_CHANNEL, or vcan0; udp_multicast: its group, "
                         "python-can's default group, or GROUP:PORT)")
     p.add_argument("--no-fd", dest="fd", action="store_false", help="classic CAN only")
+    keys_arg(p)
+
+
+def keys_arg(p: argparse.ArgumentParser) -> None:
+    """--keys: the robot's keyring, for the drive tool and the dashboard alike."""
     p.add_argument("--keys", default=os.environ.get("FLEXJOINT_KEYS"), metavar="KEYRING",
                    help="an authenticated robot (firmware/dbc/README.md \"Authentication\"): the robot's keyring "
                         "(a TOML file: cycle_key and [drive_keys]); what is sent is sealed, what is received checked "
@@ -94,16 +99,21 @@ def _channel(args) -> str:
     return "vcan0"
 
 
+def with_keyring(bus: can.BusABC, keys_path: str | None) -> can.BusABC:
+    """`bus` sealed and checked with the keyring at `keys_path` (--keys), as it is without one;
+    BusOpenError (the bus shut) for a keyring that cannot be used."""
+    if not keys_path:
+        return bus
+    try:
+        return AuthenticatedBus(bus, HostAuth(Keyring.load(keys_path)))
+    except AuthError as e:
+        bus.shutdown()
+        raise BusOpenError(str(e)) from None
+
+
 def tool_bus(args) -> can.BusABC:
     """The tool's bus, sealed and checked with the keyring of --keys when given."""
-    bus = open_bus(args.interface, _channel(args), args.fd)
-    if getattr(args, "keys", None):
-        try:
-            return AuthenticatedBus(bus, HostAuth(Keyring.load(args.keys)))
-        except AuthError as e:
-            bus.shutdown()
-            raise BusOpenError(str(e)) from None
-    return bus
+    return with_keyring(open_bus(args.interface, _channel(args), args.fd), getattr(args, "keys", None))
 
 
 def _network(args) -> DriveNetwork:
