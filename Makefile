@@ -36,7 +36,7 @@ test: firmware pil-image  ## the whole test suite (cffi fixed vs float, physics,
 figures: setup  ## reproduce the paper's figures: out/paper/*.png, metrics.json, REPORT.md
 	$(PY) -m host figures
 
-bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, secoc.json, sweep.json, canlayout.json, hil.json, auth.json, drive.json, dashboard.json
+bench: firmware pil-image  ## benchmarks: out/bench/plant.json, firmware.json, fixed_vs_float.json, pil.json, secoc.json, sweep.json, canlayout.json, hil.json, auth.json, drive.json, dashboard.json, dashboard_fault.json
 	$(PY) -m host bench
 
 sweep: firmware  ## robustness sweep on dask (default study: model errors, the six configurations and III.DOB): out/sweep/REPORT.md

@@ -13,6 +13,7 @@ import numpy as np
 from host.canbus import busload
 from host.control import fw
 from host.dashboard import bench as dashboard_bench
+from host.dashboard import fault_bench as dashboard_fault_bench
 from host.hil import rig
 from host.pil import run as pil_run
 from host.pil import secoc_cost
@@ -186,6 +187,14 @@ def bench_dashboard(out: Path) -> dict:
             **{m: r["ratio_with_page_open"] for m, r in res["modes"].items()}, "written": str(out / "dashboard.json")}
 
 
+def bench_dashboard_fault(out: Path) -> dict:
+    """out/bench/dashboard_fault.json: how soon the page shows a drive's fault after its EMCY
+    (target 1 s; host/dashboard/fault_bench.py)."""
+    res = dashboard_fault_bench.measure()
+    (out / "dashboard_fault.json").write_text(json.dumps(res, indent=2))
+    return {k: v for k, v in res.items() if k != "what"} | {"written": str(out / "dashboard_fault.json")}
+
+
 def bench_sweep(out: Path) -> dict:
     return sweep_bench.run(out)
 
@@ -196,7 +205,7 @@ def run_all(out: Path, skip: set[str] = frozenset()) -> None:
                      ("fixed_vs_float", bench_fixed_vs_float), ("pil", bench_pil), ("secoc", bench_secoc),
                      ("sweep", bench_sweep),
                      ("canlayout", bench_canlayout), ("hil", bench_hil), ("auth", bench_auth), ("drive", bench_drive),
-                     ("dashboard", bench_dashboard)):
+                     ("dashboard", bench_dashboard), ("dashboard_fault", bench_dashboard_fault)):
         if name in skip:
             continue
         print(f"bench {name} ...", flush=True)

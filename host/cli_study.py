@@ -81,7 +81,7 @@ def _add_run(sub) -> None:
 def _add_bench(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks to out/bench/*.json")
     b.add_argument("--out", default="out/bench", help="output folder (default: %(default)s)")
-    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "canlayout", "hil", "drive", "dashboard"), help="parts to skip")
+    b.add_argument("--skip", nargs="*", default=[], choices=("plant", "firmware", "fixed_vs_float", "pil", "sweep", "canlayout", "hil", "drive", "dashboard", "dashboard_fault"), help="parts to skip")
     b.set_defaults(fn=_cmd_bench)
 
 

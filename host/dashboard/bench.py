@@ -203,13 +203,15 @@ def measure(cycles: int | None = None, separate_cpus: bool = True) -> dict:
         # route names at the time of the join
         if "dash" in procs:
             return procs["url"]
+        err = procs["err"] = tempfile.TemporaryFile(mode="w+")    # its log: a pipe nobody reads fills
         dash = procs["dash"] = subprocess.Popen(
             [sys.executable, "-m", "host", "dashboard", "--interface", "udp_multicast", "--channel", group,
-             "--port", "0"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             "--port", "0"], cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
         line = dash.stdout.readline()
         if not line.startswith("flexjoint dashboard: http"):
             dash.kill()
-            raise RuntimeError(f"the dashboard did not start: {line!r} {dash.stderr.read()}")
+            err.seek(0)
+            raise RuntimeError(f"the dashboard did not start: {line!r} {err.read()}")
         procs["url"] = line.split()[2]
         return procs["url"]
 

@@ -18,8 +18,10 @@ measured link angle; its drives start when Start is pressed."""
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
+import sys
 import tempfile
 import threading
 import webbrowser
@@ -42,6 +44,8 @@ def _scale(setup) -> RobotScale:
 
 
 def main(args: argparse.Namespace) -> int:
+    # the server's log on stderr: every message a page shows, with the time, and a page that falls behind
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s: %(message)s")
     interface, channel = bus_of(args, default_interface() if args.sim else ("socketcan", "vcan0"))
     with tempfile.TemporaryDirectory(prefix="flexjoint-dashboard-") as tmp:
         sim: SimRobot | None = None

@@ -10,6 +10,7 @@ and the server goes on."""
 from __future__ import annotations
 
 import html
+import logging
 import math
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -21,8 +22,8 @@ import numpy as np
 from bokeh.core.property.validation import without_property_validation
 from bokeh.document import Document
 from bokeh.layouts import column, row
-from bokeh.models import (Button, ColumnDataSource, CustomJSTickFormatter, DataRange1d, DataTable, Div, Select, StringEditor,
-                          TableColumn)
+from bokeh.models import (Button, ColumnDataSource, CustomJS, CustomJSTickFormatter, DataRange1d, DataTable, Div, Select,
+                          StringEditor, TableColumn)
 from bokeh.plotting import figure
 
 from host.canbus.wire import NmtCommand
@@ -59,8 +60,15 @@ def fixed_width_ticks() -> CustomJSTickFormatter:
     return CustomJSTickFormatter(code=FIXED_WIDTH_TICKS_JS)
 
 
+LOG = logging.getLogger("flexjoint.dashboard")
 JOINT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 AGE_REFRESH_MS = 500          # the heartbeat ages are refreshed twice a second, not every update
+# updates sent that the browser has not yet applied: more, and the server sends none until it
+# catches up (the rows wait in the history and go with the next update, decimated). Without it a
+# browser short of CPU fell behind without bound: its clicks' answers came 30 s late (CI, a slower
+# machine than this one, the other test worker beside it)
+MAX_UPDATES_IN_FLIGHT = 3
+LOG_BEHIND_UPDATES = 10       # a page held back this many updates or more is a line in the server's log
 
 
 @dataclass
@@ -100,7 +108,18 @@ class Page:
         self._writing: str | None = None           # the parameter whose write is in flight
         self._greeted = False
         self._nodes_shown: dict = {}
-        self.updates = 0
+        self.updates = 0                           # updates sent; `acked`: the newest the browser applied
+        self.skipped = 0                           # updates not sent: the browser was behind
+        self._behind_since: int | None = None      # `skipped` when the browser fell behind
+        # the browser says which update it applied: its applying of `_seq` sets `_ack` (a change made
+        # in BokehJS goes back to the server), in order behind every patch sent before it; and once
+        # on load, for the updates made before the page had its document. Models outside the layout:
+        # a Div's text changed in it laid the page out again and closed the table's open editor
+        self._seq = ColumnDataSource(name="fj-seq", tags=[0])
+        self._ack = ColumnDataSource(name="fj-ack", tags=[0])
+        ack = CustomJS(args={"seq": self._seq, "ack": self._ack}, code="ack.tags = [seq.tags[0]]")
+        self._seq.js_on_change("tags", ack)
+        doc.js_on_event("document_ready", ack)
 
         self.status = Div(text=self._status_html("waiting for the bus", "info"), width=1200)
         self.nodes_src = ColumnDataSource({f: [] for f in NODE_FIELDS}, name="nodes")
@@ -158,6 +177,8 @@ class Page:
                      "STORE keeps the held block over a reset.</p>"),
             row(self.param_node, read_b, store_b, restore_b),
             self.params_table))
+        doc.add_root(self._seq)
+        doc.add_root(self._ack)
         doc.add_periodic_callback(self.update, ctx.update_ms)
 
     # --- messages ------------------------------------------------------------------------------
@@ -169,6 +190,11 @@ class Page:
 
     def say(self, text: str, kind: str = "info") -> None:
         self.status.text = self._status_html(text, kind)
+        LOG.log(logging.ERROR if kind == "error" else logging.INFO, "page %s: %s", self._session_id(), text)
+
+    def _session_id(self) -> str:
+        sc = self.doc.session_context
+        return sc.id[:8] if sc is not None else "-"
 
     def _later(self, fn: Callable[[], object], done: Callable[[object], None], what: str,
                failed: Callable[[], None] | None = None) -> None:
@@ -208,10 +234,26 @@ class Page:
         finally:
             self.doc.unhold()
 
+    @property
+    def acked(self) -> int:
+        return int(self._ack.tags[0]) if self._ack.tags else 0
+
     def _update(self) -> None:
-        self.updates += 1
         m = self.model
         m.pump()
+        if self.updates - self.acked >= MAX_UPDATES_IN_FLIGHT:
+            if self._behind_since is None:
+                self._behind_since = self.skipped
+            self.skipped += 1
+            return
+        if self._behind_since is not None:
+            held = self.skipped - self._behind_since
+            if held >= LOG_BEHIND_UPDATES:
+                LOG.info("page %s: the browser was %d updates behind; %d not sent meanwhile (its rows went "
+                         "with the next, decimated)", self._session_id(), MAX_UPDATES_IN_FLIGHT, held)
+            self._behind_since = None
+        self.updates += 1
+        self._seq.tags = [self.updates]
         if m.error is not None:
             self.say(f"the bus failed: {m.error} (the page keeps what it has; restart the dashboard "
                      f"once the bus is back)", "error")
