@@ -29,7 +29,7 @@ pil: firmware pil-image  ## processor-in-the-loop: the core on an emulated Corte
 	$(PY) -m host pil
 
 test: firmware pil-image  ## the whole test suite (cffi fixed vs float, physics, wire, HIL over vcan/UML)
-	$(PY) -m pytest -q -n 2 --dist loadfile $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 	@echo "== the firmware unit tests again, against the -fsanitize=undefined,address build"
 	@$(MAKE) -s -C firmware test-sanitize
 

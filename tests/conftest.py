@@ -15,6 +15,7 @@ import pytest
 
 from host.hil import bus
 from host.loop.runs import feedforward_for, load_setup
+from tests.exclusive import schedule_rank
 
 IFACE = os.environ.get("FLEXJOINT_IFACE", "vcan0")
 # what needs the bus or the emulator: counted apart in the summary
@@ -40,7 +41,8 @@ def pytest_collection_modifyitems(config, items):
         (drop if runs_elsewhere else keep).append(item)
     if drop:
         config.hook.pytest_deselected(items=drop)
-        items[:] = keep
+    # the fault suite first, then the files that take no lock, the CPU-heavy ones last (tests/exclusive.py)
+    items[:] = sorted(keep, key=lambda it: schedule_rank(it.path.name))
 
 
 class NothingPassesBySkipping:

@@ -15,7 +15,27 @@ from typing import Callable, Iterator, TypeVar
 from host.paths import FW_BUILD
 
 LOCK = FW_BUILD / ".wallclock-tests.lock"
+# The order the suite's files are handed to the two workers (tests/conftest.py; make test runs
+# xdist with --no-loadscope-reorder): the fault suite first, the files that take no lock next, the
+# CPU-heavy ones last, longest first. In file-name order a worker reached a CPU-heavy test while
+# the fault suite held the lock and waited for it, idle, for minutes (the UR5 sweep test, 7 s
+# alone, took 121 s so in make test). Every file that takes a lock is named here
+# (tests/test_architecture.py checks it).
+EXCLUSIVE_FILES = ("test_hil_faults.py",)
+HEAVY_FILES_LONGEST_FIRST = ("test_identify.py", "test_drive_on_bus.py", "test_hil.py", "test_dashboard.py",
+                             "test_hil_robots.py", "test_sweep.py", "test_pil.py", "test_closed_loop.py",
+                             "test_fw_dob.py")
 T = TypeVar("T")
+
+
+def schedule_rank(file_name: str) -> int:
+    """Where a test file goes in the suite's order: 0 the fault suite, 1 a file that takes no lock,
+    2 + its place among the CPU-heavy ones."""
+    if file_name in EXCLUSIVE_FILES:
+        return 0
+    if file_name in HEAVY_FILES_LONGEST_FIRST:
+        return 2 + HEAVY_FILES_LONGEST_FIRST.index(file_name)
+    return 1
 
 
 @contextmanager

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.exclusive import EXCLUSIVE_FILES, HEAVY_FILES_LONGEST_FIRST
+
 from host.canbus import dbc, wire
 from host.control import fw
 from host.control.params import PARAM_TABLE, TOML_KEY_OF_FIELD, JointControlParams, load_joint_params, param_table
@@ -203,3 +205,12 @@ def test_the_node_layers_files_call_one_way():
         return seen
     for name in texts:
         assert name not in reaches(name, set()), (name, calls)
+
+
+def test_every_test_file_that_takes_a_lock_is_placed_in_the_suites_order():
+    """A file that takes the wall-clock lock but is ranked as one that takes none would wait for
+    the fault suite idle on its worker (tests/exclusive.py)."""
+    tests = Path(__file__).resolve().parent
+    locking = {p.name for p in tests.rglob("test_*.py") if p.name != Path(__file__).name
+               and re.search(r"\b(cpu_heavy|wallclock_exclusive)\(\)", p.read_text())}
+    assert locking == set(EXCLUSIVE_FILES) | set(HEAVY_FILES_LONGEST_FIRST)
