@@ -19,7 +19,8 @@ This module is the package's public face: it holds no logic and re-exports what 
     packing.py   the fast path: layout, pack_raw / unpack_raw (raw integers, shifts from the DBC)
     ids.py       CAN ids: node ids, base_id / can_id / can_ids / split_id, groups and group_slot
     slots.py     layout 2's CYCLE slots: cycle, enc_slot, sp_slot
-    e2e.py       the E2E header: crc8_j1850, e2e_crc, E2E_COUNTER_MAX, is_cyclic
+    e2e.py       the E2E header: crc8_j1850, e2e_crc, E2E_COUNTER_MAX, is_cyclic; the receiver's
+                 counter check as the firmware's: judge_counter, next_reference, counter_of
     messages.py  the 13 message dataclasses, Frame, MESSAGE_TYPES, GROUP_TYPES, the enums
     errors.py    WireError, WireRangeError, E2EError
 
@@ -29,7 +30,8 @@ The enums (NmtCommand, DriverState, Mode, ParamOp, ParamStatus) are the DBC's VA
 from __future__ import annotations
 
 from host.canbus.codec import DBC_PATH, database, decode, decode_raw, encode, encode_raw, quantize
-from host.canbus.e2e import E2E_COUNTER_MAX, crc8_j1850, e2e_crc, is_cyclic
+from host.canbus.e2e import (E2E_ACCEPTED, E2E_COUNTER_MAX, E2E_MAX_DELTA_DEFAULT, counter_of, crc8_j1850, e2e_crc,
+                             is_cyclic, judge_counter, next_reference)
 from host.canbus.errors import E2EError, WireError, WireRangeError
 from host.canbus.ids import (FUNCTION_MASK, GROUP_MAX, GROUP_MIN, NODE_ID_MASK, NODE_ID_MAX, NODE_ID_MIN, base_id,
                              can_id, can_ids, check_group, check_node, group_size, group_slot, split_id,
@@ -52,6 +54,7 @@ __all__ = [
     "cycle", "enc_slot", "sp_slot",
     # e2e.py
     "E2E_COUNTER_MAX", "crc8_j1850", "e2e_crc", "is_cyclic",
+    "E2E_MAX_DELTA_DEFAULT", "E2E_ACCEPTED", "counter_of", "judge_counter", "next_reference",
     # messages.py
     "NmtCommand", "DriverState", "Mode", "ParamOp", "ParamStatus",
     "Nmt", "Sync", "Emcy", "Encoder", "Setpoint", "Torque", "Telemetry", "ParamRequest", "ParamResponse",

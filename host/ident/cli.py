@@ -3,16 +3,18 @@ files, the validation on hidden parameter sets and the report (README "Identific
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import sys
 import time
 from pathlib import Path
 
-from host.errors import BusError, RigError
+from host.errors import BusError, IdentificationError, RigError
 from host.hil import bus
 from host.ident import fit, pipeline, report, runner
 from host.ident.description import load_description
 from host.ident.experiments import TORQUE_NOISE_NM, default_plan
+from host.ident.logdata import LogFrames, count_dropped
 from host.paths import CONTROL_TOML, REPO
 from host.loop.runs import load_setup
 from sim_plant.params import PlantParams, load_plant_params
@@ -33,7 +35,8 @@ def add_parser(sub) -> None:
         "With --log and --description: fits a log you recorded on your own robot (README "
         "\"Identification\" says what to record)."))
     p.add_argument("--out", default="out/identify", help="output folder (default: %(default)s)")
-    p.add_argument("--log", default=None, help="candump -L log of your own experiments (fit only)")
+    p.add_argument("--log", default=None, help="candump -L log of your own experiments (fit only); read instead "
+                                               "of the description's `log`")
     p.add_argument("--description", default=None, help="the experiment description TOML that comes with --log")
     p.add_argument("--true-plant", default=None, metavar="TOML",
                    help="the simulated plant of the experiments (default: Table II); with --log: the "
@@ -69,21 +72,30 @@ def _say(s: str) -> None:
 
 
 def _fit_set(name: str, desc_path: Path, prior: PlantParams, true: PlantParams | None, control: Path | None,
-             out: Path, workers: int, path_label: str, experiments_wall_s: float) -> dict:
-    _say(f"[{name}] fitting {desc_path}")
+             out: Path, workers: int, path_label: str, experiments_wall_s: float, log: Path | None = None) -> dict:
     desc = load_description(desc_path)
+    if log is not None:
+        # the log the user names is the one read: the description's `log =` is where it was written
+        desc = dataclasses.replace(desc, log=log.resolve())
+    _say(f"[{name}] fitting {desc.log} ({desc_path})")
     ident = pipeline.identify(desc, prior, workers=workers, progress=_say)
     ip = pipeline.identified_plant(prior, ident)
+    missing = pipeline.not_identified(prior, ident)
+    for r in missing:
+        _say(f"[{name}] {r.text()}")
     folder = (out / name).resolve()
     folder.mkdir(parents=True, exist_ok=True)
     plant_toml = folder / "plant.toml"
     plant_toml.write_text(pipeline.plant_toml_text(
         ip, f"Identified by `python -m host identify` from {desc.log.name} ({name}).\n"
-            "Friction and J: the decoupled segment; torsion: the finest clamped segment (REPORT.md)."))
+            "Friction and J: the decoupled segment; torsion: the finest clamped segment (REPORT.md).\n"
+            + "".join(f"{r.text()}\n" for r in missing if r.source == "prior")))
     control_toml = folder / "control.toml"
     shutil.copyfile(control if control is not None else CONTROL_TOML, control_toml)
     pipeline.joint_params_loadable(plant_toml, control_toml)
     s: dict = {"path": path_label, "experiments_wall_s": experiments_wall_s, "fit_wall_s": ident.wall_s,
+               "log": _log_metrics(ident.log),
+               "not_identified": [dataclasses.asdict(r) | {"text": r.text()} for r in missing],
                "plant_toml": str(plant_toml), "control_toml": str(control_toml),
                "identified": {str(j): {**f.friction.value, **f.torsion[f.torsion_source].value}
                               for j, f in ident.fits.items()},
@@ -101,8 +113,24 @@ def _fit_set(name: str, desc_path: Path, prior: PlantParams, true: PlantParams |
     return s
 
 
+def _log_metrics(log: LogFrames) -> dict:
+    return {"frames_judged": log.checked, "dropped": count_dropped(log.dropped), "skipped_lines": log.skipped,
+            "not_e2e_protected": list(log.unprotected), "summary": log.summary()}
+
+
+def _user_files(args: argparse.Namespace) -> tuple[Path, Path]:
+    """--log and --description, both there, before anything else runs."""
+    if args.description is None:
+        raise IdentificationError("--log needs --description (README \"Identification\")")
+    for flag, v in (("--log", args.log), ("--description", args.description)):
+        if not Path(v).is_file():
+            raise IdentificationError(f"{flag} {v}: no such file")
+    return Path(args.log), Path(args.description)
+
+
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    user = _user_files(args) if args.log is not None else None
     prior_setup = load_setup(plant_toml=args.prior_plant, control_toml=args.control_params)
     prior = prior_setup.plant
     control = Path(args.control_params) if args.control_params else None
@@ -114,11 +142,10 @@ def main(args: argparse.Namespace) -> int:
         return 0
     t_all = time.perf_counter()
     metrics: dict = {"criteria": CRITERIA, "sets": {}}
-    if args.log is not None:
-        if args.description is None:
-            raise RigError("--log needs --description (README \"Identification\")")
-        metrics["sets"]["log"] = _fit_set("log", Path(args.description), prior, true, control, out, args.workers,
-                                          f"user log {args.log}", 0.0)
+    if user is not None:
+        log, desc_path = user
+        metrics["sets"]["log"] = _fit_set("log", desc_path, prior, true, control, out, args.workers,
+                                          f"user log {log}", 0.0, log=log)
     else:
         true = true if true is not None else load_plant_params()
         t0 = time.perf_counter()

@@ -25,6 +25,13 @@ DBC (README "Identification" documents it for a user's own robot).
     t_end_s = 1797349030.0
     counts_per_rev = 16384               # the encoder of this segment, counts per revolution
     joints = [0, 1]                      # joints excited in this segment
+    samples = 30000                      # optional: the steps the experiment ran; a joint with
+                                         # fewer samples in the segment (one fewer allowed: the
+                                         # last step's frame may follow t_end_s) is truncated
+
+The fit needs, for every joint, a "decoupled" segment and a "clamped" one with a calibration
+encoder of 2^24 counts/rev or finer (the torsion: host/ident/pipeline.py IDENTIFIED_BY); a log
+that does not cover every segment, or a segment short of its `samples`, is refused before fitting.
 """
 from __future__ import annotations
 
@@ -56,6 +63,7 @@ class ExperimentSegment:
     t_end_s: float
     counts_per_rev: int
     joints: tuple[int, ...]
+    samples: int | None = None          # the steps the experiment ran, when the description says
 
 
 @dataclass(frozen=True)
@@ -115,8 +123,12 @@ def load_description(path: str | Path) -> Description:
         t0, t1 = float(_get(e, "t_start_s", (int, float), w)), float(_get(e, "t_end_s", (int, float), w))
         if not t1 > t0:
             raise IdentificationError(f"{w}: t_end_s {t1} must be after t_start_s {t0}")
+        samples = _get(e, "samples", int, w) if "samples" in e else None
+        if samples is not None and samples < 1:
+            raise IdentificationError(f"{w}.samples: {samples} is not a positive count")
         exps.append(ExperimentSegment(name=_get(e, "name", str, w), kind=kind, t_start_s=t0, t_end_s=t1,
-                                      counts_per_rev=_get(e, "counts_per_rev", int, w), joints=js))
+                                      counts_per_rev=_get(e, "counts_per_rev", int, w), joints=js,
+                                      samples=samples))
     if not exps:
         raise IdentificationError(f"{p}: no [[experiment]] table")
     ts = float(_get(raw, "sample_period_s", (int, float), "description"))
@@ -152,4 +164,6 @@ def description_text(d: Description, relative_to: Path) -> str:
         lines += ["", "[[experiment]]", f'name = "{e.name}"', f'kind = "{e.kind}"',
                   f"t_start_s = {e.t_start_s!r}", f"t_end_s = {e.t_end_s!r}",
                   f"counts_per_rev = {e.counts_per_rev}", f"joints = {list(e.joints)}"]
+        if e.samples is not None:
+            lines.append(f"samples = {e.samples}")
     return "\n".join(lines) + "\n"

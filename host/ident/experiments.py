@@ -173,7 +173,7 @@ def run_plan(plan: Sequence[Experiment], true_plant: PlantParams, prior: StudySe
         progress(f"  experiment {ex.name:<20} {ex.fixture:<9} {ex.counts_per_rev:>8} counts/rev  "
                  f"{n * ts:5.1f} s simulated in {time.perf_counter() - t_wall:5.1f} s")
         segments.append(ExperimentSegment(name=ex.name, kind=ex.kind, t_start_s=t0, t_end_s=t1,
-                                          counts_per_rev=ex.counts_per_rev, joints=tuple(range(nj))))
+                                          counts_per_rev=ex.counts_per_rev, joints=tuple(range(nj)), samples=n))
     return Description(log=log, dbc=DBC, sample_period_s=ts,
                        actuation_delay_periods=prior.joints[0].actuation_delay_periods,
                        joints=joint_signals(session.nodes), experiments=tuple(segments),

@@ -31,6 +31,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
+from host.errors import IdentificationError
 from sim_plant.friction import friction_torque_nm
 from sim_plant.params import PlantParams
 from sim_plant.paper_urdf import paper_robot
@@ -109,7 +110,9 @@ def _least_squares(names: tuple[str, ...], start: dict[str, float], residual, jo
     are reported (the covariance carried over by the Jacobian of that map: the delta method)."""
     to_model = to_model if to_model is not None else (lambda v: v)
     bounds = {**BOUNDS, **(bounds or {})}
-    x0 = np.array([start[n] for n in names])
+    # a start outside the bounds (a segment that hardly excites a parameter: the equation error
+    # then gives anything) starts on the bound: the fit's interval says what the data fixes
+    x0 = np.array([min(max(start[n], bounds[n][0]), bounds[n][1]) for n in names])
     lo = np.array([math.log(max(bounds[n][0] / x0[i], 1e-12)) if x0[i] > 0 else math.log(bounds[n][1] / x0[i])
                    for i, n in enumerate(names)])
     hi = np.array([math.log(bounds[n][1] / x0[i]) if x0[i] > 0 else math.log(max(bounds[n][0] / x0[i], 1e-12))
@@ -181,8 +184,8 @@ def friction_start(theta_rad: np.ndarray, u_nm: np.ndarray, ts_s: float, gamma: 
             if np.all(coef > 0) and (best is None or r < best[0]):
                 best = (r, coef, V, mu)
     if best is None:
-        raise ValueError("friction start: no positive (J, Fc, Fs, B) on the grid: the experiment "
-                         "does not move the motor through its friction curve")
+        raise IdentificationError("no positive (J, Fc, Fs, B) fits the equation error of eq. (2): the "
+                                  "experiment does not move the motor through its friction curve")
     _, (J, fc, fs, b), V, mu = best
     return {"inertia_kgm2": float(J), "coulomb_nm": float(fc), "stribeck_nm": float(fs),
             "stribeck_vel_s_per_rad": float(V), "stribeck_shape": float(mu), "viscous_nms_per_rad": float(b)}

@@ -16,15 +16,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import cantools
 import numpy as np
 
 from host.control.fw import FixedJointController
 from host.errors import IdentificationError
 from host.ident import fit
-from host.ident.description import Description, load_description
-from host.ident.experiments import default_plan
-from host.ident.logdata import JointSamples, read_frames, segment_samples
+from host.ident.description import Description, ExperimentSegment, load_description
+from host.ident.experiments import CALIBRATION_COUNTS_PER_REV, default_plan
+from host.ident.logdata import (JointSamples, LogFrames, check_segments, load_dbc, read_frames, read_log,
+                                segment_samples)
 from host.ident.runner import run_in_memory
 from host.loop.closed_loop import MAIN_CONFIGS
 from host.loop.runs import StudySetup, feedforward_for, load_setup, paper_setup, run_configs
@@ -48,7 +48,7 @@ IDENTIFIED_BY = {
 def identified_by(kind: str, counts_per_rev: int) -> tuple[str, ...]:
     if kind == "decoupled":
         return IDENTIFIED_BY["decoupled"]
-    return IDENTIFIED_BY["clamped@24bit" if counts_per_rev >= (1 << 24) else "clamped@14bit"]
+    return IDENTIFIED_BY["clamped@24bit" if counts_per_rev >= CALIBRATION_COUNTS_PER_REV else "clamped@14bit"]
 Progress = Callable[[str], None]
 # hidden parameter sets: relative ranges around Table II (x (1 + U(-r, r))) or absolute ranges
 HIDDEN_REL = {"inertia_kgm2": 0.3, "coulomb_nm": 0.3, "stribeck_nm": 0.3, "stribeck_vel_s_per_rad": 0.3,
@@ -75,7 +75,10 @@ def _fit_joint(base: PlantParams, joint: int, ts_s: float, friction_seg: tuple[s
                clamped: list[tuple[str, int, JointSamples]]) -> JointFits:
     t0 = time.perf_counter()
     name, cpr, s = friction_seg
-    fr = fit.fit_friction(base, joint, s.counts, s.u_applied_nm, ts_s, cpr)
+    try:
+        fr = fit.fit_friction(base, joint, s.counts, s.u_applied_nm, ts_s, cpr)
+    except IdentificationError as e:
+        raise IdentificationError(f"{name}: joint {joint}: {e}") from None
     tor = {}
     finest = max(c for _, c, _ in clamped)
     for cname, ccpr, cs in clamped:
@@ -92,24 +95,46 @@ class Identification:
     fits: dict[int, JointFits]
     samples: dict[str, dict[int, JointSamples]]
     wall_s: float
+    log: LogFrames | None = None       # what was read of the log, and what was dropped
 
 
-def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: Progress = print) -> Identification:
-    """Every joint's two stages on the log's segments (joints in parallel processes)."""
-    t0 = time.perf_counter()
-    frames = read_frames(desc)
-    db = cantools.database.load_file(str(desc.dbc))
-    samples = {seg.name: segment_samples(desc, seg, frames, db) for seg in desc.experiments}
-    ts = desc.sample_period_s
-    jobs = {}
+def needed_segments(desc: Description) -> dict[int, tuple[ExperimentSegment, list[ExperimentSegment]]]:
+    """Per joint its decoupled segment and its clamped ones, refused (naming what is missing)
+    before the log is read: without a clamped segment with the calibration encoder the torsion
+    would come from the 14-bit one, which identifies none of it (IDENTIFIED_BY), and the values
+    it gave would be stopped, if at all, only by a range check after the fit."""
+    out = {}
+    has = ", ".join(f"{s.name!r} ({s.kind}, {s.counts_per_rev} counts/rev)" for s in desc.experiments)
     for j in range(len(desc.joints)):
         dec = [s for s in desc.experiments if s.kind == "decoupled" and j in s.joints]
         cla = [s for s in desc.experiments if s.kind == "clamped" and j in s.joints]
         if not dec or not cla:
             raise IdentificationError(f"joint {j}: the description needs a 'decoupled' and a 'clamped' "
-                                      f"experiment of this joint (has {[s.name for s in desc.experiments]})")
-        jobs[j] = ((dec[0].name, dec[0].counts_per_rev, samples[dec[0].name][j]),
-                   [(c.name, c.counts_per_rev, samples[c.name][j]) for c in cla])
+                                      f"experiment of this joint (has {has})")
+        if not any(c.counts_per_rev >= CALIBRATION_COUNTS_PER_REV for c in cla):
+            raise IdentificationError(
+                f"joint {j}: no clamped experiment with a calibration encoder of 2^24 counts/rev or finer "
+                f"(has {has}): the torsion (K1, K3, w, D, x_sat) is identified by that one only, a 14-bit "
+                "encoder identifies none of it (README \"Identification\")")
+        out[j] = (dec[0], cla)
+    return out
+
+
+def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: Progress = print) -> Identification:
+    """Every joint's two stages on the log's segments (joints in parallel processes), after the
+    description, the DBC and the log were checked (host/ident/logdata.py): nothing is fitted from
+    a log that lacks a segment, or a sample of one."""
+    t0 = time.perf_counter()
+    segments = needed_segments(desc)
+    db = load_dbc(desc)
+    log = read_log(desc, db)
+    progress(f"  {desc.log.name}: {log.summary()}")
+    check_segments(desc, log)
+    samples = {seg.name: segment_samples(desc, seg, log.frames, db, log.dropped) for seg in desc.experiments}
+    ts = desc.sample_period_s
+    jobs = {j: ((dec.name, dec.counts_per_rev, samples[dec.name][j]),
+                [(c.name, c.counts_per_rev, samples[c.name][j]) for c in cla])
+            for j, (dec, cla) in segments.items()}
     fits: dict[int, JointFits] = {}
     if workers > 1 and len(jobs) > 1:
         ctx = multiprocessing.get_context("fork")
@@ -123,16 +148,92 @@ def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: 
             fits[j] = _fit_joint(prior, j, ts, *a)
             progress(f"  fitted joint {j} in {fits[j].wall_s:.1f} s")
     return Identification(desc=desc, fits=dict(sorted(fits.items())), samples=samples,
-                          wall_s=time.perf_counter() - t0)
+                          wall_s=time.perf_counter() - t0, log=log)
+
+
+@dataclass(frozen=True)
+class NotIdentified:
+    """A parameter this log does not fix, the value the parameter files have instead, and why."""
+    joint: int
+    name: str
+    segment: str | None        # the segment it was fitted on (None: not fitted at all)
+    fitted: float | None
+    used: float
+    source: str                # "prior" or "fit"
+    why: str
+
+    def text(self) -> str:
+        fitted = "" if self.fitted is None else f" (fitted {self.fitted:.6g} on {self.segment!r})"
+        return f"joint {self.joint} {self.name}: not identified{fitted}: {self.why}; plant.toml has the {self.source}'s " \
+               f"{self.used:.6g}"
+
+
+# the hysteresis shape: psi, xi and eta lie along one valley of the cost (IDENTIFIED_BY), only
+# the loop's size x_sat = (psi + xi)^(-1/eta) is claimed; the three go together or not at all
+SHAPE = ("psi", "xi", "eta")
+AT_BOUND_REL = 1e-3
+
+
+def _off_bounds(name: str, v: float) -> str | None:
+    """Why `v` is no estimate: at or beyond the range the fit allows (fit.BOUNDS), where the
+    data drove it (K1 and K3 are fitted as w K1 and w K3 and can leave their range)."""
+    lo, hi = fit.BOUNDS[name]
+    if v <= lo + AT_BOUND_REL * abs(lo) or v >= hi - AT_BOUND_REL * abs(hi):
+        return f"the fit ended at {v:.6g}, on or beyond its bound [{lo:g}, {hi:g}]"
+    return None
+
+
+def _stage_not_identified(prior: PlantParams, joint: int, seg: ExperimentSegment, res: fit.FitResult
+                          ) -> list[NotIdentified]:
+    claim = identified_by(seg.kind, seg.counts_per_rev)
+    rows = []
+    shape_off = [w for n in SHAPE if n in res.names and (w := _off_bounds(n, res.value[n]))]
+    for name in res.names:
+        v, hw = res.value[name], res.rel_halfwidth[name]
+        prior_v = float(getattr(getattr(prior, fit.SECTION[name]), name)[joint])
+        if name in claim:
+            why = _off_bounds(name, v) or (f"its 95 % interval is +-{100 * hw:.3g} % of the estimate, wider than "
+                                           f"+-{100 * IDENTIFIABLE_REL:.0f} %" if hw > IDENTIFIABLE_REL else None)
+            if why:
+                rows.append(NotIdentified(joint, name, seg.name, v, prior_v, "prior", why + ": the data does not fix it"))
+        elif name in SHAPE and shape_off:
+            rows.append(NotIdentified(joint, name, seg.name, v, prior_v, "prior",
+                                      f"{shape_off[0]} (psi, xi, eta go together: the loop's size)"))
+        elif name in SHAPE:
+            rows.append(NotIdentified(joint, name, seg.name, v, v, "fit",
+                                      "psi, xi, eta separately are not identified by design (one valley of the cost); "
+                                      "the fit's three, which give the identified loop size x_sat"))
+    return rows
+
+
+def not_identified(prior: PlantParams, ident: Identification) -> list[NotIdentified]:
+    """Every parameter of the parameter files that this log does not identify: a parameter the
+    experiment identifies by design (IDENTIFIED_BY) whose fit ended on a bound or whose 95 %
+    interval is wider than +-IDENTIFIABLE_REL gets the prior's value (the fit's would be whatever
+    the optimizer stopped at; the interval is a lower bound: fit.py); the hysteresis shape the
+    fit's (it fixes x_sat) unless one of the three is on a bound; gamma is never fitted."""
+    rows = []
+    segs = {s.name: s for s in ident.desc.experiments}
+    for j, jf in ident.fits.items():
+        dec = next(s for s in ident.desc.experiments if s.kind == "decoupled" and j in s.joints)
+        rows += _stage_not_identified(prior, j, dec, jf.friction)
+        rows += _stage_not_identified(prior, j, segs[jf.torsion_source], jf.torsion[jf.torsion_source])
+        rows.append(NotIdentified(j, "sigmoid_gamma_s_per_rad", None, None,
+                                  float(prior.motor.sigmoid_gamma_s_per_rad[j]), "prior",
+                                  "not in the fit (the sign function's smoothing of eq. 3)"))
+    return rows
 
 
 def identified_plant(prior: PlantParams, ident: Identification) -> PlantParams:
     """The prior with every fitted field of every joint replaced (friction from the decoupled
-    segment, torsion from the finest clamped one); the encoder is the drive's (the decoupled
-    segment's), the one the driver runs with."""
+    segment, torsion from the finest clamped one), except what this log does not identify
+    (not_identified: the prior's); the encoder is the drive's (the decoupled segment's), the one
+    the driver runs with."""
     p = prior
+    instead = {(r.joint, r.name): r.used for r in not_identified(prior, ident)}
     for j, jf in ident.fits.items():
-        p = fit.with_joint_values(p, j, {**jf.friction.value, **jf.torsion[jf.torsion_source].value})
+        values = {**jf.friction.value, **jf.torsion[jf.torsion_source].value}
+        p = fit.with_joint_values(p, j, {n: instead.get((j, n), v) for n, v in values.items()})
     cpr = next(s.counts_per_rev for s in ident.desc.experiments if s.kind == "decoupled")
     return p.with_overrides(encoder={"counts_per_rev": cpr})
 

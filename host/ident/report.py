@@ -197,6 +197,13 @@ def write_report(metrics: dict, out: Path) -> None:
         L += _resolution(metrics["resolution_study"], out)
     for name, s in metrics["sets"].items():
         L += [f"## {name}", "", "Plots: " + ", ".join(f"`{p}`" for p in s["plots"]), ""]
+        if "log" in s:
+            # the frames judged by their E2E header and dropped (host/ident/logdata.py): none of
+            # them inside a segment, or the fit would have stopped
+            L += [f"Log: {s['log']['summary']}.", ""]
+        if s.get("not_identified"):
+            L += ["Not identified by this log, and what the parameter files have instead:", ""]
+            L += [f"- {r['text']}" for r in s["not_identified"]] + [""]
         if "comparison" in s:
             L += _table(s["comparison"]) + ["", "Correlations |r| >= 0.95:", ""] + _correlations(s["comparison"]) + [""]
         if "closed_loop" in s:
