@@ -357,3 +357,16 @@ def test_a_parameter_the_data_cannot_identify_is_reported_with_the_value_used_in
         for n in set(FRICTION + TORSION) - set(mine):
             assert s["identified"][str(j)][n] == pytest.approx(value(written, n, j), rel=1e-12), n
     assert "Not identified by this log" in (user.root / "out" / "REPORT.md").read_text()
+
+
+def test_a_dbc_whose_messages_carry_no_e2e_header_is_read_unjudged_and_says_so(user):
+    """A user's DBC without flexjoint's E2E header: nothing to judge a frame by, and the summary
+    says which messages went unjudged (the sample index still stops a gap)."""
+    text = user.dbc.read_text()
+    head, trace = text.split("BO_ 1664 TRACE:", 1)
+    body, rest = trace.split("\n\n", 1)
+    body = "\n".join(ln for ln in body.splitlines() if "e2e_" not in ln)
+    user.dbc.write_text(head + "BO_ 1664 TRACE:" + body + "\n\n" + rest)
+    log = read_log(user.description)
+    assert log.unprotected == ("TRACE",) and log.dropped == ()
+    assert log.summary().endswith("not E2E-protected in the DBC, not judged: TRACE")
