@@ -202,6 +202,12 @@ def _flexjoint(*argv: str, **kw) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, **kw)
 
 
+def _wait_for_drives(net: DriveNetwork, n: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and len(net.nodes_seen()) < n:
+        time.sleep(0.1)
+
+
 def test_ctrl_c_during_record_leaves_a_closed_readable_file(tmp_path):
     ch = _udp_channel()
     drives = SimDrives(open_bus("udp_multicast", ch), (3,), params=PARAMS[:1])
@@ -224,9 +230,7 @@ def test_the_simulated_robot_is_reached_from_another_process_and_holds_its_pose(
     p = _flexjoint("sim", "--interface", "udp_multicast", "--channel", ch, "--seconds", "12", "--quiet")
     try:
         with DriveNetwork(open_bus("udp_multicast", ch), own_bus=True, listen=None) as net:
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and len(net.nodes_seen()) < 2:
-                time.sleep(0.1)
+            _wait_for_drives(net, 2, 20.0)
             found = net.scan()
             assert [i.node for i in found] == [1, 2], p.stderr.read() if p.poll() is not None else found
             for n in (1, 2):
@@ -258,3 +262,19 @@ def test_a_node_id_that_cannot_be_is_a_usage_error_naming_the_range(capsys):
 def test_a_udp_channel_with_a_bad_port_is_one_line(capsys):
     rc, _, err = _run(capsys, "drive", "scan", "--interface", "udp_multicast", "--channel", "239.1.1.1:abc")
     assert rc == 2 and "the port must be 1..65535" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_ctrl_c_stops_the_simulated_robot_at_the_end_of_a_period_and_it_exits_0():
+    ch = _udp_channel()
+    p = _flexjoint("sim", "--interface", "udp_multicast", "--channel", ch, "--seconds", "120", "--quiet")
+    try:
+        with DriveNetwork(open_bus("udp_multicast", ch), own_bus=True, listen=None) as net:
+            _wait_for_drives(net, 2, 60.0)
+            assert len(net.nodes_seen()) == 2
+        p.send_signal(signal.SIGINT)
+        stdout, stderr = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, stderr
+    assert "Ctrl-C: stopping the robot" in stdout and "stopped after" in stdout.splitlines()[-1], stdout

@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from host.canbus import wire
+from host.canbus import e2e, wire
 from host.control.fw import load_library
 from host.canbus.dbc import Mode
 import struct
@@ -518,3 +518,9 @@ def test_the_blind_spot_of_the_counter_is_15m_minus_1_15m_and_15m_plus_1():
 def test_loss_sweep_availability_faults_wherever_safety_first_faults(loss):
     sf, av = faults_after_loss(SAFETY_FIRST, loss), faults_after_loss(AVAILABILITY, loss)
     assert sf == av == (loss not in BLIND)
+
+
+def test_the_log_readers_counter_check_has_the_firmwares_constants():
+    """host/canbus/e2e.py judges a log's frames as firmware/core/e2e.c does: one source, jfw_e2e.h."""
+    assert e2e.E2E_MAX_DELTA_DEFAULT == lib.JFW_E2E_MAX_DELTA_DEFAULT
+    assert e2e.E2E_COUNTER_MAX == lib.JFW_E2E_COUNTER_MAX

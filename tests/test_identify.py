@@ -178,6 +178,10 @@ def test_every_parameter_identified_by_design_is_within_5_percent_of_the_hidden_
     assert len(errs) == 2 * (6 + 5), sorted(names)
     bad = [(j, n, round(e, 4)) for j, n, e in errs if e > 0.05]
     assert not bad, bad
+    # and the parameter files hold those fitted values: none of them was given the prior's instead
+    replaced = [r["text"] for r in user_run["metrics"]["sets"]["log"]["not_identified"]
+                if r["source"] == "prior" and r["name"] != "sigmoid_gamma_s_per_rad"]
+    assert not replaced, replaced
 
 
 @pytest.mark.hil

@@ -37,6 +37,7 @@ from host.canbus import wire
 from host.control.fw import load_library
 from host.errors import IdentificationError
 from host.ident import pipeline, runner
+from host.ident.pipeline import TOGETHER
 from host.ident.fit import FRICTION, SECTION, TORSION
 from host.ident.description import load_description
 from host.ident.experiments import CALIBRATION_COUNTS_PER_REV, Experiment
@@ -348,6 +349,10 @@ def test_a_parameter_the_data_cannot_identify_is_reported_with_the_value_used_in
         mine = {r["name"]: r for r in s["not_identified"] if r["joint"] == j}
         assert set(stribeck) & {n for n, r in mine.items() if r["source"] == "prior"}, mine
         assert mine["sigmoid_gamma_s_per_rad"]["source"] == "prior"
+        # one curve's parameters go to the prior together: never a mix of the prior's and the fit's
+        for group in TOGETHER:
+            to_prior = [n for n in group if mine.get(n, {}).get("source") == "prior"]
+            assert to_prior in ([], list(group)), (group, to_prior)
         for n, r in mine.items():
             assert value(written, n, j) == pytest.approx(r["used"], rel=1e-12), n
             if r["source"] == "prior":

@@ -63,9 +63,18 @@ def _start(*argv: str, out=subprocess.PIPE) -> subprocess.Popen:
                             text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
 
 
-def _stop(p: subprocess.Popen, timeout_s: float = 180.0) -> str:
+def _stop(p: subprocess.Popen, timeout_s: float = 120.0) -> str:
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=timeout_s)
+    try:
+        out, err = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        # what it was doing (faulthandler at SIGUSR1: every thread's stack on its stderr), then killed
+        p.send_signal(signal.SIGUSR1)
+        time.sleep(1.0)
+        p.kill()
+        out, err = p.communicate()
+        raise RuntimeError(f"{' '.join(p.args[2:])}: still running {timeout_s:.0f} s after SIGINT; its threads:\n"
+                           f"{err.strip()[-4000:]}") from None
     if p.returncode not in (0, 130):          # 130: stopped by the SIGINT while still starting
         raise RuntimeError(f"{' '.join(p.args[2:])}: exit {p.returncode}: {err.strip()[-500:]}")
     return out or ""

@@ -223,7 +223,11 @@ class SimRobot:
         self.plant = make_plant(self.plan.ff.q_r[0])
         self.ts = self.setup.ts_s
         self.master = BusMaster(open_master(self.nodes), self.nodes, grouped=True)
-        self.drives: Drives = make_drives(self.nodes, self.setup.joints)
+        try:
+            self.drives: Drives = make_drives(self.nodes, self.setup.joints)
+        except BaseException:            # drives that did not start (or Ctrl-C meanwhile): the master closed
+            self.master.close()
+            raise
         self.trajectory = trajectory       # run (in a loop) while all drives run; None: hold
         self._next: str | None = trajectory
         self.pass_k0 = -1                  # the cycle index the current pass began at (-1: none yet)
@@ -375,6 +379,9 @@ class SimRobot:
 
     def stop(self) -> None:
         self._stop.set()
+
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
 
     def close(self) -> None:
         try:

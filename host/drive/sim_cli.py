@@ -8,6 +8,7 @@ process of the machine."""
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
 import signal
 import tempfile
@@ -69,7 +70,18 @@ def robot_for(args, interface: str, channel: str, folder: Path) -> SimRobot:
         raise
 
 
+def _stop_then_interrupt(robot: SimRobot):
+    def on_sigint(signum, frame) -> None:
+        if robot.stop_requested():
+            raise KeyboardInterrupt
+        print("Ctrl-C: stopping the robot (again: at once)", flush=True)
+        robot.stop()
+    return on_sigint
+
+
 def main(args: argparse.Namespace) -> int:
+    # the threads' stacks on stderr at SIGUSR1: what a sim that does not stop is doing
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     interface, channel = bus_of(args, default_interface())
     with tempfile.TemporaryDirectory(prefix="flexjoint-sim-") as tmp:
         robot = robot_for(args, interface, channel, Path(tmp))
@@ -84,6 +96,11 @@ def main(args: argparse.Namespace) -> int:
         hint = f"--interface {interface}" + (f" --channel {channel}" if args.channel else "")
         print(f"try: flexjoint drive scan {hint}   (Ctrl-C here stops the robot)", flush=True)
         signal.signal(signal.SIGTERM, lambda *_: robot.stop())
+        # Ctrl-C stops the robot at the end of its period, as SIGTERM does: a KeyboardInterrupt raised
+        # wherever the loop was (in a socket call, between a lock's acquire and its release) left the
+        # sim running past a stop now and then (1 in 3-4 runs of tests/test_drive_on_bus.py inside UML,
+        # cause not found); a second Ctrl-C interrupts at once
+        signal.signal(signal.SIGINT, _stop_then_interrupt(robot))
         t0 = time.monotonic()
         try:
             robot.run(args.seconds, progress=(lambda line: print(line, flush=True)) if not args.quiet else None)

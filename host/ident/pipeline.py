@@ -171,6 +171,11 @@ class NotIdentified:
 # the hysteresis shape: psi, xi and eta lie along one valley of the cost (IDENTIFIED_BY), only
 # the loop's size x_sat = (psi + xi)^(-1/eta) is claimed; the three go together or not at all
 SHAPE = ("psi", "xi", "eta")
+# parameters one curve is made of: one of them not identified, all of them take the prior's, or
+# the mix is a curve neither the data nor the prior has (K1 and K3 are fitted as w K1 and w K3: a
+# prior's w beside a fitted K1 changes the stiffness the data fixed; the Stribeck curve of eq. 3)
+TOGETHER = (("k1_nm_per_deg", "k3_nm_per_deg3", "weight"),
+            ("coulomb_nm", "stribeck_nm", "stribeck_vel_s_per_rad", "stribeck_shape", "viscous_nms_per_rad"))
 AT_BOUND_REL = 1e-3
 
 
@@ -203,6 +208,17 @@ def _stage_not_identified(prior: PlantParams, joint: int, seg: ExperimentSegment
             rows.append(NotIdentified(joint, name, seg.name, v, v, "fit",
                                       "psi, xi, eta separately are not identified by design (one valley of the cost); "
                                       "the fit's three, which give the identified loop size x_sat"))
+    to_prior = {r.name for r in rows if r.source == "prior"}
+    for group in TOGETHER:
+        first = next((n for n in group if n in to_prior), None)
+        if first is None:
+            continue
+        for name in group:
+            if name in res.names and name not in to_prior:
+                prior_v = float(getattr(getattr(prior, fit.SECTION[name]), name)[joint])
+                rows.append(NotIdentified(joint, name, seg.name, res.value[name], prior_v, "prior",
+                                          f"fitted with {first}, which the data does not fix ({', '.join(group)} "
+                                          f"make one curve: the prior's, not a mix)"))
     return rows
 
 
