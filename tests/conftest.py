@@ -42,7 +42,8 @@ def pytest_collection_modifyitems(config, items):
     if drop:
         config.hook.pytest_deselected(items=drop)
     # the fault suite first, then the files that take no lock, the CPU-heavy ones last (tests/exclusive.py)
-    items[:] = sorted(keep, key=lambda it: schedule_rank(it.path.name))
+    on_bus = {it.path.name for it in keep if any(it.get_closest_marker(m) for m in NEEDS_BUS_OR_QEMU)}
+    items[:] = sorted(keep, key=lambda it: schedule_rank(it.path.name, it.path.name in on_bus))
 
 
 class NothingPassesBySkipping:

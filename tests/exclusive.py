@@ -23,19 +23,20 @@ LOCK = FW_BUILD / ".wallclock-tests.lock"
 # (tests/test_architecture.py checks it).
 EXCLUSIVE_FILES = ("test_hil_faults.py",)
 HEAVY_FILES_LONGEST_FIRST = ("test_identify.py", "test_drive_on_bus.py", "test_hil.py", "test_dashboard.py",
-                             "test_hil_robots.py", "test_sweep.py", "test_pil.py", "test_closed_loop.py",
-                             "test_fw_dob.py")
+                             "test_bus_joint_fw.py", "test_hil_robots.py", "test_sweep.py", "test_pil.py",
+                             "test_closed_loop.py", "test_fw_dob.py")
 T = TypeVar("T")
 
 
-def schedule_rank(file_name: str) -> int:
+def schedule_rank(file_name: str, uses_bus: bool = False) -> int:
     """Where a test file goes in the suite's order: 0 the fault suite, 1 a file that takes no lock,
-    2 + its place among the CPU-heavy ones."""
+    2 one that takes none but runs UML, QEMU or a browser (after the plain ones: beside the fault
+    suite as late as may be), 3 + its place among the CPU-heavy ones."""
     if file_name in EXCLUSIVE_FILES:
         return 0
     if file_name in HEAVY_FILES_LONGEST_FIRST:
-        return 2 + HEAVY_FILES_LONGEST_FIRST.index(file_name)
-    return 1
+        return 3 + HEAVY_FILES_LONGEST_FIRST.index(file_name)
+    return 2 if uses_bus else 1
 
 
 @contextmanager

@@ -29,6 +29,7 @@ from host.hil.params_file import params_file_text
 from host.hil.master import BusMaster
 from host.hil.rig import run_inside
 from host.control.params import block_crc32
+from tests.exclusive import cpu_heavy
 
 REPO = Path(__file__).resolve().parent.parent
 FW = REPO / "firmware" / "build" / "linux" / "joint_fw"
@@ -598,8 +599,11 @@ def test_inside_paced_drives_read_the_newest_count_on_their_boards(fw, tmp_path)
 @pytest.mark.via_bus
 def test_inside_tests_pass_on_the_bus(fw):
     out = io.BytesIO()
-    r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "on_bus",
-                        str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
+    # a paced run in real time inside: not beside the fault suite (3 paced runs over their budget
+    # were seen in make test beside other work)
+    with cpu_heavy():
+        r = bus.run_on_bus([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "on_bus",
+                            str(Path(__file__).resolve())], cwd=REPO, out=out, timeout_s=600)
     text = out.getvalue().decode(errors="replace")
     assert r.returncode == 0, text
     # the tests marked on_bus here (what the conftest deselected outside), each of them run and passed

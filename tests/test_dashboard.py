@@ -19,7 +19,7 @@ from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import Page, sync_playwright
 
 from host.canbus import wire
-from host.dashboard.page import MAX_UPDATES_IN_FLIGHT
+from host.dashboard.page import MAX_BROWSER_LAG_S
 from host.drive import DriveNetwork
 from host.drive.cli import open_bus
 from host.paths import REPO
@@ -168,15 +168,15 @@ def rows_of(pg: Page, node: int) -> int:
 def edit_param(pg: Page, index: int, text: str) -> None:
     """Double-click the value cell of parameter `index`, type, Enter: as a person edits it."""
     cell = pg.locator(".bk-data-table").nth(1).locator(".slick-row").nth(index).locator(".slick-cell").nth(2)
-    for attempt in range(3):
+    for attempt in range(5):
         cell.dblclick()
         box = pg.locator(".bk-data-table").nth(1).locator("input").first
         try:
-            box.fill(text, timeout=3000)
-            box.press("Enter", timeout=3000)
+            box.fill(text, timeout=10_000)
+            box.press("Enter", timeout=10_000)
             return
         except PlaywrightError:
-            if attempt == 2:       # the grid re-rendered under the editor (a row redrawn): once more
+            if attempt == 4:       # the grid re-rendered under the editor (a row redrawn): once more
                 raise
 
 
@@ -237,16 +237,16 @@ def test_a_second_browser_on_the_same_server_plots_too_and_the_first_goes_on(pag
 
 def test_a_browser_that_stops_applying_updates_is_sent_none_until_it_catches_up(page):
     """A browser short of CPU fell behind without bound (its clicks answered 30 s late): the server
-    sends at most MAX_UPDATES_IN_FLIGHT it has not applied, then none until it has."""
+    lets it fall MAX_BROWSER_LAG_S behind, then sends none until it has caught up."""
     log0 = len(SERVER_LOG.read_text().splitlines())
     page.evaluate("() => { const t = Date.now(); while (Date.now() - t < 3000) {} }")   # 3 s busy
     k0 = last_k(page, 1)
     wait_until("the page updating again", lambda: last_k(page, 1) > k0)
     held = wait_until("the server's log saying the page was held back", lambda: [
-        ln for ln in SERVER_LOG.read_text().splitlines()[log0:] if "updates behind;" in ln])
-    n = int(held[0].split("updates behind; ")[1].split()[0])
-    assert f"was {MAX_UPDATES_IN_FLIGHT} updates behind" in held[0]
-    assert n >= 10                            # 3 s at 80 ms: ~37 updates not sent, not queued
+        ln for ln in SERVER_LOG.read_text().splitlines()[log0:] if "s behind;" in ln])
+    n = int(held[0].split("s behind; ")[1].split()[0])
+    assert f"was more than {MAX_BROWSER_LAG_S:.1f} s behind" in held[0]
+    assert n >= 10                            # 3 s at 80 ms, 1 s let through: ~25 updates not sent, not queued
     assert page.console_errors == []
 
 

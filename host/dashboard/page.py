@@ -12,6 +12,8 @@ from __future__ import annotations
 import html
 import logging
 import math
+import time
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
@@ -63,11 +65,13 @@ def fixed_width_ticks() -> CustomJSTickFormatter:
 LOG = logging.getLogger("flexjoint.dashboard")
 JOINT_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 AGE_REFRESH_MS = 500          # the heartbeat ages are refreshed twice a second, not every update
-# updates sent that the browser has not yet applied: more, and the server sends none until it
-# catches up (the rows wait in the history and go with the next update, decimated). Without it a
-# browser short of CPU fell behind without bound: its clicks' answers came 30 s late (CI, a slower
-# machine than this one, the other test worker beside it)
-MAX_UPDATES_IN_FLIGHT = 3
+# how far behind the server's updates a browser may fall: once the oldest update it has not applied
+# is older, the server sends none until it catches up (the rows wait in the history and go with the
+# next update, decimated). Without it a browser short of CPU fell behind without bound: its clicks'
+# answers came 30 s late (CI, the other test worker beside it). A bound in time, not in updates: 3
+# updates in flight (240 ms) cut the page from 12.0-12.4 to 10.2-10.9 updates a second on one CPU
+# shared with the server (host/dashboard/bench.py), where the answer to an update is late by itself
+MAX_BROWSER_LAG_S = 1.0
 LOG_BEHIND_UPDATES = 10       # a page held back this many updates or more is a line in the server's log
 
 
@@ -111,6 +115,7 @@ class Page:
         self.updates = 0                           # updates sent; `acked`: the newest the browser applied
         self.skipped = 0                           # updates not sent: the browser was behind
         self._behind_since: int | None = None      # `skipped` when the browser fell behind
+        self._sent_at: deque[tuple[int, float]] = deque()   # (update, time sent) not yet applied
         # the browser says which update it applied: its applying of `_seq` sets `_ack` (a change made
         # in BokehJS goes back to the server), in order behind every patch sent before it; and once
         # on load, for the updates made before the page had its document. Models outside the layout:
@@ -241,7 +246,11 @@ class Page:
     def _update(self) -> None:
         m = self.model
         m.pump()
-        if self.updates - self.acked >= MAX_UPDATES_IN_FLIGHT:
+        now = time.monotonic()
+        acked = self.acked
+        while self._sent_at and self._sent_at[0][0] <= acked:
+            self._sent_at.popleft()
+        if self._sent_at and now - self._sent_at[0][1] > MAX_BROWSER_LAG_S:
             if self._behind_since is None:
                 self._behind_since = self.skipped
             self.skipped += 1
@@ -249,10 +258,11 @@ class Page:
         if self._behind_since is not None:
             held = self.skipped - self._behind_since
             if held >= LOG_BEHIND_UPDATES:
-                LOG.info("page %s: the browser was %d updates behind; %d not sent meanwhile (its rows went "
-                         "with the next, decimated)", self._session_id(), MAX_UPDATES_IN_FLIGHT, held)
+                LOG.info("page %s: the browser was more than %.1f s behind; %d updates not sent meanwhile (its "
+                         "rows went with the next, decimated)", self._session_id(), MAX_BROWSER_LAG_S, held)
             self._behind_since = None
         self.updates += 1
+        self._sent_at.append((self.updates, now))
         self._seq.tags = [self.updates]
         if m.error is not None:
             self.say(f"the bus failed: {m.error} (the page keeps what it has; restart the dashboard "
