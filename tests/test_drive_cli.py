@@ -277,4 +277,5 @@ def test_ctrl_c_stops_the_simulated_robot_at_the_end_of_a_period_and_it_exits_0(
         if p.poll() is None:
             p.kill()
     assert p.returncode == 0, stderr
-    assert "Ctrl-C: stopping the robot" in stdout and "stopped after" in stdout.splitlines()[-1], stdout
+    assert "Ctrl-C: stopping the robot at the end of its period" in stdout, stdout   # not a KeyboardInterrupt
+    assert "at once" not in stdout.replace("(again: at once)", "") and "stopped after" in stdout.splitlines()[-1]

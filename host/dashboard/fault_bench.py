@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import select
 import statistics
 import subprocess
 import sys
@@ -33,6 +34,7 @@ CHROMIUM = "/usr/bin/chromium"
 TARGET_S = 1.0
 WAIT_S = 60.0
 ROUNDS = 5
+START_S = 300.0              # a cold numba cache compiles the sim's plant first
 
 
 def _status(pg: Page) -> str:
@@ -70,7 +72,9 @@ def measure(rounds: int = ROUNDS) -> dict:
                             cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
     shown: list[float] = []
     try:
-        line = dash.stdout.readline()
+        # its first line within START_S, or a dashboard that hangs before it: no wait without end
+        ready, _, _ = select.select([dash.stdout], [], [], START_S)
+        line = dash.stdout.readline() if ready else ""
         if not line.startswith("flexjoint dashboard: http"):
             err.seek(0)
             raise RuntimeError(f"the dashboard did not start: {line!r} {err.read()}")

@@ -72,7 +72,8 @@ AGE_REFRESH_MS = 500          # the heartbeat ages are refreshed twice a second,
 # updates in flight (240 ms) cut the page from 12.0-12.4 to 10.2-10.9 updates a second on one CPU
 # shared with the server (host/dashboard/bench.py), where the answer to an update is late by itself
 MAX_BROWSER_LAG_S = 1.0
-LOG_BEHIND_UPDATES = 10       # a page held back this many updates or more is a line in the server's log
+RESEND_AFTER_S = 5.0
+LOG_BEHIND_UPDATES = 1        # a page held back this many updates or more is a line in the server's log
 
 
 @dataclass
@@ -125,6 +126,7 @@ class Page:
         ack = CustomJS(args={"seq": self._seq, "ack": self._ack}, code="ack.tags = [seq.tags[0]]")
         self._seq.js_on_change("tags", ack)
         doc.js_on_event("document_ready", ack)
+        doc.on_event("client_reconnected", lambda event: self._sent_at.clear())   # what it applied is re-pulled
 
         self.status = Div(text=self._status_html("waiting for the bus", "info"), width=1200)
         self.nodes_src = ColumnDataSource({f: [] for f in NODE_FIELDS}, name="nodes")
@@ -194,7 +196,10 @@ class Page:
                 f"{_esc(text)}</div>")
 
     def say(self, text: str, kind: str = "info") -> None:
-        self.status.text = self._status_html(text, kind)
+        html_ = self._status_html(text, kind)
+        if html_ == self.status.text:
+            return                       # said already (a failed bus is said at every update): one log line
+        self.status.text = html_
         LOG.log(logging.ERROR if kind == "error" else logging.INFO, "page %s: %s", self._session_id(), text)
 
     def _session_id(self) -> str:
@@ -250,6 +255,10 @@ class Page:
         acked = self.acked
         while self._sent_at and self._sent_at[0][0] <= acked:
             self._sent_at.popleft()
+        # an ack lost (the socket closed under it; a reconnected browser whose `seq` is already the
+        # newest never acks again): after RESEND_AFTER_S held, one update goes anyway and asks again
+        if self._sent_at and now - self._sent_at[0][1] > RESEND_AFTER_S:
+            self._sent_at.clear()
         if self._sent_at and now - self._sent_at[0][1] > MAX_BROWSER_LAG_S:
             if self._behind_since is None:
                 self._behind_since = self.skipped

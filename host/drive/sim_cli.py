@@ -74,8 +74,13 @@ def _stop_then_interrupt(robot: SimRobot):
     def on_sigint(signum, frame) -> None:
         if robot.stop_requested():
             raise KeyboardInterrupt
-        print("Ctrl-C: stopping the robot (again: at once)", flush=True)
         robot.stop()
+        # os.write, not print: a signal that lands inside a print of the loop's would make print's
+        # own reentrant call fail
+        try:
+            os.write(1, b"Ctrl-C: stopping the robot at the end of its period (again: at once)\n")
+        except OSError:                     # stdout gone (a closed pipe): the robot stops all the same
+            return
     return on_sigint
 
 
@@ -85,27 +90,28 @@ def main(args: argparse.Namespace) -> int:
     interface, channel = bus_of(args, default_interface())
     with tempfile.TemporaryDirectory(prefix="flexjoint-sim-") as tmp:
         robot = robot_for(args, interface, channel, Path(tmp))
-        kind = (f"one joint_fw per joint, their boards on {args.io_iface}" if interface == "socketcan"
-                else "the firmware's node layer in this process")
-        what = (f"running the {args.trajectory} trajectory (Control II's setpoints) in a loop" if args.trajectory
-                else "holding the pose")
-        print(f"flexjoint sim: {robot.setup.robot.name} ({len(robot.nodes)} joints: "
-              f"{', '.join(robot.setup.robot.joint_names)}), drives {', '.join(map(str, robot.nodes))} on "
-              f"{interface} {channel} ({kind}), layout 2, the bus master at {1 / robot.setup.ts_s:.0f} Hz, "
-              f"{what} once every drive is OPERATIONAL (brakes on until then)")
-        hint = f"--interface {interface}" + (f" --channel {channel}" if args.channel else "")
-        print(f"try: flexjoint drive scan {hint}   (Ctrl-C here stops the robot)", flush=True)
-        signal.signal(signal.SIGTERM, lambda *_: robot.stop())
         # Ctrl-C stops the robot at the end of its period, as SIGTERM does: a KeyboardInterrupt raised
         # wherever the loop was (in a socket call, between a lock's acquire and its release) left the
         # sim running past a stop now and then (1 in 3-4 runs of tests/test_drive_on_bus.py inside UML,
-        # cause not found); a second Ctrl-C interrupts at once
+        # cause not found); a second Ctrl-C interrupts at once. Installed before anything else, so
+        # that no Ctrl-C skips close()
+        signal.signal(signal.SIGTERM, lambda *_: robot.stop())
         signal.signal(signal.SIGINT, _stop_then_interrupt(robot))
         t0 = time.monotonic()
         try:
+            kind = (f"one joint_fw per joint, their boards on {args.io_iface}" if interface == "socketcan"
+                    else "the firmware's node layer in this process")
+            what = (f"running the {args.trajectory} trajectory (Control II's setpoints) in a loop" if args.trajectory
+                    else "holding the pose")
+            print(f"flexjoint sim: {robot.setup.robot.name} ({len(robot.nodes)} joints: "
+                  f"{', '.join(robot.setup.robot.joint_names)}), drives {', '.join(map(str, robot.nodes))} on "
+                  f"{interface} {channel} ({kind}), layout 2, the bus master at {1 / robot.setup.ts_s:.0f} Hz, "
+                  f"{what} once every drive is OPERATIONAL (brakes on until then)")
+            hint = f"--interface {interface}" + (f" --channel {channel}" if args.channel else "")
+            print(f"try: flexjoint drive scan {hint}   (Ctrl-C here stops the robot)", flush=True)
             robot.run(args.seconds, progress=(lambda line: print(line, flush=True)) if not args.quiet else None)
         except KeyboardInterrupt:
-            print("Ctrl-C: stopping the robot")     # the way a sim ends
+            print("Ctrl-C: stopping the robot at once")     # the second Ctrl-C
         finally:
             robot.close()
     s = robot.stats
