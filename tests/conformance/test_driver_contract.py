@@ -495,12 +495,21 @@ def test_a_grouped_driver_steps_on_its_groups_cycle_with_its_slot_and_ignores_la
 
 # --- what a client meets (issue 23, firmware/dbc/README.md "What a client meets") ----------------
 
+def cycles_until(c, said, enc: int = 0, n_min: int = 150, n_max: int = 3000) -> None:
+    """Cycles (the drive OPERATIONAL needs them: its SYNC watchdog) until a TELEMETRY_STEP says
+    `said`, at least n_min of them: the one that comes first may have been sent before the drive
+    took in what the test sent (the drive's 10 Hz is its own clock's, not the cycles')."""
+    for k in range(n_max):
+        assert c.cycle(k, enc=enc) is not None
+        if k + 1 >= n_min and c.telemetry is not None and said(c.telemetry):
+            return
+
+
 def test_an_nmt_of_another_length_or_as_classic_can_is_ignored_and_counted(driver):
     c = started(driver())
     c.send("NMT", length=2, nmt_command=NMT["STOP"], nmt_node=c.node)       # NMT's length before issue 23
     c.send("NMT", fd=False, length=8, nmt_command=NMT["STOP"], nmt_node=c.node)
-    for k in range(150):                                                     # a TELEMETRY at 10 Hz comes
-        assert c.cycle(k, enc=100) is not None
+    cycles_until(c, lambda t: t["rx_reject_count"] >= 2, enc=100)
     assert c.state == STATE["OPERATIONAL"] and c.telemetry["rx_reject_count"] == 2
 
 
@@ -532,16 +541,14 @@ def test_an_observer_gain_beyond_one_per_period_is_refused_with_emcy_103(driver)
 def test_the_bad_input_counters_count_from_start(driver):
     c = started(driver())
     c.send("NMT", length=2, nmt_command=NMT["STOP"], nmt_node=c.node)
-    for k in range(150):
-        c.cycle(k)
+    cycles_until(c, lambda t: t["rx_reject_count"] >= 1)
     assert c.telemetry["rx_reject_count"] == 1
     c.nmt("STOP")
     c.wait_state("PRE_OPERATIONAL")
     c.nmt("START")
     c.wait_state("OPERATIONAL")
     c.telemetry = None
-    for k in range(150):
-        c.cycle(k)
+    cycles_until(c, lambda t: t["rx_reject_count"] == 0)       # one sent before the START may come first
     assert c.telemetry is not None and c.telemetry["rx_reject_count"] == 0
 
 
