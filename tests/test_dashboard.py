@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import random
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from playwright.sync_api import Page, sync_playwright
 
 from host.canbus import wire
 from host.dashboard.page import MAX_BROWSER_LAG_S
+from host.dashboard.probe import node_rows, start_dashboard, status
 from host.drive import DriveNetwork
 from host.drive.cli import open_bus
 from host.paths import REPO
@@ -56,16 +56,9 @@ def _dashboard():
     ch = _udp_channel()
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     OUT.mkdir(parents=True, exist_ok=True)
-    err = SERVER_LOG.open("w+")                      # the server's log (a pipe nobody reads can fill)
-    p = subprocess.Popen([sys.executable, "-m", "host", "dashboard", "--sim", "paper2link", "--interface",
-                          "udp_multicast", "--channel", ch, "--port", "0", "--seconds", "900"],
-                         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
-    line = p.stdout.readline()
-    if not line.startswith("flexjoint dashboard: http"):
-        p.kill()
-        err.seek(0)
-        pytest.fail(f"the dashboard did not start: {line!r} {err.read()}")
-    url = line.split()[2]
+    err = SERVER_LOG.open("w+")                      # the server's log
+    p, url = start_dashboard(["--sim", "paper2link", "--interface", "udp_multicast", "--channel", ch,
+                              "--seconds", "900"], err, env=env)
     yield url, ch
     p.terminate()
     try:
@@ -107,10 +100,6 @@ def net(dashboard):
         yield n
 
 
-def status(pg: Page) -> str:
-    return pg.locator("#fj-status").inner_text()
-
-
 # a page under load (the other test worker's numba and UML on the same two cores) lags the bus by
 # seconds: the waits allow 30 s, the one figure of time the issue names (a fault shown within a
 # second) is measured, not waited for
@@ -136,12 +125,6 @@ def wait_until(what: str, cond, timeout_s: float = WAIT_S):
             return got
         time.sleep(0.05)
     raise AssertionError(f"{what}: not within {timeout_s:.0f} s{server_log_tail()}")
-
-
-def node_rows(pg: Page) -> list[list[str]]:
-    """The node list as shown: per row node, state, fault, last EMCY, heartbeat age, CRC, uptime."""
-    return pg.locator(".bk-data-table").nth(0).locator(".slick-row").evaluate_all(
-        "rows => rows.map(r => Array.from(r.querySelectorAll('.slick-cell')).map(c => c.innerText.trim()))")
 
 
 def wait_states(pg: Page, state: str, timeout_s: float = WAIT_S) -> list[list[str]]:

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
+from host.dashboard import probe
 from host.hil import bus
 from host.hil.rig import prepare_kernels_argv, run_inside
 from host.paths import REPO
@@ -203,16 +204,9 @@ def measure(cycles: int | None = None, separate_cpus: bool = True) -> dict:
         # route names at the time of the join
         if "dash" in procs:
             return procs["url"]
-        err = procs["err"] = tempfile.TemporaryFile(mode="w+")    # its log: a pipe nobody reads fills
-        dash = procs["dash"] = subprocess.Popen(
-            [sys.executable, "-m", "host", "dashboard", "--interface", "udp_multicast", "--channel", group,
-             "--port", "0"], cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
-        line = dash.stdout.readline()
-        if not line.startswith("flexjoint dashboard: http"):
-            dash.kill()
-            err.seek(0)
-            raise RuntimeError(f"the dashboard did not start: {line!r} {err.read()}")
-        procs["url"] = line.split()[2]
+        procs["err"] = tempfile.TemporaryFile(mode="w+")
+        procs["dash"], procs["url"] = probe.start_dashboard(
+            ["--interface", "udp_multicast", "--channel", group], procs["err"])
         return procs["url"]
 
     def on_bus() -> None:

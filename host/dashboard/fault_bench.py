@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import random
-import select
 import statistics
 import subprocess
 import sys
@@ -27,23 +26,13 @@ from playwright.sync_api import Page, sync_playwright
 
 from host.canbus import wire
 from host.drive import DriveNetwork
+from host.dashboard.probe import node_rows, start_dashboard, status
 from host.drive.cli import open_bus
-from host.paths import REPO
 
 CHROMIUM = "/usr/bin/chromium"
 TARGET_S = 1.0
 WAIT_S = 60.0
 ROUNDS = 5
-START_S = 300.0              # a cold numba cache compiles the sim's plant first
-
-
-def _status(pg: Page) -> str:
-    return pg.locator("#fj-status").inner_text()
-
-
-def _rows(pg: Page) -> list[list[str]]:
-    return pg.locator(".bk-data-table").nth(0).locator(".slick-row").evaluate_all(
-        "rows => rows.map(r => Array.from(r.querySelectorAll('.slick-cell')).map(c => c.innerText.trim()))")
 
 
 def _until(what: str, cond, timeout_s: float = WAIT_S, poll_s: float = 0.02):
@@ -57,7 +46,7 @@ def _until(what: str, cond, timeout_s: float = WAIT_S, poll_s: float = 0.02):
 
 
 def _states(pg: Page, state: str) -> None:
-    _until(f"both drives {state}", lambda: (lambda r: len(r) == 2 and all(x[1] == state for x in r))(_rows(pg)))
+    _until(f"both drives {state}", lambda: (lambda r: len(r) == 2 and all(x[1] == state for x in r))(node_rows(pg)))
 
 
 def _faulted(rows: list[list[str]]) -> bool:
@@ -67,18 +56,10 @@ def _faulted(rows: list[list[str]]) -> bool:
 def measure(rounds: int = ROUNDS) -> dict:
     ch = f"239.75.{random.randrange(1, 250)}.{random.randrange(1, 250)}:{random.randrange(45000, 60000)}"
     err = tempfile.TemporaryFile(mode="w+")
-    dash = subprocess.Popen([sys.executable, "-m", "host", "dashboard", "--sim", "paper2link", "--interface",
-                             "udp_multicast", "--channel", ch, "--port", "0", "--seconds", "900"],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True)
+    dash, url = start_dashboard(["--sim", "paper2link", "--interface", "udp_multicast", "--channel", ch,
+                                 "--seconds", "900"], err)
     shown: list[float] = []
     try:
-        # its first line within START_S, or a dashboard that hangs before it: no wait without end
-        ready, _, _ = select.select([dash.stdout], [], [], START_S)
-        line = dash.stdout.readline() if ready else ""
-        if not line.startswith("flexjoint dashboard: http"):
-            err.seek(0)
-            raise RuntimeError(f"the dashboard did not start: {line!r} {err.read()}")
-        url = line.split()[2]
         with DriveNetwork(open_bus("udp_multicast", ch), own_bus=True) as net, sync_playwright() as pw:
             b = pw.chromium.launch(executable_path=CHROMIUM, headless=True)
             pg = b.new_page(viewport={"width": 1400, "height": 1700})
@@ -95,11 +76,11 @@ def measure(rounds: int = ROUNDS) -> dict:
                                                if s.msg.emcy_error_code == 310], poll_s=0.0)
                 t_emcy = time.monotonic()
                 net.close_stream(emcy)
-                _until("the page showing FAULT 310", lambda: _faulted(_rows(pg)))
+                _until("the page showing FAULT 310", lambda: _faulted(node_rows(pg)))
                 shown.append(time.monotonic() - t_emcy)
                 print(f"round {i + 1}/{rounds}: the fault shown {shown[-1]:.3f} s after its EMCY", flush=True)
                 pg.get_by_role("button", name="Run the master's cycle").click()
-                _until("the cycle running again", lambda: "the master's cycle runs again" in _status(pg))
+                _until("the cycle running again", lambda: "the master's cycle runs again" in status(pg))
                 pg.get_by_role("button", name="Clear fault", exact=True).click()
                 _states(pg, "PRE_OPERATIONAL")
             b.close()
