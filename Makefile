@@ -3,9 +3,10 @@ SHELL := /bin/bash
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 HIL_ARGS ?=
+COMMISSION_ARGS ?=
 ROBOT ?=
 
-.PHONY: all setup firmware cross pil pil-image test figures bench hil hil-all faults identify sweep clean help
+.PHONY: all setup firmware cross pil pil-image test figures bench hil hil-all faults identify sweep commission commission-study clean help
 
 all: firmware  ## build the host-run firmware (libjointfw.so/.a, joint_fw)
 
@@ -53,6 +54,12 @@ faults: firmware  ## the fault-injection suite on the HIL path: out/hil/faults.j
 
 identify: firmware  ## identification over the HIL (Table II), 3 hidden sets, encoder study: out/identify/REPORT.md
 	$(PY) -m host identify --hidden 3 --resolution-study
+
+commission: firmware  ## commission the simulated robot's drives: identify over the bus, design the gains, verify on dask, STORE, validate: out/commission/paper2link/REPORT.md (COMMISSION_ARGS="--approach I.full ...")
+	$(PY) -m host commission $(if $(ROBOT),--robot $(ROBOT)) $(COMMISSION_ARGS)
+
+commission-study: firmware  ## commissioning on Table II and 3 hidden plants, every approach, against Table I's gains: out/commission/study/REPORT.md
+	$(PY) -m host commission --study $(COMMISSION_ARGS)
 
 clean:  ## remove build outputs and generated results
 	rm -rf firmware/build out

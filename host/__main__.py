@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, bool]] = {
     "pil": ("host.cli_study", True), "hil": ("host.cli_study", True),
     "identify": ("host.ident.cli", False), "sweep": ("host.sweep.cli", False),
     "drive": ("host.drive.cli", False), "sim": ("host.drive.sim_cli", False),
-    "dashboard": ("host.dashboard.cli", False),
+    "dashboard": ("host.dashboard.cli", False), "commission": ("host.commission.cli", False),
 }
 
 

@@ -43,3 +43,12 @@ class IdentificationError(FlexjointError, ValueError):
 class PilError(FlexjointError, RuntimeError):
     """A processor-in-the-loop run could not be made (no emulator, no image, the image failed,
     its answer has the wrong shape). A difference of outputs is a result, not this error."""
+
+
+class CommissionRefused(FlexjointError, RuntimeError):
+    """A commissioning stopped before it wrote anything to a drive's storage (a drive in FAULT, a
+    robustness verification that failed); `reasons` has one line each, the report says the rest."""
+
+    def __init__(self, message: str, reasons: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.reasons = reasons

@@ -24,7 +24,8 @@ LOCK = FW_BUILD / ".wallclock-tests.lock"
 EXCLUSIVE_FILES = ("test_hil_faults.py",)
 HEAVY_FILES_LONGEST_FIRST = ("test_identify.py", "test_drive_on_bus.py", "test_hil.py", "test_dashboard.py",
                              "test_bus_joint_fw.py", "test_hil_robots.py", "test_sweep.py", "test_pil.py",
-                             "test_closed_loop.py", "test_fw_dob.py")
+                             "test_closed_loop.py", "test_commission_flow.py", "test_fw_dob.py",
+                             "test_commission_verify.py")
 T = TypeVar("T")
 
 

@@ -1,0 +1,207 @@
+"""The robustness verification a commissioning runs before it writes anything (README
+"Commissioning"): the designed drivers and the feed-forward of the identified model, on plants
+around that model, on dask (a LocalCluster of single-threaded worker processes: the same rows on
+any number of workers, the draws from the seed alone).
+
+The plants, every one judged against the nominal (the identified model as the plant):
+- "interval": each parameter of the true plant drawn uniformly within +-(h + MARGIN_REL) of the
+  identified value, h the half-width of its 95 % interval (a parameter the data did not identify:
+  NOT_IDENTIFIED_REL), the link inertia within +-MARGIN_REL, a payload drawn in [0, rated], every
+  group at once; the predicted worst-case link error is the largest of these;
+- "corner": every group at -CORNER_REL or +CORNER_REL at once (2^5 sign patterns of friction, J,
+  hysteresis, damping, link inertia), no payload;
+- "payload": the identified model with PAYLOAD_STEPS of the rated payload at the last link;
+- "stress" (reported, not judged): the corners with the rated payload on top. A stiffness off by
+  30 % under the payload's torque leaves a static torsion error that no motor-side sensor can see
+  (the link is not measured): the controller cannot be asked to hold that within 2x.
+Judged: no fault, no breakdown (BREAKDOWN_DEG), saturated in at most SATURATED_MAX of the periods,
+and the worst judged plant within RATIO_MAX x the nominal. The model (the drivers' blocks, the
+feed-forward) stays the identified one throughout: the plant is what is wrong, as on a robot."""
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from distributed import as_completed
+
+from host.control import fw
+from host.control.feedforward import FeedForward
+from host.control.params import JointControlParams
+from host.errors import ConfigError
+from host.loop.batch import STOP_OK, run_batch
+from host.sweep.runner import ProgressLine, dask_client
+from sim_plant.paper_urdf import paper_robot
+from sim_plant.params import ParameterError, PlantParams
+
+MARGIN_REL = 0.20
+NOT_IDENTIFIED_REL = 0.30
+CORNER_REL = 0.30
+PAYLOAD_STEPS = (0.25, 0.5, 0.75, 1.0)
+JUDGED = ("nominal", "interval", "corner", "payload")
+RATIO_MAX = 2.0
+BREAKDOWN_DEG = 0.5
+SATURATED_MAX = 0.05
+# the groups, by plant.toml section and field (the link inertia: [links])
+GROUPS: dict[str, tuple[tuple[str, str], ...]] = {
+    "friction": (("motor", "coulomb_nm"), ("motor", "stribeck_nm"), ("motor", "viscous_nms_per_rad"),
+                 ("motor", "stribeck_vel_s_per_rad")),
+    "inertia": (("motor", "inertia_kgm2"),),
+    "hysteresis": (("joint", "k1_nm_per_deg"), ("joint", "k3_nm_per_deg3"), ("joint", "weight"),
+                   ("joint", "psi"), ("joint", "xi")),
+    "damping": (("joint", "damping_nms_per_deg"),),
+    "link_inertia": (("links", "inertia_kgm2"),),
+}
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class PlantPoint:
+    """One plant around the model: relative errors by (section, field), a payload."""
+    name: str
+    kind: str                                   # "nominal", "interval", "corner", "payload", "stress"
+    errors: tuple[tuple[str, str, float], ...]  # (section, field, e): true = model x (1 + e), every joint
+    payload_kg: float
+
+
+def plant_of(model: PlantParams, p: PlantPoint) -> PlantParams:
+    sections: dict[str, dict] = {}
+    for sec, name, e in p.errors:
+        v = getattr(getattr(model, sec), name)
+        sections.setdefault(sec, {})[name] = (np.asarray(v, dtype=np.float64) * (1.0 + e)).tolist() \
+            if sec != "links" else float(v) * (1.0 + e)
+    # the weight stays inside (0, 1): a drawn w of 1.1 is no plant
+    if "joint" in sections and "weight" in sections["joint"]:
+        sections["joint"]["weight"] = [min(max(w, 0.05), 0.95) for w in sections["joint"]["weight"]]
+    return model.with_overrides(**sections)
+
+
+def points(halfwidth_rel: dict[str, float], rated_payload_kg: float, n_interval: int, seed: int) -> list[PlantPoint]:
+    """The nominal plant (= the model), n_interval draws within the intervals and MARGIN_REL, the
+    corners, the payload steps and the stress cases; halfwidth_rel: field -> the 95 % half-width of
+    its identification (the worst joint's)."""
+    out = [PlantPoint("nominal", "nominal", (), 0.0)]
+    rng = np.random.default_rng(seed)
+    fields = [f for g in GROUPS.values() for f in g]
+    for i in range(n_interval):
+        errs = []
+        for sec, name in fields:
+            h = MARGIN_REL + (0.0 if sec == "links" else halfwidth_rel.get(name, NOT_IDENTIFIED_REL))
+            errs.append((sec, name, float(rng.uniform(-h, h))))
+        out.append(PlantPoint(f"interval{i:02d}", "interval", tuple(errs), float(rng.uniform(0.0, rated_payload_kg))))
+    for signs in itertools.product((-1.0, 1.0), repeat=len(GROUPS)):
+        errs = tuple((sec, name, s * CORNER_REL) for s, g in zip(signs, GROUPS.values()) for sec, name in g)
+        tag = "".join("+" if s > 0 else "-" for s in signs)
+        out.append(PlantPoint(f"corner{tag}", "corner", errs, 0.0))
+        if rated_payload_kg > 0:
+            out.append(PlantPoint(f"stress{tag}@{rated_payload_kg:g}kg", "stress", errs, rated_payload_kg))
+    out += [PlantPoint(f"payload{f * rated_payload_kg:g}kg", "payload", (), f * rated_payload_kg)
+            for f in PAYLOAD_STEPS if rated_payload_kg > 0]
+    return out
+
+
+def run_point(config: str, ff: FeedForward, model: PlantParams, joints: list[JointControlParams],
+              t_final_s: float, p: PlantPoint) -> dict:
+    """One run: the designed drivers on the point's plant; the row (RMS link error of the worst
+    joint, deg; status)."""
+    t0 = time.perf_counter()
+    row = {"name": p.name, "kind": p.kind, "payload_kg": p.payload_kg,
+           "errors": {f"{sec}.{name}": e for sec, name, e in p.errors}}
+    try:
+        res = run_batch(config, ff, paper_robot(plant_of(model, p)), joints, payload_kg=p.payload_kg)
+    except (ConfigError, ParameterError, fw.FirmwareError) as e:
+        return row | {"rms_deg": math.nan, "status": "rejected", "message": str(e).splitlines()[0], "wall_s": 0.0}
+    m = res.metrics(t_final_s)
+    k = res.n_done
+    sat = float(res.saturated[:k].any(axis=1).mean()) if k else 0.0
+    rms = float(max(m["rms_deg"]))
+    status = ("fault" if res.stop != STOP_OK else "unstable" if not math.isfinite(rms)
+              else "breakdown" if rms > BREAKDOWN_DEG else "saturated" if sat > SATURATED_MAX else "ok")
+    return row | {"rms_deg": rms, "rms_deg_per_joint": [float(v) for v in m["rms_deg"]], "saturated_fraction": sat,
+                  "status": status, "message": "" if res.stop == STOP_OK else fw.error_for(res.stop).args[0],
+                  "wall_s": time.perf_counter() - t0}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    passed: bool
+    nominal_rms_deg: float
+    worst_interval_rms_deg: float       # the predicted worst case
+    worst_corner_rms_deg: float
+    worst_payload_rms_deg: float
+    worst_stress_rms_deg: float         # reported, not judged
+    ratio: float                        # the worst judged plant over the nominal
+    reasons: tuple[str, ...]
+    rows: tuple[dict, ...]
+    wall_s: float
+    workers: int
+
+    @property
+    def band_deg(self) -> tuple[float, float]:
+        """The predicted range of the link RMS error on a plant within the intervals."""
+        vals = [r["rms_deg"] for r in self.rows if r["kind"] in ("nominal", "interval")]
+        return (min(vals), max(vals))
+
+    def as_dict(self) -> dict:
+        return {"passed": self.passed, "nominal_rms_deg": self.nominal_rms_deg,
+                "worst_interval_rms_deg": self.worst_interval_rms_deg, "worst_corner_rms_deg": self.worst_corner_rms_deg,
+                "worst_payload_rms_deg": self.worst_payload_rms_deg, "worst_stress_rms_deg": self.worst_stress_rms_deg,
+                "ratio_stress_to_nominal": self.worst_stress_rms_deg / self.nominal_rms_deg if self.nominal_rms_deg > 0 else None,
+                "ratio_worst_to_nominal": self.ratio, "band_deg": list(self.band_deg), "reasons": list(self.reasons),
+                "runs": len(self.rows), "wall_s": self.wall_s, "workers": self.workers,
+                "criteria": {"ratio_max": RATIO_MAX, "breakdown_deg": BREAKDOWN_DEG,
+                             "saturated_fraction_max": SATURATED_MAX, "margin_rel": MARGIN_REL,
+                             "corner_rel": CORNER_REL, "not_identified_rel": NOT_IDENTIFIED_REL}}
+
+
+def _worst(rows: list[dict], kind: str, default: float) -> float:
+    vals = [r["rms_deg"] for r in rows if r["kind"] == kind]
+    if not vals:
+        return default
+    return max(v if math.isfinite(v) else math.inf for v in vals)
+
+
+def verdict_of(rows: list[dict], wall_s: float, workers: int) -> Verdict:
+    nominal = next(r["rms_deg"] for r in rows if r["kind"] == "nominal")
+    judged = [r for r in rows if r["kind"] in JUDGED]
+    bad = [r for r in judged if r["status"] != "ok"]
+    worst = max(judged, key=lambda r: r["rms_deg"] if math.isfinite(r["rms_deg"]) else math.inf)
+    w = worst["rms_deg"] if math.isfinite(worst["rms_deg"]) else math.inf
+    ratio = w / nominal if nominal > 0 and math.isfinite(nominal) else math.inf
+    reasons = []
+    for r in bad[:5]:
+        reasons.append(f"{r['name']} (payload {r['payload_kg']:.2f} kg): {r['status']}"
+                       + (f", RMS {r['rms_deg']:.4f} deg" if math.isfinite(r["rms_deg"]) else "")
+                       + (f", {r['message']}" if r.get("message") else ""))
+    if len(bad) > 5:
+        reasons.append(f"and {len(bad) - 5} more of {len(judged)} plants")
+    if not math.isfinite(ratio) or ratio > RATIO_MAX:
+        reasons.append(f"the worst plant ({worst['name']}, payload {worst['payload_kg']:.2f} kg) gives "
+                       f"{w:.4f} deg, {ratio:.2f}x the nominal {nominal:.4f} deg (at most {RATIO_MAX:g}x)")
+    return Verdict(passed=not reasons, nominal_rms_deg=nominal, worst_interval_rms_deg=_worst(rows, "interval", nominal),
+                   worst_corner_rms_deg=_worst(rows, "corner", nominal), worst_payload_rms_deg=_worst(rows, "payload", nominal),
+                   worst_stress_rms_deg=_worst(rows, "stress", math.nan), ratio=ratio, reasons=tuple(reasons),
+                   rows=tuple(rows), wall_s=wall_s, workers=workers)
+
+
+def verify(config: str, ff: FeedForward, model: PlantParams, joints: list[JointControlParams], t_final_s: float,
+           pts: list[PlantPoint], workers: int = 2, progress: Progress = print) -> Verdict:
+    """Every point on dask; rows in the points' order whatever the workers."""
+    t0 = time.perf_counter()
+    line = ProgressLine(len(pts), f"verification ({config})")
+    with dask_client(None, workers) as client:
+        ff_f, model_f, joints_f = client.scatter([ff, model, joints], broadcast=True)
+        futs = [client.submit(run_point, config, ff_f, model_f, joints_f, t_final_s, p, pure=False) for p in pts]
+        done = 0
+        rows: list[dict | None] = [None] * len(pts)
+        index = {f.key: i for i, f in enumerate(futs)}
+        for f in as_completed(futs):
+            rows[index[f.key]] = f.result()
+            done += 1
+            line.update(done)
+        line.update(done, force=True)
+    progress(f"  {len(pts)} plants in {time.perf_counter() - t0:.1f} s on {workers} workers")
+    return verdict_of([r for r in rows if r is not None], time.perf_counter() - t0, workers)

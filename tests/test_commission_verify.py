@@ -1,0 +1,98 @@
+"""The commissioning's robustness verification (host/commission/verify.py), as a specification:
+
+- the plants are the seed's alone: every group off at once within the intervals plus the margin,
+  the corners exactly at +-30 %, the payload steps up to the rated payload, the stress cases;
+- a plant is the model with each field times (1 + e), the weight kept inside (0, 1);
+- the verdict judges the nominal, interval, corner and payload plants (a fault, a breakdown, more
+  than 2x the nominal each fail it, named), and reports the stress cases without judging them;
+- on dask, every row is the compiled loop's own run of its plant, in the points' order.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from host.commission import design as D
+from host.commission import verify as V
+from host.control.feedforward import compute_feedforward
+from host.loop.batch import run_batch
+from host.loop.runs import load_setup
+from sim_plant.paper_urdf import paper_robot
+from tests.exclusive import cpu_heavy
+
+SETUP = load_setup()
+HW = {"coulomb_nm": 0.01, "k1_nm_per_deg": 0.05}
+
+
+def test_the_plants_are_the_seeds_alone_and_of_every_kind():
+    a, b = V.points(HW, 5.0, 6, seed=3), V.points(HW, 5.0, 6, seed=3)
+    assert a == b
+    assert V.points(HW, 5.0, 6, seed=4) != a
+    kinds = [p.kind for p in a]
+    assert kinds.count("nominal") == 1 and kinds.count("interval") == 6
+    assert kinds.count("corner") == kinds.count("stress") == 2 ** len(V.GROUPS)
+    assert [p.payload_kg for p in a if p.kind == "payload"] == [f * 5.0 for f in V.PAYLOAD_STEPS]
+    assert all(p.kind not in ("stress", "payload") for p in V.points(HW, 0.0, 2, seed=3))   # nothing to carry
+
+
+def test_interval_draws_stay_within_the_interval_plus_the_margin():
+    for p in V.points(HW, 5.0, 50, seed=1):
+        if p.kind != "interval":
+            continue
+        assert 0.0 <= p.payload_kg <= 5.0
+        for sec, name, e in p.errors:
+            h = V.MARGIN_REL + (0.0 if sec == "links" else HW.get(name, V.NOT_IDENTIFIED_REL))
+            assert abs(e) <= h
+
+
+def test_corners_are_exactly_thirty_per_cent_in_every_group():
+    corners = [p for p in V.points(HW, 5.0, 0, seed=1) if p.kind == "corner"]
+    patterns = set()
+    for p in corners:
+        assert p.payload_kg == 0.0
+        assert {abs(e) for _, _, e in p.errors} == {V.CORNER_REL}
+        by_group = tuple(next(e for sec, n, e in p.errors if (sec, n) == g[0]) > 0 for g in V.GROUPS.values())
+        patterns.add(by_group)
+    assert len(patterns) == 2 ** len(V.GROUPS)
+
+
+def test_a_plant_is_the_model_times_its_errors_with_the_weight_inside_its_range():
+    p = V.PlantPoint("x", "corner", (("motor", "inertia_kgm2", 0.3), ("joint", "weight", 2.0),
+                                     ("links", "inertia_kgm2", -0.2)), 0.0)
+    got = V.plant_of(SETUP.plant, p)
+    np.testing.assert_allclose(got.motor.inertia_kgm2, np.asarray(SETUP.plant.motor.inertia_kgm2) * 1.3)
+    assert got.links.inertia_kgm2 == pytest.approx(SETUP.plant.links.inertia_kgm2 * 0.8)
+    assert all(0.0 < w < 1.0 for w in got.joint.weight)
+
+
+def _row(name, kind, rms, status="ok", payload=0.0):
+    return {"name": name, "kind": kind, "rms_deg": rms, "status": status, "payload_kg": payload, "message": ""}
+
+
+def test_the_verdict_judges_the_worst_judged_plant_against_twice_the_nominal():
+    base = [_row("nominal", "nominal", 0.02), _row("i", "interval", 0.03), _row("s", "stress", 0.5, "breakdown", 5.0)]
+    v = V.verdict_of(base, 1.0, 2)
+    assert v.passed and v.ratio == pytest.approx(1.5) and v.worst_stress_rms_deg == 0.5
+    v = V.verdict_of(base + [_row("corner+-+-+", "corner", 0.041)], 1.0, 2)
+    assert not v.passed and "corner+-+-+" in v.reasons[-1] and "2.05x" in v.reasons[-1]
+    v = V.verdict_of(base + [_row("payload5kg", "payload", math.nan, "fault", 5.0)], 1.0, 2)
+    assert not v.passed and any("payload5kg" in r and "fault" in r for r in v.reasons)
+
+
+def test_on_dask_every_row_is_its_plants_own_compiled_run():
+    ff0 = compute_feedforward(SETUP.traj, SETUP.robot, SETUP.joints, SETUP.ts_s)
+    joints = D.designed_joints(SETUP.joints, D.design(SETUP.robot, SETUP.joints, ff0.q_r), "III.DOB")
+    ff = compute_feedforward(SETUP.traj, SETUP.robot, joints, SETUP.ts_s)
+    pts = [p for p in V.points(HW, 5.0, 1, seed=2) if p.kind in ("nominal", "interval")]
+    pts.append(dataclasses.replace(pts[1], name="payload-only", kind="payload", errors=()))
+    t_final = SETUP.traj.p.t_return_end_s
+    with cpu_heavy():       # its worker processes: not beside the HIL fault suite (tests/exclusive.py)
+        v = V.verify("III.DOB", ff, SETUP.plant, joints, t_final, pts, workers=2, progress=lambda s: None)
+    assert [r["name"] for r in v.rows] == [p.name for p in pts]
+    for p, r in zip(pts, v.rows):
+        res = run_batch("III.DOB", ff, paper_robot(V.plant_of(SETUP.plant, p)), joints, payload_kg=p.payload_kg)
+        assert r["rms_deg"] == float(max(res.metrics(t_final)["rms_deg"]))
+    assert v.nominal_rms_deg == v.rows[0]["rms_deg"]
