@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import shutil
 import threading
 import time
@@ -98,14 +99,19 @@ def test_a_drive_in_fault_is_refused_by_name_before_anything_runs(tmp_path, mode
         assert not c.rec.stored
 
 
-def test_a_failed_verification_writes_nothing(tmp_path, model_dir):
+@pytest.mark.parametrize("approach, payload_kg, why", [
+    # I.full holds no payload: its verification runs and fails
+    ("I.full", None, r"the worst plant .*at most 2x"),
+    # 60 kg on the paper arm's last link: beyond its drives' 400 Nm, refused before the sweep
+    ("III.DOB", 60.0, r"needs \d+ % of joint \d's tau_max"),
+])
+def test_a_failed_verification_writes_nothing(tmp_path, model_dir, approach, payload_kg, why):
     with SimulatedRobot(SETUP.plant, NODES, SETUP.joints) as robot:
         before = _crcs(robot)
-        # 60 kg on the paper arm's last link: no design of III.DOB holds it within 2x
-        c = R.Commissioning(robot, _opts(tmp_path, model_dir, payload_kg=60.0))
+        c = R.Commissioning(robot, _opts(tmp_path, model_dir, payload_kg=payload_kg, approach=approach))
         with pytest.raises(CommissionRefused, match="nothing was written") as e:
             c.run()
-        assert any("payload" in r for r in e.value.reasons)
+        assert any(re.search(why, r) for r in e.value.reasons), e.value.reasons
         assert not c.rec.stored and "store" not in c.rec.steps_s
         assert _crcs(robot) == before
         for n, d in robot.drives.drivers.items():       # and the storage: a reset boots the old block

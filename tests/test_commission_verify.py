@@ -96,3 +96,36 @@ def test_on_dask_every_row_is_its_plants_own_compiled_run():
         res = run_batch("III.DOB", ff, paper_robot(V.plant_of(SETUP.plant, p)), joints, payload_kg=p.payload_kg)
         assert r["rms_deg"] == float(max(res.metrics(t_final)["rms_deg"]))
     assert v.nominal_rms_deg == v.rows[0]["rms_deg"]
+
+
+def test_a_payload_the_feed_forward_cannot_carry_within_the_torque_limit_is_found():
+    ff0 = compute_feedforward(SETUP.traj, SETUP.robot, SETUP.joints, SETUP.ts_s)
+    # the paper arm's 400 Nm carry 5 kg along Fig. 6's trajectory
+    assert V.feasible_payload_kg("III.DOB", SETUP.traj, SETUP.robot, SETUP.joints, SETUP.ts_s, 5.0)[0] == 5.0
+    # at 150 Nm they do not: the largest payload whose feed-forward stays within 90 % of it
+    peak_nm = float(abs(ff0.u_tilde_r_nm).max())
+    weak = [dataclasses.replace(jp, tau_max_nm=peak_nm * 1.2) for jp in SETUP.joints]
+    kg, shares = V.feasible_payload_kg("III.DOB", SETUP.traj, SETUP.robot, weak, SETUP.ts_s, 20.0)
+    assert 0.0 < kg < 20.0 and max(shares) > V.FEASIBLE_TORQUE_SHARE
+
+    def share(m):
+        ff = compute_feedforward(SETUP.traj, SETUP.robot.with_payload(m), weak, SETUP.ts_s)
+        return float((abs(ff.u_tilde_r_nm).max(axis=0) / np.array([jp.tau_max_nm for jp in weak])).max())
+    assert share(kg) <= V.FEASIBLE_TORQUE_SHARE < share(kg + 0.1)
+
+
+def test_the_model_check_slows_only_the_joint_whose_loop_saturates_on_the_model():
+    ur5 = load_setup(robot="ur5")
+    ff0 = compute_feedforward(ur5.traj, ur5.robot, ur5.joints, ur5.ts_s)
+    designed = D.designed_joints(ur5.joints, D.design(ur5.robot, ur5.joints, ff0.q_r), "III.DOB")
+    ff = compute_feedforward(ur5.traj, ur5.robot, designed, ur5.ts_s)
+    t_final = ur5.traj.p.t_return_end_s
+    settled, notes = V.settle_on_model("III.DOB", ff, ur5.robot, designed, t_final)
+    changed = [j for j, (a, b) in enumerate(zip(designed, settled)) if a.dob_bw_rad_s != b.dob_bw_rad_s]
+    assert changed and len(notes) == len(changed) and all(f"joint {j + 1}:" in n for j, n in zip(changed, notes))
+    before = run_batch("III.DOB", ff, ur5.robot, designed)
+    after = run_batch("III.DOB", ff, ur5.robot, settled)
+    for j in changed:
+        assert before.saturated[:, j].mean() > V.SATURATED_MAX >= after.saturated[:, j].mean()
+        assert after.metrics(t_final)["rms_deg"][j] < before.metrics(t_final)["rms_deg"][j]
+    assert V.settle_on_model("I.full", ff, ur5.robot, designed, t_final) == (designed, [])

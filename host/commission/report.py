@@ -22,7 +22,8 @@ def metrics(rec: Record) -> dict:
     val = {k: v for k, v in rec.validation.items() if not isinstance(v, np.ndarray)}
     return {"options": rec.options, "steps_s": rec.steps_s, "total_s": sum(rec.steps_s.values()),
             "drives_before": rec.drives_before, "identification": rec.identification,
-            "design": [dataclasses.asdict(d) for d in rec.design],
+            "design": [dataclasses.asdict(d) for d in rec.design], "design_notes": rec.design_notes, "gains": rec.gains,
+            "payload": rec.payload,
             "verification": None if rec.verdict is None else rec.verdict.as_dict() | {"rows": list(rec.verdict.rows)},
             "stored": rec.stored, "validation": val, "refused": rec.refused, "files": rec.files}
 
@@ -103,11 +104,14 @@ def write(rec: Record, opts: Options, ident_plots: list[str]) -> Path:
         L += ["", "## Gains and how they were derived (host/commission/design.py)", "", "```"]
         for d in rec.design:
             L += d.derivation()
-        L += ["```", "", "| joint | Kp Nm/rad | Kd Nm s/rad | L 1/s | bw_v rad/s | w_c rad/s | L_d 1/s |", "|---|---|---|---|---|---|---|"]
-        for d in rec.design:
-            dob = opts.approach == "III.DOB"
-            L.append(f"| {d.joint + 1} | {0.0 if dob else d.kp_nm_per_rad:.6g} | {0.0 if dob else d.kd_nms_per_rad:.6g} | "
-                     f"{d.observer_l_per_s:g} | {d.vel_bw_rad_s:g} | {d.dob_bw_rad_s if dob else 0.0:.6g} | {d.dob_l_per_s:g} |")
+        L += ["```"]
+        if rec.design_notes:
+            L += ["", "Checked on the identified model as the plant (host/commission/verify.py settle_on_model):", ""]
+            L += [f"- {n}" for n in rec.design_notes]
+        L += ["", "| joint | Kp Nm/rad | Kd Nm s/rad | L 1/s | bw_v rad/s | w_c rad/s | L_d 1/s |", "|---|---|---|---|---|---|---|"]
+        for i, g in enumerate(rec.gains):
+            L.append(f"| {i + 1} | {g['kp_nm_per_rad']:.6g} | {g['kd_nms_per_rad']:.6g} | {g['l_per_s']:g} | "
+                     f"{g['vel_bw_rad_s']:g} | {g['dob_bw_rad_s']:.6g} | {g['dob_l_per_s']:g} |")
         if opts.approach == "III.DOB":
             L += ["", f"III.DOB: the step's own gains are Kp + J w_c^2 and Kd + 2 J w_c (w_c = w_n / {D.DOB_WN_DIVISOR:g})."]
     v = rec.verdict

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from host.canbus.wire import DriverState, NmtCommand
 from host.commission import design as D
 from host.commission import verify as V
@@ -76,6 +78,9 @@ class Record:
     drives_before: list[dict] = field(default_factory=list)
     identification: dict = field(default_factory=dict)
     design: list[D.JointDesign] = field(default_factory=list)
+    design_notes: list[str] = field(default_factory=list)
+    gains: list[dict] = field(default_factory=list)     # what the blocks carry, per joint
+    payload: dict = field(default_factory=dict)
     verdict: V.Verdict | None = None
     stored: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
@@ -204,10 +209,27 @@ class Commissioning:
         for jp in joints:
             fw.load_config(jp, limits=STORED_LIMITS)          # the core takes the block, or ParamError names why
         ff = compute_feedforward(self.model.traj, self.model.robot, joints, self.model.ts_s)
+        joints, notes = V.settle_on_model(approach, ff, self.model.plant, joints, self.model.traj.p.t_return_end_s)
+        self.rec.design_notes = notes
+        self.rec.gains = [gains_of(jp) for jp in joints]
+        for line in notes:
+            self.say(f"  {line}")
         return joints, ff
 
     # --- 4. verification ----------------------------------------------------------------------
     def verify(self, approach: str, joints, ff: FeedForward) -> V.Verdict:
+        rated = self.opts.rated_payload_kg
+        feasible, peaks = V.feasible_payload_kg(approach, self.model.traj, self.model.robot, joints, self.model.ts_s,
+                                                rated)
+        self.rec.payload = {"rated_kg": rated, "feasible_kg": feasible, "peak_share_of_tau_max_at_rated": peaks}
+        if feasible < rated:
+            j = int(np.argmax(peaks))
+            why = (f"the rated payload of {rated:g} kg needs {100 * peaks[j]:.0f} % of joint {j + 1}'s tau_max in the "
+                   f"feed-forward alone on this trajectory (at most {100 * V.FEASIBLE_TORQUE_SHARE:.0f} %): "
+                   f"{feasible:.2f} kg is the most it carries there (--payload-kg)")
+            self.rec.refused = [why]
+            raise CommissionRefused(f"the robustness verification for {approach} cannot hold {rated:g} kg: nothing was "
+                                    "written to the drives", (why,))
         pts = V.points(self.rec.identification["halfwidth_rel"], self.opts.rated_payload_kg, self.opts.draws,
                        self.opts.seed)
         kinds = {k: sum(p.kind == k for p in pts) for k in ("interval", "corner", "payload", "stress")}
@@ -326,6 +348,11 @@ class Commissioning:
         else:
             self._timed("identification", self.identify)
         return self.commission(self.opts.approach)
+
+
+def gains_of(jp) -> dict:
+    return {"kp_nm_per_rad": jp.kp_nm_per_rad, "kd_nms_per_rad": jp.kd_nms_per_rad, "l_per_s": jp.l_per_s,
+            "vel_bw_rad_s": jp.vel_bw_rad_s, "dob_bw_rad_s": jp.dob_bw_rad_s, "dob_l_per_s": jp.dob_l_per_s}
 
 
 def drive_file_text(values: list[int], node: int, robot: str, approach: str) -> str:

@@ -22,7 +22,8 @@ from typing import Callable
 
 from host.commission import design as D
 from host.commission.report import metrics as record_metrics
-from host.commission.run import Commissioning, Options
+from host.commission import verify as V
+from host.commission.run import RATED_PAYLOAD_KG, Commissioning, Options
 from host.commission.target import SimulatedRobot
 from host.control import fw
 from host.control.feedforward import compute_feedforward
@@ -100,6 +101,33 @@ def sensitivity(seeds=range(RANDOM_SETS), approach: str = "III.DOB") -> dict:
             "holds": {g: w <= 0.1 for g, w in worst.items()}, "rows": rows}
 
 
+def urdf_robot_check(robot: str = "ur5", approach: str = "III.DOB", draws: int = 32, seed: int = 1,
+                     workers: int = 2, progress: Progress = print) -> dict:
+    """The design and the verification on a URDF robot's own model (its robot.toml: the
+    identification is built for the paper's arm only, so its model is taken as identified, the
+    intervals 0 and the +-20 % margin on top): whether the commissioned configuration holds the
+    rated payload and +-30 % in every group, and its gains against its control.toml's on the model."""
+    setup = load_setup(robot=robot)
+    designed = _designed(setup, approach)
+    ff = feedforward_for(designed)
+    t_final = setup.traj.p.t_return_end_s
+    joints, notes = V.settle_on_model(approach, ff, setup.robot, designed.joints, t_final)
+    rated = RATED_PAYLOAD_KG.get(robot, 0.0)
+    feasible, peaks = V.feasible_payload_kg(approach, setup.traj, setup.robot, joints, setup.ts_s, rated)
+    progress(f"  {robot}: {'; '.join(notes) or 'the design runs on its model unsaturated'}; rated payload {rated:g} kg, "
+             f"feasible on the trajectory {feasible:.2f} kg (peak feed-forward at the rated: "
+             f"{', '.join(f'{100 * x:.0f} %' for x in peaks)} of tau_max)")
+    pts = V.points({}, feasible, draws, seed, not_identified_rel=0.0)
+    v = V.verify(approach, ff, setup.robot, joints, t_final, pts, workers=workers, progress=progress)
+    table1 = run_batch(approach, feedforward_for(setup), setup.robot, setup.joints)
+    return {"robot": robot, "approach": approach, "rated_payload_kg": rated, "feasible_payload_kg": feasible,
+            "peak_share_of_tau_max_at_rated": peaks, "settle_notes": notes,
+            "verification": v.as_dict(), "rows": list(v.rows),
+            "gains": [{"kp": jp.kp_nm_per_rad, "kd": jp.kd_nms_per_rad, "dob_bw": jp.dob_bw_rad_s, "dob_l": jp.dob_l_per_s}
+                      for jp in joints],
+            "control_toml_rms_deg": float(max(table1.metrics(t_final)["rms_deg"])), "designed_rms_deg": v.nominal_rms_deg}
+
+
 def _designed(setup: StudySetup, approach: str) -> StudySetup:
     ff = feedforward_for(setup)
     return dataclasses.replace(setup, joints=D.designed_joints(setup.joints, D.design(setup.robot, setup.joints, ff.q_r),
@@ -158,6 +186,14 @@ def run_study(out: Path, opts: Options, seeds=HIDDEN_SEEDS, approaches=D.APPROAC
     w = result["sensitivity"]["worst_max_ratio"]
     progress(f"   worst largest difference over the run's RMS: designed {w['designed']:.2f}, Table I {w['table1']:.2f} "
              "(criterion 0.1)")
+    progress("== UR5: the design and the verification on its own model")
+    t1 = time.perf_counter()
+    result["ur5"] = urdf_robot_check("ur5", draws=opts.draws, seed=opts.seed, workers=opts.workers, progress=progress)
+    result["ur5"]["wall_s"] = time.perf_counter() - t1
+    u = result["ur5"]["verification"]
+    progress(f"   UR5 III.DOB: nominal {u['nominal_rms_deg']:.4f} deg (control.toml's gains "
+             f"{result['ur5']['control_toml_rms_deg']:.4f}); worst judged {u['ratio_worst_to_nominal']:.2f}x: "
+             f"{'passed' if u['passed'] else 'FAILED'}")
     result["wall_s"] = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(result, indent=1, default=float))

@@ -19,6 +19,7 @@ and the worst judged plant within RATIO_MAX x the nominal. The model (the driver
 feed-forward) stays the identified one throughout: the plant is what is wrong, as on a robot."""
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -29,19 +30,23 @@ import numpy as np
 from distributed import as_completed
 
 from host.control import fw
-from host.control.feedforward import FeedForward
+from host.control.feedforward import FeedForward, compute_feedforward
 from host.control.params import JointControlParams
 from host.errors import ConfigError
 from host.loop.batch import STOP_OK, run_batch
 from host.sweep.runner import ProgressLine, dask_client
 from sim_plant.paper_urdf import paper_robot
 from sim_plant.params import ParameterError, PlantParams
+from sim_plant.robot import Robot
 
 MARGIN_REL = 0.20
 NOT_IDENTIFIED_REL = 0.30
 CORNER_REL = 0.30
 PAYLOAD_STEPS = (0.25, 0.5, 0.75, 1.0)
 JUDGED = ("nominal", "interval", "corner", "payload")
+FEASIBLE_TORQUE_SHARE = 0.9   # the feed-forward may take this share of tau_max; the rest is the loop's
+DOB_STEP_DOWN = (2.0, 3.0, 4.0)   # w_c = w_n / these, the candidates (settle_on_model)
+STEP_DOWN_WORSE = 1.1             # a faster candidate within 10 % of the best RMS on the model is kept
 RATIO_MAX = 2.0
 BREAKDOWN_DEG = 0.5
 SATURATED_MAX = 0.05
@@ -79,17 +84,37 @@ def plant_of(model: PlantParams, p: PlantPoint) -> PlantParams:
     return model.with_overrides(**sections)
 
 
-def points(halfwidth_rel: dict[str, float], rated_payload_kg: float, n_interval: int, seed: int) -> list[PlantPoint]:
+def robot_of(model: PlantParams | Robot, p: PlantPoint) -> Robot:
+    """The point's plant as the robot the loop steps: the paper's arm from its plant.toml, or a
+    URDF robot (UR5) with its drive's fields and its bodies' inertia scaled alike."""
+    if isinstance(model, PlantParams):
+        return paper_robot(plant_of(model, p))
+    fields: dict[str, dict] = {"motor": {}, "joint": {}}
+    link = 0.0
+    for sec, name, e in p.errors:
+        if sec == "links":
+            link = e
+        else:
+            fields[sec][name] = np.asarray(getattr(getattr(model, sec), name), dtype=np.float64) * (1.0 + e)
+    if "weight" in fields["joint"]:
+        fields["joint"]["weight"] = np.clip(fields["joint"]["weight"], 0.05, 0.95)
+    r = model.with_drive(motor=dataclasses.replace(model.motor, **fields["motor"]),
+                         joint=dataclasses.replace(model.joint, **fields["joint"]))
+    return r.with_link_inertia(1.0 + link) if link else r
+
+
+def points(halfwidth_rel: dict[str, float], rated_payload_kg: float, n_interval: int, seed: int,
+           not_identified_rel: float = NOT_IDENTIFIED_REL) -> list[PlantPoint]:
     """The nominal plant (= the model), n_interval draws within the intervals and MARGIN_REL, the
     corners, the payload steps and the stress cases; halfwidth_rel: field -> the 95 % half-width of
-    its identification (the worst joint's)."""
+    its identification (the worst joint's); a field not in it: not_identified_rel."""
     out = [PlantPoint("nominal", "nominal", (), 0.0)]
     rng = np.random.default_rng(seed)
     fields = [f for g in GROUPS.values() for f in g]
     for i in range(n_interval):
         errs = []
         for sec, name in fields:
-            h = MARGIN_REL + (0.0 if sec == "links" else halfwidth_rel.get(name, NOT_IDENTIFIED_REL))
+            h = MARGIN_REL + (0.0 if sec == "links" else halfwidth_rel.get(name, not_identified_rel))
             errs.append((sec, name, float(rng.uniform(-h, h))))
         out.append(PlantPoint(f"interval{i:02d}", "interval", tuple(errs), float(rng.uniform(0.0, rated_payload_kg))))
     for signs in itertools.product((-1.0, 1.0), repeat=len(GROUPS)):
@@ -103,7 +128,7 @@ def points(halfwidth_rel: dict[str, float], rated_payload_kg: float, n_interval:
     return out
 
 
-def run_point(config: str, ff: FeedForward, model: PlantParams, joints: list[JointControlParams],
+def run_point(config: str, ff: FeedForward, model: PlantParams | Robot, joints: list[JointControlParams],
               t_final_s: float, p: PlantPoint) -> dict:
     """One run: the designed drivers on the point's plant; the row (RMS link error of the worst
     joint, deg; status)."""
@@ -111,7 +136,7 @@ def run_point(config: str, ff: FeedForward, model: PlantParams, joints: list[Joi
     row = {"name": p.name, "kind": p.kind, "payload_kg": p.payload_kg,
            "errors": {f"{sec}.{name}": e for sec, name, e in p.errors}}
     try:
-        res = run_batch(config, ff, paper_robot(plant_of(model, p)), joints, payload_kg=p.payload_kg)
+        res = run_batch(config, ff, robot_of(model, p), joints, payload_kg=p.payload_kg)
     except (ConfigError, ParameterError, fw.FirmwareError) as e:
         return row | {"rms_deg": math.nan, "status": "rejected", "message": str(e).splitlines()[0], "wall_s": 0.0}
     m = res.metrics(t_final_s)
@@ -123,6 +148,61 @@ def run_point(config: str, ff: FeedForward, model: PlantParams, joints: list[Joi
     return row | {"rms_deg": rms, "rms_deg_per_joint": [float(v) for v in m["rms_deg"]], "saturated_fraction": sat,
                   "status": status, "message": "" if res.stop == STOP_OK else fw.error_for(res.stop).args[0],
                   "wall_s": time.perf_counter() - t0}
+
+
+def feasible_payload_kg(approach: str, traj, model: Robot, joints: list[JointControlParams], ts_s: float,
+                        up_to_kg: float, share: float = FEASIBLE_TORQUE_SHARE) -> tuple[float, list[float]]:
+    """The largest payload (kg, to 0.05 kg, at most up_to_kg) whose feed-forward of `approach` on
+    the model, the payload known, stays within `share` of every joint's tau_max along the
+    trajectory: beyond it no controller follows the trajectory within the drives' torque. Also the
+    largest |u_ff| / tau_max per joint at up_to_kg."""
+    lim = np.array([jp.tau_max_nm for jp in joints])
+
+    def peak(m: float) -> np.ndarray:
+        ff = compute_feedforward(traj, model.with_payload(m), joints, ts_s)
+        u = ff.u_r_nm if approach == "I.full" else ff.u_tilde_r_nm
+        return np.abs(u).max(axis=0) / lim
+
+    at_rated = peak(up_to_kg)
+    if up_to_kg <= 0 or at_rated.max() <= share:
+        return up_to_kg, at_rated.tolist()
+    lo, hi = 0.0, up_to_kg
+    while hi - lo > 0.05:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if peak(mid).max() <= share else (lo, mid)
+    return lo, at_rated.tolist()
+
+
+def settle_on_model(approach: str, ff: FeedForward, model: PlantParams | Robot, joints: list[JointControlParams],
+                    t_final_s: float, steps: tuple[float, ...] = DOB_STEP_DOWN) -> tuple[list[JointControlParams], list[str]]:
+    """III.DOB on the identified model as the plant, w_c = w_n / s for each s of `steps` (the
+    design's w_n / 2 first): each joint keeps the fastest w_c whose run on the model neither
+    saturates (more than SATURATED_MAX of the periods) nor has a link RMS error beyond STEP_DOWN_WORSE
+    x the best of the candidates for that joint. The model only: what a designer checks on the
+    model before the robustness study. Returns the blocks and a line per joint changed."""
+    if approach != "III.DOB":
+        return joints, []
+    robot = robot_of(model, PlantPoint("nominal", "nominal", (), 0.0))
+    wn = [jp.dob_bw_rad_s * steps[0] for jp in joints]
+    cand = []
+    for s_ in steps:
+        js = [dataclasses.replace(jp, dob_bw_rad_s=math.floor(w / s_ * 1e6) / 1e6) for jp, w in zip(joints, wn)]
+        res = run_batch(approach, ff, robot, js)
+        k = res.n_done
+        rms = res.metrics(t_final_s)["rms_deg"] if res.stop == STOP_OK else [math.inf] * len(js)
+        sat = res.saturated[:k].mean(axis=0) if k else np.ones(len(js))
+        cand.append((s_, js, [float(x) for x in rms], sat))
+    out, notes = list(joints), []
+    for j in range(len(joints)):
+        best = min(c[2][j] for c in cand)
+        pick = next((c for c in cand if c[3][j] <= SATURATED_MAX and c[2][j] <= STEP_DOWN_WORSE * best), cand[-1])
+        out[j] = pick[1][j]
+        if pick is not cand[0]:
+            first = cand[0]
+            notes.append(f"joint {j + 1}: on the model w_c = w_n / {first[0]:g} gives a link RMS of {first[2][j]:.4f} deg, "
+                         f"saturated {100 * first[3][j]:.1f} % of the periods; w_c = w_n / {pick[0]:g} = "
+                         f"{out[j].dob_bw_rad_s:.4g} rad/s gives {pick[2][j]:.4f} deg")
+    return out, notes
 
 
 @dataclass(frozen=True)
@@ -187,7 +267,7 @@ def verdict_of(rows: list[dict], wall_s: float, workers: int) -> Verdict:
                    rows=tuple(rows), wall_s=wall_s, workers=workers)
 
 
-def verify(config: str, ff: FeedForward, model: PlantParams, joints: list[JointControlParams], t_final_s: float,
+def verify(config: str, ff: FeedForward, model: PlantParams | Robot, joints: list[JointControlParams], t_final_s: float,
            pts: list[PlantPoint], workers: int = 2, progress: Progress = print) -> Verdict:
     """Every point on dask; rows in the points' order whatever the workers."""
     t0 = time.perf_counter()
