@@ -52,3 +52,14 @@ class CommissionRefused(FlexjointError, RuntimeError):
     def __init__(self, message: str, reasons: tuple[str, ...] = ()) -> None:
         super().__init__(message)
         self.reasons = reasons
+
+
+class CommissionFailed(FlexjointError, RuntimeError):
+    """A commissioning failed after it had written to a drive's storage (a drive lost while
+    storing, a validation outside its prediction); `stored` names the nodes that hold the new
+    block, `reasons` has one line each."""
+
+    def __init__(self, message: str, reasons: tuple[str, ...] = (), stored: tuple[int, ...] = ()) -> None:
+        super().__init__(message)
+        self.reasons = reasons
+        self.stored = stored

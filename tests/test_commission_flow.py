@@ -19,8 +19,6 @@ import dataclasses
 import json
 import re
 import shutil
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +33,7 @@ from host.control.feedforward import compute_feedforward
 from host.control.params import block_crc32
 from host.drive import params as P
 from host.drive.api import DriveNetwork
+from host.canbus import wire
 from host.canbus.wire import DriverState, NmtCommand
 from host.errors import CommissionRefused
 from host.ident.description import load_description
@@ -85,11 +84,11 @@ def _crcs(robot: SimulatedRobot) -> dict[int, int]:
 
 def test_a_drive_in_fault_is_refused_by_name_before_anything_runs(tmp_path, model_dir):
     # a drive started and then left without its master's cycle trips its SYNC watchdog (310)
-    with SimulatedRobot(SETUP.plant, NODES, SETUP.joints, limits={"wd_sync_timeout_periods": 20}) as robot:
+    with SimulatedRobot(SETUP.plant, NODES, SETUP.joints, limits={"wd_sync_timeout_periods": 200}) as robot:
         net = DriveNetwork(robot.bus(), own_bus=True)
         try:
-            net.drive(2).nmt(NmtCommand.START)
-            net.drive(2).wait_state(DriverState.FAULT, timeout_s=3.0)
+            net.send(wire.Nmt(NmtCommand.START, 2))
+            net.drive(2).wait_state(DriverState.FAULT, timeout_s=5.0)
         finally:
             net.close()
         c = R.Commissioning(robot, _opts(tmp_path, model_dir))
@@ -97,6 +96,19 @@ def test_a_drive_in_fault_is_refused_by_name_before_anything_runs(tmp_path, mode
             c.run()
         assert c.rec.steps_s.keys() == {"check_drives"}
         assert not c.rec.stored
+
+
+def test_a_drive_another_master_runs_is_refused_by_name(tmp_path, model_dir):
+    with SimulatedRobot(SETUP.plant, NODES, SETUP.joints) as robot:
+        net = DriveNetwork(robot.bus(), own_bus=True)
+        try:
+            net.drive(1).nmt(NmtCommand.START)
+            c = R.Commissioning(robot, _opts(tmp_path, model_dir))
+            with pytest.raises(CommissionRefused, match=r"node 1 is OPERATIONAL"):
+                c.run()
+            assert not c.rec.stored
+        finally:
+            net.close()
 
 
 @pytest.mark.parametrize("approach, payload_kg, why", [
@@ -155,10 +167,18 @@ def _short_plan(ts: float) -> list[Experiment]:
     return [Experiment("friction", "decoupled", 16384, tau), Experiment("torsion", "clamped", 1 << 24, 4 * tau)]
 
 
-def test_the_experiments_run_over_the_bus_and_their_log_reads_back(tmp_path):
+def test_the_experiments_run_over_the_bus_and_their_log_reads_back(tmp_path, model_dir):
     plan = _short_plan(SETUP.ts_s)
     with SimulatedRobot(SETUP.plant, NODES, SETUP.joints) as robot:
+        c = R.Commissioning(robot, _opts(tmp_path, model_dir))
+        c.check_drives()
+        before = _crcs(robot)
         path = robot.run_experiments(plan, SETUP, tmp_path / "exp", seed=1, noise_nm=0.02, progress=lambda s: None)
+        during = _crcs(robot)
+        c.restore_after_experiments()
+        # the experiments' own block (the calibration encoder, the bench's limits, TRACE on) is
+        # volatile: after them every drive boots the block it held before
+        assert all(during[n] != before[n] for n in NODES) and _crcs(robot) == before
     desc = load_description(path)
     log = read_log(desc, load_dbc(desc))
     check_segments(desc, log)
@@ -171,6 +191,14 @@ def test_the_experiments_run_over_the_bus_and_their_log_reads_back(tmp_path):
             np.testing.assert_allclose(samples[j].u_applied_nm[1:], ex.tau_nm[:-1], atol=1e-4)
 
 
+def _states(robot: SimulatedRobot) -> dict[int, DriverState]:
+    net = DriveNetwork(robot.bus(), own_bus=True)
+    try:
+        return {i.node: i.state for i in net.scan()}
+    finally:
+        net.close()
+
+
 def test_a_drive_that_faults_in_an_experiment_stops_the_commissioning_naming_it(tmp_path, monkeypatch):
     plan = _short_plan(SETUP.ts_s)
     monkeypatch.setattr(R, "default_plan", lambda ts, cpr: plan)
@@ -181,15 +209,10 @@ def test_a_drive_that_faults_in_an_experiment_stops_the_commissioning_naming_it(
         c = R.Commissioning(robot, R.Options(out=tmp_path / "out", draws=2))
         with pytest.raises(CommissionRefused, match=r"experiment 'friction'.*nothing was stored"):
             c.run()
-        assert not c.rec.stored
-        net = DriveNetwork(robot.bus(), own_bus=True)
-        try:
-            for n in NODES:
-                i = net.drive(n).heartbeat()
-                assert i.state != DriverState.OPERATIONAL          # torque off: no drive left running
-        finally:
-            net.close()
-        assert set(_crcs(robot)) == set(before)
+        assert not c.rec.stored and "design" not in c.rec.steps_s
+        # torque off and back on their own blocks: no drive left running, none on the experiments' block
+        assert all(s == DriverState.PRE_OPERATIONAL for s in _states(robot).values())
+        assert _crcs(robot) == before
 
 
 def test_a_drive_that_leaves_the_bus_mid_experiment_stops_it_with_nothing_stored(tmp_path, monkeypatch):
@@ -197,23 +220,35 @@ def test_a_drive_that_leaves_the_bus_mid_experiment_stops_it_with_nothing_stored
     plan = [dataclasses.replace(plan[0], tau_nm=np.tile(plan[0].tau_nm, 5))] + plan[1:]
     monkeypatch.setattr(R, "default_plan", lambda ts, cpr: plan)
     with SimulatedRobot(SETUP.plant, NODES, SETUP.joints) as robot:
+        before = _crcs(robot)
+        # node 2's cable pulled at the friction experiment's 1000th period
+        robot.on_cycle = lambda k: robot.drives.silence(2) if k == 1000 else None
         c = R.Commissioning(robot, R.Options(out=tmp_path / "out", draws=2))
-        t = threading.Timer(1.0, lambda: robot.drives.silence(2))
-        t.start()
-        t0 = time.monotonic()
-        try:
-            with pytest.raises(CommissionRefused, match=r"experiment 'friction'.*nothing was stored"):
-                c.run()
-        finally:
-            t.cancel()
-        assert time.monotonic() - t0 < 60.0
+        with pytest.raises(CommissionRefused, match=r"experiment 'friction'.*nothing was stored"):
+            c.run()
         assert not c.rec.stored
+        # the drive still on the bus is stopped and back on its own block
+        states = _states(robot)
+        assert 2 not in states and states[1] == DriverState.PRE_OPERATIONAL
+        net = DriveNetwork(robot.bus(), own_bus=True)
+        try:
+            assert net.drive(1).heartbeat().param_crc32 == before[1]
+        finally:
+            net.close()
 
 
-def test_the_command_line_says_in_one_line_what_is_wrong(capsys):
+def test_the_command_line_says_in_one_line_what_is_wrong(capsys, tmp_path):
     assert cli_main(["commission", "--robot", "ur5"]) == 2
     assert "paper's arm" in capsys.readouterr().err
     assert cli_main(["commission", "--nodes", "1"]) == 2
     assert "2 distinct node ids" in capsys.readouterr().err
     assert cli_main(["commission", "--model", "/nonexistent", "--draws", "1"]) == 2
     assert "no plant.toml there" in capsys.readouterr().err
+    for argv, what in ((["--hidden", "-1"], "--hidden -1"), (["--payload-kg", "nan"], "--payload-kg nan"),
+                       (["--seed", "-3"], "--seed -3")):
+        assert cli_main(["commission", *argv]) == 2
+        assert what in capsys.readouterr().err
+    f = tmp_path / "a-file"
+    f.write_text("")
+    assert cli_main(["commission", "--out", str(f)]) == 2
+    assert "a file is there" in capsys.readouterr().err

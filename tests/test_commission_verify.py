@@ -18,7 +18,9 @@ import pytest
 from host.commission import design as D
 from host.commission import verify as V
 from host.control.feedforward import compute_feedforward
+from host.hil.session import quantized_setpoints
 from host.loop.batch import run_batch
+from host.loop.closed_loop import setpoints_for
 from host.loop.runs import load_setup
 from sim_plant.paper_urdf import paper_robot
 from tests.exclusive import cpu_heavy
@@ -32,20 +34,28 @@ def test_the_plants_are_the_seeds_alone_and_of_every_kind():
     assert a == b
     assert V.points(HW, 5.0, 6, seed=4) != a
     kinds = [p.kind for p in a]
-    assert kinds.count("nominal") == 1 and kinds.count("interval") == 6
+    assert kinds.count("nominal") == 1 and kinds.count("interval") == kinds.count("band") == 6
     assert kinds.count("corner") == kinds.count("stress") == 2 ** len(V.GROUPS)
     assert [p.payload_kg for p in a if p.kind == "payload"] == [f * 5.0 for f in V.PAYLOAD_STEPS]
     assert all(p.kind not in ("stress", "payload") for p in V.points(HW, 0.0, 2, seed=3))   # nothing to carry
+    # each interval plant again without its payload: the band the validation (no payload) is judged in
+    for i, bd in zip([p for p in a if p.kind == "interval"], [p for p in a if p.kind == "band"]):
+        assert bd.errors == i.errors and bd.payload_kg == 0.0
 
 
-def test_interval_draws_stay_within_the_interval_plus_the_margin():
-    for p in V.points(HW, 5.0, 50, seed=1):
-        if p.kind != "interval":
-            continue
+def test_interval_draws_stay_within_the_interval_plus_the_margin_each_joint_on_its_own():
+    pts = [p for p in V.points(HW, 5.0, 50, seed=1, n_joints=3) if p.kind == "interval"]
+    for p in pts:
         assert 0.0 <= p.payload_kg <= 5.0
+        errs = {name: e for _, name, e in p.errors}
         for sec, name, e in p.errors:
             h = V.MARGIN_REL + (0.0 if sec == "links" else HW.get(name, V.NOT_IDENTIFIED_REL))
-            assert abs(e) <= h
+            assert max(abs(x) for x in np.atleast_1d(e)) <= h
+            if sec != "links":
+                assert len(e) == 3
+        assert errs["xi"] == errs["psi"]           # the loop's shape moves as one (x_sat)
+    # the joints are drawn apart
+    assert any(len(set(e)) == 3 for p in pts for sec, _, e in p.errors if sec != "links")
 
 
 def test_corners_are_exactly_thirty_per_cent_in_every_group():
@@ -64,6 +74,8 @@ def test_a_plant_is_the_model_times_its_errors_with_the_weight_inside_its_range(
                                      ("links", "inertia_kgm2", -0.2)), 0.0)
     got = V.plant_of(SETUP.plant, p)
     np.testing.assert_allclose(got.motor.inertia_kgm2, np.asarray(SETUP.plant.motor.inertia_kgm2) * 1.3)
+    per_joint = V.plant_of(SETUP.plant, V.PlantPoint("y", "interval", (("joint", "k1_nm_per_deg", (0.1, -0.2)),), 0.0))
+    np.testing.assert_allclose(per_joint.joint.k1_nm_per_deg, np.asarray(SETUP.plant.joint.k1_nm_per_deg) * [1.1, 0.8])
     assert got.links.inertia_kgm2 == pytest.approx(SETUP.plant.links.inertia_kgm2 * 0.8)
     assert all(0.0 < w < 1.0 for w in got.joint.weight)
 
@@ -93,7 +105,8 @@ def test_on_dask_every_row_is_its_plants_own_compiled_run():
         v = V.verify("III.DOB", ff, SETUP.plant, joints, t_final, pts, workers=2, progress=lambda s: None)
     assert [r["name"] for r in v.rows] == [p.name for p in pts]
     for p, r in zip(pts, v.rows):
-        res = run_batch("III.DOB", ff, paper_robot(V.plant_of(SETUP.plant, p)), joints, payload_kg=p.payload_kg)
+        res = run_batch("III.DOB", ff, paper_robot(V.plant_of(SETUP.plant, p)), joints, payload_kg=p.payload_kg,
+                        setpoints=quantized_setpoints(setpoints_for("III.DOB", ff)))
         assert r["rms_deg"] == float(max(res.metrics(t_final)["rms_deg"]))
     assert v.nominal_rms_deg == v.rows[0]["rms_deg"]
 

@@ -3,6 +3,7 @@ validated parameters (README "Commissioning")."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from host.commission.design import APPROACHES
 from host.commission.run import RATED_PAYLOAD_KG, Commissioning, Options
 from host.commission.study import HIDDEN_SEEDS, run_study
 from host.commission.target import SimulatedRobot
-from host.errors import CommissionRefused, ConfigError
+from host.errors import CommissionFailed, CommissionRefused, ConfigError
 from host.hil.session import nodes_for
 from host.ident import pipeline
 from host.ident import report as ident_report
@@ -28,7 +29,8 @@ def add_parser(sub) -> None:
         "model before it writes anything, writes each drive's block, STOREs it and checks its CRC in "
         "HEARTBEAT (and after a RESET_NODE boots it from storage), runs a validation trajectory over the bus "
         "and writes out/commission/ROBOT/REPORT.md, metrics.json, plots and the stored parameter files. "
-        "Exit status 0: commissioned; 4: refused (nothing stored, the report says why); 2: bad input."),
+        "Exit status 0: commissioned; 4: refused (nothing stored, the report says why); 5: failed after "
+        "storing (the report names the drives that hold the new block and why); 2: bad input."),
         epilog="The robot is simulated: the firmware's node layer per drive on python-can's virtual bus, the "
                "plant behind the boards (Table II, or --true-plant / --hidden); its fixtures (the link off, "
                "clamped, a calibration encoder) are the lab's.")
@@ -73,6 +75,13 @@ def _nodes(text: str | None, n: int) -> tuple[int, ...]:
 
 
 def main(args: argparse.Namespace) -> int:
+    for flag, v in (("--seed", args.seed), ("--hidden", args.hidden), ("--payload-kg", args.payload_kg)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"{flag} {v}: a number >= 0")
+    if any(x < 0 for x in args.study_seeds):
+        raise ConfigError(f"--study-seeds {args.study_seeds}: numbers >= 0")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ConfigError(f"--out {args.out}: a file is there, not a folder")
     opts = Options(robot=args.robot, approach=args.approach, out=Path(args.out), payload_kg=args.payload_kg,
                    draws=args.draws, seed=args.seed, workers=args.workers,
                    model=None if args.model is None else Path(args.model))
@@ -100,12 +109,13 @@ def main(args: argparse.Namespace) -> int:
         true = prior.plant
     with SimulatedRobot(true, nodes, prior.joints) as robot:
         c = Commissioning(robot, opts, progress=lambda s: print(s, flush=True))
-        refused: CommissionRefused | None = None
+        refused: CommissionRefused | CommissionFailed | None = None
         try:
             rec = c.run()
-        except CommissionRefused as e:
+        except (CommissionRefused, CommissionFailed) as e:
             refused, rec = e, c.rec
             rec.refused = rec.refused or [str(e), *e.reasons]
+            rec.failed_after_store = isinstance(e, CommissionFailed)
         plots = []
         if c.ident is not None:
             plots = [f"identification/{p}" for p in ident_report.plots(c.ident, prior.plant, None,
@@ -113,8 +123,8 @@ def main(args: argparse.Namespace) -> int:
         path = report.write(rec, opts, plots)
     print(f"commission: {path}, {opts.folder / 'metrics.json'} ({sum(rec.steps_s.values()):.0f} s)")
     if refused is not None:
-        print(f"refused: {refused}", file=sys.stderr)
+        print(f"{'failed' if isinstance(refused, CommissionFailed) else 'refused'}: {refused}", file=sys.stderr)
         for r in refused.reasons:
             print(f"  {r}", file=sys.stderr)
-        return 4
+        return 5 if isinstance(refused, CommissionFailed) else 4
     return 0

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.control.params import FW_GAIN_MAX, JointControlParams
+from host.errors import ConfigError
 from sim_plant.dynamics import mass_matrix
 from sim_plant.robot import Robot
 
@@ -125,7 +126,7 @@ def designed_joints(joints: list[JointControlParams], designs: list[JointDesign]
     observer's, Kp = Kd = 0 beside w_c; the other approaches do not run the DOB: w_c = 0 keeps
     their Kp + J w_c^2 inside the firmware's derived check)."""
     if approach not in APPROACHES:
-        raise ValueError(f"approach {approach!r}: one of {', '.join(APPROACHES)}")
+        raise ConfigError(f"approach {approach!r}: one of {', '.join(APPROACHES)}")
     out = []
     for jp, d in zip(joints, designs):
         dob = approach == "III.DOB"

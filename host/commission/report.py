@@ -83,7 +83,10 @@ def write(rec: Record, opts: Options, ident_plots: list[str]) -> Path:
     L = [f"# Commissioning of {opts.robot} for {opts.approach}", "",
          f"`flexjoint commission --robot {opts.robot} --approach {opts.approach}` "
          f"(seed {opts.seed}, {opts.draws} verification draws, rated payload {opts.rated_payload_kg:g} kg).", ""]
-    if rec.refused:
+    if rec.refused and rec.failed_after_store:
+        L += [f"**Failed after storing: node(s) {', '.join(rec.stored) or 'none'} hold the new block.**", ""]
+        L += [f"- {r}" for r in rec.refused] + [""]
+    elif rec.refused:
         L += ["**Refused: nothing was stored.**", ""] + [f"- {r}" for r in rec.refused] + [""]
     L += ["## Steps", "", "| step | s |", "|---|---|"] + [f"| {k} | {v:.1f} |" for k, v in rec.steps_s.items()]
     L += [f"| total | {sum(rec.steps_s.values()):.1f} |", "", "## Drives before", ""]

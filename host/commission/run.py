@@ -5,7 +5,8 @@ CRC checked in HEARTBEAT (and again after a reset boots it from storage), a vali
 over the bus, and the record of it all (host/commission/report.py writes it).
 
 The steps take the robot as a `target` (host/commission/target.py): its drive-API bus, the
-sessions of its bus master, its experiments. Nothing here reads the true plant but the target."""
+sessions of its bus master, its experiments, the plant of the validation. Nothing here reads the
+true plant."""
 from __future__ import annotations
 
 import dataclasses
@@ -18,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from host.canbus import wire
 from host.canbus.wire import DriverState, NmtCommand
 from host.commission import design as D
 from host.commission import verify as V
@@ -29,13 +31,14 @@ from host.control.params import PARAM_TABLE, block_crc32
 from host.drive import params as P
 from host.drive.api import DriveNetwork
 from host.drive.errors import DriveError
-from host.errors import CommissionRefused, ConfigError, RigError
-from host.hil.session import HilRunFailed, default_plant_factory, in_process_reference, quantized_setpoints
+from host.errors import CommissionFailed, CommissionRefused, ConfigError, IdentificationError, RigError
+from host.hil.driver_link import NodeError
+from host.hil.session import HilRunFailed, in_process_reference, quantized_setpoints
 from host.ident import pipeline
 from host.ident.description import load_description
 from host.ident.experiments import TORQUE_NOISE_NM, default_plan
 from host.loop.closed_loop import setpoints_for
-from host.loop.runs import StudySetup, load_setup, paper_setup
+from host.loop.runs import StudySetup, load_setup
 from sim_plant.params import PlantParams
 
 Progress = Callable[[str], None]
@@ -80,6 +83,8 @@ class Record:
     design: list[D.JointDesign] = field(default_factory=list)
     design_notes: list[str] = field(default_factory=list)
     gains: list[dict] = field(default_factory=list)     # what the blocks carry, per joint
+    crc_before: dict = field(default_factory=dict)
+    failed_after_store: bool = False
     payload: dict = field(default_factory=dict)
     verdict: V.Verdict | None = None
     stored: dict = field(default_factory=dict)
@@ -124,14 +129,57 @@ class Commissioning:
                 self.rec.drives_before.append({"node": n, "state": i.state.name, "error_code": i.error_code,
                                                "error_name": i.error_name, "param_crc32": f"0x{i.param_crc32:08X}"})
                 self.say(f"  {i.line()}")
-            faulted = [i for i in seen.values() if i.node in self.nodes and i.state == DriverState.FAULT]
+            faulted = [seen[n] for n in self.nodes if seen[n].state == DriverState.FAULT]
             if faulted:
                 why = tuple(f"node {i.node} is in FAULT {i.error_code} {i.error_name}" for i in faulted)
                 raise CommissionRefused("a drive is in FAULT: clear it (flexjoint drive clear-fault) and find out why "
                                         "before commissioning: " + "; ".join(why), why)
+            busy = [seen[n] for n in self.nodes if seen[n].state != DriverState.PRE_OPERATIONAL]
+            if busy:
+                why = tuple(f"node {i.node} is {i.state.name}" for i in busy)
+                raise CommissionRefused("a drive is not PRE_OPERATIONAL (another master running it?): stop it first: "
+                                        + "; ".join(why), why)
             for n in self.nodes:
                 crc = net.drive(n).check_crc()
                 self.say(f"  node {n}: parameter block read back, CRC 0x{crc:08X} as its HEARTBEAT says")
+        except DriveError as e:
+            raise CommissionRefused(f"the drive check failed: {e}", (str(e).splitlines()[0],)) from e
+        finally:
+            net.close()
+
+    def stop_all(self) -> None:
+        """NMT STOP to every drive, each waited for at most a second: after a step failed, no drive
+        is left running on its last torque. Best effort: what does not answer is logged."""
+        net = DriveNetwork(self.target.bus(), own_bus=True)
+        try:
+            for n in self.nodes:
+                net.send(wire.Nmt(NmtCommand.STOP, n))
+            for n in self.nodes:
+                try:
+                    net.drive(n).wait_state(DriverState.PRE_OPERATIONAL, timeout_s=1.0)
+                except DriveError as e:
+                    self.say(f"  node {n}: after NMT STOP: {e}")
+        finally:
+            net.close()
+
+    def restore_after_experiments(self) -> None:
+        """The experiments configured every drive with their own volatile block (the calibration
+        encoder's counts, the bench's limits, TRACE on): RESET_NODE boots each from its storage
+        again, which must give the block it held before (drives_before)."""
+        net = DriveNetwork(self.target.bus(), own_bus=True)
+        try:
+            for n, before in zip(self.nodes, self.rec.drives_before):
+                d = net.drive(n)
+                d.nmt(NmtCommand.RESET_NODE, timeout_s=5.0)
+                crc = f"0x{d.heartbeat().param_crc32:08X}"
+                if crc != before["param_crc32"]:
+                    raise CommissionRefused(f"node {n}: after the experiments RESET_NODE boots a block of CRC {crc}, "
+                                            f"not the {before['param_crc32']} it held before")
+            self.say(f"  the drives reset to their stored blocks after the experiments "
+                     f"({', '.join(b['param_crc32'] for b in self.rec.drives_before)})")
+        except DriveError as e:
+            raise CommissionRefused(f"resetting the drives after the experiments failed: {e}",
+                                    (str(e).splitlines()[0],)) from e
         finally:
             net.close()
 
@@ -144,12 +192,25 @@ class Commissioning:
         try:
             desc_path = self.target.run_experiments(plan, self.prior, folder / "experiments", self.opts.seed,
                                                     self.opts.noise_nm, self.say)
-        except RigError as e:
-            raise CommissionRefused(f"the identification stopped: {e}; nothing was stored",
+        except (RigError, DriveError, NodeError, TimeoutError) as e:
+            self.stop_all()
+            try:
+                self.restore_after_experiments()
+            except CommissionRefused as r:              # a drive that left the bus does not answer
+                self.say(f"  {r}")
+            raise CommissionRefused(f"the identification stopped: {str(e).splitlines()[0]}; nothing was stored",
                                     (str(e).splitlines()[0],)) from e
+        self.restore_after_experiments()
         t_exp = time.perf_counter() - t0
         desc = load_description(desc_path)
-        self.ident = pipeline.identify(desc, self.prior.plant, workers=self.opts.workers, progress=self.say)
+        try:
+            # forkserver: this process runs the drives' and the recorder's threads, which a fork
+            # would copy mid-call into the fit's workers
+            self.ident = pipeline.identify(desc, self.prior.plant, workers=self.opts.workers, progress=self.say,
+                                           start_method="forkserver")
+        except IdentificationError as e:
+            raise CommissionRefused(f"the identification's fit refused the log: {e}; nothing was stored",
+                                    (str(e).splitlines()[0],)) from e
         ip = pipeline.identified_plant(self.prior.plant, self.ident)
         missing = pipeline.not_identified(self.prior.plant, self.ident)
         for r in missing:
@@ -191,8 +252,9 @@ class Commissioning:
             hw = self.rec.identification["halfwidth_rel"]
         except (json.JSONDecodeError, KeyError, TypeError) as e:
             raise ConfigError(f"--model {folder}: {ident_json.name} has no halfwidth_rel ({e})") from None
-        if not isinstance(hw, dict) or not all(isinstance(v, (int, float)) for v in hw.values()):
-            raise ConfigError(f"--model {folder}: {ident_json.name}: halfwidth_rel must map names to numbers")
+        if not isinstance(hw, dict) or not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0
+                                               for v in hw.values()):
+            raise ConfigError(f"--model {folder}: {ident_json.name}: halfwidth_rel must map names to numbers >= 0")
         self.rec.files["plant_toml"] = str(plant_toml)
         self.say(f"identification: the model of {folder} (no experiments)")
 
@@ -231,11 +293,11 @@ class Commissioning:
             raise CommissionRefused(f"the robustness verification for {approach} cannot hold {rated:g} kg: nothing was "
                                     "written to the drives", (why,))
         pts = V.points(self.rec.identification["halfwidth_rel"], self.opts.rated_payload_kg, self.opts.draws,
-                       self.opts.seed)
-        kinds = {k: sum(p.kind == k for p in pts) for k in ("interval", "corner", "payload", "stress")}
+                       self.opts.seed, n_joints=len(self.nodes))
+        kinds = {k: sum(p.kind == k for p in pts) for k in ("interval", "band", "corner", "payload", "stress")}
         self.say(f"verification: {len(pts)} plants around the identified model on dask ({self.opts.workers} workers): "
                  f"{kinds['interval']} within the intervals +-{100 * V.MARGIN_REL:.0f} % with a payload up to "
-                 f"{self.opts.rated_payload_kg:g} kg, {kinds['corner']} corners at +-{100 * V.CORNER_REL:.0f} %, "
+                 f"{self.opts.rated_payload_kg:g} kg and {kinds['band']} without, {kinds['corner']} corners at +-{100 * V.CORNER_REL:.0f} %, "
                  f"{kinds['payload']} payloads, {kinds['stress']} corners with the payload (reported, not judged)")
         v = V.verify(approach, ff, self.model.plant, joints, self.model.traj.p.t_return_end_s, pts,
                      workers=self.opts.workers, progress=self.say)
@@ -262,14 +324,14 @@ class Commissioning:
                 stored = drive.store()
                 hb = drive.heartbeat().param_crc32
                 if not stored == hb == want:
-                    raise CommissionRefused(f"node {n}: STORE answered CRC 0x{stored:08X}, HEARTBEAT says 0x{hb:08X}, "
-                                            f"the block written has 0x{want:08X}")
+                    raise DriveError(n, f"STORE answered CRC 0x{stored:08X}, HEARTBEAT says 0x{hb:08X}, the block "
+                                        f"written has 0x{want:08X}")
                 # a reset boots the block from storage: the CRC it reports then is what storage holds
                 drive.nmt(NmtCommand.RESET_NODE, timeout_s=5.0)
                 booted = drive.heartbeat().param_crc32
                 if booted != want:
-                    raise CommissionRefused(f"node {n}: after RESET_NODE it boots a block of CRC 0x{booted:08X}, "
-                                            f"not the 0x{want:08X} stored")
+                    raise DriveError(n, f"after RESET_NODE it boots a block of CRC 0x{booted:08X}, not the "
+                                        f"0x{want:08X} stored")
                 self.rec.stored[str(n)] = {"crc32": f"0x{want:08X}", "store_answer": f"0x{stored:08X}",
                                            "heartbeat_after_store": f"0x{hb:08X}",
                                            "heartbeat_after_reset": f"0x{booted:08X}"}
@@ -279,7 +341,12 @@ class Commissioning:
                 path.write_text(drive_file_text(values, n, self.opts.robot, approach))
                 self.rec.files[f"node{n}"] = str(path)
         except DriveError as e:
-            raise CommissionRefused(f"writing the drives failed: {e}", (str(e),)) from e
+            stored = tuple(int(n) for n in self.rec.stored)
+            why = (str(e).splitlines()[0],)
+            if not stored:
+                raise CommissionRefused(f"writing the drives failed, none was stored: {why[0]}", why) from e
+            raise CommissionFailed(f"writing the drives failed after node(s) {', '.join(map(str, stored))} stored the "
+                                   f"new block: {why[0]}", why, stored) from e
         finally:
             net.close()
 
@@ -288,15 +355,18 @@ class Commissioning:
         setup = dataclasses.replace(self.model, joints=joints)
         sp = quantized_setpoints(setpoints_for(approach, ff))
         session = self.target.session(setup, self.say, limits=STORED_LIMITS,
-                                      plant_factory=default_plant_factory(self.target_setup(joints)))
-        # the drives hold the stored block: START checks their CRC against the block of `joints`
-        session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
+                                      plant_factory=self.target.validation_plant(joints, self.model.traj))
+        stored = tuple(int(n) for n in self.rec.stored)
         try:
+            # the drives hold the stored block: START checks their CRC against the block of `joints`
+            session.nmt(NmtCommand.START, DriverState.OPERATIONAL)
             run = session.run(approach, ff, sp)
-        except HilRunFailed as e:
-            raise CommissionRefused(f"the validation trajectory stopped: {e}", (str(e).splitlines()[0],)) from e
-        finally:
             session.nmt(NmtCommand.STOP, DriverState.PRE_OPERATIONAL)
+        except (HilRunFailed, RigError, DriveError, NodeError, TimeoutError) as e:
+            self.stop_all()
+            why = (str(e).splitlines()[0],)
+            raise CommissionFailed(f"the validation trajectory stopped: {why[0]} (the drives hold the stored block)",
+                                   why, stored) from e
         t_final = self.model.traj.p.t_return_end_s
         m = run.result.metrics(t_final)
         measured = float(max(m["rms_deg"]))
@@ -316,16 +386,16 @@ class Commissioning:
                  f"{'within' if inside else 'OUTSIDE'} the prediction ({run.cycles_per_s:.0f} cycles/s over the bus)")
         return self.rec.validation
 
-    def target_setup(self, joints) -> StudySetup:
-        """The true arm the validation runs on (the target's plant), with the designed drivers."""
-        return paper_setup(self.target.true_plant, joints, self.model.traj)
-
     # --- all of it ----------------------------------------------------------------------------
     def commission(self, approach: str) -> Record:
         """Design, verification, STORE and validation of `approach` on the model identified (or
         given) before. CommissionRefused when the verification fails: nothing is written then."""
         self.say(f"design of {approach} (from the identified model):")
-        joints, ff = self._timed("design", lambda: self.design(approach))
+        try:
+            joints, ff = self._timed("design", lambda: self.design(approach))
+        except (fw.FirmwareError, ConfigError) as e:
+            raise CommissionRefused(f"the designed block is refused: {str(e).splitlines()[0]}; nothing was written",
+                                    (str(e).splitlines()[0],)) from e
         v = self._timed("verification", lambda: self.verify(approach, joints, ff))
         if not v.passed:
             self.rec.refused = list(v.reasons)
@@ -334,7 +404,13 @@ class Commissioning:
         self.say("store:")
         self._timed("store", lambda: self.store(approach, joints))
         self.say("validation over the bus:")
-        self._timed("validation", lambda: self.validate(approach, joints, ff))
+        val = self._timed("validation", lambda: self.validate(approach, joints, ff))
+        if not val["within_prediction"]:
+            lo, hi = val["predicted_band_deg"]
+            why = (f"the validation's link RMS error {val['measured_rms_deg']:.4f} deg is outside the predicted "
+                   f"{lo:.4f}-{hi:.4f} deg: the identified model does not predict this robot",)
+            raise CommissionFailed(f"the validation failed for {approach} (the drives hold the stored block)", why,
+                                   tuple(int(n) for n in self.rec.stored))
         return self.rec
 
     def run(self) -> Record:
@@ -343,6 +419,7 @@ class Commissioning:
         self.say(f"commission {self.opts.robot}: drives {', '.join(map(str, self.nodes))}, approach {self.opts.approach}")
         self.say("drives:")
         self._timed("check_drives", self.check_drives)
+        self.rec.crc_before = {b["node"]: b["param_crc32"] for b in self.rec.drives_before}
         if self.opts.model is not None:
             self.use_model(self.opts.model)
         else:

@@ -27,7 +27,7 @@ from host.commission.run import RATED_PAYLOAD_KG, Commissioning, Options
 from host.commission.target import SimulatedRobot
 from host.control import fw
 from host.control.feedforward import compute_feedforward
-from host.errors import CommissionRefused
+from host.errors import CommissionFailed, CommissionRefused
 from host.hil.session import nodes_for
 from host.ident import pipeline
 from host.loop.batch import run_batch
@@ -117,7 +117,7 @@ def urdf_robot_check(robot: str = "ur5", approach: str = "III.DOB", draws: int =
     progress(f"  {robot}: {'; '.join(notes) or 'the design runs on its model unsaturated'}; rated payload {rated:g} kg, "
              f"feasible on the trajectory {feasible:.2f} kg (peak feed-forward at the rated: "
              f"{', '.join(f'{100 * x:.0f} %' for x in peaks)} of tau_max)")
-    pts = V.points({}, feasible, draws, seed, not_identified_rel=0.0)
+    pts = V.points({}, feasible, draws, seed, not_identified_rel=0.0, n_joints=setup.n_joints)
     v = V.verify(approach, ff, setup.robot, joints, t_final, pts, workers=workers, progress=progress)
     table1 = run_batch(approach, feedforward_for(setup), setup.robot, setup.joints)
     return {"robot": robot, "approach": approach, "rated_payload_kg": rated, "feasible_payload_kg": feasible,
@@ -159,8 +159,9 @@ def run_study(out: Path, opts: Options, seeds=HIDDEN_SEEDS, approaches=D.APPROAC
                 a: dict = {}
                 try:
                     c.commission(approach)
-                except CommissionRefused as e:
+                except (CommissionRefused, CommissionFailed) as e:
                     a["refused"] = [str(e), *e.reasons]
+                    a["failed_after_store"] = isinstance(e, CommissionFailed)
                 m = record_metrics(c.rec)
                 a["verification"] = {k: v for k, v in m["verification"].items() if k != "rows"}
                 a["validation"] = m["validation"]

@@ -16,6 +16,7 @@ import os
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import can
 
@@ -24,11 +25,12 @@ from host.canbus.transport import PythonCanTransport
 from host.control.params import JointControlParams
 from host.drive.simdrives import SimDrives
 from host.hil.io_link import MemoryIoLink
-from host.hil.session import PlantFactory, RigSession
+from host.hil.session import PlantFactory, RigSession, default_plant_factory
 from host.ident.description import Description
 from host.ident.experiments import BENCH_LIMITS, Experiment, Progress, run_plan
 from host.ident.runner import write_description
-from host.loop.runs import StudySetup
+from host.errors import RigError
+from host.loop.runs import StudySetup, paper_setup
 from sim_plant.params import PlantParams
 
 _channels = itertools.count()
@@ -52,6 +54,17 @@ class BusRecorder(can.Listener):
             out, self.frames = self.frames, []
         return out
 
+    def wait_past(self, t_s: float, timeout_s: float = 2.0) -> bool:
+        """Until a frame stamped at or after t_s was recorded (every earlier one is in then: the
+        bus delivers in order); False after timeout_s."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if self.frames and self.frames[-1][0] >= t_s:
+                    return True
+            time.sleep(0.01)
+        return False
+
 
 class SimulatedRobot:
     """`true_plant`'s drives of `nodes` on a fresh python-can virtual channel (its own per
@@ -65,12 +78,19 @@ class SimulatedRobot:
         self.channel = f"flexjoint-commission-{os.getpid()}-{next(_channels)}"
         self.io_link = MemoryIoLink()
         self._buses: list[can.BusABC] = []
-        self.drives = SimDrives(self.bus(), nodes, params=factory, limits=dict(BENCH_LIMITS | (limits or {})),
-                                grouped=True, boards=self.io_link.board)
         self.experiment_limits: dict = {}   # over BENCH_LIMITS in the experiments (a test's tighter limit)
+        self.on_cycle: Callable[[int], None] | None = None   # before each experiment's period (a test's fault)
         self.recorder = BusRecorder()
-        self._rec_bus = self.bus()
-        self._notifier = can.Notifier(self._rec_bus, [self.recorder], timeout=0.05)
+        self.drives: SimDrives | None = None
+        self._notifier: can.Notifier | None = None
+        try:
+            self.drives = SimDrives(self.bus(), nodes, params=factory, limits=dict(BENCH_LIMITS | (limits or {})),
+                                    grouped=True, boards=self.io_link.board)
+            # the recorder listens only while the experiments run (run_experiments)
+            self._notifier = can.Notifier(self.bus(), [], timeout=0.05)
+        except BaseException:
+            self.close()
+            raise
 
     def bus(self) -> can.BusABC:
         """A new handle on the control bus (python-can virtual: every handle hears the others)."""
@@ -89,26 +109,43 @@ class SimulatedRobot:
         return RigSession(setup, self.open_transport, self.nodes, progress=progress, limits=limits,
                           grouped=True, io_link=self.io_link, plant_factory=plant_factory)
 
+    def validation_plant(self, joints: list[JointControlParams], traj) -> PlantFactory:
+        """The plant the validation trajectory runs on: the true arm, at rest at the start."""
+        return default_plant_factory(paper_setup(self.true_plant, joints, traj))
+
     def run_experiments(self, plan: list[Experiment], prior: StudySetup, out: Path, seed: int, noise_nm: float,
-                        progress: Progress) -> Path:
+                        progress: Progress, on_cycle: Callable[[int], None] | None = None) -> Path:
         """The identification experiments through the drives on this bus, the bus recorded into
-        out/can.log; returns the description's path."""
+        out/can.log; returns the description's path. `on_cycle(k)`: before each period (a test's
+        fault at a cycle)."""
         out.mkdir(parents=True, exist_ok=True)
         log = out / "can.log"
         self.recorder.take()
-        desc: Description = run_plan(plan, self.true_plant, prior, lambda s: self.session(s, progress, BENCH_LIMITS | self.experiment_limits), log,
-                                     seed=seed, noise_nm=noise_nm, progress=progress)
-        time.sleep(0.2)                  # the last frames into the recorder
+        self._notifier.add_listener(self.recorder)
+        try:
+            desc: Description = run_plan(
+                plan, self.true_plant, prior, lambda s: self.session(s, progress, BENCH_LIMITS | self.experiment_limits),
+                log, seed=seed, noise_nm=noise_nm, progress=progress,
+                on_cycle=on_cycle if on_cycle is not None else self.on_cycle)
+            # the last frames into the recorder: any frame after the plan's end (HEARTBEAT at 10 Hz)
+            if not self.recorder.wait_past(time.time()):
+                raise RigError("the bus recorder heard nothing for 2 s after the experiments")
+        finally:
+            self._notifier.remove_listener(self.recorder)
         canlog.write_log(log, self.recorder.take())
         return write_description(desc, out / "experiments.toml")
 
     def close(self) -> None:
         try:
-            self._notifier.stop(timeout=1.0)
-            self.drives.close()
+            if self._notifier is not None:
+                self._notifier.stop(timeout=1.0)
         finally:
-            for b in self._buses:
-                b.shutdown()
+            try:
+                if self.drives is not None:
+                    self.drives.close()
+            finally:
+                for b in self._buses:
+                    b.shutdown()
 
     def __enter__(self) -> "SimulatedRobot":
         return self

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -33,7 +34,9 @@ from host.control import fw
 from host.control.feedforward import FeedForward, compute_feedforward
 from host.control.params import JointControlParams
 from host.errors import ConfigError
-from host.loop.batch import STOP_OK, run_batch
+from host.hil.session import quantized_setpoints
+from host.loop.batch import STOP_ENC_RANGE, STOP_NONFINITE, STOP_OK, run_batch
+from host.loop.closed_loop import setpoints_for
 from host.sweep.runner import ProgressLine, dask_client
 from sim_plant.paper_urdf import paper_robot
 from sim_plant.params import ParameterError, PlantParams
@@ -43,7 +46,7 @@ MARGIN_REL = 0.20
 NOT_IDENTIFIED_REL = 0.30
 CORNER_REL = 0.30
 PAYLOAD_STEPS = (0.25, 0.5, 0.75, 1.0)
-JUDGED = ("nominal", "interval", "corner", "payload")
+JUDGED = ("nominal", "interval", "band", "corner", "payload")
 FEASIBLE_TORQUE_SHARE = 0.9   # the feed-forward may take this share of tau_max; the rest is the loop's
 DOB_STEP_DOWN = (2.0, 3.0, 4.0)   # w_c = w_n / these, the candidates (settle_on_model)
 STEP_DOWN_WORSE = 1.1             # a faster candidate within 10 % of the best RMS on the model is kept
@@ -53,13 +56,16 @@ SATURATED_MAX = 0.05
 # the groups, by plant.toml section and field (the link inertia: [links])
 GROUPS: dict[str, tuple[tuple[str, str], ...]] = {
     "friction": (("motor", "coulomb_nm"), ("motor", "stribeck_nm"), ("motor", "viscous_nms_per_rad"),
-                 ("motor", "stribeck_vel_s_per_rad")),
+                 ("motor", "stribeck_vel_s_per_rad"), ("motor", "stribeck_shape")),
     "inertia": (("motor", "inertia_kgm2"),),
     "hysteresis": (("joint", "k1_nm_per_deg"), ("joint", "k3_nm_per_deg3"), ("joint", "weight"),
-                   ("joint", "psi"), ("joint", "xi")),
+                   ("joint", "psi"), ("joint", "xi"), ("joint", "eta")),
     "damping": (("joint", "damping_nms_per_deg"),),
     "link_inertia": (("links", "inertia_kgm2"),),
 }
+# drawn with one error: psi and xi lie along one valley of the identification's cost (only the
+# loop's size x_sat = (psi + xi)^(-1/eta) is identified), so they move together
+TOGETHER = {"xi": "psi"}
 Progress = Callable[[str], None]
 
 
@@ -67,17 +73,24 @@ Progress = Callable[[str], None]
 class PlantPoint:
     """One plant around the model: relative errors by (section, field), a payload."""
     name: str
-    kind: str                                   # "nominal", "interval", "corner", "payload", "stress"
-    errors: tuple[tuple[str, str, float], ...]  # (section, field, e): true = model x (1 + e), every joint
+    kind: str                  # "nominal", "interval", "band", "corner", "payload", "stress"
+    # (section, field, e): true = model x (1 + e); e one number for every joint, or one per joint
+    errors: tuple[tuple[str, str, float | tuple[float, ...]], ...]
     payload_kg: float
+
+
+def _factor(e: float | tuple[float, ...]) -> np.ndarray:
+    return 1.0 + np.asarray(e, dtype=np.float64)
 
 
 def plant_of(model: PlantParams, p: PlantPoint) -> PlantParams:
     sections: dict[str, dict] = {}
     for sec, name, e in p.errors:
         v = getattr(getattr(model, sec), name)
-        sections.setdefault(sec, {})[name] = (np.asarray(v, dtype=np.float64) * (1.0 + e)).tolist() \
-            if sec != "links" else float(v) * (1.0 + e)
+        if sec == "links":             # one number for the arm's links
+            sections.setdefault(sec, {})[name] = float(v) * float(np.mean(_factor(e)))
+        else:
+            sections.setdefault(sec, {})[name] = (np.asarray(v, dtype=np.float64) * _factor(e)).tolist()
     # the weight stays inside (0, 1): a drawn w of 1.1 is no plant
     if "joint" in sections and "weight" in sections["joint"]:
         sections["joint"]["weight"] = [min(max(w, 0.05), 0.95) for w in sections["joint"]["weight"]]
@@ -93,9 +106,9 @@ def robot_of(model: PlantParams | Robot, p: PlantPoint) -> Robot:
     link = 0.0
     for sec, name, e in p.errors:
         if sec == "links":
-            link = e
+            link = float(np.mean(_factor(e))) - 1.0
         else:
-            fields[sec][name] = np.asarray(getattr(getattr(model, sec), name), dtype=np.float64) * (1.0 + e)
+            fields[sec][name] = np.asarray(getattr(getattr(model, sec), name), dtype=np.float64) * _factor(e)
     if "weight" in fields["joint"]:
         fields["joint"]["weight"] = np.clip(fields["joint"]["weight"], 0.05, 0.95)
     r = model.with_drive(motor=dataclasses.replace(model.motor, **fields["motor"]),
@@ -104,19 +117,30 @@ def robot_of(model: PlantParams | Robot, p: PlantPoint) -> Robot:
 
 
 def points(halfwidth_rel: dict[str, float], rated_payload_kg: float, n_interval: int, seed: int,
-           not_identified_rel: float = NOT_IDENTIFIED_REL) -> list[PlantPoint]:
-    """The nominal plant (= the model), n_interval draws within the intervals and MARGIN_REL, the
-    corners, the payload steps and the stress cases; halfwidth_rel: field -> the 95 % half-width of
-    its identification (the worst joint's); a field not in it: not_identified_rel."""
+           not_identified_rel: float = NOT_IDENTIFIED_REL, n_joints: int = 2) -> list[PlantPoint]:
+    """The nominal plant (= the model); n_interval draws within the intervals and MARGIN_REL, each
+    joint on its own, with a payload up to the rated one, and each again without it ("band": the
+    validation runs without a payload); the corners, the payload steps and the stress cases.
+    halfwidth_rel: field -> the 95 % half-width of its identification (the worst joint's); a field
+    not in it: not_identified_rel."""
     out = [PlantPoint("nominal", "nominal", (), 0.0)]
     rng = np.random.default_rng(seed)
     fields = [f for g in GROUPS.values() for f in g]
     for i in range(n_interval):
+        drawn: dict[str, tuple[float, ...]] = {}
         errs = []
         for sec, name in fields:
             h = MARGIN_REL + (0.0 if sec == "links" else halfwidth_rel.get(name, not_identified_rel))
-            errs.append((sec, name, float(rng.uniform(-h, h))))
-        out.append(PlantPoint(f"interval{i:02d}", "interval", tuple(errs), float(rng.uniform(0.0, rated_payload_kg))))
+            if name in TOGETHER and sec != "links":
+                h = max(h, MARGIN_REL + halfwidth_rel.get(TOGETHER[name], not_identified_rel))
+            e = tuple(float(x) for x in rng.uniform(-h, h, 1 if sec == "links" else n_joints))
+            if name in TOGETHER and sec != "links":
+                e = drawn[TOGETHER[name]]
+            drawn[name] = e
+            errs.append((sec, name, e[0] if sec == "links" else e))
+        payload = float(rng.uniform(0.0, rated_payload_kg))
+        out.append(PlantPoint(f"interval{i:02d}", "interval", tuple(errs), payload))
+        out.append(PlantPoint(f"band{i:02d}", "band", tuple(errs), 0.0))
     for signs in itertools.product((-1.0, 1.0), repeat=len(GROUPS)):
         errs = tuple((sec, name, s * CORNER_REL) for s, g in zip(signs, GROUPS.values()) for sec, name in g)
         tag = "".join("+" if s > 0 else "-" for s in signs)
@@ -136,17 +160,23 @@ def run_point(config: str, ff: FeedForward, model: PlantParams | Robot, joints: 
     row = {"name": p.name, "kind": p.kind, "payload_kg": p.payload_kg,
            "errors": {f"{sec}.{name}": e for sec, name, e in p.errors}}
     try:
-        res = run_batch(config, ff, robot_of(model, p), joints, payload_kg=p.payload_kg)
+        # the setpoints at the wire's resolution, as the drives get them on the bus
+        res = run_batch(config, ff, robot_of(model, p), joints, payload_kg=p.payload_kg,
+                        setpoints=quantized_setpoints(setpoints_for(config, ff)))
     except (ConfigError, ParameterError, fw.FirmwareError) as e:
         return row | {"rms_deg": math.nan, "status": "rejected", "message": str(e).splitlines()[0], "wall_s": 0.0}
     m = res.metrics(t_final_s)
     k = res.n_done
     sat = float(res.saturated[:k].any(axis=1).mean()) if k else 0.0
     rms = float(max(m["rms_deg"]))
-    status = ("fault" if res.stop != STOP_OK else "unstable" if not math.isfinite(rms)
+    status = ("unstable" if res.stop == STOP_NONFINITE or not math.isfinite(rms) else
+              "encoder range" if res.stop == STOP_ENC_RANGE else "fault" if res.stop != STOP_OK
               else "breakdown" if rms > BREAKDOWN_DEG else "saturated" if sat > SATURATED_MAX else "ok")
+    message = ("" if res.stop == STOP_OK else "the plant's state went non-finite" if res.stop == STOP_NONFINITE
+               else "an encoder count beyond the firmware's range" if res.stop == STOP_ENC_RANGE
+               else fw.error_for(res.stop).args[0])
     return row | {"rms_deg": rms, "rms_deg_per_joint": [float(v) for v in m["rms_deg"]], "saturated_fraction": sat,
-                  "status": status, "message": "" if res.stop == STOP_OK else fw.error_for(res.stop).args[0],
+                  "status": status, "message": message,
                   "wall_s": time.perf_counter() - t0}
 
 
@@ -221,8 +251,9 @@ class Verdict:
 
     @property
     def band_deg(self) -> tuple[float, float]:
-        """The predicted range of the link RMS error on a plant within the intervals."""
-        vals = [r["rms_deg"] for r in self.rows if r["kind"] in ("nominal", "interval")]
+        """The predicted range of the link RMS error on a plant within the intervals, without a
+        payload (as the validation runs)."""
+        vals = [r["rms_deg"] for r in self.rows if r["kind"] in ("nominal", "band")]
         return (min(vals), max(vals))
 
     def as_dict(self) -> dict:
@@ -245,7 +276,7 @@ def _worst(rows: list[dict], kind: str, default: float) -> float:
 
 
 def verdict_of(rows: list[dict], wall_s: float, workers: int) -> Verdict:
-    nominal = next(r["rms_deg"] for r in rows if r["kind"] == "nominal")
+    nominal = next((r["rms_deg"] for r in rows if r["kind"] == "nominal"), math.nan)
     judged = [r for r in rows if r["kind"] in JUDGED]
     bad = [r for r in judged if r["status"] != "ok"]
     worst = max(judged, key=lambda r: r["rms_deg"] if math.isfinite(r["rms_deg"]) else math.inf)
@@ -272,7 +303,7 @@ def verify(config: str, ff: FeedForward, model: PlantParams | Robot, joints: lis
     """Every point on dask; rows in the points' order whatever the workers."""
     t0 = time.perf_counter()
     line = ProgressLine(len(pts), f"verification ({config})")
-    with dask_client(None, workers) as client:
+    with dask_client(None, workers, silence=logging.CRITICAL) as client:   # see dask_client
         ff_f, model_f, joints_f = client.scatter([ff, model, joints], broadcast=True)
         futs = [client.submit(run_point, config, ff_f, model_f, joints_f, t_final_s, p, pure=False) for p in pts]
         done = 0

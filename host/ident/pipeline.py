@@ -120,10 +120,12 @@ def needed_segments(desc: Description) -> dict[int, tuple[ExperimentSegment, lis
     return out
 
 
-def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: Progress = print) -> Identification:
-    """Every joint's two stages on the log's segments (joints in parallel processes), after the
-    description, the DBC and the log were checked (host/ident/logdata.py): nothing is fitted from
-    a log that lacks a segment, or a sample of one."""
+def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: Progress = print,
+             start_method: str = "fork") -> Identification:
+    """Every joint's two stages on the log's segments (joints in parallel processes, started by
+    `start_method`: "forkserver" from a process that runs other threads), after the description,
+    the DBC and the log were checked (host/ident/logdata.py): nothing is fitted from a log that
+    lacks a segment, or a sample of one."""
     t0 = time.perf_counter()
     segments = needed_segments(desc)
     db = load_dbc(desc)
@@ -137,7 +139,7 @@ def identify(desc: Description, prior: PlantParams, workers: int = 2, progress: 
             for j, (dec, cla) in segments.items()}
     fits: dict[int, JointFits] = {}
     if workers > 1 and len(jobs) > 1:
-        ctx = multiprocessing.get_context("fork")
+        ctx = multiprocessing.get_context(start_method)
         with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as ex:
             futs = {ex.submit(_fit_joint, prior, j, ts, *a): j for j, a in jobs.items()}
             for f in cf.as_completed(futs):

@@ -48,17 +48,17 @@ class SweepSummary:
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[Client]:
+def dask_client(scheduler: str | None = None, workers: int = 2, silence: int = logging.ERROR) -> Iterator[Client]:
     """A client of the cluster at `scheduler`, or of a LocalCluster of `workers` single-threaded
-    processes (dashboard on a free port when bokeh is installed)."""
+    processes (dashboard on a free port when bokeh is installed) whose logs below `silence` are not
+    shown (logging.CRITICAL: a worker's heartbeat that races the cluster's close logs a
+    CommClosedError traceback at ERROR; a task's own failure comes back through its future)."""
     if scheduler:
         with Client(scheduler) as client:
             yield client
         return
-    # CRITICAL: a worker's heartbeat that races the cluster's close logs a CommClosedError
-    # traceback at ERROR; a task's own failure comes back through its future
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                      silence_logs=logging.CRITICAL) as cluster, Client(cluster) as client:
+                      silence_logs=silence) as cluster, Client(cluster) as client:
         yield client
 
 
