@@ -31,7 +31,8 @@ from host.errors import CommissionFailed, CommissionRefused
 from host.hil.session import nodes_for
 from host.ident import pipeline
 from host.loop.batch import run_batch
-from host.loop.closed_loop import run_closed_loop
+from host.hil.session import quantized_setpoints
+from host.loop.closed_loop import run_closed_loop, setpoints_for
 from host.loop.runs import StudySetup, feedforward_for, load_setup
 from host.study import fixed_vs_float
 from sim_plant.paper_urdf import paper_robot
@@ -52,16 +53,18 @@ def plants(seeds=HIDDEN_SEEDS) -> dict[str, tuple[PlantParams, str]]:
 
 def table1_vs_designed(c: Commissioning, approach: str, true: PlantParams) -> dict:
     """The link RMS (worst joint, deg) on the true plant of Table I's gains and of the designed
-    ones, each with the identified model's feed-forward and drivers' model."""
+    ones (after the model check, as stored), each with the identified model's feed-forward and
+    drivers' model, in the compiled loop on the setpoints the bus carries."""
     model = c.model if c.model is not None else load_setup(plant_toml=c.rec.files["plant_toml"])
     robot = paper_robot(true)
     out = {}
     t_final = model.traj.p.t_return_end_s
-    for label, joints in (("table1", model.joints),
-                          ("designed", D.designed_joints(model.joints, D.design(model.robot, model.joints,
-                                                                                _q_samples(model)), approach))):
+    designed = D.designed_joints(model.joints, D.design(model.robot, model.joints, _q_samples(model)), approach)
+    ff_d = compute_feedforward(model.traj, model.robot, designed, model.ts_s)
+    designed, _ = V.settle_on_model(approach, ff_d, model.plant, designed, t_final)
+    for label, joints in (("table1", model.joints), ("designed", designed)):
         ff = compute_feedforward(model.traj, model.robot, joints, model.ts_s)
-        res = run_batch(approach, ff, robot, joints)
+        res = run_batch(approach, ff, robot, joints, setpoints=quantized_setpoints(setpoints_for(approach, ff)))
         out[f"{label}_rms_deg"] = float(max(res.metrics(t_final)["rms_deg"]))
         out[f"{label}_stop"] = int(res.stop)
     out["designed_no_worse"] = out["designed_rms_deg"] <= out["table1_rms_deg"] and out["designed_stop"] == 0
@@ -229,6 +232,21 @@ def write_report(result: dict, out: Path) -> Path:
                      f"{r['max_diff_after_flip_deg']:.4f} | {r['rms_diff_after_flip_deg']:.4f} | {r['max_ratio']:.2f} |")
         L += ["", f"Worst largest difference over the run's RMS: designed {sens['worst_max_ratio']['designed']:.2f}, "
                   f"Table I {sens['worst_max_ratio']['table1']:.2f} (criterion {sens['criterion_max_ratio']:g})."]
+    u = result.get("ur5")
+    if u:
+        v = u["verification"]
+        L += ["", "## UR5: the design and the verification on its own model", "",
+              "The identification is built for the paper's arm: UR5's robot.toml is taken as the identified model "
+              "(intervals 0, the +-20 % margin on top).", "",
+              f"- the model check: {'; '.join(u['settle_notes']) or 'no joint changed'}",
+              f"- rated payload {u['rated_payload_kg']:g} kg; feasible on the trajectory {u['feasible_payload_kg']:.2f} kg "
+              f"(the feed-forward at the rated payload needs {', '.join(f'{100 * x:.0f} %' for x in u['peak_share_of_tau_max_at_rated'])} "
+              "of each joint's tau_max); the verification holds the feasible one",
+              f"- nominal link RMS {v['nominal_rms_deg']:.4f} deg (control.toml's gains: {u['control_toml_rms_deg']:.4f} deg); "
+              f"worst within the intervals {v['worst_interval_rms_deg']:.4f}, corners {v['worst_corner_rms_deg']:.4f}, "
+              f"payload {v['worst_payload_rms_deg']:.4f} deg: {v['ratio_worst_to_nominal']:.2f}x, "
+              f"**{'passed' if v['passed'] else 'FAILED'}**"]
+        L += [f"  - {r}" for r in v["reasons"]]
     L += ["", "A refused approach stored nothing; its reasons:", ""]
     for name, row in result["plants"].items():
         for approach, a in row["approaches"].items():
