@@ -36,10 +36,10 @@ from host.__main__ import main as flexjoint
 from host.canbus import wire
 from host.control.fw import load_library
 from host.errors import IdentificationError
-from host.ident import pipeline, runner
+from host.ident import fit, pipeline, runner
 from host.ident.pipeline import TOGETHER
 from host.ident.fit import FRICTION, SECTION, TORSION
-from host.ident.description import load_description
+from host.ident.description import ExperimentSegment, load_description
 from host.ident.experiments import CALIBRATION_COUNTS_PER_REV, Experiment
 from host.ident.logdata import read_log, segment_samples
 from host.loop.runs import load_setup
@@ -375,3 +375,48 @@ def test_a_dbc_whose_messages_carry_no_e2e_header_is_read_unjudged_and_says_so(u
     log = read_log(user.description)
     assert log.unprotected == ("TRACE",) and log.dropped == ()
     assert log.summary().endswith("not E2E-protected in the DBC, not judged: TRACE")
+
+
+def _torsion_result(rel: dict[str, float], corr_shape: float) -> "fit.FitResult":
+    names = fit.TORSION
+    value = {"k1_nm_per_deg": 300.0, "k3_nm_per_deg3": 5e4, "weight": 0.4, "psi": 300.0, "xi": 500.0, "eta": 1.5,
+             "damping_nms_per_deg": 1.0}
+    corr = np.eye(len(names))
+    i = [names.index(n) for n in ("psi", "xi", "eta")]
+    for a in i:
+        for b in i:
+            if a != b:
+                corr[a, b] = corr_shape
+    return fit.FitResult(joint=0, stage="torsion", names=names, value=value,
+                         ci95={n: (value[n] / (1 + rel.get(n, 1e-3)), value[n] * (1 + rel.get(n, 1e-3))) for n in names},
+                         rel_halfwidth={n: rel.get(n, 1e-3) for n in names}, correlation=corr, rms_residual=0.0,
+                         residual_unit="rad", n_samples=1000, nfev=10)
+
+
+def test_the_loop_sizes_interval_is_the_delta_methods_of_psi_xi_eta():
+    # psi, xi, eta each +-20 %, strongly correlated along the valley that keeps x_sat: x_sat's own
+    # interval, by the delta method, agrees with sampling the fit's log-normal intervals
+    res = _torsion_result({"psi": 0.2, "xi": 0.2, "eta": 0.02}, corr_shape=0.9)
+    hw = fit.x_sat_rel_halfwidth(res)
+    names = ("psi", "xi", "eta")
+    idx = [res.names.index(n) for n in names]
+    sig = np.array([np.log1p(res.rel_halfwidth[n]) / 1.96 for n in names])
+    cov = res.correlation[np.ix_(idx, idx)] * np.outer(sig, sig)
+    z = np.random.default_rng(1).multivariate_normal(np.zeros(3), cov, 200_000)
+    psi, xi, eta = (res.value[n] * np.exp(z[:, k]) for k, n in enumerate(names))
+    log_x = -np.log(psi + xi) / eta
+    mc = np.expm1(1.96 * np.std(log_x))
+    assert hw == pytest.approx(mc, rel=0.05)
+
+
+def test_a_loop_size_the_data_does_not_fix_sends_psi_xi_eta_to_the_prior_naming_it():
+    prior = load_plant_params()
+    seg = ExperimentSegment(name="torsion_calibration", kind="clamped", t_start_s=0.0, t_end_s=1.0,
+                            counts_per_rev=CALIBRATION_COUNTS_PER_REV, joints=(0,), samples=1000)
+    tight = pipeline._stage_not_identified(prior, 0, seg, _torsion_result({"psi": 0.02, "xi": 0.02}, 0.0))
+    assert {r.name: r.source for r in tight if r.name in pipeline.SHAPE} == dict.fromkeys(pipeline.SHAPE, "fit")
+    wide = pipeline._stage_not_identified(prior, 0, seg, _torsion_result({"psi": 0.3, "xi": 0.3, "eta": 0.1}, 0.0))
+    rows = {r.name: r for r in wide if r.name in pipeline.SHAPE}
+    assert {n: r.source for n, r in rows.items()} == dict.fromkeys(pipeline.SHAPE, "prior")
+    assert all("x_sat" in r.why and "wider than +-5 %" in r.why for r in rows.values())
+    assert all(r.used == float(getattr(prior.joint, r.name)[0]) for r in rows.values())

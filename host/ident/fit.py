@@ -79,6 +79,21 @@ class FitResult:
         return out
 
 
+def x_sat_rel_halfwidth(res: FitResult) -> float:
+    """The 95 % relative half-width of the loop's size x_sat = (psi + xi)^(-1/eta), eq. (16)'s
+    bound, from the fit's intervals and correlations of psi, xi, eta (the delta method in log
+    space, as the fit's own intervals): what the calibration encoder claims to identify, while psi,
+    xi, eta separately are not."""
+    names = ("psi", "xi", "eta")
+    idx = [res.names.index(n) for n in names]
+    sig = np.array([math.log1p(res.rel_halfwidth[n]) / 1.96 for n in names])
+    cov = res.correlation[np.ix_(idx, idx)] * np.outer(sig, sig)
+    psi, xi, eta = (res.value[n] for n in names)
+    s = psi + xi
+    g = np.array([-psi / (s * eta), -xi / (s * eta), math.log(s) / eta])      # d log x_sat / d log(psi, xi, eta)
+    return float(math.expm1(min(1.96 * math.sqrt(max(float(g @ cov @ g), 0.0)), 700.0)))
+
+
 def counts_to_rad(counts: np.ndarray, counts_per_rev: int) -> np.ndarray:
     """The middle of each count's segment (the floor quantizer's unbiased estimate), rad."""
     return (np.asarray(counts, dtype=np.float64) + 0.5) * (TWO_PI / counts_per_rev)

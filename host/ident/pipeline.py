@@ -173,6 +173,7 @@ class NotIdentified:
 # the hysteresis shape: psi, xi and eta lie along one valley of the cost (IDENTIFIED_BY), only
 # the loop's size x_sat = (psi + xi)^(-1/eta) is claimed; the three go together or not at all
 SHAPE = ("psi", "xi", "eta")
+X_SAT = "x_sat_deg (derived)"
 # parameters one curve is made of: one of them not identified, all of them take the prior's, or
 # the mix is a curve neither the data nor the prior has (K1 and K3 are fitted as w K1 and w K3: a
 # prior's w beside a fitted K1 changes the stiffness the data fixed; the Stribeck curve of eq. 3)
@@ -195,6 +196,11 @@ def _stage_not_identified(prior: PlantParams, joint: int, seg: ExperimentSegment
     claim = identified_by(seg.kind, seg.counts_per_rev)
     rows = []
     shape_off = [w for n in SHAPE if n in res.names and (w := _off_bounds(n, res.value[n]))]
+    if X_SAT in claim and all(n in res.names for n in SHAPE) and not shape_off:
+        hw = fit.x_sat_rel_halfwidth(res)
+        if hw > IDENTIFIABLE_REL:
+            shape_off = [f"the loop's size x_sat = (psi + xi)^(-1/eta) has a 95 % interval of +-{100 * hw:.3g} %, "
+                         f"wider than +-{100 * IDENTIFIABLE_REL:.0f} %: the data does not fix it"]
     for name in res.names:
         v, hw = res.value[name], res.rel_halfwidth[name]
         prior_v = float(getattr(getattr(prior, fit.SECTION[name]), name)[joint])
@@ -330,7 +336,8 @@ def comparison(true: PlantParams, ident: Identification) -> dict:
                 tx = float(true.joint.x_sat_deg[j])
                 name = "x_sat_deg (derived)"
                 rows[stage][name] = {"true": tx, "identified": x_sat_of(res.value),
-                                     "rel_error": (x_sat_of(res.value) - tx) / tx, "identifiable": name in claim}
+                                     "rel_error": (x_sat_of(res.value) - tx) / tx, "identifiable": name in claim,
+                                     "ci95_rel_halfwidth": fit.x_sat_rel_halfwidth(res)}
             rows[stage + " correlated"] = [list(c) for c in res.strongly_correlated()]
             rows[stage + " rms_residual"] = {"value": res.rms_residual, "unit": res.residual_unit,
                                              "n": res.n_samples, "nfev": res.nfev}
