@@ -83,7 +83,6 @@ class Record:
     design: list[D.JointDesign] = field(default_factory=list)
     design_notes: list[str] = field(default_factory=list)
     gains: list[dict] = field(default_factory=list)     # what the blocks carry, per joint
-    crc_before: dict = field(default_factory=dict)
     failed_after_store: bool = False
     payload: dict = field(default_factory=dict)
     verdict: V.Verdict | None = None
@@ -419,7 +418,6 @@ class Commissioning:
         self.say(f"commission {self.opts.robot}: drives {', '.join(map(str, self.nodes))}, approach {self.opts.approach}")
         self.say("drives:")
         self._timed("check_drives", self.check_drives)
-        self.rec.crc_before = {b["node"]: b["param_crc32"] for b in self.rec.drives_before}
         if self.opts.model is not None:
             self.use_model(self.opts.model)
         else:
