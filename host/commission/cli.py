@@ -9,14 +9,13 @@ from pathlib import Path
 
 from host.commission import report
 from host.commission.design import APPROACHES
-from host.commission.run import RATED_PAYLOAD_KG, Commissioning, Options
+from host.commission.run import RATED_PAYLOAD_KG, Commissioning, Options, model_files, paper_arm_prior
 from host.commission.study import HIDDEN_SEEDS, run_study
 from host.commission.target import SimulatedRobot
 from host.errors import CommissionFailed, CommissionRefused, ConfigError
 from host.hil.session import nodes_for
 from host.ident import pipeline
 from host.ident import report as ident_report
-from host.loop.runs import load_setup
 from sim_plant.params import load_plant_params
 
 
@@ -92,15 +91,10 @@ def main(args: argparse.Namespace) -> int:
                            progress=lambda s: print(s, flush=True))
         print(f"commission study: {Path(args.out) / 'study' / 'REPORT.md'} ({result['wall_s'] / 60:.1f} min)")
         return 0
-    prior = load_setup(robot=args.robot)
-    if prior.plant is None:
-        raise CommissionRefused(f"--robot {args.robot}: the identification's experiments and fit are built for the "
-                                "paper's arm's drive model (plant.toml); a URDF robot's are not yet")
+    prior = paper_arm_prior(args.robot)
     nodes = _nodes(args.nodes, prior.n_joints)
     if opts.model is not None:
-        for f in ("plant.toml", "identification.json"):
-            if not (opts.model / f).is_file():
-                raise ConfigError(f"--model {opts.model}: no {f} there (a folder `flexjoint commission` wrote)")
+        model_files(opts.model)             # refused before the robot starts
     if args.hidden is not None:
         true = pipeline.hidden_plant(prior.plant, args.hidden)
     elif args.true_plant is not None:

@@ -51,6 +51,25 @@ STORED_LIMITS: dict[str, float] = {}
 MODE = "lockstep"
 
 
+def paper_arm_prior(robot: str) -> StudySetup:
+    """The robot's shipped setup, the model before identification; CommissionRefused for a robot
+    the identification is not built for (a URDF robot: it has no plant.toml)."""
+    prior = load_setup(robot=robot)
+    if prior.plant is None:
+        raise CommissionRefused(f"--robot {robot}: the identification's experiments and fit are built for the "
+                                "paper's arm's drive model (plant.toml); a URDF robot's are not yet")
+    return prior
+
+
+def model_files(folder: Path) -> tuple[Path, Path]:
+    """A previous commissioning's plant.toml and identification.json in `folder`, or ConfigError."""
+    files = folder / "plant.toml", folder / "identification.json"
+    for f in files:
+        if not f.is_file():
+            raise ConfigError(f"--model {folder}: no {f.name} there (a folder `flexjoint commission` wrote)")
+    return files
+
+
 @dataclass
 class Options:
     robot: str = "paper2link"
@@ -97,13 +116,12 @@ class Commissioning:
 
     def __init__(self, target: SimulatedRobot, opts: Options, progress: Progress = print) -> None:
         self.target, self.opts, self.say = target, opts, progress
-        self.prior = load_setup(robot=opts.robot)
-        if self.prior.plant is None:
-            raise CommissionRefused(f"--robot {opts.robot}: the identification's experiments and fit are built for "
-                                    "the paper's arm's drive model (plant.toml); a URDF robot's are not yet")
+        self.prior = paper_arm_prior(opts.robot)
         self.nodes = target.nodes
         self.rec = Record(options={k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(opts).items()})
         self.model: StudySetup | None = None
+        self.designed: list | None = None         # the blocks design() made (after the model check)
+        self.ff: FeedForward | None = None        # the identified model's feed-forward
         self.ident = None
         opts.folder.mkdir(parents=True, exist_ok=True)
 
@@ -242,10 +260,7 @@ class Commissioning:
     def use_model(self, folder: Path) -> None:
         """The identified model of a previous commissioning (its plant.toml and identification.json,
         the intervals the verification draws from) instead of the experiments."""
-        plant_toml, ident_json = folder / "plant.toml", folder / "identification.json"
-        for f in (plant_toml, ident_json):
-            if not f.is_file():
-                raise ConfigError(f"--model {folder}: no {f.name} there (a folder `flexjoint commission` wrote)")
+        plant_toml, ident_json = model_files(folder)
         try:
             self.rec.identification = json.loads(ident_json.read_text()) | {"from": str(folder)}
             hw = self.rec.identification["halfwidth_rel"]
@@ -259,22 +274,24 @@ class Commissioning:
 
     # --- 3. design ----------------------------------------------------------------------------
     def design(self, approach: str) -> tuple[list, FeedForward]:
-        """The designed blocks of `approach` and the feed-forward of the identified model."""
+        """The designed blocks of `approach` and the feed-forward of the identified model (it reads
+        the drivers' model, not their gains: the same for the designed blocks as for the prior's)."""
+        self.designed = self.ff = None
         self.model = load_setup(robot=self.opts.robot, plant_toml=self.rec.files["plant_toml"])
-        ff0 = compute_feedforward(self.model.traj, self.model.robot, self.model.joints, self.model.ts_s)
-        self.rec.design = D.design(self.model.robot, self.model.joints, ff0.q_r)
+        ff = compute_feedforward(self.model.traj, self.model.robot, self.model.joints, self.model.ts_s)
+        self.rec.design = D.design(self.model.robot, self.model.joints, ff.q_r)
         for d in self.rec.design:
             for line in d.derivation():
                 self.say(f"  {line}")
         joints = D.designed_joints(self.model.joints, self.rec.design, approach)
         for jp in joints:
             fw.load_config(jp, limits=STORED_LIMITS)          # the core takes the block, or ParamError names why
-        ff = compute_feedforward(self.model.traj, self.model.robot, joints, self.model.ts_s)
         joints, notes = V.settle_on_model(approach, ff, self.model.plant, joints, self.model.traj.p.t_return_end_s)
         self.rec.design_notes = notes
         self.rec.gains = [gains_of(jp) for jp in joints]
         for line in notes:
             self.say(f"  {line}")
+        self.designed, self.ff = joints, ff
         return joints, ff
 
     # --- 4. verification ----------------------------------------------------------------------

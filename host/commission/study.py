@@ -26,7 +26,7 @@ from host.commission import verify as V
 from host.commission.run import RATED_PAYLOAD_KG, Commissioning, Options
 from host.commission.target import SimulatedRobot
 from host.control import fw
-from host.control.feedforward import compute_feedforward
+from host.control.feedforward import FeedForward
 from host.errors import CommissionFailed, CommissionRefused
 from host.hil.session import nodes_for
 from host.ident import pipeline
@@ -52,27 +52,21 @@ def plants(seeds=HIDDEN_SEEDS) -> dict[str, tuple[PlantParams, str]]:
 
 
 def table1_vs_designed(c: Commissioning, approach: str, true: PlantParams) -> dict:
-    """The link RMS (worst joint, deg) on the true plant of Table I's gains and of the designed
-    ones (after the model check, as stored), each with the identified model's feed-forward and
-    drivers' model, in the compiled loop on the setpoints the bus carries."""
-    model = c.model if c.model is not None else load_setup(plant_toml=c.rec.files["plant_toml"])
+    """The link RMS (worst joint, deg) on the true plant of Table I's gains and of the blocks the
+    commissioning designed for `approach` (c.designed: after the model check, as stored), each
+    with the identified model's drivers' model and feed-forward (c.ff: it reads no gain), in the
+    compiled loop on the setpoints the bus carries."""
+    model, ff = c.model, c.ff
     robot = paper_robot(true)
     out = {}
     t_final = model.traj.p.t_return_end_s
-    designed = D.designed_joints(model.joints, D.design(model.robot, model.joints, _q_samples(model)), approach)
-    ff_d = compute_feedforward(model.traj, model.robot, designed, model.ts_s)
-    designed, _ = V.settle_on_model(approach, ff_d, model.plant, designed, t_final)
-    for label, joints in (("table1", model.joints), ("designed", designed)):
-        ff = compute_feedforward(model.traj, model.robot, joints, model.ts_s)
-        res = run_batch(approach, ff, robot, joints, setpoints=quantized_setpoints(setpoints_for(approach, ff)))
+    sp = quantized_setpoints(setpoints_for(approach, ff))
+    for label, joints in (("table1", model.joints), ("designed", c.designed)):
+        res = run_batch(approach, ff, robot, joints, setpoints=sp)
         out[f"{label}_rms_deg"] = float(max(res.metrics(t_final)["rms_deg"]))
         out[f"{label}_stop"] = int(res.stop)
     out["designed_no_worse"] = out["designed_rms_deg"] <= out["table1_rms_deg"] and out["designed_stop"] == 0
     return out
-
-
-def _q_samples(model):
-    return compute_feedforward(model.traj, model.robot, model.joints, model.ts_s).q_r
 
 
 RANDOM_SETS = 16            # make bench's fixed-against-float sets (host/bench.py)
@@ -86,8 +80,8 @@ def sensitivity(seeds=range(RANDOM_SETS), approach: str = "III.DOB") -> dict:
     sets = [("table2", load_setup())] + [(f"random{s}", fixed_vs_float.random_setup(s, "rad")) for s in seeds]
     rows = []
     for name, st in sets:
-        for label, setup in (("table1", st), ("designed", _designed(st, approach))):
-            ff = feedforward_for(setup)
+        ff = feedforward_for(st)        # it reads the drivers' model, not their gains: one for both
+        for label, setup in (("table1", st), ("designed", _designed(st, approach, ff))):
             a = run_closed_loop(approach, ff, setup.robot, setup.joints)
             b = run_closed_loop(approach, ff, setup.robot, setup.joints, controller_factory=fw.FixedJointController)
             d = np.abs(a.link_error_deg - b.link_error_deg)
@@ -111,8 +105,8 @@ def urdf_robot_check(robot: str = "ur5", approach: str = "III.DOB", draws: int =
     intervals 0 and the +-20 % margin on top): whether the commissioned configuration holds the
     rated payload and +-30 % in every group, and its gains against its control.toml's on the model."""
     setup = load_setup(robot=robot)
-    designed = _designed(setup, approach)
-    ff = feedforward_for(designed)
+    ff = feedforward_for(setup)         # it reads the drivers' model, not their gains: one for both
+    designed = _designed(setup, approach, ff)
     t_final = setup.traj.p.t_return_end_s
     joints, notes = V.settle_on_model(approach, ff, setup.robot, designed.joints, t_final)
     rated = RATED_PAYLOAD_KG.get(robot, 0.0)
@@ -122,7 +116,7 @@ def urdf_robot_check(robot: str = "ur5", approach: str = "III.DOB", draws: int =
              f"{', '.join(f'{100 * x:.0f} %' for x in peaks)} of tau_max)")
     pts = V.points({}, feasible, draws, seed, not_identified_rel=0.0, n_joints=setup.n_joints)
     v = V.verify(approach, ff, setup.robot, joints, t_final, pts, workers=workers, progress=progress)
-    table1 = run_batch(approach, feedforward_for(setup), setup.robot, setup.joints)
+    table1 = run_batch(approach, ff, setup.robot, setup.joints)
     return {"robot": robot, "approach": approach, "rated_payload_kg": rated, "feasible_payload_kg": feasible,
             "peak_share_of_tau_max_at_rated": peaks, "settle_notes": notes,
             "verification": v.as_dict(), "rows": list(v.rows),
@@ -131,8 +125,7 @@ def urdf_robot_check(robot: str = "ur5", approach: str = "III.DOB", draws: int =
             "control_toml_rms_deg": float(max(table1.metrics(t_final)["rms_deg"])), "designed_rms_deg": v.nominal_rms_deg}
 
 
-def _designed(setup: StudySetup, approach: str) -> StudySetup:
-    ff = feedforward_for(setup)
+def _designed(setup: StudySetup, approach: str, ff: FeedForward) -> StudySetup:
     return dataclasses.replace(setup, joints=D.designed_joints(setup.joints, D.design(setup.robot, setup.joints, ff.q_r),
                                                                approach))
 

@@ -114,10 +114,9 @@ class SimulatedRobot:
         return default_plant_factory(paper_setup(self.true_plant, joints, traj))
 
     def run_experiments(self, plan: list[Experiment], prior: StudySetup, out: Path, seed: int, noise_nm: float,
-                        progress: Progress, on_cycle: Callable[[int], None] | None = None) -> Path:
+                        progress: Progress) -> Path:
         """The identification experiments through the drives on this bus, the bus recorded into
-        out/can.log; returns the description's path. `on_cycle(k)`: before each period (a test's
-        fault at a cycle)."""
+        out/can.log (self.on_cycle before each period); returns the description's path."""
         out.mkdir(parents=True, exist_ok=True)
         log = out / "can.log"
         self.recorder.take()
@@ -126,7 +125,7 @@ class SimulatedRobot:
             desc: Description = run_plan(
                 plan, self.true_plant, prior, lambda s: self.session(s, progress, BENCH_LIMITS | self.experiment_limits),
                 log, seed=seed, noise_nm=noise_nm, progress=progress,
-                on_cycle=on_cycle if on_cycle is not None else self.on_cycle)
+                on_cycle=self.on_cycle)
             # the last frames into the recorder: any frame after the plan's end (HEARTBEAT at 10 Hz)
             if not self.recorder.wait_past(time.time()):
                 raise RigError("the bus recorder heard nothing for 2 s after the experiments")

@@ -66,6 +66,7 @@ GROUPS: dict[str, tuple[tuple[str, str], ...]] = {
 # drawn with one error: psi and xi lie along one valley of the identification's cost (only the
 # loop's size x_sat = (psi + xi)^(-1/eta) is identified), so they move together
 TOGETHER = {"xi": "psi"}
+WEIGHT_RANGE = (0.05, 0.95)   # a drawn w is kept inside (0, 1): a w of 1.1 is no plant
 Progress = Callable[[str], None]
 
 
@@ -91,9 +92,8 @@ def plant_of(model: PlantParams, p: PlantPoint) -> PlantParams:
             sections.setdefault(sec, {})[name] = float(v) * float(np.mean(_factor(e)))
         else:
             sections.setdefault(sec, {})[name] = (np.asarray(v, dtype=np.float64) * _factor(e)).tolist()
-    # the weight stays inside (0, 1): a drawn w of 1.1 is no plant
     if "joint" in sections and "weight" in sections["joint"]:
-        sections["joint"]["weight"] = [min(max(w, 0.05), 0.95) for w in sections["joint"]["weight"]]
+        sections["joint"]["weight"] = np.clip(sections["joint"]["weight"], *WEIGHT_RANGE).tolist()
     return model.with_overrides(**sections)
 
 
@@ -110,7 +110,7 @@ def robot_of(model: PlantParams | Robot, p: PlantPoint) -> Robot:
         else:
             fields[sec][name] = np.asarray(getattr(getattr(model, sec), name), dtype=np.float64) * _factor(e)
     if "weight" in fields["joint"]:
-        fields["joint"]["weight"] = np.clip(fields["joint"]["weight"], 0.05, 0.95)
+        fields["joint"]["weight"] = np.clip(fields["joint"]["weight"], *WEIGHT_RANGE)
     r = model.with_drive(motor=dataclasses.replace(model.motor, **fields["motor"]),
                          joint=dataclasses.replace(model.joint, **fields["joint"]))
     return r.with_link_inertia(1.0 + link) if link else r
