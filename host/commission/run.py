@@ -228,15 +228,13 @@ class Commissioning:
         except IdentificationError as e:
             raise CommissionRefused(f"the identification's fit refused the log: {e}; nothing was stored",
                                     (str(e).splitlines()[0],)) from e
-        ip = pipeline.identified_plant(self.prior.plant, self.ident)
-        missing = pipeline.not_identified(self.prior.plant, self.ident)
+        plant_toml = self.opts.folder / "plant.toml"
+        ip, missing = pipeline.write_identified_plant(
+            plant_toml, self.prior.plant, self.ident,
+            f"Identified by `flexjoint commission --robot {self.opts.robot}` ({desc.log.name}).\n")
         for r in missing:
             if r.source == "prior":
                 self.say(f"  {r.text()}")
-        plant_toml = self.opts.folder / "plant.toml"
-        plant_toml.write_text(pipeline.plant_toml_text(
-            ip, f"Identified by `flexjoint commission --robot {self.opts.robot}` ({desc.log.name}).\n"
-                + "".join(f"{r.text()}\n" for r in missing if r.source == "prior")))
         self.rec.files["plant_toml"] = str(plant_toml)
         values, hw = {}, {}
         for j, jf in self.ident.fits.items():

@@ -79,17 +79,14 @@ def _fit_set(name: str, desc_path: Path, prior: PlantParams, true: PlantParams |
         desc = dataclasses.replace(desc, log=log.resolve())
     _say(f"[{name}] fitting {desc.log} ({desc_path})")
     ident = pipeline.identify(desc, prior, workers=workers, progress=_say)
-    ip = pipeline.identified_plant(prior, ident)
-    missing = pipeline.not_identified(prior, ident)
-    for r in missing:
-        _say(f"[{name}] {r.text()}")
     folder = (out / name).resolve()
     folder.mkdir(parents=True, exist_ok=True)
     plant_toml = folder / "plant.toml"
-    plant_toml.write_text(pipeline.plant_toml_text(
-        ip, f"Identified by `python -m host identify` from {desc.log.name} ({name}).\n"
-            "Friction and J: the decoupled segment; torsion: the finest clamped segment (REPORT.md).\n"
-            + "".join(f"{r.text()}\n" for r in missing if r.source == "prior")))
+    ip, missing = pipeline.write_identified_plant(
+        plant_toml, prior, ident, f"Identified by `python -m host identify` from {desc.log.name} ({name}).\n"
+                                  "Friction and J: the decoupled segment; torsion: the finest clamped segment (REPORT.md).\n")
+    for r in missing:
+        _say(f"[{name}] {r.text()}")
     control_toml = folder / "control.toml"
     shutil.copyfile(control if control is not None else CONTROL_TOML, control_toml)
     pipeline.joint_params_loadable(plant_toml, control_toml)

@@ -264,6 +264,16 @@ def identified_plant(prior: PlantParams, ident: Identification) -> PlantParams:
 
 # --- parameter files -------------------------------------------------------------------------
 
+def write_identified_plant(path: Path, prior: PlantParams, ident: Identification, header: str
+                           ) -> tuple[PlantParams, list[NotIdentified]]:
+    """plant.toml of the identified plant at `path`, its header followed by a line per parameter
+    that has the prior's value (not_identified); returns the plant and every NotIdentified."""
+    ip = identified_plant(prior, ident)
+    missing = not_identified(prior, ident)
+    path.write_text(plant_toml_text(ip, header + "".join(f"{r.text()}\n" for r in missing if r.source == "prior")))
+    return ip, missing
+
+
 _UNITS = {"inertia_kgm2": "J, kg m^2", "coulomb_nm": "Fc, Nm", "stribeck_nm": "Fs, Nm",
           "viscous_nms_per_rad": "B, Nm s/rad", "stribeck_vel_s_per_rad": "V, s/rad (as printed, eq. 3)",
           "stribeck_shape": "mu, unitless", "sigmoid_gamma_s_per_rad": "gamma, s/rad (not identified: the prior's)",
